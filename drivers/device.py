@@ -1,43 +1,105 @@
-"""What the runtime needs from a device, whatever its bus: named channel values in, named commands out.
+"""What the runtime needs from a device, whatever its bus: exported channels, non-blocking polls, named commands.
 
-Like ros2_control's hardware interfaces, a device exports the rig's channels it
-owns — calibrated sensor values by channel name, actuator commands by channel
-name — and keeps its protocol, transport and calibration to itself. The
-session logs each device's raw record on ``/devices/<name>/sample`` with the
-schema the device declares in ``raw_fields``.
+Like ros2_control's hardware interfaces, a device *exports* descriptions of
+the channels it provides (sensors) and accepts (commands) — name, unit, type,
+safe value, vector group — and the runtime builds the log schemas, the
+envelope and the experiment's view from them; protocol, transport and
+calibration stay inside the device. Vector quantities (gyro, accelerometer,
+quaternion) are exported as named scalar components sharing a ``group``
+(``imu.gyro_x``, ``imu.gyro_y``, ``imu.gyro_z`` in group ``imu.gyro``).
+
+Each loop cycle the runtime calls ``begin_cycle()`` on every device (a polled
+device sends its request), then ``poll()`` until no device is ``awaiting()`` a
+reply or the cycle's reply deadline passes (``missed()``), so one slow or
+silent device never blocks the others. Streaming devices are never awaiting:
+``poll()`` returns whatever samples arrived since the last call, at the
+device's own rate. Every sample keeps its host receive time and, when the
+device has a clock, the device time.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
-from typing import Any, Protocol
+from dataclasses import dataclass, field
+from typing import Any, Literal, Protocol
+
+
+@dataclass(frozen=True)
+class ChannelSpec:
+    """One exported channel: ``unit`` is SI (or ``us`` for pulse widths); ``safe`` is a command's safe value."""
+
+    name: str
+    direction: Literal["sensor", "command"]
+    unit: str
+    dtype: Literal["float", "int"] = "float"
+    safe: float = 0.0
+    group: str = ""
+    description: str = ""
 
 
 @dataclass(frozen=True)
 class DeviceSample:
-    """One reading: host receive time [ns], calibrated values by channel, and the raw record."""
+    """One reading: host receive time [ns], device time [ns] or None, values by channel, raw record."""
 
     t_rx_ns: int
+    t_device_ns: int | None
     values: dict[str, float]
     raw: dict[str, Any]
+
+
+@dataclass
+class DeviceHealth:
+    """Per-device counters (PX4 style: all zero = healthy, except ``samples`` and ``commands``)."""
+
+    samples: int = 0
+    commands: int = 0
+    parse_errors: int = 0
+    crc_errors: int = 0
+    timeouts: int = 0
+    stale: int = 0
+    out_of_order: int = 0
+    skipped_bytes: int = 0
+    extra: dict[str, int] = field(default_factory=dict)
 
 
 class Device(Protocol):
     """A device as the session drives it (see module docstring)."""
 
+    name: str
+    rate_hz: float | None  # samples per second it delivers; None = one per loop cycle (polled)
+    stale_s: float  # the run stops when its newest sample is older than this [s]
     raw_title: str
     raw_fields: dict[str, tuple[str, str]]  # name → (JSON type, description with unit); includes t_ns
-    stats: Any
+    health: DeviceHealth
+    transport: Any
+
+    def exports(self) -> list[ChannelSpec]:
+        """The channels this device provides and accepts."""
 
     def open(self) -> None:
-        """Handshake and configure; raises ``DeviceError`` on failure."""
+        """Handshake, check the rig's channels against the hardware, configure; ``DeviceError`` on failure."""
 
-    def read(self) -> DeviceSample | None:
-        """One sample, or None when the device did not answer in time (counted in ``stats``)."""
+    def begin_cycle(self) -> None:
+        """Start of a loop cycle: send any per-cycle request (polled devices)."""
+
+    def poll(self) -> list[DeviceSample]:
+        """Decode whatever arrived (never blocks); the samples, oldest first."""
+
+    def awaiting(self) -> bool:
+        """A reply to this cycle's request is still due."""
+
+    def missed(self) -> None:
+        """The cycle's reply deadline passed while ``awaiting()``: count a timeout, stop waiting."""
 
     def write(self, commands: Mapping[str, float]) -> None:
         """Apply the commands of the channels this device owns (others are ignored)."""
 
     def close(self) -> None:
-        """Drive outputs to safe values and release the transport (idempotent)."""
+        """Drive outputs to their safe values and release the transport (idempotent)."""
+
+
+def stale_limit_s(rate_hz: float | None, loop_rate_hz: float, timeout_ms: float, stale_ms: float | None) -> float:
+    """Staleness limit [s]: ``stale_ms`` if set, else 5 sample periods but at least the reply timeout."""
+    if stale_ms is not None:
+        return stale_ms / 1000.0
+    return max(5.0 / (rate_hz or loop_rate_hz), timeout_ms / 1000.0)

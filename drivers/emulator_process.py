@@ -1,12 +1,17 @@
-"""Serve a rig's device emulators over pseudo-terminals, in their own process, on the wall clock.
+"""Serve a rig's device emulators over pseudo-terminals, in real time, on the wall clock.
 
-Run as ``python -m drivers.emulator_process``, reading the effective rig
-document as one JSON line on stdin. It prints one JSON line
-``{"ports": {device: path}}`` once the ptys are open, then serves until its
-stdin closes (the host is done, or died) or SIGTERM. SIGINT is ignored, so
-Ctrl-C at the terminal leaves it answering while the host makes the outputs
-safe. The plant steps on a fine grid (``--step-ms``) and advances to the wall
-time of each host request.
+Run as ``python -m drivers.emulator_process`` (the ``emulated`` backend), it
+reads the effective rig document as one JSON line on stdin, prints one JSON
+line ``{"devices": {NAME: {"protocol", "transport", "address"}}}`` once the
+ptys are open, then serves until its stdin closes (the host is done, or died)
+or SIGTERM. SIGINT is ignored, so Ctrl-C at the terminal leaves it answering
+while the host makes the outputs safe. ``rig emulate`` calls ``serve`` directly.
+
+One pty per device (or per shared ``[buses.X]``: every emulator on it sees the
+host's bytes). Requests are answered as they arrive; what an emulator sends by
+itself (an IMU streaming at its rate, a watchdog expiring) is sent at the time
+its ``next_event_s`` names. The plant is integrated exactly to the time of
+every exchange.
 """
 
 from __future__ import annotations
@@ -19,31 +24,94 @@ import signal
 import sys
 import time
 import tty
+from collections.abc import Callable
+from typing import Any
 
 from drivers import registry
 from drivers.sim_world import SimWorld
 from rig import config
 
+MAX_WAIT_S = 0.05  # longest select wait, so a closed control fd or a signal is noticed promptly
 
-def serve(doc: dict, step_s: float, control_fd: int) -> None:
-    """Open one pty per device and answer the host until ``control_fd`` reaches EOF or SIGTERM."""
-    cfg = config.from_document(doc, "(emulator)")
-    t0 = time.monotonic()
 
-    def clock_s() -> float:
-        return time.monotonic() - t0
+class _Pty:
+    """One pseudo-terminal and the emulators behind it."""
 
-    world = SimWorld.from_spec(cfg.plant, step_s)
-    endpoints: dict[int, object] = {}
-    ports: dict[str, str] = {}
-    for name, device in cfg.devices.items():
-        master, slave = os.openpty()
+    def __init__(self) -> None:
+        self.master, slave = os.openpty()
         tty.setraw(slave)
-        os.set_blocking(master, False)
-        emulator = registry.resolve(registry.PROTOCOLS[device.protocol].emulator)(cfg, name, world, clock_s)
-        endpoints[master] = emulator
-        ports[name] = os.ttyname(slave)
-    print(json.dumps({"ports": ports}), flush=True)
+        os.set_blocking(self.master, False)
+        self.address = os.ttyname(slave)
+        self._slave = slave  # kept open so the master never sees EOF/EIO between host opens
+        self.emulators: list[Any] = []
+
+    def send(self, data: bytes) -> None:
+        if data:
+            try:
+                os.write(self.master, data)
+            except BlockingIOError:
+                pass  # host not reading: a real UART would overrun too
+
+    def close(self) -> None:
+        os.close(self.master)
+        os.close(self._slave)
+
+
+def open_emulators(doc: dict, step_s: float, clock_s: Callable[[], float]) -> tuple[dict[str, dict[str, str]], list[_Pty]]:
+    """Build the rig's emulators on one simulated world, each behind a pty; returns the address table and the ptys."""
+    cfg = config.from_document(doc, "(emulator)")
+    world = SimWorld.from_spec(cfg.plant, step_s)
+    ptys: dict[str, _Pty] = {}
+    table: dict[str, dict[str, str]] = {}
+    for name, device in cfg.devices.items():
+        key = f"bus:{device.bus}" if device.bus else name
+        pty = ptys.setdefault(key, _Pty())
+        pty.emulators.append(registry.resolve(registry.PROTOCOLS[device.protocol].emulator)(cfg, name, world, clock_s))
+        transport = cfg.buses[device.bus].transport if device.bus else device.transport
+        table[name] = {"protocol": device.protocol, "transport": transport, "address": pty.address}
+    return table, list(ptys.values())
+
+
+def serve_forever(ptys: list[_Pty], clock_s: Callable[[], float], keep_running: Callable[[], bool], control_fd: int | None = None) -> None:
+    """Answer hosts and emit device output on time until ``keep_running()`` is false or ``control_fd`` hits EOF."""
+    by_fd = {p.master: p for p in ptys}
+    watched = [*by_fd, *([control_fd] if control_fd is not None else [])]
+    while keep_running():
+        due = [t for p in ptys for e in p.emulators if (t := e.next_event_s()) is not None]
+        wait = MAX_WAIT_S if not due else min(MAX_WAIT_S, max(0.0, min(due) - clock_s()))
+        ready, _, _ = select.select(watched, [], [], wait)
+        for fd in ready:
+            if fd == control_fd:
+                if not os.read(control_fd, 4096):
+                    return
+                continue
+            try:
+                data = os.read(fd, 4096)
+            except (BlockingIOError, OSError):
+                continue
+            pty = by_fd[fd]
+            for emulator in pty.emulators:
+                pty.send(emulator.feed(data))
+        now = clock_s()
+        for pty in ptys:
+            for emulator in pty.emulators:
+                t = emulator.next_event_s()
+                if t is not None and t <= now:
+                    pty.send(emulator.emit())
+
+
+def monotonic_clock() -> Callable[[], float]:
+    """Seconds since now, on the monotonic clock."""
+    t0 = time.monotonic()
+    return lambda: time.monotonic() - t0
+
+
+def main() -> None:
+    """Entry point: rig document JSON on stdin."""
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--step-ms", type=float, default=1.0, help="longest plant integration sub-step [ms]")
+    args = parser.parse_args()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     running = True
 
     def stop(*_: object) -> None:
@@ -51,31 +119,15 @@ def serve(doc: dict, step_s: float, control_fd: int) -> None:
         running = False
 
     signal.signal(signal.SIGTERM, stop)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    while running:
-        ready, _, _ = select.select([*endpoints, control_fd], [], [], 0.001)
-        for fd in ready:
-            if fd == control_fd:
-                running = bool(os.read(control_fd, 4096))
-                continue
-            try:
-                data = os.read(fd, 4096)
-            except BlockingIOError:
-                continue
-            reply = endpoints[fd].feed(data)
-            if reply:
-                os.write(fd, reply)
-        for emulator in endpoints.values():
-            emulator.poll()
-
-
-def main() -> None:
-    """Entry point: rig document JSON on stdin."""
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--step-ms", type=float, default=1.0, help="plant integration step [ms]")
-    args = parser.parse_args()
     stdin = sys.stdin.buffer
-    serve(json.loads(stdin.readline()), args.step_ms / 1000.0, stdin.fileno())
+    clock_s = monotonic_clock()
+    table, ptys = open_emulators(json.loads(stdin.readline()), args.step_ms / 1000.0, clock_s)
+    print(json.dumps({"devices": table}), flush=True)
+    try:
+        serve_forever(ptys, clock_s, lambda: running, stdin.fileno())
+    finally:
+        for pty in ptys:
+            pty.close()
 
 
 if __name__ == "__main__":

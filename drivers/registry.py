@@ -1,14 +1,20 @@
-"""Device protocols by name, imported lazily (python-can style).
+"""Device protocols and transports by name, imported lazily (python-can style).
 
-Each protocol names its settings class (its own rig-file keys), its rig-device
+Each protocol names its settings class (its own ``[devices.NAME]`` keys), its
+channel class (its own keys in the ``[channels.X]`` tables of its channels:
+hardware slot, calibration), its ``exports(rig, name)`` function (the channel
+descriptions the device will export, derived from the rig file), its rig-device
 factory ``from_rig(rig, name, transport, clock_ns)`` (see ``drivers.device``)
-and its emulator factory ``from_rig(rig, name, world, clock_s)``.
+and its emulator factory ``from_rig(rig, name, world, clock_s)`` (see
+``drivers.emulation``). Each transport names the factory that opens it on the
+bench from ``(port, baud)``; the CAN and MAVLink transports plug in here.
 """
 
 from __future__ import annotations
 
 import importlib
 from dataclasses import dataclass
+from typing import Any
 
 
 @dataclass(frozen=True)
@@ -16,6 +22,8 @@ class ProtocolEntry:
     """Where a protocol's pieces live: ``module:attribute`` strings."""
 
     settings: str
+    channel: str
+    exports: str
     device: str
     emulator: str
 
@@ -23,13 +31,27 @@ class ProtocolEntry:
 PROTOCOLS: dict[str, ProtocolEntry] = {
     "ioboard": ProtocolEntry(
         settings="drivers.ioboard.driver:IOBoardSettings",
+        channel="drivers.ioboard.channels:IOBoardChannel",
+        exports="drivers.ioboard.channels:exports",
         device="drivers.ioboard.device:from_rig",
         emulator="drivers.ioboard.emulator:from_rig",
     ),
+    "razor": ProtocolEntry(
+        settings="drivers.razor.device:RazorSettings",
+        channel="drivers.razor.device:RazorChannel",
+        exports="drivers.razor.device:exports",
+        device="drivers.razor.device:from_rig",
+        emulator="drivers.razor.emulator:from_rig",
+    ),
+}
+
+#: transport kind → bench factory ``(port, baud) -> Transport``
+TRANSPORTS: dict[str, str] = {
+    "serial": "drivers.transport:SerialTransport",
 }
 
 
-def resolve(path: str):
+def resolve(path: str) -> Any:
     """Import ``module:attribute``."""
     module_name, attr = path.split(":")
     return getattr(importlib.import_module(module_name), attr)
@@ -38,3 +60,18 @@ def resolve(path: str):
 def settings_class(protocol: str) -> type:
     """The dataclass holding a protocol's own device keys (e.g. ``watchdog_ms``)."""
     return resolve(PROTOCOLS[protocol].settings)
+
+
+def channel_class(protocol: str) -> type:
+    """The dataclass holding a protocol's own channel keys (e.g. ``index``, ``counts_per_rev``)."""
+    return resolve(PROTOCOLS[protocol].channel)
+
+
+def exports(rig: Any, device: str) -> list:
+    """The ``ChannelSpec`` list device ``device`` of ``rig`` will export."""
+    return resolve(PROTOCOLS[rig.devices[device].protocol].exports)(rig, device)
+
+
+def open_transport(kind: str, port: str, baud: int) -> Any:
+    """Open a bench transport of ``kind`` on ``port``."""
+    return resolve(TRANSPORTS[kind])(port, baud)

@@ -1,8 +1,10 @@
 """The simulated world behind a rig's device emulators: one plant, many devices.
 
 Every emulator of a rig reads and drives the same ``Simulator``: an encoder
-board reads its outputs, an ESC sets one of its inputs. The world keeps the
-full input vector, so each device changes only its own inputs.
+board reads its outputs, an IMU reads its attitude and rates from the state,
+an ESC sets one of its inputs. The world keeps the full input vector, so each
+device changes only its own inputs; the plant is integrated exactly to the
+time of every read and write.
 """
 
 from __future__ import annotations
@@ -42,3 +44,8 @@ class SimWorld:
         """Plant outputs (with measurement noise) at time ``t``."""
         self.sim.advance_to(t)
         return self.sim.output()
+
+    def state(self, t: float) -> np.ndarray:
+        """The plant's state at time ``t`` (for sensors that read more than the outputs, e.g. an IMU)."""
+        self.sim.advance_to(t)
+        return self.sim.x

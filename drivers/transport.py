@@ -1,12 +1,16 @@
-"""Byte transports: a pyserial port (bench, or a pty to an emulator) and an in-process loopback.
+"""Byte transports: a pyserial port (bench, or a pty to an emulator) and the in-process lockstep link.
 
 A transport moves bytes and owns timeouts; it knows nothing of any protocol.
-``read`` returns whatever arrived (at least one byte) or ``b""`` after
-``timeout_s``. ``close`` is idempotent; transports are context managers.
+``read`` returns whatever arrived (``timeout_s = 0``: without waiting; else at
+least one byte) or ``b""`` after ``timeout_s``. ``fileno`` is the descriptor
+the session waits on (None when there is nothing to wait for: in lockstep every
+byte is already there). ``close`` is idempotent; transports are context managers.
 """
 
 from __future__ import annotations
 
+import select
+from collections.abc import Sequence
 from typing import Protocol
 
 import serial
@@ -25,6 +29,16 @@ class Transport(Protocol):
 
     def close(self) -> None:
         """Release the channel (idempotent)."""
+
+    def fileno(self) -> int | None:
+        """Descriptor to wait on for readable bytes, or None."""
+
+
+def wait_readable(transports: Sequence[Transport], timeout_s: float) -> None:
+    """Wait up to ``timeout_s`` [s] until one of ``transports`` has bytes (returns at once if none can wait)."""
+    fds = [fd for t in transports if (fd := t.fileno()) is not None]
+    if fds and timeout_s > 0:
+        select.select(fds, [], [], timeout_s)
 
 
 class SerialTransport:
@@ -45,6 +59,9 @@ class SerialTransport:
 
     def read(self, timeout_s: float) -> bytes:
         try:
+            if timeout_s <= 0:
+                waiting = self._serial.in_waiting
+                return self._serial.read(waiting) if waiting else b""
             self._serial.timeout = timeout_s
             first = self._serial.read(1)
             if not first:
@@ -58,6 +75,9 @@ class SerialTransport:
         if self._serial.is_open:
             self._serial.close()
 
+    def fileno(self) -> int | None:
+        return self._serial.fileno() if self._serial.is_open else None
+
     def __enter__(self) -> "SerialTransport":
         return self
 
@@ -65,29 +85,30 @@ class SerialTransport:
         self.close()
 
 
-class DeviceEndpoint(Protocol):
-    """The device side of an in-process link: bytes in, reply bytes out."""
+class LoopbackLink:
+    """In-process link to a device emulator on the lockstep clock (``drivers.emulation.DeviceEmulator``).
 
-    def feed(self, data: bytes) -> bytes:
-        """Consume host bytes; return the bytes the device sends back."""
-
-
-class LoopbackTransport:
-    """In-process link to a device emulator: each write is handed to ``device.feed`` at once.
-
-    Used by the lockstep backend, so the same codec bytes flow as on a real port
-    but with no threads, no OS buffers and no wall-clock waits.
+    Each host write is handed to ``emulator.feed`` at once and its reply queued
+    for the host; what the emulator emits by itself (a streaming IMU's frames,
+    a watchdog expiry) is scheduled on the virtual clock at the time the
+    emulator asks for, so the same codec bytes flow as on a real port with no
+    threads, no OS buffers and no wall-clock waits.
     """
 
-    def __init__(self, device: DeviceEndpoint) -> None:
-        self._device = device
+    def __init__(self, emulator, clock) -> None:
+        self._emulator = emulator
+        self._clock = clock
         self._rx = bytearray()
+        self._scheduled: int | None = None
+        self._generation = 0
         self.closed = False
+        self._reschedule()
 
     def write(self, data: bytes) -> None:
         if self.closed:
-            raise DeviceError("write on a closed loopback transport")
-        self._rx += self._device.feed(data)
+            raise DeviceError("write on a closed loopback link")
+        self._rx += self._emulator.feed(data)
+        self._reschedule()
 
     def read(self, timeout_s: float) -> bytes:
         data = bytes(self._rx)
@@ -97,7 +118,28 @@ class LoopbackTransport:
     def close(self) -> None:
         self.closed = True
 
-    def __enter__(self) -> "LoopbackTransport":
+    def fileno(self) -> int | None:
+        return None
+
+    def _reschedule(self) -> None:
+        t_s = self._emulator.next_event_s()
+        t_ns = None if t_s is None else round(t_s * 1e9)
+        if t_ns == self._scheduled:
+            return
+        self._generation += 1
+        self._scheduled = t_ns
+        if t_ns is not None:
+            generation = self._generation
+            self._clock.schedule(t_ns, lambda: self._fire(generation))
+
+    def _fire(self, generation: int) -> None:
+        if generation != self._generation or self.closed:
+            return
+        self._scheduled = None
+        self._rx += self._emulator.emit()
+        self._reschedule()
+
+    def __enter__(self) -> "LoopbackLink":
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -1,18 +1,21 @@
-"""Fixed-step, deterministic simulation of a plant with input delays and output noise.
+"""Deterministic simulation of a plant with input delays and output noise.
 
-The simulator advances in steps of ``step_s``: LTI plants (``Plant.lti``) use
-the exact zero-order-hold discretization (cached per model), others classical
-RK4 with ``substeps`` per step (by default just enough sub-steps to stay below
+``Simulator`` integrates one plant exactly to any requested time: LTI plants
+(``Plant.lti``) by the exact zero-order-hold solution (cached per model and
+piece length), others by classical RK4 sub-steps of at most ``step_s`` (and
 the plant's ``max_step_s``). The input is held between ``set_input`` calls; an
 input delay (``delay_s`` plus the plant's own per-input actuator delays) shifts
-when a new input takes effect, rounded up to the step grid. Measurement noise
-is Gaussian with a per-run seed, so two runs with the same seed and the same
-input sequence are bit-identical.
+when a new input takes effect by exactly that delay — the integration is split
+there, so delays need not be whole steps. Measurement noise is Gaussian with
+a per-run seed, so two runs with the same seed and the same input sequence are
+bit-identical. ``InputSchedule`` is the fixed-grid input hold that
+``plants.batch.BatchSimulator`` steps with (delays rounded up to its grid).
 """
 
 from __future__ import annotations
 
 import collections
+import heapq
 import math
 
 import numpy as np
@@ -58,7 +61,16 @@ class InputSchedule:
 
 
 class Simulator:
-    """Steps one plant; ``t`` [s] is the simulated time, ``x`` the state."""
+    """Steps one plant exactly to any time; ``t`` [s] is the simulated time, ``x`` the state.
+
+    ``advance_to(t)`` integrates up to ``t`` itself, splitting the interval at
+    every moment a delayed input takes effect, so neither the caller's times
+    nor the input delays need to sit on a grid: an LTI plant is propagated by
+    the exact ZOH solution over each piece, any other plant by RK4 sub-steps of
+    at most ``step_s`` (and at most ``plant.max_step_s``).
+    """
+
+    MAX_ZOH_CACHE = 64  # distinct (model, piece length) pairs kept
 
     def __init__(
         self,
@@ -78,30 +90,40 @@ class Simulator:
         self.substeps = default_substeps(plant, step_s) if substeps is None else substeps
         self.noise_std = np.broadcast_to(np.asarray(noise_std, dtype=float), (len(plant.outputs),)).copy()
         self._rng = np.random.default_rng(seed)
-        self._steps = 0
+        self.t = 0.0
         self.x = plant.initial_state().astype(float)
-        self._schedule = InputSchedule((len(plant.inputs),), step_s, delay_s + plant.input_delays_s())
-        self._zoh: dict[int, tuple[StateSpace, np.ndarray, np.ndarray]] = {}
-
-    @property
-    def t(self) -> float:
-        """Simulated time [s] (a whole number of steps)."""
-        return self._steps * self.step_s
-
-    @property
-    def _u(self) -> np.ndarray:
-        return self._schedule.value
+        self._u = np.zeros(len(plant.inputs))
+        delays = np.broadcast_to(delay_s + plant.input_delays_s(), (len(plant.inputs),))
+        self._groups = [(float(d), np.flatnonzero(delays == d)) for d in np.unique(delays)]
+        self._pending: list[tuple[float, int, np.ndarray, np.ndarray]] = []  # heap of (t_effect, order, idx, value)
+        self._order = 0
+        self._zoh: dict[tuple[int, float], tuple[StateSpace, np.ndarray, np.ndarray]] = {}
 
     def set_input(self, u: np.ndarray | list[float], t: float | None = None) -> None:
-        """Hold input ``u`` from time ``t`` (default: now) plus the input delay."""
+        """Hold input ``u`` from time ``t`` (default: now) plus each input's delay [s]."""
         value = np.array(u, dtype=float).reshape(len(self.plant.inputs))
-        self._schedule.command(value, self.t if t is None else t, self._steps)
+        t_cmd = self.t if t is None else t
+        for delay, idx in self._groups:
+            t_effect = t_cmd + delay
+            if t_effect <= self.t + 1e-12:
+                self._u[idx] = value[idx]
+            else:
+                heapq.heappush(self._pending, (t_effect, self._order, idx, value[idx]))
+                self._order += 1
 
     def advance_to(self, t: float) -> None:
-        """Integrate up to the last step boundary not after ``t`` [s]."""
-        target = math.floor(t / self.step_s + 1e-9)
-        while self._steps < target:
-            self._step(self._schedule.at(self._steps))
+        """Integrate exactly up to time ``t`` [s] (no-op if ``t`` is not ahead)."""
+        pending = self._pending
+        while self.t < t - 1e-12:
+            while pending and pending[0][0] <= self.t + 1e-12:
+                _, _, idx, value = heapq.heappop(pending)
+                self._u[idx] = value
+            end = min(t, pending[0][0]) if pending else t
+            self._integrate(end - self.t)
+            self.t = end
+        while pending and pending[0][0] <= self.t + 1e-12:
+            _, _, idx, value = heapq.heappop(pending)
+            self._u[idx] = value
 
     def output(self, noisy: bool = True) -> np.ndarray:
         """Plant outputs now; with measurement noise unless ``noisy`` is False."""
@@ -110,21 +132,23 @@ class Simulator:
             y = y + self.noise_std * self._rng.standard_normal(len(y))
         return y
 
-    def _step(self, u: np.ndarray) -> None:
+    def _integrate(self, duration: float) -> None:
+        u = self._u
         ss = self.plant.lti(u)
         if ss is not None:
-            cached = self._zoh.get(id(ss))
+            key = (id(ss), round(duration, 12))
+            cached = self._zoh.get(key)
             if cached is None or cached[0] is not ss:
-                cached = (ss, *zoh(ss, self.step_s))
-                self._zoh[id(ss)] = cached
+                if len(self._zoh) >= self.MAX_ZOH_CACHE:
+                    self._zoh.clear()
+                cached = self._zoh[key] = (ss, *zoh(ss, duration))
             _, ad, bd = cached
             self.x = ad @ self.x + bd @ u
-        else:
-            h = self.step_s / self.substeps
-            t = self.t
-            for i in range(self.substeps):
-                self.x = rk4_step(self.plant.f, t + i * h, self.x, u, h, self.plant.params)
-        self._steps += 1
+            return
+        n = max(1, math.ceil(duration / self.step_s * self.substeps - 1e-9))
+        h = duration / n
+        for i in range(n):
+            self.x = rk4_step(self.plant.f, self.t + i * h, self.x, u, h, self.plant.params)
 
 
 def rk4_step(f, t: float, x: np.ndarray, u: np.ndarray, h: float, p) -> np.ndarray:

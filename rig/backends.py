@@ -1,11 +1,15 @@
 """The three backends behind one experiment code path: bench, emulated, lockstep.
 
-- ``bench``: the rig file's real ports, wall clock.
+- ``bench``: the rig file's real ports (opened through the transport
+  registry, one per device or per shared ``[buses.X]``), wall clock.
 - ``emulated``: the device emulators run in another process behind
-  pseudo-terminals (``drivers.emulator_process``); the same drivers talk to
-  them over pyserial, wall clock.
-- ``lockstep``: plant and emulators in this process with a virtual clock; the
-  same codec bytes pass through an in-memory transport, much faster than real time.
+  pseudo-terminals (``drivers.emulator_process``), each streaming at its own
+  rate in real time; the same drivers talk to them over pyserial, wall clock.
+- ``lockstep``: plant and emulators in this process on a virtual clock whose
+  event queue runs each emulator's own output times between loop ticks; the
+  same codec bytes pass through in-memory links, much faster than real time.
+
+Backends are a registry (``BACKENDS``), so replay is one more entry.
 """
 
 from __future__ import annotations
@@ -13,30 +17,33 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any
 
 from drivers import registry
+from drivers.device import ChannelSpec
 from drivers.sim_world import SimWorld
-from drivers.transport import LoopbackTransport, SerialTransport
+from drivers.transport import LoopbackLink, SerialTransport
 from rig.clock import Clock, VirtualClock, WallClock
 from rig.config import RigConfig
 from rig.errors import ConfigError, DeviceError
 
-BackendName = Literal["bench", "emulated", "lockstep"]
-BACKENDS: tuple[str, ...] = ("bench", "emulated", "lockstep")
-
-
 @dataclass
 class Backend:
-    """Open devices (``drivers.device.Device`` by name) and the clock they share."""
+    """Open devices (``drivers.device.Device`` by name), the clock they share, and what to close."""
 
     name: str
     clock: Clock
     devices: dict[str, Any]
+    timeouts_ms: dict[str, float]
     world: SimWorld | None = None
     emulators: dict[str, Any] = field(default_factory=dict)
     _process: subprocess.Popen | None = field(default=None, repr=False)
+
+    def exports(self) -> list[ChannelSpec]:
+        """Every open device's exported channels."""
+        return [spec for device in self.devices.values() for spec in device.exports()]
 
     def close(self) -> None:
         """Make every output safe, close the drivers and stop the emulator process (idempotent)."""
@@ -59,43 +66,49 @@ class Backend:
         self.close()
 
 
-def _device(cfg: RigConfig, name: str, transport: Any, clock: Clock) -> Any:
-    factory = registry.resolve(registry.PROTOCOLS[cfg.devices[name].protocol].device)
-    return factory(cfg, name, transport, clock.now_ns)
-
-
-def open_backend(kind: str, cfg: RigConfig, document: dict[str, Any]) -> Backend:
-    """Open every device of ``cfg`` on backend ``kind`` and handshake with it."""
-    if kind not in BACKENDS:
-        raise ConfigError("--backend", f"expected one of {list(BACKENDS)}, got {kind!r}")
+def _devices(cfg: RigConfig, clock: Clock, links: dict[str, Any]) -> dict[str, Any]:
+    """The rig's devices over ``links`` (by device name)."""
+    devices = {}
     for name, device in cfg.devices.items():
-        if device.transport != "serial":
-            raise ConfigError(f"devices.{name}.transport", f"transport {device.transport!r} is not supported yet (serial only)")
-    if kind == "lockstep":
-        backend = _lockstep(cfg)
-    elif kind == "emulated":
-        backend = _emulated(cfg, document)
-    else:
-        clock = WallClock()
-        devices = {n: _device(cfg, n, SerialTransport(d.port, d.baud), clock) for n, d in cfg.devices.items()}
-        backend = Backend("bench", clock, devices)
-    try:
-        for device in backend.devices.values():
-            device.open()
-    except BaseException:
-        backend.close()
-        raise
-    return backend
+        factory = registry.resolve(registry.PROTOCOLS[device.protocol].device)
+        devices[name] = factory(cfg, name, links[name], clock.now_ns)
+    return devices
 
 
-def _lockstep(cfg: RigConfig) -> Backend:
+def _shared(cfg: RigConfig, open_link: Callable[[str, str, int], Any]) -> dict[str, Any]:
+    """One link per device, or per ``[buses.X]`` shared by its devices: ``open_link(key, transport, baud)``."""
+    by_bus: dict[str, Any] = {}
+    links = {}
+    for name, device in cfg.devices.items():
+        if device.bus:
+            if device.bus not in by_bus:
+                bus = cfg.buses[device.bus]
+                by_bus[device.bus] = open_link(device.bus, bus.transport, bus.baud)
+            links[name] = by_bus[device.bus]
+        else:
+            links[name] = open_link(name, device.transport, device.baud)
+    return links
+
+
+def _bench(cfg: RigConfig, document: dict[str, Any]) -> Backend:
+    clock = WallClock()
+
+    def open_link(key: str, transport: str, baud: int) -> Any:
+        port = cfg.buses[key].port if key in cfg.buses else cfg.devices[key].port
+        return registry.open_transport(transport, port, baud)
+
+    return Backend("bench", clock, _devices(cfg, clock, _shared(cfg, open_link)), _timeouts(cfg))
+
+
+def _lockstep(cfg: RigConfig, document: dict[str, Any]) -> Backend:
     clock = VirtualClock()
     world = SimWorld.from_spec(cfg.plant, 1.0 / cfg.rate_hz)
-    devices, emulators = {}, {}
+    emulators = {}
+    links = {}
     for name, device in cfg.devices.items():
         emulators[name] = registry.resolve(registry.PROTOCOLS[device.protocol].emulator)(cfg, name, world, clock.now_s)
-        devices[name] = _device(cfg, name, LoopbackTransport(emulators[name]), clock)
-    return Backend("lockstep", clock, devices, world=world, emulators=emulators)
+        links[name] = LoopbackLink(emulators[name], clock)
+    return Backend("lockstep", clock, _devices(cfg, clock, links), _timeouts(cfg), world=world, emulators=emulators)
 
 
 def _emulated(cfg: RigConfig, document: dict[str, Any]) -> Backend:
@@ -112,7 +125,37 @@ def _emulated(cfg: RigConfig, document: dict[str, Any]) -> Backend:
     if not line:
         process.wait(timeout=5)
         raise DeviceError(f"device emulator process exited with code {process.returncode} before opening its ports")
-    ports = json.loads(line)["ports"]
+    addresses = {name: entry["address"] for name, entry in json.loads(line)["devices"].items()}
     clock = WallClock()
-    devices = {n: _device(cfg, n, SerialTransport(ports[n], d.baud), clock) for n, d in cfg.devices.items()}
-    return Backend("emulated", clock, devices, _process=process)
+    try:
+        links = _shared(cfg, lambda key, transport, baud: SerialTransport(addresses[key], baud))
+    except BaseException:
+        process.kill()
+        process.wait()
+        raise
+    return Backend("emulated", clock, _devices(cfg, clock, links), _timeouts(cfg), _process=process)
+
+
+def _timeouts(cfg: RigConfig) -> dict[str, float]:
+    return {name: device.timeout_ms for name, device in cfg.devices.items()}
+
+
+BACKENDS: dict[str, Callable[[RigConfig, dict[str, Any]], Backend]] = {
+    "bench": _bench,
+    "emulated": _emulated,
+    "lockstep": _lockstep,
+}
+
+
+def open_backend(kind: str, cfg: RigConfig, document: dict[str, Any]) -> Backend:
+    """Open every device of ``cfg`` on backend ``kind`` and handshake with it."""
+    if kind not in BACKENDS:
+        raise ConfigError("--backend", f"expected one of {list(BACKENDS)}, got {kind!r}")
+    backend = BACKENDS[kind](cfg, document)
+    try:
+        for device in backend.devices.values():
+            device.open()
+    except BaseException:
+        backend.close()
+        raise
+    return backend

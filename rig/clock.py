@@ -1,4 +1,4 @@
-"""Clocks of a run: wall (monotonic, real sleeping) and virtual (lockstep, no waiting).
+"""Clocks of a run: wall (monotonic, real sleeping) and virtual (lockstep: an event queue, no waiting).
 
 Both count integer nanoseconds from the start of the run, so every timestamp
 in a log comes from one clock.
@@ -6,7 +6,9 @@ in a log comes from one clock.
 
 from __future__ import annotations
 
+import heapq
 import time
+from collections.abc import Callable
 
 
 class WallClock:
@@ -36,12 +38,19 @@ class WallClock:
 
 
 class VirtualClock:
-    """Simulated time: ``sleep_until_ns`` jumps there at once."""
+    """Simulated time with an event queue: ``sleep_until_ns`` runs every event due, in order, then jumps.
+
+    Device emulators ``schedule`` what happens between loop ticks (an IMU
+    sample at its own rate, a watchdog expiry); while an event's callback runs,
+    ``now_ns`` is that event's time, so the plant is integrated to exactly there.
+    """
 
     virtual = True
 
     def __init__(self) -> None:
         self._t_ns = 0
+        self._queue: list[tuple[int, int, Callable[[], None]]] = []
+        self._order = 0
 
     def now_ns(self) -> int:
         """Current virtual time [ns]."""
@@ -51,8 +60,18 @@ class VirtualClock:
         """Current virtual time [s]."""
         return self._t_ns * 1e-9
 
+    def schedule(self, t_ns: int, callback: Callable[[], None]) -> None:
+        """Run ``callback()`` at virtual time ``t_ns`` (events at equal times run in scheduling order)."""
+        heapq.heappush(self._queue, (max(t_ns, self._t_ns), self._order, callback))
+        self._order += 1
+
     def sleep_until_ns(self, t_ns: int) -> None:
-        """Advance virtual time to ``t_ns`` (never backwards)."""
+        """Run the events due up to ``t_ns``, then advance virtual time there (never backwards)."""
+        queue = self._queue
+        while queue and queue[0][0] <= t_ns:
+            t_event, _, callback = heapq.heappop(queue)
+            self._t_ns = max(self._t_ns, t_event)
+            callback()
         if t_ns > self._t_ns:
             self._t_ns = t_ns
 

@@ -1,8 +1,11 @@
 """The rig description: one TOML file → typed, validated objects.
 
-A rig file names its devices (protocol + transport), its channels (which
-device, which hardware index, calibration), its limits and the plant used in
-simulation; ``[experiment.NAME]`` tables hold per-experiment defaults. The same
+A rig file names its buses and devices (protocol + transport or bus, rate,
+staleness limit), its channels (which device; the device protocol's own keys:
+hardware slot, calibration), its limits and the plant used in simulation;
+``[experiment.NAME]`` tables hold per-experiment defaults. Devices export
+channel descriptions (``drivers.device.ChannelSpec``) derived from their part
+of the file; limits and experiments refer to those names. The same
 file drives the bench, the emulators and the lockstep simulation. Every
 validation failure is a one-line ``ConfigError`` naming the dotted key.
 """
@@ -10,57 +13,64 @@ validation failure is a one-line ``ConfigError`` naming the dotted key.
 from __future__ import annotations
 
 import dataclasses
-import math
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 from drivers import registry as device_registry
+from drivers.device import ChannelSpec
 from plants import registry as plant_registry
 from rig import overrides, schema
 from rig.errors import ConfigError
 
-TRANSPORTS = ("serial", "slcan", "socketcan", "virtual", "udp")
+@dataclass(frozen=True)
+class BusConfig:
+    """A link shared by several devices (``[buses.NAME]``), e.g. one CAN bus with many ESC nodes."""
+
+    transport: str = field(metadata={"choices": tuple(device_registry.TRANSPORTS)})
+    port: str = field(default="", metadata={"doc": "serial path/URL, CAN channel or UDP URL"})
+    baud: int = field(default=115200, metadata={"gt": 0})
 
 
 @dataclass(frozen=True)
 class DeviceConfig:
-    """A device on a bus. ``port`` is a serial path/URL, CAN channel or UDP URL."""
+    """A device: its protocol and either its own link (``transport`` + ``port``) or a shared ``bus``.
+
+    ``rate_hz`` is the rate the device delivers samples at (None: one per loop
+    cycle, for polled devices); the run stops when the newest sample is older
+    than ``stale_ms`` (None: 5 sample periods, at least ``timeout_ms``).
+    """
 
     protocol: str = field(metadata={"choices": tuple(device_registry.PROTOCOLS)})
-    transport: str = field(metadata={"choices": TRANSPORTS})
+    transport: str = field(default="", metadata={"choices": ("", *device_registry.TRANSPORTS)})
     port: str = ""
+    bus: str = ""
     baud: int = field(default=115200, metadata={"gt": 0})
     timeout_ms: float = field(default=50.0, metadata={"gt": 0.0, "doc": "reply timeout [ms]"})
+    rate_hz: float | None = field(default=None, metadata={"gt": 0.0, "doc": "sample rate [Hz]; None = every loop cycle"})
+    stale_ms: float | None = field(default=None, metadata={"gt": 0.0, "doc": "staleness limit [ms]"})
     settings: Any = None
+
+    def validate(self) -> None:
+        """Exactly one of ``transport`` and ``bus``."""
+        if bool(self.transport) == bool(self.bus):
+            raise ConfigError("transport", "give either transport (with port) or bus, not both or neither")
 
 
 @dataclass(frozen=True)
 class ChannelConfig:
-    """A named signal. Encoders: value = sign · counts · 2π / counts_per_rev + offset [rad]."""
+    """A named signal wired to a device; ``settings`` holds the device protocol's own keys (slot, calibration)."""
 
     device: str
-    kind: Literal["encoder", "motor"]
-    index: list[int] = field(metadata={"nonempty": True, "each": True, "min": 0})
-    unit: str = ""
-    counts_per_rev: int = field(default=2048, metadata={"gt": 0})
-    sign: int = field(default=1, metadata={"choices": (-1, 1)})
-    offset: float = 0.0
     description: str = ""
-
-    def counts_to_value(self, counts: int) -> float:
-        """Calibrated value [unit] of an encoder reading."""
-        return self.sign * counts * (2.0 * math.pi / self.counts_per_rev) + self.offset
-
-    def value_to_counts(self, value: float) -> int:
-        """Encoder counts an ideal encoder reports for ``value`` [unit] (used by emulators)."""
-        return round(self.sign * (value - self.offset) * self.counts_per_rev / (2.0 * math.pi))
+    settings: Any = None
 
 
 @dataclass(frozen=True)
 class Limit:
-    """Actuator channels are clamped to [min, max]; sensor channels trip the run outside it."""
+    """Command channels are clamped to [min, max]; sensor channels trip the run outside it."""
 
     min: float
     max: float
@@ -80,22 +90,39 @@ class RigConfig:
     devices: dict[str, DeviceConfig]
     channels: dict[str, ChannelConfig]
     plant: Any
+    buses: dict[str, BusConfig] = field(default_factory=dict)
     limits: dict[str, Limit] = field(default_factory=dict)
     description: str = ""
     experiment: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     def validate(self) -> None:
-        """Cross-references: channels name devices, limits name channels."""
+        """Cross-references: devices name buses, channels name devices, limits name exported channels."""
+        for name, device in self.devices.items():
+            if device.bus and device.bus not in self.buses:
+                raise ConfigError(f"devices.{name}.bus", f"no bus {device.bus!r} (buses: {', '.join(self.buses) or 'none'})")
         for name, ch in self.channels.items():
             if ch.device not in self.devices:
                 raise ConfigError(f"channels.{name}.device", f"no device {ch.device!r} (devices: {', '.join(self.devices)})")
+        exported = {spec.name for spec in self.exports()}
         for name in self.limits:
-            if name not in self.channels:
-                raise ConfigError(f"limits.{name}", f"no channel {name!r}")
+            if name not in exported:
+                raise ConfigError(f"limits.{name}", f"no channel {name!r} (channels: {', '.join(sorted(exported))})")
 
-    def channel_names(self, kind: str) -> list[str]:
-        """Names of the channels of ``kind`` ('encoder' or 'motor'), in file order."""
-        return [n for n, c in self.channels.items() if c.kind == kind]
+    def device_exports(self, device: str) -> list[ChannelSpec]:
+        """The channels device ``device`` exports, as its protocol derives them from this rig file."""
+        return device_registry.exports(self, device)
+
+    def exports(self) -> list[ChannelSpec]:
+        """Every device's exported channels, devices in file order."""
+        return [spec for name in self.devices for spec in self.device_exports(name)]
+
+    def channel_names(self, direction: str) -> list[str]:
+        """Names of the exported channels of ``direction`` ('sensor' or 'command'), in file order."""
+        return [s.name for s in self.exports() if s.direction == direction]
+
+    def device_table(self, name: str) -> dict[str, Any]:
+        """The channels of device ``name`` (``channels`` tables whose ``device`` is ``name``)."""
+        return {n: ch for n, ch in self.channels.items() if ch.device == name}
 
 
 def read_document(path: str | Path) -> dict[str, Any]:
@@ -120,18 +147,35 @@ def from_document(doc: dict[str, Any], source: str | None = None) -> RigConfig:
         raise ConfigError("devices", "missing required table", source)
     loaded_devices = {name: _load_device(name, table, source) for name, table in devices.items()}
     doc["devices"] = loaded_devices
+    channels = doc.pop("channels", {})
+    if not isinstance(channels, dict):
+        raise ConfigError("channels", "expected a table", source)
+    doc["channels"] = {name: _load_channel(name, table, loaded_devices, source) for name, table in channels.items()}
     doc["plant"] = plant_registry.load_spec(plant_table, "plant", source)
     return schema.load(RigConfig, doc, "", source)
 
 
 def _load_device(name: str, table: Any, source: str | None) -> DeviceConfig:
-    key = f"devices.{name}"
+    return _load_split(DeviceConfig, table, f"devices.{name}", source, lambda d: device_registry.settings_class(d.protocol))
+
+
+def _load_channel(name: str, table: Any, devices: dict[str, DeviceConfig], source: str | None) -> ChannelConfig:
+    def settings_class(channel: ChannelConfig) -> type:
+        device = devices.get(channel.device)
+        if device is None:
+            raise ConfigError(f"channels.{name}.device", f"no device {channel.device!r} (devices: {', '.join(devices)})", source)
+        return device_registry.channel_class(device.protocol)
+
+    return _load_split(ChannelConfig, table, f"channels.{name}", source, settings_class)
+
+
+def _load_split(cls: type, table: Any, key: str, source: str | None, settings_class: Callable[[Any], type]) -> Any:
+    """Load the generic keys of ``cls`` from ``table``, the rest into the protocol's ``settings`` class."""
     if not isinstance(table, dict):
         raise ConfigError(key, "expected a table", source)
-    common = {f.name for f in dataclasses.fields(DeviceConfig)} - {"settings"}
-    generic = schema.load(DeviceConfig, {k: v for k, v in table.items() if k in common}, key, source)
-    settings_cls = device_registry.settings_class(generic.protocol)
-    settings = schema.load(settings_cls, {k: v for k, v in table.items() if k not in common}, key, source)
+    common = {f.name for f in dataclasses.fields(cls)} - {"settings"}
+    generic = schema.load(cls, {k: v for k, v in table.items() if k in common}, key, source)
+    settings = schema.load(settings_class(generic), {k: v for k, v in table.items() if k not in common}, key, source)
     return dataclasses.replace(generic, settings=settings)
 
 

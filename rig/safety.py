@@ -7,6 +7,7 @@ A tripped envelope stays tripped: the run stops and outputs go to safe values.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 from rig.config import Limit
@@ -32,20 +33,20 @@ class Envelope:
         self._limits = limits
         self.trip: Trip | None = None
 
-    def clamp(self, channel: str, value: float) -> tuple[float, bool]:
-        """Command within its limits, and whether it was saturated. NaN means stop → 0."""
+    def clamp(self, channel: str, value: float, safe: float = 0.0) -> tuple[float, bool]:
+        """Command within its limits, and whether it was saturated. NaN means stop → ``safe``."""
         if math.isnan(value):
-            return 0.0, True
+            return safe, True
         limit = self._limits.get(channel)
         if limit is None:
             return value, False
         clamped = min(limit.max, max(limit.min, value))
         return clamped, clamped != value
 
-    def check(self, sensors: dict[str, float]) -> Trip | None:
-        """Trip (once, and stay tripped) if any sensor channel with a limit is outside it."""
+    def check(self, sensors: Iterable[tuple[str, float]]) -> Trip | None:
+        """Trip (once, and stay tripped) if any ``(channel, value)`` with a limit is outside it (NaN included)."""
         if self.trip is None:
-            for name, value in sensors.items():
+            for name, value in sensors:
                 limit = self._limits.get(name)
                 if limit is not None and not limit.min <= value <= limit.max:
                     self.trip = Trip(name, value, limit)

@@ -1,11 +1,14 @@
 """One experiment run: backend + drivers + safety + fixed-rate loop + MCAP log, end to end.
 
-Every cycle: read each device → calibrate to channel values → check the
-envelope → step the experiment → clamp → write each device → add the cycle's
-rows to the log's column channels. Whatever ends the run (completion, an
-envelope trip, a device that stops answering, Ctrl-C/SIGTERM), outputs are
-made safe and the log is finalized with the timing statistics and the reason
-the run stopped.
+Every cycle: send each polled device its request → gather replies and
+streamed samples from all devices (none blocks another) → stop if any device's
+newest sample is older than its staleness limit → check the envelope → step the
+experiment on the latest values → clamp → write each device → add the cycle's
+rows to the log's column channels; each device's samples are logged at the
+device's own rate. Whatever ends the run (completion, an envelope trip, a stale
+or dead device, Ctrl-C/SIGTERM), outputs are made safe and the log is finalized
+with the timing statistics, the device health counters and the reason the run
+stopped.
 """
 
 from __future__ import annotations
@@ -23,16 +26,19 @@ import numpy as np
 import scipy
 
 import rig
+from drivers.device import ChannelSpec
+from drivers.transport import wait_readable
 from plants import registry as plant_registry
 from rig import schema
 from rig.backends import Backend, open_backend
 from rig.columns import ColumnChannel
 from rig.config import RigConfig
+from rig.latest import LatestValues
 from rig.logfile import LogWriter, json_schema
 from rig.loop import CycleTiming, TimingRecorder, TimingStats, run as run_loop
 from rig.safety import Envelope
 
-MAX_MISSED_SAMPLES = 5
+REPLY_FRACTION = 0.8  # a polled device's reply may take this share of the loop period at most
 BLOCKS_PER_SECOND = 4  # column blocks per channel per second of run time …
 MIN_BLOCK_ROWS = 10  # … but never fewer rows than this in a block
 
@@ -62,12 +68,16 @@ def field_name(channel: str, unit: str) -> str:
 
 @dataclass(frozen=True)
 class RunSummary:
-    """What a run did; ``speed_x`` is simulated (or real) seconds per wall second."""
+    """What a run did: ``stop_reason`` (completed | device_stale | envelope_trip | interrupted | error),
+    ``stop_detail`` (which device or channel, and why), the experiment's ``metrics``;
+    ``speed_x`` is simulated (or real) seconds per wall second."""
 
     experiment: str
     backend: str
-    log_path: str
+    log: str
     stop_reason: str
+    stop_detail: str
+    metrics: dict[str, Any]
     cycles: int
     duration_s: float
     wall_s: float
@@ -96,26 +106,37 @@ def software_versions() -> dict[str, str]:
     }
 
 
-class RunLog:
-    """The run's log channels: column channels for the per-cycle streams, rows for events."""
+def rows_per_block(rate_hz: float) -> int:
+    """Rows of a column block for a stream at ``rate_hz``: a quarter second, at least ``MIN_BLOCK_ROWS``."""
+    return max(MIN_BLOCK_ROWS, round(rate_hz / BLOCKS_PER_SECOND))
 
-    def __init__(self, log: LogWriter, cfg: RigConfig, experiment: Any, devices: dict[str, Any]) -> None:
-        rows = max(MIN_BLOCK_ROWS, round(cfg.rate_hz / BLOCKS_PER_SECOND))
+
+class RunLog:
+    """The run's log channels, built from the devices' exported channels.
+
+    Per loop cycle: ``/sensors`` (latest value of every sensor channel),
+    ``/commands``, ``/experiment/<name>``, ``/loop/timing``. Per device sample,
+    at the device's own rate: ``/devices/<name>/sample``. Events are rows.
+    """
+
+    def __init__(self, log: LogWriter, cfg: RigConfig, experiment: Any, devices: dict[str, Any], specs: list[ChannelSpec]) -> None:
+        rows = rows_per_block(cfg.rate_hz)
         self.log = log
-        self.sensor_fields = {n: field_name(n, c.unit) for n, c in cfg.channels.items() if c.kind == "encoder"}
-        self.command_fields = {n: field_name(n, c.unit) for n, c in cfg.channels.items() if c.kind == "motor"}
+        self.sensor_fields = {s.name: field_name(s.name, s.unit) for s in specs if s.direction == "sensor"}
+        self.command_fields = {s.name: field_name(s.name, s.unit) for s in specs if s.direction == "command"}
         sensor_schema = {
             "t_ns": ("integer", "scheduled cycle time [ns since run start]"),
-            "t_rx_ns": ("integer", "host receive time of the cycle's last device sample [ns since run start]"),
+            "t_rx_ns": ("integer", "host receive time of the newest device sample [ns since run start]"),
         }
-        for name, fname in self.sensor_fields.items():
-            ch = cfg.channels[name]
-            sensor_schema[fname] = ("number", f"{name} [{ch.unit}], calibrated: sign·counts·2π/{ch.counts_per_rev} + offset")
+        for spec in specs:
+            if spec.direction == "sensor":
+                sensor_schema[self.sensor_fields[spec.name]] = ("number", f"{spec.name} [{spec.unit}], latest sample: {spec.description}")
         command_schema = {"t_ns": ("integer", "scheduled cycle time [ns since run start]")}
-        for name, fname in self.command_fields.items():
-            unit = cfg.channels[name].unit
-            command_schema[fname] = ("number", f"{name} [{unit}] as written, after clamping")
-            command_schema[fname + "_requested"] = ("number", f"{name} [{unit}] as the experiment asked")
+        for spec in specs:
+            if spec.direction == "command":
+                fname = self.command_fields[spec.name]
+                command_schema[fname] = ("number", f"{spec.name} [{spec.unit}] as written, after clamping (safe: {spec.safe:g})")
+                command_schema[fname + "_requested"] = ("number", f"{spec.name} [{spec.unit}] as the experiment asked")
         command_schema["saturated"] = ("boolean", "any command clamped by [limits] this cycle")
         self.sensors = ColumnChannel(log, "/sensors", "rig.Sensors", sensor_schema, rows)
         self.commands = ColumnChannel(log, "/commands", "rig.Commands", command_schema, rows)
@@ -124,7 +145,9 @@ class RunLog:
         )
         self.timing = ColumnChannel(log, "/loop/timing", "rig.LoopTiming", TIMING_FIELDS, rows)
         self.device_samples = {
-            name: ColumnChannel(log, f"/devices/{name}/sample", device.raw_title, device.raw_fields, rows)
+            name: ColumnChannel(
+                log, f"/devices/{name}/sample", device.raw_title, device.raw_fields, rows_per_block(device.rate_hz or cfg.rate_hz)
+            )
             for name, device in devices.items()
         }
         self._events = log.channel("/events", EVENT_SCHEMA)
@@ -140,62 +163,106 @@ class RunLog:
 
 
 class _Cycle:
-    """The body of one loop cycle, with the state it carries between cycles."""
+    """The body of one loop cycle, with the state it carries between cycles.
 
-    def __init__(self, run_log: RunLog, backend: Backend, experiment: Any, envelope: Envelope, n_cycles: int,
-                 progress: Callable[[float, float], None] | None) -> None:
+    Order: every device's request → poll all devices until none awaits a reply
+    (or the reply deadline) → staleness check per device → envelope → experiment
+    → clamp → write. ``reply_budget_ns`` bounds the wait so a silent device
+    cannot hold the cycle past its period.
+    """
+
+    def __init__(self, run_log: RunLog, backend: Backend, experiment: Any, envelope: Envelope, specs: list[ChannelSpec],
+                 n_cycles: int, period_ns: int, progress: Callable[[float, float], None] | None) -> None:
         self.log = run_log
         self.backend = backend
+        self.devices = list(backend.devices.items())
         self.experiment = experiment
         self.envelope = envelope
         self.n_cycles = n_cycles
         self.duration_s = experiment.duration_s()
         self.progress = progress
         self.stop = "completed"
+        self.stop_detail = ""
         self.saturated = 0
-        self.missed = 0
-        self.sensors: dict[str, float] = {}
+        self.latest = LatestValues(specs)
+        self.safe = {s.name: s.safe for s in specs if s.direction == "command"}
+        self.last_rx_ns = {name: 0 for name in backend.devices}
+        self.stale_ns = {name: round(device.stale_s * 1e9) for name, device in self.devices}
+        self.reply_budget_ns = {
+            name: min(round(cfg_timeout * 1e6), round(period_ns * REPLY_FRACTION))
+            for name, cfg_timeout in backend.timeouts_ms.items()
+        }
         self.sensor_row: dict[str, Any] = {fname: None for fname in run_log.sensor_fields.values()}
 
     def event(self, level: str, kind: str, message: str) -> None:
         self.log.event(self.backend.clock.now_ns(), level, kind, message)
 
+    def _take(self, name: str, device: Any) -> None:
+        for sample in device.poll():
+            self.latest.update(sample)
+            self.log.device_samples[name].add(sample.raw)
+            self.last_rx_ns[name] = sample.t_rx_ns
+
+    def _gather(self) -> None:
+        """Requests out, replies and streamed samples in, without one device blocking another."""
+        clock = self.backend.clock
+        for _, device in self.devices:
+            device.begin_cycle()
+        start = clock.now_ns()
+        waiting = self.devices
+        while True:
+            for name, device in waiting:
+                self._take(name, device)
+            waiting = [(name, device) for name, device in waiting if device.awaiting()]
+            if not waiting:
+                return
+            now = clock.now_ns()
+            deadline = start + min(self.reply_budget_ns[name] for name, _ in waiting)
+            if now >= deadline or clock.virtual:
+                for _, device in waiting:
+                    device.missed()
+                for name, device in self.devices:  # what the others streamed meanwhile
+                    self._take(name, device)
+                return
+            wait_readable([device.transport for _, device in waiting], (deadline - now) * 1e-9)
+
+    def _stale_device(self, t_ns: int) -> str | None:
+        for name, device in self.devices:
+            age = t_ns - self.last_rx_ns[name]
+            if age > self.stale_ns[name]:
+                return f"{name}: no sample for {age / 1e6:.1f} ms (stale_ms {self.stale_ns[name] / 1e6:g})"
+        return None
+
     def __call__(self, k: int, t_ns: int) -> bool:
-        run_log, sensors, row = self.log, self.sensors, self.sensor_row
-        row["t_ns"] = row["t_rx_ns"] = t_ns
-        for name, device in self.backend.devices.items():
-            sample = device.read()
-            if sample is None:
-                self.missed += 1
-                if self.missed >= MAX_MISSED_SAMPLES:
-                    self.stop = "device_timeout"
-                    self.event("error", "device_timeout", f"{name}: {MAX_MISSED_SAMPLES} samples in a row missed; stopping")
-                    return False
-                self.event("warning", "sample_missed", f"{name}: no sample within timeout; holding last values")
-                continue
-            self.missed = 0
-            row["t_rx_ns"] = sample.t_rx_ns
-            run_log.device_samples[name].add(sample.raw)
-            sensors.update(sample.values)
+        run_log, latest, row = self.log, self.latest, self.sensor_row
+        latest.begin_cycle(t_ns)
+        self._gather()
+        stale = self._stale_device(t_ns)
+        if stale is not None:
+            self.stop, self.stop_detail = "device_stale", stale
+            self.event("error", "device_stale", stale + "; stopping")
+            return False
+        row["t_ns"] = t_ns
+        row["t_rx_ns"] = max(self.last_rx_ns.values(), default=t_ns)
         for channel, fname in run_log.sensor_fields.items():
-            row[fname] = sensors.get(channel)
+            row[fname] = latest[channel]
         run_log.sensors.add(row)
-        trip = self.envelope.check(sensors)
+        trip = self.envelope.check(latest.received())
         if trip is not None:
-            self.stop = "envelope_trip"
+            self.stop, self.stop_detail = "envelope_trip", trip.message()
             self.event("error", "envelope_trip", trip.message())
             return False
-        requested, record = self.experiment.step(t_ns * 1e-9, sensors)
+        requested, record = self.experiment.step(t_ns * 1e-9, latest)
         commands: dict[str, float] = {}
         command_row: dict[str, Any] = {"t_ns": t_ns}
         saturated = False
         for channel, fname in run_log.command_fields.items():
-            asked = requested.get(channel, 0.0)
-            commands[channel], sat = self.envelope.clamp(channel, asked)
+            asked = requested.get(channel, self.safe[channel])
+            commands[channel], sat = self.envelope.clamp(channel, asked, self.safe[channel])
             saturated |= sat
             command_row[fname] = commands[channel]
             command_row[fname + "_requested"] = asked
-        for device in self.backend.devices.values():
+        for _, device in self.devices:
             device.write(commands)
         command_row["saturated"] = saturated
         self.saturated += saturated
@@ -241,7 +308,7 @@ def run(
     backend: Backend | None = None
     run_log: RunLog | None = None
     cycle: _Cycle | None = None
-    stop = "completed"
+    stop, stop_detail = "completed", ""
 
     def on_timing(timing: CycleTiming) -> None:
         run_log.timing.add(timing.__dict__)
@@ -249,34 +316,39 @@ def run(
 
     try:
         backend = open_backend(backend_name, cfg, document)
-        run_log = RunLog(log, cfg, experiment, backend.devices)
-        cycle = _Cycle(run_log, backend, experiment, Envelope(cfg.limits), n_cycles, progress)
+        specs = backend.exports()
+        log.metadata("channels", {"specs": [schema.dump(spec) for spec in specs]})
+        run_log = RunLog(log, cfg, experiment, backend.devices, specs)
+        cycle = _Cycle(run_log, backend, experiment, Envelope(cfg.limits), specs, n_cycles, period_ns, progress)
         cycle.event("info", "start", f"{experiment.name} on {backend_name}: {n_cycles} cycles at {cfg.rate_hz:g} Hz")
         run_loop(backend.clock, period_ns, cycle, on_timing=on_timing, recorder=recorder)
-        stop = cycle.stop
+        stop, stop_detail = cycle.stop, cycle.stop_detail
     except KeyboardInterrupt:
         stop = "interrupted"
         if run_log is not None:
             run_log.event(backend.clock.now_ns(), "warning", "interrupted", "Ctrl-C / SIGTERM: outputs made safe, log finalized")
     except Exception as exc:  # a device or plant failure: record it, make safe, finalize, then re-raise
-        stop = "error"
+        stop, stop_detail = "error", f"{type(exc).__name__}: {exc}"
         if run_log is not None:
-            run_log.event(backend.clock.now_ns(), "error", "exception", f"{type(exc).__name__}: {exc}")
+            run_log.event(backend.clock.now_ns(), "error", "exception", stop_detail)
         raise
     finally:
         device_stats = {}
         if backend is not None:
-            device_stats = {name: schema.dump(d.stats) for name, d in backend.devices.items()}
+            device_stats = {name: schema.dump(d.health) for name, d in backend.devices.items()}
             backend.close()
         if run_log is not None:
-            run_log.event(backend.clock.now_ns(), "info", "stop", f"stopped: {stop}")
+            run_log.event(backend.clock.now_ns(), "info", "stop", f"stopped: {stop}" + (f" ({stop_detail})" if stop_detail else ""))
             run_log.flush_blocks()
         stats = recorder.stats()
+        metrics = experiment.metrics() if hasattr(experiment, "metrics") else {}
         summary = RunSummary(
             experiment=experiment.name,
             backend=backend_name,
-            log_path=out_path,
+            log=out_path,
             stop_reason=stop,
+            stop_detail=stop_detail,
+            metrics=metrics,
             cycles=stats.cycles,
             duration_s=stats.cycles / cfg.rate_hz,
             wall_s=stats.wall_s,

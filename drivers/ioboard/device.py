@@ -1,20 +1,22 @@
-"""The I/O board as a rig device: encoder counts → calibrated channels, channel commands → outputs."""
+"""The I/O board as a rig device: encoder counts → calibrated channels, channel commands → configured outputs."""
 
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from drivers.device import DeviceSample
+from drivers.device import ChannelSpec, DeviceHealth, DeviceSample, stale_limit_s
+from drivers.ioboard import codec
+from drivers.ioboard.channels import OUTPUT_KIND, IOBoardChannel, board_channels, exports
 from drivers.ioboard.driver import IOBoard
 from drivers.transport import Transport
-from rig.config import ChannelConfig, RigConfig
+from rig.errors import DeviceError
 
 RAW_FIELDS = {
     "t_ns": ("integer", "host receive time [ns since run start]"),
     "t_device_ns": ("integer", "board clock, unwrapped [ns]"),
     "seq": ("integer", "frame sequence number"),
-    "counts": ("array", "encoder counts, slots 0..2"),
+    "counts": ("array", "encoder counts, one per board counter"),
     "status": ("integer", "status bits: 1 watchdog, 2 enabled, 4 e-stop, 8 output clamped"),
     "rx_errors": ("integer", "frames the board dropped"),
     "last_command_seq": ("integer", "seq of the last COMMAND the board applied"),
@@ -22,64 +24,132 @@ RAW_FIELDS = {
 
 
 class IOBoardDevice:
-    """An ``IOBoard`` plus the rig channels wired to it."""
+    """An ``IOBoard`` plus the rig channels wired to it; polled once per cycle, or at ``rate_hz``."""
 
     raw_title = "rig.IOBoardSample"
     raw_fields = RAW_FIELDS
 
-    def __init__(self, board: IOBoard, channels: Mapping[str, ChannelConfig]) -> None:
+    def __init__(self, name: str, board: IOBoard, channels: Mapping[str, IOBoardChannel], *, rate_hz: float | None,
+                 stale_s: float, clock_ns: Callable[[], int], specs: list[ChannelSpec]) -> None:
+        self.name = name
         self.board = board
+        self.transport = board.transport
+        self.rate_hz = rate_hz
+        self.stale_s = stale_s
+        self._clock_ns = clock_ns
+        self._period_ns = round(1e9 / rate_hz) if rate_hz else 0
+        self._next_request_ns = 0
+        self._specs = specs
         self._encoders = [(name, ch) for name, ch in channels.items() if ch.kind == "encoder"]
-        self._motors = [(name, ch) for name, ch in channels.items() if ch.kind == "motor"]
-        self._n_outputs = max((hw for _, ch in self._motors for hw in ch.index), default=-1) + 1
+        self._outputs = [(name, ch) for name, ch in channels.items() if ch.kind != "encoder"]
+        self._n_outputs = max((slot for _, ch in self._outputs for slot in ch.index), default=-1) + 1
+        self._safe_raw = [0] * self._n_outputs
+        for _, ch in self._outputs:
+            for slot in ch.index:
+                self._safe_raw[slot] = ch.to_raw(ch.safe_value())
+
+    def exports(self) -> list[ChannelSpec]:
+        """Encoder channels (sensors) and output channels (commands) of this board."""
+        return self._specs
 
     @property
-    def stats(self) -> Any:
-        """The driver's counters (samples, timeouts, stale, decoder errors)."""
-        return self.board.stats
+    def health(self) -> DeviceHealth:
+        """The driver's counters as the runtime's health record."""
+        s, d = self.board.stats, self.board.stats.decoder
+        return DeviceHealth(
+            samples=s.samples, commands=s.commands, parse_errors=d.length_errors + d.unknown_type + d.payload_errors,
+            crc_errors=d.crc_errors, timeouts=s.timeouts, stale=s.stale, out_of_order=s.out_of_order, skipped_bytes=d.skipped_bytes,
+        )
+
+    def _output_configs(self) -> list[codec.ConfigureOutput]:
+        configs = []
+        for name, ch in self._outputs:
+            kind = OUTPUT_KIND[ch.kind]
+            if kind is codec.OutputKind.ANALOG:
+                low, high = -0x8000, 0x7FFF  # narrowed to the board's electrical range in open()
+            else:
+                low, high = ch.pulse_min_us, ch.pulse_max_us
+            for slot in ch.index:
+                configs.append(codec.ConfigureOutput(index=slot, kind=kind, minimum=low, maximum=high, safe=ch.to_raw(ch.safe_value())))
+        return configs
 
     def open(self) -> None:
-        """HELLO/INFO handshake and watchdog configuration."""
-        self.board.open()
+        """HELLO/INFO, then check every channel's slot against the board, configure watchdog and outputs."""
+        probe = self.board.open()
+        for name, ch in self._encoders:
+            if ch.index[0] >= probe.n_encoders:
+                raise DeviceError(f"channels.{name}.index: encoder slot {ch.index[0]} beyond the board's {probe.n_encoders} counters")
+        configs = []
+        for config in self._output_configs():
+            if config.index >= probe.n_outputs:
+                owner = next(n for n, ch in self._outputs if config.index in ch.index)
+                raise DeviceError(f"channels.{owner}.index: output {config.index} beyond the board's {probe.n_outputs} outputs")
+            if config.kind is codec.OutputKind.ANALOG:
+                out = probe.outputs[config.index]
+                config = codec.ConfigureOutput(index=config.index, kind=config.kind, minimum=out.analog_min_mv,
+                                               maximum=out.analog_max_mv, safe=config.safe)
+            configs.append(config)
+        self.board.configure_outputs(configs)
 
-    def read(self) -> DeviceSample | None:
-        """One SAMPLE, calibrated per encoder channel."""
-        reading = self.board.read_sample()
-        if reading is None:
-            return None
+    def begin_cycle(self) -> None:
+        """REQUEST_SAMPLE, once per cycle or when the board's own ``rate_hz`` period has passed."""
+        if self._period_ns:
+            now = self._clock_ns()
+            if now < self._next_request_ns:
+                return
+            self._next_request_ns = max(self._next_request_ns + self._period_ns, now)
+        self.board.request()
+
+    def poll(self) -> list[DeviceSample]:
+        """The SAMPLE of this cycle's request if it arrived, calibrated per encoder channel."""
+        return [self._sample(reading) for reading in self.board.receive()]
+
+    def _sample(self, reading: Any) -> DeviceSample:
         counts = reading.counts
         return DeviceSample(
             t_rx_ns=reading.t_host_ns,
+            t_device_ns=reading.t_device_ns,
             values={name: ch.counts_to_value(counts[ch.index[0]]) for name, ch in self._encoders},
             raw={
                 "t_ns": reading.t_host_ns,
                 "t_device_ns": reading.t_device_ns,
                 "seq": reading.seq,
-                "counts": counts,
+                "counts": list(counts),
                 "status": reading.status,
                 "rx_errors": reading.rx_errors,
                 "last_command_seq": reading.last_command_seq,
             },
         )
 
+    def awaiting(self) -> bool:
+        """The SAMPLE of this cycle's request has not arrived yet."""
+        return self.board.pending
+
+    def missed(self) -> None:
+        """Give up on this cycle's SAMPLE (a timeout)."""
+        self.board.give_up()
+
     def write(self, commands: Mapping[str, float]) -> None:
-        """One COMMAND with every output of this board's motor channels (absent channels → 0 V)."""
+        """One COMMAND with every output this board drives (a channel absent from ``commands`` → its safe value)."""
         if not self._n_outputs:
             return
-        outputs = [0.0] * self._n_outputs
-        for name, ch in self._motors:
-            value = commands.get(name, 0.0)
-            for hw in ch.index:
-                outputs[hw] = value
-        self.board.write_outputs(outputs)
+        values = list(self._safe_raw)
+        for name, ch in self._outputs:
+            if name in commands:
+                raw = ch.to_raw(commands[name])
+                for slot in ch.index:
+                    values[slot] = raw
+        self.board.write_outputs(values)
 
     def close(self) -> None:
-        """Outputs disabled (0 V), transport closed."""
+        """Outputs to their safe values, transport closed."""
         self.board.close()
 
 
-def from_rig(rig: RigConfig, name: str, transport: Transport, clock_ns: Callable[[], int]) -> IOBoardDevice:
+def from_rig(rig: Any, name: str, transport: Transport, clock_ns: Callable[[], int]) -> IOBoardDevice:
     """The device ``name`` of ``rig`` over ``transport``, stamping receive times with ``clock_ns``."""
     config = rig.devices[name]
     board = IOBoard(transport, config.settings, timeout_s=config.timeout_ms / 1000.0, clock_ns=clock_ns)
-    return IOBoardDevice(board, {n: ch for n, ch in rig.channels.items() if ch.device == name})
+    stale_s = stale_limit_s(config.rate_hz, rig.rate_hz, config.timeout_ms, config.stale_ms)
+    return IOBoardDevice(name, board, board_channels(rig, name), rate_hz=config.rate_hz, stale_s=stale_s,
+                         clock_ns=clock_ns, specs=exports(rig, name))

@@ -1,9 +1,13 @@
-"""Host driver of the I/O board: request/response over any transport, using the shared codec.
+"""Host driver of the I/O board (protocol v2): non-blocking request/response over any transport.
 
-Each cycle the host sends REQUEST_SAMPLE and waits for the SAMPLE with the
-same seq (older samples are counted as stale and dropped), then sends
-COMMAND. Board timestamps (µs, 32-bit) are unwrapped to nanoseconds and kept
-beside the host receive time, never instead of it.
+``request()`` sends REQUEST_SAMPLE and returns at once; ``receive()`` decodes
+whatever arrived and returns the SAMPLE answering the outstanding request (a
+SAMPLE answering an older request arrived too late: counted ``stale`` and
+dropped; one answering no request we sent: ``out_of_order``). The session
+gives up on a reply with ``give_up()`` (a timeout). ``open()`` is the one
+blocking exchange: HELLO → INFO, CONFIGURE (watchdog) → ACK; then
+``configure_outputs`` sends one CONFIGURE_OUTPUT → ACK per output the rig uses. Board timestamps (µs, 32-bit)
+are unwrapped to nanoseconds and kept beside the host receive time.
 """
 
 from __future__ import annotations
@@ -15,6 +19,8 @@ from dataclasses import dataclass, field
 from drivers.ioboard import codec
 from drivers.transport import Transport
 from rig.errors import DeviceError
+
+SEQ_WINDOW = 0x8000  # a reply within this many seqs behind the outstanding request is late, not foreign
 
 
 @dataclass(frozen=True)
@@ -31,7 +37,7 @@ class BoardReading:
     seq: int
     t_host_ns: int
     t_device_ns: int
-    counts: tuple[int, int, int]
+    counts: tuple[int, ...]
     status: int
     last_command_seq: int
     rx_errors: int
@@ -44,6 +50,7 @@ class DriverStats:
     samples: int = 0
     timeouts: int = 0
     stale: int = 0
+    out_of_order: int = 0
     commands: int = 0
     decoder: codec.DecoderStats = field(default_factory=codec.DecoderStats)
 
@@ -59,12 +66,13 @@ class IOBoard:
         timeout_s: float = 0.05,
         clock_ns: Callable[[], int] = time.monotonic_ns,
     ) -> None:
-        self._transport = transport
+        self.transport = transport
         self._settings = settings
         self._timeout_s = timeout_s
         self._clock_ns = clock_ns
         self._decoder = codec.FrameDecoder(codec.BOARD_MESSAGES)
         self._seq = 0
+        self._pending: int | None = None
         self._last_t_us: int | None = None
         self._wraps = 0
         self.info: codec.Info | None = None
@@ -72,45 +80,83 @@ class IOBoard:
 
     def _send(self, message: codec.Message) -> int:
         self._seq = (self._seq + 1) & 0xFFFF
-        self._transport.write(codec.encode(message, self._seq))
+        self.transport.write(codec.encode(message, self._seq))
         return self._seq
 
     def _await(self, kind: type[codec.Message], seq: int) -> codec.Message | None:
-        decoder = self._decoder
-        deadline = None
+        """Blocking wait for the reply ``kind`` with ``seq`` (handshake only)."""
+        deadline = time.monotonic() + self._timeout_s
         while True:
-            while (event := decoder.next_event()) is not None:
+            while (event := self._decoder.next_event()) is not None:
                 if isinstance(event, kind) and event.seq == seq:
                     return event
-                if isinstance(event, codec.Sample):
-                    self.stats.stale += 1
             now = time.monotonic()
-            if deadline is None:
-                deadline = now + self._timeout_s
-            elif now >= deadline:
+            if now >= deadline:
                 self.stats.timeouts += 1
                 return None
-            decoder.receive_data(self._transport.read(deadline - now))
+            self._decoder.receive_data(self.transport.read(deadline - now))
 
     def open(self) -> codec.Info:
-        """Handshake: HELLO → INFO, then CONFIGURE the watchdog (raises DeviceError on failure)."""
+        """Handshake: HELLO → INFO, then CONFIGURE the watchdog (raises ``DeviceError`` on failure)."""
         info = self._await(codec.Info, self._send(codec.Hello()))
         if not isinstance(info, codec.Info):
-            raise DeviceError("I/O board did not answer HELLO (wrong port, or board not running protocol v1?)")
+            raise DeviceError(f"I/O board did not answer HELLO (wrong port, or board not running protocol v{codec.PROTOCOL_VERSION}?)")
         if info.protocol_version != codec.PROTOCOL_VERSION:
             raise DeviceError(f"I/O board speaks protocol v{info.protocol_version}, rig speaks v{codec.PROTOCOL_VERSION}")
-        ack = self._await(codec.Ack, self._send(codec.Configure(watchdog_ms=self._settings.watchdog_ms)))
-        if not isinstance(ack, codec.Ack) or ack.code != codec.ACK_OK:
-            raise DeviceError(f"I/O board refused CONFIGURE watchdog_ms={self._settings.watchdog_ms}: {ack}")
+        self._configure(codec.Configure(watchdog_ms=self._settings.watchdog_ms), f"watchdog_ms={self._settings.watchdog_ms}")
         self.info = info
         return info
 
-    def read_sample(self) -> BoardReading | None:
-        """Request and return one sample, or None after the timeout (counted)."""
-        seq = self._send(codec.RequestSample())
-        sample = self._await(codec.Sample, seq)
-        if not isinstance(sample, codec.Sample):
-            return None
+    def configure_outputs(self, outputs: Sequence[codec.ConfigureOutput]) -> None:
+        """CONFIGURE_OUTPUT each of ``outputs`` (checked against INFO first; ``DeviceError`` names the refusal)."""
+        assert self.info is not None, "open() first"
+        for output in outputs:
+            reason = self.info.check_output(output)
+            if reason is not None:
+                raise DeviceError(f"I/O board cannot configure {reason}")
+            self._configure(output, f"output {output.index} as {output.kind.name} [{output.minimum}, {output.maximum}] safe {output.safe}")
+
+    def _configure(self, message: codec.Message, what: str) -> None:
+        ack = self._await(codec.Ack, self._send(message))
+        if not isinstance(ack, codec.Ack) or ack.code != codec.ACK_OK:
+            raise DeviceError(f"I/O board refused {what}: {ack}")
+
+    # -- per cycle ------------------------------------------------------------------
+    @property
+    def pending(self) -> bool:
+        """A REQUEST_SAMPLE is outstanding."""
+        return self._pending is not None
+
+    def request(self) -> None:
+        """Send REQUEST_SAMPLE (an unanswered previous request is given up first)."""
+        if self._pending is not None:
+            self.give_up()
+        self._pending = self._send(codec.RequestSample())
+
+    def give_up(self) -> None:
+        """Stop waiting for the outstanding reply (counted as a timeout)."""
+        self.stats.timeouts += 1
+        self._pending = None
+
+    def receive(self) -> list[BoardReading]:
+        """Decode what arrived (no waiting); the SAMPLE answering the outstanding request, if it came."""
+        data = self.transport.read(0)
+        if data:
+            self._decoder.receive_data(data)
+        readings = []
+        while (event := self._decoder.next_event()) is not None:
+            if not isinstance(event, codec.Sample):
+                continue
+            if self._pending is not None and event.seq == self._pending:
+                self._pending = None
+                readings.append(self._reading(event))
+            elif self._pending is not None and 0 < (self._pending - event.seq) & 0xFFFF < SEQ_WINDOW:
+                self.stats.stale += 1
+            else:
+                self.stats.out_of_order += 1
+        return readings
+
+    def _reading(self, sample: codec.Sample) -> BoardReading:
         self.stats.samples += 1
         return BoardReading(
             seq=sample.seq,
@@ -122,24 +168,22 @@ class IOBoard:
             rx_errors=sample.rx_errors,
         )
 
-    def write_outputs(self, volts: Sequence[float], enable: bool = True) -> int:
-        """Command the outputs [V] from index 0; returns the frame's seq."""
+    def write_outputs(self, values: Sequence[int], enable: bool = True) -> int:
+        """COMMAND with ``values`` [mV or µs, per output's kind] from output 0; returns the frame's seq."""
         self.stats.commands += 1
-        millivolts = tuple(max(-32768, min(32767, round(v * 1000.0))) for v in volts)
-        return self._send(codec.Command(outputs_mv=millivolts, enable=enable))
+        return self._send(codec.Command(values=tuple(max(-32768, min(32767, v)) for v in values), enable=enable))
 
     def safe(self) -> None:
-        """Disable every output (0 V). Safe to call at any time, even after errors."""
-        n = self.info.n_outputs if self.info else 1
+        """Every output to its safe value (COMMAND with ENABLE clear). Safe to call at any time, even after errors."""
         try:
-            self.write_outputs([0.0] * n, enable=False)
+            self.write_outputs((), enable=False)
         except DeviceError:
             pass
 
     def close(self) -> None:
         """Make outputs safe and release the transport (idempotent)."""
         self.safe()
-        self._transport.close()
+        self.transport.close()
 
     def _unwrap_us(self, t_us: int) -> int:
         if self._last_t_us is not None and t_us < self._last_t_us:

@@ -1,45 +1,61 @@
-"""Device emulator of the I/O board: the board's side of the codec, backed by a simulated plant.
+"""Device emulator of the I/O board (protocol v2): the board's side of the codec, backed by the simulated plant.
 
-It answers exactly as the firmware must (PROTOCOL.md): SAMPLE with the
-encoder counts of the plant's outputs, INFO, ACK, and a command watchdog that
-drives the outputs to 0 V when the host goes quiet. Time comes from the
-clock it is given (virtual in lockstep, wall in emulated mode), so the same
-object serves both backends.
+It answers exactly as the firmware must (PROTOCOL.md): INFO, ACK for CONFIGURE
+and CONFIGURE_OUTPUT (refusing what ``Info.check_output`` refuses), SAMPLE with
+the encoder counts of the plant's outputs (wrapping like 32-bit counters), and
+COMMAND applied per output in its configured unit, clamped to its range;
+ENABLE clear, outputs not named, and the command watchdog all drive outputs to
+their configured safe values. Each board output drives the plant input of its
+channel's name, converted back to the channel's unit (V, µs, rad). Time comes
+from the clock it is given (virtual in lockstep, wall in emulated mode), so
+the same object serves both backends; the watchdog expiry is its one
+self-timed event (``next_event_s``).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import Any
 
 from drivers.ioboard import codec
+from drivers.ioboard.channels import IOBoardChannel, board_channels
 from drivers.sim_world import SimWorld
-from rig.config import ChannelConfig
+from rig.errors import ConfigError
+
+N_ENCODERS = 3
+N_OUTPUTS = 8
+ANALOG_RANGE_MV = (-6000, 6000)  # the helicopter amplifiers' ±6 V (seed 003 ch. 4)
+PWM_FRAME_HZ = 400  # ESC-style frame; a 2000-µs pulse fits (PROTOCOL.md)
+POWER_UP_WATCHDOG_MS = 100
 
 
 @dataclass(frozen=True)
 class BoardBinding:
-    """Which plant signal each board slot carries.
+    """Which plant signal each board slot carries: ``encoders[i]`` / ``outputs[j]`` = (plant index, channel) or None."""
 
-    ``encoders[i]`` is ``(plant output index, channel calibration)`` or None;
-    ``outputs[j]`` is the plant input index board output j drives, or None.
-    """
+    encoders: tuple[tuple[int, IOBoardChannel] | None, ...]
+    outputs: tuple[tuple[int, IOBoardChannel] | None, ...]
 
-    encoders: tuple[tuple[int, ChannelConfig] | None, ...] = (None, None, None)
-    outputs: tuple[int | None, ...] = field(default=(None, None))
+
+def board_info() -> codec.Info:
+    """What the emulated board reports: 3 counters, 8 outputs each analog (±6 V) or PWM (400 Hz)."""
+    out = codec.OutputInfo(analog=True, pwm=True, analog_min_mv=ANALOG_RANGE_MV[0], analog_max_mv=ANALOG_RANGE_MV[1], pwm_frame_hz=PWM_FRAME_HZ)
+    return codec.Info(n_encoders=N_ENCODERS, outputs=(out,) * N_OUTPUTS)
 
 
 class IOBoardEmulator:
-    """The board: ``feed(host bytes) -> reply bytes``; ``poll()`` runs its watchdog."""
+    """The board: ``feed(host bytes) -> reply bytes``; the watchdog expiry is ``next_event_s``/``emit``."""
 
-    def __init__(self, world: SimWorld, binding: BoardBinding, clock_s: Callable[[], float], *, watchdog_ms: int = 100) -> None:
+    def __init__(self, world: SimWorld, binding: BoardBinding, clock_s: Callable[[], float]) -> None:
         self._world = world
         self._binding = binding
         self._clock_s = clock_s
         self._decoder = codec.FrameDecoder(codec.HOST_MESSAGES)
-        self.info = codec.Info(n_encoders=3, n_outputs=len(binding.outputs))
-        self.watchdog_s = watchdog_ms / 1000.0
-        self.outputs_v = [0.0] * len(binding.outputs)
+        self.info = board_info()
+        self.watchdog_s = POWER_UP_WATCHDOG_MS / 1000.0
+        self._config: list[codec.ConfigureOutput | None] = [None] * N_OUTPUTS
+        self.outputs_raw: list[int] = [0] * N_OUTPUTS
         self.enabled = False
         self.status = 0
         self._last_command_s: float | None = None
@@ -53,7 +69,7 @@ class IOBoardEmulator:
     def feed(self, data: bytes) -> bytes:
         """Handle host bytes received now; return the board's answers."""
         now = self._clock_s()
-        self.poll(now)
+        self._expire(now)
         decoder = self._decoder
         decoder.receive_data(data)
         out = b""
@@ -65,11 +81,21 @@ class IOBoardEmulator:
                 out += codec.encode(reply, event.seq)
         return out
 
-    def poll(self, now: float | None = None) -> None:
-        """Trip the watchdog if no COMMAND came within ``watchdog_s`` of the last one."""
-        now = self._clock_s() if now is None else now
-        if self.enabled and self._last_command_s is not None and now - self._last_command_s > self.watchdog_s:
-            self._apply([0.0] * len(self.outputs_v), self._last_command_s + self.watchdog_s)
+    def next_event_s(self) -> float | None:
+        """When the watchdog expires, if outputs are enabled."""
+        if self.enabled and self._last_command_s is not None:
+            return self._last_command_s + self.watchdog_s
+        return None
+
+    def emit(self) -> bytes:
+        """Run the watchdog (it sends nothing)."""
+        self._expire(self._clock_s())
+        return b""
+
+    def _expire(self, now: float) -> None:
+        due = self.next_event_s()
+        if due is not None and now >= due:
+            self._apply(self._safe_values(), due)
             self.enabled = False
             self.status = (self.status | codec.STATUS_WATCHDOG) & ~codec.STATUS_ENABLED
 
@@ -84,73 +110,91 @@ class IOBoardEmulator:
                 return codec.Ack(acked_type=codec.Configure.TYPE, code=codec.ACK_BAD_VALUE)
             self.watchdog_s = message.watchdog_ms / 1000.0
             return codec.Ack(acked_type=codec.Configure.TYPE, code=codec.ACK_OK)
+        if isinstance(message, codec.ConfigureOutput):
+            ok = self.info.check_output(message) is None
+            if ok:
+                self._config[message.index] = message
+            return codec.Ack(acked_type=codec.ConfigureOutput.TYPE, code=codec.ACK_OK if ok else codec.ACK_BAD_VALUE)
         if isinstance(message, codec.Hello):
+            self._config = [None] * N_OUTPUTS
             return self.info
         return None
 
+    def _safe_values(self) -> list[int]:
+        return [c.safe if c is not None else 0 for c in self._config]
+
     def _command(self, message: codec.Command, now: float) -> None:
-        lo, hi = self.info.output_min_mv, self.info.output_max_mv
-        n = len(self.outputs_v)
-        requested = list(message.outputs_mv[:n]) + [0] * (n - min(n, len(message.outputs_mv)))
-        clamped = [min(hi, max(lo, mv)) for mv in requested]
-        self.status &= ~(codec.STATUS_WATCHDOG | codec.STATUS_OUTPUT_CLAMPED)
-        if clamped != requested:
+        values = self._safe_values()
+        clamped = False
+        if message.enable:
+            for i, value in enumerate(message.values[:N_OUTPUTS]):
+                c = self._config[i]
+                if c is None:
+                    continue
+                values[i] = min(c.maximum, max(c.minimum, value))
+                clamped |= values[i] != value
+        self.status &= ~(codec.STATUS_WATCHDOG | codec.STATUS_OUTPUT_CLAMPED | codec.STATUS_ENABLED)
+        if clamped:
             self.status |= codec.STATUS_OUTPUT_CLAMPED
         self.enabled = message.enable
         if self.enabled:
             self.status |= codec.STATUS_ENABLED
-        else:
-            self.status &= ~codec.STATUS_ENABLED
-        self._apply([mv / 1000.0 if self.enabled else 0.0 for mv in clamped], now)
+        self._apply(values, now)
         self._last_command_s = now
         self._last_command_seq = message.seq
 
-    def _apply(self, volts: list[float], t: float) -> None:
+    def _apply(self, raw: list[int], t: float) -> None:
         self._world.advance_to(t)
-        self.outputs_v = volts
+        self.outputs_raw = raw
         per_input: dict[int, list[float]] = {}
-        for value, target in zip(volts, self._binding.outputs):
+        for value, target in zip(raw, self._binding.outputs):
             if target is not None:
-                per_input.setdefault(target, []).append(value)
+                index, channel = target
+                per_input.setdefault(index, []).append(channel.from_raw(value))
         for index, values in per_input.items():
             self._world.set_input(index, sum(values) / len(values), t)
 
     def _sample(self, now: float) -> codec.Sample:
         y = self._world.outputs(now)
-        counts = [0, 0, 0]
+        counts = [0] * N_ENCODERS
         for slot, source in enumerate(self._binding.encoders):
             if source is not None:
                 index, channel = source
                 counts[slot] = channel.value_to_counts(float(y[index]))
         return codec.Sample(
             t_us=int(now * 1e6) & 0xFFFFFFFF,
-            counts=(counts[0], counts[1], counts[2]),
+            counts=tuple(counts),
             status=self.status,
             last_command_seq=self._last_command_seq,
             rx_errors=self.rx_errors & 0xFFFF,
         )
 
 
-def from_rig(rig, device_name: str, world: SimWorld, clock_s: Callable[[], float]) -> IOBoardEmulator:
-    """The emulator of device ``device_name`` of rig config ``rig``, bound to ``world`` by channel names.
+def binding(rig: Any, device_name: str, world: SimWorld) -> BoardBinding:
+    """Bind board slots to plant signals by channel name (an encoder reads the output, an output drives the input).
 
-    An encoder channel reads the plant output of the same name; a motor channel
-    drives the plant input of the same name from each of its board outputs.
-    Channels with no matching plant signal read 0 / drive nothing.
+    Channels with no plant signal of their name read 0 / drive nothing; an
+    output whose plant input has another unit is a ``ConfigError``.
     """
     plant = world.plant
-    outputs = [s.name for s in plant.outputs]
-    inputs = [s.name for s in plant.inputs]
-    encoders: list[tuple[int, ChannelConfig] | None] = [None, None, None]
-    board_outputs: list[int | None] = [None, None]
-    for name, channel in rig.channels.items():
-        if channel.device != device_name:
-            continue
-        if channel.kind == "encoder" and name in outputs:
-            encoders[channel.index[0]] = (outputs.index(name), channel)
-        elif channel.kind == "motor":
-            for hw in channel.index:
-                board_outputs.extend([None] * (hw + 1 - len(board_outputs)))
-                board_outputs[hw] = inputs.index(name) if name in inputs else None
-    binding = BoardBinding(encoders=tuple(encoders), outputs=tuple(board_outputs))
-    return IOBoardEmulator(world, binding, clock_s, watchdog_ms=100)
+    outputs = {s.name: i for i, s in enumerate(plant.outputs)}
+    inputs = {s.name: (i, s.unit) for i, s in enumerate(plant.inputs)}
+    encoders: list[tuple[int, IOBoardChannel] | None] = [None] * N_ENCODERS
+    board_outputs: list[tuple[int, IOBoardChannel] | None] = [None] * N_OUTPUTS
+    for name, channel in board_channels(rig, device_name).items():
+        if channel.kind == "encoder":
+            if name in outputs and channel.index[0] < N_ENCODERS:
+                encoders[channel.index[0]] = (outputs[name], channel)
+        elif name in inputs:
+            index, unit = inputs[name]
+            if unit != channel.unit_name:
+                raise ConfigError(f"channels.{name}.kind", f"drives plant input {name!r} in {unit!r}, but a {channel.kind} channel is in {channel.unit_name!r}")
+            for slot in channel.index:
+                if slot < N_OUTPUTS:
+                    board_outputs[slot] = (index, channel)
+    return BoardBinding(encoders=tuple(encoders), outputs=tuple(board_outputs))
+
+
+def from_rig(rig: Any, device_name: str, world: SimWorld, clock_s: Callable[[], float]) -> IOBoardEmulator:
+    """The emulator of device ``device_name`` of ``rig``, bound to ``world`` by channel names."""
+    return IOBoardEmulator(world, binding(rig, device_name, world), clock_s)

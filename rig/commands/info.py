@@ -1,4 +1,4 @@
-"""``rig info LOG.mcap [--json]``: channels, rates, duration, loop timing and metadata of a log."""
+"""``rig info LOG.mcap [--json]``: channels, rates, duration, loop timing, device health and metadata of a log."""
 
 from __future__ import annotations
 
@@ -65,6 +65,12 @@ def summarize(log: logread.Log) -> dict[str, Any]:
             }
         )
     duration = (max(ends) - min(starts)) * 1e-9 if starts else 0.0
+    rates = {c["topic"]: c["rate_hz"] for c in channels}
+    health = (log.metadata.get("summary") or {}).get("device_stats") or {}
+    devices = {
+        name: {"sample_rate_hz": rates.get(f"/devices/{name}/sample", 0.0), **health.get(name, {})}
+        for name in sorted({t.split("/")[2] for t in log.channels if t.startswith("/devices/")} | set(health))
+    }
     timing = log.metadata.get("timing") or timing_from_channel(log)
     return {
         "path": log.path,
@@ -72,6 +78,7 @@ def summarize(log: logread.Log) -> dict[str, Any]:
         "damage": log.damage,
         "duration_s": duration,
         "channels": channels,
+        "devices": devices,
         "timing": timing,
         "metadata": log.metadata,
     }
@@ -98,6 +105,9 @@ def main(args: argparse.Namespace) -> int:
             f"p99 {t['start_error_p99_ns'] / 1e3:.1f} µs, max {t['start_error_max_ns'] / 1e3:.1f} µs; "
             f"compute p99 {t['compute_p99_ns'] / 1e3:.1f} µs; overruns {t['overruns']}"
         )
+    for name, d in info["devices"].items():
+        counters = ", ".join(f"{k} {v}" for k, v in d.items() if k != "sample_rate_hz" and not isinstance(v, dict))
+        console.print(f"device [bold]{name}[/bold]: {d['sample_rate_hz']:.2f} Hz; {counters}")
     meta = info["metadata"]
     for name in sorted(meta):
         keys = ", ".join(sorted(meta[name]))

@@ -20,7 +20,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="run an experiment on a backend and log it as MCAP")
     p.add_argument("experiment", choices=sorted(EXPERIMENTS))
     add_rig_arguments(p)
-    p.add_argument("--backend", choices=BACKENDS, default="lockstep", help="bench | emulated | lockstep (default)")
+    p.add_argument("--backend", choices=sorted(BACKENDS), default="lockstep", help="bench | emulated | lockstep (default)")
     p.add_argument("--out", required=True, help="output log path (.mcap)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=main)
@@ -29,13 +29,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 def build_experiment(name: str, cfg: RigConfig) -> Experiment:
     """Validate ``[experiment.NAME]`` (after overrides) and construct the experiment.
 
-    The channels it drives must be motor channels of the rig and the channels it
-    reads encoder channels; otherwise a ``ConfigError`` names the parameter.
+    The channels it drives must be command channels the rig's devices export and
+    the channels it reads sensor channels; otherwise a ``ConfigError`` names the parameter.
     """
     cls = experiment_class(name)
     params = schema.load(cls.params_class, cfg.experiment.get(name, {}), f"experiment.{name}")
     experiment = cls(params, plant_registry.build(cfg.plant))
-    for kind, wanted in (("motor", experiment.outputs()), ("encoder", experiment.sensors())):
+    for kind, wanted in (("command", experiment.outputs()), ("sensor", experiment.sensors())):
         available = cfg.channel_names(kind)
         for channel in wanted:
             if channel not in available:
@@ -75,6 +75,8 @@ def main(args: argparse.Namespace) -> int:
             f"{summary.experiment} on {summary.backend}: {summary.stop_reason}, {summary.cycles} cycles, "
             f"{summary.duration_s:.1f} s in {summary.wall_s:.2f} s wall ({summary.speed_x:.1f}× real time), "
             f"period error p99 {t.start_error_p99_ns / 1e3:.1f} µs, overruns {t.overruns}, "
-            f"saturated {summary.saturated_cycles} → {summary.log_path}"
+            f"saturated {summary.saturated_cycles} → {summary.log}"
         )
+        if summary.stop_detail:
+            print(f"stop: {summary.stop_reason}: {summary.stop_detail}")
     return 0 if summary.stop_reason == "completed" else (130 if summary.stop_reason == "interrupted" else 1)

@@ -84,9 +84,10 @@ def test_ctrl_c_makes_outputs_safe_and_finalizes_the_log(tmp_path) -> None:
     kinds = [r["kind"] for _, r in log.channel("/events").messages]
     assert kinds == ["start", "interrupted", "stop"]
     assert log.meta("summary")["stop_reason"] == "interrupted"
-    # Closing the backend sent COMMAND with ENABLE clear: the board drives 0 V.
+    # Closing the backend sent COMMAND with ENABLE clear: the board drives its configured safe values (0 mV).
     board = backend.emulators["ioboard"]
-    assert board.outputs_v == [0.0, 0.0] and not board.enabled
+    assert board.outputs_raw[:2] == [0, 0] and not board.enabled
+    assert backend.world.sim._u[0] == 0.0
 
 
 def test_envelope_trip_stops_the_run(tmp_path) -> None:

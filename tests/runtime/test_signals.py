@@ -123,4 +123,4 @@ def test_a_device_that_dies_mid_run_stops_the_run_and_the_log_says_why(tmp_path)
     assert log.finalized and log.meta("summary")["stop_reason"] == "error"
     events = [r for _, r in log.channel("/events").messages]
     assert events[-2]["kind"] == "exception" and re.match(r"DeviceError: (read from|write to) ", events[-2]["message"])
-    assert events[-1]["message"] == "stopped: error"
+    assert events[-1]["message"].startswith("stopped: error (DeviceError: ")

@@ -1,0 +1,55 @@
+"""``rig emulate --rig RIG.toml [--json]``: serve a rig's device emulators in real time until Ctrl-C.
+
+Opens one pseudo-terminal per device (the same emulators the ``emulated``
+backend uses, streaming at their own rates from one simulated plant), prints
+per device what a bench rig file would put in its port field, then serves
+until Ctrl-C or SIGTERM — so drivers and third-party tools can be tried by hand.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+
+from drivers.emulator_process import monotonic_clock, open_emulators, serve_forever
+from rig.commands._common import add_rig_arguments, load_rig
+
+STEP_S = 0.001  # longest plant integration sub-step [s]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``emulate`` subcommand."""
+    p = sub.add_parser("emulate", help="serve a rig's device emulators on pseudo-terminals in real time until Ctrl-C")
+    add_rig_arguments(p)
+    p.add_argument("--json", action="store_true", help='print {"devices": {NAME: {protocol, transport, address}}} on one line')
+    p.set_defaults(func=main)
+
+
+def main(args: argparse.Namespace) -> int:
+    """Handler of ``rig emulate``."""
+    _, document = load_rig(args)
+    clock_s = monotonic_clock()
+    table, ptys = open_emulators(document, STEP_S, clock_s)
+    if args.json:
+        print(json.dumps({"devices": table}), flush=True)
+    else:
+        for name, entry in table.items():
+            print(f"{name}: {entry['protocol']} over {entry['transport']} at {entry['address']}", flush=True)
+        print("serving; Ctrl-C to stop", flush=True)
+    running = True
+
+    def stop(*_: object) -> None:
+        nonlocal running
+        running = False
+
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        serve_forever(ptys, clock_s, lambda: running)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        for pty in ptys:
+            pty.close()
+    return 0
