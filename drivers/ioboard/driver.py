@@ -20,6 +20,7 @@ from drivers.ioboard import codec
 from drivers.transport import Transport
 from rig.errors import DeviceError
 
+OPEN_TIMEOUT_S = 1.0  # handshake replies may take longer than a cycle's reply timeout (board boot, first exchange)
 SEQ_WINDOW = 0x8000  # a reply within this many seqs behind the outstanding request is late, not foreign
 
 
@@ -84,8 +85,8 @@ class IOBoard:
         return self._seq
 
     def _await(self, kind: type[codec.Message], seq: int) -> codec.Message | None:
-        """Blocking wait for the reply ``kind`` with ``seq`` (handshake only)."""
-        deadline = time.monotonic() + self._timeout_s
+        """Blocking wait for the reply ``kind`` with ``seq`` (handshake only, up to ``OPEN_TIMEOUT_S``)."""
+        deadline = time.monotonic() + max(self._timeout_s, OPEN_TIMEOUT_S)
         while True:
             while (event := self._decoder.next_event()) is not None:
                 if isinstance(event, kind) and event.seq == seq:

@@ -14,17 +14,17 @@ from tests.conftest import HELICOPTER, run_cli
 def test_helicopter_rig_loads_with_seed_numbers() -> None:
     cfg, _ = config.load(HELICOPTER)
     assert cfg.rate_hz == 100.0
-    assert cfg.channels["elevation"].counts_per_rev == 2048
+    assert cfg.channels["elevation"].settings.counts_per_rev == 2048
     assert cfg.limits["motor"].min == -6.0 and cfg.limits["motor"].max == 6.0
     assert cfg.plant.model == "helicopter_elevation_refined"
     r1 = cfg.plant.params.ranges[0]
     assert (r1.u_min, r1.a1, r1.a2, r1.b) == (0.1458, 0.061824, 0.2890, 0.1613)
-    assert cfg.channels["motor"].index == [0, 1]
+    assert cfg.channels["motor"].settings.index == [0, 1]
 
 
 def test_encoder_calibration_and_sign() -> None:
     cfg, _ = config.load(HELICOPTER, ["channels.elevation.sign=-1", "channels.elevation.counts_per_rev=4096"])
-    ch = cfg.channels["elevation"]
+    ch = cfg.channels["elevation"].settings
     assert ch.counts_to_value(1024) == pytest.approx(-math.pi / 2)
     assert ch.value_to_counts(-math.pi / 2) == 1024
 
@@ -103,8 +103,8 @@ def test_toml_syntax_error_names_the_file(tmp_path) -> None:
 @pytest.mark.parametrize(
     ("assignment", "message"),
     [
-        ("experiment.output=elevator", "experiment.sweep.output: no encoder channel 'elevator' in this rig (has: elevation, pitch, travel)"),
-        ("experiment.input=throttle", "experiment.sweep.input: no motor channel 'throttle' in this rig (has: motor)"),
+        ("experiment.output=elevator", "experiment.sweep.output: no sensor channel 'elevator' in this rig (has: elevation, pitch, travel)"),
+        ("experiment.input=throttle", "experiment.sweep.input: no command channel 'throttle' in this rig (has: motor)"),
         ("experiment.periods=0", "experiment.sweep.periods: must be >= 1, got 0"),
         ("experiment.freq_hz=[0.1, -2]", "experiment.sweep.freq_hz: must be > 0.0, got -2"),
         ("experiment.wobble=1", "experiment.sweep.wobble: unknown key"),

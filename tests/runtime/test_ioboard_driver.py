@@ -9,74 +9,152 @@ import tty
 import pytest
 
 from drivers.ioboard import codec
+from drivers.ioboard.device import from_rig as device_from_rig
 from drivers.ioboard.driver import IOBoard, IOBoardSettings
-from drivers.ioboard.emulator import from_rig
+from drivers.ioboard.emulator import from_rig as emulator_from_rig
 from drivers.sim_world import SimWorld
-from drivers.transport import LoopbackTransport, SerialTransport
+from drivers.transport import LoopbackLink, SerialTransport, wait_readable
 from rig import config
 from rig.clock import VirtualClock
-from rig.errors import DeviceError
-from tests.conftest import HELICOPTER
+from rig.errors import ConfigError, DeviceError
+from tests.conftest import HELICOPTER, ROOT
 
 # A first-order lag y' = -y + u: at rest it follows the input with gain 1.
 LAG = ["plant.model=linear", "plant.num=[1.0]", "plant.den=[1.0, 1.0]"]
+GIMBAL_QUAD = ROOT / "rigs" / "gimbal-quad.toml"
+E = 2.718281828459045
 
 
-def lockstep_board(extra: list[str] | None = None):
-    cfg, _ = config.load(HELICOPTER, LAG + (extra or []))
+def lockstep_device(rig=HELICOPTER, extra: list[str] | None = None, name: str = "ioboard"):
+    cfg, _ = config.load(rig, (LAG if rig == HELICOPTER else []) + ["devices.ioboard.watchdog_ms=50"] + (extra or []))
     clock = VirtualClock()
     world = SimWorld.from_spec(cfg.plant, 0.001)
-    emulator = from_rig(cfg, "ioboard", world, clock.now_s)
-    board = IOBoard(LoopbackTransport(emulator), IOBoardSettings(watchdog_ms=50), clock_ns=clock.now_ns)
-    return cfg, clock, world, emulator, board
+    emulator = emulator_from_rig(cfg, name, world, clock.now_s)
+    device = device_from_rig(cfg, name, LoopbackLink(emulator, clock), clock.now_ns)
+    return cfg, clock, world, emulator, device
 
 
-def test_handshake_configures_the_watchdog() -> None:
-    _, _, _, emulator, board = lockstep_board()
-    info = board.open()
-    assert (info.protocol_version, info.n_encoders, info.n_outputs) == (1, 3, 2)
+def sample(device):
+    device.begin_cycle()
+    samples = device.poll()
+    assert len(samples) == 1 and not device.awaiting()
+    return samples[0]
+
+
+def test_handshake_configures_the_watchdog_and_every_output_the_rig_uses() -> None:
+    _, _, _, emulator, device = lockstep_device()
+    device.open()
+    info = device.board.info
+    assert (info.protocol_version, info.n_encoders, info.n_outputs) == (2, 3, 8)
     assert emulator.watchdog_s == pytest.approx(0.050)
+    configured = [(c.index, c.kind, c.minimum, c.maximum, c.safe) for c in emulator._config if c is not None]
+    assert configured == [(0, codec.OutputKind.ANALOG, -6000, 6000, 0), (1, codec.OutputKind.ANALOG, -6000, 6000, 0)]
 
 
 def test_command_drives_plant_and_sample_reports_calibrated_counts() -> None:
-    cfg, clock, world, emulator, board = lockstep_board()
-    board.open()
-    board.write_outputs([1.0, 1.0])
-    for k in range(1, 5001):  # 5 s of 1-ms cycles, re-commanding inside the watchdog
+    cfg, clock, world, _, device = lockstep_device()
+    device.open()
+    for k in range(0, 5000):  # 5 s of 1-ms cycles, re-commanding inside the watchdog
         clock.sleep_until_ns(k * 1_000_000)
-        board.write_outputs([1.0, 1.0])
-    reading = board.read_sample()
+        device.write({"motor": 1.0})
+    clock.sleep_until_ns(5_000_000_000)
+    reading = sample(device)
     expected = world.sim.output(noisy=False)[0]
-    assert expected == pytest.approx(1.0 - 2.718281828 ** -5.0, abs=1e-3)
-    assert reading.counts[0] == cfg.channels["elevation"].value_to_counts(expected)
-    assert reading.status & codec.STATUS_ENABLED and not reading.status & codec.STATUS_WATCHDOG
-    assert reading.t_device_ns == 5_000_000_000 and reading.t_host_ns == 5_000_000_000
+    assert expected == pytest.approx(1.0 - E ** -5.0, abs=1e-3)
+    elevation = cfg.channels["elevation"].settings
+    assert reading.raw["counts"][0] == elevation.value_to_counts(expected)
+    assert reading.values["elevation"] == pytest.approx(elevation.counts_to_value(reading.raw["counts"][0]))
+    assert reading.raw["status"] & codec.STATUS_ENABLED and not reading.raw["status"] & codec.STATUS_WATCHDOG
+    assert reading.t_device_ns == 5_000_000_000 and reading.t_rx_ns == 5_000_000_000
 
 
-def test_watchdog_zeroes_outputs_when_commands_stop() -> None:
-    _, clock, world, emulator, board = lockstep_board()
-    board.open()
-    board.write_outputs([2.0, 2.0])
+def test_watchdog_drives_safe_values_at_exactly_its_expiry() -> None:
+    _, clock, world, emulator, device = lockstep_device()
+    device.open()
+    device.write({"motor": 2.0})
     clock.sleep_until_ns(40_000_000)
-    assert board.read_sample().status & codec.STATUS_WATCHDOG == 0
-    clock.sleep_until_ns(200_000_000)
-    reading = board.read_sample()
-    assert reading.status & codec.STATUS_WATCHDOG
-    assert not reading.status & codec.STATUS_ENABLED
-    assert emulator.outputs_v == [0.0, 0.0]
+    assert sample(device).raw["status"] & codec.STATUS_WATCHDOG == 0
+    clock.sleep_until_ns(200_000_000)  # the expiry at 50 ms runs as a clock event, with nobody asking
+    reading = sample(device)
+    assert reading.raw["status"] & codec.STATUS_WATCHDOG and not reading.raw["status"] & codec.STATUS_ENABLED
+    assert emulator.outputs_raw[:2] == [0, 0]
     # The plant saw 2 V for exactly the 50-ms watchdog, then 0 V: y(0.05) = 2(1 - e^-0.05).
-    y_trip = 2.0 * (1.0 - 2.718281828 ** -0.05)
-    assert world.sim.output(noisy=False)[0] == pytest.approx(y_trip * 2.718281828 ** -0.15, rel=1e-3)
-    board.write_outputs([1.0, 1.0])
-    assert board.read_sample().status & codec.STATUS_WATCHDOG == 0
+    y_trip = 2.0 * (1.0 - E ** -0.05)
+    assert world.sim.output(noisy=False)[0] == pytest.approx(y_trip * E ** -0.15, rel=1e-9)
+    device.write({"motor": 1.0})
+    assert sample(device).raw["status"] & codec.STATUS_WATCHDOG == 0
 
 
 def test_board_clamps_to_its_range_and_reports_it() -> None:
-    _, _, _, emulator, board = lockstep_board()
-    board.open()
-    board.write_outputs([9.0, -9.0])
-    assert emulator.outputs_v == [6.0, -6.0]
-    assert board.read_sample().status & codec.STATUS_OUTPUT_CLAMPED
+    _, _, _, emulator, device = lockstep_device()
+    device.open()
+    device.board.write_outputs([9000, -9000])
+    assert emulator.outputs_raw[:2] == [6000, -6000]
+    assert sample(device).raw["status"] & codec.STATUS_OUTPUT_CLAMPED
+
+
+def test_esc_outputs_are_pulse_widths_and_go_to_1000_us_when_safe() -> None:
+    cfg, clock, world, emulator, device = lockstep_device(GIMBAL_QUAD)
+    device.open()
+    assert [c.kind for c in emulator._config[:4]] == [codec.OutputKind.PWM] * 4
+    assert [(c.minimum, c.maximum, c.safe) for c in emulator._config[:4]] == [(1000, 2000, 1000)] * 4
+    device.write({"motor1": 1500.0, "motor2": 1250.0})  # motor3/4 absent → their safe value
+    clock.sleep_until_ns(10_000_000)
+    world.advance_to(0.010)  # past the ESC's 4-ms input delay ([plant.esc])
+    u = world.sim._u
+    assert list(u[:4]) == [1500.0, 1250.0, 1000.0, 1000.0]
+    device.close()
+    world.advance_to(0.020)
+    assert list(world.sim._u[:4]) == [1000.0] * 4 and not emulator.enabled
+
+
+def test_servo_channels_convert_radians_to_pulses_and_back() -> None:
+    cfg, _ = config.load(ROOT / "rigs" / "gimbal-birotor.toml")
+    tilt = cfg.channels["tilt1"].settings
+    mid = (tilt.angle_min_rad + tilt.angle_max_rad) / 2
+    assert tilt.to_raw(tilt.angle_min_rad) == tilt.pulse_min_us and tilt.to_raw(tilt.angle_max_rad) == tilt.pulse_max_us
+    assert tilt.to_raw(mid) == (tilt.pulse_min_us + tilt.pulse_max_us) // 2
+    assert tilt.from_raw(tilt.to_raw(0.1)) == pytest.approx(0.1, abs=(tilt.angle_max_rad - tilt.angle_min_rad) / 1000)
+
+
+def test_a_late_reply_is_counted_stale_and_the_current_one_is_used() -> None:
+    _, _, _, _, device = lockstep_device()
+    device.open()
+    board = device.board
+    board.request()  # its reply sits unread …
+    board.request()  # … when the next cycle's request gives it up
+    readings = board.receive()
+    assert len(readings) == 1 and readings[0].seq == board._seq
+    assert (board.stats.stale, board.stats.timeouts, board.stats.samples) == (1, 1, 1)
+
+
+@pytest.mark.parametrize(
+    ("assignment", "key", "fragment"),
+    [
+        ("channels.pitch.index=[0]", "channels.pitch.index", "already used by channel 'elevation'"),
+        ("channels.motor.index=[0, 8]", "channels.motor.index", "beyond the protocol's 8 outputs"),
+        ("channels.travel.index=[8]", "channels.travel.index", "beyond the protocol's 8 counters"),
+        ("channels.motor.unit='rad'", "channels.motor.unit", "is in 'V'"),
+        ("channels.travel.index=[0, 1]", "channels.travel.index", "reads one counter"),
+    ],
+)
+def test_slots_are_checked_at_load_time(assignment: str, key: str, fragment: str) -> None:
+    with pytest.raises(ConfigError) as info:
+        config.load(HELICOPTER, [assignment])
+    assert key in str(info.value) and fragment in str(info.value) and "\n" not in str(info.value)
+
+
+def test_slots_beyond_the_board_are_refused_at_open_naming_the_channel() -> None:
+    _, _, _, _, device = lockstep_device(extra=["channels.travel.index=[5]"])
+    with pytest.raises(DeviceError, match=r"channels\.travel\.index: encoder slot 5 beyond the board's 3 counters"):
+        device.open()
+
+
+def test_an_encoder_count_beyond_32_bits_wraps_like_the_counter_instead_of_crashing() -> None:
+    cfg, _ = config.load(HELICOPTER)
+    elevation = cfg.channels["elevation"].settings
+    big = 2**31 * 2 * 3.141592653589793 / elevation.counts_per_rev  # one count past i32's maximum, as an angle
+    assert elevation.value_to_counts(big) == -(2**31)
 
 
 def serve_pty(handler, stop: threading.Event) -> str:
@@ -100,7 +178,7 @@ def serve_pty(handler, stop: threading.Event) -> str:
 
 
 def test_over_a_pty_garbage_and_corrupt_frames_are_counted_not_fatal() -> None:
-    cfg, clock, world, emulator, _ = lockstep_board()
+    cfg, clock, world, emulator, _ = lockstep_device()
     stop = threading.Event()
     corrupt = {"next": True}
 
@@ -118,11 +196,23 @@ def test_over_a_pty_garbage_and_corrupt_frames_are_counted_not_fatal() -> None:
         with SerialTransport(port, 1_000_000) as transport:
             board = IOBoard(transport, IOBoardSettings(), timeout_s=0.2)
             board.open()
-            assert board.read_sample() is None  # the only reply was corrupt: a counted timeout
+
+            def exchange():
+                board.request()
+                wait_readable([transport], 0.2)
+                readings = board.receive()
+                while board.pending and (more := transport.read(0.05)):  # the rest of the reply, if split
+                    board._decoder.receive_data(more)
+                    readings += board.receive()
+                if board.pending:
+                    board.give_up()
+                return readings
+
+            assert exchange() == []  # the only reply was corrupt: a counted timeout
             assert board.stats.timeouts == 1
             assert board.stats.decoder.crc_errors == 1
             assert board.stats.decoder.skipped_bytes >= 6
-            assert board.read_sample() is not None
+            assert len(exchange()) == 1
     finally:
         stop.set()
 

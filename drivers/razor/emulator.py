@@ -1,0 +1,95 @@
+"""Device emulator of the Razor 9DoF IMU: the firmware's side of the codec, fed by the plant library's IMU model.
+
+At every output slot (the device's ``rate_hz``) it samples the simulated
+vehicle — attitude, body rates and rotor speeds from the plant's state —
+through ``plants.sensors.Imu`` (noise, bias drift, the seed's 30-ms delay,
+motor vibration) and prints one frame in the output mode the host selected
+(``drivers.razor.firmware.RazorFirmwareState``). In angles mode the on-board
+attitude comes from a DCM filter over those samples, as the firmware's own AHRS
+does. Commands are answered at once (``#SYNCH`` replies). Until the first
+delayed sample exists (the first ``delay_s``) it prints nothing.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from controllers.estimators import DCMFilter
+from drivers.razor import codec, firmware, units
+from drivers.razor.device import RazorSettings
+from drivers.sim_world import SimWorld
+from plants.sensors import Imu, ImuSample
+from rig.errors import ConfigError
+
+MAG_UNITS_PER_FIELD = 100.0  # calibrated magnetometer units per model field unit (the firmware's ±100 calibration)
+
+
+class RazorEmulator:
+    """The IMU: ``feed(host bytes) -> replies``; frames at ``next_event_s`` via ``emit``."""
+
+    def __init__(self, world: SimWorld, settings: RazorSettings, rate_hz: float, clock_s: Callable[[], float]) -> None:
+        plant = world.plant
+        for needed in ("attitude", "body_rates", "rotor_speeds"):
+            if not hasattr(plant, needed):
+                raise ConfigError("plant.model", f"the razor emulator needs a plant with an attitude (e.g. gimbal), got {plant.model!r}")
+        self._world = world
+        self._clock_s = clock_s
+        self._period = 1.0 / rate_hz
+        self._imu = Imu(dataclasses.replace(settings.model, rate_hz=rate_hz))
+        self._dcm = DCMFilter()
+        self.state = firmware.RazorFirmwareState()
+        self._next_slot = clock_s()
+        self._last: ImuSample | None = None
+        self._euler = np.zeros(3)  # on-board DCM estimate (φ, θ, ψ) [rad]
+        self.frames = 0
+
+    def feed(self, data: bytes) -> bytes:
+        """Apply host commands; return what the firmware prints at once."""
+        self.state.receive_data(data)
+        return self.state.data_to_send()
+
+    def next_event_s(self) -> float | None:
+        """The next 1/rate output slot."""
+        return self._next_slot
+
+    def emit(self) -> bytes:
+        """Sample the model for this slot and print one frame if streaming (or ``#f`` was asked)."""
+        now = self._next_slot
+        self._next_slot = now + self._period
+        sample = self._sample(now)
+        if sample is not None and sample is not self._last:
+            self._last = sample
+            self._euler = self._dcm.step((sample.gyro, sample.accel, sample.mag), self._period)
+        if self._last is None or not self.state.output_slot():
+            return b""
+        self.frames += 1
+        mode = self.state.mode
+        if mode.format == "angles":
+            roll, pitch, yaw = (math.degrees(float(a)) for a in self._euler)
+            return firmware.encode_angles(yaw, pitch, roll, mode.encoding)
+        s = self._last
+        accel = tuple(units.accel_from_si(s.accel))
+        gyro = tuple(units.gyro_from_si(s.gyro))
+        mag = tuple(np.asarray(s.mag) * MAG_UNITS_PER_FIELD)
+        which = "raw" if mode.format == "sensors_raw" else "calibrated"
+        frame = firmware.encode_sensors(accel, mag, gyro, which, mode.encoding)
+        if mode.format == "sensors_both":
+            frame = firmware.encode_sensors(accel, mag, gyro, "raw", mode.encoding) + frame
+        return frame
+
+    def _sample(self, t: float) -> ImuSample | None:
+        plant = self._world.plant
+        x = self._world.state(t)
+        return self._imu.update(t, plant.attitude(x), plant.body_rates(x), rotor_speeds=plant.rotor_speeds(x))
+
+
+def from_rig(rig: Any, name: str, world: SimWorld, clock_s: Callable[[], float]) -> RazorEmulator:
+    """The emulator of Razor ``name`` of ``rig`` on ``world``."""
+    config = rig.devices[name]
+    rate = config.rate_hz or 1.0 / codec.OUTPUT_INTERVAL_S
+    return RazorEmulator(world, config.settings, rate, clock_s)
