@@ -11,7 +11,7 @@ One pty per device (or per shared ``[buses.X]``: every emulator on it sees the
 host's bytes). Requests are answered as they arrive; what an emulator sends by
 itself (an IMU streaming at its rate, a watchdog expiring) is sent at the time
 its ``next_event_s`` names. The plant is integrated exactly to the time of
-every exchange.
+every exchange, and kept near the wall time while idle.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from drivers import registry
 from drivers.sim_world import SimWorld
 from rig import config
 
-MAX_WAIT_S = 0.05  # longest select wait, so a closed control fd or a signal is noticed promptly
+IDLE_STEP_S = 0.001  # while idle the plant is integrated up to now at least this often, so a request finds it nearly there
 
 
 class _Pty:
@@ -57,8 +57,8 @@ class _Pty:
         os.close(self._slave)
 
 
-def open_emulators(doc: dict, step_s: float, clock_s: Callable[[], float]) -> tuple[dict[str, dict[str, str]], list[_Pty]]:
-    """Build the rig's emulators on one simulated world, each behind a pty; returns the address table and the ptys."""
+def open_emulators(doc: dict, step_s: float, clock_s: Callable[[], float]) -> tuple[dict[str, dict[str, str]], list[_Pty], SimWorld]:
+    """Build the rig's emulators on one simulated world, each behind a pty; returns the address table, the ptys and the world."""
     cfg = config.from_document(doc, "(emulator)")
     world = SimWorld.from_spec(cfg.plant, step_s)
     ptys: dict[str, _Pty] = {}
@@ -69,21 +69,31 @@ def open_emulators(doc: dict, step_s: float, clock_s: Callable[[], float]) -> tu
         pty.emulators.append(registry.resolve(registry.PROTOCOLS[device.protocol].emulator)(cfg, name, world, clock_s))
         transport = cfg.buses[device.bus].transport if device.bus else device.transport
         table[name] = {"protocol": device.protocol, "transport": transport, "address": pty.address}
-    return table, list(ptys.values())
+    return table, list(ptys.values()), world
 
 
-def serve_forever(ptys: list[_Pty], clock_s: Callable[[], float], keep_running: Callable[[], bool], control_fd: int | None = None) -> None:
-    """Answer hosts and emit device output on time until ``keep_running()`` is false or ``control_fd`` hits EOF."""
+def serve_forever(ptys: list[_Pty], world: SimWorld, clock_s: WorldClock, keep_running: Callable[[], bool],
+                  control_fd: int | None = None) -> None:
+    """Answer hosts and emit device output on time until ``keep_running()`` is false or ``control_fd`` hits EOF.
+
+    A line on ``control_fd`` starts the world clock (the host's loop begins).
+    Between exchanges the plant is integrated up to the wall time every
+    ``IDLE_STEP_S``, so answering a request costs only the last fraction of a
+    millisecond of integration.
+    """
     by_fd = {p.master: p for p in ptys}
     watched = [*by_fd, *([control_fd] if control_fd is not None else [])]
     while keep_running():
         due = [t for p in ptys for e in p.emulators if (t := e.next_event_s()) is not None]
-        wait = MAX_WAIT_S if not due else min(MAX_WAIT_S, max(0.0, min(due) - clock_s()))
+        wait = IDLE_STEP_S if not due else min(IDLE_STEP_S, max(0.0, min(due) - clock_s()))
         ready, _, _ = select.select(watched, [], [], wait)
+        if not ready:
+            world.advance_to(clock_s())
         for fd in ready:
             if fd == control_fd:
                 if not os.read(control_fd, 4096):
                     return
+                clock_s.start()
                 continue
             try:
                 data = os.read(fd, 4096)
@@ -100,10 +110,24 @@ def serve_forever(ptys: list[_Pty], clock_s: Callable[[], float], keep_running: 
                     pty.send(emulator.emit())
 
 
-def monotonic_clock() -> Callable[[], float]:
-    """Seconds since now, on the monotonic clock."""
-    t0 = time.monotonic()
-    return lambda: time.monotonic() - t0
+class WorldClock:
+    """The simulated world's time [s] on the wall clock: 0 until ``start()``, then seconds since.
+
+    The emulated backend starts it when the run's loop starts, so the plant is
+    in its initial state at the experiment's t = 0 however long the devices
+    took to open; ``rig emulate`` starts it at once.
+    """
+
+    def __init__(self, started: bool = False) -> None:
+        self._t0: float | None = time.monotonic() if started else None
+
+    def start(self) -> None:
+        """Let time run from now (idempotent)."""
+        if self._t0 is None:
+            self._t0 = time.monotonic()
+
+    def __call__(self) -> float:
+        return 0.0 if self._t0 is None else time.monotonic() - self._t0
 
 
 def main() -> None:
@@ -120,11 +144,11 @@ def main() -> None:
 
     signal.signal(signal.SIGTERM, stop)
     stdin = sys.stdin.buffer
-    clock_s = monotonic_clock()
-    table, ptys = open_emulators(json.loads(stdin.readline()), args.step_ms / 1000.0, clock_s)
+    clock_s = WorldClock()
+    table, ptys, world = open_emulators(json.loads(stdin.readline()), args.step_ms / 1000.0, clock_s)
     print(json.dumps({"devices": table}), flush=True)
     try:
-        serve_forever(ptys, clock_s, lambda: running, stdin.fileno())
+        serve_forever(ptys, world, clock_s, lambda: running, stdin.fileno())
     finally:
         for pty in ptys:
             pty.close()

@@ -135,8 +135,11 @@ class LoopbackLink:
     def _fire(self, generation: int) -> None:
         if generation != self._generation or self.closed:
             return
-        self._scheduled = None
+        fired, self._scheduled = self._scheduled, None
         self._rx += self._emulator.emit()
+        t_s = self._emulator.next_event_s()
+        if t_s is not None and fired is not None and round(t_s * 1e9) <= fired:
+            raise RuntimeError(f"{type(self._emulator).__name__} asked for its next event at or before the one it just handled")
         self._reschedule()
 
     def __enter__(self) -> "LoopbackLink":

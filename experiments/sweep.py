@@ -141,6 +141,8 @@ class SweepExperiment:
     def __init__(self, params: SweepParams, plant: Plant | None) -> None:
         self.params = params
         self.plan = SweepPlan.build(params, plant)
+        self._t_last = -math.inf
+        self._y_min, self._y_max = math.inf, -math.inf
 
     def duration_s(self) -> float:
         """Total run time [s]."""
@@ -157,7 +159,25 @@ class SweepExperiment:
     def step(self, t_s: float, sensors: Mapping[str, float]) -> tuple[dict[str, float], dict[str, Any]]:
         """Command for this cycle and the excitation record."""
         value, segment, index, freq = self.plan.value(t_s)
+        self._t_last = t_s
+        y = sensors[self.params.output]
+        if y < self._y_min:
+            self._y_min = y
+        if y > self._y_max:
+            self._y_max = y
         return {self.params.input: value}, {"value": value, "segment": segment, "index": index, "freq_hz": freq}
+
+    def metrics(self) -> dict[str, Any]:
+        """What the run covered: frequencies fully recorded, recorded time [s], measured output range [output unit]."""
+        segments = self.plan.segments
+        recorded = sum(min(max(self._t_last - s.t_record, 0.0), s.t_end - s.t_record) for s in segments)
+        return {
+            "frequencies_hz": list(self.params.freq_hz),
+            "completed_frequencies": sum(self._t_last >= s.t_end - 1e-9 for s in segments),
+            "recorded_s": recorded,
+            "output_min": self._y_min if math.isfinite(self._y_min) else None,
+            "output_max": self._y_max if math.isfinite(self._y_max) else None,
+        }
 
     def describe(self) -> dict[str, Any]:
         """Parameters and plan."""

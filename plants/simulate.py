@@ -136,12 +136,13 @@ class Simulator:
         u = self._u
         ss = self.plant.lti(u)
         if ss is not None:
-            key = (id(ss), round(duration, 12))
+            ns = round(duration * 1e9)  # pieces are exact to the nanosecond, so float noise cannot defeat the cache
+            key = (id(ss), ns)
             cached = self._zoh.get(key)
             if cached is None or cached[0] is not ss:
                 if len(self._zoh) >= self.MAX_ZOH_CACHE:
                     self._zoh.clear()
-                cached = self._zoh[key] = (ss, *zoh(ss, duration))
+                cached = self._zoh[key] = (ss, *zoh(ss, ns * 1e-9))
             _, ad, bd = cached
             self.x = ad @ self.x + bd @ u
             return

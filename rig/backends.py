@@ -45,6 +45,12 @@ class Backend:
         """Every open device's exported channels."""
         return [spec for device in self.devices.values() for spec in device.exports()]
 
+    def start(self) -> None:
+        """The loop starts now: the emulator process starts its world clock (a no-op on the other backends)."""
+        if self._process is not None:
+            self._process.stdin.write("start\n")
+            self._process.stdin.flush()
+
     def close(self) -> None:
         """Make every output safe, close the drivers and stop the emulator process (idempotent)."""
         for device in self.devices.values():

@@ -321,6 +321,7 @@ def run(
         run_log = RunLog(log, cfg, experiment, backend.devices, specs)
         cycle = _Cycle(run_log, backend, experiment, Envelope(cfg.limits), specs, n_cycles, period_ns, progress)
         cycle.event("info", "start", f"{experiment.name} on {backend_name}: {n_cycles} cycles at {cfg.rate_hz:g} Hz")
+        backend.start()
         run_loop(backend.clock, period_ns, cycle, on_timing=on_timing, recorder=recorder)
         stop, stop_detail = cycle.stop, cycle.stop_detail
     except KeyboardInterrupt:

@@ -28,6 +28,7 @@ N_OUTPUTS = 8
 ANALOG_RANGE_MV = (-6000, 6000)  # the helicopter amplifiers' ±6 V (seed 003 ch. 4)
 PWM_FRAME_HZ = 400  # ESC-style frame; a 2000-µs pulse fits (PROTOCOL.md)
 POWER_UP_WATCHDOG_MS = 100
+CLOCK_RESOLUTION_S = 1e-9  # event times travel as integer ns: an expiry "at" due may read 1 ns early
 
 
 @dataclass(frozen=True)
@@ -94,7 +95,7 @@ class IOBoardEmulator:
 
     def _expire(self, now: float) -> None:
         due = self.next_event_s()
-        if due is not None and now >= due:
+        if due is not None and now >= due - CLOCK_RESOLUTION_S:
             self._apply(self._safe_values(), due)
             self.enabled = False
             self.status = (self.status | codec.STATUS_WATCHDOG) & ~codec.STATUS_ENABLED

@@ -12,7 +12,7 @@ import argparse
 import json
 import signal
 
-from drivers.emulator_process import monotonic_clock, open_emulators, serve_forever
+from drivers.emulator_process import WorldClock, open_emulators, serve_forever
 from rig.commands._common import add_rig_arguments, load_rig
 
 STEP_S = 0.001  # longest plant integration sub-step [s]
@@ -29,8 +29,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 def main(args: argparse.Namespace) -> int:
     """Handler of ``rig emulate``."""
     _, document = load_rig(args)
-    clock_s = monotonic_clock()
-    table, ptys = open_emulators(document, STEP_S, clock_s)
+    clock_s = WorldClock(started=True)
+    table, ptys, world = open_emulators(document, STEP_S, clock_s)
     if args.json:
         print(json.dumps({"devices": table}), flush=True)
     else:
@@ -45,7 +45,7 @@ def main(args: argparse.Namespace) -> int:
 
     previous = signal.signal(signal.SIGTERM, stop)
     try:
-        serve_forever(ptys, clock_s, lambda: running)
+        serve_forever(ptys, world, clock_s, lambda: running)
     except KeyboardInterrupt:
         pass
     finally:

@@ -74,8 +74,9 @@ def test_small_signal_roll_pitch_response_matches_linearization():
     ss = linearize(plant, x0, u0)
     dt = 1e-3
     ad, bd = zoh(ss, dt)
-    du = np.array([0.002, -0.002, -0.002, 0.002])  # roll-ish (X layout) pulse
-    du2 = np.array([0.002, 0.002, -0.002, -0.002])  # pitch-ish
+    unit = 1000.0 if plant.params.esc.command == "us" else 1.0  # ESC command span: 1000 µs or 1 (normalized)
+    du = 0.002 * unit * np.array([1.0, -1.0, -1.0, 1.0])  # roll-ish (X layout) pulse
+    du2 = 0.002 * unit * np.array([1.0, 1.0, -1.0, -1.0])  # pitch-ish
     sim = Simulator(plant, dt)
     sim.x = x0.copy()
     dx = np.zeros_like(x0)

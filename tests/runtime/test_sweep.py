@@ -101,3 +101,18 @@ def test_emulated_and_lockstep_give_the_same_bode_points(tmp_path, capsys) -> No
     model = 400 / (s**2 + 8 * s + 400) * np.exp(-s * 0.005)
     np.testing.assert_allclose(lock["mag_db"], 20 * np.log10(np.abs(model)), atol=0.1)
     np.testing.assert_allclose(lock["phase_deg"], np.degrees(np.angle(model)), atol=0.5)
+
+
+def test_the_reshaped_runtime_gives_the_same_bode_points_as_the_reference_log(tmp_path, capsys) -> None:
+    """``logs/helicopter-sweep.mcap`` was written by the single-device runtime (``make logs``); the same
+    command on today's multi-device runtime must measure the same points (same seeded noise, same
+    virtual-time sampling: the board is still polled at each 10-Hz tick)."""
+    out = tmp_path / "again.mcap"
+    run_cli_json(capsys, "run", "sweep", "--rig", HELICOPTER, "--backend", "lockstep", "--set", "rate_hz=10",
+                 "--set", "plant.noise_std=0.001", "--set", "plant.seed=3", "--out", out)
+    before = run_cli_json(capsys, "identify", HELICOPTER.parents[1] / "logs" / "helicopter-sweep.mcap")
+    after = run_cli_json(capsys, "identify", out)
+    a, b = after["frf"], before["frf"]
+    assert a["freq_hz"] == b["freq_hz"] and len(a["freq_hz"]) == 6
+    assert a["mag_db"] == pytest.approx(b["mag_db"], abs=1e-6)
+    assert a["phase_deg"] == pytest.approx(b["phase_deg"], abs=1e-6)

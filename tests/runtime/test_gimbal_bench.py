@@ -1,0 +1,181 @@
+"""The gimbal bench end to end: two devices at different rates, attitude hold, a silent device, `rig emulate`."""
+
+from __future__ import annotations
+
+import json
+import math
+import select
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from drivers.ioboard.device import from_rig as ioboard_from_rig
+from drivers.razor import codec as razor
+from drivers.transport import SerialTransport
+from experiments.base import experiment_class
+from plants import registry
+from rig import config, logread, schema, session
+from tests.conftest import ROOT, run_cli, run_cli_json
+
+QUAD = ROOT / "rigs" / "gimbal-quad.toml"
+BIROTOR = ROOT / "rigs" / "gimbal-birotor.toml"
+TEN_DEG = math.radians(10.0)
+OFF_LEVEL = f"plant.initial_angles_rad=[{TEN_DEG}, {TEN_DEG}, {TEN_DEG}]"
+
+
+def hold(capsys, tmp_path, rig, backend, *extra):
+    out = tmp_path / f"{rig.stem}-{backend}.mcap"
+    summary = run_cli_json(capsys, "run", "hold", "--rig", rig, "--backend", backend, "--out", out, "--set", OFF_LEVEL, *extra)
+    return summary, out
+
+
+@pytest.mark.parametrize("rig", [QUAD, BIROTOR], ids=["quad", "birotor"])
+def test_hold_in_lockstep_brings_every_axis_within_1_degree_from_10_off(capsys, tmp_path, rig) -> None:
+    summary, out = hold(capsys, tmp_path, rig, "lockstep")
+    assert summary["stop_reason"] == "completed" and summary["log"] == str(out)
+    for axis in ("roll", "pitch", "yaw"):
+        assert summary["metrics"][axis]["final_abs_error_rad"] < math.radians(1.0), axis
+        assert summary["metrics"][axis]["max_abs_error_rad"] > math.radians(9.0), axis  # it did start 10° off
+    info = run_cli_json(capsys, "info", out)
+    rates = {c["topic"]: c["rate_hz"] for c in info["channels"]}
+    cfg, _ = config.load(rig)
+    assert rates["/devices/imu/sample"] == pytest.approx(cfg.devices["imu"].rate_hz, rel=0.01)
+    for topic in ("/devices/ioboard/sample", "/sensors", "/commands"):
+        assert rates[topic] == pytest.approx(cfg.rate_hz, rel=1e-6), topic
+    for name in ("ioboard", "imu"):
+        device = info["devices"][name]
+        assert device["parse_errors"] == device["crc_errors"] == device["timeouts"] == 0, name
+    # The metrics come from the log's own record: recompute the final error from /sensors.
+    sensors = logread.read(out).channel("/sensors")
+    t = sensors.times_ns() * 1e-9
+    tail = t > t[-1] - 1.0
+    source = cfg.experiment["hold"].get("attitude", "encoders")
+    if source == "encoders":
+        for axis in ("roll", "pitch", "yaw"):
+            final = np.mean(np.abs(sensors.column(f"{axis}_rad")[tail]))
+            assert final == pytest.approx(summary["metrics"][axis]["final_abs_error_rad"], abs=2e-3)
+
+
+def test_hold_against_emulated_devices_agrees_with_lockstep(capsys, tmp_path) -> None:
+    short = ("--set", "experiment.duration_s=6")
+    lock, lock_log = hold(capsys, tmp_path, QUAD, "lockstep", *short)
+    emu, emu_log = hold(capsys, tmp_path, QUAD, "emulated", *short)
+    assert emu["stop_reason"] == "completed"
+    assert emu["device_stats"]["imu"]["parse_errors"] == 0 and emu["device_stats"]["ioboard"]["crc_errors"] == 0
+    # Tolerance: the emulated run's devices answer on the wall clock (IMU frames land up to one loop
+    # period later or earlier than in lockstep, a few cycles overrun on this shared 2-core machine), so
+    # trajectories agree to the encoder resolution plus a small timing error, not bit for bit: 1° while
+    # the attitude moves 10° in about a second, 0.25° once settled.
+    a, b = logread.read(lock_log).channel("/sensors"), logread.read(emu_log).channel("/sensors")
+    ta, tb = a.times_ns() * 1e-9, b.times_ns() * 1e-9
+    for axis in ("roll", "pitch", "yaw"):
+        ya, yb = a.column(f"{axis}_rad"), np.interp(ta, tb, b.column(f"{axis}_rad"))
+        inside = ta <= tb[-1]
+        assert np.max(np.abs(ya - yb)[inside]) < math.radians(1.0), axis
+        settled = inside & (ta > 4.0)
+        assert np.max(np.abs(ya - yb)[settled]) < math.radians(0.25), axis
+        assert abs(lock["metrics"][axis]["final_abs_error_rad"] - emu["metrics"][axis]["final_abs_error_rad"]) < math.radians(0.25)
+
+
+def _run_with_event(tmp_path, at_s: float, action) -> tuple[session.RunSummary, logread.Log]:
+    """A 3-s lockstep hold on the quad rig; ``action(backend)`` runs at virtual time ``at_s``."""
+    cfg, doc = config.load(QUAD, ["experiment.hold.duration_s=3"])
+    cls = experiment_class("hold")
+    experiment = cls(schema.load(cls.params_class, cfg.experiment["hold"], "experiment.hold"), registry.build(cfg.plant))
+    original = session.open_backend
+
+    def opened(*args, **kwargs):
+        backend = original(*args, **kwargs)
+        backend.clock.schedule(round(at_s * 1e9), lambda: action(backend))
+        return backend
+
+    session.open_backend = opened
+    try:
+        summary = session.run(cfg, doc, experiment, "lockstep", str(tmp_path / "run.mcap"))
+    finally:
+        session.open_backend = original
+    return summary, logread.read(tmp_path / "run.mcap")
+
+
+def test_a_silent_imu_stops_the_run_naming_it_while_the_board_still_answers(tmp_path) -> None:
+    def unplug_imu(backend) -> None:
+        backend.emulators["imu"].state.streaming = False  # the firmware stops printing frames
+
+    summary, log = _run_with_event(tmp_path, 1.0, unplug_imu)
+    assert summary.stop_reason == "device_stale"
+    assert summary.stop_detail.startswith("imu: no sample for ") and "stale_ms 60" in summary.stop_detail
+    # The IMU's last frame came at ≤ 1.0 s; the run stopped once it was 60 ms old, never before.
+    assert 1.05 <= summary.duration_s <= 1.08
+    board = summary.device_stats["ioboard"]
+    assert board["samples"] == summary.cycles and board["timeouts"] == 0  # the other device kept answering
+    assert log.finalized and log.meta("summary")["stop_reason"] == "device_stale"
+    assert [r["kind"] for _, r in log.channel("/events").messages][-2] == "device_stale"
+
+
+def test_a_silent_board_stops_the_run_naming_it_while_the_imu_streams(tmp_path) -> None:
+    def unplug_board(backend) -> None:
+        backend.emulators["ioboard"].feed = lambda data: b""  # the board stops answering anything
+
+    summary, _ = _run_with_event(tmp_path, 1.0, unplug_board)
+    assert summary.stop_reason == "device_stale" and summary.stop_detail.startswith("ioboard: ")
+    assert summary.device_stats["ioboard"]["timeouts"] >= 24  # one per cycle of the 50-ms limit at 500 Hz
+    assert summary.device_stats["imu"]["samples"] >= 100  # it streamed all along
+
+
+def test_every_experiment_prints_stop_reason_log_and_metrics(capsys, tmp_path) -> None:
+    helicopter = ROOT / "rigs" / "helicopter.toml"
+    fast = ["--set", "plant.model=linear", "--set", "plant.num=[400.0]", "--set", "plant.den=[1.0, 8.0, 400.0]",
+            "--set", "experiment.freq_hz=[5.0]", "--set", "experiment.settle_s=0.2", "--set", "experiment.offset=0"]
+    runs = {
+        "sweep": ["--rig", helicopter, *fast],
+        "hold": ["--rig", QUAD, "--set", "experiment.duration_s=0.5"],
+    }
+    for name, args in runs.items():
+        out = tmp_path / f"{name}.mcap"
+        summary = run_cli_json(capsys, "run", name, *args, "--out", out)
+        assert summary["stop_reason"] == "completed" and summary["log"] == str(out)
+        assert isinstance(summary["metrics"], dict) and summary["metrics"], name
+        assert logread.read(out).meta("summary")["metrics"] == summary["metrics"]
+        if name == "sweep":
+            assert summary["metrics"]["completed_frequencies"] == 1
+            assert summary["metrics"]["recorded_s"] == pytest.approx(3 / 5.0)  # 3 periods of 5 Hz (rigs/helicopter.toml)
+
+
+def test_rig_emulate_serves_each_device_on_its_own_pty_until_ctrl_c(tmp_path) -> None:
+    process = subprocess.Popen([sys.executable, "-m", "rig.cli", "emulate", "--rig", str(QUAD), "--json"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        table = json.loads(process.stdout.readline())["devices"]
+        assert {n: (d["protocol"], d["transport"]) for n, d in table.items()} == {"ioboard": ("ioboard", "serial"), "imu": ("razor", "serial")}
+        cfg, _ = config.load(QUAD)
+        board = ioboard_from_rig(cfg, "ioboard", SerialTransport(table["ioboard"]["address"]), time.monotonic_ns)
+        board.open()
+        board.begin_cycle()
+        deadline = time.monotonic() + 2.0
+        samples = []
+        while not samples and time.monotonic() < deadline:
+            select.select([board.transport.fileno()], [], [], 0.05)
+            samples = board.poll()
+        assert samples and set(samples[0].values) == {"yaw", "roll", "pitch"}
+        board.close()
+        # A third-party reader sees the Razor's power-up output: text angles, streaming.
+        decoder = razor.RazorDecoder()
+        with SerialTransport(table["imu"]["address"], 57600) as imu:
+            while time.monotonic() < deadline + 2.0 and not any(isinstance(e, razor.Angles) for e in decoder.events()):
+                decoder.receive_data(imu.read(0.1))
+        assert decoder.stats.frames >= 1
+        process.send_signal(signal.SIGINT)
+        assert process.wait(timeout=10) == 0
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+
+
+def test_help_of_emulate_and_a_missing_rig_fail_cleanly(capsys) -> None:
+    code, _, err = run_cli(capsys, "emulate", "--rig", "rigs/none.toml")
+    assert code != 0 and "no such rig file" in err and len(err.strip().splitlines()) == 1
