@@ -16,11 +16,12 @@ from __future__ import annotations
 
 import json
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 from mcap.writer import Writer
+
+from naive import naive_sleep_loop  # benchmarks/naive.py (the script folder is on sys.path)
 
 from experiments.sweep import SweepExperiment, SweepParams
 from plants import registry
@@ -87,23 +88,11 @@ def emulated(rate_hz: float, seconds: float, tmp: Path) -> session.RunSummary:
     return session.run(cfg, doc, experiment, "emulated", str(tmp / f"emulated-{rate_hz:g}.mcap"))
 
 
-def naive_sleep_loop(rate_hz: float, seconds: float) -> np.ndarray:
-    """Same device I/O in a loop paced by ``time.sleep(period)`` after the work; returns start errors [ns]."""
+def sleep_baseline(rate_hz: float, seconds: float) -> np.ndarray:
+    """The sleep-paced baseline on the same emulated helicopter board."""
     cfg, doc = config.load(RIG, FAST + [f"rate_hz={rate_hz}"])
-    backend = open_backend("emulated", cfg, doc)
-    board = backend.devices["ioboard"]
-    period = 1.0 / rate_hz
-    errors = []
-    try:
-        t0 = time.monotonic()
-        for k in range(int(seconds * rate_hz)):
-            errors.append((time.monotonic() - t0 - k * period) * 1e9)
-            board.read()
-            board.write({"motor": 0.1})
-            time.sleep(period)
-    finally:
-        backend.close()
-    return np.abs(np.array(errors))
+    with open_backend("emulated", cfg, doc) as backend:
+        return naive_sleep_loop(backend, rate_hz, seconds, {"motor": 0.1})
 
 
 def main() -> None:
@@ -116,7 +105,7 @@ def main() -> None:
         print(f"  speed-up of rig's logging: {fast.speed_x / naive.speed_x:.2f}×")
         for rate, seconds in ((100.0, 10.0), (1000.0, 5.0)):
             s = emulated(rate, seconds, tmp)
-            base = naive_sleep_loop(rate, seconds)
+            base = sleep_baseline(rate, seconds)
             t = s.timing
             print(f"emulated {rate:g} Hz, {s.cycles} cycles over a pty to the emulator process")
             print(

@@ -1,0 +1,88 @@
+"""Benchmark of the gimbal bench on the multi-device runtime: lockstep speed and emulated loop timing.
+
+Prints, in one run:
+- lockstep: the attitude hold (``rig run hold``, I/O board + Razor IMU through
+  their full codec paths, logging on) at 1 kHz — simulated seconds per wall
+  second and µs per cycle — against the plant alone (the same gimbal plant
+  stepped at 1 kHz by ``plants.simulate.Simulator`` with no devices, no
+  controller, no log): the ratio is what the runtime costs on top of physics;
+- emulated: the hold at 500 Hz against both emulated devices over ptys (the
+  board polled every cycle, the IMU streaming at 100 Hz): period error
+  p50/p99/max and overruns, versus a naive loop paced by ``time.sleep(period)``
+  doing the same device I/O.
+
+Run: ``.venv/bin/python benchmarks/bench_gimbal.py`` (about a minute).
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from naive import naive_sleep_loop  # benchmarks/naive.py (the script folder is on sys.path)
+from experiments.base import experiment_class
+from plants import registry
+from plants.simulate import Simulator
+from rig import config, schema, session
+from rig.backends import open_backend
+
+ROOT = Path(__file__).resolve().parents[1]
+RIG = ROOT / "rigs" / "gimbal-quad.toml"
+OFF_LEVEL = "plant.initial_angles_rad=[0.1745, 0.1745, 0.1745]"
+
+
+def hold(backend: str, rate_hz: float, seconds: float, tmp: Path) -> session.RunSummary:
+    cfg, doc = config.load(RIG, [OFF_LEVEL, f"rate_hz={rate_hz}", f"experiment.hold.duration_s={seconds}"])
+    cls = experiment_class("hold")
+    experiment = cls(schema.load(cls.params_class, cfg.experiment["hold"], "experiment.hold"), registry.build(cfg.plant))
+    return session.run(cfg, doc, experiment, backend, str(tmp / f"hold-{backend}-{rate_hz:g}.mcap"))
+
+
+def plant_alone(rate_hz: float, seconds: float) -> float:
+    """Wall seconds to step the gimbal plant alone for ``seconds`` at ``rate_hz``."""
+    cfg, _ = config.load(RIG, [OFF_LEVEL])
+    plant = registry.build(cfg.plant)
+    _, u = plant.operating_point()
+    sim = Simulator(plant, 1.0 / rate_hz)
+    n = int(seconds * rate_hz)
+    t0 = time.perf_counter()
+    for k in range(1, n + 1):
+        sim.set_input(u)
+        sim.advance_to(k / rate_hz)
+    return time.perf_counter() - t0
+
+
+def sleep_baseline(rate_hz: float, seconds: float) -> np.ndarray:
+    """The sleep-paced baseline on the same two emulated devices."""
+    cfg, doc = config.load(RIG, [f"rate_hz={rate_hz}"])
+    with open_backend("emulated", cfg, doc) as backend:
+        return naive_sleep_loop(backend, rate_hz, seconds, {f"motor{i}": 1100.0 for i in range(1, 5)})
+
+
+def main() -> None:
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        seconds = 10.0
+        s = hold("lockstep", 1000.0, seconds, tmp)
+        alone = plant_alone(1000.0, seconds)
+        print(f"lockstep hold at 1 kHz (ioboard + Razor codecs, logging), {s.cycles} cycles, stop: {s.stop_reason}")
+        print(f"  runtime     {s.speed_x:7.2f}× real time, {s.wall_s / s.cycles * 1e6:7.1f} µs/cycle")
+        print(f"  plant alone {seconds / alone:7.2f}× real time, {alone / s.cycles * 1e6:7.1f} µs/cycle")
+        print(f"  runtime / plant-alone cost per cycle: {s.wall_s / alone:.2f}×")
+        e = hold("emulated", 500.0, seconds, tmp)
+        base = sleep_baseline(500.0, seconds)
+        t = e.timing
+        io, imu = e.device_stats["ioboard"], e.device_stats["imu"]
+        print(f"emulated hold at 500 Hz, {e.cycles} cycles, stop: {e.stop_reason}; ioboard {io['samples']} samples,"
+              f" {io['timeouts']} timeouts; imu {imu['samples']} samples ({imu['samples'] / seconds:.1f}/s), {imu['parse_errors']} parse errors")
+        print(f"  rig loop    period error p50 {t.start_error_p50_ns / 1e3:8.1f} µs  p99 {t.start_error_p99_ns / 1e3:8.1f} µs"
+              f"  max {t.start_error_max_ns / 1e3:8.1f} µs  overruns {t.overruns}")
+        print(f"  naive sleep period error p50 {np.percentile(base, 50) / 1e3:8.1f} µs  p99 {np.percentile(base, 99) / 1e3:8.1f} µs"
+              f"  max {base.max() / 1e3:8.1f} µs  (drift accumulates)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,90 @@
+"""Razor host driver against its emulator: every output mode, SI at the driver's edge, the 30-ms model delay."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from drivers.razor import units
+from drivers.razor.device import from_rig as device_from_rig
+from drivers.razor.emulator import from_rig as emulator_from_rig
+from drivers.sim_world import SimWorld
+from drivers.transport import LoopbackLink
+from rig import config
+from rig.clock import VirtualClock
+from rig.errors import ConfigError
+from tests.conftest import ROOT
+
+QUAD = ROOT / "rigs" / "gimbal-quad.toml"
+QUIET = [f"devices.imu.model.{k}=0.0" for k in ("gyro_noise_density", "gyro_bias_walk", "accel_noise_density", "accel_bias_walk",
+                                                 "mag_noise", "vibration_gyro", "vibration_accel")]
+# yaw, roll, pitch joints (zxy): a tilted vehicle, still because its CoM is on the pivot (neutral equilibrium)
+TILT = ["plant.initial_angles_rad=[0.3, 0.2, -0.1]", "plant.com_offset_m=[0.0, 0.0, 0.0]"]
+
+
+def imu(output: str, encoding: str, extra: list[str] = ()):
+    cfg, _ = config.load(QUAD, QUIET + TILT + [f"devices.imu.output='{output}'", f"devices.imu.encoding='{encoding}'", *extra])
+    clock = VirtualClock()
+    world = SimWorld.from_spec(cfg.plant, 0.001)
+    emulator = emulator_from_rig(cfg, "imu", world, clock.now_s)
+    device = device_from_rig(cfg, "imu", LoopbackLink(emulator, clock), clock.now_ns)
+    device.open()
+    return clock, world, emulator, device
+
+
+def run_for(clock, device, seconds: float, tick_s: float = 0.002):
+    samples = []
+    for k in range(1, round(seconds / tick_s) + 1):
+        clock.sleep_until_ns(round(k * tick_s * 1e9))
+        samples += device.poll()
+    return samples
+
+
+@pytest.mark.parametrize("encoding", ["text", "binary"])
+def test_calibrated_sensors_arrive_at_the_device_rate_in_si(encoding: str) -> None:
+    clock, world, emulator, device = imu("sensors_calibrated", encoding)
+    samples = run_for(clock, device, 1.0)
+    # 100 Hz slots at 0, 10, …, 1000 ms; the first three (before the model's 30-ms delay) print nothing.
+    assert len(samples) == 98 and device.health.samples == 98 and device.health.parse_errors == 0
+    plant = world.plant
+    R = plant.attitude(world.state(clock.now_s()))
+    accel = np.array([samples[-1].values[f"imu.accel_{a}"] for a in "xyz"])
+    gravity = np.array([0.0, 0.0, 9.81])  # [plant] gravity_m_s2
+    resolution = 0.005 * 9.80665 / 256 if encoding == "text" else 1e-5  # 2 printed decimals of 1/256 g
+    assert accel == pytest.approx(R.T @ -gravity, abs=resolution + 1e-6)
+    gyro = np.array([samples[-1].values[f"imu.gyro_{a}"] for a in "xyz"])
+    assert gyro == pytest.approx(np.zeros(3), abs=1e-9)  # still
+
+
+def test_angles_mode_gives_the_on_board_dcm_attitude_in_radians() -> None:
+    clock, world, _, device = imu("angles", "text")
+    samples = run_for(clock, device, 2.0)
+    last = samples[-1].values
+    assert set(last) == {"imu.roll", "imu.pitch", "imu.yaw"}
+    x = world.state(clock.now_s())
+    # joint angles (zxy) are the ZYX Euler angles of the vehicle; the DCM filter converges on them
+    assert last["imu.roll"] == pytest.approx(x[1], abs=math.radians(0.5))
+    assert last["imu.pitch"] == pytest.approx(x[2], abs=math.radians(0.5))
+
+
+def test_binary_sensor_frames_carry_float32_firmware_units() -> None:
+    clock, _, _, device = imu("sensors_calibrated", "binary")
+    sample = run_for(clock, device, 0.2)[-1]
+    counts = np.array(sample.raw["a"])
+    assert np.linalg.norm(counts) == pytest.approx(256 * 9.81 / 9.80665, rel=1e-4)  # gravity ≈ 256 counts per g
+    assert units.accel_to_si(counts) == pytest.approx([sample.values[f"imu.accel_{a}"] for a in "xyz"])
+
+
+def test_a_plant_without_attitude_cannot_feed_a_razor() -> None:
+    cfg, _ = config.load(QUAD)
+    helicopter, _ = config.load(ROOT / "rigs" / "helicopter.toml")
+    world = SimWorld.from_spec(helicopter.plant, 0.01)
+    with pytest.raises(ConfigError, match="needs a plant with an attitude"):
+        emulator_from_rig(cfg, "imu", world, lambda: 0.0)
+
+
+def test_model_rate_is_refused_in_favour_of_the_device_rate() -> None:
+    with pytest.raises(ConfigError, match=r"devices\.imu\.model\.rate_hz: set the device's rate_hz instead"):
+        config.load(QUAD, ["devices.imu.model.rate_hz=200.0"])
