@@ -12,9 +12,28 @@ import importlib
 from collections.abc import Mapping
 from typing import Any, Protocol
 
+import numpy as np
+
 EXPERIMENTS: dict[str, str] = {
     "sweep": "experiments.sweep:SweepExperiment",
+    "hold": "experiments.hold:HoldExperiment",
 }
+
+
+class SensorView(Protocol):
+    """What ``step`` receives: the latest calibrated value of every sensor channel, read-only."""
+
+    def __getitem__(self, name: str) -> float:
+        """Latest value of channel ``name`` [channel unit]."""
+
+    def vector(self, prefix: str) -> np.ndarray:
+        """``prefix_x``, ``prefix_y``, ``prefix_z`` as a (3,) array (e.g. ``"imu.gyro"`` [rad/s])."""
+
+    def age_s(self, name: str) -> float:
+        """Time [s] since channel ``name``'s latest sample arrived."""
+
+    def updated(self, name: str) -> bool:
+        """Whether a new sample of ``name`` arrived since the previous cycle."""
 
 
 class Experiment(Protocol):

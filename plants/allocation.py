@@ -8,6 +8,12 @@ the reaction of the drag torque ``k_m Ω_i²`` (``c = k_m / k_f``) acts along
 ``+z`` (NED yaw) for a CCW rotor. This reproduces the printed matrices M_X (2.41), M_+ (2.44) and M_H (2.46).
 The printed tilt matrix (2.50) uses the opposite reaction sign for rotor 1
 while its figure 2.20 says rotor 1 is CCW; we keep the geometric derivation.
+The lateral tilt birotor (rotors at ``(0, ±d, −h)``, tilting about body y —
+the usual "bicopter" on a 3-DOF bench) has, per unit thrust ``f`` and tilt ``β``,
+``τ_φ = ∓d f cos β`` (differential thrust rolls), ``τ_θ = h f sin β`` (common
+tilt pitches) and ``τ_ψ = ±d f sin β`` (differential tilt yaws), plus the drag
+reactions; the seed's longitudinal ``tilt_birotor_y`` cannot yaw on its own
+(its yaw torque is always ``c/d`` times its pitch torque).
 Each equation is written once per rotor as a lane equation (``plants.lanes``)
 and applied to ``(..., 3, n)`` arrays by the array-shaped functions.
 """
@@ -23,7 +29,7 @@ import numpy as np
 from plants import lanes
 from plants.lanes import NUMPY, Lane, Ops, Vec
 
-Layout = Literal["quad_x", "quad_plus", "hexa", "tilt_birotor_y", "tilt_quad_h"]
+Layout = Literal["quad_x", "quad_plus", "hexa", "tilt_birotor_y", "tilt_birotor_lateral", "tilt_quad_h"]
 
 
 @dataclass(frozen=True)
@@ -32,13 +38,16 @@ class FrameParams:
 
     ``k_f`` [N/(rad/s)²] and ``k_m`` [N·m/(rad/s)²]: ``f = k_f Ω²``, ``τ = k_m Ω²``.
     ``arm_angle_rad`` is ϕ of the X layout (2.40); ``arm_y_m`` is l_y of the H
-    tilt layout (2.49), whose l_x is ``arm_m``.
+    tilt layout (2.49), whose l_x is ``arm_m``. ``rotor_height_m`` puts every
+    rotor that far above the rotation centre (body −z): zero in the seed's
+    layouts; the lateral tilt birotor needs it for common tilt to pitch.
     """
 
     layout: Layout = "quad_x"
     arm_m: float = field(default=0.225, metadata={"gt": 0.0})
     arm_angle_rad: float = math.pi / 4
     arm_y_m: float = field(default=0.2, metadata={"min": 0.0})
+    rotor_height_m: float = field(default=0.0, metadata={"doc": "rotor plane above the rotation centre [m]"})
     k_f: float = field(default=1.2e-5, metadata={"gt": 0.0})
     k_m: float = field(default=2.0e-7, metadata={"min": 0.0})
 
@@ -73,9 +82,11 @@ def geometry(frame: FrameParams) -> RotorGeometry:
     elif frame.layout == "tilt_quad_h":  # (2.49)
         ly = frame.arm_y_m
         pos, spins, tilting = [(d, ly), (d, -ly), (-d, -ly), (-d, ly)], alternating, True
+    elif frame.layout == "tilt_birotor_lateral":  # right and left rotor on the body y axis, tilting about y
+        pos, spins, tilting = [(0.0, d), (0.0, -d)], np.array([1.0, -1.0]), True
     else:  # tilt_birotor_y: front and rear rotor on the body x axis (seed 002 ch. 5, rotors "1" and "4")
         pos, spins, tilting = [(d, 0.0), (-d, 0.0)], np.array([1.0, -1.0]), True
-    positions = np.array([(x, y, 0.0) for x, y in pos])
+    positions = np.array([(x, y, -frame.rotor_height_m) for x, y in pos])
     return RotorGeometry(positions=positions, spins=np.asarray(spins, dtype=float), tilting=tilting)
 
 

@@ -11,7 +11,8 @@ inertias) and ``b`` the velocity-product and external terms (computed
 Newton–Euler style in the inertial frame). Bearings: viscous + smoothed Coulomb
 friction; stops: stiff spring-damper beyond ``|q| > limit``. Rotors: ESC lag
 to Ω, thrust ``k_f Ω²``, drag ``k_m Ω²``, allocation from ``plants.allocation``;
-tilt layouts add one servo ``M(s)`` per rotor.
+tilt layouts add one servo ``M(s)`` per rotor. A run starts at rest with the
+joints at ``initial_angles_rad`` (default level).
 """
 
 from __future__ import annotations
@@ -49,6 +50,8 @@ class GimbalParams:
     """Gimbal bench with a multirotor; see the module docstring and rigs/gimbal-quad.toml."""
 
     joint_order: Literal["zxy", "zyx"] = "zxy"
+    initial_angles_rad: tuple[float, float, float] = field(
+        default=(0.0, 0.0, 0.0), metadata={"doc": "joint angles at t = 0 [rad], joint order (outer, inner, bar)"})
     outer: JointParams = field(default_factory=JointParams)
     inner: JointParams = field(default_factory=JointParams)
     bar: JointParams = field(default_factory=JointParams)
@@ -246,7 +249,10 @@ class GimbalBench(VectorPlant):
         return x[..., 0:3].copy()
 
     def initial_state(self) -> np.ndarray:
-        return np.zeros(len(self.states))
+        """At rest with the joints at ``initial_angles_rad``, rotors stopped, servos at zero."""
+        x = np.zeros(len(self.states))
+        x[0:3] = self.params.initial_angles_rad
+        return x
 
     def hover_speed_rad_s(self) -> float:
         """Ω with ``n k_f Ω² = m g``: the speed at which the vehicle would hover off the bench."""
@@ -256,7 +262,7 @@ class GimbalBench(VectorPlant):
     def operating_point(self) -> tuple[np.ndarray, np.ndarray]:
         """Level, at rest, every rotor at the hover speed (zero net torque for symmetric layouts)."""
         n = self.geo.n
-        x = self.initial_state()
+        x = np.zeros(len(self.states))
         speed = self.hover_speed_rad_s()
         x[6 : 6 + n] = speed
         u = np.zeros(len(self.inputs))

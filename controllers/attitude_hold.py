@@ -1,0 +1,225 @@
+"""Attitude hold on the gimbal bench (seed 002 §5.4.4): three PIDs on the Euler angles and a torque mixer.
+
+``AttitudeHold`` is the runtime block: one ``controllers.pid.PID`` per axis
+(roll φ, pitch θ, yaw ψ, ZYX Euler angles [rad]) whose derivative is the Euler
+rate from the gyro through the seed's Euler-rate map
+(``controllers.attitude.euler_rates``), output a body torque demand [N·m]
+limited to the mixer's per-axis authority (anti-windup by the PID's
+back-calculation); ``TorqueMixer`` turns that demand into ESC pulse widths [µs]
+and, for tilting layouts, servo tilt references [rad].
+
+Mixer derivation (from ``plants.allocation``, not from the seed's printed
+matrices). Rotor i at ``l_i`` pushes ``f_i n_i`` with ``n_i = R_y(β_i)(−e_z) =
+cos β_i (−e_z) + sin β_i (−e_x)``, and its body torque per newton,
+``rotor_torque(l_i, n_i, spin_i, c)``, is linear in ``n_i``. So with the thrust
+components ``v_i = f_i cos β_i`` (along −z) and ``h_i = f_i sin β_i`` (along −x)
+the torque is exactly linear, ``τ = Σ t_z,i v_i + t_x,i h_i`` with
+``t_z,i = rotor_torque(l_i, −e_z, …)`` and ``t_x,i = rotor_torque(l_i, −e_x, …)``:
+solve for ``(v, h)``, then ``f_i = |(v_i, h_i)|``, ``β_i = atan2(h_i, v_i)``. No
+small-angle approximation; fixed layouts only have the ``v`` columns.
+
+* X quad (rotors 1, 3 CCW): ``t_z,i = (−l_y,i, l_x,i, spin_i c)``, i.e. seed 002's
+  ``τ_φ = d sinϕ (−f1 + f2 + f3 − f4)``, ``τ_θ = d cosϕ (f1 + f2 − f3 − f4)``,
+  ``τ_ψ = c (f1 − f2 + f3 − f4)`` (2.41); rank 3, the common thrust is free.
+* ``tilt_birotor_y`` (rotor 1 at (d, 0, 0) CCW, rotor 2 at (−d, 0, 0) CW):
+  ``t_z,1 = (0, d, c)``, ``t_z,2 = (0, −d, −c)``, ``t_x,1 = (c, 0, 0)``,
+  ``t_x,2 = (−c, 0, 0)``, hence ``τ_φ = c (h1 − h2)``, ``τ_θ = d (v1 − v2)``,
+  ``τ_ψ = c (v1 − v2) = (c/d) τ_θ``. Pitch is differential thrust (seed 002 ch. 5:
+  ``θ'' = d U_Δ cos β / I_yy`` ✓), roll is differential tilt acting only through
+  the rotors' drag reaction (c = k_m/k_f), common tilt gives no torque about the
+  pivot (only a force along x), and yaw cannot be commanded independently of
+  pitch.
+* ``tilt_birotor_lateral`` (rotor 1 at (0, d, −h) CCW, rotor 2 at (0, −d, −h) CW):
+  ``t_z,1 = (−d, 0, c)``, ``t_z,2 = (d, 0, −c)``, ``t_x,1 = (c, h, −d)``,
+  ``t_x,2 = (−c, h, d)``, hence ``τ_φ = d (v2 − v1) + c (h1 − h2)``,
+  ``τ_θ = h (h1 + h2)``, ``τ_ψ = c (v1 − v2) + d (h2 − h1)``: roll by differential
+  thrust, pitch by common tilt, yaw by differential tilt — rank 3 with h > 0.
+
+Controlled axes: roll, pitch, yaw in that priority, each kept if its torque
+row raises the rank of the rows already kept; the others get no torque demand.
+Solution: the weighted minimum-norm ``Δ = S (B S)⁺ τ`` with ``S`` each
+actuator's range around the base (thrust: ``min(f0, f_max − f0)`` [N]; tilt:
+``f0 sin β_max`` [N]), so each actuator takes a share in proportion to its
+range. Saturation: ``v ≥ 0``, ``|β| ≤`` the servo limit, ``f ≤ f_max``;
+the ESC command follows from the inverse ESC map of ``plants.actuators``.
+
+``design_axis`` derives one axis's gains (seed 002 ch. 4) from its inertia,
+actuator and loop delay; the rig files' ``[experiment.hold]`` gains come from it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+
+from controllers.attitude import euler_rates
+from controllers.pid import PID
+from controllers.quasipolynomial import QuasiPolynomial, rightmost_roots
+from controllers.sigma_stability import DelayedPDPlant, algorithm1_sigma_max, check_gains, chebyshev_centre, sigma_region
+from plants import allocation
+from plants.actuators import EscParams, ServoParams, esc_command_for_speed, esc_speed_target
+from plants.allocation import FrameParams
+
+AXES = ("roll", "pitch", "yaw")
+
+
+def wrap_angle(angle: np.ndarray) -> np.ndarray:
+    """Angles [rad] wrapped to [−π, π)."""
+    return (angle + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def _controllable(rows: np.ndarray) -> list[int]:
+    """Indices of the rows kept in order: each one that raises the rank of those before it."""
+    tol = 1e-9 * float(np.abs(rows).max())
+    kept: list[int] = []
+    for k in range(len(rows)):
+        if np.linalg.matrix_rank(rows[kept + [k]], tol=tol) == len(kept) + 1:
+            kept.append(k)
+    return kept
+
+
+class TorqueMixer:
+    """Body torque demand [N·m] (roll, pitch, yaw) → ESC pulse widths [µs] and tilt references [rad].
+
+    ``throttle_us`` is the base ESC command; its steady rotor speed sets the base
+    thrust ``f0`` [N] each rotor mixes around. ``esc.command`` must be ``"us"``;
+    ``servo`` is used by tilting layouts only. After construction: ``names``
+    (command channels), ``axes`` (controlled axes), ``authority_nm`` (per axis,
+    the largest torque that alone keeps every actuator in range; 0 if
+    uncontrolled), ``base_speed_rad_s``, ``base_thrust_n``. See the module docstring.
+    """
+
+    def __init__(self, frame: FrameParams, esc: EscParams, servo: ServoParams, throttle_us: float) -> None:
+        if esc.command != "us":
+            raise ValueError("the mixer writes ESC pulse widths: esc.command must be 'us'")
+        geo = allocation.geometry(frame)
+        n, c = geo.n, frame.k_m / frame.k_f
+        self.k_f, self.esc, self.tilting, self.rotors = frame.k_f, esc, geo.tilting, n
+        self.base_speed_rad_s = float(esc_speed_target(np.array([throttle_us]), esc)[0])
+        self.base_thrust_n = frame.k_f * self.base_speed_rad_s**2
+        self.max_thrust_n = frame.k_f * esc.speed_max_rad_s**2
+        if not 0.0 < self.base_thrust_n < self.max_thrust_n:
+            raise ValueError(f"throttle_us {throttle_us:g} must lie strictly inside the ESC's working range")
+        self.tilt_limit_rad = servo.limit_rad
+        self.names = [f"motor{i + 1}" for i in range(n)] + ([f"tilt{i + 1}" for i in range(n)] if geo.tilting else [])
+        along = [np.array([0.0, 0.0, -1.0])] + ([np.array([-1.0, 0.0, 0.0])] if geo.tilting else [])
+        matrix = np.hstack([
+            allocation.wrench_from_directions(geo.positions, geo.spins, c, np.repeat(d[:, None], n, axis=1))[3:]
+            for d in along
+        ])  # (3, n) or (3, 2n): torque [N·m] per newton of v (then h)
+        ranges = [min(self.base_thrust_n, self.max_thrust_n - self.base_thrust_n)] * n
+        if geo.tilting:
+            ranges += [self.base_thrust_n * math.sin(self.tilt_limit_rad)] * n
+        scale = np.array(ranges)
+        self.axes = [AXES[k] for k in _controllable(matrix * scale)]
+        self._kept = kept = [AXES.index(a) for a in self.axes]
+        self._gain = scale[:, None] * np.linalg.pinv((matrix * scale)[kept])  # (m, len(kept)) [N per N·m]
+        self.authority_nm = np.zeros(3)
+        self.authority_nm[kept] = 1.0 / np.max(np.abs(self._gain) / scale[:, None], axis=0)
+
+    def mix(self, torque_nm: np.ndarray) -> dict[str, float]:
+        """Commands by channel name: ``motorI`` [µs], ``tiltI`` [rad], saturated at ESC range and servo travel."""
+        comp = self._gain @ np.asarray(torque_nm, dtype=float)[self._kept]
+        comp[: self.rotors] += self.base_thrust_n
+        if self.tilting:
+            v, h = np.split(comp, 2)
+            v = np.maximum(v, 0.0)
+            beta = np.clip(np.arctan2(h, v), -self.tilt_limit_rad, self.tilt_limit_rad)
+            thrust = np.hypot(v, h)
+        else:
+            thrust, beta = np.maximum(comp, 0.0), np.zeros(0)
+        speed = np.sqrt(np.minimum(thrust, self.max_thrust_n) / self.k_f)
+        values = np.concatenate([esc_command_for_speed(speed, self.esc), beta])
+        return dict(zip(self.names, values.tolist()))
+
+
+class AttitudeHold:
+    """PID attitude hold: ``step(attitude, gyro, reference, dt) -> commands`` (see module docstring).
+
+    Gains per axis (roll, pitch, yaw): ``kp`` [N·m/rad], ``ki`` [N·m/(rad·s)],
+    ``kd`` [N·m·s/rad]. Axes the mixer cannot control keep their PID disabled
+    (zero torque). ``torque_nm`` holds the latest demand.
+    """
+
+    def __init__(self, mixer: TorqueMixer, *, kp: Sequence[float], ki: Sequence[float], kd: Sequence[float]) -> None:
+        self.mixer = mixer
+        limits = [a if a > 0 else math.inf for a in mixer.authority_nm]
+        self.pids = [PID(kp=p, ki=i, kd=d, u_min=-a, u_max=a) for p, i, d, a in zip(kp, ki, kd, limits)]
+        for axis, pid in zip(AXES, self.pids):
+            pid.enable(axis in mixer.axes, manual=0.0)
+        self.torque_nm = np.zeros(3)
+
+    def reset(self) -> None:
+        """Clear the integrators and the torque demand."""
+        for pid in self.pids:
+            pid.reset()
+        self.torque_nm[:] = 0.0
+
+    def step(self, attitude_rad: np.ndarray, gyro_rad_s: np.ndarray, reference_rad: np.ndarray, dt: float) -> dict[str, float]:
+        """Commands for one cycle.
+
+        ``attitude_rad`` (φ, θ, ψ) and ``reference_rad`` are ZYX Euler angles [rad],
+        ``gyro_rad_s`` the body rates [rad/s], ``dt`` [s] the time since the previous step.
+        The error is wrapped to [−π, π), so a yaw near ±π takes the short way.
+        """
+        rates = euler_rates(attitude_rad[0], attitude_rad[1], np.asarray(gyro_rad_s, dtype=float))
+        reference = np.asarray(reference_rad, dtype=float)
+        measured = reference - wrap_angle(reference - np.asarray(attitude_rad, dtype=float))
+        for k, pid in enumerate(self.pids):
+            self.torque_nm[k] = pid.step(measured[k], dt, setpoint=reference[k], rate=rates[k])
+        return self.mixer.mix(self.torque_nm)
+
+    def state(self) -> dict[str, object]:
+        """Torque demand [N·m] and each axis's PID state."""
+        return {"torque_nm": self.torque_nm.tolist(), **{a: pid.state() for a, pid in zip(AXES, self.pids)}}
+
+
+@dataclass(frozen=True)
+class AxisDesign:
+    """One axis's PID gains and the decay rates [1/s] behind them (see ``design_axis``)."""
+
+    kp: float  # N·m/rad
+    ki: float  # N·m/(rad·s)
+    kd: float  # N·m·s/rad
+    sigma_max: float  # best decay rate any PD reaches on the model (Algorithm 1)
+    sigma: float  # level whose σ-stable region's Chebyshev centre gave kp, kd
+    pd_decay_rate: float  # −Re(rightmost root) with kp, kd alone
+    decay_rate: float  # −Re(rightmost root) with the integral
+
+
+def _pid_characteristic(num, den, delay_s: float, kp: float, kd: float, ki: float) -> QuasiPolynomial:
+    """``s³ D(s) + (kd s² + kp s + ki) N(s) e^{−τ s}`` (PID on ``N/(s² D)``)."""
+    return QuasiPolynomial(tuple(np.polymul([1.0, 0.0, 0.0, 0.0], den)), tuple(np.polymul([kd, kp, ki], num)), delay_s)
+
+
+def design_axis(inertia_kgm2: float, actuator_num: Sequence[float], actuator_den: Sequence[float], delay_s: float,
+                *, fraction: float = 0.7) -> AxisDesign:
+    """PID gains for ``J φ'' = A(s) e^{−τ s} u`` (``A = num/den``: torque demand → torque, ``A(0) = 1``).
+
+    ``delay_s`` lumps every delay of the loop. PD: the Chebyshev centre
+    (seed 002 Prop. 4.10 / Algorithm 2) of the σ-stable region of
+    ``A(s)/s²`` at σ = ``fraction``·σ_max (Algorithm 1), which keeps the gains
+    away from the region's edges (non-fragile against the estimated inertias);
+    integral: the ki maximizing the decay rate of the PID loop (bounded search
+    over (0, 3 kp], rightmost roots by ``controllers.quasipolynomial``). Gains
+    are scaled by ``inertia_kgm2`` [kg·m²] to torque units.
+    """
+    plant = DelayedPDPlant(tuple(actuator_num), tuple(actuator_den), delay_s)
+    sigma_max = algorithm1_sigma_max(plant).sigma_max
+    sigma = fraction * sigma_max
+    centre = chebyshev_centre(sigma_region(plant, sigma).boundary)
+    if centre is None:
+        raise ValueError(f"no σ-stable region at σ = {sigma:.4g} 1/s")
+    kp, kd = (float(k) for k in centre.k)
+
+    def abscissa(ki: float) -> float:
+        return float(rightmost_roots(_pid_characteristic(plant.num, plant.den, delay_s, kp, kd, ki), count=1)[0].real)
+
+    best = minimize_scalar(abscissa, bounds=(1e-6 * kp, 3.0 * kp), method="bounded", options={"xatol": 1e-3 * kp})
+    j = inertia_kgm2
+    return AxisDesign(j * kp, j * float(best.x), j * kd, sigma_max, sigma, check_gains(plant, kp, kd).decay_rate,
+                      -float(best.fun))
