@@ -13,7 +13,7 @@ from rig.errors import ConfigError
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``delay`` subcommand."""
-    p = sub.add_parser("delay", help="pure delay per command → measurement path of a log, with 95 % intervals")
+    p = sub.add_parser("delay", help="pure delay per command → measurement path of a log, with 95 %% intervals")
     p.add_argument("log", help="MCAP log (a sweep, or any log with a command and a measurement)")
     p.add_argument("--json", action="store_true", help="print as JSON")
     add_order_argument(p)

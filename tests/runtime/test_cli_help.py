@@ -1,0 +1,37 @@
+"""``--help`` works for ``rig`` and for every command and sub-command, found by walking the argparse tree."""
+
+from __future__ import annotations
+
+import argparse
+
+import pytest
+
+from rig.cli import build_parser
+
+
+def _commands(parser: argparse.ArgumentParser, prefix: tuple[str, ...] = ()) -> list[tuple[str, ...]]:
+    """Every command path of ``parser``: () for the top level, then each sub-parser, depth first."""
+    paths = [prefix]
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                paths += _commands(sub, (*prefix, name))
+    return paths
+
+
+COMMANDS = _commands(build_parser())
+
+
+def test_the_tree_has_the_commands_and_sub_commands() -> None:
+    assert ("run",) in COMMANDS and ("design", "sigma") in COMMANDS and ("design", "regulator") in COMMANDS
+    assert len(COMMANDS) >= 13
+
+
+@pytest.mark.parametrize("path", COMMANDS, ids=lambda p: " ".join(p) or "rig")
+@pytest.mark.parametrize("flag", ["--help", "-h"])
+def test_help_exits_0_with_a_usage_text(path: tuple[str, ...], flag: str, capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as info:
+        build_parser().parse_args([*path, flag])
+    out, err = capsys.readouterr()
+    assert info.value.code == 0, err
+    assert out.startswith(f"usage: rig {' '.join(path)}".rstrip()) and len(out.splitlines()) > 3
