@@ -27,7 +27,7 @@ SEGMENTS = ("approach", "ramp", "settle", "record", "return")
 class SweepParams:
     """Sweep parameters; command values in the input channel's unit (e.g. V)."""
 
-    freq_hz: list[float] = field(metadata={"nonempty": True, "each": True, "gt": 0.0, "doc": "excitation frequencies [Hz]"})
+    freq_hz: list[float] = field(metadata={"nonempty": True, "each": True, "gt": 0.0, "max": 10000.0, "doc": "excitation frequencies [Hz]"})
     amplitude: float = field(metadata={"gt": 0.0, "doc": "sine amplitude [input unit]"})
     offset: float = field(default=0.0, metadata={"doc": "operating point [input unit]"})
     input: str = "motor"

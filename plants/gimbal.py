@@ -41,7 +41,7 @@ class JointParams:
     inertia_kgm2: tuple[float, float, float] = (0.01, 0.01, 0.01)
     viscous_nms: float = field(default=0.0, metadata={"min": 0.0, "doc": "viscous friction [N·m·s/rad]"})
     coulomb_nm: float = field(default=0.0, metadata={"min": 0.0, "doc": "Coulomb friction [N·m]"})
-    limit_rad: float = field(default=0.0, metadata={"min": 0.0, "doc": "|angle| stop; 0 = none"})
+    limit_rad: float = field(default=0.0, metadata={"min": 0.0, "finite": False, "doc": "|angle| stop [rad]; 0 or inf = none"})
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,8 @@ holds ``model`` plus the keys the simulator itself uses (``delay_s``,
 ``noise_std``, ``seed``); it may also carry the parameters of several models at
 once (so a rig file can ship both the seed's models and a generic linear
 fallback, and ``--set plant.model=linear`` switches between them). Only the
-selected model's keys are validated; a key no registered model knows is an error.
+selected model's keys are validated (the others need only be finite numbers); a
+key no registered model knows is an error.
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ class PlantSpec:
     """What the simulator needs: the model, its validated params and the generic extras."""
 
     model: str = field(metadata={"choices": tuple(MODELS)})
-    delay_s: float = field(default=0.0, metadata={"min": 0.0, "doc": "input (transport) delay [s]"})
+    delay_s: float = field(default=0.0, metadata={"min": 0.0, "max": 60.0, "doc": "input (transport) delay [s]"})
     noise_std: float = field(default=0.0, metadata={"min": 0.0, "doc": "measurement noise std, output unit"})
     seed: int = field(default=0, metadata={"doc": "seed of the noise generator"})
     params: Any = None
@@ -65,8 +66,10 @@ def load_spec(table: dict[str, Any], key: str = "plant", source: str | None = No
     own = _model_keys(generic.model)
     known_elsewhere = set().union(*(_model_keys(m) for m in MODELS if m != generic.model))
     for k in table:
-        if k not in common and k not in own and k not in known_elsewhere:
-            raise ConfigError(f"{key}.{k}", f"unknown key for any plant model (model {generic.model!r} takes: {', '.join(sorted(own | common))})", source)
+        if k not in common and k not in own:
+            if k not in known_elsewhere:
+                raise ConfigError(f"{key}.{k}", f"unknown key for any plant model (model {generic.model!r} takes: {', '.join(sorted(own | common))})", source)
+            schema.check_finite(table[k], f"{key}.{k}", source)  # another model's key: not validated, but finite
     params_cls, _ = _classes(generic.model)
     params = schema.load(params_cls, {k: v for k, v in table.items() if k in own}, key, source)
     return dataclasses.replace(generic, params=params)

@@ -76,7 +76,7 @@ class RigConfig:
     """A whole rig: see module docstring. ``rate_hz`` is the control-loop rate."""
 
     name: str
-    rate_hz: float = field(metadata={"gt": 0.0, "max": 20000.0})
+    rate_hz: float = field(metadata={"min": 0.001, "max": 20000.0, "doc": "control-loop rate [Hz]"})
     devices: dict[str, DeviceConfig]
     channels: dict[str, ChannelConfig]
     plant: Any

@@ -7,11 +7,17 @@ whose message is one line naming the dotted key. Unknown keys are rejected
 
 Per-field constraints go in ``field(metadata=...)``: ``min``/``max`` (inclusive
 bounds), ``gt`` (strict lower bound), ``choices`` and ``doc`` (with the unit).
+Every number must be finite — NaN and ±infinity pass no ``min``/``max`` test
+(``nan < 0`` is false), so they are refused before the bounds, anywhere in the
+field's value (list items, table values, untyped ``Any`` data). A field where
+infinity means something opts out with ``"finite": False`` (it then admits
+±inf; NaN is refused everywhere).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
 import typing
 from typing import Any, Literal, TypeVar, Union, get_args, get_origin, get_type_hints
@@ -48,11 +54,31 @@ def _describe(value: Any) -> str:
     return text if len(text) <= 60 else text[:57] + "..."
 
 
-def _convert(tp: Any, value: Any, key: str, source: str | None) -> Any:
+def _finite(number: float, key: str, source: str | None, allow_inf: bool) -> float:
+    """``number`` itself, unless it is NaN, or infinite where ``allow_inf`` is false."""
+    if math.isnan(number) or (math.isinf(number) and not allow_inf):
+        raise ConfigError(key, f"must be a finite number, got {number}", source)
+    return number
+
+
+def check_finite(value: Any, key: str, source: str | None = None, allow_inf: bool = False) -> None:
+    """Refuse NaN (and ±inf unless ``allow_inf``) anywhere inside untyped data: tables and lists of a TOML document."""
+    if isinstance(value, float):
+        _finite(value, key, source, allow_inf)
+    elif isinstance(value, dict):
+        for k, v in value.items():
+            check_finite(v, _join(key, k), source, allow_inf)
+    elif isinstance(value, (list, tuple)):
+        for i, v in enumerate(value):
+            check_finite(v, _join(key, i), source, allow_inf)
+
+
+def _convert(tp: Any, value: Any, key: str, source: str | None, allow_inf: bool = False) -> Any:
     origin = get_origin(tp)
     if dataclasses.is_dataclass(tp):
         return _convert_dataclass(tp, value, key, source)
     if tp is Any:
+        check_finite(value, key, source, allow_inf)
         return value
     if origin in (Union, types.UnionType):
         args = get_args(tp)
@@ -63,7 +89,7 @@ def _convert(tp: Any, value: Any, key: str, source: str | None) -> Any:
             if arg is type(None):
                 continue
             try:
-                return _convert(arg, value, key, source)
+                return _convert(arg, value, key, source, allow_inf)
             except ConfigError as exc:
                 errors.append(exc.message)
         raise ConfigError(key, " or ".join(errors), source)
@@ -79,19 +105,23 @@ def _convert(tp: Any, value: Any, key: str, source: str | None) -> Any:
         if origin is tuple and args and args[-1] is not Ellipsis:
             if len(value) != len(args):
                 raise ConfigError(key, f"expected {len(args)} items, got {len(value)}", source)
-            return tuple(_convert(a, v, _join(key, i), source) for i, (a, v) in enumerate(zip(args, value)))
+            return tuple(_convert(a, v, _join(key, i), source, allow_inf) for i, (a, v) in enumerate(zip(args, value)))
         item = args[0] if args else Any
-        items = [_convert(item, v, _join(key, i), source) for i, v in enumerate(value)]
+        items = [_convert(item, v, _join(key, i), source, allow_inf) for i, v in enumerate(value)]
         return tuple(items) if origin is tuple else items
     if origin is dict:
         if not isinstance(value, dict):
             raise ConfigError(key, f"expected a table, got {_describe(value)}", source)
         _, vt = get_args(tp) or (str, Any)
-        return {k: _convert(vt, v, _join(key, k), source) for k, v in value.items()}
+        return {k: _convert(vt, v, _join(key, k), source, allow_inf) for k, v in value.items()}
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(key, f"expected a number, got {_describe(value)}", source)
-        return float(value)
+        try:
+            number = float(value)
+        except OverflowError:
+            raise ConfigError(key, f"too large for a float, got {_describe(value)}", source) from None
+        return _finite(number, key, source, allow_inf)
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(key, f"expected an integer, got {_describe(value)}", source)
@@ -142,7 +172,7 @@ def _convert_dataclass(cls: Any, value: Any, key: str, source: str | None) -> An
             if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
                 raise ConfigError(sub, "missing required key", source)
             continue
-        converted = _convert(hints[name], value[name], sub, source)
+        converted = _convert(hints[name], value[name], sub, source, f.metadata.get("finite", True) is False)
         _check(f.metadata, converted, sub, source)
         kwargs[name] = converted
     obj = cls(**kwargs)

@@ -14,6 +14,8 @@ from rig.commands._common import add_rig_arguments, load_rig, print_json, progre
 from rig.config import RigConfig
 from rig.errors import ConfigError
 
+MAX_CYCLES = 10**9  # about 12 days at 1 kHz: a longer plan is a typo, not an experiment
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``run`` subcommand."""
@@ -30,11 +32,15 @@ def build_experiment(name: str, cfg: RigConfig) -> Experiment:
     """Validate ``[experiment.NAME]`` (after overrides) and construct the experiment.
 
     The channels it drives must be motor channels of the rig and the channels it
-    reads encoder channels; otherwise a ``ConfigError`` names the parameter.
+    reads encoder channels, and its plan at most ``MAX_CYCLES`` loop cycles long;
+    otherwise a ``ConfigError`` names the parameter.
     """
     cls = experiment_class(name)
     params = schema.load(cls.params_class, cfg.experiment.get(name, {}), f"experiment.{name}")
     experiment = cls(params, plant_registry.build(cfg.plant))
+    cycles = experiment.duration_s() * cfg.rate_hz
+    if not cycles <= MAX_CYCLES:
+        raise ConfigError(f"experiment.{name}", f"plans {experiment.duration_s():.6g} s, {cycles:.3g} cycles at {cfg.rate_hz:g} Hz (at most {MAX_CYCLES:.0e})")
     for kind, wanted in (("motor", experiment.outputs()), ("encoder", experiment.sensors())):
         available = cfg.channel_names(kind)
         for channel in wanted:

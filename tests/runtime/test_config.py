@@ -44,7 +44,7 @@ def test_encoder_calibration_and_sign() -> None:
         ("plant.ranges=[]", "plant.ranges", "must not be empty"),
         ("devices.ioboard.watchdog_ms=5", "devices.ioboard.watchdog_ms", "must be >= 10"),
         ("devices.ioboard.transport=carrier-pigeon", "devices.ioboard.transport", "expected one of"),
-        ("rate_hz=-1", "rate_hz", "must be > 0"),
+        ("rate_hz=-1", "rate_hz", "must be >= 0.001"),
     ],
 )
 def test_bad_values_fail_with_one_line_naming_the_key(assignment: str, key: str, fragment: str) -> None:
