@@ -98,6 +98,8 @@ def companion_realization(num: list[float], den: list[float]) -> tuple[np.ndarra
     den = np.trim_zeros(np.asarray(den, dtype=float), "f")
     num = np.trim_zeros(np.asarray(num, dtype=float), "f")
     n = den.size - 1
+    if num.size == 0:
+        raise ValueError("numerator must not be zero")
     if n < 1 or num.size > n:
         raise ValueError("transfer function must be strictly proper with deg den >= 1")
     num, den = num / den[0], den / den[0]

@@ -84,7 +84,7 @@ def design_regulator(model: AttitudeModel, *, frequencies: tuple[float, float, f
         g = place_poles(a_aug.T, c_aug.T, observer_poles).gain_matrix.T
     achieved = np.sort_complex(np.linalg.eigvals(a_aug - g @ c_aug))
     if not np.allclose(achieved, np.sort_complex(np.asarray(observer_poles, dtype=complex)), atol=1e-6 * 10):
-        raise ValueError(f"observer pole placement failed: got {achieved}")
+        raise ValueError(f"observer pole placement failed: got {np.round(achieved, 4).tolist()}")
     return RegulatorGains(k, g[:6], g[6:], phi, gamma, tuple(frequencies))
 
 

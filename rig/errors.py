@@ -26,3 +26,17 @@ class DeviceError(RigError):
 
 class LogError(RigError):
     """A log file is missing, not an MCAP file, or lacks what a command needs."""
+
+
+class OutputError(RigError):
+    """An output file cannot be written where asked: it exists, its folder is missing, or the write failed.
+
+    ``str(error)`` is one line naming the option and the path, e.g.
+    ``--out runs/x.mcap: already exists (give --overwrite to replace it)``.
+    """
+
+    def __init__(self, option: str, path: object, message: str) -> None:
+        self.option = option
+        self.path = str(path)
+        self.message = message
+        super().__init__(f"{option} {path}: {message}")

@@ -5,22 +5,35 @@ length-prefixed pickles of lists: ``("schema", title, schema_json)``,
 ``("channel", topic, schema_index, metadata)``, ``("msg", channel, t_ns,
 record)`` and ``("meta", name, data)``. Chunks are small and every chunk that
 lands is flushed and fsync'ed. End of input — a clean close, or the parent
-dying, even by SIGKILL — finalizes the file. SIGINT is ignored, so Ctrl-C at
-the terminal (sent to the whole process group) cannot cut the log short.
+dying, even by SIGKILL — finalizes the file. The file comes as an open file
+descriptor (its name may change while it is written: ``LogWriter.commit``);
+at the end its temporary name is removed if it is still there, i.e. if the
+log was never committed. SIGINT, SIGTERM and SIGHUP are ignored from the first
+line on: Ctrl-C, ``timeout``, ``kill -- -PGID`` or a closed SSH session hit
+the whole process group, and the host then stops the run and closes the pipe;
+only end of input ends this process.
 """
 
 from __future__ import annotations
 
-import json
-import os
-import pickle
 import signal
-import struct
-import sys
 
-from mcap.writer import CompressionType, Writer
+if __name__ == "__main__":  # before the imports below, which take a while
+    for _signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(_signum, signal.SIG_IGN)
 
-from rig.packed import json_default
+import json  # noqa: E402
+import os  # noqa: E402
+import pickle  # noqa: E402
+import struct  # noqa: E402
+import sys  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import BinaryIO  # noqa: E402
+
+from mcap.writer import CompressionType, Writer  # noqa: E402
+
+from rig.integrity import seal  # noqa: E402
+from rig.packed import json_default  # noqa: E402
 
 LENGTH = struct.Struct("<I")
 
@@ -30,11 +43,11 @@ def _read_exact(stream, n: int) -> bytes | None:
     return data if data is not None and len(data) == n else None
 
 
-def write_log(path: str, chunk_size: int, stream) -> int:
-    """Consume ``stream`` until EOF into the MCAP file at ``path``; returns messages written."""
+def write_log(f: BinaryIO, chunk_size: int, stream) -> int:
+    """Consume ``stream`` until EOF into the MCAP file ``f``; returns messages written."""
     dumps = json.JSONEncoder(separators=(",", ":"), allow_nan=False, default=json_default).encode
     count = 0
-    with open(path, "wb") as f:
+    with f:
         writer = Writer(f, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         writer.start(profile="", library="rig")
         schemas: list[int] = []
@@ -59,7 +72,7 @@ def write_log(path: str, chunk_size: int, stream) -> int:
                     channels.append(writer.register_channel(topic=topic, message_encoding="json", schema_id=schemas[schema_index], metadata=metadata))
                     sequence.append(0)
                 elif kind == "meta":
-                    writer.add_metadata(item[1], item[2])
+                    writer.add_metadata(item[1], seal(item[1], item[2]))
             if f.tell() != pos:
                 f.flush()
                 os.fsync(f.fileno())
@@ -71,10 +84,12 @@ def write_log(path: str, chunk_size: int, stream) -> int:
 
 
 def main() -> None:
-    """Entry point: ``python -m rig.log_process PATH CHUNK_SIZE``."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    path, chunk_size = sys.argv[1], int(sys.argv[2])
-    write_log(path, chunk_size, sys.stdin.buffer)
+    """Entry point: ``python -m rig.log_process FD TEMP_PATH CHUNK_SIZE``."""
+    fd, temp, chunk_size = int(sys.argv[1]), Path(sys.argv[2]), int(sys.argv[3])
+    try:
+        write_log(os.fdopen(fd, "wb"), chunk_size, sys.stdin.buffer)
+    finally:
+        temp.unlink(missing_ok=True)  # still there: never committed
 
 
 if __name__ == "__main__":

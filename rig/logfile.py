@@ -9,6 +9,15 @@ and counted (``dropped_messages``) rather than stalling the loop. On a virtual
 clock writes block, so a lockstep run is never faster than its log.
 The writer process finalizes the file when the pipe closes — on ``close()``,
 or when this process dies, even by SIGKILL.
+
+The file is written under a temporary name next to the final one
+(``rig.outputs.temporary``) and published at the final name by ``commit()``,
+which the session calls once the run has really started (the backend opened
+its devices). A log never committed — the run failed to start, or was killed
+before — is removed, so a failed start never touches an existing file; one
+committed is finalized at its final name whatever happens next. The writer
+process gets the open file itself, not its name, so the rename can happen at
+any moment.
 """
 
 from __future__ import annotations
@@ -21,6 +30,7 @@ import subprocess
 import sys
 from typing import Any
 
+from rig import outputs
 from rig.errors import LogError
 from rig.log_process import LENGTH
 
@@ -37,19 +47,32 @@ def json_schema(title: str, fields: dict[str, tuple[str, str]]) -> dict[str, Any
 
 
 class LogWriter:
-    """One MCAP file. Register channels, then ``write`` + ``flush`` from the loop; ``close`` at the end."""
+    """One MCAP file. Register channels, then ``write`` + ``flush`` from the loop; ``commit`` once started; ``close`` at the end.
 
-    def __init__(self, path: str | os.PathLike[str], *, chunk_size: int = 64 * 1024, blocking: bool = True) -> None:
+    As a context manager, a block left normally commits the log; one left by
+    an exception leaves it uncommitted, so it is removed.
+
+    ``path`` must be writable (``rig.outputs.check``: its folder exists, and it
+    does not exist unless ``overwrite``), else ``OutputError``.
+    """
+
+    def __init__(self, path: str | os.PathLike[str], *, chunk_size: int = 64 * 1024, blocking: bool = True,
+                 overwrite: bool = False) -> None:
         self.path = os.fspath(path)
+        self._target = outputs.check(self.path, "log", overwrite)
+        self._overwrite = overwrite
+        self._temp = outputs.temporary(self._target, "log")
+        self.committed = False
+        fd = os.open(self._temp, os.O_WRONLY)
         try:
-            open(self.path, "wb").close()
-        except OSError as exc:
-            raise LogError(f"cannot write log {self.path}: {exc}") from None
-        self._process = subprocess.Popen(
-            [sys.executable, "-m", "rig.log_process", self.path, str(chunk_size)],
-            stdin=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-        )
+            self._process = subprocess.Popen(
+                [sys.executable, "-m", "rig.log_process", str(fd), str(self._temp), str(chunk_size)],
+                stdin=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                pass_fds=(fd,),
+            )
+        finally:
+            os.close(fd)
         assert self._process.stdin is not None
         self._fd = self._process.stdin.fileno()
         self._blocking = blocking
@@ -108,20 +131,41 @@ class LogWriter:
         err = self._process.stderr.read().decode(errors="replace").strip() if self._process.stderr else ""
         return err.splitlines()[-1] if err else f"exit code {self._process.returncode}"
 
+    def commit(self) -> None:
+        """Publish the log at its final path (call once the run has really started; idempotent).
+
+        Raises ``OutputError`` if the path was taken meanwhile (without ``overwrite``).
+        """
+        if not self.committed:
+            outputs.publish(self._temp, self._target, "log", self._overwrite)
+            self.committed = True
+
     def close(self) -> None:
-        """Send everything, let the writer finalize the file, and wait for it (idempotent)."""
+        """Send everything, let the writer finalize the file, and wait for it (idempotent).
+
+        A log never committed is removed (the writer process does it at end of input).
+        """
         if self._closed:
             return
         self._closed = True
-        self.flush()
-        os.set_blocking(self._fd, True)
-        self._drain()
-        self._process.stdin.close()
-        if self._process.wait(timeout=120) != 0:
+        try:
+            self.flush()
+            os.set_blocking(self._fd, True)
+            self._drain()
+        finally:
+            self._process.stdin.close()
+            code = self._process.wait(timeout=120)
+            self._temp.unlink(missing_ok=True)
+        if code != 0:
             raise LogError(f"log writer for {self.path} failed: {self._stderr()}")
 
     def __enter__(self) -> "LogWriter":
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, exc_type: type[BaseException] | None, *exc: object) -> None:
+        """Leaving the block normally commits the log (if not yet) and closes it; an exception only closes it."""
+        try:
+            if exc_type is None:
+                self.commit()
+        finally:
+            self.close()

@@ -110,6 +110,8 @@ def _length(value: Any) -> int:
 def _decode_meta(data: dict[str, str]) -> dict[str, Any]:
     out = {}
     for key, value in data.items():
+        if key == "sha256":
+            continue
         try:
             out[key] = json.loads(value)
         except json.JSONDecodeError:

@@ -216,13 +216,14 @@ def run(
     *,
     progress: Callable[[float, float], None] | None = None,
     source: str = "",
+    overwrite: bool = False,
 ) -> RunSummary:
     """Run ``experiment`` on ``backend_name`` and log to ``out_path``; returns the summary."""
     period_ns = round(1e9 / cfg.rate_hz)
     n_cycles = math.floor(experiment.duration_s() * cfg.rate_hz) + 1
     plant = plant_registry.build(cfg.plant)
     recorder = TimingRecorder(period_ns)
-    log = LogWriter(out_path, blocking=backend_name == "lockstep")
+    log = LogWriter(out_path, blocking=backend_name == "lockstep", overwrite=overwrite)
     spec = cfg.plant
     log.metadata("rig", {"source": source, "name": cfg.name, "document": document})
     log.metadata("experiment", {"name": experiment.name, **experiment.describe()})
@@ -249,6 +250,7 @@ def run(
 
     try:
         backend = open_backend(backend_name, cfg, document)
+        log.commit()
         run_log = RunLog(log, cfg, experiment, backend.devices)
         cycle = _Cycle(run_log, backend, experiment, Envelope(cfg.limits), n_cycles, progress)
         cycle.event("info", "start", f"{experiment.name} on {backend_name}: {n_cycles} cycles at {cfg.rate_hz:g} Hz")

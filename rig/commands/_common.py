@@ -3,17 +3,22 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-from rig import config, overrides
+from rig import config, overrides, schema
 from rig.errors import ConfigError
+
+T = TypeVar("T")
+#: most time steps (or samples) a command simulates: ~10⁸ bytes per stored signal, seconds to minutes of CPU
+MAX_STEPS = 1_000_000
 
 
 def add_rig_arguments(parser: argparse.ArgumentParser, required: bool = True) -> None:
@@ -32,6 +37,33 @@ def add_rig_arguments(parser: argparse.ArgumentParser, required: bool = True) ->
         metavar="KEY=VALUE",
         help="override any rig or experiment value (TOML value), e.g. --set plant.delay_s=0.02",
     )
+
+
+def add_overwrite_argument(parser: argparse.ArgumentParser) -> None:
+    """``--overwrite``: let the command replace files it writes that exist already."""
+    parser.add_argument("--overwrite", action="store_true", help="replace output files that exist (default: refuse)")
+
+
+def load_options(cls: type[T], args: argparse.Namespace) -> T:
+    """The options of ``args`` named like the fields of dataclass ``cls``, validated by ``rig.schema``.
+
+    Constraints live in the fields' metadata as for rig files (every number
+    finite unless a field says otherwise); a bad value is a one-line
+    ``ConfigError`` naming the option (``--t1: must be > 0.0, got -1.0``).
+    Options left unset (None) take the field's default.
+    """
+    data = {f.name: getattr(args, f.name) for f in dataclasses.fields(cls) if getattr(args, f.name, None) is not None}
+    try:
+        return schema.load(cls, data)
+    except ConfigError as exc:
+        raise ConfigError("--" + exc.key.replace("_", "-"), exc.message) from None
+
+
+def check_steps(option: str, span_s: float, step_s: float, what: str = "steps") -> None:
+    """``ConfigError`` naming ``option`` if ``span_s`` [s] holds more than ``MAX_STEPS`` steps of ``step_s`` [s]."""
+    steps = span_s / step_s
+    if not steps <= MAX_STEPS:
+        raise ConfigError(option, f"{span_s:g} s in steps of {step_s:g} s is {steps:.3g} {what}; at most {MAX_STEPS}")
 
 
 def split_overrides(overrides: list[str], experiment: str | None) -> list[str]:

@@ -3,7 +3,8 @@
 Runs the stepped-sine sweep of ``rigs/helicopter.toml`` (range 1 of seed 003's
 refined elevation models) on the lockstep backend, computes the measured Bode
 points and a fitted second-order model, and writes the log, a Bode plot and
-the points and model as JSON into ``DIR``.
+the points and model as JSON into ``DIR``. ``DIR`` is created if missing (its
+parent must exist); files already in it are replaced only with ``--overwrite``.
 """
 
 from __future__ import annotations
@@ -12,8 +13,9 @@ import argparse
 import json
 from pathlib import Path
 
+from rig import outputs
 from rig.commands import identify, run
-from rig.errors import ConfigError
+from rig.errors import ConfigError, OutputError
 
 DEFAULT_RIG = Path(__file__).resolve().parents[2] / "rigs" / "helicopter.toml"
 
@@ -21,7 +23,8 @@ DEFAULT_RIG = Path(__file__).resolve().parents[2] / "rigs" / "helicopter.toml"
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``demo`` subcommand."""
     p = sub.add_parser("demo", help="sweep the simulated helicopter, identify its Bode points, plot them")
-    p.add_argument("--out", default="out", help="output folder (default: out)")
+    p.add_argument("--out", default="out", help="output folder (default: out; created, but not its parent)")
+    p.add_argument("--overwrite", action="store_true", help="replace the files of an earlier demo in --out")
     p.add_argument("--rig", default=str(DEFAULT_RIG), help="rig file (default: the shipped helicopter)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help="override a rig/experiment value")
     p.set_defaults(func=main)
@@ -32,16 +35,21 @@ def main(args: argparse.Namespace) -> int:
     if not Path(args.rig).exists():
         raise ConfigError("--rig", f"no rig file at {args.rig}")
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    if not out.parent.is_dir():
+        raise OutputError("--out", out, f"folder {out.parent} does not exist (it is not created for you)")
+    if out.exists() and not out.is_dir():
+        raise OutputError("--out", out, "is a file, not a folder")
     log, plot, points = out / "demo-sweep.mcap", out / "demo-bode.png", out / "demo-bode.json"
-    code = run.main(
-        argparse.Namespace(experiment="sweep", rig=args.rig, overrides=args.overrides, backend="lockstep", out=str(log), json=False)
-    )
+    out.mkdir(exist_ok=True)
+    for path in (log, plot, points):
+        outputs.check(path, "--out", args.overwrite)
+    code = run.main(argparse.Namespace(experiment="sweep", rig=args.rig, overrides=args.overrides, backend="lockstep",
+                                       out=str(log), overwrite=args.overwrite, json=False))
     if code != 0:
         return code
     result, ident, title = identify.analyse(str(log))
-    identify.bode_plot(ident, str(plot), title)
-    points.write_text(json.dumps(result, indent=2))
+    identify.bode_plot(ident, str(plot), title, args.overwrite)
+    outputs.write(points, "--out", args.overwrite, lambda p: p.write_text(json.dumps(result, indent=2)))
     identify.print_points(result, title)
     print(f"log:   {log}\nplot:  {plot}\npoints: {points}")
     print(f"next:  rig info {log}   |   rig identify {log} --json")

@@ -5,17 +5,69 @@ Sub-commands: ``right-inverse`` (Brunovsky F_B, G_B and a planned landing, seed
 ``regulator`` (robust output regulator gains and simulated run, seed 000:
 ``--case stabilize`` holds the identity attitude, ``--case tracking`` follows
 the coning reference φr = 0.3142 rad precessing at ``--reference-omega``).
-Each prints text or ``--json`` and can draw ``--plot PATH.png``.
+Each prints text or ``--json`` and can draw ``--plot PATH.png``. Options are
+validated like rig files (``rig.schema``: finite, within the bounds below), so a
+bad value stops with one line naming the option.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from rig.errors import RigError
+from rig import outputs
+from rig.commands._common import add_overwrite_argument, check_steps, load_options
+from rig.errors import ConfigError, RigError
+
+
+@dataclass(frozen=True)
+class RightInverseOptions:
+    """``rig design right-inverse``: transfer function, and a landing θ0 → θ1 at ``tf`` re-planned every ``t1``."""
+
+    num: list[float] = field(metadata={"nonempty": True, "doc": "numerator, descending powers of s"})
+    den: list[float] = field(metadata={"nonempty": True, "doc": "denominator, descending powers of s"})
+    theta0: float = field(default=0.0, metadata={"doc": "initial output [rad]"})
+    theta1: float | None = field(default=None, metadata={"doc": "final output [rad]"})
+    tf: float | None = field(default=None, metadata={"gt": 0.0, "doc": "landing time [s]"})
+    t1: float | None = field(default=None, metadata={"gt": 0.0, "doc": "re-planning interval [s]"})
+
+
+@dataclass(frozen=True)
+class SigmaOptions:
+    """``rig design sigma``: plant N(s)/(s² D(s)) with loop delay, and gain pairs to check."""
+
+    num: list[float] = field(metadata={"nonempty": True, "doc": "N(s), descending powers"})
+    den: list[float] = field(metadata={"nonempty": True, "doc": "D(s), descending powers"})
+    delay: float = field(metadata={"gt": 0.0, "doc": "loop delay τ [s]"})
+    check: list[float] | None = field(default=None, metadata={"doc": "kp, kd pairs"})
+
+    def validate(self) -> None:
+        """``--check`` takes whole (kp, kd) pairs."""
+        if self.check is not None and len(self.check) % 2:
+            raise ConfigError("check", f"expected KP KD pairs (an even count of numbers), got {len(self.check)}")
+
+
+@dataclass(frozen=True)
+class RegulatorOptions:
+    """``rig design regulator``: internal-model frequency, reference, simulated span and step."""
+
+    omega0: float | None = field(default=None, metadata={"gt": 0.0, "doc": "internal-model frequency [rad/s]"})
+    reference_omega: float | None = field(default=None, metadata={"doc": "precession rate of the coning reference [rad/s]"})
+    t_end: float = field(default=40.0, metadata={"gt": 0.0, "doc": "simulated time [s]"})
+    dt: float = field(default=0.01, metadata={"gt": 0.0, "doc": "integration and control step [s]"})
+
+    def validate(self) -> None:
+        """The step fits in the span, and the frequencies are below the step's Nyquist rate π/dt."""
+        if self.dt > self.t_end:
+            raise ConfigError("dt", f"must not exceed --t-end ({self.t_end:g} s), got {self.dt:g}")
+        nyquist = np.pi / self.dt
+        for name in ("omega0", "reference_omega"):
+            value = getattr(self, name)
+            if value is not None and not abs(value) < nyquist:
+                raise ConfigError(name, f"must be below π/dt = {nyquist:.4g} rad/s (the Nyquist rate of --dt), got {value:g}")
 
 
 def _cplx(z: complex) -> list[float]:
@@ -25,25 +77,29 @@ def _cplx(z: complex) -> list[float]:
 def _right_inverse(args: argparse.Namespace) -> int:
     from controllers.right_inverse import design_from_transfer_function, landing_plot, simulate_landing
 
+    opts = load_options(RightInverseOptions, args)
+    _check_plot(args)
+    if opts.theta1 is None and args.plot:
+        raise RigError("--plot needs a landing spec (--theta1, --tf, --t1)")
+    if opts.theta1 is not None:
+        if opts.tf is None or opts.t1 is None or opts.tf <= opts.t1:
+            raise RigError("--theta1 needs --tf and --t1 with tf > t1")
+        dt = min(opts.t1 / 20, 0.01)
+        check_steps("--tf", opts.tf, dt)
     try:
-        plant = design_from_transfer_function(args.num, args.den)
-    except ValueError as exc:
+        plant = design_from_transfer_function(opts.num, opts.den)
+    except (ValueError, np.linalg.LinAlgError) as exc:
         raise RigError(str(exc)) from exc
     out: dict = {"F_B": plant.form.F_B.tolist(), "G_B": plant.form.G_B.tolist(),
                  "T_B": plant.form.T_B.tolist(), "indices": list(plant.form.indices)}
-    if args.theta1 is not None:
-        if args.tf is None or args.t1 is None or args.tf <= args.t1:
-            raise RigError("--theta1 needs --tf and --t1 with tf > t1")
-        run = simulate_landing(plant, theta0=args.theta0, theta1=args.theta1, tf=args.tf, t1=args.t1,
-                               dt=min(args.t1 / 20, 0.01))
+    if opts.theta1 is not None:
+        run = simulate_landing(plant, theta0=opts.theta0, theta1=opts.theta1, tf=opts.tf, t1=opts.t1, dt=dt)
         stride = max(1, len(run.t) // 200)
         out["landing"] = {"t_s": run.t[::stride].tolist(), "x1": run.x[::stride, 0].tolist(),
                           "u": run.u[::stride, 0].tolist(), "final_state": run.x[-1].tolist(),
                           "max_abs_u": float(np.abs(run.u).max())}
         if args.plot:
-            landing_plot(run, args.plot)
-    elif args.plot:
-        raise RigError("--plot needs a landing spec (--theta1, --tf, --t1)")
+            _write_plot(args, lambda p: landing_plot(run, p))
     if args.json:
         print(json.dumps(out))
     else:
@@ -58,8 +114,10 @@ def _right_inverse(args: argparse.Namespace) -> int:
 def _sigma(args: argparse.Namespace) -> int:
     from controllers.sigma_stability import DelayedPDPlant, check_gains, sigma_design, sigma_plot
 
+    opts = load_options(SigmaOptions, args)
+    _check_plot(args)
     try:
-        plant = DelayedPDPlant(tuple(args.num), tuple(args.den), args.delay)
+        plant = DelayedPDPlant(tuple(opts.num), tuple(opts.den), opts.delay)
     except ValueError as exc:
         raise RigError(str(exc)) from exc
     try:
@@ -77,12 +135,12 @@ def _sigma(args: argparse.Namespace) -> int:
         "chebyshev": [{"sigma": s, "kp": c.kp, "kd": c.kd, "depth": design.chebyshev_depth[s],
                        "rightmost_root": _cplx(c.rightmost_root)} for s, c in design.chebyshev.items()],
     }
-    if args.check:
-        pairs = np.asarray(args.check, dtype=float).reshape(-1, 2)
+    if opts.check:
+        pairs = np.asarray(opts.check, dtype=float).reshape(-1, 2)
         out["checks"] = [{"kp": c.kp, "kd": c.kd, "rightmost_root": _cplx(c.rightmost_root)}
                          for c in (check_gains(plant, *k) for k in pairs)]
     if args.plot:
-        sigma_plot(design, args.plot)
+        _write_plot(args, lambda p: sigma_plot(design, p))
     if args.json:
         print(json.dumps(out))
     else:
@@ -101,28 +159,34 @@ def _regulator(args: argparse.Namespace) -> int:
                                        design_regulator, regulator_plot, simulate_regulator)
     from controllers.seeds import load
 
+    opts = load_options(RegulatorOptions, args)
+    _check_plot(args)
+    check_steps("--t-end", opts.t_end, opts.dt)
     seed = load("seed000")
     quad, reg, sc = seed["quadrotor"], seed["regulator"], seed["scenario"]
     model = AttitudeModel(quad["mass_kg"], quad["arm_m"], tuple(quad["inertia_kg_m2"]), quad["g"])
-    w0 = args.omega0 if args.omega0 is not None else reg["omega0"]
+    w0 = opts.omega0 if opts.omega0 is not None else reg["omega0"]
     freqs = (w0, w0, w0) if args.internal_model == "disturbance" else (w0, w0, 2 * w0)
-    gains = design_regulator(model, frequencies=freqs, k_poles=reg["K_poles"], observer_poles=reg["observer_poles"])
-    dist = Disturbance(tuple(sc["disturbance_amplitude"]), tuple(sc["disturbance_phase"]), sc["disturbance_omega"])
-    ref_omega = args.reference_omega if args.reference_omega is not None else reg["omega0"]
-    if args.reference_omega is not None and args.case != "tracking":
+    if opts.reference_omega is not None and args.case != "tracking":
         raise RigError("--reference-omega needs --case tracking")
+    try:
+        gains = design_regulator(model, frequencies=freqs, k_poles=reg["K_poles"], observer_poles=reg["observer_poles"])
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        raise RigError(f"--omega0 {w0:g}: {exc}") from exc
+    dist = Disturbance(tuple(sc["disturbance_amplitude"]), tuple(sc["disturbance_phase"]), sc["disturbance_omega"])
+    ref_omega = opts.reference_omega if opts.reference_omega is not None else reg["omega0"]
     reference = ConingReference(sc["coning_phi_r"], ref_omega) if args.case == "tracking" else None
     run = simulate_regulator(model, OutputRegulator(model, gains), q0=np.array(sc["q0"]), z0=sc["z0_m"],
-                             z_ref=sc["z_ref_m"], disturbance=dist, t_end=args.t_end, dt=args.dt, reference=reference)
+                             z_ref=sc["z_ref_m"], disturbance=dist, t_end=opts.t_end, dt=opts.dt, reference=reference)
     err = run.attitude_error()
-    tail = run.t >= 0.75 * args.t_end
+    tail = run.t >= 0.75 * opts.t_end
     out = {"case": args.case, "K": gains.K.tolist(), "G1": gains.G1.tolist(), "G2": gains.G2.tolist(),
            "internal_model_rad_s": list(freqs),
            "reference": None if reference is None else {"phi_r_rad": reference.phi_r, "omega_rad_s": reference.omega},
            "final_attitude_error": float(err[-1]),
            "max_attitude_error_last_quarter": float(err[tail].max()), "final_z_m": float(run.z[-1])}
     if args.plot:
-        regulator_plot(run, args.plot)
+        _write_plot(args, lambda p: regulator_plot(run, p))
     if args.json:
         print(json.dumps(out))
     else:
@@ -133,6 +197,15 @@ def _regulator(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_plot(args: argparse.Namespace) -> None:
+    if args.plot:
+        outputs.check(args.plot, "--plot", args.overwrite, outputs.plot_suffixes())
+
+
+def _write_plot(args: argparse.Namespace, draw) -> None:
+    outputs.write(args.plot, "--plot", args.overwrite, lambda p: draw(str(p)), outputs.plot_suffixes())
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``rig design`` and its sub-commands."""
     parser = subparsers.add_parser("design", help="offline controller design (right inverse, σ-stability, regulator)")
@@ -141,6 +214,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     def common(p: argparse.ArgumentParser) -> None:
         p.add_argument("--json", action="store_true", help="print JSON")
         p.add_argument("--plot", metavar="PATH.png", help="write a plot")
+        add_overwrite_argument(p)
 
     ri = sub.add_parser("right-inverse", help="Brunovsky F_B, G_B and a planned landing (seed 003)")
     ri.add_argument("--num", type=float, nargs="+", required=True, help="numerator, descending powers of s")

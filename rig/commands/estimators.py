@@ -14,12 +14,15 @@ and tuning: ``--set experiment.estimators.KEY=V`` (``amplitude_rad``,
 from __future__ import annotations
 
 import argparse
+import math
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from rig.commands._common import add_rig_arguments, load_rig, print_json
-from rig.errors import RigError
+from rig import outputs
+from rig.commands._common import add_overwrite_argument, add_rig_arguments, check_steps, load_rig, print_json
+from rig.errors import ConfigError, RigError
 
 AXES = ("roll", "pitch", "yaw")
 
@@ -31,6 +34,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--seconds", type=float, default=120.0, help="simulated time [s] (default 120)")
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
     parser.add_argument("--plot", metavar="PATH.png", help="plot the estimation errors")
+    add_overwrite_argument(parser)
     parser.set_defaults(func=handler)
 
 
@@ -44,8 +48,8 @@ def comparison(args: argparse.Namespace) -> tuple[dict[str, Any], Any, dict[str,
     from plants.sensors import ImuParams
     from rig import schema
 
-    if not args.seconds > 0:
-        raise RigError("--seconds must be > 0")
+    if not 0 < args.seconds < math.inf:
+        raise ConfigError("--seconds", f"must be a finite number > 0, got {args.seconds}")
     cfg, _ = load_rig(args)
     if cfg.plant.model != "gimbal":
         raise RigError(f"{args.rig}: plant.model is {cfg.plant.model!r}; rig estimators needs the gimbal bench")
@@ -53,6 +57,7 @@ def comparison(args: argparse.Namespace) -> tuple[dict[str, Any], Any, dict[str,
     params = schema.load(EstimatorBenchParams, cfg.experiment.get("estimators", {}), "experiment.estimators", args.rig)
     if params.skip_s >= args.seconds:
         raise RigError(f"--seconds must exceed experiment.estimators.skip_s ({params.skip_s} s)")
+    check_steps("--seconds", args.seconds, 1.0 / imu.rate_hz, f"IMU samples at {imu.rate_hz:g} Hz")
     plant = registry.build(cfg.plant)
     record = simulate_bench_imu(plant, imu, params, args.seconds)
     estimators = default_estimators(imu, params, plant.hover_speed_rad_s(), plant.geo.n, args.seconds)
@@ -74,7 +79,7 @@ def comparison(args: argparse.Namespace) -> tuple[dict[str, Any], Any, dict[str,
     return report, record, estimates
 
 
-def _plot(record: Any, estimates: dict[str, np.ndarray], path: str) -> None:
+def _plot(record: Any, estimates: dict[str, np.ndarray], path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -96,9 +101,11 @@ def _plot(record: Any, estimates: dict[str, np.ndarray], path: str) -> None:
 
 def handler(args: argparse.Namespace) -> int:
     """Run the comparison and print the table or JSON."""
+    if args.plot:
+        outputs.check(args.plot, "--plot", args.overwrite, outputs.plot_suffixes())
     report, record, estimates = comparison(args)
     if args.plot:
-        _plot(record, estimates, args.plot)
+        outputs.write(args.plot, "--plot", args.overwrite, lambda p: _plot(record, estimates, p), outputs.plot_suffixes())
     if args.json:
         print_json(report)
         return 0

@@ -8,9 +8,9 @@ from typing import Any
 
 from identification import export, plot
 from identification.logid import SweepIdentification, identification_report, identify_sweep, parse_order
-from rig import logread
-from rig.commands._common import print_json
-from rig.errors import ConfigError, RigError
+from rig import logread, outputs
+from rig.commands._common import add_overwrite_argument, print_json
+from rig.errors import ConfigError
 
 
 def add_order_argument(parser: argparse.ArgumentParser, default: str = "0/2") -> None:
@@ -40,6 +40,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--min-coherence", type=float, default=0.8, help="points below this coherence are not fitted (default 0.8)")
     p.add_argument("--plant-out", metavar="PATH.toml", help="write the model as a [plant] block (load with --plant)")
     p.add_argument("--mat", metavar="PATH.mat", help="write the model to MATLAB (num, den, delay_s, standard errors)")
+    add_overwrite_argument(p)
     p.set_defaults(func=main)
 
 
@@ -53,12 +54,22 @@ def analyse(path: str, order: tuple[int, int] | None = (0, 2), fit_delay: bool =
     return result, ident, f"{ident.record.input_field} → {ident.record.output_field}"
 
 
-def bode_plot(ident: SweepIdentification, path: str, title: str) -> None:
+def bode_plot(ident: SweepIdentification, path: str | Path, title: str, overwrite: bool = False) -> None:
     """Save the Bode plot of the fitted plant FRF (hold divided out, shaded by coherence) and the model."""
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
     order = f"{ident.fit.n_zeros}/{ident.fit.n_poles}"
     label = f"fit {order}, delay {ident.fit.model.delay_s:.3g} s, {ident.fit_percent:.1f} % (time domain)"
-    plot.bode_plot(ident.frf_plant, ident.fit, path, title=f"{title} (hold divided out)", labels=[label])
+    outputs.write(path, "--plot", overwrite, lambda p: plot.bode_plot(ident.frf_plant, ident.fit, p, title=f"{title} (hold divided out)", labels=[label]),
+                  outputs.plot_suffixes())
+
+
+def check_outputs(args: argparse.Namespace) -> None:
+    """Refuse ``--plot``, ``--plant-out`` and ``--mat`` paths that cannot be written, before any work."""
+    if args.plot:
+        outputs.check(args.plot, "--plot", args.overwrite, outputs.plot_suffixes())
+    if args.plant_out:
+        outputs.check(args.plant_out, "--plant-out", args.overwrite)
+    if args.mat:
+        outputs.check(args.mat, "--mat", args.overwrite, (".mat",))
 
 
 def _units(log_field: str) -> str:
@@ -72,26 +83,19 @@ def write_exports(args: argparse.Namespace, result: dict[str, Any], ident: Sweep
         names = [f.rpartition("_")[0] or f for f in (rec.input_field, rec.output_field)]
         text = export.plant_toml(ident.fit, input=names[0], output=names[1], input_unit=_units(rec.input_field), output_unit=_units(rec.output_field))
         header = f"# fitted by `rig identify {args.log} --order {result['model']['order']}{' --delay' if args.delay else ''}`\n"
-        _write(args.plant_out, "--plant-out", lambda p: Path(p).write_text(header + text))
+        outputs.write(args.plant_out, "--plant-out", args.overwrite, lambda p: p.write_text(header + text))
         result["plant_out"] = args.plant_out
     if args.mat:
-        _write(args.mat, "--mat", lambda p: export.save_mat(ident.fit, p))
+        outputs.write(args.mat, "--mat", args.overwrite, lambda p: export.save_mat(ident.fit, p), (".mat",))
         result["mat"] = args.mat
-
-
-def _write(path: str, option: str, write) -> None:
-    try:
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        write(path)
-    except OSError as exc:
-        raise RigError(f"{option} {path}: cannot write ({exc.strerror or exc})") from None
 
 
 def main(args: argparse.Namespace) -> int:
     """Handler of ``rig identify``."""
+    check_outputs(args)
     result, ident, title = analyse(args.log, order_of(args), args.delay, args.min_coherence)
     if args.plot:
-        bode_plot(ident, args.plot, title)
+        bode_plot(ident, args.plot, title, args.overwrite)
         result["plot"] = args.plot
     write_exports(args, result, ident)
     if args.json:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -10,7 +11,8 @@ import numpy as np
 from plants import registry
 from plants.base import Plant, StateSpace
 from plants.linearize import ctrb_rank, linearize, obsv_rank, transfer_functions
-from rig.commands._common import add_rig_arguments, load_rig, print_json
+from rig import outputs
+from rig.commands._common import add_overwrite_argument, add_rig_arguments, load_rig, print_json
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -20,6 +22,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--linearize", action="store_true", help="linearize about the plant's operating point")
     parser.add_argument("--json", action="store_true", help="print JSON instead of text")
     parser.add_argument("--bode", metavar="PATH.png", help="save the Bode diagram of every input → output pair")
+    add_overwrite_argument(parser)
     parser.set_defaults(func=handler)
 
 
@@ -58,7 +61,7 @@ def plant_report(plant: Plant, with_linearization: bool) -> tuple[dict[str, Any]
     return report, ss
 
 
-def bode_plot(plant: Plant, ss: StateSpace, path: str) -> None:
+def bode_plot(plant: Plant, ss: StateSpace, path: str | Path) -> None:
     """Save magnitude [dB] and phase [deg] of every input → output pair of ``ss`` to ``path``."""
     import matplotlib
 
@@ -118,6 +121,8 @@ def _print_text(report: dict[str, Any]) -> None:
 
 def handler(args: argparse.Namespace) -> int:
     """Build the rig's plant, print its report and optionally save a Bode plot."""
+    if args.bode:
+        outputs.check(args.bode, "--bode", args.overwrite, outputs.plot_suffixes())
     rig, _ = load_rig(args)
     plant = registry.build(rig.plant)
     report, ss = plant_report(plant, args.linearize or bool(args.bode))
@@ -126,5 +131,5 @@ def handler(args: argparse.Namespace) -> int:
     else:
         _print_text(report)
     if args.bode and ss is not None:
-        bode_plot(plant, ss, args.bode)
+        outputs.write(args.bode, "--bode", args.overwrite, lambda p: bode_plot(plant, ss, p), outputs.plot_suffixes())
     return 0

@@ -1,14 +1,24 @@
-"""``rig run EXPERIMENT --rig RIG --backend B --out LOG.mcap``: run one experiment and log it."""
+"""``rig run EXPERIMENT --rig RIG --backend B --out LOG.mcap``: run one experiment and log it.
+
+The log appears at ``--out`` only once the run has started (an existing file
+is refused unless ``--overwrite``, and a run that fails to start leaves it
+untouched). Every terminating signal — SIGINT (Ctrl-C), SIGTERM (``timeout``,
+``systemctl stop``, ``kill``) and SIGHUP (a closed terminal or SSH session) —
+stops the run like Ctrl-C: outputs made safe, the log finalized with its
+summary, exit 130. Signals after the first are ignored until then, so a
+second Ctrl-C or a repeated SIGTERM cannot cut the clean-up short.
+"""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import signal
-from pathlib import Path
+from collections.abc import Iterator
 
 from experiments.base import EXPERIMENTS, Experiment, experiment_class
 from plants import registry as plant_registry
-from rig import schema, session
+from rig import outputs, schema, session
 from rig.backends import BACKENDS
 from rig.commands._common import add_rig_arguments, load_rig, print_json, progress_bar
 from rig.config import RigConfig
@@ -23,7 +33,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("experiment", choices=sorted(EXPERIMENTS))
     add_rig_arguments(p)
     p.add_argument("--backend", choices=BACKENDS, default="lockstep", help="bench | emulated | lockstep (default)")
-    p.add_argument("--out", required=True, help="output log path (.mcap)")
+    p.add_argument("--out", required=True, help="output log path (.mcap); its folder must exist")
+    p.add_argument("--overwrite", action="store_true", help="replace --out if it exists (once the run has started)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=main)
 
@@ -50,29 +61,42 @@ def build_experiment(name: str, cfg: RigConfig) -> Experiment:
     return experiment
 
 
-def _raise_interrupt(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt
+TERMINATING_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+@contextlib.contextmanager
+def interrupt_on_signals() -> Iterator[None]:
+    """Within the block, the first of ``TERMINATING_SIGNALS`` raises ``KeyboardInterrupt``; later ones are ignored."""
+    received: list[int] = []
+
+    def handler(signum: int, frame: object) -> None:
+        received.append(signum)
+        if len(received) == 1:
+            raise KeyboardInterrupt(signal.Signals(signum).name)
+
+    previous = {signum: signal.signal(signum, handler) for signum in TERMINATING_SIGNALS}
+    try:
+        yield
+    finally:
+        for signum, action in previous.items():
+            signal.signal(signum, action)
 
 
 def main(args: argparse.Namespace) -> int:
     """Handler of ``rig run``."""
-    cfg, document = load_rig(args, args.experiment)
-    experiment = build_experiment(args.experiment, cfg)
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
-    bar = progress_bar(not args.json)
-    try:
+    with interrupt_on_signals():
+        outputs.check(args.out, "--out", args.overwrite)
+        cfg, document = load_rig(args, args.experiment)
+        experiment = build_experiment(args.experiment, cfg)
+        options = {"source": args.rig, "overwrite": args.overwrite}
+        bar = progress_bar(not args.json)
         if bar is None:
-            summary = session.run(cfg, document, experiment, args.backend, args.out, source=args.rig)
+            summary = session.run(cfg, document, experiment, args.backend, args.out, **options)
         else:
             with bar:
                 task = bar.add_task(f"{args.experiment} ({args.backend})", total=experiment.duration_s())
-                summary = session.run(
-                    cfg, document, experiment, args.backend, args.out,
-                    progress=lambda t, total: bar.update(task, completed=t), source=args.rig,
-                )
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+                summary = session.run(cfg, document, experiment, args.backend, args.out,
+                                      progress=lambda t, total: bar.update(task, completed=t), **options)
     if args.json:
         print_json(summary.as_dict())
     else:

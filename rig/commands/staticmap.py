@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 from identification.mapfit import fit_map, map_plot, points_from_logs, points_from_table
-from rig import logread
-from rig.commands._common import print_json
+from rig import logread, outputs
+from rig.commands._common import add_overwrite_argument, print_json
 from rig.errors import ConfigError
+
+MAX_DEGREE = 20  # beyond this a polynomial map is noise fitting (and numerically meaningless)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -25,6 +28,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--tail", type=float, default=0.5, help="fraction of each plateau averaged, at its end (default 0.5)")
     p.add_argument("--json", action="store_true", help="print as JSON")
     p.add_argument("--plot", metavar="PATH.png", help="draw the points, the fits and their residuals")
+    add_overwrite_argument(p)
     p.set_defaults(func=main)
 
 
@@ -41,22 +45,24 @@ def main(args: argparse.Namespace) -> int:
     """Handler of ``rig staticmap``."""
     if bool(args.logs) == bool(args.table):
         raise ConfigError("LOG/--table", "give either logs or --table NAME, not both and not neither")
+    if args.plot:
+        outputs.check(args.plot, "--plot", args.overwrite, outputs.plot_suffixes())
     if args.table:
         points = points_from_table(args.table, _columns(args.columns))
     else:
         if not 0 < args.tail <= 1:
             raise ConfigError("--tail", f"must be in (0, 1], got {args.tail}")
-        if args.min_plateau_s is not None and args.min_plateau_s <= 0:
-            raise ConfigError("--min-plateau-s", f"must be positive, got {args.min_plateau_s}")
+        if args.min_plateau_s is not None and not 0 < args.min_plateau_s < math.inf:
+            raise ConfigError("--min-plateau-s", f"must be a finite number > 0, got {args.min_plateau_s}")
         logs = [logread.read(path) for path in args.logs]
         points = points_from_logs(logs, input=args.input, output=args.output, min_duration_s=args.min_plateau_s, tail_fraction=args.tail)
     degrees = args.degree or [1, 3]
-    if any(d < 0 for d in degrees):
-        raise ConfigError("--degree", f"degrees must be non-negative, got {degrees}")
+    if any(not 0 <= d <= MAX_DEGREE for d in degrees):
+        raise ConfigError("--degree", f"degrees must be in [0, {MAX_DEGREE}], got {degrees}")
     report, fits = fit_map(points, x=args.x, degrees=degrees)
     if args.plot:
-        Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
-        map_plot(points, fits, report, args.plot, title=args.table or ", ".join(Path(p).name for p in args.logs))
+        title = args.table or ", ".join(Path(p).name for p in args.logs)
+        outputs.write(args.plot, "--plot", args.overwrite, lambda p: map_plot(points, fits, report, p, title=title), outputs.plot_suffixes())
         report["plot"] = args.plot
     if args.json:
         print_json(report)

@@ -111,7 +111,7 @@ def test_plant_out_round_trip_through_rig_run(tmp_path, capsys):
     for name in ("k", "wn_rad_s", "rho"):
         tol = 4 * math.hypot(first["params_std"][name], again["params_std"][name])
         assert abs(again["params"][name] - first["params"][name]) < tol, name
-    code, _, err = run_cli(capsys, "run", "sweep", "--rig", HELICOPTER, "--out", log, "--plant", HELICOPTER.parent / "missing.toml")
+    code, _, err = run_cli(capsys, "run", "sweep", "--rig", HELICOPTER, "--out", tmp_path / "never.mcap", "--plant", HELICOPTER.parent / "missing.toml")
     assert code == 2 and "--plant" in err
 
 

@@ -1,0 +1,130 @@
+"""Output files: refuse to clobber or to guess, then publish atomically.
+
+Every command that writes a file checks its path first (``check``), before any
+work, so a bad ``--out`` fails at once rather than after a run, and then writes
+through ``write``: into a temporary sibling (``.NAME.XXXXXXXX.tmp.EXT``, same
+folder so the rename is atomic; the extension kept so matplotlib and scipy pick
+the format from it), published at the final name only when complete. So a
+command that fails never leaves a half-written file and never touches an
+existing one, and an existing file is replaced only with ``--overwrite``.
+Parent folders are never created: a missing one is a typo more often than not.
+
+The MCAP log is long-lived and written by another process, so ``rig.logfile``
+uses the two halves separately: ``temporary`` when the writer starts,
+``publish`` once the run has really started.
+"""
+
+from __future__ import annotations
+
+import os
+import secrets
+from collections.abc import Callable, Iterable
+from pathlib import Path
+
+from rig.errors import OutputError
+
+
+def plot_suffixes() -> tuple[str, ...]:
+    """File extensions matplotlib can save a figure as without external tools (``.png``, ``.pdf``, ``.svg`` …)."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    return tuple(sorted(f".{ext}" for ext in FigureCanvasBase.get_supported_filetypes() if ext != "pgf"))
+
+
+def check(path: str | os.PathLike[str], option: str, overwrite: bool = False, suffixes: Iterable[str] | None = None) -> Path:
+    """``path`` as a ``Path`` if a file may be written there, else a one-line ``OutputError`` naming ``option``.
+
+    Refused: a folder; a path whose folder is missing or is a file; an existing
+    file unless ``overwrite`` (and even then anything but a regular file, such
+    as a device); with ``suffixes``, a name ending otherwise (case-insensitive).
+    """
+    target = Path(path)
+    if target.is_dir():
+        raise OutputError(option, target, "is a folder; give a file name")
+    parent = target.parent
+    if not parent.exists():
+        raise OutputError(option, target, f"folder {parent} does not exist (it is not created for you)")
+    if not parent.is_dir():
+        raise OutputError(option, target, f"{parent} is a file, not a folder")
+    if target.exists() or target.is_symlink():
+        if not overwrite:
+            raise OutputError(option, target, "already exists (give --overwrite to replace it)")
+        if not target.is_file():
+            raise OutputError(option, target, "exists and is not a regular file; not replacing it")
+    if suffixes is not None:
+        allowed = tuple(suffixes)
+        if target.suffix.lower() not in allowed:
+            got = f"'{target.suffix}'" if target.suffix else "no extension"
+            raise OutputError(option, target, f"unknown file type ({got}); use one of {', '.join(allowed)}")
+    return target
+
+
+def temporary(target: Path, option: str) -> Path:
+    """Create and return an empty, unique sibling of ``target`` to write into (mode from the umask)."""
+    while True:
+        temp = target.with_name(f".{target.stem}.{secrets.token_hex(4)}.tmp{target.suffix}")
+        try:
+            os.close(os.open(temp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+            return temp
+        except FileExistsError:
+            continue
+        except OSError as exc:
+            raise OutputError(option, target, f"cannot write in its folder ({exc.strerror or exc})") from None
+
+
+def publish(temp: Path, target: Path, option: str, overwrite: bool) -> None:
+    """Give the complete file ``temp`` its final name ``target`` in one step.
+
+    Without ``overwrite`` an existing ``target`` is never replaced, even one that
+    appeared since ``check`` (a hard link fails if the name is taken); on a file
+    system without hard links the check and the rename are two steps.
+    """
+    check(target, option, overwrite)
+    if overwrite:
+        os.replace(temp, target)
+    else:
+        try:
+            os.link(temp, target)
+        except FileExistsError:
+            raise OutputError(option, target, "already exists (give --overwrite to replace it)") from None
+        except OSError:  # no hard links here (FAT, some network mounts)
+            os.replace(temp, target)
+        else:
+            os.unlink(temp)
+    _sync_folder(target.parent)
+
+
+def _sync_folder(folder: Path) -> None:
+    """Make a rename in ``folder`` durable (best effort: not every file system can fsync a folder)."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def write(path: str | os.PathLike[str], option: str, overwrite: bool, writer: Callable[[Path], None],
+          suffixes: Iterable[str] | None = None) -> Path:
+    """Run ``writer(temp_path)``, then publish the file at ``path``; returns the final path.
+
+    ``writer`` writes the whole file at the path it is given (any format that
+    takes a file name). If it raises, nothing is left behind and an existing
+    ``path`` is untouched; an ``OSError`` becomes a one-line ``OutputError``.
+    """
+    target = check(path, option, overwrite, suffixes)
+    temp = temporary(target, option)
+    try:
+        writer(temp)
+        with open(temp, "rb+") as f:
+            os.fsync(f.fileno())
+        publish(temp, target, option, overwrite)
+    except OSError as exc:
+        raise OutputError(option, target, f"cannot write ({exc.strerror or exc})") from None
+    finally:
+        temp.unlink(missing_ok=True)
+    return target
