@@ -3,19 +3,25 @@
 Run as ``python -m drivers.emulator_process``, reading the effective rig
 document as one JSON line on stdin. It prints one JSON line
 ``{"ports": {device: path}}`` once the ptys are open, then serves until its
-stdin closes (the host is done, or died) or SIGTERM. SIGINT is ignored, so
-Ctrl-C at the terminal leaves it answering while the host makes the outputs
-safe. The plant steps on a fine grid (``--step-ms``) and advances to the wall
-time of each host request.
+stdin closes (the host is done, or died). SIGINT, SIGTERM and SIGHUP are
+ignored from the first line on, so a signal to the process group (Ctrl-C,
+``timeout``, a closed SSH session) leaves it answering while the host makes
+the outputs safe, and never prints a traceback. The plant steps on a fine grid
+(``--step-ms``) and advances to the wall time of each host request.
 """
 
 from __future__ import annotations
+
+import signal
+
+if __name__ == "__main__":  # before the imports below, which take a while
+    for _signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(_signum, signal.SIG_IGN)
 
 import argparse
 import json
 import os
 import select
-import signal
 import sys
 import time
 import tty
@@ -26,7 +32,7 @@ from rig import config
 
 
 def serve(doc: dict, step_s: float, control_fd: int) -> None:
-    """Open one pty per device and answer the host until ``control_fd`` reaches EOF or SIGTERM."""
+    """Open one pty per device and answer the host until ``control_fd`` reaches EOF."""
     cfg = config.from_document(doc, "(emulator)")
     t0 = time.monotonic()
 
@@ -45,13 +51,6 @@ def serve(doc: dict, step_s: float, control_fd: int) -> None:
         ports[name] = os.ttyname(slave)
     print(json.dumps({"ports": ports}), flush=True)
     running = True
-
-    def stop(*_: object) -> None:
-        nonlocal running
-        running = False
-
-    signal.signal(signal.SIGTERM, stop)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
     while running:
         ready, _, _ = select.select([*endpoints, control_fd], [], [], 0.001)
         for fd in ready:
@@ -75,7 +74,13 @@ def main() -> None:
     parser.add_argument("--step-ms", type=float, default=1.0, help="plant integration step [ms]")
     args = parser.parse_args()
     stdin = sys.stdin.buffer
-    serve(json.loads(stdin.readline()), args.step_ms / 1000.0, stdin.fileno())
+    line = stdin.readline()
+    if not line:
+        return  # the host went away before sending the rig (e.g. Ctrl-C while starting): exit quietly
+    try:
+        serve(json.loads(line), args.step_ms / 1000.0, stdin.fileno())
+    except BrokenPipeError:  # ... or before reading the ports: exit quietly (stdout to /dev/null for the final flush)
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
 
 
 if __name__ == "__main__":

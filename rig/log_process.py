@@ -22,18 +22,18 @@ if __name__ == "__main__":  # before the imports below, which take a while
     for _signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(_signum, signal.SIG_IGN)
 
-import json  # noqa: E402
-import os  # noqa: E402
-import pickle  # noqa: E402
-import struct  # noqa: E402
-import sys  # noqa: E402
-from pathlib import Path  # noqa: E402
-from typing import BinaryIO  # noqa: E402
+import json
+import os
+import pickle
+import struct
+import sys
+from pathlib import Path
+from typing import BinaryIO
 
-from mcap.writer import CompressionType, Writer  # noqa: E402
+from mcap.writer import CompressionType, Writer
 
-from rig.integrity import seal  # noqa: E402
-from rig.packed import json_default  # noqa: E402
+from rig.integrity import seal
+from rig.packed import json_default
 
 LENGTH = struct.Struct("<I")
 

@@ -26,6 +26,7 @@ import errno
 import json
 import os
 import pickle
+import signal
 import subprocess
 import sys
 from typing import Any
@@ -35,6 +36,8 @@ from rig.errors import LogError
 from rig.log_process import LENGTH
 
 MAX_BACKLOG_BYTES = 64 * 1024 * 1024
+#: blocked while the writer process is spawned, so it starts with them pending until it ignores them
+TERMINATING_SIGNALS = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}
 
 
 def json_schema(title: str, fields: dict[str, tuple[str, str]]) -> dict[str, Any]:
@@ -64,6 +67,10 @@ class LogWriter:
         self._temp = outputs.temporary(self._target, "log")
         self.committed = False
         fd = os.open(self._temp, os.O_WRONLY)
+        # A signal to the process group while the interpreter starts must not kill the writer: the child
+        # inherits the blocked mask across exec, and ignores the signals before its imports. Here they
+        # are only deferred to the unblocking below.
+        mask = signal.pthread_sigmask(signal.SIG_BLOCK, TERMINATING_SIGNALS)
         try:
             self._process = subprocess.Popen(
                 [sys.executable, "-m", "rig.log_process", str(fd), str(self._temp), str(chunk_size)],
@@ -72,6 +79,7 @@ class LogWriter:
                 pass_fds=(fd,),
             )
         finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
             os.close(fd)
         assert self._process.stdin is not None
         self._fd = self._process.stdin.fileno()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import re
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -15,6 +16,7 @@ from drivers.ioboard import codec
 from experiments.sweep import SweepExperiment, SweepParams
 from plants import registry
 from rig import config, logread, session
+from rig.commands.run import interrupt_on_signals
 from rig.errors import LogError
 from tests.conftest import HELICOPTER, run_cli_json
 
@@ -85,6 +87,34 @@ def test_ctrl_c_makes_outputs_safe_and_finalizes_the_log(tmp_path) -> None:
     assert kinds == ["start", "interrupted", "stop"]
     assert log.meta("summary")["stop_reason"] == "interrupted"
     # Closing the backend sent COMMAND with ENABLE clear: the board drives 0 V.
+    board = backend.emulators["ioboard"]
+    assert board.outputs_v == [0.0, 0.0] and not board.enabled
+
+
+class Signalling(SweepExperiment):
+    """A sweep whose process receives ``signum`` at ``at_s`` (``timeout``, ``systemctl stop``, a closed terminal)."""
+
+    at_s = 0.3
+    signum = signal.SIGTERM
+
+    def step(self, t_s, sensors):
+        if t_s >= self.at_s:
+            os.kill(os.getpid(), self.signum)
+        return super().step(t_s, sensors)
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGHUP])
+def test_sigterm_and_sighup_make_outputs_safe_and_finalize_like_ctrl_c(tmp_path, signum) -> None:
+    experiment_cls = type("Signalled", (Signalling,), {"signum": signum})
+    before = signal.getsignal(signum)
+    with interrupt_on_signals():  # what `rig run` installs around the session
+        summary, out, backend = run_lockstep(tmp_path, experiment_cls)
+    assert signal.getsignal(signum) == before  # restored afterwards
+    assert summary.stop_reason == "interrupted" and summary.cycles == 30
+    log = logread.read(out)
+    assert log.finalized and log.damage is None
+    assert [r["kind"] for _, r in log.channel("/events").messages] == ["start", "interrupted", "stop"]
+    assert log.meta("summary")["stop_reason"] == "interrupted"
     board = backend.emulators["ioboard"]
     assert board.outputs_v == [0.0, 0.0] and not board.enabled
 

@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 from mcap.reader import make_reader
 
 from rig import logread
@@ -124,3 +125,96 @@ def test_a_device_that_dies_mid_run_stops_the_run_and_the_log_says_why(tmp_path)
     events = [r for _, r in log.channel("/events").messages]
     assert events[-2]["kind"] == "exception" and re.match(r"DeviceError: (read from|write to) ", events[-2]["message"])
     assert events[-1]["message"] == "stopped: error"
+
+
+
+TERMINATING = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+def _ignores(pid: int, signals=TERMINATING) -> bool:
+    """True once process ``pid`` ignores every one of ``signals`` (its SigIgn mask in /proc)."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return False
+    mask = int(re.search(r"^SigIgn:\s*([0-9a-f]+)", status, re.M).group(1), 16)
+    return all(mask >> (s - 1) & 1 for s in signals)
+
+
+@pytest.mark.parametrize(
+    "signals",
+    [[signal.SIGTERM], [signal.SIGHUP], [signal.SIGHUP, signal.SIGTERM, signal.SIGINT]],
+    ids=["SIGTERM", "SIGHUP", "SIGHUP-then-more"],
+)
+def test_terminating_signals_to_the_process_group_stop_like_ctrl_c(tmp_path, signals) -> None:
+    """``timeout``, ``systemctl stop``, ``kill -- -PGID``, a closed SSH session; repeats cannot cut the clean-up short."""
+    process, out = start(tmp_path, "emulated")
+    wait_for_rows(out, 100)
+    for signum in signals:
+        os.killpg(process.pid, signum)
+        time.sleep(0.02)
+    stdout, stderr = process.communicate(timeout=30)
+    assert process.returncode == 130, stderr
+    assert stderr == ""  # no traceback from the host, the log writer or the emulator
+    summary = json.loads(stdout)
+    assert summary["stop_reason"] == "interrupted"
+    log = logread.read(out)
+    assert log.finalized and log.damage is None
+    kinds = [r["kind"] for _, r in log.channel("/events").messages]
+    assert kinds[0] == "start" and kinds[-2:] == ["interrupted", "stop"] and "exception" not in kinds
+    assert log.meta("summary")["stop_reason"] == "interrupted"
+    assert log.meta("summary")["cycles"] == log.channel("/sensors").rows == summary["cycles"] >= 100
+    assert not _group_alive(process.pid)
+
+
+def _rig_document() -> dict:
+    """The effective rig document of the helicopter with the fast linear plant (what the host sends the emulator)."""
+    from rig import config
+
+    return config.load(HELICOPTER, [a for a in LONG_EMULATED if a.startswith("plant.")])[1]
+
+
+def _wait_until_ignoring(pid: int, timeout_s: float = 5.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not _ignores(pid) and time.monotonic() < deadline:
+        time.sleep(0.001)
+
+
+def test_the_emulator_child_ignores_signals_while_it_starts() -> None:
+    """Signals while it imports and waits for the rig neither stop it nor print a traceback; end of input does."""
+    child = subprocess.Popen([sys.executable, "-m", "drivers.emulator_process"], stdin=subprocess.PIPE,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    _wait_until_ignoring(child.pid)  # its first lines ran; the imports take a while longer
+    for _ in range(30):
+        for signum in TERMINATING:
+            os.killpg(child.pid, signum)
+        time.sleep(0.01)
+    child.stdin.write(json.dumps(_rig_document()) + "\n")
+    child.stdin.flush()
+    ports = json.loads(child.stdout.readline())["ports"]
+    assert set(ports) == {"ioboard"} and ports["ioboard"].startswith("/dev/pts/")
+    os.killpg(child.pid, signal.SIGTERM)
+    time.sleep(0.1)
+    assert child.poll() is None  # still serving: only end of input stops it
+    child.stdin.close()
+    assert child.wait(timeout=10) == 0
+    assert child.stderr.read() == ""
+
+
+def test_ctrl_c_while_the_emulator_starts_prints_one_line_and_leaves_no_log(tmp_path) -> None:
+    process, out = start(tmp_path, "emulated")
+    deadline = time.monotonic() + 30
+    child = None
+    while child is None and time.monotonic() < deadline:
+        try:
+            child = _child_running(process.pid, "drivers.emulator_process")
+        except AssertionError:
+            time.sleep(0.002)
+    assert child is not None
+    _wait_until_ignoring(child)
+    os.killpg(process.pid, signal.SIGINT)  # the child is still importing; the host waits for its ports
+    stdout, stderr = process.communicate(timeout=30)
+    assert process.returncode == 130, stderr
+    assert stderr == ""
+    assert json.loads(stdout)["stop_reason"] == "interrupted"
+    assert not out.exists() and list(tmp_path.iterdir()) == []  # never committed: no log, no temporary left
