@@ -1,0 +1,201 @@
+"""Output files: nothing existing is replaced without --overwrite, a failed command touches nothing, no folder is invented."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from rig import logread, outputs
+from rig.cli import build_parser
+from rig.errors import LogError, OutputError
+from rig.logfile import LogWriter
+from tests.conftest import HELICOPTER, ROOT, run_cli
+
+REFERENCE = ROOT / "logs" / "helicopter-sweep.mcap"
+FAST = ["--set", "plant.model=linear", "--set", "plant.num=[400.0]", "--set", "plant.den=[1.0, 8.0, 400.0]",
+        "--set", "experiment.freq_hz=[5.0]", "--set", "experiment.offset=0", "--set", "experiment.amplitude=0.5",
+        "--set", "experiment.settle_s=0.5", "--set", "experiment.approach_s=0.1"]
+OUTPUT_OPTIONS = {"--out", "--plot", "--plant-out", "--mat", "--bode"}
+
+
+def run(capsys, out, *extra):
+    return run_cli(capsys, "run", "sweep", "--rig", HELICOPTER, "--out", out, *FAST, *extra)
+
+
+def one_line(err: str) -> str:
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    return lines[0]
+
+
+def test_out_pointing_at_the_rig_file_is_refused_and_the_rig_file_kept(tmp_path, capsys) -> None:
+    rig = tmp_path / "rig.toml"
+    rig.write_bytes(HELICOPTER.read_bytes())
+    code, _, err = run_cli(capsys, "run", "sweep", "--rig", rig, "--out", rig, *FAST)
+    assert code == 2
+    assert one_line(err) == f"rig run: error: --out {rig}: already exists (give --overwrite to replace it)"
+    assert rig.read_bytes() == HELICOPTER.read_bytes()
+
+
+def test_a_run_that_fails_to_start_never_touches_the_existing_log(tmp_path, capsys) -> None:
+    good = tmp_path / "good.mcap"
+    good.write_bytes(REFERENCE.read_bytes())
+    # The bench backend opens the rig file's real port, absent here: the run never starts.
+    code, _, err = run(capsys, good, "--backend", "bench", "--set", "devices.ioboard.port=/dev/rig-test-no-such-port", "--overwrite")
+    assert code == 2 and "cannot open serial port '/dev/rig-test-no-such-port'" in one_line(err)
+    assert good.read_bytes() == REFERENCE.read_bytes()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["good.mcap"]  # no temporary left behind
+
+
+def test_overwrite_replaces_an_existing_log_once_the_run_started(tmp_path, capsys) -> None:
+    out = tmp_path / "run.mcap"
+    out.write_bytes(b"an old log")
+    code, _, err = run(capsys, out, "--overwrite")
+    assert code == 0, err
+    log = logread.read(out)
+    assert log.finalized and log.meta("summary")["stop_reason"] == "completed"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.mcap"]
+
+
+@pytest.mark.parametrize(
+    ("where", "message"),
+    [
+        ("missing/run.mcap", "folder {tmp}/missing does not exist (it is not created for you)"),
+        ("file.txt/run.mcap", "{tmp}/file.txt is a file, not a folder"),
+        ("folder", "is a folder; give a file name"),
+    ],
+)
+def test_bad_output_paths_fail_first_with_one_line(tmp_path, capsys, where: str, message: str) -> None:
+    (tmp_path / "file.txt").write_text("x")
+    (tmp_path / "folder").mkdir()
+    out = tmp_path / where
+    code, _, err = run(capsys, out)
+    assert code == 2
+    assert one_line(err) == f"rig run: error: --out {out}: {message.format(tmp=tmp_path)}"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file.txt", "folder"]  # no folder created
+
+
+def test_identify_exports_respect_existing_files_and_fail_before_writing(tmp_path, capsys) -> None:
+    plot, plant, mat = tmp_path / "b.png", tmp_path / "p.toml", tmp_path / "m.mat"
+    plant.write_text("precious")
+    code, _, err = run_cli(capsys, "identify", REFERENCE, "--plot", plot, "--plant-out", plant, "--mat", mat)
+    assert code == 2 and one_line(err).endswith(f"--plant-out {plant}: already exists (give --overwrite to replace it)")
+    assert not plot.exists() and not mat.exists() and plant.read_text() == "precious"  # checked before any work
+    code, _, err = run_cli(capsys, "identify", REFERENCE, "--plot", plot, "--plant-out", plant, "--mat", mat, "--overwrite")
+    assert code == 0, err
+    assert plant.read_text().startswith("# fitted by") and plot.stat().st_size > 10_000 and mat.stat().st_size > 100
+    code, _, err = run_cli(capsys, "identify", REFERENCE, "--mat", tmp_path / "m.txt")
+    assert code == 2 and "unknown file type ('.txt'); use one of .mat" in one_line(err)
+
+
+@pytest.mark.parametrize("name", ["bode.xyz", "bode"])
+def test_a_plot_with_an_unknown_extension_is_one_line(tmp_path, capsys, name: str) -> None:
+    code, _, err = run_cli(capsys, "identify", REFERENCE, "--plot", tmp_path / name)
+    line = one_line(err)
+    assert code == 2 and f"--plot {tmp_path / name}: unknown file type" in line and ".png" in line and ".pdf" in line
+    assert list(tmp_path.iterdir()) == []
+
+
+def _parsers(parser: argparse.ArgumentParser, prefix: tuple[str, ...] = ()):
+    yield prefix, parser
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                yield from _parsers(sub, (*prefix, name))
+
+
+def test_every_command_that_writes_a_file_has_overwrite() -> None:
+    writers = []
+    for path, parser in _parsers(build_parser()):
+        options = {s for a in parser._actions for s in a.option_strings}
+        if options & OUTPUT_OPTIONS:
+            writers.append(" ".join(path))
+            assert "--overwrite" in options, path
+    assert {"run", "identify", "staticmap", "plant", "estimators", "demo", "design sigma"} <= set(writers)
+
+
+def test_write_is_atomic_and_a_failed_writer_leaves_the_old_file(tmp_path) -> None:
+    target = tmp_path / "x.json"
+    target.write_text("old")
+
+    def fails(path: Path) -> None:
+        path.write_text("half")
+        raise RuntimeError("disk on fire")
+
+    with pytest.raises(RuntimeError):
+        outputs.write(target, "--x", True, fails)
+    assert target.read_text() == "old" and sorted(tmp_path.iterdir()) == [target]
+    outputs.write(target, "--x", True, lambda p: p.write_text("new"))
+    assert target.read_text() == "new" and sorted(tmp_path.iterdir()) == [target]
+    with pytest.raises(OutputError, match="already exists"):
+        outputs.write(target, "--x", False, lambda p: p.write_text("newer"))
+
+
+def test_publish_never_replaces_a_file_that_appeared_meanwhile(tmp_path) -> None:
+    target = outputs.check(tmp_path / "late.mcap", "--out")
+    temp = outputs.temporary(target, "--out")
+    temp.write_text("mine")
+    target.write_text("someone else's")
+    with pytest.raises(OutputError, match="already exists"):
+        outputs.publish(temp, target, "--out", overwrite=False)
+    assert target.read_text() == "someone else's" and temp.read_text() == "mine"
+
+
+def test_special_files_are_never_replaced(tmp_path) -> None:
+    with pytest.raises(OutputError, match="not a regular file"):
+        outputs.check(os.devnull, "--out", overwrite=True)
+
+
+SCRIPT = """
+import os, signal, sys
+from rig.logfile import LogWriter
+log = LogWriter(sys.argv[1])
+log.metadata("rig", {"name": "x"})
+ch = log.channel("/t", {"title": "T", "type": "object"})
+for i in range(100):
+    log.write(ch, i, {"i": i})
+log.flush()
+if sys.argv[2] == "commit":
+    log.commit()
+os.kill(os.getpid(), signal.SIGKILL)
+"""
+
+
+@pytest.mark.parametrize("commit", [True, False], ids=["committed", "never-committed"])
+def test_a_killed_writer_leaves_a_finalized_log_only_if_committed(tmp_path, commit: bool) -> None:
+    out = tmp_path / "k.mcap"
+    process = subprocess.run([sys.executable, "-c", SCRIPT, str(out), "commit" if commit else "no"], timeout=60)
+    assert process.returncode == -signal.SIGKILL
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline and not _done(tmp_path, out, commit):
+        time.sleep(0.05)  # the orphaned writer process finishes by itself
+    if commit:
+        log = logread.read(out)
+        assert log.finalized and log.damage is None and log.channel("/t").rows == 100
+    assert sorted(p.name for p in tmp_path.iterdir()) == (["k.mcap"] if commit else [])
+
+
+def _done(folder: Path, out: Path, commit: bool) -> bool:
+    """The writer finished: the committed log is finalized, or the uncommitted one is gone."""
+    if not commit:
+        return not any(folder.iterdir())
+    try:
+        return logread.read(out).finalized and len(list(folder.iterdir())) == 1
+    except LogError:
+        return False
+
+
+def test_a_log_writer_left_by_an_exception_removes_its_file(tmp_path) -> None:
+    out = tmp_path / "e.mcap"
+    with pytest.raises(ValueError):
+        with LogWriter(out) as log:
+            log.metadata("rig", {"name": "x"})
+            raise ValueError("setup failed")
+    assert list(tmp_path.iterdir()) == []
