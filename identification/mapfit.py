@@ -93,7 +93,7 @@ def points_from_table(spec: str, columns: tuple[str, str] | None = None) -> MapP
     if sep and path.endswith(".toml"):
         try:
             document = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-        except (OSError, tomllib.TOMLDecodeError) as exc:
+        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
             raise LogError(f"--table {spec}: cannot read {path} ({exc})") from None
     else:
         document, name = seed003(), spec

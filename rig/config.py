@@ -102,9 +102,15 @@ def read_document(path: str | Path) -> dict[str, Any]:
     """Parse a TOML rig file into plain data (errors name the file and line)."""
     path = Path(path)
     try:
-        return tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ConfigError("(file)", "no such rig file", str(path)) from None
+    except IsADirectoryError:
+        raise ConfigError("(file)", "is a folder, not a rig file", str(path)) from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError("(file)", f"not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset {exc.start}); TOML files are UTF-8", str(path)) from None
+    except OSError as exc:
+        raise ConfigError("(file)", f"cannot read ({exc.strerror or exc})", str(path)) from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError("(syntax)", str(exc), str(path)) from None
 

@@ -6,8 +6,11 @@ between chunks unprotected: a flipped bit there used to go unnoticed. So each
 metadata record rig writes carries one more key, ``sha256``: the SHA-256 (hex)
 of canonical JSON ``[name, {key: value, ...}]`` of the record's name and every
 other key/value pair (keys sorted, no spaces, ASCII escapes). A reader
-recomputes it; a mismatch means the record was damaged. Records without the
-key — other writers, rig logs older than the checksum — are read unverified.
+recomputes it; a mismatch means the record was damaged. A damaged key name
+would make a record look unsealed, so a file that promises checksums — its
+MCAP header's ``library`` contains ``SEALED`` — must have one on every metadata
+record. Records of other files (other writers, rig logs older than the
+checksum) are read unverified.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ import json
 from collections.abc import Mapping
 
 CHECKSUM_KEY = "sha256"
+SEALED = "metadata-sha256"  # in the header's library string: every metadata record carries a checksum
 
 
 def digest(name: str, data: Mapping[str, str]) -> str:

@@ -32,7 +32,8 @@ from typing import BinaryIO
 
 from mcap.writer import CompressionType, Writer
 
-from rig.integrity import seal
+import rig
+from rig.integrity import SEALED, seal
 from rig.packed import json_default
 
 LENGTH = struct.Struct("<I")
@@ -49,7 +50,7 @@ def write_log(f: BinaryIO, chunk_size: int, stream) -> int:
     count = 0
     with f:
         writer = Writer(f, chunk_size=chunk_size, compression=CompressionType.ZSTD)
-        writer.start(profile="", library="rig")
+        writer.start(profile="", library=f"rig {rig.__version__}; {SEALED}")
         schemas: list[int] = []
         channels: list[int] = []
         sequence: list[int] = []

@@ -78,6 +78,8 @@ def split_overrides(overrides: list[str], experiment: str | None) -> list[str]:
 
 def plant_table(path: str) -> dict[str, Any]:
     """The ``[plant]`` table of the TOML file ``path`` (``ConfigError`` naming ``--plant`` otherwise)."""
+    if Path(path).is_dir():
+        raise ConfigError("--plant", "is a folder, not a TOML file", path)
     if not Path(path).is_file():
         raise ConfigError("--plant", "no such file", path)
     table = config.read_document(path).get("plant")

@@ -12,6 +12,8 @@ from rich.table import Table
 from rig import logread
 from rig.commands._common import print_json
 
+TIMING_KEYS = {"cycles", "start_error_p50_ns", "start_error_p99_ns", "start_error_max_ns", "compute_p99_ns", "overruns"}
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``info`` subcommand."""
@@ -58,7 +60,7 @@ def summarize(log: logread.Log) -> dict[str, Any]:
                 "topic": topic,
                 "schema": ch.schema.get("title", ""),
                 "layout": ch.layout,
-                "messages": len(ch.messages),
+                "messages": len(ch.raw),
                 "samples": n,
                 "rate_hz": (n - 1) / span if span > 0 else 0.0,
                 "fields": sorted(ch.schema.get("properties", {})),
@@ -70,6 +72,7 @@ def summarize(log: logread.Log) -> dict[str, Any]:
         "path": log.path,
         "finalized": log.finalized,
         "damage": log.damage,
+        "damaged": [d.as_dict() for d in log.damaged],
         "duration_s": duration,
         "channels": channels,
         "timing": timing,
@@ -79,20 +82,23 @@ def summarize(log: logread.Log) -> dict[str, Any]:
 
 def main(args: argparse.Namespace) -> int:
     """Handler of ``rig info``."""
-    info = summarize(logread.read(args.log))
+    log = logread.read(args.log)
+    info = summarize(log)
     if args.json:
         print_json(info)
         return 0
     console = Console()
     console.print(f"[bold]{info['path']}[/bold]  duration {info['duration_s']:.3f} s  finalized: {info['finalized']}")
-    if info["damage"]:
-        console.print(f"[yellow]damage: {info['damage']}[/yellow]")
+    for damage in log.damaged:
+        console.print(f"damaged: {damage}", style="yellow", markup=False)
+    if not info["finalized"]:
+        console.print("not finalized (no footer): recording was interrupted; `rig recover` writes a finalized copy", style="yellow")
     table = Table("topic", "schema", "samples", "messages", "rate [Hz]")
     for c in info["channels"]:
         table.add_row(c["topic"], c["schema"], str(c["samples"]), str(c["messages"]), f"{c['rate_hz']:.2f}")
     console.print(table)
     t = info["timing"]
-    if t:
+    if isinstance(t, dict) and TIMING_KEYS <= set(t):
         console.print(
             f"loop: {t['cycles']} cycles; period error p50 {t['start_error_p50_ns'] / 1e3:.1f} µs, "
             f"p99 {t['start_error_p99_ns'] / 1e3:.1f} µs, max {t['start_error_max_ns'] / 1e3:.1f} µs; "

@@ -23,8 +23,8 @@ COMMANDS = _commands(build_parser())
 
 
 def test_the_tree_has_the_commands_and_sub_commands() -> None:
-    assert ("run",) in COMMANDS and ("design", "sigma") in COMMANDS and ("design", "regulator") in COMMANDS
-    assert len(COMMANDS) >= 13
+    assert ("run",) in COMMANDS and ("recover",) in COMMANDS and ("design", "sigma") in COMMANDS and ("design", "regulator") in COMMANDS
+    assert len(COMMANDS) >= 14
 
 
 @pytest.mark.parametrize("path", COMMANDS, ids=lambda p: " ".join(p) or "rig")

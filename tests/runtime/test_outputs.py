@@ -118,7 +118,7 @@ def test_every_command_that_writes_a_file_has_overwrite() -> None:
         if options & OUTPUT_OPTIONS:
             writers.append(" ".join(path))
             assert "--overwrite" in options, path
-    assert {"run", "identify", "staticmap", "plant", "estimators", "demo", "design sigma"} <= set(writers)
+    assert {"run", "identify", "staticmap", "plant", "estimators", "demo", "recover", "design sigma"} <= set(writers)
 
 
 def test_write_is_atomic_and_a_failed_writer_leaves_the_old_file(tmp_path) -> None:

@@ -1,0 +1,217 @@
+"""Damaged logs: read past a bad chunk, report every damaged range, check metadata, and `rig recover` them."""
+
+from __future__ import annotations
+
+import json
+import random
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap.writer import Writer
+
+from rig import logread, mcapscan
+from rig.columns import ColumnChannel
+from rig.errors import LogError
+from rig.logfile import LogWriter, json_schema
+from tests.conftest import ROOT, run_cli, run_cli_json
+
+REFERENCE = ROOT / "logs" / "helicopter-sweep.mcap"
+ROWS = 400
+
+
+def write_small_log(path: Path) -> None:
+    """A log of many small chunks: a column channel, a row channel, metadata before and after."""
+    with LogWriter(path, chunk_size=1024) as log:
+        log.metadata("rig", {"name": "fuzz", "document": {"rate_hz": 100.0}})
+        log.metadata("experiment", {"name": "ramp", "params": {"slope": 0.5}})
+        sensors = ColumnChannel(log, "/sensors", "rig.Sensors", {"t_ns": ("integer", "[ns]"), "x_rad": ("number", "[rad]")}, 10)
+        events = log.channel("/events", json_schema("rig.Event", {"t_ns": ("integer", "[ns]"), "message": ("string", "text")}))
+        for k in range(ROWS):
+            sensors.add({"t_ns": k * 10_000_000, "x_rad": np.sin(0.05 * k)})
+            if k % 20 == 0:
+                log.write(events, k * 10_000_000, {"t_ns": k * 10_000_000, "message": f"event {k}"})
+            log.flush()
+        sensors.flush()
+        log.metadata("summary", {"stop_reason": "completed", "cycles": ROWS})
+
+
+@pytest.fixture(scope="module")
+def small_log(tmp_path_factory) -> tuple[Path, bytes]:
+    path = tmp_path_factory.mktemp("logs") / "small.mcap"
+    write_small_log(path)
+    return path, path.read_bytes()
+
+
+def messages(log: logread.Log) -> set[tuple[str, int, bytes]]:
+    return {(topic, t, data) for topic, ch in log.channels.items() for t, data in ch.raw}
+
+
+def test_the_small_log_has_many_chunks_and_reads_whole(small_log) -> None:
+    path, data = small_log
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary.statistics.chunk_count >= 10
+    log = logread.read(path)
+    assert log.finalized and log.damage is None and log.damaged == []
+    assert log.channel("/sensors").rows == ROWS and len(log.channel("/events").raw) == ROWS // 20
+    assert set(log.metadata) == {"rig", "experiment", "summary"}
+    assert log.meta("summary") == {"stop_reason": "completed", "cycles": ROWS}  # the checksum key is not data
+
+
+def _flip(data: bytes, bit: int) -> bytes:
+    damaged = bytearray(data)
+    damaged[bit // 8] ^= 1 << (bit % 8)
+    return bytes(damaged)
+
+
+def test_any_single_bit_flip_reads_without_error_and_loses_at_most_one_chunk_reported(small_log, tmp_path) -> None:
+    path, data = small_log
+    whole = logread.read(path)
+    everything, meta = messages(whole), whole.metadata
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    most_per_chunk = max(len(idx.message_index_offsets) for idx in summary.chunk_indexes) * 10  # ≤ 10 blocks per channel per chunk
+    rng = random.Random(13)
+    bits = sorted(rng.sample(range(len(data) * 8), 600)) + [3, 64 + 5, len(data) * 8 - 3]  # plus magic and footer
+    target = tmp_path / "flipped.mcap"
+    lost_something = 0
+    for bit in bits:
+        target.write_bytes(_flip(data, bit))
+        log = logread.read(target)  # never raises
+        got = messages(log)
+        assert got <= everything, f"bit {bit}: a damaged message was accepted"
+        assert len(everything - got) <= most_per_chunk, f"bit {bit}: lost {len(everything - got)} messages"
+        assert all(log.metadata[name] == meta[name] for name in log.metadata), f"bit {bit}: damaged metadata accepted"
+        lost = got != everything or set(log.metadata) != set(meta)
+        lost_something += lost
+        if lost:
+            assert log.damaged and all(0 <= d.start <= d.end <= len(data) for d in log.damaged), f"bit {bit}: loss not reported"
+    assert lost_something > 250  # most flips hit chunk data: the test exercised the skipping
+
+
+def test_a_corrupted_chunk_is_skipped_and_every_later_chunk_read(small_log, tmp_path) -> None:
+    path, data = small_log
+    with open(path, "rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    third = chunks[2]
+    damaged = bytearray(data)
+    middle = third.chunk_start_offset + third.chunk_length // 2
+    damaged[middle:middle + 16] = bytes(16)  # zeros over its compressed bytes
+    target = tmp_path / "bad-chunk.mcap"
+    target.write_bytes(bytes(damaged))
+    log = logread.read(target)
+    assert [(d.start, d.end) for d in log.damaged] == [(third.chunk_start_offset, third.chunk_start_offset + third.chunk_length)]
+    assert log.damaged[0].what.startswith("chunk ")
+    whole = logread.read(path)
+    blocks_lost = [t for t, _ in whole.channel("/sensors").raw if third.message_start_time <= t <= third.message_end_time]
+    sensors = log.channel("/sensors").times_ns()
+    assert blocks_lost and len(sensors) == ROWS - 10 * len(blocks_lost)  # 10 rows per block
+    assert sensors.max() == (ROWS - 1) * 10_000_000  # every later chunk read
+    assert log.finalized and log.meta("summary")["cycles"] == ROWS
+
+
+def test_damaged_metadata_fails_its_checksum(small_log, tmp_path) -> None:
+    path, data = small_log
+    at = data.index(b"completed") + 3
+    target = tmp_path / "bad-meta.mcap"
+    target.write_bytes(data[:at] + b"X" + data[at + 1:])
+    log = logread.read(target)
+    assert "summary" not in log.metadata and set(log.metadata) == {"rig", "experiment"}
+    assert [d.what for d in log.damaged] == ["metadata 'summary' failed its checksum"]
+    assert messages(log) == messages(logread.read(path))
+
+
+def test_rig_info_lists_each_damaged_range(small_log, tmp_path, capsys) -> None:
+    path, data = small_log
+    target = tmp_path / "two.mcap"
+    damaged = bytearray(data)
+    with open(path, "rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    for chunk in (chunks[1], chunks[5]):
+        damaged[chunk.chunk_start_offset + 60] ^= 0xFF
+    target.write_bytes(bytes(damaged))
+    info = run_cli_json(capsys, "info", target)
+    assert [(d["start"], d["end"]) for d in info["damaged"]] == [
+        (c.chunk_start_offset, c.chunk_start_offset + c.chunk_length) for c in (chunks[1], chunks[5])]
+    code, out, err = run_cli(capsys, "info", target)
+    assert code == 0 and out.count("damaged: bytes ") == 2, out
+
+
+def test_recover_writes_a_finalized_log_with_everything_readable(small_log, tmp_path, capsys) -> None:
+    path, data = small_log
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    cut = next(m.offset for m in summary.metadata_indexes if m.name == "summary") + 30
+    damaged = bytearray(data[:cut])  # cut short inside the summary metadata: no footer, no summary …
+    damaged[summary.chunk_indexes[3].chunk_start_offset + 50] ^= 0x10  # … and one chunk damaged
+    source = tmp_path / "damaged.mcap"
+    source.write_bytes(bytes(damaged))
+    before = logread.read(source)
+    assert not before.finalized and [d.end for d in before.damaged][-1] == cut and len(before.damaged) == 2
+    fixed = tmp_path / "fixed.mcap"
+    report = run_cli_json(capsys, "recover", source, "--out", fixed)
+    assert report["messages"] == sum(len(c.raw) for c in before.channels.values()) and report["out"] == str(fixed)
+    after = logread.read(fixed)
+    assert after.finalized and after.damage is None
+    assert messages(after) == messages(before)
+    assert set(after.metadata) == set(before.metadata) | {"recovered"}
+    recovered = after.meta("recovered")
+    assert recovered["source"] == str(source) and recovered["source_finalized"] is False
+    assert [d["start"] for d in recovered["damaged"]] == [d.start for d in before.damaged]
+    assert recovered["metadata"] == ["rig", "experiment"] and recovered["messages"] == report["messages"]  # summary: in the lost tail
+    with open(fixed, "rb") as f:  # the mcap library's own indexed reader agrees
+        reader = make_reader(f)
+        assert reader.get_summary().statistics.message_count == len(messages(before))
+        assert sum(1 for _ in reader.iter_messages()) == len(messages(before))
+    code, _, err = run_cli(capsys, "recover", source, "--out", fixed)
+    assert code == 2 and "already exists" in err
+
+
+def test_recover_of_the_reference_log_changes_no_message(tmp_path, capsys) -> None:
+    fixed = tmp_path / "ref.mcap"
+    report = run_cli_json(capsys, "recover", REFERENCE, "--out", fixed)
+    assert report["damaged"] == [] and report["source_finalized"] is True
+    original, copy = logread.read(REFERENCE), logread.read(fixed)
+    assert messages(copy) == messages(original)
+    assert {k: v for k, v in copy.metadata.items() if k != "recovered"} == original.metadata
+
+
+def foreign_log(path: Path) -> None:
+    """An MCAP file from another tool: a binary (protobuf-encoded) channel and a JSON channel of lists."""
+    with open(path, "wb") as f:
+        writer = Writer(f)
+        writer.start(profile="", library="someone else")
+        proto = writer.register_schema(name="pkg.Imu", encoding="protobuf", data=b"\x0a\x03abc")
+        binary = writer.register_channel(topic="/imu", message_encoding="protobuf", schema_id=proto)
+        lists = writer.register_channel(topic="/odd", message_encoding="json", schema_id=0)
+        for k in range(20):
+            writer.add_message(binary, log_time=k, publish_time=k, data=bytes([0x80 + k, 0xFF, 0x00]))
+            writer.add_message(lists, log_time=k, publish_time=k, data=json.dumps([k, k]).encode())
+        writer.add_metadata("notes", {"by": "hand"})
+        writer.finish()
+
+
+def test_a_foreign_mcap_is_summarized_and_refused_in_one_line(tmp_path, capsys) -> None:
+    path = tmp_path / "foreign.mcap"
+    foreign_log(path)
+    info = run_cli_json(capsys, "info", path)
+    assert {c["topic"]: c["messages"] for c in info["channels"]} == {"/imu": 20, "/odd": 20}
+    for command in (["identify", path], ["delay", path], ["staticmap", path]):
+        code, _, err = run_cli(capsys, *command)
+        assert code == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err, (command, err)
+    with pytest.raises(LogError, match=r"channel /imu: messages are 'protobuf', not JSON"):
+        _ = logread.read(path).channel("/imu").messages
+    with pytest.raises(LogError, match=r"channel /odd: message 0 is a JSON list, not an object"):
+        _ = logread.read(path).channel("/odd").messages
+
+
+def test_folders_and_non_logs_are_one_line_errors(tmp_path, capsys) -> None:
+    for path, fragment in ((tmp_path, "is a folder, not a log file"), (REFERENCE.with_suffix(".nope"), "no such log file")):
+        code, _, err = run_cli(capsys, "info", path)
+        assert code == 2 and err.strip() == f"rig info: error: {path}: {fragment}"
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(bytes(range(256)) * 40)
+    code, _, err = run_cli(capsys, "info", junk)
+    assert code == 2 and "not a readable MCAP log" in err and len(err.strip().splitlines()) == 1
