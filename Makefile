@@ -17,14 +17,14 @@ install-dev: $(BIN)/python
 	$(BIN)/python -m pip install -q -e '.[dev]'
 
 demo: install
-	$(BIN)/rig demo --out $(OUT)
+	$(BIN)/rig demo --out $(OUT) --overwrite
 
 test: install-dev
 	$(BIN)/python -m pytest -q -n 2
 
 logs: install
 	$(BIN)/rig run sweep --rig rigs/helicopter.toml --backend lockstep --set rate_hz=10 \
-	    --set plant.noise_std=0.001 --set plant.seed=3 --out logs/helicopter-sweep.mcap
+	    --set plant.noise_std=0.001 --set plant.seed=3 --out logs/helicopter-sweep.mcap --overwrite
 
 clean:
 	rm -rf $(OUT) .pytest_cache

@@ -59,15 +59,21 @@ def sweep_record(log: Log) -> SweepRecord:
     if not is_sweep_log(log):
         raise LogError(f"{log.path}: not a sweep log (its experiment metadata does not name 'sweep'); run `rig run sweep`")
     meta = log.meta("experiment")
-    params = meta["params"]
-    sig = signals(log, field_for(log, COMMANDS, params["input"]), field_for(log, SENSORS, params["output"]))
+    try:
+        input_channel, output_channel = str(meta["params"]["input"]), str(meta["params"]["output"])
+        windows = tuple(SineSegment(float(s["freq_hz"]), float(s["t_record"]), float(s["t_end"])) for s in meta["segments"])
+    except KeyError as exc:
+        raise LogError(f"{log.path}: the experiment metadata lacks the sweep's {exc.args[0]!r} (not written by `rig run sweep`?)") from None
+    except (TypeError, ValueError) as exc:
+        raise LogError(f"{log.path}: the experiment metadata does not hold a sweep plan ({exc})") from None
+    sig = signals(log, field_for(log, COMMANDS, input_channel), field_for(log, SENSORS, output_channel))
     return SweepRecord(
         t=sig.t,
         u=sig.u,
         y=sig.y,
         input_field=sig.input_field,
         output_field=sig.output_field,
-        windows=tuple(SineSegment(s["freq_hz"], s["t_record"], s["t_end"]) for s in meta["segments"]),
+        windows=windows,
     )
 
 

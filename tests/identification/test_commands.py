@@ -157,3 +157,20 @@ def test_staticmap_from_sweeps_at_several_operating_points(tmp_path, capsys):
     theta = -np.array([p["y"] for p in out["points"]])
     np.testing.assert_allclose([p["u"] for p in out["points"]], -3.4302 * np.sin(1.5154 * theta - 0.3137), atol=0.02)
     assert (a, b, c) == (pytest.approx(3.4302, rel=0.05), pytest.approx(1.5154, rel=0.05), pytest.approx(0.3137, abs=0.05))
+
+
+@pytest.mark.parametrize(
+    ("experiment", "fragment"),
+    [
+        ({"name": "sweep"}, "the experiment metadata lacks the sweep's 'params'"),
+        ({"name": "sweep", "params": {"freq_hz": [1.0]}, "segments": []}, "the experiment metadata lacks the sweep's 'input'"),
+        ({"name": "sweep", "params": "hello", "segments": [1, 2]}, "the experiment metadata does not hold a sweep plan"),
+    ],
+)
+def test_a_sweep_log_with_missing_or_odd_metadata_is_one_line(tmp_path, capsys, experiment, fragment):
+    t = np.arange(200) / 10.0
+    write_log(tmp_path / "odd.mcap", t, np.sin(t), np.cos(t), experiment=experiment, excitation={"value": np.ones_like(t)}, rate_hz=10.0)
+    for command in ("identify", "delay", "staticmap"):
+        code, _, err = run_cli(capsys, command, tmp_path / "odd.mcap")
+        assert code == 2 and len(err.strip().splitlines()) == 1, err
+        assert err.startswith(f"rig {command}: error: {tmp_path / 'odd.mcap'}: {fragment}"), err

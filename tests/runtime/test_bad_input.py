@@ -1,0 +1,68 @@
+"""Bad input anywhere on the command line stops with one line naming it — never a traceback, never silently accepted."""
+
+from __future__ import annotations
+
+import pytest
+
+from tests.conftest import HELICOPTER, ROOT, run_cli
+
+GIMBAL = ROOT / "rigs" / "gimbal-quad.toml"
+REFERENCE = ROOT / "logs" / "helicopter-sweep.mcap"
+RI = ["design", "right-inverse", "--num", "1", "--den", "1", "1"]
+LANDING = [*RI, "--theta1", "1"]
+REG = ["design", "regulator", "--t-end", "1"]
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["design", "right-inverse", "--num", "0", "--den", "1", "1"], "rig design: error: numerator must not be zero"),
+        (["design", "right-inverse", "--num", "nan", "--den", "1", "1"], "rig design: error: --num[0]: must be a finite number, got nan"),
+        (["design", "right-inverse", "--num", "1", "--den", "1", "inf"], "rig design: error: --den[1]: must be a finite number, got inf"),
+        ([*LANDING, "--tf", "0", "--t1", "0.1"], "rig design: error: --tf: must be > 0.0, got 0.0"),
+        ([*LANDING, "--tf", "10", "--t1", "-1"], "rig design: error: --t1: must be > 0.0, got -1.0"),
+        ([*LANDING, "--theta0", "nan", "--tf", "10", "--t1", "1"], "rig design: error: --theta0: must be a finite number, got nan"),
+        ([*LANDING, "--tf", "1e12", "--t1", "1"], "rig design: error: --tf: 1e+12 s in steps of 0.01 s is 1e+14 steps; at most 1000000"),
+        (["design", "sigma", "--num", "1", "--den", "1", "--delay", "0.03", "--check", "25"],
+         "rig design: error: --check: expected KP KD pairs (an even count of numbers), got 1"),
+        (["design", "sigma", "--num", "1", "--den", "1", "--delay", "nan"], "rig design: error: --delay: must be a finite number, got nan"),
+        (["design", "sigma", "--num", "1", "--den", "1", "--delay", "-0.1"], "rig design: error: --delay: must be > 0.0, got -0.1"),
+        ([*REG, "--omega0", "-5"], "rig design: error: --omega0: must be > 0.0, got -5.0"),
+        ([*REG, "--omega0", "nan"], "rig design: error: --omega0: must be a finite number, got nan"),
+        ([*REG, "--omega0", "1e300"], "rig design: error: --omega0: must be below π/dt = 314.2 rad/s (the Nyquist rate of --dt), got 1e+300"),
+        (["design", "regulator", "--t-end", "-1"], "rig design: error: --t-end: must be > 0.0, got -1.0"),
+        ([*REG, "--dt", "0"], "rig design: error: --dt: must be > 0.0, got 0.0"),
+        ([*REG, "--dt", "2"], "rig design: error: --dt: must not exceed --t-end (1 s), got 2"),
+        (["design", "regulator", "--t-end", "1e9"], "rig design: error: --t-end: 1e+09 s in steps of 0.01 s is 1e+11 steps; at most 1000000"),
+        (["estimators", "--rig", GIMBAL, "--seconds", "nan"], "rig estimators: error: --seconds: must be a finite number > 0, got nan"),
+        (["estimators", "--rig", GIMBAL, "--seconds", "-1"], "rig estimators: error: --seconds: must be a finite number > 0, got -1.0"),
+        (["estimators", "--rig", GIMBAL, "--seconds", "1e12"],
+         "rig estimators: error: --seconds: 1e+12 s in steps of 0.02 s is 5e+13 IMU samples at 50 Hz; at most 1000000"),
+        (["staticmap", REFERENCE, "--min-plateau-s", "nan"], "rig staticmap: error: --min-plateau-s: must be a finite number > 0, got nan"),
+        (["staticmap", "--table", "table_5_1", "--degree", "100"], "rig staticmap: error: --degree: degrees must be in [0, 20], got [100]"),
+        (["identify", REFERENCE, "--min-coherence", "nan"], "rig identify: error: --min-coherence: must be in [0, 1], got nan"),
+    ],
+)
+def test_bad_option_values_are_one_line(capsys, argv, message: str) -> None:
+    code, out, err = run_cli(capsys, *argv)
+    assert code == 2 and err.strip() == message and "\n" not in err.strip(), err
+    assert out == ""
+
+
+def test_a_plot_with_an_unknown_extension_is_refused_before_any_work(tmp_path, capsys) -> None:
+    code, _, err = run_cli(capsys, *RI, "--theta1", "1", "--tf", "10", "--t1", "1", "--plot", tmp_path / "landing.jpeg2000")
+    assert code == 2 and err.startswith(f"rig design: error: --plot {tmp_path / 'landing.jpeg2000'}: unknown file type ('.jpeg2000')")
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("command", [["plant"], ["run", "sweep", "--out", "{tmp}/x.mcap"], ["estimators"]])
+def test_a_folder_or_a_non_utf8_file_as_the_rig_is_one_line(tmp_path, capsys, command) -> None:
+    latin1 = tmp_path / "latin1.toml"
+    latin1.write_bytes(HELICOPTER.read_bytes().replace(b"helicopter-3dof", b"h\xe9licopt\xe8re"))
+    argv = [a.format(tmp=tmp_path) for a in command]
+    for rig, fragment in ((tmp_path, "(file): is a folder, not a rig file"),
+                          (latin1, "(file): not UTF-8 text (byte 0xe9 at offset")):
+        code, _, err = run_cli(capsys, *argv, "--rig", rig)
+        assert code == 2 and len(err.strip().splitlines()) == 1 and f"{rig}: {fragment}" in err, err
+    code, _, err = run_cli(capsys, "plant", "--rig", HELICOPTER, "--plant", tmp_path)
+    assert code == 2 and err.strip() == f"rig plant: error: {tmp_path}: --plant: is a folder, not a TOML file"
