@@ -24,3 +24,14 @@ def test_demo_writes_log_plot_and_points(tmp_path, capsys) -> None:
     # Range 1 (6.16) near its resonance: |G(j2π·0.085)| = 0.1613/|0.289 − ω² + j0.061824ω| = 13.72 dB.
     assert abs(frf["mag_db"][1] - 13.72) < 0.2
     assert logread.read(log).finalized
+
+
+def test_demo_refuses_to_replace_an_earlier_demo_before_running(tmp_path, capsys) -> None:
+    plot = tmp_path / "demo-bode.png"
+    plot.write_bytes(b"earlier")
+    code, out, err = run_cli(capsys, "demo", "--out", tmp_path)
+    assert code == 2 and out == ""
+    assert err.strip() == f"rig demo: error: --out {plot}: already exists (give --overwrite to replace it)"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["demo-bode.png"] and plot.read_bytes() == b"earlier"
+    code, _, err = run_cli(capsys, "demo", "--out", tmp_path / "no" / "such")
+    assert code == 2 and "does not exist (it is not created for you)" in err and not (tmp_path / "no").exists()
