@@ -8,10 +8,12 @@ lands is flushed and fsync'ed. End of input — a clean close, or the parent
 dying, even by SIGKILL — finalizes the file. The file comes as an open file
 descriptor (its name may change while it is written: ``LogWriter.commit``);
 at the end its temporary name is removed if it is still there, i.e. if the
-log was never committed. SIGINT, SIGTERM and SIGHUP are ignored from the first
-line on: Ctrl-C, ``timeout``, ``kill -- -PGID`` or a closed SSH session hit
-the whole process group, and the host then stops the run and closes the pipe;
-only end of input ends this process.
+log was never committed. Every metadata record is sealed with a checksum
+(``rig.integrity``; the header's library string says so). SIGINT, SIGTERM and
+SIGHUP are ignored from the first line on (the parent spawns this process with
+them blocked, for the instants before): Ctrl-C, ``timeout``, ``kill -- -PGID``
+or a closed SSH session hit the whole process group, and the host then stops
+the run and closes the pipe; only end of input ends this process.
 """
 
 from __future__ import annotations

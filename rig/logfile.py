@@ -66,21 +66,11 @@ class LogWriter:
         self._overwrite = overwrite
         self._temp = outputs.temporary(self._target, "log")
         self.committed = False
-        fd = os.open(self._temp, os.O_WRONLY)
-        # A signal to the process group while the interpreter starts must not kill the writer: the child
-        # inherits the blocked mask across exec, and ignores the signals before its imports. Here they
-        # are only deferred to the unblocking below.
-        mask = signal.pthread_sigmask(signal.SIG_BLOCK, TERMINATING_SIGNALS)
         try:
-            self._process = subprocess.Popen(
-                [sys.executable, "-m", "rig.log_process", str(fd), str(self._temp), str(chunk_size)],
-                stdin=subprocess.PIPE,
-                stderr=subprocess.PIPE,
-                pass_fds=(fd,),
-            )
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
-            os.close(fd)
+            self._process = self._spawn(chunk_size)
+        except BaseException:
+            self._temp.unlink(missing_ok=True)
+            raise
         assert self._process.stdin is not None
         self._fd = self._process.stdin.fileno()
         self._blocking = blocking
@@ -90,6 +80,24 @@ class LogWriter:
         self._channels = 0
         self.dropped_messages = 0
         self._closed = False
+
+    def _spawn(self, chunk_size: int) -> subprocess.Popen:
+        """Start the writer process on the open temporary file."""
+        fd = os.open(self._temp, os.O_WRONLY)
+        # A signal to the process group while the interpreter starts must not kill the writer: the child
+        # inherits the blocked mask across exec, and ignores the signals before its imports. Here they
+        # are only deferred to the unblocking below.
+        mask = signal.pthread_sigmask(signal.SIG_BLOCK, TERMINATING_SIGNALS)
+        try:
+            return subprocess.Popen(
+                [sys.executable, "-m", "rig.log_process", str(fd), str(self._temp), str(chunk_size)],
+                stdin=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                pass_fds=(fd,),
+            )
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+            os.close(fd)
 
     def channel(self, topic: str, schema: dict[str, Any], metadata: dict[str, str] | None = None) -> int:
         """Register a JSON channel with its JSON Schema; returns its id for ``write``."""

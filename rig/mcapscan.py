@@ -209,9 +209,12 @@ class _Walk:
         self.chunked = False
         self.in_summary = False  # past the DataEnd record
         self.summary: list[Schema | Channel] = []
-        self.footer_at: int | None = None
         self.origin: list[tuple[int, int]] = []  # byte range of the record each of scan.records came from
         self.sealed = False  # the header promises a checksum on every metadata record
+
+    def closing_magic_at(self, pos: int) -> bool:
+        """The file's last 8 bytes, the closing magic, start at ``pos``."""
+        return len(self.data) - pos == len(MAGIC) and self.data[pos:] == MAGIC
 
     def record_at(self, pos: int) -> tuple[int, int, bytes] | None:
         """``(opcode, end, content)`` of the record framed at ``pos``, or None if its length runs off the file."""
@@ -237,7 +240,7 @@ class _Walk:
             channel_id, sequence, log_time, publish_time = MESSAGE_HEADER.unpack_from(content)
             return [Message(channel_id=channel_id, log_time=log_time, data=content[MESSAGE_HEADER.size:],
                             publish_time=publish_time, sequence=sequence)]
-        if opcode == Opcode.FOOTER and (end != len(self.data) - len(MAGIC) or self.data[end:] != MAGIC):
+        if opcode == Opcode.FOOTER and not self.closing_magic_at(end):
             raise _Bad("a footer that is not at the end of the file")
         if opcode == Opcode.HEADER and pos != len(MAGIC):
             raise _Bad("a header that is not at the start of the file")
@@ -304,7 +307,6 @@ class _Walk:
         elif isinstance(found, DataEnd):
             self.in_summary = True
         elif isinstance(found, Footer):
-            self.footer_at = pos
             self.check_summary(found, pos)
 
     def check_summary(self, footer: Footer, pos: int) -> None:
@@ -322,8 +324,8 @@ class _Walk:
             pos = self.resync(0)
             scan.damage.append(Damage(0, pos, "no MCAP magic at the start"))
         while pos < len(data):
-            if data[pos:] == MAGIC:
-                break  # the closing magic (after the footer, or after a damaged one)
+            if self.closing_magic_at(pos):
+                break  # after the footer (or after a damaged one)
             framed = self.record_at(pos)
             if framed is None:
                 nxt = self.resync(pos + 1)
@@ -351,7 +353,7 @@ class _Walk:
             if not reason:  # a private record: skipped, as MCAP says
                 pos = end
                 continue
-            nxt = end if end == len(data) or self.valid_at(end) or data[end:] == MAGIC else self.resync(pos + 1)
+            nxt = end if end == len(data) or self.valid_at(end) or self.closing_magic_at(end) else self.resync(pos + 1)
             if opcode == Opcode.CHUNK:
                 what = f"chunk {reason}{_chunk_times(content)}"
             elif opcode == Opcode.METADATA:
