@@ -3,9 +3,12 @@
 Run as ``python -m drivers.emulator_process`` (the ``emulated`` backend), it
 reads the effective rig document as one JSON line on stdin, prints one JSON
 line ``{"devices": {NAME: {"protocol", "transport", "address"}}}`` once the
-ptys are open, then serves until its stdin closes (the host is done, or died)
-or SIGTERM. SIGINT is ignored, so Ctrl-C at the terminal leaves it answering
-while the host makes the outputs safe. ``rig emulate`` calls ``serve`` directly.
+ptys are open, then serves until its stdin closes (the host is done, or died).
+The simulated world's time stands at 0 until the host writes its next line
+(the run's loop starts: ``WorldClock``). SIGINT, SIGTERM and SIGHUP are ignored
+from the first line on, so a signal to the process group (Ctrl-C, ``timeout``, a
+closed SSH session) leaves it answering while the host makes the outputs safe,
+and never prints a traceback. ``rig emulate`` calls ``serve_forever`` directly.
 
 One pty per device (or per shared ``[buses.X]``: every emulator on it sees the
 host's bytes). Requests are answered as they arrive; what an emulator sends by
@@ -16,11 +19,16 @@ every exchange, and kept near the wall time while idle.
 
 from __future__ import annotations
 
+import signal
+
+if __name__ == "__main__":  # before the imports below, which take a while
+    for _signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(_signum, signal.SIG_IGN)
+
 import argparse
 import json
 import os
 import select
-import signal
 import sys
 import time
 import tty
@@ -135,20 +143,17 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--step-ms", type=float, default=1.0, help="longest plant integration sub-step [ms]")
     args = parser.parse_args()
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    running = True
-
-    def stop(*_: object) -> None:
-        nonlocal running
-        running = False
-
-    signal.signal(signal.SIGTERM, stop)
     stdin = sys.stdin.buffer
+    line = stdin.readline()
+    if not line:
+        return  # the host left before sending the rig
     clock_s = WorldClock()
-    table, ptys, world = open_emulators(json.loads(stdin.readline()), args.step_ms / 1000.0, clock_s)
-    print(json.dumps({"devices": table}), flush=True)
+    table, ptys, world = open_emulators(json.loads(line), args.step_ms / 1000.0, clock_s)
     try:
-        serve_forever(ptys, world, clock_s, lambda: running, stdin.fileno())
+        print(json.dumps({"devices": table}), flush=True)
+        serve_forever(ptys, world, clock_s, lambda: True, stdin.fileno())
+    except BrokenPipeError:  # the host left while we started: exit quietly
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     finally:
         for pty in ptys:
             pty.close()

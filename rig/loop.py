@@ -99,11 +99,15 @@ def run(
     on_timing: Callable[[CycleTiming], None] | None = None,
     max_cycles: int | None = None,
     recorder: TimingRecorder | None = None,
+    on_start: Callable[[], None] | None = None,
 ) -> TimingStats:
     """Run ``cycle(k, scheduled_t_ns)`` at fixed rate until it returns False.
 
     ``on_timing`` receives each cycle's timing (e.g. to log it). Pass your own
-    ``recorder`` to keep the timing of a run that ends in an exception. The
+    ``recorder`` to keep the timing of a run that ends in an exception.
+    ``on_start`` runs right before the schedule's t = 0 is taken (after the
+    garbage collection below, which can take 100 ms), e.g. to start an
+    emulated world's clock together with the loop. The
     garbage collector is frozen and disabled during the loop so its pauses
     cannot land inside a cycle; it is restored afterwards.
     """
@@ -114,6 +118,8 @@ def run(
     was_enabled = gc.isenabled()
     gc.disable()
     try:
+        if on_start is not None:
+            on_start()
         t0 = clock.now_ns()
         tick = 0
         k = 0

@@ -283,13 +283,14 @@ def run(
     *,
     progress: Callable[[float, float], None] | None = None,
     source: str = "",
+    overwrite: bool = False,
 ) -> RunSummary:
     """Run ``experiment`` on ``backend_name`` and log to ``out_path``; returns the summary."""
     period_ns = round(1e9 / cfg.rate_hz)
     n_cycles = math.floor(experiment.duration_s() * cfg.rate_hz) + 1
     plant = plant_registry.build(cfg.plant)
     recorder = TimingRecorder(period_ns)
-    log = LogWriter(out_path, blocking=backend_name == "lockstep")
+    log = LogWriter(out_path, blocking=backend_name == "lockstep", overwrite=overwrite)
     spec = cfg.plant
     log.metadata("rig", {"source": source, "name": cfg.name, "document": document})
     log.metadata("experiment", {"name": experiment.name, **experiment.describe()})
@@ -316,13 +317,13 @@ def run(
 
     try:
         backend = open_backend(backend_name, cfg, document)
+        log.commit()
         specs = backend.exports()
         log.metadata("channels", {"specs": [schema.dump(spec) for spec in specs]})
         run_log = RunLog(log, cfg, experiment, backend.devices, specs)
         cycle = _Cycle(run_log, backend, experiment, Envelope(cfg.limits), specs, n_cycles, period_ns, progress)
         cycle.event("info", "start", f"{experiment.name} on {backend_name}: {n_cycles} cycles at {cfg.rate_hz:g} Hz")
-        backend.start()
-        run_loop(backend.clock, period_ns, cycle, on_timing=on_timing, recorder=recorder)
+        run_loop(backend.clock, period_ns, cycle, on_timing=on_timing, recorder=recorder, on_start=backend.start)
         stop, stop_detail = cycle.stop, cycle.stop_detail
     except KeyboardInterrupt:
         stop = "interrupted"

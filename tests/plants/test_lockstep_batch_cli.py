@@ -38,7 +38,7 @@ def test_esc_delay_is_applied_per_input():
     cfg, _ = load("rigs/gimbal-quad.toml")
     plant = build(cfg.plant)
     sim = Simulator(plant, 1e-3)
-    sim.set_input([0.5, 0.0, 0.0, 0.0])
+    sim.set_input([1500.0, 0.0, 0.0, 0.0])  # [plant.esc] command = "us": half throttle
     sim.advance_to(0.004)  # ESC delay 4 ms in the rig file
     assert np.all(sim.x[6:10] == 0.0)
     sim.advance_to(0.006)
@@ -67,7 +67,7 @@ def test_batch_matches_single_runs():
 
 def test_batch_rejects_mixed_structure():
     a = build(load("rigs/gimbal-quad.toml")[0].plant)
-    b = build(load("rigs/gimbal-quad.toml", ["plant.esc.command=us"])[0].plant)
+    b = build(load("rigs/gimbal-quad.toml", ["plant.esc.command=normalized"])[0].plant)
     with pytest.raises(ValueError, match="structural"):
         BatchSimulator([a, b], 1e-3)
 

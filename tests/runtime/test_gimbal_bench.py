@@ -66,16 +66,17 @@ def test_hold_against_emulated_devices_agrees_with_lockstep(capsys, tmp_path) ->
     emu, emu_log = hold(capsys, tmp_path, QUAD, "emulated", *short)
     assert emu["stop_reason"] == "completed"
     assert emu["device_stats"]["imu"]["parse_errors"] == 0 and emu["device_stats"]["ioboard"]["crc_errors"] == 0
-    # Tolerance: the emulated run's devices answer on the wall clock (IMU frames land up to one loop
-    # period later or earlier than in lockstep, a few cycles overrun on this shared 2-core machine), so
-    # trajectories agree to the encoder resolution plus a small timing error, not bit for bit: 1° while
-    # the attitude moves 10° in about a second, 0.25° once settled.
+    # Tolerance: the emulated devices answer on the wall clock — the board's reply takes about 1 ms over
+    # the pty (lockstep: 0), IMU frames land a loop period earlier or later, a few cycles overrun on this
+    # shared 2-core machine. A lockstep run with 1 ms of extra input delay differs from the plain one by
+    # 1.05° on the pitch bar (the fastest axis, J = 0.0092 kg·m²) while the attitude swings through 10°:
+    # so 2° during the transient, and 0.25° (three encoder counts) once settled.
     a, b = logread.read(lock_log).channel("/sensors"), logread.read(emu_log).channel("/sensors")
     ta, tb = a.times_ns() * 1e-9, b.times_ns() * 1e-9
     for axis in ("roll", "pitch", "yaw"):
         ya, yb = a.column(f"{axis}_rad"), np.interp(ta, tb, b.column(f"{axis}_rad"))
         inside = ta <= tb[-1]
-        assert np.max(np.abs(ya - yb)[inside]) < math.radians(1.0), axis
+        assert np.max(np.abs(ya - yb)[inside]) < math.radians(2.0), axis
         settled = inside & (ta > 4.0)
         assert np.max(np.abs(ya - yb)[settled]) < math.radians(0.25), axis
         assert abs(lock["metrics"][axis]["final_abs_error_rad"] - emu["metrics"][axis]["final_abs_error_rad"]) < math.radians(0.25)
