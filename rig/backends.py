@@ -28,6 +28,7 @@ from drivers.transport import LoopbackLink, SerialTransport
 from rig.clock import Clock, VirtualClock, WallClock
 from rig.config import RigConfig
 from rig.errors import ConfigError, DeviceError
+from rig.processes import spawn_shielded
 
 @dataclass
 class Backend:
@@ -118,7 +119,7 @@ def _lockstep(cfg: RigConfig, document: dict[str, Any]) -> Backend:
 
 
 def _emulated(cfg: RigConfig, document: dict[str, Any]) -> Backend:
-    process = subprocess.Popen(
+    process = spawn_shielded(
         [sys.executable, "-m", "drivers.emulator_process"],
         stdin=subprocess.PIPE,
         stdout=subprocess.PIPE,

@@ -26,7 +26,6 @@ import errno
 import json
 import os
 import pickle
-import signal
 import subprocess
 import sys
 from typing import Any
@@ -34,10 +33,10 @@ from typing import Any
 from rig import outputs
 from rig.errors import LogError
 from rig.log_process import LENGTH
+from rig.processes import spawn_shielded
 
 MAX_BACKLOG_BYTES = 64 * 1024 * 1024
 #: blocked while the writer process is spawned, so it starts with them pending until it ignores them
-TERMINATING_SIGNALS = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}
 
 
 def json_schema(title: str, fields: dict[str, tuple[str, str]]) -> dict[str, Any]:
@@ -84,19 +83,14 @@ class LogWriter:
     def _spawn(self, chunk_size: int) -> subprocess.Popen:
         """Start the writer process on the open temporary file."""
         fd = os.open(self._temp, os.O_WRONLY)
-        # A signal to the process group while the interpreter starts must not kill the writer: the child
-        # inherits the blocked mask across exec, and ignores the signals before its imports. Here they
-        # are only deferred to the unblocking below.
-        mask = signal.pthread_sigmask(signal.SIG_BLOCK, TERMINATING_SIGNALS)
         try:
-            return subprocess.Popen(
+            return spawn_shielded(
                 [sys.executable, "-m", "rig.log_process", str(fd), str(self._temp), str(chunk_size)],
                 stdin=subprocess.PIPE,
                 stderr=subprocess.PIPE,
                 pass_fds=(fd,),
             )
         finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
             os.close(fd)
 
     def channel(self, topic: str, schema: dict[str, Any], metadata: dict[str, str] | None = None) -> int:

@@ -23,6 +23,7 @@ from rig.backends import BACKENDS
 from rig.commands._common import add_rig_arguments, load_rig, print_json, progress_bar
 from rig.config import RigConfig
 from rig.errors import ConfigError
+from rig.processes import TERMINATING_SIGNALS
 
 MAX_CYCLES = 10**9  # about 12 days at 1 kHz: a longer plan is a typo, not an experiment
 
@@ -59,9 +60,6 @@ def build_experiment(name: str, cfg: RigConfig) -> Experiment:
                 key = next((f"experiment.{name}.{k}" for k, v in schema.dump(params).items() if v == channel), f"experiment.{name}")
                 raise ConfigError(key, f"no {kind} channel {channel!r} in this rig (has: {', '.join(available) or 'none'})")
     return experiment
-
-
-TERMINATING_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
 @contextlib.contextmanager

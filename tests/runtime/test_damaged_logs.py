@@ -11,7 +11,7 @@ import pytest
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
-from rig import logread, mcapscan
+from rig import logread
 from rig.columns import ColumnChannel
 from rig.errors import LogError
 from rig.logfile import LogWriter, json_schema

@@ -1,0 +1,28 @@
+"""Child processes of a run (log writer, device emulators) that a signal to the process group cannot kill.
+
+``timeout``, ``systemctl stop``, ``kill -- -PGID``, a closed SSH session and
+Ctrl-C signal the whole process group. The host turns the first of them into
+a clean stop (``rig.commands.run``); its children must live on until the host
+is done with them, so they ignore these signals from their first line. The
+gap before that line runs — the child interpreter starting up — is closed by
+spawning them with the signals blocked: the blocked mask survives exec and the
+signal stays pending until the child has set it to ignored.
+"""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+from collections.abc import Sequence
+from typing import Any
+
+TERMINATING_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+def spawn_shielded(argv: Sequence[str], **popen: Any) -> subprocess.Popen:
+    """``subprocess.Popen(argv, **popen)`` with ``TERMINATING_SIGNALS`` blocked while the child starts."""
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, TERMINATING_SIGNALS)
+    try:
+        return subprocess.Popen(argv, **popen)
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
