@@ -64,6 +64,9 @@ class InLoopWriter:
     def flush(self):
         pass
 
+    def commit(self):
+        pass
+
     def close(self):
         self._writer.finish()
         self._file.close()
