@@ -87,6 +87,17 @@ def summarize(log: logread.Log) -> dict[str, Any]:
     }
 
 
+def _flatten(metrics: dict[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
+    """Nested metrics as ``(dotted.key, value)`` rows."""
+    rows = []
+    for key, value in metrics.items():
+        if isinstance(value, dict):
+            rows += _flatten(value, f"{prefix}{key}.")
+        else:
+            rows.append((f"{prefix}{key}", value))
+    return rows
+
+
 def main(args: argparse.Namespace) -> int:
     """Handler of ``rig info``."""
     log = logread.read(args.log)
@@ -111,6 +122,12 @@ def main(args: argparse.Namespace) -> int:
             f"p99 {t['start_error_p99_ns'] / 1e3:.1f} µs, max {t['start_error_max_ns'] / 1e3:.1f} µs; "
             f"compute p99 {t['compute_p99_ns'] / 1e3:.1f} µs; overruns {t['overruns']}"
         )
+    summary = info["metadata"].get("summary") or {}
+    if summary:
+        detail = f" ({summary['stop_detail']})" if summary.get("stop_detail") else ""
+        console.print(f"stop: [bold]{summary.get('stop_reason')}[/bold]{detail}")
+        for key, value in _flatten(summary.get("metrics") or {}):
+            console.print(f"  {key} = {value:.6g}" if isinstance(value, float) else f"  {key} = {value}")
     for name, d in info["devices"].items():
         counters = ", ".join(f"{k} {v}" for k, v in d.items() if k != "sample_rate_hz" and not isinstance(v, dict))
         console.print(f"device [bold]{name}[/bold]: {d['sample_rate_hz']:.2f} Hz; {counters}")

@@ -116,3 +116,29 @@ def test_bad_experiment_parameters_fail_before_anything_runs(tmp_path, capsys, a
     assert code == 2
     assert message in err and len(err.strip().splitlines()) == 1
     assert not out.exists()
+
+
+def _with_bus(extra: dict) -> dict:
+    doc = config.read_document(HELICOPTER)
+    doc["buses"] = {"usb0": {"transport": "serial", "port": "/dev/ttyACM0", "baud": 1000000}}
+    doc["devices"]["ioboard"] = {k: v for k, v in doc["devices"]["ioboard"].items() if k not in ("transport", "port")} | extra
+    return doc
+
+
+def test_a_device_can_sit_on_a_named_bus_instead_of_its_own_port() -> None:
+    cfg = config.from_document(_with_bus({"bus": "usb0"}))
+    assert cfg.devices["ioboard"].bus == "usb0" and cfg.buses["usb0"].port == "/dev/ttyACM0"
+
+
+@pytest.mark.parametrize(
+    ("extra", "key", "fragment"),
+    [
+        ({"bus": "can9"}, "devices.ioboard.bus", "no bus 'can9' (buses: usb0)"),
+        ({"bus": "usb0", "transport": "serial"}, "devices.ioboard.transport", "either transport (with port) or bus"),
+        ({}, "devices.ioboard.transport", "either transport (with port) or bus"),
+    ],
+)
+def test_bus_references_are_checked(extra: dict, key: str, fragment: str) -> None:
+    with pytest.raises(ConfigError) as info:
+        config.from_document(_with_bus(extra))
+    assert key in str(info.value) and fragment in str(info.value)

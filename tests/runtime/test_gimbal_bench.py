@@ -82,6 +82,16 @@ def test_hold_against_emulated_devices_agrees_with_lockstep(capsys, tmp_path) ->
         assert abs(lock["metrics"][axis]["final_abs_error_rad"] - emu["metrics"][axis]["final_abs_error_rad"]) < math.radians(0.25)
 
 
+def test_hold_of_the_birotor_against_emulated_devices_completes(capsys, tmp_path) -> None:
+    summary, out = hold(capsys, tmp_path, BIROTOR, "emulated", "--set", "experiment.duration_s=8")  # yaw (servo, decay 1.2/s) needs ~6 s
+    assert summary["stop_reason"] == "completed"
+    assert summary["device_stats"]["imu"]["parse_errors"] == summary["device_stats"]["ioboard"]["crc_errors"] == 0
+    for axis in ("roll", "pitch", "yaw"):
+        assert summary["metrics"][axis]["final_abs_error_rad"] < math.radians(1.0), axis
+    servo = logread.read(out).channel("/commands").column("tilt1_rad")
+    assert np.abs(servo).max() > 0.01  # pitch and yaw were held through the tilt servos
+
+
 def _run_with_event(tmp_path, at_s: float, action) -> tuple[session.RunSummary, logread.Log]:
     """A 3-s lockstep hold on the quad rig; ``action(backend)`` runs at virtual time ``at_s``."""
     cfg, doc = config.load(QUAD, ["experiment.hold.duration_s=3"])
