@@ -11,7 +11,8 @@ closed SSH session) leaves it answering while the host makes the outputs safe,
 and never prints a traceback. ``rig emulate`` calls ``serve_forever`` directly.
 
 One pty per device (or per shared ``[buses.X]``: every emulator on it sees the
-host's bytes). Requests are answered as they arrive; what an emulator sends by
+host's bytes; a CAN bus is a pty with an SLCAN adapter emulator in front of its
+node emulators, for python-can's ``slcan`` interface). Requests are answered as they arrive; what an emulator sends by
 itself (an IMU streaming at its rate, a watchdog expiring) is sent at the time
 its ``next_event_s`` names. The plant is integrated exactly to the time of
 every exchange, and kept near the wall time while idle.
@@ -35,7 +36,10 @@ import tty
 from collections.abc import Callable
 from typing import Any
 
-from drivers import registry
+import can
+
+from drivers import registry, slcan
+from drivers.canbus import CAN_TRANSPORTS
 from drivers.sim_world import SimWorld
 from rig import config
 
@@ -43,7 +47,14 @@ IDLE_STEP_S = 0.001  # while idle the plant is integrated up to now at least thi
 
 
 class _Pty:
-    """One pseudo-terminal and the emulators behind it."""
+    """One pseudo-terminal and the emulators behind it; byte links hand the host's bytes to every emulator.
+
+    ``host_bytes`` returns the answer to write back; ``due_output(now)`` the
+    bytes of every emulator whose own output is due. ``_SlcanPty`` speaks SLCAN
+    instead, for a CAN bus.
+    """
+
+    transport = "serial"
 
     def __init__(self) -> None:
         self.master, slave = os.openpty()
@@ -52,6 +63,12 @@ class _Pty:
         self.address = os.ttyname(slave)
         self._slave = slave  # kept open so the master never sees EOF/EIO between host opens
         self.emulators: list[Any] = []
+
+    def host_bytes(self, data: bytes) -> bytes:
+        return b"".join(emulator.feed(data) for emulator in self.emulators)
+
+    def due_output(self, now: float) -> bytes:
+        return b"".join(emulator.emit() for emulator in self.emulators if (t := emulator.next_event_s()) is not None and t <= now)
 
     def send(self, data: bytes) -> None:
         if data:
@@ -65,18 +82,46 @@ class _Pty:
         os.close(self._slave)
 
 
+class _SlcanPty(_Pty):
+    """A CAN bus: an SLCAN adapter emulator (``drivers.slcan``) in front of the bus's node emulators."""
+
+    transport = "slcan"
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._decoder = slcan.SlcanAdapterDecoder()
+
+    def host_bytes(self, data: bytes) -> bytes:
+        self._decoder.receive_data(data)
+        out = b""
+        while (event := self._decoder.next_event()) is not None:
+            out += slcan.reply_to(event)
+            if isinstance(event, can.Message):
+                out += b"".join(slcan.encode_frame(f) for emulator in self.emulators for f in emulator.feed(event))
+        return out
+
+    def due_output(self, now: float) -> bytes:
+        frames = [f for emulator in self.emulators if (t := emulator.next_event_s()) is not None and t <= now for f in emulator.emit()]
+        return b"".join(slcan.encode_frame(f) for f in frames)
+
+
 def open_emulators(doc: dict, step_s: float, clock_s: Callable[[], float]) -> tuple[dict[str, dict[str, str]], list[_Pty], SimWorld]:
-    """Build the rig's emulators on one simulated world, each behind a pty; returns the address table, the ptys and the world."""
+    """Build the rig's emulators on one simulated world, each behind a pty; returns the address table, the ptys and the world.
+
+    The table gives, per device, what a host connects with: ``transport``
+    (``serial``, or ``slcan`` for a CAN bus whatever the bench uses) and
+    ``address`` (the pty path: python-can's ``slcan`` channel for a CAN bus).
+    """
     cfg = config.from_document(doc, "(emulator)")
     world = SimWorld.from_spec(cfg.plant, step_s)
     ptys: dict[str, _Pty] = {}
     table: dict[str, dict[str, str]] = {}
     for name, device in cfg.devices.items():
         key = f"bus:{device.bus}" if device.bus else name
-        pty = ptys.setdefault(key, _Pty())
+        is_can = bool(device.bus) and cfg.buses[device.bus].transport in CAN_TRANSPORTS
+        pty = ptys.setdefault(key, _SlcanPty() if is_can else _Pty())
         pty.emulators.append(registry.resolve(registry.PROTOCOLS[device.protocol].emulator)(cfg, name, world, clock_s))
-        transport = cfg.buses[device.bus].transport if device.bus else device.transport
-        table[name] = {"protocol": device.protocol, "transport": transport, "address": pty.address}
+        table[name] = {"protocol": device.protocol, "transport": pty.transport, "address": pty.address}
     return table, list(ptys.values()), world
 
 
@@ -108,14 +153,10 @@ def serve_forever(ptys: list[_Pty], world: SimWorld, clock_s: WorldClock, keep_r
             except (BlockingIOError, OSError):
                 continue
             pty = by_fd[fd]
-            for emulator in pty.emulators:
-                pty.send(emulator.feed(data))
+            pty.send(pty.host_bytes(data))
         now = clock_s()
         for pty in ptys:
-            for emulator in pty.emulators:
-                t = emulator.next_event_s()
-                if t is not None and t <= now:
-                    pty.send(emulator.emit())
+            pty.send(pty.due_output(now))
 
 
 class WorldClock:

@@ -43,11 +43,22 @@ PROTOCOLS: dict[str, ProtocolEntry] = {
         device="drivers.razor.device:from_rig",
         emulator="drivers.razor.emulator:from_rig",
     ),
+    "maestro": ProtocolEntry(
+        settings="drivers.maestro.device:MaestroSettings",
+        channel="drivers.maestro.device:MaestroChannel",
+        exports="drivers.maestro.device:exports",
+        device="drivers.maestro.device:from_rig",
+        emulator="drivers.maestro.emulator:from_rig",
+    ),
 }
 
-#: transport kind → bench factory ``(port, baud) -> Transport``
+#: transport kind → factory ``(port, rate) -> link``: a byte ``Transport`` (rate = baud) or, for CAN, a
+#: ``drivers.canbus.SharedBus`` (rate = bitrate) whose ``endpoint()`` each device on the bus gets
 TRANSPORTS: dict[str, str] = {
     "serial": "drivers.transport:SerialTransport",
+    "socketcan": "drivers.canbus:open_socketcan",
+    "slcan": "drivers.canbus:open_slcan",
+    "virtual": "drivers.canbus:open_virtual",
 }
 
 
@@ -72,6 +83,6 @@ def exports(rig: Any, device: str) -> list:
     return resolve(PROTOCOLS[rig.devices[device].protocol].exports)(rig, device)
 
 
-def open_transport(kind: str, port: str, baud: int) -> Any:
-    """Open a bench transport of ``kind`` on ``port``."""
-    return resolve(TRANSPORTS[kind])(port, baud)
+def open_transport(kind: str, port: str, rate: int) -> Any:
+    """Open a link of ``kind`` on ``port`` (``rate``: baud, or CAN bitrate)."""
+    return resolve(TRANSPORTS[kind])(port, rate)

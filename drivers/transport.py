@@ -15,6 +15,7 @@ from typing import Protocol
 
 import serial
 
+from drivers.emulation import LockstepTimer
 from rig.errors import DeviceError
 
 
@@ -97,18 +98,15 @@ class LoopbackLink:
 
     def __init__(self, emulator, clock) -> None:
         self._emulator = emulator
-        self._clock = clock
         self._rx = bytearray()
-        self._scheduled: int | None = None
-        self._generation = 0
         self.closed = False
-        self._reschedule()
+        self._timer = LockstepTimer(emulator, clock, self._rx.extend)
 
     def write(self, data: bytes) -> None:
         if self.closed:
             raise DeviceError("write on a closed loopback link")
         self._rx += self._emulator.feed(data)
-        self._reschedule()
+        self._timer.reschedule()
 
     def read(self, timeout_s: float) -> bytes:
         data = bytes(self._rx)
@@ -117,30 +115,10 @@ class LoopbackLink:
 
     def close(self) -> None:
         self.closed = True
+        self._timer.stopped = True
 
     def fileno(self) -> int | None:
         return None
-
-    def _reschedule(self) -> None:
-        t_s = self._emulator.next_event_s()
-        t_ns = None if t_s is None else round(t_s * 1e9)
-        if t_ns == self._scheduled:
-            return
-        self._generation += 1
-        self._scheduled = t_ns
-        if t_ns is not None:
-            generation = self._generation
-            self._clock.schedule(t_ns, lambda: self._fire(generation))
-
-    def _fire(self, generation: int) -> None:
-        if generation != self._generation or self.closed:
-            return
-        fired, self._scheduled = self._scheduled, None
-        self._rx += self._emulator.emit()
-        t_s = self._emulator.next_event_s()
-        if t_s is not None and fired is not None and round(t_s * 1e9) <= fired:
-            raise RuntimeError(f"{type(self._emulator).__name__} asked for its next event at or before the one it just handled")
-        self._reschedule()
 
     def __enter__(self) -> "LoopbackLink":
         return self

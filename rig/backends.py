@@ -4,7 +4,8 @@
   registry, one per device or per shared ``[buses.X]``), wall clock.
 - ``emulated``: the device emulators run in another process behind
   pseudo-terminals (``drivers.emulator_process``), each streaming at its own
-  rate in real time; the same drivers talk to them over pyserial, wall clock.
+  rate in real time; the same drivers talk to them over pyserial (a CAN bus:
+  python-can's ``slcan`` interface to an SLCAN adapter emulator), wall clock.
 - ``lockstep``: plant and emulators in this process on a virtual clock whose
   event queue runs each emulator's own output times between loop ticks; the
   same codec bytes pass through in-memory links, much faster than real time.
@@ -24,7 +25,8 @@ from typing import Any
 from drivers import registry
 from drivers.device import ChannelSpec
 from drivers.sim_world import SimWorld
-from drivers.transport import LoopbackLink, SerialTransport
+from drivers.canbus import CAN_TRANSPORTS, LockstepCanBus
+from drivers.transport import LoopbackLink
 from rig.clock import Clock, VirtualClock, WallClock
 from rig.config import RigConfig
 from rig.errors import ConfigError, DeviceError
@@ -91,7 +93,8 @@ def _shared(cfg: RigConfig, open_link: Callable[[str, str, int], Any]) -> dict[s
             if device.bus not in by_bus:
                 bus = cfg.buses[device.bus]
                 by_bus[device.bus] = open_link(device.bus, bus.transport, bus.baud)
-            links[name] = by_bus[device.bus]
+            shared = by_bus[device.bus]
+            links[name] = shared.endpoint() if hasattr(shared, "endpoint") else shared  # a CAN bus: one view per device
         else:
             links[name] = open_link(name, device.transport, device.baud)
     return links
@@ -112,9 +115,15 @@ def _lockstep(cfg: RigConfig, document: dict[str, Any]) -> Backend:
     world = SimWorld.from_spec(cfg.plant, 1.0 / cfg.rate_hz)
     emulators = {}
     links = {}
+    can_buses: dict[str, LockstepCanBus] = {}
     for name, device in cfg.devices.items():
         emulators[name] = registry.resolve(registry.PROTOCOLS[device.protocol].emulator)(cfg, name, world, clock.now_s)
-        links[name] = LoopbackLink(emulators[name], clock)
+        if device.bus and cfg.buses[device.bus].transport in CAN_TRANSPORTS:
+            hub = can_buses.setdefault(device.bus, LockstepCanBus(clock))
+            hub.attach(emulators[name])
+            links[name] = hub.endpoint()
+        else:
+            links[name] = LoopbackLink(emulators[name], clock)
     return Backend("lockstep", clock, _devices(cfg, clock, links), _timeouts(cfg), world=world, emulators=emulators)
 
 
@@ -132,10 +141,10 @@ def _emulated(cfg: RigConfig, document: dict[str, Any]) -> Backend:
     if not line:
         process.wait(timeout=5)
         raise DeviceError(f"device emulator process exited with code {process.returncode} before opening its ports")
-    addresses = {name: entry["address"] for name, entry in json.loads(line)["devices"].items()}
+    served = {cfg.devices[name].bus or name: (entry["transport"], entry["address"]) for name, entry in json.loads(line)["devices"].items()}
     clock = WallClock()
     try:
-        links = _shared(cfg, lambda key, transport, baud: SerialTransport(addresses[key], baud))
+        links = _shared(cfg, lambda key, transport, baud: registry.open_transport(*served[key], baud))
     except BaseException:
         process.kill()
         process.wait()

@@ -1,0 +1,196 @@
+"""CAN links: one bus shared by several devices, on python-can (bench, emulated) or in-process (lockstep).
+
+A CAN device is handed a ``FrameLink`` instead of a byte transport: ``send``
+a ``can.Message``; ``recv()`` returns every frame seen on the bus since the
+last call, without waiting. Several devices on one ``[buses.NAME]`` each get
+their own link onto the same bus:
+
+- ``SharedBus`` wraps one python-can bus (``socketcan`` on the bench,
+  ``slcan`` over a pty to the emulator process, ``virtual`` in-process) and fans
+  every received frame out to each device's link;
+- ``LockstepCanBus`` is the bus in lockstep: a host send reaches every node
+  emulator on it at once (``FrameEmulator.feed``), their answers and their
+  self-timed frames (scheduled on the virtual clock) reach every host link.
+
+As on a real bus a node does not receive its own frames.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol
+
+import can
+
+from drivers.emulation import FrameEmulator, LockstepTimer
+from rig.errors import DeviceError
+
+CAN_TRANSPORTS = ("socketcan", "slcan", "virtual")  # transports whose links carry frames, not bytes
+
+
+class FrameLink(Protocol):
+    """What a CAN device needs from its bus (see module docstring)."""
+
+    def send(self, frame: can.Message) -> None:
+        """Put ``frame`` on the bus."""
+
+    def recv(self) -> list[can.Message]:
+        """The frames seen on the bus since the last call (never waits)."""
+
+    def fileno(self) -> int | None:
+        """Descriptor to wait on for frames, or None."""
+
+    def close(self) -> None:
+        """Release this device's view of the bus (idempotent)."""
+
+
+class _Endpoint:
+    """One device's view of a shared bus."""
+
+    def __init__(self, owner: Any) -> None:
+        self._owner = owner
+        self.queue: list[can.Message] = []
+        self.closed = False
+
+    def send(self, frame: can.Message) -> None:
+        if self.closed:
+            raise DeviceError("send on a closed CAN link")
+        self._owner.send_from(self, frame)
+
+    def recv(self) -> list[can.Message]:
+        self._owner.pump()
+        frames, self.queue = self.queue, []
+        return frames
+
+    def fileno(self) -> int | None:
+        return self._owner.fileno()
+
+    def close(self) -> None:
+        if not self.closed:
+            self.closed = True
+            self._owner.release(self)
+
+
+class SharedBus:
+    """A python-can bus shared by several devices; the bus shuts down when the last link closes."""
+
+    def __init__(self, bus: can.BusABC, name: str = "") -> None:
+        self._bus = bus
+        self.name = name
+        self._endpoints: list[_Endpoint] = []
+        self.error_frames = 0
+
+    def endpoint(self) -> FrameLink:
+        """A new device link onto this bus."""
+        link = _Endpoint(self)
+        self._endpoints.append(link)
+        return link
+
+    def send_from(self, sender: _Endpoint, frame: can.Message) -> None:
+        try:
+            self._bus.send(frame)
+        except can.CanError as exc:
+            raise DeviceError(f"CAN bus {self.name}: send failed: {exc}") from None
+
+    def pump(self) -> None:
+        """Move every frame waiting on the bus into each link's queue."""
+        try:
+            while (frame := self._bus.recv(0)) is not None:
+                if frame.is_error_frame:
+                    self.error_frames += 1
+                    continue
+                for link in self._endpoints:
+                    link.queue.append(frame)
+        except can.CanError as exc:
+            raise DeviceError(f"CAN bus {self.name}: receive failed: {exc}") from None
+
+    def fileno(self) -> int | None:
+        try:
+            fd = self._bus.fileno()
+        except NotImplementedError:
+            return None
+        return fd if isinstance(fd, int) and fd >= 0 else None
+
+    def release(self, link: _Endpoint) -> None:
+        self._endpoints.remove(link)
+        if not self._endpoints:
+            self._bus.shutdown()
+
+
+class LockstepCanBus:
+    """The in-process bus of the lockstep backend: host links and node emulators, on the virtual clock."""
+
+    def __init__(self, clock: Any) -> None:
+        self._clock = clock
+        self._endpoints: list[_Endpoint] = []
+        self._timers: list[LockstepTimer] = []
+        self._emulators: list[FrameEmulator] = []
+
+    def attach(self, emulator: FrameEmulator) -> None:
+        """Put a node emulator on the bus; its self-timed frames go out at its ``next_event_s``."""
+        self._emulators.append(emulator)
+        self._timers.append(LockstepTimer(emulator, self._clock, self._broadcast_from_nodes))
+
+    def endpoint(self) -> FrameLink:
+        """A new host device link onto this bus."""
+        link = _Endpoint(self)
+        self._endpoints.append(link)
+        return link
+
+    def send_from(self, sender: _Endpoint, frame: can.Message) -> None:
+        frame = _stamped(frame, self._clock.now_s())
+        for link in self._endpoints:
+            if link is not sender:
+                link.queue.append(frame)
+        for emulator, timer in zip(self._emulators, self._timers):
+            self._broadcast_from_nodes(emulator.feed(frame))
+            timer.reschedule()
+
+    def _broadcast_from_nodes(self, frames: list[can.Message]) -> None:
+        now = self._clock.now_s()
+        for frame in frames:
+            frame = _stamped(frame, now)
+            for link in self._endpoints:
+                link.queue.append(frame)
+
+    def pump(self) -> None:
+        """Nothing to move: frames are delivered when they are sent."""
+
+    def fileno(self) -> int | None:
+        return None
+
+    def release(self, link: _Endpoint) -> None:
+        self._endpoints.remove(link)
+        if not self._endpoints:
+            for timer in self._timers:
+                timer.stopped = True
+
+
+def _stamped(frame: can.Message, t_s: float) -> can.Message:
+    return can.Message(timestamp=t_s, arbitration_id=frame.arbitration_id, is_extended_id=frame.is_extended_id,
+                       is_remote_frame=frame.is_remote_frame, dlc=frame.dlc, data=frame.data)
+
+
+def open_socketcan(channel: str, bitrate: int) -> SharedBus:
+    """The bench's SocketCAN interface ``channel`` (e.g. ``can0``)."""
+    return open_bus("socketcan", channel, bitrate)
+
+
+def open_slcan(channel: str, bitrate: int) -> SharedBus:
+    """An SLCAN adapter on serial port ``channel`` (the emulator process serves one per bus on a pty)."""
+    return open_bus("slcan", channel, bitrate)
+
+
+def open_virtual(channel: str, bitrate: int) -> SharedBus:
+    """python-can's in-process ``virtual`` bus ``channel`` (threads of one process only)."""
+    return open_bus("virtual", channel, bitrate)
+
+
+def open_bus(kind: str, channel: str, bitrate: int = 1_000_000) -> SharedBus:
+    """A CAN bus of ``kind`` on ``channel`` (slcan: a serial path, opened without its 2-s sleep)."""
+    options: dict[str, Any] = {"interface": kind, "channel": channel}
+    if kind == "slcan":
+        options |= {"sleep_after_open": 0, "bitrate": bitrate}  # socketcan's bitrate is the OS's (ip link)
+    try:
+        return SharedBus(can.Bus(**options), channel)
+    except (can.CanError, OSError, ValueError) as exc:
+        raise DeviceError(f"cannot open CAN bus {kind}:{channel}: {exc}") from None

@@ -1,0 +1,146 @@
+"""CAN plumbing: the SLCAN adapter emulator against python-can's own slcan host, shared buses, the lockstep bus."""
+
+from __future__ import annotations
+
+import os
+import select
+import threading
+import time
+
+import can
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from drivers import slcan
+from drivers.canbus import LockstepCanBus, SharedBus
+from drivers.emulator_process import _SlcanPty
+from rig.clock import VirtualClock
+
+
+class EchoNode:
+    """A CAN node stand-in: answers each frame with id + 1 and the same data; sends id 0x700 every ``period_s``."""
+
+    def __init__(self, clock_s, period_s: float = 0.1) -> None:
+        self.clock_s, self.period_s, self.next_s, self.seen = clock_s, period_s, period_s, []
+
+    def feed(self, frame: can.Message) -> list[can.Message]:
+        self.seen.append(frame)
+        return [can.Message(arbitration_id=frame.arbitration_id + 1, is_extended_id=frame.is_extended_id, data=frame.data)]
+
+    def next_event_s(self) -> float | None:
+        return self.next_s
+
+    def emit(self) -> list[can.Message]:
+        self.next_s += self.period_s
+        return [can.Message(arbitration_id=0x700, is_extended_id=False, data=b"\x05")]
+
+
+def test_golden_slcan_lines_both_ways() -> None:
+    frame = can.Message(arbitration_id=0x123, is_extended_id=False, data=b"\x11\x22\x33")
+    assert slcan.encode_frame(frame) == b"t1233112233\r"
+    ext = can.Message(arbitration_id=0x1F0A0B0C, is_extended_id=True, data=b"")
+    assert slcan.encode_frame(ext) == b"T1F0A0B0C0\r"
+    decoder = slcan.SlcanAdapterDecoder()
+    decoder.receive_data(b"S8\rO\rt1233112233\rT1F0A0B0C0\rt12X1\rV\r")
+    events = [decoder.next_event() for _ in range(6)]
+    assert events[0] == slcan.Control("S", "8") and events[1] == slcan.Control("O", "")
+    assert (events[2].arbitration_id, bytes(events[2].data), events[2].is_extended_id) == (0x123, b"\x11\x22\x33", False)
+    assert (events[3].arbitration_id, events[3].dlc, events[3].is_extended_id) == (0x1F0A0B0C, 0, True)
+    assert events[4] == slcan.Malformed(b"t12X1") and slcan.reply_to(events[4]) == slcan.ERROR
+    assert slcan.reply_to(events[5]) == slcan.VERSION_REPLY
+    assert decoder.next_event() is None and decoder.stats.malformed == 1
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.binary(max_size=300), st.integers(min_value=1, max_value=40))
+def test_any_bytes_give_events_and_chunking_does_not_matter(data: bytes, chunk: int) -> None:
+    def decode(pieces):
+        decoder = slcan.SlcanAdapterDecoder()
+        out = []
+        for piece in pieces:
+            decoder.receive_data(piece)
+            while (event := decoder.next_event()) is not None:
+                out.append(event if not isinstance(event, can.Message) else (event.arbitration_id, bytes(event.data), event.is_extended_id))
+        return out
+
+    assert decode([data]) == decode([data[i : i + chunk] for i in range(0, len(data), chunk)])
+
+
+def test_python_can_slcan_talks_to_the_adapter_emulator_over_a_pty() -> None:
+    t0 = time.monotonic()
+    pty = _SlcanPty()
+    node = EchoNode(lambda: time.monotonic() - t0, period_s=0.05)
+    pty.emulators.append(node)
+    stop = threading.Event()
+
+    def serve() -> None:
+        while not stop.is_set():
+            ready, _, _ = select.select([pty.master], [], [], 0.005)
+            if ready:
+                try:
+                    pty.send(pty.host_bytes(os.read(pty.master, 4096)))
+                except OSError:
+                    pass
+            pty.send(pty.due_output(time.monotonic() - t0))
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    bus = can.Bus(interface="slcan", channel=pty.address, sleep_after_open=0, bitrate=1_000_000)
+    try:
+        sent = [can.Message(arbitration_id=0x100 + k, is_extended_id=False, data=bytes([k, k + 1])) for k in range(20)]
+        for frame in sent:
+            bus.send(frame)
+        got, deadline = [], time.monotonic() + 2.0
+        while time.monotonic() < deadline and (len([f for f in got if f.arbitration_id != 0x700]) < 20 or not any(f.arbitration_id == 0x700 for f in got)):
+            frame = bus.recv(0.05)
+            if frame is not None:
+                got.append(frame)
+        echoes = [(f.arbitration_id, bytes(f.data)) for f in got if f.arbitration_id != 0x700]
+        assert echoes == [(f.arbitration_id + 1, bytes(f.data)) for f in sent]
+        assert [(f.arbitration_id, bytes(f.data)) for f in node.seen] == [(f.arbitration_id, bytes(f.data)) for f in sent]
+        assert any(f.arbitration_id == 0x700 for f in got)  # the node's own periodic frame
+    finally:
+        bus.shutdown()
+        stop.set()
+        thread.join(timeout=2)
+        pty.close()
+
+
+def test_a_shared_bus_gives_every_device_every_frame() -> None:
+    channel = f"rig-test-{os.getpid()}"
+    shared = SharedBus(can.Bus(interface="virtual", channel=channel), channel)
+    a, b = shared.endpoint(), shared.endpoint()
+    other = can.Bus(interface="virtual", channel=channel)
+    try:
+        for k in range(3):
+            other.send(can.Message(arbitration_id=k, is_extended_id=False, data=b""))
+        time.sleep(0.05)
+        assert [f.arbitration_id for f in a.recv()] == [0, 1, 2]
+        assert [f.arbitration_id for f in b.recv()] == [0, 1, 2]  # b's view was filled by a's receive
+        assert a.recv() == [] and b.recv() == []
+        a.send(can.Message(arbitration_id=0x55, is_extended_id=False, data=b"\x01"))
+        assert other.recv(1.0).arbitration_id == 0x55
+    finally:
+        a.close()
+        b.close()
+        other.shutdown()
+
+
+def test_the_lockstep_bus_delivers_at_once_and_runs_node_timers_on_the_virtual_clock() -> None:
+    clock = VirtualClock()
+    hub = LockstepCanBus(clock)
+    node = EchoNode(clock.now_s, period_s=0.1)
+    hub.attach(node)
+    host_a, host_b = hub.endpoint(), hub.endpoint()
+    host_a.send(can.Message(arbitration_id=0x10, is_extended_id=False, data=b"\x01"))
+    assert [f.arbitration_id for f in host_a.recv()] == [0x11]  # the node's answer, not its own frame
+    assert [f.arbitration_id for f in host_b.recv()] == [0x10, 0x11]  # the other device hears both
+    clock.sleep_until_ns(350_000_000)
+    beats = host_a.recv()
+    assert [f.arbitration_id for f in beats] == [0x700] * 3
+    assert [round(f.timestamp, 9) for f in beats] == [0.1, 0.2, 0.3]
+    host_a.close()
+    host_b.close()
+    clock.sleep_until_ns(1_000_000_000)
+    assert node.next_s == pytest.approx(0.4)  # timers stop with the last link
