@@ -49,7 +49,8 @@ class Backend:
         return [spec for device in self.devices.values() for spec in device.exports()]
 
     def start(self) -> None:
-        """The loop starts now: the emulator process starts its world clock (a no-op on the other backends)."""
+        """The loop starts now: the run's clock takes its zero here, and the emulator process starts its world clock."""
+        self.clock.rebase()
         if self._process is not None:
             self._process.stdin.write("start\n")
             self._process.stdin.flush()

@@ -21,8 +21,12 @@ class WallClock:
         self._spin_ns = spin_ns
 
     def now_ns(self) -> int:
-        """Nanoseconds since the clock started."""
+        """Nanoseconds since the clock started (or was ``rebase``d)."""
         return time.monotonic_ns() - self._t0
+
+    def rebase(self) -> None:
+        """Make now the clock's zero (the loop's t = 0: device times during the run then share its origin)."""
+        self._t0 = time.monotonic_ns()
 
     def now_s(self) -> float:
         """Seconds since the clock started."""
@@ -59,6 +63,10 @@ class VirtualClock:
     def now_s(self) -> float:
         """Current virtual time [s]."""
         return self._t_ns * 1e-9
+
+    def rebase(self) -> None:
+        """Nothing to do: opening devices takes no virtual time, so the loop starts at 0 already."""
+        assert self._t_ns == 0, "rebase after virtual time ran"
 
     def schedule(self, t_ns: int, callback: Callable[[], None]) -> None:
         """Run ``callback()`` at virtual time ``t_ns`` (events at equal times run in scheduling order)."""

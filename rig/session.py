@@ -322,8 +322,12 @@ def run(
         log.metadata("channels", {"specs": [schema.dump(spec) for spec in specs]})
         run_log = RunLog(log, cfg, experiment, backend.devices, specs)
         cycle = _Cycle(run_log, backend, experiment, Envelope(cfg.limits), specs, n_cycles, period_ns, progress)
-        cycle.event("info", "start", f"{experiment.name} on {backend_name}: {n_cycles} cycles at {cfg.rate_hz:g} Hz")
-        run_loop(backend.clock, period_ns, cycle, on_timing=on_timing, recorder=recorder, on_start=backend.start)
+
+        def start() -> None:  # the loop's t = 0: clock origin, emulated world, first event
+            backend.start()
+            cycle.event("info", "start", f"{experiment.name} on {backend_name}: {n_cycles} cycles at {cfg.rate_hz:g} Hz")
+
+        run_loop(backend.clock, period_ns, cycle, on_timing=on_timing, recorder=recorder, on_start=start)
         stop, stop_detail = cycle.stop, cycle.stop_detail
     except KeyboardInterrupt:
         stop = "interrupted"

@@ -27,9 +27,16 @@ TEN_DEG = math.radians(10.0)
 OFF_LEVEL = f"plant.initial_angles_rad=[{TEN_DEG}, {TEN_DEG}, {TEN_DEG}]"
 
 
+# Emulated runs share this 2-core machine with the other test worker: a stall of a few tens of ms is
+# possible and says nothing about the runtime (the benchmarks measure timing). Staleness limits of
+# 0.5 s keep such a stall from stopping the run; a dead device still stops it.
+TOLERANT = ["--set", "devices.ioboard.stale_ms=500", "--set", "devices.imu.stale_ms=500"]
+
+
 def hold(capsys, tmp_path, rig, backend, *extra):
     out = tmp_path / f"{rig.stem}-{backend}.mcap"
-    summary = run_cli_json(capsys, "run", "hold", "--rig", rig, "--backend", backend, "--out", out, "--set", OFF_LEVEL, *extra)
+    tolerant = TOLERANT if backend == "emulated" else []
+    summary = run_cli_json(capsys, "run", "hold", "--rig", rig, "--backend", backend, "--out", out, "--set", OFF_LEVEL, *tolerant, *extra)
     return summary, out
 
 
