@@ -1,0 +1,394 @@
+"""The Pololu Maestro: compact-protocol codec (golden bytes, ranges, parse errors, fuzz), device vs emulator, rig runs."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from drivers.maestro import codec
+from drivers.maestro import device as maestro_device
+from drivers.maestro.device import from_rig as device_from_rig
+from drivers.maestro.emulator import from_rig as emulator_from_rig
+from drivers.sim_world import SimWorld
+from drivers.transport import LoopbackLink
+from rig import config, logread
+from rig.clock import VirtualClock
+from rig.errors import ConfigError, DeviceError
+from tests.conftest import ROOT, run_cli_json
+
+RIG = ROOT / "rigs" / "gimbal-birotor-maestro.toml"
+OFF_LEVEL = f"plant.initial_angles_rad=[{math.radians(10)}, {math.radians(10)}, {math.radians(10)}]"
+
+# (command or reply, bytes on the wire) — Set Target and Set Speed as in Pololu's user's guide examples
+GOLDEN = [
+    (codec.SetTarget(0, 6000), "84 00 70 2e"),  # 1500 µs on channel 0
+    (codec.SetTarget(23, codec.MAX_14BIT), "84 17 7f 7f"),
+    (codec.SetTarget(5, 0), "84 05 00 00"),  # pulses off
+    (codec.SetSpeed(1, 140), "87 01 0c 01"),
+    (codec.SetAcceleration(2, 255), "89 02 7f 01"),
+    (codec.GetPosition(3), "90 03"),
+    (codec.GetMovingState(), "93"),
+    (codec.GetErrors(), "a1"),
+    (codec.GoHome(), "a2"),
+    (codec.Position(0, 6000), "70 17"),
+    (codec.Position(1, 0xFFFF), "ff ff"),
+    (codec.MovingState(True), "01"),
+    (codec.Errors(codec.ERROR_PROTOCOL | 1), "11 00"),
+    (codec.Errors(1 << 8), "00 01"),
+]
+COMMANDS = [m for m, _ in GOLDEN if isinstance(m, codec.Command)]
+QUERIES = {codec.Position: codec.GetPosition(0), codec.MovingState: codec.GetMovingState(), codec.Errors: codec.GetErrors()}
+
+
+def decode_commands(data: bytes, n_channels: int = codec.MAX_CHANNELS) -> tuple[list, codec.DecoderStats]:
+    decoder = codec.CommandDecoder(n_channels)
+    decoder.receive_data(data)
+    return decoder.events(), decoder.stats
+
+
+# -- codec ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("message, wire", GOLDEN, ids=[f"{type(m).__name__}-{w}" for m, w in GOLDEN])
+def test_golden_bytes(message, wire) -> None:
+    assert message.encode() == bytes.fromhex(wire)
+
+
+@pytest.mark.parametrize("command", COMMANDS, ids=lambda c: type(c).__name__)
+def test_every_command_round_trips_through_the_maestros_decoder(command) -> None:
+    events, stats = decode_commands(command.encode())
+    assert events == [command] and stats.decoded == 1 and stats.errors == 0
+
+
+def test_replies_round_trip_matched_to_the_queries_in_order() -> None:
+    decoder = codec.ReplyDecoder()
+    for query in (codec.GetPosition(7), codec.GetErrors(), codec.GetMovingState(), codec.GetPosition(2)):
+        decoder.expect(query)
+    decoder.receive_data(bytes.fromhex("70 17 10 00 00 e8 03"))
+    assert decoder.events() == [codec.Position(7, 6000), codec.Errors(0x10), codec.MovingState(False), codec.Position(2, 1000)]
+    assert decoder.pending == 0 and decoder.stats.decoded == 4 and codec.Errors(0x111).names() == [
+        "serial_signal_error", "serial_protocol_error", "script_program_counter_error"]
+
+
+@pytest.mark.parametrize(
+    "build, field",
+    [
+        (lambda: codec.SetTarget(24, 6000), "SetTarget.channel"),
+        (lambda: codec.SetTarget(0, codec.MAX_14BIT + 1), "SetTarget.target_qus"),
+        (lambda: codec.SetTarget(0, -1), "SetTarget.target_qus"),
+        (lambda: codec.SetTarget(0, 6000.5), "SetTarget.target_qus"),
+        (lambda: codec.SetSpeed(0, 1 << 14), "SetSpeed.speed"),
+        (lambda: codec.SetAcceleration(0, 256), "SetAcceleration.acceleration"),
+        (lambda: codec.GetPosition(-1), "GetPosition.channel"),
+        (lambda: codec.Errors(1 << 16), "Errors.bits"),
+    ],
+)
+def test_encoders_refuse_values_their_fields_cannot_carry(build, field) -> None:
+    with pytest.raises(codec.FieldRangeError) as caught:
+        build()
+    assert caught.value.field == field and isinstance(caught.value, ValueError)
+
+
+def test_malformed_commands_become_typed_errors_with_counters_and_decoding_resumes() -> None:
+    stream = (
+        "84 00 70"  # Set Target cut short by …
+        " 90 01"  # … a Get Position, which still counts
+        " aa 0c 04"  # Pololu-protocol header: unknown command, then two stray data bytes
+        " 89 00 7f 7f"  # acceleration 16383 > 255
+        " 90 1e"  # channel 30 of 24
+        " 84 01 70 2e"
+    )
+    events, stats = decode_commands(bytes.fromhex(stream))
+    kinds = [e.kind if isinstance(e, codec.ParseError) else e for e in events]
+    assert kinds == ["interrupted", codec.GetPosition(1), "unknown_command", "stray_data", "stray_data", "bad_value", "bad_value",
+                     codec.SetTarget(1, 6000)]
+    assert (stats.interrupted, stats.unknown_command, stats.stray_data, stats.bad_value, stats.decoded, stats.errors) == (1, 1, 2, 2, 2, 6)
+    events, stats = decode_commands(codec.GetPosition(6).encode(), n_channels=6)  # a Micro Maestro 6 has channels 0–5
+    assert [e.kind for e in events] == ["bad_value"] and "channel 6" in events[0].detail
+
+
+def test_reply_bytes_nobody_asked_for_or_out_of_range_are_errors() -> None:
+    decoder = codec.ReplyDecoder()
+    decoder.receive_data(b"\x05\x06")
+    assert [e.kind for e in decoder.events()] == ["unexpected", "unexpected"]
+    decoder.expect(codec.GetMovingState())
+    decoder.expect(codec.GetPosition(0))
+    decoder.receive_data(b"\x02\x70")
+    assert [e.kind for e in decoder.events()] == ["bad_value"] and decoder.pending == 1  # half a Position stays buffered
+    decoder.reset()
+    assert decoder.pending == 0 and decoder.stats.dropped_bytes == 1 and decoder.stats.errors == 3
+
+
+def chunks(data: bytes, cuts: list[int]) -> list[bytes]:
+    points = sorted({c % (len(data) + 1) for c in cuts})
+    return [data[a:b] for a, b in zip([0, *points], [*points, len(data)])]
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(max_size=200), st.lists(st.integers(0, 200), max_size=20), st.sampled_from([6, 12, 18, 24]))
+def test_fuzz_any_host_bytes_give_commands_or_errors_whatever_the_chunking(data, cuts, n_channels) -> None:
+    whole, whole_stats = decode_commands(data, n_channels)
+    assert all(isinstance(e, (codec.Command, codec.ParseError)) for e in whole)
+    decoder = codec.CommandDecoder(n_channels)
+    pieces = []
+    for piece in chunks(data, cuts):
+        decoder.receive_data(piece)
+        pieces += decoder.events()
+    bytewise = codec.CommandDecoder(n_channels)
+    one_by_one = []
+    for b in data:
+        bytewise.receive_data(bytes([b]))
+        one_by_one += bytewise.events()
+    assert pieces == whole == one_by_one and decoder.stats == whole_stats == bytewise.stats
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(max_size=60), st.lists(st.sampled_from(list(QUERIES.values())), max_size=20), st.lists(st.integers(0, 60), max_size=10))
+def test_fuzz_any_maestro_bytes_give_replies_or_errors_whatever_the_chunking(data, queries, cuts) -> None:
+    def run(pieces):
+        decoder = codec.ReplyDecoder()
+        for q in queries:
+            decoder.expect(q)
+        events = []
+        for piece in pieces:
+            decoder.receive_data(piece)
+            events += decoder.events()
+        return events, decoder.stats
+
+    whole, stats = run([data])
+    assert all(isinstance(e, (codec.Position, codec.MovingState, codec.Errors, codec.ParseError)) for e in whole)
+    assert run(chunks(data, cuts)) == (whole, stats) == run([bytes([b]) for b in data])
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.one_of(
+    st.builds(codec.SetTarget, st.integers(0, 23), st.integers(0, codec.MAX_14BIT)),
+    st.builds(codec.SetSpeed, st.integers(0, 23), st.integers(0, codec.MAX_14BIT)),
+    st.builds(codec.SetAcceleration, st.integers(0, 23), st.integers(0, codec.MAX_ACCELERATION)),
+    st.builds(codec.GetPosition, st.integers(0, 23)),
+    st.sampled_from([codec.GetMovingState(), codec.GetErrors(), codec.GoHome()]),
+), max_size=30))
+def test_fuzz_any_command_sequence_round_trips(commands) -> None:
+    events, stats = decode_commands(codec.encode(*commands))
+    assert events == commands and stats.errors == 0
+
+
+# -- device against emulator, in lockstep -----------------------------------------------
+
+
+def lockstep(extra: list[str] | None = None):
+    cfg, _ = config.load(RIG, extra or [])
+    clock = VirtualClock()
+    world = SimWorld.from_spec(cfg.plant, 0.001)
+    emulator = emulator_from_rig(cfg, "servo", world, clock.now_s)
+    device = device_from_rig(cfg, "servo", LoopbackLink(emulator, clock), clock.now_ns)
+    inputs = [s.name for s in world.plant.inputs]
+    return cfg, clock, world, emulator, device, inputs
+
+
+def read_back(device):
+    device.begin_cycle()
+    samples = device.poll()
+    assert len(samples) == 1 and not device.awaiting()
+    return samples[0]
+
+
+def test_a_commanded_tilt_reaches_the_plant_input_in_rad_within_a_quarter_microsecond() -> None:
+    cfg, clock, world, emulator, device, inputs = lockstep()
+    device.open()
+    tilt = cfg.channels["tilt1"].settings
+    half_qus_rad = 0.5 * (tilt.angle_max_rad - tilt.angle_min_rad) / ((tilt.pulse_max_us - tilt.pulse_min_us) * 4)
+    for angle1, angle2 in ((0.3, -0.2), (0.123456, 0.0004), (-0.7854, 0.7854)):
+        device.write({"tilt1": angle1, "tilt2": angle2})
+        u = world._u
+        assert abs(u[inputs.index("tilt1")] - angle1) <= half_qus_rad + 1e-12
+        assert abs(u[inputs.index("tilt2")] - angle2) <= half_qus_rad + 1e-12
+    assert [emulator.servos[i].target_qus for i in (0, 1)] == [4000, 8000]  # ∓45° → 1000 / 2000 µs
+    device.write({"tilt1": 2.0})  # beyond the pulse range: clamped to it; tilt2 absent → its safe value
+    assert [emulator.servos[i].target_qus for i in (0, 1)] == [8000, 6000]
+
+
+def test_get_position_reads_back_what_the_maestro_outputs_and_none_before_the_first_target() -> None:
+    _, clock, _, emulator, device, _ = lockstep()
+    device.open()
+    first = read_back(device)
+    assert first.raw["position_qus"] == [0, 0] and all(math.isnan(v) for v in first.values.values())
+    device.write({"tilt1": 0.25, "tilt2": -0.1})
+    clock.sleep_until_ns(10_000_000)
+    device.begin_cycle()  # read back at the rig's 50 Hz: nothing asked 10 ms after the last
+    assert not device.awaiting()
+    clock.sleep_until_ns(20_000_000)
+    sample = read_back(device)
+    assert sample.raw["position_qus"] == [emulator.servos[0].position_qus, emulator.servos[1].position_qus]
+    assert sample.values["servo.tilt1_position"] == pytest.approx(0.25, abs=2e-4)
+    assert sample.values["servo.tilt2_position"] == pytest.approx(-0.1, abs=2e-4)
+    assert sample.t_rx_ns == 20_000_000 and sample.raw["errors"] == 0
+
+
+def test_open_clears_the_errors_and_sets_every_channels_speed_and_acceleration() -> None:
+    _, _, _, emulator, device, _ = lockstep(["channels.tilt1.speed=10", "channels.tilt2.acceleration=4"])
+    emulator.errors = 1 << 2  # RX buffer full from before the run
+    emulator.servos[1].speed = 99  # a speed stored in the Maestro: the rig file overrides it
+    device.open()
+    assert emulator.errors == 0 and device.health.extra["serial_rx_buffer_full"] == 1
+    assert [(s.speed, s.acceleration) for s in emulator.servos[:2]] == [(10, 0), (0, 4)]
+
+
+def test_a_speed_limit_ramps_the_output_one_servo_frame_at_a_time() -> None:
+    _, clock, world, emulator, device, inputs = lockstep(["channels.tilt1.speed=10"])  # 10 × 0.25 µs per 10 ms = 20 qus per frame
+    device.open()
+    device.write({"tilt1": 0.0})  # from pulses off the first target is taken at once
+    assert emulator.servos[0].position_qus == 6000 and emulator.next_event_s() is None
+    clock.sleep_until_ns(1_000_000)
+    device.write({"tilt1": 0.0785})  # 1550 µs = 6200 qus: 10 frames away
+    clock.sleep_until_ns(100_000_000)  # frames at 20, 40, 60, 80, 100 ms ran as clock events
+    assert read_back(device).raw["position_qus"][0] == 6100
+    assert world._u[inputs.index("tilt1")] == pytest.approx(device._channels["tilt1"].from_qus(6100))
+    clock.sleep_until_ns(500_000_000)
+    assert read_back(device).raw["position_qus"][0] == 6200 and emulator.next_event_s() is None
+
+
+def test_moving_state_and_go_home_on_the_emulator() -> None:
+    _, _, _, emulator, device, _ = lockstep(["channels.tilt1.speed=1"])
+    device.open()
+    device.write({"tilt1": 0.0})
+    device.write({"tilt1": 0.5})
+    assert emulator.feed(codec.GetMovingState().encode()) == b"\x01"
+    assert emulator.feed(codec.encode(codec.GoHome(), codec.GetMovingState(), codec.GetPosition(0))) == bytes.fromhex("00 00 00")
+
+
+def test_a_malformed_command_sets_the_protocol_error_bit_which_one_read_clears() -> None:
+    _, clock, _, _, device, _ = lockstep()
+    device.open()
+    device.transport.write(b"\xaa")  # a byte of the Pololu protocol, which the Maestro here is not spoken to in
+    assert read_back(device).raw["errors"] == codec.ERROR_PROTOCOL
+    clock.sleep_until_ns(20_000_000)
+    assert read_back(device).raw["errors"] == 0
+    assert device.health.extra["serial_protocol_error"] == 1 and device.health.parse_errors == 0
+
+
+def test_close_sends_the_safe_targets_and_releases_the_link() -> None:
+    _, _, world, emulator, device, inputs = lockstep(["channels.tilt2.safe=0.1"])
+    device.open()
+    device.write({"tilt1": 0.4, "tilt2": -0.4})
+    device.close()
+    device.close()  # idempotent
+    assert emulator.servos[0].target_qus == 6000 and world._u[inputs.index("tilt1")] == 0.0
+    assert world._u[inputs.index("tilt2")] == pytest.approx(0.1, abs=2e-4) and device.transport.closed
+
+
+class HeldLink:
+    """A link to ``link`` whose replies are held back while ``holding`` (and lost by ``drop()``)."""
+
+    def __init__(self, link) -> None:
+        self.link, self.holding, self.closed = link, True, False
+
+    def write(self, data: bytes) -> None:
+        self.link.write(data)
+
+    def read(self, timeout_s: float) -> bytes:
+        return b"" if self.holding else self.link.read(0)
+
+    def drop(self) -> None:
+        self.link.read(0)
+
+    def close(self) -> None:
+        self.closed = True
+
+    def fileno(self) -> None:
+        return None
+
+
+def test_late_replies_are_counted_stale_and_a_silent_maestro_is_resynchronized() -> None:
+    cfg, clock, _, emulator, _, _ = lockstep(["devices.servo.timeout_ms=50"])
+    link = HeldLink(LoopbackLink(emulator, clock))
+    device = device_from_rig(cfg, "servo", link, clock.now_ns)
+    device.begin_cycle()
+    assert device.awaiting() and device.poll() == []
+    device.missed()
+    assert not device.awaiting() and device.health.timeouts == 1
+    clock.sleep_until_ns(20_000_000)
+    device.begin_cycle()  # within a reply timeout of the miss: nothing new is asked
+    assert not device.awaiting()
+    link.holding = False
+    assert device.poll() == [] and device.health.stale == 3  # 2 positions + errors
+    clock.sleep_until_ns(40_000_000)
+    assert len(read_back(device).values) == 2
+    link.holding = True  # the Maestro goes silent
+    clock.sleep_until_ns(60_000_000)
+    device.begin_cycle()
+    device.missed()
+    link.drop()
+    clock.sleep_until_ns(80_000_000)
+    device.begin_cycle()
+    assert not device.awaiting()
+    clock.sleep_until_ns(120_000_000)
+    device.begin_cycle()  # more than a reply timeout after the miss: the decoder is reset and asks afresh
+    assert device.awaiting() and device.health.extra["resyncs"] == 1
+
+
+def test_open_fails_naming_the_device_when_the_maestro_does_not_answer(monkeypatch) -> None:
+    cfg, clock, _, emulator, _, _ = lockstep()
+    monkeypatch.setattr(maestro_device, "OPEN_TIMEOUT_S", 0.05)
+    device = device_from_rig(cfg, "servo", HeldLink(LoopbackLink(emulator, clock)), clock.now_ns)
+    with pytest.raises(DeviceError, match=r"^servo: Pololu Maestro did not answer Get Errors"):
+        device.open()
+
+
+# -- the rig file -----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "overrides, key, message",
+    [
+        (["channels.tilt1.index=24"], "channels.tilt1.index", "must be <= 23"),
+        (["devices.servo.n_channels=6", "channels.tilt2.index=6"], "channels.tilt2.index", "beyond the 6"),
+        (["channels.tilt2.index=0"], "channels.tilt2.index", "already used by channel 'tilt1'"),
+        (["channels.tilt1.safe=0.9"], "channels.tilt1.safe", "must lie in the servo's range"),
+        (["channels.tilt1.pulse_max_us=900"], "channels.tilt1.pulse_max_us", "must exceed pulse_min_us"),
+        (["channels.tilt1.acceleration=256"], "channels.tilt1.acceleration", "must be <= 255"),
+        (["devices.servo.n_channels=8"], "devices.servo.n_channels", "expected one of"),
+    ],
+)
+def test_load_time_errors_name_the_key(overrides, key, message) -> None:
+    with pytest.raises(ConfigError) as caught:
+        config.load(RIG, overrides)
+    assert caught.value.key == key and message in caught.value.message
+
+
+def test_the_rig_file_moves_only_the_tilt_servos_to_the_maestro() -> None:
+    maestro, _ = config.load(RIG)
+    original, _ = config.load(ROOT / "rigs" / "gimbal-birotor.toml")
+    assert {n: c.device for n, c in maestro.channels.items() if c.device == "servo"} == {"tilt1": "servo", "tilt2": "servo"}
+    assert set(maestro.channels) == set(original.channels) and maestro.limits == original.limits and maestro.plant == original.plant
+    assert maestro.experiment == original.experiment and set(maestro.devices) == set(original.devices) | {"servo"}
+    assert [(s.name, s.safe) for s in maestro.exports() if s.direction == "command"] == [
+        (s.name, s.safe) for s in original.exports() if s.direction == "command"]
+
+
+@pytest.mark.parametrize("backend", ["lockstep", "emulated"])
+def test_hold_runs_with_the_tilt_servos_on_the_maestro(capsys, tmp_path, backend) -> None:
+    out = tmp_path / f"hold-{backend}.mcap"
+    # Over ptys on a busy machine the rig's tight staleness limits trip first; this test is about the bytes, not the timing.
+    relaxed = ["--set", "devices.ioboard.stale_ms=200", "--set", "devices.servo.stale_ms=300"] if backend == "emulated" else []
+    summary = run_cli_json(capsys, "run", "hold", "--rig", RIG, "--backend", backend, "--out", out,
+                           "--set", "experiment.duration_s=3", "--set", OFF_LEVEL, *relaxed)
+    assert summary["stop_reason"] == "completed"
+    servo = summary["device_stats"]["servo"]
+    assert servo["parse_errors"] == 0 and servo["extra"]["serial_protocol_error"] == 0
+    assert servo["samples"] >= 0.8 * 3 * 50 and servo["commands"] == summary["cycles"]
+    log = logread.read(out)
+    commands = log.channel("/commands").column("tilt1_rad")
+    assert np.abs(commands).max() > 0.01  # pitch and yaw were held through the tilt servos
+    positions = np.concatenate([log.channel("/sensors").column(f"servo.tilt{i}_position_rad") for i in (1, 2)])
+    assert np.all(np.abs(positions[np.isfinite(positions)]) <= 0.5 + 1e-3)  # replies stayed aligned: within the limits
+    if backend == "lockstep":
+        assert servo["timeouts"] == 0
+        # Each read-back (every 10th cycle, before that cycle's write) reports the previous cycle's command.
+        readback = log.channel("/sensors").column("servo.tilt1_position_rad")
+        k = np.arange(10, len(readback), 10)
+        assert np.abs(readback[k] - commands[k - 1]).max() < 2e-4
