@@ -43,6 +43,13 @@ PROTOCOLS: dict[str, ProtocolEntry] = {
         device="drivers.razor.device:from_rig",
         emulator="drivers.razor.emulator:from_rig",
     ),
+    "mavlink_fc": ProtocolEntry(
+        settings="drivers.mavlink_fc.device:MavlinkFcSettings",
+        channel="drivers.mavlink_fc.device:MavlinkFcChannel",
+        exports="drivers.mavlink_fc.device:exports",
+        device="drivers.mavlink_fc.device:from_rig",
+        emulator="drivers.mavlink_fc.emulator:from_rig",
+    ),
     "maestro": ProtocolEntry(
         settings="drivers.maestro.device:MaestroSettings",
         channel="drivers.maestro.device:MaestroChannel",
@@ -56,6 +63,7 @@ PROTOCOLS: dict[str, ProtocolEntry] = {
 #: ``drivers.canbus.SharedBus`` (rate = bitrate) whose ``endpoint()`` each device on the bus gets
 TRANSPORTS: dict[str, str] = {
     "serial": "drivers.transport:SerialTransport",
+    "udp": "drivers.udp:UdpTransport",
     "socketcan": "drivers.canbus:open_socketcan",
     "slcan": "drivers.canbus:open_slcan",
     "virtual": "drivers.canbus:open_virtual",
