@@ -15,7 +15,7 @@ Attitude source (``attitude``):
   angles only to first order: joints (0, 10°, 10°) are Euler (10.15°, 9.85°, 1.75°)
   — the Euler yaw is ≈ φθ off the yaw joint — hence the conversion.
 * ``imu`` — seed 002's estimator (``estimator``: vector Kalman or DCM) on the IMU
-  gyro/accel/mag stream, stepped once per new sample (``updated("imu.gyro_x")``)
+  gyro/accel/mag stream, stepped once per new sample (``updated("<imu>.gyro_x")``; ``imu`` names the device)
   with dt the difference of the samples' arrival times (``t_s − age_s``); the
   magnetometer enters as a unit vector (its unit is the IMU calibration's, e.g.
   the Razor's), so ``kalman.mag_noise`` is relative to the field. Yaw 0 is then
@@ -84,6 +84,7 @@ class HoldParams:
         default=(0.0, 0.0, 0.0),
         metadata={"each": True, "min": -RANGE_RAD, "max": RANGE_RAD, "doc": "roll, pitch, yaw reference, ZYX Euler [rad]"})
     attitude: Literal["encoders", "imu"] = "encoders"
+    imu: str = field(default="imu", metadata={"doc": "the device whose <imu>.gyro/.accel/.mag groups the hold reads"})
     estimator: Literal["kalman", "dcm"] = "kalman"
     kalman: KalmanTuning = field(default_factory=KalmanTuning)
     dcm: DcmTuning = field(default_factory=DcmTuning)
@@ -117,6 +118,7 @@ class HoldExperiment:
         if not isinstance(plant, GimbalBench):
             raise ConfigError("plant.model", "the hold experiment runs on the gimbal bench (model 'gimbal')")
         p = plant.params
+        self._gyro_x = f"{params.imu}.gyro_x"  # its arrival marks a new IMU sample
         if p.esc.command != "us":
             raise ConfigError("plant.esc.command", "hold writes ESC pulse widths: set it to 'us'")
         try:
@@ -154,7 +156,7 @@ class HoldExperiment:
 
     def sensors(self) -> list[str]:
         """IMU gyro (always), encoders (``encoders``) or IMU accel and mag (``imu``)."""
-        imu = [f"imu.{s}_{c}" for s in ("gyro", "accel", "mag") for c in "xyz"]
+        imu = [f"{self.params.imu}.{s}_{c}" for s in ("gyro", "accel", "mag") for c in "xyz"]
         return imu[:3] + (imu[3:] if self.estimator else self.joints)
 
     def _encoder_attitude(self, sensors: SensorView) -> np.ndarray:
@@ -167,11 +169,12 @@ class HoldExperiment:
 
         The magnetometer goes in as a unit vector: its unit is the IMU calibration's.
         """
-        arrived = t_s - sensors.age_s("imu.gyro_x")
+        arrived = t_s - sensors.age_s(self._gyro_x)
         dt_imu = dt if self._imu_prev is None else arrived - self._imu_prev
         self._imu_prev = arrived
-        mag = sensors.vector("imu.mag")
-        sample = (sensors.vector("imu.gyro"), sensors.vector("imu.accel"), mag / np.linalg.norm(mag))
+        imu = self.params.imu
+        mag = sensors.vector(f"{imu}.mag")
+        sample = (sensors.vector(f"{imu}.gyro"), sensors.vector(f"{imu}.accel"), mag / np.linalg.norm(mag))
         self._attitude = np.array(self.estimator.step(sample, dt_imu), dtype=float)
 
     def step(self, t_s: float, sensors: SensorView) -> tuple[dict[str, float], dict[str, Any]]:
@@ -179,7 +182,7 @@ class HoldExperiment:
         first = self._t_prev is None
         dt = 0.0 if first else t_s - self._t_prev
         self._t_prev = t_s
-        fresh = sensors.updated("imu.gyro_x")
+        fresh = sensors.updated(self._gyro_x)
         self._gyro_seen = self._gyro_seen or fresh
         if self.estimator is None:
             self._attitude = self._encoder_attitude(sensors)
@@ -187,13 +190,13 @@ class HoldExperiment:
             self._estimate(t_s, dt, sensors)
         engaged = self._gyro_seen and not first
         if engaged:
-            commands = self.hold.step(self._attitude, sensors.vector("imu.gyro"), self.reference, dt)
+            commands = self.hold.step(self._attitude, sensors.vector(f"{self.params.imu}.gyro"), self.reference, dt)
         else:
             commands = self.hold.mixer.mix(np.zeros(3))
         error = wrap_angle(self.reference - self._attitude)
         if engaged:
             self._score(t_s, error)
-        record: dict[str, Any] = {"engaged": engaged, "imu_age_s": sensors.age_s("imu.gyro_x")}
+        record: dict[str, Any] = {"engaged": engaged, "imu_age_s": sensors.age_s(self._gyro_x)}
         for k, axis in enumerate(AXES):
             record[f"{axis}_ref_rad"] = float(self.reference[k])
             record[f"{axis}_rad"] = float(self._attitude[k])
