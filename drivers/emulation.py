@@ -43,6 +43,12 @@ class FrameEmulator(Protocol):
         """The frames the node sends by itself now."""
 
 
+def next_period_s(scheduled: float, period: float, now: float) -> float:
+    """One ``period`` after ``scheduled`` [s]; re-phased to ``now`` when that has passed already (a late wall-clock emit)."""
+    t = scheduled + period
+    return t if t > now else now + period
+
+
 class LockstepTimer:
     """Runs an emulator's self-timed output on the virtual clock: ``deliver(emulator.emit())`` at each ``next_event_s``.
 

@@ -43,6 +43,20 @@ PROTOCOLS: dict[str, ProtocolEntry] = {
         device="drivers.razor.device:from_rig",
         emulator="drivers.razor.emulator:from_rig",
     ),
+    "dronecan_esc": ProtocolEntry(
+        settings="drivers.dronecan_esc.device:EscSettings",
+        channel="drivers.dronecan_esc.device:EscChannel",
+        exports="drivers.dronecan_esc.device:exports",
+        device="drivers.dronecan_esc.device:from_rig",
+        emulator="drivers.dronecan_esc.emulator:from_rig",
+    ),
+    "canopen_encoder": ProtocolEntry(
+        settings="drivers.canopen_encoder.device:EncoderSettings",
+        channel="drivers.canopen_encoder.device:EncoderChannel",
+        exports="drivers.canopen_encoder.device:exports",
+        device="drivers.canopen_encoder.device:from_rig",
+        emulator="drivers.canopen_encoder.emulator:from_rig",
+    ),
     "mavlink_fc": ProtocolEntry(
         settings="drivers.mavlink_fc.device:MavlinkFcSettings",
         channel="drivers.mavlink_fc.device:MavlinkFcChannel",

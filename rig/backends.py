@@ -93,7 +93,8 @@ def _shared(cfg: RigConfig, open_link: Callable[[str, str, int], Any]) -> dict[s
         if device.bus:
             if device.bus not in by_bus:
                 bus = cfg.buses[device.bus]
-                by_bus[device.bus] = open_link(device.bus, bus.transport, bus.baud)
+                rate = bus.bitrate if bus.transport in CAN_TRANSPORTS else bus.baud
+                by_bus[device.bus] = open_link(device.bus, bus.transport, rate)
             shared = by_bus[device.bus]
             links[name] = shared.endpoint() if hasattr(shared, "endpoint") else shared  # a CAN bus: one view per device
         else:

@@ -31,7 +31,8 @@ class BusConfig:
 
     transport: str = field(metadata={"choices": tuple(device_registry.TRANSPORTS)})
     port: str = field(default="", metadata={"doc": "serial path/URL, CAN channel or UDP URL"})
-    baud: int = field(default=115200, metadata={"gt": 0, "doc": "serial baud rate, or the CAN bitrate [bit/s]"})
+    baud: int = field(default=115200, metadata={"gt": 0, "doc": "serial baud rate [bit/s]"})
+    bitrate: int = field(default=1_000_000, metadata={"gt": 0, "doc": "CAN bitrate [bit/s] (CAN transports)"})
 
 
 @dataclass(frozen=True)

@@ -30,13 +30,14 @@ OFF_LEVEL = f"plant.initial_angles_rad=[{TEN_DEG}, {TEN_DEG}, {TEN_DEG}]"
 # Emulated runs share this 2-core machine with the other test worker: a stall of a few tens of ms is
 # possible and says nothing about the runtime (the benchmarks measure timing). Staleness limits of
 # 0.5 s keep such a stall from stopping the run; a dead device still stops it.
-TOLERANT = ["--set", "devices.ioboard.stale_ms=500", "--set", "devices.imu.stale_ms=500"]
+def tolerant(rig) -> list[str]:
+    return [arg for name in config.read_document(rig)["devices"] for arg in ("--set", f"devices.{name}.stale_ms=500")]
 
 
 def hold(capsys, tmp_path, rig, backend, *extra):
     out = tmp_path / f"{rig.stem}-{backend}.mcap"
-    tolerant = TOLERANT if backend == "emulated" else []
-    summary = run_cli_json(capsys, "run", "hold", "--rig", rig, "--backend", backend, "--out", out, "--set", OFF_LEVEL, *tolerant, *extra)
+    tolerant_args = tolerant(rig) if backend == "emulated" else []
+    summary = run_cli_json(capsys, "run", "hold", "--rig", rig, "--backend", backend, "--out", out, "--set", OFF_LEVEL, *tolerant_args, *extra)
     return summary, out
 
 
@@ -197,3 +198,28 @@ def test_rig_emulate_serves_each_device_on_its_own_pty_until_ctrl_c(tmp_path) ->
 def test_help_of_emulate_and_a_missing_rig_fail_cleanly(capsys) -> None:
     code, _, err = run_cli(capsys, "emulate", "--rig", "rigs/none.toml")
     assert code != 0 and "no such rig file" in err and len(err.strip().splitlines()) == 1
+
+
+CAN_RIG = ROOT / "rigs" / "gimbal-quad-dronecan.toml"
+
+
+def test_hold_on_the_can_bus_rig_in_lockstep(capsys, tmp_path) -> None:
+    """CANopen encoders and DroneCAN ESCs share one bus (the lockstep in-process bus) with the Razor on serial."""
+    summary, out = hold(capsys, tmp_path, CAN_RIG, "lockstep", "--set", "experiment.duration_s=8")
+    assert summary["stop_reason"] == "completed"
+    for axis in ("roll", "pitch", "yaw"):
+        assert summary["metrics"][axis]["final_abs_error_rad"] < math.radians(1.0), axis
+    info = run_cli_json(capsys, "info", out)
+    rates = {c["topic"]: c["rate_hz"] for c in info["channels"]}
+    for encoder in ("enc_yaw", "enc_roll", "enc_pitch"):
+        assert rates[f"/devices/{encoder}/sample"] == pytest.approx(500.0, rel=1e-3), encoder
+    assert rates["/devices/esc/sample"] == pytest.approx(4 * 50.0, rel=0.02)  # four nodes' Status at 50 Hz each
+    assert all(d["parse_errors"] == d["crc_errors"] == 0 for d in info["devices"].values())
+
+
+def test_hold_on_the_can_bus_rig_over_slcan_against_emulated_nodes(capsys, tmp_path) -> None:
+    summary, _ = hold(capsys, tmp_path, CAN_RIG, "emulated", "--set", "experiment.duration_s=1")
+    assert summary["stop_reason"] == "completed"
+    stats = summary["device_stats"]
+    assert stats["esc"]["samples"] >= 100 and all(stats[e]["samples"] >= 100 for e in ("enc_yaw", "enc_roll", "enc_pitch"))
+    assert all(d["parse_errors"] == d["crc_errors"] == 0 for d in stats.values())
