@@ -308,9 +308,12 @@ def test_rig_file_rules() -> None:
     assert specs["imu.accel_z"].unit == "m/s2" and specs["imu.mag_x"].unit == "gauss" and specs["imu.gyro_y"].unit == "rad/s"
 
 
-def test_hold_runs_on_the_fc_in_lockstep(capsys, tmp_path) -> None:
-    result = run_cli_json(capsys, "run", "hold", "--rig", RIG, "--backend", "lockstep", "--set", "experiment.duration_s=3",
-                          "--out", tmp_path / "hold.mcap")
+@pytest.mark.parametrize("backend", ["lockstep", "emulated"])
+def test_hold_runs_on_the_fc(capsys, tmp_path, backend) -> None:
+    # emulated: staleness limits of 0.5 s so a stall of this shared 2-core machine cannot stop the run
+    tolerant = ["--set", "devices.imu.stale_ms=500", "--set", "devices.ioboard.stale_ms=500"] if backend == "emulated" else []
+    result = run_cli_json(capsys, "run", "hold", "--rig", RIG, "--backend", backend, "--set", "experiment.duration_s=3",
+                          *tolerant, "--out", tmp_path / "hold.mcap")
     assert result["stop_reason"] == "completed"
     fc = result["device_stats"]["imu"]
     assert fc["parse_errors"] == fc["crc_errors"] == fc["out_of_order"] == fc["extra"]["dropped"] == 0
