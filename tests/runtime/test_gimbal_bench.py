@@ -78,7 +78,10 @@ def test_hold_against_emulated_devices_agrees_with_lockstep(capsys, tmp_path) ->
     # the pty (lockstep: 0), IMU frames land a loop period earlier or later, a few cycles overrun on this
     # shared 2-core machine. A lockstep run with 1 ms of extra input delay differs from the plain one by
     # 1.05° on the pitch bar (the fastest axis, J = 0.0092 kg·m²) while the attitude swings through 10°:
-    # so 2° during the transient, and 0.25° (three encoder counts) once settled.
+    # so 2° during the transient. Once settled (t > 4 s) the axes sit still inside their bearings' Coulomb
+    # band — on the pitch bar ±1.06° (0.004 N·m over kp 0.216 N·m/rad) until the integral breaks it loose —
+    # so where each run stops depends on its path: 0.6° (7 counts; 0.26° seen), and the final errors agree
+    # to 0.25°.
     a, b = logread.read(lock_log).channel("/sensors"), logread.read(emu_log).channel("/sensors")
     ta, tb = a.times_ns() * 1e-9, b.times_ns() * 1e-9
     for axis in ("roll", "pitch", "yaw"):
@@ -86,7 +89,7 @@ def test_hold_against_emulated_devices_agrees_with_lockstep(capsys, tmp_path) ->
         inside = ta <= tb[-1]
         assert np.max(np.abs(ya - yb)[inside]) < math.radians(2.0), axis
         settled = inside & (ta > 4.0)
-        assert np.max(np.abs(ya - yb)[settled]) < math.radians(0.25), axis
+        assert np.max(np.abs(ya - yb)[settled]) < math.radians(0.6), axis
         assert abs(lock["metrics"][axis]["final_abs_error_rad"] - emu["metrics"][axis]["final_abs_error_rad"]) < math.radians(0.25)
 
 
