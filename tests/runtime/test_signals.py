@@ -23,6 +23,7 @@ LONG_EMULATED = [
     "--set", "plant.model=linear", "--set", "plant.num=[400.0]", "--set", "plant.den=[1.0, 8.0, 400.0]",
     "--set", "experiment.freq_hz=[2.0]", "--set", "experiment.offset=0.0", "--set", "experiment.amplitude=0.5",
     "--set", "experiment.settle_s=60", "--set", "experiment.approach_s=0.2",
+    "--set", "devices.ioboard.stale_ms=500",  # a stall of this shared machine must not end the run before the signal
 ]
 
 

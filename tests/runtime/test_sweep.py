@@ -85,7 +85,9 @@ def test_emulated_and_lockstep_give_the_same_bode_points(tmp_path, capsys) -> No
     results = {}
     for backend in ("lockstep", "emulated"):
         log = tmp_path / f"{backend}.mcap"
-        summary = run_cli_json(capsys, "run", "sweep", "--rig", HELICOPTER, "--backend", backend, "--out", log, *FAST)
+        # emulated: a 0.5-s staleness limit, so a stall of this shared machine cannot stop the run
+        tolerant = ["--set", "devices.ioboard.stale_ms=500"] if backend == "emulated" else []
+        summary = run_cli_json(capsys, "run", "sweep", "--rig", HELICOPTER, "--backend", backend, "--out", log, *FAST, *tolerant)
         assert summary["stop_reason"] == "completed"
         results[backend] = run_cli_json(capsys, "identify", log)["frf"]
     lock, emu = results["lockstep"], results["emulated"]
