@@ -98,6 +98,27 @@ class Device(Protocol):
         """Drive outputs to their safe values and release the transport (idempotent)."""
 
 
+class StreamingDevice:
+    """Defaults for a device that pushes samples by itself: nothing to request, no reply ever due, no commands.
+
+    Subclasses override what they do differently (a streaming flight controller
+    still takes commands in ``write`` and sends a heartbeat from ``begin_cycle``).
+    """
+
+    def begin_cycle(self) -> None:
+        """Nothing to request: the device streams."""
+
+    def awaiting(self) -> bool:
+        """Never: a streaming device has no reply due."""
+        return False
+
+    def missed(self) -> None:
+        """Never called: no reply is ever due."""
+
+    def write(self, commands: Mapping[str, float]) -> None:
+        """The device takes no commands."""
+
+
 def stale_limit_s(rate_hz: float | None, loop_rate_hz: float, timeout_ms: float, stale_ms: float | None) -> float:
     """Staleness limit [s]: ``stale_ms`` if set, else 5 sample periods but at least the reply timeout."""
     if stale_ms is not None:

@@ -32,14 +32,14 @@ from __future__ import annotations
 import math
 import select
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 from canopen.objectdictionary import ObjectDictionaryError
 
 from drivers.canopen_encoder import codec
-from drivers.device import ChannelSpec, DeviceHealth, DeviceSample, stale_limit_s
+from drivers.device import ChannelSpec, DeviceHealth, DeviceSample, StreamingDevice, stale_limit_s
 from rig.errors import ConfigError, DeviceError
 
 DEFAULT_RATE_HZ = 100.0
@@ -115,7 +115,7 @@ def exports(rig: Any, name: str) -> list[ChannelSpec]:
             ChannelSpec(f"{name}.speed", "sensor", "rad/s", description=f"CANopen encoder node {node}, speed value 0x6030.1")]
 
 
-class EncoderDevice:
+class EncoderDevice(StreamingDevice):
     """One CANopen encoder node behind a frame ``link``; ``clock_ns`` stamps receive times."""
 
     raw_title = "rig.CanOpenEncoderSample"
@@ -217,16 +217,6 @@ class EncoderDevice:
         self._last_tpdo_ns = self._last_heartbeat_ns = now
 
     # -- running -------------------------------------------------------------------------------
-    def begin_cycle(self) -> None:
-        """Nothing to request: the encoder streams TPDO1."""
-
-    def awaiting(self) -> bool:
-        """Never: a streaming device has no reply due."""
-        return False
-
-    def missed(self) -> None:
-        """Never called for a streaming device."""
-
     def poll(self) -> list[DeviceSample]:
         """One sample per TPDO1 since the last poll; then the heartbeat and staleness checks."""
         now = self._clock_ns()
@@ -270,9 +260,6 @@ class EncoderDevice:
             values[f"{self.name}.speed"] = cal.speed_to_si(tpdo.speed)
         raw = {"t_ns": now, "position": tpdo.position, "speed": tpdo.speed, "nmt_state": self.state}
         return DeviceSample(now, None, values, raw)
-
-    def write(self, commands: Mapping[str, float]) -> None:
-        """An encoder takes no commands."""
 
     def close(self) -> None:
         """NMT pre-operational (PDOs stop), link released (idempotent)."""

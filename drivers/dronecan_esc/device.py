@@ -35,7 +35,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from drivers.device import ChannelSpec, DeviceHealth, DeviceSample, stale_limit_s
+from drivers.device import ChannelSpec, DeviceHealth, DeviceSample, StreamingDevice, stale_limit_s
 from drivers.dronecan_esc import codec
 from rig.errors import ConfigError, DeviceError
 
@@ -140,7 +140,7 @@ def exports(rig: Any, name: str) -> list[ChannelSpec]:
     return specs
 
 
-class EscBusDevice:
+class EscBusDevice(StreamingDevice):
     """Every DroneCAN ESC of one bus behind a frame ``link``; ``clock_ns`` stamps receive times."""
 
     raw_title = "rig.DroneCanEscStatus"
@@ -201,13 +201,6 @@ class EscBusDevice:
         if now >= self._next_node_status_ns:
             self._next_node_status_ns = max(self._next_node_status_ns + NODE_STATUS_PERIOD_NS, now)
             self._send(codec.NodeStatus(uptime_s=(now - self._t_open_ns) // 1_000_000_000))
-
-    def awaiting(self) -> bool:
-        """Never: the ESCs stream their Status."""
-        return False
-
-    def missed(self) -> None:
-        """Never called for a streaming device."""
 
     def poll(self) -> list[DeviceSample]:
         """One sample per Status received since the last poll; then the silence checks."""

@@ -30,7 +30,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from drivers.device import ChannelSpec, DeviceHealth, DeviceSample, stale_limit_s
+from drivers.device import ChannelSpec, DeviceHealth, DeviceSample, StreamingDevice, stale_limit_s
 from drivers.mavlink_fc import codec
 from drivers.transport import Transport
 from plants.sensors import ImuParams
@@ -103,7 +103,7 @@ def exports(rig: Any, name: str) -> list[ChannelSpec]:
     return specs
 
 
-class MavlinkFcDevice:
+class MavlinkFcDevice(StreamingDevice):
     """A streaming MAVLink FC behind ``transport``; ``clock_ns`` stamps receive times and times the heartbeats."""
 
     raw_title = "rig.MavlinkFcSample"
@@ -195,13 +195,6 @@ class MavlinkFcDevice:
         if last is not None and not self._counts["heartbeat_lost"] and now - last > HEARTBEAT_LOSS_S * 1e9:
             self._counts["heartbeat_losses"] += 1
             self._counts["heartbeat_lost"] = 1
-
-    def awaiting(self) -> bool:
-        """Never: the FC streams."""
-        return False
-
-    def missed(self) -> None:
-        """Never called for a streaming device."""
 
     def poll(self) -> list[DeviceSample]:
         """The HIGHRES_IMU and ATTITUDE_QUATERNION samples that arrived since the last poll, oldest first."""

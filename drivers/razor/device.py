@@ -17,11 +17,11 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from drivers.device import ChannelSpec, DeviceHealth, DeviceSample, stale_limit_s
+from drivers.device import ChannelSpec, DeviceHealth, DeviceSample, StreamingDevice, stale_limit_s
 from drivers.razor import codec, firmware, units
 from drivers.transport import Transport
 from plants.sensors import ImuParams
@@ -72,7 +72,7 @@ def exports(rig: Any, name: str) -> list[ChannelSpec]:
     return specs
 
 
-class RazorDevice:
+class RazorDevice(StreamingDevice):
     """A streaming Razor IMU behind ``transport``; ``clock_ns`` stamps receive times."""
 
     raw_title = "rig.RazorSample"
@@ -118,16 +118,6 @@ class RazorDevice:
                     return
         raise DeviceError(f"{self.name}: Razor IMU did not answer #s{SYNCH_TOKEN.decode()} within {OPEN_TIMEOUT_S:g} s (wrong port or firmware?)")
 
-    def begin_cycle(self) -> None:
-        """Nothing to request: the IMU streams."""
-
-    def awaiting(self) -> bool:
-        """Never: a streaming device has no reply due."""
-        return False
-
-    def missed(self) -> None:
-        """Never called for a streaming device."""
-
     def poll(self) -> list[DeviceSample]:
         """The frames that arrived since the last poll, in SI."""
         data = self.transport.read(0)
@@ -157,9 +147,6 @@ class RazorDevice:
                   f"{self.name}.yaw": math.radians(event.yaw_deg)}
         raw = {"t_ns": t, "kind": "angles", "a": [event.yaw_deg, event.pitch_deg, event.roll_deg], "m": [], "g": []}
         return DeviceSample(t, None, values, raw)
-
-    def write(self, commands: Mapping[str, float]) -> None:
-        """The IMU takes no commands."""
 
     def close(self) -> None:
         """Streaming off, port released (idempotent)."""
