@@ -19,6 +19,35 @@ import numpy as np
 from rig.clock import Clock
 
 
+class StopRequest:
+    """A stop asked for from outside the loop (a signal handler): honoured at the next cycle boundary.
+
+    While a loop runs, ``request`` only marks it, and the loop raises
+    ``KeyboardInterrupt`` before its next cycle, so no cycle is cut in half (no
+    half-written command frame, no cycle logged but not counted); outside a loop
+    ``request`` raises at once.
+    """
+
+    def __init__(self) -> None:
+        self.pending: str | None = None
+        self.in_loop = False
+
+    def request(self, reason: str) -> None:
+        """Ask the running loop to stop (or raise ``KeyboardInterrupt`` now when none runs)."""
+        if not self.in_loop:
+            raise KeyboardInterrupt(reason)
+        self.pending = reason
+
+    def check(self) -> None:
+        """Raise ``KeyboardInterrupt`` if a stop was requested."""
+        if self.pending is not None:
+            reason, self.pending = self.pending, None
+            raise KeyboardInterrupt(reason)
+
+
+STOP = StopRequest()  # the process's one stop request (``rig run`` signal handlers set it)
+
+
 @dataclass(frozen=True)
 class CycleTiming:
     """One cycle's timing, all in ns: ``start_error_ns`` = actual − scheduled start."""
@@ -103,7 +132,8 @@ def run(
 ) -> TimingStats:
     """Run ``cycle(k, scheduled_t_ns)`` at fixed rate until it returns False.
 
-    ``on_timing`` receives each cycle's timing (e.g. to log it). Pass your own
+    A ``STOP`` requested while it runs raises ``KeyboardInterrupt`` at the next
+    cycle boundary. ``on_timing`` receives each cycle's timing (e.g. to log it). Pass your own
     ``recorder`` to keep the timing of a run that ends in an exception.
     ``on_start`` runs right before the schedule's t = 0 is taken (after the
     garbage collection below, which can take 100 ms), e.g. to start an
@@ -117,6 +147,7 @@ def run(
     gc.freeze()
     was_enabled = gc.isenabled()
     gc.disable()
+    STOP.in_loop = True
     try:
         if on_start is not None:
             on_start()
@@ -126,6 +157,7 @@ def run(
         while max_cycles is None or k < max_cycles:
             scheduled = t0 + tick * period_ns
             clock.sleep_until_ns(scheduled)
+            STOP.check()
             start = clock.now_ns()
             w0 = time.perf_counter_ns()
             keep_going = cycle(k, scheduled - t0)
@@ -147,6 +179,7 @@ def run(
             if k % 1000 == 0 and was_enabled:
                 gc.collect(0)
     finally:
+        STOP.in_loop = False
         if was_enabled:
             gc.enable()
         gc.unfreeze()

@@ -23,6 +23,7 @@ from rig.backends import BACKENDS
 from rig.commands._common import add_rig_arguments, load_rig, print_json, progress_bar
 from rig.config import RigConfig
 from rig.errors import ConfigError
+from rig.loop import STOP
 from rig.processes import TERMINATING_SIGNALS
 
 MAX_CYCLES = 10**9  # about 12 days at 1 kHz: a longer plan is a typo, not an experiment
@@ -64,13 +65,17 @@ def build_experiment(name: str, cfg: RigConfig) -> Experiment:
 
 @contextlib.contextmanager
 def interrupt_on_signals() -> Iterator[None]:
-    """Within the block, the first of ``TERMINATING_SIGNALS`` raises ``KeyboardInterrupt``; later ones are ignored."""
+    """Within the block, the first of ``TERMINATING_SIGNALS`` stops the run; later ones are ignored.
+
+    During the loop the stop comes at the next cycle boundary (``rig.loop.STOP``,
+    within one period); before it (opening devices) at once, as ``KeyboardInterrupt``.
+    """
     received: list[int] = []
 
     def handler(signum: int, frame: object) -> None:
         received.append(signum)
         if len(received) == 1:
-            raise KeyboardInterrupt(signal.Signals(signum).name)
+            STOP.request(signal.Signals(signum).name)
 
     previous = {signum: signal.signal(signum, handler) for signum in TERMINATING_SIGNALS}
     try:

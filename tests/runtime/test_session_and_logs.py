@@ -111,9 +111,12 @@ def test_sigterm_and_sighup_make_outputs_safe_and_finalize_like_ctrl_c(tmp_path,
     with interrupt_on_signals():  # what `rig run` installs around the session
         summary, out, backend = run_lockstep(tmp_path, experiment_cls)
     assert signal.getsignal(signum) == before  # restored afterwards
-    assert summary.stop_reason == "interrupted" and summary.cycles == 30
+    # The signal arrives during cycle 30 (t = 0.3 s): that cycle finishes — its command frame is written
+    # whole — and the loop stops at the next boundary, so 31 cycles, each logged in full.
+    assert summary.stop_reason == "interrupted" and summary.cycles == 31
     log = logread.read(out)
     assert log.finalized and log.damage is None
+    assert log.channel("/sensors").rows == log.channel("/commands").rows == 31
     assert [r["kind"] for _, r in log.channel("/events").messages] == ["start", "interrupted", "stop"]
     assert log.meta("summary")["stop_reason"] == "interrupted"
     board = backend.emulators["ioboard"]
