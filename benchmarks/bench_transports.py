@@ -1,0 +1,207 @@
+"""Benchmark of the emulated transports: sustained message rate, loss and receive latency, across processes.
+
+Prints, per transport, what a host process receives from a device process on
+this machine:
+- CAN: python-can's ``slcan`` host on a pty, fed by the emulator process's SLCAN
+  adapter (``drivers.emulator_process._SlcanPty``) sending ``--can-rate``
+  frames/s (default 5 000: 1 Mbit/s carries about 7 400–9 000) for
+  ``--can-seconds`` (default 60); each frame carries its send time and a
+  sequence number, so loss, reordering and latency are counted exactly;
+- serial: the I/O board's request/response round trip over a pty (driver and
+  emulator of ``drivers.ioboard``), as fast as it goes;
+- UDP on 127.0.0.1: datagrams of 32 bytes at 1 kHz, one way.
+Naive baseline for CAN: ``can.Bus.recv(timeout)`` one frame at a time with a
+blocking timeout, the usual script pattern, against rig's non-blocking drain.
+
+Run: ``.venv/bin/python benchmarks/bench_transports.py [--can-seconds 60]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing
+import os
+import select
+import socket
+import struct
+import time
+
+import can
+import numpy as np
+
+from drivers.canbus import SharedBus
+from drivers.emulator_process import _SlcanPty
+
+STAMP = struct.Struct("<II")  # sequence number, send time [µs mod 2³², CLOCK_MONOTONIC: shared by the processes]
+
+
+def _now_us() -> int:
+    return (time.monotonic_ns() // 1000) & 0xFFFFFFFF
+
+
+def _latency_us(sent_us: int) -> int:
+    return (_now_us() - sent_us) & 0xFFFFFFFF
+
+
+class _Source:
+    """A CAN node that sends ``rate`` stamped frames per second (the device side of the benchmark)."""
+
+    def __init__(self, rate: float) -> None:
+        self.period_s, self.next_s, self.seq = 1.0 / rate, time.monotonic(), 0
+
+    def feed(self, frame: can.Message) -> list[can.Message]:
+        return []
+
+    def next_event_s(self) -> float:
+        return self.next_s
+
+    def emit(self) -> list[can.Message]:
+        frames = []
+        now = time.monotonic()
+        while self.next_s <= now:  # catch up in bursts if the process was descheduled
+            frames.append(can.Message(arbitration_id=0x123, is_extended_id=False,
+                                      data=STAMP.pack(self.seq & 0xFFFFFFFF, _now_us())))
+            self.seq += 1
+            self.next_s += self.period_s
+        return frames
+
+
+def _serve_can(address_queue, done, rate: float, seconds: float) -> None:
+    pty = _SlcanPty()
+    source = _Source(rate)
+    pty.emulators.append(source)
+    address_queue.put(pty.address)
+    end = time.monotonic() + seconds + 2.0
+    while time.monotonic() < end and source.seq < rate * seconds:
+        wait = max(0.0, source.next_event_s() - time.monotonic())
+        ready, _, _ = select.select([pty.master], [], [], min(wait, 0.01))
+        if ready:
+            try:
+                pty.send(pty.host_bytes(os.read(pty.master, 4096)))
+            except OSError:
+                pass
+        if time.monotonic() >= source.next_event_s():
+            pty.send(pty.due_output(time.monotonic()))
+    address_queue.put(source.seq)
+    done.wait(30.0)  # the host has stopped reading: closing the pty now cannot hang up on it
+    pty.close()
+
+
+def can_run(rate: float, seconds: float, naive: bool) -> dict[str, float]:
+    queue: multiprocessing.Queue = multiprocessing.Queue()
+    done = multiprocessing.Event()
+    server = multiprocessing.Process(target=_serve_can, args=(queue, done, rate, seconds), daemon=True)
+    server.start()
+    address = queue.get(timeout=10)
+    bus = can.Bus(interface="slcan", channel=address, sleep_after_open=0, bitrate=1_000_000)
+    link = SharedBus(bus, address).endpoint()
+    seqs, latencies = [], []
+    end = time.monotonic() + seconds + 1.5
+    try:
+        while time.monotonic() < end:
+            if naive:
+                frame = bus.recv(0.01)
+                frames = [] if frame is None else [frame]
+            else:
+                select.select([link.fileno()], [], [], 0.01)
+                frames = link.recv()
+            for frame in frames:
+                seq, sent = STAMP.unpack(bytes(frame.data))
+                seqs.append(seq)
+                latencies.append(_latency_us(sent))
+            if len(seqs) >= rate * seconds:
+                break
+        sent_total = queue.get(timeout=5)
+    finally:
+        link.close()
+        done.set()
+        server.join(timeout=5)
+    seq = np.array(seqs)
+    lat = np.array(latencies, dtype=float)
+    return {
+        "sent": sent_total, "received": len(seq), "lost": sent_total - len(set(seqs)),
+        "reordered": int(np.sum(np.diff(seq) < 0)) if len(seq) > 1 else 0,
+        "rate": len(seq) / seconds, "p50_us": float(np.percentile(lat, 50)), "p99_us": float(np.percentile(lat, 99)),
+        "max_us": float(lat.max()),
+    }
+
+
+def serial_run(seconds: float) -> dict[str, float]:
+    from drivers.transport import wait_readable
+    from rig import config
+    from rig.backends import open_backend
+
+    cfg, doc = config.load("rigs/helicopter.toml", ["plant.model=linear", "plant.num=[1.0]", "plant.den=[1.0, 1.0]"])
+    backend = open_backend("emulated", cfg, doc)
+    backend.start()
+    board = backend.devices["ioboard"]
+    round_trips = []
+    end = time.monotonic() + seconds
+    try:
+        while time.monotonic() < end:
+            t0 = time.perf_counter_ns()
+            board.begin_cycle()
+            while not board.poll() and board.awaiting():
+                wait_readable([board.transport], 0.05)
+            round_trips.append(time.perf_counter_ns() - t0)
+            board.write({"motor": 0.0})
+    finally:
+        backend.close()
+    rt = np.array(round_trips) / 1e3
+    return {"rate": len(rt) / seconds, "p50_us": float(np.percentile(rt, 50)), "p99_us": float(np.percentile(rt, 99)), "max_us": float(rt.max())}
+
+
+def _send_udp(port: int, rate: float, seconds: float) -> None:
+    out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    period = 1.0 / rate
+    t_next = time.monotonic()
+    for seq in range(int(rate * seconds)):
+        while time.monotonic() < t_next:
+            pass
+        out.sendto(STAMP.pack(seq, _now_us()).ljust(32, b"\0"), ("127.0.0.1", port))
+        t_next += period
+    out.close()
+
+
+def udp_run(rate: float, seconds: float) -> dict[str, float]:
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sender = multiprocessing.Process(target=_send_udp, args=(sock.getsockname()[1], rate, seconds), daemon=True)
+    sender.start()
+    seqs, latencies = [], []
+    end = time.monotonic() + seconds + 1.0
+    sock.settimeout(0.05)
+    while time.monotonic() < end and len(seqs) < rate * seconds:
+        try:
+            data = sock.recv(64)
+        except socket.timeout:
+            continue
+        seq, sent = STAMP.unpack(data[: STAMP.size])
+        seqs.append(seq)
+        latencies.append(_latency_us(sent))
+    sender.join(timeout=5)
+    sock.close()
+    lat = np.array(latencies, dtype=float)
+    return {"sent": int(rate * seconds), "received": len(seqs), "lost": int(rate * seconds) - len(set(seqs)),
+            "rate": len(seqs) / seconds, "p50_us": float(np.percentile(lat, 50)), "p99_us": float(np.percentile(lat, 99)), "max_us": float(lat.max())}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--can-rate", type=float, default=5000.0, help="CAN frames per second")
+    parser.add_argument("--can-seconds", type=float, default=60.0, help="CAN run length [s]")
+    parser.add_argument("--seconds", type=float, default=5.0, help="serial and UDP run length [s]")
+    args = parser.parse_args()
+    for name, naive in (("rig (non-blocking drain)", False), ("naive recv(timeout) loop", True)):
+        r = can_run(args.can_rate, args.can_seconds if not naive else min(args.can_seconds, 10.0), naive)
+        print(f"CAN slcan pty, {args.can_rate:g} frames/s, {name}: sent {r['sent']}, received {r['received']}, lost {r['lost']},"
+              f" reordered {r['reordered']}, {r['rate']:.0f}/s; latency p50 {r['p50_us']:.0f} µs p99 {r['p99_us']:.0f} µs max {r['max_us']:.0f} µs")
+    s = serial_run(args.seconds)
+    print(f"serial pty, I/O board request/response: {s['rate']:.0f} round trips/s; p50 {s['p50_us']:.0f} µs p99 {s['p99_us']:.0f} µs max {s['max_us']:.0f} µs")
+    u = udp_run(1000.0, args.seconds)
+    print(f"UDP 127.0.0.1, 1000 datagrams/s: received {u['received']} of {u['sent']}, lost {u['lost']}; latency p50 {u['p50_us']:.0f} µs"
+          f" p99 {u['p99_us']:.0f} µs max {u['max_us']:.0f} µs")
+
+
+if __name__ == "__main__":
+    main()
