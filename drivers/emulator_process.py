@@ -44,6 +44,7 @@ from drivers.sim_world import SimWorld
 from rig import config
 
 IDLE_STEP_S = 0.001  # while idle the plant is integrated up to now at least this often, so a request finds it nearly there
+MAX_BACKLOG_BYTES = 64 * 1024  # what a USB-CDC device's host-side tty buffers hold; beyond it output is dropped (counted)
 
 
 class _Pty:
@@ -63,6 +64,8 @@ class _Pty:
         self.address = os.ttyname(slave)
         self._slave = slave  # kept open so the master never sees EOF/EIO between host opens
         self.emulators: list[Any] = []
+        self.backlog = bytearray()  # output the pty could not take yet
+        self.dropped_bytes = 0
 
     def host_bytes(self, data: bytes) -> bytes:
         return b"".join(emulator.feed(data) for emulator in self.emulators)
@@ -71,11 +74,23 @@ class _Pty:
         return b"".join(emulator.emit() for emulator in self.emulators if (t := emulator.next_event_s()) is not None and t <= now)
 
     def send(self, data: bytes) -> None:
+        """Queue ``data`` for the host and write what the pty takes now (the rest waits for ``flush``)."""
         if data:
+            self.backlog += data
+            excess = len(self.backlog) - MAX_BACKLOG_BYTES
+            if excess > 0:  # the host stopped reading: drop the oldest, as an overrun FIFO does
+                del self.backlog[:excess]
+                self.dropped_bytes += excess
+        self.flush()
+
+    def flush(self) -> None:
+        """Write as much of the backlog as the pty takes."""
+        while self.backlog:
             try:
-                os.write(self.master, data)
-            except BlockingIOError:
-                pass  # host not reading: a real UART would overrun too
+                written = os.write(self.master, self.backlog)
+            except (BlockingIOError, OSError):
+                return
+            del self.backlog[:written]
 
     def close(self) -> None:
         os.close(self.master)
@@ -90,19 +105,22 @@ class _SlcanPty(_Pty):
     def __init__(self) -> None:
         super().__init__()
         self._decoder = slcan.SlcanAdapterDecoder()
+        self.channel_open = False  # an adapter reports bus traffic only between O (or L) and C
 
     def host_bytes(self, data: bytes) -> bytes:
         self._decoder.receive_data(data)
         out = b""
         while (event := self._decoder.next_event()) is not None:
             out += slcan.reply_to(event)
+            if isinstance(event, slcan.Control) and event.letter in ("O", "L", "C"):
+                self.channel_open = event.letter != "C"
             if isinstance(event, can.Message):
                 out += b"".join(slcan.encode_frame(f) for emulator in self.emulators for f in emulator.feed(event))
         return out
 
     def due_output(self, now: float) -> bytes:
         frames = [f for emulator in self.emulators if (t := emulator.next_event_s()) is not None and t <= now for f in emulator.emit()]
-        return b"".join(slcan.encode_frame(f) for f in frames)
+        return b"".join(slcan.encode_frame(f) for f in frames) if self.channel_open else b""
 
 
 def open_emulators(doc: dict, step_s: float, clock_s: Callable[[], float]) -> tuple[dict[str, dict[str, str]], list[_Pty], SimWorld]:
@@ -139,8 +157,10 @@ def serve_forever(ptys: list[_Pty], world: SimWorld, clock_s: WorldClock, keep_r
     while keep_running():
         due = [t for p in ptys for e in p.emulators if (t := e.next_event_s()) is not None]
         wait = IDLE_STEP_S if not due else min(IDLE_STEP_S, max(0.0, min(due) - clock_s()))
-        ready, _, _ = select.select(watched, [], [], wait)
-        if not ready:
+        ready, writable, _ = select.select(watched, [p.master for p in ptys if p.backlog], [], wait)
+        for fd in writable:
+            by_fd[fd].flush()
+        if not ready and not writable:
             world.advance_to(clock_s())
         for fd in ready:
             if fd == control_fd:
