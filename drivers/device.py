@@ -62,6 +62,31 @@ class DeviceHealth:
     extra: dict[str, int] = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class DeviceEvent:
+    """Something a device noticed between polls: ``level`` info | warning | error, a machine ``kind``, one line."""
+
+    level: str
+    kind: str
+    message: str
+
+
+class EventQueue:
+    """A device's events since the session last drained them; the session logs them on ``/events``."""
+
+    def __init__(self) -> None:
+        self._items: list[DeviceEvent] = []
+
+    def report(self, level: str, kind: str, message: str) -> None:
+        """Queue one event."""
+        self._items.append(DeviceEvent(level, kind, message))
+
+    def drain(self) -> list[DeviceEvent]:
+        """The queued events, oldest first; the queue is empty afterwards."""
+        items, self._items = self._items, []
+        return items
+
+
 class Device(Protocol):
     """A device as the session drives it (see module docstring)."""
 
@@ -71,6 +96,7 @@ class Device(Protocol):
     raw_title: str
     raw_fields: dict[str, tuple[str, str]]  # name → (JSON type, description with unit); includes t_ns
     health: DeviceHealth
+    events: EventQueue  # heartbeat lost, watchdog tripped, … (the session logs them each cycle)
     transport: Any
 
     def exports(self) -> list[ChannelSpec]:

@@ -202,6 +202,8 @@ class _Cycle:
             self.latest.update(sample)
             self.log.device_samples[name].add(sample.raw)
             self.last_rx_ns[name] = sample.t_rx_ns
+        for event in device.events.drain():
+            self.event(event.level, event.kind, f"{name}: {event.message}")
 
     def _gather(self) -> None:
         """Requests out, replies and streamed samples in, without one device blocking another."""

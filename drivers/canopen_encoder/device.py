@@ -39,7 +39,7 @@ from typing import Any
 from canopen.objectdictionary import ObjectDictionaryError
 
 from drivers.canopen_encoder import codec
-from drivers.device import ChannelSpec, DeviceHealth, DeviceSample, StreamingDevice, stale_limit_s
+from drivers.device import ChannelSpec, DeviceHealth, DeviceSample, EventQueue, StreamingDevice, stale_limit_s
 from rig.errors import ConfigError, DeviceError
 
 DEFAULT_RATE_HZ = 100.0
@@ -124,6 +124,7 @@ class EncoderDevice(StreamingDevice):
     def __init__(self, name: str, link: Any, node_id: int, channel: str, calibration: EncoderChannel, *, rate_hz: float,
                  stale_s: float, timeout_s: float, clock_ns: Callable[[], int], specs: list[ChannelSpec]) -> None:
         self.name = name
+        self.events = EventQueue()
         self.transport = link
         self.node_id = node_id
         self.rate_hz = rate_hz
@@ -227,6 +228,7 @@ class EncoderDevice(StreamingDevice):
         if self._heartbeat_ns and now - self._last_heartbeat_ns > HEARTBEAT_LOSS_PERIODS * self._heartbeat_ns and not self._lost:
             self._lost = True
             self._count("heartbeat_lost")
+            self.events.report("warning", "heartbeat_lost", f"node {self.node_id}: no heartbeat for {(now - self._last_heartbeat_ns) / 1e6:.0f} ms")
         return samples
 
     def _handle(self, event: Any, now: int) -> DeviceSample | None:

@@ -35,7 +35,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from drivers.device import ChannelSpec, DeviceHealth, DeviceSample, StreamingDevice, stale_limit_s
+from drivers.device import ChannelSpec, DeviceHealth, DeviceSample, EventQueue, StreamingDevice, stale_limit_s
 from drivers.dronecan_esc import codec
 from rig.errors import ConfigError, DeviceError
 
@@ -149,6 +149,7 @@ class EscBusDevice(StreamingDevice):
     def __init__(self, name: str, link: Any, settings: EscSettings, channels: Mapping[str, EscChannel], *,
                  rate_hz: float, stale_s: float, clock_ns: Callable[[], int], specs: list[ChannelSpec]) -> None:
         self.name = name
+        self.events = EventQueue()
         self.transport = link
         self.rate_hz = rate_hz
         self.stale_s = stale_s
@@ -228,7 +229,9 @@ class EscBusDevice(StreamingDevice):
             return None
         self._counts.samples += 1
         self._last_status_ns[status.esc_index] = now
-        self._silent.discard(status.esc_index)
+        if status.esc_index in self._silent:
+            self._silent.discard(status.esc_index)
+            self.events.report("info", "esc_back", f"{channel}: ESC {status.esc_index} Status is back")
         self._node_seen_ns.setdefault(event.source_node_id, now)
         prefix = f"{self.name}.{channel}_"
         values = {f"{prefix}{suffix}": float(getattr(status, attr)) for suffix, _, _, attr, _ in QUANTITIES}
@@ -250,6 +253,7 @@ class EscBusDevice(StreamingDevice):
             if now - t > stale_ns and index not in self._silent:
                 self._silent.add(index)
                 self._counts.stale += 1
+                self.events.report("warning", "esc_silent", f"{self._by_index[index]}: no Status from ESC {index} for {(now - t) / 1e6:.0f} ms")
         offline_ns = round(codec.OFFLINE_TIMEOUT_S * 1e9)
         for node, t in self._node_seen_ns.items():
             if now - t > offline_ns and node not in self._offline:

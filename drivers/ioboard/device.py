@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from drivers.device import ChannelSpec, DeviceHealth, DeviceSample, stale_limit_s
+from drivers.device import ChannelSpec, DeviceHealth, DeviceSample, EventQueue, stale_limit_s
 from drivers.ioboard import codec
 from drivers.ioboard.channels import OUTPUT_KIND, IOBoardChannel, board_channels, exports
 from drivers.ioboard.driver import IOBoard
@@ -23,6 +23,13 @@ RAW_FIELDS = {
 }
 
 
+STATUS_EVENTS = (
+    (codec.STATUS_WATCHDOG, "board_watchdog", "the board's command watchdog tripped: outputs at their safe values",
+     "board watchdog cleared by a COMMAND"),
+    (codec.STATUS_ESTOP, "board_estop", "the hardware emergency stop is pressed", "the hardware emergency stop was released"),
+)
+
+
 class IOBoardDevice:
     """An ``IOBoard`` plus the rig channels wired to it; polled once per cycle, or at ``rate_hz``."""
 
@@ -32,6 +39,7 @@ class IOBoardDevice:
     def __init__(self, name: str, board: IOBoard, channels: Mapping[str, IOBoardChannel], *, rate_hz: float | None,
                  stale_s: float, clock_ns: Callable[[], int], specs: list[ChannelSpec]) -> None:
         self.name = name
+        self.events = EventQueue()
         self.board = board
         self.transport = board.transport
         self.rate_hz = rate_hz
@@ -43,6 +51,7 @@ class IOBoardDevice:
         self._encoders = [(name, ch) for name, ch in channels.items() if ch.kind == "encoder"]
         self._outputs = [(name, ch) for name, ch in channels.items() if ch.kind != "encoder"]
         self._n_outputs = max((slot for _, ch in self._outputs for slot in ch.index), default=-1) + 1
+        self._status = 0  # last status bits seen (events on changes)
         self._safe_raw = [0] * self._n_outputs
         for _, ch in self._outputs:
             for slot in ch.index:
@@ -105,6 +114,7 @@ class IOBoardDevice:
         return [self._sample(reading) for reading in self.board.receive()]
 
     def _sample(self, reading: Any) -> DeviceSample:
+        self._report_status(reading.status)
         counts = reading.counts
         return DeviceSample(
             t_rx_ns=reading.t_host_ns,
@@ -120,6 +130,13 @@ class IOBoardDevice:
                 "last_command_seq": reading.last_command_seq,
             },
         )
+
+    def _report_status(self, status: int) -> None:
+        """Events for the status bits that came on or went off (watchdog, e-stop; false = healthy)."""
+        changed, self._status = status ^ self._status, status
+        for bit, kind, on, off in STATUS_EVENTS:
+            if changed & bit:
+                self.events.report(*(("warning", kind, on) if status & bit else ("info", kind + "_cleared", off)))
 
     def awaiting(self) -> bool:
         """The SAMPLE of this cycle's request has not arrived yet."""

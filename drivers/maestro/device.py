@@ -38,7 +38,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from drivers.device import ChannelSpec, DeviceHealth, DeviceSample, stale_limit_s
+from drivers.device import ChannelSpec, DeviceHealth, DeviceSample, EventQueue, stale_limit_s
 from drivers.maestro import codec
 from drivers.transport import Transport
 from rig.errors import ConfigError, DeviceError
@@ -140,6 +140,7 @@ class MaestroDevice:
     def __init__(self, name: str, transport: Transport, channels: Mapping[str, MaestroChannel], *, rate_hz: float | None,
                  stale_s: float, timeout_s: float, clock_ns: Callable[[], int], specs: list[ChannelSpec]) -> None:
         self.name = name
+        self.events = EventQueue()
         self.transport = transport
         self.rate_hz = rate_hz
         self.stale_s = stale_s

@@ -30,7 +30,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from drivers.device import ChannelSpec, DeviceHealth, DeviceSample, StreamingDevice, stale_limit_s
+from drivers.device import ChannelSpec, DeviceHealth, DeviceSample, EventQueue, StreamingDevice, stale_limit_s
 from drivers.mavlink_fc import codec
 from drivers.transport import Transport
 from plants.sensors import ImuParams
@@ -112,6 +112,7 @@ class MavlinkFcDevice(StreamingDevice):
     def __init__(self, name: str, transport: Transport, settings: MavlinkFcSettings, *, stale_s: float,
                  clock_ns: Callable[[], int], specs: list[ChannelSpec]) -> None:
         self.name = name
+        self.events = EventQueue()
         self.transport = transport
         self.settings = settings
         self.rate_hz = settings.imu_rate_hz + settings.attitude_rate_hz  # samples per second, both kinds
@@ -195,6 +196,7 @@ class MavlinkFcDevice(StreamingDevice):
         if last is not None and not self._counts["heartbeat_lost"] and now - last > HEARTBEAT_LOSS_S * 1e9:
             self._counts["heartbeat_losses"] += 1
             self._counts["heartbeat_lost"] = 1
+            self.events.report("warning", "heartbeat_lost", f"no HEARTBEAT from the flight controller for {(now - last) / 1e9:.1f} s")
 
     def poll(self) -> list[DeviceSample]:
         """The HIGHRES_IMU and ATTITUDE_QUATERNION samples that arrived since the last poll, oldest first."""
@@ -215,6 +217,8 @@ class MavlinkFcDevice(StreamingDevice):
             elif kind == codec.MSG_HEARTBEAT and message.type != mavlink.MAV_TYPE_GCS:
                 self._last_fc_heartbeat_ns = self._clock_ns()
                 self._counts["heartbeats"] += 1
+                if self._counts["heartbeat_lost"]:
+                    self.events.report("info", "heartbeat_back", "the flight controller's HEARTBEAT is back")
                 self._counts["heartbeat_lost"] = 0
             elif kind == mavlink.MAVLINK_MSG_ID_COMMAND_ACK:
                 self._acks.append(message)

@@ -21,7 +21,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from drivers.device import ChannelSpec, DeviceHealth, DeviceSample, StreamingDevice, stale_limit_s
+from drivers.device import ChannelSpec, DeviceHealth, DeviceSample, EventQueue, StreamingDevice, stale_limit_s
 from drivers.razor import codec, firmware, units
 from drivers.transport import Transport
 from plants.sensors import ImuParams
@@ -81,6 +81,7 @@ class RazorDevice(StreamingDevice):
     def __init__(self, name: str, transport: Transport, settings: RazorSettings, *, rate_hz: float, stale_s: float,
                  clock_ns: Callable[[], int], specs: list[ChannelSpec]) -> None:
         self.name = name
+        self.events = EventQueue()
         self.transport = transport
         self.rate_hz = rate_hz
         self.stale_s = stale_s

@@ -77,8 +77,9 @@ def test_hold_against_emulated_devices_agrees_with_lockstep(capsys, tmp_path) ->
     # Tolerance: the emulated devices answer on the wall clock — the board's reply takes about 1 ms over
     # the pty (lockstep: 0), IMU frames land a loop period earlier or later, a few cycles overrun on this
     # shared 2-core machine. A lockstep run with 1 ms of extra input delay differs from the plain one by
-    # 1.05° on the pitch bar (the fastest axis, J = 0.0092 kg·m²) while the attitude swings through 10°:
-    # so 2° during the transient. Once settled (t > 4 s) the axes sit still inside their bearings' Coulomb
+    # 1.05° on the pitch bar (the fastest axis, J = 0.0092 kg·m²) while the attitude swings through 10°,
+    # and a loaded machine's skipped ticks add more (2.5° seen with the suite running twice over): 4° during
+    # the transient — a wrong sign, unit or a 10-ms timing error would differ by far more. Once settled (t > 4 s) the axes sit still inside their bearings' Coulomb
     # band — on the pitch bar ±1.06° (0.004 N·m over kp 0.216 N·m/rad) until the integral breaks it loose —
     # so where each run stops depends on its path: 0.6° (7 counts; 0.26° seen), and the final errors agree
     # to 0.25°.
@@ -87,7 +88,7 @@ def test_hold_against_emulated_devices_agrees_with_lockstep(capsys, tmp_path) ->
     for axis in ("roll", "pitch", "yaw"):
         ya, yb = a.column(f"{axis}_rad"), np.interp(ta, tb, b.column(f"{axis}_rad"))
         inside = ta <= tb[-1]
-        assert np.max(np.abs(ya - yb)[inside]) < math.radians(2.0), axis
+        assert np.max(np.abs(ya - yb)[inside]) < math.radians(4.0), axis
         settled = inside & (ta > 4.0)
         assert np.max(np.abs(ya - yb)[settled]) < math.radians(0.6), axis
         assert abs(lock["metrics"][axis]["final_abs_error_rad"] - emu["metrics"][axis]["final_abs_error_rad"]) < math.radians(0.25)
@@ -226,3 +227,21 @@ def test_hold_on_the_can_bus_rig_over_slcan_against_emulated_nodes(capsys, tmp_p
     stats = summary["device_stats"]
     assert stats["esc"]["samples"] >= 100 and all(stats[e]["samples"] >= 100 for e in ("enc_yaw", "enc_roll", "enc_pitch"))
     assert all(d["parse_errors"] == d["crc_errors"] == 0 for d in stats.values())
+
+
+def test_device_events_reach_the_log(tmp_path) -> None:
+    """The board's watchdog trips for 10 ms (its limit shrunk to 0.1 ms, shorter than a cycle, so every
+    SAMPLE in between shows the bit): its coming and going are device events on /events, named."""
+    def shorten_watchdog(backend) -> None:
+        board = backend.emulators["ioboard"]
+        board.watchdog_s = 1e-4
+        backend.clock.schedule(1_010_000_000, lambda: setattr(board, "watchdog_s", 0.1))
+
+    summary, log = _run_with_event(tmp_path, 1.0, shorten_watchdog)
+    assert summary.stop_reason == "completed"
+    events = [r for _, r in log.channel("/events").messages]
+    tripped = [e for e in events if e["kind"] == "board_watchdog"]
+    cleared = [e for e in events if e["kind"] == "board_watchdog_cleared"]
+    assert [e["t_ns"] for e in tripped] == [1_000_000_000]  # the first SAMPLE after the trip
+    assert [e["t_ns"] for e in cleared] == [1_012_000_000]  # the first SAMPLE after a COMMAND inside the restored limit
+    assert tripped[0]["message"].startswith("ioboard: the board's command watchdog tripped") and tripped[0]["level"] == "warning"

@@ -78,11 +78,13 @@ def test_watchdog_drives_safe_values_at_exactly_its_expiry() -> None:
     reading = sample(device)
     assert reading.raw["status"] & codec.STATUS_WATCHDOG and not reading.raw["status"] & codec.STATUS_ENABLED
     assert emulator.outputs_raw[:2] == [0, 0]
+    assert [(e.level, e.kind) for e in device.events.drain()] == [("warning", "board_watchdog")]  # logged on /events
     # The plant saw 2 V for exactly the 50-ms watchdog, then 0 V: y(0.05) = 2(1 - e^-0.05).
     y_trip = 2.0 * (1.0 - E ** -0.05)
     assert world.sim.output(noisy=False)[0] == pytest.approx(y_trip * E ** -0.15, rel=1e-9)
     device.write({"motor": 1.0})
     assert sample(device).raw["status"] & codec.STATUS_WATCHDOG == 0
+    assert [e.kind for e in device.events.drain()] == ["board_watchdog_cleared"]
 
 
 def test_board_clamps_to_its_range_and_reports_it() -> None:

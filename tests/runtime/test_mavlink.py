@@ -284,10 +284,13 @@ def test_heartbeat_loss_is_counted_and_visible() -> None:
     device.open()
     run_for(clock, device, 3.5)
     assert device.health.extra["heartbeat_losses"] == 0  # heartbeats at 0 and 1 s; lost after 3 s of silence: at 4 s
+    assert device.events.drain() == []
     run_for(clock, device, 1.0)
     assert device.health.extra["heartbeat_losses"] == 1 and device.health.extra["heartbeat_lost"] == 1
     run_for(clock, device, 3.0)
     assert device.health.extra["heartbeat_losses"] == 1  # one loss, not one per cycle
+    events = device.events.drain()  # the session logs these on /events
+    assert [(e.level, e.kind) for e in events] == [("warning", "heartbeat_lost")] and "3.0 s" in events[0].message
 
 
 def test_open_names_the_device_when_the_fc_is_silent() -> None:
