@@ -42,6 +42,10 @@ class FrameLink(Protocol):
     def close(self) -> None:
         """Release this device's view of the bus (idempotent)."""
 
+    @property
+    def error_frames(self) -> int:
+        """CAN error frames seen on the bus so far (not delivered as frames; devices put them in their health)."""
+
 
 class _Endpoint:
     """One device's view of a shared bus."""
@@ -63,6 +67,10 @@ class _Endpoint:
 
     def fileno(self) -> int | None:
         return self._owner.fileno()
+
+    @property
+    def error_frames(self) -> int:
+        return self._owner.error_frames
 
     def close(self) -> None:
         if not self.closed:
@@ -124,6 +132,7 @@ class LockstepCanBus:
         self._endpoints: list[_Endpoint] = []
         self._timers: list[LockstepTimer] = []
         self._emulators: list[FrameEmulator] = []
+        self.error_frames = 0  # the simulated bus is error-free
 
     def attach(self, emulator: FrameEmulator) -> None:
         """Put a node emulator on the bus; its self-timed frames go out at its ``next_event_s``."""

@@ -154,7 +154,8 @@ class EncoderDevice(StreamingDevice):
     def health(self) -> DeviceHealth:
         """Decoder and supervision counters (see module docstring)."""
         c = self._counts
-        return DeviceHealth(samples=c.samples, parse_errors=self._decoder.stats.parse_errors, stale=c.stale, extra=dict(c.extra))
+        return DeviceHealth(samples=c.samples, parse_errors=self._decoder.stats.parse_errors, stale=c.stale,
+                            extra={"bus_error_frames": self.transport.error_frames, **c.extra})
 
     def _count(self, key: str) -> None:
         self._counts.extra[key] = self._counts.extra.get(key, 0) + 1

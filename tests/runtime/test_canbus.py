@@ -121,6 +121,9 @@ def test_a_shared_bus_gives_every_device_every_frame() -> None:
         assert a.recv() == [] and b.recv() == []
         a.send(can.Message(arbitration_id=0x55, is_extended_id=False, data=b"\x01"))
         assert other.recv(1.0).arbitration_id == 0x55
+        other.send(can.Message(is_error_frame=True))  # counted, never delivered as a frame
+        time.sleep(0.05)
+        assert a.recv() == [] and a.error_frames == b.error_frames == 1
     finally:
         a.close()
         b.close()

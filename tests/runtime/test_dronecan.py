@@ -43,6 +43,10 @@ class HubLink:
     def fileno(self) -> None:
         return None
 
+    @property
+    def error_frames(self) -> int:
+        return 0  # the stand-in bus carries no error frames
+
     def close(self) -> None:
         self.closed = True
 
@@ -393,7 +397,7 @@ def test_foreign_traffic_is_counted_not_fatal() -> None:
     assert device.poll() == []
     health = device.health
     assert health.crc_errors == 1
-    assert health.extra == {"unknown_type": 1, "node_error": 1, "foreign_commands": 1}
+    assert health.extra == {"unknown_type": 1, "node_error": 1, "foreign_commands": 1, "bus_error_frames": 0}
 
 
 @pytest.mark.parametrize(
