@@ -13,6 +13,18 @@ ROOT = Path(__file__).resolve().parents[1]
 HELICOPTER = ROOT / "rigs" / "helicopter.toml"
 
 
+def stall_tolerant(rig: Path) -> list[str]:
+    """``--set`` arguments giving every device of ``rig`` a 0.5-s staleness limit, for emulated runs.
+
+    Emulated runs share this 2-core machine with the other test worker: a stall of a few tens of ms is
+    possible and says nothing about the runtime (the benchmarks measure timing); a dead device still
+    stops the run.
+    """
+    from rig import config
+
+    return [arg for name in config.read_document(rig)["devices"] for arg in ("--set", f"devices.{name}.stale_ms=500")]
+
+
 def run_cli(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
     """Run ``rig ARGV`` in-process; returns (exit code, stdout, stderr)."""
     code = main([str(a) for a in argv])

@@ -70,35 +70,28 @@ class IOBoardDevice:
             crc_errors=d.crc_errors, timeouts=s.timeouts, stale=s.stale, out_of_order=s.out_of_order, skipped_bytes=d.skipped_bytes,
         )
 
-    def _output_configs(self) -> list[codec.ConfigureOutput]:
+    def _output_configs(self, info: codec.Info) -> list[codec.ConfigureOutput]:
+        """One CONFIGURE_OUTPUT per board output the rig drives: analog within the board's range, PWM within the channel's."""
         configs = []
         for name, ch in self._outputs:
             kind = OUTPUT_KIND[ch.kind]
-            if kind is codec.OutputKind.ANALOG:
-                low, high = -0x8000, 0x7FFF  # narrowed to the board's electrical range in open()
-            else:
-                low, high = ch.pulse_min_us, ch.pulse_max_us
             for slot in ch.index:
+                if slot >= info.n_outputs:
+                    raise DeviceError(f"channels.{name}.index: output {slot} beyond the board's {info.n_outputs} outputs")
+                if kind is codec.OutputKind.ANALOG:
+                    low, high = info.outputs[slot].analog_min_mv, info.outputs[slot].analog_max_mv
+                else:
+                    low, high = ch.pulse_min_us, ch.pulse_max_us
                 configs.append(codec.ConfigureOutput(index=slot, kind=kind, minimum=low, maximum=high, safe=ch.to_raw(ch.safe_value())))
         return configs
 
     def open(self) -> None:
         """HELLO/INFO, then check every channel's slot against the board, configure watchdog and outputs."""
-        probe = self.board.open()
+        info = self.board.open()
         for name, ch in self._encoders:
-            if ch.index[0] >= probe.n_encoders:
-                raise DeviceError(f"channels.{name}.index: encoder slot {ch.index[0]} beyond the board's {probe.n_encoders} counters")
-        configs = []
-        for config in self._output_configs():
-            if config.index >= probe.n_outputs:
-                owner = next(n for n, ch in self._outputs if config.index in ch.index)
-                raise DeviceError(f"channels.{owner}.index: output {config.index} beyond the board's {probe.n_outputs} outputs")
-            if config.kind is codec.OutputKind.ANALOG:
-                out = probe.outputs[config.index]
-                config = codec.ConfigureOutput(index=config.index, kind=config.kind, minimum=out.analog_min_mv,
-                                               maximum=out.analog_max_mv, safe=config.safe)
-            configs.append(config)
-        self.board.configure_outputs(configs)
+            if ch.index[0] >= info.n_encoders:
+                raise DeviceError(f"channels.{name}.index: encoder slot {ch.index[0]} beyond the board's {info.n_encoders} counters")
+        self.board.configure_outputs(self._output_configs(info))
 
     def begin_cycle(self) -> None:
         """REQUEST_SAMPLE, once per cycle or when the board's own ``rate_hz`` period has passed."""

@@ -19,7 +19,7 @@ from drivers.transport import SerialTransport
 from experiments.base import experiment_class
 from plants import registry
 from rig import config, logread, schema, session
-from tests.conftest import ROOT, run_cli, run_cli_json
+from tests.conftest import ROOT, run_cli, run_cli_json, stall_tolerant
 
 QUAD = ROOT / "rigs" / "gimbal-quad.toml"
 BIROTOR = ROOT / "rigs" / "gimbal-birotor.toml"
@@ -27,16 +27,9 @@ TEN_DEG = math.radians(10.0)
 OFF_LEVEL = f"plant.initial_angles_rad=[{TEN_DEG}, {TEN_DEG}, {TEN_DEG}]"
 
 
-# Emulated runs share this 2-core machine with the other test worker: a stall of a few tens of ms is
-# possible and says nothing about the runtime (the benchmarks measure timing). Staleness limits of
-# 0.5 s keep such a stall from stopping the run; a dead device still stops it.
-def tolerant(rig) -> list[str]:
-    return [arg for name in config.read_document(rig)["devices"] for arg in ("--set", f"devices.{name}.stale_ms=500")]
-
-
 def hold(capsys, tmp_path, rig, backend, *extra):
     out = tmp_path / f"{rig.stem}-{backend}.mcap"
-    tolerant_args = tolerant(rig) if backend == "emulated" else []
+    tolerant_args = stall_tolerant(rig) if backend == "emulated" else []
     summary = run_cli_json(capsys, "run", "hold", "--rig", rig, "--backend", backend, "--out", out, "--set", OFF_LEVEL, *tolerant_args, *extra)
     return summary, out
 

@@ -18,7 +18,7 @@ from drivers.transport import LoopbackLink
 from rig import config, logread
 from rig.clock import VirtualClock
 from rig.errors import ConfigError, DeviceError
-from tests.conftest import ROOT, run_cli_json
+from tests.conftest import ROOT, run_cli_json, stall_tolerant
 
 RIG = ROOT / "rigs" / "gimbal-birotor-maestro.toml"
 OFF_LEVEL = f"plant.initial_angles_rad=[{math.radians(10)}, {math.radians(10)}, {math.radians(10)}]"
@@ -373,8 +373,7 @@ def test_the_rig_file_moves_only_the_tilt_servos_to_the_maestro() -> None:
 @pytest.mark.parametrize("backend", ["lockstep", "emulated"])
 def test_hold_runs_with_the_tilt_servos_on_the_maestro(capsys, tmp_path, backend) -> None:
     out = tmp_path / f"hold-{backend}.mcap"
-    # Over ptys on a busy machine the rig's tight staleness limits trip first; this test is about the bytes, not the timing.
-    relaxed = ["--set", "devices.ioboard.stale_ms=200", "--set", "devices.servo.stale_ms=300"] if backend == "emulated" else []
+    relaxed = stall_tolerant(RIG) if backend == "emulated" else []  # this test is about the bytes, not the timing
     summary = run_cli_json(capsys, "run", "hold", "--rig", RIG, "--backend", backend, "--out", out,
                            "--set", "experiment.duration_s=3", "--set", OFF_LEVEL, *relaxed)
     assert summary["stop_reason"] == "completed"

@@ -26,7 +26,7 @@ from plants.rotations import quat_to_matrix
 from rig import config
 from rig.clock import VirtualClock, WallClock
 from rig.errors import ConfigError, DeviceError
-from tests.conftest import ROOT, run_cli_json
+from tests.conftest import ROOT, run_cli_json, stall_tolerant
 
 RIG = ROOT / "rigs" / "gimbal-quad-mavlink.toml"
 QUIET = [f"devices.imu.model.{k}=0.0" for k in ("gyro_noise_density", "gyro_bias_walk", "accel_noise_density", "accel_bias_walk",
@@ -313,8 +313,7 @@ def test_rig_file_rules() -> None:
 
 @pytest.mark.parametrize("backend", ["lockstep", "emulated"])
 def test_hold_runs_on_the_fc(capsys, tmp_path, backend) -> None:
-    # emulated: staleness limits of 0.5 s so a stall of this shared 2-core machine cannot stop the run
-    tolerant = ["--set", "devices.imu.stale_ms=500", "--set", "devices.ioboard.stale_ms=500"] if backend == "emulated" else []
+    tolerant = stall_tolerant(RIG) if backend == "emulated" else []
     result = run_cli_json(capsys, "run", "hold", "--rig", RIG, "--backend", backend, "--set", "experiment.duration_s=3",
                           *tolerant, "--out", tmp_path / "hold.mcap")
     assert result["stop_reason"] == "completed"

@@ -16,14 +16,14 @@ from mcap.reader import make_reader
 
 from rig import logread
 from rig.errors import LogError
-from tests.conftest import HELICOPTER
+from tests.conftest import HELICOPTER, stall_tolerant
 
 RIG = Path(sys.executable).with_name("rig")
 LONG_EMULATED = [
     "--set", "plant.model=linear", "--set", "plant.num=[400.0]", "--set", "plant.den=[1.0, 8.0, 400.0]",
     "--set", "experiment.freq_hz=[2.0]", "--set", "experiment.offset=0.0", "--set", "experiment.amplitude=0.5",
     "--set", "experiment.settle_s=60", "--set", "experiment.approach_s=0.2",
-    "--set", "devices.ioboard.stale_ms=500",  # a stall of this shared machine must not end the run before the signal
+    *stall_tolerant(HELICOPTER),  # a stall of this shared machine must not end the run before the signal
 ]
 
 

@@ -10,7 +10,7 @@ import pytest
 from experiments.sweep import SweepParams, SweepPlan
 from plants import registry
 from rig import config
-from tests.conftest import HELICOPTER, run_cli_json
+from tests.conftest import HELICOPTER, run_cli_json, stall_tolerant
 
 # Range 1 of seed 003 (6.16): G(s) = b / (s² + a1 s + a2).
 A1, A2, B = 0.061824, 0.2890, 0.1613
@@ -85,8 +85,7 @@ def test_emulated_and_lockstep_give_the_same_bode_points(tmp_path, capsys) -> No
     results = {}
     for backend in ("lockstep", "emulated"):
         log = tmp_path / f"{backend}.mcap"
-        # emulated: a 0.5-s staleness limit, so a stall of this shared machine cannot stop the run
-        tolerant = ["--set", "devices.ioboard.stale_ms=500"] if backend == "emulated" else []
+        tolerant = stall_tolerant(HELICOPTER) if backend == "emulated" else []
         summary = run_cli_json(capsys, "run", "sweep", "--rig", HELICOPTER, "--backend", backend, "--out", log, *FAST, *tolerant)
         assert summary["stop_reason"] == "completed"
         results[backend] = run_cli_json(capsys, "identify", log)["frf"]
