@@ -39,7 +39,7 @@ import numpy as np
 from controllers.attitude import matrix_to_euler
 from controllers.attitude_hold import AXES, AttitudeHold, TorqueMixer, wrap_angle
 from controllers.estimators import DCMFilter, VectorKalmanFilter
-from experiments.base import SensorView
+from experiments.base import ExperimentBase, Plan, SensorView, Span
 from plants.base import Plant
 from plants.gimbal import AXIS_NAMES, GimbalBench
 from rig import schema
@@ -101,7 +101,7 @@ def _axis_fields() -> dict[str, tuple[str, str]]:
     return fields
 
 
-class HoldExperiment:
+class HoldExperiment(ExperimentBase):
     """Holds ``params.reference_rad`` on a gimbal plant (see module docstring)."""
 
     name = "hold"
@@ -124,7 +124,7 @@ class HoldExperiment:
         try:
             mixer = TorqueMixer(p.frame, p.esc, p.servo, params.throttle_us)
         except ValueError as exc:
-            raise ConfigError("experiment.throttle_us", str(exc)) from None
+            raise ConfigError("experiment.hold.throttle_us", str(exc)) from None
         self.params = params
         self.plant = plant
         self.hold = AttitudeHold(mixer, kp=params.kp, ki=params.ki, kd=params.kd)
@@ -146,9 +146,14 @@ class HoldExperiment:
         self._max_abs = np.zeros(3)
         self._recent: collections.deque[tuple[float, np.ndarray]] = collections.deque()
 
-    def duration_s(self) -> float:
-        """Total run time [s]."""
-        return self.params.duration_s
+    def plan(self) -> Plan:
+        """Duration, the base throttle on every rotor, and the reference on the joint channels of its axes."""
+        key = "experiment.hold"
+        throttle = self.params.throttle_us
+        motors = tuple(Span(f"{key}.throttle_us", name, throttle, throttle) for name in self.hold.mixer.names if name.startswith("motor"))
+        refs = tuple(Span(f"{key}.reference_rad", axis, float(r), float(r)) for axis, r in zip(AXES, self.reference))
+        return Plan(duration_s=self.params.duration_s, duration_key=f"{key}.duration_s", commands=motors, references=refs,
+                    excitation={"type": "none", "reference_rad": list(self.params.reference_rad)})
 
     def outputs(self) -> list[str]:
         """ESC channels ``motor1..N`` [µs], and ``tilt1..N`` [rad] for tilting layouts."""

@@ -16,6 +16,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from experiments.base import ExperimentBase, Frequency, Plan, Span
 from plants.base import Plant
 from rig import schema
 from rig.errors import ConfigError
@@ -124,7 +125,7 @@ def _operating_input(plant: Plant, params: SweepParams) -> list[float]:
     return u
 
 
-class SweepExperiment:
+class SweepExperiment(ExperimentBase):
     """Runs a ``SweepPlan``: drives ``params.input``, records the plan's segment each cycle."""
 
     name = "sweep"
@@ -140,13 +141,29 @@ class SweepExperiment:
 
     def __init__(self, params: SweepParams, plant: Plant | None) -> None:
         self.params = params
-        self.plan = SweepPlan.build(params, plant)
+        self.schedule = SweepPlan.build(params, plant)
         self._t_last = -math.inf
         self._y_min, self._y_max = math.inf, -math.inf
 
-    def duration_s(self) -> float:
-        """Total run time [s]."""
-        return self.plan.duration_s
+    def plan(self) -> Plan:
+        """Duration, every frequency, and the command range offset ± amplitude on the input."""
+        p, key = self.params, "experiment.sweep"
+        return Plan(
+            duration_s=self.schedule.duration_s,
+            duration_key=f"{key}.{self._longest_part()}",
+            frequencies=tuple(Frequency(f"{key}.freq_hz[{i}]", f) for i, f in enumerate(p.freq_hz)),
+            commands=(Span(f"{key}.amplitude", p.input, p.offset - p.amplitude, p.offset + p.amplitude),),
+            excitation={"type": "stepped", "injection": "actuator", "channel": p.input,
+                        "t_start_s": self.schedule.segments[0].t_start, "t_stop_s": self.schedule.segments[-1].t_end},
+        )
+
+    def _longest_part(self) -> str:
+        """The parameter behind most of the run time (what a refused duration names)."""
+        p, n = self.params, len(self.params.freq_hz)
+        periods = sum(1.0 / f for f in p.freq_hz)
+        parts = {"approach_s": 2 * p.approach_s, "settle_s": n * self.schedule.settle_s,
+                 "periods": p.periods * periods, "ramp_periods": p.ramp_periods * periods}
+        return max(parts, key=lambda name: parts[name])
 
     def outputs(self) -> list[str]:
         """The one actuator channel the sweep drives."""
@@ -158,7 +175,7 @@ class SweepExperiment:
 
     def step(self, t_s: float, sensors: Mapping[str, float]) -> tuple[dict[str, float], dict[str, Any]]:
         """Command for this cycle and the excitation record."""
-        value, segment, index, freq = self.plan.value(t_s)
+        value, segment, index, freq = self.schedule.value(t_s)
         self._t_last = t_s
         y = sensors[self.params.output]
         if y < self._y_min:
@@ -169,7 +186,7 @@ class SweepExperiment:
 
     def metrics(self) -> dict[str, Any]:
         """What the run covered: frequencies fully recorded, recorded time [s], measured output range [output unit]."""
-        segments = self.plan.segments
+        segments = self.schedule.segments
         recorded = sum(min(max(self._t_last - s.t_record, 0.0), s.t_end - s.t_record) for s in segments)
         return {
             "frequencies_hz": list(self.params.freq_hz),
@@ -181,4 +198,4 @@ class SweepExperiment:
 
     def describe(self) -> dict[str, Any]:
         """Parameters and plan."""
-        return self.plan.describe()
+        return self.schedule.describe()

@@ -36,6 +36,8 @@ from rig.config import RigConfig
 from rig.latest import LatestValues
 from rig.logfile import LogWriter, json_schema
 from rig.loop import CycleTiming, TimingRecorder, TimingStats, run as run_loop
+from rig.plancheck import DEFAULT_MAX_DURATION_S, check_plan
+from rig.runcontrol import Control
 from rig.safety import Envelope
 
 REPLY_FRACTION = 0.8  # a polled device's reply may take this share of the loop period at most
@@ -68,7 +70,7 @@ def field_name(channel: str, unit: str) -> str:
 
 @dataclass(frozen=True)
 class RunSummary:
-    """What a run did: ``stop_reason`` (completed | device_stale | envelope_trip | interrupted | error),
+    """What a run did: ``stop_reason`` (completed | aborted | device_stale | envelope_trip | interrupted | error),
     ``stop_detail`` (which device or channel, and why), the experiment's ``metrics``;
     ``speed_x`` is simulated (or real) seconds per wall second."""
 
@@ -171,12 +173,13 @@ class _Cycle:
     cannot hold the cycle past its period.
     """
 
-    def __init__(self, run_log: RunLog, backend: Backend, experiment: Any, envelope: Envelope, specs: list[ChannelSpec],
-                 n_cycles: int, period_ns: int, progress: Callable[[float, float], None] | None) -> None:
+    def __init__(self, run_log: RunLog, backend: Backend, experiment: Any, control: Control, envelope: Envelope,
+                 specs: list[ChannelSpec], n_cycles: int, period_ns: int, progress: Callable[[float, float], None] | None) -> None:
         self.log = run_log
         self.backend = backend
         self.devices = list(backend.devices.items())
         self.experiment = experiment
+        self.control = control
         self.envelope = envelope
         self.n_cycles = n_cycles
         self.duration_s = experiment.duration_s()
@@ -196,6 +199,13 @@ class _Cycle:
 
     def event(self, level: str, kind: str, message: str) -> None:
         self.log.event(self.backend.clock.now_ns(), level, kind, message)
+
+    def drain_control_events(self) -> None:
+        """Log what the experiment (or the operator) reported, at the times they reported it."""
+        events = self.control.events
+        while events:
+            t_s, level, kind, message = events.popleft()
+            self.log.event(round(t_s * 1e9), level, kind, message)
 
     def _take(self, name: str, device: Any) -> None:
         for sample in device.poll():
@@ -255,6 +265,10 @@ class _Cycle:
             self.event("error", "envelope_trip", trip.message())
             return False
         requested, record = self.experiment.step(t_ns * 1e-9, latest)
+        self.drain_control_events()
+        asked_stop = self.control.stop
+        if asked_stop is not None and asked_stop[0] == "aborted":
+            requested = {}  # an abort's cycle already writes safe values
         commands: dict[str, float] = {}
         command_row: dict[str, Any] = {"t_ns": t_ns}
         saturated = False
@@ -273,6 +287,9 @@ class _Cycle:
         run_log.experiment.add(record)
         if self.progress is not None and k % 50 == 0:
             self.progress(t_ns * 1e-9, self.duration_s)
+        if asked_stop is not None:
+            self.stop, self.stop_detail = asked_stop
+            return False
         return k + 1 < self.n_cycles
 
 
@@ -286,16 +303,26 @@ def run(
     progress: Callable[[float, float], None] | None = None,
     source: str = "",
     overwrite: bool = False,
+    max_duration_s: float = DEFAULT_MAX_DURATION_S,
+    operator: Any = None,
 ) -> RunSummary:
-    """Run ``experiment`` on ``backend_name`` and log to ``out_path``; returns the summary."""
+    """Run ``experiment`` on ``backend_name`` and log to ``out_path``; returns the summary.
+
+    The plan is checked against the rig first (``rig.plancheck``: a failed
+    check raises ``ConfigError`` before anything is opened or written);
+    ``operator`` is the operator's input for prompts (default: stdin on the
+    bench, none in simulation).
+    """
+    plan = experiment.plan()
+    check_plan(plan, cfg, max_duration_s)
     period_ns = round(1e9 / cfg.rate_hz)
-    n_cycles = math.floor(experiment.duration_s() * cfg.rate_hz) + 1
+    n_cycles = math.floor(plan.duration_s * cfg.rate_hz) + 1
     plant = plant_registry.build(cfg.plant)
     recorder = TimingRecorder(period_ns)
     log = LogWriter(out_path, blocking=backend_name == "lockstep", overwrite=overwrite)
     spec = cfg.plant
     log.metadata("rig", {"source": source, "name": cfg.name, "document": document})
-    log.metadata("experiment", {"name": experiment.name, **experiment.describe()})
+    log.metadata("experiment", {"name": experiment.name, **experiment.describe(), "checked_plan": schema.dump(plan)})
     log.metadata("plant", {"delay_s": spec.delay_s, "noise_std": spec.noise_std, "seed": spec.seed, **plant.describe()})
     log.metadata("software", software_versions())
     log.metadata(
@@ -323,7 +350,9 @@ def run(
         specs = backend.exports()
         log.metadata("channels", {"specs": [schema.dump(spec) for spec in specs]})
         run_log = RunLog(log, cfg, experiment, backend.devices, specs)
-        cycle = _Cycle(run_log, backend, experiment, Envelope(cfg.limits), specs, n_cycles, period_ns, progress)
+        control = Control(backend_name, cfg.rate_hz, lambda: backend.clock.now_ns() * 1e-9, operator)
+        experiment.bind(control)
+        cycle = _Cycle(run_log, backend, experiment, control, Envelope(cfg.limits), specs, n_cycles, period_ns, progress)
 
         def start() -> None:  # the loop's t = 0: clock origin, emulated world, first event
             backend.start()
@@ -345,11 +374,13 @@ def run(
         if backend is not None:
             device_stats = {name: schema.dump(d.health) for name, d in backend.devices.items()}
             backend.close()
+        if cycle is not None:
+            cycle.drain_control_events()
         if run_log is not None:
             run_log.event(backend.clock.now_ns(), "info", "stop", f"stopped: {stop}" + (f" ({stop_detail})" if stop_detail else ""))
             run_log.flush_blocks()
         stats = recorder.stats()
-        metrics = experiment.metrics() if hasattr(experiment, "metrics") else {}
+        metrics = experiment.metrics()
         summary = RunSummary(
             experiment=experiment.name,
             backend=backend_name,
@@ -366,6 +397,7 @@ def run(
             timing=stats,
             device_stats=device_stats,
         )
+        log.metadata("metrics", {"experiment": experiment.name, "metrics": metrics})
         log.metadata("timing", stats.as_dict())
         log.metadata("summary", summary.as_dict())
         log.close()

@@ -16,6 +16,7 @@ from pathlib import Path
 from rig import outputs
 from rig.commands import identify, run
 from rig.errors import ConfigError, OutputError
+from rig.plancheck import DEFAULT_MAX_DURATION_S
 
 DEFAULT_RIG = Path(__file__).resolve().parents[2] / "rigs" / "helicopter.toml"
 
@@ -44,7 +45,8 @@ def main(args: argparse.Namespace) -> int:
     for path in (log, plot, points):
         outputs.check(path, "--out", args.overwrite)
     code = run.main(argparse.Namespace(experiment="sweep", rig=args.rig, overrides=args.overrides, backend="lockstep",
-                                       out=str(log), overwrite=args.overwrite, json=False))
+                                       out=str(log), overwrite=args.overwrite, json=False,
+                                       max_duration=DEFAULT_MAX_DURATION_S))
     if code != 0:
         return code
     result, ident, title = identify.analyse(str(log))

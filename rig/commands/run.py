@@ -24,9 +24,8 @@ from rig.commands._common import add_rig_arguments, load_rig, print_json, progre
 from rig.config import RigConfig
 from rig.errors import ConfigError
 from rig.loop import STOP
+from rig.plancheck import DEFAULT_MAX_DURATION_S, check_plan
 from rig.processes import TERMINATING_SIGNALS
-
-MAX_CYCLES = 10**9  # about 12 days at 1 kHz: a longer plan is a typo, not an experiment
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -37,23 +36,30 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--backend", choices=sorted(BACKENDS), default="lockstep", help="bench | emulated | lockstep (default)")
     p.add_argument("--out", required=True, help="output log path (.mcap); its folder must exist")
     p.add_argument("--overwrite", action="store_true", help="replace --out if it exists (once the run has started)")
+    p.add_argument("--max-duration", type=_positive_seconds, default=DEFAULT_MAX_DURATION_S, metavar="S",
+                   help=f"refuse a plan longer than S seconds (default {DEFAULT_MAX_DURATION_S:g} s = 4 h)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=main)
 
 
-def build_experiment(name: str, cfg: RigConfig) -> Experiment:
+def _positive_seconds(text: str) -> float:
+    value = float(text)
+    if not (value > 0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a finite number of seconds > 0, got {text!r}")
+    return value
+
+
+def build_experiment(name: str, cfg: RigConfig, max_duration_s: float = DEFAULT_MAX_DURATION_S) -> Experiment:
     """Validate ``[experiment.NAME]`` (after overrides) and construct the experiment.
 
     The channels it drives must be command channels the rig's devices export and
-    the channels it reads sensor channels, and its plan at most ``MAX_CYCLES``
-    loop cycles long; otherwise a ``ConfigError`` names the parameter.
+    the channels it reads sensor channels, and its plan must pass
+    ``rig.plancheck.check_plan``; otherwise a ``ConfigError`` names the parameter.
     """
     cls = experiment_class(name)
     params = schema.load(cls.params_class, cfg.experiment.get(name, {}), f"experiment.{name}")
     experiment = cls(params, plant_registry.build(cfg.plant))
-    cycles = experiment.duration_s() * cfg.rate_hz
-    if not cycles <= MAX_CYCLES:
-        raise ConfigError(f"experiment.{name}", f"plans {experiment.duration_s():.6g} s, {cycles:.3g} cycles at {cfg.rate_hz:g} Hz (at most {MAX_CYCLES:.0e})")
+    check_plan(experiment.plan(), cfg, max_duration_s)
     for kind, wanted in (("command", experiment.outputs()), ("sensor", experiment.sensors())):
         available = cfg.channel_names(kind)
         for channel in wanted:
@@ -90,8 +96,8 @@ def main(args: argparse.Namespace) -> int:
     with interrupt_on_signals():
         outputs.check(args.out, "--out", args.overwrite)
         cfg, document = load_rig(args, args.experiment)
-        experiment = build_experiment(args.experiment, cfg)
-        options = {"source": args.rig, "overwrite": args.overwrite}
+        experiment = build_experiment(args.experiment, cfg, args.max_duration)
+        options = {"source": args.rig, "overwrite": args.overwrite, "max_duration_s": args.max_duration}
         bar = progress_bar(not args.json)
         if bar is None:
             summary = session.run(cfg, document, experiment, args.backend, args.out, **options)

@@ -130,7 +130,8 @@ def test_nan_offset_no_longer_runs_a_whole_sweep_at_0_v(tmp_path: Path, capsys: 
     [
         ("plant.delay_s=1e308", "plant.delay_s: must be <= 60.0, got 1e+308"),
         ("rate_hz=5e-324", "rate_hz: must be >= 0.001, got 5e-324"),
-        ("experiment.settle_s=1e308", "experiment.sweep: plans inf s, inf cycles at 100 Hz (at most 1e+09)"),
+        ("experiment.settle_s=1e308", "experiment.sweep.settle_s: plans a run of inf s (must be finite and > 0)"),
+        ("experiment.settle_s=1e6", "experiment.sweep.settle_s: plans 6.00039e+06 s, more than --max-duration 14400 s"),
         ("experiment.freq_hz=[1e308]", "experiment.sweep.freq_hz: must be <= 10000.0, got 1e+308"),
     ],
 )

@@ -16,9 +16,11 @@ from drivers.ioboard import codec
 from experiments.sweep import SweepExperiment, SweepParams
 from plants import registry
 from rig import config, logread, session
-from rig.commands.run import interrupt_on_signals
-from rig.errors import LogError
-from tests.conftest import HELICOPTER, run_cli_json
+from rig.commands.run import build_experiment, interrupt_on_signals
+from rig.errors import ConfigError, LogError
+from tests.conftest import HELICOPTER, ROOT, run_cli_json
+
+GIMBAL_QUAD = ROOT / "rigs" / "gimbal-quad.toml"
 
 FAST = ["plant.model=linear", "plant.num=[400.0]", "plant.den=[1.0, 8.0, 400.0]"]
 PARAMS = SweepParams(freq_hz=[5.0], amplitude=0.5, periods=2, settle_s=0.5, approach_s=0.1)
@@ -131,12 +133,22 @@ def test_envelope_trip_stops_the_run(tmp_path) -> None:
     assert len(trip) == 1 and "elevation" in trip[0]["message"] and "[-1.2, 0.1]" in trip[0]["message"]
 
 
+def test_a_sweep_whose_amplitude_leaves_the_limits_is_refused_before_anything_opens(tmp_path) -> None:
+    with pytest.raises(ConfigError, match=r"^experiment.sweep.amplitude: command range of motor \[.*\] leaves its limits \[-6, 0.25\]$"):
+        run_lockstep(tmp_path, extra=["limits.motor.max=0.25"])
+    assert not (tmp_path / "run.mcap").exists()
+
+
 def test_saturated_commands_are_clamped_and_logged(tmp_path) -> None:
-    summary, out, _ = run_lockstep(tmp_path, extra=["limits.motor.max=0.25", "limits.elevation.max=5", "limits.elevation.min=-5"])
-    commands = logread.read(out).channel("/commands")
-    applied, requested = commands.column("motor_V"), commands.column("motor_V_requested")
-    assert applied.max() == pytest.approx(0.25)
-    assert requested.max() > 0.45
+    # The hold's plan (1520 µs on every rotor) fits [1000, 1540]; its controller asks for more to reach 0.1 rad roll.
+    cfg, doc = config.load(GIMBAL_QUAD, ["experiment.hold.duration_s=1.0", "experiment.hold.reference_rad=[0.1, 0.0, 0.0]",
+                                         *(f"limits.motor{i}.max=1540" for i in range(1, 5))])
+    experiment = build_experiment("hold", cfg)
+    summary = session.run(cfg, doc, experiment, "lockstep", str(tmp_path / "hold.mcap"))
+    commands = logread.read(tmp_path / "hold.mcap").channel("/commands")
+    applied, requested = commands.column("motor1_us"), commands.column("motor1_us_requested")
+    assert applied.max() == pytest.approx(1540.0)
+    assert requested.max() > 1560.0
     assert summary.saturated_cycles == int(commands.column("saturated").sum()) > 0
 
 

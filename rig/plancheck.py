@@ -1,0 +1,45 @@
+"""Checks of an experiment's plan against the rig, before any actuator moves.
+
+Pure functions of the plan and the rig file: every frequency below the loop's
+Nyquist limit with a margin, a finite total duration capped by
+``--max-duration``, every command range inside the channel's ``[limits]`` and
+every reference inside the sensor envelope. The first failure is a
+``ConfigError`` naming the experiment parameter.
+"""
+
+from __future__ import annotations
+
+import math
+
+from experiments.base import Plan
+from rig.config import RigConfig
+from rig.errors import ConfigError
+
+NYQUIST_MARGIN = 0.8  # highest excited frequency ≤ 0.8 × rate/2: ≥ 2.5 samples per period
+DEFAULT_MAX_DURATION_S = 4 * 3600.0  # ``rig run --max-duration`` default: a generous 4 h
+
+
+def nyquist_limit_hz(rate_hz: float) -> float:
+    """Highest frequency [Hz] a plan may excite at loop rate ``rate_hz``."""
+    return NYQUIST_MARGIN * rate_hz / 2.0
+
+
+def check_plan(plan: Plan, cfg: RigConfig, max_duration_s: float = DEFAULT_MAX_DURATION_S) -> None:
+    """Raise ``ConfigError`` (naming the parameter) at the first check ``plan`` fails on ``cfg``."""
+    if not (math.isfinite(plan.duration_s) and plan.duration_s > 0):
+        raise ConfigError(plan.duration_key, f"plans a run of {plan.duration_s:g} s (must be finite and > 0)")
+    if plan.duration_s > max_duration_s:
+        raise ConfigError(plan.duration_key, f"plans {plan.duration_s:.6g} s, more than --max-duration {max_duration_s:g} s")
+    limit = nyquist_limit_hz(cfg.rate_hz)
+    for f in plan.frequencies:
+        if not (math.isfinite(f.hz) and 0 < f.hz <= limit):
+            raise ConfigError(f.key, f"{f.hz:g} Hz is above {limit:g} Hz ({NYQUIST_MARGIN:g} × Nyquist of the {cfg.rate_hz:g}-Hz loop)"
+                              if math.isfinite(f.hz) and f.hz > 0 else f"{f.hz:g} Hz (must be finite and > 0)")
+    for spans, what in ((plan.commands, "command"), (plan.references, "reference")):
+        for span in spans:
+            if not (math.isfinite(span.low) and math.isfinite(span.high)):
+                raise ConfigError(span.key, f"{what} range of {span.channel} [{span.low:g}, {span.high:g}] is not finite")
+            bound = cfg.limits.get(span.channel)
+            if bound is not None and not (bound.min <= span.low and span.high <= bound.max):
+                raise ConfigError(span.key, f"{what} range of {span.channel} [{span.low:.6g}, {span.high:.6g}] "
+                                            f"leaves its limits [{bound.min:g}, {bound.max:g}]")
