@@ -120,6 +120,9 @@ class Device(Protocol):
     def write(self, commands: Mapping[str, float]) -> None:
         """Apply the commands of the channels this device owns (others are ignored)."""
 
+    def silent_streams(self) -> list[str]:
+        """Streams within the device that went stale while others still arrive (one ESC node of a bus)."""
+
     def close(self) -> None:
         """Drive outputs to their safe values and release the transport (idempotent)."""
 
@@ -143,6 +146,10 @@ class StreamingDevice:
 
     def write(self, commands: Mapping[str, float]) -> None:
         """The device takes no commands."""
+
+    def silent_streams(self) -> list[str]:
+        """One stream: its staleness is the device's."""
+        return []
 
 
 def stale_limit_s(rate_hz: float | None, loop_rate_hz: float, timeout_ms: float, stale_ms: float | None) -> float:

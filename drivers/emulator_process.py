@@ -1,9 +1,12 @@
 """Serve a rig's device emulators over pseudo-terminals, in real time, on the wall clock.
 
 Run as ``python -m drivers.emulator_process`` (the ``emulated`` backend), it
-reads the effective rig document as one JSON line on stdin, prints one JSON
+reads ``{"rig": DOCUMENT, "faults": [...]}`` as one JSON line on stdin, prints one JSON
 line ``{"devices": {NAME: {"protocol", "transport", "address"}}}`` once the
 ptys are open, then serves until its stdin closes (the host is done, or died).
+An address is a stable symlink to the pty (like ``/dev/serial/by-id/…``), so
+an ``unplug`` fault (``rig.faults``) can close the pty — the host's reads fail
+as on a pulled USB cable — and replug a new one under the same name.
 The simulated world's time stands at 0 until the host writes its next line
 (the run's loop starts: ``WorldClock``). SIGINT, SIGTERM and SIGHUP are ignored
 from the first line on, so a signal to the process group (Ctrl-C, ``timeout``, a
@@ -30,7 +33,9 @@ import argparse
 import json
 import os
 import select
+import shutil
 import sys
+import tempfile
 import time
 import tty
 from collections.abc import Callable
@@ -41,37 +46,96 @@ import can
 from drivers import registry, slcan
 from drivers.canbus import CAN_TRANSPORTS
 from drivers.sim_world import SimWorld
+from drivers.udp import UdpTransport
 from rig import config
 
 IDLE_STEP_S = 0.001  # while idle the plant is integrated up to now at least this often, so a request finds it nearly there
 MAX_BACKLOG_BYTES = 64 * 1024  # what a USB-CDC device's host-side tty buffers hold; beyond it output is dropped (counted)
 
 
-class _Pty:
-    """One pseudo-terminal and the emulators behind it; byte links hand the host's bytes to every emulator.
-
-    ``host_bytes`` returns the answer to write back; ``due_output(now)`` the
-    bytes of every emulator whose own output is due. ``_SlcanPty`` speaks SLCAN
-    instead, for a CAN bus.
-    """
-
-    transport = "serial"
+class _Port:
+    """Where a host reaches emulators: ``host_bytes`` hands the host's bytes to every emulator and returns
+    the answer to send back; ``due_output(now)`` the bytes of every emulator whose own output is due."""
 
     def __init__(self) -> None:
-        self.master, slave = os.openpty()
-        tty.setraw(slave)
-        os.set_blocking(self.master, False)
-        self.address = os.ttyname(slave)
-        self._slave = slave  # kept open so the master never sees EOF/EIO between host opens
         self.emulators: list[Any] = []
-        self.backlog = bytearray()  # output the pty could not take yet
-        self.dropped_bytes = 0
 
     def host_bytes(self, data: bytes) -> bytes:
         return b"".join(emulator.feed(data) for emulator in self.emulators)
 
     def due_output(self, now: float) -> bytes:
         return b"".join(emulator.emit() for emulator in self.emulators if (t := emulator.next_event_s()) is not None and t <= now)
+
+
+class _UdpPort(_Port):
+    """A MAVLink-over-UDP device: listens on 127.0.0.1 only and answers whoever spoke last; datagrams go whole.
+
+    Its address is what a host connects with: ``udpout:127.0.0.1:PORT`` (pymavlink; mavsdk ``udpout://…``).
+    """
+
+    transport = "udp"
+    plugged = True
+    backlog = b""  # a datagram is sent whole or not at all
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.link = UdpTransport("udpin:127.0.0.1:0")
+        self.master = self.link.fileno()
+        host, port = self.link.local_address
+        self.address = f"udpout:{host}:{port}"
+
+    def receive(self) -> bytes:
+        return self.link.read(0)
+
+    def send(self, data: bytes) -> None:
+        if data:
+            self.link.write(data)  # dropped (counted) until a host has spoken
+
+    def close(self) -> None:
+        self.link.close()
+
+
+class _Pty(_Port):
+    """One pseudo-terminal and the emulators behind it. ``_SlcanPty`` speaks SLCAN instead, for a CAN bus."""
+
+    transport = "serial"
+
+    def __init__(self, address: str) -> None:
+        super().__init__()
+        self.address = address  # a symlink to the current pty
+        self.backlog = bytearray()  # output the pty could not take yet
+        self.dropped_bytes = 0
+        self.master = -1
+        self._slave = -1
+        self.plug()
+
+    def plug(self) -> None:
+        """Open a new pty and point ``address`` at it (atomically)."""
+        self.master, slave = os.openpty()
+        tty.setraw(slave)
+        os.set_blocking(self.master, False)
+        self._slave = slave  # kept open so the master never sees EOF/EIO between host opens
+        staging = self.address + ".new"
+        os.symlink(os.ttyname(slave), staging)
+        os.replace(staging, self.address)
+
+    def unplug(self) -> None:
+        """Close the pty and remove ``address``: the host's next read fails, as on a pulled cable."""
+        os.unlink(self.address)
+        self.close()
+        self.master = self._slave = -1
+        self.backlog.clear()
+
+    @property
+    def plugged(self) -> bool:
+        return self.master >= 0
+
+    def receive(self) -> bytes:
+        """What the host wrote (nothing if the read fails: the host closed its side)."""
+        try:
+            return os.read(self.master, 4096)
+        except (BlockingIOError, OSError):
+            return b""
 
     def send(self, data: bytes) -> None:
         """Queue ``data`` for the host and write what the pty takes now (the rest waits for ``flush``)."""
@@ -93,8 +157,9 @@ class _Pty:
             del self.backlog[:written]
 
     def close(self) -> None:
-        os.close(self.master)
-        os.close(self._slave)
+        if self.master >= 0:
+            os.close(self.master)
+            os.close(self._slave)
 
 
 class _SlcanPty(_Pty):
@@ -102,8 +167,8 @@ class _SlcanPty(_Pty):
 
     transport = "slcan"
 
-    def __init__(self) -> None:
-        super().__init__()
+    def __init__(self, address: str) -> None:
+        super().__init__(address)
         self._decoder = slcan.SlcanAdapterDecoder()
         self.channel_open = False  # an adapter reports bus traffic only between O (or L) and C
 
@@ -123,41 +188,73 @@ class _SlcanPty(_Pty):
         return b"".join(slcan.encode_frame(f) for f in frames) if self.channel_open else b""
 
 
-def open_emulators(doc: dict, step_s: float, clock_s: Callable[[], float]) -> tuple[dict[str, dict[str, str]], list[_Pty], SimWorld]:
-    """Build the rig's emulators on one simulated world, each behind a pty; returns the address table, the ptys and the world.
+class Emulators:
+    """The rig's emulators on one simulated world behind their ptys, in the folder of their addresses."""
 
-    The table gives, per device, what a host connects with: ``transport``
-    (``serial``, or ``slcan`` for a CAN bus whatever the bench uses) and
-    ``address`` (the pty path: python-can's ``slcan`` channel for a CAN bus).
-    """
+    def __init__(self, doc: dict, step_s: float, clock_s: Callable[[], float]) -> None:
+        self.folder = tempfile.mkdtemp(prefix="rig-emulated-")
+        self.table, self.ptys, self.world, self.by_device = _build(doc, step_s, clock_s, self.folder)
+
+    def close(self) -> None:
+        """Close every pty and remove the address folder."""
+        for pty in self.ptys:
+            pty.close()
+        shutil.rmtree(self.folder, ignore_errors=True)
+
+
+def _build(doc: dict, step_s: float, clock_s: Callable[[], float], folder: str
+           ) -> tuple[dict[str, dict[str, str]], list[_Port], SimWorld, dict[str, _Port]]:
+    """The address table (per device: ``transport`` — ``serial``, or ``slcan`` for a CAN bus whatever the
+    bench uses — and ``address``, a symlink to the pty: python-can's ``slcan`` channel for a CAN bus),
+    the ptys, the world and each device's pty."""
     cfg = config.from_document(doc, "(emulator)")
     world = SimWorld.from_spec(cfg.plant, step_s)
-    ptys: dict[str, _Pty] = {}
+    ptys: dict[str, _Port] = {}
     table: dict[str, dict[str, str]] = {}
+    by_device: dict[str, _Port] = {}
     for name, device in cfg.devices.items():
         key = f"bus:{device.bus}" if device.bus else name
         is_can = bool(device.bus) and cfg.buses[device.bus].transport in CAN_TRANSPORTS
-        pty = ptys.setdefault(key, _SlcanPty() if is_can else _Pty())
+        address = os.path.join(folder, device.bus or name)
+        if key not in ptys:
+            ptys[key] = _SlcanPty(address) if is_can else _UdpPort() if device.transport == "udp" else _Pty(address)
+        pty = ptys[key]
+        by_device[name] = pty
         pty.emulators.append(registry.resolve(registry.PROTOCOLS[device.protocol].emulator)(cfg, name, world, clock_s))
         table[name] = {"protocol": device.protocol, "transport": pty.transport, "address": pty.address}
-    return table, list(ptys.values()), world
+    return table, list(ptys.values()), world, by_device
 
 
-def serve_forever(ptys: list[_Pty], world: SimWorld, clock_s: WorldClock, keep_running: Callable[[], bool],
-                  control_fd: int | None = None) -> None:
+def fault_schedule(emulators: Emulators, faults: list[dict]) -> list[tuple[float, Callable[[], None]]]:
+    """(run time [s], action) of every fault's start and end, in time order (``rig.faults.Fault.as_dict``)."""
+    actions = []
+    for fault in faults:
+        pty = emulators.by_device[fault["device"]]
+        if fault["kind"] == "unplug":
+            actions += [(fault["at_s"], pty.unplug), (fault["at_s"] + fault["duration_s"], pty.plug)]
+    return sorted(actions, key=lambda action: action[0])
+
+
+def serve_forever(emulators: Emulators, clock_s: WorldClock, keep_running: Callable[[], bool],
+                  control_fd: int | None = None, faults: list[tuple[float, Callable[[], None]]] = ()) -> None:
     """Answer hosts and emit device output on time until ``keep_running()`` is false or ``control_fd`` hits EOF.
 
     A line on ``control_fd`` starts the world clock (the host's loop begins).
     Between exchanges the plant is integrated up to the wall time every
     ``IDLE_STEP_S``, so answering a request costs only the last fraction of a
-    millisecond of integration.
+    millisecond of integration. ``faults`` run at their run times.
     """
-    by_fd = {p.master: p for p in ptys}
-    watched = [*by_fd, *([control_fd] if control_fd is not None else [])]
+    ptys, world = emulators.ptys, emulators.world
+    pending = list(faults)
     while keep_running():
+        while pending and clock_s.started and clock_s() >= pending[0][0]:
+            pending.pop(0)[1]()
+        by_fd = {p.master: p for p in ptys if p.plugged}
+        watched = [*by_fd, *([control_fd] if control_fd is not None else [])]
         due = [t for p in ptys for e in p.emulators if (t := e.next_event_s()) is not None]
+        due += [pending[0][0]] if pending and clock_s.started else []
         wait = IDLE_STEP_S if not due else min(IDLE_STEP_S, max(0.0, min(due) - clock_s()))
-        ready, writable, _ = select.select(watched, [p.master for p in ptys if p.backlog], [], wait)
+        ready, writable, _ = select.select(watched, [p.master for p in ptys if p.backlog and p.plugged], [], wait)
         for fd in writable:
             by_fd[fd].flush()
         if not ready and not writable:
@@ -168,15 +265,15 @@ def serve_forever(ptys: list[_Pty], world: SimWorld, clock_s: WorldClock, keep_r
                     return
                 clock_s.start()
                 continue
-            try:
-                data = os.read(fd, 4096)
-            except (BlockingIOError, OSError):
-                continue
             pty = by_fd[fd]
-            pty.send(pty.host_bytes(data))
+            data = pty.receive()
+            if data:
+                pty.send(pty.host_bytes(data))
         now = clock_s()
         for pty in ptys:
-            pty.send(pty.due_output(now))
+            output = pty.due_output(now)  # an unplugged device's output is lost
+            if pty.plugged:
+                pty.send(output)
 
 
 class WorldClock:
@@ -195,6 +292,10 @@ class WorldClock:
         if self._t0 is None:
             self._t0 = time.monotonic()
 
+    @property
+    def started(self) -> bool:
+        return self._t0 is not None
+
     def __call__(self) -> float:
         return 0.0 if self._t0 is None else time.monotonic() - self._t0
 
@@ -209,15 +310,15 @@ def main() -> None:
     if not line:
         return  # the host left before sending the rig
     clock_s = WorldClock()
-    table, ptys, world = open_emulators(json.loads(line), args.step_ms / 1000.0, clock_s)
+    request = json.loads(line)
+    emulators = Emulators(request["rig"], args.step_ms / 1000.0, clock_s)
     try:
-        print(json.dumps({"devices": table}), flush=True)
-        serve_forever(ptys, world, clock_s, lambda: True, stdin.fileno())
+        print(json.dumps({"devices": emulators.table}), flush=True)
+        serve_forever(emulators, clock_s, lambda: True, stdin.fileno(), fault_schedule(emulators, request.get("faults", [])))
     except BrokenPipeError:  # the host left while we started: exit quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     finally:
-        for pty in ptys:
-            pty.close()
+        emulators.close()
 
 
 if __name__ == "__main__":

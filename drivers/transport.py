@@ -5,18 +5,34 @@ A transport moves bytes and owns timeouts; it knows nothing of any protocol.
 least one byte) or ``b""`` after ``timeout_s``. ``fileno`` is the descriptor
 the session waits on (None when there is nothing to wait for: in lockstep every
 byte is already there). ``close`` is idempotent; transports are context managers.
+
+A serial port survives being unplugged (``Reconnectable``): pyserial then
+raises ``SerialException``, ``OSError`` from ``in_waiting`` or
+``termios.error`` from a flush. The port is closed, a ``link_lost`` event
+reported, reads return nothing and writes are dropped (counted) while it is
+gone, and the path is reopened every ``retry_s``; when that succeeds
+``reconnects`` grows and a ``link_back`` event is reported — the session then
+repeats the device's handshake (``Device.open``), which every protocol here
+allows. Use a stable path (``/dev/serial/by-id/…``): a replugged USB adapter
+may come back as another ``ttyACMn``.
 """
 
 from __future__ import annotations
 
 import select
+import termios
+import time
 from collections.abc import Sequence
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import serial
 
+from drivers.device import EventQueue
 from drivers.emulation import LockstepTimer
 from rig.errors import DeviceError
+
+LINK_ERRORS = (serial.SerialException, OSError, termios.error)  # what an unplugged port raises, by call
+RETRY_S = 0.1  # how often a lost serial port is reopened [s]
 
 
 class Transport(Protocol):
@@ -35,6 +51,14 @@ class Transport(Protocol):
         """Descriptor to wait on for readable bytes, or None."""
 
 
+@runtime_checkable
+class Reconnectable(Protocol):
+    """A transport that can lose its link and regain it (see module docstring)."""
+
+    events: EventQueue
+    reconnects: int
+
+
 def wait_readable(transports: Sequence[Transport], timeout_s: float) -> None:
     """Wait up to ``timeout_s`` [s] until one of ``transports`` has bytes (returns at once if none can wait)."""
     fds = [fd for t in transports if (fd := t.fileno()) is not None]
@@ -43,41 +67,90 @@ def wait_readable(transports: Sequence[Transport], timeout_s: float) -> None:
 
 
 class SerialTransport:
-    """pyserial port by path or URL (``/dev/ttyACM0``, a pty path, ``loop://``)."""
+    """pyserial port by path or URL (``/dev/ttyACM0``, a pty path, ``loop://``) that reconnects when unplugged."""
 
-    def __init__(self, port: str, baud: int = 115200) -> None:
-        try:
-            self._serial = serial.serial_for_url(port, baudrate=baud, timeout=0, write_timeout=1.0)
-        except (serial.SerialException, OSError) as exc:
-            raise DeviceError(f"cannot open serial port {port!r}: {exc}") from None
+    def __init__(self, port: str, baud: int = 115200, retry_s: float = RETRY_S) -> None:
         self.port = port
+        self.baud = baud
+        self.retry_s = retry_s
+        self.events = EventQueue()
+        self.reconnects = 0
+        self.dropped_writes = 0  # bytes written while the port was gone
+        self._lost_at: float | None = None
+        self._next_try = 0.0
+        self._closed = False
+        try:
+            self._serial: serial.SerialBase | None = self._open()
+        except LINK_ERRORS as exc:
+            raise DeviceError(f"cannot open serial port {port!r}: {exc}") from None
+
+    def _open(self) -> serial.SerialBase:
+        return serial.serial_for_url(self.port, baudrate=self.baud, timeout=0, write_timeout=1.0)
+
+    def _lose(self, what: str, exc: BaseException) -> None:
+        try:
+            self._serial.close()
+        except LINK_ERRORS:
+            pass
+        self._serial = None
+        self._lost_at = time.monotonic()
+        self._next_try = self._lost_at + self.retry_s
+        self.events.report("error", "link_lost", f"{self.port}: {what} failed ({type(exc).__name__}: {exc}); "
+                                                 f"reopening every {self.retry_s:g} s")
+
+    def _link(self) -> serial.SerialBase | None:
+        """The open port, after a reopen attempt if it was lost and the retry time has come."""
+        if self._serial is None and not self._closed and time.monotonic() >= self._next_try:
+            try:
+                self._serial = self._open()
+            except LINK_ERRORS:
+                self._next_try = time.monotonic() + self.retry_s
+                return None
+            self.reconnects += 1
+            self.events.report("info", "link_back", f"{self.port}: reopened after {time.monotonic() - self._lost_at:.3f} s")
+        return self._serial
 
     def write(self, data: bytes) -> None:
+        link = self._link()
+        if link is None:
+            if self._closed:
+                raise DeviceError(f"write to {self.port} after close")
+            self.dropped_writes += len(data)
+            return
         try:
-            self._serial.write(data)
-        except (serial.SerialException, OSError) as exc:
-            raise DeviceError(f"write to {self.port} failed: {exc}") from None
+            link.write(data)
+        except LINK_ERRORS as exc:
+            self.dropped_writes += len(data)
+            self._lose("write", exc)
 
     def read(self, timeout_s: float) -> bytes:
+        link = self._link()
+        if link is None:
+            return b""
         try:
             if timeout_s <= 0:
-                waiting = self._serial.in_waiting
-                return self._serial.read(waiting) if waiting else b""
-            self._serial.timeout = timeout_s
-            first = self._serial.read(1)
+                waiting = link.in_waiting
+                return link.read(waiting) if waiting else b""
+            link.timeout = timeout_s
+            first = link.read(1)
             if not first:
                 return b""
-            waiting = self._serial.in_waiting
-            return first + (self._serial.read(waiting) if waiting else b"")
-        except (serial.SerialException, OSError) as exc:
-            raise DeviceError(f"read from {self.port} failed: {exc}") from None
+            waiting = link.in_waiting
+            return first + (link.read(waiting) if waiting else b"")
+        except LINK_ERRORS as exc:
+            self._lose("read", exc)
+            return b""
 
     def close(self) -> None:
-        if self._serial.is_open:
-            self._serial.close()
+        self._closed = True
+        if self._serial is not None and self._serial.is_open:
+            try:
+                self._serial.close()
+            except LINK_ERRORS:
+                pass
 
     def fileno(self) -> int | None:
-        return self._serial.fileno() if self._serial.is_open else None
+        return self._serial.fileno() if self._serial is not None and self._serial.is_open else None
 
     def __enter__(self) -> "SerialTransport":
         return self

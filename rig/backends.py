@@ -18,7 +18,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -30,6 +30,7 @@ from drivers.transport import LoopbackLink
 from rig.clock import Clock, VirtualClock, WallClock
 from rig.config import RigConfig
 from rig.errors import ConfigError, DeviceError
+from rig.faults import Fault
 from rig.processes import spawn_shielded
 
 @dataclass
@@ -102,7 +103,7 @@ def _shared(cfg: RigConfig, open_link: Callable[[str, str, int], Any]) -> dict[s
     return links
 
 
-def _bench(cfg: RigConfig, document: dict[str, Any]) -> Backend:
+def _bench(cfg: RigConfig, document: dict[str, Any], faults: Sequence[Fault]) -> Backend:
     clock = WallClock()
 
     def open_link(key: str, transport: str, baud: int) -> Any:
@@ -112,7 +113,7 @@ def _bench(cfg: RigConfig, document: dict[str, Any]) -> Backend:
     return Backend("bench", clock, _devices(cfg, clock, _shared(cfg, open_link)), _timeouts(cfg))
 
 
-def _lockstep(cfg: RigConfig, document: dict[str, Any]) -> Backend:
+def _lockstep(cfg: RigConfig, document: dict[str, Any], faults: Sequence[Fault]) -> Backend:
     clock = VirtualClock()
     world = SimWorld.from_spec(cfg.plant, 1.0 / cfg.rate_hz)
     emulators = {}
@@ -129,7 +130,7 @@ def _lockstep(cfg: RigConfig, document: dict[str, Any]) -> Backend:
     return Backend("lockstep", clock, _devices(cfg, clock, links), _timeouts(cfg), world=world, emulators=emulators)
 
 
-def _emulated(cfg: RigConfig, document: dict[str, Any]) -> Backend:
+def _emulated(cfg: RigConfig, document: dict[str, Any], faults: Sequence[Fault]) -> Backend:
     process = spawn_shielded(
         [sys.executable, "-m", "drivers.emulator_process"],
         stdin=subprocess.PIPE,
@@ -137,7 +138,7 @@ def _emulated(cfg: RigConfig, document: dict[str, Any]) -> Backend:
         text=True,
     )
     assert process.stdin is not None and process.stdout is not None
-    process.stdin.write(json.dumps(document) + "\n")
+    process.stdin.write(json.dumps({"rig": document, "faults": [f.as_dict() for f in faults]}) + "\n")
     process.stdin.flush()
     line = process.stdout.readline()
     if not line:
@@ -158,18 +159,18 @@ def _timeouts(cfg: RigConfig) -> dict[str, float]:
     return {name: device.timeout_ms for name, device in cfg.devices.items()}
 
 
-BACKENDS: dict[str, Callable[[RigConfig, dict[str, Any]], Backend]] = {
+BACKENDS: dict[str, Callable[[RigConfig, dict[str, Any], Sequence[Fault]], Backend]] = {
     "bench": _bench,
     "emulated": _emulated,
     "lockstep": _lockstep,
 }
 
 
-def open_backend(kind: str, cfg: RigConfig, document: dict[str, Any]) -> Backend:
-    """Open every device of ``cfg`` on backend ``kind`` and handshake with it."""
+def open_backend(kind: str, cfg: RigConfig, document: dict[str, Any], faults: Sequence[Fault] = ()) -> Backend:
+    """Open every device of ``cfg`` on backend ``kind`` (its emulators injecting ``faults``) and handshake with it."""
     if kind not in BACKENDS:
         raise ConfigError("--backend", f"expected one of {list(BACKENDS)}, got {kind!r}")
-    backend = BACKENDS[kind](cfg, document)
+    backend = BACKENDS[kind](cfg, document, faults)
     try:
         for device in backend.devices.values():
             device.open()

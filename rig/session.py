@@ -17,7 +17,7 @@ import datetime
 import math
 import platform
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -26,13 +26,16 @@ import numpy as np
 import scipy
 
 import rig
+from drivers.clockdrift import DriftEstimator
 from drivers.device import ChannelSpec
-from drivers.transport import wait_readable
+from drivers.transport import Reconnectable, wait_readable
 from plants import registry as plant_registry
 from rig import schema
 from rig.backends import Backend, open_backend
 from rig.columns import ColumnChannel
 from rig.config import RigConfig
+from rig.errors import DeviceError
+from rig.faults import Fault
 from rig.latest import LatestValues
 from rig.logfile import LogWriter, json_schema
 from rig.loop import CycleTiming, TimingRecorder, TimingStats, run as run_loop
@@ -190,6 +193,8 @@ class _Cycle:
         self.latest = LatestValues(specs)
         self.safe = {s.name: s.safe for s in specs if s.direction == "command"}
         self.last_rx_ns = {name: 0 for name in backend.devices}
+        self.drift = {name: DriftEstimator() for name in backend.devices}
+        self.reconnects = {name: 0 for name in backend.devices}
         self.stale_ns = {name: round(device.stale_s * 1e9) for name, device in self.devices}
         self.reply_budget_ns = {
             name: min(round(cfg_timeout * 1e6), round(period_ns * REPLY_FRACTION))
@@ -212,8 +217,26 @@ class _Cycle:
             self.latest.update(sample)
             self.log.device_samples[name].add(sample.raw)
             self.last_rx_ns[name] = sample.t_rx_ns
+            if sample.t_device_ns is not None:
+                self.drift[name].add(sample.t_rx_ns, sample.t_device_ns)
         for event in device.events.drain():
             self.event(event.level, event.kind, f"{name}: {event.message}")
+        link = device.transport
+        if isinstance(link, Reconnectable):
+            for event in link.events.drain():
+                self.event(event.level, event.kind, f"{name}: {event.message}")
+            if link.reconnects != self.reconnects[name]:
+                self.reconnects[name] = link.reconnects
+                self._reopen(name, device)
+
+    def _reopen(self, name: str, device: Any) -> None:
+        """Repeat the handshake of a device whose port came back (the device restarted in its power-up state)."""
+        try:
+            device.open()
+        except DeviceError as exc:
+            self.event("error", "reopen_failed", f"{name}: handshake after reconnecting failed: {exc}")
+        else:
+            self.event("info", "reopened", f"{name}: handshake repeated after reconnecting; samples resume")
 
     def _gather(self) -> None:
         """Requests out, replies and streamed samples in, without one device blocking another."""
@@ -243,6 +266,9 @@ class _Cycle:
             age = t_ns - self.last_rx_ns[name]
             if age > self.stale_ns[name]:
                 return f"{name}: no sample for {age / 1e6:.1f} ms (stale_ms {self.stale_ns[name] / 1e6:g})"
+            silent = device.silent_streams()
+            if silent:
+                return f"{name}: {', '.join(silent)} silent for more than stale_ms {self.stale_ns[name] / 1e6:g}"
         return None
 
     def __call__(self, k: int, t_ns: int) -> bool:
@@ -305,13 +331,14 @@ def run(
     overwrite: bool = False,
     max_duration_s: float = DEFAULT_MAX_DURATION_S,
     operator: Any = None,
+    faults: Sequence[Fault] = (),
 ) -> RunSummary:
     """Run ``experiment`` on ``backend_name`` and log to ``out_path``; returns the summary.
 
     The plan is checked against the rig first (``rig.plancheck``: a failed
     check raises ``ConfigError`` before anything is opened or written);
     ``operator`` is the operator's input for prompts (default: stdin on the
-    bench, none in simulation).
+    bench, none in simulation); ``faults`` are injected by the emulators (``rig.faults``).
     """
     plan = experiment.plan()
     check_plan(plan, cfg, max_duration_s)
@@ -332,6 +359,7 @@ def run(
             "rate_hz": cfg.rate_hz,
             "started_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(),
             "argv": sys.argv,
+            "faults": [f.as_dict() for f in faults],
         },
     )
     log.flush()
@@ -345,7 +373,7 @@ def run(
         log.flush()
 
     try:
-        backend = open_backend(backend_name, cfg, document)
+        backend = open_backend(backend_name, cfg, document, faults)
         log.commit()
         specs = backend.exports()
         log.metadata("channels", {"specs": [schema.dump(spec) for spec in specs]})
@@ -373,6 +401,11 @@ def run(
         device_stats = {}
         if backend is not None:
             device_stats = {name: schema.dump(d.health) for name, d in backend.devices.items()}
+            if cycle is not None:
+                for name, stats in device_stats.items():
+                    drift = cycle.drift[name].result()
+                    stats["clock"] = schema.dump(drift) if drift is not None else None
+                    stats["reconnects"] = cycle.reconnects[name]
             backend.close()
         if cycle is not None:
             cycle.drain_control_events()

@@ -260,7 +260,7 @@ class EscBusDevice(StreamingDevice):
                 self._offline.add(node)
                 self._counts.timeouts += 1
 
-    def silent_escs(self) -> list[str]:
+    def silent_streams(self) -> list[str]:
         """The channels whose ESC has sent no Status for longer than ``stale_s`` (as of the last poll)."""
         return [self._by_index[index] for index in sorted(self._silent)]
 

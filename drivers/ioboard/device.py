@@ -151,6 +151,10 @@ class IOBoardDevice:
                     values[slot] = raw
         self.board.write_outputs(values)
 
+    def silent_streams(self) -> list[str]:
+        """One stream (its replies): its staleness is the device's."""
+        return []
+
     def close(self) -> None:
         """Outputs to their safe values, transport closed."""
         self.board.close()

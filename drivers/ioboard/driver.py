@@ -29,6 +29,8 @@ class IOBoardSettings:
     """The ioboard's own rig-file keys (``[devices.NAME]``)."""
 
     watchdog_ms: int = field(default=100, metadata={"min": 10, "max": 60000, "doc": "board command watchdog [ms]"})
+    emulated_clock_ppm: float = field(default=0.0, metadata={"min": -10000.0, "max": 10000.0,
+                                      "doc": "simulation only: the emulated board's crystal error [ppm]"})
 
 
 @dataclass(frozen=True)

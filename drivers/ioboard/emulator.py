@@ -48,8 +48,9 @@ def board_info() -> codec.Info:
 class IOBoardEmulator:
     """The board: ``feed(host bytes) -> reply bytes``; the watchdog expiry is ``next_event_s``/``emit``."""
 
-    def __init__(self, world: SimWorld, binding: BoardBinding, clock_s: Callable[[], float]) -> None:
+    def __init__(self, world: SimWorld, binding: BoardBinding, clock_s: Callable[[], float], clock_ppm: float = 0.0) -> None:
         self._world = world
+        self._clock_rate = 1.0 + clock_ppm * 1e-6  # its µs counter runs this much fast (a crystal error)
         self._binding = binding
         self._clock_s = clock_s
         self._decoder = codec.FrameDecoder(codec.HOST_MESSAGES)
@@ -163,7 +164,7 @@ class IOBoardEmulator:
                 index, channel = source
                 counts[slot] = channel.value_to_counts(float(y[index]))
         return codec.Sample(
-            t_us=int(now * 1e6) & 0xFFFFFFFF,
+            t_us=int(now * self._clock_rate * 1e6) & 0xFFFFFFFF,
             counts=tuple(counts),
             status=self.status,
             last_command_seq=self._last_command_seq,
@@ -198,4 +199,4 @@ def binding(rig: Any, device_name: str, world: SimWorld) -> BoardBinding:
 
 def from_rig(rig: Any, device_name: str, world: SimWorld, clock_s: Callable[[], float]) -> IOBoardEmulator:
     """The emulator of device ``device_name`` of ``rig``, bound to ``world`` by channel names."""
-    return IOBoardEmulator(world, binding(rig, device_name, world), clock_s)
+    return IOBoardEmulator(world, binding(rig, device_name, world), clock_s, rig.devices[device_name].settings.emulated_clock_ppm)

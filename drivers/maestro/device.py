@@ -274,6 +274,10 @@ class MaestroDevice:
         self._send(*targets)
         self._counters.commands += 1
 
+    def silent_streams(self) -> list[str]:
+        """One stream (its replies): its staleness is the device's."""
+        return []
+
     def close(self) -> None:
         """Every channel to its safe target, transport released (idempotent)."""
         if self._closed:

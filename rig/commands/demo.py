@@ -46,7 +46,7 @@ def main(args: argparse.Namespace) -> int:
         outputs.check(path, "--out", args.overwrite)
     code = run.main(argparse.Namespace(experiment="sweep", rig=args.rig, overrides=args.overrides, backend="lockstep",
                                        out=str(log), overwrite=args.overwrite, json=False,
-                                       max_duration=DEFAULT_MAX_DURATION_S))
+                                       max_duration=DEFAULT_MAX_DURATION_S, fault=[]))
     if code != 0:
         return code
     result, ident, title = identify.analyse(str(log))

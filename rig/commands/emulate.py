@@ -12,7 +12,7 @@ import argparse
 import json
 import signal
 
-from drivers.emulator_process import WorldClock, open_emulators, serve_forever
+from drivers.emulator_process import Emulators, WorldClock, serve_forever
 from rig.commands._common import add_rig_arguments, load_rig
 
 STEP_S = 0.001  # longest plant integration sub-step [s]
@@ -30,11 +30,11 @@ def main(args: argparse.Namespace) -> int:
     """Handler of ``rig emulate``."""
     _, document = load_rig(args)
     clock_s = WorldClock(started=True)
-    table, ptys, world = open_emulators(document, STEP_S, clock_s)
+    emulators = Emulators(document, STEP_S, clock_s)
     if args.json:
-        print(json.dumps({"devices": table}), flush=True)
+        print(json.dumps({"devices": emulators.table}), flush=True)
     else:
-        for name, entry in table.items():
+        for name, entry in emulators.table.items():
             print(f"{name}: {entry['protocol']} over {entry['transport']} at {entry['address']}", flush=True)
         print("serving; Ctrl-C to stop", flush=True)
     running = True
@@ -45,11 +45,10 @@ def main(args: argparse.Namespace) -> int:
 
     previous = signal.signal(signal.SIGTERM, stop)
     try:
-        serve_forever(ptys, world, clock_s, lambda: running)
+        serve_forever(emulators, clock_s, lambda: running)
     except KeyboardInterrupt:
         pass
     finally:
         signal.signal(signal.SIGTERM, previous)
-        for pty in ptys:
-            pty.close()
+        emulators.close()
     return 0

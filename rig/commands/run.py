@@ -18,7 +18,7 @@ from collections.abc import Iterator
 
 from experiments.base import EXPERIMENTS, Experiment, experiment_class
 from plants import registry as plant_registry
-from rig import outputs, schema, session
+from rig import faults, outputs, schema, session
 from rig.backends import BACKENDS
 from rig.commands._common import add_rig_arguments, load_rig, print_json, progress_bar
 from rig.config import RigConfig
@@ -38,6 +38,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--overwrite", action="store_true", help="replace --out if it exists (once the run has started)")
     p.add_argument("--max-duration", type=_positive_seconds, default=DEFAULT_MAX_DURATION_S, metavar="S",
                    help=f"refuse a plan longer than S seconds (default {DEFAULT_MAX_DURATION_S:g} s = 4 h)")
+    p.add_argument("--fault", action="append", default=[], metavar="DEVICE.KIND@T[:D]",
+                   help="inject a fault from T s of run time for D s (default 0.5), repeatable; kinds: "
+                        + "; ".join(f"{k} ({v[0]}; {'/'.join(v[1])})" for k, v in faults.KINDS.items()))
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=main)
 
@@ -97,7 +100,8 @@ def main(args: argparse.Namespace) -> int:
         outputs.check(args.out, "--out", args.overwrite)
         cfg, document = load_rig(args, args.experiment)
         experiment = build_experiment(args.experiment, cfg, args.max_duration)
-        options = {"source": args.rig, "overwrite": args.overwrite, "max_duration_s": args.max_duration}
+        injected = [faults.parse(spec, cfg, args.backend) for spec in args.fault]
+        options = {"source": args.rig, "overwrite": args.overwrite, "max_duration_s": args.max_duration, "faults": injected}
         bar = progress_bar(not args.json)
         if bar is None:
             summary = session.run(cfg, document, experiment, args.backend, args.out, **options)

@@ -19,7 +19,7 @@ from drivers.sim_world import SimWorld
 from rig import config, overrides
 from rig.clock import VirtualClock
 from rig.errors import ConfigError, DeviceError
-from tests.runtime.test_dronecan import GIMBAL_QUAD, Hub
+from tests.runtime.test_dronecan import GIMBAL_QUAD, Bus
 
 EDS = str(codec.EDS_PATH)
 COUNT = 2 * math.pi / 4096
@@ -42,12 +42,12 @@ def encoder_rig(devices: dict | None = None, channels: dict | None = None, assig
 def lockstep(rig=None, emulate: tuple[str, ...] = ("enc_yaw", "enc_roll", "enc_pitch"), name: str = "enc_roll"):
     rig = rig or encoder_rig()
     clock = VirtualClock()
-    hub = Hub(clock)
+    hub = Bus(clock)
     world = SimWorld.from_spec(rig.plant, 0.001)
     emulators = {d: emulator_from_rig(rig, d, world, clock.now_s) for d in emulate}
     for emulator in emulators.values():
-        hub.attach(emulator)
-    device = device_from_rig(rig, name, hub.link(), clock.now_ns)
+        hub.bus.attach(emulator)
+    device = device_from_rig(rig, name, hub.bus.endpoint(), clock.now_ns)
     return clock, hub, world, emulators, device
 
 
@@ -230,8 +230,8 @@ def test_lost_pdos_and_heartbeats_are_counted_once_per_silence() -> None:
     clock.sleep_until_ns(100_000_000)
     device.poll()
     od = codec.load_od(2)
-    hub.send(None, codec.sdo_download_request(2, od.get_variable(0x1017, 0), 0))  # another master: heartbeat off …
-    hub.send(None, codec.nmt(codec.NMT_STOP, 2))  # … and the node stopped: no PDOs either
+    hub.inject([codec.sdo_download_request(2, od.get_variable(0x1017, 0), 0)])  # another master: heartbeat off …
+    hub.inject([codec.nmt(codec.NMT_STOP, 2)])  # … and the node stopped: no PDOs either
     for k in range(51, 300):
         clock.sleep_until_ns(k * 2_000_000)
         device.poll()
@@ -244,7 +244,7 @@ def test_a_rebooted_node_is_configured_and_started_again() -> None:
     device.open()
     clock.sleep_until_ns(20_000_000)
     device.poll()
-    hub.send(None, codec.nmt(codec.NMT_RESET_NODE, 2))  # e.g. a power glitch
+    hub.inject([codec.nmt(codec.NMT_RESET_NODE, 2)])  # e.g. a power glitch
     assert emulators["enc_roll"].state == codec.PRE_OPERATIONAL and emulators["enc_roll"].values[(0x1800, 5)] == 10
     device.poll()  # sees the boot-up message
     assert emulators["enc_roll"].state == codec.OPERATIONAL and emulators["enc_roll"].values[(0x1800, 5)] == 2

@@ -1,4 +1,4 @@
-"""DroneCAN ESCs: codec against golden frames and the dronecan package, fuzzed; device against emulator on a stand-in bus."""
+"""DroneCAN ESCs: codec against golden frames and the dronecan package, fuzzed; device against emulator on the lockstep CAN bus."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ from dronecan.driver.common import AbstractDriver, CANFrame
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from drivers.canbus import LockstepCanBus
 from drivers.dronecan_esc import codec
 from drivers.dronecan_esc.device import from_rig as device_from_rig
 from drivers.dronecan_esc.emulator import from_rig as emulator_from_rig
@@ -26,78 +27,25 @@ from tests.conftest import ROOT
 GIMBAL_QUAD = ROOT / "rigs" / "gimbal-quad.toml"
 
 
-# -- a stand-in for the lead's lockstep CAN bus (drivers/canbus.py will replace it) ---------------
-class HubLink:
-    """One host device's view of the hub: a FrameLink."""
-
-    def __init__(self, hub: "Hub") -> None:
-        self.hub, self.queue, self.closed = hub, [], False
-
-    def send(self, frame: can.Message) -> None:
-        self.hub.send(self, frame)
-
-    def recv(self) -> list[can.Message]:
-        frames, self.queue = self.queue, []
-        return frames
-
-    def fileno(self) -> None:
-        return None
-
-    @property
-    def error_frames(self) -> int:
-        return 0  # the stand-in bus carries no error frames
-
-    def close(self) -> None:
-        self.closed = True
-
-
-class Hub:
-    """Host sends reach every node emulator's ``feed`` at once; replies and ``emit`` output (at ``next_event_s``, on
-    the virtual clock) reach every host link. ``wire`` keeps every frame for inspection; ``nodes`` may be muted."""
+# -- the lockstep backend's CAN bus, with a monitor (candump) and another node's endpoint ---------
+class Bus:
+    """``drivers.canbus.LockstepCanBus`` plus what the tests look at: ``wire`` (every frame a monitor endpoint
+    saw, host frames included) and ``inject`` (frames from some other node on the bus)."""
 
     def __init__(self, clock: VirtualClock) -> None:
-        self.clock, self.links, self.nodes, self.wire = clock, [], [], []
-        self._armed: dict[int, int | None] = {}
+        self.bus = LockstepCanBus(clock)
+        self._monitor = self.bus.endpoint()
+        self._other = self.bus.endpoint()
+        self._seen: list[can.Message] = []
 
-    def link(self) -> HubLink:
-        self.links.append(link := HubLink(self))
-        return link
-
-    def attach(self, node) -> None:
-        self.nodes.append(node)
-        self._arm(node)
-
-    def send(self, sender, frame: can.Message) -> None:
-        self._put([frame], sender)
-        for node in self.nodes:
-            self._put(node.feed(frame))
-            self._arm(node)
+    @property
+    def wire(self) -> list[can.Message]:
+        self._seen += self._monitor.recv()
+        return list(self._seen)
 
     def inject(self, frames: list[can.Message]) -> None:
-        """Frames from some other node on the bus."""
-        self._put(frames)
-
-    def _put(self, frames: list[can.Message], sender=None) -> None:
-        for frame in frames:
-            self.wire.append(frame)
-            for link in self.links:
-                if link is not sender:
-                    link.queue.append(frame)
-
-    def _arm(self, node) -> None:
-        t = node.next_event_s()
-        t_ns = None if t is None else round(t * 1e9)
-        if t_ns != self._armed.get(id(node)):
-            self._armed[id(node)] = t_ns
-            if t_ns is not None:
-                self.clock.schedule(t_ns, lambda: self._fire(node, t_ns))
-
-    def _fire(self, node, t_ns: int) -> None:
-        if self._armed.get(id(node)) != t_ns:
-            return
-        self._armed[id(node)] = None
-        self._put(node.emit())
-        self._arm(node)
+        for f in frames:
+            self._other.send(f)
 
 
 # -- rigs ----------------------------------------------------------------------------------------
@@ -119,10 +67,10 @@ def lockstep(device_rig=None, emulator_rig=None):
     """Device of ``device_rig`` and the ESC emulator of ``emulator_rig`` (default: the same rig) on one hub."""
     device_rig = device_rig or esc_rig()
     clock = VirtualClock()
-    hub = Hub(clock)
+    hub = Bus(clock)
     world = SimWorld.from_spec(device_rig.plant, 0.001)
-    hub.attach(emulator_from_rig(emulator_rig or device_rig, "esc", world, clock.now_s))
-    device = device_from_rig(device_rig, "esc", hub.link(), clock.now_ns)
+    hub.bus.attach(emulator_from_rig(emulator_rig or device_rig, "esc", world, clock.now_s))
+    device = device_from_rig(device_rig, "esc", hub.bus.endpoint(), clock.now_ns)
     return clock, hub, world, device
 
 
@@ -382,7 +330,7 @@ def test_a_silent_esc_node_is_detected_stale_and_named() -> None:
     device.open()
     run(clock, device, {}, until_s=0.2)
     assert device.stale_s == pytest.approx(0.05)  # 5 Status periods
-    assert device.health.stale == 1 and device.silent_escs() == ["motor4"]
+    assert device.health.stale == 1 and device.silent_streams() == ["motor4"]
     assert device.health.samples > 0  # the other three keep the device itself fresh
 
 
@@ -424,3 +372,21 @@ def test_exports_name_the_command_and_telemetry_channels() -> None:
     assert {n: s.unit for n, s in specs.items() if s.direction == "sensor"} == {
         "esc.motor1_speed": "rad/s", "esc.motor1_voltage": "V", "esc.motor1_current": "A",
         "esc.motor1_temperature": "K", "esc.motor1_error_count": "1"}
+
+
+def test_one_silent_esc_on_a_live_bus_stops_the_run_naming_it(tmp_path, monkeypatch) -> None:
+    from drivers.dronecan_esc import emulator as esc_emulator
+    from rig import session
+    from rig.commands.run import build_experiment
+
+    rig_path = ROOT / "rigs" / "gimbal-quad-dronecan.toml"
+    cfg, doc = config.load(rig_path, ["experiment.hold.duration_s=1.0"])
+    emulated = config.read_document(rig_path)
+    del emulated["channels"]["motor4"], emulated["limits"]["motor4"]  # the bus has no ESC 3: its node never talks
+    three = config.from_document(emulated)
+    original = esc_emulator.from_rig
+    monkeypatch.setattr(esc_emulator, "from_rig", lambda rig, name, world, clock_s: original(three, name, world, clock_s))
+    summary = session.run(cfg, doc, build_experiment("hold", cfg), "lockstep", str(tmp_path / "silent.mcap"))
+    assert summary.stop_reason == "device_stale"
+    assert summary.stop_detail == "esc: motor4 silent for more than stale_ms 100"
+    assert 0.09 <= summary.duration_s <= 0.12  # the other three ESCs kept the device itself fresh until then

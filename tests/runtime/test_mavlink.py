@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import json
 import math
 import os
+import signal
 import socket
 import struct
+import subprocess
+import sys
 import threading
 import time
 
@@ -13,6 +17,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from drivers.mavlink_fc import codec
@@ -323,6 +328,45 @@ def test_hold_runs_on_the_fc(capsys, tmp_path, backend) -> None:
 
 
 # -- UDP ------------------------------------------------------------------------------------
+UDP = ["--set", "devices.imu.transport=udp", "--set", "devices.imu.port=udpin:127.0.0.1:14550"]
+
+
+def test_hold_runs_on_the_fc_over_udp_against_the_emulated_fc(capsys, tmp_path) -> None:
+    result = run_cli_json(capsys, "run", "hold", "--rig", RIG, "--backend", "emulated", "--set", "experiment.duration_s=2",
+                          *stall_tolerant(RIG), *UDP, "--out", tmp_path / "hold.mcap")
+    assert result["stop_reason"] == "completed"
+    fc = result["device_stats"]["imu"]
+    assert fc["parse_errors"] == fc["crc_errors"] == fc["extra"]["dropped"] == fc["extra"]["heartbeat_losses"] == 0
+    assert fc["extra"]["imu_samples"] > 190 and fc["commands"] == result["cycles"]
+
+
+def test_pymavlink_by_hand_reads_the_heartbeat_and_imu_of_rig_emulate_over_udp() -> None:
+    process = subprocess.Popen([sys.executable, "-m", "rig.cli", "emulate", "--rig", str(RIG), *UDP, "--json"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        entry = json.loads(process.stdout.readline())["devices"]["imu"]
+        assert entry["transport"] == "udp" and entry["address"].startswith("udpout:127.0.0.1:")
+        link = mavutil.mavlink_connection(entry["address"], source_system=255, dialect="common")
+        deadline = time.monotonic() + 10.0
+        heartbeat = None
+        while heartbeat is None and time.monotonic() < deadline:
+            link.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            heartbeat = link.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+        assert heartbeat is not None and heartbeat.get_srcSystem() == 1 and heartbeat.type == mavlink.MAV_TYPE_QUADROTOR
+        link.mav.command_long_send(1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, codec.MSG_HIGHRES_IMU, 20_000, 0, 0, 0, 0, 0)
+        imu = link.recv_match(type="HIGHRES_IMU", blocking=True, timeout=5.0)
+        assert imu is not None and imu.zacc == pytest.approx(-9.81, abs=0.5)  # at rest, level: the accelerometer reads −g
+        link.close()
+    finally:
+        process.send_signal(signal.SIGINT)
+        try:
+            process.wait(timeout=10)
+        finally:
+            if process.poll() is None:
+                process.kill()
+                process.wait()
+
+
 
 
 def test_udp_transport_pairs_udpin_and_udpout_on_localhost() -> None:

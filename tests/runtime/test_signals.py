@@ -115,17 +115,16 @@ def _group_alive(pgid: int) -> bool:
 def test_a_device_that_dies_mid_run_stops_the_run_and_the_log_says_why(tmp_path) -> None:
     process, out = start(tmp_path, "emulated")
     wait_for_rows(out, 100)
-    os.kill(_child_running(process.pid, "drivers.emulator_process"), signal.SIGKILL)  # the "board" is unplugged
+    os.kill(_child_running(process.pid, "drivers.emulator_process"), signal.SIGKILL)  # the "board" is unplugged for good
     stdout, stderr = process.communicate(timeout=30)
-    # The host sees the pty hang up on its next read or write: a DeviceError, one line on stderr, exit 2.
-    assert process.returncode == 2
-    assert len(stderr.strip().splitlines()) == 1
-    assert re.match(r"rig run: error: (read from|write to) /dev/pts/\d+ failed", stderr)
+    # The host sees the pty hang up on its next read or write: the link is lost (reopened in vain), the board goes stale.
+    assert process.returncode == 1 and stderr == ""
+    summary = json.loads(stdout)
+    assert summary["stop_reason"] == "device_stale" and re.match(r"ioboard: no sample for [\d.]+ ms \(stale_ms [\d.]+\)$", summary["stop_detail"])
     log = logread.read(out)
-    assert log.finalized and log.meta("summary")["stop_reason"] == "error"
-    events = [r for _, r in log.channel("/events").messages]
-    assert events[-2]["kind"] == "exception" and re.match(r"DeviceError: (read from|write to) ", events[-2]["message"])
-    assert events[-1]["message"].startswith("stopped: error (DeviceError: ")
+    assert log.finalized and log.meta("summary")["stop_reason"] == "device_stale"
+    kinds = [r["kind"] for _, r in log.channel("/events").messages]
+    assert kinds.index("link_lost") < kinds.index("device_stale") and kinds[-1] == "stop"
 
 
 TERMINATING = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
@@ -189,10 +188,10 @@ def test_the_emulator_child_ignores_signals_while_it_starts() -> None:
         for signum in TERMINATING:
             os.killpg(child.pid, signum)
         time.sleep(0.01)
-    child.stdin.write(json.dumps(_rig_document()) + "\n")
+    child.stdin.write(json.dumps({"rig": _rig_document(), "faults": []}) + "\n")
     child.stdin.flush()
     devices = json.loads(child.stdout.readline())["devices"]
-    assert set(devices) == {"ioboard"} and devices["ioboard"]["address"].startswith("/dev/pts/")
+    assert set(devices) == {"ioboard"} and os.path.realpath(devices["ioboard"]["address"]).startswith("/dev/pts/")
     os.killpg(child.pid, signal.SIGTERM)
     time.sleep(0.1)
     assert child.poll() is None  # still serving: only end of input stops it

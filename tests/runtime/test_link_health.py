@@ -1,0 +1,179 @@
+"""Link health: device-vs-host clock drift, serial unplug/replug with reconnection, and ``--fault`` parsing."""
+
+from __future__ import annotations
+
+import json
+import os
+import termios
+import time
+import tty
+
+import numpy as np
+import pytest
+import serial
+
+from drivers.clockdrift import DriftEstimator
+from drivers.transport import SerialTransport
+from rig import config, faults, logread, session
+from rig.commands.run import build_experiment
+from rig.errors import ConfigError
+from tests.conftest import ROOT, run_cli
+
+GIMBAL_QUAD = ROOT / "rigs" / "gimbal-quad.toml"
+DRONECAN = ROOT / "rigs" / "gimbal-quad-dronecan.toml"
+
+
+def test_drift_estimator_recovers_a_crystal_error_under_receive_jitter() -> None:
+    rng = np.random.default_rng(4)
+    estimator = DriftEstimator()
+    for k in range(2000):  # 20 s at 100 Hz; device clock 73 ppm fast, offset 5 s; 40 µs receive jitter
+        t_device = 5_000_000_000 + round(k * 10_000_000 * (1 + 73e-6))
+        t_host = k * 10_000_000 + round(abs(rng.normal(0, 40_000)))
+        estimator.add(t_host, t_device)
+    drift = estimator.result()
+    assert drift.samples == 2000 and drift.span_s == pytest.approx(19.99, abs=0.01)
+    assert drift.drift_ppm == pytest.approx(73.0, abs=1.0)
+    assert 15 < drift.jitter_us < 40  # the half-normal's spread: 40 µs × √(1 − 2/π) = 24 µs
+    assert drift.offset_change_us == pytest.approx(73.0 * drift.span_s, rel=0.02)
+
+
+def test_too_few_samples_give_no_drift() -> None:
+    estimator = DriftEstimator()
+    estimator.add(0, 0)
+    estimator.add(1000, 1000)
+    assert estimator.result() is None
+
+
+def test_a_board_crystal_error_shows_as_its_drift_in_the_run_summary(tmp_path) -> None:
+    cfg, doc = config.load(GIMBAL_QUAD, ["experiment.hold.duration_s=2.0", "devices.ioboard.emulated_clock_ppm=120"])
+    summary = session.run(cfg, doc, build_experiment("hold", cfg), "lockstep", str(tmp_path / "drift.mcap"))
+    clock = summary.device_stats["ioboard"]["clock"]
+    assert clock["samples"] == 1001 and clock["drift_ppm"] == pytest.approx(120.0, abs=0.5)
+    assert clock["jitter_us"] < 1.0  # lockstep: receive times are exact; only the board's whole-µs stamps remain
+    assert summary.device_stats["imu"]["clock"] is None  # the Razor does not stamp its frames
+    logged = logread.read(tmp_path / "drift.mcap").meta("summary")["device_stats"]["ioboard"]["clock"]
+    assert logged["drift_ppm"] == clock["drift_ppm"]
+
+
+def pty_behind_symlink(path: str) -> int:
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    staging = path + ".new"
+    os.symlink(os.ttyname(slave), staging)
+    os.replace(staging, path)
+    os.close(slave)
+    return master
+
+
+def test_an_unplugged_port_is_reported_reads_nothing_and_reconnects_when_it_comes_back(tmp_path) -> None:
+    address = str(tmp_path / "ttyACM-board")
+    master = pty_behind_symlink(address)
+    transport = SerialTransport(address, retry_s=0.02)
+    os.write(master, b"hello")
+    time.sleep(0.05)
+    assert transport.read(0.2) == b"hello"
+    os.close(master)  # the cable is pulled
+    os.unlink(address)
+    assert transport.read(0.05) == b"" and transport.fileno() is None
+    transport.write(b"lost")
+    assert transport.dropped_writes == 4
+    (lost,) = transport.events.drain()
+    assert lost.kind == "link_lost" and address in lost.message
+    time.sleep(0.05)
+    assert transport.read(0) == b"" and transport.reconnects == 0  # still gone: retried, failed quietly
+    master = pty_behind_symlink(address)  # plugged back in
+    deadline = time.monotonic() + 2.0
+    while transport.reconnects == 0 and time.monotonic() < deadline:
+        assert transport.read(0.01) == b""
+    os.write(master, b"again")
+    assert transport.read(0.5) == b"again" and transport.reconnects == 1
+    assert [e.kind for e in transport.events.drain()] == ["link_back"]
+    transport.close()
+    os.close(master)
+
+
+class FailingPort:
+    """A pyserial port that fails the way an unplugged adapter does, by call."""
+
+    is_open = True
+
+    def __init__(self, exc: BaseException) -> None:
+        self.exc = exc
+
+    @property
+    def in_waiting(self) -> int:
+        raise self.exc
+
+    def write(self, data: bytes) -> int:
+        raise self.exc
+
+    def close(self) -> None:
+        raise self.exc
+
+
+@pytest.mark.parametrize("exc", [serial.SerialException("device disconnected"), OSError(5, "Input/output error"),
+                                 termios.error(5, "Input/output error")])
+def test_each_of_the_three_errors_pyserial_raises_on_unplug_is_a_lost_link_not_a_crash(tmp_path, exc) -> None:
+    address = str(tmp_path / "tty")
+    master = pty_behind_symlink(address)
+    transport = SerialTransport(address, retry_s=10.0)
+    transport._serial.close()
+    transport._serial = FailingPort(exc)
+    assert transport.read(0) == b""
+    (lost,) = transport.events.drain()
+    assert lost.kind == "link_lost" and type(exc).__name__ in lost.message
+    transport.close()
+    os.close(master)
+
+
+def hold_with_unplug(tmp_path, capsys, *extra: str) -> tuple[int, dict, list[dict], logread.Log]:
+    out = tmp_path / "unplug.mcap"
+    code, stdout, _ = run_cli(capsys, "run", "hold", "--rig", GIMBAL_QUAD, "--backend", "emulated", "--out", out,
+                              "--set", "experiment.hold.duration_s=2.5", "--set", "devices.imu.stale_ms=500",
+                              "--fault", "ioboard.unplug@1.0:0.3", *extra, "--json")
+    log = logread.read(out)
+    return code, json.loads(stdout), [r for _, r in log.channel("/events").messages], log
+
+
+def test_a_board_unplugged_for_less_than_its_stale_limit_is_reopened_and_the_run_completes(tmp_path, capsys) -> None:
+    code, summary, events, log = hold_with_unplug(tmp_path, capsys, "--set", "devices.ioboard.stale_ms=2000")
+    assert code == 0 and summary["stop_reason"] == "completed"
+    kinds = [e["kind"] for e in events]
+    assert kinds.index("link_lost") < kinds.index("link_back") < kinds.index("reopened")
+    lost = next(e for e in events if e["kind"] == "link_lost")["t_ns"] * 1e-9
+    back = next(e for e in events if e["kind"] == "reopened")["t_ns"] * 1e-9
+    assert 0.95 < lost < 1.2 and 0.25 < back - lost < 1.0  # 0.3 s unplugged, ≤ 0.1 s to retry, the handshake
+    t = log.channel("/devices/ioboard/sample").times_ns() * 1e-9
+    gap = np.diff(t).max()
+    assert 0.25 < gap < 1.0 and t[-1] > 2.3  # samples stopped for the unplug and resumed after the handshake
+    assert summary["device_stats"]["ioboard"]["reconnects"] == 1
+    assert log.meta("run")["faults"] == [{"device": "ioboard", "kind": "unplug", "at_s": 1.0, "duration_s": 0.3}]
+
+
+def test_a_board_unplugged_beyond_its_stale_limit_stops_the_run_with_outputs_safe(tmp_path, capsys) -> None:
+    code, summary, events, log = hold_with_unplug(tmp_path, capsys, "--set", "devices.ioboard.stale_ms=150")
+    assert code == 1 and summary["stop_reason"] == "device_stale" and summary["stop_detail"].startswith("ioboard: no sample for")
+    kinds = [e["kind"] for e in events]
+    assert kinds.index("link_lost") < kinds.index("device_stale")
+    stop_t = next(e for e in events if e["kind"] == "device_stale")["t_ns"] * 1e-9
+    assert 1.1 < stop_t < 1.3  # stale_ms 150 after the pull, before the port comes back at 1.3 s
+    assert log.finalized
+
+
+@pytest.mark.parametrize(
+    ("spec", "backend", "rig", "fragment"),
+    [
+        ("ioboard-unplug@1", "emulated", GIMBAL_QUAD, "expected DEVICE.KIND@T[:DURATION]"),
+        ("board.unplug@1", "emulated", GIMBAL_QUAD, "no device 'board' (devices: imu, ioboard)"),
+        ("ioboard.melt@1", "emulated", GIMBAL_QUAD, "unknown kind 'melt'"),
+        ("ioboard.unplug@1", "lockstep", GIMBAL_QUAD, "unplug is injected on backend emulated, not lockstep"),
+        ("ioboard.unplug@-1", "emulated", GIMBAL_QUAD, "time must be a finite number of seconds >= 0, got -1"),
+        ("ioboard.unplug@1:nan", "emulated", GIMBAL_QUAD, "duration must be a finite number of seconds >= 0, got nan"),
+        ("esc.unplug@1", "emulated", DRONECAN, "unplug needs a device on its own serial port"),
+    ],
+)
+def test_a_bad_fault_is_one_line_naming_the_option(spec, backend, rig, fragment) -> None:
+    cfg, _ = config.load(rig)
+    with pytest.raises(ConfigError, match=r"^--fault: ") as info:
+        faults.parse(spec, cfg, backend)
+    assert fragment in str(info.value) and "\n" not in str(info.value)
