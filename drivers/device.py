@@ -63,6 +63,19 @@ class DeviceHealth:
 
 
 @dataclass(frozen=True)
+class Alarm:
+    """A lasting condition a device reports (unlike an event, it holds until it clears); the supervisor acts by kind.
+
+    Kinds: ``estop`` (a hardware emergency stop is pressed), ``board_watchdog``
+    (the device's command watchdog forced its outputs safe), ``stream_silent``
+    (one stream of several within the device stopped, e.g. one ESC node).
+    """
+
+    kind: str
+    message: str
+
+
+@dataclass(frozen=True)
 class DeviceEvent:
     """Something a device noticed between polls: ``level`` info | warning | error, a machine ``kind``, one line."""
 
@@ -120,8 +133,8 @@ class Device(Protocol):
     def write(self, commands: Mapping[str, float]) -> None:
         """Apply the commands of the channels this device owns (others are ignored)."""
 
-    def silent_streams(self) -> list[str]:
-        """Streams within the device that went stale while others still arrive (one ESC node of a bus)."""
+    def alarms(self) -> list[Alarm]:
+        """The device's lasting conditions as of the last poll (see ``Alarm``)."""
 
     def close(self) -> None:
         """Drive outputs to their safe values and release the transport (idempotent)."""
@@ -147,8 +160,8 @@ class StreamingDevice:
     def write(self, commands: Mapping[str, float]) -> None:
         """The device takes no commands."""
 
-    def silent_streams(self) -> list[str]:
-        """One stream: its staleness is the device's."""
+    def alarms(self) -> list[Alarm]:
+        """None: a stream's staleness is the device's, which the session watches."""
         return []
 
 

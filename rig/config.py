@@ -51,13 +51,19 @@ class DeviceConfig:
     baud: int = field(default=115200, metadata={"gt": 0})
     timeout_ms: float = field(default=50.0, metadata={"gt": 0.0, "doc": "reply timeout [ms]"})
     rate_hz: float | None = field(default=None, metadata={"gt": 0.0, "doc": "sample rate [Hz]; None = every loop cycle"})
-    stale_ms: float | None = field(default=None, metadata={"gt": 0.0, "doc": "staleness limit [ms]"})
+    stale_ms: float | None = field(default=None, metadata={"gt": 0.0, "doc": "staleness limit [ms]: the run is disarmed"})
+    warn_ms: float | None = field(default=None, metadata={"gt": 0.0, "doc": "sample age that logs a warning [ms]; None = stale/2"})
+    hold_ms: float | None = field(default=None, metadata={"gt": 0.0, "doc": "sample age that holds the outputs [ms]; None = no hold"})
     settings: Any = None
 
     def validate(self) -> None:
-        """Exactly one of ``transport`` and ``bus``."""
+        """Exactly one of ``transport`` and ``bus``; ``warn_ms`` < ``hold_ms`` < ``stale_ms`` where given."""
         if bool(self.transport) == bool(self.bus):
             raise ConfigError("transport", "give either transport (with port) or bus, not both or neither")
+        given = [(k, v) for k, v in (("warn_ms", self.warn_ms), ("hold_ms", self.hold_ms), ("stale_ms", self.stale_ms)) if v is not None]
+        for (low_key, low), (high_key, high) in zip(given, given[1:]):
+            if not low < high:
+                raise ConfigError(low_key, f"must be below {high_key} ({high:g}): the actions are ordered warn < hold < disarm")
 
 
 @dataclass(frozen=True)
@@ -75,11 +81,23 @@ class Limit:
 
     min: float
     max: float
+    rate_max: float | None = field(default=None, metadata={"gt": 0.0, "doc": "sensor: largest |rate| between samples [unit/s]; trips"})
+    slew_max: float | None = field(default=None, metadata={"gt": 0.0, "doc": "command: largest change [unit/s]; limits the step"})
 
     def validate(self) -> None:
         """``max`` must exceed ``min``."""
         if not self.max > self.min:
             raise ConfigError("max", f"must exceed min ({self.min})")
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """``[safety]``: arming and the host watchdog (``rig.supervisor``)."""
+
+    prearm_timeout_s: float = field(default=1.0, metadata={"gt": 0.0, "max": 60.0,
+                                    "doc": "pre-arm checks must all pass within this time of the start [s]"})
+    loop_stall_ms: float | None = field(default=None, metadata={"gt": 0.0, "max": 10000.0,
+                                        "doc": "host watchdog: no cycle for this long → outputs safe [ms]; None = max(3 periods, 10 ms)"})
 
 
 @dataclass(frozen=True)
@@ -93,6 +111,7 @@ class RigConfig:
     plant: Any
     buses: dict[str, BusConfig] = field(default_factory=dict)
     limits: dict[str, Limit] = field(default_factory=dict)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
     description: str = ""
     experiment: dict[str, dict[str, Any]] = field(default_factory=dict)
 

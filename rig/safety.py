@@ -1,7 +1,13 @@
-"""Safety envelope: clamp actuator commands to their limits, trip on sensors outside theirs.
+"""Safety envelope: clamp and slew-limit actuator commands; trip on sensors outside their range or rate limits.
 
-Pure logic with no I/O and no clock of its own, so it is unit-tested directly.
-A tripped envelope stays tripped: the run stops and outputs go to safe values.
+Pure logic with no I/O and no clock of its own (times come in as parameters),
+so it is unit-tested directly. A tripped envelope stays tripped: the run stops
+and outputs go to safe values.
+
+A sensor's rate is measured between the cycles its value changes, over the
+time between those changes, so a stream slower than the loop (an IMU at
+100 Hz under a 500-Hz loop) is not mistaken for a jump, and a quantized
+encoder moving slowly reads its true slow rate.
 """
 
 from __future__ import annotations
@@ -15,14 +21,17 @@ from rig.config import Limit
 
 @dataclass(frozen=True)
 class Trip:
-    """Why the envelope tripped."""
+    """Why the envelope tripped: a value outside [min, max], or a rate above ``rate_max`` (``rate`` set)."""
 
     channel: str
     value: float
     limit: Limit
+    rate: float | None = None
 
     def message(self) -> str:
         """One human-readable line."""
+        if self.rate is not None:
+            return f"{self.channel} moving at {self.rate:.6g}/s, beyond rate_max {self.limit.rate_max:g}/s"
         return f"{self.channel} = {self.value:.6g} outside [{self.limit.min:g}, {self.limit.max:g}]"
 
 
@@ -32,23 +41,65 @@ class Envelope:
     def __init__(self, limits: dict[str, Limit]) -> None:
         self._limits = limits
         self.trip: Trip | None = None
+        self._changed: dict[str, tuple[float, float]] = {}  # channel → (time [s], value) of its latest change
 
-    def clamp(self, channel: str, value: float, safe: float = 0.0) -> tuple[float, bool]:
-        """Command within its limits, and whether it was saturated. NaN means stop → ``safe``."""
+    def clamp(self, channel: str, value: float, safe: float = 0.0, previous: float | None = None, dt_s: float = 0.0) -> tuple[float, bool]:
+        """Command within its limits and its slew rate from ``previous`` over ``dt_s`` [s], and whether it was limited.
+
+        NaN means stop → ``safe`` at once (never slew-limited).
+        """
         if math.isnan(value):
             return safe, True
         limit = self._limits.get(channel)
         if limit is None:
             return value, False
         clamped = min(limit.max, max(limit.min, value))
+        if limit.slew_max is not None and previous is not None:
+            step = limit.slew_max * dt_s
+            clamped = min(previous + step, max(previous - step, clamped))
         return clamped, clamped != value
 
-    def check(self, sensors: Iterable[tuple[str, float]]) -> Trip | None:
-        """Trip (once, and stay tripped) if any ``(channel, value)`` with a limit is outside it (NaN included)."""
+    def violation(self, sensors: Iterable[tuple[str, float]]) -> str | None:
+        """The first ``(channel, value)`` outside its [min, max] (NaN included), as one line; no latching."""
+        for name, value in sensors:
+            limit = self._limits.get(name)
+            if limit is not None and not limit.min <= value <= limit.max:
+                return Trip(name, value, limit).message()
+        return None
+
+    def observe(self, t_s: float, sensors: Iterable[tuple[str, float]]) -> list[tuple[str, float]]:
+        """Record values at ``t_s`` [s] for the rate checks; returns the rates [unit/s] of the channels that changed."""
+        rates = []
+        for name, value in sensors:
+            limit = self._limits.get(name)
+            if limit is None or limit.rate_max is None:
+                continue
+            last = self._changed.get(name)
+            if last is None or value != last[1]:
+                if last is not None and t_s > last[0]:
+                    rates.append((name, (value - last[1]) / (t_s - last[0])))
+                self._changed[name] = (t_s, value)
+        return rates
+
+    def check(self, sensors: Iterable[tuple[str, float]], t_s: float | None = None) -> Trip | None:
+        """Trip (once, and stay tripped) if any ``(channel, value)`` with a limit is outside it (NaN included),
+        or, given the time ``t_s`` [s], moves faster than its ``rate_max``."""
         if self.trip is None:
+            sensors = list(sensors)
             for name, value in sensors:
                 limit = self._limits.get(name)
                 if limit is not None and not limit.min <= value <= limit.max:
                     self.trip = Trip(name, value, limit)
-                    break
+                    return self.trip
+            if t_s is not None:
+                for name, rate in self.observe(t_s, sensors):
+                    limit = self._limits[name]
+                    if abs(rate) > limit.rate_max:
+                        self.trip = Trip(name, math.nan, limit, rate)
+                        break
         return self.trip
+
+    def reset(self) -> None:
+        """Clear a trip and the rate history (an explicit re-arm)."""
+        self.trip = None
+        self._changed.clear()

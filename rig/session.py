@@ -17,6 +17,7 @@ import datetime
 import math
 import platform
 import sys
+import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -42,7 +43,10 @@ from rig.loop import CycleTiming, TimingRecorder, TimingStats, run as run_loop
 from rig.plancheck import DEFAULT_MAX_DURATION_S, check_plan
 from rig.runcontrol import Control
 from rig.safety import Envelope
+from rig.supervisor import StreamPolicy, Supervisor
+from rig.watchdog import HostWatchdog, stall_limit_s
 
+ESTOP_REASON = "estop"  # the stop request ``rig estop`` makes (SIGUSR1)
 REPLY_FRACTION = 0.8  # a polled device's reply may take this share of the loop period at most
 BLOCKS_PER_SECOND = 4  # column blocks per channel per second of run time …
 MIN_BLOCK_ROWS = 10  # … but never fewer rows than this in a block
@@ -73,7 +77,8 @@ def field_name(channel: str, unit: str) -> str:
 
 @dataclass(frozen=True)
 class RunSummary:
-    """What a run did: ``stop_reason`` (completed | aborted | device_stale | envelope_trip | interrupted | error),
+    """What a run did: ``stop_reason`` (completed | aborted | prearm_failed | device_stale | envelope_trip | estop |
+    board_watchdog | loop_stall | interrupted | error),
     ``stop_detail`` (which device or channel, and why), the experiment's ``metrics``;
     ``speed_x`` is simulated (or real) seconds per wall second."""
 
@@ -171,13 +176,17 @@ class _Cycle:
     """The body of one loop cycle, with the state it carries between cycles.
 
     Order: every device's request → poll all devices until none awaits a reply
-    (or the reply deadline) → staleness check per device → envelope → experiment
-    → clamp → write. ``reply_budget_ns`` bounds the wait so a silent device
-    cannot hold the cycle past its period.
+    (or the reply deadline) → the supervisor's decision (``rig.supervisor``:
+    arming, stream ages, device alarms, envelope) → the experiment's commands
+    (run), the last ones (hold) or the safe values → clamp and slew-limit →
+    write. ``reply_budget_ns`` bounds the wait so a silent device cannot hold
+    the cycle past its period; on a wall clock a host watchdog thread makes the
+    outputs safe if no cycle completes within its limit.
     """
 
-    def __init__(self, run_log: RunLog, backend: Backend, experiment: Any, control: Control, envelope: Envelope,
+    def __init__(self, run_log: RunLog, backend: Backend, experiment: Any, control: Control, cfg: RigConfig,
                  specs: list[ChannelSpec], n_cycles: int, period_ns: int, progress: Callable[[float, float], None] | None) -> None:
+        envelope = Envelope(cfg.limits)
         self.log = run_log
         self.backend = backend
         self.devices = list(backend.devices.items())
@@ -192,10 +201,18 @@ class _Cycle:
         self.saturated = 0
         self.latest = LatestValues(specs)
         self.safe = {s.name: s.safe for s in specs if s.direction == "command"}
+        self.written = dict(self.safe)
         self.last_rx_ns = {name: 0 for name in backend.devices}
         self.drift = {name: DriftEstimator() for name in backend.devices}
         self.reconnects = {name: 0 for name in backend.devices}
-        self.stale_ns = {name: round(device.stale_s * 1e9) for name, device in self.devices}
+        self.received = {name: False for name in backend.devices}
+        self.period_s = period_ns * 1e-9
+        policies = {name: StreamPolicy.for_device(device.stale_s, cfg.devices[name].warn_ms, cfg.devices[name].hold_ms)
+                    for name, device in self.devices}
+        self.supervisor = Supervisor(policies, envelope, cfg.safety.prearm_timeout_s)
+        self.write_lock = threading.Lock()
+        self.watchdog: HostWatchdog | None = None
+        self.limited = False
         self.reply_budget_ns = {
             name: min(round(cfg_timeout * 1e6), round(period_ns * REPLY_FRACTION))
             for name, cfg_timeout in backend.timeouts_ms.items()
@@ -217,6 +234,7 @@ class _Cycle:
             self.latest.update(sample)
             self.log.device_samples[name].add(sample.raw)
             self.last_rx_ns[name] = sample.t_rx_ns
+            self.received[name] = True
             if sample.t_device_ns is not None:
                 self.drift[name].add(sample.t_rx_ns, sample.t_device_ns)
         for event in device.events.drain():
@@ -261,62 +279,87 @@ class _Cycle:
                 return
             wait_readable([device.transport for _, device in waiting], (deadline - now) * 1e-9)
 
-    def _stale_device(self, t_ns: int) -> str | None:
-        for name, device in self.devices:
-            age = t_ns - self.last_rx_ns[name]
-            if age > self.stale_ns[name]:
-                return f"{name}: no sample for {age / 1e6:.1f} ms (stale_ms {self.stale_ns[name] / 1e6:g})"
-            silent = device.silent_streams()
-            if silent:
-                return f"{name}: {', '.join(silent)} silent for more than stale_ms {self.stale_ns[name] / 1e6:g}"
-        return None
+    def _ages(self, t_ns: int) -> dict[str, float | None]:
+        """Each device's newest sample age [s], None before its first sample."""
+        return {name: None if not self.received[name] else (t_ns - self.last_rx_ns[name]) * 1e-9 for name, _ in self.devices}
+
+    def _commands(self, action: str, t_s: float) -> tuple[dict[str, float], dict[str, float]]:
+        """(requested, written) for the supervisor's ``action``: run → the experiment's, clamped and slew-limited;
+        hold → the last written; safe → every safe value."""
+        if action == "hold":
+            return dict(self.written), dict(self.written)
+        if action == "safe":
+            return dict(self.safe), dict(self.safe)
+        requested, record = self.experiment.step(t_s, self.latest)
+        self.drain_control_events()
+        if self.control.stop is not None and self.control.stop[0] == "aborted":
+            requested = {}  # an abort's cycle already writes safe values
+        record["t_ns"] = round(t_s * 1e9)
+        self.log.experiment.add(record)
+        asked = {channel: requested.get(channel, self.safe[channel]) for channel in self.log.command_fields}
+        written = {}
+        for channel, value in asked.items():
+            written[channel], limited = self.envelope.clamp(channel, value, self.safe[channel], self.written[channel], self.period_s)
+            self.limited |= limited
+        return asked, written
+
+    def write(self, commands: dict[str, float]) -> None:
+        """Every device gets the cycle's commands (under the lock the host watchdog also takes)."""
+        with self.write_lock:
+            for _, device in self.devices:
+                device.write(commands)
+        self.written = commands
 
     def __call__(self, k: int, t_ns: int) -> bool:
         run_log, latest, row = self.log, self.latest, self.sensor_row
         latest.begin_cycle(t_ns)
         self._gather()
-        stale = self._stale_device(t_ns)
-        if stale is not None:
-            self.stop, self.stop_detail = "device_stale", stale
-            self.event("error", "device_stale", stale + "; stopping")
-            return False
         row["t_ns"] = t_ns
         row["t_rx_ns"] = max(self.last_rx_ns.values(), default=t_ns)
         for channel, fname in run_log.sensor_fields.items():
             row[fname] = latest[channel]
         run_log.sensors.add(row)
-        trip = self.envelope.check(latest.received())
-        if trip is not None:
-            self.stop, self.stop_detail = "envelope_trip", trip.message()
-            self.event("error", "envelope_trip", trip.message())
-            return False
-        requested, record = self.experiment.step(t_ns * 1e-9, latest)
-        self.drain_control_events()
-        asked_stop = self.control.stop
-        if asked_stop is not None and asked_stop[0] == "aborted":
-            requested = {}  # an abort's cycle already writes safe values
-        commands: dict[str, float] = {}
-        command_row: dict[str, Any] = {"t_ns": t_ns}
-        saturated = False
+        t_s = t_ns * 1e-9
+        decision = self.supervisor.step(t_s, self._ages(t_ns), {name: d.alarms() for name, d in self.devices}, latest.received())
+        for level, kind, message in decision.events:
+            self.event(level, kind, message)
+        self.limited = False
+        requested, commands = self._commands(decision.action, t_s)
+        self.write(commands)
+        command_row: dict[str, Any] = {"t_ns": t_ns, "saturated": self.limited}
         for channel, fname in run_log.command_fields.items():
-            asked = requested.get(channel, self.safe[channel])
-            commands[channel], sat = self.envelope.clamp(channel, asked, self.safe[channel])
-            saturated |= sat
             command_row[fname] = commands[channel]
-            command_row[fname + "_requested"] = asked
-        for _, device in self.devices:
-            device.write(commands)
-        command_row["saturated"] = saturated
-        self.saturated += saturated
+            command_row[fname + "_requested"] = requested[channel]
+        self.saturated += self.limited
         run_log.commands.add(command_row)
-        record["t_ns"] = t_ns
-        run_log.experiment.add(record)
+        if self.watchdog is not None:
+            self.watchdog.kick()
         if self.progress is not None and k % 50 == 0:
-            self.progress(t_ns * 1e-9, self.duration_s)
-        if asked_stop is not None:
-            self.stop, self.stop_detail = asked_stop
+            self.progress(t_s, self.duration_s)
+        if decision.trip is not None:
+            self.stop, self.stop_detail = decision.trip.reason, decision.trip.detail
+            return False
+        if self.watchdog is not None and self.watchdog.fired:
+            self.stop = "loop_stall"
+            self.stop_detail = f"no cycle for {self.watchdog.stalled_for_s * 1e3:.1f} ms (limit {self.watchdog.limit_s * 1e3:g} ms)"
+            return False
+        if self.control.stop is not None:
+            self.stop, self.stop_detail = self.control.stop
             return False
         return k + 1 < self.n_cycles
+
+    def on_stall(self, silent_s: float) -> None:
+        """The host watchdog's action (its thread): every output safe, logged."""
+        if self.write_lock.acquire(timeout=0.1):
+            try:
+                for _, device in self.devices:
+                    device.write(self.safe)
+            finally:
+                self.write_lock.release()
+            self.event("error", "loop_stall", f"no loop cycle for {silent_s * 1e3:.1f} ms: outputs made safe by the host watchdog")
+        else:
+            self.event("error", "loop_stall", f"no loop cycle for {silent_s * 1e3:.1f} ms and the loop holds the device lock "
+                                              "(stuck in a write): the board watchdogs make the outputs safe")
 
 
 def run(
@@ -380,24 +423,31 @@ def run(
         run_log = RunLog(log, cfg, experiment, backend.devices, specs)
         control = Control(backend_name, cfg.rate_hz, lambda: backend.clock.now_ns() * 1e-9, operator)
         experiment.bind(control)
-        cycle = _Cycle(run_log, backend, experiment, control, Envelope(cfg.limits), specs, n_cycles, period_ns, progress)
+        cycle = _Cycle(run_log, backend, experiment, control, cfg, specs, n_cycles, period_ns, progress)
 
-        def start() -> None:  # the loop's t = 0: clock origin, emulated world, first event
+        def start() -> None:  # the loop's t = 0: clock origin, emulated world, first event, host watchdog
             backend.start()
             cycle.event("info", "start", f"{experiment.name} on {backend_name}: {n_cycles} cycles at {cfg.rate_hz:g} Hz")
+            if not backend.clock.virtual:
+                cycle.watchdog = HostWatchdog(stall_limit_s(period_ns * 1e-9, cfg.safety.loop_stall_ms), cycle.on_stall)
+                cycle.watchdog.start()
 
         run_loop(backend.clock, period_ns, cycle, on_timing=on_timing, recorder=recorder, on_start=start)
         stop, stop_detail = cycle.stop, cycle.stop_detail
-    except KeyboardInterrupt:
-        stop = "interrupted"
+    except KeyboardInterrupt as exc:
+        estop = bool(exc.args) and exc.args[0] == ESTOP_REASON
+        stop = "estop" if estop else "interrupted"
         if run_log is not None:
-            run_log.event(backend.clock.now_ns(), "warning", "interrupted", "Ctrl-C / SIGTERM: outputs made safe, log finalized")
+            run_log.event(backend.clock.now_ns(), "error" if estop else "warning", stop,
+                          "rig estop: outputs made safe, log finalized" if estop else "Ctrl-C / SIGTERM: outputs made safe, log finalized")
     except Exception as exc:  # a device or plant failure: record it, make safe, finalize, then re-raise
         stop, stop_detail = "error", f"{type(exc).__name__}: {exc}"
         if run_log is not None:
             run_log.event(backend.clock.now_ns(), "error", "exception", stop_detail)
         raise
     finally:
+        if cycle is not None and cycle.watchdog is not None:
+            cycle.watchdog.stop()
         device_stats = {}
         if backend is not None:
             device_stats = {name: schema.dump(d.health) for name, d in backend.devices.items()}

@@ -14,7 +14,8 @@ HELICOPTER = ROOT / "rigs" / "helicopter.toml"
 
 
 def stall_tolerant(rig: Path) -> list[str]:
-    """``--set`` arguments giving every device of ``rig`` a 0.5-s staleness limit, for emulated runs.
+    """``--set`` arguments for emulated runs: every device a 0.5-s staleness limit, the host watchdog 0.5 s, the
+    I/O board's watchdog 1 s.
 
     Emulated runs share this 2-core machine with the other test worker: a stall of a few tens of ms is
     possible and says nothing about the runtime (the benchmarks measure timing); a dead device still
@@ -22,7 +23,13 @@ def stall_tolerant(rig: Path) -> list[str]:
     """
     from rig import config
 
-    return [arg for name in config.read_document(rig)["devices"] for arg in ("--set", f"devices.{name}.stale_ms=500")]
+    devices = config.read_document(rig)["devices"]
+    args = ["--set", "safety.loop_stall_ms=500"]
+    for name, table in devices.items():
+        args += ["--set", f"devices.{name}.stale_ms=500"]
+        if table.get("protocol") == "ioboard":
+            args += ["--set", f"devices.{name}.watchdog_ms=1000"]
+    return args
 
 
 def run_cli(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:

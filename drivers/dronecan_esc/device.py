@@ -35,7 +35,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from drivers.device import ChannelSpec, DeviceHealth, DeviceSample, EventQueue, StreamingDevice, stale_limit_s
+from drivers.device import Alarm, ChannelSpec, DeviceHealth, DeviceSample, EventQueue, StreamingDevice, stale_limit_s
 from drivers.dronecan_esc import codec
 from rig.errors import ConfigError, DeviceError
 
@@ -260,9 +260,10 @@ class EscBusDevice(StreamingDevice):
                 self._offline.add(node)
                 self._counts.timeouts += 1
 
-    def silent_streams(self) -> list[str]:
-        """The channels whose ESC has sent no Status for longer than ``stale_s`` (as of the last poll)."""
-        return [self._by_index[index] for index in sorted(self._silent)]
+    def alarms(self) -> list[Alarm]:
+        """``stream_silent`` per channel whose ESC has sent no Status for longer than ``stale_s`` (as of the last poll)."""
+        return [Alarm("stream_silent", f"{self._by_index[index]} (ESC {index}) silent for more than stale_ms {self.stale_s * 1e3:g}")
+                for index in sorted(self._silent)]
 
     def write(self, commands: Mapping[str, float]) -> None:
         """One RawCommand with every ESC's setpoint (a channel absent from ``commands`` → its safe value)."""

@@ -118,8 +118,20 @@ def board_channels(rig: Any, device: str) -> dict[str, IOBoardChannel]:
     return channels
 
 
+WATCHDOG_PERIODS = 2  # the board watchdog must outlast this many loop periods (a command per period, one may be late)
+
+
 def exports(rig: Any, device: str) -> list[ChannelSpec]:
-    """Encoders as sensor channels, outputs as command channels with their safe values."""
+    """Encoders as sensor channels, outputs as command channels with their safe values.
+
+    The board's command watchdog must outlast ``WATCHDOG_PERIODS`` loop periods
+    of a rig whose outputs it drives: otherwise it expires between two commands.
+    """
+    watchdog_ms = rig.devices[device].settings.watchdog_ms
+    if any(ch.kind != "encoder" for ch in board_channels(rig, device).values()) and watchdog_ms <= WATCHDOG_PERIODS * 1000.0 / rig.rate_hz:
+        raise ConfigError(f"devices.{device}.watchdog_ms", f"{watchdog_ms} ms does not outlast {WATCHDOG_PERIODS} loop periods "
+                                                           f"({WATCHDOG_PERIODS * 1000.0 / rig.rate_hz:g} ms at {rig.rate_hz:g} Hz): "
+                                                           "the board would go safe between commands")
     specs = []
     for name, ch in board_channels(rig, device).items():
         if ch.kind == "encoder":

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from drivers.device import ChannelSpec, DeviceHealth, DeviceSample, EventQueue, stale_limit_s
+from drivers.device import Alarm, ChannelSpec, DeviceHealth, DeviceSample, EventQueue, stale_limit_s
 from drivers.ioboard import codec
 from drivers.ioboard.channels import OUTPUT_KIND, IOBoardChannel, board_channels, exports
 from drivers.ioboard.driver import IOBoard
@@ -26,7 +26,7 @@ RAW_FIELDS = {
 STATUS_EVENTS = (
     (codec.STATUS_WATCHDOG, "board_watchdog", "the board's command watchdog tripped: outputs at their safe values",
      "board watchdog cleared by a COMMAND"),
-    (codec.STATUS_ESTOP, "board_estop", "the hardware emergency stop is pressed", "the hardware emergency stop was released"),
+    (codec.STATUS_ESTOP, "estop", "the hardware emergency stop is pressed", "the hardware emergency stop was released"),
 )
 
 
@@ -151,9 +151,9 @@ class IOBoardDevice:
                     values[slot] = raw
         self.board.write_outputs(values)
 
-    def silent_streams(self) -> list[str]:
-        """One stream (its replies): its staleness is the device's."""
-        return []
+    def alarms(self) -> list[Alarm]:
+        """The e-stop and watchdog status bits of the latest SAMPLE."""
+        return [Alarm(kind, on) for bit, kind, on, _ in STATUS_EVENTS if self._status & bit]
 
     def close(self) -> None:
         """Outputs to their safe values, transport closed."""

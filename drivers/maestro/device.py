@@ -38,7 +38,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from drivers.device import ChannelSpec, DeviceHealth, DeviceSample, EventQueue, stale_limit_s
+from drivers.device import Alarm, ChannelSpec, DeviceHealth, DeviceSample, EventQueue, stale_limit_s
 from drivers.maestro import codec
 from drivers.transport import Transport
 from rig.errors import ConfigError, DeviceError
@@ -274,8 +274,8 @@ class MaestroDevice:
         self._send(*targets)
         self._counters.commands += 1
 
-    def silent_streams(self) -> list[str]:
-        """One stream (its replies): its staleness is the device's."""
+    def alarms(self) -> list[Alarm]:
+        """None: the Maestro's errors are counted in its health (``serial_*``), its replies' staleness is the device's."""
         return []
 
     def close(self) -> None:

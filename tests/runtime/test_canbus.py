@@ -67,9 +67,9 @@ def test_any_bytes_give_events_and_chunking_does_not_matter(data: bytes, chunk: 
     assert decode([data]) == decode([data[i : i + chunk] for i in range(0, len(data), chunk)])
 
 
-def test_python_can_slcan_talks_to_the_adapter_emulator_over_a_pty() -> None:
+def test_python_can_slcan_talks_to_the_adapter_emulator_over_a_pty(tmp_path) -> None:
     t0 = time.monotonic()
-    pty = _SlcanPty()
+    pty = _SlcanPty(str(tmp_path / "can0"))
     node = EchoNode(lambda: time.monotonic() - t0, period_s=0.05)
     pty.emulators.append(node)
     stop = threading.Event()

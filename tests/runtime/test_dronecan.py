@@ -330,7 +330,7 @@ def test_a_silent_esc_node_is_detected_stale_and_named() -> None:
     device.open()
     run(clock, device, {}, until_s=0.2)
     assert device.stale_s == pytest.approx(0.05)  # 5 Status periods
-    assert device.health.stale == 1 and device.silent_streams() == ["motor4"]
+    assert device.health.stale == 1 and [a.message for a in device.alarms()] == ["motor4 (ESC 3) silent for more than stale_ms 50"]
     assert device.health.samples > 0  # the other three keep the device itself fresh
 
 
@@ -388,5 +388,5 @@ def test_one_silent_esc_on_a_live_bus_stops_the_run_naming_it(tmp_path, monkeypa
     monkeypatch.setattr(esc_emulator, "from_rig", lambda rig, name, world, clock_s: original(three, name, world, clock_s))
     summary = session.run(cfg, doc, build_experiment("hold", cfg), "lockstep", str(tmp_path / "silent.mcap"))
     assert summary.stop_reason == "device_stale"
-    assert summary.stop_detail == "esc: motor4 silent for more than stale_ms 100"
+    assert summary.stop_detail == "esc: motor4 (ESC 3) silent for more than stale_ms 100"
     assert 0.09 <= summary.duration_s <= 0.12  # the other three ESCs kept the device itself fresh until then

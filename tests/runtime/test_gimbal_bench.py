@@ -13,6 +13,7 @@ import time
 import numpy as np
 import pytest
 
+from drivers.ioboard import codec
 from drivers.ioboard.device import from_rig as ioboard_from_rig
 from drivers.razor import codec as razor
 from drivers.transport import SerialTransport
@@ -222,19 +223,29 @@ def test_hold_on_the_can_bus_rig_over_slcan_against_emulated_nodes(capsys, tmp_p
     assert all(d["parse_errors"] == d["crc_errors"] == 0 for d in stats.values())
 
 
-def test_device_events_reach_the_log(tmp_path) -> None:
-    """The board's watchdog trips for 10 ms (its limit shrunk to 0.1 ms, shorter than a cycle, so every
-    SAMPLE in between shows the bit): its coming and going are device events on /events, named."""
+def test_the_board_watchdog_bit_is_an_event_and_trips_the_run(tmp_path) -> None:
+    """The board's watchdog trips (its limit shrunk to 0.1 ms, shorter than a cycle, so the next SAMPLE shows
+    the bit): a device event on /events, named, and — armed — the supervisor trips the run on it."""
     def shorten_watchdog(backend) -> None:
-        board = backend.emulators["ioboard"]
-        board.watchdog_s = 1e-4
-        backend.clock.schedule(1_010_000_000, lambda: setattr(board, "watchdog_s", 0.1))
+        backend.emulators["ioboard"].watchdog_s = 1e-4
 
     summary, log = _run_with_event(tmp_path, 1.0, shorten_watchdog)
-    assert summary.stop_reason == "completed"
+    assert summary.stop_reason == "board_watchdog"
+    assert summary.stop_detail.startswith("ioboard: the board's command watchdog tripped")
     events = [r for _, r in log.channel("/events").messages]
     tripped = [e for e in events if e["kind"] == "board_watchdog"]
-    cleared = [e for e in events if e["kind"] == "board_watchdog_cleared"]
-    assert [e["t_ns"] for e in tripped] == [1_000_000_000]  # the first SAMPLE after the trip
-    assert [e["t_ns"] for e in cleared] == [1_012_000_000]  # the first SAMPLE after a COMMAND inside the restored limit
-    assert tripped[0]["message"].startswith("ioboard: the board's command watchdog tripped") and tripped[0]["level"] == "warning"
+    assert [(e["t_ns"], e["level"]) for e in tripped] == [(1_000_000_000, "warning"), (1_000_000_000, "error")]  # event, trip
+    assert summary.duration_s == pytest.approx(1.002, abs=1e-9)  # the cycle of that SAMPLE was the last
+
+
+def test_a_pressed_e_stop_trips_the_run_and_refuses_to_arm(tmp_path) -> None:
+    (tmp_path / "again").mkdir()
+    def press(backend) -> None:
+        backend.emulators["ioboard"].status |= codec.STATUS_ESTOP
+
+    summary, _ = _run_with_event(tmp_path, 0.5, press)
+    assert (summary.stop_reason, summary.stop_detail) == ("estop", "ioboard: the hardware emergency stop is pressed")
+    pressed_from_start, log = _run_with_event(tmp_path / "again", 0.0, press)
+    assert pressed_from_start.stop_reason == "prearm_failed"
+    assert "ioboard: the hardware emergency stop is pressed" in pressed_from_start.stop_detail
+    assert log.channel("/commands").column("motor1_us").max() == 1000.0  # never armed: every output stayed safe

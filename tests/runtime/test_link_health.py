@@ -130,6 +130,7 @@ def hold_with_unplug(tmp_path, capsys, *extra: str) -> tuple[int, dict, list[dic
     out = tmp_path / "unplug.mcap"
     code, stdout, _ = run_cli(capsys, "run", "hold", "--rig", GIMBAL_QUAD, "--backend", "emulated", "--out", out,
                               "--set", "experiment.hold.duration_s=2.5", "--set", "devices.imu.stale_ms=500",
+                              "--set", "safety.loop_stall_ms=500",
                               "--fault", "ioboard.unplug@1.0:0.3", *extra, "--json")
     log = logread.read(out)
     return code, json.loads(stdout), [r for _, r in log.channel("/events").messages], log

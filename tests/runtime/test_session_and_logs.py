@@ -67,7 +67,7 @@ def test_completed_log_is_self_describing(tmp_path, capsys) -> None:
     assert topics["/sensors"]["layout"] == "columns"
     rows = max(session.MIN_BLOCK_ROWS, round(100.0 / session.BLOCKS_PER_SECOND))
     assert topics["/sensors"]["messages"] == -(-summary.cycles // rows)  # whole blocks, the last one partial
-    assert topics["/events"]["layout"] == "rows" and topics["/events"]["samples"] == 2
+    assert topics["/events"]["layout"] == "rows" and topics["/events"]["samples"] == 3  # start, armed, stop
     assert "elevation_rad" in topics["/sensors"]["fields"]
     assert info["timing"]["cycles"] == summary.cycles and info["timing"]["overruns"] == 0
     meta = info["metadata"]
@@ -86,7 +86,7 @@ def test_ctrl_c_makes_outputs_safe_and_finalizes_the_log(tmp_path) -> None:
     log = logread.read(out)
     assert log.finalized and log.damage is None
     kinds = [r["kind"] for _, r in log.channel("/events").messages]
-    assert kinds == ["start", "interrupted", "stop"]
+    assert kinds == ["start", "armed", "interrupted", "stop"]
     assert log.meta("summary")["stop_reason"] == "interrupted"
     # Closing the backend sent COMMAND with ENABLE clear: the board drives its configured safe values (0 mV).
     board = backend.emulators["ioboard"]
@@ -119,7 +119,7 @@ def test_sigterm_and_sighup_make_outputs_safe_and_finalize_like_ctrl_c(tmp_path,
     log = logread.read(out)
     assert log.finalized and log.damage is None
     assert log.channel("/sensors").rows == log.channel("/commands").rows == 31
-    assert [r["kind"] for _, r in log.channel("/events").messages] == ["start", "interrupted", "stop"]
+    assert [r["kind"] for _, r in log.channel("/events").messages] == ["start", "armed", "interrupted", "stop"]
     assert log.meta("summary")["stop_reason"] == "interrupted"
     board = backend.emulators["ioboard"]
     assert board.outputs_raw[:2] == [0, 0] and not board.enabled
