@@ -88,3 +88,12 @@ def test_a_plant_without_attitude_cannot_feed_a_razor() -> None:
 def test_model_rate_is_refused_in_favour_of_the_device_rate() -> None:
     with pytest.raises(ConfigError, match=r"devices\.imu\.model\.rate_hz: set the device's rate_hz instead"):
         config.load(QUAD, ["devices.imu.model.rate_hz=200.0"])
+
+
+def test_a_delay_off_the_slot_grid_is_printed_exactly_that_late() -> None:
+    # 13.7 ms is 1.37 slots of the 100-Hz IMU: each frame leaves its slot k·10 ms exactly 13.7 ms later (not at the next slot).
+    clock, _, emulator, device = imu("sensors_calibrated", "binary", ["devices.imu.model.delay_s=0.0137"])
+    samples = run_for(clock, device, 0.1, tick_s=0.0001)
+    arrivals_ms = np.array([s.t_rx_ns for s in samples]) / 1e6
+    assert arrivals_ms == pytest.approx(13.7 + 10.0 * np.arange(len(samples)), abs=1e-6)
+    assert len(samples) == 9  # slots 0 … 80 ms are due by 100 ms; the 90-ms one at 103.7 ms
