@@ -23,6 +23,8 @@ import numpy as np
 EXPERIMENTS: dict[str, str] = {
     "sweep": "experiments.sweep:SweepExperiment",
     "hold": "experiments.hold:HoldExperiment",
+    "staircase": "experiments.staircase:StaircaseExperiment",
+    "delay": "experiments.delay:DelayExperiment",
 }
 
 

@@ -51,6 +51,14 @@ def field_for(log: Log, topic: str, channel: str) -> str:
     raise LogError(f"{log.path}: channel {topic} has no field for {channel!r} (fields: {', '.join(fields) or 'none'})")
 
 
+def experiment_of(log: Log) -> str | None:
+    """The experiment a run log's ``experiment`` metadata names (``sweep``, ``staircase``, …), or None."""
+    try:
+        return log.meta("experiment").get("name")
+    except (KeyError, LogError, AttributeError):
+        return None
+
+
 def _channel(log: Log, topic: str):
     try:
         return log.channel(topic)

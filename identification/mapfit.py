@@ -1,7 +1,8 @@
 """Static maps of logs or tables, as plain data: steady-state points → sinusoid and polynomial fits with residuals.
 
 Points come from rig logs (``plateaus``: constant-command plateaus, and the
-record windows of sweep logs, averaged) or from a TOML table of steady states
+record windows of sweep logs, averaged; a staircase log's own settled levels,
+``staircase_log``) or from a TOML table of steady states
 (seed 003's Table 5.1 in ``identification/data/seed003.toml``). The fits are
 seed 003's ``a sin(b x + c)`` (5.25) and polynomials; by default the input is
 fitted as a function of the output, the seed's ``v̄ = f(θ̄)``.
@@ -19,6 +20,7 @@ import numpy as np
 
 from identification.plateaus import Plateau, constant_plateaus, window_means
 from identification.seeddata import seed003
+from identification.staircase_log import recorded_levels, staircase_plateaus
 from identification.staticmap import CurveFit, fit_polynomial, fit_sinusoid
 from identification.logsignals import paths, signals
 from identification.sweep_log import is_sweep_log, sweep_record
@@ -28,27 +30,36 @@ from rig.logread import Log
 
 @dataclass(frozen=True)
 class MapPoints:
-    """Steady states: ``u`` (input) and ``y`` (output) arrays named ``input``/``output``, and where each came from."""
+    """Steady states: ``u`` (input) and ``y`` (output) arrays named ``input``/``output``, and where each came from.
+
+    ``excluded`` lists what was recorded but is no steady state (a staircase level that timed out).
+    """
 
     u: np.ndarray
     y: np.ndarray
     input: str
     output: str
     origin: tuple[dict[str, Any], ...]
+    excluded: tuple[dict[str, Any], ...] = ()
 
 
 def _output_varies(log: Log, ufield: str, yfield: str) -> bool:
     return bool(np.ptp(signals(log, ufield, yfield).y) > 0)
 
 
-def log_plateaus(log: Log, *, input: str | None = None, output: str | None = None, min_duration_s: float | None = None, tail_fraction: float = 0.5) -> tuple[list[Plateau], str, str]:
-    """Steady states of one log and the ``(input, output)`` fields used.
+def log_plateaus(log: Log, *, input: str | None = None, output: str | None = None, min_duration_s: float | None = None,
+                 tail_fraction: float = 0.5) -> tuple[list[Plateau], str, str, list[dict[str, Any]]]:
+    """Steady states of one log, the ``(input, output)`` fields used, and the recorded levels that are none.
 
-    The path is the sweep's for a sweep log, else the one named, else the
-    only command → measurement pair whose measurement moves. Plateaus of
-    constant command last at least ``min_duration_s`` [s] (default 20
-    samples); a sweep's complete record windows are added as points.
+    A staircase log gives its own settled levels (its unsettled ones are
+    returned apart). Otherwise the path is the sweep's for a sweep log, else
+    the one named, else the only command → measurement pair whose measurement
+    moves. Plateaus of constant command last at least ``min_duration_s`` [s]
+    (default 20 samples); a sweep's complete record windows are added as points.
     """
+    levels = recorded_levels(log) if input is None and output is None else None
+    if levels is not None:
+        return staircase_plateaus(log, levels)
     sweep = is_sweep_log(log) and input is None and output is None
     if sweep:
         record = sweep_record(log)
@@ -64,23 +75,26 @@ def log_plateaus(log: Log, *, input: str | None = None, output: str | None = Non
     found = constant_plateaus(sig.t, sig.u, sig.y, min_duration_s=min_s, tail_fraction=tail_fraction)
     if sweep:
         found += window_means(record.t, record.u, record.y, record.complete_windows())
-    return found, ufield, yfield
+    return found, ufield, yfield, []
 
 
 def points_from_logs(logs: Sequence[Log], **options: Any) -> MapPoints:
     """Steady states of several logs of the same path (options as ``log_plateaus``)."""
     found: list[tuple[str, Plateau]] = []
+    excluded: list[dict[str, Any]] = []
     names: tuple[str, str] | None = None
     for log in logs:
-        plateaus, ufield, yfield = log_plateaus(log, **options)
+        plateaus, ufield, yfield, unsettled = log_plateaus(log, **options)
+        excluded += [{"log": str(log.path), **e} for e in unsettled]
         if names is not None and names != (ufield, yfield):
             raise LogError(f"{log.path}: path {ufield} → {yfield} differs from the other logs' {names[0]} → {names[1]}")
         names = (ufield, yfield)
         found += [(str(log.path), p) for p in plateaus]
     if not found or names is None:
         raise LogError("no steady state found: no plateau of constant command long enough and no complete sweep window")
-    origin = tuple({"log": path, "source": p.source, "t_start_s": p.t_start_s, "t_stop_s": p.t_stop_s, "samples": p.samples, "u_std": p.u_std, "y_std": p.y_std} for path, p in found)
-    return MapPoints(np.array([p.u for _, p in found]), np.array([p.y for _, p in found]), names[0], names[1], origin)
+    origin = tuple({"log": path, "source": p.source, "t_start_s": p.t_start_s, "t_stop_s": p.t_stop_s, "samples": p.samples, "u_std": p.u_std, "y_std": p.y_std}
+                   | ({"settle_time_s": p.settle_time_s} if p.settle_time_s is not None else {}) for path, p in found)
+    return MapPoints(np.array([p.u for _, p in found]), np.array([p.y for _, p in found]), names[0], names[1], origin, tuple(excluded))
 
 
 def points_from_table(spec: str, columns: tuple[str, str] | None = None) -> MapPoints:
@@ -147,6 +161,7 @@ def fit_map(points: MapPoints, *, x: str = "output", degrees: Sequence[int] = (1
         "points": [{"u": float(u), "y": float(v), **o} for u, v, o in zip(points.u, points.y, points.origin)],
         "fits": entries,
         "skipped": skipped,
+        "excluded": list(points.excluded),
     }
     return report, fits
 

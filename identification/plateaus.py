@@ -23,7 +23,8 @@ class Plateau:
     """A steady state: mean command ``u`` and output ``y`` (their units) over ``[t_start_s, t_stop_s)`` [s].
 
     ``u_std``/``y_std`` are the spreads over that interval, ``samples`` its
-    length; ``source`` is ``"constant"`` or ``"sweep-window"``.
+    length; ``source`` is ``"constant"``, ``"sweep-window"`` or ``"staircase"``
+    (a level the staircase experiment settled, ``settle_time_s`` [s] after its step).
     """
 
     t_start_s: float
@@ -34,6 +35,7 @@ class Plateau:
     y_std: float
     samples: int
     source: str
+    settle_time_s: float | None = None
 
 
 def _plateau(t: np.ndarray, u: np.ndarray, y: np.ndarray, inside: np.ndarray, source: str) -> Plateau:

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from identification.frf import Frf, SineSegment, hold_response, stepped_sine_frf
-from identification.logsignals import COMMANDS, SENSORS, field_for, signals
+from identification.logsignals import COMMANDS, SENSORS, experiment_of, field_for, signals
 from rig.errors import LogError
 from rig.logread import Log
 
@@ -48,10 +48,7 @@ class SweepRecord:
 
 def is_sweep_log(log: Log) -> bool:
     """True when the log's ``experiment`` metadata names the sweep experiment."""
-    try:
-        return log.meta("experiment").get("name") == "sweep"
-    except (KeyError, LogError):
-        return False
+    return experiment_of(log) == "sweep"
 
 
 def sweep_record(log: Log) -> SweepRecord:
