@@ -97,6 +97,7 @@ class RunControl(Protocol):
 
     backend: str
     rate_hz: float
+    last_cycle_io_s: tuple[float, float] | None  # previous cycle: newest sample received, last command write returned [s]
 
     def event(self, level: str, kind: str, message: str) -> None:
         """Log an event row now (level info | warning | error)."""

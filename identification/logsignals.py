@@ -17,7 +17,7 @@ from rig.errors import LogError
 from rig.logread import Log
 
 COMMANDS, SENSORS = "/commands", "/sensors"
-_NOT_SIGNALS = {COMMANDS: ("t_ns", "saturated"), SENSORS: ("t_ns", "t_rx_ns")}
+_NOT_SIGNALS = {COMMANDS: ("t_ns", "saturated", "t_tx_ns"), SENSORS: ("t_ns", "t_rx_ns")}
 
 
 @dataclass(frozen=True)

@@ -39,6 +39,7 @@ class Control:
         self._operator = operator if operator is not None else (sys.stdin if backend == "bench" else None)
         self.stop: tuple[str, str] | None = None  # (stop_reason, detail) asked for by the experiment
         self.events: collections.deque[tuple[float, str, str, str]] = collections.deque()  # (t_s, level, kind, message)
+        self.last_cycle_io_s: tuple[float, float] | None = None  # previous cycle: (newest sample received, last write returned) [s]
 
     def event(self, level: str, kind: str, message: str) -> None:
         """Log an event row at the current time."""

@@ -140,6 +140,7 @@ class RunLog:
                 command_schema[fname] = ("number", f"{spec.name} [{spec.unit}] as written, after clamping (safe: {spec.safe:g})")
                 command_schema[fname + "_requested"] = ("number", f"{spec.name} [{spec.unit}] as the experiment asked")
         command_schema["saturated"] = ("boolean", "any command clamped by [limits] this cycle")
+        command_schema["t_tx_ns"] = ("integer", "host time the cycle's last device write returned [ns since run start]")
         self.sensors = ColumnChannel(log, "/sensors", "rig.Sensors", sensor_schema, rows)
         self.commands = ColumnChannel(log, "/commands", "rig.Commands", command_schema, rows)
         self.experiment = ColumnChannel(
@@ -280,6 +281,8 @@ class _Cycle:
             command_row[fname + "_requested"] = asked
         for _, device in self.devices:
             device.write(commands)
+        command_row["t_tx_ns"] = self.backend.clock.now_ns()
+        self.control.last_cycle_io_s = (row["t_rx_ns"] * 1e-9, command_row["t_tx_ns"] * 1e-9)
         command_row["saturated"] = saturated
         self.saturated += saturated
         run_log.commands.add(command_row)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from identification.delaylog import delay_paths, delay_record, is_delay_log
 from identification.logid import delay_report
 from rig import logread
 from rig.commands._common import print_json
@@ -14,7 +15,7 @@ from rig.errors import ConfigError
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``delay`` subcommand."""
     p = sub.add_parser("delay", help="pure delay per command → measurement path of a log, with 95 %% intervals")
-    p.add_argument("log", help="MCAP log (a sweep, or any log with a command and a measurement)")
+    p.add_argument("log", help="MCAP log (a delay or sweep run, or any log with a command and a measurement)")
     p.add_argument("--json", action="store_true", help="print as JSON")
     add_order_argument(p)
     p.add_argument("--input", help="command channel (default: the sweep's, else every command)")
@@ -27,7 +28,10 @@ def main(args: argparse.Namespace) -> int:
     """Handler of ``rig delay``."""
     if not 0.0 <= args.min_coherence <= 1.0:
         raise ConfigError("--min-coherence", f"must be in [0, 1], got {args.min_coherence}")
-    report = delay_report(logread.read(args.log), order=order_of(args), min_coherence=args.min_coherence, input=args.input, output=args.output)
+    log = logread.read(args.log)
+    if is_delay_log(log) and args.input is None and args.output is None:
+        return _delay_experiment(log, args.json)
+    report = delay_report(log, order=order_of(args), min_coherence=args.min_coherence, input=args.input, output=args.output)
     if args.json:
         print_json(report)
         return 0
@@ -38,4 +42,22 @@ def main(args: argparse.Namespace) -> int:
             print(f"  {e['method']:12s} {e['delay_s'] * 1e3:9.3f} ms   95 % [{lo * 1e3:.3f}, {hi * 1e3:.3f}] ms")
     for s in report["skipped"]:
         print(f"{s['input']} → {s['output']}: skipped ({s['reason']})")
+    return 0
+
+
+def _delay_experiment(log: logread.Log, as_json: bool) -> int:
+    """A ``rig run delay`` log: its paths recomputed from the log (the run's own estimators and record)."""
+    report = {"log": str(log.path), **delay_paths(delay_record(log))}
+    if as_json:
+        print_json(report)
+        return 0
+    for path in report["paths"]:
+        if path["delay_s"] is None:
+            print(f"{path['name']} ({path['kind']}): no estimate ({path['error']})")
+            continue
+        lo, hi = path["ci95_s"]
+        print(f"{path['name']} ({path['kind']}, {path['method']}): {path['delay_s'] * 1e3:.3f} ms   95 % [{lo * 1e3:.3f}, {hi * 1e3:.3f}] ms")
+    latency = report["rig_latency_s"]
+    if latency is not None:
+        print(f"rig latency (sample received → command written): p50 {latency['p50'] * 1e3:.3f} ms, p99 {latency['p99'] * 1e3:.3f} ms")
     return 0

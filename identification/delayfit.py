@@ -1,0 +1,107 @@
+"""Transport delay of a path with dynamics, to a fraction of a sample: a time-domain output-error fit with free delay.
+
+The model is ``num(s)/den(s) · e^{−sτ}`` driven by the held (ZOH) command and
+simulated exactly, fractional τ included (``identification.validation.discretize``),
+plus a free initial state and a constant offset, so a record may start
+anywhere (mid-transient, at an operating point). Only ``den`` and ``τ`` enter
+nonlinearly: for each trial the numerator, the initial-state responses and
+the offset are solved by linear least squares (variable projection). The fit
+starts from the frequency-domain fit of the record (``logid.fit_model`` on
+its broadband FRF). The interval is a batch-means one, as in
+``identification.delay.xcorr_delay``: with ``den`` fixed, τ is refitted on
+each of ``n_segments`` pieces and their spread (Student t) sets the interval.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import signal, stats
+from scipy.optimize import least_squares, minimize_scalar
+
+from identification.delay import DelayEstimate
+from identification.frf import broadband_frf
+from identification.model import TfModel
+from identification.validation import discretize
+
+START_COHERENCE = 0.3  # the start model needs only rough poles: accept weakly coherent FRF points
+
+
+def _columns(den: np.ndarray, delay_s: float, u: np.ndarray, period_s: float, n_zeros: int) -> np.ndarray:
+    """Regressors: one simulated response per numerator power, the free responses of ``den``, a constant."""
+    cols, a = [], None
+    for j in range(n_zeros + 1):
+        num = np.zeros(j + 1)
+        num[0] = 1.0
+        b, a = discretize(TfModel(tuple(num), tuple(den), delay_s), period_s)
+        cols.append(signal.lfilter(b, a, u))
+    for j in range(len(den) - 1):
+        impulse = np.zeros(len(u))
+        impulse[j] = 1.0
+        cols.append(signal.lfilter([1.0], a, impulse))
+    cols.append(np.ones(len(u)))
+    return np.column_stack(cols)
+
+
+def _residual(den: np.ndarray, delay_s: float, u: np.ndarray, y: np.ndarray, period_s: float, n_zeros: int) -> tuple[np.ndarray, np.ndarray]:
+    x = _columns(den, delay_s, u, period_s, n_zeros)
+    beta, *_ = np.linalg.lstsq(x, y, rcond=None)
+    return y - x @ beta, beta
+
+
+def _segment_delay(den: np.ndarray, delay_s: float, u: np.ndarray, y: np.ndarray, period_s: float, n_zeros: int) -> float:
+    """τ [s] of one piece with ``den`` fixed, searched within two samples of ``delay_s``."""
+    lo, hi = max(0.0, delay_s - 2 * period_s), delay_s + 2 * period_s
+    sol = minimize_scalar(lambda d: float(np.sum(_residual(den, d, u, y, period_s, n_zeros)[0] ** 2)),
+                          bounds=(lo, hi), method="bounded", options={"xatol": 1e-4 * period_s})
+    return float(sol.x)
+
+
+def output_error_delay(
+    u: np.ndarray,
+    y: np.ndarray,
+    sample_rate_hz: float,
+    order: tuple[int, int],
+    *,
+    start: TfModel | None = None,
+    n_segments: int = 8,
+    confidence: float = 0.95,
+) -> tuple[DelayEstimate, TfModel]:
+    """Delay [s] of ``y`` behind the held command ``u`` (sampled at ``sample_rate_hz``), and the fitted model.
+
+    ``order`` = (zeros, poles). ``start`` is the initial model (default: the
+    frequency-domain fit of the record's broadband FRF). Raises ``ValueError``
+    for a constant input, a record too short for ``n_segments`` pieces, or a
+    start that cannot be found.
+    """
+    u, y = np.asarray(u, dtype=float), np.asarray(y, dtype=float)
+    if u.shape != y.shape or u.ndim != 1:
+        raise ValueError(f"u and y must be 1-D of equal length, got {u.shape} and {y.shape}")
+    if np.ptp(u) == 0:
+        raise ValueError("input is constant: no excitation")
+    if n_segments < 2 or len(u) // n_segments < 50:
+        raise ValueError(f"record of {len(u)} samples is too short for {n_segments} pieces of at least 50 samples")
+    n_zeros, n_poles = order
+    period = 1.0 / sample_rate_hz
+    if start is None:
+        from identification.logid import fit_model  # the FRF fit (logid imports this module's callers)
+
+        fit, _ = fit_model(broadband_frf(u, y, sample_rate_hz), order, fit_delay=True, min_coherence=START_COHERENCE, what="start model")
+        start = fit.model
+    den0 = np.asarray(start.den[1:], dtype=float)
+    p0 = np.concatenate([den0, [max(start.delay_s, 0.0)]])
+    scale = np.concatenate([np.maximum(np.abs(den0), 1e-6), [period]])
+
+    def residual(p: np.ndarray) -> np.ndarray:
+        return _residual(np.concatenate([[1.0], p[:-1]]), p[-1], u, y, period, n_zeros)[0]
+
+    lower = np.concatenate([np.full(n_poles, -np.inf), [0.0]])
+    sol = least_squares(residual, p0, bounds=(lower, np.inf), x_scale=scale, diff_step=1e-6)
+    den = np.concatenate([[1.0], sol.x[:-1]])
+    delay = float(sol.x[-1])
+    _, beta = _residual(den, delay, u, y, period, n_zeros)
+    num = beta[: n_zeros + 1][::-1]
+    seg = len(u) // n_segments
+    pieces = np.array([_segment_delay(den, delay, u[i * seg:(i + 1) * seg], y[i * seg:(i + 1) * seg], period, n_zeros) for i in range(n_segments)])
+    std = float(np.std(pieces, ddof=1) / np.sqrt(n_segments))
+    half = float(stats.t.ppf(0.5 + confidence / 2, n_segments - 1)) * std
+    return DelayEstimate(delay, std, (delay - half, delay + half), confidence, "output-error"), TfModel(tuple(num), tuple(den), delay)
