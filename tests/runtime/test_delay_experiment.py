@@ -1,0 +1,94 @@
+"""The delay experiment end to end: a fractional actuation delay, the IMU's measurement delay, latency, refusals."""
+
+from __future__ import annotations
+
+import pytest
+
+from tests.conftest import HELICOPTER, ROOT, run_cli, run_cli_json, stall_tolerant
+
+GIMBAL_QUAD = ROOT / "rigs" / "gimbal-quad.toml"
+# Range 3 pinned (6.18) so a ±0.2-V excitation stays one LTI model (the rig file's ±0.025 V inside range 3 moves the arm
+# by a few encoder counts only: an interval of ±5 ms). The rig file's train otherwise: 6 steps of 50 s, 2 PRBS periods.
+HELI_WIDE = ["--set", "plant.fixed_range=3", "--set", "experiment.amplitude=0.2"]
+
+
+def test_a_delay_between_loop_periods_is_recovered_to_a_tenth_of_a_sample(tmp_path, capsys) -> None:
+    # 13.7 ms at 100 Hz is 1.37 samples: the simulator applies the command exactly 13.7 ms after it is written (between
+    # cycles), and the output-error fit (exact ZOH with fractional delay) finds it despite the 3.07-mrad encoder counts.
+    log = tmp_path / "heli.mcap"
+    summary = run_cli_json(capsys, "run", "delay", "--rig", HELICOPTER, "--backend", "lockstep", "--out", log,
+                           "--set", "plant.delay_s=0.0137", *HELI_WIDE)
+    assert summary["stop_reason"] == "completed" and summary["saturated_cycles"] == 0
+    (path,) = summary["metrics"]["paths"]
+    assert path["name"] == "motor → elevation" and path["method"] == "output-error"
+    assert path["delay_s"] == pytest.approx(0.0137, abs=0.001)
+    lo, hi = path["ci95_s"]
+    assert lo < 0.0137 < hi and hi - lo < 0.001
+    # The fitted model is range 3 of the plant: b / (s² + a1 s + a2) = 0.1866 / (s² + 0.1277 s + 0.2535).
+    assert path["model"]["num"] == pytest.approx([0.1866], rel=0.01)
+    assert path["model"]["den"] == pytest.approx([1.0, 0.1277, 0.2535], rel=0.02)
+    # Lockstep: the board's reply and the command write happen at the cycle's instant on the virtual clock.
+    assert summary["metrics"]["rig_latency_s"]["p50"] == summary["metrics"]["rig_latency_s"]["p99"] == 0.0
+    # rig delay LOG recomputes the same numbers from the log alone.
+    report = run_cli_json(capsys, "delay", log)
+    assert report["paths"] == summary["metrics"]["paths"] and report["rig_latency_s"] == summary["metrics"]["rig_latency_s"]
+
+
+def test_a_whole_sample_delay_is_found_as_well(tmp_path, capsys) -> None:
+    summary = run_cli_json(capsys, "run", "delay", "--rig", HELICOPTER, "--backend", "lockstep", "--out", tmp_path / "whole.mcap",
+                           "--set", "plant.delay_s=0.03", *HELI_WIDE, "--set", "experiment.steps=2", "--set", "experiment.prbs_periods=1")
+    (path,) = summary["metrics"]["paths"]
+    assert path["delay_s"] == pytest.approx(0.03, abs=0.001)
+
+
+def test_the_imu_measurement_delay_on_the_gimbal_is_the_emulated_30_ms(tmp_path, capsys) -> None:
+    log = tmp_path / "gimbal.mcap"
+    summary = run_cli_json(capsys, "run", "delay", "--rig", GIMBAL_QUAD, "--backend", "lockstep", "--out", log, "--set", "experiment.prbs_periods=1")
+    assert summary["stop_reason"] == "completed"
+    (path,) = summary["metrics"]["paths"]
+    assert path["name"] == "pitch → imu.gyro_y" and path["kind"] == "measurement"
+    # [devices.imu.model] delay_s = 0.030 (seed 002: τ_θ); the Razor prints each sample exactly that late, on the 2-ms cycle grid.
+    assert path["delay_s"] == pytest.approx(0.030, abs=0.003)
+    assert path["ci95_s"][0] < 0.030 < path["ci95_s"][1]
+    assert run_cli_json(capsys, "delay", log)["paths"] == summary["metrics"]["paths"]
+
+
+@pytest.mark.parametrize(
+    ("rig", "assignments", "message"),
+    [
+        (HELICOPTER, ["experiment.amplitude=6.0"], "experiment.delay.amplitude: command range of motor [-5.7172, 6.2828] leaves its limits [-6, 6]"),
+        (GIMBAL_QUAD, ["experiment.mix={motor2 = 2000.0}"],
+         "experiment.delay.mix.motor2: command range of motor2 [-6480, 9520] leaves its limits [1000, 2000]"),
+        (HELICOPTER, ["experiment.bit_s=0.01"], "experiment.delay.bit_s: 50 Hz is above 40 Hz (0.8 × Nyquist of the 100-Hz loop)"),
+        (HELICOPTER, ["experiment.hold_s=0.001"], "experiment.delay.hold_s: 500 Hz is above 40 Hz (0.8 × Nyquist of the 100-Hz loop)"),
+        (HELICOPTER, ["experiment.steps=400"], "experiment.delay.hold_s: plans 20157 s, more than --max-duration 14400 s"),
+        (HELICOPTER, ["experiment.order=[3, 2]"], "experiment.delay.order: expected [zeros, poles] with 0 <= zeros <= poles and poles >= 1, got [3, 2]"),
+        (HELICOPTER, ["experiment.rate_channels=['pitch']"], "experiment.delay.angle_channels: one angle sensor per rate sensor: 0 for 1"),
+        (HELICOPTER, ["experiment.steps=0", "experiment.prbs_periods=0"], "experiment.delay.steps: no excitation: set steps or prbs_periods above 0"),
+    ],
+)
+def test_a_delay_plan_that_fails_a_check_is_refused_naming_the_parameter(tmp_path, capsys, rig, assignments, message) -> None:
+    out = tmp_path / "never.mcap"
+    argv = ["run", "delay", "--rig", rig, "--out", out]
+    for assignment in assignments:
+        argv += ["--set", assignment]
+    code, _, err = run_cli(capsys, *argv)
+    assert code == 2 and err.strip().endswith(message)
+    assert not out.exists()
+
+
+def test_delay_runs_in_emulated_mode_and_measures_a_real_latency(tmp_path, capsys) -> None:
+    log = tmp_path / "emulated.mcap"
+    summary = run_cli_json(capsys, "run", "delay", "--rig", HELICOPTER, "--backend", "emulated", "--out", log,
+                           "--set", "plant.fixed_range=3", "--set", "experiment.amplitude=0.2", "--set", "experiment.approach_s=0.2",
+                           "--set", "experiment.settle_s=0", "--set", "experiment.steps=2", "--set", "experiment.hold_s=0.5",
+                           "--set", "experiment.prbs_order=5", "--set", "experiment.bit_s=0.05", "--set", "experiment.n_segments=2",
+                           *stall_tolerant(HELICOPTER))
+    assert summary["stop_reason"] == "completed"
+    latency = summary["metrics"]["rig_latency_s"]
+    # Real time: the board's reply is read before the command is written, so every cycle takes > 0 and, here, well under a period.
+    assert 0.0 < latency["p50"] <= latency["p99"] < 0.01
+    assert latency["cycles"] == pytest.approx((2 * 0.5 + 2 * 31 * 0.05) * 100, abs=5)  # steps + two PRBS periods at 100 Hz
+    (path,) = summary["metrics"]["paths"]
+    assert path["name"] == "motor → elevation"  # 2.5 s of a 0.5-rad/s plant: an estimate or a reason, either way reported
+    assert ("error" in path) or path["delay_s"] is not None
