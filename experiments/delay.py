@@ -169,8 +169,8 @@ class DelayExperiment(ExperimentBase):
                 buf.outputs.setdefault(name, []).append(sensors[name])
             for name in p.angle_channels:
                 buf.angles.setdefault(name, []).append(sensors[name])
-        commands = {p.input: value, **{name: p.offset + gain * (value - p.offset) if segment != "approach" and segment != "return" else value
-                                       for name, gain in p.mix.items()}}
+        ramping = segment in ("approach", "return")  # every driven channel ramps alike; around the operating point, gain × deviation
+        commands = {p.input: value, **{name: value if ramping else p.offset + gain * (value - p.offset) for name, gain in p.mix.items()}}
         return commands, record
 
     def metrics(self) -> dict[str, Any]:
