@@ -23,6 +23,8 @@ import numpy as np
 EXPERIMENTS: dict[str, str] = {
     "sweep": "experiments.sweep:SweepExperiment",
     "hold": "experiments.hold:HoldExperiment",
+    "staircase": "experiments.staircase:StaircaseExperiment",
+    "delay": "experiments.delay:DelayExperiment",
 }
 
 
@@ -95,6 +97,7 @@ class RunControl(Protocol):
 
     backend: str
     rate_hz: float
+    last_cycle_io_s: tuple[float, float] | None  # previous cycle: newest sample received, last command write returned [s]
 
     def event(self, level: str, kind: str, message: str) -> None:
         """Log an event row now (level info | warning | error)."""

@@ -17,7 +17,7 @@ from rig.errors import LogError
 from rig.logread import Log
 
 COMMANDS, SENSORS = "/commands", "/sensors"
-_NOT_SIGNALS = {COMMANDS: ("t_ns", "saturated"), SENSORS: ("t_ns", "t_rx_ns")}
+_NOT_SIGNALS = {COMMANDS: ("t_ns", "saturated", "t_tx_ns"), SENSORS: ("t_ns", "t_rx_ns")}
 
 
 @dataclass(frozen=True)
@@ -49,6 +49,14 @@ def field_for(log: Log, topic: str, channel: str) -> str:
         if name == channel or name.startswith(channel + "_"):
             return name
     raise LogError(f"{log.path}: channel {topic} has no field for {channel!r} (fields: {', '.join(fields) or 'none'})")
+
+
+def experiment_of(log: Log) -> str | None:
+    """The experiment a run log's ``experiment`` metadata names (``sweep``, ``staircase``, …), or None."""
+    try:
+        return log.meta("experiment").get("name")
+    except (KeyError, LogError, AttributeError):
+        return None
 
 
 def _channel(log: Log, topic: str):

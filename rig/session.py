@@ -148,6 +148,7 @@ class RunLog:
                 command_schema[fname] = ("number", f"{spec.name} [{spec.unit}] as written, after clamping (safe: {spec.safe:g})")
                 command_schema[fname + "_requested"] = ("number", f"{spec.name} [{spec.unit}] as the experiment asked")
         command_schema["saturated"] = ("boolean", "any command clamped by [limits] this cycle")
+        command_schema["t_tx_ns"] = ("integer", "host time the cycle's last device write returned [ns since run start]")
         self.sensors = ColumnChannel(log, "/sensors", "rig.Sensors", sensor_schema, rows)
         self.commands = ColumnChannel(log, "/commands", "rig.Commands", command_schema, rows)
         self.experiment = ColumnChannel(
@@ -326,10 +327,13 @@ class _Cycle:
         self.limited = False
         requested, commands = self._commands(decision.action, t_s)
         self.write(commands)
+        t_tx_ns = self.backend.clock.now_ns()
         command_row: dict[str, Any] = {"t_ns": t_ns, "saturated": self.limited}
         for channel, fname in run_log.command_fields.items():
             command_row[fname] = commands[channel]
             command_row[fname + "_requested"] = requested[channel]
+        command_row["t_tx_ns"] = t_tx_ns
+        self.control.last_cycle_io_s = (row["t_rx_ns"] * 1e-9, t_tx_ns * 1e-9)
         self.saturated += self.limited
         run_log.commands.add(command_row)
         if self.watchdog is not None:
