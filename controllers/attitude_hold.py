@@ -142,7 +142,8 @@ class AttitudeHold:
 
     Gains per axis (roll, pitch, yaw): ``kp`` [N·m/rad], ``ki`` [N·m/(rad·s)],
     ``kd`` [N·m·s/rad]. Axes the mixer cannot control keep their PID disabled
-    (zero torque). ``torque_nm`` holds the latest demand.
+    (zero torque). ``torque_nm`` holds the latest demand; ``torque_offset_nm`` [N·m] is added to it
+    before the mixer (an injected excitation, ``rig run sweep``; zero otherwise).
     """
 
     def __init__(self, mixer: TorqueMixer, *, kp: Sequence[float], ki: Sequence[float], kd: Sequence[float]) -> None:
@@ -152,6 +153,7 @@ class AttitudeHold:
         for axis, pid in zip(AXES, self.pids):
             pid.enable(axis in mixer.axes, manual=0.0)
         self.torque_nm = np.zeros(3)
+        self.torque_offset_nm = np.zeros(3)
 
     def reset(self) -> None:
         """Clear the integrators and the torque demand."""
@@ -171,7 +173,7 @@ class AttitudeHold:
         measured = reference - wrap_angle(reference - np.asarray(attitude_rad, dtype=float))
         for k, pid in enumerate(self.pids):
             self.torque_nm[k] = pid.step(measured[k], dt, setpoint=reference[k], rate=rates[k])
-        return self.mixer.mix(self.torque_nm)
+        return self.mixer.mix(self.torque_nm + self.torque_offset_nm)
 
     def state(self) -> dict[str, object]:
         """Torque demand [N·m] and each axis's PID state."""
