@@ -118,8 +118,10 @@ class SweepPlan:
     def parts(self, t: float) -> tuple[float, float, str, int, float]:
         """(operating-point ramp in [0, 1], excitation, segment, index, frequency [Hz]) at ``t`` [s]."""
         first, stop, approach = self.excitation.t_start, self.excitation.t_stop, self.params.approach_s
-        if t < first:
-            return (t / approach if approach > 0 else 1.0), 0.0, "approach", -1, 0.0
+        if t < min(first, approach):
+            return t / approach, 0.0, "approach", -1, 0.0
+        if t < first:  # a chirp settles at the operating point before its waveform
+            return 1.0, 0.0, "settle", -1, 0.0
         if t >= stop:
             return (max(0.0, (self.duration_s - t) / approach) if approach > 0 else 0.0), 0.0, "return", -1, 0.0
         return (1.0, *self.excitation.value(t))

@@ -80,18 +80,19 @@ class OpenLoop:
         return {"controller": self.kind, "operating_point": self.offset}
 
 
-def steady_output(plant: Plant | None, input: str, offset: float) -> float:
-    """The model's steady output [output unit] at input ``offset`` (``D − C A⁻¹ B``); ``ValueError`` without one."""
+def steady_output(plant: Plant | None, input: str, output: str, offset: float) -> float:
+    """The model's steady ``output`` [its unit] at ``input = offset`` (``(D − C A⁻¹ B) u``); ``ValueError`` without one."""
     if plant is None:
         raise ValueError("no plant model")
-    names = [s.name for s in plant.inputs]
+    names, outputs = [s.name for s in plant.inputs], [s.name for s in plant.outputs]
+    if input not in names or output not in outputs:
+        raise ValueError(f"the model has no input {input!r} or no output {output!r}")
     u = np.zeros(len(names))
-    if input in names:
-        u[names.index(input)] = offset
+    u[names.index(input)] = offset
     ss = plant.lti(u)
     if ss is None:
         raise ValueError(f"plant model {plant.model!r} has no linear model")
-    return float((ss.D - ss.C @ np.linalg.solve(ss.A, ss.B)) @ u)
+    return float(((ss.D - ss.C @ np.linalg.solve(ss.A, ss.B)) @ u)[outputs.index(output)])
 
 
 class PidLoop:
@@ -108,7 +109,7 @@ class PidLoop:
             self.reference, self.reference_source = params.reference, "set explicitly"
         else:
             try:
-                self.reference, self.reference_source = steady_output(plant, input, offset), "model steady state at offset"
+                self.reference, self.reference_source = steady_output(plant, input, output, offset), "model steady state at offset"
             except (ValueError, np.linalg.LinAlgError) as exc:
                 raise ConfigError(f"{key}.pid.reference", f"cannot derive it from the plant model ({exc}); set it") from None
         self.params, self.input, self.output, self.offset, self.injection = params, input, output, offset, injection

@@ -299,3 +299,63 @@ def closed_loop_frf(
     h_std = np.where(coherence > 0, np.abs(h) * np.sqrt(rel2), np.inf)
     corr = _hold_correction(f, input_hold, 1.0 / sample_rate_hz)
     return Frf(f, h / corr, coherence, h_std / np.abs(corr), "closed-loop-joint-io")
+
+
+def _line_amplitudes(t: np.ndarray, x: np.ndarray, freqs_hz: np.ndarray) -> np.ndarray:
+    """Complex amplitudes ``c_k`` of ``x ≈ offset + Σ Re(c_k e^{jω_k t})`` by least squares (``t`` [s])."""
+    w = 2.0 * np.pi * freqs_hz[None, :] * t[:, None]
+    basis = np.hstack([np.ones((len(t), 1)), np.cos(w), np.sin(w)])
+    coef, *_ = np.linalg.lstsq(basis, x, rcond=None)
+    n = len(freqs_hz)
+    return coef[1 : n + 1] - 1j * coef[n + 1 :]
+
+
+def multisine_frf(
+    t: np.ndarray,
+    u: np.ndarray,
+    y: np.ndarray,
+    lines_hz: Sequence[float],
+    period_s: float,
+    t_start_s: float,
+    periods: int,
+    *,
+    input_hold: str = "zoh",
+) -> Frf:
+    """FRF at the lines of a periodic multisine, from ``periods`` whole periods starting at ``t_start_s`` [s].
+
+    Per period, a least-squares fit of a constant plus one sinusoid per line
+    (exact on any sample grid) gives the complex amplitudes ``U_p``, ``Y_p``;
+    ``H = mean Y_p / mean U_p`` (the periodic parts only: noise and, in closed
+    loop, the feedback of noise average out). The spread over periods is the
+    noise: coherence ``|Ȳ|² / (|Ȳ|² + s_Y²)`` (1 for a noise-free linear plant
+    in steady state), ``h_std = sqrt((s_Y² + |H|² s_U²) / P) / |Ū|``. Needs at
+    least two periods; raises ``ValueError`` when a period has too few samples
+    or a line no excitation.
+    """
+    t, u, y = (np.asarray(a, dtype=float) for a in (t, u, y))
+    if not (t.shape == u.shape == y.shape and t.ndim == 1):
+        raise ValueError(f"t, u, y must be 1-D of equal length, got {t.shape}, {u.shape}, {y.shape}")
+    if periods < 2:
+        raise ValueError("a multisine FRF needs at least two periods (their spread is the noise estimate)")
+    freqs = np.sort(np.asarray(lines_hz, dtype=float))
+    sample_period = _sample_period(t)
+    amps_u, amps_y = [], []
+    for p in range(periods):
+        a = t_start_s + p * period_s
+        inside = (t >= a - 1e-9) & (t < a + period_s - 1e-9)
+        if inside.sum() < 2 * len(freqs) + 1:
+            raise ValueError(f"period {p} holds {int(inside.sum())} samples; {2 * len(freqs) + 1} are needed for {len(freqs)} lines")
+        amps_u.append(_line_amplitudes(t[inside], u[inside], freqs))
+        amps_y.append(_line_amplitudes(t[inside], y[inside], freqs))
+    cu, cy = np.array(amps_u), np.array(amps_y)
+    mu, my = cu.mean(axis=0), cy.mean(axis=0)
+    if np.any(np.abs(mu) == 0):
+        raise ValueError("a multisine line has no excitation in the input")
+    var_u = np.sum(np.abs(cu - mu) ** 2, axis=0) / (periods - 1)
+    var_y = np.sum(np.abs(cy - my) ** 2, axis=0) / (periods - 1)
+    h = my / mu
+    power = np.abs(my) ** 2
+    coherence = np.where(power + var_y > 0, power / np.where(power + var_y > 0, power + var_y, 1.0), 0.0)
+    std = np.sqrt((var_y + np.abs(h) ** 2 * var_u) / periods) / np.abs(mu)
+    corr = _hold_correction(freqs, input_hold, sample_period)
+    return Frf(freqs, h / corr, coherence, std / np.abs(corr), "multisine")

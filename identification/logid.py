@@ -99,9 +99,13 @@ class SweepIdentification:
     min_coherence: float
 
 
-def identify_sweep(log: Log, *, order: tuple[int, int] | None = SEED_ORDER, fit_delay: bool = False, min_coherence: float = 0.8) -> SweepIdentification:
-    """Identify the sweep log ``log``: FRF per recorded window, fit of ``order`` (see ``fit_model``), validation."""
-    record = sweep_record(log)
+def identify_sweep(log: Log, *, order: tuple[int, int] | None = SEED_ORDER, fit_delay: bool = False, min_coherence: float = 0.8,
+                   target: str = "plant") -> SweepIdentification:
+    """Identify the sweep log ``log``: FRF by its excitation (``sweep_log``), fit of ``order`` (see ``fit_model``), validation.
+
+    ``target``: ``plant`` (logged command → output) or ``loop`` (logged excitation → output).
+    """
+    record = sweep_record(log, target)
     frf, frf_plant = sweep_frf(record)
     fit, candidates = fit_model(frf_plant, order, fit_delay=fit_delay, min_coherence=min_coherence, what=f"{log.path}: {record.input_field} → {record.output_field}")
     return SweepIdentification(record, frf, frf_plant, fit, candidates, record_fit_percent(record, fit), min_coherence)
@@ -156,6 +160,9 @@ def identification_report(ident: SweepIdentification) -> dict[str, Any]:
     """Plain data of a sweep identification (the JSON of ``rig identify``)."""
     rec = ident.record
     report: dict[str, Any] = {
+        "excitation": rec.excitation["type"],
+        "target": rec.target,
+        "frf_method": ident.frf.method,
         "input": rec.input_field,
         "output": rec.output_field,
         "sample_period_s": rec.sample_period_s,
@@ -202,7 +209,7 @@ def delay_report(log: Log, *, order: tuple[int, int] | None = SEED_ORDER, min_co
         what = f"{log.path}: {record.input_field} → {record.output_field}"
         fit, _ = fit_model(frf, order, fit_delay=True, min_coherence=min_coherence, what=what)
         estimates = path_delays(frf, fit, min_coherence=min_coherence)
-        return {"log": str(log.path), "paths": [_path_entry(record.input_field, record.output_field, "stepped-sine", estimates)], "skipped": []}
+        return {"log": str(log.path), "paths": [_path_entry(record.input_field, record.output_field, frf.method, estimates)], "skipped": []}
     results, skipped = [], []
     for ufield, yfield in paths(log, input, output):
         sig = signals(log, ufield, yfield)

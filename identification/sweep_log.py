@@ -1,26 +1,53 @@
-"""Log adapter: a stepped-sine sweep log → aligned arrays, its recorded windows and their FRF.
+"""Log adapter: a sweep log → aligned arrays, its analysed windows and their FRF, by the logged excitation.
 
 Reads what ``rig run sweep`` wrote — the plan in the ``experiment`` metadata,
-the command as written in
-``/commands`` and the measurement in ``/sensors`` — and estimates one FRF
-point per frequency over its ``record`` window (already settled by the plan)
-with ``identification.frf.stepped_sine_frf``.
+the command as written in ``/commands``, the measurement in ``/sensors`` and
+the excitation at its injection point in ``/experiment/sweep`` — and
+estimates the FRF the way the excitation calls for:
+
+* ``stepped`` (and logs from before the excitation was logged) — one point per
+  frequency over its ``record`` window (already settled by the plan), with
+  ``identification.frf.stepped_sine_frf``;
+* ``chirp`` — Welch-averaged H1 (``broadband_frf``) over the waveform and its
+  tail, segments of the power of two nearest a quarter of the window
+  (``SEGMENTS_PER_WINDOW``), bins inside [f_start, f_stop]; in closed loop the
+  joint input-output estimate ``closed_loop_frf`` with the logged excitation as
+  the instrument (H1 of u → y would be biased by the feedback);
+* ``multisine`` — the complex amplitudes at the excited lines over the
+  recorded whole periods (``multisine_frf``).
+
+``target="plant"`` (default): the logged command on the sweep's input → the
+output. ``target="loop"``: the logged excitation → the output (for
+``reference`` injection the closed loop r → y).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
-from identification.frf import Frf, SineSegment, hold_response, stepped_sine_frf
-from identification.logsignals import COMMANDS, SENSORS, field_for, signals
+from identification.frf import Frf, SineSegment, broadband_frf, closed_loop_frf, hold_response, multisine_frf, stepped_sine_frf
+from identification.logsignals import COMMANDS, SENSORS, common_times_ns, field_for, pick
 from rig.errors import LogError
 from rig.logread import Log
 
+RECORD = "/experiment/sweep"
+SEGMENTS_PER_WINDOW = 4  # chirp: Welch segment ≈ window / 4 (a power of two)
+TARGETS = ("plant", "loop")
+
+
 @dataclass(frozen=True)
 class SweepRecord:
-    """Aligned per-cycle arrays of a sweep log (times in s from run start) and its plan's record windows."""
+    """Aligned per-cycle arrays of a sweep log (times in s from run start) and its plan's analysed windows.
+
+    ``windows``: stepped, the record window per frequency; chirp and multisine,
+    the one analysed window (``freq_hz`` its lowest excited frequency).
+    ``excitation``: the logged excitation description (``type`` at least);
+    ``r``: the excitation at its injection point (None in logs that predate it);
+    ``closed_loop``: the sweep ran around a controller.
+    """
 
     t: np.ndarray
     u: np.ndarray
@@ -28,6 +55,10 @@ class SweepRecord:
     input_field: str
     output_field: str
     windows: tuple[SineSegment, ...]
+    excitation: dict[str, Any] = field(default_factory=lambda: {"type": "stepped"})
+    r: np.ndarray | None = None
+    closed_loop: bool = False
+    target: str = "plant"
 
     @property
     def sample_period_s(self) -> float:
@@ -35,10 +66,10 @@ class SweepRecord:
         return float(np.median(np.diff(self.t)))
 
     def complete_windows(self) -> list[SineSegment]:
-        """The record windows (frequency [Hz], start, stop [s]) that the log holds completely.
+        """The windows (frequency [Hz], start, stop [s]) that the log holds completely.
 
         A window cut short (a run that stopped early, a truncated log) is left
-        out rather than demodulated over a fraction of its periods.
+        out rather than analysed over a fraction of its length.
         """
         if len(self.t) < 2:
             return []
@@ -54,31 +85,75 @@ def is_sweep_log(log: Log) -> bool:
         return False
 
 
-def sweep_record(log: Log) -> SweepRecord:
-    """Align command and measurement of a sweep log by cycle time; the record windows come from the plan."""
+def _windows(meta: dict[str, Any], excitation: dict[str, Any]) -> tuple[SineSegment, ...]:
+    kind = excitation["type"]
+    if kind == "stepped":
+        return tuple(SineSegment(float(s["freq_hz"]), float(s["t_record"]), float(s["t_end"])) for s in meta["segments"])
+    low = float(excitation["band_hz"][0]) if kind == "chirp" else float(excitation["lines_hz"][0])
+    start, stop = (float(v) for v in excitation["window_s"])
+    return (SineSegment(low, start, stop),)
+
+
+def sweep_record(log: Log, target: str = "plant") -> SweepRecord:
+    """Align command, measurement and excitation of a sweep log by cycle time; the windows come from the plan."""
     if not is_sweep_log(log):
         raise LogError(f"{log.path}: not a sweep log (its experiment metadata does not name 'sweep'); run `rig run sweep`")
+    if target not in TARGETS:
+        raise LogError(f"target must be one of {', '.join(TARGETS)}, got {target!r}")
     meta = log.meta("experiment")
     try:
-        input_channel, output_channel = str(meta["params"]["input"]), str(meta["params"]["output"])
-        windows = tuple(SineSegment(float(s["freq_hz"]), float(s["t_record"]), float(s["t_end"])) for s in meta["segments"])
+        params = meta["params"]
+        input_channel, output_channel = str(params["input"]), str(params["output"])
+        excitation = dict(meta.get("excitation", {"type": "stepped"}))
+        windows = _windows(meta, excitation)
     except KeyError as exc:
         raise LogError(f"{log.path}: the experiment metadata lacks the sweep's {exc.args[0]!r} (not written by `rig run sweep`?)") from None
     except (TypeError, ValueError) as exc:
         raise LogError(f"{log.path}: the experiment metadata does not hold a sweep plan ({exc})") from None
-    sig = signals(log, field_for(log, COMMANDS, input_channel), field_for(log, SENSORS, output_channel))
-    return SweepRecord(
-        t=sig.t,
-        u=sig.u,
-        y=sig.y,
-        input_field=sig.input_field,
-        output_field=sig.output_field,
-        windows=windows,
-    )
+    if excitation["type"] not in ("stepped", "chirp", "multisine"):
+        raise LogError(f"{log.path}: unknown sweep excitation {excitation['type']!r}")
+    has_r = RECORD in log.channels and "excitation" in log.channels[RECORD].schema.get("properties", {})
+    common = common_times_ns(log, [COMMANDS, SENSORS] + ([RECORD] if has_r else []))
+    if len(common) < 4:
+        raise LogError(f"{log.path}: only {len(common)} cycles with both a command and a measurement")
+    input_field, output_field = field_for(log, COMMANDS, input_channel), field_for(log, SENSORS, output_channel)
+    u = pick(log, COMMANDS, input_field, common).astype(float)
+    r = pick(log, RECORD, "excitation", common).astype(float) if has_r else None
+    if target == "loop":
+        if r is None:
+            raise LogError(f"{log.path}: this sweep log has no logged excitation; only --target plant")
+        u, input_field = r, f"excitation ({meta.get('injection', {}).get('channel', input_channel)})"
+    return SweepRecord(t=common * 1e-9, u=u, y=pick(log, SENSORS, output_field, common).astype(float), input_field=input_field,
+                       output_field=output_field, windows=windows, excitation=excitation, r=r,
+                       closed_loop=params.get("controller", "none") != "none", target=target)
+
+
+def welch_segment(n: int) -> int:
+    """Chirp Welch segment [samples]: the power of two nearest ``n / SEGMENTS_PER_WINDOW``, within [16, n]."""
+    return int(min(n, max(16, 2 ** round(np.log2(max(n / SEGMENTS_PER_WINDOW, 1.0))))))
+
+
+def _sampled_frf(record: SweepRecord, windows: list[SineSegment]) -> Frf:
+    """The FRF as sampled (no hold correction) by the record's excitation (see module docstring)."""
+    ex, t = record.excitation, record.t
+    if ex["type"] == "stepped":
+        return stepped_sine_frf(t, record.u, record.y, windows, input_hold="none")
+    w = windows[0]
+    if ex["type"] == "multisine":
+        return multisine_frf(t, record.u, record.y, ex["lines_hz"], float(ex["period_s"]), w.t_start_s, int(ex["periods"]), input_hold="none")
+    inside = (t >= w.t_start_s - 1e-9) & (t < w.t_stop_s - 1e-9)
+    u, y, rate = record.u[inside], record.y[inside], 1.0 / record.sample_period_s
+    f_start, f_stop = (float(v) for v in ex["band_hz"])
+    options = {"nperseg": welch_segment(int(inside.sum())), "input_hold": "none", "max_freq_hz": f_stop}
+    if record.closed_loop and record.target == "plant":
+        frf = closed_loop_frf(record.r[inside], u, y, rate, **options)
+    else:
+        frf = broadband_frf(u, y, rate, **options)
+    return frf.select(frf.freq_hz >= f_start)
 
 
 def sweep_frf(record: SweepRecord) -> tuple[Frf, Frf]:
-    """FRFs with coherence over the complete record windows: as sampled (hold lag included) and of the plant.
+    """FRFs with coherence over the complete windows: as sampled (hold lag included) and of the plant.
 
     The plant FRF has the command's zero-order hold divided out (the
     continuous plant, for fitting). Raises ``LogError`` when no window is complete.
@@ -87,7 +162,7 @@ def sweep_frf(record: SweepRecord) -> tuple[Frf, Frf]:
     if not windows:
         raise LogError(f"no complete recorded window in this sweep log ({len(record.windows)} planned, log ends at {record.t[-1]:.4g} s)")
     try:
-        sampled = stepped_sine_frf(record.t, record.u, record.y, windows, input_hold="none")
+        sampled = _sampled_frf(record, windows)
     except ValueError as exc:
         raise LogError(f"sweep log: {exc}") from None
     hold = hold_response(sampled.freq_hz, record.sample_period_s)

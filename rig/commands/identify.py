@@ -1,4 +1,4 @@
-"""``rig identify LOG``: FRF with coherence, fitted transfer function and exports of a sweep log."""
+"""``rig identify LOG``: FRF with coherence (stepped sine, chirp or multisine, by the logged excitation), fitted transfer function and exports of a sweep log."""
 
 from __future__ import annotations
 
@@ -37,6 +37,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--plot", metavar="PATH.png", help="draw the Bode plot: measured points shaded by coherence, fitted model")
     add_order_argument(p)
     p.add_argument("--delay", action="store_true", help="fit a pure delay too (default: delay fixed at 0)")
+    p.add_argument("--target", choices=("plant", "loop"), default="plant",
+                   help="plant: the logged command on the sweep's input → output (default; closed loop: joint input-output "
+                        "with the excitation as instrument); loop: the logged excitation → output (reference injection: r → y)")
     p.add_argument("--min-coherence", type=float, default=0.8, help="points below this coherence are not fitted (default 0.8)")
     p.add_argument("--plant-out", metavar="PATH.toml", help="write the model as a [plant] block (load with --plant)")
     p.add_argument("--mat", metavar="PATH.mat", help="write the model to MATLAB (num, den, delay_s, standard errors)")
@@ -44,12 +47,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=main)
 
 
-def analyse(path: str, order: tuple[int, int] | None = (0, 2), fit_delay: bool = False, min_coherence: float = 0.8) -> tuple[dict[str, Any], SweepIdentification, str]:
+def analyse(path: str, order: tuple[int, int] | None = (0, 2), fit_delay: bool = False, min_coherence: float = 0.8,
+            target: str = "plant") -> tuple[dict[str, Any], SweepIdentification, str]:
     """Identify the sweep log at ``path``: the report as plain data, the identification and a plot title."""
     if not 0.0 <= min_coherence <= 1.0:
         raise ConfigError("--min-coherence", f"must be in [0, 1], got {min_coherence}")
     log = logread.read(path)
-    ident = identify_sweep(log, order=order, fit_delay=fit_delay, min_coherence=min_coherence)
+    ident = identify_sweep(log, order=order, fit_delay=fit_delay, min_coherence=min_coherence, target=target)
     result = {"log": path, "damage": log.damage, **identification_report(ident)}
     return result, ident, f"{ident.record.input_field} → {ident.record.output_field}"
 
@@ -93,7 +97,7 @@ def write_exports(args: argparse.Namespace, result: dict[str, Any], ident: Sweep
 def main(args: argparse.Namespace) -> int:
     """Handler of ``rig identify``."""
     check_outputs(args)
-    result, ident, title = analyse(args.log, order_of(args), args.delay, args.min_coherence)
+    result, ident, title = analyse(args.log, order_of(args), args.delay, args.min_coherence, args.target)
     if args.plot:
         bode_plot(ident, args.plot, title, args.overwrite)
         result["plot"] = args.plot
