@@ -84,6 +84,9 @@ def _convert(tp: Any, value: Any, key: str, source: str | None, allow_inf: bool 
         args = get_args(tp)
         if value is None and type(None) in args:
             return None
+        members = [arg for arg in args if arg is not type(None)]
+        if len(members) == 1:  # ``X | None``: X's own error, naming the key inside it
+            return _convert(members[0], value, key, source, allow_inf)
         errors = []
         for arg in args:
             if arg is type(None):
