@@ -1,0 +1,156 @@
+"""Sweep + ``rig identify`` recover the plant for every excitation: open and closed loop, helicopter, linear plant, gimbal.
+
+Runs in lockstep on the seeds' rigs (the helicopter at 10 Hz to keep the
+seed's 0.03–0.3 Hz band cheap: 1000 s of plant take ~1.5 s), one short run in
+emulated mode, one on the gimbal bench around its attitude hold.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from experiments.excitation import Chirp, ChirpParams
+from rig import logread
+from tests.conftest import HELICOPTER, ROOT, run_cli_json, stall_tolerant
+
+# Range 1 of seed 003 (6.16): G(s) = b / (s² + a1 s + a2); the rig's operating point 0.1732 V ± 0.025 V stays inside it.
+A1, A2, B = 0.061824, 0.2890, 0.1613
+HELI = ["--set", "rate_hz=10"]
+CHIRP = "experiment.chirp={f_start_hz=0.02, f_stop_hz=0.3, t_rec_s=900.0, t_fade_in_s=20.0, t_fade_out_s=10.0}"
+MULTISINE = "experiment.multisine={period_s=100.0, f_min_hz=0.02, f_max_hz=0.2, periods=2}"
+EXCITATIONS = {
+    "stepped": ["--set", "experiment.freq_hz=[0.05, 0.08, 0.09, 0.12]"],  # four of the dwells around the resonance (0.0856 Hz)
+    "chirp": ["--set", "experiment.excitation=chirp", "--set", CHIRP],
+    "multisine": ["--set", "experiment.excitation=multisine", "--set", MULTISINE],
+}
+LINEAR = ["--set", "plant.model=linear", "--set", "plant.num=[400.0]", "--set", "plant.den=[1.0, 8.0, 400.0]",
+          "--set", "experiment.offset=0.0", "--set", "experiment.amplitude=0.3", "--set", "experiment.approach_s=0.2"]
+LINEAR_EXCITATIONS = {
+    "stepped": ["--set", "experiment.freq_hz=[1.0, 2.0, 3.0, 5.0]"],
+    "chirp": ["--set", "experiment.excitation=chirp",
+              "--set", "experiment.chirp={f_start_hz=0.5, f_stop_hz=10.0, t_rec_s=30.0, t_fade_in_s=1.0, t_fade_out_s=1.0}"],
+    "multisine": ["--set", "experiment.excitation=multisine", "--set", "experiment.multisine={period_s=4.0, f_min_hz=0.5, f_max_hz=10.0, periods=3}"],
+}
+
+
+def sweep_and_identify(capsys, tmp_path, rig, *args: str, target: str = "plant") -> tuple[dict, dict]:
+    """Run a sweep in lockstep and identify it; (run summary, identification)."""
+    log = tmp_path / "sweep.mcap"
+    summary = run_cli_json(capsys, "run", "sweep", "--rig", rig, "--backend", "lockstep", "--out", log, *args)
+    assert summary["stop_reason"] == "completed" and summary["metrics"]["completed"]
+    return summary, run_cli_json(capsys, "identify", log, "--target", target)
+
+
+# Stated tolerances (relative), from what each estimator can do on this noise-free but encoder-quantized plant:
+# stepped and multisine demodulate settled whole periods (≈ exact); the chirp's Welch H1 smears the lightly damped
+# resonance (ρ = 0.058) over its 205-s segments, which shows up as extra damping: a1 is its weakest parameter.
+TOLERANCE = {"stepped": (0.01, 0.01, 0.01), "chirp": (0.03, 0.01, 0.01), "multisine": (0.01, 0.01, 0.01)}
+CLOSED_LOOP_TOLERANCE = {"multisine": (0.03, 0.01, 0.02), "chirp": (0.05, 0.02, 0.02)}
+
+
+@pytest.mark.parametrize("excitation", sorted(EXCITATIONS))
+def test_each_excitation_recovers_the_helicopter_range_1_model(tmp_path, capsys, excitation) -> None:
+    summary, ident = sweep_and_identify(capsys, tmp_path, HELICOPTER, *HELI, *EXCITATIONS[excitation])
+    assert summary["saturated_cycles"] == 0 and summary["metrics"]["excitation"] == excitation
+    assert ident["excitation"] == excitation and ident["input"] == "motor_V" and ident["output"] == "elevation_rad"
+    p, (t1, t2, tb) = ident["model"]["params"], TOLERANCE[excitation]
+    assert p["a1"] == pytest.approx(A1, rel=t1) and p["a2"] == pytest.approx(A2, rel=t2) and p["b"] == pytest.approx(B, rel=tb)
+
+
+@pytest.mark.parametrize(("excitation", "injection", "amplitude"), [("multisine", "reference", 0.03), ("chirp", "actuator", 0.03)])
+def test_closed_loop_pid_sweep_recovers_the_plant_not_the_loop(tmp_path, capsys, excitation, injection, amplitude) -> None:
+    """The rig file's elevation PID around 0.0967 rad; identify's default input is the logged command, estimated
+    against the logged excitation (joint input-output for the chirp, periodic parts for the multisine). The range
+    is pinned: ±0.03 of excitation drives the PID's command out of range 1 (0.1458–0.2006 V) into its neighbours.
+    Tolerances: the encoder's 3-mrad counts are a tenth of the output swing here, and the chirp's Welch bias (above)
+    stays."""
+    summary, ident = sweep_and_identify(capsys, tmp_path, HELICOPTER, *HELI, *EXCITATIONS[excitation], "--set", "plant.fixed_range=1",
+                                        "--set", "experiment.controller=pid", "--set", f"experiment.injection={injection}",
+                                        "--set", f"experiment.amplitude={amplitude}")
+    assert summary["metrics"]["controller"] == "pid" and summary["metrics"]["injection"] == injection
+    p, (t1, t2, tb) = ident["model"]["params"], CLOSED_LOOP_TOLERANCE[excitation]
+    assert p["a1"] == pytest.approx(A1, rel=t1) and p["a2"] == pytest.approx(A2, rel=t2) and p["b"] == pytest.approx(B, rel=tb)
+
+
+def test_reference_injection_target_loop_identifies_the_closed_loop(tmp_path, capsys) -> None:
+    """``--target loop`` fits r → y: at DC the PID's integrator makes it 1 (the plant's own DC gain is b/a2 = 0.558)."""
+    _, ident = sweep_and_identify(capsys, tmp_path, HELICOPTER, *HELI, *EXCITATIONS["multisine"], "--set", "plant.fixed_range=1",
+                                  "--set", "experiment.controller=pid", "--set", "experiment.injection=reference",
+                                  "--set", "experiment.amplitude=0.03", target="loop")
+    assert ident["target"] == "loop" and ident["input"].startswith("excitation")
+    frf = ident["frf_plant"]
+    lowest = 10 ** (frf["mag_db"][0] / 20)
+    # closed loop b ki / (s³ + 1.14 s² + 0.612 s + 0.108) (rig file) at the lowest line, 0.02 Hz
+    s = 2j * math.pi * frf["freq_hz"][0]
+    expected = abs(B * 0.67 / (s**3 + (A1 + B * 6.7) * s**2 + (A2 + B * 2.0) * s + B * 0.67) * (1 + 2.0 / 0.67 * s))
+    assert lowest == pytest.approx(expected, rel=0.05)
+
+
+@pytest.mark.parametrize("excitation", sorted(LINEAR_EXCITATIONS))
+def test_each_excitation_recovers_a_known_linear_plant(tmp_path, capsys, excitation) -> None:
+    _, ident = sweep_and_identify(capsys, tmp_path, HELICOPTER, *LINEAR, *LINEAR_EXCITATIONS[excitation])
+    model = ident["model"]
+    rel = 0.02 if excitation == "chirp" else 0.005
+    assert model["den"] == pytest.approx([1.0, 8.0, 400.0], rel=rel) and model["num"] == pytest.approx([400.0], rel=rel)
+
+
+GIMBAL_QUAD = ROOT / "rigs" / "gimbal-quad.toml"
+GIMBAL_CHIRP = {"f_start_hz": 0.5, "f_stop_hz": 5.0, "t_rec_s": 6.0, "t_fade_in_s": 0.5, "t_fade_out_s": 0.5}
+
+
+def hold_table() -> str:
+    """The gimbal rig file's [experiment.hold] gains and throttle as an inline table for ``experiment.sweep.hold``."""
+    from rig import config
+
+    hold = config.read_document(GIMBAL_QUAD)["experiment"]["hold"]
+    return "experiment.hold={" + ", ".join(f"{k} = {hold[k]}" for k in ("kp", "ki", "kd", "throttle_us")) + "}"
+
+
+def test_a_chirp_on_one_esc_around_the_gimbal_attitude_hold(tmp_path, capsys) -> None:
+    """ESC motor1 [µs] → pitch on the X quad, open loop impossible (one rotor alone tips the bar onto its stop):
+    the hold runs and the chirp is added to motor1's command after the mixer."""
+    log = tmp_path / "gimbal.mcap"
+    chirp = "experiment.chirp={" + ", ".join(f"{k} = {v}" for k, v in GIMBAL_CHIRP.items()) + "}"
+    summary = run_cli_json(capsys, "run", "sweep", "--rig", GIMBAL_QUAD, "--out", log, "--set", hold_table(),
+                           *sum((["--set", a] for a in ("experiment.controller=hold", "experiment.input=motor1", "experiment.output=pitch",
+                                                         "experiment.amplitude=20.0", "experiment.settle_s=1.0", "experiment.approach_s=1.0",
+                                                         "experiment.excitation=chirp", chirp)), []))
+    assert summary["stop_reason"] == "completed" and summary["saturated_cycles"] == 0 and summary["metrics"]["completed"]
+    data = logread.read(log)
+    record, commands = data.channel("/experiment/sweep"), data.channel("/commands")
+    t = record.times_ns() * 1e-9
+    expected = Chirp.build(ChirpParams(**GIMBAL_CHIRP), 20.0, 2.0, 1.0, "k")  # starts after 1 s approach + 1 s settle
+    inside = (t >= 2.0) & (t < expected.t_stop)
+    np.testing.assert_allclose(record.column("excitation")[inside], [expected.value(x)[0] for x in t[inside]], atol=1e-9)
+    assert set(record.column("injection")) == {"actuator"}
+    np.testing.assert_allclose(commands.column("motor1_us"), record.column("value"))  # nothing clamped
+    ident = run_cli_json(capsys, "identify", log, "--order", "auto")
+    assert ident["excitation"] == "chirp" and ident["frf_method"] == "closed-loop-joint-io" and ident["input"] == "motor1_us"
+    assert min(ident["frf"]["freq_hz"]) >= 0.5 and max(ident["frf"]["freq_hz"]) <= 5.0
+    assert sum(c >= 0.8 for c in ident["frf"]["coherence"]) >= 3
+
+
+def test_emulated_and_lockstep_multisines_measure_the_same_plant(tmp_path, capsys) -> None:
+    """A 4.4-s plan in emulated mode (ptys, real time) against lockstep on the linear plant 400/(s² + 8 s + 400):
+    four lines 1…4 Hz (through the 3.2-Hz resonance) of a 1-s period, two settling periods (8 time constants), two recorded."""
+    short = [*LINEAR, "--set", "experiment.excitation=multisine",
+             "--set", "experiment.multisine={period_s=1.0, f_min_hz=1.0, f_max_hz=4.0, periods=2, settle_periods=2}"]
+    results = {}
+    for backend in ("lockstep", "emulated"):
+        log = tmp_path / f"{backend}.mcap"
+        tolerant = stall_tolerant(HELICOPTER) if backend == "emulated" else []
+        summary = run_cli_json(capsys, "run", "sweep", "--rig", HELICOPTER, "--backend", backend, "--out", log, *short, *tolerant)
+        assert summary["stop_reason"] == "completed"
+        results[backend] = run_cli_json(capsys, "identify", log)
+    lock, emu = results["lockstep"]["frf"], results["emulated"]["frf"]
+    assert lock["freq_hz"] == emu["freq_hz"] == pytest.approx([1.0, 2.0, 3.0, 4.0])
+    # Stated tolerance: 0.5 dB and 3°, looser than the stepped sine's 0.2 dB / 3° in test_sweep.py: emulated mode applies
+    # each command on the emulator's 1-ms grid after a pty round trip with this loaded machine's jitter, and two periods
+    # average it less than a stepped dwell; lines up to 10 Hz gave 2 dB and 16° under load, hence the band.
+    np.testing.assert_allclose(emu["mag_db"], lock["mag_db"], atol=0.5)
+    np.testing.assert_allclose(emu["phase_deg"], lock["phase_deg"], atol=3.0)
+    assert results["lockstep"]["model"]["den"] == pytest.approx([1.0, 8.0, 400.0], rel=0.005)
+    assert results["emulated"]["model"]["den"] == pytest.approx([1.0, 8.0, 400.0], rel=0.1)
