@@ -48,17 +48,10 @@ class PidLoopParams:
     reference: float | None = field(default=None, metadata={"doc": "operating reference [output unit]; None = model steady state at offset"})
 
 
-class OpenLoop:
-    """The command on ``input`` is ``offset · ramp + e``."""
+class _DrivesInput:
+    """A loop that drives the one ``input`` channel and reads nothing beyond the sweep's output."""
 
-    kind = "none"
-
-    def __init__(self, input: str, offset: float) -> None:
-        self.input, self.offset = input, offset
-
-    def spans(self, key: str, amplitude: float) -> tuple[tuple[Span, ...], tuple[Span, ...]]:
-        """Command range ``offset ± amplitude``; no reference."""
-        return (Span(f"{key}.amplitude", self.input, self.offset - amplitude, self.offset + amplitude),), ()
+    input: str
 
     def outputs(self) -> list[str]:
         """The input channel."""
@@ -70,6 +63,19 @@ class OpenLoop:
 
     def bind(self, control: RunControl) -> None:
         """Nothing to bind."""
+
+
+class OpenLoop(_DrivesInput):
+    """The command on ``input`` is ``offset · ramp + e``."""
+
+    kind = "none"
+
+    def __init__(self, input: str, offset: float) -> None:
+        self.input, self.offset = input, offset
+
+    def spans(self, key: str, amplitude: float) -> tuple[tuple[Span, ...], tuple[Span, ...]]:
+        """Command range ``offset ± amplitude``; no reference."""
+        return (Span(f"{key}.amplitude", self.input, self.offset - amplitude, self.offset + amplitude),), ()
 
     def step(self, t_s: float, sensors: SensorView, ramp: float, e: float) -> tuple[dict[str, float], float]:
         """Commands and the reference (NaN: none)."""
@@ -95,7 +101,7 @@ def steady_output(plant: Plant | None, input: str, output: str, offset: float) -
     return float(((ss.D - ss.C @ np.linalg.solve(ss.A, ss.B)) @ u)[outputs.index(output)])
 
 
-class PidLoop:
+class PidLoop(_DrivesInput):
     """``u = offset · ramp + PID(reference · ramp − y)`` on ``output`` (see module docstring)."""
 
     kind = "pid"
@@ -123,17 +129,6 @@ class PidLoop:
         band = amplitude if self.injection == "reference" else 0.0
         return ((Span(f"{key}.pid.u_max", self.input, p.u_min - extra, p.u_max + extra),),
                 (Span(f"{key}.amplitude" if band else f"{key}.pid.reference", self.output, self.reference - band, self.reference + band),))
-
-    def outputs(self) -> list[str]:
-        """The input channel."""
-        return [self.input]
-
-    def sensors(self) -> list[str]:
-        """None beyond the sweep's output."""
-        return []
-
-    def bind(self, control: RunControl) -> None:
-        """Nothing to bind."""
 
     def step(self, t_s: float, sensors: SensorView, ramp: float, e: float) -> tuple[dict[str, float], float]:
         """Command for this cycle and the reference [output unit]; the PID starts on the second cycle (dt > 0)."""
