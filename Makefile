@@ -1,10 +1,10 @@
-# rig — one-command set-up. `make demo` runs the main job, `make test` the suite.
+# rig — one-command set-up. `make demo` runs the main job, `make test` the suite, `make firmware` the board's host builds.
 PY      ?= python3
 VENV    ?= .venv
 BIN     := $(VENV)/bin
 OUT     ?= out
 
-.PHONY: demo test logs install install-dev clean
+.PHONY: demo test logs install install-dev firmware clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -19,7 +19,10 @@ install-dev: $(BIN)/python
 demo: install
 	$(BIN)/rig demo --out $(OUT) --overwrite
 
-test: install-dev
+firmware:
+	$(MAKE) -C firmware
+
+test: install-dev firmware
 	$(BIN)/python -m pytest -q -n 2
 
 logs: install
@@ -28,3 +31,4 @@ logs: install
 
 clean:
 	rm -rf $(OUT) .pytest_cache
+	$(MAKE) -C firmware clean

@@ -1,8 +1,13 @@
-"""Shared test helpers: paths and in-process CLI invocation."""
+"""Shared test helpers: paths, in-process CLI invocation, the firmware's host build."""
 
 from __future__ import annotations
 
+import fcntl
+import functools
+import hashlib
 import json
+import subprocess
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -11,6 +16,21 @@ from rig.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 HELICOPTER = ROOT / "rigs" / "helicopter.toml"
+FIRMWARE = ROOT / "firmware"
+
+
+@functools.cache
+def firmware_build() -> Path:
+    """``make -C firmware`` (a no-op when up to date; ``make test`` ran it already), one test worker at a time; returns firmware/build.
+
+    A failed build fails the test that needs it, with gcc's messages: nothing is skipped.
+    """
+    lock = Path(tempfile.gettempdir()) / f"rig-firmware-{hashlib.sha1(str(FIRMWARE).encode()).hexdigest()[:12]}.lock"
+    with lock.open("w") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        result = subprocess.run(["make", "-s", "-C", str(FIRMWARE)], capture_output=True, text=True)
+    assert result.returncode == 0, f"make -C firmware failed:\n{result.stdout}{result.stderr}"
+    return FIRMWARE / "build"
 
 
 def stall_tolerant(rig: Path) -> list[str]:

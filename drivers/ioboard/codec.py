@@ -460,6 +460,11 @@ class FrameDecoder:
         """Append received bytes (any chunking)."""
         self._buf += data
 
+    @property
+    def pending_bytes(self) -> int:
+        """Bytes held for a frame not yet complete (a candidate, or a trailing ``A5``)."""
+        return len(self._buf)
+
     def next_event(self) -> Message | FrameError | None:
         """The next decoded message or frame error, or None when more bytes are needed."""
         buf = self._buf

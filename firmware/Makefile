@@ -1,0 +1,42 @@
+# Host builds of the I/O board firmware (gcc): the codec tool, the simulated board, the C tests and the fuzzer.
+# `make -C firmware` (or `make firmware` at the top) builds everything into firmware/build; the board
+# itself is built with arduino-cli (firmware/README.md). Tests and fuzzer run under ASan + UBSan.
+CC       ?= gcc
+BUILD    := build
+CSTD     := -std=c99 -Wall -Wextra -Werror -pedantic -Wshadow -Wconversion -O1 -g
+SAN      := -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
+INC      := -Isrc -Ihost
+CODEC    := src/iob_codec.c src/iob_decoder.c
+CORE     := $(CODEC) src/iob_watchdog.c src/iob_quad.c src/iob_board.c src/iob_dac.c
+JSON     := host/json.c host/msg_json.c
+HEADERS  := $(wildcard src/*.h host/*.h)
+
+PROGRAMS := $(BUILD)/ioboard-codec $(BUILD)/test-vectors
+
+.PHONY: all clean
+all: $(PROGRAMS)
+
+$(BUILD):
+	mkdir -p $@
+
+# the tools that serve others (vectors cross-check, Python tests) are built with the sanitizers too:
+# any memory or UB error in them fails the test that uses them
+$(BUILD)/ioboard-codec: host/codec_tool.c $(CODEC) $(JSON) $(HEADERS) | $(BUILD)
+	$(CC) $(CSTD) $(SAN) $(INC) -o $@ host/codec_tool.c $(CODEC) $(JSON)
+
+$(BUILD)/ioboard-sim: host/sim_main.c host/hal_sim.c $(CORE) $(HEADERS) | $(BUILD)
+	$(CC) $(CSTD) $(SAN) $(INC) -o $@ host/sim_main.c host/hal_sim.c $(CORE)
+
+$(BUILD)/test-vectors: tests/test_vectors.c $(CODEC) $(JSON) $(HEADERS) | $(BUILD)
+	$(CC) $(CSTD) $(SAN) $(INC) -o $@ tests/test_vectors.c $(CODEC) $(JSON)
+
+$(BUILD)/test-units: tests/test_units.c tests/check.h host/hal_sim.c $(CORE) $(HEADERS) | $(BUILD)
+	$(CC) $(CSTD) $(SAN) $(INC) -Itests -o $@ tests/test_units.c host/hal_sim.c $(CORE)
+
+# LLVMFuzzerTestOneInput (tests/fuzz_codec.c) driven by the standalone gcc driver (tests/fuzz_main.c);
+# with clang: clang -fsanitize=fuzzer,address,undefined -Isrc tests/fuzz_codec.c src/iob_codec.c src/iob_decoder.c (README.md)
+$(BUILD)/fuzz-codec: tests/fuzz_codec.c tests/fuzz_main.c $(CODEC) $(HEADERS) | $(BUILD)
+	$(CC) $(CSTD) $(SAN) $(INC) -o $@ tests/fuzz_codec.c tests/fuzz_main.c $(CODEC)
+
+clean:
+	rm -rf $(BUILD)
