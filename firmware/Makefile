@@ -11,7 +11,7 @@ CORE     := $(CODEC) src/iob_watchdog.c src/iob_quad.c src/iob_board.c src/iob_d
 JSON     := host/json.c host/msg_json.c
 HEADERS  := $(wildcard src/*.h host/*.h)
 
-PROGRAMS := $(BUILD)/ioboard-codec $(BUILD)/test-vectors
+PROGRAMS := $(BUILD)/ioboard-codec $(BUILD)/ioboard-sim $(BUILD)/test-vectors $(BUILD)/test-units $(BUILD)/fuzz-codec
 
 .PHONY: all clean
 all: $(PROGRAMS)
