@@ -15,6 +15,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Literal
 
 from drivers.ioboard import codec
 from drivers.transport import Transport
@@ -29,6 +30,8 @@ class IOBoardSettings:
     """The ioboard's own rig-file keys (``[devices.NAME]``)."""
 
     watchdog_ms: int = field(default=100, metadata={"min": 10, "max": 60000, "doc": "board command watchdog [ms]"})
+    emulator: Literal["python", "firmware"] = field(
+        default="python", metadata={"doc": "what serves the board in lockstep/emulated runs: drivers/ioboard/emulator.py, or the C firmware (make firmware)"})
 
 
 @dataclass(frozen=True)

@@ -1,15 +1,19 @@
 """Device emulator of the I/O board (protocol v2): the board's side of the codec, backed by the simulated plant.
 
-It answers exactly as the firmware must (PROTOCOL.md): INFO, ACK for CONFIGURE
-and CONFIGURE_OUTPUT (refusing what ``Info.check_output`` refuses), SAMPLE with
-the encoder counts of the plant's outputs (wrapping like 32-bit counters), and
-COMMAND applied per output in its configured unit, clamped to its range;
-ENABLE clear, outputs not named, and the command watchdog all drive outputs to
-their configured safe values. Each board output drives the plant input of its
-channel's name, converted back to the channel's unit (V, µs, rad). Time comes
-from the clock it is given (virtual in lockstep, wall in emulated mode), so
-the same object serves both backends; the watchdog expiry is its one
-self-timed event (``next_event_s``).
+It answers exactly as the firmware must (PROTOCOL.md): INFO (then back to the
+power-up state), ACK for CONFIGURE and CONFIGURE_OUTPUT (busy while enabled,
+refusing what ``Info.check_output`` refuses, else the new safe value at once),
+SAMPLE with the encoder counts of the plant's outputs (wrapping like 32-bit
+counters), and COMMAND applied per output in its configured unit, clamped to
+its range; ENABLE clear, outputs not named, and the command watchdog all drive
+outputs to their configured safe values. Each board output drives the plant
+input of its channel's name, converted back to the channel's unit (V, µs,
+rad): ``PlantPort``, shared with the C firmware's emulator
+(``drivers.ioboard.firmware_sim``). Time comes from the clock it is given
+(virtual in lockstep, wall in emulated mode), so the same object serves both
+backends; the watchdog expiry is its one self-timed event (``next_event_s``).
+``from_rig`` serves this emulator or the firmware, as the device's
+``emulator`` setting says.
 """
 
 from __future__ import annotations
@@ -45,22 +49,56 @@ def board_info() -> codec.Info:
     return codec.Info(n_encoders=N_ENCODERS, outputs=(out,) * N_OUTPUTS)
 
 
+class PlantPort:
+    """The plant side of a board: its encoder slots read plant outputs, its outputs drive plant inputs (``BoardBinding``)."""
+
+    def __init__(self, world: SimWorld, binding: BoardBinding) -> None:
+        self._world = world
+        self._binding = binding
+
+    def counts(self, t: float) -> list[int]:
+        """What each encoder slot counts at time ``t`` [s] (0 for a slot no plant output is bound to)."""
+        y = self._world.outputs(t)
+        counts = [0] * len(self._binding.encoders)
+        for slot, source in enumerate(self._binding.encoders):
+            if source is not None:
+                index, channel = source
+                counts[slot] = channel.value_to_counts(float(y[index]))
+        return counts
+
+    def drive(self, raw: list[int], t: float) -> None:
+        """The board's outputs are ``raw`` [mV or µs] from time ``t`` [s] on; outputs sharing a plant input average."""
+        self._world.advance_to(t)
+        per_input: dict[int, list[float]] = {}
+        for value, target in zip(raw, self._binding.outputs):
+            if target is not None:
+                index, channel = target
+                per_input.setdefault(index, []).append(channel.from_raw(value))
+        for index, values in per_input.items():
+            self._world.set_input(index, sum(values) / len(values), t)
+
+
 class IOBoardEmulator:
     """The board: ``feed(host bytes) -> reply bytes``; the watchdog expiry is ``next_event_s``/``emit``."""
 
     def __init__(self, world: SimWorld, binding: BoardBinding, clock_s: Callable[[], float]) -> None:
-        self._world = world
-        self._binding = binding
+        self._port = PlantPort(world, binding)
         self._clock_s = clock_s
         self._decoder = codec.FrameDecoder(codec.HOST_MESSAGES)
         self.info = board_info()
-        self.watchdog_s = POWER_UP_WATCHDOG_MS / 1000.0
-        self._config: list[codec.ConfigureOutput | None] = [None] * N_OUTPUTS
-        self.outputs_raw: list[int] = [0] * N_OUTPUTS
-        self.enabled = False
-        self.status = 0
         self._last_command_s: float | None = None
         self._last_command_seq = 0
+        self.outputs_raw: list[int] = [0] * N_OUTPUTS
+        self._power_up(0.0)
+
+    def _power_up(self, now: float) -> None:
+        """The state at power-up and after HELLO: outputs unconfigured (driving 0), disabled, watchdog 100 ms, status clear."""
+        self.watchdog_s = POWER_UP_WATCHDOG_MS / 1000.0
+        self.output_configs: list[codec.ConfigureOutput | None] = [None] * N_OUTPUTS
+        self.enabled = False
+        self.status = 0
+        if any(self.outputs_raw):
+            self._apply([0] * N_OUTPUTS, now)
 
     @property
     def rx_errors(self) -> int:
@@ -112,25 +150,35 @@ class IOBoardEmulator:
             self.watchdog_s = message.watchdog_ms / 1000.0
             return codec.Ack(acked_type=codec.Configure.TYPE, code=codec.ACK_OK)
         if isinstance(message, codec.ConfigureOutput):
-            ok = self.info.check_output(message) is None
-            if ok:
-                self._config[message.index] = message
-            return codec.Ack(acked_type=codec.ConfigureOutput.TYPE, code=codec.ACK_OK if ok else codec.ACK_BAD_VALUE)
+            return codec.Ack(acked_type=codec.ConfigureOutput.TYPE, code=self._configure_output(message, now))
         if isinstance(message, codec.Hello):
-            self._config = [None] * N_OUTPUTS
+            self._power_up(now)
             return self.info
         return None
 
+    def _configure_output(self, message: codec.ConfigureOutput, now: float) -> int:
+        """ACK code of CONFIGURE_OUTPUT: busy while enabled, bad value as ``check_output``; else its safe value at once."""
+        if self.enabled:
+            return codec.ACK_BUSY
+        if self.info.check_output(message) is not None:
+            return codec.ACK_BAD_VALUE
+        self.output_configs[message.index] = message
+        raw = list(self.outputs_raw)
+        raw[message.index] = message.safe
+        self._apply(raw, now)
+        return codec.ACK_OK
+
     def _safe_values(self) -> list[int]:
-        return [c.safe if c is not None else 0 for c in self._config]
+        return [c.safe if c is not None else 0 for c in self.output_configs]
 
     def _command(self, message: codec.Command, now: float) -> None:
         values = self._safe_values()
         clamped = False
         if message.enable:
-            for i, value in enumerate(message.values[:N_OUTPUTS]):
-                c = self._config[i]
-                if c is None:
+            for i, value in enumerate(message.values):
+                c = self.output_configs[i] if i < N_OUTPUTS else None
+                if c is None:  # no such output, or not configured: ignored, and reported
+                    clamped = True
                     continue
                 values[i] = min(c.maximum, max(c.minimum, value))
                 clamped |= values[i] != value
@@ -145,26 +193,13 @@ class IOBoardEmulator:
         self._last_command_seq = message.seq
 
     def _apply(self, raw: list[int], t: float) -> None:
-        self._world.advance_to(t)
         self.outputs_raw = raw
-        per_input: dict[int, list[float]] = {}
-        for value, target in zip(raw, self._binding.outputs):
-            if target is not None:
-                index, channel = target
-                per_input.setdefault(index, []).append(channel.from_raw(value))
-        for index, values in per_input.items():
-            self._world.set_input(index, sum(values) / len(values), t)
+        self._port.drive(raw, t)
 
     def _sample(self, now: float) -> codec.Sample:
-        y = self._world.outputs(now)
-        counts = [0] * N_ENCODERS
-        for slot, source in enumerate(self._binding.encoders):
-            if source is not None:
-                index, channel = source
-                counts[slot] = channel.value_to_counts(float(y[index]))
         return codec.Sample(
             t_us=int(now * 1e6) & 0xFFFFFFFF,
-            counts=tuple(counts),
+            counts=tuple(self._port.counts(now)),
             status=self.status,
             last_command_seq=self._last_command_seq,
             rx_errors=self.rx_errors & 0xFFFF,
@@ -196,6 +231,15 @@ def binding(rig: Any, device_name: str, world: SimWorld) -> BoardBinding:
     return BoardBinding(encoders=tuple(encoders), outputs=tuple(board_outputs))
 
 
-def from_rig(rig: Any, device_name: str, world: SimWorld, clock_s: Callable[[], float]) -> IOBoardEmulator:
-    """The emulator of device ``device_name`` of ``rig``, bound to ``world`` by channel names."""
-    return IOBoardEmulator(world, binding(rig, device_name, world), clock_s)
+def from_rig(rig: Any, device_name: str, world: SimWorld, clock_s: Callable[[], float]) -> Any:
+    """The emulator of device ``device_name`` of ``rig``, bound to ``world`` by channel names.
+
+    ``[devices.NAME] emulator`` picks it: ``python`` (this module) or ``firmware`` (the C board application
+    on its simulated hardware, ``firmware/build/ioboard-sim``; ``drivers.ioboard.firmware_sim``).
+    """
+    board = binding(rig, device_name, world)
+    if rig.devices[device_name].settings.emulator == "firmware":
+        from drivers.ioboard.firmware_sim import FirmwareBoardEmulator
+
+        return FirmwareBoardEmulator(PlantPort(world, board), clock_s)
+    return IOBoardEmulator(world, board, clock_s)

@@ -1,4 +1,5 @@
-"""Host driver against the device emulator: handshake, samples, commands, watchdog, bad bytes."""
+"""Host driver against the device emulators — Python (drivers/ioboard/emulator.py) and the C firmware on its simulated
+hardware (firmware/build/ioboard-sim): handshake, samples, commands, watchdog, the board's own rules, bad bytes."""
 
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ from drivers.transport import LoopbackLink, SerialTransport, wait_readable
 from rig import config
 from rig.clock import VirtualClock
 from rig.errors import ConfigError, DeviceError
-from tests.conftest import HELICOPTER, ROOT
+from tests.conftest import HELICOPTER, ROOT, firmware_build
 
 # A first-order lag y' = -y + u: at rest it follows the input with gain 1.
 LAG = ["plant.model=linear", "plant.num=[1.0]", "plant.den=[1.0, 1.0]"]
@@ -25,8 +26,17 @@ GIMBAL_QUAD = ROOT / "rigs" / "gimbal-quad.toml"
 E = 2.718281828459045
 
 
-def lockstep_device(rig=HELICOPTER, extra: list[str] | None = None, name: str = "ioboard"):
-    cfg, _ = config.load(rig, (LAG if rig == HELICOPTER else []) + ["devices.ioboard.watchdog_ms=50"] + (extra or []))
+@pytest.fixture(params=["python", "firmware"])
+def kind(request) -> str:
+    """Which emulator serves the board (``[devices.ioboard] emulator``); every test using it runs against both."""
+    if request.param == "firmware":
+        firmware_build()
+    return request.param
+
+
+def lockstep_device(kind: str, rig=HELICOPTER, extra: list[str] | None = None, name: str = "ioboard"):
+    settings = ["devices.ioboard.watchdog_ms=50", f"devices.ioboard.emulator={kind}"]
+    cfg, _ = config.load(rig, (LAG if rig == HELICOPTER else []) + settings + (extra or []))
     clock = VirtualClock()
     world = SimWorld.from_spec(cfg.plant, 0.001)
     emulator = emulator_from_rig(cfg, name, world, clock.now_s)
@@ -41,18 +51,18 @@ def sample(device):
     return samples[0]
 
 
-def test_handshake_configures_the_watchdog_and_every_output_the_rig_uses() -> None:
-    _, _, _, emulator, device = lockstep_device()
+def test_handshake_configures_the_watchdog_and_every_output_the_rig_uses(kind: str) -> None:
+    _, _, _, emulator, device = lockstep_device(kind)
     device.open()
     info = device.board.info
     assert (info.protocol_version, info.n_encoders, info.n_outputs) == (2, 3, 8)
     assert emulator.watchdog_s == pytest.approx(0.050)
-    configured = [(c.index, c.kind, c.minimum, c.maximum, c.safe) for c in emulator._config if c is not None]
+    configured = [(c.index, c.kind, c.minimum, c.maximum, c.safe) for c in emulator.output_configs if c is not None]
     assert configured == [(0, codec.OutputKind.ANALOG, -6000, 6000, 0), (1, codec.OutputKind.ANALOG, -6000, 6000, 0)]
 
 
-def test_command_drives_plant_and_sample_reports_calibrated_counts() -> None:
-    cfg, clock, world, _, device = lockstep_device()
+def test_command_drives_plant_and_sample_reports_calibrated_counts(kind: str) -> None:
+    cfg, clock, world, _, device = lockstep_device(kind)
     device.open()
     for k in range(0, 5000):  # 5 s of 1-ms cycles, re-commanding inside the watchdog
         clock.sleep_until_ns(k * 1_000_000)
@@ -68,8 +78,8 @@ def test_command_drives_plant_and_sample_reports_calibrated_counts() -> None:
     assert reading.t_device_ns == 5_000_000_000 and reading.t_rx_ns == 5_000_000_000
 
 
-def test_watchdog_drives_safe_values_at_exactly_its_expiry() -> None:
-    _, clock, world, emulator, device = lockstep_device()
+def test_watchdog_drives_safe_values_at_exactly_its_expiry(kind: str) -> None:
+    _, clock, world, emulator, device = lockstep_device(kind)
     device.open()
     device.write({"motor": 2.0})
     clock.sleep_until_ns(40_000_000)
@@ -87,19 +97,19 @@ def test_watchdog_drives_safe_values_at_exactly_its_expiry() -> None:
     assert [e.kind for e in device.events.drain()] == ["board_watchdog_cleared"]
 
 
-def test_board_clamps_to_its_range_and_reports_it() -> None:
-    _, _, _, emulator, device = lockstep_device()
+def test_board_clamps_to_its_range_and_reports_it(kind: str) -> None:
+    _, _, _, emulator, device = lockstep_device(kind)
     device.open()
     device.board.write_outputs([9000, -9000])
     assert emulator.outputs_raw[:2] == [6000, -6000]
     assert sample(device).raw["status"] & codec.STATUS_OUTPUT_CLAMPED
 
 
-def test_esc_outputs_are_pulse_widths_and_go_to_1000_us_when_safe() -> None:
-    cfg, clock, world, emulator, device = lockstep_device(GIMBAL_QUAD)
+def test_esc_outputs_are_pulse_widths_and_go_to_1000_us_when_safe(kind: str) -> None:
+    cfg, clock, world, emulator, device = lockstep_device(kind, GIMBAL_QUAD)
     device.open()
-    assert [c.kind for c in emulator._config[:4]] == [codec.OutputKind.PWM] * 4
-    assert [(c.minimum, c.maximum, c.safe) for c in emulator._config[:4]] == [(1000, 2000, 1000)] * 4
+    assert [c.kind for c in emulator.output_configs[:4]] == [codec.OutputKind.PWM] * 4
+    assert [(c.minimum, c.maximum, c.safe) for c in emulator.output_configs[:4]] == [(1000, 2000, 1000)] * 4
     device.write({"motor1": 1500.0, "motor2": 1250.0})  # motor3/4 absent → their safe value
     clock.sleep_until_ns(10_000_000)
     world.advance_to(0.010)  # past the ESC's 4-ms input delay ([plant.esc])
@@ -108,6 +118,73 @@ def test_esc_outputs_are_pulse_widths_and_go_to_1000_us_when_safe() -> None:
     device.close()
     world.advance_to(0.020)
     assert list(world.sim._u[:4]) == [1000.0] * 4 and not emulator.enabled
+
+
+class Host:
+    """Frames straight to an emulator (no driver): the board's own rules, message by message."""
+
+    def __init__(self, emulator) -> None:
+        self.emulator = emulator
+        self.seq = 0
+        self.decoder = codec.FrameDecoder(codec.BOARD_MESSAGES)
+
+    def send(self, message: codec.Message, raw: bytes | None = None) -> codec.Message | None:
+        """The board's answer to ``message`` (or to the bytes ``raw``), None if it sends none."""
+        self.seq += 1
+        self.decoder.receive_data(self.emulator.feed(codec.encode(message, self.seq) if raw is None else raw))
+        events = self.decoder.events()
+        assert len(events) <= 1 and not any(isinstance(e, codec.FrameError) for e in events), events
+        return events[0] if events else None
+
+    def configure(self, index: int, kind: codec.OutputKind, low: int, high: int, safe: int) -> int:
+        return self.send(codec.ConfigureOutput(index=index, kind=kind, minimum=low, maximum=high, safe=safe)).code
+
+
+def test_hello_returns_the_board_to_its_power_up_state(kind: str) -> None:
+    _, clock, world, emulator, _ = lockstep_device(kind)
+    host = Host(emulator)
+    assert host.send(codec.Configure(watchdog_ms=500)).code == codec.ACK_OK
+    assert host.configure(0, codec.OutputKind.ANALOG, -6000, 6000, 500) == codec.ACK_OK
+    assert host.send(codec.Command(values=(3000,))) is None
+    command_seq = host.seq
+    host.send(codec.RequestSample(), raw=b"\xa5\x5a\x01\x00\x00\x00\x00\x00")  # bad CRC: one rx error
+    assert emulator.outputs_raw[0] == 3000 and emulator.enabled
+    clock.sleep_until_ns(10_000_000)
+    info = host.send(codec.Hello())
+    assert isinstance(info, codec.Info) and info.n_encoders == 3
+    assert emulator.outputs_raw == [0] * 8 and not emulator.enabled and emulator.watchdog_s == pytest.approx(0.1)
+    assert emulator.output_configs == [None] * 8 and emulator.next_event_s() is None
+    world.advance_to(0.011)
+    assert world.sim._u[0] == 0.0  # the amplifier input is back at 0 V
+    reading = host.send(codec.RequestSample())
+    assert (reading.status, reading.last_command_seq, reading.rx_errors) == (0, command_seq, 1)  # kept across HELLO
+
+
+def test_configure_output_is_busy_while_enabled_and_takes_its_safe_value_at_once(kind: str) -> None:
+    _, _, world, emulator, _ = lockstep_device(kind, GIMBAL_QUAD)
+    host = Host(emulator)
+    assert host.configure(0, codec.OutputKind.PWM, 1000, 2000, 1000) == codec.ACK_OK
+    assert emulator.outputs_raw[0] == 1000  # at once, before any COMMAND
+    host.send(codec.Command(values=(1500,)))
+    assert host.configure(1, codec.OutputKind.PWM, 1000, 2000, 1000) == codec.ACK_BUSY
+    assert emulator.output_configs[1] is None and emulator.outputs_raw[1] == 0
+    host.send(codec.Command(values=(), enable=False))
+    assert host.configure(1, codec.OutputKind.PWM, 1000, 2000, 1100) == codec.ACK_OK
+    assert emulator.outputs_raw[:2] == [1000, 1100]
+    assert host.configure(1, codec.OutputKind.PWM, 1000, 2500, 1100) == codec.ACK_BAD_VALUE  # 2.5 ms does not fit 400 Hz
+    world.advance_to(0.010)
+    assert list(world.sim._u[:2]) == [1000.0, 1100.0]
+
+
+def test_a_command_naming_an_unconfigured_output_is_reported_clamped(kind: str) -> None:
+    _, _, _, emulator, _ = lockstep_device(kind)
+    host = Host(emulator)
+    host.configure(0, codec.OutputKind.ANALOG, -6000, 6000, 0)
+    host.send(codec.Command(values=(1000,)))
+    assert host.send(codec.RequestSample()).status == codec.STATUS_ENABLED
+    host.send(codec.Command(values=(1000, 2000)))  # output 1 is not configured: ignored
+    assert host.send(codec.RequestSample()).status == codec.STATUS_ENABLED | codec.STATUS_OUTPUT_CLAMPED
+    assert emulator.outputs_raw[:2] == [1000, 0]
 
 
 def test_servo_channels_convert_radians_to_pulses_and_back() -> None:
@@ -119,8 +196,8 @@ def test_servo_channels_convert_radians_to_pulses_and_back() -> None:
     assert tilt.from_raw(tilt.to_raw(0.1)) == pytest.approx(0.1, abs=(tilt.angle_max_rad - tilt.angle_min_rad) / 1000)
 
 
-def test_a_late_reply_is_counted_stale_and_the_current_one_is_used() -> None:
-    _, _, _, _, device = lockstep_device()
+def test_a_late_reply_is_counted_stale_and_the_current_one_is_used(kind: str) -> None:
+    _, _, _, _, device = lockstep_device(kind)
     device.open()
     board = device.board
     board.request()  # its reply sits unread …
@@ -146,8 +223,8 @@ def test_slots_are_checked_at_load_time(assignment: str, key: str, fragment: str
     assert key in str(info.value) and fragment in str(info.value) and "\n" not in str(info.value)
 
 
-def test_slots_beyond_the_board_are_refused_at_open_naming_the_channel() -> None:
-    _, _, _, _, device = lockstep_device(extra=["channels.travel.index=[5]"])
+def test_slots_beyond_the_board_are_refused_at_open_naming_the_channel(kind: str) -> None:
+    _, _, _, _, device = lockstep_device(kind, extra=["channels.travel.index=[5]"])
     with pytest.raises(DeviceError, match=r"channels\.travel\.index: encoder slot 5 beyond the board's 3 counters"):
         device.open()
 
@@ -179,8 +256,8 @@ def serve_pty(handler, stop: threading.Event) -> str:
     return os.ttyname(slave)
 
 
-def test_over_a_pty_garbage_and_corrupt_frames_are_counted_not_fatal() -> None:
-    cfg, clock, world, emulator, _ = lockstep_device()
+def test_over_a_pty_garbage_and_corrupt_frames_are_counted_not_fatal(kind: str) -> None:
+    cfg, clock, world, emulator, _ = lockstep_device(kind)
     stop = threading.Event()
     corrupt = {"next": True}
 
