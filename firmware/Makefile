@@ -13,8 +13,15 @@ HEADERS  := $(wildcard src/*.h host/*.h)
 
 PROGRAMS := $(BUILD)/ioboard-codec $(BUILD)/ioboard-sim $(BUILD)/test-vectors $(BUILD)/test-units $(BUILD)/fuzz-codec
 
-.PHONY: all clean
+.PHONY: all avr clean
 all: $(PROGRAMS)
+
+# The portable core for the board's 8-bit CPU (16-bit int), as strict as the host build; needs avr-gcc
+# (Debian: gcc-avr avr-libc). Not part of `all`: the board itself is built with arduino-cli (README.md).
+avr: | $(BUILD)
+	mkdir -p $(BUILD)/avr
+	for f in $(CORE); do avr-gcc -mmcu=atmega2560 -Os $(CSTD) -Isrc -c $$f -o $(BUILD)/avr/$$(basename $$f .c).o || exit 1; done
+	avr-size $(BUILD)/avr/*.o
 
 $(BUILD):
 	mkdir -p $@

@@ -66,12 +66,14 @@ static void command(iob_board_t *b, const iob_command_t *c, uint16_t seq, uint32
         int16_t value = cfg->safe;
         if (c->enable && i < c->n && b->configured[i]) {
             value = c->values[i] < cfg->minimum ? cfg->minimum : c->values[i] > cfg->maximum ? cfg->maximum : c->values[i];
-            clamped |= (uint8_t)(value != c->values[i]);
+            if (value != c->values[i]) clamped = 1;
         }
         drive(b, i, value);
     }
     if (c->enable) {
-        for (i = 0; i < c->n; i++) clamped |= (uint8_t)(i >= IOB_BOARD_OUTPUTS || !b->configured[i]);
+        for (i = 0; i < c->n; i++) {
+            if (i >= IOB_BOARD_OUTPUTS || !b->configured[i]) clamped = 1; /* no such output, or not configured */
+        }
         b->status |= IOB_STATUS_ENABLED;
         if (clamped) b->status |= IOB_STATUS_OUTPUT_CLAMPED;
     }
