@@ -26,7 +26,6 @@ from drivers.ioboard import codec
 
 ALL_MESSAGES: dict[int, type[codec.Message]] = {**codec.HOST_MESSAGES, **codec.BOARD_MESSAGES}
 ACCEPT: dict[str, dict[int, type[codec.Message]]] = {"host": codec.HOST_MESSAGES, "board": codec.BOARD_MESSAGES, "all": ALL_MESSAGES}
-BY_NAME: dict[str, type[codec.Message]] = {}
 
 
 def type_name(cls: type[codec.Message]) -> str:
@@ -34,7 +33,7 @@ def type_name(cls: type[codec.Message]) -> str:
     return re.sub(r"(?<!^)(?=[A-Z])", "_", cls.__name__).upper()
 
 
-BY_NAME.update({type_name(cls): cls for cls in ALL_MESSAGES.values()})
+BY_NAME: dict[str, type[codec.Message]] = {type_name(cls): cls for cls in ALL_MESSAGES.values()}
 
 
 def _plain(value: Any) -> Any:
