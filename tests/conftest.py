@@ -33,6 +33,14 @@ def firmware_build() -> Path:
     return FIRMWARE / "build"
 
 
+@pytest.fixture(autouse=True)
+def private_state_dir(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """Every test its own ``RIG_STATE_DIR`` (run registrations, e-stop latches): no test sees another's latch."""
+    path = tmp_path_factory.mktemp("state")
+    monkeypatch.setenv("RIG_STATE_DIR", str(path))
+    return path
+
+
 def stall_tolerant(rig: Path) -> list[str]:
     """``--set`` arguments for emulated runs: every device a 0.5-s staleness limit, the host watchdog 0.5 s, the
     I/O board's watchdog 1 s.

@@ -18,7 +18,7 @@ from collections.abc import Iterator
 
 from experiments.base import EXPERIMENTS, Experiment, experiment_class
 from plants import registry as plant_registry
-from rig import faults, outputs, schema, session
+from rig import estop, faults, outputs, schema, session
 from rig.backends import BACKENDS
 from rig.commands._common import add_rig_arguments, load_rig, print_json, progress_bar
 from rig.config import RigConfig
@@ -26,6 +26,9 @@ from rig.errors import ConfigError
 from rig.loop import STOP
 from rig.plancheck import DEFAULT_MAX_DURATION_S, check_plan
 from rig.processes import TERMINATING_SIGNALS
+
+
+REAL_TIME_BACKENDS = ("bench", "emulated")  # where an e-stop is latched and ``rig estop`` reaches the run
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -86,7 +89,12 @@ def interrupt_on_signals() -> Iterator[None]:
         if len(received) == 1:
             STOP.request(signal.Signals(signum).name)
 
+    def on_estop(signum: int, frame: object) -> None:
+        received.append(signum)
+        STOP.request(session.ESTOP_REASON)
+
     previous = {signum: signal.signal(signum, handler) for signum in TERMINATING_SIGNALS}
+    previous[estop.ESTOP_SIGNAL] = signal.signal(estop.ESTOP_SIGNAL, on_estop)
     try:
         yield
     finally:
@@ -102,14 +110,25 @@ def main(args: argparse.Namespace) -> int:
         experiment = build_experiment(args.experiment, cfg, args.max_duration)
         injected = [faults.parse(spec, cfg, args.backend) for spec in args.fault]
         options = {"source": args.rig, "overwrite": args.overwrite, "max_duration_s": args.max_duration, "faults": injected}
-        bar = progress_bar(not args.json)
-        if bar is None:
-            summary = session.run(cfg, document, experiment, args.backend, args.out, **options)
-        else:
-            with bar:
-                task = bar.add_task(f"{args.experiment} ({args.backend})", total=experiment.duration_s())
-                summary = session.run(cfg, document, experiment, args.backend, args.out,
-                                      progress=lambda t, total: bar.update(task, completed=t), **options)
+        realtime = args.backend in REAL_TIME_BACKENDS
+        if realtime and (held := estop.latched(cfg.name)) is not None:
+            raise ConfigError("--rig", f"{cfg.name} is e-stopped since {held['since']} ({held['reason']}); "
+                                       f"`rig estop --clear --rig {args.rig}` re-arms it")
+        registration = estop.register_run(cfg.name) if realtime else None
+        try:
+            bar = progress_bar(not args.json)
+            if bar is None:
+                summary = session.run(cfg, document, experiment, args.backend, args.out, **options)
+            else:
+                with bar:
+                    task = bar.add_task(f"{args.experiment} ({args.backend})", total=experiment.duration_s())
+                    summary = session.run(cfg, document, experiment, args.backend, args.out,
+                                          progress=lambda t, total: bar.update(task, completed=t), **options)
+        finally:
+            if registration is not None:
+                registration.unlink(missing_ok=True)
+        if realtime and summary.stop_reason == "estop":
+            estop.latch(cfg.name, summary.stop_detail or "rig estop")
     if args.json:
         print_json(summary.as_dict())
     else:

@@ -126,7 +126,11 @@ def test_a_chirp_on_one_esc_around_the_gimbal_attitude_hold(tmp_path, capsys) ->
     inside = (t >= 2.0) & (t < expected.t_stop)
     np.testing.assert_allclose(record.column("excitation")[inside], [expected.value(x)[0] for x in t[inside]], atol=1e-9)
     assert set(record.column("injection")) == {"actuator"}
-    np.testing.assert_allclose(commands.column("motor1_us"), record.column("value"))  # nothing clamped
+    # The experiment runs from the cycle the supervisor armed (the IMU's first frame, after its 30-ms delay);
+    # from then on every command is the recorded one: nothing clamped.
+    armed = np.isin(commands.times_ns(), record.times_ns())
+    assert 0 < np.argmax(armed) <= 0.040 * 500 and armed[np.argmax(armed):].all()
+    np.testing.assert_allclose(commands.column("motor1_us")[armed], record.column("value"))
     ident = run_cli_json(capsys, "identify", log, "--order", "auto")
     assert ident["excitation"] == "chirp" and ident["frf_method"] == "closed-loop-joint-io" and ident["input"] == "motor1_us"
     assert min(ident["frf"]["freq_hz"]) >= 0.5 and max(ident["frf"]["freq_hz"]) <= 5.0

@@ -1,0 +1,103 @@
+"""E-stop from a second terminal (``rig estop``), latched until an explicit re-arm.
+
+Every ``rig run`` on a real-time backend (bench, emulated) registers itself in
+the state folder (``$RIG_STATE_DIR``, default ``~/.local/state/rig``):
+``runs/PID.json`` names its rig. ``rig estop`` sends each registered run
+SIGUSR1 — its handler asks the loop to stop at the next cycle boundary, so the
+outputs are safe within one period and the log is finalized — and writes the
+latch ``estop/RIG.json``. While a rig's latch exists, ``rig run`` refuses to
+start on it; ``rig estop --clear --rig RIG`` is the explicit re-arm. A
+hardware e-stop seen on the I/O board trips the run the same way (the
+supervisor) and latches too.
+"""
+
+from __future__ import annotations
+
+import datetime
+import json
+import os
+import signal
+from pathlib import Path
+from typing import Any
+
+ESTOP_SIGNAL = signal.SIGUSR1
+
+
+def state_dir() -> Path:
+    """The state folder (created on demand)."""
+    root = os.environ.get("RIG_STATE_DIR") or os.path.join(os.path.expanduser("~"), ".local", "state", "rig")
+    return Path(root)
+
+
+def _write_json(path: Path, data: dict[str, Any]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    staging = path.with_suffix(".tmp")
+    staging.write_text(json.dumps(data))
+    os.replace(staging, path)
+
+
+def register_run(rig: str) -> Path:
+    """Record this process as running rig ``rig``; returns the file to remove at the end."""
+    path = state_dir() / "runs" / f"{os.getpid()}.json"
+    _write_json(path, {"pid": os.getpid(), "rig": rig})
+    return path
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def running(rig: str | None = None) -> list[dict[str, Any]]:
+    """The registered runs still alive (of ``rig``, or all); stale registrations are removed."""
+    found = []
+    for path in sorted((state_dir() / "runs").glob("*.json")):
+        try:
+            entry = json.loads(path.read_text())
+        except (OSError, ValueError):
+            continue
+        if not _alive(int(entry["pid"])):
+            path.unlink(missing_ok=True)
+        elif rig is None or entry["rig"] == rig:
+            found.append(entry)
+    return found
+
+
+def latch(rig: str, reason: str) -> None:
+    """Latch rig ``rig`` as e-stopped (``reason``: who or what)."""
+    now = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+    _write_json(state_dir() / "estop" / f"{rig}.json", {"rig": rig, "since": now, "reason": reason})
+
+
+def latched(rig: str) -> dict[str, Any] | None:
+    """The latch of rig ``rig`` (``since``, ``reason``) or None."""
+    try:
+        return json.loads((state_dir() / "estop" / f"{rig}.json").read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def clear(rig: str) -> bool:
+    """Remove rig ``rig``'s latch (the explicit re-arm); whether there was one."""
+    path = state_dir() / "estop" / f"{rig}.json"
+    existed = path.exists()
+    path.unlink(missing_ok=True)
+    return existed
+
+
+def request(rig: str | None) -> list[dict[str, Any]]:
+    """E-stop every registered run (of ``rig``, or all) and latch their rigs; returns the runs signalled."""
+    runs = running(rig)
+    for entry in runs:
+        try:
+            os.kill(int(entry["pid"]), ESTOP_SIGNAL)
+        except ProcessLookupError:
+            continue
+    for name in {entry["rig"] for entry in runs} | ({rig} if rig else set()):
+        latch(name, "rig estop")
+    return runs

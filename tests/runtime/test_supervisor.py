@@ -1,0 +1,220 @@
+"""The supervisor, envelope and host watchdog with injected time; e-stop from a second terminal, latched."""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+import time
+
+import pytest
+
+from drivers.device import Alarm
+from experiments.base import EXPERIMENTS
+from experiments.sweep import SweepExperiment
+from rig import config, estop, logread
+from rig.config import Limit
+from rig.errors import ConfigError
+from rig.safety import Envelope
+from rig.supervisor import State, StreamPolicy, Supervisor
+from rig.watchdog import HostWatchdog, stall_limit_s
+from tests.conftest import HELICOPTER, run_cli
+from tests.runtime.test_signals import start, wait_for_rows
+
+LIMITS = {"roll": Limit(-0.26, 0.26, rate_max=2.0), "motor": Limit(0.0, 6.0, slew_max=10.0)}
+POLICIES = {"board": StreamPolicy(0.010, 0.020, 0.050), "imu": StreamPolicy(0.030, None, 0.060)}
+FRESH = {"board": 0.001, "imu": 0.005}
+QUIET: dict[str, list[Alarm]] = {"board": [], "imu": []}
+
+
+def supervisor(timeout_s: float = 1.0) -> Supervisor:
+    return Supervisor(POLICIES, Envelope(LIMITS), timeout_s)
+
+
+def armed() -> Supervisor:
+    sup = supervisor()
+    assert sup.step(0.0, FRESH, QUIET, [("roll", 0.0)]).action == "run" and sup.state is State.ARMED
+    return sup
+
+
+def test_arms_on_the_first_cycle_every_check_passes() -> None:
+    sup = supervisor()
+    decision = sup.step(0.0, FRESH, QUIET, [("roll", 0.1)])
+    assert (decision.action, sup.state) == ("run", State.ARMED)
+    assert decision.events == (("info", "armed", "armed at 0.000 s: every pre-arm check passed"),)
+
+
+@pytest.mark.parametrize(
+    ("ages", "alarms", "sensors", "failure"),
+    [
+        ({"board": 0.001, "imu": None}, QUIET, [("roll", 0.0)], "imu: no sample yet"),
+        ({"board": 0.015, "imu": 0.005}, QUIET, [("roll", 0.0)], "board: newest sample 15.0 ms old (warn_ms 10)"),
+        (FRESH, QUIET, [("roll", 0.3)], "roll = 0.3 outside [-0.26, 0.26]"),
+        (FRESH, QUIET, [("roll", math.nan)], "roll = nan outside [-0.26, 0.26]"),
+        (FRESH, {"board": [Alarm("estop", "the hardware emergency stop is pressed")], "imu": []}, [("roll", 0.0)],
+         "board: the hardware emergency stop is pressed"),
+    ],
+)
+def test_each_prearm_check_keeps_it_disarmed_and_names_itself_at_the_timeout(ages, alarms, sensors, failure) -> None:
+    sup = supervisor(timeout_s=0.5)
+    assert sup.step(0.0, ages, alarms, sensors).action == "safe"
+    assert sup.step(0.499, ages, alarms, sensors).action == "safe" and sup.state is State.DISARMED
+    decision = sup.step(0.5, ages, alarms, sensors)
+    assert decision.action == "safe" and sup.state is State.TRIPPED
+    assert decision.trip.reason == "prearm_failed" and decision.trip.detail == f"not armed within 0.5 s: {failure}"
+
+
+def test_a_late_stream_arms_once_it_arrives() -> None:
+    sup = supervisor()
+    assert sup.step(0.0, {"board": 0.001, "imu": None}, QUIET, []).action == "safe"
+    assert sup.step(0.03, FRESH, QUIET, []).action == "run" and sup.state is State.ARMED
+
+
+def test_stream_actions_are_ordered_warn_then_hold_then_disarm() -> None:
+    sup = armed()
+    warn = sup.step(0.1, {"board": 0.011, "imu": 0.005}, QUIET, [])
+    assert warn.action == "run" and [e[1] for e in warn.events] == ["stream_late"]
+    assert sup.step(0.102, {"board": 0.013, "imu": 0.005}, QUIET, []).events == ()  # one event per episode
+    assert sup.step(0.11, {"board": 0.021, "imu": 0.005}, QUIET, []).action == "hold"
+    assert sup.step(0.12, {"board": 0.001, "imu": 0.005}, QUIET, []).action == "run"  # fresh again: running
+    assert [e[1] for e in sup.step(0.13, {"board": 0.012, "imu": 0.005}, QUIET, []).events] == ["stream_late"]  # new episode
+    tripped = sup.step(0.2, {"board": 0.051, "imu": 0.005}, QUIET, [])
+    assert tripped.action == "safe" and tripped.trip.reason == "device_stale"
+    assert tripped.trip.detail == "board: no sample for 51.0 ms (stale_ms 50)"
+
+
+def test_a_stream_without_hold_goes_from_warning_to_disarm() -> None:
+    sup = armed()
+    assert sup.step(0.1, {"board": 0.001, "imu": 0.059}, QUIET, []).action == "run"
+    assert sup.step(0.2, {"board": 0.001, "imu": 0.061}, QUIET, []).trip.reason == "device_stale"
+
+
+@pytest.mark.parametrize(("kind", "reason"), [("estop", "estop"), ("board_watchdog", "board_watchdog"), ("stream_silent", "device_stale")])
+def test_an_alarm_trips_an_armed_run_with_its_reason(kind, reason) -> None:
+    sup = armed()
+    decision = sup.step(0.5, FRESH, {"board": [Alarm(kind, "it happened")], "imu": []}, [])
+    assert decision.trip.reason == reason and decision.trip.detail == "board: it happened"
+
+
+def test_a_trip_is_latched_until_an_explicit_rearm_which_runs_the_prearm_checks_again() -> None:
+    sup = armed()
+    assert sup.step(0.1, FRESH, QUIET, [("roll", 0.5)]).trip.reason == "envelope_trip"
+    for t in (0.2, 5.0, 100.0):  # everything healthy again: still tripped
+        assert sup.step(t, FRESH, QUIET, [("roll", 0.0)]).action == "safe" and sup.state is State.TRIPPED
+    sup.rearm(100.0)
+    assert sup.state is State.DISARMED and sup.trip is None
+    assert sup.step(100.01, FRESH, QUIET, [("roll", 0.0)]).action == "run" and sup.state is State.ARMED
+
+
+def test_disarm_makes_outputs_safe_until_armed_again() -> None:
+    sup = armed()
+    sup.disarm(1.0)
+    assert sup.step(1.0, {"board": 0.001, "imu": None}, QUIET, []).action == "safe"
+    assert sup.step(1.01, FRESH, QUIET, []).action == "run"
+
+
+def test_rate_limit_trips_on_a_jump_but_not_on_a_slow_stream_changing_every_fifth_cycle() -> None:
+    env = Envelope(LIMITS)
+    for k in range(50):  # 1.5 rad/s seen as a new sample every 5 cycles of 2 ms (7.5 rad/s if taken per cycle)
+        assert env.check([("roll", 0.015 * (k // 5))], k * 0.002) is None
+    assert env.check([("roll", 0.0)], 1.0) is None
+    trip = env.check([("roll", 0.01)], 1.002)  # 5 rad/s
+    assert trip is not None and trip.message() == "roll moving at 5/s, beyond rate_max 2/s"
+
+
+def test_slew_limit_steps_the_command_and_nan_goes_safe_at_once() -> None:
+    env = Envelope(LIMITS)
+    assert env.clamp("motor", 5.0, 0.0, previous=0.0, dt_s=0.01) == (0.1, True)  # 10 V/s × 10 ms
+    assert env.clamp("motor", 0.15, 0.0, previous=0.1, dt_s=0.01) == (0.15, False)
+    assert env.clamp("motor", math.nan, 0.0, previous=3.0, dt_s=0.01) == (0.0, True)
+    assert env.clamp("motor", 9.0, 0.0, previous=5.99, dt_s=1.0) == (6.0, True)  # the range still binds
+
+
+ROOT_GIMBAL = HELICOPTER.parent / "gimbal-quad.toml"
+
+
+def test_stream_policy_defaults_and_rig_file_ordering() -> None:
+    assert StreamPolicy.for_device(0.06, None, None) == StreamPolicy(0.03, None, 0.06)
+    assert StreamPolicy.for_device(0.06, 10.0, 40.0) == StreamPolicy(0.01, 0.04, 0.06)
+    with pytest.raises(ConfigError, match=r"devices\.imu\.hold_ms: must be below stale_ms \(60\)"):
+        config.load(ROOT_GIMBAL, ["devices.imu.hold_ms=60"])
+    with pytest.raises(ConfigError, match=r"limits\.roll\.rate_max: must be > 0.0"):
+        config.load(ROOT_GIMBAL, ["limits.roll.rate_max=-1"])
+
+
+def test_host_watchdog_fires_once_after_its_limit_with_injected_time() -> None:
+    now = [0.0]
+    fired = []
+    done = threading.Event()
+    dog = HostWatchdog(0.02, lambda silent: (fired.append(silent), done.set()), now_s=lambda: now[0])
+    dog.start()
+    for k in range(1, 20):  # cycling: kicked every 2 ms of injected time
+        now[0] = k * 0.002
+        dog.kick()
+        time.sleep(0.002)
+    assert not dog.fired
+    now[0] = 0.038 + 0.025  # then silent for 25 ms
+    assert done.wait(2.0)
+    dog.stop()
+    assert dog.fired and fired == [pytest.approx(0.025)]
+    assert stall_limit_s(0.002, None) == 0.010 and stall_limit_s(0.01, None) == pytest.approx(0.03) and stall_limit_s(0.002, 50.0) == 0.05
+
+
+def test_latch_and_clear(private_state_dir) -> None:
+    assert estop.latched("x") is None
+    estop.latch("x", "rig estop")
+    assert estop.latched("x")["reason"] == "rig estop"
+    assert estop.clear("x") and not estop.clear("x")
+
+
+def test_rig_estop_from_another_terminal_stops_the_run_safely_and_latches_the_rig(tmp_path, capsys) -> None:
+    process, out = start(tmp_path, "emulated")
+    wait_for_rows(out, 100)
+    code, printed, _ = run_cli(capsys, "estop", "--rig", HELICOPTER)
+    assert code == 0 and f"e-stop sent to rig run pid {process.pid}" in printed
+    stdout, stderr = process.communicate(timeout=30)
+    summary = json.loads(stdout)
+    assert process.returncode == 1 and summary["stop_reason"] == "estop"
+    log = logread.read(out)
+    assert log.finalized
+    events = [r for _, r in log.channel("/events").messages]
+    assert [e["kind"] for e in events][-2:] == ["estop", "stop"]
+    commands = log.channel("/commands")
+    t_last = commands.times_ns()[-1]
+    assert events[-2]["t_ns"] - t_last <= 3 * 10_000_000  # stopped at the next cycle boundary (100-Hz loop), then safe
+    refused = tmp_path / "refused.mcap"
+    code, _, err = run_cli(capsys, "run", "sweep", "--rig", HELICOPTER, "--backend", "emulated", "--out", refused)
+    assert code == 2 and "helicopter-3dof is e-stopped since" in err and "`rig estop --clear --rig" in err and not refused.exists()
+    code, printed, _ = run_cli(capsys, "estop", "--clear", "--rig", HELICOPTER)
+    assert code == 0 and printed.strip() == "helicopter-3dof: re-armed (latch cleared)"
+    assert estop.latched("helicopter-3dof") is None
+
+
+def test_estop_clear_needs_a_rig(capsys) -> None:
+    code, _, err = run_cli(capsys, "estop", "--clear")
+    assert code == 2 and err.strip() == "rig estop: error: --clear: needs --rig: re-arming is per rig"
+
+
+class Stalling(SweepExperiment):
+    """A sweep whose step blocks for 0.5 s once, at 1 s (a stuck driver call, a page fault storm …)."""
+
+    stalled = False
+
+    def step(self, t_s, sensors):
+        if t_s >= 1.0 and not self.stalled:
+            self.stalled = True
+            time.sleep(0.5)
+        return super().step(t_s, sensors)
+
+
+def test_a_stalled_loop_gets_safe_outputs_from_the_host_watchdog(tmp_path, capsys, monkeypatch) -> None:
+    monkeypatch.setitem(EXPERIMENTS, "sweep", "tests.runtime.test_supervisor:Stalling")
+    out = tmp_path / "stall.mcap"
+    code, stdout, _ = run_cli(capsys, "run", "sweep", "--rig", HELICOPTER, "--backend", "emulated", "--out", out, "--json",
+                              "--set", "safety.loop_stall_ms=100", "--set", "devices.ioboard.watchdog_ms=2000",
+                              "--set", "experiment.settle_s=1.0", "--set", "experiment.freq_hz=[1.0]", "--set", "experiment.approach_s=0.5")
+    summary = json.loads(stdout)
+    assert code == 1 and summary["stop_reason"] == "loop_stall" and summary["stop_detail"].endswith("(limit 100 ms)")
+    stall = [r for _, r in logread.read(out).channel("/events").messages if r["kind"] == "loop_stall"]
+    assert len(stall) == 1 and stall[0]["message"].endswith("outputs made safe by the host watchdog")
+    assert 1.0 + 0.1 <= stall[0]["t_ns"] * 1e-9 < 1.0 + 0.45  # detected within its limit (+ its 25-ms poll), mid-stall
