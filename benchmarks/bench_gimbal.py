@@ -22,23 +22,14 @@ from pathlib import Path
 
 import numpy as np
 
-from naive import naive_sleep_loop  # benchmarks/naive.py (the script folder is on sys.path)
-from experiments.base import experiment_class
 from plants import registry
 from plants.simulate import Simulator
-from rig import config, schema, session
-from rig.backends import open_backend
-
-ROOT = Path(__file__).resolve().parents[1]
-RIG = ROOT / "rigs" / "gimbal-quad.toml"
-OFF_LEVEL = "plant.initial_angles_rad=[0.1745, 0.1745, 0.1745]"
+from rig import config
+from rig.perf.loops import GIMBAL as RIG, OFF_LEVEL, gimbal_sleep_loop, hold as _hold
 
 
-def hold(backend: str, rate_hz: float, seconds: float, tmp: Path) -> session.RunSummary:
-    cfg, doc = config.load(RIG, [OFF_LEVEL, f"rate_hz={rate_hz}", f"experiment.hold.duration_s={seconds}"])
-    cls = experiment_class("hold")
-    experiment = cls(schema.load(cls.params_class, cfg.experiment["hold"], "experiment.hold"), registry.build(cfg.plant))
-    return session.run(cfg, doc, experiment, backend, str(tmp / f"hold-{backend}-{rate_hz:g}.mcap"))
+def hold(backend: str, rate_hz: float, seconds: float, tmp: Path):
+    return _hold(backend, rate_hz, seconds, tmp / f"hold-{backend}-{rate_hz:g}.mcap")
 
 
 def plant_alone(rate_hz: float, seconds: float) -> float:
@@ -55,13 +46,6 @@ def plant_alone(rate_hz: float, seconds: float) -> float:
     return time.perf_counter() - t0
 
 
-def sleep_baseline(rate_hz: float, seconds: float) -> np.ndarray:
-    """The sleep-paced baseline on the same two emulated devices."""
-    cfg, doc = config.load(RIG, [f"rate_hz={rate_hz}"])
-    with open_backend("emulated", cfg, doc) as backend:
-        return naive_sleep_loop(backend, rate_hz, seconds, {f"motor{i}": 1100.0 for i in range(1, 5)})
-
-
 def main() -> None:
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
@@ -73,7 +57,7 @@ def main() -> None:
         print(f"  plant alone {seconds / alone:7.2f}× real time, {alone / s.cycles * 1e6:7.1f} µs/cycle")
         print(f"  runtime / plant-alone cost per cycle: {s.wall_s / alone:.2f}×")
         e = hold("emulated", 500.0, seconds, tmp)
-        base = sleep_baseline(500.0, seconds)
+        base = gimbal_sleep_loop(500.0, seconds)
         t = e.timing
         io, imu = e.device_stats["ioboard"], e.device_stats["imu"]
         print(f"emulated hold at 500 Hz, {e.cycles} cycles, stop: {e.stop_reason}; ioboard {io['samples']} samples,"

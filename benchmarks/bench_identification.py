@@ -15,7 +15,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "identification"))
 
 from idsynth import prbs, stepped_sine  # noqa: E402
-from synthlog import sweep_log  # noqa: E402
+from identification.synthlog import sweep_log  # noqa: E402
 
 from identification.delay import model_delay, phase_slope_delay, xcorr_delay  # noqa: E402
 from identification.frf import broadband_frf, gate, stepped_sine_frf  # noqa: E402

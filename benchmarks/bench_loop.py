@@ -14,74 +14,24 @@ Run: ``.venv/bin/python benchmarks/bench_loop.py`` (about a minute).
 
 from __future__ import annotations
 
-import json
 import tempfile
 from pathlib import Path
 
 import numpy as np
-from mcap.writer import Writer
-
-from naive import naive_sleep_loop  # benchmarks/naive.py (the script folder is on sys.path)
 
 from experiments.sweep import SweepExperiment, SweepParams
 from plants import registry
 from rig import config, logfile, session
 from rig.backends import open_backend
+from rig.perf.lockstep import HELICOPTER as RIG, sweep
+from rig.perf.logger import InLoopWriter
+from rig.perf.loops import sleep_loop
 
-ROOT = Path(__file__).resolve().parents[1]
-RIG = ROOT / "rigs" / "helicopter.toml"
 FAST = ["plant.model=linear", "plant.num=[400.0]", "plant.den=[1.0, 8.0, 400.0]", "limits.elevation.min=-5", "limits.elevation.max=5"]
 
 
-class InLoopWriter:
-    """Naive baseline: one JSON message per row, encoded and written inside the loop, like a simple script."""
-
-    def __init__(self, path, **_):
-        self._file = open(path, "wb")
-        self._writer = Writer(self._file)
-        self._writer.start()
-        self._columns: set[int] = set()
-        self.dropped_messages = 0
-
-    def channel(self, topic, schema, metadata=None):
-        sid = self._writer.register_schema(schema.get("title", topic), "jsonschema", json.dumps(schema).encode())
-        cid = self._writer.register_channel(topic, "json", sid)
-        if (metadata or {}).get("layout") == "columns":
-            self._columns.add(cid)
-        return cid
-
-    def write(self, channel, t_ns, record):
-        rows = [record] if channel not in self._columns else [
-            {k: (v[i].tolist() if hasattr(v[i], "tolist") else v[i]) for k, v in record.items()} for i in range(len(record["t_ns"]))
-        ]
-        for row in rows:
-            t = int(row.get("t_ns", t_ns))
-            self._writer.add_message(channel, log_time=t, publish_time=t, data=json.dumps(row).encode())
-
-    def metadata(self, name, data):
-        self._writer.add_metadata(name, {k: v if isinstance(v, str) else json.dumps(v) for k, v in data.items()})
-
-    def flush(self):
-        pass
-
-    def commit(self):
-        pass
-
-    def close(self):
-        self._writer.finish()
-        self._file.close()
-
-
 def lockstep(writer_cls, tmp: Path) -> session.RunSummary:
-    cfg, doc = config.load(RIG)
-    params = SweepParams(freq_hz=[0.085], amplitude=0.02, offset=0.17, settle_s=150.0)
-    experiment = SweepExperiment(params, registry.build(cfg.plant))
-    original = session.LogWriter
-    session.LogWriter = writer_cls
-    try:
-        return session.run(cfg, doc, experiment, "lockstep", str(tmp / f"{writer_cls.__name__}.mcap"))
-    finally:
-        session.LogWriter = original
+    return sweep(tmp / f"{writer_cls.__name__}.mcap", writer=writer_cls)
 
 
 def emulated(rate_hz: float, seconds: float, tmp: Path) -> session.RunSummary:
@@ -95,7 +45,7 @@ def sleep_baseline(rate_hz: float, seconds: float) -> np.ndarray:
     """The sleep-paced baseline on the same emulated helicopter board."""
     cfg, doc = config.load(RIG, FAST + [f"rate_hz={rate_hz}"])
     with open_backend("emulated", cfg, doc) as backend:
-        return naive_sleep_loop(backend, rate_hz, seconds, {"motor": 0.1})
+        return sleep_loop(backend, rate_hz, seconds, {"motor": 0.1})
 
 
 def main() -> None:

@@ -10,15 +10,22 @@ import heapq
 import time
 from collections.abc import Callable
 
+from rig import realtime
+
 
 class WallClock:
-    """Monotonic time since construction; ``sleep_until_ns`` sleeps, then spins the last stretch."""
+    """Monotonic time since construction; ``sleep_until_ns`` sleeps, then spins the last stretch.
+
+    ``spin_ns`` is the spin budget [ns]: how long before a deadline the OS sleep
+    ends and a busy-wait takes over (it absorbs the kernel's wake-up latency at
+    the cost of that much CPU per cycle); default ``rig.realtime.current().spin_us``.
+    """
 
     virtual = False
 
-    def __init__(self, spin_ns: int = 300_000) -> None:
+    def __init__(self, spin_ns: int | None = None) -> None:
         self._t0 = time.monotonic_ns()
-        self._spin_ns = spin_ns
+        self._spin_ns = round(realtime.current().spin_us * 1e3) if spin_ns is None else spin_ns
 
     def now_ns(self) -> int:
         """Nanoseconds since the clock started (or was ``rebase``d)."""

@@ -8,6 +8,7 @@ ticks it missed instead of bursting to catch up, and counts them.
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import time
 from array import array
@@ -16,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rig import realtime
 from rig.clock import Clock
 
 
@@ -74,6 +76,8 @@ class TimingStats:
     overruns: int
     skipped_ticks: int
     wall_s: float
+    fifo: bool = False
+    memory_locked: bool = False
 
     def as_dict(self) -> dict[str, float]:
         """Plain data (for logs and JSON)."""
@@ -89,6 +93,7 @@ class TimingRecorder:
         self._compute = array("q")
         self.overruns = 0
         self.skipped_ticks = 0
+        self.realtime = realtime.Engagement()
         self._wall0 = time.perf_counter()
 
     def start(self) -> None:
@@ -117,6 +122,8 @@ class TimingRecorder:
             overruns=self.overruns,
             skipped_ticks=self.skipped_ticks,
             wall_s=time.perf_counter() - self._wall0,
+            fifo=self.realtime.fifo,
+            memory_locked=self.realtime.memory_locked,
         )
 
 
@@ -139,9 +146,19 @@ def run(
     garbage collection below, which can take 100 ms), e.g. to start an
     emulated world's clock together with the loop. The
     garbage collector is frozen and disabled during the loop so its pauses
-    cannot land inside a cycle; it is restored afterwards.
+    cannot land inside a cycle; it is restored afterwards. On a wall clock the
+    loop thread engages ``rig.realtime.current()`` (FIFO, pinning, mlockall)
+    for the loop's duration; ``recorder.realtime`` says what was granted.
     """
     recorder = recorder if recorder is not None else TimingRecorder(period_ns)
+    with contextlib.ExitStack() as stack:
+        if not clock.virtual:
+            recorder.realtime = stack.enter_context(realtime.engaged())
+        return _run(clock, period_ns, cycle, on_timing, max_cycles, recorder, on_start)
+
+
+def _run(clock: Clock, period_ns: int, cycle: Callable[[int, int], bool], on_timing: Callable[[CycleTiming], None] | None,
+         max_cycles: int | None, recorder: TimingRecorder, on_start: Callable[[], None] | None) -> TimingStats:
     recorder.start()
     gc.collect()
     gc.freeze()

@@ -62,6 +62,7 @@ TIMING_FIELDS = {
     "start_error_ns": ("integer", "actual − scheduled start [ns] (period error)"),
     "compute_ns": ("integer", "wall time of the cycle body [ns]"),
     "overrun": ("boolean", "cycle ended after the next scheduled start"),
+    "latency_ns": ("integer", "newest sample's receive time → this cycle's commands written [ns]; -1: none written"),
 }
 
 
@@ -190,6 +191,7 @@ class _Cycle:
         self.stop = "completed"
         self.stop_detail = ""
         self.saturated = 0
+        self.latency_ns = -1
         self.latest = LatestValues(specs)
         self.safe = {s.name: s.safe for s in specs if s.direction == "command"}
         self.last_rx_ns = {name: 0 for name in backend.devices}
@@ -274,6 +276,7 @@ class _Cycle:
     def __call__(self, k: int, t_ns: int) -> bool:
         run_log, latest, row = self.log, self.latest, self.sensor_row
         latest.begin_cycle(t_ns)
+        self.latency_ns = -1
         self._gather()
         stale = self._stale_device(t_ns)
         if stale is not None:
@@ -306,6 +309,7 @@ class _Cycle:
             command_row[fname + "_requested"] = asked
         for _, device in self.devices:
             device.write(commands)
+        self.latency_ns = self.backend.clock.now_ns() - row["t_rx_ns"]
         command_row["saturated"] = saturated
         self.saturated += saturated
         run_log.commands.add(command_row)
@@ -369,7 +373,7 @@ def run(
     stop, stop_detail = "completed", ""
 
     def on_timing(timing: CycleTiming) -> None:
-        run_log.timing.add(timing.__dict__)
+        run_log.timing.add({**timing.__dict__, "latency_ns": cycle.latency_ns})
         log.flush()
 
     try:

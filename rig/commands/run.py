@@ -14,11 +14,12 @@ from __future__ import annotations
 import argparse
 import contextlib
 import signal
+import sys
 from collections.abc import Iterator
 
 from experiments.base import EXPERIMENTS, Experiment, experiment_class
 from plants import registry as plant_registry
-from rig import faults, outputs, schema, session
+from rig import faults, outputs, realtime, schema, session
 from rig.backends import BACKENDS
 from rig.commands._common import add_rig_arguments, load_rig, print_json, progress_bar
 from rig.config import RigConfig
@@ -42,7 +43,22 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="inject a fault from T s of run time for D s (default 0.5), repeatable; kinds: "
                         + "; ".join(f"{k} ({v[0]}; {'/'.join(v[1])})" for k, v in faults.KINDS.items()))
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    rt = p.add_argument_group("real time (bench and emulated backends; README: running on the bench)")
+    rt.add_argument("--fifo", type=int, default=0, metavar="PRIO", help="run the loop thread under SCHED_FIFO at PRIO 1..99")
+    rt.add_argument("--cpu", type=int, action="append", default=[], metavar="N", help="pin the loop thread to CPU N (repeatable)")
+    rt.add_argument("--mlock", action="store_true", help="mlockall the process during the loop (no page faults)")
+    rt.add_argument("--spin-us", type=float, default=realtime.RealtimeSettings.spin_us, metavar="US",
+                    help=f"busy-wait this long before each cycle's deadline (default {realtime.RealtimeSettings.spin_us:g} µs; costs that much CPU per cycle)")
     p.set_defaults(func=main)
+
+
+def realtime_settings(args: argparse.Namespace) -> realtime.RealtimeSettings:
+    """The ``--fifo/--cpu/--mlock/--spin-us`` options, checked (``ConfigError`` names the option)."""
+    if not 0 <= args.fifo <= 99:
+        raise ConfigError("--fifo", f"SCHED_FIFO priority must be 1..99 (0 = off), got {args.fifo}")
+    if not (0 <= args.spin_us < float("inf")):
+        raise ConfigError("--spin-us", f"must be a finite number of µs >= 0, got {args.spin_us}")
+    return realtime.RealtimeSettings(fifo_priority=args.fifo, cpus=tuple(args.cpu), lock_memory=args.mlock, spin_us=args.spin_us)
 
 
 def _positive_seconds(text: str) -> float:
@@ -101,15 +117,20 @@ def main(args: argparse.Namespace) -> int:
         cfg, document = load_rig(args, args.experiment)
         experiment = build_experiment(args.experiment, cfg, args.max_duration)
         injected = [faults.parse(spec, cfg, args.backend) for spec in args.fault]
+        settings = realtime_settings(args)
+        if args.backend != "lockstep":
+            for message in realtime.probe(settings).messages:
+                print(f"rig run: {message}", file=sys.stderr)
         options = {"source": args.rig, "overwrite": args.overwrite, "max_duration_s": args.max_duration, "faults": injected}
         bar = progress_bar(not args.json)
-        if bar is None:
-            summary = session.run(cfg, document, experiment, args.backend, args.out, **options)
-        else:
-            with bar:
-                task = bar.add_task(f"{args.experiment} ({args.backend})", total=experiment.duration_s())
-                summary = session.run(cfg, document, experiment, args.backend, args.out,
-                                      progress=lambda t, total: bar.update(task, completed=t), **options)
+        with realtime.using(settings):
+            if bar is None:
+                summary = session.run(cfg, document, experiment, args.backend, args.out, **options)
+            else:
+                with bar:
+                    task = bar.add_task(f"{args.experiment} ({args.backend})", total=experiment.duration_s())
+                    summary = session.run(cfg, document, experiment, args.backend, args.out,
+                                          progress=lambda t, total: bar.update(task, completed=t), **options)
     if args.json:
         print_json(summary.as_dict())
     else:

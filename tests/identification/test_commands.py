@@ -8,7 +8,7 @@ import tomllib
 import numpy as np
 import pytest
 from scipy.io import loadmat
-from synthlog import write_log
+from identification.synthlog import write_log
 
 from identification.export import to_control
 from identification.model import TfModel

@@ -21,7 +21,7 @@ from rig.columns import ColumnChannel
 from rig.logfile import LogWriter
 from rig.session import BLOCKS_PER_SECOND, MIN_BLOCK_ROWS, field_name
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[1]
 HELICOPTER = ROOT / "rigs" / "helicopter.toml"
 TIME_FIELD = {"t_ns": ("integer", "scheduled cycle time [ns since run start]")}
 

@@ -1,0 +1,185 @@
+"""``rig bench [--json] [--duration S]``: the runtime's speed figures, each next to a baseline measured in the same run.
+
+1. 1 kHz loop period error of the gimbal hold in emulated mode (p50/p99/p99.9/max,
+   overrun fraction), with SCHED_FIFO when permitted and without, against a
+   plain ``time.sleep(period)`` loop and an absolute-deadline ``sleep`` loop on the
+   same emulated devices; the spin budget's CPU cost;
+2. the rig's latency, sensor frame received → command frame written (p50/p99);
+3. logger throughput [messages/s] against a naive one-message-at-a-time writer,
+   and the loop's CPU share and drops at 20 k messages/s;
+4. lockstep speed [× real time] of the helicopter sweep, the gimbal hold and a
+   gimbal batch of 256, against the pure-Python plant path;
+5. identification time of a 10-minute 1 kHz sweep log.
+
+``--duration`` scales every measurement (default 10 s per real-time figure;
+the identification log is ``duration`` minutes long, at most 10). The figures
+are measurements of this machine now, not pass/fail checks.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import dataclasses
+import sys
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+from rig import config, realtime
+from rig.commands._common import print_json
+from rig.perf import identify, lockstep, logger, loops
+
+BATCH = 256
+LOGGER_RATE = 20_000.0  # messages/s of the paced logger run (the issue's "zero drops at 20 k/s")
+FIFO_PRIORITY = 80
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``bench`` subcommand."""
+    p = sub.add_parser("bench", help="measure loop timing, latency, logging, simulation and identification speed against baselines")
+    p.add_argument("--duration", type=_positive, default=10.0, metavar="S",
+                   help="seconds per real-time measurement; scales the others (default 10)")
+    p.add_argument("--json", action="store_true", help="print the figures as one flat JSON object")
+    p.add_argument("--cpu", type=int, action="append", default=None, metavar="N",
+                   help="pin the measured loops to CPU N (repeatable; default: the last CPU)")
+    p.add_argument("--fifo", type=int, default=FIFO_PRIORITY, metavar="PRIO",
+                   help=f"SCHED_FIFO priority of the FIFO measurement (default {FIFO_PRIORITY}; 0 = skip it)")
+    p.set_defaults(func=main)
+
+
+def _positive(text: str) -> float:
+    value = float(text)
+    if not 0 < value < float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a finite number of seconds > 0, got {text!r}")
+    return value
+
+
+def _stale_tolerant() -> list[str]:
+    """Half a second of staleness per device: a scheduling stall of the shared machine must not end a timing run."""
+    return [f"devices.{name}.stale_ms=500" for name in config.read_document(loops.GIMBAL)["devices"]]
+
+
+def measure_loop(tmp: Path, seconds: float, settings: realtime.RealtimeSettings, tag: str) -> tuple[dict[str, Any], Any]:
+    """The emulated 1 kHz gimbal hold under ``settings``: period-error figures (and its log path)."""
+    out = tmp / f"loop-{tag}.mcap"
+    with realtime.using(settings):
+        s = loops.hold("emulated", 1000.0, seconds, out, _stale_tolerant())
+    t = s.timing
+    figures = {
+        **loops.percentiles_us(loops.loop_errors_ns(out)),
+        "overrun_fraction": t.overruns / max(1, t.cycles),
+        "fifo": t.fifo,
+        "cycles": t.cycles,
+        "stop_reason": s.stop_reason,
+    }
+    return figures, out
+
+
+def run_all(duration: float, cpus: tuple[int, ...], fifo_priority: int, say: Callable[[str], None]) -> dict[str, Any]:
+    """Every figure, measured in this order in one process; flat ``group.name`` keys."""
+    out: dict[str, Any] = {}
+
+    def put(group: str, figures: dict[str, Any]) -> None:
+        out.update({f"{group}.{k}": v for k, v in figures.items()})
+
+    base = realtime.RealtimeSettings(cpus=cpus, lock_memory=True)
+    fifo = dataclasses.replace(base, fifo_priority=fifo_priority)
+    granted = realtime.probe(fifo) if fifo_priority else realtime.Engagement()
+    for message in granted.messages:
+        say(f"rig bench: {message}")
+    with tempfile.TemporaryDirectory(prefix="rig-bench-") as d:
+        tmp = Path(d)
+        say("1 kHz loop, emulated gimbal hold …")
+        plain, plain_log = measure_loop(tmp, duration, base, "normal")
+        if granted.fifo:
+            figures, log = measure_loop(tmp, duration, fifo, "fifo")
+            put("loop", figures)
+            put("loop_nofifo", plain)
+        else:
+            figures, log = plain, plain_log
+            put("loop", plain)
+        put("latency", {k: v for k, v in loops.percentiles_us(loops.latencies_ns(log)).items() if k in ("p50_us", "p99_us", "max_us")})
+        with realtime.using(fifo if granted.fifo else base):
+            say("sleep-paced baselines …")
+            put("baseline_sleep", loops.percentiles_us(loops.gimbal_sleep_loop(1000.0, duration)))
+            put("baseline_deadline", loops.percentiles_us(loops.gimbal_sleep_loop(1000.0, duration, absolute=True)))
+        with realtime.using(fifo if granted.fifo else base):
+            spin_us = realtime.current().spin_us
+            put("spin", {"budget_us": spin_us, **loops.spin_cost(duration / 2, spin_us)})
+            put("nospin", loops.spin_cost(duration / 2, 0.0))
+        say("logger …")
+        n = max(2_000, int(50_000 * duration))
+        put("logger", {
+            "msgs_per_s": logger.sustained(tmp / "log-rig.mcap", n),
+            "baseline_msgs_per_s": logger.sustained(tmp / "log-naive.mcap", max(1_000, n // 10), naive=True),
+        })
+        paced = logger.paced(tmp / "log-paced.mcap", LOGGER_RATE, duration / 2)
+        put("logger", {"cpu_fraction": paced["cpu_fraction"], "dropped_at_20k": paced["dropped"]})
+        say("lockstep …")
+        put("lockstep", lockstep_figures(tmp, duration))
+        say("identification …")
+        minutes = min(10.0, duration)
+        log_s = identify.sweep_log_of(tmp / "identify-sweep.mcap", minutes)
+        put("identify", {"seconds": identify.identify_seconds(tmp / "identify-sweep.mcap"), "log_s": log_s})
+    return out
+
+
+def lockstep_figures(tmp: Path, duration: float) -> dict[str, float]:
+    """× real time of the three lockstep figures, compiled plants and the pure-Python path."""
+    settle = 15.0 * duration
+    figures = {}
+    for suffix, context in (("", contextlib.nullcontext), ("_baseline", lockstep.pure_python)):
+        with context():
+            figures[f"helicopter{suffix}_x_realtime"] = lockstep.sweep(tmp / f"sweep{suffix}.mcap", settle).speed_x
+            figures[f"gimbal{suffix}_x_realtime"] = lockstep.gimbal_hold(tmp / f"hold{suffix}.mcap", duration / (5 if suffix else 1)).speed_x
+            figures[f"gimbal_batch{suffix}_x_realtime"] = lockstep.gimbal_batch(BATCH, duration / (100 if suffix else 10))
+    return figures
+
+
+ROWS = [
+    ("1 kHz loop period error (emulated gimbal hold)", None),
+    ("  rig loop{fifo}", "p50 {loop.p50_us:8.1f} µs  p99 {loop.p99_us:8.1f} µs  p99.9 {loop.p999_us:8.1f} µs  max {loop.max_us:8.1f} µs  overruns {pct_overrun:.3f} %"),
+    ("  rig loop, no FIFO", "p50 {loop_nofifo.p50_us:8.1f} µs  p99 {loop_nofifo.p99_us:8.1f} µs  p99.9 {loop_nofifo.p999_us:8.1f} µs  max {loop_nofifo.max_us:8.1f} µs"),
+    ("  plain sleep(period)", "p50 {baseline_sleep.p50_us:8.1f} µs  p99 {baseline_sleep.p99_us:8.1f} µs  (drift accumulates)"),
+    ("  absolute-deadline sleep", "p50 {baseline_deadline.p50_us:8.1f} µs  p99 {baseline_deadline.p99_us:8.1f} µs  p99.9 {baseline_deadline.p999_us:8.1f} µs"),
+    ("  spin budget {spin.budget_us:g} µs", "empty-loop p99 {spin.p99_us:7.1f} µs at {spin.cpu_fraction:.0%} of a core; no spin: p99 {nospin.p99_us:7.1f} µs at {nospin.cpu_fraction:.0%}"),
+    ("latency sensor in → command out", "p50 {latency.p50_us:8.1f} µs  p99 {latency.p99_us:8.1f} µs"),
+    ("logger", "{logger.msgs_per_s:10,.0f} msg/s   naive in-loop writer {logger.baseline_msgs_per_s:10,.0f} msg/s;"
+               "  at 20 k/s: {logger.cpu_fraction:.1%} of a core, {logger.dropped_at_20k} dropped"),
+    ("lockstep helicopter sweep 100 Hz", "{lockstep.helicopter_x_realtime:9.1f}× real time   pure-Python plants {lockstep.helicopter_baseline_x_realtime:9.1f}×"),
+    ("lockstep gimbal hold 1 kHz", "{lockstep.gimbal_x_realtime:9.1f}× real time   pure-Python plants {lockstep.gimbal_baseline_x_realtime:9.1f}×"),
+    (f"lockstep gimbal batch of {BATCH}", "{lockstep.gimbal_batch_x_realtime:9.0f}× member-s/s   pure-Python plants {lockstep.gimbal_batch_baseline_x_realtime:9.0f}×"),
+    ("identification of a {identify.log_s:.0f}-s 1 kHz sweep log", "{identify.seconds:.2f} s"),
+]
+
+
+def report(figures: dict[str, Any]) -> list[str]:
+    """Human-readable lines of ``figures`` (rows whose figures were not measured are left out)."""
+    groups: dict[str, dict[str, Any]] = {}
+    for key, value in figures.items():
+        group, name = key.split(".", 1)
+        groups.setdefault(group, {})[name] = value
+    values: dict[str, Any] = {group: SimpleNamespace(**fields) for group, fields in groups.items()}
+    values["fifo"] = " (SCHED_FIFO)" if figures.get("loop.fifo") else " (normal scheduler)"
+    values["pct_overrun"] = 100 * figures.get("loop.overrun_fraction", 0.0)
+    lines = []
+    for label, text in ROWS:
+        try:
+            lines.append(label.format_map(values) if text is None else f"{label.format_map(values):46s} {text.format_map(values)}")
+        except (KeyError, AttributeError):
+            continue
+    return lines
+
+
+def main(args: argparse.Namespace) -> int:
+    """Handler of ``rig bench``."""
+    cpus = tuple(args.cpu) if args.cpu else loops.default_cpu()
+    figures = run_all(args.duration, cpus, args.fifo, lambda line: print(line, file=sys.stderr))
+    if args.json:
+        print_json(figures)
+    else:
+        print("\n".join(report(figures)))
+    return 0

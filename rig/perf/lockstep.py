@@ -1,0 +1,67 @@
+"""Lockstep simulation speed [× real time]: the helicopter sweep, the gimbal hold, a gimbal batch.
+
+Runs go through the whole runtime (codecs, emulators, world, session,
+logging) on the virtual clock; the batch steps ``plants.batch.BatchSimulator``
+directly. × real time is simulated seconds per wall second (batch:
+member-seconds per wall second).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from experiments.sweep import SweepExperiment, SweepParams
+from plants import compiled, registry
+from plants.batch import BatchSimulator
+from rig import config, session
+from rig.perf.loops import GIMBAL, ROOT, hold
+
+HELICOPTER = ROOT / "rigs" / "helicopter.toml"
+BATCH_STEP_S = 1e-3
+
+
+def sweep(out: Path, settle_s: float = 150.0, writer: type | None = None) -> session.RunSummary:
+    """``rig run sweep`` on the helicopter rig at its 100 Hz: one 0.085-Hz segment after ``settle_s`` [s] of settling.
+
+    ``writer`` replaces the session's ``LogWriter`` (a baseline logger).
+    """
+    cfg, doc = config.load(HELICOPTER)
+    params = SweepParams(freq_hz=[0.085], amplitude=0.02, offset=0.17, settle_s=settle_s)
+    experiment = SweepExperiment(params, registry.build(cfg.plant))
+    original = session.LogWriter
+    session.LogWriter = writer or original
+    try:
+        return session.run(cfg, doc, experiment, "lockstep", str(out), overwrite=True)
+    finally:
+        session.LogWriter = original
+
+
+def gimbal_hold(out: Path, seconds: float) -> session.RunSummary:
+    """The gimbal hold in lockstep at 1 kHz (I/O board + Razor IMU codecs, logging on)."""
+    return hold("lockstep", 1000.0, seconds, out)
+
+
+def gimbal_batch(n: int, seconds: float, rig: Path = GIMBAL) -> float:
+    """Member-seconds per wall second of ``n`` gimbals (vehicle mass ±10 %) stepped at 1 kHz from hover."""
+    base = registry.build(config.load(rig)[0].plant)
+    key = "vehicle_mass_kg"
+    plants = [registry.build(config.load(rig, [f"plant.{key}={getattr(base.params, key) * m}"])[0].plant)
+              for m in np.linspace(0.9, 1.1, n)]
+    x0, u0 = base.operating_point()
+    sim = BatchSimulator(plants, BATCH_STEP_S)
+    sim.x[:] = x0
+    steps = max(1, int(seconds / BATCH_STEP_S))
+    t0 = time.perf_counter()
+    for k in range(steps):
+        sim.set_input(u0)
+        sim.advance_to((k + 1) * BATCH_STEP_S)
+        sim.output()
+    return n * steps * BATCH_STEP_S / (time.perf_counter() - t0)
+
+
+def pure_python():
+    """Within the block, plants run their pure-Python equations (the baseline of the compiled kernels)."""
+    return compiled.disabled()

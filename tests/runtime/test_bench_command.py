@@ -1,0 +1,31 @@
+"""``rig bench --json``: one run yields every figure of the issue under its exact key, with the right type.
+
+Values are not asserted: speed is measured by ``rig bench`` and ``benchmarks/``,
+never tested, on this shared machine.
+"""
+
+from __future__ import annotations
+
+import math
+
+from tests.conftest import run_cli_json
+
+NUMBERS = [
+    "loop.p50_us", "loop.p99_us", "loop.p999_us", "loop.max_us", "loop.overrun_fraction",
+    "baseline_sleep.p99_us", "baseline_deadline.p99_us", "latency.p50_us", "latency.p99_us",
+    "logger.msgs_per_s", "logger.baseline_msgs_per_s", "logger.cpu_fraction",
+    "lockstep.helicopter_x_realtime", "lockstep.gimbal_x_realtime", "lockstep.gimbal_batch_x_realtime",
+    "lockstep.helicopter_baseline_x_realtime", "lockstep.gimbal_baseline_x_realtime",
+    "lockstep.gimbal_batch_baseline_x_realtime", "identify.seconds",
+]
+
+
+def test_bench_json_has_every_figure(capsys):
+    out = run_cli_json(capsys, "bench", "--duration", "0.05", "--fifo", "0")
+    for key in NUMBERS:
+        assert isinstance(out[key], float) and math.isfinite(out[key]) and out[key] >= 0, key
+    assert out["loop.fifo"] is False  # --fifo 0: the FIFO measurement is skipped
+    assert 0 <= out["loop.overrun_fraction"] <= 1 and 0 <= out["logger.cpu_fraction"]
+    assert out["loop.p50_us"] <= out["loop.p99_us"] <= out["loop.p999_us"] <= out["loop.max_us"]
+    assert out["latency.p50_us"] <= out["latency.p99_us"]
+    assert out["loop.cycles"] >= 1

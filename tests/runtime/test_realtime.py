@@ -1,0 +1,54 @@
+"""Real-time options: what is refused says so in one line, what is granted is restored; the spin budget; latency logged."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+from rig import logread, realtime
+from rig.clock import WallClock
+from tests.conftest import run_cli, run_cli_json
+
+ROOT = __import__("pathlib").Path(__file__).resolve().parents[2]
+
+
+def test_refused_fifo_is_one_line_and_the_loop_runs_normally(monkeypatch):
+    def refuse(*_):
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(os, "sched_setscheduler", refuse)
+    granted = realtime.probe(realtime.RealtimeSettings(fifo_priority=50))
+    assert granted.fifo is False
+    assert len(granted.messages) == 1 and "SCHED_FIFO priority 50 refused" in granted.messages[0] and "\n" not in granted.messages[0]
+
+
+def test_pinning_is_granted_then_restored():
+    before = os.sched_getaffinity(0)
+    cpu = max(before)
+    with realtime.engaged(realtime.RealtimeSettings(cpus=(cpu,))) as granted:
+        assert granted.cpus == (cpu,) and os.sched_getaffinity(0) == {cpu}
+    assert os.sched_getaffinity(0) == before
+
+
+def test_spin_budget_setting_reaches_the_wall_clock():
+    with realtime.using(realtime.RealtimeSettings(spin_us=123.0)):
+        assert WallClock()._spin_ns == 123_000
+    assert WallClock()._spin_ns == round(realtime.RealtimeSettings().spin_us * 1e3)
+    assert WallClock(5)._spin_ns == 5
+
+
+def test_run_refuses_a_bad_priority(capsys, tmp_path):
+    code, _, err = run_cli(capsys, "run", "sweep", "--rig", ROOT / "rigs" / "helicopter.toml", "--out", tmp_path / "a.mcap", "--fifo", "100")
+    assert code == 2 and "--fifo" in err
+
+
+def test_latency_is_logged_every_cycle(capsys, tmp_path):
+    """Lockstep: the command is written at the virtual time of the newest sample's receipt or later, within the cycle."""
+    out = tmp_path / "hold.mcap"
+    run_cli_json(capsys, "run", "hold", "--rig", ROOT / "rigs" / "gimbal-quad.toml", "--out", out, "--set", "experiment.hold.duration_s=0.2")
+    timing = logread.read(out).channel("/loop/timing")
+    latency = np.asarray(timing.column("latency_ns"))
+    assert len(latency) == len(timing.column("cycle")) > 100
+    assert np.all(latency >= 0) and np.all(latency < 2_000_000)  # the 500-Hz loop's period [ns]
