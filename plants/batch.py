@@ -3,7 +3,9 @@
 All members share the plant's structure (signals, layout); their coefficients
 are stacked along a leading axis and one vectorized RK4 step advances them all.
 Inputs, delays and noise behave as in ``plants.simulate.Simulator``; with the
-same seed the run is deterministic.
+same seed the run is deterministic. Plants whose equations compile
+(``plants.kernels``) step every member in one C call per step, with one row of
+coefficients per member.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import math
 
 import numpy as np
 
+from plants import kernels
 from plants.base import VectorPlant, stack_coefficients
 from plants.simulate import InputSchedule, default_substeps, rk4_step
 
@@ -44,6 +47,8 @@ class BatchSimulator:
         self._steps = 0
         m = len(self.plant.inputs)
         self._schedule = InputSchedule((self.n, m), step_s, delay_s + self.plant.input_delays_s())
+        self._kernel = kernels.kernel_for(self.plant)
+        self._p = np.stack([self._kernel.params(p) for p in plants]) if self._kernel is not None else None
 
     @property
     def t(self) -> float:
@@ -60,9 +65,16 @@ class BatchSimulator:
         target = math.floor(t / self.step_s + 1e-9)
         h = self.step_s / self.substeps
         rhs = self.plant.rhs
+        kernel = self._kernel
+        if kernel is not None and self._steps < target:
+            self.x = np.array(self.x, dtype=float)
         while self._steps < target:
             u = self._schedule.at(self._steps)
             t0 = self.t
+            if kernel is not None:
+                kernel.rk4_batch(t0, h, self.substeps, self.x, np.ascontiguousarray(u), self._p)
+                self._steps += 1
+                continue
             for i in range(self.substeps):
                 self.x = rk4_step(rhs, t0 + i * h, self.x, u, h, self.c)
             self._steps += 1

@@ -53,20 +53,28 @@ class Ops:
     tanh: Callable[[Lane], Lane]
     clip: Callable[[Lane, Lane, Lane], Lane]
     where: Callable[[Lane, Lane, Lane], Lane]
+    #: lanes are scalars (one run; or symbols being traced, ``plants.trace``) rather than arrays over a batch
+    scalar: bool = False
 
 
-MATH = Ops(sin=math.sin, cos=math.cos, tanh=math.tanh, clip=_clip, where=_where)
+MATH = Ops(sin=math.sin, cos=math.cos, tanh=math.tanh, clip=_clip, where=_where, scalar=True)
 NUMPY = Ops(sin=np.sin, cos=np.cos, tanh=np.tanh, clip=_np_clip, where=np.where)
 
 def ops_for(x: np.ndarray, probe: Lane) -> Ops:
-    """``MATH`` when state ``x`` is one ``(n,)`` vector and coefficient ``probe`` a float, else ``NUMPY``."""
+    """``MATH`` when state ``x`` is one ``(n,)`` vector and coefficient ``probe`` a float, else ``NUMPY``.
+
+    A traced coefficient (``plants.trace.Sym``) brings its own ops.
+    """
+    traced = getattr(probe, "ops", None)
+    if traced is not None:
+        return traced
     return MATH if np.ndim(x) == 1 and isinstance(probe, float) else NUMPY
 
 
 def split(a: np.ndarray, ops: Ops) -> list[Lane]:
     """Lanes of the last axis of ``a``: floats with ``MATH``, arrays over the leading axes with ``NUMPY``."""
-    if ops is MATH:
-        return a.tolist()
+    if ops.scalar:
+        return list(a) if isinstance(a, (list, tuple)) else a.tolist()
     a = np.asarray(a, dtype=float)
     return list(a.transpose(-1, *range(a.ndim - 1)))
 
@@ -75,6 +83,8 @@ def join(parts: Sequence[Lane], ops: Ops, axis: int = -1) -> np.ndarray:
     """Inverse of ``split``: stack lanes (broadcast against each other) along a new ``axis`` (-1 or -2)."""
     if ops is MATH:
         return np.array(parts, dtype=float)
+    if ops.scalar:  # traced: the symbols themselves
+        return list(parts)
     shape = np.broadcast_shapes(*(np.shape(p) for p in parts))
     out = np.empty((*shape, len(parts)))
     for k, part in enumerate(parts):

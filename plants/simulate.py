@@ -8,7 +8,9 @@ input delay (``delay_s`` plus the plant's own per-input actuator delays) shifts
 when a new input takes effect by exactly that delay — the integration is split
 there, so delays need not be whole steps. Measurement noise is Gaussian with
 a per-run seed, so two runs with the same seed and the same input sequence are
-bit-identical. ``InputSchedule`` is the fixed-grid input hold that
+bit-identical. A ``VectorPlant`` whose equations compile (``plants.kernels``)
+takes its RK4 steps in C, with the same results to rounding.
+``InputSchedule`` is the fixed-grid input hold that
 ``plants.batch.BatchSimulator`` steps with (delays rounded up to its grid).
 """
 
@@ -20,6 +22,7 @@ import math
 
 import numpy as np
 
+from plants import kernels
 from plants.base import Plant, StateSpace
 from plants.discretize import zoh
 
@@ -98,6 +101,8 @@ class Simulator:
         self._pending: list[tuple[float, int, np.ndarray, np.ndarray]] = []  # heap of (t_effect, order, idx, value)
         self._order = 0
         self._zoh: dict[tuple[int, float], tuple[StateSpace, np.ndarray, np.ndarray]] = {}
+        self._kernel = kernels.kernel_for(plant)
+        self._p = self._kernel.params(plant) if self._kernel is not None else None
 
     def set_input(self, u: np.ndarray | list[float], t: float | None = None) -> None:
         """Hold input ``u`` from time ``t`` (default: now) plus each input's delay [s]."""
@@ -148,6 +153,11 @@ class Simulator:
             return
         n = max(1, math.ceil(duration / self.step_s * self.substeps - 1e-9))
         h = duration / n
+        if self._kernel is not None:
+            x = np.array(self.x, dtype=float)  # a new array, as the Python path makes: callers may hold the old one
+            self._kernel.rk4(self.t, h, n, x, u, self._p)
+            self.x = x
+            return
         for i in range(n):
             self.x = rk4_step(self.plant.f, self.t + i * h, self.x, u, h, self.plant.params)
 

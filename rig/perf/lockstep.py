@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from experiments.sweep import SweepExperiment, SweepParams
-from plants import compiled, registry
+from plants import kernels, registry
 from plants.batch import BatchSimulator
 from rig import config, session
 from rig.perf.loops import GIMBAL, ROOT, hold
@@ -64,4 +64,4 @@ def gimbal_batch(n: int, seconds: float, rig: Path = GIMBAL) -> float:
 
 def pure_python():
     """Within the block, plants run their pure-Python equations (the baseline of the compiled kernels)."""
-    return compiled.disabled()
+    return kernels.disabled()
