@@ -197,6 +197,7 @@ class _Cycle:
         self.last_rx_ns = {name: 0 for name in backend.devices}
         self.drift = {name: DriftEstimator() for name in backend.devices}
         self.reconnects = {name: 0 for name in backend.devices}
+        self.reconnectable = {name: isinstance(device.transport, Reconnectable) for name, device in self.devices}  # a Protocol check costs µs
         self.stale_ns = {name: round(device.stale_s * 1e9) for name, device in self.devices}
         self.reply_budget_ns = {
             name: min(round(cfg_timeout * 1e6), round(period_ns * REPLY_FRACTION))
@@ -223,8 +224,8 @@ class _Cycle:
                 self.drift[name].add(sample.t_rx_ns, sample.t_device_ns)
         for event in device.events.drain():
             self.event(event.level, event.kind, f"{name}: {event.message}")
-        link = device.transport
-        if isinstance(link, Reconnectable):
+        if self.reconnectable[name]:
+            link = device.transport
             for event in link.events.drain():
                 self.event(event.level, event.kind, f"{name}: {event.message}")
             if link.reconnects != self.reconnects[name]:
