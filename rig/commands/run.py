@@ -53,12 +53,15 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def realtime_settings(args: argparse.Namespace) -> realtime.RealtimeSettings:
-    """The ``--fifo/--cpu/--mlock/--spin-us`` options, checked (``ConfigError`` names the option)."""
-    if not 0 <= args.fifo <= 99:
-        raise ConfigError("--fifo", f"SCHED_FIFO priority must be 1..99 (0 = off), got {args.fifo}")
-    if not (0 <= args.spin_us < float("inf")):
-        raise ConfigError("--spin-us", f"must be a finite number of µs >= 0, got {args.spin_us}")
-    return realtime.RealtimeSettings(fifo_priority=args.fifo, cpus=tuple(args.cpu), lock_memory=args.mlock, spin_us=args.spin_us)
+    """The ``--fifo/--cpu/--mlock/--spin-us`` options (absent ones: defaults), checked (``ConfigError`` names the option)."""
+    d = realtime.RealtimeSettings()
+    fifo, spin_us = getattr(args, "fifo", d.fifo_priority), getattr(args, "spin_us", d.spin_us)
+    if not 0 <= fifo <= 99:
+        raise ConfigError("--fifo", f"SCHED_FIFO priority must be 1..99 (0 = off), got {fifo}")
+    if not (0 <= spin_us < float("inf")):
+        raise ConfigError("--spin-us", f"must be a finite number of µs >= 0, got {spin_us}")
+    return realtime.RealtimeSettings(fifo_priority=fifo, cpus=tuple(getattr(args, "cpu", d.cpus)),
+                                     lock_memory=getattr(args, "mlock", d.lock_memory), spin_us=spin_us)
 
 
 def _positive_seconds(text: str) -> float:
