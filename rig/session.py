@@ -66,6 +66,7 @@ TIMING_FIELDS = {
     "start_error_ns": ("integer", "actual − scheduled start [ns] (period error)"),
     "compute_ns": ("integer", "wall time of the cycle body [ns]"),
     "overrun": ("boolean", "cycle ended after the next scheduled start"),
+    "latency_ns": ("integer", "newest sample's receive time → this cycle's commands written [ns]; -1: none written"),
 }
 
 
@@ -200,6 +201,7 @@ class _Cycle:
         self.stop = "completed"
         self.stop_detail = ""
         self.saturated = 0
+        self.latency_ns = -1
         self.latest = LatestValues(specs)
         self.safe = {s.name: s.safe for s in specs if s.direction == "command"}
         self.written = dict(self.safe)
@@ -214,6 +216,7 @@ class _Cycle:
         self.write_lock = threading.Lock()
         self.watchdog: HostWatchdog | None = None
         self.limited = False
+        self.reconnectable = {name: isinstance(device.transport, Reconnectable) for name, device in self.devices}  # a Protocol check costs µs
         self.reply_budget_ns = {
             name: min(round(cfg_timeout * 1e6), round(period_ns * REPLY_FRACTION))
             for name, cfg_timeout in backend.timeouts_ms.items()
@@ -240,8 +243,8 @@ class _Cycle:
                 self.drift[name].add(sample.t_rx_ns, sample.t_device_ns)
         for event in device.events.drain():
             self.event(event.level, event.kind, f"{name}: {event.message}")
-        link = device.transport
-        if isinstance(link, Reconnectable):
+        if self.reconnectable[name]:
+            link = device.transport
             for event in link.events.drain():
                 self.event(event.level, event.kind, f"{name}: {event.message}")
             if link.reconnects != self.reconnects[name]:
@@ -314,6 +317,7 @@ class _Cycle:
     def __call__(self, k: int, t_ns: int) -> bool:
         run_log, latest, row = self.log, self.latest, self.sensor_row
         latest.begin_cycle(t_ns)
+        self.latency_ns = -1
         self._gather()
         row["t_ns"] = t_ns
         row["t_rx_ns"] = max(self.last_rx_ns.values(), default=t_ns)
@@ -333,6 +337,7 @@ class _Cycle:
             command_row[fname] = commands[channel]
             command_row[fname + "_requested"] = requested[channel]
         command_row["t_tx_ns"] = t_tx_ns
+        self.latency_ns = t_tx_ns - row["t_rx_ns"]
         self.control.last_cycle_io_s = (row["t_rx_ns"] * 1e-9, t_tx_ns * 1e-9)
         self.saturated += self.limited
         run_log.commands.add(command_row)
@@ -416,7 +421,7 @@ def run(
     stop, stop_detail = "completed", ""
 
     def on_timing(timing: CycleTiming) -> None:
-        run_log.timing.add(timing.__dict__)
+        run_log.timing.add({**timing.__dict__, "latency_ns": cycle.latency_ns})
         log.flush()
 
     try:

@@ -14,11 +14,12 @@ from __future__ import annotations
 import argparse
 import contextlib
 import signal
+import sys
 from collections.abc import Iterator
 
 from experiments.base import EXPERIMENTS, Experiment, experiment_class
 from plants import registry as plant_registry
-from rig import estop, faults, outputs, schema, session
+from rig import estop, faults, outputs, realtime, schema, session
 from rig.backends import BACKENDS
 from rig.commands._common import add_rig_arguments, load_rig, print_json, progress_bar
 from rig.config import RigConfig
@@ -45,7 +46,25 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="inject a fault from T s of run time for D s (default 0.5), repeatable; kinds: "
                         + "; ".join(f"{k} ({v[0]}; {'/'.join(v[1])})" for k, v in faults.KINDS.items()))
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    rt = p.add_argument_group("real time (bench and emulated backends; README: running on the bench)")
+    rt.add_argument("--fifo", type=int, default=0, metavar="PRIO", help="run the loop thread under SCHED_FIFO at PRIO 1..99")
+    rt.add_argument("--cpu", type=int, action="append", default=[], metavar="N", help="pin the loop thread to CPU N (repeatable)")
+    rt.add_argument("--mlock", action="store_true", help="mlockall the process during the loop (no page faults)")
+    rt.add_argument("--spin-us", type=float, default=realtime.RealtimeSettings.spin_us, metavar="US",
+                    help=f"busy-wait this long before each cycle's deadline (default {realtime.RealtimeSettings.spin_us:g} µs; costs that much CPU per cycle)")
     p.set_defaults(func=main)
+
+
+def realtime_settings(args: argparse.Namespace) -> realtime.RealtimeSettings:
+    """The ``--fifo/--cpu/--mlock/--spin-us`` options (absent ones: defaults), checked (``ConfigError`` names the option)."""
+    d = realtime.RealtimeSettings()
+    fifo, spin_us = getattr(args, "fifo", d.fifo_priority), getattr(args, "spin_us", d.spin_us)
+    if not 0 <= fifo <= 99:
+        raise ConfigError("--fifo", f"SCHED_FIFO priority must be 1..99 (0 = off), got {fifo}")
+    if not (0 <= spin_us < float("inf")):
+        raise ConfigError("--spin-us", f"must be a finite number of µs >= 0, got {spin_us}")
+    return realtime.RealtimeSettings(fifo_priority=fifo, cpus=tuple(getattr(args, "cpu", d.cpus)),
+                                     lock_memory=getattr(args, "mlock", d.lock_memory), spin_us=spin_us)
 
 
 def _positive_seconds(text: str) -> float:
@@ -109,25 +128,30 @@ def main(args: argparse.Namespace) -> int:
         cfg, document = load_rig(args, args.experiment)
         experiment = build_experiment(args.experiment, cfg, args.max_duration)
         injected = [faults.parse(spec, cfg, args.backend) for spec in args.fault]
+        settings = realtime_settings(args)
+        if args.backend != "lockstep":
+            for message in realtime.probe(settings).messages:
+                print(f"rig run: {message}", file=sys.stderr)
         options = {"source": args.rig, "overwrite": args.overwrite, "max_duration_s": args.max_duration, "faults": injected}
-        realtime = args.backend in REAL_TIME_BACKENDS
-        if realtime and (held := estop.latched(cfg.name)) is not None:
+        real_time = args.backend in REAL_TIME_BACKENDS
+        if real_time and (held := estop.latched(cfg.name)) is not None:
             raise ConfigError("--rig", f"{cfg.name} is e-stopped since {held['since']} ({held['reason']}); "
                                        f"`rig estop --clear --rig {args.rig}` re-arms it")
-        registration = estop.register_run(cfg.name) if realtime else None
+        registration = estop.register_run(cfg.name) if real_time else None
+        bar = progress_bar(not args.json)
         try:
-            bar = progress_bar(not args.json)
-            if bar is None:
-                summary = session.run(cfg, document, experiment, args.backend, args.out, **options)
-            else:
-                with bar:
-                    task = bar.add_task(f"{args.experiment} ({args.backend})", total=experiment.duration_s())
-                    summary = session.run(cfg, document, experiment, args.backend, args.out,
-                                          progress=lambda t, total: bar.update(task, completed=t), **options)
+            with realtime.using(settings):
+                if bar is None:
+                    summary = session.run(cfg, document, experiment, args.backend, args.out, **options)
+                else:
+                    with bar:
+                        task = bar.add_task(f"{args.experiment} ({args.backend})", total=experiment.duration_s())
+                        summary = session.run(cfg, document, experiment, args.backend, args.out,
+                                              progress=lambda t, total: bar.update(task, completed=t), **options)
         finally:
             if registration is not None:
                 registration.unlink(missing_ok=True)
-        if realtime and summary.stop_reason == "estop":
+        if real_time and summary.stop_reason == "estop":
             estop.latch(cfg.name, summary.stop_detail or "rig estop")
     if args.json:
         print_json(summary.as_dict())
