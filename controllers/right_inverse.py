@@ -87,18 +87,27 @@ class RightInverseController:
         self._u[:] = self._u_init
         self.replans = 0
 
-    def _plan(self, x: np.ndarray) -> None:
-        x_r, u_r = self.reference(self._t)
-        x_r = np.asarray(x_r, dtype=float)
-        u_r = np.asarray(u_r, dtype=float).reshape(self._m)
-        z0, z1 = self._t_inv @ x, self._t_inv @ x_r
-        v0 = self._g_b_inv @ (self._u_end - self._f_b @ x)
-        v1 = self._g_b_inv @ (u_r - self._f_b @ x_r)
+    def plan_interval(self, x0: np.ndarray, u0: np.ndarray, x1: np.ndarray, u1: np.ndarray) -> None:
+        """Plan one interval of length t1: from state ``x0`` and control ``u0`` to ``x1`` and ``u1`` [plant units].
+
+        Afterwards ``planned_state(τ)`` and ``planned_control(τ)``, τ ∈ [0, t1], give the plan.
+        """
+        x0, x1 = np.asarray(x0, dtype=float), np.asarray(x1, dtype=float)
+        u0 = np.asarray(u0, dtype=float).reshape(self._m)
+        u1 = np.asarray(u1, dtype=float).reshape(self._m)
+        z0, z1 = self._t_inv @ x0, self._t_inv @ x1
+        v0 = self._g_b_inv @ (u0 - self._f_b @ x0)
+        v1 = self._g_b_inv @ (u1 - self._f_b @ x1)
         for i, seg in enumerate(self._chains):
             lo, hi = self._offsets[i], self._offsets[i + 1]
             self._start[i][:-1], self._start[i][-1] = z0[lo:hi], v0[i]
             self._end[i][:-1], self._end[i][-1] = z1[lo:hi], v1[i]
             seg.plan(self._start[i], self._end[i], self.t1)
+
+    def _plan(self, x: np.ndarray) -> None:
+        x_r, u_r = self.reference(self._t)
+        u_r = np.asarray(u_r, dtype=float).reshape(self._m)
+        self.plan_interval(x, self._u_end, x_r, u_r)
         self._u_end = u_r
         self._tau = 0.0
         self._planned = True

@@ -23,6 +23,8 @@ import numpy as np
 EXPERIMENTS: dict[str, str] = {
     "sweep": "experiments.sweep:SweepExperiment",
     "hold": "experiments.hold:HoldExperiment",
+    "disturbance": "experiments.disturbance:DisturbanceExperiment",
+    "landing": "experiments.landing:LandingExperiment",
 }
 
 
