@@ -37,3 +37,12 @@ def run_cli_json(capsys: pytest.CaptureFixture[str], *argv: str) -> dict:
     code, out, err = run_cli(capsys, *argv, "--json")
     assert code == 0, err
     return json.loads(out)
+
+
+def run_experiment(capsys: pytest.CaptureFixture[str], out: Path, name: str, rig: Path, *sets: str,
+                   backend: str = "lockstep") -> dict:
+    """``rig run NAME --rig RIG --backend B --out OUT --set …`` (stall-tolerant when emulated); the ``--json`` summary."""
+    argv = ["run", name, "--rig", rig, "--backend", backend, "--out", out, *(stall_tolerant(rig) if backend == "emulated" else [])]
+    for assignment in sets:
+        argv += ["--set", assignment]
+    return run_cli_json(capsys, *argv)

@@ -11,19 +11,14 @@ from plants import registry
 from rig import config, logread, schema
 from rig.errors import ConfigError
 from rig.runcontrol import Control
-from tests.conftest import HELICOPTER, run_cli, run_cli_json, stall_tolerant
+from tests.conftest import HELICOPTER, run_cli, run_experiment
 
 COUNT_RAD = 2 * np.pi / 2048  # one count of the rig's elevation encoder (seed 003 ch. 4)
 
 
 def land(capsys, tmp_path, *sets, backend="lockstep"):
     out = tmp_path / f"landing-{len(list(tmp_path.iterdir()))}.mcap"
-    extra = stall_tolerant(HELICOPTER) if backend == "emulated" else []
-    argv = ["run", "landing", "--rig", HELICOPTER, "--backend", backend, "--out", out, *extra]
-    for s in sets:
-        argv += ["--set", s]
-    summary = run_cli_json(capsys, *argv)
-    return summary, out
+    return run_experiment(capsys, out, "landing", HELICOPTER, *sets, backend=backend), out
 
 
 @pytest.mark.parametrize(("case", "v_f", "a_f"), [(1, 0.0, 0.0), (2, 0.01, 0.0), (3, 0.01, 0.001)])
