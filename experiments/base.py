@@ -25,6 +25,8 @@ EXPERIMENTS: dict[str, str] = {
     "hold": "experiments.hold:HoldExperiment",
     "staircase": "experiments.staircase:StaircaseExperiment",
     "delay": "experiments.delay:DelayExperiment",
+    "disturbance": "experiments.disturbance:DisturbanceExperiment",
+    "landing": "experiments.landing:LandingExperiment",
 }
 
 
