@@ -33,7 +33,15 @@ message's "neutral").
 Signing (optional, MAVLink 2): ``load_signing_key`` reads a 32-byte secret key
 (64 hex digits) from a file that only its owner may read (mode 0600 or
 stricter, else refused); with a key every frame sent is signed and unsigned or
-badly signed frames are refused (``signature_errors``).
+badly signed frames are refused (``signature_errors``): unsigned, signed with
+another key, replayed (a timestamp not above the stream's last), or from a
+link id other than the peer's. pymavlink stores a frame's timestamp as its
+stream's newest *before* checking the signature, so one forged frame with a
+far-future timestamp would lock the legitimate sender out until that time;
+``MavlinkCodec`` checks the signature first (it restores the stream table
+when the check fails). The outgoing timestamp is persisted in a file when one
+is given (``timestamp_file``) and resumes above the stored value after a
+restart, even if the wall clock went back.
 """
 
 from __future__ import annotations
@@ -107,17 +115,49 @@ def load_signing_key(path: str | Path) -> bytes:
 class MavlinkCodec:
     """One end of a MAVLink 2 link as ``system_id``/``component_id`` (see module docstring)."""
 
-    def __init__(self, system_id: int, component_id: int, signing_key: bytes | None = None, link_id: int = 0) -> None:
+    def __init__(self, system_id: int, component_id: int, signing_key: bytes | None = None, link_id: int = 0,
+                 peer_link_ids: tuple[int, ...] = (0,), timestamp_file: str | Path | None = None) -> None:
         if mavlink.MAVLINK_IGNORE_CRC:
             raise RuntimeError("MAV_IGNORE_CRC is set: pymavlink would accept corrupt frames; unset it")
         self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self.mav.robust_parsing = True
+        self._timestamp_file = Path(timestamp_file) if timestamp_file is not None else None
         if signing_key is not None:
             signing = self.mav.signing
             signing.secret_key, signing.sign_outgoing, signing.link_id = signing_key, True, link_id
-            signing.timestamp = int((max(time.time(), SIGNING_EPOCH_S) - SIGNING_EPOCH_S) * 1e5)
+            now = int((max(time.time(), SIGNING_EPOCH_S) - SIGNING_EPOCH_S) * 1e5)
+            signing.timestamp = max(now, self._stored_timestamp() + 1)
+            self._check_signature = self.mav.check_signature
+            self._peer_link_ids = frozenset(peer_link_ids)
+            self.mav.check_signature = self._signature_first
         self.stats = LinkStats()
         self._ready: deque[Message | ParseError] = deque()
+
+    def _stored_timestamp(self) -> int:
+        try:
+            return int(self._timestamp_file.read_text()) if self._timestamp_file is not None else 0
+        except (OSError, ValueError):
+            return 0
+
+    def save_timestamp(self) -> None:
+        """Persist the outgoing signing timestamp (mode 0600), so a restart resumes above it."""
+        if self._timestamp_file is not None and self.mav.signing.secret_key is not None:
+            staging = self._timestamp_file.with_suffix(".tmp")
+            staging.write_text(str(self.mav.signing.timestamp))
+            staging.chmod(0o600)
+            staging.replace(self._timestamp_file)
+
+    def _signature_first(self, msgbuf: bytearray, src_system: int, src_component: int) -> bool:
+        """pymavlink's check, refusing other links, with its stream table untouched by a frame that fails."""
+        if msgbuf[-13] not in self._peer_link_ids:
+            return False
+        signing = self.mav.signing
+        before = dict(signing.stream_timestamps)
+        if self._check_signature(msgbuf, src_system, src_component):
+            return True
+        signing.stream_timestamps.clear()
+        signing.stream_timestamps.update(before)
+        return False
 
     # -- out --------------------------------------------------------------------------
     def encode(self, message: Message) -> bytes:

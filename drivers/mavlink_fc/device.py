@@ -121,7 +121,9 @@ class MavlinkFcDevice(StreamingDevice):
         self._specs = specs
         self._target = (settings.system_id, settings.component_id)
         self._motors = [spec.name for spec in specs if spec.direction == "command"]
-        self.codec = codec.MavlinkCodec(settings.gcs_system_id, codec.GCS_COMPONENT_ID, settings.signing_key())
+        key = settings.signing_key()
+        self.codec = codec.MavlinkCodec(settings.gcs_system_id, codec.GCS_COMPONENT_ID, key,
+                                        timestamp_file=settings.signing_key_file + ".timestamp" if key is not None else None)
         self._next_heartbeat_ns = 0
         self._last_fc_heartbeat_ns: int | None = None
         self._acks: deque[Any] = deque(maxlen=16)  # recent COMMAND_ACKs (open() waits on them)
@@ -267,6 +269,7 @@ class MavlinkFcDevice(StreamingDevice):
                 self._send_controls([SAFE_US] * len(self._motors))
         except DeviceError:
             pass
+        self.codec.save_timestamp()
         self.transport.close()
 
 
