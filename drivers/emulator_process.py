@@ -43,7 +43,7 @@ from typing import Any
 
 import can
 
-from drivers import registry, slcan
+from drivers import faulty, registry, slcan
 from drivers.canbus import CAN_TRANSPORTS
 from drivers.sim_world import SimWorld
 from drivers.udp import UdpTransport
@@ -191,9 +191,9 @@ class _SlcanPty(_Pty):
 class Emulators:
     """The rig's emulators on one simulated world behind their ptys, in the folder of their addresses."""
 
-    def __init__(self, doc: dict, step_s: float, clock_s: Callable[[], float]) -> None:
+    def __init__(self, doc: dict, step_s: float, clock_s: Callable[[], float], faults: list[dict] = ()) -> None:
         self.folder = tempfile.mkdtemp(prefix="rig-emulated-")
-        self.table, self.ptys, self.world, self.by_device = _build(doc, step_s, clock_s, self.folder)
+        self.table, self.ptys, self.world, self.by_device = _build(doc, step_s, clock_s, self.folder, faults)
 
     def close(self) -> None:
         """Close every pty and remove the address folder."""
@@ -202,7 +202,7 @@ class Emulators:
         shutil.rmtree(self.folder, ignore_errors=True)
 
 
-def _build(doc: dict, step_s: float, clock_s: Callable[[], float], folder: str
+def _build(doc: dict, step_s: float, clock_s: Callable[[], float], folder: str, faults: list[dict]
            ) -> tuple[dict[str, dict[str, str]], list[_Port], SimWorld, dict[str, _Port]]:
     """The address table (per device: ``transport`` — ``serial``, or ``slcan`` for a CAN bus whatever the
     bench uses — and ``address``, a symlink to the pty: python-can's ``slcan`` channel for a CAN bus),
@@ -220,7 +220,8 @@ def _build(doc: dict, step_s: float, clock_s: Callable[[], float], folder: str
             ptys[key] = _SlcanPty(address) if is_can else _UdpPort() if device.transport == "udp" else _Pty(address)
         pty = ptys[key]
         by_device[name] = pty
-        pty.emulators.append(registry.resolve(registry.PROTOCOLS[device.protocol].emulator)(cfg, name, world, clock_s))
+        emulator = registry.resolve(registry.PROTOCOLS[device.protocol].emulator)(cfg, name, world, clock_s)
+        pty.emulators.append(faulty.wrap(emulator, name, faults, clock_s))
         table[name] = {"protocol": device.protocol, "transport": pty.transport, "address": pty.address}
     return table, list(ptys.values()), world, by_device
 
@@ -311,7 +312,7 @@ def main() -> None:
         return  # the host left before sending the rig
     clock_s = WorldClock()
     request = json.loads(line)
-    emulators = Emulators(request["rig"], args.step_ms / 1000.0, clock_s)
+    emulators = Emulators(request["rig"], args.step_ms / 1000.0, clock_s, request.get("faults", []))
     try:
         print(json.dumps({"devices": emulators.table}), flush=True)
         serve_forever(emulators, clock_s, lambda: True, stdin.fileno(), fault_schedule(emulators, request.get("faults", [])))

@@ -22,7 +22,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from drivers import registry
+from drivers import faulty, registry
 from drivers.device import ChannelSpec
 from drivers.sim_world import SimWorld
 from drivers.canbus import CAN_TRANSPORTS, LockstepCanBus
@@ -120,7 +120,8 @@ def _lockstep(cfg: RigConfig, document: dict[str, Any], faults: Sequence[Fault])
     links = {}
     can_buses: dict[str, LockstepCanBus] = {}
     for name, device in cfg.devices.items():
-        emulators[name] = registry.resolve(registry.PROTOCOLS[device.protocol].emulator)(cfg, name, world, clock.now_s)
+        emulator = registry.resolve(registry.PROTOCOLS[device.protocol].emulator)(cfg, name, world, clock.now_s)
+        emulators[name] = faulty.wrap(emulator, name, [f.as_dict() for f in faults], clock.now_s)
         if device.bus and cfg.buses[device.bus].transport in CAN_TRANSPORTS:
             hub = can_buses.setdefault(device.bus, LockstepCanBus(clock))
             hub.attach(emulators[name])

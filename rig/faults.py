@@ -16,8 +16,13 @@ from rig.config import RigConfig
 from rig.errors import ConfigError
 
 KINDS = {
+    "dropout": ("nothing arrives from the device (hung, cable cut, heartbeats lost)", ("lockstep", "emulated")),
+    "corrupt": ("one bit of every reply or emission flipped (serial devices)", ("lockstep", "emulated")),
+    "garbage": ("random bytes before every reply or emission (serial devices)", ("lockstep", "emulated")),
     "unplug": ("the device's serial port disappears (USB cable pulled) and comes back after the duration", ("emulated",)),
+    "stall": ("the host loop blocks for the duration (device name: loop)", ("emulated", "bench")),
 }
+LOOP = "loop"  # the pseudo-device of host faults
 _SYNTAX = re.compile(r"^(?P<device>[A-Za-z0-9_-]+)\.(?P<kind>[a-z_]+)@(?P<at>[^:]+)(?::(?P<duration>.+))?$")
 
 
@@ -51,7 +56,9 @@ def parse(spec: str, cfg: RigConfig, backend: str) -> Fault:
     if match is None:
         raise ConfigError("--fault", f"{spec!r}: expected DEVICE.KIND@T[:DURATION], e.g. ioboard.unplug@2:0.5")
     device, kind = match["device"], match["kind"]
-    if device not in cfg.devices:
+    if (device == LOOP) != (kind == "stall"):
+        raise ConfigError("--fault", f"{spec!r}: stall is a fault of the host loop ({LOOP}.stall@T:D), the rest of devices")
+    if device != LOOP and device not in cfg.devices:
         raise ConfigError("--fault", f"{spec!r}: no device {device!r} (devices: {', '.join(sorted(cfg.devices))})")
     if kind not in KINDS:
         raise ConfigError("--fault", f"{spec!r}: unknown kind {kind!r} (kinds: {', '.join(sorted(KINDS))})")
@@ -60,6 +67,8 @@ def parse(spec: str, cfg: RigConfig, backend: str) -> Fault:
         raise ConfigError("--fault", f"{spec!r}: {kind} is injected on backend {' or '.join(backends)}, not {backend}")
     if kind == "unplug" and (cfg.devices[device].bus or cfg.devices[device].transport != "serial"):
         raise ConfigError("--fault", f"{spec!r}: unplug needs a device on its own serial port")
+    if kind in ("corrupt", "garbage") and cfg.devices[device].bus:
+        raise ConfigError("--fault", f"{spec!r}: {kind} damages bytes; a CAN controller drops a damaged frame (use dropout)")
     at_s = _seconds(match["at"], "time", spec)
     duration_s = _seconds(match["duration"], "duration", spec) if match["duration"] is not None else 0.5
     return Fault(device, kind, at_s, duration_s)

@@ -18,6 +18,7 @@ import math
 import platform
 import sys
 import threading
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -187,7 +188,8 @@ class _Cycle:
     """
 
     def __init__(self, run_log: RunLog, backend: Backend, experiment: Any, control: Control, cfg: RigConfig,
-                 specs: list[ChannelSpec], n_cycles: int, period_ns: int, progress: Callable[[float, float], None] | None) -> None:
+                 specs: list[ChannelSpec], n_cycles: int, period_ns: int, progress: Callable[[float, float], None] | None,
+                 faults: Sequence[Fault] = ()) -> None:
         envelope = Envelope(cfg.limits)
         self.log = run_log
         self.backend = backend
@@ -216,6 +218,7 @@ class _Cycle:
         self.write_lock = threading.Lock()
         self.watchdog: HostWatchdog | None = None
         self.limited = False
+        self.stalls = sorted((f.at_s, f.duration_s) for f in faults if f.kind == "stall")  # injected host-loop stalls
         self.reconnectable = {name: isinstance(device.transport, Reconnectable) for name, device in self.devices}  # a Protocol check costs µs
         self.reply_budget_ns = {
             name: min(round(cfg_timeout * 1e6), round(period_ns * REPLY_FRACTION))
@@ -316,6 +319,8 @@ class _Cycle:
 
     def __call__(self, k: int, t_ns: int) -> bool:
         run_log, latest, row = self.log, self.latest, self.sensor_row
+        if self.stalls and t_ns >= self.stalls[0][0] * 1e9:
+            time.sleep(self.stalls.pop(0)[1])  # an injected host stall (``--fault loop.stall@T:D``)
         latest.begin_cycle(t_ns)
         self.latency_ns = -1
         self._gather()
@@ -432,7 +437,7 @@ def run(
         run_log = RunLog(log, cfg, experiment, backend.devices, specs)
         control = Control(backend_name, cfg.rate_hz, lambda: backend.clock.now_ns() * 1e-9, operator)
         experiment.bind(control)
-        cycle = _Cycle(run_log, backend, experiment, control, cfg, specs, n_cycles, period_ns, progress)
+        cycle = _Cycle(run_log, backend, experiment, control, cfg, specs, n_cycles, period_ns, progress, faults)
 
         def start() -> None:  # the loop's t = 0: clock origin, emulated world, first event, host watchdog
             backend.start()

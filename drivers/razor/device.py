@@ -30,6 +30,13 @@ from rig.errors import ConfigError, DeviceError
 SYNCH_TOKEN = b"01"
 SYNCH_RETRY_S = 0.2  # the reference host resends #s every 200 ms
 OPEN_TIMEOUT_S = 2.0
+# The firmware's frames carry no checksum: a sample beyond what its sensors can measure (ITG-3200 ±2000 °/s,
+# ADXL345 ±16 g; HMC5883L ±8 gauss — calibrated, the field is of order 1) is damage, dropped and counted, and
+# RESYNC_AFTER of them in a row mean the binary stream lost its frame alignment: the host asks for a new #SYNCH.
+GYRO_LIMIT_RAD_S = math.radians(2000.0) * 1.1
+ACCEL_LIMIT_M_S2 = 16 * units.STANDARD_GRAVITY * 1.1
+MAG_LIMIT = 100.0
+RESYNC_AFTER = 3
 AXES = ("x", "y", "z")
 RAW_FIELDS = {
     "t_ns": ("integer", "host receive time [ns since run start]"),
@@ -90,6 +97,9 @@ class RazorDevice(StreamingDevice):
         self._mode = codec.OutputMode(settings.output, settings.encoding)
         self._decoder = codec.RazorDecoder(self._mode)
         self._closed = False
+        self.implausible = 0  # samples dropped as beyond the sensors' ranges (or not finite)
+        self.resyncs = 0
+        self._implausible_run = 0
 
     def exports(self) -> list[ChannelSpec]:
         """The IMU's channels in its output mode."""
@@ -99,8 +109,10 @@ class RazorDevice(StreamingDevice):
     def health(self) -> DeviceHealth:
         """Decoder counters as the runtime's health record."""
         s = self._decoder.stats
-        return DeviceHealth(samples=s.frames, parse_errors=s.parse_errors, skipped_bytes=s.skipped_bytes,
-                            extra={"error_lines": s.error_lines, "ovf_fields": s.ovf_fields})
+        return DeviceHealth(samples=s.frames - self.implausible, parse_errors=s.parse_errors + self.implausible,
+                            skipped_bytes=s.skipped_bytes,
+                            extra={"error_lines": s.error_lines, "ovf_fields": s.ovf_fields, "implausible": self.implausible,
+                                   "resyncs": self.resyncs})
 
     def open(self) -> None:
         """Configure the output mode and synchronize on ``#SYNCH`` (``DeviceError`` if the IMU never answers)."""
@@ -127,14 +139,36 @@ class RazorDevice(StreamingDevice):
         samples = []
         for event in self._decoder.events():
             if isinstance(event, codec.Sensors) and (event.calibrated or self._mode.format == "sensors_raw"):
-                samples.append(self._sensors(event))
+                sample = self._sensors(event)
             elif isinstance(event, codec.Angles):
-                samples.append(self._angles(event))
+                sample = self._angles(event)
+            else:
+                continue
+            if sample is not None:
+                samples.append(sample)
         return samples
 
-    def _sensors(self, event: codec.Sensors) -> DeviceSample:
+    def _implausible(self) -> None:
+        """Count a damaged sample; after ``RESYNC_AFTER`` in a row re-align the binary stream on a new #SYNCH."""
+        self.implausible += 1
+        self._implausible_run += 1
+        if self._implausible_run >= RESYNC_AFTER and self._mode.encoding == "binary":
+            self._implausible_run = 0
+            self.resyncs += 1
+            self._decoder.expect_synch(SYNCH_TOKEN)
+            self.transport.write(firmware.encode_command(firmware.RequestSynch(SYNCH_TOKEN)))
+            self.events.report("warning", "resync", f"{RESYNC_AFTER} implausible samples in a row: frame alignment lost, "
+                                                    "asked the IMU for a new #SYNCH")
+
+    def _sensors(self, event: codec.Sensors) -> DeviceSample | None:
         t = self._clock_ns()
         accel, gyro = units.accel_to_si(event.accel), units.gyro_to_si(event.gyro)
+        if not (all(math.isfinite(v) and abs(v) <= GYRO_LIMIT_RAD_S for v in gyro)
+                and all(math.isfinite(v) and abs(v) <= ACCEL_LIMIT_M_S2 for v in accel)
+                and all(math.isfinite(v) and abs(v) <= MAG_LIMIT for v in event.mag)):
+            self._implausible()
+            return None
+        self._implausible_run = 0
         values = {}
         for quantity, vector in (("accel", accel), ("gyro", gyro), ("mag", event.mag)):
             for axis, value in zip(AXES, vector):
@@ -142,8 +176,12 @@ class RazorDevice(StreamingDevice):
         raw = {"t_ns": t, "kind": "sensors", "a": list(event.accel), "m": list(event.mag), "g": list(event.gyro)}
         return DeviceSample(t, None, values, raw)
 
-    def _angles(self, event: codec.Angles) -> DeviceSample:
+    def _angles(self, event: codec.Angles) -> DeviceSample | None:
         t = self._clock_ns()
+        if not all(math.isfinite(v) and abs(v) <= 360.0 for v in (event.roll_deg, event.pitch_deg, event.yaw_deg)):
+            self._implausible()
+            return None
+        self._implausible_run = 0
         values = {f"{self.name}.roll": math.radians(event.roll_deg), f"{self.name}.pitch": math.radians(event.pitch_deg),
                   f"{self.name}.yaw": math.radians(event.yaw_deg)}
         raw = {"t_ns": t, "kind": "angles", "a": [event.yaw_deg, event.pitch_deg, event.roll_deg], "m": [], "g": []}
