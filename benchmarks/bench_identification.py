@@ -93,22 +93,21 @@ def long_record_timing() -> None:
 
 
 def _naive_identify(path: Path) -> list[complex]:
-    """Baseline: generic MCAP reader with per-message JSON decoding, then a nonlinear sine fit per window."""
+    """Baseline: generic MCAP reader with per-message Protobuf decoding (mcap-protobuf-support), then a nonlinear sine fit per window."""
     import json
 
     from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
     from scipy.optimize import curve_fit
-
-    from rig.packed import is_packed, unpack
 
     cols: dict[str, dict[str, list]] = {}
     with open(path, "rb") as f:
-        reader = make_reader(f)
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
-        for _, channel, message in reader.iter_messages(topics=["/commands", "/sensors"]):
-            block = json.loads(message.data)
-            for name, values in block.items():
-                cols.setdefault(channel.topic, {}).setdefault(name, []).extend(unpack(values) if is_packed(values) else values)
+        for _, channel, _, message in reader.iter_decoded_messages(topics=["/commands", "/sensors"]):
+            table = cols.setdefault(channel.topic, {})
+            for fd in message.DESCRIPTOR.fields:
+                table.setdefault(fd.name, []).append(getattr(message, fd.name))
     segments = json.loads(meta["experiment"]["segments"])
     t = np.array(cols["/commands"]["t_ns"]) * 1e-9
     u, y = np.array(cols["/commands"]["motor_V"]), np.array(cols["/sensors"]["elevation_rad"])
@@ -157,7 +156,7 @@ def identify_log_timing(tmp: Path) -> None:
     raw = 10 ** (np.array(result["frf"]["mag_db"]) / 20) * np.exp(1j * np.radians(result["frf"]["phase_deg"]))
     print(f"`rig identify LOG --json --delay` on a {plan.duration_s:.0f}-s 1 kHz sweep log ({int(plan.duration_s * FS)} cycles, {len(freqs)} frequencies × {periods} periods; written in {t_write:.1f} s):")
     print(f"  exit {code}: {t_rig:.3f} s (target < 2 s)   naive baseline (generic MCAP reader + per-window curve_fit): {t_naive:.3f} s  ({t_naive / t_rig:.1f}×)")
-    print(f"  of which rig.logread.read (one pass over the file; channels decode on first use) {t_read:.3f} s, FRF + fit + delay + validation {t_rig - t_read:.3f} s")
+    print(f"  of which rig.logread.read (the columnar copy, after checking every chunk's CRC) {t_read:.3f} s, FRF + fit + delay + validation {t_rig - t_read:.3f} s")
     print(f"  k {p['k']:.4f} ± {s['k']:.4f} (true {TRUE.k})  wn {p['wn_rad_s']:.4f} ± {s['wn_rad_s']:.4f} (true {TRUE.wn_rad_s:.4f})  rho {p['rho']:.5f} ± {s['rho']:.5f} (true {TRUE.rho})"
           f"  delay {p['delay_s'] * 1e3:.3f} ± {s['delay_s'] * 1e3:.3f} ms (true {DELAY * 1e3})  max |FRF − naive| {np.max(np.abs(raw - np.array(naive))):.2e}")
 

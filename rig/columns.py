@@ -1,12 +1,11 @@
-"""Column blocks: per-cycle records of one log channel gathered into arrays, one MCAP message per block.
+"""Row batching in the loop process: per-cycle records of one log channel gathered into column blocks.
 
-A 1-kHz loop with five typed streams would otherwise write 5000 tiny JSON
-messages a second — more than the MCAP library can encode, and slow to read
-back. Instead each message of a column channel holds up to ``rows_per_block``
-consecutive rows: numeric fields as packed arrays (``rig.packed``), string
-fields as JSON lists; ``layout = "columns"`` in the channel metadata tells
-``rig.logread`` to turn them back into one numpy column per field. A crash
-loses at most the open block.
+The loop appends a row per cycle (``add``); every ``rows_per_block`` rows the
+block — numeric fields as arrays, the others as lists — goes to the log writer
+process in one item (``LogWriter.rows``), which writes one Protobuf message
+per row and keeps the columnar copy (``rig.log_process``). Batching keeps the
+loop's share of logging to appending to lists and one pickle per block; a
+crash of the loop process loses at most the open block.
 """
 
 from __future__ import annotations
@@ -15,30 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from rig.logfile import LogWriter
-from rig.packed import PACKED_SCHEMA
+from rig.logfile import LogWriter, json_schema
 
-LAYOUT_KEY = "layout"
-COLUMNS = "columns"
-
-
-DTYPES = {"number": np.float64, "integer": np.int64, "boolean": np.bool_, "array": None}
-
-
-def _field_schema(jtype: str, desc: str) -> dict[str, Any]:
-    if jtype in DTYPES:
-        return {**PACKED_SCHEMA, "description": f"{desc} — packed column of {jtype} values, one per row"}
-    return {"type": "array", "items": {"type": jtype}, "description": f"{desc} — one per row"}
-
-
-def columns_schema(title: str, fields: dict[str, tuple[str, str]]) -> dict[str, Any]:
-    """JSON Schema of a block: numeric fields packed (``rig.packed``), others JSON lists; units in descriptions."""
-    return {
-        "title": title,
-        "type": "object",
-        "description": "column block: each field holds one value per row (per loop cycle)",
-        "properties": {name: _field_schema(jtype, desc) for name, (jtype, desc) in fields.items()},
-    }
+DTYPES = {"number": np.float64, "integer": np.int64, "boolean": np.bool_}
 
 
 def _to_array(values: list[Any], jtype: str) -> Any:
@@ -53,7 +31,7 @@ def _to_array(values: list[Any], jtype: str) -> Any:
 
 
 class ColumnChannel:
-    """One column channel: ``add`` a row per cycle, a block is written every ``rows_per_block`` rows."""
+    """One rig channel written in blocks: ``add`` a row per cycle, a block is sent every ``rows_per_block`` rows."""
 
     def __init__(self, log: LogWriter, topic: str, title: str, fields: dict[str, tuple[str, str]], rows_per_block: int) -> None:
         if "t_ns" not in fields:
@@ -62,7 +40,7 @@ class ColumnChannel:
         self.fields = tuple(fields)
         self._types = {name: jtype for name, (jtype, _) in fields.items()}
         self._log = log
-        self._id = log.channel(topic, columns_schema(title, fields), metadata={LAYOUT_KEY: COLUMNS})
+        self.id = log.channel(topic, json_schema(title, fields))
         self._rows_per_block = rows_per_block
         self._reset()
 
@@ -79,8 +57,7 @@ class ColumnChannel:
             self.flush()
 
     def flush(self) -> None:
-        """Write the open block, if any rows are in it."""
+        """Send the open block, if any rows are in it."""
         if self._rows:
-            block = {name: _to_array(values, self._types[name]) for name, values in self._columns.items()}
-            self._log.write(self._id, self._columns["t_ns"][0], block)
+            self._log.rows(self.id, {name: _to_array(values, self._types[name]) for name, values in self._columns.items()})
             self._reset()

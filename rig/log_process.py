@@ -1,19 +1,36 @@
 """The MCAP writer process: reads batches of log items on stdin, writes one MCAP file.
 
 Started by ``rig.logfile.LogWriter``; never run by hand. Items arrive as
-length-prefixed pickles of lists: ``("schema", title, schema_json)``,
-``("channel", topic, schema_index, metadata)``, ``("msg", channel, t_ns,
-record)`` and ``("meta", name, data)``. Chunks are small and every chunk that
-lands is flushed and fsync'ed. End of input — a clean close, or the parent
-dying, even by SIGKILL — finalizes the file. The file comes as an open file
-descriptor (its name may change while it is written: ``LogWriter.commit``);
-at the end its temporary name is removed if it is still there, i.e. if the
-log was never committed. Every metadata record is sealed with a checksum
-(``rig.integrity``; the header's library string says so). SIGINT, SIGTERM and
-SIGHUP are ignored from the first line on (the parent spawns this process with
-them blocked, for the instants before): Ctrl-C, ``timeout``, ``kill -- -PGID``
-or a closed SSH session hit the whole process group, and the host then stops
-the run and closes the pipe; only end of input ends this process.
+length-prefixed pickles of lists:
+
+- ``("channel", topic, index, spec, metadata)``: a channel; ``spec["kind"]``
+  is ``rows`` (a rig channel: ``spec["title"]``, ``spec["fields"]``, one
+  Protobuf type built by ``rig.protolog``), ``foxglove.Log`` or
+  ``foxglove.FrameTransform`` (``spec["source"]``: the channel whose rows it is
+  computed from, ``spec["recipe"]``: ``rig.attitude.Recipe``);
+- ``("msg", index, t_ns, record)``: one row; ``("rows", index, block)``: a
+  block of rows as columns (``block["t_ns"]`` and every field, n values each);
+- ``("origin", epoch_ns)``: the wall-clock time of the run's t = 0 — every
+  message's ``log_time`` is ``origin + t_ns`` (the MCAP convention: epoch
+  nanoseconds), recorded as the ``clock`` metadata;
+- ``("meta", name, data)``; ``("view", options)``: stream to a live viewer
+  (``rig.liveview``) too.
+
+Each row becomes one Protobuf message; every channel's rows are also kept as
+columns and written as attachments (``rig.colstore``) every
+``SEGMENT_ROWS`` rows and at the end. The first metadata record,
+``log_format``, carries ``SCHEMA_VERSION``. Chunks are small and every chunk
+that lands is flushed and fsync'ed. End of input — a clean close, or the
+parent dying, even by SIGKILL — finalizes the file. The file comes as an open
+file descriptor (its name may change while it is written:
+``LogWriter.commit``); at the end its temporary name is removed if it is still
+there, i.e. if the log was never committed. Every metadata record is sealed
+with a checksum (``rig.integrity``; the header's library string says so).
+SIGINT, SIGTERM and SIGHUP are ignored from the first line on (the parent
+spawns this process with them blocked, for the instants before): Ctrl-C,
+``timeout``, ``kill -- -PGID`` or a closed SSH session hit the whole process
+group, and the host then stops the run and closes the pipe; only end of input
+ends this process.
 """
 
 from __future__ import annotations
@@ -24,21 +41,32 @@ if __name__ == "__main__":  # before the imports below, which take a while
     for _signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(_signum, signal.SIG_IGN)
 
+import datetime
 import json
 import os
 import pickle
 import struct
 import sys
+import time
 from pathlib import Path
-from typing import BinaryIO
+from typing import Any, BinaryIO
 
+import numpy as np
 from mcap.writer import CompressionType, Writer
 
 import rig
+from rig import attitude, colstore, wellknown
 from rig.integrity import SEALED, seal
-from rig.packed import json_default
+from rig.protolog import RowType
 
 LENGTH = struct.Struct("<I")
+SCHEMA_VERSION = 2  # 1: JSON column blocks (rig ≤ 0.1 before Protobuf); 2: one Protobuf message per sample
+FORMAT = {
+    "schema_version": SCHEMA_VERSION,
+    "message_encoding": "protobuf: one message per sample; events foxglove.Log, attitude foxglove.FrameTransform",
+    "log_time": "wall-clock epoch ns = clock.origin_epoch_ns + t_ns (t_ns: run time, in every rig message)",
+    "columns": f"attachments {colstore.PREFIX}<topic>@<first row>+<rows>: {colstore.MEDIA_TYPE}",
+}
 
 
 def _read_exact(stream, n: int) -> bytes | None:
@@ -46,44 +74,165 @@ def _read_exact(stream, n: int) -> bytes | None:
     return data if data is not None and len(data) == n else None
 
 
+def _json_values(data: dict[str, Any]) -> dict[str, str]:
+    return {k: v if isinstance(v, str) else json.dumps(v) for k, v in data.items()}
+
+
+class _Channel:
+    """One channel of the file: its encoder, sequence counter and columnar copy."""
+
+    def __init__(self, writer: Writer, topic: str, index: int, spec: dict[str, Any], metadata: dict[str, str], schemas: dict) -> None:
+        self.topic = topic
+        self.index = index
+        self.kind = spec["kind"]
+        self.spec = spec
+        if self.kind == "rows":
+            self.type = RowType(topic, spec["title"], spec["fields"])
+            name, data = self.type.full_name, self.type.schema
+            metadata = {**metadata, **self.type.metadata()}
+            fields = {n: jtype for n, (jtype, _) in self.type.fields.items()}
+        else:
+            name, data = wellknown.schema(self.kind)
+            fields = wellknown.FIELDS[self.kind]
+        key = (name, data)
+        if key not in schemas:
+            schemas[key] = writer.register_schema(name=name, encoding="protobuf", data=data)
+        self.id = writer.register_channel(topic=topic, message_encoding="protobuf", schema_id=schemas[key], metadata=metadata)
+        self.columns = colstore.ColumnBuffer(fields)
+        self.sequence = 0
+
+
+class LogProcess:
+    """The state of one file being written: channels by index, derived transforms, the clock origin."""
+
+    def __init__(self, f: BinaryIO, chunk_size: int) -> None:
+        self.f = f
+        self.writer = Writer(f, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self.writer.start(profile="", library=f"rig {rig.__version__}; {SEALED}")
+        self.writer.add_metadata("log_format", seal("log_format", _json_values(FORMAT)))
+        self.channels: list[_Channel] = []
+        self.schemas: dict = {}
+        self.derived: dict[int, list[_Channel]] = {}  # source index → transform channels computed from its rows
+        self.origin_ns: int | None = None
+        self.count = 0
+        self.view = None
+
+    def handle(self, item: tuple[Any, ...]) -> None:
+        kind = item[0]
+        if kind == "rows":
+            self.rows(self.channels[item[1]], item[2])
+        elif kind == "msg":
+            _, index, t_ns, record = item
+            self.rows(self.channels[index], {k: [v] for k, v in {**record, "t_ns": t_ns}.items()})
+        elif kind == "channel":
+            _, topic, index, spec, metadata = item
+            assert index == len(self.channels)
+            channel = _Channel(self.writer, topic, index, spec, metadata, self.schemas)
+            self.channels.append(channel)
+            if channel.kind == wellknown.TRANSFORM:
+                self.derived.setdefault(spec["source"], []).append(channel)
+            if self.view is not None:
+                self.view.channel(channel.topic, channel.kind, channel.columns.fields, spec)
+        elif kind == "origin":
+            self.origin_ns = item[1]
+            utc = datetime.datetime.fromtimestamp(item[1] / 1e9, datetime.timezone.utc).isoformat()
+            self.writer.add_metadata("clock", seal("clock", _json_values({"origin_epoch_ns": item[1], "origin_utc": utc})))
+        elif kind == "meta":
+            self.writer.add_metadata(item[1], seal(item[1], item[2]))
+        elif kind == "view":
+            from rig.liveview import LiveView  # only when asked: rerun takes a while to import
+
+            self.view = LiveView(item[1])
+            for channel in self.channels:
+                self.view.channel(channel.topic, channel.kind, channel.columns.fields, channel.spec)
+
+    def rows(self, channel: _Channel, block: dict[str, Any]) -> None:
+        """Write the rows of ``block`` as messages, keep them as columns, and derive transforms from them."""
+        if self.origin_ns is None:
+            self.handle(("origin", time.time_ns()))
+        t_ns = np.asarray(block["t_ns"], dtype=np.int64)
+        n = len(t_ns)
+        if n == 0:
+            return
+        origin = self.origin_ns
+        add, cid = self.writer.add_message, channel.id
+        seq = channel.sequence
+        if channel.kind == "rows":
+            unknown = set(block) - set(channel.type.fields)
+            if unknown:
+                raise ValueError(f"{channel.topic}: fields {sorted(unknown)} are not in the channel's schema")
+            listed = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in block.items()}
+            encode = channel.type.encode
+            names = list(listed)
+            for i, row in enumerate(zip(*(listed[k] for k in names))):
+                t = origin + int(t_ns[i])
+                add(cid, log_time=t, publish_time=t, data=encode(dict(zip(names, row))), sequence=seq + i)
+        elif channel.kind == wellknown.LOG:
+            for i in range(n):
+                t = origin + int(t_ns[i])
+                add(cid, log_time=t, publish_time=t, data=wellknown.encode_log(t, {k: v[i] for k, v in block.items()}), sequence=seq + i)
+        else:
+            parent, child = channel.spec["recipe"]["parent"], channel.spec["recipe"]["child"]
+            q = np.column_stack([block[f"rotation.{a}"] for a in ("x", "y", "z", "w")]).tolist()
+            for i in range(n):
+                t = origin + int(t_ns[i])
+                add(cid, log_time=t, publish_time=t, data=wellknown.encode_transform(t, parent, child, q[i]), sequence=seq + i)
+        channel.sequence += n
+        self.count += n
+        channel.columns.append(block, n)
+        if channel.columns.rows >= colstore.SEGMENT_ROWS:
+            self.segment(channel)
+        if self.view is not None:
+            self.view.rows(channel.topic, block)
+        for target in self.derived.get(channel.index, ()):
+            self.transform(target, t_ns, block)
+
+    def transform(self, target: _Channel, t_ns: np.ndarray, block: dict[str, Any]) -> None:
+        recipe = target.spec["recipe"]
+        keep, q = attitude.quaternions(recipe, block)
+        m = len(q)
+        if m:
+            self.rows(target, {"t_ns": t_ns[keep], "parent_frame_id": [recipe["parent"]] * m, "child_frame_id": [recipe["child"]] * m,
+                               "translation.x": np.zeros(m), "translation.y": np.zeros(m), "translation.z": np.zeros(m),
+                               **{f"rotation.{a}": q[:, k] for k, a in enumerate(("x", "y", "z", "w"))}})
+
+    def segment(self, channel: _Channel) -> None:
+        """Write the buffered columns of ``channel`` as one attachment."""
+        if channel.columns.rows == 0:
+            return
+        first, arrays = channel.columns.take()
+        t0 = (self.origin_ns or 0) + int(arrays["t_ns"][0])
+        name = colstore.attachment_name(channel.topic, first, len(arrays["t_ns"]))
+        self.writer.add_attachment(create_time=time.time_ns(), log_time=t0, name=name,
+                                   media_type=colstore.MEDIA_TYPE, data=colstore.pack(arrays))
+
+    def finish(self) -> None:
+        for channel in self.channels:
+            self.segment(channel)
+        if self.view is not None:
+            self.view.close()
+        self.writer.finish()
+
+
 def write_log(f: BinaryIO, chunk_size: int, stream) -> int:
     """Consume ``stream`` until EOF into the MCAP file ``f``; returns messages written."""
-    dumps = json.JSONEncoder(separators=(",", ":"), allow_nan=False, default=json_default).encode
-    count = 0
     with f:
-        writer = Writer(f, chunk_size=chunk_size, compression=CompressionType.ZSTD)
-        writer.start(profile="", library=f"rig {rig.__version__}; {SEALED}")
-        schemas: list[int] = []
-        channels: list[int] = []
-        sequence: list[int] = []
+        log = LogProcess(f, chunk_size)
         pos = f.tell()
         while (header := _read_exact(stream, LENGTH.size)) is not None:
             body = _read_exact(stream, LENGTH.unpack(header)[0])
             if body is None:
                 break
             for item in pickle.loads(body):
-                kind = item[0]
-                if kind == "msg":
-                    _, index, t_ns, record = item
-                    writer.add_message(channels[index], log_time=t_ns, publish_time=t_ns, data=dumps(record).encode(), sequence=sequence[index])
-                    sequence[index] += 1
-                    count += 1
-                elif kind == "schema":
-                    schemas.append(writer.register_schema(name=item[1], encoding="jsonschema", data=item[2].encode()))
-                elif kind == "channel":
-                    _, topic, schema_index, metadata = item
-                    channels.append(writer.register_channel(topic=topic, message_encoding="json", schema_id=schemas[schema_index], metadata=metadata))
-                    sequence.append(0)
-                elif kind == "meta":
-                    writer.add_metadata(item[1], seal(item[1], item[2]))
+                log.handle(item)
             if f.tell() != pos:
                 f.flush()
                 os.fsync(f.fileno())
                 pos = f.tell()
-        writer.finish()
+        log.finish()
         f.flush()
         os.fsync(f.fileno())
-    return count
+    return log.count
 
 
 def main() -> None:

@@ -1,9 +1,13 @@
 """MCAP log writer kept off the control loop: records go to a writer process through a pipe.
 
-The loop only appends ``(channel, t_ns, record)`` to a list; ``flush()`` (once
-per cycle) pickles the batch onto a pipe to ``rig.log_process``, which does
-the JSON encoding, the MCAP chunking, compression and fsync on another core —
-no GIL shared with the loop. On a wall clock the pipe is non-blocking: what
+The loop only appends ``(channel, t_ns, record)`` (or a block of rows as
+columns, ``rig.columns``) to a list; ``flush()`` (once per cycle) pickles the
+batch onto a pipe to ``rig.log_process``, which does the Protobuf encoding
+(one message per sample), the columnar copy, the MCAP chunking, compression
+and fsync on another core — no GIL shared with the loop. Message log times
+are wall-clock epoch nanoseconds: ``origin + t_ns``, the origin being the
+epoch time of the run's t = 0 (``set_origin``; by default when the writer was
+made). On a wall clock the pipe is non-blocking: what
 does not fit waits in a bounded backlog, and beyond it messages are dropped
 and counted (``dropped_messages``) rather than stalling the loop. On a virtual
 clock writes block, so a lockstep run is never faster than its log.
@@ -28,9 +32,10 @@ import os
 import pickle
 import subprocess
 import sys
+import time
 from typing import Any
 
-from rig import outputs
+from rig import outputs, wellknown
 from rig.errors import LogError
 from rig.log_process import LENGTH
 from rig.processes import spawn_shielded
@@ -79,6 +84,8 @@ class LogWriter:
         self._channels = 0
         self.dropped_messages = 0
         self._closed = False
+        self.origin_ns = time.time_ns()
+        self._origin_sent = False
 
     def _spawn(self, chunk_size: int) -> subprocess.Popen:
         """Start the writer process on the open temporary file."""
@@ -93,16 +100,53 @@ class LogWriter:
         finally:
             os.close(fd)
 
-    def channel(self, topic: str, schema: dict[str, Any], metadata: dict[str, str] | None = None) -> int:
-        """Register a JSON channel with its JSON Schema; returns its id for ``write``."""
-        self._pending.append(("schema", schema.get("title", topic), json.dumps(schema)))
-        self._pending.append(("channel", topic, self._channels, metadata or {}))
+    def _register(self, topic: str, spec: dict[str, Any], metadata: dict[str, str] | None) -> int:
+        self._pending.append(("channel", topic, self._channels, spec, metadata or {}))
         self._channels += 1
         return self._channels - 1
 
+    def channel(self, topic: str, schema: dict[str, Any], metadata: dict[str, str] | None = None) -> int:
+        """Register a rig channel described by a JSON Schema (``json_schema``: title, typed fields with units); returns its id.
+
+        Its messages are Protobuf, one message type built from the fields (``rig.protolog``), with ``t_ns``
+        (the run time) always among them; a record with a field the schema lacks stops the writer (``LogError``).
+        """
+        fields = {"t_ns": ("integer", "[ns since run start]")}  # in every message, even where the schema leaves it out
+        fields |= {name: (prop.get("type", "string"), prop.get("description", "")) for name, prop in schema.get("properties", {}).items()}
+        return self._register(topic, {"kind": "rows", "title": schema.get("title", topic), "fields": fields}, metadata)
+
+    def log_channel(self, topic: str) -> int:
+        """Register an event channel (``foxglove.Log``); ``write`` records ``{level, kind, message}`` to it."""
+        return self._register(topic, {"kind": wellknown.LOG}, None)
+
+    def transform_channel(self, topic: str, source: int, recipe: dict[str, Any]) -> int:
+        """Register a ``foxglove.FrameTransform`` channel computed from the rows of channel ``source`` (``rig.attitude.Recipe``)."""
+        return self._register(topic, {"kind": wellknown.TRANSFORM, "source": source, "recipe": recipe}, None)
+
+    def set_origin(self, epoch_ns: int) -> None:
+        """The wall-clock time [epoch ns] of the run's t = 0; call before the first message (``RuntimeError`` after)."""
+        if self._origin_sent:
+            raise RuntimeError("set_origin after the first message")
+        self.origin_ns = epoch_ns
+
+    def _message_time(self) -> None:
+        if not self._origin_sent:
+            self._pending.append(("origin", self.origin_ns))
+            self._origin_sent = True
+
     def write(self, channel: int, t_ns: int, record: dict[str, Any]) -> None:
-        """Queue one message (no encoding here)."""
+        """Queue one message (no encoding here); ``t_ns`` is its run time."""
+        self._message_time()
         self._pending.append(("msg", channel, t_ns, record))
+
+    def rows(self, channel: int, block: dict[str, Any]) -> None:
+        """Queue a block of rows as columns: ``block["t_ns"]`` and every field, one value per row."""
+        self._message_time()
+        self._pending.append(("rows", channel, block))
+
+    def view(self, options: dict[str, Any]) -> None:
+        """Stream everything also to a live viewer (``rig.liveview``), from the writer process."""
+        self._pending.append(("view", options))
 
     def metadata(self, name: str, data: dict[str, Any]) -> None:
         """Queue a metadata record; values that are not strings are stored as JSON."""
@@ -114,8 +158,8 @@ class LogWriter:
             return
         items, self._pending = self._pending, []
         if len(self._backlog) > MAX_BACKLOG_BYTES:
-            kept = [item for item in items if item[0] != "msg"]
-            self.dropped_messages += len(items) - len(kept)
+            kept = [item for item in items if item[0] not in ("msg", "rows")]
+            self.dropped_messages += sum(len(i[2]["t_ns"]) if i[0] == "rows" else 1 for i in items if i[0] in ("msg", "rows"))
             if not kept:
                 return
             items = kept

@@ -11,9 +11,15 @@ resynchronizing on the next offset where a record validates (a chunk whose CRC
 matches, a metadata record whose checksum matches, or any other record that
 parses to its exact length). Metadata records are checked against their
 ``sha256`` key (``rig.integrity``), and the summary section against the
-footer's CRC. Channel and schema definitions live in the chunk where they were
-first used; if that chunk is lost, a finalized file's summary section (CRC
-valid) still defines them. Attachments are skipped.
+footer's CRC, attachments against their CRC. Channel and schema definitions
+live in the chunk where they were first used; if that chunk is lost, a
+finalized file's summary section (CRC valid) still defines them.
+
+``scan(data, shallow=True)`` is the quick check of a finalized log: every
+chunk is decompressed and checked against its CRC but its records are not
+parsed, message indexes are not parsed, and the schemas, channels and
+statistics come from the summary section only; ``rig.logread`` reads the
+columnar copy (the attachments) when that check finds nothing damaged.
 
 Nothing here raises on damage; ``scan`` returns what it could read.
 """
@@ -74,6 +80,8 @@ class Scan:
     records: list[Message | Metadata] = field(default_factory=list)
     damage: list[Damage] = field(default_factory=list)
     finalized: bool = False
+    attachments: list[Attachment] = field(default_factory=list)
+    statistics: Statistics | None = None
 
     @property
     def messages(self) -> list[Message]:
@@ -181,6 +189,21 @@ def _chunk_records(content: bytes) -> list[Schema | Channel | Message]:
     return out
 
 
+def _chunk_checked(content: bytes) -> list:
+    """A chunk record's ``content`` decompressed and checked against its CRC, its records left unparsed (``_Bad`` if damaged)."""
+    _decompress(_parse(Chunk.read, content))
+    return []
+
+
+def _attachment(content: bytes) -> Attachment:
+    """The attachment in ``content``; its CRC (when written) must match."""
+    record = _parse(Attachment.read, content)
+    crc = struct.unpack_from("<I", content, len(content) - 4)[0]
+    if crc and zlib.crc32(content[:-4]) != crc:
+        raise _Bad(f"attachment {record.name!r} failed its CRC")
+    return record
+
+
 def _chunk_times(content: bytes) -> str:
     """The log-time span a (damaged) chunk's header claims, for the damage report."""
     if len(content) < 16:
@@ -203,8 +226,9 @@ def _metadata(content: bytes, sealed: bool = False) -> Metadata:
 class _Walk:
     """One pass over ``data``; fills a ``Scan``."""
 
-    def __init__(self, data: bytes) -> None:
+    def __init__(self, data: bytes, shallow: bool = False) -> None:
         self.data = data
+        self.shallow = shallow
         self.scan = Scan(size=len(data))
         self.chunked = False
         self.in_summary = False  # past the DataEnd record
@@ -229,7 +253,11 @@ class _Walk:
     def interpret(self, opcode: int, content: bytes, pos: int, end: int) -> Any:
         """The record's meaning: a list of chunk records, a Metadata, a parsed record, or ``_Bad``."""
         if opcode == Opcode.CHUNK:
-            return _chunk_records(content)
+            return _chunk_checked(content) if self.shallow else _chunk_records(content)
+        if opcode == Opcode.MESSAGE_INDEX and self.shallow:
+            return None
+        if opcode == Opcode.ATTACHMENT:
+            return _attachment(content)
         if opcode == Opcode.METADATA:
             return _metadata(content, self.sealed)
         if opcode == Opcode.MESSAGE:
@@ -301,6 +329,10 @@ class _Walk:
         elif isinstance(found, Metadata):
             scan.records.append(found)
             self.origin.append((pos, end))
+        elif isinstance(found, Attachment):
+            scan.attachments.append(found)
+        elif isinstance(found, Statistics):
+            scan.statistics = found
         elif isinstance(found, Header):
             scan.header = found
             self.sealed = integrity.SEALED in found.library
@@ -383,6 +415,6 @@ class _Walk:
             scan.damage.append(Damage(start, end, f"{count} messages of channel id {channel_id} dropped: its definition was in a lost chunk"))
 
 
-def scan(data: bytes) -> Scan:
+def scan(data: bytes, shallow: bool = False) -> Scan:
     """Walk the MCAP bytes ``data`` (see module docstring)."""
-    return _Walk(data).run()
+    return _Walk(data, shallow).run()

@@ -17,6 +17,7 @@ import datetime
 import math
 import platform
 import sys
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -30,14 +31,14 @@ from drivers.clockdrift import DriftEstimator
 from drivers.device import ChannelSpec
 from drivers.transport import Reconnectable, wait_readable
 from plants import registry as plant_registry
-from rig import schema
+from rig import attitude, schema
 from rig.backends import Backend, open_backend
 from rig.columns import ColumnChannel
 from rig.config import RigConfig
 from rig.errors import DeviceError
 from rig.faults import Fault
 from rig.latest import LatestValues
-from rig.logfile import LogWriter, json_schema
+from rig.logfile import LogWriter
 from rig.loop import CycleTiming, TimingRecorder, TimingStats, run as run_loop
 from rig.plancheck import DEFAULT_MAX_DURATION_S, check_plan
 from rig.runcontrol import Control
@@ -47,15 +48,6 @@ REPLY_FRACTION = 0.8  # a polled device's reply may take this share of the loop 
 BLOCKS_PER_SECOND = 4  # column blocks per channel per second of run time …
 MIN_BLOCK_ROWS = 10  # … but never fewer rows than this in a block
 
-EVENT_SCHEMA = json_schema(
-    "rig.Event",
-    {
-        "t_ns": ("integer", "[ns since run start]"),
-        "level": ("string", "info | warning | error"),
-        "kind": ("string", "machine-readable event kind"),
-        "message": ("string", "one human-readable line"),
-    },
-)
 TIMING_FIELDS = {
     "t_ns": ("integer", "scheduled start [ns since run start]"),
     "cycle": ("integer", "cycle number"),
@@ -121,7 +113,10 @@ class RunLog:
 
     Per loop cycle: ``/sensors`` (latest value of every sensor channel),
     ``/commands``, ``/experiment/<name>``, ``/loop/timing``. Per device sample,
-    at the device's own rate: ``/devices/<name>/sample``. Events are rows.
+    at the device's own rate: ``/devices/<name>/sample``. Events on
+    ``/events`` (``foxglove.Log``). Attitude (``rig.attitude``) as
+    ``foxglove.FrameTransform`` channels under ``/tf/``, computed from the
+    ``/sensors`` rows by the log writer process.
     """
 
     def __init__(self, log: LogWriter, cfg: RigConfig, experiment: Any, devices: dict[str, Any], specs: list[ChannelSpec]) -> None:
@@ -155,11 +150,13 @@ class RunLog:
             )
             for name, device in devices.items()
         }
-        self._events = log.channel("/events", EVENT_SCHEMA)
+        self._events = log.log_channel("/events")
+        for recipe in attitude.plan(specs, self.sensor_fields, str(getattr(cfg.plant.params, "joint_order", "zxy"))):
+            log.transform_channel(recipe.topic, self.sensors.id, recipe.as_dict())
 
     def event(self, t_ns: int, level: str, kind: str, message: str) -> None:
         """Log one event row."""
-        self.log.write(self._events, t_ns, {"t_ns": t_ns, "level": level, "kind": kind, "message": message})
+        self.log.write(self._events, t_ns, {"level": level, "kind": kind, "message": message})
 
     def flush_blocks(self) -> None:
         """Write every open column block (at the end of a run)."""
@@ -384,6 +381,7 @@ def run(
 
         def start() -> None:  # the loop's t = 0: clock origin, emulated world, first event
             backend.start()
+            log.set_origin(time.time_ns() - backend.clock.now_ns())
             cycle.event("info", "start", f"{experiment.name} on {backend_name}: {n_cycles} cycles at {cfg.rate_hz:g} Hz")
 
         run_loop(backend.clock, period_ns, cycle, on_timing=on_timing, recorder=recorder, on_start=start)

@@ -60,7 +60,7 @@ def summarize(log: logread.Log) -> dict[str, Any]:
                 "topic": topic,
                 "schema": ch.schema.get("title", ""),
                 "layout": ch.layout,
-                "messages": len(ch.raw),
+                "messages": ch.message_count,
                 "samples": n,
                 "rate_hz": (n - 1) / span if span > 0 else 0.0,
                 "fields": sorted(ch.schema.get("properties", {})),

@@ -4,21 +4,26 @@ from __future__ import annotations
 
 import json
 import random
+from io import BytesIO
 from pathlib import Path
 
 import numpy as np
 import pytest
+from mcap.data_stream import ReadDataStream
 from mcap.reader import make_reader
+from mcap.records import MessageIndex
 from mcap.writer import Writer
 
 from rig import logread
 from rig.columns import ColumnChannel
 from rig.errors import LogError
 from rig.logfile import LogWriter, json_schema
+from rig.mcapscan import RECORD_HEADER
 from tests.conftest import ROOT, run_cli, run_cli_json
 
 REFERENCE = ROOT / "logs" / "helicopter-sweep.mcap"
 ROWS = 400
+FORMAT_META = {"log_format", "clock"}  # written by the writer process itself: schema version, clock origin
 
 
 def write_small_log(path: Path) -> None:
@@ -56,8 +61,21 @@ def test_the_small_log_has_many_chunks_and_reads_whole(small_log) -> None:
     log = logread.read(path)
     assert log.finalized and log.damage is None and log.damaged == []
     assert log.channel("/sensors").rows == ROWS and len(log.channel("/events").raw) == ROWS // 20
-    assert set(log.metadata) == {"rig", "experiment", "summary"}
+    assert set(log.metadata) == {"rig", "experiment", "summary"} | FORMAT_META
+    assert log.meta("log_format")["schema_version"] == 2 and log.columnar  # finalized and intact: read from the columnar copy
     assert log.meta("summary") == {"stop_reason": "completed", "cycles": ROWS}  # the checksum key is not data
+
+
+def most_messages_in_a_chunk(data: bytes, summary) -> int:
+    """The most messages any one chunk holds (from the message index records after each chunk)."""
+    most = 0
+    for chunk in summary.chunk_indexes:
+        n = 0
+        for offset in chunk.message_index_offsets.values():
+            _, length = RECORD_HEADER.unpack_from(data, offset)
+            n += len(MessageIndex.read(ReadDataStream(BytesIO(data[offset + RECORD_HEADER.size:offset + RECORD_HEADER.size + length]))).records)
+        most = max(most, n)
+    return most
 
 
 def _flip(data: bytes, bit: int) -> bytes:
@@ -72,7 +90,7 @@ def test_any_single_bit_flip_reads_without_error_and_loses_at_most_one_chunk_rep
     everything, meta = messages(whole), whole.metadata
     with open(path, "rb") as f:
         summary = make_reader(f).get_summary()
-    most_per_chunk = max(len(idx.message_index_offsets) for idx in summary.chunk_indexes) * 10  # ≤ 10 blocks per channel per chunk
+    most_per_chunk = most_messages_in_a_chunk(data, summary)
     rng = random.Random(13)
     bits = sorted(rng.sample(range(len(data) * 8), 600)) + [3, 64 + 5, len(data) * 8 - 3]  # plus magic and footer
     target = tmp_path / "flipped.mcap"
@@ -105,9 +123,10 @@ def test_a_corrupted_chunk_is_skipped_and_every_later_chunk_read(small_log, tmp_
     assert [(d.start, d.end) for d in log.damaged] == [(third.chunk_start_offset, third.chunk_start_offset + third.chunk_length)]
     assert log.damaged[0].what.startswith("chunk ")
     whole = logread.read(path)
-    blocks_lost = [t for t, _ in whole.channel("/sensors").raw if third.message_start_time <= t <= third.message_end_time]
+    rows_lost = [t for t, _ in whole.channel("/sensors").raw if third.message_start_time <= t <= third.message_end_time]
     sensors = log.channel("/sensors").times_ns()
-    assert blocks_lost and len(sensors) == ROWS - 10 * len(blocks_lost)  # 10 rows per block
+    assert rows_lost and len(sensors) == ROWS - len(rows_lost)  # one message per row
+    assert not log.columnar  # damaged: decoded message by message
     assert sensors.max() == (ROWS - 1) * 10_000_000  # every later chunk read
     assert log.finalized and log.meta("summary")["cycles"] == ROWS
 
@@ -118,7 +137,7 @@ def test_damaged_metadata_fails_its_checksum(small_log, tmp_path) -> None:
     target = tmp_path / "bad-meta.mcap"
     target.write_bytes(data[:at] + b"X" + data[at + 1:])
     log = logread.read(target)
-    assert "summary" not in log.metadata and set(log.metadata) == {"rig", "experiment"}
+    assert "summary" not in log.metadata and set(log.metadata) == {"rig", "experiment"} | FORMAT_META
     assert [d.what for d in log.damaged] == ["metadata 'summary' failed its checksum"]
     assert messages(log) == messages(logread.read(path))
 
@@ -160,7 +179,8 @@ def test_recover_writes_a_finalized_log_with_everything_readable(small_log, tmp_
     recovered = after.meta("recovered")
     assert recovered["source"] == str(source) and recovered["source_finalized"] is False
     assert [d["start"] for d in recovered["damaged"]] == [d.start for d in before.damaged]
-    assert recovered["metadata"] == ["rig", "experiment"] and recovered["messages"] == report["messages"]  # summary: in the lost tail
+    assert recovered["metadata"] == ["log_format", "rig", "experiment", "clock"]  # summary: in the lost tail
+    assert recovered["messages"] == report["messages"]
     with open(fixed, "rb") as f:  # the mcap library's own indexed reader agrees
         reader = make_reader(f)
         assert reader.get_summary().statistics.message_count == len(messages(before))
@@ -201,7 +221,7 @@ def test_a_foreign_mcap_is_summarized_and_refused_in_one_line(tmp_path, capsys) 
     for command in (["identify", path], ["delay", path], ["staticmap", path]):
         code, _, err = run_cli(capsys, *command)
         assert code == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err, (command, err)
-    with pytest.raises(LogError, match=r"channel /imu: messages are 'protobuf', not JSON"):
+    with pytest.raises(LogError, match=r"channel /imu: message 0 does not decode as 'pkg.Imu'"):
         _ = logread.read(path).channel("/imu").messages
     with pytest.raises(LogError, match=r"channel /odd: message 0 is a JSON list, not an object"):
         _ = logread.read(path).channel("/odd").messages

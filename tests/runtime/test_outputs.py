@@ -158,7 +158,7 @@ import os, signal, sys
 from rig.logfile import LogWriter
 log = LogWriter(sys.argv[1])
 log.metadata("rig", {"name": "x"})
-ch = log.channel("/t", {"title": "T", "type": "object"})
+ch = log.channel("/t", {"title": "T", "type": "object", "properties": {"i": {"type": "integer"}}})
 for i in range(100):
     log.write(ch, i, {"i": i})
 log.flush()

@@ -61,13 +61,14 @@ def test_completed_log_is_self_describing(tmp_path, capsys) -> None:
     assert summary.stop_reason == "completed"
     info = run_cli_json(capsys, "info", out)
     topics = {c["topic"]: c for c in info["channels"]}
-    assert set(topics) == {"/sensors", "/commands", "/experiment/sweep", "/loop/timing", "/events", "/devices/ioboard/sample"}
+    joints = ["/tf/helicopter/travel", "/tf/helicopter/travel/elevation", "/tf/helicopter/travel/elevation/pitch"]
+    assert set(topics) == {"/sensors", "/commands", "/experiment/sweep", "/loop/timing", "/events", "/devices/ioboard/sample", *joints}
     assert topics["/sensors"]["rate_hz"] == pytest.approx(100.0, rel=1e-6)
     assert topics["/sensors"]["samples"] == summary.cycles
-    assert topics["/sensors"]["layout"] == "columns"
-    rows = max(session.MIN_BLOCK_ROWS, round(100.0 / session.BLOCKS_PER_SECOND))
-    assert topics["/sensors"]["messages"] == -(-summary.cycles // rows)  # whole blocks, the last one partial
-    assert topics["/events"]["layout"] == "rows" and topics["/events"]["samples"] == 2
+    assert topics["/sensors"]["layout"] == "rows" and topics["/sensors"]["schema"] == "rig.Sensors"
+    assert topics["/sensors"]["messages"] == summary.cycles  # one Protobuf message per sample
+    assert all(topics[j]["messages"] == summary.cycles and topics[j]["schema"] == "foxglove.FrameTransform" for j in joints)
+    assert topics["/events"]["schema"] == "foxglove.Log" and topics["/events"]["samples"] == 2
     assert "elevation_rad" in topics["/sensors"]["fields"]
     assert info["timing"]["cycles"] == summary.cycles and info["timing"]["overruns"] == 0
     meta = info["metadata"]
