@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import subprocess
 import time
 from pathlib import Path
 
@@ -13,7 +14,7 @@ from mcap.reader import make_reader
 from mcap.writer import Writer
 from mcap_protobuf.decoder import DecoderFactory
 
-from rig import config, logread, session
+from rig import config, logread, rerunenv, session
 from rig.commands.run import build_experiment
 from rig.errors import LogError
 from rig.protolog import field_table
@@ -146,3 +147,43 @@ def test_a_log_of_a_newer_format_is_refused_in_one_line(tmp_path, capsys) -> Non
         logread.read(path)
     code, _, err = run_cli(capsys, "info", path)
     assert code == 2 and len(err.strip().splitlines()) == 1 and "version 3" in err
+
+
+def _rerun(*args: str) -> subprocess.CompletedProcess:
+    rerun = rerunenv.cli()
+    if rerun is None:
+        pytest.skip("rerun CLI (rerun-sdk) not installed")
+    return subprocess.run([str(rerun), *args], capture_output=True, text=True, env=rerunenv.quiet_env(), timeout=120)
+
+
+def rrd_columns(path: Path) -> dict[str, dict[str, list]]:
+    """entity path → component column → the Arrow type (first) and every row's values, read with rerun's own Python API."""
+    from rerun.chunk import RrdReader
+
+    out: dict[str, dict[str, list]] = {}
+    for chunk in RrdReader(str(path)).stream():
+        batch = chunk.to_record_batch()
+        entity = out.setdefault(str(batch.schema.metadata[b"rerun:entity_path"].decode()), {})
+        for name in (n for n in batch.schema.names if ":" in n):  # components, not the time columns
+            column = entity.setdefault(name, [batch.schema.field(name).type])
+            column.extend(batch.column(name).to_pylist())
+    return out
+
+
+def test_rerun_converts_the_log_to_typed_fields_text_logs_and_transforms(gimbal_log, tmp_path) -> None:
+    path = gimbal_log[0]
+    rrd = tmp_path / "hold.rrd"
+    converted = _rerun("mcap", "convert", str(path), "-o", str(rrd))
+    assert converted.returncode == 0, converted.stderr
+    assert _rerun("rrd", "verify", str(rrd)).returncode == 0
+    log = logread.read(path)
+    columns = rrd_columns(rrd)
+    sensors = columns["/sensors"]["rig.Sensors:message"]
+    struct = sensors[0].value_type
+    assert str(struct.field("yaw_rad").type) == "double" and str(struct.field("t_ns").type) == "int64"  # typed, not McapMessage:data
+    rows = sorted((r for batch in sensors[1:] for r in batch), key=lambda r: r["t_ns"])
+    np.testing.assert_array_equal([r["yaw_rad"] for r in rows], log.channel("/sensors").column("yaw_rad"))
+    assert [r["imu_gyro_x_rad_s"] for r in rows][-1] == log.channel("/sensors").column("imu.gyro_x_rad_s")[-1]
+    texts = [t for batch in columns["/events"]["TextLog:text"][1:] for t in batch]
+    assert texts == log.channel("/events").column("message").tolist()
+    assert "Transform3D:quaternion" in columns["/tf/gimbal/yaw"]

@@ -6,8 +6,6 @@ import os
 import re
 import signal
 import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,7 +13,7 @@ import pytest
 from drivers.ioboard import codec
 from experiments.sweep import SweepExperiment, SweepParams
 from plants import registry
-from rig import config, logread, session
+from rig import config, logread, rerunenv, session
 from rig.commands.run import build_experiment, interrupt_on_signals
 from rig.errors import ConfigError, LogError
 from tests.conftest import HELICOPTER, ROOT, run_cli_json
@@ -182,13 +180,11 @@ def test_not_a_log_is_a_clear_error(tmp_path) -> None:
 
 
 def test_rerun_reads_the_log_without_help(tmp_path) -> None:
-    rerun = Path(sys.executable).with_name("rerun")
-    if not rerun.exists():
-        pytest.skip("rerun CLI (rerun-sdk, a dev dependency) not installed")
+    rerun = rerunenv.cli()
+    if rerun is None:
+        pytest.skip("rerun CLI (rerun-sdk) not installed")
     summary, out, _ = run_lockstep(tmp_path)
-    # A private HOME keeps rerun's first-run analytics config out of the user's.
-    env = {"PATH": os.environ.get("PATH", "/usr/bin:/bin"), "HOME": str(tmp_path), "XDG_CONFIG_HOME": str(tmp_path)}
-    subprocess.run([str(rerun), "analytics", "disable"], capture_output=True, env=env, timeout=60)
+    env = rerunenv.quiet_env()  # rerun's analytics off, the user's rerun config untouched
     result = subprocess.run([str(rerun), "mcap", "info", str(out)], capture_output=True, text=True, env=env, timeout=60)
     assert result.returncode == 0, result.stderr
     messages = int(re.search(r"Messages\s+(\d+)", result.stdout).group(1))
