@@ -2,7 +2,8 @@
 
 Prints, in one run:
 - lockstep: simulated seconds per wall second and µs per cycle for a helicopter
-  sweep, with rig's logging (column blocks handed to the writer process) versus
+  sweep, with rig's logging (blocks of rows handed to the writer process, which
+  encodes one Protobuf message per row) versus
   a naive logger that JSON-encodes every row as its own MCAP message inside the
   loop (the ratio is the gain);
 - emulated: period error p50/p99/max at 100 Hz and 1 kHz through a pty to the
@@ -40,23 +41,28 @@ class InLoopWriter:
         self._file = open(path, "wb")
         self._writer = Writer(self._file)
         self._writer.start()
-        self._columns: set[int] = set()
         self.dropped_messages = 0
 
     def channel(self, topic, schema, metadata=None):
         sid = self._writer.register_schema(schema.get("title", topic), "jsonschema", json.dumps(schema).encode())
-        cid = self._writer.register_channel(topic, "json", sid)
-        if (metadata or {}).get("layout") == "columns":
-            self._columns.add(cid)
-        return cid
+        return self._writer.register_channel(topic, "json", sid)
+
+    def log_channel(self, topic):
+        return self.channel(topic, {"title": "rig.Event"})
+
+    def transform_channel(self, topic, source, recipe):
+        return -1  # the naive logger computes no attitude
+
+    def set_origin(self, epoch_ns):
+        pass
 
     def write(self, channel, t_ns, record):
-        rows = [record] if channel not in self._columns else [
-            {k: (v[i].tolist() if hasattr(v[i], "tolist") else v[i]) for k, v in record.items()} for i in range(len(record["t_ns"]))
-        ]
-        for row in rows:
-            t = int(row.get("t_ns", t_ns))
-            self._writer.add_message(channel, log_time=t, publish_time=t, data=json.dumps(row).encode())
+        self._writer.add_message(channel, log_time=t_ns, publish_time=t_ns, data=json.dumps({"t_ns": t_ns, **record}).encode())
+
+    def rows(self, channel, block):
+        for i in range(len(block["t_ns"])):
+            row = {k: (v[i].tolist() if hasattr(v[i], "tolist") else v[i]) for k, v in block.items()}
+            self.write(channel, int(row.pop("t_ns")), row)
 
     def metadata(self, name, data):
         self._writer.add_metadata(name, {k: v if isinstance(v, str) else json.dumps(v) for k, v in data.items()})

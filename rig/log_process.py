@@ -131,20 +131,40 @@ class LogProcess:
             self.channels.append(channel)
             if channel.kind == wellknown.TRANSFORM:
                 self.derived.setdefault(spec["source"], []).append(channel)
-            if self.view is not None:
-                self.view.channel(channel.topic, channel.kind, channel.columns.fields, spec)
+            self.viewing("channel", channel.topic, channel.kind, channel.columns.fields)
         elif kind == "origin":
             self.origin_ns = item[1]
             utc = datetime.datetime.fromtimestamp(item[1] / 1e9, datetime.timezone.utc).isoformat()
             self.writer.add_metadata("clock", seal("clock", _json_values({"origin_epoch_ns": item[1], "origin_utc": utc})))
+            self.viewing("origin", item[1])
         elif kind == "meta":
             self.writer.add_metadata(item[1], seal(item[1], item[2]))
         elif kind == "view":
+            self.start_view(item[1])
+
+    def start_view(self, options: dict[str, Any]) -> None:
+        """Open the live view (``rig.liveview``) and tell it the channels so far; a failure only ends the viewing."""
+        try:
             from rig.liveview import LiveView  # only when asked: rerun takes a while to import
 
-            self.view = LiveView(item[1])
-            for channel in self.channels:
-                self.view.channel(channel.topic, channel.kind, channel.columns.fields, channel.spec)
+            self.view = LiveView(options)
+        except Exception as exc:  # no viewer, no rerun: the log goes on regardless
+            print(f"rig: live view off: {type(exc).__name__}: {exc}", file=sys.stderr)
+            return
+        for channel in self.channels:
+            self.viewing("channel", channel.topic, channel.kind, channel.columns.fields)
+        if self.origin_ns is not None:
+            self.viewing("origin", self.origin_ns)
+
+    def viewing(self, method: str, *args: Any) -> None:
+        """Call the live view, if any; if it fails, stop viewing (one line on stderr) and keep logging."""
+        if self.view is None:
+            return
+        try:
+            getattr(self.view, method)(*args)
+        except Exception as exc:
+            print(f"rig: live view stopped: {type(exc).__name__}: {exc}", file=sys.stderr)
+            self.view = None
 
     def rows(self, channel: _Channel, block: dict[str, Any]) -> None:
         """Write the rows of ``block`` as messages, keep them as columns, and derive transforms from them."""
@@ -182,8 +202,7 @@ class LogProcess:
         channel.columns.append(block, n)
         if channel.columns.rows >= colstore.SEGMENT_ROWS:
             self.segment(channel)
-        if self.view is not None:
-            self.view.rows(channel.topic, block)
+        self.viewing("rows", channel.topic, block)
         for target in self.derived.get(channel.index, ()):
             self.transform(target, t_ns, block)
 
@@ -209,8 +228,7 @@ class LogProcess:
     def finish(self) -> None:
         for channel in self.channels:
             self.segment(channel)
-        if self.view is not None:
-            self.view.close()
+        self.viewing("close")
         self.writer.finish()
 
 

@@ -20,6 +20,7 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import mcap
@@ -329,13 +330,16 @@ def run(
     max_duration_s: float = DEFAULT_MAX_DURATION_S,
     operator: Any = None,
     faults: Sequence[Fault] = (),
+    view: bool = False,
 ) -> RunSummary:
     """Run ``experiment`` on ``backend_name`` and log to ``out_path``; returns the summary.
 
     The plan is checked against the rig first (``rig.plancheck``: a failed
     check raises ``ConfigError`` before anything is opened or written);
     ``operator`` is the operator's input for prompts (default: stdin on the
-    bench, none in simulation); ``faults`` are injected by the emulators (``rig.faults``).
+    bench, none in simulation); ``faults`` are injected by the emulators (``rig.faults``);
+    ``view`` streams the run live to rerun from the log writer process (``rig.liveview``: a viewer if
+    there is a display, else an ``.rrd`` next to the log).
     """
     plan = experiment.plan()
     check_plan(plan, cfg, max_duration_s)
@@ -344,6 +348,8 @@ def run(
     plant = plant_registry.build(cfg.plant)
     recorder = TimingRecorder(period_ns)
     log = LogWriter(out_path, blocking=backend_name == "lockstep", overwrite=overwrite)
+    if view:
+        log.view({"rrd": str(Path(out_path).with_suffix(".rrd")), "name": Path(out_path).stem})
     spec = cfg.plant
     log.metadata("rig", {"source": source, "name": cfg.name, "document": document})
     log.metadata("experiment", {"name": experiment.name, **experiment.describe(), "checked_plan": schema.dump(plan)})

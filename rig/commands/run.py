@@ -41,6 +41,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--fault", action="append", default=[], metavar="DEVICE.KIND@T[:D]",
                    help="inject a fault from T s of run time for D s (default 0.5), repeatable; kinds: "
                         + "; ".join(f"{k} ({v[0]}; {'/'.join(v[1])})" for k, v in faults.KINDS.items()))
+    p.add_argument("--view", action="store_true",
+                   help="stream the run live to rerun (a viewer if there is a display, else OUT.rrd next to the log)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=main)
 
@@ -101,7 +103,8 @@ def main(args: argparse.Namespace) -> int:
         cfg, document = load_rig(args, args.experiment)
         experiment = build_experiment(args.experiment, cfg, args.max_duration)
         injected = [faults.parse(spec, cfg, args.backend) for spec in args.fault]
-        options = {"source": args.rig, "overwrite": args.overwrite, "max_duration_s": args.max_duration, "faults": injected}
+        options = {"source": args.rig, "overwrite": args.overwrite, "max_duration_s": args.max_duration, "faults": injected,
+                   "view": args.view}
         bar = progress_bar(not args.json)
         if bar is None:
             summary = session.run(cfg, document, experiment, args.backend, args.out, **options)

@@ -1,0 +1,70 @@
+"""The rerun view of a run: `rig view LOG` and `rig run --view` give the same entities, and the recordings verify."""
+
+from __future__ import annotations
+
+import subprocess
+
+import numpy as np
+import pytest
+
+from rig import logread, rerunenv
+from tests.conftest import ROOT, run_cli
+from tests.runtime.test_log_format import rrd_columns
+
+GIMBAL_QUAD = ROOT / "rigs" / "gimbal-quad.toml"
+
+
+def _verify(rrd) -> None:
+    rerun = rerunenv.cli()
+    if rerun is None:
+        pytest.skip("rerun CLI (rerun-sdk) not installed")
+    result = subprocess.run([str(rerun), "rrd", "verify", str(rrd)], capture_output=True, text=True, env=rerunenv.quiet_env(), timeout=120)
+    assert result.returncode == 0, result.stdout + result.stderr
+
+
+@pytest.fixture(scope="module")
+def viewed_run(tmp_path_factory):
+    """A 1-s gimbal hold run with --view and no display: the live recording lands next to the log."""
+    folder = tmp_path_factory.mktemp("view")
+    out = folder / "hold.mcap"
+    with pytest.MonkeyPatch.context() as mp:
+        mp.delenv("DISPLAY", raising=False)
+        mp.delenv("WAYLAND_DISPLAY", raising=False)
+        from rig.cli import main
+
+        assert main(["run", "hold", "--rig", str(GIMBAL_QUAD), "--set", "experiment.hold.duration_s=1.0", "--out", str(out), "--view"]) == 0
+    return out, out.with_suffix(".rrd")
+
+
+def test_the_live_view_without_a_display_writes_a_recording_next_to_the_log(viewed_run) -> None:
+    out, live = viewed_run
+    assert live.exists()
+    _verify(live)
+    columns = rrd_columns(live)
+    log = logread.read(out)
+    for entity in ("/sensors/yaw_rad", "/sensors/imu.gyro_x_rad_s", "/commands/motor1_us", "/loop/timing/start_error_ns",
+                   "/experiment/hold/roll_ref_rad"):
+        assert "Scalars:scalars" in columns[entity], entity
+    yaw = [v for batch in columns["/sensors/yaw_rad"]["Scalars:scalars"][1:] for v in batch]
+    np.testing.assert_array_equal(yaw, log.channel("/sensors").column("yaw_rad"))
+    assert [t for b in columns["/events"]["TextLog:text"][1:] for t in b] == log.channel("/events").column("message").tolist()
+    assert "Transform3D:quaternion" in columns["/attitude/gimbal/yaw/roll/pitch"]  # encoders …
+    assert "Transform3D:quaternion" in columns["/attitude/imu/accel"]  # … and the IMU, side by side
+    assert "Boxes3D:half_sizes" in columns["/attitude/gimbal/yaw/roll/pitch/body"]
+
+
+def test_rig_view_of_the_log_has_the_live_views_layout(viewed_run, tmp_path, capsys) -> None:
+    out, live = viewed_run
+    rrd = tmp_path / "after.rrd"
+    code, stdout, err = run_cli(capsys, "view", out, "--rrd", rrd)
+    assert code == 0 and str(rrd) in stdout, err
+    _verify(rrd)
+    after, during = rrd_columns(rrd), rrd_columns(live)
+    assert {e for e in after if not e.startswith("/__")} == {e for e in during if not e.startswith("/__")}
+    code, _, err = run_cli(capsys, "view", out, "--rrd", rrd)
+    assert code == 2 and "already exists" in err
+
+
+def test_rig_view_refuses_the_previous_format_in_one_line(tmp_path, capsys) -> None:
+    code, _, err = run_cli(capsys, "view", ROOT / "tests" / "runtime" / "data" / "helicopter-sweep-v1.mcap", "--rrd", tmp_path / "x.rrd")
+    assert code == 2 and "version 1" in err and len(err.strip().splitlines()) == 1
