@@ -151,8 +151,8 @@ def fit_map(points: MapPoints, *, x: str = "output", degrees: Sequence[int] = (1
     return report, fits
 
 
-def map_plot(points: MapPoints, fits: list[CurveFit], report: dict[str, Any], path: str | Path, *, title: str = "") -> None:
-    """Steady states with the fitted curves, and the residuals below; saved to ``path`` (format from the suffix)."""
+def map_plot(points: MapPoints, fits: list[CurveFit], report: dict[str, Any], path: str | Path | None = None, *, title: str = ""):
+    """Steady states with the fitted curves, and the residuals below; returns the ``Figure``, saved to ``path`` if given (format from the suffix)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -176,4 +176,6 @@ def map_plot(points: MapPoints, fits: list[CurveFit], report: dict[str, Any], pa
     ax_res.grid(True, alpha=0.3)
     if title:
         ax.set_title(title)
-    fig.savefig(str(path))
+    if path is not None:
+        fig.savefig(str(path))
+    return fig

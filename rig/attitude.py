@@ -116,6 +116,11 @@ def _euler_zyx(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.ndarr
     return _mul(_mul(_axis_q(yaw, 2), _axis_q(pitch, 1)), _axis_q(roll, 0))
 
 
+def tilt(ax: np.ndarray, ay: np.ndarray, az: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Roll and pitch [rad] of the accelerometer's specific force at rest (body x forward, y right, z down)."""
+    return np.arctan2(-ay, -az), np.arctan2(ax, np.hypot(ay, az))
+
+
 def quaternions(recipe: Mapping[str, Any], block: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
     """``(rows kept, (n, 4) quaternions x, y, z, w)`` of ``recipe`` over a block of ``/sensors`` columns."""
     cols = [np.asarray(block[f], dtype=np.float64) for f in recipe["fields"]]
@@ -130,8 +135,8 @@ def quaternions(recipe: Mapping[str, Any], block: Mapping[str, Any]) -> tuple[np
     elif kind == "euler_zyx":
         q = _euler_zyx(*cols)
     elif kind == "tilt":
-        ax, ay, az = cols
-        q = _euler_zyx(np.arctan2(-ay, -az), np.arctan2(ax, np.hypot(ay, az)), np.zeros_like(ax))
+        roll, pitch = tilt(*cols)
+        q = _euler_zyx(roll, pitch, np.zeros_like(roll))
     else:
         raise ValueError(f"unknown attitude recipe {kind!r}")
     keep = np.isfinite(q).all(axis=1)

@@ -60,6 +60,7 @@ from rig.integrity import SEALED, seal
 from rig.protolog import RowType
 
 LENGTH = struct.Struct("<I")
+VIEW_NICENESS = 10  # scheduling priority this process drops to while it also feeds a live view
 SCHEMA_VERSION = 2  # 1: JSON column blocks (rig ≤ 0.1 before Protobuf); 2: one Protobuf message per sample
 FORMAT = {
     "schema_version": SCHEMA_VERSION,
@@ -147,6 +148,7 @@ class LogProcess:
         try:
             from rig.liveview import LiveView  # only when asked: rerun takes a while to import
 
+            os.nice(VIEW_NICENESS)  # the viewer's threads must not take a core from the control loop
             self.view = LiveView(options)
         except Exception as exc:  # no viewer, no rerun: the log goes on regardless
             print(f"rig: live view off: {type(exc).__name__}: {exc}", file=sys.stderr)

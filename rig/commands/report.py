@@ -1,0 +1,39 @@
+"""``rig report LOG [--out DIR]``: one HTML page for a run (rig, parameters, metrics, figures, timing, health), from its log alone."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from rig import logread
+from rig.commands._common import print_json
+from rig.errors import OutputError
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``report`` subcommand."""
+    p = sub.add_parser("report", help="write an HTML report of a run (figures as PNG and SVG) from its log")
+    p.add_argument("log", help="MCAP log of `rig run`")
+    p.add_argument("--out", metavar="DIR", help="folder for index.html and the figures (default: LOG without .mcap, + -report)")
+    p.add_argument("--overwrite", action="store_true", help="write into DIR even if it holds a report already")
+    p.add_argument("--json", action="store_true", help="print what was written as JSON")
+    p.set_defaults(func=main)
+
+
+def main(args: argparse.Namespace) -> int:
+    """Handler of ``rig report``."""
+    from rig.report import write_report
+
+    folder = Path(args.out) if args.out else Path(args.log).with_name(Path(args.log).stem + "-report")
+    if folder.exists() and not folder.is_dir():
+        raise OutputError("--out", folder, "is a file, not a folder")
+    if (folder / "index.html").exists() and not args.overwrite:
+        raise OutputError("--out", folder, "already holds a report (give --overwrite to replace it)")
+    if not folder.parent.is_dir():
+        raise OutputError("--out", folder, "its folder does not exist")
+    page, drawn, skipped = write_report(logread.read(args.log), folder)
+    if args.json:
+        print_json({"page": str(page), "figures": drawn, "skipped": skipped})
+    else:
+        print(f"{args.log} → {page} ({len(drawn)} figures{'; not drawn: ' + ', '.join(skipped) if skipped else ''})")
+    return 0
