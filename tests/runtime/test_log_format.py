@@ -187,3 +187,24 @@ def test_rerun_converts_the_log_to_typed_fields_text_logs_and_transforms(gimbal_
     texts = [t for batch in columns["/events"]["TextLog:text"][1:] for t in batch]
     assert texts == log.channel("/events").column("message").tolist()
     assert "Transform3D:quaternion" in columns["/tf/gimbal/yaw"]
+
+
+@pytest.mark.parametrize("layout, log_of", [("gimbal", "gimbal"), ("helicopter", "reference")])
+def test_the_foxglove_layouts_plot_fields_a_fresh_log_has(layout, log_of, gimbal_log) -> None:
+    import json
+
+    path = gimbal_log[0] if log_of == "gimbal" else ROOT / "logs" / "helicopter-sweep.mcap"
+    config = json.loads((ROOT / "foxglove" / f"{layout}.json").read_text())["configById"]
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    fields = {}  # topic → the Protobuf field names Foxglove's message paths use
+    for channel in summary.channels.values():
+        fds = FileDescriptorSet.FromString(summary.schemas[channel.schema_id].data)
+        message = next(m for f in fds.file for m in f.message_type if f"{f.package}.{m.name}" == summary.schemas[channel.schema_id].name)
+        fields[channel.topic] = {fd.name for fd in message.field}
+    paths = [p["value"] for panel in config.values() for p in panel.get("paths", [])]
+    assert len(paths) >= 8
+    for value in paths:
+        topic, _, field = value.rpartition(".")
+        assert field in fields[topic], value
+    assert next(p for k, p in config.items() if k.startswith("RosOut!"))["topicToRender"] == "/events"
