@@ -45,7 +45,7 @@ def main(args: argparse.Namespace) -> int:
     for path in (log, plot, points):
         outputs.check(path, "--out", args.overwrite)
     code = run.main(argparse.Namespace(experiment="sweep", rig=args.rig, overrides=args.overrides, backend="lockstep",
-                                       out=str(log), overwrite=args.overwrite, json=False,
+                                       out=str(log), overwrite=args.overwrite, json=False, view=False,
                                        max_duration=DEFAULT_MAX_DURATION_S, fault=[]))
     if code != 0:
         return code
