@@ -122,15 +122,8 @@ def _naive_identify(path: Path) -> list[complex]:
     return out
 
 
-def identify_log_timing(tmp: Path) -> None:
-    """The whole `rig identify LOG --delay` path (log read + FRF + fit + validation) on a 10-minute 1 kHz sweep log."""
-    import contextlib
-    import io
-    import json
-
-    from rig import logread
-    from rig.cli import main as rig_main
-
+def ten_minute_sweep_log(tmp: Path) -> tuple[Path, object, list[float], int, float]:
+    """A 10-minute 1 kHz stepped-sine sweep log of ``TRUE`` in ``tmp``: (path, plan, frequencies, periods, seconds to write)."""
     model = TRUE.model(DELAY)
     freqs = np.geomspace(0.3, 30, 24)
     settle = model.settling_time_s(1e-3)
@@ -139,13 +132,30 @@ def identify_log_timing(tmp: Path) -> None:
     path = tmp / "sweep-10min-1khz.mcap"
     t0 = time.perf_counter()
     plan = sweep_log(path, model, freqs.tolist(), rate_hz=FS, amplitude=0.5, settle_s=settle, periods=periods, noise_std=0.01, seed=5)
-    t_write = time.perf_counter() - t0
+    return path, plan, freqs.tolist(), periods, time.perf_counter() - t0
+
+
+def timed_identify(path: Path) -> tuple[int, float, dict]:
+    """`rig identify PATH --json --delay` in this process: (exit code, seconds, its JSON)."""
+    import contextlib
+    import io
+    import json
+
+    from rig.cli import main as rig_main
+
     buf = io.StringIO()
     t0 = time.perf_counter()
     with contextlib.redirect_stdout(buf):
         code = rig_main(["identify", str(path), "--json", "--delay"])
-    t_rig = time.perf_counter() - t0
-    result = json.loads(buf.getvalue())
+    return code, time.perf_counter() - t0, json.loads(buf.getvalue())
+
+
+def identify_log_timing(tmp: Path) -> None:
+    """The whole `rig identify LOG --delay` path (log read + FRF + fit + validation) on a 10-minute 1 kHz sweep log."""
+    from rig import logread
+
+    path, plan, freqs, periods, t_write = ten_minute_sweep_log(tmp)
+    code, t_rig, result = timed_identify(path)
     t0 = time.perf_counter()
     logread.read(path)
     t_read = time.perf_counter() - t0

@@ -17,9 +17,6 @@ Run: ``.venv/bin/python benchmarks/bench_logs.py`` (a few minutes; the 10-minute
 
 from __future__ import annotations
 
-import contextlib
-import io
-import json
 import resource
 import sys
 import tempfile
@@ -31,6 +28,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests" / "identification"))
+sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from rig import config, logread, session  # noqa: E402
 from rig.columns import ColumnChannel  # noqa: E402
@@ -79,30 +77,15 @@ def writer(tmp: Path) -> None:
 
 
 def identify(tmp: Path) -> Path:
-    from bench_identification import DELAY, FS, TRUE
-    from synthlog import sweep_log
+    from bench_identification import TRUE, ten_minute_sweep_log, timed_identify
 
-    from rig.cli import main as rig_main
-
-    model = TRUE.model(DELAY)
-    freqs = np.geomspace(0.3, 30, 24)
-    settle = model.settling_time_s(1e-3)
-    inv = float(np.sum(1 / freqs))
-    periods = round((600 - 2 - len(freqs) * settle - inv) / inv)
-    path = tmp / "sweep-10min-1khz.mcap"
-    t0 = time.perf_counter()
-    plan = sweep_log(path, model, freqs.tolist(), rate_hz=FS, amplitude=0.5, settle_s=settle, periods=periods, noise_std=0.01, seed=5)
-    t_write = time.perf_counter() - t0
-    buf = io.StringIO()
-    t0 = time.perf_counter()
-    with contextlib.redirect_stdout(buf):
-        code = rig_main(["identify", str(path), "--json", "--delay"])
-    t_rig = time.perf_counter() - t0
+    path, plan, _, _, t_write = ten_minute_sweep_log(tmp)
+    code, t_rig, result = timed_identify(path)
     t0 = time.perf_counter()
     log = logread.read(path)
     log.channel("/sensors").column("elevation_rad")
     t_read = time.perf_counter() - t0
-    k = json.loads(buf.getvalue())["model"]["params"]["k"]
+    k = result["model"]["params"]["k"]
     print(f"`rig identify LOG --json --delay`, {plan.duration_s:.0f}-s 1 kHz sweep log ({path.stat().st_size / 1e6:.1f} MB, written in {t_write:.0f} s):")
     print(f"  exit {code} in {t_rig:.3f} s (target < 2 s; k = {k:.4f}, true {TRUE.k}); rig.logread.read + one column {t_read:.3f} s "
           f"(columnar copy: {log.columnar})")
