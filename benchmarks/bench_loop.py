@@ -2,7 +2,8 @@
 
 Prints, in one run:
 - lockstep: simulated seconds per wall second and µs per cycle for a helicopter
-  sweep, with rig's logging (column blocks handed to the writer process) versus
+  sweep, with rig's logging (blocks of rows handed to the writer process, which
+  encodes one Protobuf message per row) versus
   a naive logger that JSON-encodes every row as its own MCAP message inside the
   loop (the ratio is the gain);
 - emulated: period error p50/p99/max at 100 Hz and 1 kHz through a pty to the

@@ -45,6 +45,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--fault", action="append", default=[], metavar="DEVICE.KIND@T[:D]",
                    help="inject a fault from T s of run time for D s (default 0.5), repeatable; kinds: "
                         + "; ".join(f"{k} ({v[0]}; {'/'.join(v[1])})" for k, v in faults.KINDS.items()))
+    p.add_argument("--view", action="store_true",
+                   help="stream the run live to rerun (a viewer if there is a display, else OUT.rrd next to the log)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     rt = p.add_argument_group("real time (bench and emulated backends; README: running on the bench)")
     rt.add_argument("--fifo", type=int, default=0, metavar="PRIO", help="run the loop thread under SCHED_FIFO at PRIO 1..99")
@@ -132,7 +134,8 @@ def main(args: argparse.Namespace) -> int:
         if args.backend != "lockstep":
             for message in realtime.probe(settings).messages:
                 print(f"rig run: {message}", file=sys.stderr)
-        options = {"source": args.rig, "overwrite": args.overwrite, "max_duration_s": args.max_duration, "faults": injected}
+        options = {"source": args.rig, "overwrite": args.overwrite, "max_duration_s": args.max_duration, "faults": injected,
+                   "view": args.view}
         real_time = args.backend in REAL_TIME_BACKENDS
         if real_time and (held := estop.latched(cfg.name)) is not None:
             raise ConfigError("--rig", f"{cfg.name} is e-stopped since {held['since']} ({held['reason']}); "

@@ -45,23 +45,31 @@ class InLoopWriter:
         self._file = open(path, "wb")
         self._writer = Writer(self._file)
         self._writer.start()
-        self._columns: set[int] = set()
         self.dropped_messages = 0
 
     def channel(self, topic: str, schema: dict[str, Any], metadata: dict[str, str] | None = None) -> int:
         sid = self._writer.register_schema(schema.get("title", topic), "jsonschema", json.dumps(schema).encode())
-        cid = self._writer.register_channel(topic, "json", sid)
-        if (metadata or {}).get("layout") == "columns":
-            self._columns.add(cid)
-        return cid
+        return self._writer.register_channel(topic, "json", sid)
+
+    def log_channel(self, topic: str) -> int:
+        return self.channel(topic, {"title": "rig.Event"})
+
+    def transform_channel(self, topic: str, source: int, recipe: dict[str, Any]) -> int:
+        return -1  # the naive logger computes no attitude
+
+    def set_origin(self, epoch_ns: int) -> None:
+        pass
+
+    def view(self, options: dict[str, Any]) -> None:
+        pass
 
     def write(self, channel: int, t_ns: int, record: dict[str, Any]) -> None:
-        rows = [record] if channel not in self._columns else [
-            {k: (v[i].tolist() if hasattr(v[i], "tolist") else v[i]) for k, v in record.items()} for i in range(len(record["t_ns"]))
-        ]
-        for row in rows:
-            t = int(row.get("t_ns", t_ns))
-            self._writer.add_message(channel, log_time=t, publish_time=t, data=json.dumps(row).encode())
+        self._writer.add_message(channel, log_time=t_ns, publish_time=t_ns, data=json.dumps({"t_ns": t_ns, **record}).encode())
+
+    def rows(self, channel: int, block: dict[str, Any]) -> None:
+        for i in range(len(block["t_ns"])):
+            row = {k: (v[i].tolist() if hasattr(v[i], "tolist") else v[i]) for k, v in block.items()}
+            self.write(channel, int(row.pop("t_ns")), row)
 
     def metadata(self, name: str, data: dict[str, Any]) -> None:
         self._writer.add_metadata(name, {k: v if isinstance(v, str) else json.dumps(v) for k, v in data.items()})

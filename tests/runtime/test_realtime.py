@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 
 import numpy as np
-import pytest
 
 from rig import logread, realtime
 from rig.clock import WallClock

@@ -6,8 +6,6 @@ import os
 import re
 import signal
 import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,7 +13,7 @@ import pytest
 from drivers.ioboard import codec
 from experiments.sweep import SweepExperiment, SweepParams
 from plants import registry
-from rig import config, logread, session
+from rig import config, logread, rerunenv, session
 from rig.commands.run import build_experiment, interrupt_on_signals
 from rig.errors import ConfigError, LogError
 from tests.conftest import HELICOPTER, ROOT, run_cli_json
@@ -61,13 +59,14 @@ def test_completed_log_is_self_describing(tmp_path, capsys) -> None:
     assert summary.stop_reason == "completed"
     info = run_cli_json(capsys, "info", out)
     topics = {c["topic"]: c for c in info["channels"]}
-    assert set(topics) == {"/sensors", "/commands", "/experiment/sweep", "/loop/timing", "/events", "/devices/ioboard/sample"}
+    joints = ["/tf/helicopter/travel", "/tf/helicopter/travel/elevation", "/tf/helicopter/travel/elevation/pitch"]
+    assert set(topics) == {"/sensors", "/commands", "/experiment/sweep", "/loop/timing", "/events", "/devices/ioboard/sample", *joints}
     assert topics["/sensors"]["rate_hz"] == pytest.approx(100.0, rel=1e-6)
     assert topics["/sensors"]["samples"] == summary.cycles
-    assert topics["/sensors"]["layout"] == "columns"
-    rows = max(session.MIN_BLOCK_ROWS, round(100.0 / session.BLOCKS_PER_SECOND))
-    assert topics["/sensors"]["messages"] == -(-summary.cycles // rows)  # whole blocks, the last one partial
-    assert topics["/events"]["layout"] == "rows" and topics["/events"]["samples"] == 3  # start, armed, stop
+    assert topics["/sensors"]["layout"] == "rows" and topics["/sensors"]["schema"] == "rig.Sensors"
+    assert topics["/sensors"]["messages"] == summary.cycles  # one Protobuf message per sample
+    assert all(topics[j]["messages"] == summary.cycles and topics[j]["schema"] == "foxglove.FrameTransform" for j in joints)
+    assert topics["/events"]["schema"] == "foxglove.Log" and topics["/events"]["samples"] == 3  # start, armed, stop
     assert "elevation_rad" in topics["/sensors"]["fields"]
     assert info["timing"]["cycles"] == summary.cycles and info["timing"]["overruns"] == 0
     meta = info["metadata"]
@@ -181,13 +180,11 @@ def test_not_a_log_is_a_clear_error(tmp_path) -> None:
 
 
 def test_rerun_reads_the_log_without_help(tmp_path) -> None:
-    rerun = Path(sys.executable).with_name("rerun")
-    if not rerun.exists():
-        pytest.skip("rerun CLI (rerun-sdk, a dev dependency) not installed")
+    rerun = rerunenv.cli()
+    if rerun is None:
+        pytest.skip("rerun CLI (rerun-sdk) not installed")
     summary, out, _ = run_lockstep(tmp_path)
-    # A private HOME keeps rerun's first-run analytics config out of the user's.
-    env = {"PATH": os.environ.get("PATH", "/usr/bin:/bin"), "HOME": str(tmp_path), "XDG_CONFIG_HOME": str(tmp_path)}
-    subprocess.run([str(rerun), "analytics", "disable"], capture_output=True, env=env, timeout=60)
+    env = rerunenv.quiet_env()  # rerun's analytics off, the user's rerun config untouched
     result = subprocess.run([str(rerun), "mcap", "info", str(out)], capture_output=True, text=True, env=env, timeout=60)
     assert result.returncode == 0, result.stderr
     messages = int(re.search(r"Messages\s+(\d+)", result.stdout).group(1))
