@@ -19,8 +19,10 @@ length-prefixed pickles of lists:
 Each row becomes one Protobuf message; every channel's rows are also kept as
 columns and written as attachments (``rig.colstore``) every
 ``SEGMENT_ROWS`` rows and at the end. The first metadata record,
-``log_format``, carries ``SCHEMA_VERSION``. Chunks are small and every chunk
-that lands is flushed and fsync'ed. End of input — a clean close, or the
+``log_format``, carries ``SCHEMA_VERSION``. Chunks are small, closed at the
+latest ``CHUNK_MAX_AGE_S`` after their first message (a slow log would otherwise
+keep a second or more of data in memory), and every chunk that lands is
+flushed and fsync'ed. End of input — a clean close, or the
 parent dying, even by SIGKILL — finalizes the file. The file comes as an open
 file descriptor (its name may change while it is written:
 ``LogWriter.commit``); at the end its temporary name is removed if it is still
@@ -60,6 +62,7 @@ from rig.integrity import SEALED, seal
 from rig.protolog import RowType
 
 LENGTH = struct.Struct("<I")
+CHUNK_MAX_AGE_S = 0.25  # a chunk is closed (and fsync'ed) at the latest this long after it opened [s]
 VIEW_NICENESS = 10  # scheduling priority this process drops to while it also feeds a live view
 SCHEMA_VERSION = 2  # 1: JSON column blocks (rig ≤ 0.1 before Protobuf); 2: one Protobuf message per sample
 FORMAT = {
@@ -239,12 +242,18 @@ def write_log(f: BinaryIO, chunk_size: int, stream) -> int:
     with f:
         log = LogProcess(f, chunk_size)
         pos = f.tell()
+        chunk_opened: float | None = None
         while (header := _read_exact(stream, LENGTH.size)) is not None:
             body = _read_exact(stream, LENGTH.unpack(header)[0])
             if body is None:
                 break
             for item in pickle.loads(body):
                 log.handle(item)
+            now = time.monotonic()
+            chunk_opened = now if chunk_opened is None else chunk_opened
+            if now - chunk_opened >= CHUNK_MAX_AGE_S:
+                log.writer.flush()  # closes the open chunk: at most this much of the log is ever only in memory
+                chunk_opened = None
             if f.tell() != pos:
                 f.flush()
                 os.fsync(f.fileno())

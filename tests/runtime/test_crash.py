@@ -44,7 +44,7 @@ def kill_and_recover(tmp_path, capsys, rng: random.Random, k: int) -> float:
     timing = log.channel("/loop/timing")
     cycles = timing.column("cycle").astype(np.int64)
     assert cycles.size > 0 and np.array_equal(cycles, np.arange(cycles.size)), "a gap in the recovered cycles"
-    newest_ns = log.origin_ns() + int(timing.times_ns()[-1])  # epoch ns of the newest cycle recovered
+    newest_ns = timing.messages[-1][0]  # log_time: wall-clock epoch ns of the newest cycle recovered
     lost_s = (killed_ns - newest_ns) * 1e-9
     assert lost_s <= MAX_LOSS_S, f"kill {k}: the newest cycle recovered is {lost_s:.3f} s older than the kill"
     return lost_s
