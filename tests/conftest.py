@@ -6,6 +6,7 @@ import fcntl
 import functools
 import hashlib
 import json
+import os
 import subprocess
 import tempfile
 from pathlib import Path
@@ -31,6 +32,14 @@ def firmware_build() -> Path:
         result = subprocess.run(["make", "-s", "-C", str(FIRMWARE)], capture_output=True, text=True)
     assert result.returncode == 0, f"make -C firmware failed:\n{result.stdout}{result.stderr}"
     return FIRMWARE / "build"
+
+
+FUZZ_SCALE = int(os.environ.get("RIG_FUZZ_SCALE", "1"))  # the slow codec soak runs every fuzz test 50× longer
+
+
+def fuzz_examples(n: int) -> int:
+    """Hypothesis examples for a codec fuzz test: ``n`` in CI, ``n × RIG_FUZZ_SCALE`` in a soak."""
+    return n * FUZZ_SCALE
 
 
 @pytest.fixture(autouse=True)

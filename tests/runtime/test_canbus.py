@@ -16,6 +16,7 @@ from drivers import slcan
 from drivers.canbus import LockstepCanBus, SharedBus
 from drivers.emulator_process import _SlcanPty
 from rig.clock import VirtualClock
+from tests.conftest import fuzz_examples
 
 
 class EchoNode:
@@ -52,7 +53,7 @@ def test_golden_slcan_lines_both_ways() -> None:
     assert decoder.next_event() is None and decoder.stats.malformed == 1
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=fuzz_examples(150), deadline=None)
 @given(st.binary(max_size=300), st.integers(min_value=1, max_value=40))
 def test_any_bytes_give_events_and_chunking_does_not_matter(data: bytes, chunk: int) -> None:
     def decode(pieces):

@@ -20,6 +20,7 @@ from rig import config, overrides
 from rig.clock import VirtualClock
 from rig.errors import ConfigError, DeviceError
 from tests.runtime.test_dronecan import GIMBAL_QUAD, Bus
+from tests.conftest import fuzz_examples
 
 EDS = str(codec.EDS_PATH)
 COUNT = 2 * math.pi / 4096
@@ -156,7 +157,7 @@ def test_a_canopen_remote_node_drives_and_reads_our_emulated_node(virtual_bus) -
 frames_strategy = st.lists(st.tuples(st.integers(0, 0x7FF), st.binary(max_size=8), st.booleans()), max_size=40)
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=fuzz_examples(300), deadline=None)
 @given(frames_strategy, st.integers(1, 5))
 def test_random_frames_give_events_or_typed_errors_in_any_batches(raw, batch) -> None:
     frames = [can.Message(arbitration_id=cid, data=data, is_extended_id=False, is_remote_frame=rtr and not data) for cid, data, rtr in raw]

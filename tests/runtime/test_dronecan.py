@@ -22,7 +22,7 @@ from drivers.sim_world import SimWorld
 from rig import config
 from rig.clock import VirtualClock
 from rig.errors import ConfigError
-from tests.conftest import ROOT
+from tests.conftest import ROOT, fuzz_examples
 
 GIMBAL_QUAD = ROOT / "rigs" / "gimbal-quad.toml"
 
@@ -240,7 +240,7 @@ statuses = st.builds(codec.EscStatus, st.integers(0, 2**32 - 1), st.sampled_from
                      st.integers(0, 127), st.integers(0, 19))
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=fuzz_examples(60), deadline=None)
 @given(status=statuses, other=statuses, sizes=st.lists(st.integers(1, 7), min_size=1, max_size=16), seed=st.integers(0, 2**16))
 def test_any_split_and_interleaving_of_multiframe_transfers_gives_the_same_events(status, other, sizes, seed) -> None:
     a = split_transfer(status, 21, 3, sizes)
@@ -262,7 +262,7 @@ def test_any_split_and_interleaving_of_multiframe_transfers_gives_the_same_event
     assert sorted(events, key=lambda e: e.source_node_id) == sorted(expected, key=lambda e: e.source_node_id)
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=fuzz_examples(300), deadline=None)
 @given(st.lists(st.tuples(st.integers(0, 2**29 - 1), st.binary(max_size=9), st.booleans()), max_size=30))
 def test_random_frames_give_events_or_typed_errors_never_exceptions(raw) -> None:
     decoder = codec.Decoder()

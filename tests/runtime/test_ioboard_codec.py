@@ -8,6 +8,7 @@ from hypothesis import strategies as st
 
 from drivers.ioboard import codec
 from drivers.ioboard.codec import OutputKind
+from tests.conftest import fuzz_examples
 
 ESC = codec.OutputInfo(pwm=True, pwm_frame_hz=400)
 SERVO = codec.OutputInfo(pwm=True, pwm_frame_hz=50)
@@ -311,7 +312,7 @@ def test_of_two_valid_frames_ending_on_the_same_byte_the_one_that_starts_first_w
 # -- fuzz -------------------------------------------------------------------------
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=fuzz_examples(300), deadline=None)
 @given(st.binary(max_size=400), st.sampled_from([codec.BOARD_MESSAGES, codec.HOST_MESSAGES]))
 def test_any_bytes_yield_messages_or_typed_errors_never_exceptions(data: bytes, accept) -> None:
     events, stats = decode_all(data, accept)
@@ -332,7 +333,7 @@ cut_frame = st.builds(lambda f, k: f[: max(2, len(f) - k)], genuine, st.integers
 garbage = st.one_of(st.binary(max_size=40), stray_header, cut_frame)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=fuzz_examples(200), deadline=None)
 @given(st.lists(st.one_of(genuine, garbage), max_size=10).map(b"".join), st.data())
 def test_byte_at_a_time_random_chunks_and_one_block_give_the_same_events(data: bytes, draw) -> None:
     block, block_stats = decode_all(data)
@@ -355,7 +356,7 @@ def check_each_frame_decodes_on_its_last_byte(stream: bytes, expected: list[tupl
     assert [(fed, e, e.seq) for fed, e in events if isinstance(e, codec.Message)] == [(end, m, seq) for _, end, m, seq in expected]
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=fuzz_examples(200), deadline=None)
 @given(st.lists(st.tuples(garbage, st.sampled_from(REPLIES), seqs), max_size=6), garbage)
 def test_garbage_between_frames_never_costs_a_frame_or_delays_one(pieces, tail: bytes) -> None:
     stream, expected = b"", []
@@ -367,7 +368,7 @@ def test_garbage_between_frames_never_costs_a_frame_or_delays_one(pieces, tail: 
     check_each_frame_decodes_on_its_last_byte(stream + tail, expected)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=fuzz_examples(200), deadline=None)
 @given(st.lists(st.tuples(st.sampled_from(REPLIES), seqs), min_size=1, max_size=5), st.sampled_from(["change", "delete", "insert"]), st.data())
 def test_a_changed_lost_or_extra_byte_costs_at_most_the_frame_it_hits(messages, mutation: str, draw) -> None:
     frames = [codec.encode(m, seq) for m, seq in messages]

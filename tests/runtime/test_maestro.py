@@ -18,7 +18,7 @@ from drivers.transport import LoopbackLink
 from rig import config, logread
 from rig.clock import VirtualClock
 from rig.errors import ConfigError, DeviceError
-from tests.conftest import ROOT, run_cli_json, stall_tolerant
+from tests.conftest import ROOT, fuzz_examples, run_cli_json, stall_tolerant
 
 RIG = ROOT / "rigs" / "gimbal-birotor-maestro.toml"
 OFF_LEVEL = f"plant.initial_angles_rad=[{math.radians(10)}, {math.radians(10)}, {math.radians(10)}]"
@@ -128,7 +128,7 @@ def chunks(data: bytes, cuts: list[int]) -> list[bytes]:
     return [data[a:b] for a, b in zip([0, *points], [*points, len(data)])]
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=fuzz_examples(300), deadline=None)
 @given(st.binary(max_size=200), st.lists(st.integers(0, 200), max_size=20), st.sampled_from([6, 12, 18, 24]))
 def test_fuzz_any_host_bytes_give_commands_or_errors_whatever_the_chunking(data, cuts, n_channels) -> None:
     whole, whole_stats = decode_commands(data, n_channels)
@@ -146,7 +146,7 @@ def test_fuzz_any_host_bytes_give_commands_or_errors_whatever_the_chunking(data,
     assert pieces == whole == one_by_one and decoder.stats == whole_stats == bytewise.stats
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=fuzz_examples(300), deadline=None)
 @given(st.binary(max_size=60), st.lists(st.sampled_from(list(QUERIES.values())), max_size=20), st.lists(st.integers(0, 60), max_size=10))
 def test_fuzz_any_maestro_bytes_give_replies_or_errors_whatever_the_chunking(data, queries, cuts) -> None:
     def run(pieces):
@@ -164,7 +164,7 @@ def test_fuzz_any_maestro_bytes_give_replies_or_errors_whatever_the_chunking(dat
     assert run(chunks(data, cuts)) == (whole, stats) == run([bytes([b]) for b in data])
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=fuzz_examples(200), deadline=None)
 @given(st.lists(st.one_of(
     st.builds(codec.SetTarget, st.integers(0, 23), st.integers(0, codec.MAX_14BIT)),
     st.builds(codec.SetSpeed, st.integers(0, 23), st.integers(0, codec.MAX_14BIT)),

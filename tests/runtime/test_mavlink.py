@@ -31,7 +31,7 @@ from plants.rotations import quat_to_matrix
 from rig import config
 from rig.clock import VirtualClock, WallClock
 from rig.errors import ConfigError, DeviceError
-from tests.conftest import ROOT, run_cli_json, stall_tolerant
+from tests.conftest import ROOT, fuzz_examples, run_cli_json, stall_tolerant
 
 RIG = ROOT / "rigs" / "gimbal-quad-mavlink.toml"
 QUIET = [f"devices.imu.model.{k}=0.0" for k in ("gyro_noise_density", "gyro_bias_walk", "accel_noise_density", "accel_bias_walk",
@@ -127,7 +127,7 @@ def _valid_stream() -> st.SearchStrategy[bytes]:
     return st.lists(st.one_of(st.sampled_from(frames), st.binary(max_size=12)), max_size=12).map(b"".join)
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=fuzz_examples(150), deadline=None)
 @given(data=st.one_of(st.binary(max_size=400), _valid_stream()), cuts=st.lists(st.integers(0, 400), max_size=8))
 def test_any_bytes_give_messages_or_counted_errors_whatever_the_chunking(data: bytes, cuts: list[int]) -> None:
     whole, stats_whole = _decode(data)

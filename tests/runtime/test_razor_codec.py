@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from drivers.razor import codec
 from drivers.razor import firmware as fw
 from drivers.razor.codec import Angles, ErrorCounts, ErrorLine, OutputMode, ParseError, Sensors, Synch
+from tests.conftest import fuzz_examples
 
 MODES = [OutputMode(f, e) for f in ("angles", "sensors_raw", "sensors_calibrated", "sensors_both") for e in ("text", "binary")]
 EVENT_TYPES = (Angles, Sensors, Synch, ErrorLine, ErrorCounts, ParseError)
@@ -135,7 +136,7 @@ def test_arduino_float_printing(value: float, text: str) -> None:
     assert fw.format_arduino_float(value) == text
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=fuzz_examples(300), deadline=None)
 @given(st.integers(-100_000, 100_000), st.floats(0.0, 0.4) | st.floats(0.6, 0.99))
 def test_arduino_float_printing_rounds_like_python_away_from_ties(hundredths: int, fraction: float) -> None:
     value = (hundredths + fraction) / 100.0  # ≥ 0.001 from a rounding boundary (x.xx5), |value| ≤ 1000
@@ -162,7 +163,7 @@ def decoded_values(events: list) -> list[float]:
 
 
 @pytest.mark.parametrize("mode", MODES, ids=lambda m: f"{m.format}-{m.encoding}")
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=fuzz_examples(40), deadline=None)
 @given(values=st.lists(st.floats(-1e5, 1e5), min_size=9, max_size=9))
 def test_encode_then_decode_every_mode(mode: OutputMode, values: list[float]) -> None:
     data = encode_frame(mode, values)
@@ -184,7 +185,7 @@ def test_encode_then_decode_every_mode(mode: OutputMode, values: list[float]) ->
         assert all(abs(g - s) <= t for g, s, t in zip(got, sent, tolerance))
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=fuzz_examples(100), deadline=None)
 @given(st.lists(st.floats(width=32), min_size=9, max_size=9))
 def test_binary_round_trip_is_bit_exact_for_any_float32(values: list[float]) -> None:
     mode = OutputMode("sensors_calibrated", "binary")
@@ -350,7 +351,7 @@ def test_binary_without_synch_is_one_error_and_skipped() -> None:
 # -- fuzzing: no exceptions, chunking never matters --------------------------------------
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=fuzz_examples(150), deadline=None)
 @given(st.binary(max_size=300), st.sampled_from(MODES), st.booleans())
 def test_any_bytes_yield_only_events(data: bytes, mode: OutputMode, synch: bool) -> None:
     events, stats = decode(data, mode, synch=b"01" if synch else None)
@@ -387,13 +388,13 @@ text_pieces = st.one_of(
 )
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=fuzz_examples(150), deadline=None)
 @given(st.lists(text_pieces, max_size=8).map(b"".join), st.lists(st.integers(0, 10_000), max_size=6))
 def test_text_stream_chunking_gives_the_same_events(data: bytes, cuts: list[int]) -> None:
     assert_chunking_invariant(data, OutputMode("sensors_both", "text"), None, cuts)
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=fuzz_examples(150), deadline=None)
 @given(
     st.sampled_from([m for m in MODES if m.encoding == "binary"]),
     st.binary(max_size=40),
@@ -404,7 +405,7 @@ def test_binary_stream_chunking_gives_the_same_events(mode: OutputMode, junk: by
     assert_chunking_invariant(junk + fw.encode_synch(b"\x01\x02") + body, mode, b"\x01\x02", cuts)
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=fuzz_examples(150), deadline=None)
 @given(
     st.lists(st.sampled_from([b"#o1", b"#ob", b"#osct", b"#oe1", b"#oec", b"#s0", b"#", b"o", b"x", b"##"]) | st.binary(max_size=6), max_size=20).map(b"".join),
     st.lists(st.integers(0, 10_000), max_size=6),
