@@ -9,8 +9,12 @@
 - ``lockstep``: plant and emulators in this process on a virtual clock whose
   event queue runs each emulator's own output times between loop ticks; the
   same codec bytes pass through in-memory links, much faster than real time.
+- ``replay``: no plant and no emulators — each device delivers the sensor
+  samples a log recorded, at their logged receive times, on a virtual clock
+  (``rig.replaydevices``); the log is the document's ``replay.source``
+  (``rig replay LOG --mode controller`` sets it).
 
-Backends are a registry (``BACKENDS``), so replay is one more entry.
+Backends are a registry (``BACKENDS``); replay is one more entry.
 """
 
 from __future__ import annotations
@@ -31,7 +35,9 @@ from rig.clock import Clock, VirtualClock, WallClock
 from rig.config import RigConfig
 from rig.errors import ConfigError, DeviceError
 from rig.faults import Fault
+from rig import logread
 from rig.processes import spawn_shielded
+from rig.replaydevices import Recording, ReplayDevice, source_of
 
 @dataclass
 class Backend:
@@ -155,14 +161,25 @@ def _emulated(cfg: RigConfig, document: dict[str, Any], faults: Sequence[Fault])
     return Backend("emulated", clock, _devices(cfg, clock, links), _timeouts(cfg), _process=process)
 
 
+def _replay(cfg: RigConfig, document: dict[str, Any], faults: Sequence[Fault]) -> Backend:
+    clock = VirtualClock()
+    recording = Recording.from_log(logread.read(source_of(document)), list(cfg.devices))
+    devices = {name: ReplayDevice(cfg, name, recording, clock) for name in cfg.devices}
+    return Backend("replay", clock, devices, _timeouts(cfg))
+
+
 def _timeouts(cfg: RigConfig) -> dict[str, float]:
     return {name: device.timeout_ms for name, device in cfg.devices.items()}
+
+
+VIRTUAL_BACKENDS = ("lockstep", "replay")  # on a virtual clock: the log writer may block rather than drop
 
 
 BACKENDS: dict[str, Callable[[RigConfig, dict[str, Any], Sequence[Fault]], Backend]] = {
     "bench": _bench,
     "emulated": _emulated,
     "lockstep": _lockstep,
+    "replay": _replay,
 }
 
 

@@ -32,7 +32,7 @@ from drivers.device import ChannelSpec
 from drivers.transport import Reconnectable, wait_readable
 from plants import registry as plant_registry
 from rig import schema
-from rig.backends import Backend, open_backend
+from rig.backends import VIRTUAL_BACKENDS, Backend, open_backend
 from rig.columns import ColumnChannel
 from rig.config import RigConfig
 from rig.errors import DeviceError
@@ -384,13 +384,15 @@ def run(
     max_duration_s: float = DEFAULT_MAX_DURATION_S,
     operator: Any = None,
     faults: Sequence[Fault] = (),
+    metadata: dict[str, dict[str, Any]] | None = None,
 ) -> RunSummary:
     """Run ``experiment`` on ``backend_name`` and log to ``out_path``; returns the summary.
 
     The plan is checked against the rig first (``rig.plancheck``: a failed
     check raises ``ConfigError`` before anything is opened or written);
     ``operator`` is the operator's input for prompts (default: stdin on the
-    bench, none in simulation); ``faults`` are injected by the emulators (``rig.faults``).
+    bench, none in simulation); ``faults`` are injected by the emulators (``rig.faults``);
+    ``metadata`` adds records of the caller's (a replay names its source).
     """
     plan = experiment.plan()
     check_plan(plan, cfg, max_duration_s)
@@ -398,12 +400,14 @@ def run(
     n_cycles = math.floor(plan.duration_s * cfg.rate_hz) + 1
     plant = plant_registry.build(cfg.plant)
     recorder = TimingRecorder(period_ns)
-    log = LogWriter(out_path, blocking=backend_name == "lockstep", overwrite=overwrite)
+    log = LogWriter(out_path, blocking=backend_name in VIRTUAL_BACKENDS, overwrite=overwrite)
     spec = cfg.plant
     log.metadata("rig", {"source": source, "name": cfg.name, "document": document})
     log.metadata("experiment", {"name": experiment.name, **experiment.describe(), "checked_plan": schema.dump(plan)})
     log.metadata("plant", {"delay_s": spec.delay_s, "noise_std": spec.noise_std, "seed": spec.seed, **plant.describe()})
     log.metadata("software", software_versions())
+    for name, record in (metadata or {}).items():
+        log.metadata(name, record)
     log.metadata(
         "run",
         {

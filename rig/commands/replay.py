@@ -1,0 +1,67 @@
+"""``rig replay LOG [--mode open-loop|closed-loop|controller] [--plant P.toml] [--set …] [--out R.mcap] [--plot P.png] [--json]``.
+
+Replays a log without hardware (``rig.replay``) and prints the verdict: per
+sensor channel the NRMSE fit %, largest error and time lag (open and closed
+loop), or per command channel the largest difference from the logged commands
+(controller). Exit 0 on a completed replay, 1 otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from rig import outputs, replay, replayplot
+from rig.commands._common import add_overwrite_argument, print_json
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``replay`` subcommand."""
+    p = sub.add_parser("replay", help="replay a log against the simulated plant or today's controller and score it")
+    p.add_argument("log", help="MCAP log of `rig run` (bench or simulation)")
+    p.add_argument("--mode", choices=replay.MODES, default="open-loop",
+                   help="open-loop: logged commands → plant (default); closed-loop: the experiment on the plant; "
+                        "controller: logged sensor samples → today's experiment code")
+    p.add_argument("--plant", metavar="PATH.toml", help="a file whose [plant] table replaces the log's (e.g. `rig identify --plant-out`)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a rig or experiment value of the logged rig document, e.g. --set experiment.kp=[1,1,1]")
+    p.add_argument("--out", metavar="REPLAY.mcap", help="keep the replay's own log here (default: not kept)")
+    p.add_argument("--plot", metavar="PATH.png", help="draw measured vs replayed per channel")
+    p.add_argument("--json", action="store_true", help="print the report as JSON")
+    add_overwrite_argument(p)
+    p.set_defaults(func=main)
+
+
+def print_report(report: dict[str, Any]) -> None:
+    """The report as a few lines of text."""
+    print(f"{report['mode']} replay of {report['source']} ({report['experiment']} on {report['backend']}, plant: {report['plant']}): "
+          f"{report['stop_reason']}, {report['cycles']} cycles, {report['speed_x']:.1f}× real time")
+    for channel in report.get("channels", []):
+        fit = "constant" if channel["fit_percent"] is None else f"fit {channel['fit_percent']:8.3f} %"
+        print(f"  {channel['name']:14s} {fit}  max |error| {channel['max_abs_error']:.4g} {channel['unit']}  lag {channel['lag_cycles']:+d} cycles")
+    if "min_fit_percent" in report and report["min_fit_percent"] is not None:
+        print(f"min fit {report['min_fit_percent']:.3f} % ({report['worst_channel']})")
+    for name, error in report.get("max_abs_command_error", {}).items():
+        print(f"  {name:14s} max |command − logged| {error:.6g}")
+    if "exact" in report:
+        print("commands match the log exactly" if report["exact"] else f"commands differ on: {', '.join(report['differing_channels'])}")
+    for metric in report.get("metrics", []):
+        print(f"  metric {metric['key']}: logged {metric['original']:.6g}, replayed {metric['replayed']:.6g}")
+
+
+def main(args: argparse.Namespace) -> int:
+    """Handler of ``rig replay``."""
+    if args.out:
+        outputs.check(args.out, "--out", args.overwrite)
+    if args.plot:
+        outputs.check(args.plot, "--plot", args.overwrite, outputs.plot_suffixes())
+    report, source, replayed = replay.replay(args.log, args.mode, args.out, plant_path=args.plant, assignments=args.overrides,
+                                             overwrite=args.overwrite)
+    if args.plot:
+        outputs.write(args.plot, "--plot", args.overwrite, lambda p: replayplot.plot(report, source, replayed, p), outputs.plot_suffixes())
+        report["plot"] = args.plot
+    if args.json:
+        print_json(report)
+    else:
+        print_report(report)
+    return 0 if report["stop_reason"] == "completed" else 1

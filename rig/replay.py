@@ -1,0 +1,168 @@
+"""Replaying a log without hardware, three ways, each an ordinary run of the runtime writing an ordinary log.
+
+- ``controller``: the logged experiment (its ``[experiment.NAME]`` from the
+  log's rig document, ``--set`` applied) runs on the ``replay`` backend —
+  devices that deliver the logged sensor samples at their logged times — and
+  its commands are compared with the logged ``/commands``. Unchanged code
+  matches exactly.
+- ``open-loop``: the logged written commands, cycle by cycle, drive the
+  simulated plant (lockstep backend: the rig's own device emulators, so the
+  encoders quantize and the IMU samples as the channel metadata says) from the
+  plant's initial state; the simulated sensor channels are compared with the
+  measured ones (model validation). Sensor limits are dropped: a model that
+  drifts off is scored, not tripped.
+- ``closed-loop``: the logged experiment runs against the simulated plant
+  (lockstep); trajectories and metrics are compared with the original.
+
+The plant is the one in the log's rig document unless ``plant_path`` (a TOML
+file with a ``[plant]`` table, e.g. from ``rig identify --plant-out``)
+replaces it. The replay log carries a ``replay`` metadata record (source,
+mode, plant) and the same record as the ``replay`` table of its rig document,
+which is where the replay backend finds its source.
+"""
+
+from __future__ import annotations
+
+import copy
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from drivers.device import ChannelSpec
+from experiments.base import ExperimentBase, Plan, Span
+from rig import config, logread, overrides, replaycompare, schema, session
+from rig.commands._common import plant_table, split_overrides
+from rig.errors import ConfigError, LogError
+
+MODES = ("open-loop", "closed-loop", "controller")
+BACKEND_OF = {"open-loop": "lockstep", "closed-loop": "lockstep", "controller": "replay"}
+
+
+@dataclass(frozen=True)
+class Source:
+    """A log to replay: its path, the read log, its rig document (without a replay's own table), experiment and channels."""
+
+    path: str
+    log: Any
+    document: dict[str, Any]
+    experiment: str
+    specs: list[ChannelSpec]
+
+    @classmethod
+    def read(cls, path: str) -> "Source":
+        """Read ``path``; ``LogError`` naming what a replay needs and the log lacks."""
+        log = logread.read(path)
+        document = copy.deepcopy(log.meta("rig").get("document"))
+        if not isinstance(document, dict):
+            raise LogError(f"{path}: metadata 'rig' has no document (the rig file the run used)")
+        document.pop("replay", None)
+        try:
+            specs = [schema.load(ChannelSpec, d) for d in log.meta("channels")["specs"]]
+        except (KeyError, TypeError) as exc:
+            raise LogError(f"{path}: metadata 'channels' has no specs ({exc}); the log predates replay") from None
+        return cls(str(path), log, document, str(log.meta("experiment")["name"]), specs)
+
+
+class Playback(ExperimentBase):
+    """The open-loop replay's experiment: writes the logged commands of each cycle (held between logged cycles)."""
+
+    name = "playback"
+    record_title = "rig.Playback"
+    record_fields = {"t_ns": ("integer", "cycle time [ns since run start]"), "row": ("integer", "logged /commands row written")}
+
+    def __init__(self, cycle_ns: np.ndarray, commands: dict[str, np.ndarray], rate_hz: float, source: str) -> None:
+        self._cycle_ns = cycle_ns
+        self._commands = commands
+        self._rate_hz = rate_hz
+        self._source = source
+
+    def plan(self) -> Plan:
+        """The logged run's length; each command channel's logged range (checked against the limits)."""
+        duration = (len(self._cycle_ns) - 0.5) / self._rate_hz  # exactly the logged number of cycles
+        spans = tuple(Span("replay.commands", name, float(np.min(v)), float(np.max(v))) for name, v in self._commands.items() if len(v))
+        return Plan(duration, "replay.duration_s", commands=spans, excitation={"type": "playback", "source": self._source})
+
+    def outputs(self) -> list[str]:
+        """Every logged command channel."""
+        return list(self._commands)
+
+    def sensors(self) -> list[str]:
+        """None: the playback reads nothing."""
+        return []
+
+    def step(self, t_s: float, sensors: Any) -> tuple[dict[str, float], dict[str, Any]]:
+        """The commands of the last logged cycle at or before ``t_s``."""
+        row = max(0, int(np.searchsorted(self._cycle_ns, round(t_s * 1e9), side="right")) - 1)
+        return {name: float(v[row]) for name, v in self._commands.items()}, {"row": row}
+
+    def describe(self) -> dict[str, Any]:
+        """The source log."""
+        return {"params": {"source": self._source}, "plan": {"rows": len(self._cycle_ns)}}
+
+
+def replay_rig(source: Source, mode: str, plant_path: str | None, assignments: list[str]) -> tuple[config.RigConfig, dict[str, Any]]:
+    """The rig of the replay: the logged document, ``[plant]`` from ``plant_path``, ``--set`` applied; open loop: no sensor limits."""
+    document = copy.deepcopy(source.document)
+    if plant_path:
+        document["plant"] = plant_table(plant_path)
+    document = overrides.apply(document, split_overrides(assignments, source.experiment))
+    if mode == "open-loop":
+        sensors = {s.name for s in source.specs if s.direction == "sensor"}
+        document["limits"] = {k: v for k, v in document.get("limits", {}).items() if k not in sensors}
+    document["replay"] = {"source": source.path, "mode": mode, "plant": plant_path or "log", "overrides": list(assignments)}
+    cfg_document = {k: v for k, v in document.items() if k != "replay"}
+    return config.from_document(cfg_document, source.path), document
+
+
+def playback_of(source: Source, rate_hz: float) -> Playback:
+    """The open-loop experiment: the written commands of ``source``'s ``/commands``."""
+    commands = source.log.channel("/commands")
+    values = {s.name: commands.column(session.field_name(s.name, s.unit)).astype(float) for s in source.specs if s.direction == "command"}
+    return Playback(commands.column("t_ns").astype(np.int64), values, rate_hz, source.path)
+
+
+def replay(path: str, mode: str, out: str | None = None, *, plant_path: str | None = None, assignments: list[str] | None = None,
+           overwrite: bool = False) -> tuple[dict[str, Any], Any, Any]:
+    """Replay the log at ``path`` in ``mode`` (see module docstring); the replay's log goes to ``out`` (a temporary file if None).
+
+    Returns the report (plain data), the source log and the replay log (``rig.logread.Log`` both).
+    """
+    from rig.commands.run import build_experiment  # the CLI's validated construction, shared
+
+    if mode not in MODES:
+        raise ConfigError("--mode", f"expected one of {list(MODES)}, got {mode!r}")
+    source = Source.read(path)
+    cfg, document = replay_rig(source, mode, plant_path, assignments or [])
+    experiment = playback_of(source, cfg.rate_hz) if mode == "open-loop" else build_experiment(source.experiment, cfg)
+    record = document["replay"]
+    with tempfile.TemporaryDirectory(prefix="rig-replay-") as tmp:
+        target = out or str(Path(tmp) / "replay.mcap")
+        started = time.perf_counter()
+        summary = session.run(cfg, document, experiment, BACKEND_OF[mode], target, source=path, overwrite=overwrite,
+                              metadata={"replay": record})
+        wall_s = time.perf_counter() - started
+        replayed = logread.read(target)
+    report: dict[str, Any] = {
+        "source": path, "mode": mode, "plant": record["plant"], "overrides": record["overrides"], "experiment": summary.experiment,
+        "backend": summary.backend, "log": out, "stop_reason": summary.stop_reason, "stop_detail": summary.stop_detail,
+        "cycles": summary.cycles, "duration_s": summary.duration_s, "wall_s": wall_s,
+        "speed_x": summary.duration_s / wall_s if wall_s > 0 else float("inf"),
+    }
+    if mode == "controller":
+        errors = replaycompare.command_errors(source.log, replayed, source.specs)
+        report["max_abs_command_error"] = {name: e["written"] for name, e in errors.items()}
+        report["max_abs_requested_error"] = {name: e["requested"] for name, e in errors.items()}
+        report["exact"] = all(e["written"] == 0.0 and e["requested"] == 0.0 for e in errors.values())
+        report["differing_channels"] = [name for name, e in errors.items() if e["written"] or e["requested"]]
+    else:
+        channels = replaycompare.sensor_fits(source.log, replayed, source.specs, cfg.rate_hz)
+        report["channels"] = channels
+        report["min_fit_percent"], report["worst_channel"] = replaycompare.min_fit(channels)
+    if mode == "closed-loop":
+        logged = source.log.meta("metrics").get("metrics", {}) if "metrics" in source.log.metadata else {}
+        report["metrics"] = replaycompare.metric_differences(logged, summary.metrics)
+    return report, source.log, replayed

@@ -1,0 +1,127 @@
+"""The ``replay`` backend's devices: a log's sensor samples delivered again at their logged times, on a virtual clock.
+
+A ``Recording`` is what a log says each device delivered: the channels the
+run exported (the ``channels`` metadata, ``ChannelSpec`` dicts), the loop's
+cycle times and the sensor values each cycle saw (``/sensors``), and each
+device's sample arrival times (the ``t_ns`` of ``/devices/<name>/sample``, the
+host receive time). A ``ReplayDevice`` stands in for one of the rig's devices:
+it exports that device's logged channels, and each ``poll()`` returns the
+samples whose logged arrival time has come, carrying the values of the first
+cycle that saw them — exactly what the experiment's sensor view held then,
+with the same ages and ``updated`` flags. Commands written to it are counted;
+the run's ``/commands`` channel records them as on any backend.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from drivers.device import ChannelSpec, DeviceHealth, DeviceSample, EventQueue, StreamingDevice, stale_limit_s
+from rig import schema
+from rig.clock import VirtualClock
+from rig.config import RigConfig
+from rig.errors import ConfigError, LogError
+
+RAW_TITLE = "rig.ReplaySample"
+
+
+def field_name(channel: str, unit: str) -> str:
+    """Log field of a channel value (as ``rig.session.field_name``; imported lazily there to avoid a cycle)."""
+    from rig.session import field_name as session_field_name
+
+    return session_field_name(channel, unit)
+
+
+@dataclass(frozen=True)
+class Recording:
+    """A log's sensor side: ``specs`` exported; ``cycle_ns`` [ns since run start]; ``values[channel]`` per cycle;
+    ``arrivals[device]`` sample receive times [ns]."""
+
+    specs: list[ChannelSpec]
+    cycle_ns: np.ndarray
+    values: dict[str, np.ndarray]
+    arrivals: dict[str, np.ndarray]
+
+    @classmethod
+    def from_log(cls, log: Any, devices: list[str]) -> "Recording":
+        """Read it from ``log`` (``rig.logread.Log``) for the rig's ``devices``; ``LogError`` if the log lacks a part."""
+        try:
+            specs = [schema.load(ChannelSpec, d) for d in log.meta("channels")["specs"]]
+        except (KeyError, TypeError) as exc:
+            raise LogError(f"{log.path}: metadata 'channels' has no specs ({exc})") from None
+        sensors = log.channel("/sensors")
+        values = {s.name: sensors.column(field_name(s.name, s.unit)).astype(float) for s in specs if s.direction == "sensor"}
+        arrivals = {name: log.channel(f"/devices/{name}/sample").column("t_ns").astype(np.int64) for name in devices}
+        return cls(specs, sensors.column("t_ns").astype(np.int64), values, arrivals)
+
+
+class ReplayDevice(StreamingDevice):
+    """One rig device played back from a ``Recording`` on ``clock`` (see module docstring)."""
+
+    transport = None
+
+    def __init__(self, cfg: RigConfig, name: str, recording: Recording, clock: VirtualClock) -> None:
+        device = cfg.devices[name]
+        own = {s.name for s in cfg.device_exports(name)}
+        self.name = name
+        self.rate_hz = device.rate_hz
+        self.stale_s = stale_limit_s(device.rate_hz, cfg.rate_hz, device.timeout_ms, device.stale_ms)
+        self.health = DeviceHealth()
+        self.events = EventQueue()
+        self._specs = [s for s in recording.specs if s.name in own]
+        self._sensors = [s.name for s in self._specs if s.direction == "sensor"]
+        self.raw_title = RAW_TITLE
+        self.raw_fields = {"t_ns": ("integer", "logged host receive time [ns since run start]")}
+        for spec in self._specs:
+            if spec.direction == "sensor":
+                self.raw_fields[field_name(spec.name, spec.unit)] = ("number", f"{spec.name} [{spec.unit}] as logged")
+        self._recording = recording
+        self._arrivals = recording.arrivals[name]
+        # the cycle that first saw each arrival: the first cycle at or after it
+        self._row = np.searchsorted(recording.cycle_ns, self._arrivals, side="left")
+        self._next = 0
+        self._clock = clock
+
+    def exports(self) -> list[ChannelSpec]:
+        """This device's channels as the log recorded them."""
+        return list(self._specs)
+
+    def open(self) -> None:
+        """Nothing to hand-shake: start from the first logged sample."""
+        self._next = 0
+
+    def poll(self) -> list[DeviceSample]:
+        """The samples whose logged arrival time is now or earlier, oldest first."""
+        now, out = self._clock.now_ns(), []
+        values = self._recording.values
+        while self._next < len(self._arrivals) and self._arrivals[self._next] <= now:
+            row = int(self._row[self._next])
+            t_rx = int(self._arrivals[self._next])
+            self._next += 1
+            if row >= len(self._recording.cycle_ns):
+                continue  # arrived after the last logged cycle: no cycle saw its value
+            sample = {name: float(values[name][row]) for name in self._sensors}
+            raw: dict[str, Any] = {"t_ns": t_rx}
+            raw.update({field_name(s.name, s.unit): sample[s.name] for s in self._specs if s.direction == "sensor"})
+            out.append(DeviceSample(t_rx, None, sample, raw))
+        self.health.samples += len(out)
+        return out
+
+    def write(self, commands: Mapping[str, float]) -> None:
+        """Count the cycle's commands (``/commands`` logs them)."""
+        self.health.commands += 1
+
+    def close(self) -> None:
+        """Nothing to release."""
+
+
+def source_of(document: dict[str, Any]) -> str:
+    """The log a replay document plays back (its ``replay.source``); ``ConfigError`` naming ``--backend`` without one."""
+    source = document.get("replay", {}).get("source") if isinstance(document.get("replay"), dict) else None
+    if not source:
+        raise ConfigError("--backend", "replay plays a log back: use `rig replay LOG --mode controller`")
+    return str(source)
