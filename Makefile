@@ -4,7 +4,7 @@ VENV    ?= .venv
 BIN     := $(VENV)/bin
 OUT     ?= out
 
-.PHONY: demo test logs install install-dev firmware clean
+.PHONY: demo test replay-ci logs install install-dev firmware clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -23,11 +23,13 @@ firmware:
 	$(MAKE) -C firmware
 
 test: install-dev firmware
-	$(BIN)/python -m pytest -q -n 2
+	$(BIN)/python -m pytest -q -n 2   # includes tests/runtime/test_replay_ci.py: the same replays as `make replay-ci`
 
-logs: install
-	$(BIN)/rig run sweep --rig rigs/helicopter.toml --backend lockstep --set rate_hz=10 \
-	    --set plant.noise_std=0.001 --set plant.seed=3 --out logs/helicopter-sweep.mcap --overwrite
+replay-ci: install
+	$(BIN)/rig replay-ci --logs logs
+
+logs: install   # deliberate: rewrites every reference log (logs/regenerate.py says which and how)
+	$(BIN)/python logs/regenerate.py
 
 clean:
 	rm -rf $(OUT) .pytest_cache

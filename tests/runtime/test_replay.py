@@ -1,0 +1,115 @@
+"""rig replay: controller mode on the replay backend, open and closed loop on the simulated plant, the replay's log.
+
+The reference logs in logs/ were written by lockstep runs (logs/regenerate.py),
+so replaying one against its own plant must give its sensor channels back and
+today's unchanged experiment code its commands back, exactly.
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+
+from rig import logread
+from tests.conftest import HELICOPTER, run_cli, run_cli_json
+
+LOGS = Path(__file__).resolve().parents[2] / "logs"
+HOLD = LOGS / "gimbal-hold.mcap"
+STAIRCASE = LOGS / "helicopter-staircase.mcap"
+BENCH_SWEEP = LOGS / "helicopter-sweep-bench.mcap"
+
+
+def test_open_loop_against_its_own_plant_reproduces_every_sensor_channel(capsys):
+    report = run_cli_json(capsys, "replay", STAIRCASE, "--mode", "open-loop")
+    elevation = next(c for c in report["channels"] if c["name"] == "elevation")
+    assert elevation["fit_percent"] >= 99.9 and elevation["max_abs_error"] == 0.0 and elevation["lag_cycles"] == 0
+    assert report["min_fit_percent"] >= 99.9 and report["backend"] == "lockstep"
+    assert {c["name"] for c in report["channels"]} == {"elevation", "pitch", "travel"}
+    assert next(c for c in report["channels"] if c["name"] == "pitch")["fit_percent"] is None  # constant 0 on this plant: no fit
+
+
+def test_open_loop_against_a_mismatched_plant_drops_the_fit_and_names_the_channel(capsys):
+    code, out, _ = run_cli(capsys, "replay", STAIRCASE, "--set", "plant.model=linear", "--set", "plant.num=[0.2]",
+                           "--set", "plant.den=[1.0, 0.5, 0.5]")
+    assert code == 0
+    line = next(line for line in out.splitlines() if line.strip().startswith("elevation"))
+    fit = float(line.split("fit")[1].split("%")[0])
+    assert fit < 90.0, line
+    assert "(elevation)" in out.splitlines()[-1]  # min fit … (elevation)
+
+
+def test_controller_mode_matches_the_logged_commands_exactly_and_a_changed_gain_does_not(capsys):
+    same = run_cli_json(capsys, "replay", HOLD, "--mode", "controller")
+    assert same["backend"] == "replay" and same["exact"] is True
+    assert same["max_abs_command_error"] == {"motor1": 0.0, "motor2": 0.0, "motor3": 0.0, "motor4": 0.0}
+    assert same["cycles"] == logread.read(HOLD).channel("/commands").rows
+    changed = run_cli_json(capsys, "replay", HOLD, "--mode", "controller", "--set", "experiment.kd=[0.5284, 0.15, 1.178]")
+    assert changed["exact"] is False and set(changed["differing_channels"]) == {"motor1", "motor2", "motor3", "motor4"}
+    assert min(changed["max_abs_command_error"].values()) > 0.0
+
+
+def test_controller_mode_on_the_helicopter_sweep_matches_exactly(capsys):
+    report = run_cli_json(capsys, "replay", BENCH_SWEEP, "--mode", "controller")
+    assert report["max_abs_command_error"] == {"motor": 0.0} and report["max_abs_requested_error"] == {"motor": 0.0}
+    code, out, _ = run_cli(capsys, "replay", BENCH_SWEEP, "--mode", "controller", "--set", "experiment.amplitude=0.02")
+    assert code == 0 and "commands differ on: motor" in out
+
+
+def test_closed_loop_reproduces_trajectory_and_metrics(capsys):
+    report = run_cli_json(capsys, "replay", STAIRCASE, "--mode", "closed-loop")
+    assert report["min_fit_percent"] >= 99.9
+    metrics = {m["key"]: m for m in report["metrics"]}
+    assert metrics["levels.0.mean"]["abs_diff"] == 0.0 and metrics["levels.1.mean"]["original"] > 0.1
+    moved = run_cli_json(capsys, "replay", STAIRCASE, "--mode", "closed-loop", "--set", "plant.fixed_range=6")
+    assert {m["key"]: m for m in moved["metrics"]}["levels.0.mean"]["abs_diff"] > 0.01
+
+
+def test_identify_plant_out_replay_matches_the_identification_validation_fit(capsys, tmp_path):
+    """identify → --plant-out → replay on the noisy, quantized, delayed bench-like sweep: the replay's whole-record fit
+    agrees with the identification's own time-domain validation fit on the record windows (92.5 % and 91.0 % when made)."""
+    plant = tmp_path / "fitted.toml"
+    ident = run_cli_json(capsys, "identify", BENCH_SWEEP, "--plant-out", plant)
+    report = run_cli_json(capsys, "replay", BENCH_SWEEP, "--plant", plant)
+    assert report["plant"] == str(plant)
+    elevation = next(c for c in report["channels"] if c["name"] == "elevation")
+    assert abs(elevation["fit_percent"] - ident["model"]["fit_percent"]) < 3.0, (elevation, ident["model"]["fit_percent"])
+    assert elevation["fit_percent"] < 99.0  # the noise the fitted plant has not got
+
+
+def test_replay_log_names_its_source_and_keeps_the_schemas(capsys, tmp_path):
+    out, plot = tmp_path / "replay.mcap", tmp_path / "replay.png"
+    report = run_cli_json(capsys, "replay", STAIRCASE, "--mode", "closed-loop", "--out", out, "--plot", plot)
+    assert report["log"] == str(out) and plot.stat().st_size > 10_000
+    replayed, source = logread.read(out), logread.read(STAIRCASE)
+    assert replayed.meta("replay") == {"source": str(STAIRCASE), "mode": "closed-loop", "plant": "log", "overrides": []}
+    assert replayed.meta("rig")["document"]["replay"]["source"] == str(STAIRCASE)
+    for topic in ("/sensors", "/commands", "/experiment/staircase"):
+        assert replayed.channel(topic).schema == source.channel(topic).schema
+    code, _, err = run_cli(capsys, "replay", STAIRCASE, "--out", out)
+    assert code == 2 and "--out" in err and "already exists" in err
+    # a replay of the replay: its own document's replay table does not get in the way
+    assert run_cli_json(capsys, "replay", out, "--mode", "controller")["exact"] is True
+
+
+def test_failed_start_writes_nothing(capsys, tmp_path):
+    out = tmp_path / "replay.mcap"
+    code, _, err = run_cli(capsys, "replay", STAIRCASE, "--mode", "closed-loop", "--out", out, "--set", "experiment.levels=[9.0]")
+    assert code == 2 and "experiment.staircase" in err and not out.exists()
+    code, _, err = run_cli(capsys, "run", "sweep", "--rig", HELICOPTER, "--backend", "replay", "--out", out)
+    assert code == 2 and "--backend" in err and "rig replay" in err and not out.exists()
+
+
+def test_a_log_without_channel_metadata_is_refused_in_one_line(capsys, tmp_path):
+    bad = tmp_path / "bad.mcap"
+    shutil.copy(STAIRCASE, bad)
+    bad.write_bytes(bad.read_bytes()[:200])  # cut inside the header records
+    code, _, err = run_cli(capsys, "replay", bad)
+    assert code == 2 and str(bad) in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("mode", ["sideways"])
+def test_unknown_mode_is_refused(capsys, mode):
+    with pytest.raises(SystemExit):
+        run_cli(capsys, "replay", STAIRCASE, "--mode", mode)

@@ -1,0 +1,36 @@
+"""`make replay-ci` inside `make test`: every reference log replays as its logs/*.expect.toml says; regressions are caught."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from tests.conftest import run_cli, run_cli_json
+
+LOGS = Path(__file__).resolve().parents[2] / "logs"
+
+
+def test_every_reference_log_replays_as_expected(capsys):
+    """The code path of `make replay-ci` (`rig replay-ci --logs logs`)."""
+    result = run_cli_json(capsys, "replay-ci", "--logs", LOGS)
+    failures = [r for r in result["results"] if r["failures"]]
+    assert result["passed"] and not failures, failures
+    assert len(result["results"]) >= len(list(LOGS.glob("*.expect.toml"))) >= 9
+
+
+def test_a_regression_fails_naming_the_channel(capsys, tmp_path):
+    (tmp_path / "staircase.expect.toml").write_text(f'''log = "{LOGS / 'helicopter-staircase.mcap'}"
+[[replay]]
+mode = "controller"
+set = ["experiment.levels=[0.2, 0.31]"]
+max_abs_command_error = 0.0
+[[replay]]
+mode = "closed-loop"
+set = ["plant.fixed_range=6"]
+min_fit_percent = 99.9
+[replay.metric_tolerance]
+"levels.0.mean" = 1e-9
+''')
+    code, out, _ = run_cli(capsys, "replay-ci", "--logs", tmp_path)
+    assert code == 1 and "0/2 replays passed" in out
+    assert "motor: command differs from the log by" in out
+    assert "elevation: fit" in out and "metric levels.0.mean: logged" in out
