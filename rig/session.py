@@ -34,7 +34,7 @@ from drivers.device import ChannelSpec
 from drivers.transport import Reconnectable, wait_readable
 from plants import registry as plant_registry
 from rig import attitude, schema
-from rig.backends import Backend, open_backend
+from rig.backends import VIRTUAL_BACKENDS, Backend, open_backend
 from rig.columns import ColumnChannel
 from rig.config import RigConfig
 from rig.errors import DeviceError
@@ -387,6 +387,7 @@ def run(
     operator: Any = None,
     faults: Sequence[Fault] = (),
     view: bool = False,
+    metadata: dict[str, dict[str, Any]] | None = None,
 ) -> RunSummary:
     """Run ``experiment`` on ``backend_name`` and log to ``out_path``; returns the summary.
 
@@ -395,7 +396,8 @@ def run(
     ``operator`` is the operator's input for prompts (default: stdin on the
     bench, none in simulation); ``faults`` are injected by the emulators (``rig.faults``);
     ``view`` streams the run live to rerun from the log writer process (``rig.liveview``: a viewer if
-    there is a display, else an ``.rrd`` next to the log).
+    there is a display, else an ``.rrd`` next to the log);
+    ``metadata`` adds records of the caller's (a replay names its source).
     """
     plan = experiment.plan()
     check_plan(plan, cfg, max_duration_s)
@@ -403,7 +405,7 @@ def run(
     n_cycles = math.floor(plan.duration_s * cfg.rate_hz) + 1
     plant = plant_registry.build(cfg.plant)
     recorder = TimingRecorder(period_ns)
-    log = LogWriter(out_path, blocking=backend_name == "lockstep", overwrite=overwrite)
+    log = LogWriter(out_path, blocking=backend_name in VIRTUAL_BACKENDS, overwrite=overwrite)
     if view:
         log.view({"rrd": str(Path(out_path).with_suffix(".rrd")), "name": Path(out_path).stem})
     spec = cfg.plant
@@ -411,6 +413,8 @@ def run(
     log.metadata("experiment", {"name": experiment.name, **experiment.describe(), "checked_plan": schema.dump(plan)})
     log.metadata("plant", {"delay_s": spec.delay_s, "noise_std": spec.noise_std, "seed": spec.seed, **plant.describe()})
     log.metadata("software", software_versions())
+    for name, record in (metadata or {}).items():
+        log.metadata(name, record)
     log.metadata(
         "run",
         {
