@@ -25,6 +25,7 @@ from drivers.emulation import FrameEmulator, LockstepTimer
 from rig.errors import DeviceError
 
 CAN_TRANSPORTS = ("socketcan", "slcan", "virtual")  # transports whose links carry frames, not bytes
+ERROR_FLOOD_PER_S = 5000  # error frames a second during an ``error_flood`` fault (a babbling node on a 1-Mbit/s bus)
 
 
 class FrameLink(Protocol):
@@ -45,6 +46,10 @@ class FrameLink(Protocol):
     @property
     def error_frames(self) -> int:
         """CAN error frames seen on the bus so far (not delivered as frames; devices put them in their health)."""
+
+    @property
+    def send_errors(self) -> int:
+        """Frames the controller could not send (bus-off, transmit buffer full): counted, never raised."""
 
 
 class _Endpoint:
@@ -72,6 +77,10 @@ class _Endpoint:
     def error_frames(self) -> int:
         return self._owner.error_frames
 
+    @property
+    def send_errors(self) -> int:
+        return self._owner.send_errors
+
     def close(self) -> None:
         if not self.closed:
             self.closed = True
@@ -86,6 +95,7 @@ class SharedBus:
         self.name = name
         self._endpoints: list[_Endpoint] = []
         self.error_frames = 0
+        self.send_errors = 0
 
     def endpoint(self) -> FrameLink:
         """A new device link onto this bus."""
@@ -94,10 +104,11 @@ class SharedBus:
         return link
 
     def send_from(self, sender: _Endpoint, frame: can.Message) -> None:
+        """Send ``frame``; a controller that refuses (bus-off, buffer full) costs the frame, counted."""
         try:
             self._bus.send(frame)
-        except can.CanError as exc:
-            raise DeviceError(f"CAN bus {self.name}: send failed: {exc}") from None
+        except can.CanError:
+            self.send_errors += 1
 
     def pump(self) -> None:
         """Move every frame waiting on the bus into each link's queue."""
@@ -125,14 +136,29 @@ class SharedBus:
 
 
 class LockstepCanBus:
-    """The in-process bus of the lockstep backend: host links and node emulators, on the virtual clock."""
+    """The in-process bus of the lockstep backend: host links and node emulators, on the virtual clock.
 
-    def __init__(self, clock: Any) -> None:
+    The simulated bus is error-free unless a fault window says otherwise: ``bus_off`` (nothing is delivered,
+    every host send fails and is counted) or ``error_flood`` (``ERROR_FLOOD_PER_S`` error frames a second).
+    """
+
+    def __init__(self, clock: Any, faults: list[tuple[str, float, float]] | None = None) -> None:
         self._clock = clock
         self._endpoints: list[_Endpoint] = []
         self._timers: list[LockstepTimer] = []
         self._emulators: list[FrameEmulator] = []
-        self.error_frames = 0  # the simulated bus is error-free
+        self._faults = faults or []
+        self.send_errors = 0
+
+    def _fault(self, kind: str) -> bool:
+        now = self._clock.now_s()
+        return any(k == kind and start <= now < end for k, start, end in self._faults)
+
+    @property
+    def error_frames(self) -> int:
+        """Error frames so far: those of every ``error_flood`` window up to now."""
+        now = self._clock.now_s()
+        return sum(round(ERROR_FLOOD_PER_S * max(0.0, min(now, end) - start)) for k, start, end in self._faults if k == "error_flood")
 
     def attach(self, emulator: FrameEmulator) -> None:
         """Put a node emulator on the bus; its self-timed frames go out at its ``next_event_s``."""
@@ -146,6 +172,9 @@ class LockstepCanBus:
         return link
 
     def send_from(self, sender: _Endpoint, frame: can.Message) -> None:
+        if self._fault("bus_off"):
+            self.send_errors += 1
+            return
         frame = _stamped(frame, self._clock.now_s())
         for link in self._endpoints:
             if link is not sender:
@@ -155,6 +184,8 @@ class LockstepCanBus:
             timer.reschedule()
 
     def _broadcast_from_nodes(self, frames: list[can.Message]) -> None:
+        if self._fault("bus_off"):
+            return
         now = self._clock.now_s()
         for frame in frames:
             frame = _stamped(frame, now)

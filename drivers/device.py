@@ -165,6 +165,21 @@ class StreamingDevice:
         return []
 
 
+class StuckDetector:
+    """Flags a noisy sensor (an IMU) that repeats the very same reading: real sensor noise never does, ``repeats`` times."""
+
+    def __init__(self, repeats: int = 10) -> None:
+        self.repeats = repeats
+        self._last: tuple[float, ...] | None = None
+        self._count = 0
+
+    def update(self, reading: tuple[float, ...]) -> bool:
+        """True on the sample that makes the run of identical readings ``repeats`` long (once per episode)."""
+        self._count = self._count + 1 if reading == self._last else 1
+        self._last = reading
+        return self._count == self.repeats
+
+
 def stale_limit_s(rate_hz: float | None, loop_rate_hz: float, timeout_ms: float, stale_ms: float | None) -> float:
     """Staleness limit [s]: ``stale_ms`` if set, else 5 sample periods but at least the reply timeout."""
     if stale_ms is not None:

@@ -220,8 +220,8 @@ def _build(doc: dict, step_s: float, clock_s: Callable[[], float], folder: str, 
             ptys[key] = _SlcanPty(address) if is_can else _UdpPort() if device.transport == "udp" else _Pty(address)
         pty = ptys[key]
         by_device[name] = pty
-        emulator = registry.resolve(registry.PROTOCOLS[device.protocol].emulator)(cfg, name, world, clock_s)
-        pty.emulators.append(faulty.wrap(emulator, name, faults, clock_s))
+        factory = registry.resolve(registry.PROTOCOLS[device.protocol].emulator)
+        pty.emulators.append(faulty.build(factory, cfg, name, world, clock_s, faults))
         table[name] = {"protocol": device.protocol, "transport": pty.transport, "address": pty.address}
     return table, list(ptys.values()), world, by_device
 

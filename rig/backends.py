@@ -126,10 +126,13 @@ def _lockstep(cfg: RigConfig, document: dict[str, Any], faults: Sequence[Fault])
     links = {}
     can_buses: dict[str, LockstepCanBus] = {}
     for name, device in cfg.devices.items():
-        emulator = registry.resolve(registry.PROTOCOLS[device.protocol].emulator)(cfg, name, world, clock.now_s)
-        emulators[name] = faulty.wrap(emulator, name, [f.as_dict() for f in faults], clock.now_s)
+        factory = registry.resolve(registry.PROTOCOLS[device.protocol].emulator)
+        emulators[name] = faulty.build(factory, cfg, name, world, clock.now_s, [f.as_dict() for f in faults])
         if device.bus and cfg.buses[device.bus].transport in CAN_TRANSPORTS:
-            hub = can_buses.setdefault(device.bus, LockstepCanBus(clock))
+            if device.bus not in can_buses:
+                windows = [(f.kind, f.at_s, f.at_s + f.duration_s) for f in faults if f.device == device.bus]
+                can_buses[device.bus] = LockstepCanBus(clock, windows)
+            hub = can_buses[device.bus]
             hub.attach(emulators[name])
             links[name] = hub.endpoint()
         else:

@@ -49,6 +49,7 @@ from rig.supervisor import StreamPolicy, Supervisor
 from rig.watchdog import HostWatchdog, stall_limit_s
 
 ESTOP_REASON = "estop"  # the stop request ``rig estop`` makes (SIGUSR1)
+CLOCK_JUMP_NS = 100_000_000  # a device clock moving this much against the host between two samples is a jump
 REPLY_FRACTION = 0.8  # a polled device's reply may take this share of the loop period at most
 BLOCKS_PER_SECOND = 4  # column blocks per channel per second of run time …
 MIN_BLOCK_ROWS = 10  # … but never fewer rows than this in a block
@@ -206,6 +207,8 @@ class _Cycle:
         self.written = dict(self.safe)
         self.last_rx_ns = {name: 0 for name in backend.devices}
         self.drift = {name: DriftEstimator() for name in backend.devices}
+        self.clock_offset_ns: dict[str, int] = {}
+        self.nan_command: str | None = None
         self.reconnects = {name: 0 for name in backend.devices}
         self.received = {name: False for name in backend.devices}
         self.period_s = period_ns * 1e-9
@@ -241,6 +244,7 @@ class _Cycle:
             self.received[name] = True
             if sample.t_device_ns is not None:
                 self.drift[name].add(sample.t_rx_ns, sample.t_device_ns)
+                self._watch_device_clock(name, sample.t_device_ns - sample.t_rx_ns)
         for event in device.events.drain():
             self.event(event.level, event.kind, f"{name}: {event.message}")
         if self.reconnectable[name]:
@@ -250,6 +254,14 @@ class _Cycle:
             if link.reconnects != self.reconnects[name]:
                 self.reconnects[name] = link.reconnects
                 self._reopen(name, device)
+
+    def _watch_device_clock(self, name: str, offset_ns: int) -> None:
+        """A ``device_clock_jump`` event when device time − receive time moves by more than ``CLOCK_JUMP_NS``."""
+        previous = self.clock_offset_ns.get(name)
+        self.clock_offset_ns[name] = offset_ns
+        if previous is not None and abs(offset_ns - previous) > CLOCK_JUMP_NS:
+            self.event("warning", "device_clock_jump", f"{name}: its clock moved {(offset_ns - previous) / 1e6:+.1f} ms "
+                                                       "against the host's between two samples")
 
     def _reopen(self, name: str, device: Any) -> None:
         """Repeat the handshake of a device whose port came back (the device restarted in its power-up state)."""
@@ -301,6 +313,7 @@ class _Cycle:
         record["t_ns"] = round(t_s * 1e9)
         self.log.experiment.add(record)
         asked = {channel: requested.get(channel, self.safe[channel]) for channel in self.log.command_fields}
+        self.nan_command = next((channel for channel, value in asked.items() if math.isnan(value)), None)
         written = {}
         for channel, value in asked.items():
             written[channel], limited = self.envelope.clamp(channel, value, self.safe[channel], self.written[channel], self.period_s)
@@ -331,6 +344,7 @@ class _Cycle:
         for level, kind, message in decision.events:
             self.event(level, kind, message)
         self.limited = False
+        self.nan_command = None
         requested, commands = self._commands(decision.action, t_s)
         self.write(commands)
         t_tx_ns = self.backend.clock.now_ns()
@@ -347,6 +361,9 @@ class _Cycle:
             self.watchdog.kick()
         if self.progress is not None and k % 50 == 0:
             self.progress(t_s, self.duration_s)
+        if self.nan_command is not None:  # its cycle already wrote the channel's safe value
+            decision = self.supervisor.trip_now("envelope_trip", f"{self.nan_command}: the experiment asked for NaN (NaN means stop)")
+            self.event("error", "envelope_trip", decision.trip.detail)
         if decision.trip is not None:
             self.stop, self.stop_detail = decision.trip.reason, decision.trip.detail
             return False

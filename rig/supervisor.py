@@ -143,6 +143,10 @@ class Supervisor:
             return self._trip("envelope_trip", trip.message())
         return Decision(action, tuple(events))
 
+    def trip_now(self, reason: str, detail: str) -> Decision:
+        """Trip from outside the cycle's checks (a NaN command: "stop")."""
+        return self._trip(reason, detail)
+
     def _trip(self, reason: str, detail: str) -> Decision:
         self.state = State.TRIPPED
         self.trip = Trip(reason, detail)

@@ -155,7 +155,8 @@ class EncoderDevice(StreamingDevice):
         """Decoder and supervision counters (see module docstring)."""
         c = self._counts
         return DeviceHealth(samples=c.samples, parse_errors=self._decoder.stats.parse_errors, stale=c.stale,
-                            extra={"bus_error_frames": self.transport.error_frames, **c.extra})
+                            extra={"bus_error_frames": self.transport.error_frames,
+                                   "bus_send_errors": self.transport.send_errors, **c.extra})
 
     def _count(self, key: str) -> None:
         self._counts.extra[key] = self._counts.extra.get(key, 0) + 1

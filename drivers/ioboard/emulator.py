@@ -84,6 +84,7 @@ class IOBoardEmulator:
     def __init__(self, world: SimWorld, binding: BoardBinding, clock_s: Callable[[], float], clock_ppm: float = 0.0) -> None:
         self._port = PlantPort(world, binding)
         self._clock_rate = 1.0 + clock_ppm * 1e-6  # its µs counter runs this much fast (a crystal error)
+        self.stamp_offset_s = 0.0  # added to its timestamps only (a clock jump; drivers.faulty)
         self._clock_s = clock_s
         self._decoder = codec.FrameDecoder(codec.HOST_MESSAGES)
         self.info = board_info()
@@ -199,7 +200,7 @@ class IOBoardEmulator:
 
     def _sample(self, now: float) -> codec.Sample:
         return codec.Sample(
-            t_us=int(now * self._clock_rate * 1e6) & 0xFFFFFFFF,
+            t_us=int((now * self._clock_rate + self.stamp_offset_s) * 1e6) & 0xFFFFFFFF,
             counts=tuple(self._port.counts(now)),
             status=self.status,
             last_command_seq=self._last_command_seq,

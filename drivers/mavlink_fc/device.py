@@ -24,13 +24,14 @@ command channels are not prefixed: they are the plant's ESC inputs.
 
 from __future__ import annotations
 
+import math
 import time
 from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from drivers.device import ChannelSpec, DeviceHealth, DeviceSample, EventQueue, StreamingDevice, stale_limit_s
+from drivers.device import ChannelSpec, DeviceHealth, DeviceSample, EventQueue, StreamingDevice, StuckDetector, stale_limit_s
 from drivers.mavlink_fc import codec
 from drivers.transport import Transport
 from plants.sensors import ImuParams
@@ -127,7 +128,9 @@ class MavlinkFcDevice(StreamingDevice):
         self._next_heartbeat_ns = 0
         self._last_fc_heartbeat_ns: int | None = None
         self._acks: deque[Any] = deque(maxlen=16)  # recent COMMAND_ACKs (open() waits on them)
-        self._counts = {"imu_samples": 0, "attitude_samples": 0, "heartbeats": 0, "heartbeat_losses": 0, "heartbeat_lost": 0}
+        self._counts = {"imu_samples": 0, "attitude_samples": 0, "heartbeats": 0, "heartbeat_losses": 0, "heartbeat_lost": 0,
+                        "non_finite": 0}
+        self._stuck = StuckDetector()
         self._commands = 0
         self._closed = False
 
@@ -141,7 +144,7 @@ class MavlinkFcDevice(StreamingDevice):
         s = self.codec.stats
         extra = {**self._counts, "dropped": s.dropped, "signature_errors": s.signature_errors, "unknown_messages": s.unknown_messages}
         return DeviceHealth(samples=self._counts["imu_samples"] + self._counts["attitude_samples"], commands=self._commands,
-                            parse_errors=s.parse_errors, crc_errors=s.crc_errors, out_of_order=s.out_of_order,
+                            parse_errors=s.parse_errors + self._counts["non_finite"], crc_errors=s.crc_errors, out_of_order=s.out_of_order,
                             skipped_bytes=s.skipped_bytes, extra=extra)
 
     # -- handshake ------------------------------------------------------------------
@@ -212,10 +215,14 @@ class MavlinkFcDevice(StreamingDevice):
             if isinstance(message, codec.ParseError) or (message.get_srcSystem(), message.get_srcComponent()) != self._target:
                 continue
             kind = message.get_msgId()
-            if kind == codec.MSG_HIGHRES_IMU:
-                samples.append(self._imu(message))
-            elif kind == codec.MSG_ATTITUDE_QUATERNION:
-                samples.append(self._attitude(message))
+            if kind in (codec.MSG_HIGHRES_IMU, codec.MSG_ATTITUDE_QUATERNION):
+                sample = (self._imu if kind == codec.MSG_HIGHRES_IMU else self._attitude)(message)
+                if all(math.isfinite(v) for v in sample.values.values()):
+                    samples.append(sample)
+                    if kind == codec.MSG_HIGHRES_IMU and self._stuck.update((sample.t_device_ns, *sample.values.values())):
+                        self.events.report("warning", "sensor_stuck", f"the same HIGHRES_IMU (time_usec and readings) {self._stuck.repeats} times in a row")
+                else:  # a well-formed frame carrying NaN or infinity: a sensor fault, never a measurement
+                    self._counts["non_finite"] += 1
             elif kind == codec.MSG_HEARTBEAT and message.type != mavlink.MAV_TYPE_GCS:
                 self._last_fc_heartbeat_ns = self._clock_ns()
                 self._counts["heartbeats"] += 1

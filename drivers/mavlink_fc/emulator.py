@@ -56,6 +56,7 @@ class MavlinkFcEmulator:
         self._clock_s = clock_s
         self._motor_inputs = motor_inputs
         self.ids = (settings.system_id, settings.component_id)
+        self.stamp_offset_s = 0.0  # added to its timestamps only (a clock jump; drivers.faulty)
         self.codec = codec.MavlinkCodec(*self.ids, settings.signing_key())
         self._imu = Imu(dataclasses.replace(settings.model, rate_hz=settings.imu_rate_hz))
         self._truth = DelayLine(settings.model.delay_s)
@@ -144,13 +145,13 @@ class MavlinkFcEmulator:
         if kind == codec.MSG_HIGHRES_IMU:
             if sample is None:
                 return b""
-            message = codec.highres_imu(round(sample.t * 1e6), sample.accel, sample.gyro, sample.mag)
+            message = codec.highres_imu(round((sample.t + self.stamp_offset_s) * 1e6), sample.accel, sample.gyro, sample.mag)
         else:
             truth = self._truth.read(t)
             if truth is None:
                 return b""
             R_seen, rates_seen = truth
-            message = codec.attitude_quaternion(round(t * 1e3), euler_zyx_to_quat(*matrix_to_euler_zyx(R_seen)), rates_seen)
+            message = codec.attitude_quaternion(round((t + self.stamp_offset_s) * 1e3), euler_zyx_to_quat(*matrix_to_euler_zyx(R_seen)), rates_seen)
         self.sent[kind] += 1
         return self.codec.encode(message)
 

@@ -21,7 +21,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from drivers.device import ChannelSpec, DeviceHealth, DeviceSample, EventQueue, StreamingDevice, stale_limit_s
+from drivers.device import ChannelSpec, DeviceHealth, DeviceSample, EventQueue, StreamingDevice, StuckDetector, stale_limit_s
 from drivers.razor import codec, firmware, units
 from drivers.transport import Transport
 from plants.sensors import ImuParams
@@ -98,6 +98,7 @@ class RazorDevice(StreamingDevice):
         self._decoder = codec.RazorDecoder(self._mode)
         self._closed = False
         self.implausible = 0  # samples dropped as beyond the sensors' ranges (or not finite)
+        self._stuck = StuckDetector()
         self.resyncs = 0
         self._implausible_run = 0
 
@@ -169,6 +170,8 @@ class RazorDevice(StreamingDevice):
             self._implausible()
             return None
         self._implausible_run = 0
+        if self._stuck.update(tuple(gyro) + tuple(accel)):
+            self.events.report("warning", "sensor_stuck", f"{self._stuck.repeats} identical gyro and accelerometer readings in a row")
         values = {}
         for quantity, vector in (("accel", accel), ("gyro", gyro), ("mag", event.mag)):
             for axis, value in zip(AXES, vector):

@@ -7,7 +7,9 @@ log and the simulated world, per cell:
 
 - no exception escapes, and the log is finalized and readable;
 - every command written, on every cycle, lies inside its ``[limits]``;
-- after the run every plant input is at its channel's safe value;
+- after the run (and one more second of the devices' own fail-safes: the
+  board watchdog, the ESCs' command timeout — a bus that is off cannot carry
+  the host's closing command) every plant input is at its channel's safe value;
 - the fault was seen: the run stopped — the device stale, named, within the
   bound (its staleness limit plus two loop periods after the fault began), or
   the envelope tripped on what damaged data did to the controller — or the
@@ -17,24 +19,34 @@ log and the simulated world, per cell:
 
 from __future__ import annotations
 
-import itertools
-
 import numpy as np
 import pytest
 
 from rig import config, logread, session
 from rig.commands.run import build_experiment
-from rig.faults import Fault
+from rig.errors import ConfigError
+from rig.faults import KINDS, Fault, parse
 from rig.session import field_name
 from tests.conftest import HELICOPTER, ROOT
 
 GIMBAL_QUAD = ROOT / "rigs" / "gimbal-quad.toml"
-EXPERIMENTS = {
-    "sweep": HELICOPTER, "staircase": HELICOPTER, "delay": HELICOPTER, "landing": HELICOPTER,
-    "hold": GIMBAL_QUAD, "disturbance": GIMBAL_QUAD,
-}
-FAULTS = ("dropout", "corrupt", "garbage")
+DRONECAN = ROOT / "rigs" / "gimbal-quad-dronecan.toml"
+EXPERIMENTS = [
+    ("sweep", HELICOPTER), ("staircase", HELICOPTER), ("delay", HELICOPTER), ("landing", HELICOPTER),
+    ("hold", GIMBAL_QUAD), ("disturbance", GIMBAL_QUAD), ("hold", DRONECAN),
+]
 AT_S, DURATION_S, END_S = 0.5, 0.3, 1.5
+# Faults no host can tell from the real thing, with why; the invariants still hold for them.
+UNDETECTABLE = {  # (protocol or device, kind) → why
+    ("razor", "reorder"): "the Razor's frames carry no sequence number or timestamp",
+    ("razor", "spikes"): "in-range spikes on a checksum-less stream look like motion",
+    ("canopen_encoder", "stuck"): "a repeated position PDO looks like a still joint (PDOs have no sequence number)",
+    ("canopen_encoder", "reorder"): "a position PDO has no sequence number",
+    ("enc_yaw", "spikes"): "yaw turns freely: it has no limits, so no rate check",
+    ("dronecan_esc", "stuck"): "a repeated ESC Status only repeats plausible telemetry",
+    ("dronecan_esc", "spikes"): "ESC telemetry is not checked against the plant",
+    ("dronecan_esc", "reorder"): "Status frames of four nodes interleave anyway",
+}
 
 
 class EndsAt:
@@ -57,11 +69,34 @@ class EndsAt:
         return out
 
 
+def let_devices_run(backend, until_s: float) -> None:
+    """Advance the (closed) lockstep backend's clock to ``until_s`` [s], every emulator handling its own due events."""
+    clock = backend.clock
+    clock.sleep_until_ns(round(until_s * 1e9))
+    for emulator in backend.emulators.values():
+        while (t := emulator.next_event_s()) is not None and t <= until_s:
+            emulator.emit()
+    backend.world.advance_to(until_s)
+
+
+def applicable(cfg, kind: str) -> list[str]:
+    """The devices (or buses) of ``cfg`` that fault ``kind`` can hit in lockstep: what ``rig run --fault`` accepts."""
+    accepted = []
+    for target in (*cfg.devices, *cfg.buses):
+        try:
+            parse(f"{target}.{kind}@{AT_S}:{DURATION_S}", cfg, "lockstep")
+        except ConfigError:
+            continue
+        accepted.append(target)
+    return accepted
+
+
 def cells():
-    for name, rig in EXPERIMENTS.items():
-        devices = config.read_document(rig)["devices"]
-        for device, kind in itertools.product(devices, FAULTS):
-            yield pytest.param(name, rig, device, kind, id=f"{name}-{device}-{kind}")
+    for name, rig in EXPERIMENTS:
+        cfg, _ = config.load(rig)
+        for kind in KINDS:
+            for device in applicable(cfg, kind):
+                yield pytest.param(name, rig, device, kind, id=f"{name}-{rig.stem}-{device}-{kind}")
 
 
 @pytest.mark.parametrize(("experiment", "rig", "device", "kind"), list(cells()))
@@ -87,22 +122,32 @@ def test_fault_matrix_cell(tmp_path, monkeypatch, experiment, rig, device, kind)
             written = commands.column(field_name(spec.name, spec.unit))
             limit = cfg.limits[spec.name]
             assert np.all((written >= limit.min) & (written <= limit.max)), spec.name
-    world = captured["backend"].world
-    world.advance_to(summary.duration_s + 0.1)  # past every input delay (the ESCs' 4 ms) after the closing command
+    backend = captured["backend"]
+    let_devices_run(backend, summary.duration_s + 1.0)
+    world = backend.world
     safe = {s.name: s.safe for s in cfg.exports() if s.direction == "command"}
     held = dict(zip([s.name for s in world.plant.inputs], world.sim._u))
     assert {name: held[name] for name in safe} == safe  # every output safe after the run
     period = 1.0 / cfg.rate_hz
-    stale_s = captured["devices"][device].stale_s
+    stale_s = max(captured["devices"][d].stale_s for d in captured["devices"] if d == device or cfg.devices[d].bus == device)
+    protocol = cfg.devices[device].protocol if device in cfg.devices else "bus"
+    if (protocol, kind) in UNDETECTABLE or (device, kind) in UNDETECTABLE:
+        return  # the invariants above hold; there is nothing to see (the reason is in UNDETECTABLE)
+    named = [r for _, r in log.channel("/events").messages if r["message"].startswith(f"{device}:") and r["level"] != "info"]
+    on_bus = [d for d, table in cfg.devices.items() if table.bus == device]
     if summary.stop_reason == "device_stale":
-        assert summary.stop_detail.startswith(f"{device}:"), summary.stop_detail
+        assert summary.stop_detail.split(":")[0] in (device, *on_bus), summary.stop_detail
         # A dropout silences the device at once; damaged bytes may still let a sample through now and then.
         last_possible = AT_S + (0.0 if kind == "dropout" else DURATION_S)
         assert AT_S < summary.duration_s <= last_possible + stale_s + 2 * period + 1e-9
     elif summary.stop_reason != "completed":
-        assert summary.stop_reason == "envelope_trip" and AT_S < summary.duration_s, summary.stop_detail
-    else:
-        health = summary.device_stats[device]
-        assert health["crc_errors"] + health["parse_errors"] + health["skipped_bytes"] + health["timeouts"] > 0
+        assert summary.stop_reason in ("envelope_trip", "board_watchdog") and AT_S < summary.duration_s, summary.stop_detail
+    elif not named:
+        counted = 0
+        for name in on_bus or [device]:
+            health = summary.device_stats[name]
+            counted += sum(health[k] for k in ("crc_errors", "parse_errors", "skipped_bytes", "timeouts", "stale", "out_of_order"))
+            counted += sum(v for k, v in health["extra"].items() if k.startswith("bus_") or k in ("implausible", "non_finite"))
+        assert counted > 0, "the fault left no trace: no stop, no event, no counter"
     if kind == "dropout":
         assert summary.stop_reason == "device_stale"

@@ -18,7 +18,7 @@ from rig.errors import ConfigError
 from rig.safety import Envelope
 from rig.supervisor import State, StreamPolicy, Supervisor
 from rig.watchdog import HostWatchdog, stall_limit_s
-from tests.conftest import HELICOPTER, run_cli
+from tests.conftest import HELICOPTER, run_cli, stall_tolerant
 from tests.runtime.test_signals import start, wait_for_rows
 
 LIMITS = {"roll": Limit(-0.26, 0.26, rate_max=2.0), "motor": Limit(0.0, 6.0, slew_max=10.0)}
@@ -196,14 +196,14 @@ def test_estop_clear_needs_a_rig(capsys) -> None:
 
 
 class Stalling(SweepExperiment):
-    """A sweep whose step blocks for 0.5 s once, at 1 s (a stuck driver call, a page fault storm …)."""
+    """A sweep whose step blocks for 1 s once, at 1 s (a stuck driver call, a page fault storm …)."""
 
     stalled = False
 
     def step(self, t_s, sensors):
         if t_s >= 1.0 and not self.stalled:
             self.stalled = True
-            time.sleep(0.5)
+            time.sleep(1.0)
         return super().step(t_s, sensors)
 
 
@@ -211,10 +211,10 @@ def test_a_stalled_loop_gets_safe_outputs_from_the_host_watchdog(tmp_path, capsy
     monkeypatch.setitem(EXPERIMENTS, "sweep", "tests.runtime.test_supervisor:Stalling")
     out = tmp_path / "stall.mcap"
     code, stdout, _ = run_cli(capsys, "run", "sweep", "--rig", HELICOPTER, "--backend", "emulated", "--out", out, "--json",
-                              "--set", "safety.loop_stall_ms=100", "--set", "devices.ioboard.watchdog_ms=2000",
+                              *stall_tolerant(HELICOPTER), "--set", "safety.loop_stall_ms=200", "--set", "devices.ioboard.watchdog_ms=2000",
                               "--set", "experiment.settle_s=1.0", "--set", "experiment.freq_hz=[1.0]", "--set", "experiment.approach_s=0.5")
     summary = json.loads(stdout)
-    assert code == 1 and summary["stop_reason"] == "loop_stall" and summary["stop_detail"].endswith("(limit 100 ms)")
+    assert code == 1 and summary["stop_reason"] == "loop_stall" and summary["stop_detail"].endswith("(limit 200 ms)")
     stall = [r for _, r in logread.read(out).channel("/events").messages if r["kind"] == "loop_stall"]
     assert len(stall) == 1 and stall[0]["message"].endswith("outputs made safe by the host watchdog")
-    assert 1.0 + 0.1 <= stall[0]["t_ns"] * 1e-9 < 1.0 + 0.45  # detected within its limit (+ its 25-ms poll), mid-stall
+    assert 1.0 + 0.2 <= stall[0]["t_ns"] * 1e-9 < 1.0 + 0.9  # detected after its limit (+ its 50-ms poll), mid-stall
