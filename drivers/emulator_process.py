@@ -227,11 +227,12 @@ def _build(doc: dict, step_s: float, clock_s: Callable[[], float], folder: str, 
 
 
 def fault_schedule(emulators: Emulators, faults: list[dict]) -> list[tuple[float, Callable[[], None]]]:
-    """(run time [s], action) of every fault's start and end, in time order (``rig.faults.Fault.as_dict``)."""
+    """(run time [s], action) of every unplug's start and end, in time order (``rig.faults.Fault.as_dict``; the other
+    kinds act inside the emulators, ``drivers.faulty``, or in the host)."""
     actions = []
     for fault in faults:
-        pty = emulators.by_device[fault["device"]]
         if fault["kind"] == "unplug":
+            pty = emulators.by_device[fault["device"]]
             actions += [(fault["at_s"], pty.unplug), (fault["at_s"] + fault["duration_s"], pty.plug)]
     return sorted(actions, key=lambda action: action[0])
 

@@ -93,9 +93,11 @@ class FaultyEmulator:
             self._held = out if self._held is None else self._held + out
             self._release_at = window[2]
             out = type(out)()
-        else:  # reorder: this one waits, the one it waited behind (if any) goes out after the next
-            held, self._held, self._release_at = self._held, out, window[2]
-            out = held if held is not None else type(out)()
+        elif self._held is None:  # reorder: this one waits for the next …
+            self._held, self._release_at = out, window[2]
+            out = type(out)()
+        else:  # … which overtakes it
+            out, self._held, self._release_at = out + self._held, None, None
         return released + out if released is not None else out
 
     def _release(self, now: float, window: Window | None) -> Any:

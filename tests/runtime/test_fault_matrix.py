@@ -27,19 +27,21 @@ from rig.commands.run import build_experiment
 from rig.errors import ConfigError
 from rig.faults import KINDS, Fault, parse
 from rig.session import field_name
-from tests.conftest import HELICOPTER, ROOT
+from tests.conftest import HELICOPTER, ROOT, stall_tolerant
 
 GIMBAL_QUAD = ROOT / "rigs" / "gimbal-quad.toml"
 DRONECAN = ROOT / "rigs" / "gimbal-quad-dronecan.toml"
+MAVLINK = ROOT / "rigs" / "gimbal-quad-mavlink.toml"
 EXPERIMENTS = [
     ("sweep", HELICOPTER), ("staircase", HELICOPTER), ("delay", HELICOPTER), ("landing", HELICOPTER),
-    ("hold", GIMBAL_QUAD), ("disturbance", GIMBAL_QUAD), ("hold", DRONECAN),
+    ("hold", GIMBAL_QUAD), ("disturbance", GIMBAL_QUAD), ("hold", DRONECAN), ("hold", MAVLINK),
 ]
 AT_S, DURATION_S, END_S = 0.5, 0.3, 1.5
 # Faults no host can tell from the real thing, with why; the invariants still hold for them.
 UNDETECTABLE = {  # (protocol or device, kind) → why
     ("razor", "reorder"): "the Razor's frames carry no sequence number or timestamp",
     ("razor", "spikes"): "in-range spikes on a checksum-less stream look like motion",
+    ("mavlink_fc", "spikes"): "in-range spikes in a well-formed HIGHRES_IMU look like motion",
     ("canopen_encoder", "stuck"): "a repeated position PDO looks like a still joint (PDOs have no sequence number)",
     ("canopen_encoder", "reorder"): "a position PDO has no sequence number",
     ("enc_yaw", "spikes"): "yaw turns freely: it has no limits, so no rate check",
@@ -151,3 +153,37 @@ def test_fault_matrix_cell(tmp_path, monkeypatch, experiment, rig, device, kind)
         assert counted > 0, "the fault left no trace: no stop, no event, no counter"
     if kind == "dropout":
         assert summary.stop_reason == "device_stale"
+
+
+def emulated_cells():
+    """The faults only real time has — a pulled USB cable, a stalled host loop — against every experiment."""
+    for name, rig in EXPERIMENTS[:6]:
+        board = next(d for d, t in config.read_document(rig)["devices"].items() if t["protocol"] == "ioboard")
+        yield pytest.param(name, rig, board, "unplug", id=f"{name}-{rig.stem}-{board}-unplug")
+        yield pytest.param(name, rig, "loop", "stall", id=f"{name}-{rig.stem}-loop-stall")
+
+
+@pytest.mark.parametrize(("experiment", "rig", "device", "kind"), list(emulated_cells()))
+def test_fault_matrix_emulated_cell(tmp_path, experiment, rig, device, kind) -> None:
+    """As the lockstep cells, from the log alone (the plant lives in the emulator process): no exception, a
+    finalized log, commands inside their limits on every cycle, and the fault seen — the unplugged board's
+    ``link_lost`` event, or the stall stopping the run (``loop_stall``, the host watchdog's limit 100 ms)."""
+    sets = ["plant.disturbances.load.mass_kg=0.02"] if experiment == "disturbance" else []
+    sets += [a for a in stall_tolerant(rig) if a != "--set"] + ["safety.loop_stall_ms=100"]
+    cfg, doc = config.load(rig, sets)
+    out = tmp_path / "cell.mcap"
+    summary = session.run(cfg, doc, EndsAt(build_experiment(experiment, cfg)), "emulated", str(out),
+                          faults=[Fault(device, kind, AT_S, DURATION_S)])
+    log = logread.read(out)
+    assert log.finalized and not log.damaged
+    commands = log.channel("/commands")
+    for spec in cfg.exports():
+        if spec.direction == "command" and spec.name in cfg.limits:
+            written = commands.column(field_name(spec.name, spec.unit))
+            assert np.all((written >= cfg.limits[spec.name].min) & (written <= cfg.limits[spec.name].max)), spec.name
+    kinds = [r["kind"] for _, r in log.channel("/events").messages]
+    if kind == "unplug":
+        assert "link_lost" in kinds and summary.stop_reason in ("completed", "device_stale")
+    else:
+        assert summary.stop_reason == "loop_stall" and "loop_stall" in kinds
+
