@@ -67,6 +67,7 @@ def test_sigkill_of_the_process_group_loses_at_most_the_last_second(tmp_path, ca
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1800)
 def test_one_hundred_sigkills(tmp_path, capsys) -> None:
     rng = random.Random(12)
     losses = [kill_and_recover(tmp_path, capsys, rng, k) for k in range(100)]
