@@ -1,14 +1,15 @@
 """One experiment run: backend + drivers + safety + fixed-rate loop + MCAP log, end to end.
 
 Every cycle: send each polled device its request → gather replies and
-streamed samples from all devices (none blocks another) → stop if any device's
-newest sample is older than its staleness limit → check the envelope → step the
-experiment on the latest values → clamp → write each device → add the cycle's
-rows to the log's column channels; each device's samples are logged at the
-device's own rate. Whatever ends the run (completion, an envelope trip, a stale
-or dead device, Ctrl-C/SIGTERM), outputs are made safe and the log is finalized
-with the timing statistics, the device health counters and the reason the run
-stopped.
+streamed samples from all devices (none blocks another) → the supervisor's
+decision (``rig.supervisor``: arming, each device's sample age, device alarms,
+the envelope) → step the experiment on the latest values (or hold the last
+outputs, or write the safe values) → clamp and slew-limit → write each device →
+log the cycle's rows; each device's samples are logged at the device's own
+rate. Whatever ends the run (completion, a trip, a stale or dead device, a
+stalled loop, an e-stop, Ctrl-C/SIGTERM), outputs are made safe and the log is
+finalized with the timing statistics, the device health counters and the
+reason the run stopped.
 """
 
 from __future__ import annotations
