@@ -37,6 +37,7 @@ import numpy as np
 
 OUTPUT_KINDS = ("dropout", "corrupt", "garbage", "delay", "reorder", "stuck", "clock_jump")
 VALUE_KINDS = ("spikes", "nan")
+BUS_KINDS = ("bus_off", "error_flood")  # applied by the lockstep CAN bus itself (drivers.canbus.LockstepCanBus)
 TIME_RESOLUTION_S = 1e-9  # the lockstep clock runs in ns: a release "at" the window's end may read 1 ns early
 GARBAGE_BYTES = 16
 SPIKE = 0.3
@@ -163,20 +164,21 @@ class FaultyWorld:
         return self._read("state", t)
 
 
-def _windows(device: str, faults: Sequence[dict[str, Any]], kinds: Sequence[str]) -> list[Window]:
-    return [(f["kind"], f["at_s"], f["at_s"] + f["duration_s"]) for f in faults if f["device"] == device and f["kind"] in kinds]
+def windows(target: str, faults: Sequence[dict[str, Any]], kinds: Sequence[str]) -> list[Window]:
+    """(kind, start, end) of every fault of ``kinds`` on ``target`` (a device or a bus; ``Fault.as_dict`` records)."""
+    return [(f["kind"], f["at_s"], f["at_s"] + f["duration_s"]) for f in faults if f["device"] == target and f["kind"] in kinds]
 
 
 def world_view(world: Any, device: str, faults: Sequence[dict[str, Any]]) -> Any:
     """``world`` as device ``device`` sees it under the value ``faults`` (``rig.faults.Fault.as_dict``) naming it."""
-    windows = _windows(device, faults, VALUE_KINDS)
-    return FaultyWorld(world, windows, seed=len(device)) if windows else world
+    found = windows(device, faults, VALUE_KINDS)
+    return FaultyWorld(world, found, seed=len(device)) if found else world
 
 
 def wrap(emulator: Any, device: str, faults: Sequence[dict[str, Any]], clock_s: Callable[[], float]) -> Any:
     """``emulator`` behind the output ``faults`` that name ``device``."""
-    windows = _windows(device, faults, OUTPUT_KINDS)
-    return FaultyEmulator(emulator, windows, clock_s, seed=len(device)) if windows else emulator
+    found = windows(device, faults, OUTPUT_KINDS)
+    return FaultyEmulator(emulator, found, clock_s, seed=len(device)) if found else emulator
 
 
 def build(factory: Callable[..., Any], cfg: Any, device: str, world: Any, clock_s: Callable[[], float],

@@ -125,13 +125,13 @@ def _lockstep(cfg: RigConfig, document: dict[str, Any], faults: Sequence[Fault])
     emulators = {}
     links = {}
     can_buses: dict[str, LockstepCanBus] = {}
+    injected = [f.as_dict() for f in faults]
     for name, device in cfg.devices.items():
         factory = registry.resolve(registry.PROTOCOLS[device.protocol].emulator)
-        emulators[name] = faulty.build(factory, cfg, name, world, clock.now_s, [f.as_dict() for f in faults])
+        emulators[name] = faulty.build(factory, cfg, name, world, clock.now_s, injected)
         if device.bus and cfg.buses[device.bus].transport in CAN_TRANSPORTS:
             if device.bus not in can_buses:
-                windows = [(f.kind, f.at_s, f.at_s + f.duration_s) for f in faults if f.device == device.bus]
-                can_buses[device.bus] = LockstepCanBus(clock, windows)
+                can_buses[device.bus] = LockstepCanBus(clock, faulty.windows(device.bus, injected, faulty.BUS_KINDS))
             hub = can_buses[device.bus]
             hub.attach(emulators[name])
             links[name] = hub.endpoint()

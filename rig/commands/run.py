@@ -20,16 +20,13 @@ from collections.abc import Iterator
 from experiments.base import EXPERIMENTS, Experiment, experiment_class
 from plants import registry as plant_registry
 from rig import estop, faults, outputs, realtime, schema, session
-from rig.backends import BACKENDS
+from rig.backends import BACKENDS, VIRTUAL_BACKENDS
 from rig.commands._common import add_rig_arguments, load_rig, print_json, progress_bar
 from rig.config import RigConfig
 from rig.errors import ConfigError
 from rig.loop import STOP
 from rig.plancheck import DEFAULT_MAX_DURATION_S, check_plan
 from rig.processes import TERMINATING_SIGNALS
-
-
-REAL_TIME_BACKENDS = ("bench", "emulated")  # where an e-stop is latched and ``rig estop`` reaches the run
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -136,7 +133,7 @@ def main(args: argparse.Namespace) -> int:
                 print(f"rig run: {message}", file=sys.stderr)
         options = {"source": args.rig, "overwrite": args.overwrite, "max_duration_s": args.max_duration, "faults": injected,
                    "view": args.view}
-        real_time = args.backend in REAL_TIME_BACKENDS
+        real_time = args.backend not in VIRTUAL_BACKENDS  # where rig estop reaches the run and an e-stop latches
         if real_time and (held := estop.latched(cfg.name)) is not None:
             raise ConfigError("--rig", f"{cfg.name} is e-stopped since {held['since']} ({held['reason']}); "
                                        f"`rig estop --clear --rig {args.rig}` re-arms it")

@@ -71,6 +71,19 @@ class EndsAt:
         return out
 
 
+def checked_log(cfg, out) -> logread.Log:
+    """The cell's log, asserted finalized and undamaged, every written command inside its limits on every cycle."""
+    log = logread.read(out)
+    assert log.finalized and not log.damaged
+    commands = log.channel("/commands")
+    for spec in cfg.exports():
+        if spec.direction == "command" and spec.name in cfg.limits:
+            written = commands.column(field_name(spec.name, spec.unit))
+            limit = cfg.limits[spec.name]
+            assert np.all((written >= limit.min) & (written <= limit.max)), spec.name
+    return log
+
+
 def let_devices_run(backend, until_s: float) -> None:
     """Advance the (closed) lockstep backend's clock to ``until_s`` [s], every emulator handling its own due events."""
     clock = backend.clock
@@ -116,14 +129,7 @@ def test_fault_matrix_cell(tmp_path, monkeypatch, experiment, rig, device, kind)
     out = tmp_path / "cell.mcap"
     summary = session.run(cfg, doc, EndsAt(build_experiment(experiment, cfg)), "lockstep", str(out),
                           faults=[Fault(device, kind, AT_S, DURATION_S)])
-    log = logread.read(out)
-    assert log.finalized and not log.damaged
-    commands = log.channel("/commands")
-    for spec in cfg.exports():
-        if spec.direction == "command" and spec.name in cfg.limits:
-            written = commands.column(field_name(spec.name, spec.unit))
-            limit = cfg.limits[spec.name]
-            assert np.all((written >= limit.min) & (written <= limit.max)), spec.name
+    log = checked_log(cfg, out)
     backend = captured["backend"]
     let_devices_run(backend, summary.duration_s + 1.0)
     world = backend.world
@@ -174,13 +180,7 @@ def test_fault_matrix_emulated_cell(tmp_path, experiment, rig, device, kind) -> 
     out = tmp_path / "cell.mcap"
     summary = session.run(cfg, doc, EndsAt(build_experiment(experiment, cfg)), "emulated", str(out),
                           faults=[Fault(device, kind, AT_S, DURATION_S)])
-    log = logread.read(out)
-    assert log.finalized and not log.damaged
-    commands = log.channel("/commands")
-    for spec in cfg.exports():
-        if spec.direction == "command" and spec.name in cfg.limits:
-            written = commands.column(field_name(spec.name, spec.unit))
-            assert np.all((written >= cfg.limits[spec.name].min) & (written <= cfg.limits[spec.name].max)), spec.name
+    log = checked_log(cfg, out)
     kinds = [r["kind"] for _, r in log.channel("/events").messages]
     if kind == "unplug":
         assert "link_lost" in kinds and summary.stop_reason in ("completed", "device_stale")
