@@ -7,6 +7,8 @@ matrices, the skew matrix, and the Euler-rate map
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -17,7 +19,7 @@ def skew(v: np.ndarray) -> np.ndarray:
 
 def euler_to_matrix(phi: float, theta: float, psi: float) -> np.ndarray:
     """R = Rz(ψ) Ry(θ) Rx(φ) [angles in rad]; maps body vectors to NED."""
-    cf, sf, ct, st, cp, sp = np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta), np.cos(psi), np.sin(psi)
+    cf, sf, ct, st, cp, sp = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta), math.cos(psi), math.sin(psi)
     return np.array([
         [cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf],
         [sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf],
@@ -26,27 +28,28 @@ def euler_to_matrix(phi: float, theta: float, psi: float) -> np.ndarray:
 
 
 def matrix_to_euler(r: np.ndarray) -> np.ndarray:
-    """(φ, θ, ψ) [rad] of a ZYX rotation matrix."""
-    return np.array([np.arctan2(r[2, 1], r[2, 2]), -np.arcsin(np.clip(r[2, 0], -1.0, 1.0)), np.arctan2(r[1, 0], r[0, 0])])
+    """(φ, θ, ψ) [rad] of one ZYX rotation matrix (3 × 3; scalar math: this runs every control cycle)."""
+    (r00, _, _), (r10, _, _), (r20, r21, r22) = np.asarray(r, dtype=float).tolist()
+    return np.array([math.atan2(r21, r22), -math.asin(min(max(r20, -1.0), 1.0)), math.atan2(r10, r00)])
 
 
 def euler_rates(phi: float, theta: float, omega: np.ndarray) -> np.ndarray:
-    """(φ', θ', ψ') [rad/s] from body rates ω [rad/s] (eq. 5.19)."""
-    sf, cf, tt, ct = np.sin(phi), np.cos(phi), np.tan(theta), np.cos(theta)
-    wx, wy, wz = omega
+    """(φ', θ', ψ') [rad/s] from body rates ω [rad/s] (eq. 5.19); scalar angles."""
+    sf, cf, tt, ct = math.sin(phi), math.cos(phi), math.tan(theta), math.cos(theta)
+    wx, wy, wz = (float(w) for w in omega)
     return np.array([wx + sf * tt * wy + cf * tt * wz, cf * wy - sf * wz, (sf * wy + cf * wz) / ct])
 
 
 def tilt_from_gravity(g_body: np.ndarray) -> tuple[float, float]:
     """(φ, θ) [rad] from the gravity direction in body axes (NED: g points along +z)."""
-    gx, gy, gz = g_body
-    return float(np.arctan2(gy, gz)), float(np.arctan2(-gx, np.hypot(gy, gz)))
+    gx, gy, gz = (float(g) for g in g_body)
+    return math.atan2(gy, gz), math.atan2(-gx, math.hypot(gy, gz))
 
 
 def heading_from_magnetometer(m_body: np.ndarray, phi: float, theta: float) -> float:
     """ψ [rad] from the body magnetic field after de-rotating roll and pitch."""
-    cf, sf, ct, st = np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta)
-    mx, my, mz = m_body
+    cf, sf, ct, st = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta)
+    mx, my, mz = (float(m) for m in m_body)
     xh = mx * ct + my * st * sf + mz * st * cf
     yh = my * cf - mz * sf
-    return float(np.arctan2(-yh, xh))
+    return math.atan2(-yh, xh)

@@ -50,6 +50,7 @@ actuator and loop delay; the rig files' ``[experiment.hold]`` gains come from it
 from __future__ import annotations
 
 import math
+import operator
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -70,6 +71,11 @@ AXES = ("roll", "pitch", "yaw")
 def wrap_angle(angle: np.ndarray) -> np.ndarray:
     """Angles [rad] wrapped to [−π, π)."""
     return (angle + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def wrap(angle: float) -> float:
+    """One angle [rad] wrapped to [−π, π) (``wrap_angle`` on a float, without NumPy)."""
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def _controllable(rows: np.ndarray) -> list[int]:
@@ -118,22 +124,29 @@ class TorqueMixer:
         self.axes = [AXES[k] for k in _controllable(matrix * scale)]
         self._kept = kept = [AXES.index(a) for a in self.axes]
         self._gain = scale[:, None] * np.linalg.pinv((matrix * scale)[kept])  # (m, len(kept)) [N per N·m]
+        self._gain_rows = self._gain.tolist()
         self.authority_nm = np.zeros(3)
         self.authority_nm[kept] = 1.0 / np.max(np.abs(self._gain) / scale[:, None], axis=0)
 
-    def mix(self, torque_nm: np.ndarray) -> dict[str, float]:
-        """Commands by channel name: ``motorI`` [µs], ``tiltI`` [rad], saturated at ESC range and servo travel."""
-        comp = self._gain @ np.asarray(torque_nm, dtype=float)[self._kept]
-        comp[: self.rotors] += self.base_thrust_n
-        if self.tilting:
-            v, h = np.split(comp, 2)
-            v = np.maximum(v, 0.0)
-            beta = np.clip(np.arctan2(h, v), -self.tilt_limit_rad, self.tilt_limit_rad)
-            thrust = np.hypot(v, h)
-        else:
-            thrust, beta = np.maximum(comp, 0.0), np.zeros(0)
-        speed = np.sqrt(np.minimum(thrust, self.max_thrust_n) / self.k_f)
-        values = np.concatenate([esc_command_for_speed(speed, self.esc), beta])
+    def mix(self, torque_nm: Sequence[float]) -> dict[str, float]:
+        """Commands by channel name: ``motorI`` [µs], ``tiltI`` [rad], saturated at ESC range and servo travel.
+
+        Scalar math on the rotor path (it runs every control cycle); NumPy for the tilting layouts.
+        """
+        torque = np.asarray(torque_nm, dtype=float).tolist()
+        demand = [torque[k] for k in self._kept]
+        comp = [sum(map(operator.mul, row, demand)) for row in self._gain_rows]
+        base, limit, esc = self.base_thrust_n, self.max_thrust_n, self.esc
+        for i in range(self.rotors):
+            comp[i] += base
+        if not self.tilting:
+            return {name: esc_command_for_speed(math.sqrt(min(max(c, 0.0), limit) / self.k_f), esc)
+                    for name, c in zip(self.names, comp)}
+        v, h = np.split(np.array(comp), 2)
+        v = np.maximum(v, 0.0)
+        beta = np.clip(np.arctan2(h, v), -self.tilt_limit_rad, self.tilt_limit_rad)
+        speed = np.sqrt(np.minimum(np.hypot(v, h), limit) / self.k_f)
+        values = np.concatenate([esc_command_for_speed(speed, esc), beta])
         return dict(zip(self.names, values.tolist()))
 
 
@@ -168,12 +181,16 @@ class AttitudeHold:
         ``gyro_rad_s`` the body rates [rad/s], ``dt`` [s] the time since the previous step.
         The error is wrapped to [−π, π), so a yaw near ±π takes the short way.
         """
-        rates = euler_rates(attitude_rad[0], attitude_rad[1], np.asarray(gyro_rad_s, dtype=float))
-        reference = np.asarray(reference_rad, dtype=float)
-        measured = reference - wrap_angle(reference - np.asarray(attitude_rad, dtype=float))
+        phi, theta, _ = attitude = np.asarray(attitude_rad, dtype=float).tolist()
+        rates = euler_rates(phi, theta, gyro_rad_s).tolist()
+        reference = np.asarray(reference_rad, dtype=float).tolist()
+        offset = self.torque_offset_nm.tolist()
+        torque = [0.0, 0.0, 0.0]
         for k, pid in enumerate(self.pids):
-            self.torque_nm[k] = pid.step(measured[k], dt, setpoint=reference[k], rate=rates[k])
-        return self.mixer.mix(self.torque_nm + self.torque_offset_nm)
+            measured = reference[k] - wrap(reference[k] - attitude[k])
+            torque[k] = pid.step(measured, dt, setpoint=reference[k], rate=rates[k])
+        self.torque_nm[:] = torque
+        return self.mixer.mix([t + o for t, o in zip(torque, offset)])
 
     def state(self) -> dict[str, object]:
         """Torque demand [N·m] and each axis's PID state."""

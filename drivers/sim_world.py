@@ -37,7 +37,14 @@ class SimWorld:
 
     def set_input(self, index: int, value: float, t: float) -> None:
         """Set plant input ``index`` to ``value`` from time ``t`` on."""
-        self._u[index] = value
+        self.set_inputs({index: value}, t)
+
+    def set_inputs(self, values: dict[int, float], t: float) -> None:
+        """Set plant inputs ``{index: value}`` from time ``t`` on (one command frame: one change of the input vector)."""
+        if not values:
+            return
+        for index, value in values.items():
+            self._u[index] = value
         self.sim.set_input(self._u.copy(), t)
 
     def outputs(self, t: float) -> np.ndarray:

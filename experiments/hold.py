@@ -37,7 +37,7 @@ from typing import Any, Literal
 import numpy as np
 
 from controllers.attitude import matrix_to_euler
-from controllers.attitude_hold import AXES, AttitudeHold, TorqueMixer, wrap_angle
+from controllers.attitude_hold import AXES, AttitudeHold, TorqueMixer, wrap
 from controllers.estimators import DCMFilter, VectorKalmanFilter
 from experiments.base import ExperimentBase, Plan, SensorView, Span
 from plants.base import Plant
@@ -136,15 +136,16 @@ class HoldExperiment(ExperimentBase):
                                                  mag_noise=k.mag_noise, gyro_bias=k.gyro_bias_rad_s)
                               if params.estimator == "kalman" else DCMFilter(kp=params.dcm.kp, ki=params.dcm.ki))
         self.reference = np.array(params.reference_rad, dtype=float)
+        self._reference = self.reference.tolist()
         self._x = np.zeros(len(plant.states))
         self._t_prev: float | None = None
         self._imu_prev: float | None = None
         self._attitude = np.full(3, math.nan)
         self._gyro_seen = False
         self._count = 0
-        self._sum_sq = np.zeros(3)
-        self._max_abs = np.zeros(3)
-        self._recent: collections.deque[tuple[float, np.ndarray]] = collections.deque()
+        self._sum_sq = [0.0, 0.0, 0.0]
+        self._max_abs = [0.0, 0.0, 0.0]
+        self._recent: collections.deque[tuple[float, list[float]]] = collections.deque()
 
     def plan(self) -> Plan:
         """Duration, the base throttle on every rotor, and the reference on the joint channels of its axes."""
@@ -198,22 +199,24 @@ class HoldExperiment(ExperimentBase):
             commands = self.hold.step(self._attitude, sensors.vector(f"{self.params.imu}.gyro"), self.reference, dt)
         else:
             commands = self.hold.mixer.mix(np.zeros(3))
-        error = wrap_angle(self.reference - self._attitude)
+        attitude = self._attitude.tolist()
+        error = [wrap(r - a) for r, a in zip(self._reference, attitude)]
         if engaged:
             self._score(t_s, error)
         record: dict[str, Any] = {"engaged": engaged, "imu_age_s": sensors.age_s(self._gyro_x)}
+        torque = self.hold.torque_nm.tolist()
         for k, axis in enumerate(AXES):
-            record[f"{axis}_ref_rad"] = float(self.reference[k])
-            record[f"{axis}_rad"] = float(self._attitude[k])
-            record[f"{axis}_error_rad"] = float(error[k])
-            record[f"{axis}_torque_nm"] = float(self.hold.torque_nm[k])
+            record[f"{axis}_ref_rad"] = self._reference[k]
+            record[f"{axis}_rad"] = attitude[k]
+            record[f"{axis}_error_rad"] = error[k]
+            record[f"{axis}_torque_nm"] = torque[k]
         return commands, record
 
-    def _score(self, t_s: float, error: np.ndarray) -> None:
-        magnitude = np.abs(error)
+    def _score(self, t_s: float, error: list[float]) -> None:
+        magnitude = [abs(e) for e in error]
         self._count += 1
-        self._sum_sq += magnitude**2
-        self._max_abs = np.maximum(self._max_abs, magnitude)
+        self._sum_sq = [total + m * m for total, m in zip(self._sum_sq, magnitude)]
+        self._max_abs = [max(peak, m) for peak, m in zip(self._max_abs, magnitude)]
         self._recent.append((t_s, magnitude))
         while t_s - self._recent[0][0] > FINAL_WINDOW_S:
             self._recent.popleft()
@@ -225,7 +228,7 @@ class HoldExperiment(ExperimentBase):
         1 s of them. NaN if the controller never engaged.
         """
         if self._count:
-            rms, peak = np.sqrt(self._sum_sq / self._count), self._max_abs
+            rms, peak = np.sqrt(np.array(self._sum_sq) / self._count), self._max_abs
             final = np.mean([m for _, m in self._recent], axis=0)
         else:
             rms = peak = final = np.full(3, math.nan)

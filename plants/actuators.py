@@ -63,8 +63,9 @@ def esc_speed_target(command: np.ndarray, p: EscParams) -> np.ndarray:
 
 
 def esc_command_for_speed(speed_rad_s: np.ndarray, p: EscParams) -> np.ndarray:
-    """Inverse of ``esc_speed_target`` above the deadband: the command giving ``speed_rad_s``."""
-    n = p.deadband + (1.0 - p.deadband) * np.asarray(speed_rad_s) / p.speed_max_rad_s
+    """Inverse of ``esc_speed_target`` above the deadband: the command giving ``speed_rad_s`` (a float gives a float)."""
+    speed = speed_rad_s if isinstance(speed_rad_s, float) else np.asarray(speed_rad_s)
+    n = p.deadband + (1.0 - p.deadband) * speed / p.speed_max_rad_s
     return n if p.command == "normalized" else p.us_min + n * (p.us_max - p.us_min)
 
 

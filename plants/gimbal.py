@@ -143,7 +143,7 @@ class GimbalBench(VectorPlant):
     # Vectors of body k are in body k's own axes; R_k = R_ak(q_k) takes them to body k − 1.
     def _chain(self, q: list[Lane], dq: list[Lane], ops: Ops):
         """Joint rotations ``(a_k, cos, sin)``, body rates ω_k [rad/s] and the NED ``e_z`` in each body's axes."""
-        joints = [(a, ops.cos(angle), ops.sin(angle)) for a, angle in zip(self.axes, q)]
+        joints = self._joints(q, ops)
         w, down, prev_w, prev_down = [], [], (0.0, 0.0, 0.0), (0.0, 0.0, 1.0)
         for (a, cq, sq), rate in zip(joints, dq):
             prev_w = lanes.add(lanes.unrotate(a, cq, sq, prev_w), lanes.unit(a, rate))
@@ -151,6 +151,10 @@ class GimbalBench(VectorPlant):
             w.append(prev_w)
             down.append(prev_down)
         return joints, w, down
+
+    def _joints(self, q: list[Lane], ops: Ops) -> list[tuple[int, Lane, Lane]]:
+        """Joint rotations ``(a_k, cos q_k, sin q_k)``, outer ring first."""
+        return [(a, ops.cos(angle), ops.sin(angle)) for a, angle in zip(self.axes, q)]
 
     def _vehicle(self, t: float, c: SimpleNamespace, ops: Ops) -> tuple[Cols, Vec]:
         """Inertia [kg·m²] about the pivot and first moment Σ m r [kg·m] of bar + vehicle (+ load), body axes."""
@@ -177,7 +181,7 @@ class GimbalBench(VectorPlant):
     def attitude(self, x: np.ndarray) -> np.ndarray:
         """Vehicle rotation matrix (body → NED) for states ``x``."""
         xs, _, ops = self._lanes(x, None)
-        joints, _, _ = self._chain(xs[0:3], xs[3:6], ops)
+        joints = self._joints(xs[0:3], ops)
         columns = []
         for k in range(3):
             col = lanes.unit(k)

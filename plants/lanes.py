@@ -173,6 +173,8 @@ def unrotate(axis: int, c: Lane, s: Lane, v: Vec) -> Vec:
 
 def matrix(cols: Cols, ops: Ops) -> np.ndarray:
     """A ``(..., 3, 3)`` array from a matrix given by columns."""
+    if ops is MATH:
+        return np.array(cols, dtype=float).T
     return np.stack([join(col, ops) for col in cols], axis=-1)
 
 

@@ -92,6 +92,7 @@ class Simulator:
         self.delay_s = delay_s
         self.substeps = default_substeps(plant, step_s) if substeps is None else substeps
         self.noise_std = np.broadcast_to(np.asarray(noise_std, dtype=float), (len(plant.outputs),)).copy()
+        self._noisy = bool(self.noise_std.any())
         self._rng = np.random.default_rng(seed)
         self.t = 0.0
         self.x = plant.initial_state().astype(float)
@@ -133,7 +134,7 @@ class Simulator:
     def output(self, noisy: bool = True) -> np.ndarray:
         """Plant outputs now; with measurement noise unless ``noisy`` is False."""
         y = self.plant.h(self.t, self.x, self._u, self.plant.params)
-        if noisy and self.noise_std.any():
+        if noisy and self._noisy:
             y = y + self.noise_std * self._rng.standard_normal(len(y))
         return y
 

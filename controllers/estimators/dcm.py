@@ -2,9 +2,20 @@
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
+
 import numpy as np
 
-from controllers.attitude import euler_to_matrix, heading_from_magnetometer, matrix_to_euler, skew, tilt_from_gravity
+from controllers.attitude import euler_to_matrix, heading_from_magnetometer, matrix_to_euler, tilt_from_gravity
+
+
+def _dot(a: Sequence[float], b: Sequence[float]) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _cross(a: Sequence[float], b: Sequence[float]) -> list[float]:
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
 
 
 class DCMFilter:
@@ -25,34 +36,40 @@ class DCMFilter:
         self.bias[:] = 0.0
         self._started = False
 
-    def _renormalize(self) -> None:
-        x, y = self.r[0], self.r[1]
-        err = x @ y
-        x2, y2 = x - 0.5 * err * y, y - 0.5 * err * x
-        z2 = np.cross(x2, y2)
-        for i, v in enumerate((x2, y2, z2)):
-            self.r[i] = 0.5 * (3.0 - v @ v) * v
+    @staticmethod
+    def _renormalize(r: list[list[float]]) -> list[list[float]]:
+        """Rows x, y share their orthogonality error, z = x × y, each row scaled back to unit length (first order)."""
+        x, y = r[0], r[1]
+        err = _dot(x, y)
+        x2 = [a - 0.5 * err * b for a, b in zip(x, y)]
+        y2 = [b - 0.5 * err * a for a, b in zip(x, y)]
+        return [[0.5 * (3.0 - _dot(v, v)) * c for c in v] for v in (x2, y2, _cross(x2, y2))]
 
     def step(self, measurement: tuple[np.ndarray, np.ndarray, np.ndarray], dt: float) -> np.ndarray:
-        """(φ, θ, ψ) [rad] after one sample of (gyro, accel, mag)."""
+        """(φ, θ, ψ) [rad] after one sample of (gyro, accel, mag).
+
+        Scalar math on 3-vectors (it runs at the IMU's rate, in the loop and in the Razor's emulator).
+        """
         gyro, accel, mag = measurement
-        g_meas = -np.asarray(accel, dtype=float)
-        g_meas = g_meas / np.linalg.norm(g_meas)
+        down = [-float(a) for a in accel]
+        norm = math.sqrt(_dot(down, down))
+        g_meas = [d / norm for d in down]
         if not self._started:
             phi, theta = tilt_from_gravity(g_meas)
             self.r = euler_to_matrix(phi, theta, heading_from_magnetometer(mag, phi, theta))
             self._started = True
             return matrix_to_euler(self.r)
-        g_est = self.r[2]  # R^T e_z: gravity direction in body axes
-        error = np.cross(g_meas, g_est)
-        phi, theta, psi = matrix_to_euler(self.r)
-        psi_mag = heading_from_magnetometer(mag, phi, theta)
-        yaw_err = (psi_mag - psi + np.pi) % (2 * np.pi) - np.pi
-        error += g_est * yaw_err
-        self.bias -= self.ki * error * dt
-        w = np.asarray(gyro) - self.bias + self.kp * error
-        self.r = self.r @ (np.eye(3) + skew(w) * dt)
-        self._renormalize()
+        r = self.r.tolist()
+        g_est = r[2]  # R^T e_z: gravity direction in body axes
+        phi, theta, psi = matrix_to_euler(self.r).tolist()
+        yaw_err = (heading_from_magnetometer(mag, phi, theta) - psi + math.pi) % (2 * math.pi) - math.pi
+        error = [e + g * yaw_err for e, g in zip(_cross(g_meas, g_est), g_est)]
+        bias = [b - self.ki * e * dt for b, e in zip(self.bias.tolist(), error)]
+        wx, wy, wz = (float(g) - b + self.kp * e for g, b, e in zip(gyro, bias, error))
+        step = ((1.0, -wz * dt, wy * dt), (wz * dt, 1.0, -wx * dt), (-wy * dt, wx * dt, 1.0))  # I + [w]× dt
+        columns = list(zip(*step))
+        self.bias[:] = bias
+        self.r = np.array(self._renormalize([[_dot(row, col) for col in columns] for row in r]))
         return matrix_to_euler(self.r)
 
     def state(self) -> dict[str, list[float]]:

@@ -73,12 +73,14 @@ class PayloadError(ValueError):
 
 def _fit(owner: object, name: str, value: object, ctype: str) -> None:
     """Raise ``FieldRangeError`` unless ``value`` is an integer that fits wire type ``ctype``."""
+    low, high = _LIMITS[ctype]
+    if type(value) is int and low <= value <= high:  # the common case, without building the label
+        return
     label = f"{type(owner).__name__}.{name}"
     try:
         number = operator.index(value)  # type: ignore[arg-type]
     except TypeError:
         raise FieldRangeError(label, f"{label} = {value!r} is not an integer") from None
-    low, high = _LIMITS[ctype]
     if not low <= number <= high:
         raise FieldRangeError(label, f"{label} = {number} does not fit {ctype} [{low}, {high}]")
 
@@ -88,6 +90,9 @@ def _fit_all(owner: object, name: str, values: tuple[object, ...], ctype: str, m
     if len(values) > max_len:
         label = f"{type(owner).__name__}.{name}"
         raise FieldRangeError(label, f"{label} has {len(values)} elements, at most {max_len} fit a frame")
+    low, high = _LIMITS[ctype]
+    if all(type(v) is int for v in values) and (not values or (low <= min(values) and max(values) <= high)):
+        return
     for i, value in enumerate(values):
         _fit(owner, f"{name}[{i}]", value, ctype)
 

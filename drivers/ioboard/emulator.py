@@ -58,13 +58,8 @@ class PlantPort:
 
     def counts(self, t: float) -> list[int]:
         """What each encoder slot counts at time ``t`` [s] (0 for a slot no plant output is bound to)."""
-        y = self._world.outputs(t)
-        counts = [0] * len(self._binding.encoders)
-        for slot, source in enumerate(self._binding.encoders):
-            if source is not None:
-                index, channel = source
-                counts[slot] = channel.value_to_counts(float(y[index]))
-        return counts
+        y = self._world.outputs(t).tolist()
+        return [0 if source is None else source[1].value_to_counts(y[source[0]]) for source in self._binding.encoders]
 
     def drive(self, raw: list[int], t: float) -> None:
         """The board's outputs are ``raw`` [mV or µs] from time ``t`` [s] on; outputs sharing a plant input average."""
@@ -74,8 +69,7 @@ class PlantPort:
             if target is not None:
                 index, channel = target
                 per_input.setdefault(index, []).append(channel.from_raw(value))
-        for index, values in per_input.items():
-            self._world.set_input(index, sum(values) / len(values), t)
+        self._world.set_inputs({index: sum(values) / len(values) for index, values in per_input.items()}, t)
 
 
 class IOBoardEmulator:

@@ -168,9 +168,7 @@ class MavlinkFcEmulator:
     def _apply(self, pulses_us: list[float], t: float) -> None:
         self._world.advance_to(t)
         self.outputs_us[: len(pulses_us)] = pulses_us
-        for index, value in zip(self._motor_inputs, pulses_us):
-            if index is not None:
-                self._world.set_input(index, value, t)
+        self._world.set_inputs({index: value for index, value in zip(self._motor_inputs, pulses_us) if index is not None}, t)
 
 
 def _next_time(due: float, period: float, now: float) -> float:
