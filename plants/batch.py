@@ -11,6 +11,7 @@ coefficients per member.
 from __future__ import annotations
 
 import math
+import sys
 
 import numpy as np
 
@@ -48,7 +49,12 @@ class BatchSimulator:
         m = len(self.plant.inputs)
         self._schedule = InputSchedule((self.n, m), step_s, delay_s + self.plant.input_delays_s())
         self._kernel = kernels.kernel_for(self.plant)
-        self._p = np.stack([self._kernel.params(p) for p in plants]) if self._kernel is not None else None
+        if self._kernel is not None:
+            self._packed = self._kernel.pack(np.stack([self._kernel.params(p) for p in plants]))
+            self._packed_at = self._packed.ctypes.data
+            self._u = self._schedule.value  # updated in place by the schedule: one address for the run
+            self._u_at = self._u.ctypes.data
+            self._buffers = [self._buffer(), self._buffer()]  # [array, address]: self.x alternates between them
 
     @property
     def t(self) -> float:
@@ -57,27 +63,62 @@ class BatchSimulator:
 
     def set_input(self, u: np.ndarray, t: float | None = None) -> None:
         """Hold ``u`` (``(m,)`` for all members or ``(N, m)``) from ``t`` plus the delays."""
-        value = np.broadcast_to(np.asarray(u, dtype=float), (self.n, len(self.plant.inputs))).copy()
-        self._schedule.command(value, self.t if t is None else t, self._steps)
+        m = len(self.plant.inputs)
+        value = np.asarray(u, dtype=float)
+        if value.shape != (m,):  # one row for all members is held as is: the schedule broadcasts it when it applies
+            value = np.broadcast_to(value, (self.n, m))
+        self._schedule.command(value, self.t if t is None else t, self._steps)  # copies (fancy-indexes) the value
 
     def advance_to(self, t: float) -> None:
         """Integrate every member up to the last step boundary not after ``t`` [s]."""
         target = math.floor(t / self.step_s + 1e-9)
+        if self._steps >= target:
+            return
+        if self._kernel is not None:
+            self._advance_compiled(target)
+            return
         h = self.step_s / self.substeps
         rhs = self.plant.rhs
-        kernel = self._kernel
-        if kernel is not None and self._steps < target:
-            self.x = np.array(self.x, dtype=float)
         while self._steps < target:
             u = self._schedule.at(self._steps)
             t0 = self.t
-            if kernel is not None:
-                kernel.rk4_batch(t0, h, self.substeps, self.x, np.ascontiguousarray(u), self._p)
-                self._steps += 1
-                continue
             for i in range(self.substeps):
                 self.x = rk4_step(rhs, t0 + i * h, self.x, u, h, self.c)
             self._steps += 1
+
+    def _buffer(self) -> list:
+        a = np.empty((self.n, len(self.plant.states)))
+        return [a, a.ctypes.data]  # ndarray.ctypes costs ~1 µs: asked once per buffer
+
+    def _advance_compiled(self, target: int) -> None:
+        """The C steps, from ``self.x`` into the other of two buffers, which becomes ``self.x``.
+
+        As on the Python path, ``self.x`` is a new array after an advance as far
+        as any holder of the old one can tell: a buffer that something besides
+        this simulator still references (a caller's name, a view) is let go and
+        replaced, never overwritten.
+        """
+        x, buffers = self.x, self._buffers
+        j = 1 if x is buffers[0][0] else 0  # the buffer that is not self.x
+        if x is buffers[1 - j][0]:
+            x_at = buffers[1 - j][1]
+        else:  # an array the caller assigned
+            x = np.ascontiguousarray(x, dtype=float)
+            if x.shape != buffers[j][0].shape:
+                raise ValueError(f"x must have shape {buffers[j][0].shape}, not {x.shape}")
+            x_at = x.ctypes.data
+        if sys.getrefcount(buffers[j][0]) > 2:  # the list and the call's argument: anything more is a holder
+            buffers[j] = self._buffer()
+        out, out_at = buffers[j]
+        h = self.step_s / self.substeps
+        batch, n, substeps, schedule, u = self._kernel.batch, self.n, self.substeps, self._schedule, self._u
+        while self._steps < target:
+            if schedule.at(self._steps) is not u:
+                raise RuntimeError("the input schedule replaced its value array")
+            batch(n, self._steps * self.step_s, h, substeps, x_at, out_at, self._u_at, self._packed_at)
+            x_at = out_at  # further steps in place
+            self._steps += 1
+        self.x = out
 
     def output(self, noisy: bool = True) -> np.ndarray:
         """Outputs ``(N, p)``; with measurement noise unless ``noisy`` is False."""

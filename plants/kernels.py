@@ -22,13 +22,16 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import functools
 import hashlib
 import math
 import os
 import subprocess
 import tempfile
+import platform
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -36,11 +39,15 @@ from plants.base import VectorPlant
 from plants.trace import Sym, Tape, TraceError, leaves, symbolize
 
 _enabled = True
+_vector_trig = True  # batch blocks call glibc's vector sin/cos/tanh (libmvec) where it exists; see scalar_trig()
 _loaded: dict[str, "Kernel"] = {}
 why_not: dict[str, str] = {}  # plant model → why it runs in Python
 
 _BINARY = {"add": "+", "sub": "-", "mul": "*", "div": "/", "lt": "<", "gt": ">", "le": "<=", "ge": ">=", "eq": "==", "ne": "!="}
-_FLAGS = ["-O2", "-ffp-contract=off", "-fPIC", "-shared"]
+_TRIG = ("sin", "cos", "tanh")
+# no fused multiply-add and no fast-math: the Python path's IEEE operations; -fno-math-errno only
+# lets cc treat sin/cos as pure (fuse sin + cos into sincos, which glibc computes bit for bit alike)
+_FLAGS = ["-O3", "-ffp-contract=off", "-fno-math-errno", "-fPIC", "-shared"]
 _D = ctypes.c_double
 _P = ctypes.c_void_p
 _L = ctypes.c_long
@@ -57,6 +64,17 @@ def disabled() -> Iterator[None]:
         _enabled = was
 
 
+@contextlib.contextmanager
+def scalar_trig() -> Iterator[None]:
+    """Within the block, new batch kernels call scalar ``libm`` ``sin``/``cos``/``tanh`` (the Python path's own functions)."""
+    global _vector_trig
+    was, _vector_trig = _vector_trig, False
+    try:
+        yield
+    finally:
+        _vector_trig = was
+
+
 def _literal(v: float) -> str:
     if math.isnan(v):
         return "NAN"
@@ -65,42 +83,143 @@ def _literal(v: float) -> str:
     return f"({v.hex()})"
 
 
-def _c_rhs(tape: Tape, outputs: list, n_states: int) -> str:
-    """C body of ``f``: one ``const double`` per tape node, then the outputs."""
+def _expr(op: str, args: tuple, ref) -> str:
+    """C expression of one tape node; ``ref`` spells an operand."""
+    if op in _BINARY:
+        return f"(double)({ref(args[0])} {_BINARY[op]} {ref(args[1])})"
+    if op == "neg":
+        return f"-{ref(args[0])}"
+    if op in _TRIG:
+        return f"{op}({ref(args[0])})"
+    if op == "clip":  # lo if v < lo else hi if v > hi else v (plants.lanes MATH); two selects vectorize where a nested ?: may not
+        v, lo, hi = map(ref, args)
+        return f"({v} < {lo} ? {lo} : ({v} > {hi} ? {hi} : {v}))"
+    if op == "where":
+        cond, a, b = map(ref, args)
+        return f"({cond} != 0.0 ? {a} : {b})"
+    raise TraceError(f"no C for {op}")
+
+
+def _live(tape: Tape, outputs: list) -> list[int]:
+    """Indices of the nodes the outputs depend on, in tape order."""
+    seen: set[int] = set()
+    stack = [o.index for o in outputs if isinstance(o, Sym)]
+    while stack:
+        i = stack.pop()
+        if i not in seen:
+            seen.add(i)
+            stack.extend(a for a in tape.nodes[i][1] if isinstance(a, int))
+    return sorted(seen)
+
+
+def _out(o) -> Any:
+    return o.index if isinstance(o, Sym) else float(o)
+
+
+def _c_rhs(tape: Tape, outputs: list, live: list[int]) -> str:
+    """C body of the one-member ``f``: one ``const double`` per live tape node, then the outputs."""
     def ref(a):
         return f"v{a}" if isinstance(a, int) else _literal(a)
 
     lines = []
-    for i, (op, args) in enumerate(tape.nodes):
-        if op in ("x", "u", "p"):
-            expr = f"{op}[{int(args[0])}]"
-        elif op == "t":
-            expr = "t"
-        elif op in _BINARY:
-            expr = f"(double)({ref(args[0])} {_BINARY[op]} {ref(args[1])})"
-        elif op == "neg":
-            expr = f"-{ref(args[0])}"
-        elif op in ("sin", "cos", "tanh"):
-            expr = f"{op}({ref(args[0])})"
-        elif op == "clip":  # lo if v < lo else hi if v > hi else v (plants.lanes MATH)
-            v, lo, hi = map(ref, args)
-            expr = f"({v} < {lo} ? {lo} : ({v} > {hi} ? {hi} : {v}))"
-        elif op == "where":
-            cond, a, b = map(ref, args)
-            expr = f"({cond} != 0.0 ? {a} : {b})"
-        else:
-            raise TraceError(f"no C for {op}")
+    for i in live:
+        op, args = tape.nodes[i]
+        expr = f"{op}[{int(args[0])}]" if op in ("x", "u", "p") else "t" if op == "t" else _expr(op, args, ref)
         lines.append(f"    const double v{i} = {expr};")
-    for k, out in enumerate(outputs):
-        lines.append(f"    dx[{k}] = {ref(out.index) if isinstance(out, Sym) else _literal(float(out))};")
+    lines += [f"    dx[{k}] = {ref(_out(o))};" for k, o in enumerate(outputs)]
     return "\n".join(lines)
 
 
+def _c_block(tape: Tape, outputs: list, live: list[int], columns: dict[int, int], vector_trig: bool) -> str:
+    """C body of ``fb``: ``f`` for a block of ``W`` members, member index ``l`` innermost (``x[j * W + l]``).
+
+    The arithmetic runs in ``for l`` loops the compiler vectorizes; each
+    ``sin``/``cos``/``tanh`` runs in a loop of its own between them (stage
+    ``s + 1`` reads what stage ``s`` and its functions left in ``a<i>[W]``
+    arrays): vector calls with ``vector_trig``, else scalar ``libm`` calls
+    (``sin`` and ``cos`` of one angle in one loop, which ``cc`` fuses into ``sincos``).
+    ``columns`` maps a parameter index to its column in the packed block.
+    """
+    nodes = tape.nodes
+    inputs = {"x", "u", "p", "t"}
+    stage: dict[int, int] = {}
+    for i in live:
+        op, args = nodes[i]
+        if op in inputs:
+            continue
+        s = max((stage.get(a, 0) for a in args if isinstance(a, int)), default=0)
+        stage[i] = s + 1 if op in _TRIG else s
+    last = max(stage.values(), default=0)
+    out_refs = [_out(o) for o in outputs]
+
+    def load(i: int) -> str:
+        op, args = nodes[i]
+        if op == "t":
+            return "t"
+        j = columns[int(args[0])] if op == "p" else int(args[0])
+        return f"{op}[{j} * W + l]"
+
+    stored = set()  # nodes read outside the loop that computes them
+    for i in stage:
+        op, args = nodes[i]
+        for a in args:
+            if isinstance(a, int) and a in stage and (op in _TRIG or stage[a] != stage[i]):
+                stored.add(a)
+    stored |= {r for r in out_refs if isinstance(r, int) and r in stage and stage[r] != last}
+    stored |= {i for i in stage if nodes[i][0] in _TRIG}
+
+    lines = [f"    double a{i}[W];" for i in sorted(stored)]
+    for s in range(last + 1):
+        trig = [i for i in live if stage.get(i) == s and nodes[i][0] in _TRIG]
+        groups = [[i] for i in trig] if vector_trig else ([trig] if trig else [])
+        for group in groups:
+            body = " ".join(
+                f"a{i}[l] = {nodes[i][0]}({_arg(nodes, stage, stored, nodes[i][1][0], load)});" for i in group)
+            lines.append(f"    for (int l = 0; l < W; l++) {{ {body} }}")
+        mine = [i for i in live if stage.get(i) == s and nodes[i][0] not in _TRIG]
+        used = mine + ([r for r in out_refs if isinstance(r, int)] if s == last else [])
+        if not used:
+            continue
+        lines.append("    for (int l = 0; l < W; l++) {")
+        declared: set[int] = set()
+
+        def ref(a, s=s, declared=declared):
+            if not isinstance(a, int):
+                return _literal(a)
+            if a not in declared:
+                declared.add(a)
+                source = load(a) if a not in stage else f"a{a}[l]"
+                lines.append(f"        const double v{a} = {source};")
+            return f"v{a}"
+
+        for i in mine:
+            op, args = nodes[i]
+            refs = [ref(a) for a in args if isinstance(a, int)]  # declare operands first
+            del refs
+            lines.append(f"        const double v{i} = {_expr(op, args, ref)};")
+            declared.add(i)
+            if i in stored:
+                lines.append(f"        a{i}[l] = v{i};")
+        if s == last:
+            lines += [f"        dx[{k} * W + l] = {ref(r)};" for k, r in enumerate(out_refs)]
+        lines.append("    }")
+    return "\n".join(lines)
+
+
+def _arg(nodes, stage, stored, a, load) -> str:
+    if not isinstance(a, int):
+        return _literal(a)
+    return f"a{a}[l]" if a in stage else load(a)
+
+
 _TEMPLATE = """#include <math.h>
+{declare}
 #define NX {nx}
 #define NU {nu}
 #define NP {np_}
-static void f(const double t, const double *x, const double *u, const double *p, double *dx) {{
+#define NB {nb}
+#define W {w}
+static inline void f(const double t, const double *restrict x, const double *restrict u, const double *restrict p, double *restrict dx) {{
 {body}
 }}
 void rhs(double t, const double *x, const double *u, const double *p, double *dx) {{ f(t, x, u, p, dx); }}
@@ -119,15 +238,41 @@ void rk4(double t, double h, long n, double *x, const double *u, const double *p
         for (int j = 0; j < NX; j++) x[j] = x[j] + h / 6 * (k1[j] + 2 * k2[j] + 2 * k3[j] + k4[j]);
     }}
 }}
-/* members rows of x (members × NX), u (members × NU), p (members × NP) */
-void rk4_batch(long members, double t, double h, long n, double *x, const double *u, const double *p) {{
-    for (long m = 0; m < members; m++) rk4(t, h, n, x + m * NX, u + m * NU, p + m * NP);
+/* f of W members at once: x [NX][W], u [NU][W], p [NB][W] (the parameters f reads), dx [NX][W] */
+static inline void fb(const double t, const double *restrict x, const double *restrict u, const double *restrict p, double *restrict dx) {{
+{block}
+}}
+/* The same RK4 for members rows of xin (members x NX) and u (members x NU) into xout, with pk
+   from pack (one [NB][W] block per W members); xout may be xin. A short last block repeats its first member. */
+void rk4_batch(long members, double t, double h, long n, const double *xin, double *xout, const double *us, const double *pk) {{
+    for (long m0 = 0; m0 < members; m0 += W) {{
+        double x[NX * W], u[NU * W], k1[NX * W], k2[NX * W], k3[NX * W], k4[NX * W], y[NX * W];
+        const double *p = pk + (m0 / W) * NB * W;
+        for (int l = 0; l < W; l++) {{
+            const long m = m0 + l < members ? m0 + l : m0;
+            for (int j = 0; j < NX; j++) x[j * W + l] = xin[m * NX + j];
+            for (int j = 0; j < NU; j++) u[j * W + l] = us[m * NU + j];
+        }}
+        for (long i = 0; i < n; i++) {{
+            const double ti = t + (double)i * h;
+            fb(ti, x, u, p, k1);
+            for (int j = 0; j < NX * W; j++) y[j] = x[j] + h / 2 * k1[j];
+            fb(ti + h / 2, y, u, p, k2);
+            for (int j = 0; j < NX * W; j++) y[j] = x[j] + h / 2 * k2[j];
+            fb(ti + h / 2, y, u, p, k3);
+            for (int j = 0; j < NX * W; j++) y[j] = x[j] + h * k3[j];
+            fb(ti + h, y, u, p, k4);
+            for (int j = 0; j < NX * W; j++) x[j] = x[j] + h / 6 * (k1[j] + 2 * k2[j] + 2 * k3[j] + k4[j]);
+        }}
+        for (int l = 0; l < W && m0 + l < members; l++)
+            for (int j = 0; j < NX; j++) xout[(m0 + l) * NX + j] = x[j * W + l];
+    }}
 }}
 """
+_DECLARE_SIMD = "".join(f"#pragma omp declare simd notinbranch\nextern double {fn}(double);\n" for fn in ("sin", "cos", "tanh"))
 
 
-def source(plant: VectorPlant) -> tuple[str, int]:
-    """C source of ``plant``'s kernel and its parameter count (``TraceError`` if the equations cannot be traced)."""
+def _trace(plant: VectorPlant) -> tuple[Tape, list, int]:
     tape = Tape()
     n, m = len(plant.states), len(plant.inputs)
     t = tape.add("t")
@@ -137,16 +282,60 @@ def source(plant: VectorPlant) -> tuple[str, int]:
     dx = plant.rhs(t, x, u, c)
     if len(dx) != n:
         raise TraceError(f"rhs returned {len(dx)} derivatives for {n} states")
-    return _TEMPLATE.format(nx=n, nu=m, np_=max(1, n_params), body=_c_rhs(tape, list(dx), n)), n_params
+    return tape, list(dx), n_params
+
+
+def source(plant: VectorPlant, vector_trig: bool | None = None) -> tuple[str, int, list[int]]:
+    """C source of ``plant``'s kernel, its parameter count and the parameters the batch block reads (``pack``).
+
+    ``TraceError`` if the equations cannot be traced. ``vector_trig`` (default:
+    the machine's ``_isa()``) makes the batch block call the vector ``sin``/``cos``/``tanh``.
+    """
+    tape, dx, n_params = _trace(plant)
+    live = _live(tape, dx)
+    used = sorted({int(tape.nodes[i][1][0]) for i in live if tape.nodes[i][0] == "p"})
+    columns = {k: j for j, k in enumerate(used)}
+    width, _, vec = _isa()
+    vec = vec if vector_trig is None else vector_trig
+    code = _TEMPLATE.format(
+        declare=_DECLARE_SIMD if vec else "", nx=len(plant.states), nu=max(1, len(plant.inputs)), np_=max(1, n_params),
+        nb=max(1, len(used)), w=width, body=_c_rhs(tape, dx, live), block=_c_block(tape, dx, live, columns, vec))
+    return code, n_params, used
 
 
 def _cache_dir() -> Path:
     return Path(os.environ.get("RIG_KERNEL_CACHE") or Path.home() / ".cache" / "rig" / "kernels")
 
 
-def _build(code: str) -> Path:
-    """The shared library of ``code``, compiled once per source (atomic rename: parallel builders agree)."""
-    digest = hashlib.sha256((code + " ".join(_FLAGS)).encode()).hexdigest()[:20]
+@functools.cache
+def _isa() -> tuple[int, tuple[str, ...], bool]:
+    """Batch block width ``W``, the ``-march`` flags that give it, and whether to try glibc's vector math (libmvec).
+
+    x86-64 with AVX-512: 8 members per block (``x86-64-v4``); AVX2: 4 (``-v3``);
+    otherwise 2 (baseline SSE2 / the compiler's default). The flags are part of
+    the cache key, so a library built for one level is never loaded on another.
+    """
+    if platform.machine() in ("x86_64", "AMD64"):
+        try:
+            flags = set(next(ln for ln in Path("/proc/cpuinfo").read_text().splitlines() if ln.startswith("flags")).split())
+        except (OSError, StopIteration):
+            flags = set()
+        if {"avx512f", "avx512dq", "avx512bw", "avx512vl"} <= flags:
+            return 8, ("-march=x86-64-v4", "-mprefer-vector-width=512"), True
+        if {"avx2", "fma", "bmi2"} <= flags:
+            return 4, ("-march=x86-64-v3",), True
+        return 2, (), True
+    return 2, (), False
+
+
+def _flags(vector_trig: bool) -> list[str]:
+    return [*_FLAGS, *_isa()[1], *(["-fopenmp-simd"] if vector_trig else [])]
+
+
+def _build(code: str, flags: list[str]) -> Path:
+    """The shared library of ``code``, compiled once per source and flags (atomic rename: parallel builders agree)."""
+    libs = ["-lmvec", "-lm"] if "-fopenmp-simd" in flags else ["-lm"]
+    digest = hashlib.sha256((code + " ".join(flags + libs)).encode()).hexdigest()[:20]
     folder = _cache_dir()
     lib = folder / f"k{digest}.so"
     if lib.exists():
@@ -156,7 +345,7 @@ def _build(code: str) -> Path:
         c_file, so_file = Path(tmp) / "k.c", Path(tmp) / "k.so"
         c_file.write_text(code)
         cc = os.environ.get("CC", "cc")
-        result = subprocess.run([cc, *_FLAGS, "-o", str(so_file), str(c_file), "-lm"], capture_output=True, text=True)
+        result = subprocess.run([cc, *flags, "-o", str(so_file), str(c_file), *libs], capture_output=True, text=True)
         if result.returncode != 0:
             raise OSError(f"{cc} failed: {result.stderr.strip().splitlines()[-1] if result.stderr.strip() else result.returncode}")
         os.replace(so_file, lib)
@@ -164,21 +353,48 @@ def _build(code: str) -> Path:
 
 
 class Kernel:
-    """A loaded kernel: ``rk4`` (one member) and ``rk4_batch`` advance float64 states in place."""
+    """A loaded kernel: ``rk4`` (one member) and ``rk4_batch`` advance float64 states in place.
 
-    def __init__(self, lib: ctypes.CDLL, n_states: int, n_inputs: int, n_params: int) -> None:
+    ``batch`` is the raw C entry ``rk4_batch(members, t, h, n, xin, xout, u, pk)``
+    on addresses, for callers that keep their arrays' addresses (``plants.batch``).
+    """
+
+    def __init__(self, lib: ctypes.CDLL, n_states: int, n_inputs: int, n_params: int, used: list[int],
+                 width: int, vector_trig: bool) -> None:
         self.n_states, self.n_inputs, self.n_params = n_states, n_inputs, n_params
+        self.width, self.vector_trig = width, vector_trig
+        self._used = np.array(used, dtype=np.intp)
         self._rhs = lib.rhs
         self._rhs.argtypes = [_D, _P, _P, _P, _P]
         self._rk4 = lib.rk4
         self._rk4.argtypes = [_D, _D, _L, _P, _P, _P]
-        self._batch = lib.rk4_batch
-        self._batch.argtypes = [_L, _D, _D, _L, _P, _P, _P]
+        self.batch = lib.rk4_batch
+        self.batch.argtypes = [_L, _D, _D, _L, _P, _P, _P, _P]
+        self._held: list[tuple[np.ndarray, int] | None] = [None, None]  # (array, address) of the last u and p
 
     def params(self, plant: VectorPlant) -> np.ndarray:
         """``plant``'s coefficient row (at least one entry, as the C side declares)."""
         p = np.array(leaves(plant.c), dtype=float)
         return p if len(p) else np.zeros(1)
+
+    def pack(self, rows: np.ndarray) -> np.ndarray:
+        """Coefficient rows ``(N, P)`` as ``rk4_batch`` reads them: per block of ``width`` members, the used columns × members."""
+        rows = np.asarray(rows, dtype=float)
+        n, w = len(rows), self.width
+        members = np.arange(-(-n // w) * w)
+        members = np.where(members < n, members, members - members % w)  # a short last block repeats its first member
+        cols = rows[members][:, self._used] if len(self._used) else np.zeros((len(members), 1))
+        return np.ascontiguousarray(cols.reshape(-1, w, cols.shape[1]).transpose(0, 2, 1))
+
+    def _address(self, a: np.ndarray, slot: int) -> int:
+        """``a.ctypes.data`` (~1 µs), remembered for the same array: the kernel keeps a reference, and NumPy
+        will not move the data of an array that has other references (``ndarray.resize`` refuses)."""
+        held = self._held[slot]
+        if held is not None and held[0] is a:
+            return held[1]
+        address = a.ctypes.data
+        self._held[slot] = (a, address)
+        return address
 
     def rhs(self, t: float, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
         """dx/dt of one member (for tests; the simulators call ``rk4``)."""
@@ -188,28 +404,41 @@ class Kernel:
 
     def rk4(self, t: float, h: float, n: int, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> None:
         """``n`` RK4 steps of ``h`` [s] from time ``t`` of one member: ``x`` (contiguous float64) in place."""
-        self._rk4(t, h, n, x.ctypes.data, u.ctypes.data, p.ctypes.data)
+        self._rk4(t, h, n, x.ctypes.data, self._address(u, 0), self._address(p, 1))
 
-    def rk4_batch(self, t: float, h: float, n: int, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> None:
-        """The same for every row of ``x`` ``(N, n)`` with inputs ``u`` ``(N, m)`` and parameters ``p`` ``(N, P)``."""
-        self._batch(len(x), t, h, n, x.ctypes.data, u.ctypes.data, p.ctypes.data)
+    def rk4_batch(self, t: float, h: float, n: int, x: np.ndarray, u: np.ndarray, packed: np.ndarray,
+                  out: np.ndarray | None = None) -> None:
+        """The same for every row of ``x`` ``(N, n)`` with inputs ``u`` ``(N, m)`` and ``packed`` coefficients
+        (``pack``), into ``out`` (default: ``x`` in place)."""
+        out = x if out is None else out
+        self.batch(len(x), t, h, n, x.ctypes.data, out.ctypes.data, u.ctypes.data, packed.ctypes.data)
 
 
 def kernel_for(plant: object) -> Kernel | None:
     """The compiled kernel of ``plant``'s structure, or None (disabled, not a ``VectorPlant``, untraceable, no compiler)."""
     if not _enabled or not isinstance(plant, VectorPlant):
         return None
+    vector = _isa()[2] and _vector_trig
     try:
-        code, n_params = source(plant)
+        code, n_params, used = source(plant, vector)
     except Exception as exc:  # equations outside plants.lanes (a NumPy call, a branch on a value): Python path
         why_not[plant.model] = f"equations not traceable: {type(exc).__name__}: {exc}"
         return None
     kernel = _loaded.get(code)
     if kernel is None:
+        first = code
         try:
-            lib = ctypes.CDLL(str(_build(code)))
+            try:
+                lib = ctypes.CDLL(str(_build(code, _flags(vector))))
+            except OSError:
+                if not vector:
+                    raise
+                vector = False  # no libmvec (or no vector sin for this target): scalar libm in the block too
+                code, n_params, used = source(plant, False)
+                lib = ctypes.CDLL(str(_build(code, _flags(False))))
         except OSError as exc:
             why_not[plant.model] = f"no compiled kernel: {exc}"
             return None
-        kernel = _loaded[code] = Kernel(lib, len(plant.states), len(plant.inputs), max(1, n_params))
+        kernel = Kernel(lib, len(plant.states), len(plant.inputs), max(1, n_params), used, _isa()[0], vector)
+        _loaded[code] = _loaded[first] = kernel
     return kernel

@@ -25,15 +25,59 @@ class TraceError(TypeError):
     """The equations did something a straight-line kernel cannot express (e.g. ``if`` on a traced value)."""
 
 
+_COMMUTATIVE = frozenset({"add", "mul", "eq", "ne"})  # IEEE a + b == b + a, a * b == b * a exactly
+
+
 @dataclass
 class Tape:
-    """Operations in execution order: ``(op, args)``; an argument is a node index (``int``) or a ``float`` constant."""
+    """Operations in execution order: ``(op, args)``; an argument is a node index (``int``) or a ``float`` constant.
+
+    ``add`` keeps each distinct operation once (hash-consing: the same ``sin``
+    or product traced twice is one node) and drops operations that return an
+    operand bit for bit — ``a * 1``, ``a / 1``, ``a - 0``, ``-(-a)`` — so the tape
+    computes exactly what the traced equations compute. ``a + 0`` (turns −0 into
+    +0) and ``a * 0`` (NaN for an infinite ``a``) are kept.
+    """
 
     nodes: list[tuple[str, tuple[Any, ...]]] = field(default_factory=list)
+    _seen: dict[tuple[Any, ...], int] = field(default_factory=dict, repr=False)
 
     def add(self, op: str, *args: Any) -> "Sym":
-        self.nodes.append((op, tuple(a.index if isinstance(a, Sym) else float(a) for a in args)))
-        return Sym(self, len(self.nodes) - 1)
+        refs = tuple(a.index if isinstance(a, Sym) else float(a) for a in args)
+        same = _identity(self, op, refs)
+        if same is not None:
+            return Sym(self, same)
+        if op in _COMMUTATIVE:
+            refs = tuple(sorted(refs, key=_order))
+        key = (op, *(r if isinstance(r, int) else r.hex() for r in refs))  # hex: 0.0 and -0.0 stay apart
+        index = self._seen.get(key)
+        if index is None:
+            index = self._seen[key] = len(self.nodes)
+            self.nodes.append((op, refs))
+        return Sym(self, index)
+
+
+def _order(ref: Any) -> tuple[int, Any]:
+    return (0, ref) if isinstance(ref, int) else (1, ref.hex())
+
+
+def _identity(tape: Tape, op: str, refs: tuple[Any, ...]) -> int | None:
+    """The operand an operation returns unchanged (bit for bit, NaN and ±0 included), else None."""
+    if op == "mul":
+        a, b = refs
+        if isinstance(a, int) and b == 1.0:
+            return a
+        if isinstance(b, int) and a == 1.0:
+            return b
+    elif op == "div" or op == "sub":
+        a, b = refs
+        if isinstance(a, int) and b == (1.0 if op == "div" else 0.0) and not (op == "sub" and math.copysign(1.0, b) < 0):
+            return a  # a / 1 and a − (+0) are a; a − (−0) turns −0 into +0
+    elif op == "neg" and isinstance(refs[0], int):
+        inner_op, inner = tape.nodes[refs[0]]
+        if inner_op == "neg" and isinstance(inner[0], int):
+            return inner[0]
+    return None
 
 
 class Sym:
