@@ -63,15 +63,18 @@ def _order(ref: Any) -> tuple[int, Any]:
 
 def _identity(tape: Tape, op: str, refs: tuple[Any, ...]) -> int | None:
     """The operand an operation returns unchanged (bit for bit, NaN and ±0 included), else None."""
+    def const(r: Any, value: float) -> bool:  # a float constant (a node index is an int), +0.0 told from −0.0
+        return isinstance(r, float) and r == value and math.copysign(1.0, r) == math.copysign(1.0, value)
+
     if op == "mul":
         a, b = refs
-        if isinstance(a, int) and b == 1.0:
+        if isinstance(a, int) and const(b, 1.0):
             return a
-        if isinstance(b, int) and a == 1.0:
+        if isinstance(b, int) and const(a, 1.0):
             return b
-    elif op == "div" or op == "sub":
+    elif op in ("div", "sub"):
         a, b = refs
-        if isinstance(a, int) and b == (1.0 if op == "div" else 0.0) and not (op == "sub" and math.copysign(1.0, b) < 0):
+        if isinstance(a, int) and const(b, 1.0 if op == "div" else 0.0):
             return a  # a / 1 and a − (+0) are a; a − (−0) turns −0 into +0
     elif op == "neg" and isinstance(refs[0], int):
         inner_op, inner = tape.nodes[refs[0]]

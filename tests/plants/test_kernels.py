@@ -82,3 +82,71 @@ def test_a_time_varying_disturbance_keeps_the_python_path():
     assert kernels.kernel_for(plant) is None
     assert "not traceable" in kernels.why_not["gimbal"]
     assert Simulator(plant, 1e-3)._kernel is None
+
+
+@pytest.mark.parametrize("vector_trig", [True, False])
+def test_batch_kernel_matches_the_python_single_simulator(vector_trig):
+    """Six differing gimbals, 1 s at 1 kHz off hover: the compiled batch (vector or scalar trig) against pure-Python ``Simulator`` runs."""
+    plants = _plants("gimbal-quad.toml", 6)
+    x0, u0 = plants[0].operating_point()
+    start = x0 + np.linspace(0.05, 0.15, len(x0))
+    kernels._loaded.clear()
+    was, kernels._vector_trig = kernels._vector_trig, vector_trig
+    try:
+        batch = BatchSimulator(plants, 1e-3)
+    finally:
+        kernels._vector_trig = was
+        kernels._loaded.clear()
+    assert batch._kernel is not None and batch._kernel.vector_trig == (vector_trig and kernels._isa()[2])
+    batch.x = np.tile(start, (6, 1))
+    compiled = _drive(batch, u0, 1000, 1e-3)
+    with kernels.disabled():
+        python = []
+        for p in plants:
+            sim = Simulator(p, 1e-3)
+            sim.x = start.copy()
+            python.append(_drive(sim, u0, 1000, 1e-3))
+    python = np.array(python)
+    assert len(np.unique(compiled[:, 3])) == 6
+    assert np.max(np.abs(compiled - python)) <= 1e-9 * np.max(np.abs(python))
+
+
+def test_batch_x_is_a_new_array_after_each_advance_for_its_holders():
+    plants = _plants("gimbal-quad.toml", 3)
+    x0, u0 = plants[0].operating_point()
+    sim = BatchSimulator(plants, 1e-3)
+    sim.x[:] = x0 + 0.1
+    sim.set_input(u0)
+    held = []
+    for k in range(6):
+        sim.advance_to((k + 1) * 1e-3)
+        held.append((sim.x, sim.x.copy()))
+    for array, value in held:  # nothing a caller kept was overwritten
+        assert np.array_equal(array, value)
+    sim.x = np.tile(x0, (3, 1))  # an assigned state is the start of the next step
+    sim.advance_to(7e-3)
+    assert np.allclose(sim.x, x0, atol=1e-3) and not np.array_equal(sim.x, held[-1][1])
+
+
+def test_the_tape_keeps_each_operation_once_and_drops_only_exact_identities():
+    from plants.trace import TRACE, Tape
+
+    tape = Tape()
+    a, b = tape.add("x", 0.0), tape.add("x", 1.0)
+    s1, s2 = TRACE.sin(a), TRACE.sin(a)
+    assert s1.index == s2.index
+    assert (a * b).index == (b * a).index  # commutative: one product
+    assert (a * 1.0) is not a and (a * 1.0).index == a.index and (a - 0.0).index == a.index and (-(-a)).index == a.index
+    assert (a + 0.0).index != a.index and (a - (-0.0)).index != a.index  # −0 + 0 is +0: kept
+    assert (a * 0.0).index != (a * -0.0).index  # 0.0 and −0.0 are different constants
+    out = [s1 * b + s2 * b, (b * s1) * (a * b)]
+    src = kernels._c_rhs(tape, out, kernels._live(tape, out))
+    assert src.count("sin(") == 1 and src.count(" * ") == 3  # sin(a)·b once, a·b once, the final product
+
+
+def test_kernel_library_is_cached_by_source_and_flags(tmp_path, monkeypatch):
+    monkeypatch.setenv("RIG_KERNEL_CACHE", str(tmp_path))
+    code = "double one(void) { return 1.0; }\n"
+    a = kernels._build(code, kernels._flags(False))
+    assert kernels._build(code, kernels._flags(False)) == a
+    assert kernels._build(code, [*kernels._flags(False), "-g0"]) != a
