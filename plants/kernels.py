@@ -1,18 +1,26 @@
 """Compiled RK4 kernels of ``VectorPlant`` right-hand sides: traced once, emitted as C, built by the system compiler.
 
 ``kernel_for(plant)`` traces ``plant.rhs`` on symbols (``plants.trace``; the
-plant's own lane equations, so there is one written copy of each), emits C
-for ``f(t, x, u, p)`` — ``p`` the plant's coefficients flattened
-(``plants.trace.leaves``) — plus classical RK4 over one member and over a
-batch of members (one parameter row each), compiles it with ``cc -O2
--ffp-contract=off`` (no fused multiply-add, no fast-math: the same IEEE
-operations in the same order as the Python path, so results agree to
+plant's own lane equations, so there is one written copy of each; the tape
+keeps each distinct operation once), emits C for ``f(t, x, u, p)`` — ``p`` the
+plant's coefficients flattened (``plants.trace.leaves``) — plus classical RK4
+over one member and over a batch of members, compiles it with ``cc -O3
+-ffp-contract=off -fno-math-errno`` (no fused multiply-add, no fast-math: the
+same IEEE operations in the same order as the Python path, so results agree to
 rounding) and loads it with ``ctypes``. Libraries are cached by the hash of
-their source under ``$RIG_KERNEL_CACHE`` (default ``~/.cache/rig/kernels``).
+their source and flags under ``$RIG_KERNEL_CACHE`` (default ``~/.cache/rig/kernels``).
+
+The batch kernel steps blocks of ``W`` members (8 with AVX-512, 4 with AVX2)
+with the member index innermost, so the compiler vectorizes the arithmetic
+across members; coefficients are packed once per batch (``Kernel.pack``). Its
+``sin``/``cos``/``tanh`` are glibc's vector functions (libmvec: up to 4 ulp from
+the scalar ``libm`` ones ``math`` calls, as NumPy's own ``tanh`` on the Python
+batch path differs from ``libm`` too) where libmvec exists; ``scalar_trig()`` builds it with scalar ``libm``
+calls instead. The one-member ``rk4`` always calls scalar ``libm``.
 
 Why C through the system compiler rather than numba: no new dependency (a
 60-MB LLVM) and no import cost for every ``rig`` command; the generated
-kernels are straight-line code that ``cc`` builds in well under a second,
+kernels are straight-line code that ``cc`` builds in a second or two,
 once per plant structure; and a plant whose equations cannot be traced, or a
 machine without a compiler, simply keeps the Python path (``why_not`` says why).
 ``disabled()`` forces the Python path (the baseline ``rig bench`` compares against).
@@ -91,7 +99,7 @@ def _expr(op: str, args: tuple, ref) -> str:
         return f"-{ref(args[0])}"
     if op in _TRIG:
         return f"{op}({ref(args[0])})"
-    if op == "clip":  # lo if v < lo else hi if v > hi else v (plants.lanes MATH); two selects vectorize where a nested ?: may not
+    if op == "clip":  # lo if v < lo else hi if v > hi else v (plants.lanes MATH)
         v, lo, hi = map(ref, args)
         return f"({v} < {lo} ? {lo} : ({v} > {hi} ? {hi} : {v}))"
     if op == "where":
@@ -174,7 +182,7 @@ def _c_block(tape: Tape, outputs: list, live: list[int], columns: dict[int, int]
         groups = [[i] for i in trig] if vector_trig else ([trig] if trig else [])
         for group in groups:
             body = " ".join(
-                f"a{i}[l] = {nodes[i][0]}({_arg(nodes, stage, stored, nodes[i][1][0], load)});" for i in group)
+                f"a{i}[l] = {nodes[i][0]}({_arg(stage, nodes[i][1][0], load)});" for i in group)
             lines.append(f"    for (int l = 0; l < W; l++) {{ {body} }}")
         mine = [i for i in live if stage.get(i) == s and nodes[i][0] not in _TRIG]
         used = mine + ([r for r in out_refs if isinstance(r, int)] if s == last else [])
@@ -194,8 +202,8 @@ def _c_block(tape: Tape, outputs: list, live: list[int], columns: dict[int, int]
 
         for i in mine:
             op, args = nodes[i]
-            refs = [ref(a) for a in args if isinstance(a, int)]  # declare operands first
-            del refs
+            for a in args:  # declare the operands (loads) before the line that uses them
+                ref(a)
             lines.append(f"        const double v{i} = {_expr(op, args, ref)};")
             declared.add(i)
             if i in stored:
@@ -206,7 +214,8 @@ def _c_block(tape: Tape, outputs: list, live: list[int], columns: dict[int, int]
     return "\n".join(lines)
 
 
-def _arg(nodes, stage, stored, a, load) -> str:
+def _arg(stage: dict[int, int], a: Any, load) -> str:
+    """A function's argument in its own loop: a constant, an input, or the array a computed node left."""
     if not isinstance(a, int):
         return _literal(a)
     return f"a{a}[l]" if a in stage else load(a)
