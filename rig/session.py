@@ -61,7 +61,8 @@ TIMING_FIELDS = {
     "start_error_ns": ("integer", "actual − scheduled start [ns] (period error)"),
     "compute_ns": ("integer", "wall time of the cycle body [ns]"),
     "overrun": ("boolean", "cycle ended after the next scheduled start"),
-    "latency_ns": ("integer", "newest sample's receive time → this cycle's commands written [ns]; -1: none written"),
+    "latency_ns": ("integer", "receive time of the newest sample that arrived this cycle → this cycle's commands written [ns]; "
+                              "-1: no sample arrived this cycle, or nothing was written"),
 }
 
 
@@ -202,7 +203,7 @@ class _Cycle:
         self.stop = "completed"
         self.stop_detail = ""
         self.saturated = 0
-        self.latency_ns = -1
+        self.latency_ns = self.cycle_rx_ns = -1
         self.latest = LatestValues(specs)
         self.safe = {s.name: s.safe for s in specs if s.direction == "command"}
         self.written = dict(self.safe)
@@ -242,6 +243,7 @@ class _Cycle:
             self.latest.update(sample)
             self.log.device_samples[name].add(sample.raw)
             self.last_rx_ns[name] = sample.t_rx_ns
+            self.cycle_rx_ns = max(self.cycle_rx_ns, sample.t_rx_ns)
             self.received[name] = True
             if sample.t_device_ns is not None:
                 self.drift[name].add(sample.t_rx_ns, sample.t_device_ns)
@@ -300,26 +302,25 @@ class _Cycle:
         """Each device's newest sample age [s], None before its first sample."""
         return {name: None if not self.received[name] else (t_ns - self.last_rx_ns[name]) * 1e-9 for name, _ in self.devices}
 
-    def _commands(self, action: str, t_s: float) -> tuple[dict[str, float], dict[str, float]]:
-        """(requested, written) for the supervisor's ``action``: run → the experiment's, clamped and slew-limited;
-        hold → the last written; safe → every safe value."""
+    def _commands(self, action: str, t_s: float) -> tuple[dict[str, float], dict[str, float], dict[str, Any] | None]:
+        """(requested, written, the experiment's record) for the supervisor's ``action``: run → the experiment's,
+        clamped and slew-limited; hold → the last written; safe → every safe value (no record)."""
         if action == "hold":
-            return dict(self.written), dict(self.written)
+            return dict(self.written), dict(self.written), None
         if action == "safe":
-            return dict(self.safe), dict(self.safe)
+            return dict(self.safe), dict(self.safe), None
         requested, record = self.experiment.step(t_s, self.latest)
         self.drain_control_events()
         if self.control.stop is not None and self.control.stop[0] == "aborted":
             requested = {}  # an abort's cycle already writes safe values
         record["t_ns"] = round(t_s * 1e9)
-        self.log.experiment.add(record)
         asked = {channel: requested.get(channel, self.safe[channel]) for channel in self.log.command_fields}
         self.nan_command = next((channel for channel, value in asked.items() if math.isnan(value)), None)
         written = {}
         for channel, value in asked.items():
             written[channel], limited = self.envelope.clamp(channel, value, self.safe[channel], self.written[channel], self.period_s)
             self.limited |= limited
-        return asked, written
+        return asked, written, record
 
     def write(self, commands: dict[str, float]) -> None:
         """Every device gets the cycle's commands (under the lock the host watchdog also takes)."""
@@ -333,28 +334,30 @@ class _Cycle:
         if self.stalls and t_ns >= self.stalls[0][0] * 1e9:
             time.sleep(self.stalls.pop(0)[1])  # an injected host stall (``--fault loop.stall@T:D``)
         latest.begin_cycle(t_ns)
-        self.latency_ns = -1
+        self.latency_ns = self.cycle_rx_ns = -1
         self._gather()
         row["t_ns"] = t_ns
         row["t_rx_ns"] = max(self.last_rx_ns.values(), default=t_ns)
         for channel, fname in run_log.sensor_fields.items():
             row[fname] = latest[channel]
-        run_log.sensors.add(row)
         t_s = t_ns * 1e-9
         decision = self.supervisor.step(t_s, self._ages(t_ns), {name: d.alarms() for name, d in self.devices}, latest.received())
         for level, kind, message in decision.events:
             self.event(level, kind, message)
         self.limited = False
         self.nan_command = None
-        requested, commands = self._commands(decision.action, t_s)
+        requested, commands, record = self._commands(decision.action, t_s)
         self.write(commands)
         t_tx_ns = self.backend.clock.now_ns()
+        run_log.sensors.add(row)  # logging after the write: it is not on the sensor → command path
+        if record is not None:
+            run_log.experiment.add(record)
         command_row: dict[str, Any] = {"t_ns": t_ns, "saturated": self.limited}
         for channel, fname in run_log.command_fields.items():
             command_row[fname] = commands[channel]
             command_row[fname + "_requested"] = requested[channel]
         command_row["t_tx_ns"] = t_tx_ns
-        self.latency_ns = t_tx_ns - row["t_rx_ns"]
+        self.latency_ns = t_tx_ns - self.cycle_rx_ns if self.cycle_rx_ns >= 0 else -1
         self.control.last_cycle_io_s = (row["t_rx_ns"] * 1e-9, t_tx_ns * 1e-9)
         self.saturated += self.limited
         run_log.commands.add(command_row)

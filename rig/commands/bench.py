@@ -101,7 +101,9 @@ def run_all(duration: float, cpus: tuple[int, ...], fifo_priority: int, say: Cal
         else:
             figures, log = plain, plain_log
             put("loop", plain)
-        put("latency", {k: v for k, v in loops.percentiles_us(loops.latencies_ns(log)).items() if k in ("p50_us", "p99_us", "max_us")})
+        latency, no_sample = loops.latencies_ns(log)
+        put("latency", {k: v for k, v in loops.percentiles_us(latency).items() if k in ("p50_us", "p99_us", "max_us")})
+        put("latency", {"no_sample_fraction": no_sample})
         with realtime.using(fifo if granted.fifo else base):
             say("sleep-paced baselines …")
             put("baseline_sleep", loops.percentiles_us(loops.gimbal_sleep_loop(1000.0, duration)))
@@ -146,7 +148,8 @@ ROWS = [
     ("  plain sleep(period)", "p50 {baseline_sleep.p50_us:8.1f} µs  p99 {baseline_sleep.p99_us:8.1f} µs  (drift accumulates)"),
     ("  absolute-deadline sleep", "p50 {baseline_deadline.p50_us:8.1f} µs  p99 {baseline_deadline.p99_us:8.1f} µs  p99.9 {baseline_deadline.p999_us:8.1f} µs"),
     ("  spin budget {spin.budget_us:g} µs", "empty-loop p99 {spin.p99_us:7.1f} µs at {spin.cpu_fraction:.0%} of a core; no spin: p99 {nospin.p99_us:7.1f} µs at {nospin.cpu_fraction:.0%}"),
-    ("latency sensor in → command out", "p50 {latency.p50_us:8.1f} µs  p99 {latency.p99_us:8.1f} µs"),
+    ("latency sensor in → command out", "p50 {latency.p50_us:8.1f} µs  p99 {latency.p99_us:8.1f} µs   "
+                                        "cycles without a new sample {latency.no_sample_fraction:.2%}"),
     ("logger", "{logger.msgs_per_s:10,.0f} msg/s   naive in-loop writer {logger.baseline_msgs_per_s:10,.0f} msg/s;"
                "  at 20 k/s: {logger.cpu_fraction:.1%} of a core, {logger.dropped_at_20k} dropped"),
     ("lockstep helicopter sweep 100 Hz", "{lockstep.helicopter_x_realtime:9.1f}× real time   pure-Python plants {lockstep.helicopter_baseline_x_realtime:9.1f}×"),

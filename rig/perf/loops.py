@@ -81,10 +81,12 @@ def loop_errors_ns(log_path: Path) -> np.ndarray:
     return np.abs(np.asarray(logread.read(log_path).channel("/loop/timing").column("start_error_ns")))
 
 
-def latencies_ns(log_path: Path) -> np.ndarray:
-    """Per-cycle sensor-in → command-out latency [ns] of a run's log (cycles that wrote commands)."""
+def latencies_ns(log_path: Path) -> tuple[np.ndarray, float]:
+    """Sensor-in → command-out latency [ns] of the cycles of a run's log that received a sample and wrote commands,
+    and the fraction of cycles that did not (no sample arrived in time: those act on an older one)."""
     latency = np.asarray(logread.read(log_path).channel("/loop/timing").column("latency_ns"))
-    return latency[latency >= 0]
+    fresh = latency >= 0
+    return latency[fresh], 1.0 - float(fresh.mean()) if len(latency) else 0.0
 
 
 def spin_cost(seconds: float, spin_us: float, rate_hz: float = 1000.0) -> dict[str, float]:

@@ -28,4 +28,5 @@ def test_bench_json_has_every_figure(capsys):
     assert 0 <= out["loop.overrun_fraction"] <= 1 and 0 <= out["logger.cpu_fraction"]
     assert out["loop.p50_us"] <= out["loop.p99_us"] <= out["loop.p999_us"] <= out["loop.max_us"]
     assert out["latency.p50_us"] <= out["latency.p99_us"]
+    assert 0 <= out["latency.no_sample_fraction"] <= 1
     assert out["loop.cycles"] >= 1

@@ -51,3 +51,16 @@ def test_latency_is_logged_every_cycle(capsys, tmp_path):
     latency = np.asarray(timing.column("latency_ns"))
     assert len(latency) == len(timing.column("cycle")) > 100
     assert np.all(latency >= 0) and np.all(latency < 2_000_000)  # the 500-Hz loop's period [ns]
+
+
+def test_latency_counts_only_cycles_that_received_a_sample(capsys, tmp_path):
+    """A cycle with no new sample (the I/O board silent; the 100-Hz IMU between frames) logs -1, not the age of an old one."""
+    out = tmp_path / "hold.mcap"
+    run_cli_json(capsys, "run", "hold", "--rig", ROOT / "rigs" / "gimbal-quad.toml", "--out", out, "--set", "experiment.hold.duration_s=0.4",
+                 "--set", "devices.ioboard.stale_ms=200", "--fault", "ioboard.dropout@0.2:0.05")
+    timing = logread.read(out).channel("/loop/timing")
+    t_s = np.asarray(timing.column("t_ns")) * 1e-9
+    latency = np.asarray(timing.column("latency_ns"))
+    silent = (t_s > 0.201) & (t_s < 0.249)
+    assert np.all(latency[~silent & (t_s < 0.19)] >= 0)
+    assert 0.8 * silent.sum() <= np.sum(latency[silent] == -1) < silent.sum()  # only the IMU's frames arrive then
