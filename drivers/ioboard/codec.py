@@ -120,6 +120,13 @@ class Message:
         return b""
 
     @classmethod
+    def _decoded(cls, **fields: object) -> "Message":
+        """A message of every field just unpacked from a frame: the wire types bound them, so the range checks are skipped."""
+        message = object.__new__(cls)
+        message.__dict__.update(fields)
+        return message
+
+    @classmethod
     def parse(cls, payload: bytes, seq: int) -> "Message":
         """Decode a payload (raises ``PayloadError`` when it does not fit)."""
         if payload:
@@ -163,7 +170,7 @@ class Command(Message):
         flags, n = payload[0], payload[1]
         if n > MAX_OUTPUTS or len(payload) != 2 + 2 * n:
             raise PayloadError(f"COMMAND with n={n} outputs has {len(payload)} payload bytes")
-        return cls(values=struct.unpack_from(f"<{n}h", payload, 2), enable=bool(flags & 1), seq=seq)
+        return cls._decoded(values=struct.unpack_from(f"<{n}h", payload, 2), enable=bool(flags & 1), seq=seq)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -272,7 +279,7 @@ class Sample(Message):
             raise PayloadError(f"SAMPLE with n_enc={n} has {len(payload)} payload bytes")
         counts = struct.unpack_from(f"<{n}i", payload, cls._HEAD.size)
         status, last, errors = cls._TAIL.unpack_from(payload, size - cls._TAIL.size)
-        return cls(t_us=t_us, counts=counts, status=status, last_command_seq=last, rx_errors=errors, seq=seq)
+        return cls._decoded(t_us=t_us, counts=counts, status=status, last_command_seq=last, rx_errors=errors, seq=seq)
 
 
 @dataclass(frozen=True, kw_only=True)
