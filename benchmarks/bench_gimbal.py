@@ -25,7 +25,7 @@ import numpy as np
 from plants import registry
 from plants.simulate import Simulator
 from rig import config
-from rig.perf.loops import GIMBAL as RIG, OFF_LEVEL, gimbal_sleep_loop, hold as _hold
+from rig.perf.loops import GIMBAL as RIG, OFF_LEVEL, gimbal_sleep_loop, hold as _hold, loop_starts_ns, period_errors_ns, schedule_lag_ms
 
 
 def hold(backend: str, rate_hz: float, seconds: float, tmp: Path):
@@ -57,15 +57,17 @@ def main() -> None:
         print(f"  plant alone {seconds / alone:7.2f}× real time, {alone / s.cycles * 1e6:7.1f} µs/cycle")
         print(f"  runtime / plant-alone cost per cycle: {s.wall_s / alone:.2f}×")
         e = hold("emulated", 500.0, seconds, tmp)
-        base = gimbal_sleep_loop(500.0, seconds)
+        starts = gimbal_sleep_loop(500.0, seconds)
+        base = period_errors_ns(starts, 500.0)
+        ours = period_errors_ns(loop_starts_ns(Path(e.log)), 500.0)
         t = e.timing
         io, imu = e.device_stats["ioboard"], e.device_stats["imu"]
         print(f"emulated hold at 500 Hz, {e.cycles} cycles, stop: {e.stop_reason}; ioboard {io['samples']} samples,"
               f" {io['timeouts']} timeouts; imu {imu['samples']} samples ({imu['samples'] / seconds:.1f}/s), {imu['parse_errors']} parse errors")
-        print(f"  rig loop    period error p50 {t.start_error_p50_ns / 1e3:8.1f} µs  p99 {t.start_error_p99_ns / 1e3:8.1f} µs"
-              f"  max {t.start_error_max_ns / 1e3:8.1f} µs  overruns {t.overruns}")
+        print(f"  rig loop    period error p50 {np.percentile(ours, 50) / 1e3:8.1f} µs  p99 {np.percentile(ours, 99) / 1e3:8.1f} µs"
+              f"  max {ours.max() / 1e3:8.1f} µs  overruns {t.overruns}")
         print(f"  naive sleep period error p50 {np.percentile(base, 50) / 1e3:8.1f} µs  p99 {np.percentile(base, 99) / 1e3:8.1f} µs"
-              f"  max {base.max() / 1e3:8.1f} µs  (drift accumulates)")
+              f"  max {base.max() / 1e3:8.1f} µs  (|interval − period|; it lags its schedule by {schedule_lag_ms(starts, 500.0):.0f} ms at the end)")
 
 
 if __name__ == "__main__":

@@ -26,7 +26,7 @@ from rig import config, logfile, session
 from rig.backends import open_backend
 from rig.perf.lockstep import HELICOPTER as RIG, sweep
 from rig.perf.logger import InLoopWriter
-from rig.perf.loops import sleep_loop
+from rig.perf.loops import loop_starts_ns, period_errors_ns, schedule_lag_ms, sleep_loop
 
 FAST = ["plant.model=linear", "plant.num=[400.0]", "plant.den=[1.0, 8.0, 400.0]", "limits.elevation.min=-5", "limits.elevation.max=5"]
 
@@ -43,7 +43,7 @@ def emulated(rate_hz: float, seconds: float, tmp: Path) -> session.RunSummary:
 
 
 def sleep_baseline(rate_hz: float, seconds: float) -> np.ndarray:
-    """The sleep-paced baseline on the same emulated helicopter board."""
+    """The sleep-paced baseline on the same emulated helicopter board: its cycles' starts [ns]."""
     cfg, doc = config.load(RIG, FAST + [f"rate_hz={rate_hz}"])
     with open_backend("emulated", cfg, doc) as backend:
         return sleep_loop(backend, rate_hz, seconds, {"motor": 0.1})
@@ -59,16 +59,18 @@ def main() -> None:
         print(f"  speed-up of rig's logging: {fast.speed_x / naive.speed_x:.2f}×")
         for rate, seconds in ((100.0, 10.0), (1000.0, 5.0)):
             s = emulated(rate, seconds, tmp)
-            base = sleep_baseline(rate, seconds)
+            starts = sleep_baseline(rate, seconds)
+            base = period_errors_ns(starts, rate)
+            ours = period_errors_ns(loop_starts_ns(Path(s.log)), rate)
             t = s.timing
             print(f"emulated {rate:g} Hz, {s.cycles} cycles over a pty to the emulator process")
             print(
-                f"  rig loop    period error p50 {t.start_error_p50_ns / 1e3:8.1f} µs  p99 {t.start_error_p99_ns / 1e3:8.1f} µs"
-                f"  max {t.start_error_max_ns / 1e3:8.1f} µs  overruns {t.overruns}"
+                f"  rig loop    period error p50 {np.percentile(ours, 50) / 1e3:8.1f} µs  p99 {np.percentile(ours, 99) / 1e3:8.1f} µs"
+                f"  max {ours.max() / 1e3:8.1f} µs  overruns {t.overruns}"
             )
             print(
                 f"  naive sleep period error p50 {np.percentile(base, 50) / 1e3:8.1f} µs  p99 {np.percentile(base, 99) / 1e3:8.1f} µs"
-                f"  max {base.max() / 1e3:8.1f} µs  (drift accumulates)"
+                f"  max {base.max() / 1e3:8.1f} µs  (|interval − period|; lags its schedule by {schedule_lag_ms(starts, rate):.0f} ms)"
             )
 
 

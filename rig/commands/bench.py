@@ -1,10 +1,13 @@
 """``rig bench [--json] [--duration S]``: the runtime's speed figures, each next to a baseline measured in the same run.
 
-1. 1 kHz loop period error of the gimbal hold in emulated mode (p50/p99/p99.9/max,
+1. 1 kHz loop period error — |interval between consecutive cycle starts − 1 ms|, the
+   same measure for every loop — of the gimbal hold in emulated mode (p50/p99/p99.9/max,
    overrun fraction), with SCHED_FIFO when permitted and without, against a
-   plain ``time.sleep(period)`` loop and an absolute-deadline ``sleep`` loop on the
-   same emulated devices; the spin budget's CPU cost;
-2. the rig's latency, sensor frame received → command frame written (p50/p99);
+   plain ``time.sleep(period)`` loop (and how far it lags its schedule at the end:
+   its drift) and an absolute-deadline ``sleep`` loop on the same emulated devices;
+   the spin budget's CPU cost;
+2. the rig's latency, sensor frame received → command frame written (p50/p99), over
+   the cycles in which a sample arrived (and the fraction in which none did);
 3. logger throughput [messages/s] against a naive one-message-at-a-time writer,
    and the loop's CPU share and drops at 20 k messages/s;
 4. lockstep speed [× real time] of the helicopter sweep, the gimbal hold and a
@@ -27,6 +30,8 @@ from collections.abc import Callable
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
+
+import numpy as np
 
 from rig import config, realtime
 from rig.commands._common import print_json
@@ -69,7 +74,8 @@ def measure_loop(tmp: Path, seconds: float, settings: realtime.RealtimeSettings,
         s = loops.hold("emulated", 1000.0, seconds, out, _stale_tolerant())
     t = s.timing
     figures = {
-        **loops.percentiles_us(loops.loop_errors_ns(out)),
+        **loops.percentiles_us(loops.period_errors_ns(loops.loop_starts_ns(out), 1000.0)),
+        "start_error_p99_us": float(np.percentile(loops.start_errors_ns(out), 99)) / 1e3,
         "overrun_fraction": t.overruns / max(1, t.cycles),
         "fifo": t.fifo,
         "cycles": t.cycles,
@@ -106,8 +112,10 @@ def run_all(duration: float, cpus: tuple[int, ...], fifo_priority: int, say: Cal
         put("latency", {"no_sample_fraction": no_sample})
         with realtime.using(fifo if granted.fifo else base):
             say("sleep-paced baselines …")
-            put("baseline_sleep", loops.percentiles_us(loops.gimbal_sleep_loop(1000.0, duration)))
-            put("baseline_deadline", loops.percentiles_us(loops.gimbal_sleep_loop(1000.0, duration, absolute=True)))
+            for group, absolute in (("baseline_sleep", False), ("baseline_deadline", True)):
+                starts = loops.gimbal_sleep_loop(1000.0, duration, absolute=absolute)
+                put(group, {**loops.percentiles_us(loops.period_errors_ns(starts, 1000.0)),
+                            "schedule_lag_ms": loops.schedule_lag_ms(starts, 1000.0)})
         with realtime.using(fifo if granted.fifo else base):
             spin_us = realtime.current().spin_us
             put("spin", {"budget_us": spin_us, **loops.spin_cost(duration / 2, spin_us)})
@@ -142,11 +150,13 @@ def lockstep_figures(tmp: Path, duration: float) -> dict[str, float]:
 
 
 ROWS = [
-    ("1 kHz loop period error (emulated gimbal hold)", None),
+    ("1 kHz loop period error |interval − 1 ms| (emulated gimbal hold)", None),
     ("  rig loop{fifo}", "p50 {loop.p50_us:8.1f} µs  p99 {loop.p99_us:8.1f} µs  p99.9 {loop.p999_us:8.1f} µs  max {loop.max_us:8.1f} µs  overruns {pct_overrun:.3f} %"),
     ("  rig loop, no FIFO", "p50 {loop_nofifo.p50_us:8.1f} µs  p99 {loop_nofifo.p99_us:8.1f} µs  p99.9 {loop_nofifo.p999_us:8.1f} µs  max {loop_nofifo.max_us:8.1f} µs"),
-    ("  plain sleep(period)", "p50 {baseline_sleep.p50_us:8.1f} µs  p99 {baseline_sleep.p99_us:8.1f} µs  (drift accumulates)"),
+    ("  plain sleep(period)", "p50 {baseline_sleep.p50_us:8.1f} µs  p99 {baseline_sleep.p99_us:8.1f} µs  p99.9 {baseline_sleep.p999_us:8.1f} µs"
+                              "  lags its schedule by {baseline_sleep.schedule_lag_ms:.0f} ms at the end"),
     ("  absolute-deadline sleep", "p50 {baseline_deadline.p50_us:8.1f} µs  p99 {baseline_deadline.p99_us:8.1f} µs  p99.9 {baseline_deadline.p999_us:8.1f} µs"),
+    ("  rig p99 lower than plain sleep by", "{ratio_sleep:.0f}×;  than the deadline sleep by {ratio_deadline:.0f}×"),
     ("  spin budget {spin.budget_us:g} µs", "empty-loop p99 {spin.p99_us:7.1f} µs at {spin.cpu_fraction:.0%} of a core; no spin: p99 {nospin.p99_us:7.1f} µs at {nospin.cpu_fraction:.0%}"),
     ("latency sensor in → command out", "p50 {latency.p50_us:8.1f} µs  p99 {latency.p99_us:8.1f} µs   "
                                         "cycles without a new sample {latency.no_sample_fraction:.2%}"),
@@ -168,6 +178,9 @@ def report(figures: dict[str, Any]) -> list[str]:
     values: dict[str, Any] = {group: SimpleNamespace(**fields) for group, fields in groups.items()}
     values["fifo"] = " (SCHED_FIFO)" if figures.get("loop.fifo") else " (normal scheduler)"
     values["pct_overrun"] = 100 * figures.get("loop.overrun_fraction", 0.0)
+    ours = max(figures.get("loop.p99_us", 0.0), 1e-3)
+    values["ratio_sleep"] = figures.get("baseline_sleep.p99_us", 0.0) / ours
+    values["ratio_deadline"] = figures.get("baseline_deadline.p99_us", 0.0) / ours
     lines = []
     for label, text in ROWS:
         try:

@@ -41,24 +41,35 @@ def percentiles_us(errors_ns: np.ndarray) -> dict[str, float]:
 
 
 def sleep_loop(backend: Backend, rate_hz: float, seconds: float, commands: Mapping[str, float], *, absolute: bool = False) -> np.ndarray:
-    """Poll every device (waiting for polled replies), write ``commands``, sleep; |start errors| [ns].
+    """Poll every device (waiting for polled replies), write ``commands``, sleep; each cycle's start [ns since the first].
 
     ``absolute=False`` sleeps one period after the work; ``absolute=True``
     sleeps until the next deadline ``t0 + k·period``.
     """
     backend.start()
     period = 1.0 / rate_hz
-    errors = []
+    starts = []
     t0 = time.monotonic()
     for k in range(int(seconds * rate_hz)):
-        errors.append((time.monotonic() - t0 - k * period) * 1e9)
+        starts.append((time.monotonic() - t0) * 1e9)
         for device in backend.devices.values():
             device.begin_cycle()
             while not device.poll() and device.awaiting():
                 wait_readable([device.transport], 0.05)
             device.write(commands)
         time.sleep(max(0.0, t0 + (k + 1) * period - time.monotonic()) if absolute else period)
-    return np.abs(np.array(errors))
+    return np.array(starts)
+
+
+def period_errors_ns(starts_ns: np.ndarray, rate_hz: float) -> np.ndarray:
+    """|interval between consecutive cycle starts − the period| [ns]: the period error of any loop, whatever its schedule."""
+    return np.abs(np.diff(np.asarray(starts_ns, dtype=float)) - 1e9 / rate_hz)
+
+
+def schedule_lag_ms(starts_ns: np.ndarray, rate_hz: float) -> float:
+    """How far the last cycle started behind ``k · period`` [ms] (a plain-sleep loop's accumulated drift)."""
+    starts = np.asarray(starts_ns, dtype=float)
+    return float(starts[-1] - (len(starts) - 1) * 1e9 / rate_hz) / 1e6 if len(starts) else 0.0
 
 
 def gimbal_sleep_loop(rate_hz: float, seconds: float, *, absolute: bool = False) -> np.ndarray:
@@ -76,8 +87,14 @@ def hold(backend: str, rate_hz: float, seconds: float, out: Path, overrides: lis
     return session.run(cfg, doc, experiment, backend, str(out), overwrite=True)
 
 
-def loop_errors_ns(log_path: Path) -> np.ndarray:
-    """Per-cycle |period error| [ns] of a run's log (``/loop/timing``)."""
+def loop_starts_ns(log_path: Path) -> np.ndarray:
+    """Each cycle's actual start [ns since run start] from a run's log (``/loop/timing``: scheduled + start error)."""
+    timing = logread.read(log_path).channel("/loop/timing")
+    return np.asarray(timing.column("t_ns"), dtype=float) + np.asarray(timing.column("start_error_ns"), dtype=float)
+
+
+def start_errors_ns(log_path: Path) -> np.ndarray:
+    """Per-cycle |actual − scheduled start| [ns] of a run's log (what the deadline loop itself controls)."""
     return np.abs(np.asarray(logread.read(log_path).channel("/loop/timing").column("start_error_ns")))
 
 
