@@ -112,11 +112,17 @@ class RigConfig:
     buses: dict[str, BusConfig] = field(default_factory=dict)
     limits: dict[str, Limit] = field(default_factory=dict)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
+    request_lead_us: float = field(default=0.0, metadata={
+        "min": 0.0, "doc": "polled devices' requests go out this long before each cycle starts, so their replies are in "
+                           "by then [µs] (wall-clock backends; lockstep and replay ignore it); below one period"})
     description: str = ""
     experiment: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     def validate(self) -> None:
-        """Cross-references: devices name buses, channels name devices, limits name exported channels."""
+        """Cross-references: devices name buses, channels name devices, limits name exported channels;
+        the request lead is shorter than a period."""
+        if self.request_lead_us * 1e-6 >= 1.0 / self.rate_hz:
+            raise ConfigError("request_lead_us", f"{self.request_lead_us:g} µs is not shorter than the {1e6 / self.rate_hz:g}-µs period")
         for name, device in self.devices.items():
             if device.bus and device.bus not in self.buses:
                 raise ConfigError(f"devices.{name}.bus", f"no bus {device.bus!r} (buses: {', '.join(self.buses) or 'none'})")

@@ -136,6 +136,8 @@ def run(
     max_cycles: int | None = None,
     recorder: TimingRecorder | None = None,
     on_start: Callable[[], None] | None = None,
+    prepare: Callable[[int], None] | None = None,
+    lead_ns: int = 0,
 ) -> TimingStats:
     """Run ``cycle(k, scheduled_t_ns)`` at fixed rate until it returns False.
 
@@ -144,7 +146,9 @@ def run(
     ``recorder`` to keep the timing of a run that ends in an exception.
     ``on_start`` runs right before the schedule's t = 0 is taken (after the
     garbage collection below, which can take 100 ms), e.g. to start an
-    emulated world's clock together with the loop. The
+    emulated world's clock together with the loop. ``prepare(k)``, given a
+    ``lead_ns`` > 0 on a wall clock, runs that long before cycle ``k`` starts
+    (polled devices' requests go out, so the replies are in when it starts). The
     garbage collector is frozen and disabled during the loop so its pauses
     cannot land inside a cycle; it is restored afterwards. On a wall clock the
     loop thread engages ``rig.realtime.current()`` (FIFO, pinning, mlockall)
@@ -154,11 +158,13 @@ def run(
     with contextlib.ExitStack() as stack:
         if not clock.virtual:
             recorder.realtime = stack.enter_context(realtime.engaged())
-        return _run(clock, period_ns, cycle, on_timing, max_cycles, recorder, on_start)
+        lead = lead_ns if prepare is not None and not clock.virtual else 0
+        return _run(clock, period_ns, cycle, on_timing, max_cycles, recorder, on_start, prepare, lead)
 
 
 def _run(clock: Clock, period_ns: int, cycle: Callable[[int, int], bool], on_timing: Callable[[CycleTiming], None] | None,
-         max_cycles: int | None, recorder: TimingRecorder, on_start: Callable[[], None] | None) -> TimingStats:
+         max_cycles: int | None, recorder: TimingRecorder, on_start: Callable[[], None] | None,
+         prepare: Callable[[int], None] | None = None, lead_ns: int = 0) -> TimingStats:
     recorder.start()
     gc.collect()
     gc.freeze()
@@ -173,6 +179,9 @@ def _run(clock: Clock, period_ns: int, cycle: Callable[[int, int], bool], on_tim
         k = 0
         while max_cycles is None or k < max_cycles:
             scheduled = t0 + tick * period_ns
+            if lead_ns and scheduled - lead_ns >= t0:  # (cycle 0's lead would be before the start: it requests itself)
+                clock.sleep_until_ns(scheduled - lead_ns)
+                prepare(k)
             clock.sleep_until_ns(scheduled)
             STOP.check()
             start = clock.now_ns()

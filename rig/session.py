@@ -204,6 +204,7 @@ class _Cycle:
         self.stop_detail = ""
         self.saturated = 0
         self.latency_ns = self.cycle_rx_ns = -1
+        self.prepared = False
         self.latest = LatestValues(specs)
         self.safe = {s.name: s.safe for s in specs if s.direction == "command"}
         self.written = dict(self.safe)
@@ -275,11 +276,19 @@ class _Cycle:
         else:
             self.event("info", "reopened", f"{name}: handshake repeated after reconnecting; samples resume")
 
-    def _gather(self) -> None:
-        """Requests out, replies and streamed samples in, without one device blocking another."""
-        clock = self.backend.clock
+    def prepare(self, k: int) -> None:
+        """Requests out ahead of cycle ``k`` (``request_lead_us``): the polled replies are in when it starts."""
         for _, device in self.devices:
             device.begin_cycle()
+        self.prepared = True
+
+    def _gather(self) -> None:
+        """Requests out (unless ``prepare`` sent them), replies and streamed samples in, without one device blocking another."""
+        clock = self.backend.clock
+        if not self.prepared:
+            for _, device in self.devices:
+                device.begin_cycle()
+        self.prepared = False
         start = clock.now_ns()
         waiting = self.devices
         while True:
@@ -474,7 +483,8 @@ def run(
                 cycle.watchdog = HostWatchdog(stall_limit_s(period_ns * 1e-9, cfg.safety.loop_stall_ms), cycle.on_stall)
                 cycle.watchdog.start()
 
-        run_loop(backend.clock, period_ns, cycle, on_timing=on_timing, recorder=recorder, on_start=start)
+        run_loop(backend.clock, period_ns, cycle, on_timing=on_timing, recorder=recorder, on_start=start,
+                 prepare=cycle.prepare, lead_ns=round(cfg.request_lead_us * 1e3))
         stop, stop_detail = cycle.stop, cycle.stop_detail
     except KeyboardInterrupt as exc:
         estop = bool(exc.args) and exc.args[0] == ESTOP_REASON

@@ -8,7 +8,7 @@ import numpy as np
 
 from rig import logread, realtime
 from rig.clock import WallClock
-from tests.conftest import run_cli, run_cli_json
+from tests.conftest import run_cli, run_cli_json, stall_tolerant
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parents[2]
 
@@ -64,3 +64,40 @@ def test_latency_counts_only_cycles_that_received_a_sample(capsys, tmp_path):
     silent = (t_s > 0.201) & (t_s < 0.249)
     assert np.all(latency[~silent & (t_s < 0.19)] >= 0)
     assert 0.8 * silent.sum() <= np.sum(latency[silent] == -1) < silent.sum()  # only the IMU's frames arrive then
+
+
+def test_prepare_runs_the_lead_before_each_cycle_on_a_wall_clock():
+    """``prepare(k)`` comes between cycle k−1 and cycle k, at least ``lead_ns`` before cycle k's start; never on a virtual clock."""
+    from rig.clock import VirtualClock, WallClock
+    from rig.loop import run
+
+    events: list[tuple[str, int, int]] = []
+    clock = WallClock(0)
+    run(clock, 2_000_000, lambda k, t: events.append(("cycle", k, clock.now_ns())) or True, max_cycles=20,
+        prepare=lambda k: events.append(("prepare", k, clock.now_ns())), lead_ns=500_000)
+    # cycle 0's lead would fall before the start: it has none (its cycle sends its own requests)
+    assert [(kind, k) for kind, k, _ in events] == [("cycle", 0)] + [(kind, k) for k in range(1, 20) for kind in ("prepare", "cycle")]
+    leads = [c[2] - p[2] for p, c in zip(events[1::2], events[2::2])]
+    assert np.median(leads) >= 250_000  # it slept to the cycle's own deadline after preparing it (loose: a shared machine)
+    virtual: list[str] = []
+    run(VirtualClock(), 2_000_000, lambda k, t: virtual.append("cycle") or True, max_cycles=5,
+        prepare=lambda k: virtual.append("prepare"), lead_ns=500_000)
+    assert virtual == ["cycle"] * 5
+
+
+def test_request_lead_must_be_shorter_than_a_period(capsys, tmp_path):
+    code, _, err = run_cli(capsys, "run", "hold", "--rig", ROOT / "rigs" / "gimbal-quad.toml", "--out", tmp_path / "a.mcap",
+                           "--set", "request_lead_us=2000")
+    assert code == 2 and "request_lead_us" in err and not (tmp_path / "a.mcap").exists()
+
+
+def test_emulated_hold_with_a_request_lead_runs_on_prepared_requests(capsys, tmp_path):
+    """With the I/O board asked 1.2 ms ahead of each 2-ms cycle (``prepare``), the run completes on the replies to
+    those early requests: nearly every cycle gets its SAMPLE (the cycle itself sends none then)."""
+    out = tmp_path / "lead.mcap"
+    rig = ROOT / "rigs" / "gimbal-quad.toml"
+    summary = run_cli_json(capsys, "run", "hold", "--rig", rig, "--backend", "emulated", "--out", out, *stall_tolerant(rig),
+                           "--set", "experiment.hold.duration_s=1", "--set", "request_lead_us=1200")
+    assert summary["stop_reason"] == "completed"
+    board = summary["device_stats"]["ioboard"]
+    assert board["samples"] >= 0.9 * summary["cycles"] and board["timeouts"] <= 0.1 * summary["cycles"]
