@@ -18,6 +18,7 @@ import numpy as np
 from plants import kernels
 from plants.base import VectorPlant, stack_coefficients
 from plants.simulate import InputSchedule, default_substeps, rk4_step
+from plants.trace import leaves
 
 
 class BatchSimulator:
@@ -32,6 +33,7 @@ class BatchSimulator:
         noise_std: float | np.ndarray = 0.0,
         seed: int = 0,
         substeps: int | None = None,
+        specialize: bool = True,
     ) -> None:
         if not plants or any(type(p) is not type(plants[0]) for p in plants):
             raise ValueError("a batch needs at least one plant, all of the same class")
@@ -48,7 +50,11 @@ class BatchSimulator:
         self._steps = 0
         m = len(self.plant.inputs)
         self._schedule = InputSchedule((self.n, m), step_s, delay_s + self.plant.input_delays_s())
-        self._kernel = kernels.kernel_for(self.plant)
+        rows = np.array([leaves(p.c) for p in plants], dtype=float).reshape(self.n, -1)
+        same = (rows.view(np.int64) == rows[:1].view(np.int64)).all(axis=0)  # bit for bit: ±0 and NaNs told apart
+        self.shared = [int(k) for k in np.flatnonzero(same)] if specialize else None  # coefficients baked into the kernel
+        self._kernel = kernels.kernel_for(
+            self.plant, None if self.shared is None else {k: float(rows[0, k]) for k in self.shared})
         if self._kernel is not None:
             self._packed = self._kernel.pack(np.stack([self._kernel.params(p) for p in plants]))
             self._packed_at = self._packed.ctypes.data

@@ -138,8 +138,36 @@ def _c_rhs(tape: Tape, outputs: list, live: list[int]) -> str:
     return "\n".join(lines)
 
 
-def _c_block(tape: Tape, outputs: list, live: list[int], columns: dict[int, int], vector_trig: bool) -> str:
+def _invariant(tape: Tape, live: list[int]) -> set[int]:
+    """The live nodes that depend on neither ``x`` nor ``t``: the same in every RK4 stage of a call (held ``u``, ``p``)."""
+    varying: set[int] = set()
+    for i in live:
+        op, args = tape.nodes[i]
+        if op in ("x", "t") or any(isinstance(a, int) and a in varying for a in args):
+            varying.add(i)
+    return set(live) - varying
+
+
+def _split_invariant(tape: Tape, outputs: list, live: list[int]) -> tuple[list[int], list[int], list[int]]:
+    """``live`` as the invariant nodes, the ones of those the rest reads (hoisted, computed once per call), and the rest.
+
+    ``u`` and ``p`` loads that the rest reads directly stay loads there (no gain in hoisting a load).
+    """
+    inv = _invariant(tape, live)
+    rest = [i for i in live if i not in inv]
+    needed = {a for i in rest for a in tape.nodes[i][1] if isinstance(a, int) and a in inv}
+    needed |= {r for r in map(_out, outputs) if isinstance(r, int) and r in inv}
+    hoisted = sorted(i for i in needed if tape.nodes[i][0] not in ("u", "p"))
+    rest += [i for i in sorted(needed - set(hoisted))]
+    return sorted(inv), hoisted, sorted(rest)
+
+
+def _c_block(tape: Tape, outputs: list, live: list[int], columns: dict[int, int], vector_trig: bool,
+             held: dict[int, int] | None = None, out: str = "dx") -> str:
     """C body of ``fb``: ``f`` for a block of ``W`` members, member index ``l`` innermost (``x[j * W + l]``).
+
+    ``held`` maps a node computed elsewhere (``pb``, once per call) to its row in
+    ``hv``; ``out`` names the array the outputs go to.
 
     The arithmetic runs in ``for l`` loops the compiler vectorizes; each
     ``sin``/``cos``/``tanh`` runs in a loop of its own between them (stage
@@ -150,10 +178,11 @@ def _c_block(tape: Tape, outputs: list, live: list[int], columns: dict[int, int]
     """
     nodes = tape.nodes
     inputs = {"x", "u", "p", "t"}
+    held = held or {}
     stage: dict[int, int] = {}
     for i in live:
         op, args = nodes[i]
-        if op in inputs:
+        if op in inputs or i in held:
             continue
         s = max((stage.get(a, 0) for a in args if isinstance(a, int)), default=0)
         stage[i] = s + 1 if op in _TRIG else s
@@ -162,6 +191,8 @@ def _c_block(tape: Tape, outputs: list, live: list[int], columns: dict[int, int]
 
     def load(i: int) -> str:
         op, args = nodes[i]
+        if i in held:
+            return f"hv[{held[i]} * W + l]"
         if op == "t":
             return "t"
         j = columns[int(args[0])] if op == "p" else int(args[0])
@@ -188,7 +219,7 @@ def _c_block(tape: Tape, outputs: list, live: list[int], columns: dict[int, int]
         used = mine + ([r for r in out_refs if isinstance(r, int)] if s == last else [])
         if not used:
             continue
-        lines.append("    for (int l = 0; l < W; l++) {")
+        lines.append("    _Pragma(\"omp simd\") for (int l = 0; l < W; l++) {  /* if-converted and vectorized however long */")
         declared: set[int] = set()
 
         def ref(a, s=s, declared=declared):
@@ -209,7 +240,7 @@ def _c_block(tape: Tape, outputs: list, live: list[int], columns: dict[int, int]
             if i in stored:
                 lines.append(f"        a{i}[l] = v{i};")
         if s == last:
-            lines += [f"        dx[{k} * W + l] = {ref(r)};" for k, r in enumerate(out_refs)]
+            lines += [f"        {out}[{k} * W + l] = {ref(r)};" for k, r in enumerate(out_refs)]
         lines.append("    }")
     return "\n".join(lines)
 
@@ -228,6 +259,7 @@ _TEMPLATE = """#include <math.h>
 #define NP {np_}
 #define NB {nb}
 #define W {w}
+#define NH {nh}
 static inline void f(const double t, const double *restrict x, const double *restrict u, const double *restrict p, double *restrict dx) {{
 {body}
 }}
@@ -247,30 +279,36 @@ void rk4(double t, double h, long n, double *x, const double *u, const double *p
         for (int j = 0; j < NX; j++) x[j] = x[j] + h / 6 * (k1[j] + 2 * k2[j] + 2 * k3[j] + k4[j]);
     }}
 }}
-/* f of W members at once: x [NX][W], u [NU][W], p [NB][W] (the parameters f reads), dx [NX][W] */
-static inline void fb(const double t, const double *restrict x, const double *restrict u, const double *restrict p, double *restrict dx) {{
+/* what f of W members computes from u and p alone (the same in every stage of a call): hv [NH][W] */
+static inline void pb(const double *restrict u, const double *restrict p, double *restrict hv) {{
+{pre}
+}}
+/* f of W members at once: x [NX][W], u [NU][W], p [NB][W] (the parameters f reads), hv from pb, dx [NX][W] */
+static inline void fb(const double t, const double *restrict x, const double *restrict u, const double *restrict p,
+                      const double *restrict hv, double *restrict dx) {{
 {block}
 }}
 /* The same RK4 for members rows of xin (members x NX) and u (members x NU) into xout, with pk
    from pack (one [NB][W] block per W members); xout may be xin. A short last block repeats its first member. */
 void rk4_batch(long members, double t, double h, long n, const double *xin, double *xout, const double *us, const double *pk) {{
     for (long m0 = 0; m0 < members; m0 += W) {{
-        double x[NX * W], u[NU * W], k1[NX * W], k2[NX * W], k3[NX * W], k4[NX * W], y[NX * W];
+        double x[NX * W], u[NU * W], hv[NH * W], k1[NX * W], k2[NX * W], k3[NX * W], k4[NX * W], y[NX * W];
         const double *p = pk + (m0 / W) * NB * W;
         for (int l = 0; l < W; l++) {{
             const long m = m0 + l < members ? m0 + l : m0;
             for (int j = 0; j < NX; j++) x[j * W + l] = xin[m * NX + j];
             for (int j = 0; j < NU; j++) u[j * W + l] = us[m * NU + j];
         }}
+        pb(u, p, hv);
         for (long i = 0; i < n; i++) {{
             const double ti = t + (double)i * h;
-            fb(ti, x, u, p, k1);
+            fb(ti, x, u, p, hv, k1);
             for (int j = 0; j < NX * W; j++) y[j] = x[j] + h / 2 * k1[j];
-            fb(ti + h / 2, y, u, p, k2);
+            fb(ti + h / 2, y, u, p, hv, k2);
             for (int j = 0; j < NX * W; j++) y[j] = x[j] + h / 2 * k2[j];
-            fb(ti + h / 2, y, u, p, k3);
+            fb(ti + h / 2, y, u, p, hv, k3);
             for (int j = 0; j < NX * W; j++) y[j] = x[j] + h * k3[j];
-            fb(ti + h, y, u, p, k4);
+            fb(ti + h, y, u, p, hv, k4);
             for (int j = 0; j < NX * W; j++) x[j] = x[j] + h / 6 * (k1[j] + 2 * k2[j] + 2 * k3[j] + k4[j]);
         }}
         for (int l = 0; l < W && m0 + l < members; l++)
@@ -281,34 +319,44 @@ void rk4_batch(long members, double t, double h, long n, const double *xin, doub
 _DECLARE_SIMD = "".join(f"#pragma omp declare simd notinbranch\nextern double {fn}(double);\n" for fn in ("sin", "cos", "tanh"))
 
 
-def _trace(plant: VectorPlant) -> tuple[Tape, list, int]:
-    tape = Tape()
+def _trace(plant: VectorPlant, shared: dict[int, float] | None = None, finite: bool = False) -> tuple[Tape, list, int]:
+    tape = Tape(finite=finite)
     n, m = len(plant.states), len(plant.inputs)
     t = tape.add("t")
     x = np.array([tape.add("x", float(i)) for i in range(n)], dtype=object)
     u = np.array([tape.add("u", float(i)) for i in range(m)], dtype=object)
-    c, n_params = symbolize(plant.c, tape)
+    c, n_params = symbolize(plant.c, tape, shared=shared)
     dx = plant.rhs(t, x, u, c)
     if len(dx) != n:
         raise TraceError(f"rhs returned {len(dx)} derivatives for {n} states")
     return tape, list(dx), n_params
 
 
-def source(plant: VectorPlant, vector_trig: bool | None = None) -> tuple[str, int, list[int]]:
+def source(plant: VectorPlant, vector_trig: bool | None = None,
+           shared: dict[int, float] | None = None) -> tuple[str, int, list[int]]:
     """C source of ``plant``'s kernel, its parameter count and the parameters the batch block reads (``pack``).
 
     ``TraceError`` if the equations cannot be traced. ``vector_trig`` (default:
     the machine's ``_isa()``) makes the batch block call the vector ``sin``/``cos``/``tanh``.
+    ``shared`` (coefficient index → value, ``plants.trace.leaves`` order) specializes
+    the kernel: those coefficients become C literals (exact hex floats) folded
+    into the arithmetic, and the tape uses the finite-value rules
+    (``plants.trace.Tape``: ``a * 0 → 0``, ``a + 0 → a``, …). Only the other
+    coefficients are read from ``p``. ``shared={}`` is the finite-rules kernel of any coefficients.
     """
-    tape, dx, n_params = _trace(plant)
+    tape, dx, n_params = _trace(plant, shared, finite=shared is not None)
     live = _live(tape, dx)
     used = sorted({int(tape.nodes[i][1][0]) for i in live if tape.nodes[i][0] == "p"})
     columns = {k: j for j, k in enumerate(used)}
     width, _, vec = _isa()
     vec = vec if vector_trig is None else vector_trig
+    inv, hoisted, rest = _split_invariant(tape, dx, live)
+    held = {i: k for k, i in enumerate(hoisted)}
     code = _TEMPLATE.format(
         declare=_DECLARE_SIMD if vec else "", nx=len(plant.states), nu=max(1, len(plant.inputs)), np_=max(1, n_params),
-        nb=max(1, len(used)), w=width, body=_c_rhs(tape, dx, live), block=_c_block(tape, dx, live, columns, vec))
+        nb=max(1, len(used)), w=width, nh=max(1, len(hoisted)), body=_c_rhs(tape, dx, live),
+        pre=_c_block(tape, [Sym(tape, i) for i in hoisted], inv, columns, vec, out="hv"),
+        block=_c_block(tape, dx, rest, columns, vec, held))
     return code, n_params, used
 
 
@@ -338,12 +386,14 @@ def _isa() -> tuple[int, tuple[str, ...], bool]:
 
 
 def _flags(vector_trig: bool) -> list[str]:
-    return [*_FLAGS, *_isa()[1], *(["-fopenmp-simd"] if vector_trig else [])]
+    """``-fopenmp-simd`` always (``omp simd`` loops; no OpenMP runtime); ``-lmvec`` with ``vector_trig``."""
+    return [*_FLAGS, *_isa()[1], "-fopenmp-simd", *(["-lmvec"] if vector_trig else [])]
 
 
 def _build(code: str, flags: list[str]) -> Path:
     """The shared library of ``code``, compiled once per source and flags (atomic rename: parallel builders agree)."""
-    libs = ["-lmvec", "-lm"] if "-fopenmp-simd" in flags else ["-lm"]
+    libs = [f for f in flags if f.startswith("-l")] + ["-lm"]
+    flags = [f for f in flags if not f.startswith("-l")]
     digest = hashlib.sha256((code + " ".join(flags + libs)).encode()).hexdigest()[:20]
     folder = _cache_dir()
     lib = folder / f"k{digest}.so"
@@ -372,6 +422,7 @@ class Kernel:
                  width: int, vector_trig: bool) -> None:
         self.n_states, self.n_inputs, self.n_params = n_states, n_inputs, n_params
         self.width, self.vector_trig = width, vector_trig
+        self.used = list(used)  # coefficient indices the batch block reads from p (the others: literals or dead)
         self._used = np.array(used, dtype=np.intp)
         self._rhs = lib.rhs
         self._rhs.argtypes = [_D, _P, _P, _P, _P]
@@ -423,13 +474,26 @@ class Kernel:
         self.batch(len(x), t, h, n, x.ctypes.data, out.ctypes.data, u.ctypes.data, packed.ctypes.data)
 
 
-def kernel_for(plant: object) -> Kernel | None:
-    """The compiled kernel of ``plant``'s structure, or None (disabled, not a ``VectorPlant``, untraceable, no compiler)."""
+def kernel_for(plant: object, shared: dict[int, float] | None = None) -> Kernel | None:
+    """The compiled kernel of ``plant``'s structure, or None (disabled, not a ``VectorPlant``, untraceable, no compiler).
+
+    ``shared`` specializes it on those coefficient values (``source``; a batch
+    passes the values every member has). Each distinct set of shared values is
+    its own C source: one more compile (~1 s on this class of machine, then cached on disk).
+    A specialization that does not trace (a shared value the equations cannot
+    fold, e.g. a division by a shared zero) falls back to the generic kernel.
+    """
     if not _enabled or not isinstance(plant, VectorPlant):
         return None
     vector = _isa()[2] and _vector_trig
     try:
-        code, n_params, used = source(plant, vector)
+        try:
+            code, n_params, used = source(plant, vector, shared)
+        except Exception:
+            if shared is None:
+                raise
+            shared = None
+            code, n_params, used = source(plant, vector)
     except Exception as exc:  # equations outside plants.lanes (a NumPy call, a branch on a value): Python path
         why_not[plant.model] = f"equations not traceable: {type(exc).__name__}: {exc}"
         return None
@@ -443,7 +507,7 @@ def kernel_for(plant: object) -> Kernel | None:
                 if not vector:
                     raise
                 vector = False  # no libmvec (or no vector sin for this target): scalar libm in the block too
-                code, n_params, used = source(plant, False)
+                code, n_params, used = source(plant, False, shared)
                 lib = ctypes.CDLL(str(_build(code, _flags(False))))
         except OSError as exc:
             why_not[plant.model] = f"no compiled kernel: {exc}"

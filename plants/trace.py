@@ -34,19 +34,35 @@ class Tape:
 
     ``add`` keeps each distinct operation once (hash-consing: the same ``sin``
     or product traced twice is one node) and drops operations that return an
-    operand bit for bit — ``a * 1``, ``a / 1``, ``a - 0``, ``-(-a)`` — so the tape
-    computes exactly what the traced equations compute. ``a + 0`` (turns −0 into
-    +0) and ``a * 0`` (NaN for an infinite ``a``) are kept.
+    operand bit for bit — ``a * 1``, ``a / 1``, ``a - 0``, ``a + (−0)``, ``-(-a)``,
+    ``clip(a, −inf, inf)`` — so the tape computes exactly what the traced
+    equations compute. ``a + 0`` (turns −0 into +0) and ``a * 0`` (NaN for an
+    infinite ``a``) are kept.
+
+    ``finite=True`` adds the rules that hold when every value is finite, up to
+    the sign of a zero result: ``a * ±0 → 0``, ``±0 / a → 0``, ``a ± (±0) → a``,
+    ``±0 − a → −a``, ``a − a → 0``. Their tape computes, for every input at
+    which the original's intermediates are all finite and no divisor is zero,
+    results equal to the original's as real numbers: bit for bit, except that a
+    zero may have the other sign. A zero's sign changes a later value only as
+    a divisor (``1/±0 = ±inf``): ``+ − ×``, ``sin``, ``cos``, ``tanh``, comparisons,
+    ``clip`` and ``where`` map equal reals to equal reals, and a division by a
+    zero is excluded (the original gives ``±inf`` or NaN there, not a finite result).
     """
 
     nodes: list[tuple[str, tuple[Any, ...]]] = field(default_factory=list)
+    finite: bool = False
     _seen: dict[tuple[Any, ...], int] = field(default_factory=dict, repr=False)
 
-    def add(self, op: str, *args: Any) -> "Sym":
+    def add(self, op: str, *args: Any) -> "Sym | float":
         refs = tuple(a.index if isinstance(a, Sym) else float(a) for a in args)
         same = _identity(self, op, refs)
         if same is not None:
-            return Sym(self, same)
+            return Sym(self, same) if isinstance(same, int) else same
+        if self.finite:
+            folded = _finite_rule(self, op, refs)
+            if folded is not None:
+                return folded
         if op in _COMMUTATIVE:
             refs = tuple(sorted(refs, key=_order))
         key = (op, *(r if isinstance(r, int) else r.hex() for r in refs))  # hex: 0.0 and -0.0 stay apart
@@ -61,11 +77,46 @@ def _order(ref: Any) -> tuple[int, Any]:
     return (0, ref) if isinstance(ref, int) else (1, ref.hex())
 
 
-def _identity(tape: Tape, op: str, refs: tuple[Any, ...]) -> int | None:
-    """The operand an operation returns unchanged (bit for bit, NaN and ±0 included), else None."""
-    def const(r: Any, value: float) -> bool:  # a float constant (a node index is an int), +0.0 told from −0.0
-        return isinstance(r, float) and r == value and math.copysign(1.0, r) == math.copysign(1.0, value)
+def _const(r: Any, value: float) -> bool:
+    """``r`` is the float constant ``value`` (a node index is an int), +0.0 told from −0.0."""
+    return isinstance(r, float) and r == value and math.copysign(1.0, r) == math.copysign(1.0, value)
 
+
+def _zero(r: Any) -> bool:
+    return isinstance(r, float) and r == 0.0
+
+
+def _finite_rule(tape: Tape, op: str, refs: tuple[Any, ...]) -> "Sym | float | None":
+    """``Tape(finite=True)``'s rules (see ``Tape``): the result, or None to record the operation."""
+    if op == "mul" and (_zero(refs[0]) or _zero(refs[1])):
+        return 0.0
+    if op == "div" and _zero(refs[0]):
+        return 0.0
+    if op in ("add", "sub") and _zero(refs[1]) and isinstance(refs[0], int):
+        return Sym(tape, refs[0])
+    if op == "add" and _zero(refs[0]) and isinstance(refs[1], int):
+        return Sym(tape, refs[1])
+    if op == "sub" and _zero(refs[0]) and isinstance(refs[1], int):
+        return tape.add("neg", Sym(tape, refs[1]))
+    if op == "sub" and isinstance(refs[0], int) and refs[0] == refs[1]:
+        return 0.0
+    return None
+
+
+def _identity(tape: Tape, op: str, refs: tuple[Any, ...]) -> Any:
+    """The operand an operation returns unchanged (bit for bit, NaN and ±0 included): a node index or a constant; else None."""
+    const = _const
+    if op == "clip":
+        v, lo, hi = refs
+        if const(lo, -math.inf) and const(hi, math.inf):
+            return v  # v < −inf and v > inf are false for every v, NaN included
+        return None
+    if op == "add":
+        a, b = refs
+        if isinstance(a, int) and const(b, -0.0):
+            return a  # a + (−0) is a, −0 and NaN included
+        if isinstance(b, int) and const(a, -0.0):
+            return b
     if op == "mul":
         a, b = refs
         if isinstance(a, int) and const(b, 1.0):
@@ -129,6 +180,8 @@ class Sym:
 
 def _call(op: str, *args: Any) -> Any:
     sym = next((a for a in args if isinstance(a, Sym)), None)
+    if op == "where" and not isinstance(args[0], Sym):  # a condition known while tracing (a folded comparison)
+        return args[1] if args[0] else args[2]
     if sym is None:  # all numbers: compute now, exactly as MATH would
         return {"sin": math.sin, "cos": math.cos, "tanh": math.tanh}[op](*args) if op in ("sin", "cos", "tanh") else _fold(op, *args)
     return sym._op(op, *args)
@@ -159,13 +212,34 @@ def leaves(c: Any) -> list[float]:
     return out
 
 
-def symbolize(c: Any, tape: Tape, offset: int = 0) -> tuple[Any, int]:
-    """``c`` with every number replaced by a parameter symbol ``p[offset + k]``; returns it and the count."""
-    count = [0]
+class Const(float):
+    """A coefficient traced as its value (``symbolize``'s ``shared``): a float that asks for the ``TRACE`` ops.
 
-    def make(_: float) -> Sym:
+    ``plants.lanes.ops_for`` picks a plant's ops from a probe coefficient; this
+    one keeps the traced ops although the number is known. Arithmetic on it
+    gives plain floats (Python's IEEE doubles: the C operations' results).
+    """
+
+    __slots__ = ()
+
+    @property
+    def ops(self) -> Ops:
+        return TRACE
+
+
+def symbolize(c: Any, tape: Tape, offset: int = 0, shared: dict[int, float] | None = None) -> tuple[Any, int]:
+    """``c`` with every number replaced by a parameter symbol ``p[offset + k]``; returns it and the count.
+
+    A leaf ``k`` in ``shared`` becomes the constant ``shared[k]`` (a ``Const``)
+    instead: the tape then computes with that value, folding what it can.
+    """
+    count = [0]
+    shared = shared or {}
+
+    def make(_: float) -> Any:
         count[0] += 1
-        return tape.add("p", float(offset + count[0] - 1))
+        k = count[0] - 1
+        return Const(shared[k]) if k in shared else tape.add("p", float(offset + k))
 
     return _walk(c, make), count[0]
 
