@@ -10,6 +10,8 @@ coefficients per member.
 
 from __future__ import annotations
 
+import collections
+import ctypes
 import math
 import sys
 
@@ -17,12 +19,84 @@ import numpy as np
 
 from plants import kernels
 from plants.base import VectorPlant, stack_coefficients
-from plants.simulate import InputSchedule, default_substeps, rk4_step
+from plants.simulate import default_substeps, rk4_step
 from plants.trace import leaves
 
 
+class HeldInput:
+    """The batch's held input ``(N, m)``: ``plants.simulate.InputSchedule``'s rules, one command row kept as a row.
+
+    Commands take effect on the step grid as there: at ``ceil((t + delay) /
+    step)`` per group of inputs with one delay, in the order given. With one
+    delay for every input (the common case) a command of one row ``(m,)`` for
+    all members is held as that row (``value`` is then a read-only broadcast
+    view of it), so neither applying it nor the kernel's read costs a copy per
+    member; a command ``(N, m)`` is held in full. ``rowwise`` tells which holds.
+    """
+
+    def __init__(self, n: int, m: int, step_s: float, delays_s: np.ndarray) -> None:
+        self.step_s = step_s
+        self.full_store = np.zeros((n, max(1, m)))  # at least one column: the kernel reads NU >= 1
+        self.row_store = np.zeros(max(1, m))
+        self.full, self.row = self.full_store[:, :m], self.row_store[:m]
+        self._row_view = np.broadcast_to(self.row, (n, m))
+        delays = np.broadcast_to(np.asarray(delays_s, dtype=float), (m,))
+        self._groups = [(float(d), np.flatnonzero(delays == d), collections.deque()) for d in np.unique(delays)]
+        self._single = len(self._groups) == 1
+        if self._single:
+            self._delay, _, self._pending = self._groups[0]
+        self.rowwise = self._single  # zeros either way
+
+    @property
+    def value(self) -> np.ndarray:
+        """The held input ``(N, m)`` (read it, do not write it)."""
+        return self._row_view if self.rowwise else self.full
+
+    def command(self, u: np.ndarray, t_cmd: float, now_step: int) -> None:
+        """Hold ``u`` (``(m,)`` or ``(N, m)``; copied) from time ``t_cmd`` [s] plus each input's delay."""
+        if self._single:
+            step = math.ceil((t_cmd + self._delay) / self.step_s - 1e-9)
+            if step <= now_step:
+                self._apply(u)
+            else:
+                self._pending.append((step, np.array(u)))
+            return
+        for delay, idx, pending in self._groups:
+            step = math.ceil((t_cmd + delay) / self.step_s - 1e-9)
+            part = u[..., idx]  # a copy (fancy index)
+            if step <= now_step:
+                self.full[..., idx] = part
+            else:
+                pending.append((step, part))
+
+    def _apply(self, u: np.ndarray) -> None:
+        if u.ndim == 1:
+            self.row[...] = u
+            self.rowwise = True
+        else:
+            self.full[...] = u
+            self.rowwise = False
+
+    def at(self, step: int) -> bool:
+        """Apply every command due by ``step``; returns ``rowwise``."""
+        if self._single:
+            pending = self._pending
+            while pending and pending[0][0] <= step:
+                self._apply(pending.popleft()[1])
+            return self.rowwise
+        for _, idx, pending in self._groups:
+            while pending and pending[0][0] <= step:
+                self.full[..., idx] = pending.popleft()[1]
+        return False
+
+
 class BatchSimulator:
-    """Steps ``len(plants)`` members of one ``VectorPlant`` class; ``x`` has shape ``(N, n)``."""
+    """Steps ``len(plants)`` members of one ``VectorPlant`` class; ``x`` has shape ``(N, n)``.
+
+    Compiled members step in a kernel specialized on the coefficients every
+    member shares (``specialize``; ``plants.kernels.source``): ``shared`` lists
+    them (indices in ``plants.trace.leaves`` order), and only the others are read per member.
+    """
 
     def __init__(
         self,
@@ -46,10 +120,12 @@ class BatchSimulator:
         self.c = stack_coefficients([p.c for p in plants])
         self.x = np.stack([p.initial_state().astype(float) for p in plants])
         self.noise_std = np.broadcast_to(np.asarray(noise_std, dtype=float), (len(self.plant.outputs),)).copy()
+        self._noisy = bool(self.noise_std.any())
         self._rng = np.random.default_rng(seed)
         self._steps = 0
         m = len(self.plant.inputs)
-        self._schedule = InputSchedule((self.n, m), step_s, delay_s + self.plant.input_delays_s())
+        self._row_shape = (m,)
+        self._held = HeldInput(self.n, m, step_s, delay_s + self.plant.input_delays_s())
         rows = np.array([leaves(p.c) for p in plants], dtype=float).reshape(self.n, -1)
         same = (rows.view(np.int64) == rows[:1].view(np.int64)).all(axis=0)  # bit for bit: ±0 and NaNs told apart
         self.shared = [int(k) for k in np.flatnonzero(same)] if specialize else None  # coefficients baked into the kernel
@@ -57,10 +133,28 @@ class BatchSimulator:
             self.plant, None if self.shared is None else {k: float(rows[0, k]) for k in self.shared})
         if self._kernel is not None:
             self._packed = self._kernel.pack(np.stack([self._kernel.params(p) for p in plants]))
-            self._packed_at = self._packed.ctypes.data
-            self._u = self._schedule.value  # updated in place by the schedule: one address for the run
-            self._u_at = self._u.ctypes.data
+            held = self._held
+            self._u_modes = {True: (held.row_store.ctypes.data, 0), False: (held.full_store.ctypes.data, held.full_store.shape[1])}
+            self._rowwise = held.rowwise
             self._buffers = [self._buffer(), self._buffer()]  # [array, address]: self.x alternates between them
+            # per output buffer j: from the other buffer, and in place (further steps of one advance); a scratch for an assigned x
+            self._args = [self._struct() for _ in range(5)]
+            self._args_at = [ctypes.addressof(a) for a in self._args]
+            for j in (0, 1):
+                self._wire(j)
+
+    def _struct(self) -> kernels.Rk4Args:
+        us, stride = self._u_modes[self._rowwise]
+        return kernels.Rk4Args(self.n, self.step_s / self.substeps, self.substeps, None, None, us, stride,
+                               self._packed.ctypes.data)
+
+    def _wire(self, j: int) -> None:
+        """Point the structs at buffer ``j`` (new or replaced): into it from the other one, in it, and from it into the other."""
+        a, b = self._buffers[j][1], self._buffers[1 - j][1]
+        into, inplace, out_of = self._args[j], self._args[2 + j], self._args[1 - j]
+        into.xin, into.xout = b, a
+        inplace.xin = inplace.xout = a
+        out_of.xin = a
 
     @property
     def t(self) -> float:
@@ -69,11 +163,10 @@ class BatchSimulator:
 
     def set_input(self, u: np.ndarray, t: float | None = None) -> None:
         """Hold ``u`` (``(m,)`` for all members or ``(N, m)``) from ``t`` plus the delays."""
-        m = len(self.plant.inputs)
         value = np.asarray(u, dtype=float)
-        if value.shape != (m,):  # one row for all members is held as is: the schedule broadcasts it when it applies
-            value = np.broadcast_to(value, (self.n, m))
-        self._schedule.command(value, self.t if t is None else t, self._steps)  # copies (fancy-indexes) the value
+        if value.shape != self._row_shape:  # one row for all members is held as a row
+            value = np.broadcast_to(value, (self.n, self._row_shape[0]))
+        self._held.command(value, self.t if t is None else t, self._steps)  # copies the value
 
     def advance_to(self, t: float) -> None:
         """Integrate every member up to the last step boundary not after ``t`` [s]."""
@@ -86,7 +179,8 @@ class BatchSimulator:
         h = self.step_s / self.substeps
         rhs = self.plant.rhs
         while self._steps < target:
-            u = self._schedule.at(self._steps)
+            self._held.at(self._steps)
+            u = self._held.value
             t0 = self.t
             for i in range(self.substeps):
                 self.x = rk4_step(rhs, t0 + i * h, self.x, u, h, self.c)
@@ -106,29 +200,37 @@ class BatchSimulator:
         """
         x, buffers = self.x, self._buffers
         j = 1 if x is buffers[0][0] else 0  # the buffer that is not self.x
-        if x is buffers[1 - j][0]:
-            x_at = buffers[1 - j][1]
-        else:  # an array the caller assigned
+        if sys.getrefcount(buffers[j][0]) > 2:  # the list and the call's argument: anything more is a holder
+            buffers[j] = self._buffer()
+            self._wire(j)
+        at = self._args_at[j]
+        if x is not buffers[1 - j][0]:  # an array the caller assigned
             x = np.ascontiguousarray(x, dtype=float)
             if x.shape != buffers[j][0].shape:
                 raise ValueError(f"x must have shape {buffers[j][0].shape}, not {x.shape}")
-            x_at = x.ctypes.data
-        if sys.getrefcount(buffers[j][0]) > 2:  # the list and the call's argument: anything more is a holder
-            buffers[j] = self._buffer()
-        out, out_at = buffers[j]
-        h = self.step_s / self.substeps
-        batch, n, substeps, schedule, u = self._kernel.batch, self.n, self.substeps, self._schedule, self._u
-        while self._steps < target:
-            if schedule.at(self._steps) is not u:
-                raise RuntimeError("the input schedule replaced its value array")
-            batch(n, self._steps * self.step_s, h, substeps, x_at, out_at, self._u_at, self._packed_at)
-            x_at = out_at  # further steps in place
-            self._steps += 1
-        self.x = out
+            scratch = self._args[4]
+            scratch.xin, scratch.xout = x.ctypes.data, buffers[j][1]
+            at = self._args_at[4]
+        call, held, step_s, steps, inplace = self._kernel.batch_args, self._held, self.step_s, self._steps, self._args_at[2 + j]
+        while steps < target:
+            if held.at(steps) is not self._rowwise:
+                self._use_rows(held.rowwise)
+            call(at, steps * step_s)
+            at = inplace  # further steps in place
+            steps += 1
+        self._steps = steps
+        self.x = buffers[j][0]
+
+    def _use_rows(self, rowwise: bool) -> None:
+        """Point every struct at the held row (``u_stride`` 0) or at the full ``(N, m)`` input."""
+        self._rowwise = rowwise
+        us, stride = self._u_modes[rowwise]
+        for a in self._args:
+            a.us, a.u_stride = us, stride
 
     def output(self, noisy: bool = True) -> np.ndarray:
         """Outputs ``(N, p)``; with measurement noise unless ``noisy`` is False."""
-        y = self.plant.out(self.t, self.x, self._schedule.value, self.c)
-        if noisy and self.noise_std.any():
+        y = self.plant.out(self.t, self.x, self._held.value, self.c)
+        if noisy and self._noisy:
             y = y + self.noise_std * self._rng.standard_normal(y.shape)
         return y

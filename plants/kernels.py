@@ -288,16 +288,18 @@ static inline void fb(const double t, const double *restrict x, const double *re
                       const double *restrict hv, double *restrict dx) {{
 {block}
 }}
-/* The same RK4 for members rows of xin (members x NX) and u (members x NU) into xout, with pk
-   from pack (one [NB][W] block per W members); xout may be xin. A short last block repeats its first member. */
-void rk4_batch(long members, double t, double h, long n, const double *xin, double *xout, const double *us, const double *pk) {{
+/* The same RK4 for members rows of xin (members x NX) and u (member m's inputs at us + m * u_stride:
+   NU for members x NU, 0 for one row for all) into xout, with pk from pack (one [NB][W] block per
+   W members); xout may be xin. A short last block repeats its first member. */
+static void rk4_rows(long members, double t, double h, long n, const double *xin, double *xout, const double *us,
+                     long u_stride, const double *pk) {{
     for (long m0 = 0; m0 < members; m0 += W) {{
         double x[NX * W], u[NU * W], hv[NH * W], k1[NX * W], k2[NX * W], k3[NX * W], k4[NX * W], y[NX * W];
         const double *p = pk + (m0 / W) * NB * W;
         for (int l = 0; l < W; l++) {{
             const long m = m0 + l < members ? m0 + l : m0;
             for (int j = 0; j < NX; j++) x[j * W + l] = xin[m * NX + j];
-            for (int j = 0; j < NU; j++) u[j * W + l] = us[m * NU + j];
+            for (int j = 0; j < NU; j++) u[j * W + l] = us[m * u_stride + j];
         }}
         pb(u, p, hv);
         for (long i = 0; i < n; i++) {{
@@ -315,7 +317,22 @@ void rk4_batch(long members, double t, double h, long n, const double *xin, doub
             for (int j = 0; j < NX; j++) xout[(m0 + l) * NX + j] = x[j * W + l];
     }}
 }}
+void rk4_batch(long members, double t, double h, long n, const double *xin, double *xout, const double *us, const double *pk) {{
+    rk4_rows(members, t, h, n, xin, xout, us, NU, pk);
+}}
+/* rk4_rows with its arguments but t in one struct (a ctypes call costs ~0.15 us an argument) */
+struct rk4_args {{ long members; double h; long n; const double *xin; double *xout; const double *us; long u_stride; const double *pk; }};
+void rk4_batch_args(const struct rk4_args *a, double t) {{
+    rk4_rows(a->members, t, a->h, a->n, a->xin, a->xout, a->us, a->u_stride, a->pk);
+}}
 """
+
+
+class Rk4Args(ctypes.Structure):
+    """The ``struct rk4_args`` of ``rk4_batch_args``: everything but ``t``, kept between calls."""
+
+    _fields_ = [("members", ctypes.c_long), ("h", ctypes.c_double), ("n", ctypes.c_long), ("xin", ctypes.c_void_p),
+                ("xout", ctypes.c_void_p), ("us", ctypes.c_void_p), ("u_stride", ctypes.c_long), ("pk", ctypes.c_void_p)]
 _DECLARE_SIMD = "".join(f"#pragma omp declare simd notinbranch\nextern double {fn}(double);\n" for fn in ("sin", "cos", "tanh"))
 
 
@@ -415,7 +432,9 @@ class Kernel:
     """A loaded kernel: ``rk4`` (one member) and ``rk4_batch`` advance float64 states in place.
 
     ``batch`` is the raw C entry ``rk4_batch(members, t, h, n, xin, xout, u, pk)``
-    on addresses, for callers that keep their arrays' addresses (``plants.batch``).
+    on addresses, for callers that keep their arrays' addresses; ``batch_args(address of
+    an Rk4Args, t)`` the same with the arguments kept in a struct (``plants.batch``; ``u_stride``
+    0 reads one input row for every member).
     """
 
     def __init__(self, lib: ctypes.CDLL, n_states: int, n_inputs: int, n_params: int, used: list[int],
@@ -430,6 +449,8 @@ class Kernel:
         self._rk4.argtypes = [_D, _D, _L, _P, _P, _P]
         self.batch = lib.rk4_batch
         self.batch.argtypes = [_L, _D, _D, _L, _P, _P, _P, _P]
+        self.batch_args = lib.rk4_batch_args  # (ctypes.addressof(Rk4Args), t)
+        self.batch_args.argtypes = [_P, _D]
         self._held: list[tuple[np.ndarray, int] | None] = [None, None]  # (array, address) of the last u and p
 
     def params(self, plant: VectorPlant) -> np.ndarray:
