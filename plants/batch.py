@@ -24,10 +24,10 @@ from plants.trace import leaves
 
 
 class HeldInput:
-    """The batch's held input ``(N, m)``: ``plants.simulate.InputSchedule``'s rules, one command row kept as a row.
+    """The batch's held input ``(N, m)`` with a transport delay per input, on its step grid; one command row kept as a row.
 
-    Commands take effect on the step grid as there: at ``ceil((t + delay) /
-    step)`` per group of inputs with one delay, in the order given. With one
+    Commands take effect at step ``ceil((t + delay) / step)`` per group of
+    inputs with one delay (delays rounded up to the grid), in the order given. With one
     delay for every input (the common case) a command of one row ``(m,)`` for
     all members is held as that row (``value`` is then a read-only broadcast
     view of it), so neither applying it nor the kernel's read costs a copy per

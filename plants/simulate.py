@@ -10,8 +10,6 @@ there, so delays need not be whole steps. Measurement noise is Gaussian with
 a per-run seed, so two runs with the same seed and the same input sequence are
 bit-identical. A ``VectorPlant`` whose equations compile (``plants.kernels``)
 takes its RK4 steps in C, with the same results to rounding.
-``InputSchedule`` is the fixed-grid input hold that
-``plants.batch.BatchSimulator`` steps with (delays rounded up to its grid).
 """
 
 from __future__ import annotations
@@ -26,41 +24,12 @@ from plants import kernels
 from plants.base import Plant, StateSpace
 from plants.discretize import zoh
 
-__all__ = ["InputSchedule", "Simulator", "rk4", "rk4_step", "zoh", "default_substeps"]
+__all__ = ["Simulator", "rk4", "rk4_step", "zoh", "default_substeps"]
 
 
 def default_substeps(plant: Plant, step_s: float) -> int:
     """Fewest RK4 sub-steps per ``step_s`` that keep each below ``plant.max_step_s``."""
     return max(1, math.ceil(step_s / plant.max_step_s - 1e-9)) if math.isfinite(plant.max_step_s) else 1
-
-
-class InputSchedule:
-    """The held input ``(..., m)`` with a transport delay per input, on a step grid of ``step_s``."""
-
-    def __init__(self, shape: tuple[int, ...], step_s: float, delays_s: np.ndarray) -> None:
-        self.step_s = step_s
-        self.value = np.zeros(shape)
-        delays = np.broadcast_to(np.asarray(delays_s, dtype=float), (shape[-1],))
-        self._groups = [
-            (float(d), np.flatnonzero(delays == d), collections.deque()) for d in np.unique(delays)
-        ]
-
-    def command(self, u: np.ndarray, t_cmd: float, now_step: int) -> None:
-        """Hold ``u`` from time ``t_cmd`` [s] plus each input's delay."""
-        for delay, idx, pending in self._groups:
-            step = math.ceil((t_cmd + delay) / self.step_s - 1e-9)
-            part = u[..., idx]
-            if step <= now_step:
-                self.value[..., idx] = part
-            else:
-                pending.append((step, part))
-
-    def at(self, step: int) -> np.ndarray:
-        """Apply every command due by ``step`` and return the held input."""
-        for _, idx, pending in self._groups:
-            while pending and pending[0][0] <= step:
-                self.value[..., idx] = pending.popleft()[1]
-        return self.value
 
 
 class Simulator:

@@ -3,10 +3,12 @@
 The specialized kernel bakes the coefficients every member shares into the
 C source as literals; these tests check it against the generic kernel and the
 pure-Python equations, that a coefficient which differs between members is
-read per member, and that ``HeldInput`` applies commands as ``InputSchedule`` does.
+read per member, and when ``HeldInput`` applies each command.
 """
 
 from __future__ import annotations
+
+import math
 
 from pathlib import Path
 
@@ -15,7 +17,7 @@ import pytest
 
 from plants import kernels, registry
 from plants.batch import BatchSimulator, HeldInput
-from plants.simulate import InputSchedule, Simulator
+from plants.simulate import Simulator
 from plants.trace import Tape, leaves
 from rig import config
 
@@ -116,18 +118,27 @@ def test_per_member_inputs_on_the_specialized_kernel_match_the_python_batch():
 
 
 @pytest.mark.parametrize("delays", [[0.004] * 4, [0.0, 0.0021, 0.004, 0.004]])
-def test_held_input_applies_commands_as_the_input_schedule(delays):
-    rng = np.random.default_rng(5)
-    n, m, step = 5, 4, 1e-3
-    held, reference = HeldInput(n, m, step, np.array(delays)), InputSchedule((n, m), step, np.array(delays))
-    for k in range(60):
-        u = rng.standard_normal(m) if k % 3 else rng.standard_normal((n, m))
-        t = k * step + (0.0003 if k % 7 == 0 else 0.0)  # some commands between steps
-        held.command(u, t, k)
-        reference.command(u, t, k)
-        u[...] = 99.0  # the caller's array is not held
-        held.at(k + 1)
-        assert np.array_equal(held.value, reference.at(k + 1))
+def test_held_input_applies_each_command_at_the_first_step_after_its_delay(delays):
+    """A command at t [s] reaches input i at step ceil((t + delay_i) / step); a row holds for every member."""
+    n, m, step = 3, 4, 1e-3
+    held = HeldInput(n, m, step, np.array(delays))
+    row = np.array([1.0, 2.0, 3.0, 4.0])
+    members = np.arange(12.0).reshape(n, m) + 10.0
+    first = [math.ceil(d / step - 1e-9) for d in delays]  # the row, commanded at t = 0
+    second = [math.ceil((0.0013 + d) / step - 1e-9) for d in delays]  # per member, between steps 1 and 2
+    seen = []
+    for k in range(8):
+        if k == 0:
+            held.command(row, 0.0, 0)
+            row[...] = 99.0  # the caller's array is not held
+        if k == 1:
+            held.command(members, 0.0013, 1)
+        held.at(k)
+        seen.append(np.array(held.value))
+    for k, value in enumerate(seen):
+        for i in range(m):
+            expected = members[:, i] if k >= second[i] else (np.full(n, i + 1.0) if k >= first[i] else np.zeros(n))
+            assert np.array_equal(value[:, i], expected), (k, i)
 
 
 def test_the_finite_rules_fold_zeros_only_when_asked():
