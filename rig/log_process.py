@@ -22,7 +22,10 @@ columns and written as attachments (``rig.colstore``) every
 ``log_format``, carries ``SCHEMA_VERSION``. Chunks are small, closed at the
 latest ``CHUNK_MAX_AGE_S`` after their first message (a slow log would otherwise
 keep a second or more of data in memory), and every chunk that lands is
-flushed and fsync'ed. End of input — a clean close, or the
+flushed to the file at once and fsync'ed by a thread of its own (``Syncer``:
+the encoding goes on meanwhile; chunks landing during an fsync are synced by
+the next one). Rows are encoded and added a block at a time (``Messages``,
+``RowType.encode_block``), with the same bytes as one at a time. End of input — a clean close, or the
 parent dying, even by SIGKILL — finalizes the file. The file comes as an open
 file descriptor (its name may change while it is written:
 ``LogWriter.commit``); at the end its temporary name is removed if it is still
@@ -49,11 +52,14 @@ import os
 import pickle
 import struct
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any, BinaryIO
 
 import numpy as np
+from mcap.opcode import Opcode
+from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
 import rig
@@ -71,6 +77,102 @@ FORMAT = {
     "log_time": "wall-clock epoch ns = clock.origin_epoch_ns + t_ns (t_ns: run time, in every rig message)",
     "columns": f"attachments {colstore.PREFIX}<topic>@<first row>+<rows>: {colstore.MEDIA_TYPE}",
 }
+
+
+HEADER = np.dtype([("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
+                   ("log_time", "<u8"), ("publish_time", "<u8")])  # an MCAP message record before its data (31 bytes)
+MESSAGE_OPCODE = 0x05
+MESSAGE_FIXED = 2 + 4 + 8 + 8  # bytes of a message record's length that are not its data
+
+
+class _MessageIndex(MessageIndex):
+    """A chunk's message index of one channel, written with one ``struct.pack`` instead of two calls per message."""
+
+    def write(self, stream) -> None:
+        stream.start_record(Opcode.MESSAGE_INDEX)
+        stream.write2(self.channel_id)
+        stream.write4(len(self.records) * 16)
+        stream.write(np.array(self.records, dtype="<u8").reshape(-1, 2).tobytes())
+        stream.finish_record()
+
+
+class Messages:
+    """Adds messages to an MCAP ``Writer`` a block at a time: the records built with NumPy, written into the open chunk at once.
+
+    The file is the same, byte for byte, as ``Writer.add_message`` of each
+    message in turn gives (tested): same records, chunks closed after the same
+    messages (the first to take the chunk past ``chunk_size``), same message
+    indexes and statistics. It works on the writer's own state (``mcap`` 1.x
+    keeps it in name-mangled attributes); if those are not there, or a value
+    would not fit its field, it adds the messages one by one.
+    """
+
+    def __init__(self, writer: Writer) -> None:
+        self.writer = writer
+        state = ("_Writer__chunk_builder", "_Writer__statistics", "_Writer__chunk_size", "_Writer__finalize_chunk")
+        builder = getattr(writer, "_Writer__chunk_builder", None)
+        self.bulk = all(hasattr(writer, a) for a in state) and all(
+            hasattr(builder, a) for a in ("record_writer", "message_indices", "num_messages", "message_start_time", "message_end_time"))
+
+    def add(self, channel_id: int, log_times: np.ndarray, sequence: int, data: np.ndarray, lengths: np.ndarray) -> None:
+        """Messages of ``channel_id``: message ``i`` has ``log_times[i]`` (= publish time), sequence ``sequence + i``,
+        and the next ``lengths[i]`` bytes of ``data`` (uint8) as its data."""
+        n = len(lengths)
+        if n == 0:
+            return
+        if not self.bulk or int(log_times.min()) < 0 or sequence + n > 1 << 32 or not 0 <= channel_id < 1 << 16:
+            return self._one_by_one(channel_id, log_times, sequence, data, lengths)
+        header = np.empty(n, dtype=HEADER)
+        header["opcode"] = MESSAGE_OPCODE
+        header["length"] = lengths + MESSAGE_FIXED
+        header["channel"] = channel_id
+        header["sequence"] = np.arange(sequence, sequence + n, dtype=np.uint64)
+        header["log_time"] = log_times
+        header["publish_time"] = log_times
+        sizes = lengths + HEADER.itemsize
+        ends = np.cumsum(sizes)
+        starts = ends - sizes
+        records = np.empty(int(ends[-1]), dtype=np.uint8)
+        records[(starts[:, None] + np.arange(HEADER.itemsize)).ravel()] = header.view(np.uint8)
+        data_starts = np.cumsum(lengths) - lengths
+        records[np.repeat(starts + HEADER.itemsize - data_starts, lengths) + np.arange(int(lengths.sum()))] = data[:int(lengths.sum())]
+        self._write(channel_id, log_times, records, starts, ends)
+
+    def _write(self, channel_id: int, log_times: np.ndarray, records: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> None:
+        w = self.writer
+        stats = w._Writer__statistics
+        lo, hi = int(log_times.min()), int(log_times.max())
+        stats.message_start_time = lo if stats.message_count == 0 else min(lo, stats.message_start_time)
+        stats.message_end_time = max(hi, stats.message_end_time)
+        stats.channel_message_counts[channel_id] += len(starts)
+        stats.message_count += len(starts)
+        limit = w._Writer__chunk_size
+        first, n = 0, len(starts)
+        while first < n:
+            builder = w._Writer__chunk_builder
+            count = builder.record_writer.count
+            # add_message closes the chunk after the first message that ends past the limit
+            past = first + int(np.searchsorted(ends[first:], limit - count + starts[first], side="right"))
+            stop = min(past + 1, n)
+            times = log_times[first:stop]
+            lo, hi = int(times.min()), int(times.max())
+            builder.message_start_time = lo if builder.num_messages == 0 else min(lo, builder.message_start_time)
+            builder.message_end_time = max(hi, builder.message_end_time)
+            index = builder.message_indices.get(channel_id)
+            if not index:
+                index = builder.message_indices[channel_id] = _MessageIndex(channel_id=channel_id, records=[])
+            index.records.extend(zip(times.tolist(), (starts[first:stop] - starts[first] + count).tolist()))
+            builder.num_messages += stop - first
+            builder.record_writer.write(records[int(starts[first]):int(ends[stop - 1])].data)
+            if past < n:
+                w._Writer__finalize_chunk()
+            first = stop
+
+    def _one_by_one(self, channel_id: int, log_times: np.ndarray, sequence: int, data: np.ndarray, lengths: np.ndarray) -> None:
+        raw = data.tobytes()
+        offsets = np.concatenate([[0], np.cumsum(lengths)]).tolist()
+        for i, t in enumerate(log_times.tolist()):
+            self.writer.add_message(channel_id, log_time=t, publish_time=t, data=raw[offsets[i]:offsets[i + 1]], sequence=sequence + i)
 
 
 def _read_exact(stream, n: int) -> bytes | None:
@@ -114,6 +216,7 @@ class LogProcess:
         self.writer = Writer(f, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self.writer.start(profile="", library=f"rig {rig.__version__}; {SEALED}")
         self.writer.add_metadata("log_format", seal("log_format", _json_values(FORMAT)))
+        self.messages = Messages(self.writer)
         self.channels: list[_Channel] = []
         self.schemas: dict = {}
         self.derived: dict[int, list[_Channel]] = {}  # source index → transform channels computed from its rows
@@ -179,29 +282,23 @@ class LogProcess:
         n = len(t_ns)
         if n == 0:
             return
-        origin = self.origin_ns
-        add, cid = self.writer.add_message, channel.id
-        seq = channel.sequence
+        log_times = t_ns + self.origin_ns
         if channel.kind == "rows":
             unknown = set(block) - set(channel.type.fields)
             if unknown:
                 raise ValueError(f"{channel.topic}: fields {sorted(unknown)} are not in the channel's schema")
-            listed = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in block.items()}
-            encode = channel.type.encode
-            names = list(listed)
-            for i, row in enumerate(zip(*(listed[k] for k in names))):
-                t = origin + int(t_ns[i])
-                add(cid, log_time=t, publish_time=t, data=encode(dict(zip(names, row))), sequence=seq + i)
-        elif channel.kind == wellknown.LOG:
-            for i in range(n):
-                t = origin + int(t_ns[i])
-                add(cid, log_time=t, publish_time=t, data=wellknown.encode_log(t, {k: v[i] for k, v in block.items()}), sequence=seq + i)
+            data, lengths = channel.type.encode_block(block, n)
         else:
-            parent, child = channel.spec["recipe"]["parent"], channel.spec["recipe"]["child"]
-            q = np.column_stack([block[f"rotation.{a}"] for a in ("x", "y", "z", "w")]).tolist()
-            for i in range(n):
-                t = origin + int(t_ns[i])
-                add(cid, log_time=t, publish_time=t, data=wellknown.encode_transform(t, parent, child, q[i]), sequence=seq + i)
+            if channel.kind == wellknown.LOG:
+                times = log_times.tolist()
+                messages = [wellknown.encode_log(times[i], {k: v[i] for k, v in block.items()}) for i in range(n)]
+            else:
+                parent, child = channel.spec["recipe"]["parent"], channel.spec["recipe"]["child"]
+                q = np.column_stack([block[f"rotation.{a}"] for a in ("x", "y", "z", "w")]).tolist()
+                messages = [wellknown.encode_transform(t, parent, child, q[i]) for i, t in enumerate(log_times.tolist())]
+            data = np.frombuffer(b"".join(messages), dtype=np.uint8)
+            lengths = np.fromiter(map(len, messages), dtype=np.int64, count=n)
+        self.messages.add(channel.id, log_times, channel.sequence, data, lengths)
         channel.sequence += n
         self.count += n
         channel.columns.append(block, n)
@@ -237,29 +334,71 @@ class LogProcess:
         self.writer.finish()
 
 
+class Syncer:
+    """fsync's a file on a thread of its own whenever asked (``request``), so writing goes on during the fsync."""
+
+    def __init__(self, fd: int) -> None:
+        self.fd = fd
+        self.wanted = threading.Event()
+        self.stopping = False
+        self.error: OSError | None = None
+        self.thread = threading.Thread(target=self._run, name="fsync", daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        while True:
+            self.wanted.wait()
+            self.wanted.clear()
+            if self.stopping:
+                return
+            try:
+                os.fsync(self.fd)
+            except OSError as exc:
+                self.error = exc
+                return
+
+    def request(self) -> None:
+        """fsync what has been written so far, soon (raises the error of an earlier fsync that failed)."""
+        if self.error is not None:
+            raise self.error
+        self.wanted.set()
+
+    def stop(self) -> None:
+        """Wait for the fsync under way, if any, and end the thread (raises if an fsync failed)."""
+        self.stopping = True
+        self.wanted.set()
+        self.thread.join()
+        if self.error is not None:
+            raise self.error
+
+
 def write_log(f: BinaryIO, chunk_size: int, stream) -> int:
     """Consume ``stream`` until EOF into the MCAP file ``f``; returns messages written."""
     with f:
         log = LogProcess(f, chunk_size)
-        pos = f.tell()
-        chunk_opened: float | None = None
-        while (header := _read_exact(stream, LENGTH.size)) is not None:
-            body = _read_exact(stream, LENGTH.unpack(header)[0])
-            if body is None:
-                break
-            for item in pickle.loads(body):
-                log.handle(item)
-            now = time.monotonic()
-            chunk_opened = now if chunk_opened is None else chunk_opened
-            if now - chunk_opened >= CHUNK_MAX_AGE_S:
-                log.writer.flush()  # closes the open chunk: at most this much of the log is ever only in memory
-                chunk_opened = None
-            if f.tell() != pos:
-                f.flush()
-                os.fsync(f.fileno())
-                pos = f.tell()
-        log.finish()
-        f.flush()
+        syncer = Syncer(f.fileno())
+        try:
+            pos = f.tell()
+            chunk_opened: float | None = None
+            while (header := _read_exact(stream, LENGTH.size)) is not None:
+                body = _read_exact(stream, LENGTH.unpack(header)[0])
+                if body is None:
+                    break
+                for item in pickle.loads(body):
+                    log.handle(item)
+                now = time.monotonic()
+                chunk_opened = now if chunk_opened is None else chunk_opened
+                if now - chunk_opened >= CHUNK_MAX_AGE_S:
+                    log.writer.flush()  # closes the open chunk: at most this much of the log is ever only in memory
+                    chunk_opened = None
+                if f.tell() != pos:
+                    f.flush()
+                    syncer.request()
+                    pos = f.tell()
+            log.finish()
+            f.flush()
+        finally:
+            syncer.stop()  # before the file closes
         os.fsync(f.fileno())
     return log.count
 

@@ -16,6 +16,17 @@ The MCAP schema of a channel is the serialized ``FileDescriptorSet`` of its
 file and dependencies (``descriptor_set``), as Foxglove, rerun and
 ``mcap-protobuf-support`` expect. ``message_class`` rebuilds a class from such
 a schema (the reader's side).
+
+``RowType.encode_block`` encodes a whole block of rows (columns, as
+``rig.columns`` sends them) at once, with NumPy, straight to the wire format —
+no message object per row: a proto3 message of ``double``, ``int64`` and
+``bool`` fields is, per field present, its tag and then 8 little-endian bytes
+(``double``, present unless all 64 bits are 0: -0.0 and NaN are written) or a
+varint (``int64`` as two's complement, ``bool`` as 1; present unless 0 or
+False). Those bytes are the same as ``encode`` gives row by row (tested against
+``SerializeToString``); a block with a ``string`` or ``array`` field, or a column
+NumPy cannot take as its type exactly (``None``, a float in an ``integer``
+field), is encoded row by row.
 """
 
 from __future__ import annotations
@@ -26,6 +37,7 @@ import re
 from collections.abc import Mapping
 from typing import Any
 
+import numpy as np
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from google.protobuf.descriptor import Descriptor, FileDescriptor
 
@@ -73,6 +85,45 @@ def descriptor_set(file: FileDescriptor) -> bytes:
     return out.SerializeToString()
 
 
+VARINT_BYTES = 10  # the longest varint: a negative int64
+_SHIFTS = np.arange(0, 7 * VARINT_BYTES, 7, dtype=np.uint64)
+_THRESHOLDS = np.left_shift(np.uint64(1), _SHIFTS[1:])  # a value ≥ 2**(7k) takes more than k bytes
+_FIXED64, _VARINT = 1, 0  # wire types
+_KINDS = {"number": "fiu", "integer": "iu", "boolean": "b"}  # NumPy kinds a column may have to be encoded as a block
+
+
+def varint(value: int) -> bytes:
+    """The protobuf varint of a non-negative ``value``."""
+    out = bytearray()
+    while True:
+        byte, value = value & 0x7F, value >> 7
+        out.append(byte | (0x80 if value else 0))
+        if not value:
+            return bytes(out)
+
+
+def _varints(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(bytes (n, width), lengths)``: the varints of the uint64 values ``u``, ``width`` the longest of them."""
+    lengths = 1 + (u[:, None] >= _THRESHOLDS[None, :]).sum(axis=1)
+    width = int(lengths.max()) if len(u) else 1
+    groups = ((u[:, None] >> _SHIFTS[None, :width]) & np.uint64(0x7F)).astype(np.uint8)
+    groups[np.arange(width)[None, :] < (lengths[:, None] - 1)] |= 0x80
+    return groups, lengths
+
+
+def _segment(tag: bytes, values: np.ndarray | None, n: int) -> np.ndarray:
+    """One field of every row, (n, width): ``tag`` then the value bytes (``values``, one row each)."""
+    head = np.broadcast_to(np.frombuffer(tag, dtype=np.uint8), (n, len(tag)))
+    return head if values is None else np.hstack([head, values])
+
+
+def gather(segments: list[np.ndarray], lengths: list[np.ndarray]) -> np.ndarray:
+    """The bytes of every row's segments, row after row: segment ``k`` of row ``i`` is ``segments[k][i, :lengths[k][i]]``."""
+    matrix = np.hstack(segments)
+    keep = np.hstack([np.arange(m.shape[1])[None, :] < length[:, None] for m, length in zip(segments, lengths)])
+    return matrix[keep]
+
+
 class RowType:
     """The message type of one rig channel: ``encode(row)`` → bytes, ``schema`` for MCAP, ``metadata`` for the channel."""
 
@@ -98,6 +149,9 @@ class RowType:
         self.full_name = self.descriptor.full_name
         self.schema = descriptor_pb2.FileDescriptorSet(file=[file]).SerializeToString()  # with the comments
         self._names = list(zip(self.fields, names, (jtype for jtype, _ in self.fields.values())))
+        wire = {"number": _FIXED64, "integer": _VARINT, "boolean": _VARINT}
+        self._block = None if any(jtype not in wire for jtype, _ in self.fields.values()) else [
+            (name, jtype, varint(number << 3 | wire[jtype])) for number, (name, (jtype, _)) in enumerate(self.fields.items(), start=1)]
 
     def metadata(self) -> dict[str, str]:
         """Channel metadata: the rig field names, types, units and descriptions in field order, and the title."""
@@ -111,6 +165,52 @@ class RowType:
             value = row.get(name)
             kwargs[pname] = DEFAULTS[jtype] if value is None else (value if jtype != "string" else str(value))
         return self.cls(**kwargs).SerializeToString()
+
+    def _column(self, values: Any, jtype: str, n: int) -> np.ndarray | None:
+        """``values`` as an array of the field's type, or None if it is not exactly one (then the block goes row by row)."""
+        if values is None:
+            return np.full(n, DEFAULTS[jtype], dtype={"number": np.float64, "integer": np.int64, "boolean": np.bool_}[jtype])
+        array = values if isinstance(values, np.ndarray) else np.asarray(values)
+        if array.shape != (n,) or array.dtype.kind not in _KINDS[jtype]:
+            return None
+        if jtype == "number":
+            return array.astype(np.float64, copy=False)
+        if jtype == "integer":
+            if array.dtype.kind == "u" and array.dtype.itemsize == 8 and n and int(array.max()) > np.iinfo(np.int64).max:
+                return None
+            return array.astype(np.int64, copy=False)
+        return array
+
+    def encode_block(self, block: Mapping[str, Any], n: int) -> tuple[np.ndarray, np.ndarray]:
+        """``n`` rows given as columns (``block``: field → n values) as serialized messages: ``(bytes, lengths)``.
+
+        ``bytes`` (uint8) holds the messages one after the other, ``lengths`` their sizes:
+        the same bytes as ``encode`` of each row.
+        """
+        columns = None if self._block is None else [self._column(block.get(name), jtype, n) for name, jtype, _ in self._block]
+        if columns is None or any(c is None for c in columns):
+            listed = {name: (v.tolist() if isinstance(v, np.ndarray) else list(v)) for name, v in block.items()}
+            messages = [self.encode({name: values[i] for name, values in listed.items()}) for i in range(n)]
+            return np.frombuffer(b"".join(messages), dtype=np.uint8), np.fromiter(map(len, messages), dtype=np.int64, count=n)
+        segments, lengths = [], []
+        for (name, jtype, tag), column in zip(self._block, columns):
+            if jtype == "number":
+                raw = column.astype("<f8", copy=False).view(np.uint8).reshape(n, 8)
+                present = column.view(np.uint64) != 0  # bits, not value: -0.0 and NaN are written
+                segment = _segment(tag, raw, n)
+                size = len(tag) + 8
+            elif jtype == "integer":
+                groups, sizes = _varints(column.view(np.uint64))
+                present = column != 0
+                segment = _segment(tag, groups, n)
+                size = len(tag) + sizes
+            else:
+                present = column.astype(bool, copy=False)
+                segment = _segment(tag + b"\x01", None, n)
+                size = len(tag) + 1
+            segments.append(segment)
+            lengths.append(np.where(present, size, 0))
+        return gather(segments, lengths), np.sum(lengths, axis=0, dtype=np.int64) if lengths else np.zeros(n, dtype=np.int64)
 
 
 def message_class(schema_name: str, schema_data: bytes) -> Any:
