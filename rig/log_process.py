@@ -86,13 +86,15 @@ MESSAGE_FIXED = 2 + 4 + 8 + 8  # bytes of a message record's length that are not
 
 
 class _MessageIndex(MessageIndex):
-    """A chunk's message index of one channel, written with one ``struct.pack`` instead of two calls per message."""
+    """A chunk's message index of one channel, packed in one go: ``records`` holds (log time, offset) pairs
+    (what ``ChunkBuilder.add_message`` appends) and (k, 2) uint64 arrays of k of them (``Messages``), in order."""
 
     def write(self, stream) -> None:
+        pairs = np.concatenate([np.asarray(r, dtype=np.uint64).reshape(-1, 2) for r in self.records]) if self.records else np.zeros((0, 2))
         stream.start_record(Opcode.MESSAGE_INDEX)
         stream.write2(self.channel_id)
-        stream.write4(len(self.records) * 16)
-        stream.write(np.array(self.records, dtype="<u8").reshape(-1, 2).tobytes())
+        stream.write4(len(pairs) * 16)
+        stream.write(pairs.astype("<u8").tobytes())
         stream.finish_record()
 
 
@@ -120,8 +122,40 @@ class Messages:
         n = len(lengths)
         if n == 0:
             return
-        if not self.bulk or int(log_times.min()) < 0 or sequence + n > 1 << 32 or not 0 <= channel_id < 1 << 16:
+        if not self.fits(channel_id, log_times, sequence, n):
             return self._one_by_one(channel_id, log_times, sequence, data, lengths)
+        sizes = lengths + HEADER.itemsize
+        ends = np.cumsum(sizes)
+        starts = ends - sizes
+        records = np.empty(int(ends[-1]), dtype=np.uint8)
+        records[(starts[:, None] + np.arange(HEADER.itemsize)).ravel()] = self._headers(channel_id, log_times, sequence, lengths).ravel()
+        data_starts = np.cumsum(lengths) - lengths
+        records[np.repeat(starts + HEADER.itemsize - data_starts, lengths) + np.arange(int(lengths.sum()))] = data[:int(lengths.sum())]
+        self._write(channel_id, log_times, records, starts, ends)
+
+    def add_rows(self, channel_id: int, log_times: np.ndarray, sequence: int, rtype: RowType, block: dict[str, Any]) -> bool:
+        """The rows of ``block`` (columns) as messages of ``rtype``, encoded a block at a time (``RowType.block_matrix``)
+        straight behind their record headers; False (nothing added) if they cannot be."""
+        n = len(log_times)
+        if not self.fits(channel_id, log_times, sequence, n):
+            return False
+        encoded = rtype.block_matrix(block, n, prefix=HEADER.itemsize)
+        if encoded is None:
+            return False
+        matrix, keep, lengths = encoded
+        matrix[:, :HEADER.itemsize] = self._headers(channel_id, log_times, sequence, lengths)
+        ends = np.cumsum(lengths + HEADER.itemsize)
+        self._write(channel_id, log_times, matrix[keep], ends - (lengths + HEADER.itemsize), ends)
+        return True
+
+    def fits(self, channel_id: int, log_times: np.ndarray, sequence: int, n: int) -> bool:
+        """Whether a block can be written at once: the writer's state is there and every value fits its field."""
+        return self.bulk and n > 0 and int(log_times.min()) >= 0 and sequence + n <= 1 << 32 and 0 <= channel_id < 1 << 16
+
+    @staticmethod
+    def _headers(channel_id: int, log_times: np.ndarray, sequence: int, lengths: np.ndarray) -> np.ndarray:
+        """The record headers, (n, 31) uint8."""
+        n = len(lengths)
         header = np.empty(n, dtype=HEADER)
         header["opcode"] = MESSAGE_OPCODE
         header["length"] = lengths + MESSAGE_FIXED
@@ -129,14 +163,7 @@ class Messages:
         header["sequence"] = np.arange(sequence, sequence + n, dtype=np.uint64)
         header["log_time"] = log_times
         header["publish_time"] = log_times
-        sizes = lengths + HEADER.itemsize
-        ends = np.cumsum(sizes)
-        starts = ends - sizes
-        records = np.empty(int(ends[-1]), dtype=np.uint8)
-        records[(starts[:, None] + np.arange(HEADER.itemsize)).ravel()] = header.view(np.uint8)
-        data_starts = np.cumsum(lengths) - lengths
-        records[np.repeat(starts + HEADER.itemsize - data_starts, lengths) + np.arange(int(lengths.sum()))] = data[:int(lengths.sum())]
-        self._write(channel_id, log_times, records, starts, ends)
+        return header.view(np.uint8).reshape(n, HEADER.itemsize)
 
     def _write(self, channel_id: int, log_times: np.ndarray, records: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> None:
         w = self.writer
@@ -161,7 +188,10 @@ class Messages:
             index = builder.message_indices.get(channel_id)
             if not index:
                 index = builder.message_indices[channel_id] = _MessageIndex(channel_id=channel_id, records=[])
-            index.records.extend(zip(times.tolist(), (starts[first:stop] - starts[first] + count).tolist()))
+            pairs = np.empty((stop - first, 2), dtype=np.uint64)
+            pairs[:, 0] = times
+            pairs[:, 1] = starts[first:stop] - starts[first] + count
+            index.records.append(pairs)
             builder.num_messages += stop - first
             builder.record_writer.write(records[int(starts[first]):int(ends[stop - 1])].data)
             if past < n:
@@ -287,7 +317,10 @@ class LogProcess:
             unknown = set(block) - set(channel.type.fields)
             if unknown:
                 raise ValueError(f"{channel.topic}: fields {sorted(unknown)} are not in the channel's schema")
-            data, lengths = channel.type.encode_block(block, n)
+            if self.messages.add_rows(channel.id, log_times, channel.sequence, channel.type, block):
+                data = lengths = None
+            else:
+                data, lengths = channel.type.encode_block(block, n)
         else:
             if channel.kind == wellknown.LOG:
                 times = log_times.tolist()
@@ -298,7 +331,8 @@ class LogProcess:
                 messages = [wellknown.encode_transform(t, parent, child, q[i]) for i, t in enumerate(log_times.tolist())]
             data = np.frombuffer(b"".join(messages), dtype=np.uint8)
             lengths = np.fromiter(map(len, messages), dtype=np.int64, count=n)
-        self.messages.add(channel.id, log_times, channel.sequence, data, lengths)
+        if lengths is not None:
+            self.messages.add(channel.id, log_times, channel.sequence, data, lengths)
         channel.sequence += n
         self.count += n
         channel.columns.append(block, n)

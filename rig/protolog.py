@@ -104,24 +104,14 @@ def varint(value: int) -> bytes:
 
 def _varints(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(bytes (n, width), lengths)``: the varints of the uint64 values ``u``, ``width`` the longest of them."""
-    lengths = 1 + (u[:, None] >= _THRESHOLDS[None, :]).sum(axis=1)
+    lengths = np.searchsorted(_THRESHOLDS, u, side="right") + 1
     width = int(lengths.max()) if len(u) else 1
     groups = ((u[:, None] >> _SHIFTS[None, :width]) & np.uint64(0x7F)).astype(np.uint8)
-    groups[np.arange(width)[None, :] < (lengths[:, None] - 1)] |= 0x80
+    groups[_COLUMNS[None, :width] < (lengths[:, None] - 1)] |= 0x80
     return groups, lengths
 
 
-def _segment(tag: bytes, values: np.ndarray | None, n: int) -> np.ndarray:
-    """One field of every row, (n, width): ``tag`` then the value bytes (``values``, one row each)."""
-    head = np.broadcast_to(np.frombuffer(tag, dtype=np.uint8), (n, len(tag)))
-    return head if values is None else np.hstack([head, values])
-
-
-def gather(segments: list[np.ndarray], lengths: list[np.ndarray]) -> np.ndarray:
-    """The bytes of every row's segments, row after row: segment ``k`` of row ``i`` is ``segments[k][i, :lengths[k][i]]``."""
-    matrix = np.hstack(segments)
-    keep = np.hstack([np.arange(m.shape[1])[None, :] < length[:, None] for m, length in zip(segments, lengths)])
-    return matrix[keep]
+_COLUMNS = np.arange(64)
 
 
 class RowType:
@@ -170,7 +160,7 @@ class RowType:
         """``values`` as an array of the field's type, or None if it is not exactly one (then the block goes row by row)."""
         if values is None:
             return np.full(n, DEFAULTS[jtype], dtype={"number": np.float64, "integer": np.int64, "boolean": np.bool_}[jtype])
-        array = values if isinstance(values, np.ndarray) else np.asarray(values)
+        array = np.ascontiguousarray(values)
         if array.shape != (n,) or array.dtype.kind not in _KINDS[jtype]:
             return None
         if jtype == "number":
@@ -181,36 +171,66 @@ class RowType:
             return array.astype(np.int64, copy=False)
         return array
 
+    def block_matrix(self, block: Mapping[str, Any], n: int, prefix: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """``n`` rows given as columns (``block``: field → n values) as ``(matrix, keep, lengths)``, or None if they
+        cannot be encoded as a block (see the module's docstring).
+
+        Row ``i``'s serialized message is ``matrix[i, prefix:][keep[i, prefix:]]`` (``lengths[i]`` bytes), so
+        ``matrix[keep]`` is every message one after the other; the first ``prefix`` columns (kept) are the
+        caller's, to fill with whatever goes before each message.
+        """
+        if self._block is None:
+            return None
+        columns = [self._column(block.get(name), jtype, n) for name, jtype, _ in self._block]
+        if any(c is None for c in columns):
+            return None
+        parts = []  # (column offset, tag, value bytes (n, w) or None, present, varint lengths or None)
+        width = prefix
+        for (name, jtype, tag), column in zip(self._block, columns):
+            if jtype == "number":
+                values, present, sizes = column.astype("<f8", copy=False).view(np.uint8).reshape(n, 8), column.view(np.uint64) != 0, None
+            elif jtype == "integer":
+                values, sizes = _varints(column.view(np.uint64))
+                present = column != 0
+            else:
+                values, present, sizes = None, column.astype(bool, copy=False), None
+                tag += b"\x01"
+            parts.append((width, tag, values, present, sizes))
+            width += len(tag) + (0 if values is None else values.shape[1])
+        matrix = np.empty((n, width), dtype=np.uint8)
+        keep = np.empty((n, width), dtype=bool)
+        keep[:, :prefix] = True
+        lengths = np.zeros(n, dtype=np.int64)
+        for offset, tag, values, present, sizes in parts:
+            end = offset + len(tag)
+            matrix[:, offset:end] = np.frombuffer(tag, dtype=np.uint8)
+            keep[:, offset:end] = present[:, None]
+            if values is not None:
+                w = values.shape[1]
+                matrix[:, end:end + w] = values
+                if sizes is None:
+                    keep[:, end:end + w] = present[:, None]
+                    lengths += present * (len(tag) + w)
+                else:
+                    keep[:, end:end + w] = (_COLUMNS[None, :w] < sizes[:, None]) & present[:, None]
+                    lengths += present * (len(tag) + sizes)
+            else:
+                lengths += present * len(tag)
+        return matrix, keep, lengths
+
     def encode_block(self, block: Mapping[str, Any], n: int) -> tuple[np.ndarray, np.ndarray]:
         """``n`` rows given as columns (``block``: field → n values) as serialized messages: ``(bytes, lengths)``.
 
         ``bytes`` (uint8) holds the messages one after the other, ``lengths`` their sizes:
         the same bytes as ``encode`` of each row.
         """
-        columns = None if self._block is None else [self._column(block.get(name), jtype, n) for name, jtype, _ in self._block]
-        if columns is None or any(c is None for c in columns):
+        encoded = self.block_matrix(block, n)
+        if encoded is None:
             listed = {name: (v.tolist() if isinstance(v, np.ndarray) else list(v)) for name, v in block.items()}
             messages = [self.encode({name: values[i] for name, values in listed.items()}) for i in range(n)]
             return np.frombuffer(b"".join(messages), dtype=np.uint8), np.fromiter(map(len, messages), dtype=np.int64, count=n)
-        segments, lengths = [], []
-        for (name, jtype, tag), column in zip(self._block, columns):
-            if jtype == "number":
-                raw = column.astype("<f8", copy=False).view(np.uint8).reshape(n, 8)
-                present = column.view(np.uint64) != 0  # bits, not value: -0.0 and NaN are written
-                segment = _segment(tag, raw, n)
-                size = len(tag) + 8
-            elif jtype == "integer":
-                groups, sizes = _varints(column.view(np.uint64))
-                present = column != 0
-                segment = _segment(tag, groups, n)
-                size = len(tag) + sizes
-            else:
-                present = column.astype(bool, copy=False)
-                segment = _segment(tag + b"\x01", None, n)
-                size = len(tag) + 1
-            segments.append(segment)
-            lengths.append(np.where(present, size, 0))
-        return gather(segments, lengths), np.sum(lengths, axis=0, dtype=np.int64) if lengths else np.zeros(n, dtype=np.int64)
+        matrix, keep, lengths = encoded
+        return matrix[keep], lengths
 
 
 def message_class(schema_name: str, schema_data: bytes) -> Any:

@@ -162,10 +162,13 @@ def test_a_whole_log_is_the_same_written_a_block_or_a_message_at_a_time(tmp_path
     monkeypatch.setattr(log_process.colstore, "SEGMENT_ROWS", 3000)  # attachments on the way, too
     stream = stream_of(40)
     written = []
+    calls = []
+    monkeypatch.setattr(Writer, "add_message", lambda self, *a, _add=Writer.add_message, **k: calls.append(1) or _add(self, *a, **k))
     for bulk in (True, False):
         if not bulk:
-            monkeypatch.setattr(Messages, "add", lambda self, *a: self._one_by_one(*a))
+            monkeypatch.setattr(Messages, "fits", lambda self, *a: False)  # every message through Writer.add_message
         path = tmp_path / f"{bulk}.mcap"
         assert write_log(open(path, "wb"), 4096, io.BytesIO(stream)) == 40 * 252
         written.append(path.read_bytes())
+        assert len(calls) == (0 if bulk else 40 * 252)
     assert written[0] == written[1]
