@@ -5,7 +5,8 @@
    plain ``time.sleep(period)`` loop and an absolute-deadline ``sleep`` loop on the
    same emulated devices; the spin budget's CPU cost;
 2. the rig's latency, sensor frame received → command frame written (p50/p99);
-3. logger throughput [messages/s] against a naive one-message-at-a-time writer,
+3. logger throughput [messages/s, until the file is closed] against a naive
+   one-message-at-a-time writer, the loop's CPU per message of each [µs],
    and the loop's CPU share and drops at 20 k messages/s;
 4. lockstep speed [× real time] of the helicopter sweep, the gimbal hold and a
    gimbal batch of 256, against the pure-Python plant path;
@@ -112,10 +113,10 @@ def run_all(duration: float, cpus: tuple[int, ...], fifo_priority: int, say: Cal
             put("nospin", loops.spin_cost(duration / 2, 0.0))
         say("logger …")
         n = max(2_000, int(50_000 * duration))
-        put("logger", {
-            "msgs_per_s": logger.sustained(tmp / "log-rig.mcap", n),
-            "baseline_msgs_per_s": logger.sustained(tmp / "log-naive.mcap", max(1_000, n // 10), naive=True),
-        })
+        ours = logger.sustained_figures(tmp / "log-rig.mcap", n)
+        naive = logger.sustained_figures(tmp / "log-naive.mcap", max(1_000, n // 10), naive=True)
+        put("logger", {"msgs_per_s": ours["msgs_per_s"], "baseline_msgs_per_s": naive["msgs_per_s"],
+                       "loop_us_per_msg": ours["loop_us_per_msg"], "baseline_loop_us_per_msg": naive["loop_us_per_msg"]})
         paced = logger.paced(tmp / "log-paced.mcap", LOGGER_RATE, duration / 2)
         put("logger", {"cpu_fraction": paced["cpu_fraction"], "dropped_at_20k": paced["dropped"]})
         say("lockstep …")
@@ -147,8 +148,9 @@ ROWS = [
     ("  absolute-deadline sleep", "p50 {baseline_deadline.p50_us:8.1f} µs  p99 {baseline_deadline.p99_us:8.1f} µs  p99.9 {baseline_deadline.p999_us:8.1f} µs"),
     ("  spin budget {spin.budget_us:g} µs", "empty-loop p99 {spin.p99_us:7.1f} µs at {spin.cpu_fraction:.0%} of a core; no spin: p99 {nospin.p99_us:7.1f} µs at {nospin.cpu_fraction:.0%}"),
     ("latency sensor in → command out", "p50 {latency.p50_us:8.1f} µs  p99 {latency.p99_us:8.1f} µs"),
-    ("logger", "{logger.msgs_per_s:10,.0f} msg/s   naive in-loop writer {logger.baseline_msgs_per_s:10,.0f} msg/s;"
+    ("logger (until the file is closed)", "{logger.msgs_per_s:10,.0f} msg/s   naive in-loop writer {logger.baseline_msgs_per_s:10,.0f} msg/s;"
                "  at 20 k/s: {logger.cpu_fraction:.1%} of a core, {logger.dropped_at_20k} dropped"),
+    ("  loop's CPU per message", "{logger.loop_us_per_msg:8.2f} µs   naive in-loop writer {logger.baseline_loop_us_per_msg:8.2f} µs"),
     ("lockstep helicopter sweep 100 Hz", "{lockstep.helicopter_x_realtime:9.1f}× real time   pure-Python plants {lockstep.helicopter_baseline_x_realtime:9.1f}×"),
     ("lockstep gimbal hold 1 kHz", "{lockstep.gimbal_x_realtime:9.1f}× real time   pure-Python plants {lockstep.gimbal_baseline_x_realtime:9.1f}×"),
     (f"lockstep gimbal batch of {BATCH}", "{lockstep.gimbal_batch_x_realtime:9.0f}× member-s/s   pure-Python plants {lockstep.gimbal_batch_baseline_x_realtime:9.0f}×"),

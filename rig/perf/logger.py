@@ -7,7 +7,14 @@ writer process encodes; the loop flushes once per cycle. Sustained throughput
 counts until ``close`` returns, i.e. until the writer process has encoded,
 compressed and fsync'ed everything. The naive baseline JSON-encodes each
 record and adds it to an MCAP writer inside the loop, one at a time, like a
-simple script.
+simple script; its figure also counts until its file is closed.
+
+``loop_us_per_msg`` is what the real-time loop pays: CPU time of the loop's
+process per message while it hands the messages over (rig: ``add``, the
+per-cycle ``flush`` and the pickles; naive: the JSON encoding and
+``add_message``), without building the records themselves (measured apart
+and subtracted) and without the final ``close``. Wall time a blocking rig
+writer waits on a full pipe is not CPU and is not counted there.
 """
 
 from __future__ import annotations
@@ -90,7 +97,22 @@ BLOCK_ROWS = 250  # rows per column block: a quarter second at 1 kHz (rig.sessio
 
 def sustained(path: Path, messages: int, per_flush: int = 20, naive: bool = False) -> float:
     """Messages/s logged as fast as the writer takes them, ``per_flush`` per cycle, until closed."""
+    return sustained_figures(path, messages, per_flush, naive)["msgs_per_s"]
+
+
+def record_cost_s(messages: int) -> float:
+    """CPU time [s] of building ``messages`` benchmark records (part of neither logger's cost)."""
+    c0 = time.process_time()
+    for k in range(messages):
+        record(k)
+    return time.process_time() - c0
+
+
+def sustained_figures(path: Path, messages: int, per_flush: int = 20, naive: bool = False) -> dict[str, float]:
+    """``msgs_per_s`` end to end until closed (``sustained``) and ``loop_us_per_msg``: the loop process's CPU per message."""
+    records_s = record_cost_s(min(messages, 20_000)) * messages / min(messages, 20_000)
     t0 = time.perf_counter()
+    c0 = time.process_time()
     if naive:
         log = InLoopWriter(path)
         channel = log.channel("/bench", SCHEMA)
@@ -105,8 +127,9 @@ def sustained(path: Path, messages: int, per_flush: int = 20, naive: bool = Fals
                 log.flush()
         rows.flush()
         log.commit()
+    loop_s = time.process_time() - c0 - records_s
     log.close()
-    return messages / (time.perf_counter() - t0)
+    return {"msgs_per_s": messages / (time.perf_counter() - t0), "loop_us_per_msg": max(0.0, loop_s) / messages * 1e6}
 
 
 def paced(path: Path, rate_msgs_s: float, seconds: float, per_flush: int = 20) -> dict[str, float]:

@@ -14,6 +14,7 @@ NUMBERS = [
     "loop.p50_us", "loop.p99_us", "loop.p999_us", "loop.max_us", "loop.overrun_fraction",
     "baseline_sleep.p99_us", "baseline_deadline.p99_us", "latency.p50_us", "latency.p99_us",
     "logger.msgs_per_s", "logger.baseline_msgs_per_s", "logger.cpu_fraction",
+    "logger.loop_us_per_msg", "logger.baseline_loop_us_per_msg",
     "lockstep.helicopter_x_realtime", "lockstep.gimbal_x_realtime", "lockstep.gimbal_batch_x_realtime",
     "lockstep.helicopter_baseline_x_realtime", "lockstep.gimbal_baseline_x_realtime",
     "lockstep.gimbal_batch_baseline_x_realtime", "identify.seconds",
