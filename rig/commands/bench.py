@@ -41,6 +41,7 @@ from rig.perf import identify, lockstep, logger, loops
 BATCH = 256
 LOGGER_RATE = 20_000.0  # messages/s of the paced logger run (the issue's "zero drops at 20 k/s")
 FIFO_PRIORITY = 80
+REQUEST_LEAD_US = 400.0  # the 1-kHz loop asks the I/O board this early (README, "Request lead"): its pty round trip is 0.2–1 ms
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -72,7 +73,7 @@ def measure_loop(tmp: Path, seconds: float, settings: realtime.RealtimeSettings,
     """The emulated 1 kHz gimbal hold under ``settings``: period-error figures (and its log path)."""
     out = tmp / f"loop-{tag}.mcap"
     with realtime.using(settings):
-        s = loops.hold("emulated", 1000.0, seconds, out, _stale_tolerant())
+        s = loops.hold("emulated", 1000.0, seconds, out, [*_stale_tolerant(), f"request_lead_us={REQUEST_LEAD_US}"])
     t = s.timing
     figures = {
         **loops.percentiles_us(loops.period_errors_ns(loops.loop_starts_ns(out), 1000.0)),
