@@ -205,6 +205,7 @@ class _Cycle:
         self.saturated = 0
         self.latency_ns = self.cycle_rx_ns = -1
         self.prepared = False
+        self.requested_ns = 0  # when this cycle's polled requests went out [ns]
         self.latest = LatestValues(specs)
         self.safe = {s.name: s.safe for s in specs if s.direction == "command"}
         self.written = dict(self.safe)
@@ -281,15 +282,20 @@ class _Cycle:
         for _, device in self.devices:
             device.begin_cycle()
         self.prepared = True
+        self.requested_ns = self.backend.clock.now_ns()
 
     def _gather(self) -> None:
-        """Requests out (unless ``prepare`` sent them), replies and streamed samples in, without one device blocking another."""
+        """Requests out (unless ``prepare`` sent them), replies and streamed samples in, without one device blocking another.
+
+        A polled reply is waited for up to its budget from when its request went out (``prepare``'s time when it did).
+        """
         clock = self.backend.clock
         if not self.prepared:
             for _, device in self.devices:
                 device.begin_cycle()
+            self.requested_ns = clock.now_ns()
         self.prepared = False
-        start = clock.now_ns()
+        start = self.requested_ns
         waiting = self.devices
         while True:
             for name, device in waiting:
