@@ -5,7 +5,9 @@
 - ``emulated``: the device emulators run in another process behind
   pseudo-terminals (``drivers.emulator_process``), each streaming at its own
   rate in real time; the same drivers talk to them over pyserial (a CAN bus:
-  python-can's ``slcan`` interface to an SLCAN adapter emulator), wall clock.
+  python-can's ``slcan`` interface to an SLCAN adapter emulator), wall clock;
+  with a pinned or real-time loop, that process is kept off the loop's CPUs and
+  niced ahead of ordinary processes (``rig.realtime.settle_helper``).
 - ``lockstep``: plant and emulators in this process on a virtual clock whose
   event queue runs each emulator's own output times between loop ticks; the
   same codec bytes pass through in-memory links, much faster than real time.
@@ -35,7 +37,7 @@ from rig.clock import Clock, VirtualClock, WallClock
 from rig.config import RigConfig
 from rig.errors import ConfigError, DeviceError
 from rig.faults import Fault
-from rig import logread
+from rig import logread, realtime
 from rig.processes import spawn_shielded
 from rig.replaydevices import Recording, ReplayDevice, source_of
 
@@ -148,6 +150,8 @@ def _emulated(cfg: RigConfig, document: dict[str, Any], faults: Sequence[Fault])
         text=True,
     )
     assert process.stdin is not None and process.stdout is not None
+    for message in realtime.settle_helper(process.pid):
+        print(f"rig: device emulators: {message}", file=sys.stderr)
     process.stdin.write(json.dumps({"rig": document, "faults": [f.as_dict() for f in faults]}) + "\n")
     process.stdin.flush()
     line = process.stdout.readline()

@@ -112,6 +112,29 @@ def engaged(settings: RealtimeSettings | None = None) -> Iterator[Engagement]:
             os.sched_setaffinity(0, affinity)
 
 
+HELPER_NICENESS = -10  # device emulators ahead of ordinary processes (they stand in for hardware, which answers in bounded time)
+
+
+def settle_helper(pid: int, settings: RealtimeSettings | None = None) -> list[str]:
+    """Keep helper process ``pid`` (the emulated devices) off the CPUs the loop is pinned to and, when the loop asks
+    for real time, ahead of ordinary processes (niceness ``HELPER_NICENESS``); what was refused, one line each."""
+    s = settings if settings is not None else _current
+    messages = []
+    others = set(os.sched_getaffinity(0)) - set(s.cpus)
+    if s.cpus and others:
+        try:
+            os.sched_setaffinity(pid, others)
+        except OSError as exc:
+            messages.append(f"keeping process {pid} off CPUs {list(s.cpus)} refused ({exc.strerror})")
+    if s.cpus or s.fifo_priority:
+        try:
+            os.setpriority(os.PRIO_PROCESS, pid, HELPER_NICENESS)
+        except OSError as exc:
+            messages.append(f"niceness {HELPER_NICENESS} for process {pid} refused ({exc.strerror}): grant CAP_SYS_NICE; "
+                            "the emulated devices compete with ordinary processes")
+    return messages
+
+
 def probe(settings: RealtimeSettings | None = None) -> Engagement:
     """Try the settings now and revert at once: what a loop would be granted."""
     with engaged(settings) as granted:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 
 import numpy as np
+import pytest
 
 from rig import logread, realtime
 from rig.clock import WallClock
@@ -101,3 +102,20 @@ def test_emulated_hold_with_a_request_lead_runs_on_prepared_requests(capsys, tmp
     assert summary["stop_reason"] == "completed"
     board = summary["device_stats"]["ioboard"]
     assert board["samples"] >= 0.9 * summary["cycles"] and board["timeouts"] <= 0.1 * summary["cycles"]
+
+
+def test_the_emulator_process_keeps_off_a_pinned_loops_cpu_and_is_niced(tmp_path):
+    """With the loop pinned to the last CPU, the emulated devices' process runs on the others, at niceness -10 when permitted."""
+    from rig import config
+    from rig.backends import open_backend
+
+    cpus = sorted(os.sched_getaffinity(0))
+    if len(cpus) < 2:
+        pytest.skip("needs two CPUs")
+    cfg, doc = config.load(ROOT / "rigs" / "gimbal-quad.toml")
+    with realtime.using(realtime.RealtimeSettings(cpus=(cpus[-1],))):
+        with open_backend("emulated", cfg, doc) as backend:
+            pid = backend._process.pid
+            assert os.sched_getaffinity(pid) == set(cpus[:-1])
+            if os.geteuid() == 0:  # lowering a niceness needs CAP_SYS_NICE
+                assert os.getpriority(os.PRIO_PROCESS, pid) == realtime.HELPER_NICENESS
