@@ -32,12 +32,7 @@ def kill_and_recover(tmp_path, capsys, rng: random.Random, k: int) -> float:
     run_dir = tmp_path / f"kill{k}"
     run_dir.mkdir()
     process, out = start(run_dir, "emulated")
-    try:
-        wait_for_rows(out, 20)
-    except AssertionError:
-        process.kill()
-        stdout, stderr = process.communicate(timeout=10)
-        raise AssertionError(f"kill {k}: the run never logged 20 rows (exit {process.returncode}): {stdout[-500:]} {stderr[-500:]}")
+    wait_for_rows(out, 20, process)
     time.sleep(rng.uniform(0.0, 2.0))
     killed_ns = time.time_ns()
     os.killpg(process.pid, signal.SIGKILL)

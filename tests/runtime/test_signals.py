@@ -39,9 +39,10 @@ def start(tmp_path: Path, backend: str) -> tuple[subprocess.Popen, Path]:
     return process, out
 
 
-def wait_for_rows(out: Path, rows: int, timeout_s: float = 30.0) -> None:
+def wait_for_rows(out: Path, rows: int, process: subprocess.Popen, timeout_s: float = 30.0) -> None:
+    """Until ``out`` has ``rows`` sensor rows; a run that ends first, or a timeout, fails with the run's own output."""
     deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
+    while time.monotonic() < deadline and process.poll() is None:
         try:
             log = logread.read(out)
         except LogError:  # not created yet, or only its header is on disk so far
@@ -49,12 +50,15 @@ def wait_for_rows(out: Path, rows: int, timeout_s: float = 30.0) -> None:
         if log is not None and "/sensors" in log.channels and log.channel("/sensors").rows >= rows:
             return
         time.sleep(0.2)
-    raise AssertionError(f"{out} never reached {rows} rows")
+    if process.poll() is None:
+        process.kill()
+    stdout, stderr = process.communicate(timeout=30)
+    raise AssertionError(f"{out} never reached {rows} rows (run exit {process.returncode}): {stdout[-2000:]} {stderr[-2000:]}")
 
 
 def test_ctrl_c_to_the_process_group_stops_safely_and_finalizes(tmp_path) -> None:
     process, out = start(tmp_path, "emulated")
-    wait_for_rows(out, 100)
+    wait_for_rows(out, 100, process)
     os.killpg(process.pid, signal.SIGINT)  # what Ctrl-C at a terminal does: the whole group
     stdout, stderr = process.communicate(timeout=30)
     assert process.returncode == 130, stderr
@@ -73,7 +77,7 @@ def test_ctrl_c_to_the_process_group_stops_safely_and_finalizes(tmp_path) -> Non
 
 def test_sigkill_still_leaves_a_finalized_log_of_what_was_sent(tmp_path) -> None:
     process, out = start(tmp_path, "lockstep")
-    wait_for_rows(out, 2000)
+    wait_for_rows(out, 2000, process)
     os.kill(process.pid, signal.SIGKILL)
     process.wait(timeout=10)
     deadline = time.monotonic() + 20
@@ -114,7 +118,7 @@ def _group_alive(pgid: int) -> bool:
 
 def test_a_device_that_dies_mid_run_stops_the_run_and_the_log_says_why(tmp_path) -> None:
     process, out = start(tmp_path, "emulated")
-    wait_for_rows(out, 100)
+    wait_for_rows(out, 100, process)
     os.kill(_child_running(process.pid, "drivers.emulator_process"), signal.SIGKILL)  # the "board" is unplugged for good
     stdout, stderr = process.communicate(timeout=30)
     # The host sees the pty hang up on its next read or write: the link is lost (reopened in vain), the board goes stale.
@@ -148,7 +152,7 @@ def _ignores(pid: int, signals=TERMINATING) -> bool:
 def test_terminating_signals_to_the_process_group_stop_like_ctrl_c(tmp_path, signals) -> None:
     """``timeout``, ``systemctl stop``, ``kill -- -PGID``, a closed SSH session; repeats cannot cut the clean-up short."""
     process, out = start(tmp_path, "emulated")
-    wait_for_rows(out, 100)
+    wait_for_rows(out, 100, process)
     for signum in signals:
         os.killpg(process.pid, signum)
         time.sleep(0.02)

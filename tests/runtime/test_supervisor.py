@@ -169,7 +169,7 @@ def test_latch_and_clear(private_state_dir) -> None:
 
 def test_rig_estop_from_another_terminal_stops_the_run_safely_and_latches_the_rig(tmp_path, capsys) -> None:
     process, out = start(tmp_path, "emulated")
-    wait_for_rows(out, 100)
+    wait_for_rows(out, 100, process)
     code, printed, _ = run_cli(capsys, "estop", "--rig", HELICOPTER)
     assert code == 0 and f"e-stop sent to rig run pid {process.pid}" in printed
     stdout, stderr = process.communicate(timeout=30)
