@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -45,6 +46,12 @@ class LatestValues(Mapping[str, float]):
                 self._values[name] = value
                 self._t_rx[name] = sample.t_rx_ns
                 self._updated.add(name)
+
+    def copy_into(self, row: dict[str, Any], fields: Mapping[str, str]) -> None:
+        """``row[field] = `` the latest value of its channel, for every ``channel → field`` of ``fields`` (the log's sensor row)."""
+        values = self._values
+        for channel, fname in fields.items():
+            row[fname] = values[channel]
 
     # -- experiment side (SensorView) -------------------------------------------------
     def __getitem__(self, name: str) -> float:

@@ -353,8 +353,7 @@ class _Cycle:
         self._gather()
         row["t_ns"] = t_ns
         row["t_rx_ns"] = max(self.last_rx_ns.values(), default=t_ns)
-        for channel, fname in run_log.sensor_fields.items():
-            row[fname] = latest[channel]
+        latest.copy_into(row, run_log.sensor_fields)
         t_s = t_ns * 1e-9
         decision = self.supervisor.step(t_s, self._ages(t_ns), {name: d.alarms() for name, d in self.devices}, latest.received())
         for level, kind, message in decision.events:

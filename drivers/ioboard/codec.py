@@ -480,6 +480,8 @@ class FrameDecoder:
     def next_event(self) -> Message | FrameError | None:
         """The next decoded message or frame error, or None when more bytes are needed."""
         buf = self._buf
+        if not buf:
+            return None
         start = buf.find(SYNC)
         if start < 0:
             keep = 1 if buf[-1:] == SYNC[:1] else 0
