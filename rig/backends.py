@@ -6,8 +6,8 @@
   pseudo-terminals (``drivers.emulator_process``), each streaming at its own
   rate in real time; the same drivers talk to them over pyserial (a CAN bus:
   python-can's ``slcan`` interface to an SLCAN adapter emulator), wall clock;
-  with a pinned or real-time loop, that process is kept off the loop's CPUs and
-  niced ahead of ordinary processes (``rig.realtime.settle_helper``).
+  with a pinned loop, that process runs off the loop's CPUs
+  (``emulator_pid``; ``rig.realtime.place_helpers``).
 - ``lockstep``: plant and emulators in this process on a virtual clock whose
   event queue runs each emulator's own output times between loop ticks; the
   same codec bytes pass through in-memory links, much faster than real time.
@@ -37,7 +37,7 @@ from rig.clock import Clock, VirtualClock, WallClock
 from rig.config import RigConfig
 from rig.errors import ConfigError, DeviceError
 from rig.faults import Fault
-from rig import logread, realtime
+from rig import logread
 from rig.processes import spawn_shielded
 from rig.replaydevices import Recording, ReplayDevice, source_of
 
@@ -52,6 +52,11 @@ class Backend:
     world: SimWorld | None = None
     emulators: dict[str, Any] = field(default_factory=dict)
     _process: subprocess.Popen | None = field(default=None, repr=False)
+
+    @property
+    def emulator_pid(self) -> int | None:
+        """The device emulators' process (emulated backend), else None."""
+        return self._process.pid if self._process is not None else None
 
     def exports(self) -> list[ChannelSpec]:
         """Every open device's exported channels."""
@@ -150,8 +155,6 @@ def _emulated(cfg: RigConfig, document: dict[str, Any], faults: Sequence[Fault])
         text=True,
     )
     assert process.stdin is not None and process.stdout is not None
-    for message in realtime.settle_helper(process.pid):
-        print(f"rig: device emulators: {message}", file=sys.stderr)
     process.stdin.write(json.dumps({"rig": document, "faults": [f.as_dict() for f in faults]}) + "\n")
     process.stdin.flush()
     line = process.stdout.readline()

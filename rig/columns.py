@@ -1,7 +1,8 @@
 """Row batching in the loop process: per-cycle records of one log channel gathered into column blocks.
 
-The loop appends a row per cycle (``add``); every ``rows_per_block`` rows the
-block — numeric fields as arrays, the others as lists — goes to the log writer
+The loop appends a row per cycle (``add``); every ``rows_per_block`` rows (the
+first block may be shorter, so that channels of one loop end their blocks in
+different cycles) the block — numeric fields as arrays, the others as lists — goes to the log writer
 process in one item (``LogWriter.rows``), which writes one Protobuf message
 per row and keeps the columnar copy (``rig.log_process``). Batching keeps the
 loop's share of logging to appending to lists and one pickle per block; a
@@ -33,7 +34,8 @@ def _to_array(values: list[Any], jtype: str) -> Any:
 class ColumnChannel:
     """One rig channel written in blocks: ``add`` a row per cycle, a block is sent every ``rows_per_block`` rows."""
 
-    def __init__(self, log: LogWriter, topic: str, title: str, fields: dict[str, tuple[str, str]], rows_per_block: int) -> None:
+    def __init__(self, log: LogWriter, topic: str, title: str, fields: dict[str, tuple[str, str]], rows_per_block: int,
+                 first_block_rows: int | None = None) -> None:
         if "t_ns" not in fields:
             raise ValueError(f"{topic}: a column channel needs a t_ns field")
         self.topic = topic
@@ -43,6 +45,7 @@ class ColumnChannel:
         self.id = log.channel(topic, json_schema(title, fields))
         self._rows_per_block = rows_per_block
         self._reset()
+        self._block_rows = first_block_rows or rows_per_block  # a shorter first block staggers channels' block ends
 
     def _reset(self) -> None:
         self._columns: dict[str, list[Any]] = {name: [] for name in self.fields}
@@ -53,7 +56,7 @@ class ColumnChannel:
         for name, column in self._columns.items():
             column.append(record[name])
         self._rows += 1
-        if self._rows >= self._rows_per_block:
+        if self._rows >= self._block_rows:
             self.flush()
 
     def flush(self) -> None:
@@ -61,3 +64,4 @@ class ColumnChannel:
         if self._rows:
             self._log.rows(self.id, {name: _to_array(values, self._types[name]) for name, values in self._columns.items()})
             self._reset()
+            self._block_rows = self._rows_per_block

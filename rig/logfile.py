@@ -87,6 +87,11 @@ class LogWriter:
         self.origin_ns = time.time_ns()
         self._origin_sent = False
 
+    @property
+    def pid(self) -> int:
+        """The writer process."""
+        return self._process.pid
+
     def _spawn(self, chunk_size: int) -> subprocess.Popen:
         """Start the writer process on the open temporary file."""
         fd = os.open(self._temp, os.O_WRONLY)

@@ -115,23 +115,37 @@ def engaged(settings: RealtimeSettings | None = None) -> Iterator[Engagement]:
 HELPER_NICENESS = -10  # device emulators ahead of ordinary processes (they stand in for hardware, which answers in bounded time)
 
 
-def settle_helper(pid: int, settings: RealtimeSettings | None = None) -> list[str]:
-    """Keep helper process ``pid`` (the emulated devices) off the CPUs the loop is pinned to and, when the loop asks
-    for real time, ahead of ordinary processes (niceness ``HELPER_NICENESS``); what was refused, one line each."""
+def place_helpers(emulator_pid: int | None, writer_pid: int | None, settings: RealtimeSettings | None = None) -> list[str]:
+    """Where a pinned loop's helper processes run; what was refused, one line each.
+
+    The device emulators (standing in for hardware that has processors of its
+    own) get the CPUs the loop does not use, niced to ``HELPER_NICENESS``. The
+    log writer runs there too — except when emulators hold them and the loop is
+    SCHED_FIFO, which preempts the writer at once: then it shares the loop's
+    CPUs, using the time the loop sleeps, rather than delaying the emulated
+    devices' replies. Nothing moves unless the loop is pinned (``cpus``).
+    """
     s = settings if settings is not None else _current
-    messages = []
+    if not s.cpus:
+        return []
     others = set(os.sched_getaffinity(0)) - set(s.cpus)
-    if s.cpus and others:
+    if not others:
+        return []
+    messages = []
+    writer_cpus = set(s.cpus) if emulator_pid is not None and s.fifo_priority else others
+    for pid, cpus, what in ((emulator_pid, others, "device emulators"), (writer_pid, writer_cpus, "log writer")):
+        if pid is None:
+            continue
         try:
-            os.sched_setaffinity(pid, others)
+            os.sched_setaffinity(pid, cpus)
         except OSError as exc:
-            messages.append(f"keeping process {pid} off CPUs {list(s.cpus)} refused ({exc.strerror})")
-    if s.cpus or s.fifo_priority:
+            messages.append(f"placing the {what} (pid {pid}) on CPUs {sorted(cpus)} refused ({exc.strerror})")
+    if emulator_pid is not None:
         try:
-            os.setpriority(os.PRIO_PROCESS, pid, HELPER_NICENESS)
+            os.setpriority(os.PRIO_PROCESS, emulator_pid, HELPER_NICENESS)
         except OSError as exc:
-            messages.append(f"niceness {HELPER_NICENESS} for process {pid} refused ({exc.strerror}): grant CAP_SYS_NICE; "
-                            "the emulated devices compete with ordinary processes")
+            messages.append(f"niceness {HELPER_NICENESS} for the device emulators refused ({exc.strerror}): grant CAP_SYS_NICE; "
+                            "they compete with ordinary processes")
     return messages
 
 

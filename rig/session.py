@@ -34,7 +34,7 @@ from drivers.clockdrift import DriftEstimator
 from drivers.device import ChannelSpec
 from drivers.transport import Reconnectable, wait_readable
 from plants import registry as plant_registry
-from rig import attitude, schema
+from rig import attitude, realtime, schema
 from rig.backends import VIRTUAL_BACKENDS, Backend, open_backend
 from rig.columns import ColumnChannel
 from rig.config import RigConfig
@@ -149,18 +149,24 @@ class RunLog:
                 command_schema[fname + "_requested"] = ("number", f"{spec.name} [{spec.unit}] as the experiment asked")
         command_schema["saturated"] = ("boolean", "any command clamped by [limits] this cycle")
         command_schema["t_tx_ns"] = ("integer", "host time the cycle's last device write returned [ns since run start]")
-        self.sensors = ColumnChannel(log, "/sensors", "rig.Sensors", sensor_schema, rows)
-        self.commands = ColumnChannel(log, "/commands", "rig.Commands", command_schema, rows)
+        # Each channel's first block is shorter by its share of a block: no two end in the same cycle, so the
+        # conversion of a finished block (~0.1 ms each) never lands on one cycle several times over.
+        n = 4 + len(devices)
+
+        def staggered(k: int, block: int) -> int:
+            return max(1, block * (k + 1) // n)
+
+        self.sensors = ColumnChannel(log, "/sensors", "rig.Sensors", sensor_schema, rows, staggered(0, rows))
+        self.commands = ColumnChannel(log, "/commands", "rig.Commands", command_schema, rows, staggered(1, rows))
         self.experiment = ColumnChannel(
-            log, f"/experiment/{experiment.name}", experiment.record_title, experiment.record_fields, rows
+            log, f"/experiment/{experiment.name}", experiment.record_title, experiment.record_fields, rows, staggered(2, rows)
         )
-        self.timing = ColumnChannel(log, "/loop/timing", "rig.LoopTiming", TIMING_FIELDS, rows)
-        self.device_samples = {
-            name: ColumnChannel(
-                log, f"/devices/{name}/sample", device.raw_title, device.raw_fields, rows_per_block(device.rate_hz or cfg.rate_hz)
-            )
-            for name, device in devices.items()
-        }
+        self.timing = ColumnChannel(log, "/loop/timing", "rig.LoopTiming", TIMING_FIELDS, rows, staggered(3, rows))
+        self.device_samples = {}
+        for k, (name, device) in enumerate(devices.items(), start=4):
+            block = rows_per_block(device.rate_hz or cfg.rate_hz)
+            self.device_samples[name] = ColumnChannel(log, f"/devices/{name}/sample", device.raw_title, device.raw_fields, block,
+                                                      staggered(k, block))
         self._events = log.log_channel("/events")
         for recipe in attitude.plan(specs, self.sensor_fields, str(getattr(cfg.plant.params, "joint_order", "zxy"))):
             log.transform_channel(recipe.topic, self.sensors.id, recipe.as_dict())
@@ -472,6 +478,9 @@ def run(
 
     try:
         backend = open_backend(backend_name, cfg, document, faults)
+        if not backend.clock.virtual:
+            for message in realtime.place_helpers(backend.emulator_pid, log.pid):
+                print(f"rig: {message}", file=sys.stderr)
         log.commit()
         specs = backend.exports()
         log.metadata("channels", {"specs": [schema.dump(spec) for spec in specs]})

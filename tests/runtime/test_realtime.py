@@ -104,18 +104,30 @@ def test_emulated_hold_with_a_request_lead_runs_on_prepared_requests(capsys, tmp
     assert board["samples"] >= 0.9 * summary["cycles"] and board["timeouts"] <= 0.1 * summary["cycles"]
 
 
-def test_the_emulator_process_keeps_off_a_pinned_loops_cpu_and_is_niced(tmp_path):
-    """With the loop pinned to the last CPU, the emulated devices' process runs on the others, at niceness -10 when permitted."""
+def test_a_pinned_loops_helpers_are_placed_off_its_cpus(tmp_path):
+    """Loop pinned to the last CPU: the device emulators run on the others (niced to -10 where permitted); the log
+    writer too, unless the loop is SCHED_FIFO next to emulators — then it takes the loop's idle time on its CPU."""
     from rig import config
     from rig.backends import open_backend
+    from rig.logfile import LogWriter
 
     cpus = sorted(os.sched_getaffinity(0))
     if len(cpus) < 2:
         pytest.skip("needs two CPUs")
+    loop_cpu, others = {cpus[-1]}, set(cpus[:-1])
     cfg, doc = config.load(ROOT / "rigs" / "gimbal-quad.toml")
-    with realtime.using(realtime.RealtimeSettings(cpus=(cpus[-1],))):
+    for fifo, writer_cpus in ((0, others), (80, loop_cpu)):
+        settings = realtime.RealtimeSettings(cpus=(cpus[-1],), fifo_priority=fifo)
+        log = LogWriter(tmp_path / f"placed-{fifo}.mcap")
         with open_backend("emulated", cfg, doc) as backend:
-            pid = backend._process.pid
-            assert os.sched_getaffinity(pid) == set(cpus[:-1])
+            refused = realtime.place_helpers(backend.emulator_pid, log.pid, settings)
+            assert all("niceness" in m for m in refused)  # CPU placement of one's own children is always permitted
+            assert os.sched_getaffinity(backend.emulator_pid) == others
             if os.geteuid() == 0:  # lowering a niceness needs CAP_SYS_NICE
-                assert os.getpriority(os.PRIO_PROCESS, pid) == realtime.HELPER_NICENESS
+                assert not refused and os.getpriority(os.PRIO_PROCESS, backend.emulator_pid) == realtime.HELPER_NICENESS
+            assert os.sched_getaffinity(log.pid) == writer_cpus
+        log.close()
+    unpinned = LogWriter(tmp_path / "unpinned.mcap")
+    assert realtime.place_helpers(None, unpinned.pid, realtime.RealtimeSettings(fifo_priority=80)) == []
+    assert os.sched_getaffinity(unpinned.pid) == set(cpus)  # no CPUs asked for: nothing moves
+    unpinned.close()
