@@ -65,8 +65,9 @@ def _positive(text: str) -> float:
 
 
 def _stale_tolerant() -> list[str]:
-    """Half a second of staleness per device: a scheduling stall of the shared machine must not end a timing run."""
-    return [f"devices.{name}.stale_ms=500" for name in config.read_document(loops.GIMBAL)["devices"]]
+    """Half a second of staleness per device and of host-watchdog limit: a scheduling stall of the shared machine must
+    not end a timing run (it is measured, as the period errors it causes)."""
+    return [f"devices.{name}.stale_ms=500" for name in config.read_document(loops.GIMBAL)["devices"]] + ["safety.loop_stall_ms=500"]
 
 
 def measure_loop(tmp: Path, seconds: float, settings: realtime.RealtimeSettings, tag: str) -> tuple[dict[str, Any], Any]:
