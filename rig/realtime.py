@@ -121,7 +121,7 @@ def place_helpers(emulator_pid: int | None, writer_pid: int | None, settings: Re
     The device emulators (standing in for hardware that has processors of its
     own) get the CPUs the loop does not use, niced to ``HELPER_NICENESS``. The
     log writer runs there too — except when emulators hold them and the loop is
-    SCHED_FIFO, which preempts the writer at once: then it shares the loop's
+    SCHED_FIFO (asked for and granted), which preempts the writer at once: then it shares the loop's
     CPUs, using the time the loop sleeps, rather than delaying the emulated
     devices' replies. Nothing moves unless the loop is pinned (``cpus``).
     """
@@ -132,7 +132,8 @@ def place_helpers(emulator_pid: int | None, writer_pid: int | None, settings: Re
     if not others:
         return []
     messages = []
-    writer_cpus = set(s.cpus) if emulator_pid is not None and s.fifo_priority else others
+    fifo = bool(s.fifo_priority) and probe(RealtimeSettings(fifo_priority=s.fifo_priority)).fifo  # asked for and granted
+    writer_cpus = set(s.cpus) if emulator_pid is not None and fifo else others
     for pid, cpus, what in ((emulator_pid, others, "device emulators"), (writer_pid, writer_cpus, "log writer")):
         if pid is None:
             continue
