@@ -1,7 +1,7 @@
 """Attitude kinematics shared by estimators and controllers (seed 002 conventions).
 
 One job: ZYX Euler angles (R = Rz(ψ) Ry(θ) Rx(φ), body→NED) ↔ rotation
-matrices, the skew matrix, and the Euler-rate map
+matrices, angle wrapping, the skew matrix, and the Euler-rate map
 ``φ' = ωx + sφ tθ ωy + cφ tθ ωz``, ``θ' = cφ ωy − sφ ωz``, ``ψ' = (sφ ωy + cφ ωz)/cθ``.
 """
 
@@ -10,6 +10,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+
+def wrap_angle(angle: float) -> float:
+    """An angle [rad] (a float, or an array of them) wrapped to [−π, π)."""
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def skew(v: np.ndarray) -> np.ndarray:

@@ -57,7 +57,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from controllers.attitude import euler_rates
+from controllers.attitude import euler_rates, wrap_angle
 from controllers.pid import PID
 from controllers.quasipolynomial import QuasiPolynomial, rightmost_roots
 from controllers.sigma_stability import DelayedPDPlant, algorithm1_sigma_max, check_gains, chebyshev_centre, sigma_region
@@ -66,16 +66,6 @@ from plants.actuators import EscParams, ServoParams, esc_command_for_speed, esc_
 from plants.allocation import FrameParams
 
 AXES = ("roll", "pitch", "yaw")
-
-
-def wrap_angle(angle: np.ndarray) -> np.ndarray:
-    """Angles [rad] wrapped to [−π, π)."""
-    return (angle + np.pi) % (2.0 * np.pi) - np.pi
-
-
-def wrap(angle: float) -> float:
-    """One angle [rad] wrapped to [−π, π) (``wrap_angle`` on a float, without NumPy)."""
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def _controllable(rows: np.ndarray) -> list[int]:
@@ -187,7 +177,7 @@ class AttitudeHold:
         offset = self.torque_offset_nm.tolist()
         torque = [0.0, 0.0, 0.0]
         for k, pid in enumerate(self.pids):
-            measured = reference[k] - wrap(reference[k] - attitude[k])
+            measured = reference[k] - wrap_angle(reference[k] - attitude[k])
             torque[k] = pid.step(measured, dt, setpoint=reference[k], rate=rates[k])
         self.torque_nm[:] = torque
         return self.mixer.mix([t + o for t, o in zip(torque, offset)])

@@ -36,8 +36,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from controllers.attitude import matrix_to_euler
-from controllers.attitude_hold import AXES, AttitudeHold, TorqueMixer, wrap
+from controllers.attitude import matrix_to_euler, wrap_angle
+from controllers.attitude_hold import AXES, AttitudeHold, TorqueMixer
 from controllers.estimators import DCMFilter, VectorKalmanFilter
 from experiments.base import ExperimentBase, Plan, SensorView, Span
 from plants.base import Plant
@@ -200,7 +200,7 @@ class HoldExperiment(ExperimentBase):
         else:
             commands = self.hold.mixer.mix(np.zeros(3))
         attitude = self._attitude.tolist()
-        error = [wrap(r - a) for r, a in zip(self._reference, attitude)]
+        error = [wrap_angle(r - a) for r, a in zip(self._reference, attitude)]
         if engaged:
             self._score(t_s, error)
         record: dict[str, Any] = {"engaged": engaged, "imu_age_s": sensors.age_s(self._gyro_x)}

@@ -4,11 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from controllers.attitude import euler_rates, heading_from_magnetometer, tilt_from_gravity
-
-
-def _wrap(a: float) -> float:
-    return (a + np.pi) % (2 * np.pi) - np.pi
+from controllers.attitude import euler_rates, heading_from_magnetometer, tilt_from_gravity, wrap_angle
 
 
 class ComplementaryFilter:
@@ -39,7 +35,7 @@ class ComplementaryFilter:
         alpha = self.time_constant / (self.time_constant + dt)
         pred = self.angles + euler_rates(self.angles[0], self.angles[1], gyro) * dt
         for i in range(3):
-            self.angles[i] = _wrap(pred[i] + (1 - alpha) * _wrap(meas[i] - pred[i]))
+            self.angles[i] = wrap_angle(pred[i] + (1 - alpha) * wrap_angle(meas[i] - pred[i]))
         return self.angles
 
     def state(self) -> dict[str, list[float]]:

@@ -7,7 +7,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from controllers.attitude import euler_to_matrix, heading_from_magnetometer, matrix_to_euler, tilt_from_gravity
+from controllers.attitude import euler_to_matrix, heading_from_magnetometer, matrix_to_euler, tilt_from_gravity, wrap_angle
 
 
 def _dot(a: Sequence[float], b: Sequence[float]) -> float:
@@ -62,7 +62,7 @@ class DCMFilter:
         r = self.r.tolist()
         g_est = r[2]  # R^T e_z: gravity direction in body axes
         phi, theta, psi = matrix_to_euler(self.r).tolist()
-        yaw_err = (heading_from_magnetometer(mag, phi, theta) - psi + math.pi) % (2 * math.pi) - math.pi
+        yaw_err = wrap_angle(heading_from_magnetometer(mag, phi, theta) - psi)
         error = [e + g * yaw_err for e, g in zip(_cross(g_meas, g_est), g_est)]
         bias = [b - self.ki * e * dt for b, e in zip(self.bias.tolist(), error)]
         wx, wy, wz = (float(g) - b + self.kp * e for g, b, e in zip(gyro, bias, error))
