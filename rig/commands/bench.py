@@ -57,10 +57,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=main)
 
 
+MIN_DURATION_S = 0.01  # ten 1-kHz cycles: the least a period-error percentile is computed over
+
+
 def _positive(text: str) -> float:
     value = float(text)
-    if not 0 < value < float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a finite number of seconds > 0, got {text!r}")
+    if not MIN_DURATION_S <= value < float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a finite number of seconds ≥ {MIN_DURATION_S:g}, got {text!r}")
     return value
 
 

@@ -8,6 +8,9 @@ from __future__ import annotations
 
 import math
 
+import pytest
+
+from rig.cli import main
 from tests.conftest import run_cli_json
 
 NUMBERS = [
@@ -31,3 +34,9 @@ def test_bench_json_has_every_figure(capsys):
     assert out["latency.p50_us"] <= out["latency.p99_us"]
     assert 0 <= out["latency.no_sample_fraction"] <= 1
     assert out["loop.cycles"] >= 1
+
+
+def test_bench_refuses_a_duration_too_short_to_measure(capsys):
+    with pytest.raises(SystemExit) as exited:
+        main(["bench", "--duration", "0.001"])
+    assert exited.value.code == 2 and "--duration: must be a finite number of seconds ≥ 0.01" in capsys.readouterr().err
