@@ -9,6 +9,7 @@ import json
 import os
 import subprocess
 import tempfile
+from collections.abc import Iterable
 from pathlib import Path
 
 import pytest
@@ -83,10 +84,13 @@ def run_cli_json(capsys: pytest.CaptureFixture[str], *argv: str) -> dict:
     return json.loads(out)
 
 
+def set_args(assignments: Iterable[str]) -> list[str]:
+    """``--set A`` for every assignment ``A``."""
+    return [arg for assignment in assignments for arg in ("--set", assignment)]
+
+
 def run_experiment(capsys: pytest.CaptureFixture[str], out: Path, name: str, rig: Path, *sets: str,
                    backend: str = "lockstep") -> dict:
     """``rig run NAME --rig RIG --backend B --out OUT --set …`` (stall-tolerant when emulated); the ``--json`` summary."""
     argv = ["run", name, "--rig", rig, "--backend", backend, "--out", out, *(stall_tolerant(rig) if backend == "emulated" else [])]
-    for assignment in sets:
-        argv += ["--set", assignment]
-    return run_cli_json(capsys, *argv)
+    return run_cli_json(capsys, *argv, *set_args(sets))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from tests.conftest import HELICOPTER, ROOT, run_cli, run_cli_json, stall_tolerant
+from tests.conftest import HELICOPTER, ROOT, run_cli, run_cli_json, set_args, stall_tolerant
 
 GIMBAL_QUAD = ROOT / "rigs" / "gimbal-quad.toml"
 # Range 3 pinned (6.18) so a ±0.2-V excitation stays one LTI model (the rig file's ±0.025 V inside range 3 moves the arm
@@ -69,10 +69,7 @@ def test_the_imu_measurement_delay_on_the_gimbal_is_the_emulated_30_ms(tmp_path,
 )
 def test_a_delay_plan_that_fails_a_check_is_refused_naming_the_parameter(tmp_path, capsys, rig, assignments, message) -> None:
     out = tmp_path / "never.mcap"
-    argv = ["run", "delay", "--rig", rig, "--out", out]
-    for assignment in assignments:
-        argv += ["--set", assignment]
-    code, _, err = run_cli(capsys, *argv)
+    code, _, err = run_cli(capsys, "run", "delay", "--rig", rig, "--out", out, *set_args(assignments))
     assert code == 2 and err.strip().endswith(message)
     assert not out.exists()
 

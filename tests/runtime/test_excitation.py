@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from experiments.excitation import Chirp, ChirpParams, Multisine, MultisineParams, schroeder_phases
-from tests.conftest import HELICOPTER, ROOT, run_cli
+from tests.conftest import HELICOPTER, ROOT, run_cli, set_args
 
 KEY = "experiment.sweep"
 GIMBAL_QUAD = ROOT / "rigs" / "gimbal-quad.toml"
@@ -104,10 +104,7 @@ def test_multisine_has_schroeder_phases_equal_lines_and_its_peak_at_the_amplitud
 )
 def test_a_sweep_plan_that_fails_a_check_is_refused_with_one_line_and_no_log(tmp_path, capsys, rig, assignments, message) -> None:
     out = tmp_path / "never.mcap"
-    argv = ["run", "sweep", "--rig", rig, "--out", out]
-    for assignment in assignments:
-        argv += ["--set", assignment]
-    code, _, err = run_cli(capsys, *argv)
+    code, _, err = run_cli(capsys, "run", "sweep", "--rig", rig, "--out", out, *set_args(assignments))
     assert code == 2 and len(err.strip().splitlines()) == 1 and err.strip().endswith(message), err
     assert not out.exists()
 

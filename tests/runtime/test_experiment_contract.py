@@ -16,7 +16,7 @@ from rig.commands.run import build_experiment
 from rig.errors import ConfigError
 from rig.plancheck import nyquist_limit_hz
 from rig.runcontrol import Control
-from tests.conftest import HELICOPTER, ROOT, run_cli
+from tests.conftest import HELICOPTER, ROOT, run_cli, set_args
 
 GIMBAL_QUAD = ROOT / "rigs" / "gimbal-quad.toml"
 FAST = ["plant.model=linear", "plant.num=[400.0]", "plant.den=[1.0, 8.0, 400.0]"]
@@ -42,10 +42,8 @@ def test_nyquist_limit_has_its_margin() -> None:
 )
 def test_a_plan_that_fails_a_check_is_refused_with_one_line_and_no_log(tmp_path, capsys, rig, assignments, message) -> None:
     out = tmp_path / "never.mcap"
-    argv = ["run", "hold" if rig == GIMBAL_QUAD else "sweep", "--rig", rig, "--out", out]
-    for assignment in assignments:
-        argv += ["--set", assignment]
-    code, _, err = run_cli(capsys, *argv)
+    experiment = "hold" if rig == GIMBAL_QUAD else "sweep"
+    code, _, err = run_cli(capsys, "run", experiment, "--rig", rig, "--out", out, *set_args(assignments))
     assert code == 2 and len(err.strip().splitlines()) == 1 and err.strip().endswith(message)
     assert not out.exists()
 

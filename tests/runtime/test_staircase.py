@@ -8,7 +8,7 @@ import pytest
 
 from plants import registry
 from rig import config, logread
-from tests.conftest import HELICOPTER, run_cli, run_cli_json, stall_tolerant
+from tests.conftest import HELICOPTER, run_cli, run_cli_json, set_args, stall_tolerant
 
 COUNT_RAD = 2 * math.pi / 2048  # one elevation encoder count (rigs/helicopter.toml, seed 003 ch. 4)
 
@@ -83,10 +83,7 @@ def test_a_level_that_does_not_settle_in_time_is_recorded_unsettled_and_left_out
 )
 def test_a_staircase_plan_that_fails_a_check_is_refused_naming_the_parameter(tmp_path, capsys, assignments, message) -> None:
     out = tmp_path / "never.mcap"
-    argv = ["run", "staircase", "--rig", HELICOPTER, "--out", out]
-    for assignment in assignments:
-        argv += ["--set", assignment]
-    code, _, err = run_cli(capsys, *argv)
+    code, _, err = run_cli(capsys, "run", "staircase", "--rig", HELICOPTER, "--out", out, *set_args(assignments))
     assert code == 2 and err.strip().endswith(message)
     assert not out.exists()
 
