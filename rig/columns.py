@@ -1,6 +1,6 @@
 """Row batching in the loop process: per-cycle records of one log channel gathered into column blocks.
 
-The loop appends a row per cycle (``add``); every ``rows_per_block`` rows (the
+The loop appends a row per cycle (``add``: the record's fields as one tuple); every ``rows_per_block`` rows (the
 first block may be shorter, so that channels of one loop end their blocks in
 different cycles) the block — numeric fields as arrays, the others as lists — goes to the log writer
 process in one item (``LogWriter.rows``), which writes one Protobuf message
@@ -11,6 +11,7 @@ crash of the loop process loses at most the open block.
 
 from __future__ import annotations
 
+import operator
 from typing import Any
 
 import numpy as np
@@ -40,28 +41,28 @@ class ColumnChannel:
             raise ValueError(f"{topic}: a column channel needs a t_ns field")
         self.topic = topic
         self.fields = tuple(fields)
-        self._types = {name: jtype for name, (jtype, _) in fields.items()}
+        self._types = [jtype for jtype, _ in fields.values()]
+        self._row_of = operator.itemgetter(*self.fields)  # one C call per row: a tuple (the bare value for one field)
+        self._single = len(self.fields) == 1
         self._log = log
         self.id = log.channel(topic, json_schema(title, fields))
         self._rows_per_block = rows_per_block
-        self._reset()
+        self._rows: list[Any] = []
         self._block_rows = first_block_rows or rows_per_block  # a shorter first block staggers channels' block ends
-
-    def _reset(self) -> None:
-        self._columns: dict[str, list[Any]] = {name: [] for name in self.fields}
-        self._rows = 0
 
     def add(self, record: dict[str, Any]) -> None:
         """Append one row; ``record`` must have every field (KeyError names the missing one)."""
-        for name, column in self._columns.items():
-            column.append(record[name])
-        self._rows += 1
-        if self._rows >= self._block_rows:
+        rows = self._rows
+        rows.append(self._row_of(record))
+        if len(rows) >= self._block_rows:
             self.flush()
 
     def flush(self) -> None:
         """Send the open block, if any rows are in it."""
-        if self._rows:
-            self._log.rows(self.id, {name: _to_array(values, self._types[name]) for name, values in self._columns.items()})
-            self._reset()
+        rows = self._rows
+        if rows:
+            columns = [rows] if self._single else zip(*rows)
+            self._log.rows(self.id, {name: _to_array(list(values), jtype)
+                                     for name, jtype, values in zip(self.fields, self._types, columns)})
+            self._rows = []
             self._block_rows = self._rows_per_block
