@@ -12,7 +12,9 @@
    one-message-at-a-time writer, the loop's CPU per message of each [µs],
    and the loop's CPU share and drops at 20 k messages/s;
 4. lockstep speed [× real time] of the helicopter sweep, the gimbal hold and a
-   gimbal batch of 256, against the pure-Python plant path;
+   gimbal batch of 256, against the pure-Python plant path; and where a lockstep
+   cycle of each goes (``rig.perf.cycle``: µs per part against the per-cycle
+   budget of the issue's target speed);
 5. identification time of a 10-minute 1 kHz sweep log.
 
 ``--duration`` scales every measurement (default 10 s per real-time figure;
@@ -36,11 +38,14 @@ import numpy as np
 
 from rig import config, realtime
 from rig.commands._common import print_json
-from rig.perf import identify, lockstep, logger, loops
+from experiments.hold import HoldExperiment
+from experiments.sweep import SweepExperiment
+from rig.perf import cycle, identify, lockstep, logger, loops
 
 BATCH = 256
 LOGGER_RATE = 20_000.0  # messages/s of the paced logger run (the issue's "zero drops at 20 k/s")
 FIFO_PRIORITY = 80
+TARGET_X = {"gimbal_cycle": (1000.0, 50.0), "helicopter_cycle": (100.0, 500.0)}  # rate [Hz], the issue's lockstep target [×]
 REQUEST_LEAD_US = 400.0  # the 1-kHz loop asks the I/O board this early (README, "Request lead"): its pty round trip is 0.2–1 ms
 
 
@@ -136,6 +141,9 @@ def run_all(duration: float, cpus: tuple[int, ...], fifo_priority: int, say: Cal
         put("logger", {"cpu_fraction": paced["cpu_fraction"], "dropped_at_20k": paced["dropped"]})
         say("lockstep …")
         put("lockstep", lockstep_figures(tmp, duration))
+        say("where a lockstep cycle goes …")
+        for group, figures in cycle_figures(tmp, duration).items():
+            put(group, figures)
         say("identification …")
         minutes = min(10.0, duration)
         log_s = identify.sweep_log_of(tmp / "identify-sweep.mcap", minutes)
@@ -153,6 +161,43 @@ def lockstep_figures(tmp: Path, duration: float) -> dict[str, float]:
             figures[f"gimbal{suffix}_x_realtime"] = lockstep.gimbal_hold(tmp / f"hold{suffix}.mcap", duration / (5 if suffix else 1)).speed_x
             figures[f"gimbal_batch{suffix}_x_realtime"] = lockstep.gimbal_batch(BATCH, duration / (100 if suffix else 10))
     return figures
+
+
+def cycle_figures(tmp: Path, duration: float) -> dict[str, dict[str, float]]:
+    """Per group (``gimbal_cycle``, ``helicopter_cycle``): µs per cycle of each part, the budget [µs] of the target speed.
+
+    The hold runs at least 0.2 s: the supervisor keeps its first cycles disarmed (no experiment step) until the 100-Hz IMU
+    has reported.
+    """
+    runs = {
+        "gimbal_cycle": (lambda: lockstep.gimbal_hold(tmp / "hold-parts.mcap", max(0.2, duration / 5)), HoldExperiment),
+        "helicopter_cycle": (lambda: lockstep.sweep(tmp / "sweep-parts.mcap", 3.0 * duration), SweepExperiment),
+    }
+    out = {}
+    for group, (run, experiment) in runs.items():
+        rate_hz, target_x = TARGET_X[group]
+        parts = cycle.measure(run, experiment)
+        out[group] = {**{f"{name}_us": us for name, us in parts.parts_us.items()}, "instrumented_us": parts.instrumented_us,
+                      "calls_per_cycle": parts.calls_per_cycle, "timer_ns_per_call": parts.timer_ns_per_call,
+                      "budget_us": 1e6 / (rate_hz * target_x), "target_x": target_x}
+    return out
+
+
+def parts_lines(figures: dict[str, Any]) -> list[str]:
+    """One line per ``*_cycle`` group: its parts, largest first, after the budget of its target."""
+    lines = []
+    for group, what in (("gimbal_cycle", "gimbal hold 1 kHz"), ("helicopter_cycle", "helicopter sweep 100 Hz")):
+        prefix = f"{group}."
+        if prefix + "budget_us" not in figures:
+            continue
+        parts = {k[len(prefix):-3]: v for k, v in figures.items() if k.startswith(prefix) and k.endswith("_us")
+                 and k[len(prefix):] not in ("budget_us", "instrumented_us")}
+        timers_us = figures[prefix + "calls_per_cycle"] * figures[prefix + "timer_ns_per_call"] / 1e3
+        label = f"  a {what} cycle, µs by part"
+        budget = f"{figures[prefix + 'target_x']:.0f}× needs ≤ {figures[prefix + 'budget_us']:.0f} in all"
+        body = "  ".join(f"{name} {us:.1f}" for name, us in sorted(parts.items(), key=lambda kv: -kv[1]))
+        lines.append(f"{label:46s} {budget}: {figures[prefix + 'instrumented_us']:.0f} timed (the timers ≈ {timers_us:.0f} of it) = {body}")
+    return lines
 
 
 ROWS = [
@@ -194,6 +239,8 @@ def report(figures: dict[str, Any]) -> list[str]:
             lines.append(label.format_map(values) if text is None else f"{label.format_map(values):46s} {text.format_map(values)}")
         except (KeyError, AttributeError):
             continue
+        if label.startswith("lockstep gimbal batch"):
+            lines += parts_lines(figures)
     return lines
 
 

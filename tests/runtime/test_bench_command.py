@@ -11,6 +11,7 @@ import math
 import pytest
 
 from rig.cli import main
+from rig.commands import bench
 from tests.conftest import run_cli_json
 
 NUMBERS = [
@@ -34,6 +35,14 @@ def test_bench_json_has_every_figure(capsys):
     assert out["latency.p50_us"] <= out["latency.p99_us"]
     assert 0 <= out["latency.no_sample_fraction"] <= 1
     assert out["loop.cycles"] >= 1
+    # where a lockstep cycle goes, against the per-cycle budget of the targets (50× at 1 kHz, 500× at 100 Hz)
+    assert out["gimbal_cycle.budget_us"] == pytest.approx(20.0) and out["helicopter_cycle.budget_us"] == pytest.approx(20.0)
+    for group in ("gimbal_cycle", "helicopter_cycle"):
+        for part in ("ioboard_driver", "ioboard_emulator", "world", "experiment", "session", "logging"):
+            assert out[f"{group}.{part}_us"] > 0, (group, part)
+    assert out["gimbal_cycle.imu_driver_us"] > 0 and "helicopter_cycle.imu_driver_us" not in out  # the helicopter has no IMU
+    lines = [line for line in bench.report(out) if "µs by part" in line]
+    assert len(lines) == 2 and "50× needs ≤ 20" in lines[0] and "500× needs ≤ 20" in lines[1]
 
 
 def test_bench_refuses_a_duration_too_short_to_measure(capsys):
