@@ -66,10 +66,10 @@ def time_histories(log: Log) -> Any:
 
 
 def timing_histogram(log: Log) -> Any:
-    """Histograms of the loop's period error and compute time per cycle [µs], with p50/p99 marked."""
+    """Histograms of the loop's start error (actual − scheduled start) and compute time per cycle [µs], with p50/p99 marked."""
     ch = log.channel("/loop/timing")
     fig = _figure(3.6)
-    for ax, (name, what) in zip(fig.subplots(1, 2), (("start_error_ns", "period error"), ("compute_ns", "compute time"))):
+    for ax, (name, what) in zip(fig.subplots(1, 2), (("start_error_ns", "start error"), ("compute_ns", "compute time"))):
         us = ch.column(name).astype(float) * 1e-3
         ax.hist(us, bins=60, color="0.35")
         for q, style in ((50, "--"), (99, "-")):

@@ -5,7 +5,7 @@ One entity layout for both (``RerunSink``):
 - ``<topic>/<field>``: a time series (``Scalars``) per numeric or boolean
   field of every rig channel — ``/sensors`` angles and rates,
   ``/commands``, ``/experiment/<name>`` references and excitation,
-  ``/loop/timing`` (period error, compute time) and each device's samples;
+  ``/loop/timing`` (start error, compute time) and each device's samples;
 - ``/events``: ``TextLog``;
 - ``/attitude/<rig>/<joint>/…``: the encoders' joint chain as nested
   ``Transform3D`` (``rig.attitude``) with a bar on the last joint, and

@@ -1,6 +1,6 @@
 """The fixed-rate loop: call ``cycle(k, t_ns)`` every period and time every cycle.
 
-Per cycle it records the start error against the schedule (period error),
+Per cycle it records the start error (actual − scheduled start),
 the compute time of the cycle body (wall time, even on a virtual clock) and
 whether the cycle overran its period. After an overrun the loop skips the
 ticks it missed instead of bursting to catch up, and counts them.

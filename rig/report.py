@@ -70,7 +70,7 @@ def _figures(log: Log) -> list[tuple[str, Callable[[], tuple[Any, str]]]]:
 
     return [
         ("time-histories", lambda: (runplots.time_histories(log), "measurements, commands and the experiment's record against run time")),
-        ("loop-timing", lambda: (runplots.timing_histogram(log), "period error and compute time per cycle")),
+        ("loop-timing", lambda: (runplots.timing_histogram(log), "start error and compute time per cycle")),
         ("bode", bode),
         ("static-map", static_map),
         ("delay", delay),

@@ -58,7 +58,7 @@ MIN_BLOCK_ROWS = 10  # … but never fewer rows than this in a block
 TIMING_FIELDS = {
     "t_ns": ("integer", "scheduled start [ns since run start]"),
     "cycle": ("integer", "cycle number"),
-    "start_error_ns": ("integer", "actual − scheduled start [ns] (period error)"),
+    "start_error_ns": ("integer", "actual − scheduled start [ns] (the start error)"),
     "compute_ns": ("integer", "wall time of the cycle body [ns]"),
     "overrun": ("boolean", "cycle ended after the next scheduled start"),
     "latency_ns": ("integer", "receive time of the newest sample that arrived this cycle → this cycle's commands written [ns]; "

@@ -118,7 +118,7 @@ def main(args: argparse.Namespace) -> int:
     t = info["timing"]
     if isinstance(t, dict) and TIMING_KEYS <= set(t):
         console.print(
-            f"loop: {t['cycles']} cycles; period error p50 {t['start_error_p50_ns'] / 1e3:.1f} µs, "
+            f"loop: {t['cycles']} cycles; start error p50 {t['start_error_p50_ns'] / 1e3:.1f} µs, "
             f"p99 {t['start_error_p99_ns'] / 1e3:.1f} µs, max {t['start_error_max_ns'] / 1e3:.1f} µs; "
             f"compute p99 {t['compute_p99_ns'] / 1e3:.1f} µs; overruns {t['overruns']}"
         )

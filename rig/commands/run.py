@@ -160,7 +160,7 @@ def main(args: argparse.Namespace) -> int:
         print(
             f"{summary.experiment} on {summary.backend}: {summary.stop_reason}, {summary.cycles} cycles, "
             f"{summary.duration_s:.1f} s in {summary.wall_s:.2f} s wall ({summary.speed_x:.1f}× real time), "
-            f"period error p99 {t.start_error_p99_ns / 1e3:.1f} µs, overruns {t.overruns}, "
+            f"start error p99 {t.start_error_p99_ns / 1e3:.1f} µs, overruns {t.overruns}, "
             f"saturated {summary.saturated_cycles} → {summary.log}"
         )
         if summary.stop_detail:
