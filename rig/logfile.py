@@ -10,9 +10,12 @@ epoch time of the run's t = 0 (``set_origin``; by default when the writer was
 made). On a wall clock the pipe is non-blocking: what
 does not fit waits in a bounded backlog, and beyond it messages are dropped
 and counted (``dropped_messages``) rather than stalling the loop. On a virtual
-clock writes block, so a lockstep run is never faster than its log. The pipe
-is widened to ``PIPE_BYTES`` where the system allows, so a burst of column
-blocks does not block the loop while the writer works through the previous one.
+clock writes block, so a lockstep run is never faster than its log; there the
+pipe is widened to ``PIPE_BYTES`` where the system allows, so a burst of
+column blocks does not block the loop while the writer works through the
+previous one. (A wall-clock log keeps the default pipe: its backlog absorbs
+bursts already, and with the wide pipe the emulated 1-kHz hold did worse —
+latency p99 518–597 µs against 428–443 µs, in three pairs of 5-s runs.)
 The writer process finalizes the file when the pipe closes — on ``close()``,
 or when this process dies, even by SIGKILL.
 
@@ -56,21 +59,26 @@ def json_schema(title: str, fields: dict[str, tuple[str, str]]) -> dict[str, Any
     }
 
 
+def _pipe_size(fd: int) -> int:
+    """The capacity [bytes] of the pipe ``fd``, 0 where it cannot be read (not Linux)."""
+    getter = getattr(fcntl, "F_GETPIPE_SZ", None)
+    return 0 if getter is None else fcntl.fcntl(fd, getter)
+
+
 def _widen_pipe(fd: int) -> int:
     """Grow the pipe ``fd`` to ``PIPE_BYTES`` where the system allows (Linux; up to ``/proc/sys/fs/pipe-max-size``
-    unprivileged); its capacity [bytes] after, 0 where it cannot be read.
+    unprivileged); its capacity [bytes] after.
 
     A 40-KiB column block no longer fills a 64-KiB pipe while the writer encodes the previous one, so a
     lockstep run's blocking writes stop waiting for it (measured: 24–38 µs per 1-kHz cycle before, ~1 after).
     """
-    setter, getter = getattr(fcntl, "F_SETPIPE_SZ", None), getattr(fcntl, "F_GETPIPE_SZ", None)
-    if setter is None or getter is None:
-        return 0
-    try:
-        fcntl.fcntl(fd, setter, PIPE_BYTES)
-    except OSError:
-        pass  # above the system's limit: the pipe keeps its size
-    return fcntl.fcntl(fd, getter)
+    setter = getattr(fcntl, "F_SETPIPE_SZ", None)
+    if setter is not None:
+        try:
+            fcntl.fcntl(fd, setter, PIPE_BYTES)
+        except OSError:
+            pass  # above the system's limit: the pipe keeps its size
+    return _pipe_size(fd)
 
 
 class LogWriter:
@@ -97,7 +105,7 @@ class LogWriter:
             raise
         assert self._process.stdin is not None
         self._fd = self._process.stdin.fileno()
-        self.pipe_bytes = _widen_pipe(self._fd)
+        self.pipe_bytes = _widen_pipe(self._fd) if blocking else _pipe_size(self._fd)
         self._blocking = blocking
         os.set_blocking(self._fd, blocking)
         self._pending: list[tuple[Any, ...]] = []

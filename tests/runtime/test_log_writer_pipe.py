@@ -65,12 +65,13 @@ def _rows_in(path: Path) -> np.ndarray:
 
 
 @pytest.mark.skipif(_pipe_max() < PIPE_BYTES, reason="the system caps pipes below PIPE_BYTES")
-def test_the_pipe_to_the_writer_is_widened(tmp_path) -> None:
-    log = LogWriter(tmp_path / "wide.mcap")
+def test_the_pipe_to_a_lockstep_writer_is_widened_and_a_wall_clock_one_is_not(tmp_path) -> None:
+    lockstep, wall = LogWriter(tmp_path / "lockstep.mcap", blocking=True), LogWriter(tmp_path / "wall.mcap", blocking=False)
     try:
-        assert log.pipe_bytes >= PIPE_BYTES > 64 * 1024
+        assert lockstep.pipe_bytes >= PIPE_BYTES > wall.pipe_bytes > 0
     finally:
-        log.close()
+        lockstep.close()
+        wall.close()
 
 
 @pytest.mark.skipif(_pipe_max() < PIPE_BYTES, reason="the system caps pipes below PIPE_BYTES")
