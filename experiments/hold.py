@@ -146,6 +146,7 @@ class HoldExperiment(ExperimentBase):
         self._sum_sq = [0.0, 0.0, 0.0]
         self._max_abs = [0.0, 0.0, 0.0]
         self._recent: collections.deque[tuple[float, list[float]]] = collections.deque()
+        self._record_keys = [(f"{axis}_ref_rad", f"{axis}_rad", f"{axis}_error_rad", f"{axis}_torque_nm") for axis in AXES]
 
     def plan(self) -> Plan:
         """Duration, the base throttle on every rotor, and the reference on the joint channels of its axes."""
@@ -204,12 +205,8 @@ class HoldExperiment(ExperimentBase):
         if engaged:
             self._score(t_s, error)
         record: dict[str, Any] = {"engaged": engaged, "imu_age_s": sensors.age_s(self._gyro_x)}
-        torque = self.hold.torque_nm.tolist()
-        for k, axis in enumerate(AXES):
-            record[f"{axis}_ref_rad"] = self._reference[k]
-            record[f"{axis}_rad"] = attitude[k]
-            record[f"{axis}_error_rad"] = error[k]
-            record[f"{axis}_torque_nm"] = torque[k]
+        for keys, *values in zip(self._record_keys, self._reference, attitude, error, self.hold.torque_nm.tolist()):
+            record.update(zip(keys, values))
         return commands, record
 
     def _score(self, t_s: float, error: list[float]) -> None:

@@ -127,6 +127,8 @@ class IOBoardDevice:
     def _report_status(self, status: int) -> None:
         """Events for the status bits that came on or went off (watchdog, e-stop; false = healthy)."""
         changed, self._status = status ^ self._status, status
+        if not changed:
+            return
         for bit, kind, on, off in STATUS_EVENTS:
             if changed & bit:
                 self.events.report(*(("warning", kind, on) if status & bit else ("info", kind + "_cleared", off)))

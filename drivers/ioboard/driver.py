@@ -177,7 +177,8 @@ class IOBoard:
     def write_outputs(self, values: Sequence[int], enable: bool = True) -> int:
         """COMMAND with ``values`` [mV or µs, per output's kind] from output 0; returns the frame's seq."""
         self.stats.commands += 1
-        return self._send(codec.Command(values=tuple(max(-32768, min(32767, v)) for v in values), enable=enable))
+        return self._send(codec.Command(values=tuple(v if -32768 <= v <= 32767 else (32767 if v > 0 else -32768) for v in values),
+                                        enable=enable))
 
     def safe(self) -> None:
         """Every output to its safe value (COMMAND with ENABLE clear). Safe to call at any time, even after errors."""
