@@ -1,12 +1,13 @@
 """Row batching in the loop process: per-cycle records of one log channel gathered into column blocks.
 
-The loop appends a row per cycle (``add``: the record's fields as one tuple); every ``rows_per_block`` rows (the
-first block may be shorter, so that channels of one loop end their blocks in
-different cycles) the block — numeric fields as arrays, the others as lists — goes to the log writer
-process in one item (``LogWriter.rows``), which writes one Protobuf message
-per row and keeps the columnar copy (``rig.log_process``). Batching keeps the
-loop's share of logging to appending to lists and one pickle per block; a
-crash of the loop process loses at most the open block.
+The loop appends a row per cycle (``add``: the record's fields as one tuple);
+every ``rows_per_block`` rows (the first block may be shorter, so that channels
+of one loop end their blocks in different cycles) the block — numeric fields
+as arrays, the others as lists — goes to the log writer process in one item
+(``LogWriter.rows``), which writes one Protobuf message per row and keeps the
+columnar copy (``rig.log_process``). Batching keeps the loop's share of
+logging to appending one tuple per row and one pickle per block; a crash of
+the loop process loses at most the open block.
 """
 
 from __future__ import annotations

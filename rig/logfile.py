@@ -69,7 +69,7 @@ def _widen_pipe(fd: int) -> int:
     """Grow the pipe ``fd`` to ``PIPE_BYTES`` where the system allows (Linux; up to ``/proc/sys/fs/pipe-max-size``
     unprivileged); its capacity [bytes] after.
 
-    A 40-KiB column block no longer fills a 64-KiB pipe while the writer encodes the previous one, so a
+    A column block (~40 KiB for a 1-kHz gimbal's sensor rows) no longer fills a 64-KiB pipe while the writer encodes the previous one, so a
     lockstep run's blocking writes stop waiting for it (measured: 24–38 µs per 1-kHz cycle before, ~1 after).
     """
     setter = getattr(fcntl, "F_SETPIPE_SZ", None)
@@ -105,7 +105,7 @@ class LogWriter:
             raise
         assert self._process.stdin is not None
         self._fd = self._process.stdin.fileno()
-        self.pipe_bytes = _widen_pipe(self._fd) if blocking else _pipe_size(self._fd)
+        self.pipe_bytes = _widen_pipe(self._fd) if blocking else _pipe_size(self._fd)  # the pipe's capacity [bytes]
         self._blocking = blocking
         os.set_blocking(self._fd, blocking)
         self._pending: list[tuple[Any, ...]] = []
