@@ -26,6 +26,7 @@ class LatestValues(Mapping[str, float]):
         self._names = [s.name for s in specs if s.direction == "sensor"]
         self._values: dict[str, float] = {n: math.nan for n in self._names}
         self._t_rx: dict[str, int | None] = {n: None for n in self._names}
+        self._t_measured: dict[str, float] = {}  # [s], see measured_at_s
         self._updated: set[str] = set()
         self._groups: dict[str, list[str]] = {}
         for s in specs:
@@ -41,10 +42,12 @@ class LatestValues(Mapping[str, float]):
 
     def update(self, sample: DeviceSample) -> None:
         """Take the values of one sample (unknown channel names are ignored)."""
+        measured_s = (sample.t_rx_ns if sample.t_device_ns is None else sample.t_device_ns) * 1e-9
         for name, value in sample.values.items():
             if name in self._values:
                 self._values[name] = value
                 self._t_rx[name] = sample.t_rx_ns
+                self._t_measured[name] = measured_s
                 self._updated.add(name)
 
     def copy_into(self, row: dict[str, Any], fields: Mapping[str, str]) -> None:
@@ -52,6 +55,12 @@ class LatestValues(Mapping[str, float]):
         values = self._values
         for channel, fname in fields.items():
             row[fname] = values[channel]
+
+    def measured_at_s(self, name: str) -> float:
+        """When channel ``name``'s latest value was measured [s]: on its device's clock when its samples carry one
+        (``t_device_ns``: a board latches its counters on a request), else when it arrived (NaN before the first).
+        Only differences of one channel's times mean anything; the envelope's rate checks use them."""
+        return self._t_measured.get(name, math.nan)
 
     # -- experiment side (SensorView) -------------------------------------------------
     def __getitem__(self, name: str) -> float:

@@ -7,13 +7,17 @@ and outputs go to safe values.
 A sensor's rate is measured between the cycles its value changes, over the
 time between those changes, so a stream slower than the loop (an IMU at
 100 Hz under a 500-Hz loop) is not mistaken for a jump, and a quantized
-encoder moving slowly reads its true slow rate.
+encoder moving slowly reads its true slow rate. The session times each value
+by when it was measured (the device's own clock when its samples carry one,
+else their arrival), not by the cycle's scheduled time: a cycle that starts
+late reads data newer than its schedule says, and a polled reply's arrival
+jitters by a good part of a 1-kHz period.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 from rig.config import Limit
@@ -67,23 +71,30 @@ class Envelope:
                 return Trip(name, value, limit).message()
         return None
 
-    def observe(self, t_s: float, sensors: Iterable[tuple[str, float]]) -> list[tuple[str, float]]:
-        """Record values at ``t_s`` [s] for the rate checks; returns the rates [unit/s] of the channels that changed."""
+    def observe(self, t_s: float, sensors: Iterable[tuple[str, float]],
+                measured_at: Callable[[str], float] | None = None) -> list[tuple[str, float]]:
+        """Record values for the rate checks; returns the rates [unit/s] of the channels that changed.
+
+        A value's time is ``measured_at(channel)`` [s] when given — when its sample was measured, so a cycle
+        that starts late (its data newer than its scheduled time) does not inflate the rate — else ``t_s`` [s].
+        """
         rates = []
         for name, value in sensors:
             limit = self._limits.get(name)
             if limit is None or limit.rate_max is None:
                 continue
+            t = t_s if measured_at is None else measured_at(name)
             last = self._changed.get(name)
             if last is None or value != last[1]:
-                if last is not None and t_s > last[0]:
-                    rates.append((name, (value - last[1]) / (t_s - last[0])))
-                self._changed[name] = (t_s, value)
+                if last is not None and t > last[0]:
+                    rates.append((name, (value - last[1]) / (t - last[0])))
+                self._changed[name] = (t, value)
         return rates
 
-    def check(self, sensors: Iterable[tuple[str, float]], t_s: float | None = None) -> Trip | None:
+    def check(self, sensors: Iterable[tuple[str, float]], t_s: float | None = None,
+              measured_at: Callable[[str], float] | None = None) -> Trip | None:
         """Trip (once, and stay tripped) if any ``(channel, value)`` with a limit is outside it (NaN included),
-        or, given the time ``t_s`` [s], moves faster than its ``rate_max``."""
+        or, given the time ``t_s`` [s], moves faster than its ``rate_max`` (timed by ``measured_at``, see ``observe``)."""
         if self.trip is None:
             sensors = list(sensors)
             for name, value in sensors:
@@ -92,7 +103,7 @@ class Envelope:
                     self.trip = Trip(name, value, limit)
                     return self.trip
             if t_s is not None:
-                for name, rate in self.observe(t_s, sensors):
+                for name, rate in self.observe(t_s, sensors, measured_at):
                     limit = self._limits[name]
                     if abs(rate) > limit.rate_max:
                         self.trip = Trip(name, math.nan, limit, rate)

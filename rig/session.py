@@ -361,7 +361,8 @@ class _Cycle:
         row["t_rx_ns"] = max(self.last_rx_ns.values(), default=t_ns)
         latest.copy_into(row, run_log.sensor_fields)
         t_s = t_ns * 1e-9
-        decision = self.supervisor.step(t_s, self._ages(t_ns), {name: d.alarms() for name, d in self.devices}, latest.received())
+        decision = self.supervisor.step(t_s, self._ages(t_ns), {name: d.alarms() for name, d in self.devices}, latest.received(),
+                                        latest.measured_at_s)
         for level, kind, message in decision.events:
             self.event(level, kind, message)
         self.limited = False

@@ -27,7 +27,7 @@ pre-arm checks run again.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from enum import Enum
 
@@ -106,14 +106,15 @@ class Supervisor:
         return failed
 
     def step(self, t_s: float, ages: Mapping[str, float | None], alarms: Mapping[str, list[Alarm]],
-             sensors: Iterable[tuple[str, float]]) -> Decision:
-        """The decision for the cycle at ``t_s`` [s] (see module docstring)."""
+             sensors: Iterable[tuple[str, float]], measured_at: Callable[[str], float] | None = None) -> Decision:
+        """The decision for the cycle at ``t_s`` [s] (see module docstring); ``measured_at(channel)`` [s], when
+        given, times each value for the rate checks (``Envelope.observe``)."""
         sensors = list(sensors)
         if self.state in (State.TRIPPED, State.DONE):
             return Decision("safe")
         if self.state is State.DISARMED:
             failed = self.prearm_failures(ages, alarms, sensors)
-            self.envelope.observe(t_s, sensors)
+            self.envelope.observe(t_s, sensors, measured_at)
             if not failed:
                 self.state = State.ARMED
                 return Decision("run", (("info", "armed", f"armed at {t_s:.3f} s: every pre-arm check passed"),))
@@ -138,7 +139,7 @@ class Supervisor:
                 events.append(("warning", "stream_late", f"{name}: newest sample {age * 1e3:.1f} ms old (warn_ms {policy.warn_s * 1e3:g})"))
             elif age <= policy.warn_s:
                 self._late.discard(name)
-        trip = self.envelope.check(sensors, t_s)
+        trip = self.envelope.check(sensors, t_s, measured_at)
         if trip is not None:
             return self._trip("envelope_trip", trip.message())
         return Decision(action, tuple(events))

@@ -218,3 +218,48 @@ def test_a_stalled_loop_gets_safe_outputs_from_the_host_watchdog(tmp_path, capsy
     stall = [r for _, r in logread.read(out).channel("/events").messages if r["kind"] == "loop_stall"]
     assert len(stall) == 1 and stall[0]["message"].endswith("outputs made safe by the host watchdog")
     assert 1.0 + 0.2 <= stall[0]["t_ns"] * 1e-9 < 1.0 + 0.9  # detected after its limit (+ its 50-ms poll), mid-stall
+
+
+def test_a_late_cycle_does_not_inflate_a_rate_timed_by_when_its_samples_were_measured() -> None:
+    """Seen in a loaded full suite: a 10-ms cycle that started 22 ms late read the arm 32 ms after the previous
+    cycle had; over the scheduled 10 ms its true 7 rad/s read as 22 rad/s and tripped the run (rate_max 20).
+    Timed by when each value was measured (``LatestValues.measured_at_s``), the rate is the true one."""
+    limits = {"elevation": Limit(-1.0, 1.0, rate_max=20.0)}
+    measured: dict[str, float] = {}
+    by_measurement, by_schedule = Envelope(limits), Envelope(limits)
+    trips = []
+    for k in range(6):  # cycle 5 starts 22 ms late; every sample is latched 0.3 ms after its cycle starts
+        t_cycle = 0.010 * k
+        measured["elevation"] = t_cycle + (0.022 if k == 5 else 0.0) + 0.0003
+        value = 7.0 * measured["elevation"]
+        assert by_measurement.check([("elevation", value)], t_cycle, measured.__getitem__) is None
+        trips.append(by_schedule.check([("elevation", value)], t_cycle))
+    assert trips[:5] == [None] * 5 and trips[5].rate == pytest.approx(7.0 * 0.032 / 0.010)  # the false trip, by schedule
+    measured["elevation"] += 0.010  # the next sample, 10 ms later, 0.25 rad on: a real 25 rad/s still trips
+    trip = by_measurement.check([("elevation", value + 0.25)], 0.06, measured.__getitem__)
+    assert trip is not None and trip.rate == pytest.approx(25.0)
+
+
+def test_the_supervisor_times_rates_by_measured_at_when_given() -> None:
+    """0.1 rad between cycles 10 ms apart whose samples were measured 100 ms apart: 10 rad/s by schedule, which
+    trips roll's 2 rad/s, and 1 rad/s by measurement, which does not."""
+    for by_measurement, reason in ((False, "envelope_trip"), (True, None)):
+        sup = armed()
+        now = {"roll": 1.0}
+        at = now.__getitem__ if by_measurement else None
+        assert sup.step(1.0, FRESH, QUIET, [("roll", 0.05)], at).trip is None  # a change (0.05 rad/s since arming)
+        now["roll"] = 1.1
+        decision = sup.step(1.01, FRESH, QUIET, [("roll", 0.15)], at)
+        assert (decision.trip.reason if decision.trip else None) == reason
+
+
+def test_values_are_timed_by_their_device_clock_when_samples_carry_one_else_by_arrival() -> None:
+    from drivers.device import ChannelSpec, DeviceSample
+    from rig.latest import LatestValues
+
+    latest = LatestValues([ChannelSpec("roll", "sensor", "rad"), ChannelSpec("gyro_x", "sensor", "rad/s")])
+    assert math.isnan(latest.measured_at_s("roll"))
+    latest.update(DeviceSample(t_rx_ns=5_000_900_000, t_device_ns=7_000_000_000, values={"roll": 0.1}, raw={}))
+    latest.update(DeviceSample(t_rx_ns=5_003_000_000, t_device_ns=None, values={"gyro_x": 0.2}, raw={}))
+    assert latest.measured_at_s("roll") == pytest.approx(7.0) and latest.measured_at_s("gyro_x") == pytest.approx(5.003)
+    assert latest.age_s("roll") == pytest.approx((latest.now_ns - 5_000_900_000) * 1e-9)  # ages stay on the host's clock
