@@ -14,7 +14,7 @@ One entity layout for both (``RerunSink``):
 
 Timelines: ``t`` (run time, a duration) and ``log_time`` (wall clock). Data
 goes in columns, one ``send_columns`` per field per block of rows (a quarter
-second of a run, or a whole log), never a call per sample. All of it runs
+second of a run, at least 250 rows in lockstep; or a whole log), never a call per sample. All of it runs
 outside the control loop: live, in the log writer process, which already
 receives every row. rerun's analytics are kept off (``rig.rerunenv``).
 """

@@ -54,6 +54,7 @@ CLOCK_JUMP_NS = 100_000_000  # a device clock moving this much against the host 
 REPLY_FRACTION = 0.8  # a polled device's reply may take this share of the loop period at most
 BLOCKS_PER_SECOND = 4  # column blocks per channel per second of run time …
 MIN_BLOCK_ROWS = 10  # … but never fewer rows than this in a block
+LOCKSTEP_BLOCK_ROWS = 250  # … and on a virtual clock never fewer than this (see rows_per_block)
 
 TIMING_FIELDS = {
     "t_ns": ("integer", "scheduled start [ns since run start]"),
@@ -113,9 +114,12 @@ def software_versions() -> dict[str, str]:
     }
 
 
-def rows_per_block(rate_hz: float) -> int:
-    """Rows of a column block for a stream at ``rate_hz``: a quarter second, at least ``MIN_BLOCK_ROWS``."""
-    return max(MIN_BLOCK_ROWS, round(rate_hz / BLOCKS_PER_SECOND))
+def rows_per_block(rate_hz: float, virtual: bool = False) -> int:
+    """Rows of a column block for a stream at ``rate_hz``: a quarter second, at least ``MIN_BLOCK_ROWS``; on a
+    ``virtual`` clock at least ``LOCKSTEP_BLOCK_ROWS``, since a lockstep run's quarter second passes in a few ms
+    and every block costs the loop a conversion, a pickle and a pipe write."""
+    rows = max(MIN_BLOCK_ROWS, round(rate_hz / BLOCKS_PER_SECOND))
+    return max(rows, LOCKSTEP_BLOCK_ROWS) if virtual else rows
 
 
 class RunLog:
@@ -129,8 +133,9 @@ class RunLog:
     ``/sensors`` rows by the log writer process.
     """
 
-    def __init__(self, log: LogWriter, cfg: RigConfig, experiment: Any, devices: dict[str, Any], specs: list[ChannelSpec]) -> None:
-        rows = rows_per_block(cfg.rate_hz)
+    def __init__(self, log: LogWriter, cfg: RigConfig, experiment: Any, devices: dict[str, Any], specs: list[ChannelSpec],
+                 virtual: bool = False) -> None:
+        rows = rows_per_block(cfg.rate_hz, virtual)
         self.log = log
         self.sensor_fields = {s.name: field_name(s.name, s.unit) for s in specs if s.direction == "sensor"}
         self.command_fields = {s.name: field_name(s.name, s.unit) for s in specs if s.direction == "command"}
@@ -164,7 +169,7 @@ class RunLog:
         self.timing = ColumnChannel(log, "/loop/timing", "rig.LoopTiming", TIMING_FIELDS, rows, staggered(3, rows))
         self.device_samples = {}
         for k, (name, device) in enumerate(devices.items(), start=4):
-            block = rows_per_block(device.rate_hz or cfg.rate_hz)
+            block = rows_per_block(device.rate_hz or cfg.rate_hz, virtual)
             self.device_samples[name] = ColumnChannel(log, f"/devices/{name}/sample", device.raw_title, device.raw_fields, block,
                                                       staggered(k, block))
         self._events = log.log_channel("/events")
@@ -485,7 +490,7 @@ def run(
         log.commit()
         specs = backend.exports()
         log.metadata("channels", {"specs": [schema.dump(spec) for spec in specs]})
-        run_log = RunLog(log, cfg, experiment, backend.devices, specs)
+        run_log = RunLog(log, cfg, experiment, backend.devices, specs, backend.clock.virtual)
         control = Control(backend_name, cfg.rate_hz, lambda: backend.clock.now_ns() * 1e-9, operator)
         experiment.bind(control)
         cycle = _Cycle(run_log, backend, experiment, control, cfg, specs, n_cycles, period_ns, progress, faults)

@@ -198,3 +198,22 @@ def test_status_bits_of_the_board_reach_the_log(tmp_path) -> None:
     status = logread.read(out).channel("/devices/ioboard/sample").column("status")
     assert (status[1:] & codec.STATUS_ENABLED).all()
     assert not (status & codec.STATUS_WATCHDOG).any()
+
+
+def test_lockstep_logs_in_blocks_of_at_least_250_rows_and_wall_clock_runs_in_quarter_seconds(tmp_path, monkeypatch) -> None:
+    """At 100 Hz a quarter second is 25 rows: a lockstep run sends its blocks ten times less often (each costs the
+    loop a conversion, a pickle and a pipe write); what reaches the log is the same rows."""
+    assert session.rows_per_block(100.0) == 25 and session.rows_per_block(100.0, virtual=True) == 250
+    assert session.rows_per_block(1000.0) == session.rows_per_block(1000.0, virtual=True) == 250
+    sizes: list[int] = []
+    original = session.LogWriter.rows
+
+    def rows(self, channel, block):
+        if channel == 0:  # /sensors, the first channel registered
+            sizes.append(len(block["t_ns"]))
+        return original(self, channel, block)
+
+    monkeypatch.setattr(session.LogWriter, "rows", rows)
+    summary, out, _ = run_lockstep(tmp_path, params=SweepParams(freq_hz=[5.0], amplitude=0.5, periods=2, settle_s=5.0))
+    assert summary.cycles > 500 and max(sizes) == 250 and sum(sizes) == summary.cycles  # a staggered first block, then 250s, then the rest
+    assert logread.read(out).channel("/sensors").rows == summary.cycles
