@@ -139,7 +139,7 @@ def measure(run: Callable[[], session.RunSummary], experiment_class: type) -> Cy
     ledger = _Ledger()
     targets = [(part, owner, name) for part, methods in PARTS.items() for owner, name in methods]
     targets += [("experiment", experiment_class, "step")]
-    originals = [(owner, name, owner.__dict__[name]) for owner, name in [(o, n) for _, o, n in targets] + [CYCLE]]
+    originals = [(owner, name, owner.__dict__[name]) for _, owner, name in [*targets, ("session", *CYCLE)]]
     original_run = loop._run
     for part, owner, name in targets:
         setattr(owner, name, ledger.timed(part, owner.__dict__[name]))
