@@ -183,20 +183,20 @@ def cycle_figures(tmp: Path, duration: float) -> dict[str, dict[str, float]]:
     return out
 
 
-def parts_lines(figures: dict[str, Any]) -> list[str]:
-    """One line per ``*_cycle`` group: its parts, largest first, after the budget of its target."""
+def parts_lines(groups: dict[str, dict[str, Any]]) -> list[str]:
+    """One line per ``*_cycle`` group of ``groups`` (figures by group, then name): its parts, largest first, after
+    the budget of its target."""
     lines = []
     for group, what in (("gimbal_cycle", "gimbal hold 1 kHz"), ("helicopter_cycle", "helicopter sweep 100 Hz")):
-        prefix = f"{group}."
-        if prefix + "budget_us" not in figures:
+        g = groups.get(group)
+        if g is None:
             continue
-        parts = {k[len(prefix):-3]: v for k, v in figures.items() if k.startswith(prefix) and k.endswith("_us")
-                 and k[len(prefix):] not in ("budget_us", "instrumented_us")}
-        timers_us = figures[prefix + "calls_per_cycle"] * figures[prefix + "timer_ns_per_call"] / 1e3
+        parts = {name[:-3]: us for name, us in g.items() if name.endswith("_us") and name not in ("budget_us", "instrumented_us")}
+        timers_us = g["calls_per_cycle"] * g["timer_ns_per_call"] / 1e3
         label = f"  a {what} cycle, µs by part"
-        budget = f"{figures[prefix + 'target_x']:.0f}× needs ≤ {figures[prefix + 'budget_us']:.0f} in all"
+        budget = f"{g['target_x']:.0f}× needs ≤ {g['budget_us']:.0f} in all"
         body = "  ".join(f"{name} {us:.1f}" for name, us in sorted(parts.items(), key=lambda kv: -kv[1]))
-        lines.append(f"{label:46s} {budget}: {figures[prefix + 'instrumented_us']:.0f} timed (the timers ≈ {timers_us:.0f} of it) = {body}")
+        lines.append(f"{label:46s} {budget}: {g['instrumented_us']:.0f} timed (the timers ≈ {timers_us:.0f} of it) = {body}")
     return lines
 
 
@@ -240,7 +240,7 @@ def report(figures: dict[str, Any]) -> list[str]:
         except (KeyError, AttributeError):
             continue
         if label.startswith("lockstep gimbal batch"):
-            lines += parts_lines(figures)
+            lines += parts_lines(groups)
     return lines
 
 
