@@ -43,6 +43,7 @@ from experiments.sweep import SweepExperiment
 from rig.perf import cycle, identify, lockstep, logger, loops
 
 BATCH = 256
+SAME_PATH = "again (no kernel: exact-ZOH plant; same code)"  # the baseline label of a plant with nothing to compile
 LOGGER_RATE = 20_000.0  # messages/s of the paced logger run (the "zero drops at 20 k/s")
 FIFO_PRIORITY = 80
 TARGET_X = {"gimbal_cycle": (1000.0, 50.0), "helicopter_cycle": (100.0, 500.0)}  # rate [Hz], the lockstep target [×]
@@ -160,6 +161,8 @@ def lockstep_figures(tmp: Path, duration: float) -> dict[str, float]:
             figures[f"helicopter{suffix}_x_realtime"] = lockstep.sweep(tmp / f"sweep{suffix}.mcap", settle).speed_x
             figures[f"gimbal{suffix}_x_realtime"] = lockstep.gimbal_hold(tmp / f"hold{suffix}.mcap", duration / (5 if suffix else 1)).speed_x
             figures[f"gimbal_batch{suffix}_x_realtime"] = lockstep.gimbal_batch(BATCH, duration / (100 if suffix else 10))
+    figures["helicopter_plant_compiled"] = lockstep.steps_compiled(lockstep.HELICOPTER)
+    figures["gimbal_plant_compiled"] = lockstep.steps_compiled(loops.GIMBAL)
     return figures
 
 
@@ -214,8 +217,8 @@ ROWS = [
     ("logger (until the file is closed)", "{logger.msgs_per_s:10,.0f} msg/s   naive in-loop writer {logger.baseline_msgs_per_s:10,.0f} msg/s;"
                "  at 20 k/s: {logger.cpu_fraction:.1%} of a core, {logger.dropped_at_20k} dropped"),
     ("  loop's CPU per message", "{logger.loop_us_per_msg:8.2f} µs   naive in-loop writer {logger.baseline_loop_us_per_msg:8.2f} µs"),
-    ("lockstep helicopter sweep 100 Hz", "{lockstep.helicopter_x_realtime:9.1f}× real time   pure-Python plants {lockstep.helicopter_baseline_x_realtime:9.1f}×"),
-    ("lockstep gimbal hold 1 kHz", "{lockstep.gimbal_x_realtime:9.1f}× real time   pure-Python plants {lockstep.gimbal_baseline_x_realtime:9.1f}×"),
+    ("lockstep helicopter sweep 100 Hz", "{lockstep.helicopter_x_realtime:9.1f}× real time   {helicopter_baseline} {lockstep.helicopter_baseline_x_realtime:9.1f}×"),
+    ("lockstep gimbal hold 1 kHz", "{lockstep.gimbal_x_realtime:9.1f}× real time   {gimbal_baseline} {lockstep.gimbal_baseline_x_realtime:9.1f}×"),
     (f"lockstep gimbal batch of {BATCH}", "{lockstep.gimbal_batch_x_realtime:9.0f}× member-s/s   pure-Python plants {lockstep.gimbal_batch_baseline_x_realtime:9.0f}×"),
     ("identification of a {identify.log_s:.0f}-s 1 kHz sweep log", "{identify.seconds:.2f} s"),
 ]
@@ -229,6 +232,8 @@ def report(figures: dict[str, Any]) -> list[str]:
         groups.setdefault(group, {})[name] = value
     values: dict[str, Any] = {group: SimpleNamespace(**fields) for group, fields in groups.items()}
     values["fifo"] = " (SCHED_FIFO)" if figures.get("loop.fifo") else " (normal scheduler)"
+    for rig in ("helicopter", "gimbal"):
+        values[f"{rig}_baseline"] = "pure-Python plants" if figures.get(f"lockstep.{rig}_plant_compiled", True) else SAME_PATH
     values["pct_overrun"] = 100 * figures.get("loop.overrun_fraction", 0.0)
     ours = max(figures.get("loop.p99_us", 0.0), 1e-3)
     values["ratio_sleep"] = figures.get("baseline_sleep.p99_us", 0.0) / ours

@@ -62,6 +62,15 @@ def gimbal_batch(n: int, seconds: float, rig: Path = GIMBAL) -> float:
     return n * steps * BATCH_STEP_S / (time.perf_counter() - t0)
 
 
+def steps_compiled(rig: Path) -> bool:
+    """Whether the plant of ``rig`` is stepped by a compiled kernel (``plants.kernels``).
+
+    The helicopter's piecewise-LTI models are not ``VectorPlant``s: they step by exact ZOH matrices and have no
+    kernel, so under ``pure_python()`` they run the same code and their two figures differ by this machine's noise.
+    """
+    return kernels.kernel_for(registry.build(config.load(rig)[0].plant)) is not None
+
+
 def pure_python():
     """Within the block, plants run their pure-Python equations (the baseline of the compiled kernels)."""
     return kernels.disabled()
