@@ -8,7 +8,10 @@ this machine:
   ``--can-seconds`` (default 60); each frame carries its send time and a
   sequence number, so loss, reordering and latency are counted exactly;
 - serial: the I/O board's request/response round trip over a pty (driver and
-  emulator of ``drivers.ioboard``), as fast as it goes;
+  emulator of ``drivers.ioboard``), as fast as it goes; and the host's cost of
+  one non-waiting read of a 22-byte frame and of one write, ``SerialTransport``
+  (straight to the descriptor) against pyserial's own ``in_waiting``/``read``
+  and ``write``, on the same pty;
 - UDP on 127.0.0.1: datagrams of 32 bytes at 1 kHz, one way.
 Naive baseline for CAN: ``can.Bus.recv(timeout)`` one frame at a time with a
 blocking timeout, the usual script pattern, against rig's non-blocking drain.
@@ -158,6 +161,49 @@ def serial_run(seconds: float) -> dict[str, float]:
     return {"rate": len(rt) / seconds, "p50_us": float(np.percentile(rt, 50)), "p99_us": float(np.percentile(rt, 99)), "max_us": float(rt.max())}
 
 
+def serial_calls(n: int = 5000) -> dict[str, float]:
+    """µs per call of a non-waiting read (a frame waiting) and of a write: ``SerialTransport`` and pyserial's calls."""
+    import tty
+
+    from drivers.transport import SerialTransport
+
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    os.set_blocking(master, False)
+    frame = bytes(range(22))
+    transport = SerialTransport(os.ttyname(slave))
+    port = transport._serial  # the pyserial object behind it: the baseline calls the library directly
+    paths = {
+        "rig": (lambda: transport.read(0), transport.write),
+        "pyserial": (lambda: port.read(port.in_waiting), port.write),
+    }
+    out: dict[str, float] = {}
+    try:
+        for _ in range(2):  # each path twice, interleaved: the second pass is reported
+            for name, (read, write) in paths.items():
+                read_ns = write_ns = 0
+                for _ in range(n):
+                    os.write(master, frame)
+                    while not select.select([slave], [], [], 0.1)[0]:
+                        pass
+                    t0 = time.perf_counter_ns()
+                    got = read()
+                    t1 = time.perf_counter_ns()
+                    write(frame)
+                    t2 = time.perf_counter_ns()
+                    assert got == frame, got
+                    read_ns += t1 - t0
+                    write_ns += t2 - t1
+                    while len(os.read(master, 4096)) == 4096:
+                        pass
+                out[f"{name}_read_us"], out[f"{name}_write_us"] = read_ns / n / 1e3, write_ns / n / 1e3
+    finally:
+        transport.close()
+        os.close(slave)
+        os.close(master)
+    return out
+
+
 def _send_udp(port: int, rate: float, seconds: float) -> None:
     out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     period = 1.0 / rate
@@ -205,6 +251,10 @@ def main() -> None:
               f" reordered {r['reordered']}, {r['rate']:.0f}/s; latency p50 {r['p50_us']:.0f} µs p99 {r['p99_us']:.0f} µs max {r['max_us']:.0f} µs")
     s = serial_run(args.seconds)
     print(f"serial pty, I/O board request/response: {s['rate']:.0f} round trips/s; p50 {s['p50_us']:.0f} µs p99 {s['p99_us']:.0f} µs max {s['max_us']:.0f} µs")
+    c = serial_calls()
+    print(f"serial pty, host cost per call: read {c['rig_read_us']:.1f} µs (pyserial {c['pyserial_read_us']:.1f} µs, "
+          f"{c['pyserial_read_us'] / c['rig_read_us']:.1f}×), write {c['rig_write_us']:.1f} µs "
+          f"(pyserial {c['pyserial_write_us']:.1f} µs, {c['pyserial_write_us'] / c['rig_write_us']:.1f}×)")
     u = udp_run(1000.0, args.seconds)
     print(f"UDP 127.0.0.1, 1000 datagrams/s: received {u['received']} of {u['sent']}, lost {u['lost']}; latency p50 {u['p50_us']:.0f} µs"
           f" p99 {u['p99_us']:.0f} µs max {u['max_us']:.0f} µs")

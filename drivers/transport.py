@@ -15,10 +15,20 @@ gone, and the path is reopened every ``retry_s``; when that succeeds
 repeats the device's handshake (``Device.open``), which every protocol here
 allows. Use a stable path (``/dev/serial/by-id/…``): a replugged USB adapter
 may come back as another ``ttyACMn``.
+
+On a POSIX port (a device path or a pty; not a URL like ``loop://``) the
+cycle's calls go straight to the descriptor pyserial opened non-blocking: a
+non-waiting ``read`` is one ``os.read`` (an empty one asks ``in_waiting``,
+whose ioctl is what fails on a hung-up or orphaned port, as pyserial's own read
+would have), a ``write`` one ``os.write`` (pyserial's ``write`` takes over the
+rest of a partial one, with its write timeout). pyserial's calls add a
+``select`` and its timeout bookkeeping to each: ``benchmarks/bench_transports.py``
+measures both paths.
 """
 
 from __future__ import annotations
 
+import os
 import select
 import termios
 import time
@@ -26,6 +36,7 @@ from collections.abc import Sequence
 from typing import Protocol, runtime_checkable
 
 import serial
+from serial.serialposix import Serial as PosixSerial
 
 from drivers.device import EventQueue
 from drivers.emulation import LockstepTimer
@@ -33,6 +44,7 @@ from rig.errors import DeviceError
 
 LINK_ERRORS = (serial.SerialException, OSError, termios.error)  # what an unplugged port raises, by call
 RETRY_S = 0.1  # how often a lost serial port is reopened [s]
+READ_CHUNK = 4096  # bytes per non-waiting read: a Linux tty's line discipline never holds more (in_waiting ≤ 4095)
 
 
 class Transport(Protocol):
@@ -64,6 +76,17 @@ def wait_readable(transports: Sequence[Transport], timeout_s: float) -> None:
     fds = [fd for t in transports if (fd := t.fileno()) is not None]
     if fds and timeout_s > 0:
         select.select(fds, [], [], timeout_s)
+
+
+def _read_now(link: PosixSerial) -> bytes:
+    """What a POSIX port holds now, without waiting (``in_waiting`` raises when it reads empty because it is gone)."""
+    try:
+        data = os.read(link.fd, READ_CHUNK)
+    except BlockingIOError:
+        return b""
+    if not data:
+        link.in_waiting  # noqa: B018 -- its ioctl fails on a hung-up or orphaned port (which reads empty too)
+    return data
 
 
 class SerialTransport:
@@ -118,6 +141,14 @@ class SerialTransport:
             self.dropped_writes += len(data)
             return
         try:
+            if type(link) is PosixSerial:
+                try:
+                    written = os.write(link.fd, data)
+                except BlockingIOError:
+                    written = 0
+                if written == len(data):
+                    return
+                data = data[written:]
             link.write(data)
         except LINK_ERRORS as exc:
             self.dropped_writes += len(data)
@@ -129,6 +160,8 @@ class SerialTransport:
             return b""
         try:
             if timeout_s <= 0:
+                if type(link) is PosixSerial:
+                    return _read_now(link)
                 waiting = link.in_waiting
                 return link.read(waiting) if waiting else b""
             link.timeout = timeout_s

@@ -1,0 +1,93 @@
+"""``SerialTransport`` on a POSIX port goes straight to the descriptor: what it must keep of pyserial's behaviour.
+
+Bytes in order and complete (more than one ``READ_CHUNK`` queued, a write the
+port can only take in part), and a port that is gone still reported as a
+lost link though it reads empty like an idle one.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import select
+import threading
+import time
+import tty
+
+import pytest
+
+from drivers import transport as transport_module
+from drivers.transport import SerialTransport
+
+TIOCVHANGUP = 0x5437  # Linux: hang up the tty (what a USB adapter's disconnect does to an open port)
+
+
+@pytest.fixture
+def pty_port():
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    transport = SerialTransport(os.ttyname(slave))
+    yield master, slave, transport
+    transport.close()
+    for fd in (master, slave):
+        try:
+            os.close(fd)
+        except OSError:
+            pass
+
+
+def _read_until(transport: SerialTransport, n: int, timeout_s: float = 5.0) -> bytes:
+    got = b""
+    deadline = time.monotonic() + timeout_s
+    while len(got) < n and time.monotonic() < deadline:
+        got += transport.read(0)
+    return got
+
+
+def test_a_non_waiting_read_takes_everything_queued_in_order_even_past_one_chunk(pty_port) -> None:
+    master, _, transport = pty_port
+    data = bytes(i % 251 for i in range(3 * transport_module.READ_CHUNK + 123))
+    sent = 0
+    while sent < len(data):  # the pty takes what it can hold; the transport drains it meanwhile
+        sent += os.write(master, data[sent : sent + 1024])
+    assert _read_until(transport, len(data)) == data
+    assert transport.read(0) == b"" and not transport.events.drain()
+
+
+def test_a_write_the_port_takes_only_in_part_is_finished_by_pyserial_in_order(pty_port) -> None:
+    master, _, transport = pty_port
+    data = bytes(i % 253 for i in range(300_000))  # far more than a pty buffers: the first os.write is partial
+    received = bytearray()
+
+    def drain() -> None:
+        time.sleep(0.05)  # the writer fills the pty first
+        while len(received) < len(data) and select.select([master], [], [], 2.0)[0]:  # ends 2 s after the last byte
+            received.extend(os.read(master, 65536))
+
+    reader = threading.Thread(target=drain)
+    reader.start()
+    transport.write(data)
+    reader.join(10.0)
+    assert bytes(received) == data and transport.dropped_writes == 0 and not transport.events.drain()
+
+
+def test_a_port_whose_other_end_closed_reads_empty_but_is_reported_lost(pty_port) -> None:
+    master, slave, transport = pty_port
+    os.write(master, b"last")
+    assert _read_until(transport, 4) == b"last"
+    os.close(master)  # the device side is gone: its reads return nothing, as an idle port's do
+    os.close(slave)
+    assert transport.read(0) == b""
+    (lost,) = transport.events.drain()
+    assert lost.kind == "link_lost" and "OSError" in lost.message and transport.fileno() is None
+
+
+def test_a_hung_up_port_is_reported_lost(pty_port) -> None:
+    _, _, transport = pty_port
+    try:
+        fcntl.ioctl(transport._serial.fd, TIOCVHANGUP)
+    except OSError as exc:  # needs CAP_SYS_ADMIN
+        pytest.skip(f"cannot hang up a tty here: {exc}")
+    assert transport.read(0) == b""
+    (lost,) = transport.events.drain()
+    assert lost.kind == "link_lost"
