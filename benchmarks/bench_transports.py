@@ -11,7 +11,9 @@ this machine:
   emulator of ``drivers.ioboard``), as fast as it goes; and the host's cost of
   one non-waiting read of a 22-byte frame and of one write, ``SerialTransport``
   (straight to the descriptor) against pyserial's own ``in_waiting``/``read``
-  and ``write``, on the same pty;
+  and ``write``, on the same pty, and ours pinned to a CPU with and without
+  SCHED_FIFO (on this VM a real-time task's pty write costs about twice a
+  normal one's);
 - UDP on 127.0.0.1: datagrams of 32 bytes at 1 kHz, one way.
 Naive baseline for CAN: ``can.Bus.recv(timeout)`` one frame at a time with a
 blocking timeout, the usual script pattern, against rig's non-blocking drain.
@@ -22,6 +24,7 @@ Run: ``.venv/bin/python benchmarks/bench_transports.py [--can-seconds 60]``.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import multiprocessing
 import os
 import select
@@ -162,10 +165,13 @@ def serial_run(seconds: float) -> dict[str, float]:
 
 
 def serial_calls(n: int = 5000) -> dict[str, float]:
-    """µs per call of a non-waiting read (a frame waiting) and of a write: ``SerialTransport`` and pyserial's calls."""
+    """µs per call of a non-waiting read (a frame waiting) and of a write: ``SerialTransport`` and pyserial's calls;
+    then ``SerialTransport`` again pinned to the last CPU, on the normal scheduler and under SCHED_FIFO (when granted).
+    """
     import tty
 
     from drivers.transport import SerialTransport
+    from rig import realtime
 
     master, slave = os.openpty()
     tty.setraw(slave)
@@ -173,14 +179,16 @@ def serial_calls(n: int = 5000) -> dict[str, float]:
     frame = bytes(range(22))
     transport = SerialTransport(os.ttyname(slave))
     port = transport._serial  # the pyserial object behind it: the baseline calls the library directly
-    paths = {
-        "rig": (lambda: transport.read(0), transport.write),
-        "pyserial": (lambda: port.read(port.in_waiting), port.write),
-    }
+    rig_calls = (lambda: transport.read(0), transport.write)
+    pinned = realtime.RealtimeSettings(cpus=(os.cpu_count() - 1,))
+    passes = [("rig", rig_calls, None), ("pyserial", (lambda: port.read(port.in_waiting), port.write), None)] * 2
+    passes += [("rig_pinned", rig_calls, pinned), ("rig_fifo", rig_calls, dataclasses.replace(pinned, fifo_priority=80))]
     out: dict[str, float] = {}
     try:
-        for _ in range(2):  # each path twice, interleaved: the second pass is reported
-            for name, (read, write) in paths.items():
+        for name, (read, write), settings in passes:  # rig and pyserial twice, interleaved: the second pass is kept
+            with realtime.engaged(settings or realtime.RealtimeSettings()) as granted:
+                if settings is not None and settings.fifo_priority and not granted.fifo:
+                    continue
                 read_ns = write_ns = 0
                 for _ in range(n):
                     os.write(master, frame)
@@ -196,7 +204,7 @@ def serial_calls(n: int = 5000) -> dict[str, float]:
                     write_ns += t2 - t1
                     while len(os.read(master, 4096)) == 4096:
                         pass
-                out[f"{name}_read_us"], out[f"{name}_write_us"] = read_ns / n / 1e3, write_ns / n / 1e3
+            out[f"{name}_read_us"], out[f"{name}_write_us"] = read_ns / n / 1e3, write_ns / n / 1e3
     finally:
         transport.close()
         os.close(slave)
@@ -254,7 +262,8 @@ def main() -> None:
     c = serial_calls()
     print(f"serial pty, host cost per call: read {c['rig_read_us']:.1f} µs (pyserial {c['pyserial_read_us']:.1f} µs, "
           f"{c['pyserial_read_us'] / c['rig_read_us']:.1f}×), write {c['rig_write_us']:.1f} µs "
-          f"(pyserial {c['pyserial_write_us']:.1f} µs, {c['pyserial_write_us'] / c['rig_write_us']:.1f}×)")
+          f"(pyserial {c['pyserial_write_us']:.1f} µs, {c['pyserial_write_us'] / c['rig_write_us']:.1f}×); pinned, write "
+          f"{c['rig_pinned_write_us']:.1f} µs" + (f", under SCHED_FIFO {c['rig_fifo_write_us']:.1f} µs" if "rig_fifo_write_us" in c else ""))
     u = udp_run(1000.0, args.seconds)
     print(f"UDP 127.0.0.1, 1000 datagrams/s: received {u['received']} of {u['sent']}, lost {u['lost']}; latency p50 {u['p50_us']:.0f} µs"
           f" p99 {u['p99_us']:.0f} µs max {u['max_us']:.0f} µs")
