@@ -122,8 +122,10 @@ class SerialTransport:
                                                  f"reopening every {self.retry_s:g} s")
 
     def _link(self) -> serial.SerialBase | None:
-        """The open port, after a reopen attempt if it was lost and the retry time has come."""
-        if self._serial is None and not self._closed and time.monotonic() >= self._next_try:
+        """The open port, after a reopen attempt if it was lost and the retry time has come (None once closed)."""
+        if self._closed:
+            return None
+        if self._serial is None and time.monotonic() >= self._next_try:
             try:
                 self._serial = self._open()
             except LINK_ERRORS:

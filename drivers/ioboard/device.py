@@ -86,8 +86,14 @@ class IOBoardDevice:
         return configs
 
     def open(self) -> None:
-        """HELLO/INFO, then check every channel's slot against the board, configure watchdog and outputs."""
+        """HELLO/INFO, then check every channel's slot against the board, configure watchdog and outputs.
+
+        HELLO returns the board to its power-up state, so the status bits of an earlier SAMPLE are forgotten: a
+        watchdog that tripped while the port was unplugged is no alarm once the handshake has been repeated
+        (an e-stop still held shows again in the next SAMPLE).
+        """
         info = self.board.open()
+        self._status = 0
         for name, ch in self._encoders:
             if ch.index[0] >= info.n_encoders:
                 raise DeviceError(f"channels.{name}.index: encoder slot {ch.index[0]} beyond the board's {info.n_encoders} counters")

@@ -97,6 +97,20 @@ def test_watchdog_drives_safe_values_at_exactly_its_expiry(kind: str) -> None:
     assert [e.kind for e in device.events.drain()] == ["board_watchdog_cleared"]
 
 
+def test_a_repeated_handshake_forgets_the_watchdog_alarm_of_the_board_before_it(kind: str) -> None:
+    # After an unplug the first SAMPLE on the new link may still carry the watchdog bit the board set while it was
+    # unreachable; the session then repeats the handshake, and the run must not trip on that stale alarm.
+    _, clock, _, _, device = lockstep_device(kind)
+    device.open()
+    device.write({"motor": 1.0})
+    clock.sleep_until_ns(200_000_000)  # past the 50-ms watchdog: no commands reached the board
+    assert sample(device).raw["status"] & codec.STATUS_WATCHDOG
+    assert [a.kind for a in device.alarms()] == ["board_watchdog"]
+    device.open()  # what the session does when the port comes back (``_reopen``)
+    assert device.alarms() == []
+    assert not sample(device).raw["status"] & codec.STATUS_WATCHDOG and device.alarms() == []
+
+
 def test_board_clamps_to_its_range_and_reports_it(kind: str) -> None:
     _, _, _, emulator, device = lockstep_device(kind)
     device.open()

@@ -18,6 +18,7 @@ import pytest
 
 from drivers import transport as transport_module
 from drivers.transport import SerialTransport
+from rig.errors import DeviceError
 
 TIOCVHANGUP = 0x5437  # Linux: hang up the tty (what a USB adapter's disconnect does to an open port)
 
@@ -91,3 +92,12 @@ def test_a_hung_up_port_is_reported_lost(pty_port) -> None:
     assert transport.read(0) == b""
     (lost,) = transport.events.drain()
     assert lost.kind == "link_lost"
+
+
+def test_a_closed_transport_reads_nothing_and_refuses_writes_by_name(pty_port) -> None:
+    _, _, transport = pty_port
+    transport.close()  # pyserial has dropped the descriptor: neither call may reach it (a TypeError once)
+    assert transport.read(0) == b"" and transport.read(0.01) == b""
+    with pytest.raises(DeviceError, match="after close"):  # every driver's close catches it (a second close writes)
+        transport.write(b"late")
+    assert not transport.events.drain()  # closing is not a lost link
