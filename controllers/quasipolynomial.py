@@ -157,7 +157,8 @@ def count_roots_right_of(qp: QuasiPolynomial, c: float) -> int:
     omega = np.linspace(0.0, w_max, int(max(2000, 20 * w_max * qp.tau)))
     values = qp(c + 1j * omega)
     for _ in range(60):  # refine until consecutive phase steps are small
-        step = np.angle(values[1:] / values[:-1])
+        with np.errstate(divide="ignore", invalid="ignore"):  # a value of 0 is a root on the line: refused below
+            step = np.angle(values[1:] / values[:-1])
         coarse = np.nonzero(np.abs(step) > 0.2)[0]
         if coarse.size == 0:
             break
@@ -168,7 +169,7 @@ def count_roots_right_of(qp: QuasiPolynomial, c: float) -> int:
         raise ValueError(f"a root lies (numerically) on Re s = {c}")
     s = c + 1j * omega
     scale = np.abs(np.polyval(p, s)) + np.abs(np.polyval(q, s) * np.exp(-qp.tau * s))
-    if np.min(np.abs(values) / scale) < 1e-12:
+    if np.any(np.abs(values) <= 1e-12 * scale):  # no division: at a root on a grid point both sides are 0
         raise ValueError(f"a root lies on Re s = {c}")
     lead = p[0] * (c + 1j * w_max) ** n
     # phase still to come on [W, ∞): the leading term turns to n·π/2 and the ratio to 0

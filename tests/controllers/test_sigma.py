@@ -19,6 +19,13 @@ def test_root_finder_matches_polynomial_roots_without_delay_term():
     assert count_roots_right_of(QuasiPolynomial((1.0, -3.0, 2.0), (0.0,), 0.1), 0.0) == 2
 
 
+@pytest.mark.parametrize("p", [(1.0, 0.0), (1.0, 0.0, 4.0)], ids=["s", "s^2+4"])
+def test_a_root_exactly_on_the_line_is_refused_by_name(p):
+    # s = 0 and s = ±2j fall on the ω grid: Δ is exactly 0 there (once a 0/0 that slipped past the check as NaN)
+    with pytest.raises(ValueError, match="a root lies"):
+        count_roots_right_of(QuasiPolynomial(p, (0.0,), 0.1), 0.0)
+
+
 def test_closed_form_equals_algorithm1_double_integrator():
     tau = TAU_T
     closed = double_integrator_sigma_max(tau)
