@@ -27,10 +27,11 @@ LONG_EMULATED = [
 ]
 
 
-def start(tmp_path: Path, backend: str) -> tuple[subprocess.Popen, Path]:
+def start(tmp_path: Path, backend: str, *extra: str) -> tuple[subprocess.Popen, Path]:
     out = tmp_path / f"{backend}.mcap"
     process = subprocess.Popen(
-        [str(RIG), "run", "sweep", "--rig", str(HELICOPTER), "--backend", backend, "--out", str(out), "--json", *LONG_EMULATED],
+        [str(RIG), "run", "sweep", "--rig", str(HELICOPTER), "--backend", backend, "--out", str(out), "--json", *LONG_EMULATED,
+         *extra],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -76,7 +77,9 @@ def test_ctrl_c_to_the_process_group_stops_safely_and_finalizes(tmp_path) -> Non
 
 
 def test_sigkill_still_leaves_a_finalized_log_of_what_was_sent(tmp_path) -> None:
-    process, out = start(tmp_path, "lockstep")
+    # An hour of settling: at ~100× real time the other tests' 60-s sweep ends in under a second, and the kill
+    # could then come after the run had finished and written its summary (seen under load)
+    process, out = start(tmp_path, "lockstep", "--set", "experiment.settle_s=3600")
     wait_for_rows(out, 2000, process)
     os.kill(process.pid, signal.SIGKILL)
     process.wait(timeout=10)
