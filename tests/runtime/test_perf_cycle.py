@@ -1,12 +1,11 @@
 """``rig.perf.cycle``: the exclusive-time account of a lockstep cycle's parts.
 
-The ledger is checked on functions that spin for known wall times (the account is wall time, so a
-busy machine stretches nothing but the spin's last check); ``measure`` on a short gimbal hold in lockstep.
+The ledger is checked against a clock that moves only when the test says (its account is then exact: a
+wall-clock spin once let a busy machine add a millisecond); ``measure`` on a short gimbal hold in lockstep.
 """
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import pytest
@@ -15,33 +14,39 @@ from experiments.hold import HoldExperiment
 from rig.perf import cycle, lockstep
 
 
-def _spin(ms: float) -> None:
-    end = time.perf_counter_ns() + round(ms * 1e6)
-    while time.perf_counter_ns() < end:
-        pass
+class _StepClock:
+    """A ``time.perf_counter_ns`` that moves only by ``spend``: every part's account is exact."""
+
+    def __init__(self) -> None:
+        self.now_ns = 0
+
+    def __call__(self) -> int:
+        return self.now_ns
+
+    def spend(self, ms: float) -> None:
+        self.now_ns += round(ms * 1e6)
 
 
-def test_the_ledger_charges_each_part_its_own_time_and_nothing_outside_start_and_stop() -> None:
+def test_the_ledger_charges_each_part_its_own_time_and_nothing_outside_start_and_stop(monkeypatch) -> None:
+    clock = _StepClock()
+    monkeypatch.setattr(cycle.time, "perf_counter_ns", clock)
     ledger = cycle._Ledger()
-    inner = ledger.timed("inner", lambda: _spin(20.0))
+    inner = ledger.timed("inner", lambda: clock.spend(20.0))
 
     def outer_body() -> None:
-        _spin(10.0)
+        clock.spend(10.0)
         inner()
-        _spin(10.0)
+        clock.spend(10.0)
 
     outer = ledger.timed("outer", outer_body)
     inner()  # before start: not charged
     ledger.start("base")
-    _spin(5.0)
+    clock.spend(5.0)
     outer()
     ledger.stop()
     outer()  # after stop: not charged
-    ms = {part: ns / 1e6 for part, ns in ledger.ns.items()}
-    assert 20.0 <= ms["inner"] < 26.0
-    assert 20.0 <= ms["outer"] < 26.0  # its 20 ms of own spinning, not the inner 20
-    assert 5.0 <= ms["base"] < 8.0
-    assert ledger.calls == 2
+    assert {part: ns / 1e6 for part, ns in ledger.ns.items()} == {"inner": 20.0, "outer": 20.0, "base": 5.0}
+    assert ledger.calls == 2  # the two calls made while started
 
 
 def test_a_gimbal_cycle_is_accounted_part_by_part_and_every_method_is_restored(tmp_path: Path) -> None:
