@@ -81,7 +81,11 @@ def test_hold_against_emulated_devices_agrees_with_lockstep(capsys, tmp_path) ->
     ta, tb = a.times_ns() * 1e-9, b.times_ns() * 1e-9
     for axis in ("roll", "pitch", "yaw"):
         ya, yb = a.column(f"{axis}_rad"), np.interp(ta, tb, b.column(f"{axis}_rad"))
-        inside = ta <= tb[-1]
+        # Until the board's first reply a channel has no value (NaN in /sensors): on a loaded machine the emulated
+        # board can miss the first cycles' reply budget (seen in CI: two cycles). Compare from its first value.
+        first = tb[np.argmax(np.isfinite(b.column(f"{axis}_rad")))]
+        assert first < 0.05, axis
+        inside = (ta <= tb[-1]) & (ta >= first)
         assert np.max(np.abs(ya - yb)[inside]) < math.radians(4.0), axis
         settled = inside & (ta > 4.0)
         assert np.max(np.abs(ya - yb)[settled]) < math.radians(0.6), axis
