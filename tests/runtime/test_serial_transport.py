@@ -49,7 +49,7 @@ def test_a_non_waiting_read_takes_everything_queued_in_order_even_past_one_chunk
     master, _, transport = pty_port
     data = bytes(i % 251 for i in range(3 * transport_module.READ_CHUNK + 123))
     sent = 0
-    while sent < len(data):  # the pty takes what it can hold; the transport drains it meanwhile
+    while sent < len(data):  # 12 KiB: the pty's buffers hold it all until the transport reads, 4 KiB at most a call
         sent += os.write(master, data[sent : sent + 1024])
     assert _read_until(transport, len(data)) == data
     assert transport.read(0) == b"" and not transport.events.drain()
