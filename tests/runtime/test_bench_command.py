@@ -41,11 +41,11 @@ def test_bench_json_has_every_figure(capsys):
         for part in ("ioboard_driver", "ioboard_emulator", "world", "experiment", "session", "logging"):
             assert out[f"{group}.{part}_us"] > 0, (group, part)
     assert out["gimbal_cycle.imu_driver_us"] > 0 and "helicopter_cycle.imu_driver_us" not in out  # the helicopter has no IMU
-    lines = [line for line in bench.report(out) if "µs by part" in line]
+    report = bench.report(out)
+    lines = [line for line in report if "µs by part" in line]
     assert len(lines) == 2 and "50× needs ≤ 20" in lines[0] and "500× needs ≤ 20" in lines[1]
     # the helicopter's LTI plant has no kernel: its "baseline" times the same code, and the report says so
     assert out["lockstep.helicopter_plant_compiled"] is False and out["lockstep.gimbal_plant_compiled"] is True
-    report = bench.report(out)
     helicopter = next(line for line in report if line.startswith("lockstep helicopter"))
     gimbal = next(line for line in report if line.startswith("lockstep gimbal hold"))
     assert bench.SAME_PATH in helicopter and "pure-Python" not in helicopter
