@@ -40,14 +40,17 @@ def test_open_loop_against_a_mismatched_plant_drops_the_fit_and_names_the_channe
     assert "(elevation)" in out.splitlines()[-1]  # min fit … (elevation)
 
 
-def test_controller_mode_matches_the_logged_commands_exactly_and_a_changed_gain_does_not(capsys):
+def test_controller_mode_matches_the_logged_commands_and_a_changed_gain_does_not(capsys):
+    # Bit for bit only on the CPU kind that wrote the log: the mixer's pseudo-inverse (LAPACK) differs in its last bits
+    # between CPU kinds (4.5e-13 µs between an AVX-512 and an AVX2 machine); a changed gain moves commands by ≫ 1e-9 µs.
     same = run_cli_json(capsys, "replay", HOLD, "--mode", "controller")
-    assert same["backend"] == "replay" and same["exact"] is True
-    assert same["max_abs_command_error"] == {"motor1": 0.0, "motor2": 0.0, "motor3": 0.0, "motor4": 0.0}
+    assert same["backend"] == "replay"
+    assert set(same["max_abs_command_error"]) == {"motor1", "motor2", "motor3", "motor4"}
+    assert max(same["max_abs_command_error"].values()) <= 1e-9
     assert same["cycles"] == logread.read(HOLD).channel("/commands").rows
     changed = run_cli_json(capsys, "replay", HOLD, "--mode", "controller", "--set", "experiment.kd=[0.5284, 0.15, 1.178]")
     assert changed["exact"] is False and set(changed["differing_channels"]) == {"motor1", "motor2", "motor3", "motor4"}
-    assert min(changed["max_abs_command_error"].values()) > 0.0
+    assert min(changed["max_abs_command_error"].values()) > 1e-3
 
 
 def test_controller_mode_on_the_helicopter_sweep_matches_exactly(capsys):
