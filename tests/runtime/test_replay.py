@@ -42,7 +42,7 @@ def test_open_loop_against_a_mismatched_plant_drops_the_fit_and_names_the_channe
 
 def test_controller_mode_matches_the_logged_commands_and_a_changed_gain_does_not(capsys):
     # Bit for bit only on the CPU kind that wrote the log: the mixer's pseudo-inverse (LAPACK) differs in its last bits
-    # between CPU kinds (4.5e-13 µs between an AVX-512 and an AVX2 machine); a changed gain moves commands by ≫ 1e-9 µs.
+    # between CPU kinds (4.5e-13 µs between the logs' machine and an AVX2 one); a changed gain moves commands by ≫ 1e-9 µs.
     same = run_cli_json(capsys, "replay", HOLD, "--mode", "controller")
     assert same["backend"] == "replay"
     assert set(same["max_abs_command_error"]) == {"motor1", "motor2", "motor3", "motor4"}
