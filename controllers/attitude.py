@@ -41,7 +41,7 @@ def matrix_to_euler(r: np.ndarray) -> np.ndarray:
 def euler_rates(phi: float, theta: float, omega: np.ndarray) -> np.ndarray:
     """(φ', θ', ψ') [rad/s] from body rates ω [rad/s] (eq. 5.19); scalar angles."""
     sf, cf, tt, ct = math.sin(phi), math.cos(phi), math.tan(theta), math.cos(theta)
-    wx, wy, wz = (float(w) for w in omega)
+    wx, wy, wz = np.asarray(omega, dtype=float).tolist()
     return np.array([wx + sf * tt * wy + cf * tt * wz, cf * wy - sf * wz, (sf * wy + cf * wz) / ct])
 
 

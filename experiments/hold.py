@@ -119,6 +119,7 @@ class HoldExperiment(ExperimentBase):
             raise ConfigError("plant.model", "the hold experiment runs on the gimbal bench (model 'gimbal')")
         p = plant.params
         self._gyro_x = f"{params.imu}.gyro_x"  # its arrival marks a new IMU sample
+        self._gyro = f"{params.imu}.gyro"
         if p.esc.command != "us":
             raise ConfigError("plant.esc.command", "hold writes ESC pulse widths: set it to 'us'")
         try:
@@ -197,7 +198,7 @@ class HoldExperiment(ExperimentBase):
             self._estimate(t_s, dt, sensors)
         engaged = self._gyro_seen and not first
         if engaged:
-            commands = self.hold.step(self._attitude, sensors.vector(f"{self.params.imu}.gyro"), self.reference, dt)
+            commands = self.hold.step(self._attitude, sensors.vector(self._gyro), self.reference, dt)
         else:
             commands = self.hold.mixer.mix(np.zeros(3))
         attitude = self._attitude.tolist()
@@ -205,8 +206,9 @@ class HoldExperiment(ExperimentBase):
         if engaged:
             self._score(t_s, error)
         record: dict[str, Any] = {"engaged": engaged, "imu_age_s": sensors.age_s(self._gyro_x)}
-        for keys, *values in zip(self._record_keys, self._reference, attitude, error, self.hold.torque_nm.tolist()):
-            record.update(zip(keys, values))
+        for (ref_key, angle_key, error_key, torque_key), ref, angle, err, torque in zip(
+                self._record_keys, self._reference, attitude, error, self.hold.torque_nm.tolist()):
+            record[ref_key], record[angle_key], record[error_key], record[torque_key] = ref, angle, err, torque
         return commands, record
 
     def _score(self, t_s: float, error: list[float]) -> None:

@@ -180,12 +180,12 @@ class GimbalBench(VectorPlant):
 
     def attitude(self, x: np.ndarray) -> np.ndarray:
         """Vehicle rotation matrix (body → NED) for states ``x``."""
-        xs, _, ops = self._lanes(x, None)
-        joints = self._joints(xs[0:3], ops)
+        ops = lanes.ops_for(x, self.c.g)
+        inward = self._joints(lanes.split(x[..., 0:3], ops), ops)[::-1]  # the bar's rotation first
         columns = []
         for k in range(3):
             col = lanes.unit(k)
-            for a, cq, sq in reversed(joints):
+            for a, cq, sq in inward:
                 col = lanes.rotate(a, cq, sq, col)
             columns.append(col)
         return lanes.matrix(tuple(columns), ops)

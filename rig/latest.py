@@ -11,7 +11,7 @@ order). Channels with no sample yet read NaN.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from typing import Any
 
 import numpy as np
@@ -72,9 +72,10 @@ class LatestValues(Mapping[str, float]):
     def __len__(self) -> int:
         return len(self._names)
 
-    def received(self) -> Iterator[tuple[str, float]]:
-        """``(name, value)`` of every channel that has had at least one sample."""
-        return ((n, self._values[n]) for n in self._names if self._t_rx[n] is not None)
+    def received(self, names: Iterable[str] | None = None) -> Iterator[tuple[str, float]]:
+        """``(name, value)`` of every channel (of ``names``, default all) that has had at least one sample."""
+        t_rx = self._t_rx
+        return ((n, self._values[n]) for n in (self._names if names is None else names) if t_rx.get(n) is not None)
 
     def age_s(self, name: str) -> float:
         """Seconds since channel ``name`` last received a sample (inf before the first)."""

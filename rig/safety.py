@@ -44,6 +44,7 @@ class Envelope:
 
     def __init__(self, limits: dict[str, Limit]) -> None:
         self._limits = limits
+        self.channels = tuple(limits)  # the channels it checks: the others' values change nothing here
         self.trip: Trip | None = None
         self._changed: dict[str, tuple[float, float]] = {}  # channel → (time [s], value) of its latest change
 

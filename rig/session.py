@@ -111,7 +111,20 @@ def software_versions() -> dict[str, str]:
         "scipy": scipy.__version__,
         "mcap": mcap.__version__,
         "platform": platform.platform(),
+        "cpu": cpu_kind(),
     }
+
+
+def cpu_kind() -> str:
+    """The CPU's model and the vector extensions that change BLAS/LAPACK's last bits (``avx512f``, ``avx2``, ``fma``)."""
+    try:
+        info = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return platform.processor() or platform.machine()
+    first_cpu = info.split("\n\n", 1)[0]
+    fields = {key.strip(): value.strip() for key, value in (line.split(":", 1) for line in first_cpu.splitlines() if ":" in line)}
+    flags = set(fields.get("flags", "").split())
+    return " ".join([fields.get("model name", platform.machine()), *(f for f in ("avx512f", "avx2", "fma") if f in flags)])
 
 
 def rows_per_block(rate_hz: float, virtual: bool = False) -> int:
@@ -240,6 +253,7 @@ class _Cycle:
             for name, cfg_timeout in backend.timeouts_ms.items()
         }
         self.sensor_row: dict[str, Any] = {fname: None for fname in run_log.sensor_fields.values()}
+        self.taken: list[tuple[str, dict[str, Any]]] = []  # this cycle's device samples (device name, raw record)
 
     def event(self, level: str, kind: str, message: str) -> None:
         self.log.event(self.backend.clock.now_ns(), level, kind, message)
@@ -254,7 +268,7 @@ class _Cycle:
     def _take(self, name: str, device: Any) -> None:
         for sample in device.poll():
             self.latest.update(sample)
-            self.log.device_samples[name].add(sample.raw)
+            self.taken.append((name, sample.raw))  # logged after the cycle's write (off the sensor → command path)
             self.last_rx_ns[name] = sample.t_rx_ns
             self.cycle_rx_ns = max(self.cycle_rx_ns, sample.t_rx_ns)
             self.received[name] = True
@@ -299,6 +313,7 @@ class _Cycle:
         """Requests out (unless ``prepare`` sent them), replies and streamed samples in, without one device blocking another.
 
         A polled reply is waited for up to its budget from when its request went out (``prepare``'s time when it did).
+        Devices awaiting no reply are read first, so the least work stands between a reply's arrival and the write.
         """
         clock = self.backend.clock
         if not self.prepared:
@@ -307,7 +322,12 @@ class _Cycle:
             self.requested_ns = clock.now_ns()
         self.prepared = False
         start = self.requested_ns
-        waiting = self.devices
+        waiting = []
+        for name, device in self.devices:  # streamed samples first: a polled reply, taken last, is the freshest data
+            if device.awaiting():
+                waiting.append((name, device))
+            else:
+                self._take(name, device)
         while True:
             for name, device in waiting:
                 self._take(name, device)
@@ -348,6 +368,12 @@ class _Cycle:
             self.limited |= limited
         return asked, written, record
 
+    def log_samples(self) -> None:
+        """Log the device samples taken since the last call (after the write; and when a run ends between the two)."""
+        for name, raw in self.taken:
+            self.log.device_samples[name].add(raw)
+        self.taken.clear()
+
     def write(self, commands: dict[str, float]) -> None:
         """Every device gets the cycle's commands (under the lock the host watchdog also takes)."""
         with self.write_lock:
@@ -362,12 +388,9 @@ class _Cycle:
         latest.begin_cycle(t_ns)
         self.latency_ns = self.cycle_rx_ns = -1
         self._gather()
-        row["t_ns"] = t_ns
-        row["t_rx_ns"] = max(self.last_rx_ns.values(), default=t_ns)
-        latest.copy_into(row, run_log.sensor_fields)
         t_s = t_ns * 1e-9
-        decision = self.supervisor.step(t_s, self._ages(t_ns), {name: d.alarms() for name, d in self.devices}, latest.received(),
-                                        latest.measured_at_s)
+        decision = self.supervisor.step(t_s, self._ages(t_ns), {name: d.alarms() for name, d in self.devices},
+                                        latest.received(self.envelope.channels), latest.measured_at_s)
         for level, kind, message in decision.events:
             self.event(level, kind, message)
         self.limited = False
@@ -375,7 +398,11 @@ class _Cycle:
         requested, commands, record = self._commands(decision.action, t_s)
         self.write(commands)
         t_tx_ns = self.backend.clock.now_ns()
-        run_log.sensors.add(row)  # logging after the write: it is not on the sensor → command path
+        self.log_samples()  # logging after the write: it is not on the sensor → command path
+        row["t_ns"] = t_ns
+        row["t_rx_ns"] = max(self.last_rx_ns.values(), default=t_ns)
+        latest.copy_into(row, run_log.sensor_fields)
+        run_log.sensors.add(row)
         if record is not None:
             run_log.experiment.add(record)
         command_row: dict[str, Any] = {"t_ns": t_ns, "saturated": self.limited}
@@ -530,6 +557,7 @@ def run(
                     stats["reconnects"] = cycle.reconnects[name]
             backend.close()
         if cycle is not None:
+            cycle.log_samples()
             cycle.drain_control_events()
         if run_log is not None:
             run_log.event(backend.clock.now_ns(), "info", "stop", f"stopped: {stop}" + (f" ({stop_detail})" if stop_detail else ""))

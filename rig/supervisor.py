@@ -77,6 +77,9 @@ class Decision:
     trip: Trip | None = None
 
 
+_RUN = Decision("run")  # the usual cycle's decision (a frozen value: built once)
+
+
 class Supervisor:
     """See module docstring. ``policies`` by device name; ``envelope`` checks values and rates."""
 
@@ -142,7 +145,7 @@ class Supervisor:
         trip = self.envelope.check(sensors, t_s, measured_at)
         if trip is not None:
             return self._trip("envelope_trip", trip.message())
-        return Decision(action, tuple(events))
+        return Decision(action, tuple(events)) if events or action != "run" else _RUN
 
     def trip_now(self, reason: str, detail: str) -> Decision:
         """Trip from outside the cycle's checks (a NaN command: "stop")."""
