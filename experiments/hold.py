@@ -139,6 +139,8 @@ class HoldExperiment(ExperimentBase):
         self.reference = np.array(params.reference_rad, dtype=float)
         self._reference = self.reference.tolist()
         self._x = np.zeros(len(plant.states))
+        self._joints_seen: list[float] | None = None  # the joint angles [rad] _joints_attitude is of
+        self._joints_attitude = np.full(3, math.nan)
         self._t_prev: float | None = None
         self._imu_prev: float | None = None
         self._attitude = np.full(3, math.nan)
@@ -168,9 +170,17 @@ class HoldExperiment(ExperimentBase):
         return imu[:3] + (imu[3:] if self.estimator else self.joints)
 
     def _encoder_attitude(self, sensors: SensorView) -> np.ndarray:
-        """ZYX Euler angles [rad] of the joint angles through the bench's kinematics."""
-        self._x[0:3] = [sensors[name] for name in self.joints]
-        return matrix_to_euler(self.plant.attitude(self._x))
+        """ZYX Euler angles [rad] of the joint angles through the bench's kinematics.
+
+        Encoders are quantized, so most fast cycles read the angles of the cycle before (three in four of the 1-kHz
+        hold's): those reuse its attitude, which is the same function of the same numbers.
+        """
+        joints = [sensors[name] for name in self.joints]
+        if joints != self._joints_seen:
+            self._joints_seen = joints
+            self._x[0:3] = joints
+            self._joints_attitude = matrix_to_euler(self.plant.attitude(self._x))
+        return self._joints_attitude
 
     def _estimate(self, t_s: float, dt: float, sensors: SensorView) -> None:
         """Step the estimator on a new IMU sample; its first step only initializes (dt unused).

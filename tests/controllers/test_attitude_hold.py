@@ -343,3 +343,25 @@ def test_rejects_a_normalized_esc_and_a_non_gimbal_plant():
         HoldExperiment(hold_params(doc), None)
     with pytest.raises(ConfigError, match="reference_rad"):
         hold_params(doc, reference_rad=[0.0, 0.3, 0.0])  # beyond the seed's 15°
+
+
+def test_encoder_attitude_follows_every_change_of_a_joint_and_reuses_only_unchanged_angles():
+    # The hold reuses the attitude of the cycle before when no encoder moved (quantized encoders at 1 kHz); each
+    # cycle's attitude must still be the bench kinematics' of that cycle's joints, whichever joint moves.
+    doc = rig_document(QUAD)
+    plant = gimbal(doc)
+    experiment = HoldExperiment(hold_params(doc), plant)
+    joints = [AXIS_NAMES[a] for a in plant.params.joint_order]
+    step = 2 * math.pi / COUNTS_PER_REV
+    angles = [[0.1, -0.05, 0.02], [0.1, -0.05, 0.02], [0.1 + step, -0.05, 0.02], [0.1 + step, -0.05 + step, 0.02],
+              [0.1 + step, -0.05 + step, 0.02 - step], [0.1 + step, -0.05 + step, 0.02 - step], [0.1, -0.05, 0.02]]
+    seen = []
+    for q in angles:
+        view = TableSensorView({**dict.fromkeys(IMU_CHANNELS, 0.0), **dict(zip(joints, q))}, dict.fromkeys(IMU_CHANNELS, 0.0),
+                               frozenset())
+        x = np.zeros(len(plant.states))
+        x[0:3] = q
+        got = experiment._encoder_attitude(view)
+        assert got.tolist() == matrix_to_euler(plant.attitude(x)).tolist()
+        seen.append(tuple(got.tolist()))
+    assert len(set(seen)) == 4  # four distinct joint triples: each moved joint changed the attitude
