@@ -31,7 +31,7 @@ import scipy
 
 import rig
 from drivers.clockdrift import DriftEstimator
-from drivers.device import ChannelSpec
+from drivers.device import ChannelSpec, DeviceSample
 from drivers.transport import Reconnectable, wait_readable
 from plants import registry as plant_registry
 from rig import attitude, realtime, schema
@@ -253,7 +253,7 @@ class _Cycle:
             for name, cfg_timeout in backend.timeouts_ms.items()
         }
         self.sensor_row: dict[str, Any] = {fname: None for fname in run_log.sensor_fields.values()}
-        self.taken: list[tuple[str, dict[str, Any]]] = []  # this cycle's device samples (device name, raw record)
+        self.taken: list[tuple[str, DeviceSample]] = []  # this cycle's device samples, by device name
 
     def event(self, level: str, kind: str, message: str) -> None:
         self.log.event(self.backend.clock.now_ns(), level, kind, message)
@@ -268,13 +268,10 @@ class _Cycle:
     def _take(self, name: str, device: Any) -> None:
         for sample in device.poll():
             self.latest.update(sample)
-            self.taken.append((name, sample.raw))  # logged after the cycle's write (off the sensor → command path)
+            self.taken.append((name, sample))  # logged and clock-checked after the write (off the sensor → command path)
             self.last_rx_ns[name] = sample.t_rx_ns
             self.cycle_rx_ns = max(self.cycle_rx_ns, sample.t_rx_ns)
             self.received[name] = True
-            if sample.t_device_ns is not None:
-                self.drift[name].add(sample.t_rx_ns, sample.t_device_ns)
-                self._watch_device_clock(name, sample.t_device_ns - sample.t_rx_ns)
         for event in device.events.drain():
             self.event(event.level, event.kind, f"{name}: {event.message}")
         if self.reconnectable[name]:
@@ -369,9 +366,13 @@ class _Cycle:
         return asked, written, record
 
     def log_samples(self) -> None:
-        """Log the device samples taken since the last call (after the write; and when a run ends between the two)."""
-        for name, raw in self.taken:
-            self.log.device_samples[name].add(raw)
+        """Log the device samples taken since the last call and feed their device times to the drift estimators
+        and the clock-jump watch (after the write; and when a run ends between the two)."""
+        for name, sample in self.taken:
+            self.log.device_samples[name].add(sample.raw)
+            if sample.t_device_ns is not None:
+                self.drift[name].add(sample.t_rx_ns, sample.t_device_ns)
+                self._watch_device_clock(name, sample.t_device_ns - sample.t_rx_ns)
         self.taken.clear()
 
     def write(self, commands: dict[str, float]) -> None:
@@ -547,6 +548,8 @@ def run(
     finally:
         if cycle is not None and cycle.watchdog is not None:
             cycle.watchdog.stop()
+        if cycle is not None:
+            cycle.log_samples()  # a run that ended between a cycle's read and its write: those samples too
         device_stats = {}
         if backend is not None:
             device_stats = {name: schema.dump(d.health) for name, d in backend.devices.items()}
@@ -557,7 +560,6 @@ def run(
                     stats["reconnects"] = cycle.reconnects[name]
             backend.close()
         if cycle is not None:
-            cycle.log_samples()
             cycle.drain_control_events()
         if run_log is not None:
             run_log.event(backend.clock.now_ns(), "info", "stop", f"stopped: {stop}" + (f" ({stop_detail})" if stop_detail else ""))

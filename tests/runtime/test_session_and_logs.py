@@ -85,6 +85,8 @@ def test_ctrl_c_makes_outputs_safe_and_finalizes_the_log(tmp_path) -> None:
     assert summary.cycles == 30  # cycles 0..29 completed; cycle 30 was interrupted
     log = logread.read(out)
     assert log.finalized and log.damage is None
+    # cycle 30 read its board sample before the interrupt (samples are logged after a cycle's write): logged too
+    assert log.channel("/devices/ioboard/sample").rows == 31 and log.channel("/sensors").rows == 30
     kinds = [r["kind"] for _, r in log.channel("/events").messages]
     assert kinds == ["start", "armed", "interrupted", "stop"]
     assert log.meta("summary")["stop_reason"] == "interrupted"
