@@ -368,12 +368,12 @@ class _Cycle:
     def log_samples(self) -> None:
         """Log the device samples taken since the last call and feed their device times to the drift estimators
         and the clock-jump watch (after the write; and when a run ends between the two)."""
-        for name, sample in self.taken:
+        taken, self.taken = self.taken, []
+        for name, sample in taken:
             self.log.device_samples[name].add(sample.raw)
             if sample.t_device_ns is not None:
                 self.drift[name].add(sample.t_rx_ns, sample.t_device_ns)
                 self._watch_device_clock(name, sample.t_device_ns - sample.t_rx_ns)
-        self.taken.clear()
 
     def write(self, commands: dict[str, float]) -> None:
         """Every device gets the cycle's commands (under the lock the host watchdog also takes)."""
@@ -548,8 +548,6 @@ def run(
     finally:
         if cycle is not None and cycle.watchdog is not None:
             cycle.watchdog.stop()
-        if cycle is not None:
-            cycle.log_samples()  # a run that ended between a cycle's read and its write: those samples too
         device_stats = {}
         if backend is not None:
             device_stats = {name: schema.dump(d.health) for name, d in backend.devices.items()}
@@ -559,7 +557,8 @@ def run(
                     stats["clock"] = schema.dump(drift) if drift is not None else None
                     stats["reconnects"] = cycle.reconnects[name]
             backend.close()
-        if cycle is not None:
+        if cycle is not None:  # after the backend closed (outputs safe), whatever the log does
+            cycle.log_samples()  # a run that ended between a cycle's read and its write: those samples too
             cycle.drain_control_events()
         if run_log is not None:
             run_log.event(backend.clock.now_ns(), "info", "stop", f"stopped: {stop}" + (f" ({stop_detail})" if stop_detail else ""))
