@@ -96,6 +96,9 @@ class BatchSimulator:
     Compiled members step in a kernel specialized on the coefficients every
     member shares (``specialize``; ``plants.kernels.source``): ``shared`` lists
     them (indices in ``plants.trace.leaves`` order), and only the others are read per member.
+    ``threads`` share the kernel's blocks of members (results bit for bit those of one thread; 1 where the
+    kernel was built without OpenMP, and on the Python path). The threads of OpenMP wait for the next step
+    spinning a while: give a batch the cores no other busy process needs.
     """
 
     def __init__(
@@ -108,11 +111,14 @@ class BatchSimulator:
         seed: int = 0,
         substeps: int | None = None,
         specialize: bool = True,
+        threads: int = 1,
     ) -> None:
         if not plants or any(type(p) is not type(plants[0]) for p in plants):
             raise ValueError("a batch needs at least one plant, all of the same class")
         if step_s <= 0:
             raise ValueError("step_s must be positive")
+        if type(threads) is not int or threads < 1:
+            raise ValueError(f"threads must be a whole number ≥ 1, got {threads!r}")
         self.plant = plants[0]
         self.n = len(plants)
         self.step_s = step_s
@@ -131,6 +137,7 @@ class BatchSimulator:
         self.shared = [int(k) for k in np.flatnonzero(same)] if specialize else None  # coefficients baked into the kernel
         self._kernel = kernels.kernel_for(
             self.plant, None if self.shared is None else {k: float(rows[0, k]) for k in self.shared})
+        self.threads = threads if self._kernel is not None and self._kernel.threaded else 1
         if self._kernel is not None:
             self._packed = self._kernel.pack(np.stack([self._kernel.params(p) for p in plants]))
             held = self._held
@@ -146,7 +153,7 @@ class BatchSimulator:
     def _struct(self) -> kernels.Rk4Args:
         us, stride = self._u_modes[self._rowwise]
         return kernels.Rk4Args(self.n, self.step_s / self.substeps, self.substeps, None, None, us, stride,
-                               self._packed.ctypes.data)
+                               self._packed.ctypes.data, self.threads)
 
     def _wire(self, j: int) -> None:
         """Point the structs at buffer ``j`` (new or replaced): into it from the other one, in it, and from it into the other."""

@@ -16,7 +16,11 @@ across members; coefficients are packed once per batch (``Kernel.pack``). Its
 ``sin``/``cos``/``tanh`` are glibc's vector functions (libmvec: up to 4 ulp from
 the scalar ``libm`` ones ``math`` calls, as NumPy's own ``tanh`` on the Python
 batch path differs from ``libm`` too) where libmvec exists; ``scalar_trig()`` builds it with scalar ``libm``
-calls instead. The one-member ``rk4`` always calls scalar ``libm``.
+calls instead. The one-member ``rk4`` always calls scalar ``libm``. Blocks are
+independent, so with OpenMP (``-fopenmp``, libgomp; where the compiler lacks it
+the kernel is built without and runs one thread) a batch call shares them among
+``threads`` threads: the same operations on the same members, so the results are
+bit for bit those of one thread.
 
 Why C through the system compiler rather than numba: no new dependency (a
 60-MB LLVM) and no import cost for every ``rig`` command; the generated
@@ -292,7 +296,9 @@ static inline void fb(const double t, const double *restrict x, const double *re
    NU for members x NU, 0 for one row for all) into xout, with pk from pack (one [NB][W] block per
    W members); xout may be xin. A short last block repeats its first member. */
 static void rk4_rows(long members, double t, double h, long n, const double *xin, double *xout, const double *us,
-                     long u_stride, const double *pk) {{
+                     long u_stride, const double *pk, int threads) {{
+    /* blocks are independent (each reads and writes its own rows only), so threads share them out as they come */
+    _Pragma("omp parallel for schedule(static) num_threads(threads) if(threads > 1)")
     for (long m0 = 0; m0 < members; m0 += W) {{
         double x[NX * W], u[NU * W], hv[NH * W], k1[NX * W], k2[NX * W], k3[NX * W], k4[NX * W], y[NX * W];
         const double *p = pk + (m0 / W) * NB * W;
@@ -318,21 +324,24 @@ static void rk4_rows(long members, double t, double h, long n, const double *xin
     }}
 }}
 void rk4_batch(long members, double t, double h, long n, const double *xin, double *xout, const double *us, const double *pk) {{
-    rk4_rows(members, t, h, n, xin, xout, us, NU, pk);
+    rk4_rows(members, t, h, n, xin, xout, us, NU, pk, 1);
 }}
 /* rk4_rows with its arguments but t in one struct (a ctypes call costs ~0.15 us an argument) */
-struct rk4_args {{ long members; double h; long n; const double *xin; double *xout; const double *us; long u_stride; const double *pk; }};
+struct rk4_args {{ long members; double h; long n; const double *xin; double *xout; const double *us; long u_stride; const double *pk;
+                   long threads; }};
 void rk4_batch_args(const struct rk4_args *a, double t) {{
-    rk4_rows(a->members, t, a->h, a->n, a->xin, a->xout, a->us, a->u_stride, a->pk);
+    rk4_rows(a->members, t, a->h, a->n, a->xin, a->xout, a->us, a->u_stride, a->pk, (int)a->threads);
 }}
 """
 
 
 class Rk4Args(ctypes.Structure):
-    """The ``struct rk4_args`` of ``rk4_batch_args``: everything but ``t``, kept between calls."""
+    """The ``struct rk4_args`` of ``rk4_batch_args``: everything but ``t``, kept between calls (``threads``: how many
+    share the blocks; 1 unless the kernel is ``threaded``)."""
 
     _fields_ = [("members", ctypes.c_long), ("h", ctypes.c_double), ("n", ctypes.c_long), ("xin", ctypes.c_void_p),
-                ("xout", ctypes.c_void_p), ("us", ctypes.c_void_p), ("u_stride", ctypes.c_long), ("pk", ctypes.c_void_p)]
+                ("xout", ctypes.c_void_p), ("us", ctypes.c_void_p), ("u_stride", ctypes.c_long), ("pk", ctypes.c_void_p),
+                ("threads", ctypes.c_long)]
 _DECLARE_SIMD = "".join(f"#pragma omp declare simd notinbranch\nextern double {fn}(double);\n" for fn in ("sin", "cos", "tanh"))
 
 
@@ -402,9 +411,18 @@ def _isa() -> tuple[int, tuple[str, ...], bool]:
     return 2, (), False
 
 
-def _flags(vector_trig: bool) -> list[str]:
-    """``-fopenmp-simd`` always (``omp simd`` loops; no OpenMP runtime); ``-lmvec`` with ``vector_trig``."""
-    return [*_FLAGS, *_isa()[1], "-fopenmp-simd", *(["-lmvec"] if vector_trig else [])]
+def _flags(vector_trig: bool, openmp: bool = True) -> list[str]:
+    """``-fopenmp`` (the ``omp simd`` loops, and the batch's blocks shared among threads: libgomp), or ``-fopenmp-simd``
+    where the compiler has no OpenMP runtime (one thread); ``-lmvec`` with ``vector_trig``."""
+    return [*_FLAGS, *_isa()[1], "-fopenmp" if openmp else "-fopenmp-simd", *(["-lmvec"] if vector_trig else [])]
+
+
+def _compile(code: str, vector_trig: bool) -> tuple[ctypes.CDLL, bool]:
+    """The loaded library of ``code`` and whether it can share a batch among threads (``OSError`` if neither builds)."""
+    try:
+        return ctypes.CDLL(str(_build(code, _flags(vector_trig)))), True
+    except OSError:
+        return ctypes.CDLL(str(_build(code, _flags(vector_trig, openmp=False)))), False
 
 
 def _build(code: str, flags: list[str]) -> Path:
@@ -434,13 +452,13 @@ class Kernel:
     ``batch`` is the raw C entry ``rk4_batch(members, t, h, n, xin, xout, u, pk)``
     on addresses, for callers that keep their arrays' addresses; ``batch_args(address of
     an Rk4Args, t)`` the same with the arguments kept in a struct (``plants.batch``; ``u_stride``
-    0 reads one input row for every member).
+    0 reads one input row for every member; ``threads`` share its blocks where ``threaded``, built with OpenMP).
     """
 
     def __init__(self, lib: ctypes.CDLL, n_states: int, n_inputs: int, n_params: int, used: list[int],
-                 width: int, vector_trig: bool) -> None:
+                 width: int, vector_trig: bool, threaded: bool = False) -> None:
         self.n_states, self.n_inputs, self.n_params = n_states, n_inputs, n_params
-        self.width, self.vector_trig = width, vector_trig
+        self.width, self.vector_trig, self.threaded = width, vector_trig, threaded
         self.used = list(used)  # coefficient indices the batch block reads from p (the others: literals or dead)
         self._used = np.array(used, dtype=np.intp)
         self._rhs = lib.rhs
@@ -523,16 +541,16 @@ def kernel_for(plant: object, shared: dict[int, float] | None = None) -> Kernel 
         first = code
         try:
             try:
-                lib = ctypes.CDLL(str(_build(code, _flags(vector))))
+                lib, threaded = _compile(code, vector)
             except OSError:
                 if not vector:
                     raise
                 vector = False  # no libmvec (or no vector sin for this target): scalar libm in the block too
                 code, n_params, used = source(plant, False, shared)
-                lib = ctypes.CDLL(str(_build(code, _flags(False))))
+                lib, threaded = _compile(code, False)
         except OSError as exc:
             why_not[plant.model] = f"no compiled kernel: {exc}"
             return None
-        kernel = Kernel(lib, len(plant.states), len(plant.inputs), max(1, n_params), used, _isa()[0], vector)
+        kernel = Kernel(lib, len(plant.states), len(plant.inputs), max(1, n_params), used, _isa()[0], vector, threaded)
         _loaded[code] = _loaded[first] = kernel
     return kernel

@@ -153,14 +153,19 @@ def run_all(duration: float, cpus: tuple[int, ...], fifo_priority: int, say: Cal
 
 
 def lockstep_figures(tmp: Path, duration: float) -> dict[str, float]:
-    """× real time of the three lockstep figures, compiled plants and the pure-Python path."""
+    """× real time of the three lockstep figures, compiled plants and the pure-Python path; the compiled batch on
+    every CPU this process may use (``gimbal_batch_threads``) and on one."""
     settle = 15.0 * duration
+    threads = lockstep.batch_threads()
     figures = {}
     for suffix, context in (("", contextlib.nullcontext), ("_baseline", lockstep.pure_python)):
         with context():
             figures[f"helicopter{suffix}_x_realtime"] = lockstep.sweep(tmp / f"sweep{suffix}.mcap", settle).speed_x
             figures[f"gimbal{suffix}_x_realtime"] = lockstep.gimbal_hold(tmp / f"hold{suffix}.mcap", duration / (5 if suffix else 1)).speed_x
-            figures[f"gimbal_batch{suffix}_x_realtime"] = lockstep.gimbal_batch(BATCH, duration / (100 if suffix else 10))
+            figures[f"gimbal_batch{suffix}_x_realtime"] = lockstep.gimbal_batch(BATCH, duration / (100 if suffix else 10),
+                                                                               threads=1 if suffix else threads)
+    figures["gimbal_batch_threads"] = threads
+    figures["gimbal_batch_1thread_x_realtime"] = lockstep.gimbal_batch(BATCH, duration / 10)
     figures["helicopter_plant_compiled"] = lockstep.steps_compiled(lockstep.HELICOPTER)
     figures["gimbal_plant_compiled"] = lockstep.steps_compiled(loops.GIMBAL)
     return figures
@@ -219,7 +224,9 @@ ROWS = [
     ("  loop's CPU per message", "{logger.loop_us_per_msg:8.2f} µs   naive in-loop writer {logger.baseline_loop_us_per_msg:8.2f} µs"),
     ("lockstep helicopter sweep 100 Hz", "{lockstep.helicopter_x_realtime:9.1f}× real time   {helicopter_baseline} {lockstep.helicopter_baseline_x_realtime:9.1f}×"),
     ("lockstep gimbal hold 1 kHz", "{lockstep.gimbal_x_realtime:9.1f}× real time   {gimbal_baseline} {lockstep.gimbal_baseline_x_realtime:9.1f}×"),
-    (f"lockstep gimbal batch of {BATCH}", "{lockstep.gimbal_batch_x_realtime:9.0f}× member-s/s   pure-Python plants {lockstep.gimbal_batch_baseline_x_realtime:9.0f}×"),
+    (f"lockstep gimbal batch of {BATCH}", "{lockstep.gimbal_batch_x_realtime:9.0f}× member-s/s on {lockstep.gimbal_batch_threads} threads"
+                                          " (one thread {lockstep.gimbal_batch_1thread_x_realtime:.0f}×)"
+                                          "   pure-Python plants {lockstep.gimbal_batch_baseline_x_realtime:9.0f}×"),
     ("identification of a {identify.log_s:.0f}-s 1 kHz sweep log", "{identify.seconds:.2f} s"),
 ]
 

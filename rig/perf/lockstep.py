@@ -8,6 +8,7 @@ member-seconds per wall second).
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
@@ -44,14 +45,15 @@ def gimbal_hold(out: Path, seconds: float) -> session.RunSummary:
     return hold("lockstep", 1000.0, seconds, out)
 
 
-def gimbal_batch(n: int, seconds: float, rig: Path = GIMBAL) -> float:
-    """Member-seconds per wall second of ``n`` gimbals (vehicle mass ±10 %) stepped at 1 kHz from hover."""
+def gimbal_batch(n: int, seconds: float, rig: Path = GIMBAL, threads: int = 1) -> float:
+    """Member-seconds per wall second of ``n`` gimbals (vehicle mass ±10 %) stepped at 1 kHz from hover,
+    the compiled kernel's blocks shared by ``threads`` threads."""
     base = registry.build(config.load(rig)[0].plant)
     key = "vehicle_mass_kg"
     plants = [registry.build(config.load(rig, [f"plant.{key}={getattr(base.params, key) * m}"])[0].plant)
               for m in np.linspace(0.9, 1.1, n)]
     x0, u0 = base.operating_point()
-    sim = BatchSimulator(plants, BATCH_STEP_S)
+    sim = BatchSimulator(plants, BATCH_STEP_S, threads=threads)
     sim.x[:] = x0
     steps = max(1, int(seconds / BATCH_STEP_S))
     t0 = time.perf_counter()
@@ -60,6 +62,11 @@ def gimbal_batch(n: int, seconds: float, rig: Path = GIMBAL) -> float:
         sim.advance_to((k + 1) * BATCH_STEP_S)
         sim.output()
     return n * steps * BATCH_STEP_S / (time.perf_counter() - t0)
+
+
+def batch_threads() -> int:
+    """The threads a batch gets here: one per CPU this process may run on."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
 def steps_compiled(rig: Path) -> bool:

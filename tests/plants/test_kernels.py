@@ -111,6 +111,26 @@ def test_batch_kernel_matches_the_python_single_simulator(vector_trig):
     assert np.max(np.abs(compiled - python)) <= 1e-9 * np.max(np.abs(python))
 
 
+def test_a_batch_shared_among_threads_gives_one_threads_results_bit_for_bit():
+    """Thirteen members (three full blocks and a short one at W = 4; one and a short at W = 8), member-wise inputs,
+    300 steps: each thread steps its own blocks, so every member's state is the one-thread run's exactly."""
+    plants = _plants("gimbal-quad.toml", 13)
+    x0, u0 = plants[0].operating_point()
+    runs = {}
+    for threads in (1, 2, 3):
+        sim = BatchSimulator(plants, 1e-3, threads=threads)
+        assert sim.threads == (threads if sim._kernel.threaded else 1)
+        sim.x = np.tile(x0, (13, 1)) + np.linspace(0.0, 0.1, 13)[:, None]
+        for k in range(300):
+            sim.set_input(u0 * (1 + 0.05 * np.sin(k / 15 + np.arange(13)[:, None])))  # (N, m): every member its own
+            sim.advance_to((k + 1) * 1e-3)
+        runs[threads] = sim.x.copy()
+    assert len(np.unique(runs[1][:, 3])) == 13  # the members really differ
+    assert np.array_equal(runs[2], runs[1]) and np.array_equal(runs[3], runs[1])
+    with pytest.raises(ValueError, match="threads must be a whole number ≥ 1, got 0"):
+        BatchSimulator(plants, 1e-3, threads=0)
+
+
 def test_batch_x_is_a_new_array_after_each_advance_for_its_holders():
     plants = _plants("gimbal-quad.toml", 3)
     x0, u0 = plants[0].operating_point()
@@ -150,3 +170,33 @@ def test_kernel_library_is_cached_by_source_and_flags(tmp_path, monkeypatch):
     a = kernels._build(code, kernels._flags(False))
     assert kernels._build(code, kernels._flags(False)) == a
     assert kernels._build(code, [*kernels._flags(False), "-g0"]) != a
+
+
+def test_a_compiler_without_openmp_still_builds_the_kernel_for_one_thread(tmp_path, monkeypatch):
+    """A ``cc`` that refuses ``-fopenmp`` (no OpenMP runtime): the kernel is built with ``-fopenmp-simd`` instead,
+    runs a batch asked for two threads on one, and gives the threaded kernel's results."""
+    wrapper = tmp_path / "cc-no-openmp"
+    wrapper.write_text('#!/bin/sh\nfor a in "$@"; do [ "$a" = "-fopenmp" ] && { echo "no OpenMP here" >&2; exit 1; }; done\n'
+                       'exec cc "$@"\n')
+    wrapper.chmod(0o755)
+    plants = _plants("gimbal-quad.toml", 5)
+    x0, u0 = plants[0].operating_point()
+
+    def run() -> tuple[BatchSimulator, np.ndarray]:
+        kernels._loaded.clear()
+        sim = BatchSimulator(plants, 1e-3, threads=2)
+        sim.x = np.tile(x0 + 0.05, (5, 1))
+        return sim, _drive(sim, u0, 200, 1e-3)
+
+    threaded, expected = run()
+    if not threaded._kernel.threaded:
+        pytest.skip("this machine's cc has no OpenMP runtime: every kernel already takes the path tested here")
+    assert threaded.threads == 2
+    monkeypatch.setenv("CC", str(wrapper))
+    monkeypatch.setenv("RIG_KERNEL_CACHE", str(tmp_path / "cache"))
+    try:
+        single, got = run()
+    finally:
+        kernels._loaded.clear()
+    assert single._kernel is not None and not single._kernel.threaded and single.threads == 1
+    assert np.array_equal(got, expected)

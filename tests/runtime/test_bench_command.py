@@ -21,7 +21,7 @@ NUMBERS = [
     "logger.loop_us_per_msg", "logger.baseline_loop_us_per_msg",
     "lockstep.helicopter_x_realtime", "lockstep.gimbal_x_realtime", "lockstep.gimbal_batch_x_realtime",
     "lockstep.helicopter_baseline_x_realtime", "lockstep.gimbal_baseline_x_realtime",
-    "lockstep.gimbal_batch_baseline_x_realtime", "identify.seconds",
+    "lockstep.gimbal_batch_baseline_x_realtime", "lockstep.gimbal_batch_1thread_x_realtime", "identify.seconds",
 ]
 
 
@@ -35,6 +35,7 @@ def test_bench_json_has_every_figure(capsys):
     assert out["latency.p50_us"] <= out["latency.p99_us"]
     assert 0 <= out["latency.no_sample_fraction"] <= 1
     assert out["loop.cycles"] >= 1
+    assert out["lockstep.gimbal_batch_threads"] == bench.lockstep.batch_threads() >= 1
     # where a lockstep cycle goes, against the per-cycle budget of the targets (50× at 1 kHz, 500× at 100 Hz)
     assert out["gimbal_cycle.budget_us"] == pytest.approx(20.0) and out["helicopter_cycle.budget_us"] == pytest.approx(20.0)
     for group in ("gimbal_cycle", "helicopter_cycle"):
