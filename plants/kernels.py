@@ -10,7 +10,7 @@ same IEEE operations in the same order as the Python path, so results agree to
 rounding) and loads it with ``ctypes``. Libraries are cached by the hash of
 their source and flags under ``$RIG_KERNEL_CACHE`` (default ``~/.cache/rig/kernels``).
 
-The batch kernel steps blocks of ``W`` members (8 with AVX-512, 4 with AVX2)
+The batch kernel steps blocks of ``W`` members (8 with AVX-512 or AVX2, else 2)
 with the member index innermost, so the compiler vectorizes the arithmetic
 across members; coefficients are packed once per batch (``Kernel.pack``). Its
 ``sin``/``cos``/``tanh`` are glibc's vector functions (libmvec: up to 4 ulp from
@@ -394,7 +394,8 @@ def _cache_dir() -> Path:
 def _isa() -> tuple[int, tuple[str, ...], bool]:
     """Batch block width ``W``, the ``-march`` flags that give it, and whether to try glibc's vector math (libmvec).
 
-    x86-64 with AVX-512: 8 members per block (``x86-64-v4``); AVX2: 4 (``-v3``);
+    x86-64 with AVX-512: 8 members per block (``x86-64-v4``, one vector); AVX2: 8 too (``-v3``: two vectors an
+    operation, which kept the gimbal batch 6 % faster than one, measured on an AMD EPYC);
     otherwise 2 (baseline SSE2 / the compiler's default). The flags are part of
     the cache key, so a library built for one level is never loaded on another.
     """
@@ -406,7 +407,7 @@ def _isa() -> tuple[int, tuple[str, ...], bool]:
         if {"avx512f", "avx512dq", "avx512bw", "avx512vl"} <= flags:
             return 8, ("-march=x86-64-v4", "-mprefer-vector-width=512"), True
         if {"avx2", "fma", "bmi2"} <= flags:
-            return 4, ("-march=x86-64-v3",), True
+            return 8, ("-march=x86-64-v3",), True
         return 2, (), True
     return 2, (), False
 

@@ -112,7 +112,7 @@ def test_batch_kernel_matches_the_python_single_simulator(vector_trig):
 
 
 def test_a_batch_shared_among_threads_gives_one_threads_results_bit_for_bit():
-    """Thirteen members (three full blocks and a short one at W = 4; one and a short at W = 8), member-wise inputs,
+    """Thirteen members (one full block and a short one at W = 8; six and a short at W = 2), member-wise inputs,
     300 steps: each thread steps its own blocks, so every member's state is the one-thread run's exactly."""
     plants = _plants("gimbal-quad.toml", 13)
     x0, u0 = plants[0].operating_point()
