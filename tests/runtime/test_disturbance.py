@@ -121,5 +121,7 @@ def test_a_short_load_test_runs_in_emulated_mode(capsys, tmp_path):
                      "experiment.disturbance.load_at_s=1.0", "experiment.disturbance.hold.duration_s=3",
                      "experiment.disturbance.residual_window_s=1", backend="emulated")
     m = summary["metrics"]
-    assert summary["stop_reason"] == "completed" and m["load_time_s"] == pytest.approx(1.0, abs=0.01)
+    # emulated: the wall-clock time the simulated operator confirmed, in the first cycle at or after 1 s — late by
+    # that cycle's start error, which reached 11 ms under a CPU hog
+    assert summary["stop_reason"] == "completed" and 1.0 <= m["load_time_s"] <= 1.05
     assert m["pitch"]["peak_deviation_rad"] > m["pitch"]["band_rad"]
