@@ -56,13 +56,18 @@ class LockstepTimer:
     event (construction, a ``feed``). An emulator whose next event does not
     move past the one just handled would loop forever at one instant; that is
     a bug, raised as ``RuntimeError``.
+
+    An event that moves later (a watchdog every command pushes back) keeps its
+    queue entry: when that comes due it is armed again for the new time, so a
+    1-kHz command stream costs one entry per watchdog period, not one per command.
     """
 
     def __init__(self, emulator: Any, clock: Any, deliver: Callable[[Any], None]) -> None:
         self._emulator = emulator
         self._clock = clock
         self._deliver = deliver
-        self._scheduled: int | None = None
+        self._scheduled: int | None = None  # when the emulator's next event is due [ns]
+        self._armed: int | None = None  # when the live queue entry comes due [ns] (at or before _scheduled)
         self._generation = 0
         self.stopped = False
         self.reschedule()
@@ -73,14 +78,24 @@ class LockstepTimer:
         t_ns = None if t_s is None else round(t_s * 1e9)
         if t_ns == self._scheduled:
             return
-        self._generation += 1
         self._scheduled = t_ns
-        if t_ns is not None:
-            generation = self._generation
-            self._clock.schedule(t_ns, lambda: self._fire(generation))
+        if t_ns is not None and (self._armed is None or t_ns < self._armed):
+            self._arm(t_ns)
+
+    def _arm(self, t_ns: int) -> None:
+        self._generation += 1
+        self._armed = t_ns
+        generation = self._generation
+        self._clock.schedule(t_ns, lambda: self._fire(generation))
 
     def _fire(self, generation: int) -> None:
         if generation != self._generation or self.stopped:
+            return
+        self._armed = None
+        if self._scheduled is None:  # the event went away after this entry was armed
+            return
+        if self._scheduled > self._clock.now_ns():  # it moved later: come back then
+            self._arm(self._scheduled)
             return
         fired, self._scheduled = self._scheduled, None
         self._deliver(self._emulator.emit())
