@@ -51,6 +51,7 @@ from plants.base import VectorPlant
 from plants.trace import Sym, Tape, TraceError, leaves, symbolize
 
 _enabled = True
+_openmp = True  # cc builds with -fopenmp (cleared by the first build that needs -fopenmp-simd instead)
 _vector_trig = True  # batch blocks call glibc's vector sin/cos/tanh (libmvec) where it exists; see scalar_trig()
 _loaded: dict[str, "Kernel"] = {}
 why_not: dict[str, str] = {}  # plant model → why it runs in Python
@@ -419,11 +420,19 @@ def _flags(vector_trig: bool, openmp: bool = True) -> list[str]:
 
 
 def _compile(code: str, vector_trig: bool) -> tuple[ctypes.CDLL, bool]:
-    """The loaded library of ``code`` and whether it can share a batch among threads (``OSError`` if neither builds)."""
-    try:
-        return ctypes.CDLL(str(_build(code, _flags(vector_trig)))), True
-    except OSError:
-        return ctypes.CDLL(str(_build(code, _flags(vector_trig, openmp=False)))), False
+    """The loaded library of ``code`` and whether it can share a batch among threads (``OSError`` if neither builds).
+
+    Once an OpenMP build has failed where the one-thread build worked, later kernels go straight to the latter.
+    """
+    global _openmp
+    if _openmp:
+        try:
+            return ctypes.CDLL(str(_build(code, _flags(vector_trig)))), True
+        except OSError:
+            lib = ctypes.CDLL(str(_build(code, _flags(vector_trig, openmp=False))))
+            _openmp = False
+            return lib, False
+    return ctypes.CDLL(str(_build(code, _flags(vector_trig, openmp=False)))), False
 
 
 def _build(code: str, flags: list[str]) -> Path:

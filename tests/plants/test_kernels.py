@@ -194,8 +194,10 @@ def test_a_compiler_without_openmp_still_builds_the_kernel_for_one_thread(tmp_pa
     assert threaded.threads == 2
     monkeypatch.setenv("CC", str(wrapper))
     monkeypatch.setenv("RIG_KERNEL_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(kernels, "_openmp", True)
     try:
         single, got = run()
+        assert kernels._openmp is False  # found once: the next kernel does not try -fopenmp again
     finally:
         kernels._loaded.clear()
     assert single._kernel is not None and not single._kernel.threaded and single.threads == 1
