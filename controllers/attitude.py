@@ -40,9 +40,13 @@ def matrix_to_euler(r: np.ndarray) -> np.ndarray:
 
 def euler_rates(phi: float, theta: float, omega: np.ndarray) -> np.ndarray:
     """(φ', θ', ψ') [rad/s] from body rates ω [rad/s] (eq. 5.19); scalar angles."""
+    return np.array(euler_rate_values(phi, theta, *np.asarray(omega, dtype=float).tolist()))
+
+
+def euler_rate_values(phi: float, theta: float, wx: float, wy: float, wz: float) -> tuple[float, float, float]:
+    """``euler_rates`` on floats, as floats (the control cycle's form: no array)."""
     sf, cf, tt, ct = math.sin(phi), math.cos(phi), math.tan(theta), math.cos(theta)
-    wx, wy, wz = np.asarray(omega, dtype=float).tolist()
-    return np.array([wx + sf * tt * wy + cf * tt * wz, cf * wy - sf * wz, (sf * wy + cf * wz) / ct])
+    return wx + sf * tt * wy + cf * tt * wz, cf * wy - sf * wz, (sf * wy + cf * wz) / ct
 
 
 def tilt_from_gravity(g_body: np.ndarray) -> tuple[float, float]:

@@ -57,7 +57,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from controllers.attitude import euler_rates, wrap_angle
+from controllers.attitude import euler_rate_values, wrap_angle
 from controllers.pid import PID
 from controllers.quasipolynomial import QuasiPolynomial, rightmost_roots
 from controllers.sigma_stability import DelayedPDPlant, algorithm1_sigma_max, check_gains, chebyshev_centre, sigma_region
@@ -123,8 +123,8 @@ class TorqueMixer:
 
         Scalar math on the rotor path (it runs every control cycle); NumPy for the tilting layouts.
         """
-        torque = np.asarray(torque_nm, dtype=float).tolist()
-        demand = [torque[k] for k in self._kept]
+        torque = torque_nm if type(torque_nm) is list else np.asarray(torque_nm, dtype=float).tolist()
+        demand = [float(torque[k]) for k in self._kept]
         comp = [sum(map(operator.mul, row, demand)) for row in self._gain_rows]
         base, limit, esc = self.base_thrust_n, self.max_thrust_n, self.esc
         for i in range(self.rotors):
@@ -172,7 +172,7 @@ class AttitudeHold:
         The error is wrapped to [−π, π), so a yaw near ±π takes the short way.
         """
         phi, theta, _ = attitude = np.asarray(attitude_rad, dtype=float).tolist()
-        rates = euler_rates(phi, theta, gyro_rad_s).tolist()
+        rates = euler_rate_values(phi, theta, *np.asarray(gyro_rad_s, dtype=float).tolist())
         reference = np.asarray(reference_rad, dtype=float).tolist()
         offset = self.torque_offset_nm.tolist()
         torque = [0.0, 0.0, 0.0]
