@@ -298,7 +298,7 @@ static inline void fb(const double t, const double *restrict x, const double *re
    W members); xout may be xin. A short last block repeats its first member. */
 static void rk4_rows(long members, double t, double h, long n, const double *xin, double *xout, const double *us,
                      long u_stride, const double *pk, int threads) {{
-    /* blocks are independent (each reads and writes its own rows only), so threads share them out as they come */
+    /* blocks are independent (each reads and writes its own rows only): each thread takes a contiguous share */
     _Pragma("omp parallel for schedule(static) num_threads(threads) if(threads > 1)")
     for (long m0 = 0; m0 < members; m0 += W) {{
         double x[NX * W], u[NU * W], hv[NH * W], k1[NX * W], k2[NX * W], k3[NX * W], k4[NX * W], y[NX * W];
@@ -396,7 +396,7 @@ def _isa() -> tuple[int, tuple[str, ...], bool]:
     """Batch block width ``W``, the ``-march`` flags that give it, and whether to try glibc's vector math (libmvec).
 
     x86-64 with AVX-512: 8 members per block (``x86-64-v4``, one vector); AVX2: 8 too (``-v3``: two vectors an
-    operation, which kept the gimbal batch 6 % faster than one, measured on an AMD EPYC);
+    operation; the gimbal batch ran 6 % faster than with blocks of 4, measured on an AMD EPYC);
     otherwise 2 (baseline SSE2 / the compiler's default). The flags are part of
     the cache key, so a library built for one level is never loaded on another.
     """
