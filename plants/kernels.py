@@ -392,6 +392,18 @@ def _cache_dir() -> Path:
 
 
 @functools.cache
+@functools.cache
+def cpu() -> tuple[str, frozenset[str]]:
+    """This machine's CPU model name and feature flags (the first CPU of ``/proc/cpuinfo``; the machine type and no
+    flags where there is none)."""
+    try:
+        first = Path("/proc/cpuinfo").read_text().split("\n\n", 1)[0]
+    except OSError:
+        return platform.processor() or platform.machine(), frozenset()
+    fields = {key.strip(): value.strip() for key, value in (line.split(":", 1) for line in first.splitlines() if ":" in line)}
+    return fields.get("model name", platform.machine()), frozenset(fields.get("flags", "").split())
+
+
 def _isa() -> tuple[int, tuple[str, ...], bool]:
     """Batch block width ``W``, the ``-march`` flags that give it, and whether to try glibc's vector math (libmvec).
 
@@ -401,10 +413,7 @@ def _isa() -> tuple[int, tuple[str, ...], bool]:
     the cache key, so a library built for one level is never loaded on another.
     """
     if platform.machine() in ("x86_64", "AMD64"):
-        try:
-            flags = set(next(ln for ln in Path("/proc/cpuinfo").read_text().splitlines() if ln.startswith("flags")).split())
-        except (OSError, StopIteration):
-            flags = set()
+        flags = cpu()[1]
         if {"avx512f", "avx512dq", "avx512bw", "avx512vl"} <= flags:
             return 8, ("-march=x86-64-v4", "-mprefer-vector-width=512"), True
         if {"avx2", "fma", "bmi2"} <= flags:

@@ -33,6 +33,7 @@ import rig
 from drivers.clockdrift import DriftEstimator
 from drivers.device import ChannelSpec, DeviceSample
 from drivers.transport import Reconnectable, wait_readable
+from plants import kernels
 from plants import registry as plant_registry
 from rig import attitude, realtime, schema
 from rig.backends import VIRTUAL_BACKENDS, Backend, open_backend
@@ -117,14 +118,8 @@ def software_versions() -> dict[str, str]:
 
 def cpu_kind() -> str:
     """The CPU's model and the vector extensions that change BLAS/LAPACK's last bits (``avx512f``, ``avx2``, ``fma``)."""
-    try:
-        info = Path("/proc/cpuinfo").read_text()
-    except OSError:
-        return platform.processor() or platform.machine()
-    first_cpu = info.split("\n\n", 1)[0]
-    fields = {key.strip(): value.strip() for key, value in (line.split(":", 1) for line in first_cpu.splitlines() if ":" in line)}
-    flags = set(fields.get("flags", "").split())
-    return " ".join([fields.get("model name", platform.machine()), *(f for f in ("avx512f", "avx2", "fma") if f in flags)])
+    model, flags = kernels.cpu()
+    return " ".join([model, *(f for f in ("avx512f", "avx2", "fma") if f in flags)])
 
 
 def rows_per_block(rate_hz: float, virtual: bool = False) -> int:

@@ -165,7 +165,8 @@ def lockstep_figures(tmp: Path, duration: float) -> dict[str, float]:
             figures[f"gimbal_batch{suffix}_x_realtime"] = lockstep.gimbal_batch(BATCH, duration / (100 if suffix else 10),
                                                                                threads=1 if suffix else threads)
     figures["gimbal_batch_threads"] = threads
-    figures["gimbal_batch_1thread_x_realtime"] = lockstep.gimbal_batch(BATCH, duration / 10)
+    figures["gimbal_batch_1thread_x_realtime"] = (figures["gimbal_batch_x_realtime"] if threads == 1
+                                                  else lockstep.gimbal_batch(BATCH, duration / 10))
     figures["helicopter_plant_compiled"] = lockstep.steps_compiled(lockstep.HELICOPTER)
     figures["gimbal_plant_compiled"] = lockstep.steps_compiled(loops.GIMBAL)
     return figures
