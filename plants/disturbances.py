@@ -2,7 +2,10 @@
 
 All three are deterministic functions of ``t`` (the gust is a sum of sinusoids
 with seeded random phases), so a plant's ``f(t, x, u, params)`` stays pure and
-lockstep runs stay bit-identical. Body-frame torques [N·m].
+lockstep runs stay bit-identical. Body-frame torques [N·m]. They are lane
+equations (``plants.lanes``; a switch-on is ``ops.where`` on ``t``), so a
+disturbed plant compiles into its kernel (``plants.kernels``) like an
+undisturbed one; ``body_torque`` is their array form for NumPy-written plants.
 """
 
 from __future__ import annotations
@@ -12,6 +15,9 @@ from dataclasses import dataclass, field
 from types import SimpleNamespace
 
 import numpy as np
+
+from plants import lanes
+from plants.lanes import Cols, Lane, Ops, Vec
 
 
 @dataclass(frozen=True)
@@ -57,42 +63,67 @@ class Disturbances:
 
 
 def coefficients(d: Disturbances) -> SimpleNamespace:
-    """Arrays used by ``body_torque`` and ``load_terms`` (stackable for batch runs)."""
+    """Lane-form coefficients (``plants.lanes``: tuples of floats, stackable for batch runs) of ``torque`` and ``load``.
+
+    ``profile``, ``gust`` and ``has_load`` are structure: a term that is off is
+    not computed (nor compiled, ``plants.kernels``).
+    """
     g = d.gust
     rng = np.random.default_rng(g.seed)
     f_hz = np.geomspace(g.bandwidth_hz / 20.0, 2.0 * g.bandwidth_hz, g.components)
     shape = 1.0 / np.sqrt(1.0 + (f_hz / g.bandwidth_hz) ** 2)  # first-order spectrum
     weight = shape / math.sqrt(0.5 * float(np.sum(shape**2)))  # sum of sines with unit std
     amp = weight[:, None] * np.asarray(g.std_nm)[None, :]  # (K, 3)
+    omega = np.broadcast_to(2 * math.pi * f_hz[:, None], amp.shape)
+    phase = rng.uniform(0.0, 2 * math.pi, amp.shape)
+    profile, gust = any(d.torque.amplitude_nm), any(g.std_nm)
     return SimpleNamespace(
-        tq_amp=np.asarray(d.torque.amplitude_nm, float),
-        tq_omega=np.asarray(d.torque.omega_rad_s, float),
-        tq_phase=np.asarray(d.torque.phase_rad, float),
+        tq_amp=_floats(d.torque.amplitude_nm),
+        tq_omega=_floats(d.torque.omega_rad_s),
+        tq_phase=_floats(d.torque.phase_rad),
         tq_start=float(d.torque.start_s),
-        gust_amp=amp,
-        gust_omega=np.broadcast_to(2 * math.pi * f_hz[:, None], amp.shape).copy(),
-        gust_phase=rng.uniform(0.0, 2 * math.pi, amp.shape),
+        gust_amp=tuple(map(_floats, amp)),  # K rows of (x, y, z)
+        gust_omega=tuple(map(_floats, omega)),
+        gust_phase=tuple(map(_floats, phase)),
         load_mass=float(d.load.mass_kg),
-        load_pos=np.asarray(d.load.position_m, float),
+        load_pos=_floats(d.load.position_m),
         load_attach=float(d.load.attach_s),
+        profile=profile,
+        gust=gust,
         has_load=d.load.mass_kg > 0,
-        active=any(d.torque.amplitude_nm) or any(g.std_nm),
+        active=profile or gust,
     )
 
 
-def body_torque(t: float, c: SimpleNamespace) -> np.ndarray:
-    """Profile + gust torque [N·m] in body axes at time ``t`` [s] (shape ``(..., 3)``)."""
-    on = np.where(t >= np.asarray(c.tq_start), 1.0, 0.0)[..., None]  # per member in a batch
-    profile = on * c.tq_amp * np.sin(c.tq_omega * t + c.tq_phase)
-    gust = np.sum(c.gust_amp * np.sin(c.gust_omega * t + c.gust_phase), axis=-2)
-    return profile + gust
+def _floats(values) -> tuple[float, ...]:
+    return tuple(float(v) for v in values)
 
 
-def load_terms(t: float, c: SimpleNamespace) -> tuple[np.ndarray, np.ndarray]:
-    """Attached load at ``t``: first moment ``m r`` [kg·m] and inertia about the origin [kg·m²]."""
-    m = np.where(t >= c.load_attach, c.load_mass, 0.0)[..., None]
+def torque(t: Lane, c: SimpleNamespace, ops: Ops) -> Vec:
+    """Profile + gust torque [N·m] about body x, y, z at time ``t`` [s], as lanes."""
+    on = ops.where(t >= c.tq_start, 1.0, 0.0) if c.profile else 0.0
+    out = []
+    for k in range(3):
+        total: Lane = on * c.tq_amp[k] * ops.sin(c.tq_omega[k] * t + c.tq_phase[k]) if c.profile else 0.0
+        if c.gust:
+            gust = c.gust_amp[0][k] * ops.sin(c.gust_omega[0][k] * t + c.gust_phase[0][k])
+            for amp, omega, phase in zip(c.gust_amp[1:], c.gust_omega[1:], c.gust_phase[1:]):
+                gust = gust + amp[k] * ops.sin(omega[k] * t + phase[k])
+            total = total + gust if c.profile else gust
+        out.append(total)
+    return tuple(out)
+
+
+def load(t: Lane, c: SimpleNamespace, ops: Ops) -> tuple[Vec, Cols]:
+    """Attached load at ``t`` [s], as lanes: first moment ``m r`` [kg·m] and inertia about the origin [kg·m²] (columns)."""
+    m = ops.where(t >= c.load_attach, c.load_mass, 0.0)
     r = c.load_pos
-    moment = m * r
-    rr = np.sum(r * r, axis=-1)[..., None, None]
-    inertia = m[..., None] * (rr * np.eye(3) - r[..., :, None] * r[..., None, :])
-    return moment, inertia
+    rr = r[0] * r[0] + r[1] * r[1] + r[2] * r[2]
+    inertia = tuple(tuple(m * (rr - r[i] * r[j] if i == j else -(r[i] * r[j])) for i in range(3)) for j in range(3))
+    return (m * r[0], m * r[1], m * r[2]), inertia
+
+
+def body_torque(t: float, c: SimpleNamespace) -> np.ndarray:
+    """``torque`` as an array [N·m], shape ``(3,)`` (or ``(N, 3)`` for stacked coefficients)."""
+    ops = lanes.MATH if np.ndim(c.tq_start) == 0 else lanes.NUMPY
+    return lanes.join(torque(t, c, ops), ops)

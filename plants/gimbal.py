@@ -160,9 +160,9 @@ class GimbalBench(VectorPlant):
         """Inertia [kg·m²] about the pivot and first moment Σ m r [kg·m] of bar + vehicle (+ load), body axes."""
         I3, moment = c.I_body, c.first_moment
         if c.dist.has_load:
-            load_moment, load_inertia = disturbances.load_terms(t, c.dist)
-            I3 = _madd(I3, tuple(tuple(lanes.split(load_inertia[..., k, :], ops)) for k in range(3)))
-            moment = lanes.add(moment, lanes.split(load_moment, ops))
+            load_moment, load_inertia = disturbances.load(t, c.dist, ops)
+            I3 = _madd(I3, load_inertia)
+            moment = lanes.add(moment, load_moment)
         return I3, moment
 
     def _lanes(self, x: np.ndarray, c: SimpleNamespace | None) -> tuple[list[Lane], SimpleNamespace, Ops]:
@@ -222,7 +222,7 @@ class GimbalBench(VectorPlant):
         for torque, s in zip(torques, speed):
             tau = lanes.add(tau, lanes.scale(torque, c.k_f * s * s))  # thrust k_f Ω²
         if c.dist.active:
-            tau = lanes.add(tau, lanes.split(disturbances.body_torque(t, c.dist), ops))
+            tau = lanes.add(tau, disturbances.torque(t, c.dist, ops))
         if c.gyroscopic:
             tau = lanes.sub(tau, lanes.cross(w3, allocation.rotor_momentum(speed, c.spins, directions, c.rotor_inertia)))
         # Newton–Euler with q'' = 0 (body axes) gives the bias b_k = e_ak · H_k, with

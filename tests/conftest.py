@@ -80,7 +80,7 @@ def run_cli(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, s
 def run_cli_json(capsys: pytest.CaptureFixture[str], *argv: str) -> dict:
     """Run ``rig ARGV --json`` in-process and parse its stdout (asserts exit 0)."""
     code, out, err = run_cli(capsys, *argv, "--json")
-    assert code == 0, err
+    assert code == 0, err or out  # a run that stopped early prints its summary (stop_reason) on stdout
     return json.loads(out)
 
 

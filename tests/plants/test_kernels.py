@@ -7,6 +7,7 @@ Each comparison runs the same inputs through the compiled path and, inside
 from __future__ import annotations
 
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -76,12 +77,57 @@ def test_rhs_of_the_kernel_is_the_plants_f_at_random_points():
             assert np.allclose(k.rhs(0.4, x, u, k.params(p)), p.f(0.4, x, u, p.params), rtol=1e-12, atol=1e-12)
 
 
-def test_a_time_varying_disturbance_keeps_the_python_path():
-    """The disturbance torque is NumPy code on t (not lane equations): not traceable, so no kernel, and the reason is kept."""
-    plant = _plants("gimbal-quad.toml", extra=["plant.disturbances.torque.amplitude_nm=[0.1, 0.1, 0.15]"])[0]
-    assert kernels.kernel_for(plant) is None
-    assert "not traceable" in kernels.why_not["gimbal"]
-    assert Simulator(plant, 1e-3)._kernel is None
+DISTURBED = {  # each switches on mid-run, inside an RK4 step (1.2345 s is off the 1-ms grid)
+    "load": ["plant.disturbances.load.mass_kg=0.05", "plant.disturbances.load.position_m=[0.16, 0.1, -0.02]",
+             "plant.disturbances.load.attach_s=1.2345"],
+    "torque and gust": ["plant.disturbances.torque.amplitude_nm=[0.02, 0.02, 0.03]",
+                        "plant.disturbances.torque.omega_rad_s=[0.63, 0.63, 1.1]", "plant.disturbances.torque.start_s=1.2345",
+                        "plant.disturbances.gust.std_nm=[0.01, 0.0, 0.005]", "plant.disturbances.gust.components=5"],
+}
+
+
+@pytest.mark.parametrize("kind", list(DISTURBED))
+def test_a_time_varying_disturbance_compiles_and_matches_python(kind):
+    """The load and torque terms are lane equations on t: the disturbed gimbal has a kernel, and 2 s at 1 kHz across
+    the switch-on agree with the pure-Python path; the disturbance really moves the plant."""
+    def run(extra: list[str]) -> np.ndarray:
+        plant = _plants("gimbal-quad.toml", extra=extra)[0]
+        x0, u0 = plant.operating_point()
+        sim = Simulator(plant, 1e-3)
+        assert (sim._kernel is not None) == kernels._enabled, kernels.why_not
+        sim.x = x0 + np.linspace(0.02, 0.06, len(x0))
+        return _drive(sim, u0, 2000, 1e-3)
+
+    compiled = run(DISTURBED[kind])
+    with kernels.disabled():
+        python = run(DISTURBED[kind])
+    assert np.max(np.abs(compiled - python)) <= 1e-9 * max(1.0, np.max(np.abs(python)))
+    assert np.max(np.abs(compiled[:6] - run([])[:6])) > 1e-3  # joint angles and rates: the disturbance acts
+
+
+def test_equations_outside_the_lane_ops_keep_the_python_path_and_say_why():
+    """A plant whose rhs branches on a state value cannot be traced: no kernel, the reason kept, Python results."""
+    from plants.base import Signal, VectorPlant
+
+    class Bang(VectorPlant):
+        model = "bang"
+        states, inputs, outputs = (Signal("x", "m"),), (Signal("u", "m/s"),), (Signal("x", "m"),)
+
+        def coefficients(self, params):
+            return SimpleNamespace(rate=float(params))
+
+        def rhs(self, t, x, u, c):
+            return np.array([c.rate if x[0] < u[0] else -c.rate])  # a Python branch on a traced value
+
+        def out(self, t, x, u, c):
+            return x[..., :1]
+
+    plant = Bang(2.0)
+    sim = Simulator(plant, 1e-3)
+    assert sim._kernel is None and "not traceable" in kernels.why_not["bang"]
+    sim.set_input(np.array([0.5]))
+    sim.advance_to(0.1)
+    assert sim.x[0] == pytest.approx(0.2)
 
 
 @pytest.mark.parametrize("vector_trig", [True, False])
