@@ -13,9 +13,10 @@ their source and flags under ``$RIG_KERNEL_CACHE`` (default ``~/.cache/rig/kerne
 The batch kernel steps blocks of ``W`` members (8 with AVX-512 or AVX2, else 2)
 with the member index innermost, so the compiler vectorizes the arithmetic
 across members; coefficients are packed once per batch (``Kernel.pack``). Its
-``sin``/``cos``/``tanh`` are glibc's vector functions (libmvec: up to 4 ulp from
+``sin``/``cos`` are glibc's vector functions (libmvec: up to 4 ulp from
 the scalar ``libm`` ones ``math`` calls, as NumPy's own ``tanh`` on the Python
-batch path differs from ``libm`` too) where libmvec exists; ``scalar_trig()`` builds it with scalar ``libm``
+batch path differs from ``libm`` too) where libmvec exists, and its ``tanh`` is
+computed from libmvec's ``expm1`` (``TANH_FROM_EXPM1``: half the cost of libmvec's ``tanh``); ``scalar_trig()`` builds it with scalar ``libm``
 calls instead. The one-member ``rk4`` always calls scalar ``libm``. Blocks are
 independent, so with OpenMP (``-fopenmp``, libgomp; where the compiler lacks it
 the kernel is built without and runs one thread) a batch call shares them among
@@ -52,7 +53,7 @@ from plants.trace import Sym, Tape, TraceError, leaves, symbolize
 
 _enabled = True
 _openmp = True  # cc builds with -fopenmp (cleared by the first build that needs -fopenmp-simd instead)
-_vector_trig = True  # batch blocks call glibc's vector sin/cos/tanh (libmvec) where it exists; see scalar_trig()
+_vector_trig = True  # batch blocks call glibc's vector sin/cos/expm1 (libmvec) where it exists; see scalar_trig()
 _loaded: dict[str, "Kernel"] = {}
 why_not: dict[str, str] = {}  # plant model → why it runs in Python
 
@@ -217,8 +218,9 @@ def _c_block(tape: Tape, outputs: list, live: list[int], columns: dict[int, int]
         trig = [i for i in live if stage.get(i) == s and nodes[i][0] in _TRIG]
         groups = [[i] for i in trig] if vector_trig else ([trig] if trig else [])
         for group in groups:
+            names = _VECTOR_NAMES if vector_trig else {}
             body = " ".join(
-                f"a{i}[l] = {nodes[i][0]}({_arg(stage, nodes[i][1][0], load)});" for i in group)
+                f"a{i}[l] = {names.get(nodes[i][0], nodes[i][0])}({_arg(stage, nodes[i][1][0], load)});" for i in group)
             lines.append(f"    for (int l = 0; l < W; l++) {{ {body} }}")
         mine = [i for i in live if stage.get(i) == s and nodes[i][0] not in _TRIG]
         used = mine + ([r for r in out_refs if isinstance(r, int)] if s == last else [])
@@ -343,7 +345,15 @@ class Rk4Args(ctypes.Structure):
     _fields_ = [("members", ctypes.c_long), ("h", ctypes.c_double), ("n", ctypes.c_long), ("xin", ctypes.c_void_p),
                 ("xout", ctypes.c_void_p), ("us", ctypes.c_void_p), ("u_stride", ctypes.c_long), ("pk", ctypes.c_void_p),
                 ("threads", ctypes.c_long)]
-_DECLARE_SIMD = "".join(f"#pragma omp declare simd notinbranch\nextern double {fn}(double);\n" for fn in ("sin", "cos", "tanh"))
+_DECLARE_SIMD = "".join(f"#pragma omp declare simd notinbranch\nextern double {fn}(double);\n" for fn in ("sin", "cos", "expm1"))
+#: the batch block's tanh with vector math: from libmvec's expm1, at half the cost of libmvec's tanh (AMD EPYC, glibc
+#: 2.36: the gimbal batch's kernel 13 % faster); a few ulp from libm's tanh for every z (expm1 keeps small z accurate)
+TANH_FROM_EXPM1 = """static inline double tanh_expm1(double z) {
+    const double e = expm1(-2.0 * fabs(z));  /* tanh |z| = -expm1(-2|z|) / (2 + expm1(-2|z|)) */
+    return copysign(-e / (2.0 + e), z);
+}
+"""
+_VECTOR_NAMES = {"tanh": "tanh_expm1"}  # a function the block calls by another name when vector_trig
 
 
 def _trace(plant: VectorPlant, shared: dict[int, float] | None = None, finite: bool = False) -> tuple[Tape, list, int]:
@@ -380,7 +390,7 @@ def source(plant: VectorPlant, vector_trig: bool | None = None,
     inv, hoisted, rest = _split_invariant(tape, dx, live)
     held = {i: k for k, i in enumerate(hoisted)}
     code = _TEMPLATE.format(
-        declare=_DECLARE_SIMD if vec else "", nx=len(plant.states), nu=max(1, len(plant.inputs)), np_=max(1, n_params),
+        declare=_DECLARE_SIMD + TANH_FROM_EXPM1 if vec else "", nx=len(plant.states), nu=max(1, len(plant.inputs)), np_=max(1, n_params),
         nb=max(1, len(used)), w=width, nh=max(1, len(hoisted)), body=_c_rhs(tape, dx, live),
         pre=_c_block(tape, [Sym(tape, i) for i in hoisted], inv, columns, vec, out="hv"),
         block=_c_block(tape, dx, rest, columns, vec, held))

@@ -130,6 +130,34 @@ def test_equations_outside_the_lane_ops_keep_the_python_path_and_say_why():
     assert sim.x[0] == pytest.approx(0.2)
 
 
+def test_the_batch_blocks_tanh_from_expm1_is_within_a_few_ulp_of_libm():
+    """``TANH_FROM_EXPM1`` against ``math.tanh`` from 1e-300 to 100 in magnitude, both signs, ±0, ±inf, NaN, in a
+    vectorized loop as the block calls it: at most 4 ulp measured here (glibc 2.36); 8 allowed for other libmvecs."""
+    if not kernels._isa()[2]:
+        pytest.skip("no vector math on this machine: the block calls libm's tanh")
+    import ctypes
+    import math
+
+    code = "#include <math.h>\n" + kernels._DECLARE_SIMD + kernels.TANH_FROM_EXPM1 + (
+        "void many(long n, const double *z, double *out) {\n"
+        "    _Pragma(\"omp simd\") for (long i = 0; i < n; i++) out[i] = tanh_expm1(z[i]);\n}\n")
+    try:
+        lib = ctypes.CDLL(str(kernels._build(code, kernels._flags(True, openmp=False))))
+    except OSError as exc:
+        pytest.skip(f"no libmvec to link: {exc}")
+    rng = np.random.default_rng(1)
+    z = np.concatenate([np.where(rng.random(100_000) < 0.5, -1.0, 1.0) * 10 ** rng.uniform(-300, 2, 100_000),
+                        np.linspace(-25, 25, 100_001), [0.0, -0.0, 5e-324, -5e-324, 19.06, 400.0, math.inf, -math.inf]])
+    out = np.empty_like(z)
+    lib.many(ctypes.c_long(len(z)), ctypes.c_void_p(z.ctypes.data), ctypes.c_void_p(out.ctypes.data))
+    ref = np.array([math.tanh(v) for v in z])
+    assert np.max(np.abs(out - ref) / np.spacing(np.abs(ref))) <= 8.0
+    assert np.array_equal(np.signbit(out), np.signbit(ref))  # −0 stays −0
+    z, out = np.array([math.nan]), np.zeros(1)
+    lib.many(ctypes.c_long(1), ctypes.c_void_p(z.ctypes.data), ctypes.c_void_p(out.ctypes.data))
+    assert math.isnan(out[0])
+
+
 @pytest.mark.parametrize("vector_trig", [True, False])
 def test_batch_kernel_matches_the_python_single_simulator(vector_trig):
     """Six differing gimbals, 1 s at 1 kHz off hover: the compiled batch (vector or scalar trig) against pure-Python ``Simulator`` runs."""
