@@ -101,16 +101,16 @@ def _floats(values) -> tuple[float, ...]:
 
 def torque(t: Lane, c: SimpleNamespace, ops: Ops) -> Vec:
     """Profile + gust torque [N·m] about body x, y, z at time ``t`` [s], as lanes."""
-    on = ops.where(t >= c.tq_start, 1.0, 0.0) if c.profile else 0.0
-    out = []
-    for k in range(3):
-        total: Lane = on * c.tq_amp[k] * ops.sin(c.tq_omega[k] * t + c.tq_phase[k]) if c.profile else 0.0
-        if c.gust:
+    out: list[Lane] = [0.0, 0.0, 0.0]
+    if c.profile:
+        on = ops.where(t >= c.tq_start, 1.0, 0.0)
+        out = [on * c.tq_amp[k] * ops.sin(c.tq_omega[k] * t + c.tq_phase[k]) for k in range(3)]
+    if c.gust:
+        for k in range(3):
             gust = c.gust_amp[0][k] * ops.sin(c.gust_omega[0][k] * t + c.gust_phase[0][k])
             for amp, omega, phase in zip(c.gust_amp[1:], c.gust_omega[1:], c.gust_phase[1:]):
                 gust = gust + amp[k] * ops.sin(omega[k] * t + phase[k])
-            total = total + gust if c.profile else gust
-        out.append(total)
+            out[k] = out[k] + gust if c.profile else gust
     return tuple(out)
 
 
