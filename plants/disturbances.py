@@ -11,6 +11,7 @@ undisturbed one; ``body_torque`` is their array form for NumPy-written plants.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from types import SimpleNamespace
 
@@ -95,7 +96,7 @@ def coefficients(d: Disturbances) -> SimpleNamespace:
     )
 
 
-def _floats(values) -> tuple[float, ...]:
+def _floats(values: Iterable[float]) -> tuple[float, ...]:
     return tuple(float(v) for v in values)
 
 
