@@ -124,7 +124,7 @@ class TorqueMixer:
         Scalar math on the rotor path (it runs every control cycle); NumPy for the tilting layouts.
         """
         torque = torque_nm if type(torque_nm) is list else np.asarray(torque_nm, dtype=float).tolist()
-        demand = [float(torque[k]) for k in self._kept]
+        demand = [torque[k] for k in self._kept]
         comp = [sum(map(operator.mul, row, demand)) for row in self._gain_rows]
         base, limit, esc = self.base_thrust_n, self.max_thrust_n, self.esc
         for i in range(self.rotors):

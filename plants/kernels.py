@@ -214,11 +214,11 @@ def _c_block(tape: Tape, outputs: list, live: list[int], columns: dict[int, int]
     stored |= {i for i in stage if nodes[i][0] in _TRIG}
 
     lines = [f"    double a{i}[W];" for i in sorted(stored)]
+    names = _VECTOR_NAMES if vector_trig else {}
     for s in range(last + 1):
         trig = [i for i in live if stage.get(i) == s and nodes[i][0] in _TRIG]
         groups = [[i] for i in trig] if vector_trig else ([trig] if trig else [])
         for group in groups:
-            names = _VECTOR_NAMES if vector_trig else {}
             body = " ".join(
                 f"a{i}[l] = {names.get(nodes[i][0], nodes[i][0])}({_arg(stage, nodes[i][1][0], load)});" for i in group)
             lines.append(f"    for (int l = 0; l < W; l++) {{ {body} }}")
@@ -374,7 +374,7 @@ def source(plant: VectorPlant, vector_trig: bool | None = None,
     """C source of ``plant``'s kernel, its parameter count and the parameters the batch block reads (``pack``).
 
     ``TraceError`` if the equations cannot be traced. ``vector_trig`` (default:
-    the machine's ``_isa()``) makes the batch block call the vector ``sin``/``cos``/``tanh``.
+    the machine's ``_isa()``) makes the batch block call the vector ``sin``/``cos`` and ``TANH_FROM_EXPM1``.
     ``shared`` (coefficient index → value, ``plants.trace.leaves`` order) specializes
     the kernel: those coefficients become C literals (exact hex floats) folded
     into the arithmetic, and the tape uses the finite-value rules
@@ -402,7 +402,6 @@ def _cache_dir() -> Path:
 
 
 @functools.cache
-@functools.cache
 def cpu() -> tuple[str, frozenset[str]]:
     """This machine's CPU model name and feature flags (the first CPU of ``/proc/cpuinfo``; the machine type and no
     flags where there is none)."""
@@ -414,6 +413,7 @@ def cpu() -> tuple[str, frozenset[str]]:
     return fields.get("model name", platform.machine()), frozenset(fields.get("flags", "").split())
 
 
+@functools.cache
 def _isa() -> tuple[int, tuple[str, ...], bool]:
     """Batch block width ``W``, the ``-march`` flags that give it, and whether to try glibc's vector math (libmvec).
 

@@ -12,7 +12,7 @@ import pytest
 
 from drivers.ioboard import codec
 from experiments.sweep import SweepExperiment, SweepParams
-from plants import registry
+from plants import kernels, registry
 from rig import config, logread, rerunenv, session
 from rig.commands.run import build_experiment, interrupt_on_signals
 from rig.errors import ConfigError, LogError
@@ -74,7 +74,7 @@ def test_completed_log_is_self_describing(tmp_path, capsys) -> None:
     assert meta["experiment"]["params"]["freq_hz"] == [5.0]
     assert meta["plant"]["model"] == "linear" and meta["plant"]["params"]["den"] == [1.0, 8.0, 400.0]
     assert meta["software"]["rig"] and meta["summary"]["stop_reason"] == "completed"
-    assert meta["software"]["cpu"].split()[0]  # the CPU kind a replay's last bits depend on
+    assert meta["software"]["cpu"].startswith(kernels.cpu()[0])  # the CPU kind a replay's last bits depend on
     assert info["finalized"] is True and info["damage"] is None
     assert summary.duration_s == pytest.approx(PARAMS.approach_s * 2 + 0.2 + 0.5 + 0.4, abs=0.011)
 
