@@ -5,7 +5,7 @@ plant's own lane equations, so there is one written copy of each; the tape
 keeps each distinct operation once), emits C for ``f(t, x, u, p)`` — ``p`` the
 plant's coefficients flattened (``plants.trace.leaves``) — plus classical RK4
 over one member and over a batch of members, compiles it with ``cc -O3
--ffp-contract=off -fno-math-errno`` (no fused multiply-add, no fast-math: the
+-ffp-contract=off -fno-math-errno -fno-trapping-math`` (no fused multiply-add, no fast-math: the
 same IEEE operations in the same order as the Python path, so results agree to
 rounding) and loads it with ``ctypes``. Libraries are cached by the hash of
 their source and flags under ``$RIG_KERNEL_CACHE`` (default ``~/.cache/rig/kernels``).
@@ -60,8 +60,11 @@ why_not: dict[str, str] = {}  # plant model → why it runs in Python
 _BINARY = {"add": "+", "sub": "-", "mul": "*", "div": "/", "lt": "<", "gt": ">", "le": "<=", "ge": ">=", "eq": "==", "ne": "!="}
 _TRIG = ("sin", "cos", "tanh")
 # no fused multiply-add and no fast-math: the Python path's IEEE operations; -fno-math-errno only
-# lets cc treat sin/cos as pure (fuse sin + cos into sincos, which glibc computes bit for bit alike)
-_FLAGS = ["-O3", "-ffp-contract=off", "-fno-math-errno", "-fPIC", "-shared"]
+# lets cc treat sin/cos as pure (fuse sin + cos into sincos, which glibc computes bit for bit alike);
+# -fno-trapping-math only gives up the floating-point exception flags (nothing reads them): it lets cc
+# compute both sides of a clip/where and blend them, which vectorizes the blocks that hold one (gcc 12
+# left their divisions scalar; the gimbal batch's kernel 21 % faster, every value bit for bit the same)
+_FLAGS = ["-O3", "-ffp-contract=off", "-fno-math-errno", "-fno-trapping-math", "-fPIC", "-shared"]
 _D = ctypes.c_double
 _P = ctypes.c_void_p
 _L = ctypes.c_long

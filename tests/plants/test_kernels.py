@@ -6,6 +6,7 @@ Each comparison runs the same inputs through the compiled path and, inside
 
 from __future__ import annotations
 
+import ctypes
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -183,6 +184,38 @@ def test_batch_kernel_matches_the_python_single_simulator(vector_trig):
     python = np.array(python)
     assert len(np.unique(compiled[:, 3])) == 6
     assert np.max(np.abs(compiled - python)) <= 1e-9 * np.max(np.abs(python))
+
+
+@pytest.mark.parametrize("vector_trig", [True, False])
+def test_the_build_flags_change_no_value_against_a_strict_ieee_build(vector_trig):
+    """``-fno-trapping-math`` only gives up exception flags: the kernel built with ``_FLAGS`` steps, single and batch,
+    bit for bit as the same source built keeping trapping math, at states that put every joint past its stop (clip
+    and where both ways), spin the rotors backwards, and carry NaN and ±inf; with a load and a torque switching on."""
+    plant = _plants("gimbal-quad.toml", extra=["plant.outer.limit_rad=0.3", "plant.inner.limit_rad=0.2", "plant.bar.limit_rad=0.25",
+                                               "plant.outer.coulomb_nm=0.01", *DISTURBED["load"], *DISTURBED["torque and gust"]])[0]
+    code, n_params, used = kernels.source(plant, vector_trig)
+    strict = [f for f in kernels._flags(vector_trig) if f != "-fno-trapping-math"]
+    assert len(strict) == len(kernels._flags(vector_trig)) - 1
+    built = [kernels.Kernel(ctypes.CDLL(str(kernels._build(code, flags))), len(plant.states), len(plant.inputs), n_params, used,
+                            kernels._isa()[0], vector_trig) for flags in (kernels._flags(vector_trig), strict)]
+    rng = np.random.default_rng(7)
+    x0, u0 = plant.operating_point()
+    x = x0 + rng.normal(0.0, 0.6, (21, len(x0)))
+    x[:, 6:] *= rng.choice([-1.0, 1.0], (21, len(x0) - 6))
+    x[0, 0], x[1, 3], x[2, 4], x[3, 3] = np.nan, np.inf, -np.inf, -0.0
+    u = u0 + rng.normal(0.0, 80.0, (21, len(u0)))
+    u[4, 1] = np.nan
+    p = np.tile(built[0].params(plant), (21, 1))
+    results = []
+    for k in built:
+        batch = x.copy()
+        k.rk4_batch(1.2, 1e-3, 100, batch, u.copy(), k.pack(p))  # 1.2 s → 1.3 s: across both switch-ons
+        single = x.copy()
+        for row, inputs in zip(single, u):
+            k.rk4(1.2, 1e-3, 100, row, inputs.copy(), p[0].copy())
+        results.append(np.concatenate([batch, single]))
+    assert np.isnan(results[1]).any() and np.isfinite(results[1]).sum() > results[1].size // 2
+    assert np.array_equal(results[0].view(np.int64), results[1].view(np.int64))  # NaN payloads and ±0 included
 
 
 def test_a_batch_shared_among_threads_gives_one_threads_results_bit_for_bit():
