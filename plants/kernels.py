@@ -61,7 +61,8 @@ _BINARY = {"add": "+", "sub": "-", "mul": "*", "div": "/", "lt": "<", "gt": ">",
 _TRIG = ("sin", "cos", "tanh")
 # no fused multiply-add and no fast-math: the Python path's IEEE operations; -fno-math-errno only
 # lets cc treat sin/cos as pure (fuse sin + cos into sincos, which glibc computes bit for bit alike);
-# -fno-trapping-math only gives up the floating-point exception flags (nothing reads them): it lets cc
+# -fno-trapping-math only gives up the floating-point exception flags (rig reads none; NumPy clears them
+# before each operation it checks, so a flag a kernel leaves raises no warning): it lets cc
 # compute both sides of a clip/where and blend them, which vectorizes the blocks that hold one (gcc 12
 # left their divisions scalar; the gimbal batch's kernel 21 % faster, every value bit for bit the same)
 _FLAGS = ["-O3", "-ffp-contract=off", "-fno-math-errno", "-fno-trapping-math", "-fPIC", "-shared"]

@@ -189,7 +189,7 @@ def test_batch_kernel_matches_the_python_single_simulator(vector_trig):
 @pytest.mark.parametrize("vector_trig", [True, False])
 def test_the_build_flags_change_no_value_against_a_strict_ieee_build(vector_trig):
     """``-fno-trapping-math`` only gives up exception flags: the kernel built with ``_FLAGS`` steps, single and batch,
-    bit for bit as the same source built keeping trapping math, at states that put every joint past its stop (clip
+    bit for bit as the same source built keeping trapping math, at states that put joints past their stops (clip
     and where both ways), spin the rotors backwards, and carry NaN and ±inf; with a load and a torque switching on."""
     plant = _plants("gimbal-quad.toml", extra=["plant.outer.limit_rad=0.3", "plant.inner.limit_rad=0.2", "plant.bar.limit_rad=0.25",
                                                "plant.outer.coulomb_nm=0.01", *DISTURBED["load"], *DISTURBED["torque and gust"]])[0]
