@@ -7,6 +7,7 @@ Each comparison runs the same inputs through the compiled path and, inside
 from __future__ import annotations
 
 import ctypes
+import math
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -136,9 +137,6 @@ def test_the_batch_blocks_tanh_from_expm1_is_within_a_few_ulp_of_libm():
     vectorized loop as the block calls it: at most 4 ulp measured here (glibc 2.36); 8 allowed for other libmvecs."""
     if not kernels._isa()[2]:
         pytest.skip("no vector math on this machine: the block calls libm's tanh")
-    import ctypes
-    import math
-
     code = "#include <math.h>\n" + kernels._DECLARE_SIMD + kernels.TANH_FROM_EXPM1 + (
         "void many(long n, const double *z, double *out) {\n"
         "    _Pragma(\"omp simd\") for (long i = 0; i < n; i++) out[i] = tanh_expm1(z[i]);\n}\n")
