@@ -28,7 +28,8 @@ from typing import Any
 
 import numpy as np
 
-from rig import rerunenv, wellknown
+from rig import outputs, rerunenv, wellknown
+from rig.errors import OutputError
 
 TRANSFORM_PREFIX = "/tf/"
 ATTITUDE = "/attitude/"
@@ -38,6 +39,21 @@ SIDE_BY_SIDE_M = 1.0
 def has_display() -> bool:
     """An X or Wayland display to open the viewer on."""
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def live_recording(log_path: str | os.PathLike[str], overwrite: bool = False) -> Path | None:
+    """Where ``rig run --view`` records: None when a viewer opens (a display), else the log's name with ``.rrd``.
+
+    The path is checked as an output (``rig.outputs.check``, option ``--view``) before the run starts: not the log
+    itself (an ``--out`` ending in ``.rrd``), not a folder, not an existing file unless ``overwrite``.
+    """
+    if has_display():
+        return None
+    log = Path(log_path)
+    rrd = log.with_suffix(".rrd")
+    if rrd.absolute() == log.absolute():
+        raise OutputError("--view", rrd, "would be the log itself (--out ends in .rrd); give --out a .mcap name")
+    return outputs.check(rrd, "--view", overwrite)
 
 
 def entity_of_transform(topic: str) -> str:
@@ -111,16 +127,15 @@ def recording(application_id: str = "rig", recording_id: str | None = None) -> A
 
 
 class LiveView:
-    """The log writer process's viewer: opens a rerun viewer if there is a display, else streams into an ``.rrd``.
+    """The log writer process's viewer: streams into an ``.rrd``, or opens a rerun viewer.
 
-    ``options``: ``rrd`` (path of the file to write when there is no display,
-    or always if ``spawn`` is false), ``spawn`` (open a viewer when a display
-    is there), ``origin_ns`` (the run's t = 0, epoch ns), ``name``.
+    ``options``: ``rrd`` (path of the file to write, as ``live_recording`` gave it; None opens a viewer),
+    ``origin_ns`` (the run's t = 0, epoch ns), ``name``.
     """
 
     def __init__(self, options: Mapping[str, Any]) -> None:
         self.rec = recording(recording_id=options.get("name"))
-        if options.get("spawn", True) and has_display():
+        if options.get("rrd") is None:
             self.rec.spawn()
             self.target = "viewer"
         else:

@@ -59,6 +59,18 @@ def check(path: str | os.PathLike[str], option: str, overwrite: bool = False, su
     return target
 
 
+def distinct(paths: dict[str, str | os.PathLike[str] | None]) -> None:
+    """A one-line ``OutputError`` if two options (``{option: path or None}``) name the same file, before any work."""
+    seen: dict[Path, str] = {}
+    for option, path in paths.items():
+        if path is None:
+            continue
+        key = Path(path).resolve()
+        if key in seen:
+            raise OutputError(option, path, f"is also {seen[key]}'s file; give each output its own name")
+        seen[key] = option
+
+
 def temporary(target: Path, option: str) -> Path:
     """Create and return an empty, unique sibling of ``target`` to write into (mode from the umask)."""
     while True:

@@ -20,7 +20,8 @@ from pathlib import Path
 from typing import Any
 
 from identification import runplots
-from rig.errors import LogError
+from rig import outputs
+from rig.errors import LogError, OutputError
 from rig.logread import Log
 
 STYLE = """body{font-family:sans-serif;max-width:60rem;margin:2rem auto;padding:0 1rem;color:#222}
@@ -82,11 +83,22 @@ def _section(title: str, body: str) -> str:
     return f"<h2>{html.escape(title)}</h2>\n{body}\n"
 
 
-def write_report(log: Log, folder: Path) -> tuple[Path, list[str], dict[str, str]]:
-    """Write ``folder/index.html`` and its figures; returns (page, figures drawn, figures skipped with the reason)."""
-    folder.mkdir(parents=True, exist_ok=True)
+def write_report(log: Log, folder: Path, overwrite: bool = False) -> tuple[Path, list[str], dict[str, str]]:
+    """Write ``folder/index.html`` and its figures; returns (page, figures drawn, figures skipped with the reason).
+
+    Before anything is drawn, every file the report may write is checked (``rig.outputs.check``, option ``--out``):
+    without ``overwrite`` an existing one is refused (``OutputError``), whether or not this log draws that figure.
+    """
+    page = folder / "index.html"
+    candidates = _figures(log)
+    if page.exists() and not overwrite:
+        raise OutputError("--out", folder, "already holds a report (give --overwrite to replace it)")
+    if folder.exists():  # a new folder holds nothing to overwrite
+        for path in [page, *(folder / f"{name}{suffix}" for name, _ in candidates for suffix in runplots.FORMATS)]:
+            outputs.check(path, "--out", overwrite)
+    folder.mkdir(exist_ok=True)
     drawn, skipped, figures = [], {}, []
-    for name, draw in _figures(log):
+    for name, draw in candidates:
         try:
             fig, caption = draw()
         except (LogError, ValueError, KeyError) as exc:
@@ -119,7 +131,6 @@ def write_report(log: Log, folder: Path) -> tuple[Path, list[str], dict[str, str
                   if r["level"] in ("warning", "error")]
     parts.append(_section("Health", _table(rows, ("device", "counter", "value")) +
                           (_table(events, ("t [s]", "level", "kind", "message")) if events else "<p>no warning or error events</p>")))
-    page = folder / "index.html"
     page.write_text(f"<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{html.escape(title)}</title>"
                     f"<style>{STYLE}</style></head><body>\n" + "\n".join(parts) + "</body></html>\n", encoding="utf-8")
     return page, drawn, skipped

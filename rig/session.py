@@ -35,7 +35,7 @@ from drivers.device import ChannelSpec, DeviceSample
 from drivers.transport import Reconnectable, wait_readable
 from plants import kernels
 from plants import registry as plant_registry
-from rig import attitude, realtime, schema
+from rig import attitude, liveview, realtime, schema
 from rig.backends import VIRTUAL_BACKENDS, Backend, open_backend
 from rig.columns import ColumnChannel
 from rig.config import RigConfig
@@ -475,9 +475,10 @@ def run(
     n_cycles = math.floor(plan.duration_s * cfg.rate_hz) + 1
     plant = plant_registry.build(cfg.plant)
     recorder = TimingRecorder(period_ns)
+    rrd = liveview.live_recording(out_path, overwrite) if view else None
     log = LogWriter(out_path, blocking=backend_name in VIRTUAL_BACKENDS, overwrite=overwrite)
     if view:
-        log.view({"rrd": str(Path(out_path).with_suffix(".rrd")), "name": Path(out_path).stem})
+        log.view({"rrd": None if rrd is None else str(rrd), "name": Path(out_path).stem})
     spec = cfg.plant
     log.metadata("rig", {"source": source, "name": cfg.name, "document": document})
     log.metadata("experiment", {"name": experiment.name, **experiment.describe(), "checked_plan": schema.dump(plan)})

@@ -4,7 +4,8 @@ Runs the stepped-sine sweep of ``rigs/helicopter.toml`` (range 1 of seed 003's
 refined elevation models) on the lockstep backend, computes the measured Bode
 points and a fitted second-order model, and writes the log, a Bode plot and
 the points and model as JSON into ``DIR``. ``DIR`` is created if missing (its
-parent must exist); files already in it are replaced only with ``--overwrite``.
+parent must exist; removed again if the demo fails before writing into it); files already in it are replaced only
+with ``--overwrite``.
 """
 
 from __future__ import annotations
@@ -40,8 +41,18 @@ def main(args: argparse.Namespace) -> int:
         raise OutputError("--out", out, f"folder {out.parent} does not exist (it is not created for you)")
     if out.exists() and not out.is_dir():
         raise OutputError("--out", out, "is a file, not a folder")
-    log, plot, points = out / "demo-sweep.mcap", out / "demo-bode.png", out / "demo-bode.json"
+    created = not out.exists()
     out.mkdir(exist_ok=True)
+    try:
+        return _sweep_and_identify(args, out)
+    finally:
+        if created and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()  # a demo that failed before writing anything leaves no folder behind
+
+
+def _sweep_and_identify(args: argparse.Namespace, out: Path) -> int:
+    """The demo's run, identification and files in the folder ``out``; the exit code."""
+    log, plot, points = out / "demo-sweep.mcap", out / "demo-bode.png", out / "demo-bode.json"
     for path in (log, plot, points):
         outputs.check(path, "--out", args.overwrite)
     code = run.main(argparse.Namespace(experiment="sweep", rig=args.rig, overrides=args.overrides, backend="lockstep",

@@ -67,11 +67,12 @@ def bode_plot(ident: SweepIdentification, path: str | Path, title: str, overwrit
 
 
 def check_outputs(args: argparse.Namespace) -> None:
-    """Refuse ``--plot``, ``--plant-out`` and ``--mat`` paths that cannot be written, before any work."""
+    """Refuse ``--plot``, ``--plant-out`` and ``--mat`` paths that cannot be written, or that name one file, before any work."""
+    outputs.distinct({"--plot": args.plot, "--plant-out": args.plant_out, "--mat": args.mat})
     if args.plot:
         outputs.check(args.plot, "--plot", args.overwrite, outputs.plot_suffixes())
     if args.plant_out:
-        outputs.check(args.plant_out, "--plant-out", args.overwrite)
+        outputs.check(args.plant_out, "--plant-out", args.overwrite, (".toml",))
     if args.mat:
         outputs.check(args.mat, "--mat", args.overwrite, (".mat",))
 
@@ -87,7 +88,7 @@ def write_exports(args: argparse.Namespace, result: dict[str, Any], ident: Sweep
         names = [f.rpartition("_")[0] or f for f in (rec.input_field, rec.output_field)]
         text = export.plant_toml(ident.fit, input=names[0], output=names[1], input_unit=_units(rec.input_field), output_unit=_units(rec.output_field))
         header = f"# fitted by `rig identify {args.log} --order {result['model']['order']}{' --delay' if args.delay else ''}`\n"
-        outputs.write(args.plant_out, "--plant-out", args.overwrite, lambda p: p.write_text(header + text))
+        outputs.write(args.plant_out, "--plant-out", args.overwrite, lambda p: p.write_text(header + text), (".toml",))
         result["plant_out"] = args.plant_out
     if args.mat:
         outputs.write(args.mat, "--mat", args.overwrite, lambda p: export.save_mat(ident.fit, p), (".mat",))

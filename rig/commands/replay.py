@@ -51,6 +51,7 @@ def print_report(report: dict[str, Any]) -> None:
 
 def main(args: argparse.Namespace) -> int:
     """Handler of ``rig replay``."""
+    outputs.distinct({"--out": args.out, "--plot": args.plot})
     if args.out:
         outputs.check(args.out, "--out", args.overwrite)
     if args.plot:

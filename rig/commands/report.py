@@ -15,7 +15,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("report", help="write an HTML report of a run (figures as PNG and SVG) from its log")
     p.add_argument("log", help="MCAP log of `rig run`")
     p.add_argument("--out", metavar="DIR", help="folder for index.html and the figures (default: LOG without .mcap, + -report)")
-    p.add_argument("--overwrite", action="store_true", help="write into DIR even if it holds a report already")
+    p.add_argument("--overwrite", action="store_true", help="replace the files of a report in DIR (index.html, the figures)")
     p.add_argument("--json", action="store_true", help="print what was written as JSON")
     p.set_defaults(func=main)
 
@@ -27,11 +27,9 @@ def main(args: argparse.Namespace) -> int:
     folder = Path(args.out) if args.out else Path(args.log).with_name(Path(args.log).stem + "-report")
     if folder.exists() and not folder.is_dir():
         raise OutputError("--out", folder, "is a file, not a folder")
-    if (folder / "index.html").exists() and not args.overwrite:
-        raise OutputError("--out", folder, "already holds a report (give --overwrite to replace it)")
     if not folder.parent.is_dir():
         raise OutputError("--out", folder, "its folder does not exist")
-    page, drawn, skipped = write_report(logread.read(args.log), folder)
+    page, drawn, skipped = write_report(logread.read(args.log), folder, args.overwrite)
     if args.json:
         print_json({"page": str(page), "figures": drawn, "skipped": skipped})
     else:

@@ -199,3 +199,63 @@ def test_a_log_writer_left_by_an_exception_removes_its_file(tmp_path) -> None:
             log.metadata("rig", {"name": "x"})
             raise ValueError("setup failed")
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.fixture
+def no_display(monkeypatch):
+    """No X or Wayland display: ``rig run --view`` records into OUT.rrd."""
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+
+
+def test_the_live_recording_is_an_output_like_any_other(tmp_path, capsys, no_display) -> None:
+    out, rrd = tmp_path / "run.mcap", tmp_path / "run.rrd"
+    rrd.write_text("precious")
+    code, _, err = run(capsys, out, "--view")
+    assert code == 2 and one_line(err) == f"rig run: error: --view {rrd}: already exists (give --overwrite to replace it)"
+    assert rrd.read_text() == "precious" and not out.exists()  # refused before the run
+    code, _, err = run(capsys, out, "--view", "--overwrite")
+    assert code == 0, err
+    assert rrd.read_bytes()[:4] == b"RRF2" and logread.read(out).finalized
+
+
+def test_a_live_recording_that_would_be_the_log_or_a_folder_is_refused(tmp_path, capsys, no_display) -> None:
+    same = tmp_path / "run.rrd"
+    code, _, err = run(capsys, same, "--view")
+    assert code == 2 and one_line(err) == (f"rig run: error: --view {same}: would be the log itself (--out ends in .rrd); "
+                                           "give --out a .mcap name")
+    (tmp_path / "folder.rrd").mkdir()
+    code, _, err = run(capsys, tmp_path / "folder.mcap", "--view")
+    assert code == 2 and one_line(err).endswith(f"--view {tmp_path / 'folder.rrd'}: is a folder; give a file name")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["folder.rrd"] and not any((tmp_path / "folder.rrd").iterdir())
+
+
+def test_a_report_never_replaces_a_figure_in_its_folder_without_overwrite(tmp_path, capsys) -> None:
+    folder = tmp_path / "rep"
+    folder.mkdir()
+    figure = folder / "loop-timing.svg"  # a file a report writes, in a folder that holds no report
+    figure.write_text("precious")
+    code, _, err = run_cli(capsys, "report", REFERENCE, "--out", folder)
+    assert code == 2 and one_line(err).endswith(f"--out {figure}: already exists (give --overwrite to replace it)")
+    assert sorted(p.name for p in folder.iterdir()) == ["loop-timing.svg"] and figure.read_text() == "precious"
+
+
+def test_two_outputs_of_one_command_may_not_share_a_file(tmp_path, capsys) -> None:
+    same = tmp_path / "model.toml"
+    code, _, err = run_cli(capsys, "identify", REFERENCE, "--plant-out", same, "--plot", same)
+    assert code == 2 and one_line(err).endswith(f"--plant-out {same}: is also --plot's file; give each output its own name")
+    code, _, err = run_cli(capsys, "replay", REFERENCE, "--mode", "open-loop", "--out", tmp_path / "r.png", "--plot", tmp_path / "." / "r.png")
+    assert code == 2 and "is also --out's file" in one_line(err)
+    code, _, err = run_cli(capsys, "identify", REFERENCE, "--plant-out", tmp_path / "model.txt")
+    assert code == 2 and "unknown file type ('.txt'); use one of .toml" in one_line(err)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_demo_that_fails_before_writing_leaves_no_folder(tmp_path, capsys) -> None:
+    out = tmp_path / "demo"
+    code, _, err = run_cli(capsys, "demo", "--out", out, "--set", "nosuch.key=1")
+    assert code == 2 and "nosuch" in one_line(err)
+    assert list(tmp_path.iterdir()) == []
+    out.mkdir()  # a folder that was there stays
+    code, _, _ = run_cli(capsys, "demo", "--out", out, "--set", "nosuch.key=1")
+    assert code == 2 and out.is_dir()
