@@ -32,7 +32,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``rig`` console script."""
-    parser = build_parser()
+    try:
+        parser = build_parser()  # imports every command's modules (NumPy, SciPy …): seconds in which Ctrl-C may come
+    except KeyboardInterrupt:
+        print("rig: interrupted", file=sys.stderr)
+        return 130
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)

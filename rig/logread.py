@@ -188,8 +188,10 @@ def _decode_meta(data: dict[str, str]) -> dict[str, Any]:
 
 
 def read_bytes(path: str | Path) -> bytes:
-    """The whole file at ``path`` (``LogError`` in one line if it is missing, a folder or unreadable)."""
+    """The whole file at ``path`` (``LogError`` in one line if it is missing, a folder, not a regular file or unreadable)."""
     path = Path(path)
+    if path.exists() and not path.is_dir() and not path.is_file():  # a FIFO or a device would block or never end
+        raise LogError(f"{path}: is not a regular file (a pipe or a device?), not a log file")
     try:
         return path.read_bytes()
     except FileNotFoundError:

@@ -342,9 +342,13 @@ class _Walk:
             self.check_summary(found, pos)
 
     def check_summary(self, footer: Footer, pos: int) -> None:
-        """Trust the summary's schemas and channels only if the footer's CRC over it matches."""
+        """Trust the summary's schemas and channels only if the footer's CRC over it matches (and its offset is sane)."""
         start = footer.summary_start or pos
-        if footer.summary_crc and zlib.crc32(self.data[start:pos + RECORD_HEADER.size + 16]) != footer.summary_crc:
+        if start > pos:  # the footer's own offset is damaged: only the footer is known bad
+            self.scan.damage.append(Damage(pos, pos + FOOTER_BYTES, f"footer gives the summary an offset ({start}) past "
+                                                                    "the footer itself (summary not used)"))
+            self.summary = []
+        elif footer.summary_crc and zlib.crc32(self.data[start:pos + RECORD_HEADER.size + 16]) != footer.summary_crc:
             self.scan.damage.append(Damage(start, pos + FOOTER_BYTES, "summary section failed its CRC (not used)"))
             self.summary = []
         self.scan.finalized = True

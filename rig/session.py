@@ -79,11 +79,12 @@ class RunSummary:
     """What a run did: ``stop_reason`` (completed | aborted | prearm_failed | device_stale | envelope_trip | estop |
     board_watchdog | loop_stall | interrupted | error),
     ``stop_detail`` (which device or channel, and why), the experiment's ``metrics``;
-    ``speed_x`` is simulated (or real) seconds per wall second."""
+    ``speed_x`` is simulated (or real) seconds per wall second; ``log`` is None when the run stopped before its
+    devices were open (no log is written then, and an existing file at the path is left as it was)."""
 
     experiment: str
     backend: str
-    log: str
+    log: str | None
     stop_reason: str
     stop_detail: str
     metrics: dict[str, Any]
@@ -556,6 +557,8 @@ def run(
         if cycle is not None:  # after the backend closed (outputs safe), whatever the log does
             cycle.log_samples()  # a run that ended between a cycle's read and its write: those samples too
             cycle.drain_control_events()
+            cycle.event("info", "outputs_safe", "outputs commanded to their safe values as the devices closed: "
+                        + ", ".join(f"{channel} {value:g}" for channel, value in cycle.safe.items()))
         if run_log is not None:
             run_log.event(backend.clock.now_ns(), "info", "stop", f"stopped: {stop}" + (f" ({stop_detail})" if stop_detail else ""))
             run_log.flush_blocks()
@@ -564,7 +567,7 @@ def run(
         summary = RunSummary(
             experiment=experiment.name,
             backend=backend_name,
-            log=out_path,
+            log=out_path if log.committed else None,
             stop_reason=stop,
             stop_detail=stop_detail,
             metrics=metrics,

@@ -161,7 +161,7 @@ def main(args: argparse.Namespace) -> int:
             f"{summary.experiment} on {summary.backend}: {summary.stop_reason}, {summary.cycles} cycles, "
             f"{summary.duration_s:.1f} s in {summary.wall_s:.2f} s wall ({summary.speed_x:.1f}× real time), "
             f"start error p99 {t.start_error_p99_ns / 1e3:.1f} µs, overruns {t.overruns}, "
-            f"saturated {summary.saturated_cycles} → {summary.log}"
+            f"saturated {summary.saturated_cycles} → {summary.log or 'no log (stopped before the devices were open)'}"
         )
         if summary.stop_detail:
             print(f"stop: {summary.stop_reason}: {summary.stop_detail}")

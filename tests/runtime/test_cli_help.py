@@ -35,3 +35,15 @@ def test_help_exits_0_with_a_usage_text(path: tuple[str, ...], flag: str, capsys
     out, err = capsys.readouterr()
     assert info.value.code == 0, err
     assert out.startswith(f"usage: rig {' '.join(path)}".rstrip()) and len(out.splitlines()) > 3
+
+
+def test_ctrl_c_while_the_commands_load_is_one_line_and_exit_130(monkeypatch, capsys) -> None:
+    """The first seconds of every command import its modules (NumPy, SciPy …): a Ctrl-C then is not a traceback."""
+    import rig.cli
+
+    def interrupted() -> argparse.ArgumentParser:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(rig.cli, "build_parser", interrupted)
+    assert rig.cli.main(["info", "x.mcap"]) == 130
+    assert capsys.readouterr().err == "rig: interrupted\n"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import random
 from io import BytesIO
 from pathlib import Path
@@ -235,3 +236,25 @@ def test_folders_and_non_logs_are_one_line_errors(tmp_path, capsys) -> None:
     junk.write_bytes(bytes(range(256)) * 40)
     code, _, err = run_cli(capsys, "info", junk)
     assert code == 2 and "not a readable MCAP log" in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_damaged_summary_offset_in_the_footer_is_reported_inside_the_file(small_log, tmp_path, capsys) -> None:
+    path, data = small_log
+    footer = len(data) - 8 - RECORD_HEADER.size - 20  # the footer record before the closing magic
+    assert data[footer] == 0x02
+    damaged = bytearray(data)
+    damaged[footer + RECORD_HEADER.size + 5] ^= 0xFF  # a high byte of summary_start: far past the end of the file
+    target = tmp_path / "footer.mcap"
+    target.write_bytes(bytes(damaged))
+    log = logread.read(target)
+    assert messages(log) == messages(logread.read(path)) and log.finalized  # nothing is lost: only the summary is unused
+    [damage] = log.damaged
+    assert (damage.start, damage.end) == (footer, footer + RECORD_HEADER.size + 20)
+    assert damage.what.startswith("footer gives the summary an offset (") and "past the footer itself" in damage.what
+
+
+def test_a_pipe_is_refused_in_one_line_instead_of_read_forever(tmp_path, capsys) -> None:
+    fifo = tmp_path / "fifo.mcap"
+    os.mkfifo(fifo)
+    code, _, err = run_cli(capsys, "info", fifo)
+    assert code == 2 and err.strip() == f"rig info: error: {fifo}: is not a regular file (a pipe or a device?), not a log file"

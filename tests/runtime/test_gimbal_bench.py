@@ -134,7 +134,7 @@ def test_a_silent_imu_stops_the_run_naming_it_while_the_board_still_answers(tmp_
     board = summary.device_stats["ioboard"]
     assert board["samples"] == summary.cycles and board["timeouts"] == 0  # the other device kept answering
     assert log.finalized and log.meta("summary")["stop_reason"] == "device_stale"
-    assert [r["kind"] for _, r in log.channel("/events").messages][-2] == "device_stale"
+    assert [r["kind"] for _, r in log.channel("/events").messages][-3:] == ["device_stale", "outputs_safe", "stop"]
 
 
 def test_a_silent_board_stops_the_run_naming_it_while_the_imu_streams(tmp_path) -> None:

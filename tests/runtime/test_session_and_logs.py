@@ -66,7 +66,7 @@ def test_completed_log_is_self_describing(tmp_path, capsys) -> None:
     assert topics["/sensors"]["layout"] == "rows" and topics["/sensors"]["schema"] == "rig.Sensors"
     assert topics["/sensors"]["messages"] == summary.cycles  # one Protobuf message per sample
     assert all(topics[j]["messages"] == summary.cycles and topics[j]["schema"] == "foxglove.FrameTransform" for j in joints)
-    assert topics["/events"]["schema"] == "foxglove.Log" and topics["/events"]["samples"] == 3  # start, armed, stop
+    assert topics["/events"]["schema"] == "foxglove.Log" and topics["/events"]["samples"] == 4  # start, armed, outputs_safe, stop
     assert "elevation_rad" in topics["/sensors"]["fields"]
     assert info["timing"]["cycles"] == summary.cycles and info["timing"]["overruns"] == 0
     meta = info["metadata"]
@@ -87,8 +87,10 @@ def test_ctrl_c_makes_outputs_safe_and_finalizes_the_log(tmp_path) -> None:
     assert log.finalized and log.damage is None
     # cycle 30 read its board sample before the interrupt (samples are logged after a cycle's write): logged too
     assert log.channel("/devices/ioboard/sample").rows == 31 and log.channel("/sensors").rows == 30
-    kinds = [r["kind"] for _, r in log.channel("/events").messages]
-    assert kinds == ["start", "armed", "interrupted", "stop"]
+    events = [r for _, r in log.channel("/events").messages]
+    assert [r["kind"] for r in events] == ["start", "armed", "interrupted", "outputs_safe", "stop"]
+    # the log says what the devices were left at: each command channel's safe value, after the interrupt
+    assert events[3]["message"].endswith(": motor 0")
     assert log.meta("summary")["stop_reason"] == "interrupted"
     # Closing the backend sent COMMAND with ENABLE clear: the board drives its configured safe values (0 mV).
     board = backend.emulators["ioboard"]
@@ -121,7 +123,7 @@ def test_sigterm_and_sighup_make_outputs_safe_and_finalize_like_ctrl_c(tmp_path,
     log = logread.read(out)
     assert log.finalized and log.damage is None
     assert log.channel("/sensors").rows == log.channel("/commands").rows == 31
-    assert [r["kind"] for _, r in log.channel("/events").messages] == ["start", "armed", "interrupted", "stop"]
+    assert [r["kind"] for _, r in log.channel("/events").messages] == ["start", "armed", "interrupted", "outputs_safe", "stop"]
     assert log.meta("summary")["stop_reason"] == "interrupted"
     board = backend.emulators["ioboard"]
     assert board.outputs_raw[:2] == [0, 0] and not board.enabled
@@ -220,3 +222,18 @@ def test_lockstep_logs_in_blocks_of_at_least_250_rows_and_wall_clock_runs_in_qua
     summary, out, _ = run_lockstep(tmp_path, params=SweepParams(freq_hz=[5.0], amplitude=0.5, periods=2, settle_s=5.0))
     assert summary.cycles > 500 and max(sizes) == 250 and sum(sizes) == summary.cycles  # a staggered first block, then 250s, then the rest
     assert logread.read(out).channel("/sensors").rows == summary.cycles
+
+
+def test_ctrl_c_while_the_devices_open_names_no_log(tmp_path, monkeypatch) -> None:
+    """Interrupted before the backend is open, a run writes no log and says so (an existing file stays as it was)."""
+    cfg, doc = config.load(HELICOPTER, FAST)
+    out = tmp_path / "run.mcap"
+    out.write_bytes(b"an earlier run")
+
+    def opening(*args, **kwargs):
+        raise KeyboardInterrupt  # Ctrl-C during the handshakes
+
+    monkeypatch.setattr(session, "open_backend", opening)
+    summary = session.run(cfg, doc, SweepExperiment(PARAMS, registry.build(cfg.plant)), "lockstep", str(out), overwrite=True)
+    assert summary.stop_reason == "interrupted" and summary.log is None and summary.cycles == 0
+    assert out.read_bytes() == b"an earlier run" and sorted(p.name for p in tmp_path.iterdir()) == ["run.mcap"]

@@ -178,10 +178,11 @@ def test_rig_estop_from_another_terminal_stops_the_run_safely_and_latches_the_ri
     log = logread.read(out)
     assert log.finalized
     events = [r for _, r in log.channel("/events").messages]
-    assert [e["kind"] for e in events][-2:] == ["estop", "stop"]
+    assert [e["kind"] for e in events][-3:] == ["estop", "outputs_safe", "stop"]
     commands = log.channel("/commands")
     t_last = commands.times_ns()[-1]
-    assert events[-2]["t_ns"] - t_last <= 3 * 10_000_000  # stopped at the next cycle boundary (100-Hz loop), then safe
+    assert events[-3]["t_ns"] - t_last <= 3 * 10_000_000  # stopped at the next cycle boundary (100-Hz loop) …
+    assert events[-2]["t_ns"] >= events[-3]["t_ns"]  # … then the outputs were made safe
     refused = tmp_path / "refused.mcap"
     code, _, err = run_cli(capsys, "run", "sweep", "--rig", HELICOPTER, "--backend", "emulated", "--out", refused)
     assert code == 2 and "helicopter-3dof is e-stopped since" in err and "`rig estop --clear --rig" in err and not refused.exists()
