@@ -36,6 +36,7 @@ from rig.logread import Log
 RECORD = "/experiment/sweep"
 SEGMENTS_PER_WINDOW = 4  # chirp: Welch segment ≈ window / 4 (a power of two)
 TARGETS = ("plant", "loop")
+MAX_MISSING_FRACTION = 0.01  # a window missing rows for longer than this share of it is left out (complete_windows)
 
 
 @dataclass(frozen=True)
@@ -68,13 +69,22 @@ class SweepRecord:
     def complete_windows(self) -> list[SineSegment]:
         """The windows (frequency [Hz], start, stop [s]) that the log holds completely.
 
-        A window cut short (a run that stopped early, a truncated log) is left
-        out rather than analysed over a fraction of its length.
+        A window cut short (a run that stopped early, a truncated log), or with rows missing inside it for more than
+        ``MAX_MISSING_FRACTION`` of its length (a hole: chunks of a damaged log lost), is left out rather than
+        analysed over a fraction of its length. A loop that skipped a tick or two after an overrun stays far below.
         """
         if len(self.t) < 2:
             return []
-        last = self.t[-1] + 1.5 * self.sample_period_s
-        return [w for w in self.windows if w.t_stop_s <= last and w.t_start_s >= self.t[0]]
+        period = self.sample_period_s
+        last = self.t[-1] + 1.5 * period
+        gaps = np.flatnonzero(np.diff(self.t) > 1.5 * period)
+        holes = [(self.t[k], self.t[k + 1]) for k in gaps]  # (last row before, first row after) [s]
+
+        def missing_s(w: SineSegment) -> float:
+            return sum(max(0.0, min(b, w.t_stop_s) - max(a, w.t_start_s) - period) for a, b in holes)
+
+        return [w for w in self.windows if w.t_stop_s <= last and w.t_start_s >= self.t[0]
+                and missing_s(w) <= MAX_MISSING_FRACTION * (w.t_stop_s - w.t_start_s)]
 
 
 def is_sweep_log(log: Log) -> bool:

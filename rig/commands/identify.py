@@ -10,7 +10,7 @@ from identification import export, plot
 from identification.logid import SweepIdentification, identification_report, identify_sweep, parse_order
 from rig import logread, outputs
 from rig.commands._common import add_overwrite_argument, print_json
-from rig.errors import ConfigError
+from rig.errors import ConfigError, LogError
 
 
 def add_order_argument(parser: argparse.ArgumentParser, default: str = "0/2") -> None:
@@ -53,7 +53,12 @@ def analyse(path: str, order: tuple[int, int] | None = (0, 2), fit_delay: bool =
     if not 0.0 <= min_coherence <= 1.0:
         raise ConfigError("--min-coherence", f"must be in [0, 1], got {min_coherence}")
     log = logread.read(path)
-    ident = identify_sweep(log, order=order, fit_delay=fit_delay, min_coherence=min_coherence, target=target)
+    try:
+        ident = identify_sweep(log, order=order, fit_delay=fit_delay, min_coherence=min_coherence, target=target)
+    except LogError as exc:
+        if log.damage is None:
+            raise
+        raise LogError(f"{exc} (the log is damaged: {log.damage}; windows it cut short or holed were left out)") from None
     result = {"log": path, "damage": log.damage, **identification_report(ident)}
     return result, ident, f"{ident.record.input_field} → {ident.record.output_field}"
 
@@ -116,6 +121,8 @@ def main(args: argparse.Namespace) -> int:
 def print_points(result: dict[str, Any], title: str) -> None:
     """The measured points and the fitted model as a small text report on stdout."""
     bode, model = result["frf"], result["model"]
+    if result.get("damage"):
+        print(f"log damaged: {result['damage']}; windows it cut short or holed are left out")
     print(f"{len(bode['freq_hz'])} Bode points, {title} (as sampled; coherence ≥ {result['min_coherence']} fitted)")
     for f, m, ph, c in zip(bode["freq_hz"], bode["mag_db"], bode["phase_deg"], bode["coherence"]):
         print(f"  {f:10.4g} Hz  {m:8.3f} dB  {ph:8.2f}°  coherence {c:.4f}")
