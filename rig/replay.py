@@ -146,20 +146,24 @@ def replay(path: str, mode: str, out: str | None = None, *, plant_path: str | No
                               metadata={"replay": record})
         wall_s = time.perf_counter() - started
         replayed = logread.read(target)
+    until = replaycompare.intact_until_ns(source.log)
     report: dict[str, Any] = {
         "source": path, "mode": mode, "plant": record["plant"], "overrides": record["overrides"], "experiment": summary.experiment,
         "backend": summary.backend, "log": out, "stop_reason": summary.stop_reason, "stop_detail": summary.stop_detail,
         "cycles": summary.cycles, "duration_s": summary.duration_s, "wall_s": wall_s,
         "speed_x": summary.duration_s / wall_s if wall_s > 0 else float("inf"),
+        "damage": source.log.damage, "compared_up_to_s": None if until is None else until * 1e-9,
+        # a damaged log's replay that ran out of logged data (devices gone stale at its hole or end) did not fail
+        "stopped_by_damage": until is not None and summary.stop_reason != "completed" and summary.duration_s * 1e9 >= until,
     }
     if mode == "controller":
-        errors = replaycompare.command_errors(source.log, replayed, source.specs)
+        errors = replaycompare.command_errors(source.log, replayed, source.specs, until)
         report["max_abs_command_error"] = {name: e["written"] for name, e in errors.items()}
         report["max_abs_requested_error"] = {name: e["requested"] for name, e in errors.items()}
         report["exact"] = all(e["written"] == 0.0 and e["requested"] == 0.0 for e in errors.values())
         report["differing_channels"] = [name for name, e in errors.items() if e["written"] or e["requested"]]
     else:
-        channels = replaycompare.sensor_fits(source.log, replayed, source.specs, cfg.rate_hz)
+        channels = replaycompare.sensor_fits(source.log, replayed, source.specs, cfg.rate_hz, until)
         report["channels"] = channels
         report["min_fit_percent"], report["worst_channel"] = replaycompare.min_fit(channels)
     if mode == "closed-loop":

@@ -2,7 +2,7 @@
 
 Both logs are read through ``rig.logread``; rows are matched by their cycle
 time (``t_ns``), so a replay that stopped early is compared on the cycles both
-have. The fit is the NRMSE fit % of ``identification.validation``
+have, and a damaged source log only up to its first hole (``intact_until_ns``). The fit is the NRMSE fit % of ``identification.validation``
 (``100 (1 − ‖y − ŷ‖ / ‖y − ȳ‖)``, y measured, ŷ replayed); a channel whose
 measured values are constant has no fit (None) and is scored by its largest
 error alone. The time alignment is the lag (in cycles, within ± ``MAX_LAG``)
@@ -24,9 +24,33 @@ from rig.session import field_name
 MAX_LAG = 5  # cycles searched either side for the time alignment
 
 
-def matched_rows(original: Any, replayed: Any, topic: str) -> tuple[np.ndarray, np.ndarray]:
-    """Indices into ``original`` and ``replayed`` channel ``topic`` of the cycles both logged (equal ``t_ns``)."""
+HOLE_INTERVALS = 3.0  # rows further apart than this many of a channel's median intervals: rows lost between them
+
+
+def intact_until_ns(log: Any) -> int | None:
+    """None for an undamaged log; for a damaged one, the time [ns since run start] up to which ``/sensors``,
+    ``/commands`` and every device's samples are all whole: the last row before the first hole in any of them
+    (``HOLE_INTERVALS``), or the end of the one that ends first."""
+    if log.damage is None:
+        return None
+    until = None
+    for topic in [t for t in log.channels if t in ("/sensors", "/commands") or t.startswith("/devices/")]:
+        t = log.channel(topic).column("t_ns").astype(np.int64)
+        if len(t) < 2:
+            return 0
+        steps = np.diff(t)
+        holes = np.flatnonzero(steps > HOLE_INTERVALS * np.median(steps))
+        end = int(t[holes[0]] if len(holes) else t[-1])
+        until = end if until is None else min(until, end)
+    return until
+
+
+def matched_rows(original: Any, replayed: Any, topic: str, until_ns: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Indices into ``original`` and ``replayed`` channel ``topic`` of the cycles both logged (equal ``t_ns``), up to
+    ``until_ns`` (``intact_until_ns``: the whole of a damaged log the replay can be compared with) when given."""
     a, b = original.channel(topic).column("t_ns").astype(np.int64), replayed.channel(topic).column("t_ns").astype(np.int64)
+    if until_ns is not None:
+        a = a[a <= until_ns]
     _, ia, ib = np.intersect1d(a, b, assume_unique=True, return_indices=True)
     return ia, ib
 
@@ -53,9 +77,11 @@ def best_lag(y: np.ndarray, y_hat: np.ndarray, max_lag: int = MAX_LAG) -> int:
     return best
 
 
-def sensor_fits(original: Any, replayed: Any, specs: Iterable[ChannelSpec], rate_hz: float) -> list[dict[str, Any]]:
-    """Per sensor channel: ``name``, ``fit_percent``, ``max_abs_error`` [unit], ``lag_cycles``, ``lag_s``, ``fit_at_lag_percent``."""
-    ia, ib = matched_rows(original, replayed, "/sensors")
+def sensor_fits(original: Any, replayed: Any, specs: Iterable[ChannelSpec], rate_hz: float,
+                until_ns: int | None = None) -> list[dict[str, Any]]:
+    """Per sensor channel: ``name``, ``fit_percent``, ``max_abs_error`` [unit], ``lag_cycles``, ``lag_s``, ``fit_at_lag_percent``
+    (rows up to ``until_ns``, see ``matched_rows``)."""
+    ia, ib = matched_rows(original, replayed, "/sensors", until_ns)
     a, b = original.channel("/sensors"), replayed.channel("/sensors")
     out = []
     for spec in specs:
@@ -89,9 +115,10 @@ def min_fit(channels: list[dict[str, Any]]) -> tuple[float | None, str | None]:
     return worst["fit_percent"], worst["name"]
 
 
-def command_errors(original: Any, replayed: Any, specs: Iterable[ChannelSpec]) -> dict[str, dict[str, float]]:
-    """Per command channel: largest |replayed − logged| of the written (``written``) and requested (``requested``) values."""
-    ia, ib = matched_rows(original, replayed, "/commands")
+def command_errors(original: Any, replayed: Any, specs: Iterable[ChannelSpec], until_ns: int | None = None) -> dict[str, dict[str, float]]:
+    """Per command channel: largest |replayed − logged| of the written (``written``) and requested (``requested``) values
+    (rows up to ``until_ns``, see ``matched_rows``)."""
+    ia, ib = matched_rows(original, replayed, "/commands", until_ns)
     a, b = original.channel("/commands"), replayed.channel("/commands")
     out = {}
     for spec in specs:

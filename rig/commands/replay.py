@@ -36,6 +36,9 @@ def print_report(report: dict[str, Any]) -> None:
     """The report as a few lines of text."""
     print(f"{report['mode']} replay of {report['source']} ({report['experiment']} on {report['backend']}, plant: {report['plant']}): "
           f"{report['stop_reason']}, {report['cycles']} cycles, {report['speed_x']:.1f}× real time")
+    if report["damage"]:
+        print(f"source log damaged: {report['damage']}; compared up to {report['compared_up_to_s']:.3f} s"
+              + (" (the replay ran out of logged data there)" if report["stopped_by_damage"] else ""))
     for channel in report.get("channels", []):
         fit = "constant" if channel["fit_percent"] is None else f"fit {channel['fit_percent']:8.3f} %"
         print(f"  {channel['name']:14s} {fit}  max |error| {channel['max_abs_error']:.4g} {channel['unit']}  lag {channel['lag_cycles']:+d} cycles")
@@ -65,4 +68,4 @@ def main(args: argparse.Namespace) -> int:
         print_json(report)
     else:
         print_report(report)
-    return 0 if report["stop_reason"] == "completed" else 1
+    return 0 if report["stop_reason"] == "completed" or report["stopped_by_damage"] else 1

@@ -10,7 +10,9 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
+from mcap.reader import make_reader
 
 from rig import logread
 from tests.conftest import HELICOPTER, run_cli, run_cli_json
@@ -119,3 +121,41 @@ def test_a_log_without_channel_metadata_is_refused_in_one_line(capsys, tmp_path)
 def test_unknown_mode_is_refused(capsys, mode):
     with pytest.raises(SystemExit):
         run_cli(capsys, "replay", STAIRCASE, "--mode", mode)
+
+
+def test_a_cut_log_replays_up_to_its_damage_and_says_so(capsys, tmp_path):
+    """The hold's log cut at 90 %: the IMU's samples end before /sensors does; the controller replay runs out of them
+    (its IMU goes stale), matches every command up to there, names the damage and does not fail."""
+    cut = tmp_path / "cut.mcap"
+    data = HOLD.read_bytes()
+    cut.write_bytes(data[: int(len(data) * 0.9)])
+    source = logread.read(cut)
+    imu_end_s = source.channel("/devices/imu/sample").column("t_ns")[-1] * 1e-9
+    assert imu_end_s < source.channel("/sensors").column("t_ns")[-1] * 1e-9  # what made the replay fail before
+    code, out, err = run_cli(capsys, "replay", cut, "--mode", "controller", "--json")
+    report = __import__("json").loads(out)
+    assert code == 0, err
+    assert report["damage"] == source.damage and report["compared_up_to_s"] == pytest.approx(imu_end_s)
+    assert report["stopped_by_damage"] and report["stop_reason"] == "device_stale"
+    assert max(report["max_abs_command_error"].values()) <= 1e-9  # as the whole log (see above)
+    whole = run_cli_json(capsys, "replay", HOLD, "--mode", "controller")
+    assert whole["damage"] is None and whole["compared_up_to_s"] is None and not whole["stopped_by_damage"]
+
+
+def test_a_lost_chunk_in_the_middle_ends_the_comparison_at_the_hole(capsys, tmp_path):
+    holed = tmp_path / "holed.mcap"
+    data = bytearray(STAIRCASE.read_bytes())
+    with open(STAIRCASE, "rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    chunk = chunks[len(chunks) // 2]
+    data[chunk.chunk_start_offset + chunk.chunk_length // 2] ^= 0xFF  # inside a chunk: its CRC fails and its rows are lost
+    holed.write_bytes(bytes(data))
+    source = logread.read(holed)
+    assert source.damage is not None
+    t = source.channel("/sensors").column("t_ns")
+    gap = int(np.argmax(np.diff(t)))
+    assert np.diff(t)[gap] > 10 * np.median(np.diff(t))  # a hole in /sensors
+    report = run_cli_json(capsys, "replay", holed, "--mode", "open-loop")
+    assert report["compared_up_to_s"] <= t[gap] * 1e-9 + 1e-12
+    elevation = next(c for c in report["channels"] if c["name"] == "elevation")
+    assert elevation["fit_percent"] >= 99.9 and elevation["max_abs_error"] == 0.0  # as the whole log: nothing past the hole
