@@ -28,7 +28,7 @@ raises ``LogError`` naming the channel, never a traceback.
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -240,10 +240,12 @@ def _segments(found: mcapscan.Scan) -> dict[str, list[bytes]] | None:
     return out
 
 
-def _version(metadata: dict[str, dict[str, Any]], path: str | Path) -> int:
+def _version(metadata: dict[str, dict[str, Any]], path: str | Path, channels: Iterable[Any] = ()) -> int:
+    """The log's format version: its ``log_format`` record's; without one, 1 (JSON column blocks) unless a channel
+    is Protobuf, which only version 2 writes (the record was lost to damage)."""
     fmt = metadata.get("log_format")
     if fmt is None:
-        return 1
+        return 2 if any(c.message_encoding == "protobuf" for c in channels) else 1
     version = fmt.get("schema_version")
     if not isinstance(version, int) or version > SCHEMA_VERSION:
         raise LogError(f"{path}: log format version {version} is newer than this rig reads (versions 1–{SCHEMA_VERSION}): update rig")
@@ -335,7 +337,7 @@ class _Reader:
 
     def build(self) -> Log:
         found = self.found
-        version = _version(self.metadata, self.path)
+        version = _version(self.metadata, self.path, found.channels.values())
         lines = [str(d) for d in found.damage]
         if not found.finalized:
             lines.append("log was not finalized (no footer): recording was interrupted")

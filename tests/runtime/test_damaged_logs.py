@@ -258,3 +258,14 @@ def test_a_pipe_is_refused_in_one_line_instead_of_read_forever(tmp_path, capsys)
     os.mkfifo(fifo)
     code, _, err = run_cli(capsys, "info", fifo)
     assert code == 2 and err.strip() == f"rig info: error: {fifo}: is not a regular file (a pipe or a device?), not a log file"
+
+
+def test_a_lost_log_format_record_still_reads_as_the_current_format(small_log, tmp_path) -> None:
+    path, data = small_log
+    at = data.index(b"schema_version") + 3  # inside the log_format metadata record
+    target = tmp_path / "no-format.mcap"
+    target.write_bytes(data[:at] + b"X" + data[at + 1:])
+    log = logread.read(target)
+    assert "log_format" not in log.metadata and log.damaged  # the record is gone, and that is reported …
+    assert log.version == logread.read(path).version == 2  # … but its Protobuf channels say which format it is
+    assert messages(log) == messages(logread.read(path))
