@@ -32,6 +32,8 @@ def main(args: argparse.Namespace) -> int:
     if log.version < 2:
         raise LogError(f"{args.log}: log format version {log.version} (JSON column blocks) has no per-sample messages to view; "
                        "run it again with this rig")
+    if log.damage:
+        print(f"log damaged: {log.damage}; the recording holds what could be read")
     if args.rrd is None and has_display():
         print(f"{args.log} → {write_log(log, None)}")
         return 0

@@ -68,3 +68,13 @@ def test_rig_view_of_the_log_has_the_live_views_layout(viewed_run, tmp_path, cap
 def test_rig_view_refuses_the_previous_format_in_one_line(tmp_path, capsys) -> None:
     code, _, err = run_cli(capsys, "view", ROOT / "tests" / "runtime" / "data" / "helicopter-sweep-v1.mcap", "--rrd", tmp_path / "x.rrd")
     assert code == 2 and "version 1" in err and len(err.strip().splitlines()) == 1
+
+
+def test_rig_view_of_a_cut_log_says_it_is_damaged(tmp_path, capsys) -> None:
+    cut = tmp_path / "cut.mcap"
+    data = (ROOT / "logs" / "gimbal-hold.mcap").read_bytes()
+    cut.write_bytes(data[: len(data) // 2])
+    code, stdout, err = run_cli(capsys, "view", cut, "--rrd", tmp_path / "cut.rrd")
+    assert code == 0, err
+    assert stdout.splitlines()[0] == f"log damaged: {logread.read(cut).damage}; the recording holds what could be read"
+    assert (tmp_path / "cut.rrd").stat().st_size > 1000
