@@ -2,13 +2,14 @@
 
 Each public module in ``rig/commands/`` (no leading underscore) exposes ``register(subparsers)``, which adds
 its parser and sets ``func(args) -> int`` as the handler. Errors the user
-caused (``RigError``) print one line and exit 2; Ctrl-C exits 130.
+caused (``RigError``) print one line and exit 2; Ctrl-C exits 130; a closed stdout (``| head``) exits 1 quietly.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import pkgutil
 import sys
 
@@ -39,13 +40,18 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     args = parser.parse_args(argv)
     try:
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
+        sys.stdout.flush()  # a reader that left early (``rig info LOG | head``) shows here, not as noise at exit
+        return code
     except RigError as exc:
         print(f"rig {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"rig {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # nothing more to say, and nobody to say it to
+        return 1  # as Python itself on a closed pipe
 
 
 if __name__ == "__main__":
