@@ -68,7 +68,7 @@ def test_ctrl_c_to_the_process_group_stops_safely_and_finalizes(tmp_path) -> Non
     log = logread.read(out)
     assert log.finalized and log.damage is None
     kinds = [r["kind"] for _, r in log.channel("/events").messages]
-    assert kinds[-2:] == ["interrupted", "stop"]
+    assert kinds[-3:] == ["interrupted", "outputs_safe", "stop"]
     assert log.meta("summary")["cycles"] == log.channel("/sensors").rows
     # The seeking reader of the mcap library reads the summary and index.
     with open(out, "rb") as f:
@@ -167,7 +167,7 @@ def test_terminating_signals_to_the_process_group_stop_like_ctrl_c(tmp_path, sig
     log = logread.read(out)
     assert log.finalized and log.damage is None
     kinds = [r["kind"] for _, r in log.channel("/events").messages]
-    assert kinds[0] == "start" and kinds[-2:] == ["interrupted", "stop"] and "exception" not in kinds
+    assert kinds[0] == "start" and kinds[-3:] == ["interrupted", "outputs_safe", "stop"] and "exception" not in kinds
     assert log.meta("summary")["stop_reason"] == "interrupted"
     assert log.meta("summary")["cycles"] == log.channel("/sensors").rows == summary["cycles"] >= 100
     assert not _group_alive(process.pid)
