@@ -61,6 +61,15 @@ def _peak_lag(u: np.ndarray, y: np.ndarray, max_lag: int) -> float:
     return float(sol.x)
 
 
+DEFAULT_MAX_LAG_S = 1.0  # xcorr_delay's lag range at most, unless given [s]
+
+
+def default_max_lag_s(n: int, sample_rate_hz: float) -> float:
+    """``xcorr_delay``'s lag range [s] for ``n`` samples at ``sample_rate_hz`` unless given: a 40th of the record,
+    at most ``DEFAULT_MAX_LAG_S`` (with 8 pieces a range may be at most about a 32nd of the record)."""
+    return min(n / sample_rate_hz / 40, DEFAULT_MAX_LAG_S)
+
+
 def xcorr_delay(
     u: np.ndarray,
     y: np.ndarray,
@@ -72,11 +81,12 @@ def xcorr_delay(
 ) -> DelayEstimate:
     """Delay [s] of ``y`` behind ``u`` from the cross-correlation peak, sub-sample.
 
-    Lags up to ``max_lag_s`` (default a quarter of the record) either way.
+    Lags up to ``max_lag_s`` either way (default ``default_max_lag_s``).
     The interval is a batch-means one: the record is cut into ``n_segments``
     pieces, each gives an estimate, and their spread (Student t) sets the
     interval around the whole-record estimate. Raises ``ValueError`` when a
-    piece is not much longer than the lag range or the input is constant.
+    piece is not much longer than the lag range, the input is constant, or the correlation peaks at the edge of
+    the lag range (no dead time inside it).
     """
     _check_confidence(confidence)
     u, y = np.asarray(u, dtype=float), np.asarray(y, dtype=float)
@@ -89,11 +99,14 @@ def xcorr_delay(
     if n_segments < 2:
         raise ValueError("n_segments must be at least 2 for a confidence interval")
     n = len(u)
-    max_lag = n // 4 if max_lag_s is None else int(np.ceil(max_lag_s * sample_rate_hz))
+    max_lag = int(np.ceil((default_max_lag_s(n, sample_rate_hz) if max_lag_s is None else max_lag_s) * sample_rate_hz))
     seg = n // n_segments
     if max_lag < 1 or seg < 4 * max_lag + 16:
         raise ValueError(f"record of {n} samples is too short: each of {n_segments} pieces needs more than {4 * max_lag + 16} samples for lags up to {max_lag}")
     lag = _peak_lag(u, y, max_lag)
+    if abs(lag) >= max_lag - 1:  # the correlation still rises at the edge: a slow response's lag, not a dead time
+        raise ValueError(f"the cross-correlation peaks at the edge of the lag range (±{max_lag / sample_rate_hz:g} s): "
+                         "no dead time inside it")
     pieces = np.array([_peak_lag(u[i * seg : (i + 1) * seg], y[i * seg : (i + 1) * seg], max_lag) for i in range(n_segments)])
     std = float(np.std(pieces, ddof=1) / np.sqrt(n_segments)) / sample_rate_hz
     half = float(stats.t.ppf(0.5 + confidence / 2, n_segments - 1)) * std

@@ -195,7 +195,7 @@ def path_delays(frf: Frf, fit: TfFit, *, min_coherence: float, u: np.ndarray | N
         out.append(phase_slope_delay(frf, min_coherence=min_coherence, rational=fit.model))
     mag_db = 20 * np.log10(np.abs(coherent.h))
     if u is not None and y is not None and sample_rate_hz is not None and np.ptp(mag_db) < FLAT_DB:
-        out.append(xcorr_delay(u, y, sample_rate_hz, max_lag_s=min(len(u) / sample_rate_hz / 40, 1.0)))
+        out.append(xcorr_delay(u, y, sample_rate_hz))
     return out
 
 

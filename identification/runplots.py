@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from scipy import signal
 
-from identification.delay import xcorr_delay
+from identification.delay import default_max_lag_s, xcorr_delay
 from identification.logsignals import COMMANDS, SENSORS, Signals, signal_fields
 from rig.attitude import tilt
 from rig.errors import LogError
@@ -88,7 +88,7 @@ def delay_plot(sig: Signals, max_lag_s: float | None = None) -> tuple[Any, Any]:
     u, y = sig.u - sig.u.mean(), sig.y - sig.y.mean()
     corr = signal.correlate(y, u, mode="full") / (np.linalg.norm(u) * np.linalg.norm(y) or 1.0)
     lags = signal.correlation_lags(len(y), len(u), mode="full") / fs
-    span = max_lag_s if max_lag_s is not None else len(u) / 4 / fs
+    span = max_lag_s if max_lag_s is not None else default_max_lag_s(len(u), fs)
     keep = np.abs(lags) <= span
     fig = _figure(3.6)
     ax = fig.subplots()

@@ -79,3 +79,12 @@ def test_model_delay_needs_a_fitted_delay():
         model_delay(fit)
     with pytest.raises(ValueError, match="at least 3"):
         phase_slope_delay(Frf([1.0, 2.0], [1, 1], [1, 1], [0.1, 0.1], "x"))
+
+
+def test_xcorr_default_lag_range_works_and_a_peak_at_its_edge_is_no_dead_time():
+    u, y = _delayed_pair(17.5)  # noisy broadband record, a few thousand samples
+    assert xcorr_delay(u, y, FS).delay_s * FS == pytest.approx(17.5, abs=0.05)  # the default range is one that can hold
+    t = np.arange(20_000) / FS
+    slow = np.sin(2 * np.pi * 0.05 * t)  # a 20-s period: the correlation of a slow sine still rises at ±(record / 40)
+    with pytest.raises(ValueError, match="peaks at the edge of the lag range"):
+        xcorr_delay(slow, np.roll(slow, 3000), FS)

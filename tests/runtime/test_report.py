@@ -72,7 +72,7 @@ def test_the_report_holds_the_metrics_and_every_figure_decodes(sweep_report) -> 
     folder, result = sweep_report
     page = _parse(folder / "index.html")
     assert {"time-histories", "loop-timing", "bode", "static-map"} <= set(result["figures"])
-    assert len(page.images) == len(result["figures"]) and set(result["skipped"]) == {"delay", "attitude"}  # no IMU; a 10-Hz sweep is too short for the lag search
+    assert len(page.images) == len(result["figures"]) and set(result["skipped"]) == {"delay", "attitude"}  # no IMU; slow sines: no dead time in the lag range
     for src in page.images:
         with Image.open(folder / src) as image:
             image.verify()
@@ -110,3 +110,8 @@ def test_a_gimbal_report_compares_the_encoders_with_the_imu(tmp_path, capsys) ->
     assert "attitude" in result["figures"] and Path(result["page"]) == tmp_path / "hold-report" / "index.html"
     code, _, err = run_cli(capsys, "report", out)
     assert code == 2 and "already holds a report" in err
+
+
+def test_a_delay_experiment_report_draws_the_delay(tmp_path, capsys) -> None:
+    result = run_cli_json(capsys, "report", ROOT / "logs" / "gimbal-delay.mcap", "--out", tmp_path / "rep")
+    assert "delay" in result["figures"] and (tmp_path / "rep" / "delay.png").stat().st_size > 10_000
