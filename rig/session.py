@@ -371,12 +371,19 @@ class _Cycle:
                 self.drift[name].add(sample.t_rx_ns, sample.t_device_ns)
                 self._watch_device_clock(name, sample.t_device_ns - sample.t_rx_ns)
 
-    def write(self, commands: dict[str, float]) -> None:
-        """Every device gets the cycle's commands (under the lock the host watchdog also takes)."""
+    def write(self, commands: dict[str, float]) -> dict[str, float]:
+        """Every device gets the cycle's commands (under the lock the host watchdog also takes); what was written.
+
+        Once the host watchdog has made the outputs safe (a stalled loop), they stay safe: a cycle that resumes
+        afterwards writes the safe values, not the commands it computed before or during the stall.
+        """
         with self.write_lock:
+            if self.watchdog is not None and self.watchdog.fired:
+                commands = dict(self.safe)
             for _, device in self.devices:
                 device.write(commands)
         self.written = commands
+        return commands
 
     def __call__(self, k: int, t_ns: int) -> bool:
         run_log, latest, row = self.log, self.latest, self.sensor_row
@@ -393,7 +400,7 @@ class _Cycle:
         self.limited = False
         self.nan_command = None
         requested, commands, record = self._commands(decision.action, t_s)
-        self.write(commands)
+        commands = self.write(commands)
         t_tx_ns = self.backend.clock.now_ns()
         self.log_samples()  # logging after the write: it is not on the sensor → command path
         row["t_ns"] = t_ns
@@ -418,12 +425,12 @@ class _Cycle:
         if self.nan_command is not None:  # its cycle already wrote the channel's safe value
             decision = self.supervisor.trip_now("envelope_trip", f"{self.nan_command}: the experiment asked for NaN (NaN means stop)")
             self.event("error", "envelope_trip", decision.trip.detail)
-        if decision.trip is not None:
-            self.stop, self.stop_detail = decision.trip.reason, decision.trip.detail
-            return False
-        if self.watchdog is not None and self.watchdog.fired:
+        if self.watchdog is not None and self.watchdog.fired:  # first: a board watchdog trip after a stall is its consequence
             self.stop = "loop_stall"
             self.stop_detail = f"no cycle for {self.watchdog.stalled_for_s * 1e3:.1f} ms (limit {self.watchdog.limit_s * 1e3:g} ms)"
+            return False
+        if decision.trip is not None:
+            self.stop, self.stop_detail = decision.trip.reason, decision.trip.detail
             return False
         if self.control.stop is not None:
             self.stop, self.stop_detail = self.control.stop

@@ -219,6 +219,27 @@ def test_a_stalled_loop_gets_safe_outputs_from_the_host_watchdog(tmp_path, capsy
     stall = [r for _, r in logread.read(out).channel("/events").messages if r["kind"] == "loop_stall"]
     assert len(stall) == 1 and stall[0]["message"].endswith("outputs made safe by the host watchdog")
     assert 1.0 + 0.2 <= stall[0]["t_ns"] * 1e-9 < 1.0 + 0.9  # detected after its limit (+ its 50-ms poll), mid-stall
+    _assert_the_stalled_cycle_wrote_safe_values(out)
+
+
+def _assert_the_stalled_cycle_wrote_safe_values(out) -> None:
+    """The cycle that resumed after the watchdog fired wrote the safe values, not what it computed before."""
+    log = logread.read(out)
+    [motor] = [s for s in log.meta("channels")["specs"] if s["direction"] == "command"]
+    commands = log.channel("/commands")
+    assert commands.column("motor_V")[-1] == motor["safe"] != commands.column("motor_V_requested")[-1]
+
+
+def test_a_stall_longer_than_the_board_watchdog_stops_as_the_stall_it_was(tmp_path, capsys, monkeypatch) -> None:
+    """The board's own watchdog (100 ms) trips during the 1-s stall, but the stop names its cause: the stalled loop."""
+    monkeypatch.setitem(EXPERIMENTS, "sweep", "tests.runtime.test_supervisor:Stalling")
+    out = tmp_path / "stall.mcap"
+    code, stdout, _ = run_cli(capsys, "run", "sweep", "--rig", HELICOPTER, "--backend", "emulated", "--out", out, "--json",
+                              *stall_tolerant(HELICOPTER), "--set", "safety.loop_stall_ms=200",
+                              "--set", "experiment.settle_s=1.0", "--set", "experiment.freq_hz=[1.0]", "--set", "experiment.approach_s=0.5")
+    summary = json.loads(stdout)
+    assert code == 1 and summary["stop_reason"] == "loop_stall", summary["stop_reason"]
+    _assert_the_stalled_cycle_wrote_safe_values(out)
 
 
 def test_a_late_cycle_does_not_inflate_a_rate_timed_by_when_its_samples_were_measured() -> None:
