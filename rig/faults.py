@@ -53,6 +53,9 @@ class Fault:
         return dict(self.__dict__)
 
 
+MAX_FAULT_S = 1e6  # a fault's time and duration at most [s]: past any run, and their ns still fit an integer clock
+
+
 def _seconds(text: str, what: str, spec: str) -> float:
     try:
         value = float(text)
@@ -60,6 +63,8 @@ def _seconds(text: str, what: str, spec: str) -> float:
         raise ConfigError("--fault", f"{spec!r}: {what} {text!r} is not a number of seconds") from None
     if not (math.isfinite(value) and value >= 0):
         raise ConfigError("--fault", f"{spec!r}: {what} must be a finite number of seconds >= 0, got {text}")
+    if value > MAX_FAULT_S:
+        raise ConfigError("--fault", f"{spec!r}: {what} must be at most {MAX_FAULT_S:g} s (longer than any run), got {text}")
     return value
 
 

@@ -170,6 +170,7 @@ def test_a_board_unplugged_beyond_its_stale_limit_stops_the_run_with_outputs_saf
         ("ioboard.unplug@1", "lockstep", GIMBAL_QUAD, "unplug is injected on backend emulated, not lockstep"),
         ("ioboard.unplug@-1", "emulated", GIMBAL_QUAD, "time must be a finite number of seconds >= 0, got -1"),
         ("ioboard.unplug@1:nan", "emulated", GIMBAL_QUAD, "duration must be a finite number of seconds >= 0, got nan"),
+        ("ioboard.delay@1:1e300", "lockstep", GIMBAL_QUAD, "duration must be at most 1e+06 s (longer than any run), got 1e300"),
         ("esc.unplug@1", "emulated", DRONECAN, "unplug needs a device on its own serial port"),
     ],
 )
