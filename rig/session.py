@@ -509,6 +509,8 @@ def run(
     run_log: RunLog | None = None
     cycle: _Cycle | None = None
     stop, stop_detail = "completed", ""
+    close_error: Exception | None = None
+    failed = False  # the run raised (re-raised after the log is finalized)
 
     def on_timing(timing: CycleTiming) -> None:
         run_log.timing.add({**timing.__dict__, "latency_ns": cycle.latency_ns})
@@ -545,6 +547,7 @@ def run(
             run_log.event(backend.clock.now_ns(), "error" if estop else "warning", stop,
                           "rig estop: outputs made safe, log finalized" if estop else "Ctrl-C / SIGTERM: outputs made safe, log finalized")
     except Exception as exc:  # a device or plant failure: record it, make safe, finalize, then re-raise
+        failed = True
         stop, stop_detail = "error", f"{type(exc).__name__}: {exc}"
         if run_log is not None:
             run_log.event(backend.clock.now_ns(), "error", "exception", stop_detail)
@@ -560,12 +563,19 @@ def run(
                     drift = cycle.drift[name].result()
                     stats["clock"] = schema.dump(drift) if drift is not None else None
                     stats["reconnects"] = cycle.reconnects[name]
-            backend.close()
+            try:
+                backend.close()
+            except Exception as exc:  # the log is finalized whatever closing does; the error is raised after
+                close_error = exc
+                stop, stop_detail = "error", f"closing the devices failed: {type(exc).__name__}: {exc}"
+                if run_log is not None:
+                    run_log.event(backend.clock.now_ns(), "error", "exception", stop_detail)
         if cycle is not None:  # after the backend closed (outputs safe), whatever the log does
             cycle.log_samples()  # a run that ended between a cycle's read and its write: those samples too
             cycle.drain_control_events()
-            cycle.event("info", "outputs_safe", "outputs commanded to their safe values as the devices closed: "
-                        + ", ".join(f"{channel} {value:g}" for channel, value in cycle.safe.items()))
+            if close_error is None:
+                cycle.event("info", "outputs_safe", "outputs commanded to their safe values as the devices closed: "
+                            + ", ".join(f"{channel} {value:g}" for channel, value in cycle.safe.items()))
         if run_log is not None:
             run_log.event(backend.clock.now_ns(), "info", "stop", f"stopped: {stop}" + (f" ({stop_detail})" if stop_detail else ""))
             run_log.flush_blocks()
@@ -591,4 +601,6 @@ def run(
         log.metadata("timing", stats.as_dict())
         log.metadata("summary", summary.as_dict())
         log.close()
+        if close_error is not None and not failed:  # an error of the run itself is already on its way up
+            raise close_error
     return summary

@@ -237,3 +237,20 @@ def test_ctrl_c_while_the_devices_open_names_no_log(tmp_path, monkeypatch) -> No
     summary = session.run(cfg, doc, SweepExperiment(PARAMS, registry.build(cfg.plant)), "lockstep", str(out), overwrite=True)
     assert summary.stop_reason == "interrupted" and summary.log is None and summary.cycles == 0
     assert out.read_bytes() == b"an earlier run" and sorted(p.name for p in tmp_path.iterdir()) == ["run.mcap"]
+
+
+def test_a_failure_while_the_devices_close_still_finalizes_the_log(tmp_path, monkeypatch) -> None:
+    """Closing raised (seen: a fault lasting 1e300 s overflowed the emulator's clock): the log is finalized first,
+    with the failure as its stop, and then the error is raised."""
+    from rig import backends
+
+    def failing_close(self) -> None:
+        raise OverflowError("cannot convert float infinity to integer")
+
+    monkeypatch.setattr(backends.Backend, "close", failing_close)
+    with pytest.raises(OverflowError):
+        run_lockstep(tmp_path)
+    log = logread.read(tmp_path / "run.mcap")
+    assert log.finalized and log.damage is None
+    assert log.meta("summary")["stop_reason"] == "error" and "closing the devices failed: OverflowError" in log.meta("summary")["stop_detail"]
+    assert [r["kind"] for _, r in log.channel("/events").messages][-2:] == ["exception", "stop"]  # no outputs_safe claimed
