@@ -247,8 +247,7 @@ def serve_forever(emulators: Emulators, clock_s: WorldClock, keep_running: Calla
     ``IDLE_STEP_S``, so answering a request costs only the last fraction of a
     millisecond of integration. ``faults`` run at their run times.
     """
-    with collector_held(collect_first=False) as collect_young:  # hosts may be asking already; a full collection
-        # (27–64 ms) would make their devices go stale
+    with collector_held() as collect_young:  # a full collection (~60 ms) would make the devices go stale
         _serve(emulators, clock_s, keep_running, control_fd, faults, collect_young)
 
 

@@ -171,16 +171,14 @@ def _run(clock: Clock, period_ns: int, cycle: Callable[[int, int], bool], on_tim
 
 
 @contextlib.contextmanager
-def collector_held(collect_first: bool = True) -> Iterator[Callable[[], None]]:
+def collector_held() -> Iterator[Callable[[], None]]:
     """Python's cyclic garbage collector kept out of a timed loop's way (the loop, the emulator process).
 
-    A full collection (unless not ``collect_first``: one already serving cannot pause for it) and a freeze first
-    (what lives now is never scanned again), automatic collections off (a full one can take tens of ms); yields a
-    function that collects the youngest generation (well under a millisecond), for the loop to call every so many
-    iterations: a no-op if collections were off already.
+    A full collection and a freeze first (what lives now is never scanned again), automatic collections off
+    (a full one can take tens of ms); yields a function that collects the youngest generation (well under a
+    millisecond), for the loop to call every so many iterations: a no-op if collections were off already.
     """
-    if collect_first:
-        gc.collect()
+    gc.collect()
     gc.freeze()
     was_enabled = gc.isenabled()
     gc.disable()
