@@ -48,7 +48,6 @@ from drivers.canbus import CAN_TRANSPORTS
 from drivers.sim_world import SimWorld
 from drivers.udp import UdpTransport
 from rig import config
-from rig.loop import collector_held
 
 IDLE_STEP_S = 0.001  # while idle the plant is integrated up to now at least this often, so a request finds it nearly there
 MAX_BACKLOG_BYTES = 64 * 1024  # what a USB-CDC device's host-side tty buffers hold; beyond it output is dropped (counted)
@@ -247,19 +246,9 @@ def serve_forever(emulators: Emulators, clock_s: WorldClock, keep_running: Calla
     ``IDLE_STEP_S``, so answering a request costs only the last fraction of a
     millisecond of integration. ``faults`` run at their run times.
     """
-    with collector_held() as collect_young:  # a full collection (~60 ms) would make the devices go stale
-        _serve(emulators, clock_s, keep_running, control_fd, faults, collect_young)
-
-
-def _serve(emulators: Emulators, clock_s: WorldClock, keep_running: Callable[[], bool], control_fd: int | None,
-           faults: list[tuple[float, Callable[[], None]]], collect_young: Callable[[], None]) -> None:
     ptys, world = emulators.ptys, emulators.world
     pending = list(faults)
-    turns = 0
     while keep_running():
-        turns += 1
-        if turns % 1000 == 0:
-            collect_young()
         while pending and clock_s.started and clock_s() >= pending[0][0]:
             pending.pop(0)[1]()
         by_fd = {p.master: p for p in ptys if p.plugged}

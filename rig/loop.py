@@ -12,7 +12,7 @@ import contextlib
 import gc
 import time
 from array import array
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -166,33 +166,10 @@ def _run(clock: Clock, period_ns: int, cycle: Callable[[int, int], bool], on_tim
          max_cycles: int | None, recorder: TimingRecorder, on_start: Callable[[], None] | None,
          prepare: Callable[[int], None] | None = None, lead_ns: int = 0) -> TimingStats:
     recorder.start()
-    with collector_held() as collect_young:
-        return _cycles(clock, period_ns, cycle, on_timing, max_cycles, recorder, on_start, prepare, lead_ns, collect_young)
-
-
-@contextlib.contextmanager
-def collector_held() -> Iterator[Callable[[], None]]:
-    """Python's cyclic garbage collector kept out of a timed loop's way (the loop, the emulator process).
-
-    A full collection and a freeze first (what lives now is never scanned again), automatic collections off
-    (a full one can take tens of ms); yields a function that collects the youngest generation (well under a
-    millisecond), for the loop to call every so many iterations: a no-op if collections were off already.
-    """
     gc.collect()
     gc.freeze()
     was_enabled = gc.isenabled()
     gc.disable()
-    try:
-        yield (lambda: gc.collect(0)) if was_enabled else (lambda: None)
-    finally:
-        if was_enabled:
-            gc.enable()
-        gc.unfreeze()
-
-
-def _cycles(clock: Clock, period_ns: int, cycle: Callable[[int, int], bool], on_timing: Callable[[CycleTiming], None] | None,
-            max_cycles: int | None, recorder: TimingRecorder, on_start: Callable[[], None] | None,
-            prepare: Callable[[int], None] | None, lead_ns: int, collect_young: Callable[[], None]) -> TimingStats:
     STOP.in_loop = True
     try:
         if on_start is not None:
@@ -225,8 +202,11 @@ def _cycles(clock: Clock, period_ns: int, cycle: Callable[[int, int], bool], on_
                 tick += missed
             if not keep_going:
                 break
-            if k % 1000 == 0:
-                collect_young()
+            if k % 1000 == 0 and was_enabled:
+                gc.collect(0)
     finally:
         STOP.in_loop = False
+        if was_enabled:
+            gc.enable()
+        gc.unfreeze()
     return recorder.stats()
