@@ -104,7 +104,7 @@ def xcorr_delay(
     if max_lag < 1 or seg < 4 * max_lag + 16:
         raise ValueError(f"record of {n} samples is too short: each of {n_segments} pieces needs more than {4 * max_lag + 16} samples for lags up to {max_lag}")
     lag = _peak_lag(u, y, max_lag)
-    if abs(lag) >= max_lag - 1:  # the correlation still rises at the edge: a slow response's lag, not a dead time
+    if abs(lag) >= max_lag:  # the correlation still rises at the edge: a slow response's lag, not a dead time
         raise ValueError(f"the cross-correlation peaks at the edge of the lag range (±{max_lag / sample_rate_hz:g} s): "
                          "no dead time inside it")
     pieces = np.array([_peak_lag(u[i * seg : (i + 1) * seg], y[i * seg : (i + 1) * seg], max_lag) for i in range(n_segments)])
