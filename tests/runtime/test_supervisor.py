@@ -6,6 +6,7 @@ import json
 import math
 import threading
 import time
+from pathlib import Path
 
 import pytest
 
@@ -208,13 +209,19 @@ class Stalling(SweepExperiment):
         return super().step(t_s, sensors)
 
 
-def test_a_stalled_loop_gets_safe_outputs_from_the_host_watchdog(tmp_path, capsys, monkeypatch) -> None:
+def _stalled_sweep(tmp_path, capsys, monkeypatch, *extra: str) -> tuple[int, dict, Path]:
+    """The emulated helicopter sweep whose step stalls 1 s at 1 s (``Stalling``), host watchdog at 200 ms: exit code,
+    summary, log."""
     monkeypatch.setitem(EXPERIMENTS, "sweep", "tests.runtime.test_supervisor:Stalling")
     out = tmp_path / "stall.mcap"
     code, stdout, _ = run_cli(capsys, "run", "sweep", "--rig", HELICOPTER, "--backend", "emulated", "--out", out, "--json",
-                              *stall_tolerant(HELICOPTER), "--set", "safety.loop_stall_ms=200", "--set", "devices.ioboard.watchdog_ms=2000",
+                              *stall_tolerant(HELICOPTER), "--set", "safety.loop_stall_ms=200", *extra,
                               "--set", "experiment.settle_s=1.0", "--set", "experiment.freq_hz=[1.0]", "--set", "experiment.approach_s=0.5")
-    summary = json.loads(stdout)
+    return code, json.loads(stdout), out
+
+
+def test_a_stalled_loop_gets_safe_outputs_from_the_host_watchdog(tmp_path, capsys, monkeypatch) -> None:
+    code, summary, out = _stalled_sweep(tmp_path, capsys, monkeypatch, "--set", "devices.ioboard.watchdog_ms=2000")
     assert code == 1 and summary["stop_reason"] == "loop_stall" and summary["stop_detail"].endswith("(limit 200 ms)")
     stall = [r for _, r in logread.read(out).channel("/events").messages if r["kind"] == "loop_stall"]
     assert len(stall) == 1 and stall[0]["message"].endswith("outputs made safe by the host watchdog")
@@ -232,12 +239,7 @@ def _assert_the_stalled_cycle_wrote_safe_values(out) -> None:
 
 def test_a_stall_longer_than_the_board_watchdog_stops_as_the_stall_it_was(tmp_path, capsys, monkeypatch) -> None:
     """The board's own watchdog (100 ms) trips during the 1-s stall, but the stop names its cause: the stalled loop."""
-    monkeypatch.setitem(EXPERIMENTS, "sweep", "tests.runtime.test_supervisor:Stalling")
-    out = tmp_path / "stall.mcap"
-    code, stdout, _ = run_cli(capsys, "run", "sweep", "--rig", HELICOPTER, "--backend", "emulated", "--out", out, "--json",
-                              *stall_tolerant(HELICOPTER), "--set", "safety.loop_stall_ms=200",
-                              "--set", "experiment.settle_s=1.0", "--set", "experiment.freq_hz=[1.0]", "--set", "experiment.approach_s=0.5")
-    summary = json.loads(stdout)
+    code, summary, out = _stalled_sweep(tmp_path, capsys, monkeypatch)
     assert code == 1 and summary["stop_reason"] == "loop_stall", summary["stop_reason"]
     _assert_the_stalled_cycle_wrote_safe_values(out)
 
