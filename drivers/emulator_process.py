@@ -30,6 +30,7 @@ if __name__ == "__main__":  # before the imports below, which take a while
         signal.signal(_signum, signal.SIG_IGN)
 
 import argparse
+import gc
 import json
 import os
 import select
@@ -194,12 +195,15 @@ class Emulators:
     def __init__(self, doc: dict, step_s: float, clock_s: Callable[[], float], faults: list[dict] = ()) -> None:
         self.folder = tempfile.mkdtemp(prefix="rig-emulated-")
         self.table, self.ptys, self.world, self.by_device = _build(doc, step_s, clock_s, self.folder, faults)
+        gc.collect()
+        gc.freeze()  # what lives now is never scanned again, so a full collection while serving takes ~1 ms, not ~60
 
     def close(self) -> None:
-        """Close every pty and remove the address folder."""
+        """Close every pty, remove the address folder and let the collector see what it built again."""
         for pty in self.ptys:
             pty.close()
         shutil.rmtree(self.folder, ignore_errors=True)
+        gc.unfreeze()
 
 
 def _build(doc: dict, step_s: float, clock_s: Callable[[], float], folder: str, faults: list[dict]

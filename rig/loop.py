@@ -76,6 +76,7 @@ class TimingStats:
     overruns: int
     skipped_ticks: int
     wall_s: float
+    ticks: int = 0  # ticks of the schedule the run spanned: its cycles and the ticks it skipped
     fifo: bool = False
     memory_locked: bool = False
 
@@ -93,6 +94,7 @@ class TimingRecorder:
         self._compute = array("q")
         self.overruns = 0
         self.skipped_ticks = 0
+        self.ticks = 0
         self.realtime = realtime.Engagement()
         self._wall0 = time.perf_counter()
 
@@ -121,6 +123,7 @@ class TimingRecorder:
             compute_max_ns=float(comp.max()),
             overruns=self.overruns,
             skipped_ticks=self.skipped_ticks,
+            ticks=self.ticks,
             wall_s=time.perf_counter() - self._wall0,
             fifo=self.realtime.fifo,
             memory_locked=self.realtime.memory_locked,
@@ -134,12 +137,15 @@ def run(
     *,
     on_timing: Callable[[CycleTiming], None] | None = None,
     max_cycles: int | None = None,
+    end_ns: int | None = None,
     recorder: TimingRecorder | None = None,
     on_start: Callable[[], None] | None = None,
     prepare: Callable[[int], None] | None = None,
     lead_ns: int = 0,
 ) -> TimingStats:
-    """Run ``cycle(k, scheduled_t_ns)`` at fixed rate until it returns False.
+    """Run ``cycle(k, scheduled_t_ns)`` at fixed rate until it returns False, after ``max_cycles`` cycles, or at the
+    first tick scheduled past ``end_ns`` [ns from t = 0] (a run's plan ends in time: ticks skipped after an overrun
+    do not make it run past its end).
 
     A ``STOP`` requested while it runs raises ``KeyboardInterrupt`` at the next
     cycle boundary. ``on_timing`` receives each cycle's timing (e.g. to log it). Pass your own
@@ -159,11 +165,11 @@ def run(
         if not clock.virtual:
             recorder.realtime = stack.enter_context(realtime.engaged())
         lead = lead_ns if prepare is not None and not clock.virtual else 0
-        return _run(clock, period_ns, cycle, on_timing, max_cycles, recorder, on_start, prepare, lead)
+        return _run(clock, period_ns, cycle, on_timing, max_cycles, end_ns, recorder, on_start, prepare, lead)
 
 
 def _run(clock: Clock, period_ns: int, cycle: Callable[[int, int], bool], on_timing: Callable[[CycleTiming], None] | None,
-         max_cycles: int | None, recorder: TimingRecorder, on_start: Callable[[], None] | None,
+         max_cycles: int | None, end_ns: int | None, recorder: TimingRecorder, on_start: Callable[[], None] | None,
          prepare: Callable[[int], None] | None = None, lead_ns: int = 0) -> TimingStats:
     recorder.start()
     gc.collect()
@@ -177,7 +183,8 @@ def _run(clock: Clock, period_ns: int, cycle: Callable[[int, int], bool], on_tim
         t0 = clock.now_ns()
         tick = 0
         k = 0
-        while max_cycles is None or k < max_cycles:
+        last_tick = end_ns // period_ns if end_ns is not None else None
+        while (max_cycles is None or k < max_cycles) and (last_tick is None or tick <= last_tick):
             scheduled = t0 + tick * period_ns
             if lead_ns and scheduled - lead_ns >= t0:  # (cycle 0's lead would be before the start: it requests itself)
                 clock.sleep_until_ns(scheduled - lead_ns)
@@ -198,8 +205,11 @@ def _run(clock: Clock, period_ns: int, cycle: Callable[[int, int], bool], on_tim
             tick += 1
             if overrun:
                 missed = (end - scheduled) // period_ns
+                if last_tick is not None:
+                    missed = min(missed, last_tick + 1 - tick)  # the ticks after the plan's end were never due
                 recorder.skipped_ticks += missed
                 tick += missed
+            recorder.ticks = tick
             if not keep_going:
                 break
             if k % 1000 == 0 and was_enabled:

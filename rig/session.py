@@ -79,7 +79,8 @@ class RunSummary:
     """What a run did: ``stop_reason`` (completed | aborted | prearm_failed | device_stale | envelope_trip | estop |
     board_watchdog | loop_stall | interrupted | error),
     ``stop_detail`` (which device or channel, and why), the experiment's ``metrics``;
-    ``speed_x`` is simulated (or real) seconds per wall second; ``log`` is None when the run stopped before its
+    ``duration_s`` is the run time its cycles spanned (``timing.ticks`` periods: the cycles and the ticks skipped
+    after overruns; a run ends at its plan's last tick either way), ``speed_x`` that per wall second; ``log`` is None when the run stopped before its
     devices were open (no log is written then, and an existing file at the path is left as it was)."""
 
     experiment: str
@@ -208,7 +209,7 @@ class _Cycle:
     """
 
     def __init__(self, run_log: RunLog, backend: Backend, experiment: Any, control: Control, cfg: RigConfig,
-                 specs: list[ChannelSpec], n_cycles: int, period_ns: int, progress: Callable[[float, float], None] | None,
+                 specs: list[ChannelSpec], period_ns: int, progress: Callable[[float, float], None] | None,
                  faults: Sequence[Fault] = ()) -> None:
         envelope = Envelope(cfg.limits)
         self.log = run_log
@@ -217,7 +218,6 @@ class _Cycle:
         self.experiment = experiment
         self.control = control
         self.envelope = envelope
-        self.n_cycles = n_cycles
         self.duration_s = experiment.duration_s()
         self.progress = progress
         self.stop = "completed"
@@ -435,7 +435,7 @@ class _Cycle:
         if self.control.stop is not None:
             self.stop, self.stop_detail = self.control.stop
             return False
-        return k + 1 < self.n_cycles
+        return True  # the loop ends the run at its plan's last tick
 
     def on_stall(self, silent_s: float) -> None:
         """The host watchdog's action (its thread): every output safe, logged."""
@@ -527,7 +527,7 @@ def run(
         run_log = RunLog(log, cfg, experiment, backend.devices, specs, backend.clock.virtual)
         control = Control(backend_name, cfg.rate_hz, lambda: backend.clock.now_ns() * 1e-9, operator)
         experiment.bind(control)
-        cycle = _Cycle(run_log, backend, experiment, control, cfg, specs, n_cycles, period_ns, progress, faults)
+        cycle = _Cycle(run_log, backend, experiment, control, cfg, specs, period_ns, progress, faults)
 
         def start() -> None:  # the loop's t = 0: clock origin, emulated world, first event, host watchdog
             backend.start()
@@ -538,7 +538,7 @@ def run(
                 cycle.watchdog.start()
 
         run_loop(backend.clock, period_ns, cycle, on_timing=on_timing, recorder=recorder, on_start=start,
-                 prepare=cycle.prepare, lead_ns=round(cfg.request_lead_us * 1e3))
+                 end_ns=(n_cycles - 1) * period_ns, prepare=cycle.prepare, lead_ns=round(cfg.request_lead_us * 1e3))
         stop, stop_detail = cycle.stop, cycle.stop_detail
     except KeyboardInterrupt as exc:
         estop = bool(exc.args) and exc.args[0] == ESTOP_REASON
@@ -589,9 +589,9 @@ def run(
             stop_detail=stop_detail,
             metrics=metrics,
             cycles=stats.cycles,
-            duration_s=stats.cycles / cfg.rate_hz,
+            duration_s=stats.ticks / cfg.rate_hz,
             wall_s=stats.wall_s,
-            speed_x=(stats.cycles / cfg.rate_hz) / stats.wall_s if stats.wall_s > 0 else float("inf"),
+            speed_x=(stats.ticks / cfg.rate_hz) / stats.wall_s if stats.wall_s > 0 else float("inf"),
             saturated_cycles=cycle.saturated if cycle else 0,
             dropped_log_messages=log.dropped_messages,
             timing=stats,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import json
 import math
 import select
@@ -13,6 +14,7 @@ import time
 import numpy as np
 import pytest
 
+from drivers.emulator_process import Emulators, WorldClock
 from drivers.ioboard import codec
 from drivers.ioboard.device import from_rig as ioboard_from_rig
 from drivers.razor import codec as razor
@@ -195,6 +197,19 @@ def test_rig_emulate_serves_each_device_on_its_own_pty_until_ctrl_c(tmp_path) ->
         if process.poll() is None:
             process.kill()
             process.wait()
+
+
+def test_the_emulators_leave_the_collector_little_to_scan_while_they_serve() -> None:
+    """Built, the emulators freeze what lives (the imports, the world): a full collection while they serve scans only
+    what came after, ~1 ms instead of the ~60 ms that made the first bench run against ``rig emulate`` go stale."""
+    _, document = config.load(QUAD)
+    emulators = Emulators(document, 0.001, WorldClock())
+    try:
+        assert gc.isenabled()
+        assert gc.get_freeze_count() > 20 * len(gc.get_objects())
+    finally:
+        emulators.close()
+    assert gc.get_freeze_count() == 0
 
 
 def test_help_of_emulate_and_a_missing_rig_fail_cleanly(capsys) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import time
 
 import numpy as np
 import pytest
@@ -138,3 +139,38 @@ def test_a_pinned_loops_helpers_are_placed_off_its_cpus(tmp_path):
     assert realtime.place_helpers(None, unpinned.pid, realtime.RealtimeSettings(fifo_priority=80)) == []
     assert os.sched_getaffinity(unpinned.pid) == set(cpus)  # no CPUs asked for: nothing moves
     unpinned.close()
+
+
+def test_a_loop_that_skips_ticks_still_ends_at_its_last_tick():
+    """An overrun skips the ticks it missed; the loop still ends at ``end_ns``, never past it, and ``ticks`` counts
+    the schedule it spanned — also when the overrun runs over the end itself (only the ticks up to it count)."""
+    from rig.loop import run
+
+    period = 2_000_000
+    for slow_k, expect_last_t, expect_skipped in ((3, 20_000_000, 3), (9, 18_000_000, 1)):
+        starts: list[int] = []
+
+        def cycle(k, t_ns):
+            starts.append(t_ns)
+            if k == slow_k:
+                time.sleep(0.007)  # 3.5 periods: ticks k+1 … k+3 are missed
+            return True
+
+        stats = run(WallClock(0), period, cycle, end_ns=20_000_000)
+        assert starts[-1] == expect_last_t and max(starts) <= 20_000_000
+        assert stats.skipped_ticks >= expect_skipped and stats.ticks == 11 == stats.cycles + stats.skipped_ticks
+
+
+def test_an_emulated_run_that_stalls_ends_on_its_plan_and_reports_the_time_it_spanned(capsys, tmp_path):
+    """A 0.1-s host stall at 0.5 s of a 1-s hold (limits raised so it trips nothing): the ~50 ticks it cost are
+    skipped, not appended, so the last cycle is still at 1.0 s and the run's duration is 1.002 s (501 ticks)."""
+    rig = ROOT / "rigs" / "gimbal-quad.toml"
+    out = tmp_path / "stall.mcap"
+    summary = run_cli_json(capsys, "run", "hold", "--rig", rig, "--backend", "emulated", "--out", out, *stall_tolerant(rig),
+                           "--set", "experiment.hold.duration_s=1", "--fault", "loop.stall@0.5:0.1")
+    assert summary["stop_reason"] == "completed"
+    timing = summary["timing"]
+    assert timing["skipped_ticks"] >= 45 and timing["ticks"] == 501 == summary["cycles"] + timing["skipped_ticks"]
+    assert summary["duration_s"] == pytest.approx(501 / 500.0)
+    t_ns = np.asarray(logread.read(out).channel("/loop/timing").column("t_ns"))
+    assert t_ns[-1] <= 1_000_000_000 and len(t_ns) == summary["cycles"]
