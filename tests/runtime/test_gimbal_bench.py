@@ -95,7 +95,9 @@ def test_hold_against_emulated_devices_agrees_with_lockstep(capsys, tmp_path) ->
 
 
 def test_hold_of_the_birotor_against_emulated_devices_completes(capsys, tmp_path) -> None:
-    summary, out = hold(capsys, tmp_path, BIROTOR, "emulated", "--set", "experiment.duration_s=8")  # yaw (servo, decay 1.2/s) needs ~6 s
+    # Pitch, held through the tilt servos, is the slowest axis: 0.99° off at 8 s in lockstep, 0.76° at 10 s. (At 8 s
+    # this test passed only while ticks skipped after overruns made emulated runs last longer than planned.)
+    summary, out = hold(capsys, tmp_path, BIROTOR, "emulated", "--set", "experiment.duration_s=10")
     assert summary["stop_reason"] == "completed"
     assert summary["device_stats"]["imu"]["parse_errors"] == summary["device_stats"]["ioboard"]["crc_errors"] == 0
     for axis in ("roll", "pitch", "yaw"):
