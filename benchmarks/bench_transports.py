@@ -15,8 +15,9 @@ this machine:
   SCHED_FIFO (on this VM a real-time task's pty write costs about twice a
   normal one's);
 - UDP on 127.0.0.1: datagrams of 32 bytes at 1 kHz, one way.
-Naive baseline for CAN: ``can.Bus.recv(timeout)`` one frame at a time with a
-blocking timeout, the usual script pattern, against rig's non-blocking drain.
+Baselines for CAN: python-can's own slcan reader (one system call per byte) under
+rig's non-blocking drain, and ``can.Bus.recv(timeout)`` one frame at a time with a
+blocking timeout, the usual script pattern; each with the host's CPU per frame.
 
 Run: ``.venv/bin/python benchmarks/bench_transports.py [--can-seconds 60]``.
 """
@@ -28,14 +29,17 @@ import dataclasses
 import multiprocessing
 import os
 import select
+import shutil
 import socket
 import struct
+import tempfile
 import time
 
 import can
 import numpy as np
 
 from drivers.canbus import SharedBus
+from drivers.slcan_bus import BufferedSlcanBus
 from drivers.emulator_process import _SlcanPty
 
 STAMP = struct.Struct("<II")  # sequence number, send time [µs mod 2³², CLOCK_MONOTONIC: shared by the processes]
@@ -73,7 +77,8 @@ class _Source:
 
 
 def _serve_can(address_queue, done, rate: float, seconds: float) -> None:
-    pty = _SlcanPty()
+    folder = tempfile.mkdtemp(prefix="rig-bench-")
+    pty = _SlcanPty(os.path.join(folder, "can0"))
     source = _Source(rate)
     pty.emulators.append(source)
     address_queue.put(pty.address)
@@ -98,21 +103,28 @@ def _serve_can(address_queue, done, rate: float, seconds: float) -> None:
     address_queue.put(source.seq)
     done.wait(30.0)  # the host has stopped reading: closing the pty now cannot hang up on it
     pty.close()
+    shutil.rmtree(folder, ignore_errors=True)
 
 
-def can_run(rate: float, seconds: float, naive: bool) -> dict[str, float]:
+def can_run(rate: float, seconds: float, mode: str) -> dict[str, float]:
+    """``mode``: ``rig`` (``BufferedSlcanBus`` drained without waiting), ``python-can`` (python-can's own slcan
+    reader, drained the same way) or ``naive`` (python-can's reader, ``recv(timeout)`` one frame at a time)."""
     queue: multiprocessing.Queue = multiprocessing.Queue()
     done = multiprocessing.Event()
     server = multiprocessing.Process(target=_serve_can, args=(queue, done, rate, seconds), daemon=True)
     server.start()
     address = queue.get(timeout=10)
-    bus = can.Bus(interface="slcan", channel=address, sleep_after_open=0, bitrate=1_000_000)
+    if mode == "rig":
+        bus = BufferedSlcanBus(channel=address, sleep_after_open=0, bitrate=1_000_000)
+    else:
+        bus = can.Bus(interface="slcan", channel=address, sleep_after_open=0, bitrate=1_000_000)
     link = SharedBus(bus, address).endpoint()
     seqs, latencies = [], []
     end = time.monotonic() + seconds + 1.5
+    cpu0 = time.process_time()
     try:
         while time.monotonic() < end:
-            if naive:
+            if mode == "naive":
                 frame = bus.recv(0.01)
                 frames = [] if frame is None else [frame]
             else:
@@ -124,6 +136,7 @@ def can_run(rate: float, seconds: float, naive: bool) -> dict[str, float]:
                 latencies.append(_latency_us(sent))
             if len(seqs) >= rate * seconds:
                 break
+        cpu_s = time.process_time() - cpu0
         sent_total = queue.get(timeout=5)
     finally:
         link.close()
@@ -135,7 +148,7 @@ def can_run(rate: float, seconds: float, naive: bool) -> dict[str, float]:
         "sent": sent_total, "received": len(seq), "lost": sent_total - len(set(seqs)),
         "reordered": int(np.sum(np.diff(seq) < 0)) if len(seq) > 1 else 0,
         "rate": len(seq) / seconds, "p50_us": float(np.percentile(lat, 50)), "p99_us": float(np.percentile(lat, 99)),
-        "max_us": float(lat.max()),
+        "max_us": float(lat.max()), "cpu_us_per_frame": cpu_s / max(1, len(seq)) * 1e6,
     }
 
 
@@ -253,10 +266,12 @@ def main() -> None:
     parser.add_argument("--can-seconds", type=float, default=60.0, help="CAN run length [s]")
     parser.add_argument("--seconds", type=float, default=5.0, help="serial and UDP run length [s]")
     args = parser.parse_args()
-    for name, naive in (("rig (non-blocking drain)", False), ("naive recv(timeout) loop", True)):
-        r = can_run(args.can_rate, args.can_seconds if not naive else min(args.can_seconds, 10.0), naive)
+    for mode, name in (("rig", "rig (buffered reader, non-blocking drain)"), ("python-can", "python-can's reader, same drain"),
+                       ("naive", "naive recv(timeout) loop")):
+        r = can_run(args.can_rate, args.can_seconds if mode == "rig" else min(args.can_seconds, 10.0), mode)
         print(f"CAN slcan pty, {args.can_rate:g} frames/s, {name}: sent {r['sent']}, received {r['received']}, lost {r['lost']},"
-              f" reordered {r['reordered']}, {r['rate']:.0f}/s; latency p50 {r['p50_us']:.0f} µs p99 {r['p99_us']:.0f} µs max {r['max_us']:.0f} µs")
+              f" reordered {r['reordered']}, {r['rate']:.0f}/s; latency p50 {r['p50_us']:.0f} µs p99 {r['p99_us']:.0f} µs"
+              f" max {r['max_us']:.0f} µs; host CPU {r['cpu_us_per_frame']:.1f} µs/frame")
     s = serial_run(args.seconds)
     print(f"serial pty, I/O board request/response: {s['rate']:.0f} round trips/s; p50 {s['p50_us']:.0f} µs p99 {s['p99_us']:.0f} µs max {s['max_us']:.0f} µs")
     c = serial_calls()

@@ -22,6 +22,7 @@ from typing import Any, Protocol
 import can
 
 from drivers.emulation import FrameEmulator, LockstepTimer
+from drivers.slcan_bus import BufferedSlcanBus
 from rig.errors import DeviceError
 
 CAN_TRANSPORTS = ("socketcan", "slcan", "virtual")  # transports whose links carry frames, not bytes
@@ -227,10 +228,9 @@ def open_virtual(channel: str, bitrate: int) -> SharedBus:
 
 def open_bus(kind: str, channel: str, bitrate: int = 1_000_000) -> SharedBus:
     """A CAN bus of ``kind`` on ``channel`` (slcan: a serial path, opened without its 2-s sleep)."""
-    options: dict[str, Any] = {"interface": kind, "channel": channel}
-    if kind == "slcan":
-        options |= {"sleep_after_open": 0, "bitrate": bitrate}  # socketcan's bitrate is the OS's (ip link)
     try:
-        return SharedBus(can.Bus(**options), channel)
+        if kind == "slcan":  # python-can's reader, draining the port at once (drivers.slcan_bus); no 2-s sleep
+            return SharedBus(BufferedSlcanBus(channel=channel, bitrate=bitrate, sleep_after_open=0), channel)
+        return SharedBus(can.Bus(interface=kind, channel=channel), channel)  # socketcan's bitrate is the OS's (ip link)
     except (can.CanError, OSError, ValueError) as exc:
         raise DeviceError(f"cannot open CAN bus {kind}:{channel}: {exc}") from None

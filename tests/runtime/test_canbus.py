@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 
 from drivers import slcan
 from drivers.canbus import LockstepCanBus, SharedBus
+from drivers.slcan_bus import BufferedSlcanBus
 from drivers.emulator_process import _SlcanPty
 from rig.clock import VirtualClock
 from tests.conftest import fuzz_examples
@@ -68,7 +69,10 @@ def test_any_bytes_give_events_and_chunking_does_not_matter(data: bytes, chunk: 
     assert decode([data]) == decode([data[i : i + chunk] for i in range(0, len(data), chunk)])
 
 
-def test_python_can_slcan_talks_to_the_adapter_emulator_over_a_pty(tmp_path) -> None:
+@pytest.mark.parametrize("opener", [lambda address: can.Bus(interface="slcan", channel=address, sleep_after_open=0, bitrate=1_000_000),
+                                    lambda address: BufferedSlcanBus(channel=address, sleep_after_open=0, bitrate=1_000_000)],
+                         ids=["python-can", "buffered"])
+def test_python_can_slcan_talks_to_the_adapter_emulator_over_a_pty(tmp_path, opener) -> None:
     t0 = time.monotonic()
     pty = _SlcanPty(str(tmp_path / "can0"))
     node = EchoNode(lambda: time.monotonic() - t0, period_s=0.05)
@@ -87,7 +91,7 @@ def test_python_can_slcan_talks_to_the_adapter_emulator_over_a_pty(tmp_path) -> 
 
     thread = threading.Thread(target=serve, daemon=True)
     thread.start()
-    bus = can.Bus(interface="slcan", channel=pty.address, sleep_after_open=0, bitrate=1_000_000)
+    bus = opener(pty.address)
     try:
         sent = [can.Message(arbitration_id=0x100 + k, is_extended_id=False, data=bytes([k, k + 1])) for k in range(20)]
         for frame in sent:
@@ -105,6 +109,38 @@ def test_python_can_slcan_talks_to_the_adapter_emulator_over_a_pty(tmp_path) -> 
         bus.shutdown()
         stop.set()
         thread.join(timeout=2)
+        pty.close()
+
+
+def test_one_drain_of_an_slcan_bus_takes_every_line_the_adapter_sent_at_once(tmp_path) -> None:
+    """Twelve frames in one burst with transmit acks (``z\\r``), an OK and a garbled line among them: one drain of
+    the shared bus (``recv(0)`` until None) delivers all twelve in order, counts the garbled line, and leaves no
+    complete line in the reader's buffer, so the next ``select`` on the port is what tells of more. (python-can's
+    own reader stops a drain at the first ack and raises ``ValueError`` at the garbled line.)"""
+    pty = _SlcanPty(str(tmp_path / "can0"))
+    bus = BufferedSlcanBus(channel=pty.address, sleep_after_open=0, bitrate=1_000_000)
+    shared = SharedBus(bus, "can0")
+    link = shared.endpoint()
+    try:
+        frames = [can.Message(arbitration_id=0x180 + k, is_extended_id=False, data=bytes([k, 0xA5])) for k in range(12)]
+        lines = [slcan.encode_frame(f) + (b"z\r" if k % 3 == 0 else b"") for k, f in enumerate(frames)]
+        lines.insert(5, b"\r")
+        lines.insert(8, b"t1X9\r")
+        os.write(pty.master, b"".join(lines))
+        select.select([link.fileno()], [], [], 1.0)
+        time.sleep(0.05)  # the whole burst is in the pty
+        got = link.recv()
+        assert [(f.arbitration_id, bytes(f.data)) for f in got] == [(f.arbitration_id, bytes(f.data)) for f in frames]
+        assert bus.malformed_lines == 1
+        assert b"\r" not in bus._buffer and select.select([link.fileno()], [], [], 0.0)[0] == []
+        os.write(pty.master, slcan.encode_frame(frames[0])[:4])  # half a frame: nothing yet, and no wait for the rest
+        t0 = time.monotonic()
+        assert link.recv() == [] and time.monotonic() - t0 < 0.5
+        os.write(pty.master, slcan.encode_frame(frames[0])[4:])
+        select.select([link.fileno()], [], [], 1.0)
+        assert [f.arbitration_id for f in link.recv()] == [0x180]
+    finally:
+        link.close()
         pty.close()
 
 

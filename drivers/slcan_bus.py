@@ -1,0 +1,84 @@
+"""python-can's ``slcan`` bus, reading what the serial port holds in one call instead of one byte per call.
+
+python-can 4.6.1 (the newest release) reads an SLCAN adapter's stream with one
+``read(1)`` per byte — about 25 system calls per frame — and, asked not to wait
+(``recv(0)``), still blocks for the port's 1-ms read timeout when nothing is
+there. A gimbal bench on an SLCAN adapter (three encoders at 500 Hz and four
+ESCs) then spent 6.5 ms of every 2-ms cycle reading the bus. Upstream fixed it
+after that release (hardbyte/python-can#2027, PR #2028). ``BufferedSlcanBus``
+replaces only ``_read``: it takes every waiting byte at once, returns one line
+(a frame, an OK or a BEL) and keeps the rest for the next call, and waits on
+the port's descriptor only as long as the caller's timeout asks. Everything
+else — opening, bitrates, frame parsing, sending — is python-can's.
+"""
+
+from __future__ import annotations
+
+import select
+
+import serial
+from can import Message
+from can.interfaces.slcan import slcanBus
+
+TERMINATORS = (0x0D, 0x07)  # an adapter ends every line with CR (a frame, OK) or answers BEL (error)
+
+
+class BufferedSlcanBus(slcanBus):
+    """``slcanBus`` whose reads drain the port in one call (same constructor and behaviour).
+
+    ``malformed_lines`` counts lines that were neither a frame nor a reply (garbled bytes on the serial link): they
+    are dropped, where python-can would raise ``ValueError`` out of ``recv``.
+    """
+
+    malformed_lines = 0
+
+    def _recv_internal(self, timeout: float | None) -> tuple[Message | None, bool]:
+        """The next frame; a reply (``\\r``, ``z\\r``, BEL) or a garbled line is skipped while more lines are here,
+        so a caller that drains with ``recv(0)`` until None leaves no complete line behind in the buffer (its
+        ``select`` on the descriptor would not see it)."""
+        while True:
+            try:
+                message, filtered = super()._recv_internal(timeout)
+            except (ValueError, IndexError):
+                self.malformed_lines += 1
+                message, filtered = None, False
+            if message is not None or not self._more_here():
+                return message, filtered
+            timeout = 0.0
+
+    def _more_here(self) -> bool:
+        return any(t in self._buffer for t in TERMINATORS) or bool(self.serialPortOrig.in_waiting)
+
+    def _read(self, timeout: float | None) -> str | None:
+        """The next complete line (with its terminator), waiting at most ``timeout`` [s] (None: for ever)."""
+        deadline = serial.Timeout(timeout)
+        port = self.serialPortOrig
+        while True:
+            line = self._take_line()
+            if line is not None:
+                return line
+            waiting = port.in_waiting
+            if waiting:
+                self._buffer.extend(port.read(waiting))
+                continue
+            if deadline.expired():
+                return None
+            self._wait_readable(deadline.time_left())
+
+    def _take_line(self) -> str | None:
+        ends = [i for i in (self._buffer.find(t) for t in TERMINATORS) if i >= 0]
+        if not ends:
+            return None
+        end = min(ends) + 1
+        line = self._buffer[:end].decode(errors="replace")
+        del self._buffer[:end]
+        return line
+
+    def _wait_readable(self, seconds: float | None) -> None:
+        try:
+            fd = self.serialPortOrig.fileno()
+        except (AttributeError, NotImplementedError, serial.SerialException):  # a URL port without a descriptor
+            if chunk := self.serialPortOrig.read(1):  # blocks up to the port's own read timeout
+                self._buffer.extend(chunk)
+            return
+        select.select([fd], [], [], seconds)
