@@ -52,6 +52,10 @@ class FrameLink(Protocol):
     def send_errors(self) -> int:
         """Frames the controller could not send (bus-off, transmit buffer full): counted, never raised."""
 
+    @property
+    def malformed_lines(self) -> int:
+        """Garbled lines from an SLCAN adapter (bytes damaged on its serial link): dropped, counted; 0 elsewhere."""
+
 
 class _Endpoint:
     """One device's view of a shared bus."""
@@ -82,6 +86,10 @@ class _Endpoint:
     def send_errors(self) -> int:
         return self._owner.send_errors
 
+    @property
+    def malformed_lines(self) -> int:
+        return self._owner.malformed_lines
+
     def close(self) -> None:
         if not self.closed:
             self.closed = True
@@ -103,6 +111,11 @@ class SharedBus:
         link = _Endpoint(self)
         self._endpoints.append(link)
         return link
+
+    @property
+    def malformed_lines(self) -> int:
+        """The SLCAN reader's garbled lines (``BufferedSlcanBus``); 0 on other interfaces."""
+        return getattr(self._bus, "malformed_lines", 0)
 
     def send_from(self, sender: _Endpoint, frame: can.Message) -> None:
         """Send ``frame``; a controller that refuses (bus-off, buffer full) costs the frame, counted."""
@@ -150,6 +163,7 @@ class LockstepCanBus:
         self._emulators: list[FrameEmulator] = []
         self._faults = faults or []
         self.send_errors = 0
+        self.malformed_lines = 0  # frames, not bytes: nothing to garble
 
     def _fault(self, kind: str) -> bool:
         now = self._clock.now_s()

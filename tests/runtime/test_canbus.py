@@ -131,7 +131,7 @@ def test_one_drain_of_an_slcan_bus_takes_every_line_the_adapter_sent_at_once(tmp
         time.sleep(0.05)  # the whole burst is in the pty
         got = link.recv()
         assert [(f.arbitration_id, bytes(f.data)) for f in got] == [(f.arbitration_id, bytes(f.data)) for f in frames]
-        assert bus.malformed_lines == 1
+        assert bus.malformed_lines == link.malformed_lines == 1  # in each CAN device's health as bus_malformed_lines
         assert b"\r" not in bus._buffer and select.select([link.fileno()], [], [], 0.0)[0] == []
         os.write(pty.master, slcan.encode_frame(frames[0])[:4])  # half a frame: nothing yet, and no wait for the rest
         t0 = time.monotonic()
