@@ -2,8 +2,8 @@
 
 Run as ``python -m drivers.emulator_process`` (the ``emulated`` backend), it
 reads ``{"rig": DOCUMENT, "faults": [...]}`` as one JSON line on stdin, prints one JSON
-line ``{"devices": {NAME: {"protocol", "transport", "address"}}}`` once the
-ptys are open, then serves until its stdin closes (the host is done, or died).
+line ``{"devices": {NAME: {"protocol", "transport", "address"}}, "folder": F}`` once the
+ptys are open (``F`` holds the addresses: the host removes it if this process dies first), then serves until its stdin closes (the host is done, or died).
 An address is a stable symlink to the pty (like ``/dev/serial/by-id/…``), so
 an ``unplug`` fault (``rig.faults``) can close the pty — the host's reads fail
 as on a pulled USB cable — and replug a new one under the same name.
@@ -319,7 +319,7 @@ def main() -> None:
     request = json.loads(line)
     emulators = Emulators(request["rig"], args.step_ms / 1000.0, clock_s, request.get("faults", []))
     try:
-        print(json.dumps({"devices": emulators.table}), flush=True)
+        print(json.dumps({"devices": emulators.table, "folder": emulators.folder}), flush=True)
         serve_forever(emulators, clock_s, lambda: True, stdin.fileno(), fault_schedule(emulators, request.get("faults", [])))
     except BrokenPipeError:  # the host left while we started: exit quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())

@@ -22,6 +22,7 @@ Backends are a registry (``BACKENDS``); replay is one more entry.
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 from collections.abc import Callable, Sequence
@@ -52,6 +53,7 @@ class Backend:
     world: SimWorld | None = None
     emulators: dict[str, Any] = field(default_factory=dict)
     _process: subprocess.Popen | None = field(default=None, repr=False)
+    _emulator_folder: str | None = field(default=None, repr=False)  # the emulator process's pty addresses
 
     @property
     def emulator_pid(self) -> int | None:
@@ -75,12 +77,7 @@ class Backend:
             device.close()
         self.devices = {}
         if self._process is not None:
-            self._process.stdin.close()  # the emulator process exits at EOF
-            try:
-                self._process.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                self._process.kill()
-                self._process.wait()
+            _stop_emulator(self._process, self._emulator_folder)
             self._process = None
 
     def __enter__(self) -> "Backend":
@@ -161,15 +158,28 @@ def _emulated(cfg: RigConfig, document: dict[str, Any], faults: Sequence[Fault])
     if not line:
         process.wait(timeout=5)
         raise DeviceError(f"device emulator process exited with code {process.returncode} before opening its ports")
-    served = {cfg.devices[name].bus or name: (entry["transport"], entry["address"]) for name, entry in json.loads(line)["devices"].items()}
+    table = json.loads(line)
+    served = {cfg.devices[name].bus or name: (entry["transport"], entry["address"]) for name, entry in table["devices"].items()}
     clock = WallClock()
     try:
         links = _shared(cfg, lambda key, transport, baud: registry.open_transport(*served[key], baud))
     except BaseException:
+        _stop_emulator(process, table["folder"])
+        raise
+    return Backend("emulated", clock, _devices(cfg, clock, links), _timeouts(cfg), _process=process, _emulator_folder=table["folder"])
+
+
+def _stop_emulator(process: subprocess.Popen, folder: str | None) -> None:
+    """End the emulator process (it exits at EOF on its stdin; killed after 5 s) and remove its address folder,
+    which it removes itself unless it died first."""
+    process.stdin.close()
+    try:
+        process.wait(timeout=5)
+    except subprocess.TimeoutExpired:
         process.kill()
         process.wait()
-        raise
-    return Backend("emulated", clock, _devices(cfg, clock, links), _timeouts(cfg), _process=process)
+    if folder is not None:
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def _replay(cfg: RigConfig, document: dict[str, Any], faults: Sequence[Fault]) -> Backend:

@@ -27,7 +27,7 @@ LONG_EMULATED = [
 ]
 
 
-def start(tmp_path: Path, backend: str, *extra: str) -> tuple[subprocess.Popen, Path]:
+def start(tmp_path: Path, backend: str, *extra: str, env: dict[str, str] | None = None) -> tuple[subprocess.Popen, Path]:
     out = tmp_path / f"{backend}.mcap"
     process = subprocess.Popen(
         [str(RIG), "run", "sweep", "--rig", str(HELICOPTER), "--backend", backend, "--out", str(out), "--json", *LONG_EMULATED,
@@ -36,6 +36,7 @@ def start(tmp_path: Path, backend: str, *extra: str) -> tuple[subprocess.Popen, 
         stderr=subprocess.PIPE,
         text=True,
         start_new_session=True,  # its own process group, like a terminal job
+        env=env,
     )
     return process, out
 
@@ -120,7 +121,9 @@ def _group_alive(pgid: int) -> bool:
 
 
 def test_a_device_that_dies_mid_run_stops_the_run_and_the_log_says_why(tmp_path) -> None:
-    process, out = start(tmp_path, "emulated")
+    temp = tmp_path / "temp"  # where the emulator process makes its folder of pty addresses
+    temp.mkdir()
+    process, out = start(tmp_path, "emulated", env={**os.environ, "TMPDIR": str(temp)})
     wait_for_rows(out, 100, process)
     os.kill(_child_running(process.pid, "drivers.emulator_process"), signal.SIGKILL)  # the "board" is unplugged for good
     stdout, stderr = process.communicate(timeout=30)
@@ -132,6 +135,7 @@ def test_a_device_that_dies_mid_run_stops_the_run_and_the_log_says_why(tmp_path)
     assert log.finalized and log.meta("summary")["stop_reason"] == "device_stale"
     kinds = [r["kind"] for _, r in log.channel("/events").messages]
     assert kinds.index("link_lost") < kinds.index("device_stale") and kinds[-1] == "stop"
+    assert list(temp.iterdir()) == []  # the dead emulator's address folder was removed by the host
 
 
 TERMINATING = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
