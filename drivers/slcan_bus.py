@@ -3,13 +3,16 @@
 python-can 4.6.1 (the newest release) reads an SLCAN adapter's stream with one
 ``read(1)`` per byte — about 25 system calls per frame — and, asked not to wait
 (``recv(0)``), still blocks for the port's 1-ms read timeout when nothing is
-there. A gimbal bench on an SLCAN adapter (three encoders at 500 Hz and four
-ESCs) then spent 6.5 ms of every 2-ms cycle reading the bus. Upstream fixed it
-after that release (hardbyte/python-can#2027, PR #2028). ``BufferedSlcanBus``
-replaces only ``_read``: it takes every waiting byte at once, returns one line
-(a frame, an OK or a BEL) and keeps the rest for the next call, and waits on
-the port's descriptor only as long as the caller's timeout asks. Everything
-else — opening, bitrates, frame parsing, sending — is python-can's.
+there; its ``recv(0)`` also returns None at an adapter's reply (the ``z`` ack
+of each sent frame), which ends a drain with frames still waiting. A gimbal
+bench on an SLCAN adapter (three encoders at 500 Hz and four ESCs) then spent
+6.5 ms of every 2-ms cycle reading the bus. Upstream fixed the reads after that
+release (hardbyte/python-can#2027, PR #2028). ``BufferedSlcanBus`` replaces
+``_read`` — it takes every waiting byte at once, returns one line (a frame, an
+OK or a BEL) and keeps the rest for the next call, and waits on the port's
+descriptor only as long as the caller's timeout asks — and wraps
+``_recv_internal`` to step over replies and garbled lines. Everything else —
+opening, bitrates, frame parsing, sending — is python-can's.
 """
 
 from __future__ import annotations
