@@ -12,7 +12,10 @@ stop the motor (no reverse). An ESC that has had no RawCommand for
 command: the DSDL sets no timeout; ArduPilot's AP_Periph ESC firmware zeroes
 its outputs after ``ESC_CMD_TIMO``, default 200 ms, which is our default.
 
-Every 1/``rate_hz`` each ESC broadcasts its Status: ``rpm`` from the plant's
+Every 1/``rate_hz`` each ESC broadcasts its Status, node k of n at phase k/n
+of the period (nodes boot at their own instants, so their telemetry timers are
+not in step; four Status transfers in one 2-ms host cycle cost it ~1 ms to decode
+through ``dronecan``): ``rpm`` from the plant's
 rotor speed (``plant.rotor_speeds(x)``, rad/s, the rotor with the index of
 the ESC's plant input — the multirotor plants list ``motor1..n`` first; 0 for
 a plant without rotors) and a deliberately simple electrical model, our
@@ -57,11 +60,12 @@ class EscBinding:
 class _EscNode:
     """An ESC node's state: its publisher (transfer ids), the throttle it runs, its last command time [s]."""
 
-    def __init__(self, binding: EscBinding) -> None:
+    def __init__(self, binding: EscBinding, first_status_s: float) -> None:
         self.binding = binding
         self.publisher = codec.Publisher(binding.node_id)
         self.throttle = 0.0
         self.last_command_s: float | None = None
+        self.next_status_s = first_status_s
 
 
 class EscBusEmulator:
@@ -71,14 +75,13 @@ class EscBusEmulator:
                  clock_s: Callable[[], float]) -> None:
         self._world = world
         self._clock_s = clock_s
-        self._nodes = [_EscNode(b) for b in bindings]
-        self._decoder = codec.Decoder()
         self._period_s = 1.0 / rate_hz
+        now = clock_s()
+        self._nodes = [_EscNode(b, now + self._period_s * (1 + k / len(bindings))) for k, b in enumerate(bindings)]
+        self._decoder = codec.Decoder()
         self._timeout_s = settings.command_timeout_ms / 1000.0
         self._rotor_speeds = getattr(world.plant, "rotor_speeds", None)
-        now = clock_s()
         self._t0 = now
-        self._next_status_s = now + self._period_s
         self._next_node_status_s = now
 
     def feed(self, frame: can.Message) -> list[can.Message]:
@@ -92,19 +95,21 @@ class EscBusEmulator:
 
     def next_event_s(self) -> float | None:
         """The next Status round, NodeStatus round or command timeout, whichever comes first."""
-        times = [self._next_status_s, self._next_node_status_s]
+        times = [n.next_status_s for n in self._nodes] + [self._next_node_status_s]
         times += [n.last_command_s + self._timeout_s for n in self._nodes if n.last_command_s is not None]
         return min(times)
 
     def emit(self) -> list[can.Message]:
-        """The frames due now: every ESC's Status and/or NodeStatus (a timeout sends nothing)."""
+        """The frames due now: the Status of each ESC whose time it is, and/or every NodeStatus (a timeout sends
+        nothing)."""
         now = self._clock_s()
         self._expire(now)
         frames: list[can.Message] = []
-        if now >= self._next_status_s - CLOCK_RESOLUTION_S:
-            self._next_status_s = next_period_s(self._next_status_s, self._period_s, now)
+        due = [node for node in self._nodes if now >= node.next_status_s - CLOCK_RESOLUTION_S]
+        if due:
             speeds = self._speeds(now)
-            for node in self._nodes:
+            for node in due:
+                node.next_status_s = next_period_s(node.next_status_s, self._period_s, now)
                 frames += node.publisher.frames(self._status(node, speeds))
         if now >= self._next_node_status_s - CLOCK_RESOLUTION_S:
             self._next_node_status_s = next_period_s(self._next_node_status_s, NODE_STATUS_PERIOD_S, now)

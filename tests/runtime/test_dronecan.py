@@ -296,10 +296,12 @@ def test_status_rpm_tracks_the_plants_rotor_speed() -> None:
     samples: list = []
     run(clock, device, {f"motor{i}": 1500.0 for i in range(1, 5)}, until_s=1.0, samples=samples)
     assert 395 <= len(samples) <= 404 and device.health.samples == len(samples)  # 4 ESCs × 100 Hz × 1 s
-    last = {s.raw["esc_index"]: s for s in samples if s.t_rx_ns == 1_000_000_000}
+    last = {s.raw["esc_index"]: s for s in samples}  # each ESC's newest
     assert sorted(last) == [0, 1, 2, 3]
-    speeds = world.plant.rotor_speeds(world.state(1.0))
-    assert min(speeds) > 300.0  # spun up (ESC lag 0.05 s)
+    received = sorted(s.t_rx_ns for s in last.values())
+    assert len(set(received)) == 4 and received[-1] - received[0] < 10_000_000  # each node at its own phase of the period
+    speeds = world.plant.rotor_speeds(world.state(1.0))  # steady (ESC lag 0.05 s): what it was up to 7.5 ms before
+    assert min(speeds) > 300.0  # spun up
     for index, sample in last.items():
         speed = sample.values[f"esc.motor{index + 1}_speed"]
         assert speed == pytest.approx(speeds[index], abs=2 * math.pi / 60)  # one rpm
