@@ -14,7 +14,9 @@ drift, vibration, the model's ``delay_s``) running at the device's
 ``imu_rate_hz``, magnetometer in the model's field units taken as gauss;
 ATTITUDE_QUATERNION the plant's true attitude (and body rates) as the FC's
 estimator would report it, delayed by the same ``delay_s`` (on the grid of
-the stream times). SET_ACTUATOR_CONTROL_TARGET group 0 addressed to this FC
+the stream times). Both carry the time their content describes (``time_usec``
+the IMU sample's, ``time_boot_ms`` the attitude's, ``delay_s`` before it is
+sent; PX4's ``timestamp_sample``), so the host sees one clock offset on both. SET_ACTUATOR_CONTROL_TARGET group 0 addressed to this FC
 sets the plant inputs ``motor1`` … (µs, ``codec.control_to_us``); without a
 command for ``OUTPUT_TIMEOUT_S`` every motor drops to 1000 µs (stop). Time
 comes from the clock it is given (virtual in lockstep, the world clock in
@@ -141,7 +143,7 @@ class MavlinkFcEmulator:
         x = self._world.state(t)
         R, rates = plant.attitude(x), plant.body_rates(x)
         sample = self._imu.update(t, R, rates, rotor_speeds=plant.rotor_speeds(x))
-        self._truth.push(t, (R, rates))
+        self._truth.push(t, (t, R, rates))
         if kind == codec.MSG_HIGHRES_IMU:
             if sample is None:
                 return b""
@@ -150,8 +152,8 @@ class MavlinkFcEmulator:
             truth = self._truth.read(t)
             if truth is None:
                 return b""
-            R_seen, rates_seen = truth
-            message = codec.attitude_quaternion(round((t + self.stamp_offset_s) * 1e3), euler_zyx_to_quat(*matrix_to_euler_zyx(R_seen)), rates_seen)
+            t_seen, R_seen, rates_seen = truth  # stamped with the time it describes, as HIGHRES_IMU is
+            message = codec.attitude_quaternion(round((t_seen + self.stamp_offset_s) * 1e3), euler_zyx_to_quat(*matrix_to_euler_zyx(R_seen)), rates_seen)
         self.sent[kind] += 1
         return self.codec.encode(message)
 

@@ -325,6 +325,9 @@ def test_hold_runs_on_the_fc(capsys, tmp_path, backend) -> None:
     fc = result["device_stats"]["imu"]
     assert fc["parse_errors"] == fc["crc_errors"] == fc["out_of_order"] == fc["extra"]["dropped"] == 0
     assert fc["extra"]["imu_samples"] > 290 and fc["commands"] == result["cycles"]
+    if backend == "lockstep":  # exact receive times: what is left is ATTITUDE_QUATERNION's whole-ms stamp
+        # (both streams stamp the time they describe; the attitude's at its send time gave 14 142 µs)
+        assert fc["clock"]["jitter_us"] < 500
 
 
 # -- UDP ------------------------------------------------------------------------------------
