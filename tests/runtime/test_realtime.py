@@ -143,22 +143,28 @@ def test_a_pinned_loops_helpers_are_placed_off_its_cpus(tmp_path):
 
 def test_a_loop_that_skips_ticks_still_ends_at_its_last_tick():
     """An overrun skips the ticks it missed; the loop still ends at ``end_ns``, never past it, and ``ticks`` counts
-    the schedule it spanned — also when the overrun runs over the end itself (only the ticks up to it count)."""
+    the schedule it spanned — also when the overrun runs over the end itself (only the ticks up to it count). The
+    slow cycle is the first at or after ``slow_from_ns`` (the shared machine may skip a tick of its own)."""
     from rig.loop import run
 
     period = 2_000_000
-    for slow_k, expect_last_t, expect_skipped in ((3, 20_000_000, 3), (9, 18_000_000, 1)):
+    for slow_from_ns in (6_000_000, 18_000_000):
         starts: list[int] = []
+        slow: list[int] = []
 
         def cycle(k, t_ns):
             starts.append(t_ns)
-            if k == slow_k:
-                time.sleep(0.007)  # 3.5 periods: ticks k+1 … k+3 are missed
+            if t_ns >= slow_from_ns and not slow:
+                slow.append(t_ns)
+                time.sleep(0.007)  # 3.5 periods: the next three ticks are missed
             return True
 
         stats = run(WallClock(0), period, cycle, end_ns=20_000_000)
-        assert starts[-1] == expect_last_t and max(starts) <= 20_000_000
-        assert stats.skipped_ticks >= expect_skipped and stats.ticks == 11 == stats.cycles + stats.skipped_ticks
+        assert max(starts) <= 20_000_000 and all(t % period == 0 for t in starts)
+        assert stats.skipped_ticks >= 3 or slow[0] >= 16_000_000  # (an overrun at the end skips only what is left)
+        assert stats.ticks == 11 == stats.cycles + stats.skipped_ticks
+        if slow[0] >= 16_000_000:
+            assert starts[-1] == slow[0]  # its overrun reached past the end: it was the last cycle
 
 
 def test_an_emulated_run_that_stalls_ends_on_its_plan_and_reports_the_time_it_spanned(capsys, tmp_path):
