@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import signal
+import sys
 
 from drivers.emulator_process import Emulators, WorldClock, serve_forever
 from rig.commands._common import add_rig_arguments, load_rig
@@ -49,6 +50,9 @@ def main(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         pass
     finally:
+        interrupt = signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C does not cut the closing short
         signal.signal(signal.SIGTERM, previous)
         emulators.close()
+        signal.signal(signal.SIGINT, interrupt)
+    print("rig emulate: stopped; its ports are closed", file=sys.stderr)
     return 0

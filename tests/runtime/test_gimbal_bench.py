@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -195,6 +196,8 @@ def test_rig_emulate_serves_each_device_on_its_own_pty_until_ctrl_c(tmp_path) ->
         assert decoder.stats.frames >= 1
         process.send_signal(signal.SIGINT)
         assert process.wait(timeout=10) == 0
+        assert process.stderr.read().strip() == "rig emulate: stopped; its ports are closed"
+        assert not any((Path(entry["address"]).parent).exists() for entry in table.values())
     finally:
         if process.poll() is None:
             process.kill()
