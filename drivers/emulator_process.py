@@ -2,8 +2,9 @@
 
 Run as ``python -m drivers.emulator_process`` (the ``emulated`` backend), it
 reads ``{"rig": DOCUMENT, "faults": [...]}`` as one JSON line on stdin, prints one JSON
-line ``{"devices": {NAME: {"protocol", "transport", "address"}}, "folder": F}`` once the
-ptys are open (``F`` holds the addresses: the host removes it if this process dies first), then serves until its stdin closes (the host is done, or died).
+line ``{"devices": {NAME: {"protocol", "transport", "address"}}, "folder": F}``
+once the ptys are open (``F`` holds the addresses: the host removes it if this
+process dies first), then serves until its stdin closes (the host is done, or died).
 An address is a stable symlink to the pty (like ``/dev/serial/by-id/…``), so
 an ``unplug`` fault (``rig.faults``) can close the pty — the host's reads fail
 as on a pulled USB cable — and replug a new one under the same name.

@@ -16,8 +16,8 @@ ATTITUDE_QUATERNION the plant's true attitude (and body rates) as the FC's
 estimator would report it, delayed by the same ``delay_s`` (on the grid of
 the stream times). Both carry the time their content describes (``time_usec``
 the IMU sample's, ``time_boot_ms`` the attitude's, ``delay_s`` before it is
-sent; PX4's ``timestamp_sample``), so the host sees one clock offset on both. SET_ACTUATOR_CONTROL_TARGET group 0 addressed to this FC
-sets the plant inputs ``motor1`` … (µs, ``codec.control_to_us``); without a
+sent; PX4's ``timestamp_sample``), so the host sees one clock offset on both.
+SET_ACTUATOR_CONTROL_TARGET group 0 addressed to this FC sets the plant inputs ``motor1`` … (µs, ``codec.control_to_us``); without a
 command for ``OUTPUT_TIMEOUT_S`` every motor drops to 1000 µs (stop). Time
 comes from the clock it is given (virtual in lockstep, the world clock in
 emulated mode or a UDP bench thread).
