@@ -13,6 +13,8 @@ built with, which is the event's time while ``emit`` runs.
 
 from __future__ import annotations
 
+import math
+
 from collections.abc import Callable
 from typing import Any, Protocol
 
@@ -47,6 +49,14 @@ def next_period_s(scheduled: float, period: float, now: float) -> float:
     """One ``period`` after ``scheduled`` [s]; re-phased to ``now`` when that has passed already (a late wall-clock emit)."""
     t = scheduled + period
     return t if t > now else now + period
+
+
+def next_in_phase_s(scheduled: float, period: float, now: float) -> float:
+    """The first slot after ``now`` of ``scheduled``'s phase [s] (one ``period`` on when on time). For several
+    nodes served by one emulator: when that process falls behind, all of them are late together, and re-phasing
+    each to ``now`` (``next_period_s``) would line them up for good, as separate devices never are."""
+    t = scheduled + period
+    return t if t > now else scheduled + (math.floor((now - scheduled) / period) + 1) * period
 
 
 class LockstepTimer:

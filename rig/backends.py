@@ -42,6 +42,9 @@ from rig import logread
 from rig.processes import spawn_shielded
 from rig.replaydevices import Recording, ReplayDevice, source_of
 
+START_DRAIN_PASSES = 5  # passes over the devices before t = 0 that take in (and drop) what arrived since they opened
+
+
 @dataclass
 class Backend:
     """Open devices (``drivers.device.Device`` by name), the clock they share, and what to close."""
@@ -65,7 +68,19 @@ class Backend:
         return [spec for device in self.devices.values() for spec in device.exports()]
 
     def start(self) -> None:
-        """The loop starts now: the run's clock takes its zero here, and the emulator process starts its world clock."""
+        """The loop starts now: the run's clock takes its zero here, and the emulator process starts its world clock.
+
+        On a wall clock, what the devices received since they opened is taken in first and dropped: it is from
+        before the run, and a CAN bus open for a while holds hundreds of frames (three 500-Hz encoders and four
+        ESCs queue ~250 in the ~0.15 s before the loop) whose decoding stalled the first cycle for 13–49 ms, past
+        the host watchdog's limit. Their decoders still see every frame, so no transfer counts as lost. Frames
+        keep arriving while the backlog is decoded: passes repeat until one takes nothing (at most
+        ``START_DRAIN_PASSES``).
+        """
+        if not self.clock.virtual:
+            for _ in range(START_DRAIN_PASSES):
+                if not [sample for device in self.devices.values() for sample in device.poll()]:
+                    break
         self.clock.rebase()
         if self._process is not None:
             self._process.stdin.write("start\n")

@@ -247,6 +247,30 @@ def test_hold_on_the_can_bus_rig_over_slcan_against_emulated_nodes(capsys, tmp_p
     assert all(d["parse_errors"] == d["crc_errors"] == 0 for d in stats.values())
 
 
+def test_a_bench_run_on_the_can_bus_drops_what_queued_before_its_loop(capsys, tmp_path) -> None:
+    """The bench backend against ``rig emulate`` (nodes streaming since it started; the bus as an SLCAN adapter):
+    the ~0.15 s of frames that queue between opening the bus and the loop's start are taken in before t = 0 and
+    dropped, not decoded inside the first cycle (13–49 ms there, past the 10-ms host watchdog: 7 of 10 such runs
+    stopped ``loop_stall`` at cycle 1). The log starts with the run: the first 2 ms hold at most one Status per ESC
+    and one position per encoder, where the backlog put ~16 Status and ~70 positions each."""
+    process = subprocess.Popen([sys.executable, "-m", "rig.cli", "emulate", "--rig", str(CAN_RIG), "--json"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        table = json.loads(process.stdout.readline())["devices"]
+        summary = run_cli_json(capsys, "run", "hold", "--rig", CAN_RIG, "--backend", "bench", "--out", tmp_path / "b.mcap",
+                               "--set", "experiment.hold.duration_s=1", "--set", "buses.can0.transport=slcan",
+                               "--set", f"buses.can0.port={table['esc']['address']}", "--set", f"devices.imu.port={table['imu']['address']}",
+                               *stall_tolerant(CAN_RIG))
+    finally:
+        process.terminate()
+        process.wait(timeout=10)
+    assert summary["stop_reason"] == "completed"
+    log = logread.read(tmp_path / "b.mcap")
+    assert np.sum(log.channel("/devices/esc/sample").times_ns() <= 2_000_000) <= 4
+    for encoder in ("enc_yaw", "enc_roll", "enc_pitch"):
+        assert np.sum(log.channel(f"/devices/{encoder}/sample").times_ns() <= 2_000_000) <= 2, encoder
+
+
 def test_the_board_watchdog_bit_is_an_event_and_trips_the_run(tmp_path) -> None:
     """The board's watchdog trips (its limit shrunk to 0.1 ms, shorter than a cycle, so the next SAMPLE shows
     the bit): a device event on /events, named, and — armed — the supervisor trips the run on it."""
