@@ -17,13 +17,14 @@ As on a real bus a node does not receive its own frames.
 
 from __future__ import annotations
 
+import errno
 from typing import Any, Protocol
 
 import can
 
 from drivers.emulation import FrameEmulator, LockstepTimer
 from drivers.slcan_bus import BufferedSlcanBus
-from rig.errors import DeviceError
+from rig.errors import DeviceError, os_reason
 
 CAN_TRANSPORTS = ("socketcan", "slcan", "virtual")  # transports whose links carry frames, not bytes
 ERROR_FLOOD_PER_S = 5000  # error frames a second during an ``error_flood`` fault (a babbling node on a 1-Mbit/s bus)
@@ -247,4 +248,7 @@ def open_bus(kind: str, channel: str, bitrate: int = 1_000_000) -> SharedBus:
             return SharedBus(BufferedSlcanBus(channel=channel, bitrate=bitrate, sleep_after_open=0), channel)
         return SharedBus(can.Bus(interface=kind, channel=channel), channel)  # socketcan's bitrate is the OS's (ip link)
     except (can.CanError, OSError, ValueError) as exc:
-        raise DeviceError(f"cannot open CAN bus {kind}:{channel}: {exc}") from None
+        hint = ""
+        if kind == "socketcan" and isinstance(getattr(exc, "errno", None), int) and exc.errno == errno.EAFNOSUPPORT:
+            hint = ' (this kernel has no SocketCAN; an SLCAN adapter is transport = "slcan", port = its serial path)'
+        raise DeviceError(f"cannot open CAN bus {kind}:{channel}: {os_reason(exc)}{hint}") from None

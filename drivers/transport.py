@@ -40,7 +40,7 @@ from serial.serialposix import Serial as PosixSerial
 
 from drivers.device import EventQueue
 from drivers.emulation import LockstepTimer
-from rig.errors import DeviceError
+from rig.errors import DeviceError, os_reason
 
 LINK_ERRORS = (serial.SerialException, OSError, termios.error)  # what an unplugged port raises, by call
 RETRY_S = 0.1  # how often a lost serial port is reopened [s]
@@ -105,7 +105,7 @@ class SerialTransport:
         try:
             self._serial: serial.SerialBase | None = self._open()
         except LINK_ERRORS as exc:
-            raise DeviceError(f"cannot open serial port {port!r}: {exc}") from None
+            raise DeviceError(f"cannot open serial port {port!r}: {os_reason(exc)}") from None
 
     def _open(self) -> serial.SerialBase:
         return serial.serial_for_url(self.port, baudrate=self.baud, timeout=0, write_timeout=1.0)

@@ -112,19 +112,27 @@ def _devices(cfg: RigConfig, clock: Clock, links: dict[str, Any]) -> dict[str, A
 
 
 def _shared(cfg: RigConfig, open_link: Callable[[str, str, int], Any]) -> dict[str, Any]:
-    """One link per device, or per ``[buses.X]`` shared by its devices: ``open_link(key, transport, baud)``."""
+    """One link per device, or per ``[buses.X]`` shared by its devices: ``open_link(key, transport, baud)``; a link
+    that cannot open is a ``DeviceError`` naming the device (or ``buses.X``)."""
     by_bus: dict[str, Any] = {}
     links = {}
+
+    def opened(key: str, what: str, transport: str, rate: int) -> Any:
+        try:
+            return open_link(key, transport, rate)
+        except DeviceError as exc:
+            raise DeviceError(f"{what}: {exc}") from None
+
     for name, device in cfg.devices.items():
         if device.bus:
             if device.bus not in by_bus:
                 bus = cfg.buses[device.bus]
                 rate = bus.bitrate if bus.transport in CAN_TRANSPORTS else bus.baud
-                by_bus[device.bus] = open_link(device.bus, bus.transport, rate)
+                by_bus[device.bus] = opened(device.bus, f"buses.{device.bus}", bus.transport, rate)
             shared = by_bus[device.bus]
             links[name] = shared.endpoint() if hasattr(shared, "endpoint") else shared  # a CAN bus: one view per device
         else:
-            links[name] = open_link(name, device.transport, device.baud)
+            links[name] = opened(name, name, device.transport, device.baud)
     return links
 
 

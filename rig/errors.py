@@ -1,5 +1,7 @@
 """The project's exception tree: every error a user can cause has one typed home."""
 
+import os
+
 
 class RigError(Exception):
     """Base class of every error raised on purpose by rig."""
@@ -40,3 +42,14 @@ class OutputError(RigError):
         self.path = str(path)
         self.message = message
         super().__init__(f"{option} {path}: {message}")
+
+
+def os_reason(exc: BaseException) -> str:
+    """What the operating system said under ``exc`` (``strerror`` of the first errno in its chain of causes), for
+    a one-line message; libraries that wrap an ``OSError`` tend to repeat the path two or three times."""
+    cause: BaseException | None = exc
+    while cause is not None:
+        if isinstance(getattr(cause, "errno", None), int):
+            return os.strerror(cause.errno)
+        cause = cause.__cause__ or cause.__context__
+    return str(exc)

@@ -44,12 +44,25 @@ def test_out_pointing_at_the_rig_file_is_refused_and_the_rig_file_kept(tmp_path,
     assert rig.read_bytes() == HELICOPTER.read_bytes()
 
 
+def test_a_can_bus_that_cannot_open_is_one_line_naming_the_bus(tmp_path, capsys) -> None:
+    rig = ROOT / "rigs" / "gimbal-quad-dronecan.toml"
+    code, _, err = run_cli(capsys, "run", "hold", "--rig", rig, "--backend", "bench", "--out", tmp_path / "a.mcap",
+                           "--set", "buses.can0.transport=slcan", "--set", f"buses.can0.port={tmp_path / 'no-adapter'}")
+    assert code == 2 and one_line(err) == f"rig run: error: buses.can0: cannot open CAN bus slcan:{tmp_path / 'no-adapter'}: No such file or directory"
+    code, _, err = run_cli(capsys, "run", "hold", "--rig", rig, "--backend", "bench", "--out", tmp_path / "a.mcap")
+    # Here SocketCAN is missing from the kernel (a bench without can0 up says "No such device" instead).
+    assert code == 2 and one_line(err).startswith("rig run: error: buses.can0: cannot open CAN bus socketcan:can0: ")
+    assert not (tmp_path / "a.mcap").exists()
+
+
 def test_a_run_that_fails_to_start_never_touches_the_existing_log(tmp_path, capsys) -> None:
     good = tmp_path / "good.mcap"
     good.write_bytes(REFERENCE.read_bytes())
     # The bench backend opens the rig file's real port, absent here: the run never starts.
     code, _, err = run(capsys, good, "--backend", "bench", "--set", "devices.ioboard.port=/dev/rig-test-no-such-port", "--overwrite")
-    assert code == 2 and "cannot open serial port '/dev/rig-test-no-such-port'" in one_line(err)
+    # One line naming the device, the port once and the OS's reason (pyserial's own message says the path three times).
+    assert code == 2 and one_line(err) == ("rig run: error: ioboard: cannot open serial port '/dev/rig-test-no-such-port':"
+                                           " No such file or directory")
     assert good.read_bytes() == REFERENCE.read_bytes()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["good.mcap"]  # no temporary left behind
 
