@@ -14,7 +14,6 @@ built with, which is the event's time while ``emit`` runs.
 from __future__ import annotations
 
 import math
-
 from collections.abc import Callable
 from typing import Any, Protocol
 
