@@ -389,7 +389,10 @@ class _Walk:
             if not reason:  # a private record: skipped, as MCAP says
                 pos = end
                 continue
-            nxt = end if end == len(data) or self.valid_at(end) or self.closing_magic_at(end) else self.resync(pos + 1)
+            # Trust the damaged record's own end if a record (or the closing magic) follows it, or if the file ends
+            # there without its closing magic (cut short inside it); a record never holds an intact file's magic.
+            cut_inside = end == len(data) and not data.endswith(MAGIC)
+            nxt = end if cut_inside or self.valid_at(end) or self.closing_magic_at(end) else self.resync(pos + 1)
             if opcode == Opcode.CHUNK:
                 what = f"chunk {reason}{_chunk_times(content)}"
             elif opcode == Opcode.METADATA:

@@ -132,6 +132,25 @@ def test_a_corrupted_chunk_is_skipped_and_every_later_chunk_read(small_log, tmp_
     assert log.finalized and log.meta("summary")["cycles"] == ROWS
 
 
+def test_a_chunk_whose_damaged_length_reaches_the_end_of_the_file_costs_only_that_chunk(small_log, tmp_path) -> None:
+    """A flipped bit in a chunk's length made it end exactly at the end of the file (seen once in the bit-flip test
+    above: a +16 384 that landed on it). The end of a finalized file is its closing magic, which no record holds:
+    the reader resynchronizes after the chunk instead of taking everything up to the end as that one chunk."""
+    path, data = small_log
+    with open(path, "rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    third = chunks[2]
+    damaged = bytearray(data)
+    RECORD_HEADER.pack_into(damaged, third.chunk_start_offset, 0x06, len(data) - third.chunk_start_offset - RECORD_HEADER.size)
+    target = tmp_path / "long-chunk.mcap"
+    target.write_bytes(bytes(damaged))
+    log = logread.read(target)
+    whole = logread.read(path)
+    lost = [t for t, _ in whole.channel("/sensors").raw if third.message_start_time <= t <= third.message_end_time]
+    assert len(log.channel("/sensors").times_ns()) == ROWS - len(lost)
+    assert log.finalized and [d.start for d in log.damaged] == [third.chunk_start_offset]
+
+
 def test_damaged_metadata_fails_its_checksum(small_log, tmp_path) -> None:
     path, data = small_log
     at = data.index(b"completed") + 3
