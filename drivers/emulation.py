@@ -45,17 +45,15 @@ class FrameEmulator(Protocol):
 
 
 def next_period_s(scheduled: float, period: float, now: float) -> float:
-    """One ``period`` after ``scheduled`` [s]; re-phased to ``now`` when that has passed already (a late wall-clock emit)."""
+    """The first slot of ``scheduled``'s phase after ``now`` [s]: one ``period`` on when on time. A late wall-clock
+    emit — the emulator process fell behind, not the device — skips the slots it missed and keeps the phase:
+    re-phased to ``now``, every node one process serves would be late together and line up for good (four ESCs
+    sending their Status in one host cycle), as separate devices never are."""
     t = scheduled + period
-    return t if t > now else now + period
-
-
-def next_in_phase_s(scheduled: float, period: float, now: float) -> float:
-    """The first slot after ``now`` of ``scheduled``'s phase [s] (one ``period`` on when on time). For several
-    nodes served by one emulator: when that process falls behind, all of them are late together, and re-phasing
-    each to ``now`` (``next_period_s``) would line them up for good, as separate devices never are."""
-    t = scheduled + period
-    return t if t > now else scheduled + (math.floor((now - scheduled) / period) + 1) * period
+    if t > now:
+        return t
+    late = scheduled + (math.floor((now - scheduled) / period) + 1) * period
+    return late if late > now else late + period
 
 
 class LockstepTimer:

@@ -34,23 +34,22 @@ class BufferedSlcanBus(slcanBus):
     """
 
     malformed_lines = 0
+    _line_read = False  # the last ``_read`` returned a line
 
     def _recv_internal(self, timeout: float | None) -> tuple[Message | None, bool]:
-        """The next frame; a reply (``\\r``, ``z\\r``, BEL) or a garbled line is skipped while more lines are here,
-        so a caller that drains with ``recv(0)`` until None leaves no complete line behind in the buffer (its
-        ``select`` on the descriptor would not see it)."""
+        """The next frame; a reply (``\\r``, ``z\\r``, BEL) or a garbled line is skipped and the next line read
+        (without waiting), so a caller that drains with ``recv(0)`` until None leaves no complete line behind in the
+        buffer (its ``select`` on the descriptor would not see it)."""
         while True:
+            self._line_read = False
             try:
                 message, filtered = super()._recv_internal(timeout)
             except (ValueError, IndexError):
                 self.malformed_lines += 1
                 message, filtered = None, False
-            if message is not None or not self._more_here():
+            if message is not None or not self._line_read:  # a frame, or nothing left to read
                 return message, filtered
             timeout = 0.0
-
-    def _more_here(self) -> bool:
-        return any(t in self._buffer for t in TERMINATORS) or bool(self.serialPortOrig.in_waiting)
 
     def _read(self, timeout: float | None) -> str | None:
         """The next complete line (with its terminator), waiting at most ``timeout`` [s] (None: for ever)."""
@@ -59,6 +58,7 @@ class BufferedSlcanBus(slcanBus):
         while True:
             line = self._take_line()
             if line is not None:
+                self._line_read = True
                 return line
             waiting = port.in_waiting
             if waiting:

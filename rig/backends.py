@@ -79,7 +79,7 @@ class Backend:
         """
         if not self.clock.virtual:
             for _ in range(START_DRAIN_PASSES):
-                if not [sample for device in self.devices.values() for sample in device.poll()]:
+                if not any([device.poll() for device in self.devices.values()]):  # every device, each pass
                     break
         self.clock.rebase()
         if self._process is not None:

@@ -177,11 +177,11 @@ def _run(clock: Clock, period_ns: int, cycle: Callable[[int, int], bool], on_tim
     was_enabled = gc.isenabled()
     gc.disable()
     STOP.in_loop = True
+    tick = 0
     try:
         if on_start is not None:
             on_start()
         t0 = clock.now_ns()
-        tick = 0
         k = 0
         last_tick = end_ns // period_ns if end_ns is not None else None
         while (max_cycles is None or k < max_cycles) and (last_tick is None or tick <= last_tick):
@@ -209,12 +209,12 @@ def _run(clock: Clock, period_ns: int, cycle: Callable[[int, int], bool], on_tim
                     missed = min(missed, last_tick + 1 - tick)  # the ticks after the plan's end were never due
                 recorder.skipped_ticks += missed
                 tick += missed
-            recorder.ticks = tick
             if not keep_going:
                 break
             if k % 1000 == 0 and was_enabled:
                 gc.collect(0)
     finally:
+        recorder.ticks = tick  # the schedule spanned, also when a cycle raised or Ctrl-C stopped the loop
         STOP.in_loop = False
         if was_enabled:
             gc.enable()

@@ -36,7 +36,7 @@ import can
 
 from drivers.dronecan_esc import codec
 from drivers.dronecan_esc.device import DEFAULT_RATE_HZ, EscChannel, EscSettings, esc_channels
-from drivers.emulation import next_in_phase_s, next_period_s
+from drivers.emulation import next_period_s
 from drivers.sim_world import SimWorld
 from rig.errors import ConfigError
 
@@ -109,7 +109,7 @@ class EscBusEmulator:
         if due:
             speeds = self._speeds(now)
             for node in due:
-                node.next_status_s = next_in_phase_s(node.next_status_s, self._period_s, now)
+                node.next_status_s = next_period_s(node.next_status_s, self._period_s, now)
                 frames += node.publisher.frames(self._status(node, speeds))
         if now >= self._next_node_status_s - CLOCK_RESOLUTION_S:
             self._next_node_status_s = next_period_s(self._next_node_status_s, NODE_STATUS_PERIOD_S, now)

@@ -315,14 +315,15 @@ def test_status_rpm_tracks_the_plants_rotor_speed() -> None:
 
 def test_esc_nodes_that_fall_behind_together_keep_their_own_phases() -> None:
     """The emulator process stalls 77 ms: its four nodes (5 ms apart in a 20-ms period) are all late at once. Each
-    skips to its own next slot; re-phased to the same "now" (``next_period_s``) they would line up for good."""
-    from drivers.emulation import next_in_phase_s, next_period_s
+    skips to its own next slot (``next_period_s``); re-phased to the same "now" they would line up for good."""
+    from drivers.emulation import next_period_s
 
     period, late_now = 0.02, 1.0371
     scheduled = [0.96 + k * period / 4 for k in range(4)]
-    assert [next_in_phase_s(t, period, late_now) for t in scheduled] == pytest.approx([1.04, 1.045, 1.05, 1.055])
-    assert len({next_period_s(t, period, late_now) for t in scheduled}) == 1
-    assert next_in_phase_s(0.96, period, 0.961) == pytest.approx(0.98)  # on time: one period on
+    assert [next_period_s(t, period, late_now) for t in scheduled] == pytest.approx([1.04, 1.045, 1.05, 1.055])
+    assert len({next_period_s(t, period, late_now) for t in scheduled}) == 4 and all(
+        next_period_s(t, period, late_now) > late_now for t in scheduled)
+    assert next_period_s(0.96, period, 0.961) == pytest.approx(0.98)  # on time: one period on
 
 
 def test_an_esc_without_commands_stops_at_its_timeout() -> None:
