@@ -195,7 +195,7 @@ class Emulators:
 
     def __init__(self, doc: dict, step_s: float, clock_s: Callable[[], float], faults: list[dict] = ()) -> None:
         self.folder = tempfile.mkdtemp(prefix="rig-emulated-")
-        self.table, self.ptys, self.world, self.by_device = _build(doc, step_s, clock_s, self.folder, faults)
+        self.table, self.buses, self.ptys, self.world, self.by_device = _build(doc, step_s, clock_s, self.folder, faults)
         gc.collect()
         gc.freeze()  # what lives now is never scanned again, so a full collection while serving takes ~1 ms, not ~60
 
@@ -208,14 +208,16 @@ class Emulators:
 
 
 def _build(doc: dict, step_s: float, clock_s: Callable[[], float], folder: str, faults: list[dict]
-           ) -> tuple[dict[str, dict[str, str]], list[_Port], SimWorld, dict[str, _Port]]:
+           ) -> tuple[dict[str, dict[str, str]], dict[str, dict[str, Any]], list[_Port], SimWorld, dict[str, _Port]]:
     """The address table (per device: ``transport`` — ``serial``, or ``slcan`` for a CAN bus whatever the
-    bench uses — and ``address``, a symlink to the pty: python-can's ``slcan`` channel for a CAN bus),
-    the ptys, the world and each device's pty."""
+    bench uses — and ``address``, a symlink to the pty: python-can's ``slcan`` channel for a CAN bus), the
+    same per ``[buses.X]`` (what a bench rig file puts in that table's ``transport`` and ``port``) with the
+    ``devices`` on it, the ptys, the world and each device's pty."""
     cfg = config.from_document(doc, "(emulator)")
     world = SimWorld.from_spec(cfg.plant, step_s)
     ptys: dict[str, _Port] = {}
     table: dict[str, dict[str, str]] = {}
+    buses: dict[str, dict[str, Any]] = {}
     by_device: dict[str, _Port] = {}
     for name, device in cfg.devices.items():
         key = f"bus:{device.bus}" if device.bus else name
@@ -228,7 +230,9 @@ def _build(doc: dict, step_s: float, clock_s: Callable[[], float], folder: str, 
         factory = registry.resolve(registry.PROTOCOLS[device.protocol].emulator)
         pty.emulators.append(faulty.build(factory, cfg, name, world, clock_s, faults))
         table[name] = {"protocol": device.protocol, "transport": pty.transport, "address": pty.address}
-    return table, list(ptys.values()), world, by_device
+        if device.bus:
+            buses.setdefault(device.bus, {"transport": pty.transport, "address": pty.address, "devices": []})["devices"].append(name)
+    return table, buses, list(ptys.values()), world, by_device
 
 
 def fault_schedule(emulators: Emulators, faults: list[dict]) -> list[tuple[float, Callable[[], None]]]:

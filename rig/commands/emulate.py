@@ -2,7 +2,8 @@
 
 Opens one pseudo-terminal per device (the same emulators the ``emulated``
 backend uses, streaming at their own rates from one simulated plant), prints
-per device what a bench rig file would put in its port field, then serves
+per device (and per ``[buses.X]`` table, for the devices on a CAN bus) what a bench rig file would put
+in its port field, then serves
 until Ctrl-C or SIGTERM — so drivers and third-party tools can be tried by hand.
 """
 
@@ -23,7 +24,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``emulate`` subcommand."""
     p = sub.add_parser("emulate", help="serve a rig's device emulators on pseudo-terminals in real time until Ctrl-C")
     add_rig_arguments(p)
-    p.add_argument("--json", action="store_true", help='print {"devices": {NAME: {protocol, transport, address}}} on one line')
+    p.add_argument("--json", action="store_true", help='print {"devices": {NAME: {protocol, transport, address}}, '
+                   '"buses": {BUS: {transport, address, devices}}} on one line')
     p.set_defaults(func=main)
 
 
@@ -33,10 +35,12 @@ def main(args: argparse.Namespace) -> int:
     clock_s = WorldClock(started=True)
     emulators = Emulators(document, STEP_S, clock_s)
     if args.json:
-        print(json.dumps({"devices": emulators.table}), flush=True)
+        print(json.dumps({"devices": emulators.table, "buses": emulators.buses}), flush=True)
     else:
         for name, entry in emulators.table.items():
             print(f"{name}: {entry['protocol']} over {entry['transport']} at {entry['address']}", flush=True)
+        for bus, entry in emulators.buses.items():
+            print(f"buses.{bus}: {entry['transport']} at {entry['address']} ({', '.join(entry['devices'])})", flush=True)
         print("serving; Ctrl-C to stop", flush=True)
     running = True
 

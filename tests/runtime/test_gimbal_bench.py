@@ -175,8 +175,10 @@ def test_rig_emulate_serves_each_device_on_its_own_pty_until_ctrl_c(tmp_path) ->
     process = subprocess.Popen([sys.executable, "-m", "rig.cli", "emulate", "--rig", str(QUAD), "--json"],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
     try:
-        table = json.loads(process.stdout.readline())["devices"]
+        served = json.loads(process.stdout.readline())
+        table = served["devices"]
         assert {n: (d["protocol"], d["transport"]) for n, d in table.items()} == {"ioboard": ("ioboard", "serial"), "imu": ("razor", "serial")}
+        assert served["buses"] == {}  # no device of this rig is on a bus
         cfg, _ = config.load(QUAD)
         board = ioboard_from_rig(cfg, "ioboard", SerialTransport(table["ioboard"]["address"]), time.monotonic_ns)
         board.open()
@@ -247,6 +249,23 @@ def test_hold_on_the_can_bus_rig_over_slcan_against_emulated_nodes(capsys, tmp_p
     assert all(d["parse_errors"] == d["crc_errors"] == 0 for d in stats.values())
 
 
+def test_rig_emulate_names_each_can_bus_with_the_address_its_bus_table_takes() -> None:
+    """Without ``--json``: a line per device, then one per ``[buses.X]`` (its transport, address and devices)."""
+    process = subprocess.Popen([sys.executable, "-m", "rig.cli", "emulate", "--rig", str(CAN_RIG)],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        lines = []
+        while not lines or lines[-1] != "serving; Ctrl-C to stop":
+            lines.append(process.stdout.readline().strip())
+    finally:
+        process.terminate()
+        process.wait(timeout=10)
+    esc = next(line for line in lines if line.startswith("esc: "))
+    address = esc.rsplit(" at ", 1)[1]
+    assert esc == f"esc: dronecan_esc over slcan at {address}"
+    assert [line for line in lines if line.startswith("buses.")] == [f"buses.can0: slcan at {address} (esc, enc_yaw, enc_roll, enc_pitch)"]
+
+
 def test_a_bench_run_on_the_can_bus_drops_what_queued_before_its_loop(capsys, tmp_path) -> None:
     """The bench backend against ``rig emulate`` (nodes streaming since it started; the bus as an SLCAN adapter):
     the ~0.15 s of frames that queue between opening the bus and the loop's start are taken in before t = 0 and
@@ -257,10 +276,13 @@ def test_a_bench_run_on_the_can_bus_drops_what_queued_before_its_loop(capsys, tm
     process = subprocess.Popen([sys.executable, "-m", "rig.cli", "emulate", "--rig", str(CAN_RIG), "--json"],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
     try:
-        table = json.loads(process.stdout.readline())["devices"]
+        served = json.loads(process.stdout.readline())
+        table, can0 = served["devices"], served["buses"]["can0"]
+        assert sorted(can0["devices"]) == ["enc_pitch", "enc_roll", "enc_yaw", "esc"] and list(served["buses"]) == ["can0"]
+        assert can0["address"] == table["esc"]["address"] and can0["transport"] == "slcan"
         summary = run_cli_json(capsys, "run", "hold", "--rig", CAN_RIG, "--backend", "bench", "--out", tmp_path / "b.mcap",
-                               "--set", "experiment.hold.duration_s=1", "--set", "buses.can0.transport=slcan",
-                               "--set", f"buses.can0.port={table['esc']['address']}", "--set", f"devices.imu.port={table['imu']['address']}",
+                               "--set", "experiment.hold.duration_s=1", "--set", f"buses.can0.transport={can0['transport']}",
+                               "--set", f"buses.can0.port={can0['address']}", "--set", f"devices.imu.port={table['imu']['address']}",
                                *stall_tolerant(CAN_RIG))
     finally:
         process.terminate()
