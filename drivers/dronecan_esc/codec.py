@@ -1,8 +1,12 @@
 """Sans-IO DroneCAN (UAVCAN v0) codec of the ESC messages: RawCommand, esc.Status and NodeStatus ⇄ CAN frames.
 
 No I/O happens here. Serialization is the ``dronecan`` package's own: the DSDL
-types it ships, ``dronecan.transport.Transfer.to_frames`` to build frames and
-``Transfer.from_frames`` to decode a reassembled transfer. ``Publisher`` turns
+types it ships, ``dronecan.transport.Transfer(payload=…)`` to serialize a
+message and ``Transfer.from_frames`` to deserialize a reassembled transfer. The
+transport layer around it — frames, tail bytes, the transfer CRC — is this
+module's (below), with the CRC from ``binascii.crc_hqx`` (CRC-16/CCITT-FALSE in
+C, the same function as dronecan's pure-Python ``crc16_from_bytes``, which cost
+a third of a Status decode). ``Publisher`` turns
 messages into frames with the sender's transfer ids; ``Decoder.feed(frames)``
 turns received frames into events — ``Received`` (a complete transfer) or one
 ``FrameError`` per malformed transfer, with a counter in ``DecoderStats`` —
@@ -31,6 +35,8 @@ other than the three are ``unknown_type``.
 
 from __future__ import annotations
 
+import binascii
+import functools
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -40,7 +46,6 @@ import can
 import dronecan
 from dronecan import transport
 from dronecan.dsdl import CompoundType
-from dronecan.dsdl.common import crc16_from_bytes
 
 PRIORITY = 20  # node broadcasts (DEVICES.md)
 MAX_ESCS = 20  # RawCommand.cmd is int14[<=20]; Status.esc_index is uint5
@@ -160,9 +165,21 @@ def encode(message: Message, source_node_id: int, transfer_id: int, priority: in
     _fit(message, "source_node_id", source_node_id, 1, 127)
     _fit(message, "transfer_id", transfer_id, 0, 31)
     _fit(message, "priority", priority, 0, 31)
-    frames = transport.Transfer(payload=_to_dsdl(message), source_node_id=source_node_id, transfer_id=transfer_id,
-                                transfer_priority=priority).to_frames()
-    return [can.Message(arbitration_id=f.message_id, is_extended_id=True, data=bytes(f.bytes)) for f in frames]
+    payload = transport.Transfer(payload=_to_dsdl(message)).payload or b""  # dronecan's serialization
+    if len(payload) > FRAME_PAYLOAD:  # a multi-frame transfer starts with its CRC (little-endian)
+        payload = transfer_crc(type(message), payload).to_bytes(2, "little") + payload
+    cid = can_id(message.DTID, source_node_id, priority)
+    chunks = [payload[i:i + FRAME_PAYLOAD] for i in range(0, len(payload), FRAME_PAYLOAD)] or [b""]
+    last = len(chunks) - 1
+    return [can.Message(arbitration_id=cid, is_extended_id=True,
+                        data=chunk + bytes([(START if k == 0 else 0) | (END if k == last else 0) | (TOGGLE if k % 2 else 0) | transfer_id]))
+            for k, chunk in enumerate(chunks)]
+
+
+def transfer_crc(cls: type, payload: bytes) -> int:
+    """The transfer CRC of a multi-frame ``payload`` of message class ``cls``: CRC-16/CCITT-FALSE seeded with its
+    data type's signature CRC."""
+    return binascii.crc_hqx(payload, _datatype(cls).base_crc)
 
 
 class Publisher:
@@ -239,6 +256,13 @@ def _max_payload(cls: type) -> int:
     return math.ceil(_datatype(cls).get_max_bitlen() / 8)
 
 
+@functools.cache
+def _fixed_payload(cls: type) -> int | None:
+    """The payload size [bytes] of every ``cls`` message when its DSDL type has one size (Status, NodeStatus), else None."""
+    datatype = _datatype(cls)
+    return _max_payload(cls) if datatype.get_min_bitlen() == datatype.get_max_bitlen() else None
+
+
 class Decoder:
     """Frames → events (see module docstring); ``stats`` counts them."""
 
@@ -313,17 +337,19 @@ class Decoder:
         payload = b"".join(p[:-1] for p in parts)
         if len(parts) > 1:
             crc, payload = int.from_bytes(payload[:2], "little"), payload[2:]
-            if crc16_from_bytes(payload, initial=datatype.base_crc) != crc:
+            if transfer_crc(cls, payload) != crc:
                 self._error(events, "crc", cid, f"transfer CRC 0x{crc:04x} does not match its payload")
                 return
         decoded = transport.Transfer()
-        try:
-            decoded.from_frames([transport.Frame(cid, p) for p in parts])
+        try:  # the checked payload as one frame: dronecan deserializes it, with no tail sequence or CRC left to check
+            decoded.from_frames([transport.Frame(cid, payload + bytes([START | END | tid]))])
             message = _from_dsdl(cls, decoded.payload)
         except (transport.TransferError, ValueError, IndexError) as exc:
             self._error(events, "payload", cid, f"{datatype.full_name}: {exc}")
             return
-        canonical = len(transport.Transfer(payload=decoded.payload).payload or b"")
+        canonical = _fixed_payload(cls)
+        if canonical is None:  # a variable-size type: the size of these values re-encoded
+            canonical = len(transport.Transfer(payload=decoded.payload).payload or b"")
         if len(payload) != canonical:  # the bytes beyond the message (or a partial command) are not a valid encoding
             self._error(events, "payload", cid, f"{datatype.full_name} of these values is {canonical} bytes, got {len(payload)}")
             return

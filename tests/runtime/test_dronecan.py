@@ -179,6 +179,28 @@ def test_frames_are_byte_equal_to_a_dronecan_node_and_it_decodes_ours(message) -
     node.close()
 
 
+commands = st.builds(codec.RawCommand, st.lists(st.integers(codec.CMD_MIN, codec.CMD_MAX), max_size=codec.MAX_ESCS).map(tuple))
+
+
+@settings(max_examples=fuzz_examples(60), deadline=None)
+@given(message=st.one_of(commands, st.builds(codec.EscStatus, st.integers(0, 2**32 - 1), st.floats(-1e4, 1e4), st.floats(-1e4, 1e4),
+                                            st.floats(0, 1e4), st.integers(-(2**17), 2**17 - 1), st.integers(0, 127),
+                                            st.integers(0, 31))),
+       node=st.integers(1, 127), tid=st.integers(0, 31), priority=st.integers(0, 31))
+def test_our_framing_is_dronecans_to_frames_and_our_decoder_gets_back_what_it_decodes(message, node, tid, priority) -> None:
+    """The transport layer is this codec's (frames, tails, the transfer CRC through ``binascii``); any message, ids and
+    priority give the frames of dronecan's own ``Transfer.to_frames``, and decode to what dronecan decodes."""
+    theirs = dronecan.transport.Transfer(payload=_dsdl(message), source_node_id=node, transfer_id=tid,
+                                         transfer_priority=priority).to_frames()
+    ours = codec.encode(message, node, tid, priority)
+    assert frames_hex(ours) == [(f.message_id, bytes(f.bytes).hex()) for f in theirs]
+    decoded = dronecan.transport.Transfer()
+    decoded.from_frames(theirs)
+    events = codec.Decoder().feed(ours)
+    assert [type(e) for e in events] == [codec.Received] and events[0].source_node_id == node
+    assert dronecan.to_yaml(_dsdl(events[0].message)) == dronecan.to_yaml(decoded.payload)
+
+
 def test_out_of_range_fields_are_the_callers_error() -> None:
     with pytest.raises(codec.FieldRangeError, match=r"RawCommand\.cmd\[1\] = 8192"):
         codec.RawCommand((0, 8192))
