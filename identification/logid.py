@@ -71,16 +71,17 @@ def fit_model(frf: Frf, order: tuple[int, int] | None, *, fit_delay: bool, min_c
 def record_fit_percent(record: SweepRecord, fit: TfFit) -> float:
     """NRMSE fit % [%] of ``fit`` simulated on the whole logged command, scored on the complete record windows.
 
-    The model starts at rest at the log's first sample; each window's mean is
-    removed from measurement and simulation (a linear model around an
-    operating point need not reproduce the plant's static offset).
+    The model starts at rest at the log's first sample; each window's own mean is
+    removed from the measurement and from the simulation (a linear model around an
+    operating point need not reproduce the plant's static offset, and with ``--target loop``
+    the logged excitation carries no operating point at all).
     """
     y_sim = simulate(fit, record.u - record.u[0], record.sample_period_s) + record.y[0]
     measured, simulated = [], []
     for w in record.complete_windows():
         inside = (record.t >= w.t_start_s) & (record.t < w.t_stop_s)
         measured.append(record.y[inside] - record.y[inside].mean())
-        simulated.append(y_sim[inside] - record.y[inside].mean())
+        simulated.append(y_sim[inside] - y_sim[inside].mean())
     return nrmse_fit_percent(np.concatenate(measured), np.concatenate(simulated))
 
 

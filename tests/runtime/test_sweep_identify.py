@@ -81,6 +81,9 @@ def test_reference_injection_target_loop_identifies_the_closed_loop(tmp_path, ca
                                   "--set", "experiment.controller=pid", "--set", "experiment.injection=reference",
                                   "--set", "experiment.amplitude=0.03", target="loop")
     assert ident["target"] == "loop" and ident["input"].startswith("excitation")
+    # the excitation carries no operating point: scored against the simulation's own window means (it read −877 %
+    # when the measured mean was taken from the simulation too)
+    assert 80 < ident["model"]["fit_percent"] < 100
     frf = ident["frf_plant"]
     lowest = 10 ** (frf["mag_db"][0] / 20)
     # closed loop b ki / (s³ + 1.14 s² + 0.612 s + 0.108) (rig file) at the lowest line, 0.02 Hz
