@@ -15,6 +15,7 @@ import sys
 
 import rig
 import rig.commands
+from rig import outputs
 from rig.errors import RigError
 
 
@@ -31,6 +32,14 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def inputs_of(args: argparse.Namespace) -> dict[str, str | None]:
+    """The files a parsed command reads, by argument: ``LOG`` (one or more), ``--rig``, ``--plant``."""
+    logs = getattr(args, "logs", None)  # staticmap's LOGs (replay-ci's --logs is a folder, written into by nothing)
+    logs = logs if isinstance(logs, list) and logs else [getattr(args, "log", None)]
+    files = {"LOG" if len(logs) == 1 else f"LOG {k + 1}": log for k, log in enumerate(logs)}
+    return {**files, "--rig": getattr(args, "rig", None), "--plant": getattr(args, "plant", None)}
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``rig`` console script."""
     try:
@@ -39,6 +48,7 @@ def main(argv: list[str] | None = None) -> int:
         print("rig: interrupted", file=sys.stderr)
         return 130
     args = parser.parse_args(argv)
+    outputs.reading(inputs_of(args))
     try:
         code = int(args.func(args) or 0)
         sys.stdout.flush()  # a reader that left early (``rig info LOG | head``) shows here, not as noise at exit

@@ -8,6 +8,8 @@ the format from it), published at the final name only when complete. So a
 command that fails never leaves a half-written file and never touches an
 existing one, and an existing file is replaced only with ``--overwrite``.
 Parent folders are never created: a missing one is a typo more often than not.
+A file the command reads (``reading``: its log, rig file, ``--plant`` file) is
+never an output, ``--overwrite`` or not.
 
 The MCAP log is long-lived and written by another process, so ``rig.logfile``
 uses the two halves separately: ``temporary`` when the writer starts,
@@ -23,6 +25,14 @@ from pathlib import Path
 
 from rig.errors import OutputError
 
+_inputs: dict[str, Path] = {}  # {argument: path} of the files this command reads (``reading``)
+
+
+def reading(files: dict[str, str | os.PathLike[str] | None]) -> None:
+    """Name the files this command reads (``{argument: path}``, None skipped): ``check`` refuses to write over any."""
+    _inputs.clear()
+    _inputs.update({name: Path(path) for name, path in files.items() if path is not None})
+
 
 def plot_suffixes() -> tuple[str, ...]:
     """File extensions matplotlib can save a figure as without external tools (``.png``, ``.pdf``, ``.svg`` …)."""
@@ -34,9 +44,10 @@ def plot_suffixes() -> tuple[str, ...]:
 def check(path: str | os.PathLike[str], option: str, overwrite: bool = False, suffixes: Iterable[str] | None = None) -> Path:
     """``path`` as a ``Path`` if a file may be written there, else a one-line ``OutputError`` naming ``option``.
 
-    Refused: a folder; a path whose folder is missing or is a file; an existing
-    file unless ``overwrite`` (and even then anything but a regular file, such
-    as a device); with ``suffixes``, a name ending otherwise (case-insensitive).
+    Refused: a folder; a path whose folder is missing or is a file; a file the
+    command reads (``reading``); an existing file unless ``overwrite`` (and even
+    then anything but a regular file, such as a device); with ``suffixes``, a name
+    ending otherwise (case-insensitive).
     """
     target = Path(path)
     if target.is_dir():
@@ -47,6 +58,9 @@ def check(path: str | os.PathLike[str], option: str, overwrite: bool = False, su
     if not parent.is_dir():
         raise OutputError(option, target, f"{parent} is a file, not a folder")
     if target.exists() or target.is_symlink():
+        read = next((name for name, source in _inputs.items() if source.exists() and os.path.samefile(target, source)), None)
+        if read is not None:
+            raise OutputError(option, target, f"is the file {read} reads; give the output its own name")
         if not overwrite:
             raise OutputError(option, target, "already exists (give --overwrite to replace it)")
         if not target.is_file():

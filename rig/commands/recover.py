@@ -74,10 +74,10 @@ def write_recovered(found: Scan, info: dict[str, Any], path: Path) -> None:
 
 def main(args: argparse.Namespace) -> int:
     """Handler of ``rig recover``."""
-    outputs.check(args.out, "--out", args.overwrite)
+    outputs.check(args.out, "--out", args.overwrite, (".mcap",))
     found = logread.scan(args.log)
     info = report(args.log, found)
-    outputs.write(args.out, "--out", args.overwrite, lambda p: write_recovered(found, info, p))
+    outputs.write(args.out, "--out", args.overwrite, lambda p: write_recovered(found, info, p), (".mcap",))
     info["out"] = args.out
     if args.json:
         print_json(info)

@@ -56,7 +56,7 @@ def main(args: argparse.Namespace) -> int:
     """Handler of ``rig replay``."""
     outputs.distinct({"--out": args.out, "--plot": args.plot})
     if args.out:
-        outputs.check(args.out, "--out", args.overwrite)
+        outputs.check(args.out, "--out", args.overwrite, (".mcap",))
     if args.plot:
         outputs.check(args.plot, "--plot", args.overwrite, outputs.plot_suffixes())
     report, source, replayed = replay.replay(args.log, args.mode, args.out, plant_path=args.plant, assignments=args.overrides,

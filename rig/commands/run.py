@@ -123,7 +123,7 @@ def interrupt_on_signals() -> Iterator[None]:
 def main(args: argparse.Namespace) -> int:
     """Handler of ``rig run``."""
     with interrupt_on_signals():
-        outputs.check(args.out, "--out", args.overwrite)
+        outputs.check(args.out, "--out", args.overwrite, (".mcap",))
         cfg, document = load_rig(args, args.experiment)
         experiment = build_experiment(args.experiment, cfg, args.max_duration)
         injected = [faults.parse(spec, cfg, args.backend) for spec in args.fault]

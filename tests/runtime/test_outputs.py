@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from rig import logread, outputs
+from rig import liveview, logread, outputs
 from rig.cli import build_parser
 from rig.errors import LogError, OutputError
 from rig.logfile import LogWriter
@@ -38,10 +38,39 @@ def one_line(err: str) -> str:
 def test_out_pointing_at_the_rig_file_is_refused_and_the_rig_file_kept(tmp_path, capsys) -> None:
     rig = tmp_path / "rig.toml"
     rig.write_bytes(HELICOPTER.read_bytes())
-    code, _, err = run_cli(capsys, "run", "sweep", "--rig", rig, "--out", rig, *FAST)
-    assert code == 2
-    assert one_line(err) == f"rig run: error: --out {rig}: already exists (give --overwrite to replace it)"
+    for overwrite in ([], ["--overwrite"]):
+        code, _, err = run_cli(capsys, "run", "sweep", "--rig", rig, "--out", rig, *FAST, *overwrite)
+        assert code == 2
+        assert one_line(err) == f"rig run: error: --out {rig}: is the file --rig reads; give the output its own name"
     assert rig.read_bytes() == HELICOPTER.read_bytes()
+
+
+def test_no_output_replaces_a_file_the_command_reads_even_with_overwrite(tmp_path, capsys) -> None:
+    """The log, the --rig and the --plant file a command reads, named as its output (also through a hard link)."""
+    log, rig, plant = tmp_path / "in.mcap", tmp_path / "rig.toml", tmp_path / "plant.toml"
+    log.write_bytes(REFERENCE.read_bytes())
+    rig.write_bytes(HELICOPTER.read_bytes())
+    plant.write_text("[plant]\nmodel = 'linear'\nnum = [1.0]\nden = [1.0, 1.0]\ninput = 'motor'\noutput = 'elevation'\n")
+    os.link(log, tmp_path / "same.mcap")
+    cases = [
+        (["recover", log, "--out", log], "--out", log, "LOG"),
+        (["recover", log, "--out", tmp_path / "same.mcap"], "--out", tmp_path / "same.mcap", "LOG"),
+        (["replay", log, "--mode", "open-loop", "--out", log], "--out", log, "LOG"),
+        (["replay", log, "--plant", plant, "--out", plant], "--out", plant, "--plant"),
+        (["view", log, "--rrd", log], "--rrd", log, "LOG"),
+        (["plant", "--rig", rig, "--bode", rig], "--bode", rig, "--rig"),
+    ]
+    for argv, option, path, read in cases:
+        code, _, err = run_cli(capsys, *argv, "--overwrite")
+        assert code == 2 and one_line(err).endswith(f"{option} {path}: is the file {read} reads; give the output its own name"), argv
+    assert log.read_bytes() == REFERENCE.read_bytes() and rig.read_bytes() == HELICOPTER.read_bytes() and "linear" in plant.read_text()
+
+
+def test_a_log_output_must_be_named_mcap(tmp_path, capsys) -> None:
+    for argv in (["run", "sweep", "--rig", HELICOPTER, *FAST], ["recover", REFERENCE], ["replay", REFERENCE, "--mode", "open-loop"]):
+        code, _, err = run_cli(capsys, *argv, "--out", tmp_path / "log.toml")
+        assert code == 2 and one_line(err).endswith(f"--out {tmp_path / 'log.toml'}: unknown file type ('.toml'); use one of .mcap"), argv
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_a_can_bus_that_cannot_open_is_one_line_naming_the_bus(tmp_path, capsys) -> None:
@@ -234,9 +263,10 @@ def test_the_live_recording_is_an_output_like_any_other(tmp_path, capsys, no_dis
 
 def test_a_live_recording_that_would_be_the_log_or_a_folder_is_refused(tmp_path, capsys, no_display) -> None:
     same = tmp_path / "run.rrd"
-    code, _, err = run(capsys, same, "--view")
-    assert code == 2 and one_line(err) == (f"rig run: error: --view {same}: would be the log itself (--out ends in .rrd); "
-                                           "give --out a .mcap name")
+    code, _, err = run(capsys, same, "--view")  # the CLI's --out must end in .mcap
+    assert code == 2 and one_line(err) == f"rig run: error: --out {same}: unknown file type ('.rrd'); use one of .mcap"
+    with pytest.raises(OutputError, match=r"would be the log itself \(--out ends in \.rrd\); give --out a \.mcap name"):
+        liveview.live_recording(same)  # what session.run checks for any caller
     (tmp_path / "folder.rrd").mkdir()
     code, _, err = run(capsys, tmp_path / "folder.mcap", "--view")
     assert code == 2 and one_line(err).endswith(f"--view {tmp_path / 'folder.rrd'}: is a folder; give a file name")
