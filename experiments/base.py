@@ -60,6 +60,21 @@ class Span:
 
 
 @dataclass(frozen=True)
+class BenchBound:
+    """A value [``unit``] the bench requires inside [``low``, ``high``] (``what`` names the interval, ``why`` where it
+    comes from), while a simulated plant takes any: e.g. a target inside the range a model was identified on. ``key``
+    is the parameter a refusal names."""
+
+    key: str
+    value: float
+    low: float
+    high: float
+    unit: str
+    what: str
+    why: str = ""
+
+
+@dataclass(frozen=True)
 class Frequency:
     """A frequency [Hz] the experiment excites, and the parameter that sets it."""
 
@@ -74,6 +89,7 @@ class Plan:
     ``duration_s`` is the planned run time (an experiment may end earlier);
     ``commands`` are actuator ranges checked against ``[limits]``;
     ``references`` are sensor-channel targets checked against the envelope;
+    ``bench_bounds`` are checked on the bench only;
     ``excitation`` is the plain-data description logged in the metadata
     (type, parameters, injection point, start/stop times).
     """
@@ -84,6 +100,7 @@ class Plan:
     commands: tuple[Span, ...] = ()
     references: tuple[Span, ...] = ()
     excitation: dict[str, Any] = field(default_factory=dict)
+    bench_bounds: tuple[BenchBound, ...] = ()
 
 
 class Prompt(Protocol):

@@ -38,8 +38,8 @@ every ``t1_s`` by the right inverse (seed 003 ch. 3, Theorem 3.2;
 
 On the bench the target must lie inside the identified range: the equilibrium
 angles b u / a2 of the ranges' inputs u_min … u_max (``identified_range_rad`` in
-the plan); the check runs when the run binds the experiment, before the first
-cycle (the backend is known only then).
+the plan's excitation, and a bound of its ``bench_bounds``: checked with the plan,
+before anything opens).
 """
 
 from __future__ import annotations
@@ -53,7 +53,7 @@ import numpy as np
 from controllers.hermite import HermiteSegment
 from controllers.luenberger import SwitchedObserver
 from controllers.right_inverse import RightInverseController, design
-from experiments.base import ExperimentBase, Frequency, Plan, RunControl, SensorView, Span
+from experiments.base import BenchBound, ExperimentBase, Frequency, Plan, RunControl, SensorView, Span
 from plants.base import Plant
 from plants.helicopter import HelicopterElevationRefined
 from rig import schema
@@ -192,14 +192,12 @@ class LandingExperiment(ExperimentBase):
                         "target_rad": p.target_rad, "final_velocity_rad_s": self.end[1], "final_accel_rad_s2": self.end[2],
                         "t_start_s": 0.0, "t_final_s": p.t_final_s, "t1_s": p.t1_s, "t_stop_s": p.t_final_s + p.settle_s,
                         "identified_range_rad": list(self.range_rad)},
+            bench_bounds=(BenchBound(f"{KEY}.target_rad", p.target_rad, *self.range_rad, "rad", "the identified range",
+                                     "equilibria of the rig's range models"),),
         )
 
     def bind(self, control: RunControl) -> None:
-        """On the bench, refuse a target outside the identified range; keep the loop period."""
-        lo, hi = self.range_rad
-        if control.backend == "bench" and not lo <= self.params.target_rad <= hi:
-            raise ConfigError(f"{KEY}.target_rad", f"{self.params.target_rad:g} rad is outside the identified range "
-                                                   f"[{lo:.4g}, {hi:.4g}] rad (equilibria of the rig's range models)")
+        """Keep the run's control and the loop period."""
         super().bind(control)
         self._dt = 1.0 / control.rate_hz
 

@@ -2,8 +2,9 @@
 
 Pure functions of the plan and the rig file: every frequency below the loop's
 Nyquist limit with a margin, a finite total duration capped by
-``--max-duration``, every command range inside the channel's ``[limits]`` and
-every reference inside the sensor envelope. The first failure is a
+``--max-duration``, every command range inside the channel's ``[limits]``,
+every reference inside the sensor envelope and, on the bench, every value the
+plan bounds there (``Plan.bench_bounds``). The first failure is a
 ``ConfigError`` naming the experiment parameter.
 """
 
@@ -24,8 +25,9 @@ def nyquist_limit_hz(rate_hz: float) -> float:
     return NYQUIST_MARGIN * rate_hz / 2.0
 
 
-def check_plan(plan: Plan, cfg: RigConfig, max_duration_s: float = DEFAULT_MAX_DURATION_S) -> None:
-    """Raise ``ConfigError`` (naming the parameter) at the first check ``plan`` fails on ``cfg``."""
+def check_plan(plan: Plan, cfg: RigConfig, max_duration_s: float = DEFAULT_MAX_DURATION_S, backend: str | None = None) -> None:
+    """Raise ``ConfigError`` (naming the parameter) at the first check ``plan`` fails on ``cfg`` (``backend``: where it
+    will run; its bench bounds are checked when that is ``bench``)."""
     if not (math.isfinite(plan.duration_s) and plan.duration_s > 0):
         raise ConfigError(plan.duration_key, f"plans a run of {plan.duration_s:g} s (must be finite and > 0)")
     if plan.duration_s > max_duration_s:
@@ -43,3 +45,8 @@ def check_plan(plan: Plan, cfg: RigConfig, max_duration_s: float = DEFAULT_MAX_D
             if bound is not None and not (bound.min <= span.low and span.high <= bound.max):
                 raise ConfigError(span.key, f"{what} range of {span.channel} [{span.low:.6g}, {span.high:.6g}] "
                                             f"leaves its limits [{bound.min:g}, {bound.max:g}]")
+    if backend == "bench":
+        for b in plan.bench_bounds:
+            if not b.low <= b.value <= b.high:
+                raise ConfigError(b.key, f"{b.value:g} {b.unit} is outside {b.what} [{b.low:.4g}, {b.high:.4g}] {b.unit}"
+                                         + (f" ({b.why})" if b.why else ""))

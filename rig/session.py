@@ -478,7 +478,7 @@ def run(
     ``metadata`` adds records of the caller's (a replay names its source).
     """
     plan = experiment.plan()
-    check_plan(plan, cfg, max_duration_s)
+    check_plan(plan, cfg, max_duration_s, backend_name)
     period_ns = round(1e9 / cfg.rate_hz)
     n_cycles = math.floor(plan.duration_s * cfg.rate_hz) + 1
     plant = plant_registry.build(cfg.plant)

@@ -73,17 +73,18 @@ def _positive_seconds(text: str) -> float:
     return value
 
 
-def build_experiment(name: str, cfg: RigConfig, max_duration_s: float = DEFAULT_MAX_DURATION_S) -> Experiment:
+def build_experiment(name: str, cfg: RigConfig, max_duration_s: float = DEFAULT_MAX_DURATION_S, backend: str | None = None) -> Experiment:
     """Validate ``[experiment.NAME]`` (after overrides) and construct the experiment.
 
     The channels it drives must be command channels the rig's devices export and
     the channels it reads sensor channels, and its plan must pass
-    ``rig.plancheck.check_plan``; otherwise a ``ConfigError`` names the parameter.
+    ``rig.plancheck.check_plan`` (with its bench bounds when ``backend`` is the bench); otherwise a ``ConfigError``
+    names the parameter.
     """
     cls = experiment_class(name)
     params = schema.load(cls.params_class, cfg.experiment.get(name, {}), f"experiment.{name}")
     experiment = cls(params, plant_registry.build(cfg.plant))
-    check_plan(experiment.plan(), cfg, max_duration_s)
+    check_plan(experiment.plan(), cfg, max_duration_s, backend)
     for kind, wanted in (("command", experiment.outputs()), ("sensor", experiment.sensors())):
         available = cfg.channel_names(kind)
         for channel in wanted:
@@ -125,7 +126,7 @@ def main(args: argparse.Namespace) -> int:
     with interrupt_on_signals():
         outputs.check(args.out, "--out", args.overwrite, (".mcap",))
         cfg, document = load_rig(args, args.experiment)
-        experiment = build_experiment(args.experiment, cfg, args.max_duration)
+        experiment = build_experiment(args.experiment, cfg, args.max_duration, args.backend)
         injected = [faults.parse(spec, cfg, args.backend) for spec in args.fault]
         settings = realtime_settings(args)
         if args.backend != "lockstep":

@@ -10,7 +10,7 @@ from experiments.landing import LandingParams, final_fit, identified_range
 from plants import registry
 from rig import config, logread, schema
 from rig.errors import ConfigError
-from rig.runcontrol import Control
+from rig.plancheck import check_plan
 from tests.conftest import HELICOPTER, run_cli, run_experiment
 
 COUNT_RAD = 2 * np.pi / 2048  # one count of the rig's elevation encoder (seed 003 ch. 4)
@@ -96,10 +96,24 @@ def test_on_the_bench_the_target_must_lie_in_the_identified_range():
     lo, hi = identified_range(exp.plant)
     # Equilibria b u / a2 at the ends of range 1 (6.16) and range 6 (6.21).
     assert (lo, hi) == pytest.approx((0.1613 * 0.1458 / 0.2890, 0.2097 * 0.4745 / 0.2271))
-    exp.bind(Control("lockstep", 100.0, lambda: 0.0))  # simulation: any target inside the envelope
-    with pytest.raises(ConfigError, match=r"^experiment.landing.target_rad: 1 rad is outside the identified range \[0.08138, 0.4381\] rad"):
-        _experiment(1.0).bind(Control("bench", 100.0, lambda: 0.0, operator=None))
-    _experiment(0.4).bind(Control("bench", 100.0, lambda: 0.0, operator=None))
+    cfg, _ = config.load(HELICOPTER)
+    for backend in ("lockstep", "emulated", None):  # simulation: any target inside the envelope
+        check_plan(exp.plan(), cfg, backend=backend)
+    with pytest.raises(ConfigError, match=r"^experiment.landing.target_rad: 1 rad is outside the identified range \[0.08138, 0.4381\] rad "
+                                          r"\(equilibria of the rig's range models\)$"):
+        check_plan(exp.plan(), cfg, backend="bench")
+    check_plan(_experiment(0.4).plan(), cfg, backend="bench")
+
+
+def test_the_bench_refuses_the_seeds_target_before_anything_opens(capsys, tmp_path):
+    """The refusal comes with the plan check: the board's port (absent here) is never opened and no log is written."""
+    out = tmp_path / "landing.mcap"
+    code, _, err = run_cli(capsys, "run", "landing", "--rig", HELICOPTER, "--backend", "bench", "--out", out,
+                           "--set", f"devices.ioboard.port={tmp_path / 'no-board'}")
+    assert code == 2 and err.strip().splitlines() == [
+        "rig run: error: experiment.landing.target_rad: 1 rad is outside the identified range [0.08138, 0.4381] rad "
+        "(equilibria of the rig's range models)"]
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_a_short_landing_runs_in_emulated_mode(capsys, tmp_path):
