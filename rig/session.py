@@ -196,6 +196,11 @@ class RunLog:
             channel.flush()
 
 
+def safe_values(specs: list[ChannelSpec]) -> dict[str, float]:
+    """Every command channel's safe value [channel unit] (what the devices are left at when they close)."""
+    return {s.name: s.safe for s in specs if s.direction == "command"}
+
+
 class _Cycle:
     """The body of one loop cycle, with the state it carries between cycles.
 
@@ -227,7 +232,7 @@ class _Cycle:
         self.prepared = False
         self.requested_ns = 0  # when this cycle's polled requests went out [ns]
         self.latest = LatestValues(specs)
-        self.safe = {s.name: s.safe for s in specs if s.direction == "command"}
+        self.safe = safe_values(specs)
         self.written = dict(self.safe)
         self.last_rx_ns = {name: 0 for name in backend.devices}
         self.drift = {name: DriftEstimator() for name in backend.devices}
@@ -573,9 +578,9 @@ def run(
         if cycle is not None:  # after the backend closed (outputs safe), whatever the log does
             cycle.log_samples()  # a run that ended between a cycle's read and its write: those samples too
             cycle.drain_control_events()
-            if close_error is None:
-                cycle.event("info", "outputs_safe", "outputs commanded to their safe values as the devices closed: "
-                            + ", ".join(f"{channel} {value:g}" for channel, value in cycle.safe.items()))
+        if run_log is not None and close_error is None:  # also when the run failed before its first cycle
+            run_log.event(backend.clock.now_ns(), "info", "outputs_safe", "outputs commanded to their safe values as the devices closed: "
+                          + ", ".join(f"{channel} {value:g}" for channel, value in safe_values(specs).items()))
         if run_log is not None:
             run_log.event(backend.clock.now_ns(), "info", "stop", f"stopped: {stop}" + (f" ({stop_detail})" if stop_detail else ""))
             run_log.flush_blocks()

@@ -254,3 +254,22 @@ def test_a_failure_while_the_devices_close_still_finalizes_the_log(tmp_path, mon
     assert log.finalized and log.damage is None
     assert log.meta("summary")["stop_reason"] == "error" and "closing the devices failed: OverflowError" in log.meta("summary")["stop_detail"]
     assert [r["kind"] for _, r in log.channel("/events").messages][-2:] == ["exception", "stop"]  # no outputs_safe claimed
+
+
+class FailingToBind(SweepExperiment):
+    """A sweep whose binding to the run fails, after the devices opened and before the first cycle."""
+
+    def bind(self, control):
+        raise RuntimeError("cannot bind")
+
+
+def test_a_run_that_fails_before_its_first_cycle_still_logs_its_outputs_safe(tmp_path) -> None:
+    """The devices had opened, so they closed with their safe values: the log says so (it did only once a cycle
+    existed) and ends exception, outputs_safe, stop."""
+    with pytest.raises(RuntimeError, match="cannot bind"):
+        run_lockstep(tmp_path, FailingToBind)
+    log = logread.read(tmp_path / "run.mcap")
+    assert log.finalized and log.meta("summary")["cycles"] == 0
+    events = [r for _, r in log.channel("/events").messages]
+    assert [r["kind"] for r in events] == ["exception", "outputs_safe", "stop"]
+    assert events[1]["message"].endswith(": motor 0")
