@@ -78,8 +78,8 @@ class LandingParams:
     observer_zeta: float = field(default=0.7071, metadata={"gt": 0.0, "doc": "observer damping [1]"})
     settle_s: float = field(default=5.0, metadata={"min": 0.0, "doc": "final control held after t_f [s]"})
     fit_half_window_s: float = field(default=3.0, metadata={"gt": 0.0, "doc": "half width of the final fit around t_f [s]"})
-    input: str = "motor"
-    output: str = "elevation"
+    input: str = field(default="motor", metadata={"channel": "command", "doc": "the command channel driven"})
+    output: str = field(default="elevation", metadata={"channel": "sensor", "doc": "the sensor channel measured"})
 
 
 class LandingReference:

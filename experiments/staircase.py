@@ -45,8 +45,8 @@ class StaircaseParams:
     start: float | None = field(default=None, metadata={"doc": "first level, with stop and step [input unit]"})
     stop: float | None = field(default=None, metadata={"doc": "last level (included if on the step grid) [input unit]"})
     step: float | None = field(default=None, metadata={"doc": "level spacing, signed towards stop [input unit]"})
-    input: str = "motor"
-    output: str = "elevation"
+    input: str = field(default="motor", metadata={"channel": "command", "doc": "the command channel driven"})
+    output: str = field(default="elevation", metadata={"channel": "sensor", "doc": "the sensor channel measured"})
     window_s: float = field(default=15.0, metadata={"gt": 0.0, "doc": "settling window, also the averaged tail [s]"})
     tolerance: float = field(default=0.005, metadata={"gt": 0.0, "doc": "largest output range over the window [output unit]"})
     timeout_s: float = field(default=300.0, metadata={"gt": 0.0, "doc": "longest wait at one level [s]"})

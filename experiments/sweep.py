@@ -46,8 +46,8 @@ class SweepParams:
     amplitude: float = field(metadata={"gt": 0.0, "doc": "sine amplitude, chirp magnitude or multisine peak [injection unit]"})
     freq_hz: list[float] = field(default_factory=list, metadata={"each": True, "gt": 0.0, "max": 10000.0, "doc": "stepped: frequencies [Hz]"})
     offset: float = field(default=0.0, metadata={"doc": "operating point [input unit]"})
-    input: str = "motor"
-    output: str = "elevation"
+    input: str = field(default="motor", metadata={"channel": "command", "doc": "the command channel driven"})
+    output: str = field(default="elevation", metadata={"channel": "sensor", "doc": "the sensor channel measured"})
     excitation: Literal["stepped", "chirp", "multisine"] = "stepped"
     injection: Literal["actuator", "reference", "controller_output"] = "actuator"
     controller: Literal["none", "pid", "hold"] = "none"

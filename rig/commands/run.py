@@ -13,9 +13,11 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import signal
 import sys
 from collections.abc import Iterator
+from typing import Any
 
 from experiments.base import EXPERIMENTS, Experiment, experiment_class
 from plants import registry as plant_registry
@@ -89,9 +91,20 @@ def build_experiment(name: str, cfg: RigConfig, max_duration_s: float = DEFAULT_
         available = cfg.channel_names(kind)
         for channel in wanted:
             if channel not in available:
-                key = next((f"experiment.{name}.{k}" for k, v in schema.dump(params).items() if v == channel), f"experiment.{name}")
-                raise ConfigError(key, f"no {kind} channel {channel!r} in this rig (has: {', '.join(available) or 'none'})")
+                raise ConfigError(f"experiment.{name}{channel_key(params, kind, channel)}",
+                                  f"no {kind} channel {channel!r} in this rig (has: {', '.join(available) or 'none'})")
     return experiment
+
+
+def channel_key(params: Any, kind: str, channel: str) -> str:
+    """``.KEY`` of the parameter that names ``channel``: one marked as naming ``kind`` channels (field metadata
+    ``channel``) first, else any whose value is it, lists it or names its device (``imu`` of ``imu.gyro_x``);
+    "" when none does."""
+    kinds = {f.name: f.metadata.get("channel") for f in dataclasses.fields(params)}
+    names = [k for k, v in schema.dump(params).items()
+             if v == channel or (isinstance(v, list) and channel in v) or (isinstance(v, str) and channel.startswith(f"{v}."))]
+    key = next((k for k in names if kinds.get(k) == kind), names[0] if names else None)
+    return "" if key is None else f".{key}"
 
 
 @contextlib.contextmanager

@@ -66,3 +66,17 @@ def test_a_folder_or_a_non_utf8_file_as_the_rig_is_one_line(tmp_path, capsys, co
         assert code == 2 and len(err.strip().splitlines()) == 1 and f"{rig}: {fragment}" in err, err
     code, _, err = run_cli(capsys, "plant", "--rig", HELICOPTER, "--plant", tmp_path)
     assert code == 2 and err.strip() == f"rig plant: error: {tmp_path}: --plant: is a folder, not a TOML file"
+
+
+@pytest.mark.parametrize(("rig", "assignment", "message"), [
+    # sweep.input is "motor" too: the parameter named is the one whose field names sensor channels
+    (HELICOPTER, "experiment.sweep.output=motor", "experiment.sweep.output: no sensor channel 'motor' in this rig (has: elevation, pitch, travel)"),
+    (HELICOPTER, "experiment.sweep.input=elevation", "experiment.sweep.input: no command channel 'elevation' in this rig (has: motor)"),
+    (HELICOPTER, "experiment.delay.outputs=['elevation', 'nosuch']",
+     "experiment.delay.outputs: no sensor channel 'nosuch' in this rig (has: elevation, pitch, travel)"),
+    (GIMBAL, "experiment.hold.imu=nosuch", "experiment.hold.imu: no sensor channel 'nosuch.gyro_x' in this rig"),
+])
+def test_a_channel_no_device_has_names_the_parameter_that_asked_for_it(tmp_path, capsys, rig, assignment, message) -> None:
+    experiment = assignment.split(".")[1]
+    code, _, err = run_cli(capsys, "run", experiment, "--rig", rig, "--out", tmp_path / "x.mcap", "--set", assignment)
+    assert code == 2 and err.strip().startswith(f"rig run: error: {message}") and "\n" not in err.strip(), err
