@@ -67,11 +67,14 @@ def check_steps(option: str, span_s: float, step_s: float, what: str = "steps") 
 
 
 def split_overrides(overrides: list[str], experiment: str | None) -> list[str]:
-    """Map ``experiment.KEY=V`` to ``experiment.<experiment>.KEY=V``; rig keys pass through."""
+    """Map ``experiment.KEY=V`` to ``experiment.<experiment>.KEY=V``; rig keys, and ``experiment.<experiment>`` itself
+    (the whole table) or its keys, pass through."""
     out = []
+    own = f"experiment.{experiment}"
     for item in overrides:
-        if experiment and item.startswith("experiment.") and not item.startswith(f"experiment.{experiment}."):
-            item = f"experiment.{experiment}.{item[len('experiment.'):]}"
+        key = item.split("=", 1)[0].strip()
+        if experiment and key.startswith("experiment.") and key != own and not key.startswith(f"{own}."):
+            item = f"{own}.{item[len('experiment.'):]}"
         out.append(item)
     return out
 

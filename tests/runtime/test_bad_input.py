@@ -80,3 +80,10 @@ def test_a_channel_no_device_has_names_the_parameter_that_asked_for_it(tmp_path,
     experiment = assignment.split(".")[1]
     code, _, err = run_cli(capsys, "run", experiment, "--rig", rig, "--out", tmp_path / "x.mcap", "--set", assignment)
     assert code == 2 and err.strip().startswith(f"rig run: error: {message}") and "\n" not in err.strip(), err
+
+
+def test_the_experiments_own_table_is_set_whole_not_as_a_key_of_itself(tmp_path, capsys) -> None:
+    """``experiment.hold=…`` running hold is the [experiment.hold] table (it was taken for a key experiment.hold.hold)."""
+    for value, message in (("{kp=1}", "experiment.hold.kp: expected a list, got 1"), ("5", "experiment.hold: expected a table, got 5")):
+        code, _, err = run_cli(capsys, "run", "hold", "--rig", GIMBAL, "--out", tmp_path / "x.mcap", "--set", f"experiment.hold={value}")
+        assert code == 2 and err.strip().endswith(message) and "\n" not in err.strip(), err
