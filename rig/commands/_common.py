@@ -6,6 +6,7 @@ import argparse
 import dataclasses
 import json
 import math
+import os
 import sys
 from pathlib import Path
 from typing import Any, TypeVar
@@ -64,6 +65,20 @@ def check_steps(option: str, span_s: float, step_s: float, what: str = "steps") 
     steps = span_s / step_s
     if not steps <= MAX_STEPS:
         raise ConfigError(option, f"{span_s:g} s in steps of {step_s:g} s is {steps:.3g} {what}; at most {MAX_STEPS}")
+
+
+def check_fifo(priority: int) -> None:
+    """``ConfigError`` naming ``--fifo`` unless ``priority`` is a SCHED_FIFO priority 1..99, or 0 (off)."""
+    if not 0 <= priority <= 99:
+        raise ConfigError("--fifo", f"SCHED_FIFO priority must be 1..99 (0 = off), got {priority}")
+
+
+def check_cpus(cpus: tuple[int, ...]) -> None:
+    """``ConfigError`` naming ``--cpu`` for a CPU this process may not run on (a typo, or a CPU the machine lacks)."""
+    allowed = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
+    unknown = [cpu for cpu in cpus if allowed is not None and cpu not in allowed]
+    if unknown:
+        raise ConfigError("--cpu", f"CPU {unknown[0]} is not one this process may run on ({', '.join(map(str, sorted(allowed)))})")
 
 
 def split_overrides(overrides: list[str], experiment: str | None) -> list[str]:

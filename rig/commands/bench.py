@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from rig import config, realtime
-from rig.commands._common import print_json
+from rig.commands._common import check_cpus, check_fifo, print_json
 from experiments.hold import HoldExperiment
 from experiments.sweep import SweepExperiment
 from rig.perf import cycle, identify, lockstep, logger, loops
@@ -259,7 +259,9 @@ def report(figures: dict[str, Any]) -> list[str]:
 
 def main(args: argparse.Namespace) -> int:
     """Handler of ``rig bench``."""
+    check_fifo(args.fifo)
     cpus = tuple(args.cpu) if args.cpu else loops.default_cpu()
+    check_cpus(cpus)
     figures = run_all(args.duration, cpus, args.fifo, lambda line: print(line, file=sys.stderr))
     if args.json:
         print_json(figures)

@@ -23,7 +23,7 @@ from experiments.base import EXPERIMENTS, Experiment, experiment_class
 from plants import registry as plant_registry
 from rig import estop, faults, outputs, realtime, schema, session
 from rig.backends import BACKENDS, VIRTUAL_BACKENDS
-from rig.commands._common import add_rig_arguments, load_rig, print_json, progress_bar
+from rig.commands._common import add_rig_arguments, check_cpus, check_fifo, load_rig, print_json, progress_bar
 from rig.config import RigConfig
 from rig.errors import ConfigError
 from rig.loop import STOP
@@ -56,16 +56,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=main)
 
 
-def realtime_settings(args: argparse.Namespace) -> realtime.RealtimeSettings:
-    """The ``--fifo/--cpu/--mlock/--spin-us`` options (absent ones: defaults), checked (``ConfigError`` names the option)."""
+def realtime_settings(args: argparse.Namespace, period_s: float) -> realtime.RealtimeSettings:
+    """The ``--fifo/--cpu/--mlock/--spin-us`` options (absent ones: defaults), checked (``ConfigError`` names the option);
+    the spin must end before a loop period of ``period_s`` [s] does."""
     d = realtime.RealtimeSettings()
-    fifo, spin_us = getattr(args, "fifo", d.fifo_priority), getattr(args, "spin_us", d.spin_us)
-    if not 0 <= fifo <= 99:
-        raise ConfigError("--fifo", f"SCHED_FIFO priority must be 1..99 (0 = off), got {fifo}")
+    fifo, spin_us, cpus = getattr(args, "fifo", d.fifo_priority), getattr(args, "spin_us", d.spin_us), tuple(getattr(args, "cpu", d.cpus))
+    check_fifo(fifo)
+    check_cpus(cpus)
     if not (0 <= spin_us < float("inf")):
         raise ConfigError("--spin-us", f"must be a finite number of µs >= 0, got {spin_us}")
-    return realtime.RealtimeSettings(fifo_priority=fifo, cpus=tuple(getattr(args, "cpu", d.cpus)),
-                                     lock_memory=getattr(args, "mlock", d.lock_memory), spin_us=spin_us)
+    if spin_us * 1e-6 >= period_s:
+        raise ConfigError("--spin-us", f"{spin_us:g} µs is not shorter than the loop period ({period_s * 1e6:g} µs): it would spin all the time")
+    return realtime.RealtimeSettings(fifo_priority=fifo, cpus=cpus, lock_memory=getattr(args, "mlock", d.lock_memory), spin_us=spin_us)
 
 
 def _positive_seconds(text: str) -> float:
@@ -141,7 +143,7 @@ def main(args: argparse.Namespace) -> int:
         cfg, document = load_rig(args, args.experiment)
         experiment = build_experiment(args.experiment, cfg, args.max_duration, args.backend)
         injected = [faults.parse(spec, cfg, args.backend) for spec in args.fault]
-        settings = realtime_settings(args)
+        settings = realtime_settings(args, 1.0 / cfg.rate_hz)
         if args.backend != "lockstep":
             for message in realtime.probe(settings).messages:
                 print(f"rig run: {message}", file=sys.stderr)

@@ -45,6 +45,23 @@ def test_run_refuses_a_bad_priority(capsys, tmp_path):
     assert code == 2 and "--fifo" in err
 
 
+def test_run_and_bench_refuse_the_same_real_time_options_before_any_work(capsys, tmp_path):
+    """A priority out of 1..99 and a CPU this process may not use are refused by both (bench printed 'refused …'
+    for --fifo 200 and measured anyway; run warned about --cpu 99 and ran); a spin as long as the period, by run."""
+    hold = ["run", "hold", "--rig", ROOT / "rigs" / "gimbal-quad.toml", "--backend", "emulated", "--out", tmp_path / "a.mcap"]
+    cpu = max(os.sched_getaffinity(0)) + 1
+    cases = [
+        (["bench", "--duration", "0.05", "--fifo", "200"], "rig bench: error: --fifo: SCHED_FIFO priority must be 1..99 (0 = off), got 200"),
+        (["bench", "--duration", "0.05", "--cpu", str(cpu)], f"rig bench: error: --cpu: CPU {cpu} is not one this process may run on"),
+        ([*hold, "--cpu", str(cpu)], f"rig run: error: --cpu: CPU {cpu} is not one this process may run on"),
+        ([*hold, "--spin-us", "2000"], "rig run: error: --spin-us: 2000 µs is not shorter than the loop period (2000 µs): it would spin all the time"),
+    ]
+    for argv, message in cases:
+        code, out, err = run_cli(capsys, *argv)
+        assert code == 2 and err.strip().startswith(message) and "\n" not in err.strip() and out == "", argv
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_latency_is_logged_every_cycle(capsys, tmp_path):
     """Lockstep: the command is written at the virtual time of the newest sample's receipt or later, within the cycle."""
     out = tmp_path / "hold.mcap"
