@@ -2,7 +2,7 @@
 
 Each public module in ``rig/commands/`` (no leading underscore) exposes ``register(subparsers)``, which adds
 its parser and sets ``func(args) -> int`` as the handler. Errors the user
-caused (``RigError``) print one line and exit 2; Ctrl-C exits 130; a closed stdout (``| head``) exits 1 quietly.
+caused (``RigError``, and bad arguments) print one line and exit 2; Ctrl-C exits 130; a closed stdout (``| head``) exits 1 quietly.
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ import importlib
 import os
 import pkgutil
 import sys
+from typing import NoReturn
 
 import rig
 import rig.commands
@@ -19,9 +20,24 @@ from rig import outputs
 from rig.errors import RigError
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line, as every other refusal of ``rig`` (``--help`` shows the usage)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+    def parse_args(self, args=None, namespace=None):  # type: ignore[override]
+        """As argparse's, but arguments no parser took are refused by the (sub-)command that was given them."""
+        parsed, extras = self.parse_known_args(args, namespace)
+        if extras:
+            prog = getattr(parsed, "prog", self.prog)
+            self.exit(2, f"{prog}: error: unrecognized arguments: {' '.join(extras)} (see {prog} --help)\n")
+        return parsed
+
+
 def build_parser() -> argparse.ArgumentParser:
-    """The full parser, with every discovered subcommand registered."""
-    parser = argparse.ArgumentParser(prog="rig", description="Hardware-in-the-loop test-rig runtime.")
+    """The full parser, with every discovered subcommand registered (they are ``OneLineParser``s too)."""
+    parser = OneLineParser(prog="rig", description="Hardware-in-the-loop test-rig runtime.")
     parser.add_argument("--version", action="version", version=f"rig {rig.__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for info in sorted(pkgutil.iter_modules(rig.commands.__path__), key=lambda m: m.name):
@@ -29,7 +45,17 @@ def build_parser() -> argparse.ArgumentParser:
             continue
         module = importlib.import_module(f"rig.commands.{info.name}")
         module.register(sub)
+    _name_each(parser)
     return parser
+
+
+def _name_each(parser: argparse.ArgumentParser) -> None:
+    """Every (sub-)parser puts its ``prog`` in the arguments it parses (``args.prog``: the command that was run)."""
+    parser.set_defaults(prog=parser.prog)
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                _name_each(sub)
 
 
 def inputs_of(args: argparse.Namespace) -> dict[str, str | None]:

@@ -135,8 +135,9 @@ def print_json(data: Any) -> None:
 
 
 def progress_bar(enabled: bool) -> Progress | None:
-    """A rich progress bar on stderr (None when disabled)."""
-    if not enabled:
+    """A rich progress bar on stderr (None when disabled, or when stderr is not a terminal: a bar nobody watches
+    would only leave an empty line in a captured stderr)."""
+    if not enabled or not sys.stderr.isatty():
         return None
     return Progress(
         TextColumn("[bold]{task.description}"),

@@ -61,3 +61,14 @@ def test_a_reader_that_leaves_early_gets_no_traceback() -> None:
     process.stdout.close()  # before rig has written a byte
     _, err = process.communicate(timeout=120)
     assert process.returncode == 1 and err == b""
+
+
+@pytest.mark.parametrize("path", COMMANDS, ids=lambda p: " ".join(p) or "rig")
+def test_a_bad_argument_is_one_line_naming_the_command(path: tuple[str, ...], capsys: pytest.CaptureFixture[str]) -> None:
+    """Unknown options and missing required ones are refused in one line, as every other refusal (no usage block)."""
+    prog = " ".join(("rig", *path))
+    with pytest.raises(SystemExit) as stop:
+        build_parser().parse_args([*path, "--no-such-option"])
+    assert stop.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith(f"{prog}: error: ") and err.endswith(f"(see {prog} --help)\n"), err

@@ -6,6 +6,7 @@ import os
 import re
 import signal
 import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -273,3 +274,11 @@ def test_a_run_that_fails_before_its_first_cycle_still_logs_its_outputs_safe(tmp
     events = [r for _, r in log.channel("/events").messages]
     assert [r["kind"] for r in events] == ["exception", "outputs_safe", "stop"]
     assert events[1]["message"].endswith(": motor 0")
+
+
+def test_a_completed_run_writes_nothing_on_stderr(tmp_path) -> None:
+    """No progress bar when stderr is not a terminal (rich's transient bar left an empty line there)."""
+    done = subprocess.run([sys.executable, "-m", "rig.cli", "run", "sweep", "--rig", str(HELICOPTER), "--out", str(tmp_path / "r.mcap"),
+                           *sum((["--set", a] for a in FAST), []), "--set", "experiment.freq_hz=[5.0]", "--set", "experiment.settle_s=0.5"],
+                          capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert done.returncode == 0 and done.stderr == "" and "completed" in done.stdout
