@@ -105,11 +105,20 @@ def identify_sweep(log: Log, *, order: tuple[int, int] | None = SEED_ORDER, fit_
     """Identify the sweep log ``log``: FRF by its excitation (``sweep_log``), fit of ``order`` (see ``fit_model``), validation.
 
     ``target``: ``plant`` (logged command → output) or ``loop`` (logged excitation → output).
+    Raises ``LogError`` naming the log and path when the fitted model cannot be simulated on the record
+    (an unstable pole the coherent band does not determine, e.g. a pole traded for the delay).
     """
     record = sweep_record(log, target)
     frf, frf_plant = sweep_frf(record)
-    fit, candidates = fit_model(frf_plant, order, fit_delay=fit_delay, min_coherence=min_coherence, what=f"{log.path}: {record.input_field} → {record.output_field}")
-    return SweepIdentification(record, frf, frf_plant, fit, candidates, record_fit_percent(record, fit), min_coherence)
+    what = f"{log.path}: {record.input_field} → {record.output_field}"
+    fit, candidates = fit_model(frf_plant, order, fit_delay=fit_delay, min_coherence=min_coherence, what=what)
+    try:
+        fit_percent = record_fit_percent(record, fit)
+    except ValueError as exc:
+        delay = " with a fitted delay" if fit.delay_fitted else ""
+        raise LogError(f"{what}: the {fit.n_zeros}/{fit.n_poles} fit{delay} is refused: {exc} "
+                       "(the data do not determine that pole: fit fewer poles with --order)") from None
+    return SweepIdentification(record, frf, frf_plant, fit, candidates, fit_percent, min_coherence)
 
 
 def bode_data(frf: Frf) -> dict[str, list[float]]:

@@ -26,12 +26,22 @@ def _hold_step(a: np.ndarray, b: np.ndarray, h: float) -> tuple[np.ndarray, np.n
     block = np.zeros((n + 1, n + 1))
     block[:n, :n] = a * h
     block[:n, n:] = b * h
-    phi = expm(block)
+    with np.errstate(over="ignore", invalid="ignore"):  # an unstable pole far out: refused by the caller
+        phi = expm(block)
     return phi[:n, :n], phi[:n, n:]
 
 
+def _overflow(model: TfModel, span: str) -> ValueError:
+    """The refusal of a simulation that leaves floating point within ``span``: ``model``'s least stable pole [rad/s]."""
+    pole = max(model.poles, key=lambda p: p.real)
+    return ValueError(f"the model cannot be simulated: its unstable pole at {pole.real:+.3g} rad/s overflows within {span}")
+
+
 def discretize(model: TfModel, sample_period_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """``(b, a)`` in powers of z⁻¹ of the held-input discretization of ``model`` at ``sample_period_s`` [s]."""
+    """``(b, a)`` in powers of z⁻¹ of the held-input discretization of ``model`` at ``sample_period_s`` [s].
+
+    Raises ``ValueError`` for a model whose growth over one sample overflows (an unstable pole far out).
+    """
     if sample_period_s <= 0:
         raise ValueError("sample_period_s must be positive")
     if model.delay_s < 0:
@@ -43,6 +53,8 @@ def discretize(model: TfModel, sample_period_s: float) -> tuple[np.ndarray, np.n
     phi_rest, gamma_rest = _hold_step(a_c, b_c, sample_period_s - frac)
     _, gamma_frac = _hold_step(a_c, b_c, frac)
     phi, _ = _hold_step(a_c, b_c, sample_period_s)
+    if not np.all(np.isfinite(phi)):
+        raise _overflow(model, f"one {sample_period_s:g}-s sample")
     gamma0 = gamma_rest  # input sample u[k−d] acts over the last T − frac of the interval
     gamma1 = phi_rest @ gamma_frac  # u[k−d−1] acts over the first frac
     zero = np.zeros((1, 1))
@@ -59,10 +71,18 @@ def discretize(model: TfModel, sample_period_s: float) -> tuple[np.ndarray, np.n
 
 
 def simulate(model: TfModel | TfFit, u: np.ndarray, sample_period_s: float) -> np.ndarray:
-    """Output of ``model`` driven by the held input samples ``u`` from rest; ``y[k]`` is read at ``kT`` before ``u[k]`` acts."""
+    """Output of ``model`` driven by the held input samples ``u`` from rest; ``y[k]`` is read at ``kT`` before ``u[k]`` acts.
+
+    Raises ``ValueError`` when an unstable model's output overflows over the record.
+    """
     model = model.model if isinstance(model, TfFit) else model
     b, a = discretize(model, sample_period_s)
-    return signal.lfilter(b, a, np.asarray(u, dtype=float))
+    u = np.asarray(u, dtype=float)
+    with np.errstate(over="ignore", invalid="ignore"):
+        y = signal.lfilter(b, a, u)
+    if np.all(np.isfinite(u)) and not np.all(np.isfinite(y)):
+        raise _overflow(model, f"the {len(u) * sample_period_s:g}-s record")
+    return y
 
 
 def nrmse_fit_percent(y: np.ndarray, y_hat: np.ndarray) -> float:

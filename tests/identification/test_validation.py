@@ -70,3 +70,13 @@ def test_nrmse_definition():
     assert nrmse_fit_percent(y, np.full(4, y.mean())) == pytest.approx(0.0)
     with pytest.raises(ValueError, match="constant"):
         nrmse_fit_percent(np.ones(4), np.ones(4))
+
+
+def test_an_unstable_model_that_overflows_is_refused_by_name():
+    """A pole at +1e4 rad/s overflows e^{pT} within one 0.1-s sample (it crashed inside scipy's ss2tf); one at
+    +2 rad/s discretizes but its output leaves floating point over a 500-s record (it returned inf)."""
+    with pytest.raises(ValueError, match=r"unstable pole at \+1e\+04 rad/s overflows within one 0.1-s sample"):
+        simulate(TfModel((1.0,), (1.0, -1e4)), np.ones(10), 0.1)
+    with pytest.raises(ValueError, match=r"unstable pole at \+2 rad/s overflows within the 500-s record"):
+        simulate(TfModel((1.0,), (1.0, -2.0)), np.ones(5000), 0.1)
+    assert np.isfinite(simulate(TfModel((1.0,), (1.0, -0.01)), np.ones(5000), 0.1)).all()  # unstable, in range: simulated

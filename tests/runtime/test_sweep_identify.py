@@ -14,7 +14,7 @@ import pytest
 
 from experiments.excitation import Chirp, ChirpParams
 from rig import logread
-from tests.conftest import HELICOPTER, ROOT, run_cli_json, stall_tolerant
+from tests.conftest import HELICOPTER, ROOT, run_cli, run_cli_json, stall_tolerant
 
 # Range 1 of seed 003 (6.16): G(s) = b / (s² + a1 s + a2); the rig's operating point 0.1732 V ± 0.025 V stays inside it.
 A1, A2, B = 0.061824, 0.2890, 0.1613
@@ -75,11 +75,14 @@ def test_closed_loop_pid_sweep_recovers_the_plant_not_the_loop(tmp_path, capsys,
     assert p["a1"] == pytest.approx(A1, rel=t1) and p["a2"] == pytest.approx(A2, rel=t2) and p["b"] == pytest.approx(B, rel=tb)
 
 
+# the README's closed-loop multisine: the rig file's PID, the excitation on its reference, range 1 pinned
+REFERENCE_LOOP = [*HELI, *EXCITATIONS["multisine"], "--set", "plant.fixed_range=1", "--set", "experiment.controller=pid",
+                  "--set", "experiment.injection=reference", "--set", "experiment.amplitude=0.03"]
+
+
 def test_reference_injection_target_loop_identifies_the_closed_loop(tmp_path, capsys) -> None:
     """``--target loop`` fits r → y: at DC the PID's integrator makes it 1 (the plant's own DC gain is b/a2 = 0.558)."""
-    _, ident = sweep_and_identify(capsys, tmp_path, HELICOPTER, *HELI, *EXCITATIONS["multisine"], "--set", "plant.fixed_range=1",
-                                  "--set", "experiment.controller=pid", "--set", "experiment.injection=reference",
-                                  "--set", "experiment.amplitude=0.03", target="loop")
+    _, ident = sweep_and_identify(capsys, tmp_path, HELICOPTER, *REFERENCE_LOOP, target="loop")
     assert ident["target"] == "loop" and ident["input"].startswith("excitation")
     # the excitation carries no operating point: scored against the simulation's own window means (it read −877 %
     # when the measured mean was taken from the simulation too)
@@ -90,6 +93,19 @@ def test_reference_injection_target_loop_identifies_the_closed_loop(tmp_path, ca
     s = 2j * math.pi * frf["freq_hz"][0]
     expected = abs(B * 0.67 / (s**3 + (A1 + B * 6.7) * s**2 + (A2 + B * 2.0) * s + B * 0.67) * (1 + 2.0 / 0.67 * s))
     assert lowest == pytest.approx(expected, rel=0.05)
+
+
+def test_a_delayed_fit_that_trades_a_pole_for_the_delay_is_refused_not_a_traceback(tmp_path, capsys) -> None:
+    """r → y of the loop above with ``--delay``: in its 0.02–0.2 Hz band the 0/2 fit's second pole and the delay are
+    one and the same lag, so the fit sends that pole out to +7e5 rad/s (its FRF cost is the 0/1 fit's to 1e-11),
+    where one 0.1-s sample overflows. Refused with one line; 0/1 with a delay is what the data determine."""
+    log = tmp_path / "sweep.mcap"
+    run_cli_json(capsys, "run", "sweep", "--rig", HELICOPTER, "--backend", "lockstep", "--out", log, *REFERENCE_LOOP)
+    code, out, err = run_cli(capsys, "identify", log, "--target", "loop", "--delay")
+    assert code == 2 and not out and len(err.strip().splitlines()) == 1
+    assert str(log) in err and "0/2 fit with a fitted delay is refused" in err and "unstable pole" in err and "--order" in err
+    model = run_cli_json(capsys, "identify", log, "--target", "loop", "--delay", "--order", "0/1")["model"]
+    assert model["stable"] and model["delay_s"] > 0.1 and model["fit_percent"] > 80
 
 
 @pytest.mark.parametrize("excitation", sorted(LINEAR_EXCITATIONS))
