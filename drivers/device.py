@@ -23,6 +23,11 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal, Protocol
 
+from rig.errors import ConfigError
+
+SERIAL_BITS_PER_BYTE = 10
+"""Bits on the wire per byte of an 8N1 serial line: start bit, 8 data bits, stop bit."""
+
 
 @dataclass(frozen=True)
 class ChannelSpec:
@@ -185,3 +190,19 @@ def stale_limit_s(rate_hz: float | None, loop_rate_hz: float, timeout_ms: float,
     if stale_ms is not None:
         return stale_ms / 1000.0
     return max(5.0 / (rate_hz or loop_rate_hz), timeout_ms / 1000.0)
+
+
+def check_serial_stream(rig: Any, name: str, key: str, rate_hz: float, frame_bytes: int, frame: str) -> None:
+    """Refuse a stream that device ``name``'s serial link cannot carry: ``rate_hz`` [Hz] frames of at least
+    ``frame_bytes`` [bytes] (``frame`` names them in the message) against the link's byte rate, ``baud`` [bit/s] / 10 (8N1).
+
+    Raises ``ConfigError`` naming ``devices.NAME.KEY`` and the highest rate that fits; other transports pass.
+    """
+    device = rig.devices[name]
+    if device.transport != "serial":
+        return
+    most_hz = device.baud / SERIAL_BITS_PER_BYTE / frame_bytes
+    if rate_hz > most_hz:
+        raise ConfigError(f"devices.{name}.{key}", f"{rate_hz:g} Hz × {frame_bytes}-byte {frame} needs "
+                                                   f"{rate_hz * frame_bytes * SERIAL_BITS_PER_BYTE:g} bit/s, more than the serial link's "
+                                                   f"{device.baud} baud: at most {most_hz:.4g} Hz ({SERIAL_BITS_PER_BYTE} bits per byte, 8N1)")

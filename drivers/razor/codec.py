@@ -93,6 +93,16 @@ class OutputMode:
         """Bytes of one binary output frame: 12 (angles), 36 (sensors) or 72 (both)."""
         return {"angles": 12, "sensors_both": 72}.get(self.format, 36)
 
+    @property
+    def min_slot_bytes(self) -> int:
+        """Fewest bytes one output slot puts on the wire: the binary frame, or in text its lines (1 for angles, 3 for
+        sensors, 6 for both) at their shortest, a 5-byte prefix (``#YPR=``, ``#A-C=``), three 3-byte numbers
+        (``nan``, ``inf``, ``ovf``; any other prints ``d.dd`` or longer), two commas and ``\\r\\n``: 18 bytes each."""
+        if self.encoding == "binary":
+            return self.frame_size
+        lines = {"angles": 1, "sensors_both": 6}.get(self.format, 3)
+        return lines * (5 + 3 * 3 + 2 + len(EOL))
+
 
 DEFAULT_MODE = OutputMode()
 

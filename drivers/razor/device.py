@@ -21,7 +21,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from drivers.device import ChannelSpec, DeviceHealth, DeviceSample, EventQueue, StreamingDevice, StuckDetector, stale_limit_s
+from drivers.device import (ChannelSpec, DeviceHealth, DeviceSample, EventQueue, StreamingDevice, StuckDetector, check_serial_stream,
+                            stale_limit_s)
 from drivers.razor import codec, firmware, units
 from drivers.transport import Transport
 from plants.sensors import ImuParams
@@ -66,9 +67,20 @@ class RazorChannel:
     """A Razor exports its channels itself: a ``[channels.X]`` table on it takes no keys but device/description."""
 
 
+def sample_rate_hz(rig: Any, name: str) -> float:
+    """The output rate [Hz] of Razor ``name``: the device's ``rate_hz``, else the stock firmware's 50 Hz."""
+    return rig.devices[name].rate_hz or 1.0 / codec.OUTPUT_INTERVAL_S
+
+
 def exports(rig: Any, name: str) -> list[ChannelSpec]:
-    """The channels of device ``name`` for its configured output mode (see module docstring)."""
+    """The channels of device ``name`` for its configured output mode (see module docstring).
+
+    Checks that its output slots fit its serial link at its rate (``ConfigError`` naming ``rate_hz``).
+    """
     settings: RazorSettings = rig.devices[name].settings
+    mode = codec.OutputMode(settings.output, settings.encoding)
+    frame = f"{mode.format} text slots (their shortest)" if mode.encoding == "text" else f"{mode.format} binary frames"
+    check_serial_stream(rig, name, "rate_hz", sample_rate_hz(rig, name), mode.min_slot_bytes, frame)
     if settings.output == "angles":
         return [ChannelSpec(f"{name}.{a}", "sensor", "rad", group=f"{name}.euler", description=f"Razor on-board DCM {a} (ZYX)")
                 for a in ("roll", "pitch", "yaw")]
@@ -205,6 +217,6 @@ class RazorDevice(StreamingDevice):
 def from_rig(rig: Any, name: str, transport: Transport, clock_ns: Callable[[], int]) -> RazorDevice:
     """The Razor ``name`` of ``rig`` over ``transport``."""
     config = rig.devices[name]
-    rate = config.rate_hz or 1.0 / codec.OUTPUT_INTERVAL_S
+    rate = sample_rate_hz(rig, name)
     stale_s = stale_limit_s(rate, rig.rate_hz, config.timeout_ms, config.stale_ms)
     return RazorDevice(name, transport, config.settings, rate_hz=rate, stale_s=stale_s, clock_ns=clock_ns, specs=exports(rig, name))

@@ -22,8 +22,8 @@ from typing import Any
 import numpy as np
 
 from controllers.estimators import DCMFilter
-from drivers.razor import codec, firmware, units
-from drivers.razor.device import RazorSettings
+from drivers.razor import firmware, units
+from drivers.razor.device import RazorSettings, sample_rate_hz
 from drivers.sim_world import SimWorld
 from plants.sensors import Imu, ImuSample
 from rig.errors import ConfigError
@@ -102,6 +102,4 @@ class RazorEmulator:
 
 def from_rig(rig: Any, name: str, world: SimWorld, clock_s: Callable[[], float]) -> RazorEmulator:
     """The emulator of Razor ``name`` of ``rig`` on ``world``."""
-    config = rig.devices[name]
-    rate = config.rate_hz or 1.0 / codec.OUTPUT_INTERVAL_S
-    return RazorEmulator(world, config.settings, rate, clock_s)
+    return RazorEmulator(world, rig.devices[name].settings, sample_rate_hz(rig, name), clock_s)

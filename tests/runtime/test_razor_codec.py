@@ -419,3 +419,11 @@ def test_command_decoder_never_raises_and_ignores_chunking(data: bytes, cuts: li
         decoder.receive_data(chunk)
         events += decoder.events()
     assert events == block and decoder.stats == block_stats
+
+
+@pytest.mark.parametrize("mode", MODES, ids=lambda m: f"{m.format}-{m.encoding}")
+@settings(max_examples=fuzz_examples(50), deadline=None)
+@given(values=st.lists(floats, min_size=9, max_size=9))
+def test_min_slot_bytes_is_the_shortest_slot_the_firmware_prints(mode: OutputMode, values: list[float]) -> None:
+    """What the serial-link check counts per slot: never more than the firmware prints, and exactly the all-NaN slot."""
+    assert len(encode_frame(mode, values)) >= mode.min_slot_bytes == len(encode_frame(mode, [math.nan] * 9))

@@ -90,6 +90,30 @@ def test_model_rate_is_refused_in_favour_of_the_device_rate() -> None:
         config.load(QUAD, ["devices.imu.model.rate_hz=200.0"])
 
 
+RAZOR_RIGS = sorted(path for path in (ROOT / "rigs").glob("*.toml")
+                    if config.read_document(path)["devices"].get("imu", {}).get("protocol") == "razor")
+
+
+@pytest.mark.parametrize("rig", RAZOR_RIGS, ids=lambda p: p.name)
+def test_a_rate_its_serial_link_cannot_carry_is_refused_by_key(rig) -> None:
+    """Binary sensor frames are 36 bytes; 57600 baud on 8N1 carries 5760 bytes/s: 160 Hz at most. The shipped rate loads."""
+    shipped, _ = config.load(rig)
+    assert shipped.devices["imu"].baud == 57600 and shipped.devices["imu"].rate_hz <= 160.0
+    assert config.load(rig, ["devices.imu.rate_hz=160.0"])[0].devices["imu"].rate_hz == 160.0
+    for rate in ("161.0", "2000.0", "1e6"):
+        with pytest.raises(ConfigError, match=r"devices\.imu\.rate_hz: .* × 36-byte sensors_calibrated binary frames needs .* "
+                                              r"more than the serial link's 57600 baud: at most 160 Hz \(10 bits per byte, 8N1\)"):
+            config.load(rig, [f"devices.imu.rate_hz={rate}"])
+    # text "both" prints six lines of at least 18 bytes a slot: 53 Hz at most, below the rigs' 100 (codec: it cannot keep 50 Hz
+    # at typical values)
+    both = ["devices.imu.output='sensors_both'", "devices.imu.encoding='text'"]
+    with pytest.raises(ConfigError, match=r"devices\.imu\.rate_hz: 100 Hz × 108-byte sensors_both text slots .* at most 53\.33 Hz"):
+        config.load(rig, [*both, "devices.imu.rate_hz=100.0"])
+    with pytest.raises(ConfigError, match=r"at most 5\.333 Hz"):
+        config.load(rig, [*both, "devices.imu.baud=5760", "devices.imu.rate_hz=6.0"])
+    config.load(rig, [*both, "devices.imu.rate_hz=50.0"])
+
+
 def test_a_delay_off_the_slot_grid_is_printed_exactly_that_late() -> None:
     # 13.7 ms is 1.37 slots of the 100-Hz IMU: each frame leaves its slot k·10 ms exactly 13.7 ms later (not at the next slot).
     clock, _, emulator, device = imu("sensors_calibrated", "binary", ["devices.imu.model.delay_s=0.0137"])
