@@ -1,4 +1,4 @@
-"""Fault injection requests: ``--fault DEVICE.KIND@T[:DURATION]`` parsed and checked against the rig.
+"""Fault injection requests: ``--fault DEVICE.KIND@T[:DURATION]`` parsed and checked against the rig and the plan.
 
 A fault is applied by the device emulators (never by the host code under
 test), at ``at_s`` seconds of run time for ``duration_s`` seconds. ``KINDS``
@@ -94,8 +94,9 @@ def _check_target(spec: str, device: str, kind: str, cfg: RigConfig) -> None:
                                      f"not {table.protocol}")
 
 
-def parse(spec: str, cfg: RigConfig, backend: str) -> Fault:
-    """One ``DEVICE.KIND@T[:DURATION]`` (duration default 0.5 s), checked against ``cfg`` and ``backend``."""
+def parse(spec: str, cfg: RigConfig, backend: str, plan_duration_s: float) -> Fault:
+    """One ``DEVICE.KIND@T[:DURATION]`` (duration default 0.5 s), checked against ``cfg``, ``backend`` and the
+    plan's duration [s]: a fault must start before the plan ends and last (or, for ``clock_jump``, jump) > 0 s."""
     match = _SYNTAX.match(spec)
     if match is None:
         raise ConfigError("--fault", f"{spec!r}: expected DEVICE.KIND@T[:DURATION], e.g. ioboard.unplug@2:0.5")
@@ -108,4 +109,8 @@ def parse(spec: str, cfg: RigConfig, backend: str) -> Fault:
         raise ConfigError("--fault", f"{spec!r}: {kind} is injected on backend {' or '.join(backends)}, not {backend}")
     at_s = _seconds(match["at"], "time", spec)
     duration_s = _seconds(match["duration"], "duration", spec) if match["duration"] is not None else 0.5
+    if at_s >= plan_duration_s:
+        raise ConfigError("--fault", f"{spec!r}: starts at {at_s:g} s, at or after the end of the {plan_duration_s:g}-s plan: it would never fire")
+    if duration_s == 0:
+        raise ConfigError("--fault", f"{spec!r}: duration must be > 0 s: a {kind} of 0 s would never act")
     return Fault(device, kind, at_s, duration_s)

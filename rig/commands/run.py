@@ -40,7 +40,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-duration", type=_positive_seconds, default=DEFAULT_MAX_DURATION_S, metavar="S",
                    help=f"refuse a plan longer than S seconds (default {DEFAULT_MAX_DURATION_S:g} s = 4 h)")
     p.add_argument("--fault", action="append", default=[], metavar="DEVICE.KIND@T[:D]",
-                   help="inject a fault from T s of run time for D s (default 0.5), repeatable; kinds: "
+                   help="inject a fault from T s of run time (before the plan ends) for D s (> 0, default 0.5), repeatable; kinds: "
                         + "; ".join(f"{k} ({v[0]}; {'/'.join(v[1])})" for k, v in faults.KINDS.items()))
     p.add_argument("--view", action="store_true",
                    help="stream the run live to rerun (a viewer if there is a display, else OUT.rrd next to the log)")
@@ -126,7 +126,7 @@ def main(args: argparse.Namespace) -> int:
         outputs.check(args.out, "--out", args.overwrite)
         cfg, document = load_rig(args, args.experiment)
         experiment = build_experiment(args.experiment, cfg, args.max_duration)
-        injected = [faults.parse(spec, cfg, args.backend) for spec in args.fault]
+        injected = [faults.parse(spec, cfg, args.backend, experiment.duration_s()) for spec in args.fault]
         settings = realtime_settings(args)
         if args.backend != "lockstep":
             for message in realtime.probe(settings).messages:

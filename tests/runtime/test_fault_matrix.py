@@ -99,7 +99,7 @@ def applicable(cfg, kind: str) -> list[str]:
     accepted = []
     for target in (*cfg.devices, *cfg.buses):
         try:
-            parse(f"{target}.{kind}@{AT_S}:{DURATION_S}", cfg, "lockstep")
+            parse(f"{target}.{kind}@{AT_S}:{DURATION_S}", cfg, "lockstep", END_S)
         except ConfigError:
             continue
         accepted.append(target)

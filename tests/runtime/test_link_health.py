@@ -177,5 +177,32 @@ def test_a_board_unplugged_beyond_its_stale_limit_stops_the_run_with_outputs_saf
 def test_a_bad_fault_is_one_line_naming_the_option(spec, backend, rig, fragment) -> None:
     cfg, _ = config.load(rig)
     with pytest.raises(ConfigError, match=r"^--fault: ") as info:
-        faults.parse(spec, cfg, backend)
+        faults.parse(spec, cfg, backend, 10.0)
     assert fragment in str(info.value) and "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("spec", "why"),
+    [
+        ("imu.dropout@100", "starts at 100 s, at or after the end of the 1-s plan: it would never fire"),
+        ("imu.dropout@0.5:0", "duration must be > 0 s: a dropout of 0 s would never act"),
+        ("ioboard.clock_jump@0.5:0", "duration must be > 0 s: a clock_jump of 0 s would never act"),
+    ],
+)
+def test_a_fault_that_can_never_fire_is_refused_before_anything_opens(tmp_path, capsys, spec, why) -> None:
+    out = tmp_path / "never.mcap"
+    code, stdout, err = run_cli(capsys, "run", "hold", "--rig", GIMBAL_QUAD, "--out", out, "--set", "experiment.hold.duration_s=1",
+                                "--fault", spec)
+    assert code == 2 and not stdout and err == f"rig run: error: --fault: {spec!r}: {why}\n" and not out.exists()
+
+
+def test_a_fault_may_start_until_the_plan_ends(tmp_path, capsys) -> None:
+    """A dropout from 0.9 s, lasting past the plan's 1-s end, is injected and stops the run (the IMU stale 50 ms
+    later); from 1 s it is refused."""
+    out = tmp_path / "late.mcap"
+    hold = ["run", "hold", "--rig", GIMBAL_QUAD, "--out", out, "--set", "experiment.hold.duration_s=1", "--set", "devices.imu.stale_ms=50"]
+    code, stdout, err = run_cli(capsys, *hold, "--fault", "imu.dropout@1:5")
+    assert code == 2 and err == "rig run: error: --fault: 'imu.dropout@1:5': starts at 1 s, at or after the end of the 1-s plan: it would never fire\n"
+    code, stdout, _ = run_cli(capsys, *hold, "--fault", "imu.dropout@0.9:5", "--json")
+    summary = json.loads(stdout)
+    assert code == 1 and summary["stop_reason"] == "device_stale" and "imu" in summary["stop_detail"] and out.exists()
