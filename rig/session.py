@@ -81,7 +81,8 @@ class RunSummary:
     ``stop_detail`` (which device or channel, and why), the experiment's ``metrics``;
     ``duration_s`` is the run time its cycles spanned (``timing.ticks`` periods: the cycles and the ticks skipped
     after overruns; a run ends at its plan's last tick either way), ``speed_x`` that per wall second; ``log`` is None when the run stopped before its
-    devices were open (no log is written then, and an existing file at the path is left as it was)."""
+    devices were open (no log is written then, and an existing file at the path is left as it was); ``rrd`` the live
+    recording ``view`` wrote (None: no ``view``, or a viewer opened instead)."""
 
     experiment: str
     backend: str
@@ -97,6 +98,7 @@ class RunSummary:
     dropped_log_messages: int
     timing: TimingStats
     device_stats: dict[str, Any]
+    rrd: str | None = None
 
     def as_dict(self) -> dict[str, Any]:
         """Plain data (JSON)."""
@@ -432,7 +434,8 @@ class _Cycle:
             self.event("error", "envelope_trip", decision.trip.detail)
         if self.watchdog is not None and self.watchdog.fired:  # first: a board watchdog trip after a stall is its consequence
             self.stop = "loop_stall"
-            self.stop_detail = f"no cycle for {self.watchdog.stalled_for_s * 1e3:.1f} ms (limit {self.watchdog.limit_s * 1e3:g} ms)"
+            self.stop_detail = (f"no cycle for {self.watchdog.stalled_for_s * 1e3:.1f} ms (limit {self.watchdog.limit_s * 1e3:g} ms; "
+                                "a busy machine stalls a loop too: [safety] loop_stall_ms sets the limit)")
             return False
         if decision.trip is not None:
             self.stop, self.stop_detail = decision.trip.reason, decision.trip.detail
@@ -601,6 +604,7 @@ def run(
             dropped_log_messages=log.dropped_messages,
             timing=stats,
             device_stats=device_stats,
+            rrd=str(rrd) if rrd is not None and log.committed else None,
         )
         log.metadata("metrics", {"experiment": experiment.name, "metrics": metrics})
         log.metadata("timing", stats.as_dict())

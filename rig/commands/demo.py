@@ -12,6 +12,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import shutil
+import sys
 from pathlib import Path
 
 from rig import outputs
@@ -30,6 +33,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rig", default=str(DEFAULT_RIG), help="rig file (default: the shipped helicopter)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help="override a rig/experiment value")
     p.set_defaults(func=main)
+
+
+def invocation() -> str:
+    """How to call this ``rig`` from here: ``rig`` if that is what the shell finds, else its path (``.venv/bin/rig``)."""
+    script = Path(sys.executable).parent / "rig"
+    found = shutil.which("rig")
+    if found is not None and Path(found).resolve() == script.resolve():
+        return "rig"
+    return os.path.relpath(script) if script.exists() else "rig"
 
 
 def main(args: argparse.Namespace) -> int:
@@ -65,5 +77,6 @@ def _sweep_and_identify(args: argparse.Namespace, out: Path) -> int:
     outputs.write(points, "--out", args.overwrite, lambda p: p.write_text(json.dumps(result, indent=2)))
     identify.print_points(result, title)
     print(f"log:   {log}\nplot:  {plot}\npoints: {points}")
-    print(f"next:  rig info {log}   |   rig identify {log} --json")
+    rig = invocation()
+    print(f"next:  {rig} info {log}   |   {rig} identify {log} --json")
     return 0

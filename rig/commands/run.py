@@ -179,6 +179,8 @@ def main(args: argparse.Namespace) -> int:
             f"start error p99 {t.start_error_p99_ns / 1e3:.1f} µs, overruns {t.overruns}, "
             f"saturated {summary.saturated_cycles} → {summary.log or 'no log (stopped before the devices were open)'}"
         )
+        if summary.rrd is not None:
+            print(f"live recording → {summary.rrd}")
         if summary.stop_detail:
             print(f"stop: {summary.stop_reason}: {summary.stop_detail}")
     return 0 if summary.stop_reason == "completed" else (130 if summary.stop_reason == "interrupted" else 1)

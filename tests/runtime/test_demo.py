@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import json
+import os
+import sys
+from pathlib import Path
 
 from rig import logread
 from tests.conftest import run_cli
@@ -35,3 +38,15 @@ def test_demo_refuses_to_replace_an_earlier_demo_before_running(tmp_path, capsys
     assert sorted(p.name for p in tmp_path.iterdir()) == ["demo-bode.png"] and plot.read_bytes() == b"earlier"
     code, _, err = run_cli(capsys, "demo", "--out", tmp_path / "no" / "such")
     assert code == 2 and "does not exist (it is not created for you)" in err and not (tmp_path / "no").exists()
+
+
+def test_the_next_steps_name_the_rig_the_shell_would_run(monkeypatch, tmp_path) -> None:
+    """``make demo`` installs into .venv, not onto PATH: the hint says ``.venv/bin/rig`` then (``rig`` once it is on PATH)."""
+    from rig.commands.demo import invocation
+
+    script = Path(sys.executable).parent / "rig"
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("PATH", str(tmp_path))
+    assert invocation() == os.path.relpath(script)
+    monkeypatch.setenv("PATH", str(script.parent))
+    assert invocation() == "rig"

@@ -256,9 +256,10 @@ def test_the_live_recording_is_an_output_like_any_other(tmp_path, capsys, no_dis
     code, _, err = run(capsys, out, "--view")
     assert code == 2 and one_line(err) == f"rig run: error: --view {rrd}: already exists (give --overwrite to replace it)"
     assert rrd.read_text() == "precious" and not out.exists()  # refused before the run
-    code, _, err = run(capsys, out, "--view", "--overwrite")
+    code, printed, err = run(capsys, out, "--view", "--overwrite")
     assert code == 0, err
     assert rrd.read_bytes()[:4] == b"RRF2" and logread.read(out).finalized
+    assert f"live recording → {rrd}" in printed.splitlines()  # where it went, as rig view says
 
 
 def test_a_live_recording_that_would_be_the_log_or_a_folder_is_refused(tmp_path, capsys, no_display) -> None:

@@ -222,7 +222,8 @@ def _stalled_sweep(tmp_path, capsys, monkeypatch, *extra: str) -> tuple[int, dic
 
 def test_a_stalled_loop_gets_safe_outputs_from_the_host_watchdog(tmp_path, capsys, monkeypatch) -> None:
     code, summary, out = _stalled_sweep(tmp_path, capsys, monkeypatch, "--set", "devices.ioboard.watchdog_ms=2000")
-    assert code == 1 and summary["stop_reason"] == "loop_stall" and summary["stop_detail"].endswith("(limit 200 ms)")
+    assert code == 1 and summary["stop_reason"] == "loop_stall" and summary["stop_detail"].endswith(
+        "(limit 200 ms; a busy machine stalls a loop too: [safety] loop_stall_ms sets the limit)")
     stall = [r for _, r in logread.read(out).channel("/events").messages if r["kind"] == "loop_stall"]
     assert len(stall) == 1 and stall[0]["message"].endswith("outputs made safe by the host watchdog")
     assert 1.0 + 0.2 <= stall[0]["t_ns"] * 1e-9 < 1.0 + 0.9  # detected after its limit (+ its 50-ms poll), mid-stall
