@@ -136,6 +136,10 @@ def replay(path: str, mode: str, out: str | None = None, *, plant_path: str | No
     if mode not in MODES:
         raise ConfigError("--mode", f"expected one of {list(MODES)}, got {mode!r}")
     source = Source.read(path)
+    topics = replaycompare.compared_topics(source.log, mode)
+    empty = [t for t in topics if t not in source.log.channels or source.log.channels[t].rows == 0]
+    if empty:
+        raise LogError(f"{path}: nothing to replay in {mode} mode: no rows on {', '.join(empty)} (none logged, or none before the damage)")
     cfg, document = replay_rig(source, mode, plant_path, assignments or [])
     experiment = playback_of(source, cfg.rate_hz) if mode == "open-loop" else build_experiment(source.experiment, cfg)
     record = document["replay"]
@@ -146,7 +150,7 @@ def replay(path: str, mode: str, out: str | None = None, *, plant_path: str | No
                               metadata={"replay": record})
         wall_s = time.perf_counter() - started
         replayed = logread.read(target)
-    until = replaycompare.intact_until_ns(source.log)
+    until = replaycompare.intact_until_ns(source.log, topics)
     report: dict[str, Any] = {
         "source": path, "mode": mode, "plant": record["plant"], "overrides": record["overrides"], "experiment": summary.experiment,
         "backend": summary.backend, "log": out, "stop_reason": summary.stop_reason, "stop_detail": summary.stop_detail,

@@ -2,7 +2,7 @@
 
 Both logs are read through ``rig.logread``; rows are matched by their cycle
 time (``t_ns``), so a replay that stopped early is compared on the cycles both
-have, and a damaged source log only up to its first hole (``intact_until_ns``). The fit is the NRMSE fit % of ``identification.validation``
+have, and a damaged source log only up to the first hole in the channels the replay reads (``intact_until_ns``). The fit is the NRMSE fit % of ``identification.validation``
 (``100 (1 − ‖y − ŷ‖ / ‖y − ȳ‖)``, y measured, ŷ replayed); a channel whose
 measured values are constant has no fit (None) and is scored by its largest
 error alone. The time alignment is the lag (in cycles, within ± ``MAX_LAG``)
@@ -27,19 +27,27 @@ MAX_LAG = 5  # cycles searched either side for the time alignment
 HOLE_INTERVALS = 3.0  # rows further apart than this many of a channel's median intervals: rows lost between them
 
 
-def intact_until_ns(log: Any) -> int | None:
-    """None for an undamaged log; for a damaged one, the time [ns since run start] up to which ``/sensors``,
-    ``/commands`` and every device's samples are all whole: the last row before the first hole in any of them
-    (``HOLE_INTERVALS``), or the end of the one that ends first."""
+def compared_topics(log: Any, mode: str) -> list[str]:
+    """The source channels a replay in ``mode`` reads: ``/sensors`` (compared in every mode), ``/commands`` (played
+    back in open loop, compared by the controller replay) and, for the controller replay, every device's samples
+    (its replay devices deliver at their logged times). A closed-loop replay reads ``/sensors`` alone."""
+    topics = ["/sensors"] + (["/commands"] if mode in ("open-loop", "controller") else [])
+    return topics + ([t for t in log.channels if t.startswith("/devices/")] if mode == "controller" else [])
+
+
+def intact_until_ns(log: Any, topics: Iterable[str]) -> int | None:
+    """None for an undamaged log; for a damaged one, the time [ns since run start] up to which every one of
+    ``topics`` (``compared_topics``) is whole: the last row before the first hole in any of them
+    (``HOLE_INTERVALS``), or the end of the one that ends first (0 if one has no intact row)."""
     if log.damage is None:
         return None
     until = None
-    for topic in [t for t in log.channels if t in ("/sensors", "/commands") or t.startswith("/devices/")]:
+    for topic in topics:
         t = log.channel(topic).column("t_ns").astype(np.int64)
-        if len(t) < 2:
+        if len(t) == 0:
             return 0
         steps = np.diff(t)
-        holes = np.flatnonzero(steps > HOLE_INTERVALS * np.median(steps))
+        holes = np.flatnonzero(steps > HOLE_INTERVALS * np.median(steps)) if len(steps) else steps
         end = int(t[holes[0]] if len(holes) else t[-1])
         until = end if until is None else min(until, end)
     return until

@@ -32,6 +32,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=main)
 
 
+def channel_verdict(channel: dict[str, Any]) -> str:
+    """One sensor channel's fit [%], largest error [its unit] and lag [cycles]; or that none of its rows compared."""
+    if channel["max_abs_error"] is None:
+        return "no rows compared"
+    fit = "constant" if channel["fit_percent"] is None else f"fit {channel['fit_percent']:8.3f} %"
+    return f"{fit}  max |error| {channel['max_abs_error']:.4g} {channel['unit']}  lag {channel['lag_cycles']:+d} cycles"
+
+
 def print_report(report: dict[str, Any]) -> None:
     """The report as a few lines of text."""
     print(f"{report['mode']} replay of {report['source']} ({report['experiment']} on {report['backend']}, plant: {report['plant']}): "
@@ -40,8 +48,7 @@ def print_report(report: dict[str, Any]) -> None:
         print(f"source log damaged: {report['damage']}; compared up to {report['compared_up_to_s']:.3f} s"
               + (" (the replay ran out of logged data there)" if report["stopped_by_damage"] else ""))
     for channel in report.get("channels", []):
-        fit = "constant" if channel["fit_percent"] is None else f"fit {channel['fit_percent']:8.3f} %"
-        print(f"  {channel['name']:14s} {fit}  max |error| {channel['max_abs_error']:.4g} {channel['unit']}  lag {channel['lag_cycles']:+d} cycles")
+        print(f"  {channel['name']:14s} {channel_verdict(channel)}")
     if "min_fit_percent" in report and report["min_fit_percent"] is not None:
         print(f"min fit {report['min_fit_percent']:.3f} % ({report['worst_channel']})")
     for name, error in report.get("max_abs_command_error", {}).items():

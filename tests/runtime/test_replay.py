@@ -14,13 +14,16 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from rig import logread
-from tests.conftest import HELICOPTER, run_cli, run_cli_json
+from rig import logread, replaycompare
+from rig.commands.replay import print_report
+from rig.replay import Source
+from tests.conftest import HELICOPTER, ROOT, run_cli, run_cli_json, run_experiment
 
 LOGS = Path(__file__).resolve().parents[2] / "logs"
 HOLD = LOGS / "gimbal-hold.mcap"
 STAIRCASE = LOGS / "helicopter-staircase.mcap"
 BENCH_SWEEP = LOGS / "helicopter-sweep-bench.mcap"
+GIMBAL = ROOT / "rigs" / "gimbal-quad.toml"
 
 
 def test_open_loop_against_its_own_plant_reproduces_every_sensor_channel(capsys):
@@ -159,3 +162,47 @@ def test_a_lost_chunk_in_the_middle_ends_the_comparison_at_the_hole(capsys, tmp_
     assert report["compared_up_to_s"] <= t[gap] * 1e-9 + 1e-12
     elevation = next(c for c in report["channels"] if c["name"] == "elevation")
     assert elevation["fit_percent"] >= 99.9 and elevation["max_abs_error"] == 0.0  # as the whole log: nothing past the hole
+
+
+def cut_before_first_sample(log: Path, topic: str, out: Path) -> Path:
+    """``log`` cut short at the start of the first chunk holding a message of ``topic``: none of its rows are intact."""
+    with open(log, "rb") as f:
+        summary = make_reader(f).get_summary()
+    channel = next(c.id for c in summary.channels.values() if c.topic == topic)
+    start = min(i.chunk_start_offset for i in summary.chunk_indexes if channel in i.message_index_offsets)
+    out.write_bytes(log.read_bytes()[:start])
+    return out
+
+
+def test_a_log_cut_before_any_device_sample_replays_up_to_its_damage(capsys, tmp_path):
+    """A fresh 2-s hold log cut where the IMU's first samples begin (they are written in later chunks than /sensors):
+    open and closed loop compare every intact row of what they read; the controller replay, which needs the IMU's
+    samples, is refused in one line."""
+    run_experiment(capsys, tmp_path / "hold.mcap", "hold", GIMBAL, "experiment.hold.duration_s=2")
+    cut = cut_before_first_sample(tmp_path / "hold.mcap", "/devices/imu/sample", tmp_path / "cut.mcap")
+    source = logread.read(cut)
+    assert source.damage is not None and source.channel("/devices/imu/sample").rows == 0
+    sensors_end_s, commands_end_s = (source.channel(t).column("t_ns")[-1] * 1e-9 for t in ("/sensors", "/commands"))
+    assert min(sensors_end_s, commands_end_s) > 0.5
+    code, out, err = run_cli(capsys, "replay", cut)  # the text report
+    assert code == 0 and not err and f"compared up to {min(sensors_end_s, commands_end_s):.3f} s" in out
+    report = run_cli_json(capsys, "replay", cut, "--mode", "open-loop")
+    assert report["compared_up_to_s"] == pytest.approx(min(sensors_end_s, commands_end_s))
+    assert report["min_fit_percent"] >= 99.9 and all(c["rows"] > 0 for c in report["channels"])
+    closed = run_cli_json(capsys, "replay", cut, "--mode", "closed-loop")  # reads /sensors alone
+    assert closed["compared_up_to_s"] == pytest.approx(sensors_end_s) and not closed["stopped_by_damage"]
+    code, _, err = run_cli(capsys, "replay", cut, "--mode", "controller")
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "nothing to replay" in err and "/devices/imu/sample" in err
+
+
+def test_a_sensor_channel_without_comparable_rows_is_printed_as_such(capsys):
+    """Rows up to before the first cycle: no channel has a row to compare (fit and error None), and the text report
+    says so per channel instead of formatting None."""
+    source = Source.read(str(HOLD))
+    channels = replaycompare.sensor_fits(source.log, source.log, source.specs, 500.0, until_ns=-1)
+    assert channels and all(c["rows"] == 0 and c["max_abs_error"] is None and c["fit_percent"] is None for c in channels)
+    print_report({"mode": "open-loop", "source": str(HOLD), "experiment": "playback", "backend": "lockstep", "plant": "log",
+                  "stop_reason": "completed", "cycles": 0, "speed_x": 1.0, "damage": None, "channels": channels,
+                  "min_fit_percent": None})
+    lines = capsys.readouterr().out.splitlines()[1:]
+    assert len(lines) == len(channels) and all(line.split()[1:] == ["no", "rows", "compared"] for line in lines)
