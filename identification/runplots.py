@@ -42,6 +42,14 @@ def save(fig: Any, folder: Path, name: str) -> list[Path]:
     return paths
 
 
+def _with_rows(log: Log, topic: str) -> Any:
+    """Channel ``topic`` of ``log``; ``LogError`` if it has no rows (a run that failed before its first cycle)."""
+    channel = log.channel(topic)
+    if not channel.rows:
+        raise LogError(f"{log.path}: no rows on {topic} (the run logged no cycles)")
+    return channel
+
+
 def time_histories(log: Log) -> Any:
     """Every signal of ``/sensors``, ``/commands`` and the experiment's numeric record fields against run time [s]."""
     panels = [(SENSORS, signal_fields(log, SENSORS)), (COMMANDS, signal_fields(log, COMMANDS))]
@@ -50,7 +58,9 @@ def time_histories(log: Log) -> Any:
         ch = log.channel(experiment)
         numeric = [n for n, p in ch.schema.get("properties", {}).items() if p.get("type") == "number" and n != "t_ns"]
         panels.append((experiment, numeric[:8]))
-    panels = [(topic, names) for topic, names in panels if names]
+    panels = [(topic, names) for topic, names in panels if names and log.channel(topic).rows]
+    if not panels:
+        raise LogError(f"{log.path}: no rows on {SENSORS}, {COMMANDS} or the experiment's record (the run logged no cycles)")
     fig = _figure(2.4 * len(panels) + 0.6)
     axes = np.atleast_1d(fig.subplots(len(panels), 1, sharex=True))
     for ax, (topic, names) in zip(axes, panels):
@@ -67,7 +77,7 @@ def time_histories(log: Log) -> Any:
 
 def timing_histogram(log: Log) -> Any:
     """Histograms of the loop's start error (actual − scheduled start) and compute time per cycle [µs], with p50/p99 marked."""
-    ch = log.channel("/loop/timing")
+    ch = _with_rows(log, "/loop/timing")
     fig = _figure(3.6)
     for ax, (name, what) in zip(fig.subplots(1, 2), (("start_error_ns", "start error"), ("compute_ns", "compute time"))):
         us = ch.column(name).astype(float) * 1e-3
@@ -104,7 +114,7 @@ def delay_plot(sig: Signals, max_lag_s: float | None = None) -> tuple[Any, Any]:
 
 def attitude_comparison(log: Log, imu: str = "imu") -> Any:
     """Roll and pitch [deg] from the encoders and from the IMU's accelerometer tilt, and their difference."""
-    sensors = log.channel(SENSORS)
+    sensors = _with_rows(log, SENSORS)
     names = [f"{imu}.accel_{c}_m_s2" for c in "xyz"]
     if not all(n in sensors.schema.get("properties", {}) for n in names + ["roll_rad", "pitch_rad"]):
         raise LogError(f"{log.path}: no encoder roll/pitch and {imu} accelerometer on /sensors to compare")

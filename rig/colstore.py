@@ -111,7 +111,10 @@ def unpack(data: bytes) -> dict[str, np.ndarray]:
 
 
 def join(segments: Sequence[Mapping[str, np.ndarray]], fields: Mapping[str, str]) -> dict[str, np.ndarray]:
-    """One array per field from consecutive segments; ``array`` fields become (rows, n) arrays, or object arrays if ragged."""
+    """One array per field from consecutive segments; ``array`` fields become (rows, n) arrays, or object arrays if ragged.
+
+    No segments (a channel without rows has none) gives each field empty, of its type."""
+    segments = segments or [ColumnBuffer(fields).take()[1]]
     out: dict[str, np.ndarray] = {}
     for name, jtype in fields.items():
         if jtype != "array":
