@@ -2,7 +2,7 @@
 
 Each function draws one figure from a ``rig.logread.Log`` (matplotlib, Agg
 canvas: no display needed, pyplot's state untouched) and returns it; the
-caller saves it (``save``: PNG and SVG side by side). The Bode plot and the
+caller saves it (``save``, once per format: PNG and SVG side by side). The Bode plot and the
 static map with its fit are drawn by ``identification.plot.bode_plot`` and
 ``identification.mapfit.map_plot``. A log without what a plot needs raises
 ``LogError`` (or ``ValueError`` for a record too short), naming what is missing.
@@ -34,12 +34,9 @@ def _figure(height: float = 6.0) -> Any:
     return fig
 
 
-def save(fig: Any, folder: Path, name: str) -> list[Path]:
-    """``fig`` as ``folder/name.png`` and ``folder/name.svg``; the paths."""
-    paths = [folder / f"{name}{suffix}" for suffix in FORMATS]
-    for path in paths:
-        fig.savefig(str(path), dpi=110)
-    return paths
+def save(fig: Any, path: Path) -> None:
+    """``fig`` as the file ``path``, in the format its extension names (one of ``FORMATS``), at 110 dpi."""
+    fig.savefig(str(path), dpi=110)
 
 
 def _with_rows(log: Log, topic: str) -> Any:

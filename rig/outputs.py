@@ -9,6 +9,12 @@ command that fails never leaves a half-written file and never touches an
 existing one, and an existing file is replaced only with ``--overwrite``.
 Parent folders are never created: a missing one is a typo more often than not.
 
+A command that writes several files (``rig report``: a page and its figures)
+writes them as one ``Batch``: every file into its temporary first, all
+published together at the end, so an interrupted command leaves none of them.
+A command's output folder (``folder``) is created for it if missing and removed
+again if the command leaves it empty.
+
 The MCAP log is long-lived and written by another process, so ``rig.logfile``
 uses the two halves separately: ``temporary`` when the writer starts,
 ``publish`` once the run has really started.
@@ -16,10 +22,12 @@ uses the two halves separately: ``temporary`` when the writer starts,
 
 from __future__ import annotations
 
+import contextlib
 import os
 import secrets
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
+from types import TracebackType
 
 from rig.errors import OutputError
 
@@ -128,15 +136,72 @@ def write(path: str | os.PathLike[str], option: str, overwrite: bool, writer: Ca
     takes a file name). If it raises, nothing is left behind and an existing
     ``path`` is untouched; an ``OSError`` becomes a one-line ``OutputError``.
     """
-    target = check(path, option, overwrite, suffixes)
-    temp = temporary(target, option)
+    with Batch(option, overwrite) as batch:
+        return batch.write(path, writer, suffixes)
+
+
+class Batch:
+    """Files one command writes together, all or none (``with Batch(option, overwrite) as batch``).
+
+    ``batch.write`` checks each path and writes it into a temporary sibling; a ``with`` block that ends normally
+    publishes them all, in the order written. One that ends by an exception (Ctrl-C included), or a publish that
+    fails, removes every temporary and every file published so far: none of the batch's files is left, and an
+    existing file is untouched (unless ``overwrite`` and already replaced when publishing failed).
+    """
+
+    def __init__(self, option: str, overwrite: bool) -> None:
+        self.option = option
+        self.overwrite = overwrite
+        self._staged: list[tuple[Path, Path]] = []  # (temporary, target)
+
+    def __enter__(self) -> "Batch":
+        return self
+
+    def write(self, path: str | os.PathLike[str], writer: Callable[[Path], None], suffixes: Iterable[str] | None = None) -> Path:
+        """Check ``path`` and run ``writer(temp_path)`` (see ``write``); the file appears at ``path`` when the batch ends."""
+        target = check(path, self.option, self.overwrite, suffixes)
+        temp = temporary(target, self.option)
+        self._staged.append((temp, target))
+        try:
+            writer(temp)
+            with open(temp, "rb+") as f:
+                os.fsync(f.fileno())
+        except OSError as exc:
+            raise OutputError(self.option, target, f"cannot write ({exc.strerror or exc})") from None
+        return target
+
+    def __exit__(self, kind: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
+        published: list[Path] = []
+        complete = False
+        try:
+            if kind is None:
+                for temp, target in self._staged:
+                    try:
+                        publish(temp, target, self.option, self.overwrite)
+                    except OSError as error:
+                        raise OutputError(self.option, target, f"cannot write ({error.strerror or error})") from None
+                    published.append(target)
+                complete = True
+        finally:
+            for path in [temp for temp, _ in self._staged] + ([] if complete else published):
+                path.unlink(missing_ok=True)
+
+
+@contextlib.contextmanager
+def folder(path: str | os.PathLike[str], option: str) -> Iterator[Path]:
+    """The output folder ``path`` of a command, for the ``with`` block: created if missing (its parent is not); a
+    folder it created is removed again if the block leaves it empty (a command that failed before writing into it,
+    or whose ``Batch`` took back what it wrote). A one-line ``OutputError`` naming ``option`` if ``path`` is a file
+    or its parent folder is missing."""
+    out = Path(path)
+    if not out.parent.is_dir():
+        raise OutputError(option, out, f"folder {out.parent} does not exist (it is not created for you)")
+    if out.exists() and not out.is_dir():
+        raise OutputError(option, out, "is a file, not a folder")
+    created = not out.exists()
+    out.mkdir(exist_ok=True)
     try:
-        writer(temp)
-        with open(temp, "rb+") as f:
-            os.fsync(f.fileno())
-        publish(temp, target, option, overwrite)
-    except OSError as exc:
-        raise OutputError(option, target, f"cannot write ({exc.strerror or exc})") from None
+        yield out
     finally:
-        temp.unlink(missing_ok=True)
-    return target
+        if created and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()

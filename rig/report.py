@@ -86,17 +86,23 @@ def _section(title: str, body: str) -> str:
 def write_report(log: Log, folder: Path, overwrite: bool = False) -> tuple[Path, list[str], dict[str, str]]:
     """Write ``folder/index.html`` and its figures; returns (page, figures drawn, figures skipped with the reason).
 
-    Before anything is drawn, every file the report may write is checked (``rig.outputs.check``, option ``--out``):
-    without ``overwrite`` an existing one is refused (``OutputError``), whether or not this log draws that figure.
+    ``folder`` is created if missing (``rig.outputs.folder``: its parent must exist). Before anything is drawn, every
+    file the report may write is checked (``rig.outputs.check``, option ``--out``): without ``overwrite`` an existing
+    one is refused (``OutputError``), whether or not this log draws that figure. The files are one ``rig.outputs.Batch``:
+    a report that fails or is interrupted leaves none of them (nor a folder it created), and an existing report as it was.
     """
+    with outputs.folder(folder, "--out"), outputs.Batch("--out", overwrite) as batch:
+        return _write(log, folder, batch)
+
+
+def _write(log: Log, folder: Path, batch: outputs.Batch) -> tuple[Path, list[str], dict[str, str]]:
+    """``write_report``'s work, every file written through ``batch``."""
     page = folder / "index.html"
     candidates = _figures(log)
-    if page.exists() and not overwrite:
+    if page.exists() and not batch.overwrite:
         raise OutputError("--out", folder, "already holds a report (give --overwrite to replace it)")
-    if folder.exists():  # a new folder holds nothing to overwrite
-        for path in [page, *(folder / f"{name}{suffix}" for name, _ in candidates for suffix in runplots.FORMATS)]:
-            outputs.check(path, "--out", overwrite)
-    folder.mkdir(exist_ok=True)
+    for path in [page, *(folder / f"{name}{suffix}" for name, _ in candidates for suffix in runplots.FORMATS)]:
+        outputs.check(path, "--out", batch.overwrite)
     drawn, skipped, figures = [], {}, []
     for name, draw in candidates:
         try:
@@ -104,7 +110,7 @@ def write_report(log: Log, folder: Path, overwrite: bool = False) -> tuple[Path,
         except (LogError, ValueError, KeyError) as exc:
             skipped[name] = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             continue
-        png, svg = runplots.save(fig, folder, name)
+        png, svg = (batch.write(folder / f"{name}{suffix}", lambda p: runplots.save(fig, p)) for suffix in runplots.FORMATS)
         drawn.append(name)
         figures.append(f'<figure><img src="{png.name}" alt="{html.escape(name)}"><figcaption>{html.escape(caption)} '
                        f'(<a href="{svg.name}">SVG</a>)</figcaption></figure>')
@@ -131,6 +137,7 @@ def write_report(log: Log, folder: Path, overwrite: bool = False) -> tuple[Path,
                   if r["level"] in ("warning", "error")]
     parts.append(_section("Health", _table(rows, ("device", "counter", "value")) +
                           (_table(events, ("t [s]", "level", "kind", "message")) if events else "<p>no warning or error events</p>")))
-    page.write_text(f"<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{html.escape(title)}</title>"
-                    f"<style>{STYLE}</style></head><body>\n" + "\n".join(parts) + "</body></html>\n", encoding="utf-8")
+    text = (f"<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{html.escape(title)}</title>"
+            f"<style>{STYLE}</style></head><body>\n" + "\n".join(parts) + "</body></html>\n")
+    batch.write(page, lambda p: p.write_text(text, encoding="utf-8"))
     return page, drawn, skipped

@@ -16,7 +16,7 @@ from pathlib import Path
 
 from rig import outputs
 from rig.commands import identify, run
-from rig.errors import ConfigError, OutputError
+from rig.errors import ConfigError
 from rig.plancheck import DEFAULT_MAX_DURATION_S
 
 DEFAULT_RIG = Path(__file__).resolve().parents[2] / "rigs" / "helicopter.toml"
@@ -36,18 +36,8 @@ def main(args: argparse.Namespace) -> int:
     """Handler of ``rig demo``."""
     if not Path(args.rig).exists():
         raise ConfigError("--rig", f"no rig file at {args.rig}")
-    out = Path(args.out)
-    if not out.parent.is_dir():
-        raise OutputError("--out", out, f"folder {out.parent} does not exist (it is not created for you)")
-    if out.exists() and not out.is_dir():
-        raise OutputError("--out", out, "is a file, not a folder")
-    created = not out.exists()
-    out.mkdir(exist_ok=True)
-    try:
+    with outputs.folder(args.out, "--out") as out:  # a demo that failed before writing anything leaves no folder behind
         return _sweep_and_identify(args, out)
-    finally:
-        if created and out.is_dir() and not any(out.iterdir()):
-            out.rmdir()  # a demo that failed before writing anything leaves no folder behind
 
 
 def _sweep_and_identify(args: argparse.Namespace, out: Path) -> int:

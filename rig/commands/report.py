@@ -7,7 +7,6 @@ from pathlib import Path
 
 from rig import logread
 from rig.commands._common import print_json
-from rig.errors import OutputError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -25,10 +24,6 @@ def main(args: argparse.Namespace) -> int:
     from rig.report import write_report
 
     folder = Path(args.out) if args.out else Path(args.log).with_name(Path(args.log).stem + "-report")
-    if folder.exists() and not folder.is_dir():
-        raise OutputError("--out", folder, "is a file, not a folder")
-    if not folder.parent.is_dir():
-        raise OutputError("--out", folder, "its folder does not exist")
     page, drawn, skipped = write_report(logread.read(args.log), folder, args.overwrite)
     if args.json:
         print_json({"page": str(page), "figures": drawn, "skipped": skipped})

@@ -161,6 +161,24 @@ def test_publish_never_replaces_a_file_that_appeared_meanwhile(tmp_path) -> None
     assert target.read_text() == "someone else's" and temp.read_text() == "mine"
 
 
+def test_a_batch_is_published_whole_or_not_at_all(tmp_path) -> None:
+    """Two files of one batch: the second's name is taken by someone else before the batch ends, so its publish is
+    refused and the first, already published, is taken back; a batch left by an exception publishes nothing."""
+    first, second = tmp_path / "a.png", tmp_path / "b.png"
+    with pytest.raises(OutputError, match="already exists"):
+        with outputs.Batch("--out", False) as batch:
+            batch.write(first, lambda p: p.write_text("a"))
+            batch.write(second, lambda p: p.write_text("b"))
+            second.write_text("someone else's")
+    assert sorted(tmp_path.iterdir()) == [second] and second.read_text() == "someone else's"
+    with pytest.raises(KeyboardInterrupt):
+        with outputs.Batch("--out", True) as batch:
+            batch.write(first, lambda p: p.write_text("a"))
+            batch.write(second, lambda p: p.write_text("b"))
+            raise KeyboardInterrupt
+    assert sorted(tmp_path.iterdir()) == [second] and second.read_text() == "someone else's"
+
+
 def test_special_files_are_never_replaced(tmp_path) -> None:
     with pytest.raises(OutputError, match="not a regular file"):
         outputs.check(os.devnull, "--out", overwrite=True)

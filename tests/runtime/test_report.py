@@ -9,6 +9,7 @@ import json
 import shutil
 import subprocess
 import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
@@ -17,10 +18,13 @@ from PIL import Image
 from rig import config, logread, session
 from rig.cli import main
 from rig.commands.run import build_experiment
+from rig.errors import LogError
+from rig.report import write_report
 from tests.conftest import ROOT, run_cli, run_cli_json
 
 REFERENCE = ROOT / "logs" / "helicopter-sweep.mcap"
 GIMBAL_QUAD = ROOT / "rigs" / "gimbal-quad.toml"
+HOLD = ROOT / "logs" / "gimbal-hold.mcap"
 CHECK_PAGE = """<!DOCTYPE html><html><body><pre id="out">pending</pre><iframe id="f" src="index.html"></iframe><script>
 document.getElementById("f").addEventListener("load", () => {
   const imgs = Array.from(document.getElementById("f").contentDocument.images);
@@ -115,3 +119,61 @@ def test_a_gimbal_report_compares_the_encoders_with_the_imu(tmp_path, capsys) ->
 def test_a_delay_experiment_report_draws_the_delay(tmp_path, capsys) -> None:
     result = run_cli_json(capsys, "report", ROOT / "logs" / "gimbal-delay.mcap", "--out", tmp_path / "rep")
     assert "delay" in result["figures"] and (tmp_path / "rep" / "delay.png").stat().st_size > 10_000
+
+
+@dataclass
+class Spy:
+    """The figure files a report saved (its temporaries) and what its last figure, the attitude, raises when drawn."""
+
+    saved: list[Path] = field(default_factory=list)
+    failure: BaseException = field(default_factory=KeyboardInterrupt)
+
+
+@pytest.fixture
+def spy(monkeypatch) -> Spy:
+    """A ``Spy`` on ``identification.runplots``: every save recorded, the attitude figure failing as the spy says."""
+    from identification import runplots
+
+    found = Spy()
+    save = runplots.save
+
+    def recording_save(fig, path: Path) -> None:
+        save(fig, path)
+        found.saved.append(path)
+
+    def failing_attitude(log):
+        raise found.failure
+
+    monkeypatch.setattr(runplots, "save", recording_save)
+    monkeypatch.setattr(runplots, "attitude_comparison", failing_attitude)
+    return found
+
+
+def test_an_interrupted_report_leaves_nothing_and_a_rerun_writes_it(tmp_path, capsys, spy) -> None:
+    """Ctrl-C while the last figure draws: the figures saved before it are gone, and so is the folder it created;
+    the rerun that was refused before (its figures already existed) writes the report."""
+    folder = tmp_path / "rep"
+    code, _, err = run_cli(capsys, "report", HOLD, "--out", folder)
+    assert code == 130 and "interrupted" in err
+    assert len(spy.saved) == 6 and not any(p.exists() for p in spy.saved)  # 3 figures, PNG and SVG each
+    assert list(tmp_path.iterdir()) == []
+    spy.failure = LogError("no attitude today")  # the figure is skipped, as for a log without an IMU
+    result = run_cli_json(capsys, "report", HOLD, "--out", folder)
+    assert result["figures"] == ["time-histories", "loop-timing", "delay"]
+    assert sorted(p.name for p in folder.iterdir()) == sorted(["index.html"] + [f"{n}{s}" for n in result["figures"] for s in (".png", ".svg")])
+
+
+def test_a_failed_report_over_an_earlier_one_leaves_it_as_it_was(tmp_path, capsys, spy) -> None:
+    """A report that fails midway with --overwrite into a folder holding an earlier report and a file of the user's:
+    every file is as it was (none replaced, none added, no temporary left) and the folder stays."""
+    folder = tmp_path / "rep"
+    folder.mkdir()
+    (folder / "notes.txt").write_text("mine")
+    spy.failure = LogError("no attitude")
+    run_cli_json(capsys, "report", HOLD, "--out", folder)
+    before = {p.name: p.read_bytes() for p in folder.iterdir()}
+    spy.saved.clear()
+    spy.failure = RuntimeError("disk on fire")
+    with pytest.raises(RuntimeError, match="disk on fire"):
+        write_report(logread.read(HOLD), folder, overwrite=True)
+    assert len(spy.saved) == 6 and {p.name: p.read_bytes() for p in folder.iterdir()} == before
