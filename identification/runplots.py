@@ -2,7 +2,7 @@
 
 Each function draws one figure from a ``rig.logread.Log`` (matplotlib, Agg
 canvas: no display needed, pyplot's state untouched) and returns it; the
-caller saves it (``save``: PNG and SVG side by side). The Bode plot and the
+caller saves it (``save``, once per format: PNG and SVG side by side). The Bode plot and the
 static map with its fit are drawn by ``identification.plot.bode_plot`` and
 ``identification.mapfit.map_plot``. A log without what a plot needs raises
 ``LogError`` (or ``ValueError`` for a record too short), naming what is missing.
@@ -34,12 +34,17 @@ def _figure(height: float = 6.0) -> Any:
     return fig
 
 
-def save(fig: Any, folder: Path, name: str) -> list[Path]:
-    """``fig`` as ``folder/name.png`` and ``folder/name.svg``; the paths."""
-    paths = [folder / f"{name}{suffix}" for suffix in FORMATS]
-    for path in paths:
-        fig.savefig(str(path), dpi=110)
-    return paths
+def save(fig: Any, path: Path) -> None:
+    """``fig`` as the file ``path``, in the format its extension names (one of ``FORMATS``), at 110 dpi."""
+    fig.savefig(str(path), dpi=110)
+
+
+def _with_rows(log: Log, topic: str) -> Any:
+    """Channel ``topic`` of ``log``; ``LogError`` if it has no rows (a run that failed before its first cycle)."""
+    channel = log.channel(topic)
+    if not channel.rows:
+        raise LogError(f"{log.path}: no rows on {topic} (the run logged no cycles)")
+    return channel
 
 
 def time_histories(log: Log) -> Any:
@@ -50,7 +55,9 @@ def time_histories(log: Log) -> Any:
         ch = log.channel(experiment)
         numeric = [n for n, p in ch.schema.get("properties", {}).items() if p.get("type") == "number" and n != "t_ns"]
         panels.append((experiment, numeric[:8]))
-    panels = [(topic, names) for topic, names in panels if names]
+    panels = [(topic, names) for topic, names in panels if names and log.channel(topic).rows]
+    if not panels:
+        raise LogError(f"{log.path}: no rows on {SENSORS}, {COMMANDS} or the experiment's record (the run logged no cycles)")
     fig = _figure(2.4 * len(panels) + 0.6)
     axes = np.atleast_1d(fig.subplots(len(panels), 1, sharex=True))
     for ax, (topic, names) in zip(axes, panels):
@@ -67,7 +74,7 @@ def time_histories(log: Log) -> Any:
 
 def timing_histogram(log: Log) -> Any:
     """Histograms of the loop's start error (actual − scheduled start) and compute time per cycle [µs], with p50/p99 marked."""
-    ch = log.channel("/loop/timing")
+    ch = _with_rows(log, "/loop/timing")
     fig = _figure(3.6)
     for ax, (name, what) in zip(fig.subplots(1, 2), (("start_error_ns", "start error"), ("compute_ns", "compute time"))):
         us = ch.column(name).astype(float) * 1e-3
@@ -104,7 +111,7 @@ def delay_plot(sig: Signals, max_lag_s: float | None = None) -> tuple[Any, Any]:
 
 def attitude_comparison(log: Log, imu: str = "imu") -> Any:
     """Roll and pitch [deg] from the encoders and from the IMU's accelerometer tilt, and their difference."""
-    sensors = log.channel(SENSORS)
+    sensors = _with_rows(log, SENSORS)
     names = [f"{imu}.accel_{c}_m_s2" for c in "xyz"]
     if not all(n in sensors.schema.get("properties", {}) for n in names + ["roll_rad", "pitch_rad"]):
         raise LogError(f"{log.path}: no encoder roll/pitch and {imu} accelerometer on /sensors to compare")
