@@ -189,7 +189,7 @@ def test_a_log_of_a_run_that_failed_before_its_first_cycle_reads(tmp_path, capsy
     assert {len(ch.times_ns()) for topic, ch in log.channels.items() if topic != "/events"} == {0}
     assert log.channel("/sensors").column("imu.accel_x_m_s2").dtype == np.float64  # empty, of its field's type
     samples = {c["topic"]: c["samples"] for c in run_cli_json(capsys, "info", out)["channels"]}
-    assert samples.pop("/events") == 2 and set(samples.values()) == {0}  # the exception and the stop
+    assert samples.pop("/events") == 3 and set(samples.values()) == {0}  # the exception, outputs_safe and the stop
     code, _, err = run_cli(capsys, "replay", out)
     assert code == 2 and len(err.strip().splitlines()) == 1 and "nothing to replay" in err
     report = run_cli_json(capsys, "report", out, "--out", tmp_path / "report")
