@@ -318,8 +318,8 @@ def main() -> None:
     args = parser.parse_args()
     stdin = sys.stdin.buffer
     line = stdin.readline()
-    if not line:
-        return  # the host left before sending the rig
+    if not line.endswith(b"\n"):
+        return  # the host left before it had sent the whole rig
     clock_s = WorldClock()
     request = json.loads(line)
     emulators = Emulators(request["rig"], args.step_ms / 1000.0, clock_s, request.get("faults", []))

@@ -175,27 +175,32 @@ def _emulated(cfg: RigConfig, document: dict[str, Any], faults: Sequence[Fault])
         text=True,
     )
     assert process.stdin is not None and process.stdout is not None
-    process.stdin.write(json.dumps({"rig": document, "faults": [f.as_dict() for f in faults]}) + "\n")
-    process.stdin.flush()
-    line = process.stdout.readline()
-    if not line:
-        process.wait(timeout=5)
-        raise DeviceError(f"device emulator process exited with code {process.returncode} before opening its ports")
-    table = json.loads(line)
-    served = {cfg.devices[name].bus or name: (entry["transport"], entry["address"]) for name, entry in table["devices"].items()}
-    clock = WallClock()
-    try:
+    folder = None
+    try:  # whatever stops the start (Ctrl-C while the emulators build included), the process is ended and waited for
+        process.stdin.write(json.dumps({"rig": document, "faults": [f.as_dict() for f in faults]}) + "\n")
+        process.stdin.flush()
+        line = process.stdout.readline()
+        if not line:
+            process.wait(timeout=5)
+            raise DeviceError(f"device emulator process exited with code {process.returncode} before opening its ports")
+        table = json.loads(line)
+        folder = table["folder"]
+        served = {cfg.devices[name].bus or name: (entry["transport"], entry["address"]) for name, entry in table["devices"].items()}
+        clock = WallClock()
         links = _shared(cfg, lambda key, transport, baud: registry.open_transport(*served[key], baud))
     except BaseException:
-        _stop_emulator(process, table["folder"])
+        _stop_emulator(process, folder)
         raise
-    return Backend("emulated", clock, _devices(cfg, clock, links), _timeouts(cfg), _process=process, _emulator_folder=table["folder"])
+    return Backend("emulated", clock, _devices(cfg, clock, links), _timeouts(cfg), _process=process, _emulator_folder=folder)
 
 
 def _stop_emulator(process: subprocess.Popen, folder: str | None) -> None:
     """End the emulator process (it exits at EOF on its stdin; killed after 5 s) and remove its address folder,
     which it removes itself unless it died first."""
-    process.stdin.close()
+    try:
+        process.stdin.close()
+    except OSError:  # it died with our request unread
+        pass
     try:
         process.wait(timeout=5)
     except subprocess.TimeoutExpired:

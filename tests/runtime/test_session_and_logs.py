@@ -282,3 +282,32 @@ def test_a_completed_run_writes_nothing_on_stderr(tmp_path) -> None:
                            *sum((["--set", a] for a in FAST), []), "--set", "experiment.freq_hz=[5.0]", "--set", "experiment.settle_s=0.5"],
                           capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert done.returncode == 0 and done.stderr == "" and "completed" in done.stdout
+
+
+def test_ctrl_c_while_the_emulators_start_ends_and_waits_for_their_process(tmp_path, monkeypatch) -> None:
+    """Ctrl-C while the host waits for the emulator process's address table: that process is ended and waited
+    for, and its address folder goes (it was left running, re-parented, until it noticed on its own)."""
+    from rig import backends
+
+    started = []
+    spawn = backends.spawn_shielded
+
+    class Interrupted:
+        def readline(self):
+            raise KeyboardInterrupt
+
+    def spawning(*args, **kwargs):
+        process = spawn(*args, **kwargs)
+        started.append((process, process.stdout))
+        process.stdout = Interrupted()
+        return process
+
+    monkeypatch.setattr(backends, "spawn_shielded", spawning)
+    monkeypatch.setenv("TMPDIR", str(tmp_path))  # where the emulator process makes its address folder
+    cfg, doc = config.load(GIMBAL_QUAD)
+    with pytest.raises(KeyboardInterrupt):
+        backends.open_backend("emulated", cfg, doc)
+    (process, stdout), = started
+    assert process.returncode is not None  # waited for: not left behind
+    stdout.close()
+    assert list(tmp_path.iterdir()) == []
