@@ -26,6 +26,7 @@ class ProtocolEntry:
     exports: str
     device: str
     emulator: str
+    bus_load: str = ""  # CAN protocols: ``bus_load(rig, name)``, the least [bit/s] the device and its host send (``drivers.canload``)
 
 
 PROTOCOLS: dict[str, ProtocolEntry] = {
@@ -49,6 +50,7 @@ PROTOCOLS: dict[str, ProtocolEntry] = {
         exports="drivers.dronecan_esc.device:exports",
         device="drivers.dronecan_esc.device:from_rig",
         emulator="drivers.dronecan_esc.emulator:from_rig",
+        bus_load="drivers.dronecan_esc.device:bus_load",
     ),
     "canopen_encoder": ProtocolEntry(
         settings="drivers.canopen_encoder.device:EncoderSettings",
@@ -56,6 +58,7 @@ PROTOCOLS: dict[str, ProtocolEntry] = {
         exports="drivers.canopen_encoder.device:exports",
         device="drivers.canopen_encoder.device:from_rig",
         emulator="drivers.canopen_encoder.emulator:from_rig",
+        bus_load="drivers.canopen_encoder.device:bus_load",
     ),
     "mavlink_fc": ProtocolEntry(
         settings="drivers.mavlink_fc.device:MavlinkFcSettings",
@@ -103,6 +106,12 @@ def channel_class(protocol: str) -> type:
 def exports(rig: Any, device: str) -> list:
     """The ``ChannelSpec`` list device ``device`` of ``rig`` will export."""
     return resolve(PROTOCOLS[rig.devices[device].protocol].exports)(rig, device)
+
+
+def bus_loads(rig: Any) -> dict[str, float]:
+    """The least load [bit/s] each device of ``rig`` whose protocol has one puts on its CAN bus, by device."""
+    return {name: resolve(PROTOCOLS[d.protocol].bus_load)(rig, name) for name, d in rig.devices.items()
+            if d.bus and PROTOCOLS[d.protocol].bus_load}
 
 
 def open_transport(kind: str, port: str, rate: int) -> Any:

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from drivers import registry as device_registry
+from drivers import canload, registry as device_registry
 from drivers.device import ChannelSpec
 from plants import registry as plant_registry
 from rig import overrides, schema
@@ -120,7 +120,7 @@ class RigConfig:
 
     def validate(self) -> None:
         """Cross-references: devices name buses, channels name devices, limits name exported channels;
-        the request lead is shorter than a period."""
+        the request lead is shorter than a period; no CAN bus carries more than its bitrate (``drivers.canload``)."""
         if self.request_lead_us * 1e-6 >= 1.0 / self.rate_hz:
             raise ConfigError("request_lead_us", f"{self.request_lead_us:g} µs is not shorter than the {1e6 / self.rate_hz:g}-µs period")
         for name, device in self.devices.items():
@@ -133,6 +133,7 @@ class RigConfig:
         for name in self.limits:
             if name not in exported:
                 raise ConfigError(f"limits.{name}", f"no channel {name!r} (channels: {', '.join(sorted(exported))})")
+        canload.check_buses(self, device_registry.bus_loads(self))
 
     def device_exports(self, device: str) -> list[ChannelSpec]:
         """The channels device ``device`` exports, as its protocol derives them from this rig file."""

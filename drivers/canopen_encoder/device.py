@@ -38,6 +38,7 @@ from typing import Any
 
 from canopen.objectdictionary import ObjectDictionaryError
 
+from drivers import canload
 from drivers.canopen_encoder import codec
 from drivers.device import ChannelSpec, DeviceHealth, DeviceSample, EventQueue, StreamingDevice, stale_limit_s
 from rig.errors import ConfigError, DeviceError
@@ -113,6 +114,12 @@ def exports(rig: Any, name: str) -> list[ChannelSpec]:
     node = rig.devices[name].settings.node_id
     return [ChannelSpec(channel, "sensor", "rad", description=f"CANopen encoder node {node}, {ch.counts_per_rev} counts/rev"),
             ChannelSpec(f"{name}.speed", "sensor", "rad/s", description=f"CANopen encoder node {node}, speed value 0x6030.1")]
+
+
+def bus_load(rig: Any, name: str) -> float:
+    """The least [bit/s] encoder ``name`` puts on the bus: its TPDO1 at ``rate_hz``, 4 data bytes at least (the 32-bit
+    position it carries; ``drivers.canload``). Heartbeats and SDO add to it."""
+    return (rig.devices[name].rate_hz or DEFAULT_RATE_HZ) * canload.frame_bits(4, extended=False)
 
 
 class EncoderDevice(StreamingDevice):

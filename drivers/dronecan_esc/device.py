@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from drivers.device import Alarm, ChannelSpec, DeviceHealth, DeviceSample, EventQueue, StreamingDevice, stale_limit_s
+from drivers import canload
 from drivers.dronecan_esc import codec
 from rig.errors import ConfigError, DeviceError
 
@@ -138,6 +139,17 @@ def exports(rig: Any, name: str) -> list[ChannelSpec]:
                               description=f"{what}, ESC {ch.esc_index}")
                   for suffix, unit, dtype, _, what in QUANTITIES]
     return specs
+
+
+def bus_load(rig: Any, name: str) -> float:
+    """The least [bit/s] device ``name`` and its host put on the bus: each ESC's Status at ``rate_hz`` and its
+    NodeStatus at 1 Hz, the host's RawCommand every loop cycle and its NodeStatus (``drivers.canload``)."""
+    escs = {ch.esc_index for ch in esc_channels(rig, name).values()}
+    rate = rig.devices[name].rate_hz or DEFAULT_RATE_HZ
+    status = canload.frames_bits(codec.encode(codec.EscStatus(0, 0.0, 0.0, 0.0, 0, 0, 0), 1, 0))
+    command = canload.frames_bits(codec.encode(codec.RawCommand((0,) * (max(escs, default=-1) + 1)), 1, 0))
+    node_status = canload.frames_bits(codec.encode(codec.NodeStatus(0), 1, 0)) * 1e9 / NODE_STATUS_PERIOD_NS
+    return len(escs) * (rate * status + node_status) + rig.rate_hz * command + node_status
 
 
 class EscBusDevice(StreamingDevice):

@@ -184,3 +184,24 @@ def test_the_lockstep_bus_delivers_at_once_and_runs_node_timers_on_the_virtual_c
     host_b.close()
     clock.sleep_until_ns(1_000_000_000)
     assert node.next_s == pytest.approx(0.4)  # timers stop with the last link
+
+
+def test_a_bus_its_devices_would_overfill_is_refused_when_the_rig_loads() -> None:
+    """The least load of the shipped CAN rig — four ESCs' Status (3 frames each) at 50 Hz and NodeStatus at 1 Hz,
+    a RawCommand every 2-ms cycle, three encoders' TPDO1 at 500 Hz, no stuff bits — fits 1 Mbit/s; an ESC rate or a
+    bitrate that cannot carry it is one line naming the bus's bitrate (the ESC rate had no bound at all)."""
+    from drivers import canload, registry
+    from rig import config
+    from rig.errors import ConfigError
+    from tests.conftest import ROOT
+
+    rig = ROOT / "rigs" / "gimbal-quad-dronecan.toml"
+    cfg, _ = config.load(rig)
+    loads = registry.bus_loads(cfg)
+    # data bytes with the tail byte: Status 14 + its CRC 2 + 3 tails; RawCommand of 4 ESCs 7 + 1; NodeStatus 7 + 1
+    status, command, node = 3 * 67 + 8 * 19, 67 + 8 * 8, 67 + 8 * 8
+    assert loads["esc"] == pytest.approx(4 * (50.0 * status + node) + 500.0 * command + node)
+    assert loads["enc_yaw"] == pytest.approx(500.0 * canload.frame_bits(4, extended=False)) == 500.0 * 79
+    for assignment, total in (("devices.esc.rate_hz=2000", 3009), ("buses.can0.bitrate=125000", 255)):
+        with pytest.raises(ConfigError, match=rf"buses\.can0\.bitrate: its devices put at least {total} kbit/s on it \(esc "):
+            config.load(rig, [assignment])
