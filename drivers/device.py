@@ -73,7 +73,8 @@ class Alarm:
 
     Kinds: ``estop`` (a hardware emergency stop is pressed), ``board_watchdog``
     (the device's command watchdog forced its outputs safe), ``stream_silent``
-    (one stream of several within the device stopped, e.g. one ESC node).
+    (one stream of several within the device stopped, e.g. one ESC node), ``device_restarted`` (the device
+    restarted during the run and lost state its readings depend on, e.g. encoder zeros).
     """
 
     kind: str

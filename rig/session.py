@@ -77,7 +77,7 @@ def field_name(channel: str, unit: str) -> str:
 @dataclass(frozen=True)
 class RunSummary:
     """What a run did: ``stop_reason`` (completed | aborted | prearm_failed | device_stale | envelope_trip | estop |
-    board_watchdog | loop_stall | interrupted | error),
+    board_watchdog | device_restarted | loop_stall | interrupted | error),
     ``stop_detail`` (which device or channel, and why), the experiment's ``metrics``;
     ``duration_s`` is the run time its cycles spanned (``timing.ticks`` periods: the cycles and the ticks skipped
     after overruns; a run ends at its plan's last tick either way), ``speed_x`` that per wall second; ``log`` is None when the run stopped before its

@@ -66,7 +66,7 @@ class IOBoardDevice:
         """The driver's counters as the runtime's health record."""
         s, d = self.board.stats, self.board.stats.decoder
         return DeviceHealth(
-            samples=s.samples, commands=s.commands, parse_errors=d.length_errors + d.unknown_type + d.payload_errors,
+            samples=s.samples, commands=s.commands, parse_errors=d.length_errors + d.truncated + d.unknown_type + d.payload_errors,
             crc_errors=d.crc_errors, timeouts=s.timeouts, stale=s.stale, out_of_order=s.out_of_order, skipped_bytes=d.skipped_bytes,
         )
 
@@ -160,8 +160,14 @@ class IOBoardDevice:
         self.board.write_outputs(values)
 
     def alarms(self) -> list[Alarm]:
-        """The e-stop and watchdog status bits of the latest SAMPLE."""
-        return [Alarm(kind, on) for bit, kind, on, _ in STATUS_EVENTS if self._status & bit]
+        """The e-stop and watchdog status bits of the latest SAMPLE, and a restart of the board seen in its clock (its
+        encoder counts began again at 0: every angle lost its zero; it holds for the rest of the run)."""
+        alarms = [Alarm(kind, on) for bit, kind, on, _ in STATUS_EVENTS if self._status & bit]
+        if self.board.restarted is not None:
+            before, after = self.board.restarted
+            alarms.append(Alarm("device_restarted", f"the board restarted (its clock went from {before / 1e6:.3f} s to {after / 1e6:.3f} s): "
+                                                    "its encoder counts began again at 0, so the angles lost their zero"))
+        return alarms
 
     def close(self) -> None:
         """Outputs to their safe values, transport closed."""

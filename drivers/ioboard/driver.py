@@ -6,8 +6,12 @@ SAMPLE answering an older request arrived too late: counted ``stale`` and
 dropped; one answering no request we sent: ``out_of_order``). The session
 gives up on a reply with ``give_up()`` (a timeout). ``open()`` is the one
 blocking exchange: HELLO → INFO, CONFIGURE (watchdog) → ACK; then
-``configure_outputs`` sends one CONFIGURE_OUTPUT → ACK per output the rig uses. Board timestamps (µs, 32-bit)
-are unwrapped to nanoseconds and kept beside the host receive time.
+``configure_outputs`` sends one CONFIGURE_OUTPUT → ACK per output the rig uses. HELLO is sent again every
+``HELLO_RETRY_S`` until INFO comes or ``boot_ms`` has passed: opening a serial port raises DTR, which resets an
+Arduino Mega, and its bootloader swallows what arrives for about a second. Board timestamps (µs, 32-bit)
+are unwrapped to nanoseconds and kept beside the host receive time. A board clock that steps back, or forward
+by ``RESTART_JUMP_S`` more than the host's clock did, belongs to a board that restarted (``restarted``: its
+encoder counts began again at 0) — its clock only ever counts up, and a wrap steps forward by little.
 """
 
 from __future__ import annotations
@@ -22,7 +26,9 @@ from drivers.transport import Transport
 from rig.errors import DeviceError
 
 OPEN_TIMEOUT_S = 1.0  # handshake replies may take longer than a cycle's reply timeout (board boot, first exchange)
+HELLO_RETRY_S = 0.25  # open(): HELLO again this often until INFO (a board still in its bootloader swallowed it)
 SEQ_WINDOW = 0x8000  # a reply within this many seqs behind the outstanding request is late, not foreign
+RESTART_JUMP_S = 60.0  # the board's clock ahead of the host's by more than this since the last SAMPLE: a restart
 
 
 @dataclass(frozen=True)
@@ -30,6 +36,9 @@ class IOBoardSettings:
     """The ioboard's own rig-file keys (``[devices.NAME]``)."""
 
     watchdog_ms: int = field(default=100, metadata={"min": 10, "max": 60000, "doc": "board command watchdog [ms]"})
+    boot_ms: float = field(default=2500.0, metadata={"gt": 0.0, "max": 60000.0,
+                           "doc": "open(): how long the board may take to answer HELLO after the port opens (an Arduino Mega resets "
+                                  "on the DTR of the open and its bootloader runs ~1 s) [ms]"})
     emulated_clock_ppm: float = field(default=0.0, metadata={"min": -10000.0, "max": 10000.0,
                                       "doc": "simulation only: the emulated board's crystal error [ppm]"})
     emulator: Literal["python", "firmware"] = field(
@@ -79,8 +88,9 @@ class IOBoard:
         self._decoder = codec.FrameDecoder(codec.BOARD_MESSAGES)
         self._seq = 0
         self._pending: int | None = None
-        self._last_t_us: int | None = None
+        self._last: tuple[int, int] | None = None  # (t_us, host ns) of the last SAMPLE
         self._wraps = 0
+        self.restarted: tuple[int, int] | None = None  # (t_us before, t_us after) of the first restart the clock showed
         self.info: codec.Info | None = None
         self.stats = DriverStats(decoder=self._decoder.stats)
 
@@ -89,12 +99,13 @@ class IOBoard:
         self.transport.write(codec.encode(message, self._seq))
         return self._seq
 
-    def _await(self, kind: type[codec.Message], seq: int) -> codec.Message | None:
-        """Blocking wait for the reply ``kind`` with ``seq`` (handshake only, up to ``OPEN_TIMEOUT_S``)."""
-        deadline = time.monotonic() + max(self._timeout_s, OPEN_TIMEOUT_S)
+    def _await(self, kind: type[codec.Message], seqs: set[int], wait_s: float | None = None) -> codec.Message | None:
+        """Blocking wait for the reply ``kind`` to any of ``seqs`` (handshake only), up to ``wait_s`` [s] (default
+        ``OPEN_TIMEOUT_S``, at least the reply timeout); None (a timeout counted) if none came."""
+        deadline = time.monotonic() + (max(self._timeout_s, OPEN_TIMEOUT_S) if wait_s is None else wait_s)
         while True:
             while (event := self._decoder.next_event()) is not None:
-                if isinstance(event, kind) and event.seq == seq:
+                if isinstance(event, kind) and event.seq in seqs:
                     return event
             now = time.monotonic()
             if now >= deadline:
@@ -103,10 +114,17 @@ class IOBoard:
             self._decoder.receive_data(self.transport.read(deadline - now))
 
     def open(self) -> codec.Info:
-        """Handshake: HELLO → INFO, then CONFIGURE the watchdog (raises ``DeviceError`` on failure)."""
-        info = self._await(codec.Info, self._send(codec.Hello()))
+        """Handshake: HELLO → INFO (HELLO repeated until the board answers, up to ``boot_ms``), then CONFIGURE the
+        watchdog (raises ``DeviceError`` on failure)."""
+        deadline = time.monotonic() + self._settings.boot_ms / 1000.0
+        sent: set[int] = set()
+        info = None
+        while info is None and (left := deadline - time.monotonic()) > 0:
+            sent.add(self._send(codec.Hello()))
+            info = self._await(codec.Info, sent, min(HELLO_RETRY_S, left))
         if not isinstance(info, codec.Info):
-            raise DeviceError(f"I/O board did not answer HELLO (wrong port, or board not running protocol v{codec.PROTOCOL_VERSION}?)")
+            raise DeviceError(f"I/O board did not answer HELLO within boot_ms {self._settings.boot_ms:g} "
+                              f"(wrong port, or board not running protocol v{codec.PROTOCOL_VERSION}?)")
         if info.protocol_version != codec.PROTOCOL_VERSION:
             raise DeviceError(f"I/O board speaks protocol v{info.protocol_version}, rig speaks v{codec.PROTOCOL_VERSION}")
         self._configure(codec.Configure(watchdog_ms=self._settings.watchdog_ms), f"watchdog_ms={self._settings.watchdog_ms}")
@@ -123,7 +141,7 @@ class IOBoard:
             self._configure(output, f"output {output.index} as {output.kind.name} [{output.minimum}, {output.maximum}] safe {output.safe}")
 
     def _configure(self, message: codec.Message, what: str) -> None:
-        ack = self._await(codec.Ack, self._send(message))
+        ack = self._await(codec.Ack, {self._send(message)})
         if not isinstance(ack, codec.Ack) or ack.code != codec.ACK_OK:
             raise DeviceError(f"I/O board refused {what}: {ack}")
 
@@ -153,6 +171,9 @@ class IOBoard:
         while (event := self._decoder.next_event()) is not None:
             if not isinstance(event, codec.Sample):
                 continue
+            if self.info is not None and len(event.counts) != self.info.n_encoders:  # not the SAMPLE INFO announced
+                self.stats.decoder.payload_errors += 1
+                continue
             if self._pending is not None and event.seq == self._pending:
                 self._pending = None
                 readings.append(self._reading(event))
@@ -164,10 +185,11 @@ class IOBoard:
 
     def _reading(self, sample: codec.Sample) -> BoardReading:
         self.stats.samples += 1
+        t_host_ns = self._clock_ns()
         return BoardReading(
             seq=sample.seq,
-            t_host_ns=self._clock_ns(),
-            t_device_ns=self._unwrap_us(sample.t_us) * 1000,
+            t_host_ns=t_host_ns,
+            t_device_ns=self._unwrap_us(sample.t_us, t_host_ns) * 1000,
             counts=sample.counts,
             status=sample.status,
             last_command_seq=sample.last_command_seq,
@@ -192,8 +214,13 @@ class IOBoard:
         self.safe()
         self.transport.close()
 
-    def _unwrap_us(self, t_us: int) -> int:
-        if self._last_t_us is not None and t_us < self._last_t_us:
-            self._wraps += 1
-        self._last_t_us = t_us
+    def _unwrap_us(self, t_us: int, t_host_ns: int) -> int:
+        if self._last is not None:
+            last, last_host_ns = self._last
+            step_us = ((t_us - last + (1 << 31)) & 0xFFFFFFFF) - (1 << 31)  # signed: a wrap is a small step forward
+            if step_us < 0 or step_us > (t_host_ns - last_host_ns) / 1e3 + RESTART_JUMP_S * 1e6:
+                self.restarted = self.restarted or (last, t_us)
+            elif t_us < last:
+                self._wraps += 1
+        self._last = (t_us, t_host_ns)
         return t_us + (self._wraps << 32)

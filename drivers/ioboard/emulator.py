@@ -173,8 +173,8 @@ class IOBoardEmulator:
         if message.enable:
             for i, value in enumerate(message.values):
                 c = self.output_configs[i] if i < N_OUTPUTS else None
-                if c is None:  # no such output, or not configured: ignored, and reported
-                    clamped = True
+                if c is None:  # no such output, or not configured: ignored; reported unless 0 for an existing one (its line's)
+                    clamped |= i >= N_OUTPUTS or value != 0
                     continue
                 values[i] = min(c.maximum, max(c.minimum, value))
                 clamped |= values[i] != value

@@ -27,6 +27,8 @@ from typing import Any
 
 from drivers.ioboard import codec
 from drivers.ioboard.emulator import PlantPort
+
+PASS_BYTES = 1024  # host bytes per main-loop pass (one `T` line of ioboard-sim)
 from rig.errors import DeviceError
 
 PROGRAM = Path(__file__).resolve().parents[2] / "firmware" / "build" / "ioboard-sim"
@@ -103,7 +105,10 @@ class FirmwareBoardEmulator:
         return line
 
     def _exchange(self, t_s: float, data: bytes) -> bytes:
-        """One main-loop pass of the board at ``t_s`` [s] on ``data``; applies its output changes to the plant then."""
+        """Main-loop passes of the board at ``t_s`` [s] on ``data``, ``PASS_BYTES`` at a time (what one ``T`` line of
+        ``ioboard-sim`` takes: a burst of up to 4096 bytes overflowed its line); applies its output changes to the plant."""
+        if len(data) > PASS_BYTES:
+            return b"".join(self._exchange(t_s, data[i:i + PASS_BYTES]) for i in range(0, len(data), PASS_BYTES))
         self._t_us = self._micros(t_s)
         self._process.stdin.write(f"T {self._t_us} {data.hex() or '-'}\n")
         while (line := self._readline()).startswith("P?"):

@@ -18,6 +18,7 @@ static struct {
     sim_position_fn on_latch;
     void *latch_context;
     uint8_t estop;
+    uint32_t read_tick_us;
 } sim;
 
 void sim_init(void)
@@ -32,6 +33,8 @@ void sim_set_time_us(uint64_t t_us)
 {
     if (t_us > sim.t_us) sim.t_us = t_us;
 }
+
+void sim_set_read_tick_us(uint32_t tick_us) { sim.read_tick_us = tick_us; }
 
 void sim_receive(const uint8_t *data, size_t n)
 {
@@ -113,6 +116,7 @@ size_t hal_serial_read(uint8_t *buf, size_t cap)
     memcpy(buf, sim.rx + sim.rx_head, n);
     sim.rx_head += n;
     sim.rx_len -= n;
+    if (n) sim.t_us += sim.read_tick_us;
     return n;
 }
 

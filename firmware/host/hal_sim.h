@@ -38,6 +38,10 @@ void sim_set_time_us(uint64_t t_us);
 /* Bytes arriving from the host. */
 void sim_receive(const uint8_t *data, size_t n);
 
+/* Each hal_serial_read that returns bytes advances the clock this much [µs] (0, the default: time stands still
+   within a main-loop pass): a line that delivers bytes as fast as the board handles them. */
+void sim_set_read_tick_us(uint32_t tick_us);
+
 /* Bytes the board sent since the last call (up to ``cap``). */
 size_t sim_take_transmitted(uint8_t *out, size_t cap);
 

@@ -72,7 +72,8 @@ static void command(iob_board_t *b, const iob_command_t *c, uint16_t seq, uint32
     }
     if (c->enable) {
         for (i = 0; i < c->n; i++) {
-            if (i >= IOB_BOARD_OUTPUTS || !b->configured[i]) clamped = 1; /* no such output, or not configured */
+            /* no such output, or a value the unconfigured line (held at 0) does not take */
+            if (i >= IOB_BOARD_OUTPUTS || (!b->configured[i] && c->values[i] != 0)) clamped = 1;
         }
         b->status |= IOB_STATUS_ENABLED;
         if (clamped) b->status |= IOB_STATUS_OUTPUT_CLAMPED;
@@ -128,20 +129,29 @@ static int handle(iob_board_t *b, const iob_msg_t *m, uint32_t now_us, iob_msg_t
     }
 }
 
+static void check_watchdog(iob_board_t *b, uint32_t now)
+{
+    if (iob_watchdog_expired(&b->watchdog, now)) {
+        drive_safe(b);
+        b->status = (uint8_t)((b->status | IOB_STATUS_WATCHDOG) & ~IOB_STATUS_ENABLED);
+    }
+}
+
 void iob_board_poll(iob_board_t *b)
 {
     uint32_t now = hal_micros();
     uint8_t chunk[IOB_MAX_FRAME];
     size_t got;
-    if (iob_watchdog_expired(&b->watchdog, now)) {
-        drive_safe(b);
-        b->status = (uint8_t)((b->status | IOB_STATUS_WATCHDOG) & ~IOB_STATUS_ENABLED);
-    }
-    /* after draining, the decoder has room for at least one byte (iob_decoder.h) */
+    check_watchdog(b, now);
+    /* after draining, the decoder has room for at least one byte (iob_decoder.h). Bytes may arrive as fast as they
+       are handled (a stream of garbage costs a CRC per sync byte), so the watchdog is checked again after each
+       chunk: a flood on the serial line never keeps enabled outputs past their timeout. */
     while ((got = hal_serial_read(chunk, sizeof chunk - b->rx.len)) > 0) {
         iob_msg_t m, reply;
         iob_error_t err;
         iob_event_t ev;
+        now = hal_micros();
+        check_watchdog(b, now);
         iob_decoder_receive(&b->rx, chunk, got);
         while ((ev = iob_decoder_next(&b->rx, &m, &err)) != IOB_EV_NONE) {
             if (ev == IOB_EV_MESSAGE && handle(b, &m, now, &reply)) {

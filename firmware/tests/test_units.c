@@ -288,6 +288,10 @@ static void test_command_clamps_names_safe_values_and_disable(void)
     command(3000, 1, 4, values); /* output 3 is not configured: ignored, reported */
     CHECK_EQ(sample(3500).status, IOB_STATUS_ENABLED | IOB_STATUS_OUTPUT_CLAMPED);
     CHECK_EQ(sim_output(3)->drive, IOB_DRIVE_OFF);
+    values[3] = 0; /* 0 is what its line holds: a gap a host fills (COMMAND names outputs 0..n-1), exact */
+    command(3600, 1, 4, values);
+    CHECK_EQ(sample(3700).status, IOB_STATUS_ENABLED);
+    values[3] = 7;
     command(4000, 0, 4, values); /* ENABLE clear: every output safe, values ignored, clamped cleared */
     CHECK_EQ(sample(4500).status, 0);
     CHECK_EQ(sim_output_value(0), 1000);
@@ -325,6 +329,27 @@ static void test_watchdog_forces_safe_values_at_its_expiry(void)
     command(9000000, 1, 2, values);
     CHECK_EQ(sample(9040000).status, IOB_STATUS_ENABLED);
     CHECK_EQ(sim_output_value(0), 4000);
+}
+
+static void test_a_flood_of_bytes_does_not_hold_off_the_watchdog(void)
+{
+    int16_t values[1] = {4000};
+    uint8_t garbage[4000];
+    iob_msg_t m;
+    size_t i;
+    power_up();
+    m.u.configure.watchdog_ms = 50;
+    ack(IOB_CONFIGURE, &m, 0);
+    configure_output(0, IOB_KIND_ANALOG, -6000, 6000, 0);
+    command(1000000, 1, 1, values);
+    for (i = 0; i < sizeof garbage; i++) garbage[i] = (uint8_t)(i % 2 ? 0x5A : 0xA5); /* sync after sync: a CRC each */
+    sim_receive(garbage, sizeof garbage);
+    sim_set_read_tick_us(1000); /* bytes keep coming as fast as they are handled: 1 ms a read */
+    iob_board_poll(&board);     /* one pass, ~54 reads: past the 50-ms timeout inside it */
+    sim_set_read_tick_us(0);
+    CHECK(hal_micros() > 1050000);
+    CHECK_EQ(sim_output_value(0), 0); /* safe within that pass, not at the next one */
+    CHECK_EQ(sample(hal_micros()).status & IOB_STATUS_WATCHDOG, IOB_STATUS_WATCHDOG);
 }
 
 static void test_hello_returns_to_power_up_but_keeps_counters(void)
@@ -405,7 +430,7 @@ static void test_bytes_one_at_a_time_get_the_same_answers(void)
     got_single = sim_take_transmitted(single, sizeof single);
     CHECK_EQ(got_single, got_block);
     CHECK(got_block > 0 && memcmp(block, single, got_block) == 0);
-    CHECK_EQ(iob_board_rx_errors(&board), 1); /* the stray sync: one truncated frame */
+    CHECK_EQ(iob_board_rx_errors(&board), 1); /* the stray sync takes the next sync as type and length (0x5A > 64): one length error */
 }
 
 int main(void)
@@ -423,6 +448,7 @@ int main(void)
     RUN(test_configure_watchdog_range);
     RUN(test_command_clamps_names_safe_values_and_disable);
     RUN(test_watchdog_forces_safe_values_at_its_expiry);
+    RUN(test_a_flood_of_bytes_does_not_hold_off_the_watchdog);
     RUN(test_hello_returns_to_power_up_but_keeps_counters);
     RUN(test_rx_errors_and_clock_wrap_at_their_widths);
     RUN(test_estop_is_reported);

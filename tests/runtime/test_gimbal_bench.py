@@ -309,6 +309,33 @@ def test_the_board_watchdog_bit_is_an_event_and_trips_the_run(tmp_path) -> None:
     assert summary.duration_s == pytest.approx(1.002, abs=1e-9)  # the cycle of that SAMPLE was the last
 
 
+@pytest.mark.parametrize("jump_s", [-0.5, 100.0])
+def test_a_board_that_restarts_mid_run_stops_it_its_encoder_zeros_lost(tmp_path, jump_s) -> None:
+    """The board's clock steps back (a restart: it counts up from 0 again, and so do its encoders) or leaps ahead of
+    the host's by far more than it could (a restart after > 35 min of uptime, seen through the 32-bit wrap): the run
+    trips ``device_restarted`` on that SAMPLE's cycle, outputs safe; a wrap of the clock is no restart."""
+    def restart(backend) -> None:
+        backend.emulators["ioboard"].stamp_offset_s += jump_s
+
+    summary, log = _run_with_event(tmp_path, 1.0, restart)
+    assert summary.stop_reason == "device_restarted"
+    assert summary.stop_detail.startswith("ioboard: the board restarted (its clock went from 0.998 s to ")  # the SAMPLE before
+    assert summary.stop_detail.endswith("its encoder counts began again at 0, so the angles lost their zero")
+    assert summary.duration_s == pytest.approx(1.002, abs=1e-9)  # the cycle of that SAMPLE was the last
+    assert log.channel("/commands").column("motor1_us")[-1] == 1000.0
+
+
+def test_the_board_clock_wrapping_is_no_restart(tmp_path) -> None:
+    """2³² µs after boot (71.6 min) the board's clock wraps to 0: a small step forward, unwrapped, not a restart."""
+    def near_wrap(backend) -> None:
+        backend.emulators["ioboard"].stamp_offset_s = 2**32 / 1e6 - 1.0  # from before the first SAMPLE: it wraps at 1 s
+
+    summary, log = _run_with_event(tmp_path, 0.0, near_wrap)
+    assert summary.stop_reason == "completed"
+    t_device = log.channel("/devices/ioboard/sample").column("t_device_ns")
+    assert np.all(np.diff(t_device) > 0) and t_device[-1] > 2**32 * 1000  # unwrapped past the wrap, always forward
+
+
 def test_a_pressed_e_stop_trips_the_run_and_refuses_to_arm(tmp_path) -> None:
     (tmp_path / "again").mkdir()
     def press(backend) -> None:

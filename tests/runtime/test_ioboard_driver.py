@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import threading
+import time
 import tty
 
 import pytest
@@ -199,6 +200,8 @@ def test_a_command_naming_an_unconfigured_output_is_reported_clamped(kind: str) 
     host.send(codec.Command(values=(1000, 2000)))  # output 1 is not configured: ignored
     assert host.send(codec.RequestSample()).status == codec.STATUS_ENABLED | codec.STATUS_OUTPUT_CLAMPED
     assert emulator.outputs_raw[:2] == [1000, 0]
+    host.send(codec.Command(values=(1000, 0, 0)))  # 0 is what an unconfigured line holds: a gap the host fills, exact
+    assert host.send(codec.RequestSample()).status == codec.STATUS_ENABLED
 
 
 def test_servo_channels_convert_radians_to_pulses_and_back() -> None:
@@ -310,13 +313,37 @@ def test_over_a_pty_garbage_and_corrupt_frames_are_counted_not_fatal(kind: str) 
         stop.set()
 
 
+def test_a_board_in_its_bootloader_gets_hello_again_until_it_answers(kind: str) -> None:
+    """Opening the port resets an Arduino Mega (DTR) and its bootloader swallows what comes for ~1 s: HELLO goes
+    out every 0.25 s until INFO comes back, within boot_ms; a board that stays mute that long is refused by name."""
+    _, _, _, emulator, _ = lockstep_device(kind)
+    stop = threading.Event()
+    hellos, opened = [], []
+
+    def bootloader_then_board(data: bytes) -> bytes:
+        decoder = codec.FrameDecoder(codec.HOST_MESSAGES)
+        decoder.receive_data(data)
+        hellos.extend(e for e in decoder.events() if isinstance(e, codec.Hello))
+        opened.append(opened[0] if opened else time.monotonic())
+        return emulator.feed(data) if time.monotonic() - opened[0] > 0.6 else b""
+
+    port = serve_pty(bootloader_then_board, stop)
+    try:
+        with SerialTransport(port, 1_000_000) as transport:
+            board = IOBoard(transport, IOBoardSettings(boot_ms=2500), timeout_s=0.05)
+            assert board.open().protocol_version == 2
+            assert len(hellos) >= 3  # 0.6 s swallowed: HELLO at 0, 0.25 and 0.5 s went unanswered
+    finally:
+        stop.set()
+
+
 def test_silent_port_gives_a_clear_device_error() -> None:
     master, slave = os.openpty()
     tty.setraw(slave)
     try:
         with SerialTransport(os.ttyname(slave)) as transport:
-            board = IOBoard(transport, IOBoardSettings(), timeout_s=0.05)
-            with pytest.raises(DeviceError, match="did not answer HELLO"):
+            board = IOBoard(transport, IOBoardSettings(boot_ms=300), timeout_s=0.05)
+            with pytest.raises(DeviceError, match="did not answer HELLO within boot_ms 300 "):
                 board.open()
     finally:
         os.close(master)
@@ -325,3 +352,77 @@ def test_silent_port_gives_a_clear_device_error() -> None:
 def test_missing_port_is_a_device_error() -> None:
     with pytest.raises(DeviceError, match="cannot open serial port"):
         SerialTransport("/dev/does-not-exist-rig")
+
+
+def test_analog_servos_on_outputs_6_and_7_leave_gaps_the_board_takes_as_exact(kind: str) -> None:
+    """firmware/README.md's advice for analog servos: tilt1/2 on outputs 6 and 7 (50 Hz). COMMAND names outputs
+    0…7 in a row, so the host fills the unconfigured 2…5 with 0, which is what their lines hold: OUTPUT_CLAMPED
+    stays clear (it was set on every COMMAND), and it still comes on for a real clamp."""
+    birotor = ROOT / "rigs" / "gimbal-birotor.toml"
+    _, _, _, emulator, device = lockstep_device(kind, birotor, ["channels.tilt1.index=[6]", "channels.tilt2.index=[7]"])
+    device.open()
+    device.write({"motor1": 1100.0, "motor2": 1100.0, "tilt1": 0.1, "tilt2": -0.1})
+    assert sample(device).raw["status"] == codec.STATUS_ENABLED
+    assert emulator.outputs_raw[2:6] == [0, 0, 0, 0] and emulator.outputs_raw[6] != 0
+    device.write({"motor1": 5000.0})  # beyond the ESC channel's pulse range: clamped by the board
+    assert sample(device).raw["status"] == codec.STATUS_ENABLED | codec.STATUS_OUTPUT_CLAMPED
+
+
+def test_a_sample_info_did_not_announce_and_a_truncated_frame_are_counted_parse_errors(kind: str) -> None:
+    """Over a pty: a SAMPLE with fewer counts than INFO's n_encoders (PROTOCOL.md session step 4) is a counted
+    payload error, not an IndexError out of poll(); a frame cut short by the next one counts in parse_errors too
+    (health left truncated frames out)."""
+    cfg, _, _, emulator, _ = lockstep_device(kind)
+    stop = threading.Event()
+    mode = {"short": False, "cut": False}
+
+    def handler(data: bytes) -> bytes:
+        reply = emulator.feed(data)
+        decoder = codec.FrameDecoder(codec.BOARD_MESSAGES)
+        decoder.receive_data(reply)
+        events = decoder.events()
+        if len(events) == 1 and isinstance(events[0], codec.Sample):
+            sample = events[0]
+            if mode["short"]:
+                reply = codec.encode(codec.Sample(t_us=sample.t_us, counts=sample.counts[:2], status=sample.status,
+                                                  last_command_seq=sample.last_command_seq, rx_errors=sample.rx_errors), sample.seq)
+            elif mode["cut"]:  # a frame announcing 60 bytes, cut short by the whole reply
+                reply = codec.SYNC + codec.HEADER.pack(codec.Sample.TYPE, 60, sample.seq) + b"cut" + reply
+        return reply
+
+    port = serve_pty(handler, stop)
+    try:
+        with SerialTransport(port, 1_000_000) as transport:
+            device = device_from_rig(cfg, "ioboard", transport, time.monotonic_ns)
+            device.open()
+            board = device.board
+            for key in ("short", "cut"):
+                mode.update({"short": key == "short", "cut": key == "cut"})
+                board.request()
+                deadline = time.monotonic() + 1.0
+                readings = []
+                while not readings and time.monotonic() < deadline:
+                    wait_readable([transport], 0.05)
+                    readings = board.receive()
+                    if key == "short" and board.stats.decoder.payload_errors:
+                        break
+                assert readings == [] if key == "short" else len(readings) == 1, key
+                if board.pending:
+                    board.give_up()
+            d = board.stats.decoder
+            assert (d.payload_errors, d.truncated) == (1, 1)
+            assert device.health.parse_errors == 2
+    finally:
+        stop.set()
+
+
+def test_the_firmware_emulator_takes_a_burst_as_long_as_a_port_read(kind: str) -> None:
+    """Hosts and the emulator process read up to 4096 bytes at once; ioboard-sim's input line overflowed near 4091
+    ("odd hex", and the board emulator gone): bursts go to it in passes of PASS_BYTES."""
+    _, _, _, emulator, _ = lockstep_device(kind)
+    host = Host(emulator)
+    host.configure(0, codec.OutputKind.ANALOG, -6000, 6000, 0)
+    burst = b"".join(codec.encode(codec.Command(values=(k,)), 100 + k) for k in range(341)) + b"\x00" * 4
+    assert len(burst) == 4096  # 341 twelve-byte COMMANDs and 4 bytes of noise
+    emulator.feed(burst)
+    assert emulator.outputs_raw[0] == 340 and host.send(codec.RequestSample()).last_command_seq == 100 + 340
