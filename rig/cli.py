@@ -76,6 +76,14 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     outputs.reading(inputs_of(args))
     try:
+        return _dispatch(args)
+    finally:
+        outputs.reading({})  # this command's inputs guard nothing after it (a caller in the same process)
+
+
+def _dispatch(args: argparse.Namespace) -> int:
+    """Run the command's handler; its errors as one line and an exit code."""
+    try:
         code = int(args.func(args) or 0)
         sys.stdout.flush()  # a reader that left early (``rig info LOG | head``) shows here, not as noise at exit
         return code

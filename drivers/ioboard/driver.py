@@ -99,9 +99,9 @@ class IOBoard:
         self.transport.write(codec.encode(message, self._seq))
         return self._seq
 
-    def _await(self, kind: type[codec.Message], seqs: set[int], wait_s: float | None = None) -> codec.Message | None:
+    def _await(self, kind: type[codec.Message], seqs: set[int], wait_s: float | None = None, *, count: bool = True) -> codec.Message | None:
         """Blocking wait for the reply ``kind`` to any of ``seqs`` (handshake only), up to ``wait_s`` [s] (default
-        ``OPEN_TIMEOUT_S``, at least the reply timeout); None (a timeout counted) if none came."""
+        ``OPEN_TIMEOUT_S``, at least the reply timeout); None if none came (a timeout, counted if ``count``)."""
         deadline = time.monotonic() + (max(self._timeout_s, OPEN_TIMEOUT_S) if wait_s is None else wait_s)
         while True:
             while (event := self._decoder.next_event()) is not None:
@@ -109,7 +109,7 @@ class IOBoard:
                     return event
             now = time.monotonic()
             if now >= deadline:
-                self.stats.timeouts += 1
+                self.stats.timeouts += count
                 return None
             self._decoder.receive_data(self.transport.read(deadline - now))
 
@@ -121,7 +121,7 @@ class IOBoard:
         info = None
         while info is None and (left := deadline - time.monotonic()) > 0:
             sent.add(self._send(codec.Hello()))
-            info = self._await(codec.Info, sent, min(HELLO_RETRY_S, left))
+            info = self._await(codec.Info, sent, min(HELLO_RETRY_S, left), count=False)  # a board still booting: no fault
         if not isinstance(info, codec.Info):
             raise DeviceError(f"I/O board did not answer HELLO within boot_ms {self._settings.boot_ms:g} "
                               f"(wrong port, or board not running protocol v{codec.PROTOCOL_VERSION}?)")

@@ -333,6 +333,7 @@ def test_a_board_in_its_bootloader_gets_hello_again_until_it_answers(kind: str) 
             board = IOBoard(transport, IOBoardSettings(boot_ms=2500), timeout_s=0.05)
             assert board.open().protocol_version == 2
             assert len(hellos) >= 3  # 0.6 s swallowed: HELLO at 0, 0.25 and 0.5 s went unanswered
+            assert board.stats.timeouts == 0  # a board still booting is no fault (bring-up checks timeouts stay 0)
     finally:
         stop.set()
 
