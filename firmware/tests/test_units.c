@@ -298,15 +298,21 @@ static void test_command_clamps_names_safe_values_and_disable(void)
     CHECK_EQ(sim_output_value(2), 1500);
 }
 
-static void test_watchdog_forces_safe_values_at_its_expiry(void)
+/* Power-up, a 50-ms watchdog and output 0 analog in ±6 V (safe 0 mV): what the watchdog tests start from. */
+static void watchdog_50ms_and_analog_output_0(void)
 {
-    int16_t values[2] = {4000, 1800};
     iob_msg_t m;
-    iob_sample_t s;
     power_up();
     m.u.configure.watchdog_ms = 50;
     ack(IOB_CONFIGURE, &m, 0);
     configure_output(0, IOB_KIND_ANALOG, -6000, 6000, 0);
+}
+
+static void test_watchdog_forces_safe_values_at_its_expiry(void)
+{
+    int16_t values[2] = {4000, 1800};
+    iob_sample_t s;
+    watchdog_50ms_and_analog_output_0();
     configure_output(1, IOB_KIND_PWM, 1000, 2000, 1000);
     command(1000000, 1, 2, values);
     CHECK_EQ(iob_watchdog_remaining_us(&board.watchdog, 1000000), 50000);
@@ -335,12 +341,8 @@ static void test_a_flood_of_bytes_does_not_hold_off_the_watchdog(void)
 {
     int16_t values[1] = {4000};
     uint8_t garbage[4000];
-    iob_msg_t m;
     size_t i;
-    power_up();
-    m.u.configure.watchdog_ms = 50;
-    ack(IOB_CONFIGURE, &m, 0);
-    configure_output(0, IOB_KIND_ANALOG, -6000, 6000, 0);
+    watchdog_50ms_and_analog_output_0();
     command(1000000, 1, 1, values);
     for (i = 0; i < sizeof garbage; i++) garbage[i] = (uint8_t)(i % 2 ? 0x5A : 0xA5); /* sync after sync: a CRC each */
     sim_receive(garbage, sizeof garbage);
