@@ -299,36 +299,44 @@ static inline void fb(const double t, const double *restrict x, const double *re
                       const double *restrict hv, double *restrict dx) {{
 {block}
 }}
+/* The RK4 of the W members from m0 of rk4_rows (below). A short last block repeats its first member. */
+static inline void rk4_block(long m0, long members, double t, double h, long n, const double *xin, double *xout,
+                             const double *us, long u_stride, const double *pk) {{
+    double x[NX * W], u[NU * W], hv[NH * W], k1[NX * W], k2[NX * W], k3[NX * W], k4[NX * W], y[NX * W];
+    const double *p = pk + (m0 / W) * NB * W;
+    for (int l = 0; l < W; l++) {{
+        const long m = m0 + l < members ? m0 + l : m0;
+        for (int j = 0; j < NX; j++) x[j * W + l] = xin[m * NX + j];
+        for (int j = 0; j < NU; j++) u[j * W + l] = us[m * u_stride + j];
+    }}
+    pb(u, p, hv);
+    for (long i = 0; i < n; i++) {{
+        const double ti = t + (double)i * h;
+        fb(ti, x, u, p, hv, k1);
+        for (int j = 0; j < NX * W; j++) y[j] = x[j] + h / 2 * k1[j];
+        fb(ti + h / 2, y, u, p, hv, k2);
+        for (int j = 0; j < NX * W; j++) y[j] = x[j] + h / 2 * k2[j];
+        fb(ti + h / 2, y, u, p, hv, k3);
+        for (int j = 0; j < NX * W; j++) y[j] = x[j] + h * k3[j];
+        fb(ti + h, y, u, p, hv, k4);
+        for (int j = 0; j < NX * W; j++) x[j] = x[j] + h / 6 * (k1[j] + 2 * k2[j] + 2 * k3[j] + k4[j]);
+    }}
+    for (int l = 0; l < W && m0 + l < members; l++)
+        for (int j = 0; j < NX; j++) xout[(m0 + l) * NX + j] = x[j * W + l];
+}}
 /* The same RK4 for members rows of xin (members x NX) and u (member m's inputs at us + m * u_stride:
    NU for members x NU, 0 for one row for all) into xout, with pk from pack (one [NB][W] block per
-   W members); xout may be xin. A short last block repeats its first member. */
+   W members); xout may be xin. */
 static void rk4_rows(long members, double t, double h, long n, const double *xin, double *xout, const double *us,
                      long u_stride, const double *pk, int threads) {{
-    /* blocks are independent (each reads and writes its own rows only): each thread takes a contiguous share */
-    _Pragma("omp parallel for schedule(static) num_threads(threads) if(threads > 1)")
-    for (long m0 = 0; m0 < members; m0 += W) {{
-        double x[NX * W], u[NU * W], hv[NH * W], k1[NX * W], k2[NX * W], k3[NX * W], k4[NX * W], y[NX * W];
-        const double *p = pk + (m0 / W) * NB * W;
-        for (int l = 0; l < W; l++) {{
-            const long m = m0 + l < members ? m0 + l : m0;
-            for (int j = 0; j < NX; j++) x[j * W + l] = xin[m * NX + j];
-            for (int j = 0; j < NU; j++) u[j * W + l] = us[m * u_stride + j];
-        }}
-        pb(u, p, hv);
-        for (long i = 0; i < n; i++) {{
-            const double ti = t + (double)i * h;
-            fb(ti, x, u, p, hv, k1);
-            for (int j = 0; j < NX * W; j++) y[j] = x[j] + h / 2 * k1[j];
-            fb(ti + h / 2, y, u, p, hv, k2);
-            for (int j = 0; j < NX * W; j++) y[j] = x[j] + h / 2 * k2[j];
-            fb(ti + h / 2, y, u, p, hv, k3);
-            for (int j = 0; j < NX * W; j++) y[j] = x[j] + h * k3[j];
-            fb(ti + h, y, u, p, hv, k4);
-            for (int j = 0; j < NX * W; j++) x[j] = x[j] + h / 6 * (k1[j] + 2 * k2[j] + 2 * k3[j] + k4[j]);
-        }}
-        for (int l = 0; l < W && m0 + l < members; l++)
-            for (int j = 0; j < NX; j++) xout[(m0 + l) * NX + j] = x[j * W + l];
+    if (threads <= 1) {{  /* no parallel region at all: libgomp's costs ~1 us a call even when its if() is false */
+        for (long m0 = 0; m0 < members; m0 += W) rk4_block(m0, members, t, h, n, xin, xout, us, u_stride, pk);
+        return;
     }}
+    /* blocks are independent (each reads and writes its own rows only), so any thread may take any block: each takes
+       the next one free, and a thread the host holds up takes fewer (a static split waits for its share) */
+    _Pragma("omp parallel for schedule(dynamic, 1) num_threads(threads)")
+    for (long m0 = 0; m0 < members; m0 += W) rk4_block(m0, members, t, h, n, xin, xout, us, u_stride, pk);
 }}
 void rk4_batch(long members, double t, double h, long n, const double *xin, double *xout, const double *us, const double *pk) {{
     rk4_rows(members, t, h, n, xin, xout, us, NU, pk, 1);
