@@ -11,9 +11,10 @@ Parent folders are never created: a missing one is a typo more often than not.
 A file the command reads (``reading``: its log, rig file, ``--plant`` file) is
 never an output, ``--overwrite`` or not.
 
-A command that writes several files (``rig report``: a page and its figures)
-writes them as one ``Batch``: every file into its temporary first, all
-published together at the end, so an interrupted command leaves none of them.
+A command that writes several files (``rig report``: a page and its figures;
+``rig demo``: a log, a plot and the points) writes them as one ``Batch``: every
+file into its temporary first, all published together at the end, so a failed
+or interrupted command leaves none of them.
 A command's output folder (``folder``) is created for it if missing and removed
 again if the command leaves it empty.
 
@@ -157,7 +158,8 @@ def write(path: str | os.PathLike[str], option: str, overwrite: bool, writer: Ca
 class Batch:
     """Files one command writes together, all or none (``with Batch(option, overwrite) as batch``).
 
-    ``batch.write`` checks each path and writes it into a temporary sibling; a ``with`` block that ends normally
+    ``batch.write`` checks each path and writes it into a temporary sibling (``batch.stage`` hands the temporary to
+    the caller, to fill by other means: ``rig demo``'s log, written by the run's log process); a ``with`` block that ends normally
     publishes them all, in the order written. One that ends by an exception (Ctrl-C included), or a publish that
     fails, removes every temporary and every file published so far: none of the batch's files is left, and an
     existing file is untouched (unless ``overwrite`` and already replaced when publishing failed).
@@ -171,11 +173,18 @@ class Batch:
     def __enter__(self) -> "Batch":
         return self
 
-    def write(self, path: str | os.PathLike[str], writer: Callable[[Path], None], suffixes: Iterable[str] | None = None) -> Path:
-        """Check ``path`` and run ``writer(temp_path)`` (see ``write``); the file appears at ``path`` when the batch ends."""
+    def stage(self, path: str | os.PathLike[str], suffixes: Iterable[str] | None = None) -> Path:
+        """Check ``path`` and return its temporary (empty) for the caller to fill by any means, another process
+        included; what it holds when the batch ends appears at ``path``."""
         target = check(path, self.option, self.overwrite, suffixes)
         temp = temporary(target, self.option)
         self._staged.append((temp, target))
+        return temp
+
+    def write(self, path: str | os.PathLike[str], writer: Callable[[Path], None], suffixes: Iterable[str] | None = None) -> Path:
+        """Check ``path`` and run ``writer(temp_path)`` (see ``write``); the file appears at ``path`` when the batch ends."""
+        temp = self.stage(path, suffixes)
+        target = Path(path)
         try:
             writer(temp)
             with open(temp, "rb+") as f:

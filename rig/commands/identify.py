@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -63,12 +64,12 @@ def analyse(path: str, order: tuple[int, int] | None = (0, 2), fit_delay: bool =
     return result, ident, f"{ident.record.input_field} → {ident.record.output_field}"
 
 
-def bode_plot(ident: SweepIdentification, path: str | Path, title: str, overwrite: bool = False) -> None:
-    """Save the Bode plot of the fitted plant FRF (hold divided out, shaded by coherence) and the model."""
+def bode_writer(ident: SweepIdentification, title: str) -> Callable[[Path], None]:
+    """A writer (``rig.outputs.write``) saving the Bode plot of the fitted plant FRF (hold divided out, shaded by
+    coherence) and the model at the path it is given, in the format its extension names."""
     order = f"{ident.fit.n_zeros}/{ident.fit.n_poles}"
     label = f"fit {order}, delay {ident.fit.model.delay_s:.3g} s, {ident.fit_percent:.1f} % (time domain)"
-    outputs.write(path, "--plot", overwrite, lambda p: plot.bode_plot(ident.frf_plant, ident.fit, p, title=f"{title} (hold divided out)", labels=[label]),
-                  outputs.plot_suffixes())
+    return lambda p: plot.bode_plot(ident.frf_plant, ident.fit, p, title=f"{title} (hold divided out)", labels=[label])
 
 
 def check_outputs(args: argparse.Namespace) -> None:
@@ -105,7 +106,7 @@ def main(args: argparse.Namespace) -> int:
     check_outputs(args)
     result, ident, title = analyse(args.log, order_of(args), args.delay, args.min_coherence, args.target)
     if args.plot:
-        bode_plot(ident, args.plot, title, args.overwrite)
+        outputs.write(args.plot, "--plot", args.overwrite, bode_writer(ident, title), outputs.plot_suffixes())
         result["plot"] = args.plot
     write_exports(args, result, ident)
     if args.json:

@@ -138,6 +138,16 @@ def interrupt_on_signals() -> Iterator[None]:
 
 def main(args: argparse.Namespace) -> int:
     """Handler of ``rig run``."""
+    summary = execute(args)
+    if args.json:
+        print_json(summary.as_dict())
+    else:
+        print_summary(summary, summary.log or "no log (stopped before the devices were open)")
+    return exit_code(summary)
+
+
+def execute(args: argparse.Namespace) -> session.RunSummary:
+    """The run ``rig run``'s arguments ``args`` describe, logged at ``args.out``, in ``interrupt_on_signals``; its summary."""
     with interrupt_on_signals():
         outputs.check(args.out, "--out", args.overwrite, (".mcap",))
         cfg, document = load_rig(args, args.experiment)
@@ -169,18 +179,25 @@ def main(args: argparse.Namespace) -> int:
                 registration.unlink(missing_ok=True)
         if real_time and summary.stop_reason == "estop":
             estop.latch(cfg.name, summary.stop_detail or "rig estop")
-    if args.json:
-        print_json(summary.as_dict())
-    else:
-        t = summary.timing
-        print(
-            f"{summary.experiment} on {summary.backend}: {summary.stop_reason}, {summary.cycles} cycles, "
-            f"{summary.duration_s:.1f} s in {summary.wall_s:.2f} s wall ({summary.speed_x:.1f}× real time), "
-            f"start error p99 {t.start_error_p99_ns / 1e3:.1f} µs, overruns {t.overruns}, "
-            f"saturated {summary.saturated_cycles} → {summary.log or 'no log (stopped before the devices were open)'}"
-        )
-        if summary.rrd is not None:
-            print(f"live recording → {summary.rrd}")
-        if summary.stop_detail:
-            print(f"stop: {summary.stop_reason}: {summary.stop_detail}")
+    return summary
+
+
+def print_summary(summary: session.RunSummary, destination: str) -> None:
+    """``summary`` as ``rig run`` prints it: one line ending in ``destination`` (where the log is), then the live
+    recording and the stop detail, if any."""
+    t = summary.timing
+    print(
+        f"{summary.experiment} on {summary.backend}: {summary.stop_reason}, {summary.cycles} cycles, "
+        f"{summary.duration_s:.1f} s in {summary.wall_s:.2f} s wall ({summary.speed_x:.1f}× real time), "
+        f"start error p99 {t.start_error_p99_ns / 1e3:.1f} µs, overruns {t.overruns}, "
+        f"saturated {summary.saturated_cycles} → {destination}"
+    )
+    if summary.rrd is not None:
+        print(f"live recording → {summary.rrd}")
+    if summary.stop_detail:
+        print(f"stop: {summary.stop_reason}: {summary.stop_detail}")
+
+
+def exit_code(summary: session.RunSummary) -> int:
+    """``rig run``'s exit code for a run that ended with ``summary``: 0 completed, 130 interrupted, else 1."""
     return 0 if summary.stop_reason == "completed" else (130 if summary.stop_reason == "interrupted" else 1)
