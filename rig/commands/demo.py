@@ -23,7 +23,7 @@ from typing import Any
 
 from rig import outputs
 from rig.commands import identify, run
-from rig.errors import ConfigError
+from rig.errors import ConfigError, LogError
 from rig.plancheck import DEFAULT_MAX_DURATION_S
 from rig.session import RunSummary
 
@@ -89,7 +89,10 @@ def _sweep_and_identify(args: argparse.Namespace, batch: outputs.Batch, log: Pat
     if summary.stop_reason != "completed":
         run.print_summary(summary, "not kept (a demo that stops keeps none of its files)")
         raise _SweepStopped(run.exit_code(summary))
-    result, ident, title = identify.analyse(str(staged))
+    try:
+        result, ident, title = identify.analyse(str(staged))
+    except LogError as exc:  # it names the file it read, the batch's temporary, removed as the demo stops
+        raise LogError(str(exc).replace(str(staged), f"{log} (not kept)")) from None
     result["log"] = str(log)  # where it is published, not its temporary
     batch.write(plot, identify.bode_writer(ident, title))
     batch.write(points, lambda p: p.write_text(json.dumps(result, indent=2)))

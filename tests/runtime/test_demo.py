@@ -72,6 +72,7 @@ def test_a_demo_whose_identification_fails_leaves_nothing_and_keeps_an_earlier_d
     folder = tmp_path / "demo"
     code, _, err = run_cli(capsys, "demo", "--out", folder, *ONE)
     assert code == 2 and "too few for 3 parameters" in err
+    assert f"{folder / 'demo-sweep.mcap'} (not kept): " in err and ".tmp" not in err  # not the temporary it read
     assert list(tmp_path.iterdir()) == []
     code, _, err = run_cli(capsys, "demo", "--out", folder, *THREE)
     assert code == 0, err
