@@ -9,6 +9,7 @@ continuous plant); the FRF reported as measured keeps the hold's lag.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -89,15 +90,33 @@ def record_fit_percent(record: SweepRecord, fit: TfFit) -> float:
 class SweepIdentification:
     """A sweep log identified: the aligned ``record``, the FRF as sampled (``frf``, hold lag included),
     the plant FRF the model is fitted to (``frf_plant``, hold divided out), the ``fit``, the order
-    ``candidates`` (automatic selection only) and the time-domain ``fit_percent`` [%] on the record windows."""
+    ``candidates`` (automatic selection only), the time-domain ``fit_percent`` [%] on the record windows
+    (None for an unstable fit) and the fit's ``unstable_poles`` [rad/s] over the record (``TfModel.unstable_poles``)."""
 
     record: SweepRecord
     frf: Frf
     frf_plant: Frf
     fit: TfFit
     candidates: tuple | None
-    fit_percent: float
+    fit_percent: float | None
+    unstable_poles: tuple[complex, ...]
     min_coherence: float
+
+
+def _pole_text(pole: complex) -> str:
+    """A pole [rad/s] as ``+0.0403±16.1j`` (a complex pair) or ``+0.18`` (real)."""
+    return f"{pole.real:+.3g}" + (f"±{abs(pole.imag):.3g}j" if pole.imag else "")
+
+
+def _least_stable(poles: Sequence[complex]) -> complex:
+    return max(poles, key=lambda p: p.real)
+
+
+def time_domain_label(fit_percent: float | None, unstable_poles: Sequence[complex]) -> str:
+    """``96.4 % (time domain)``, or for an unstable fit the pole that keeps it from being simulated."""
+    if unstable_poles:
+        return f"unstable: pole at {_pole_text(_least_stable(unstable_poles))} rad/s, not simulated"
+    return f"{fit_percent:.1f} % (time domain)"
 
 
 def identify_sweep(log: Log, *, order: tuple[int, int] | None = SEED_ORDER, fit_delay: bool = False, min_coherence: float = 0.8,
@@ -105,20 +124,27 @@ def identify_sweep(log: Log, *, order: tuple[int, int] | None = SEED_ORDER, fit_
     """Identify the sweep log ``log``: FRF by its excitation (``sweep_log``), fit of ``order`` (see ``fit_model``), validation.
 
     ``target``: ``plant`` (logged command → output) or ``loop`` (logged excitation → output).
-    Raises ``LogError`` naming the log and path when the fitted model cannot be simulated on the record
-    (an unstable pole the coherent band does not determine, e.g. a pole traded for the delay).
+    A fit with poles that grow more than e-fold over the record (``TfModel.unstable_poles``; an integrator does not)
+    is not simulated: on the logged command an unstable model diverges from the least mismatch, so its fit % would
+    say nothing. The plant swept inside a loop (``target="plant"`` of a closed-loop sweep) may itself be unstable,
+    held by the controller: that fit is kept, without ``fit_percent``. Any other swept path — an open-loop plant, the
+    closed loop itself — gave a steady sinusoidal response, which only a stable system has: its unstable fit is refused
+    with a ``LogError`` naming the log, the path and the pole (a pole the coherent band does not determine, e.g. one
+    traded for the delay).
     """
     record = sweep_record(log, target)
     frf, frf_plant = sweep_frf(record)
     what = f"{log.path}: {record.input_field} → {record.output_field}"
     fit, candidates = fit_model(frf_plant, order, fit_delay=fit_delay, min_coherence=min_coherence, what=what)
-    try:
-        fit_percent = record_fit_percent(record, fit)
-    except ValueError as exc:
+    unstable = fit.model.unstable_poles(record.duration_s)
+    if unstable and not (record.closed_loop and record.target == "plant"):
+        pole = _least_stable(unstable)
         delay = " with a fitted delay" if fit.delay_fitted else ""
-        raise LogError(f"{what}: the {fit.n_zeros}/{fit.n_poles} fit{delay} is refused: {exc} "
-                       "(the data do not determine that pole: fit fewer poles with --order)") from None
-    return SweepIdentification(record, frf, frf_plant, fit, candidates, fit_percent, min_coherence)
+        raise LogError(f"{what}: the {fit.n_zeros}/{fit.n_poles} fit{delay} is refused: its unstable pole at {_pole_text(pole)} rad/s "
+                       f"grows e-fold every {1 / pole.real:.3g} s, yet the sweep measured a steady response over the "
+                       f"{record.duration_s:.4g}-s record (the data do not determine that pole: fit fewer poles with --order)")
+    fit_percent = None if unstable else record_fit_percent(record, fit)
+    return SweepIdentification(record, frf, frf_plant, fit, candidates, fit_percent, unstable, min_coherence)
 
 
 def bode_data(frf: Frf) -> dict[str, list[float]]:
@@ -148,8 +174,8 @@ def model_params(fit: TfFit) -> tuple[dict[str, float], dict[str, float]]:
     return {k: float(v) for k, v in values.items()}, {k: float(v) for k, v in stds.items()}
 
 
-def model_report(fit: TfFit, fit_percent: float) -> dict[str, Any]:
-    """The ``model`` block of ``rig identify --json``."""
+def model_report(fit: TfFit, fit_percent: float | None, unstable_poles: Sequence[complex]) -> dict[str, Any]:
+    """The ``model`` block of ``rig identify --json``; ``unstable_poles`` [rad/s] as ``[re, im]`` pairs."""
     params, params_std = model_params(fit)
     return {
         "order": f"{fit.n_zeros}/{fit.n_poles}",
@@ -162,6 +188,8 @@ def model_report(fit: TfFit, fit_percent: float) -> dict[str, Any]:
         "fit_percent": fit_percent,
         "frf_fit_percent": fit.fit_percent,
         "stable": fit.stable,
+        "unstable": bool(unstable_poles),
+        "unstable_poles_rad_s": [[p.real, p.imag] for p in unstable_poles],
         "points": fit.n_points,
     }
 
@@ -179,7 +207,7 @@ def identification_report(ident: SweepIdentification) -> dict[str, Any]:
         "frf": bode_data(ident.frf) | {"input_hold": "included (as sampled)"},
         "frf_plant": bode_data(ident.frf_plant) | {"input_hold": "zero-order hold divided out (fitted)"},
         "min_coherence": ident.min_coherence,
-        "model": model_report(ident.fit, ident.fit_percent),
+        "model": model_report(ident.fit, ident.fit_percent, ident.unstable_poles),
     }
     if ident.candidates is not None:
         report["order_candidates"] = [{"order": f"{m}/{n}", "bic": bic, "stable": st} for n, m, bic, st in ident.candidates]

@@ -44,6 +44,17 @@ class TfModel:
         """Poles [rad/s] (roots of ``den``)."""
         return np.roots(self.den)
 
+    def unstable_poles(self, horizon_s: float) -> tuple[complex, ...]:
+        """Poles [rad/s] whose modes grow more than e-fold within ``horizon_s`` [s]: real part above ``1/horizon_s``.
+
+        An integrator (a pole at 0) or an undamped mode is not unstable over a finite horizon, and neither is a
+        fitted pole so near the imaginary axis that ``horizon_s`` cannot tell it from one (a fitted integrator lands
+        on either side of 0).
+        """
+        if horizon_s <= 0:
+            raise ValueError("horizon_s must be positive")
+        return tuple(complex(p) for p in self.poles if p.real * horizon_s > 1.0)
+
     def settling_time_s(self, tolerance: float = 1e-3) -> float:
         """Time [s] for the slowest pole's transient to decay to ``tolerance`` of its start, plus the delay.
 

@@ -66,6 +66,11 @@ class SweepRecord:
         """Median cycle period [s]."""
         return float(np.median(np.diff(self.t)))
 
+    @property
+    def duration_s(self) -> float:
+        """Time [s] from the first aligned sample to the last (the span a validation simulates)."""
+        return float(self.t[-1] - self.t[0])
+
     def complete_windows(self) -> list[SineSegment]:
         """The windows (frequency [Hz], start, stop [s]) that the log holds completely.
 

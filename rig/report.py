@@ -49,13 +49,13 @@ def _flat(data: Any, prefix: str = "") -> list[tuple[str, Any]]:
 def _figures(log: Log) -> list[tuple[str, Callable[[], tuple[Any, str]]]]:
     """(name, draw) per figure; ``draw`` returns (figure, caption) or raises saying why the log cannot give it."""
     from identification import plot
-    from identification.logid import identify_sweep
+    from identification.logid import identify_sweep, time_domain_label
     from identification.logsignals import paths, signals
     from identification.mapfit import fit_map, map_plot, points_from_logs
 
     def bode() -> tuple[Any, str]:
         ident = identify_sweep(log)
-        label = f"fit {ident.fit.n_zeros}/{ident.fit.n_poles}, {ident.fit_percent:.1f} % (time domain)"
+        label = f"fit {ident.fit.n_zeros}/{ident.fit.n_poles}, {time_domain_label(ident.fit_percent, ident.unstable_poles)}"
         fig = plot.bode_plot(ident.frf_plant, ident.fit, title=f"{ident.record.input_field} → {ident.record.output_field}", labels=[label])
         return fig, f"Bode plot of the plant (hold divided out), points shaded by coherence, with the fitted model: {label}"
 

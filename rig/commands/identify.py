@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from identification import export, plot
-from identification.logid import SweepIdentification, identification_report, identify_sweep, parse_order
+from identification.logid import SweepIdentification, identification_report, identify_sweep, parse_order, time_domain_label
 from rig import logread, outputs
 from rig.commands._common import add_overwrite_argument, print_json
 from rig.errors import ConfigError, LogError
@@ -66,7 +66,7 @@ def analyse(path: str, order: tuple[int, int] | None = (0, 2), fit_delay: bool =
 def bode_plot(ident: SweepIdentification, path: str | Path, title: str, overwrite: bool = False) -> None:
     """Save the Bode plot of the fitted plant FRF (hold divided out, shaded by coherence) and the model."""
     order = f"{ident.fit.n_zeros}/{ident.fit.n_poles}"
-    label = f"fit {order}, delay {ident.fit.model.delay_s:.3g} s, {ident.fit_percent:.1f} % (time domain)"
+    label = f"fit {order}, delay {ident.fit.model.delay_s:.3g} s, {time_domain_label(ident.fit_percent, ident.unstable_poles)}"
     outputs.write(path, "--plot", overwrite, lambda p: plot.bode_plot(ident.frf_plant, ident.fit, p, title=f"{title} (hold divided out)", labels=[label]),
                   outputs.plot_suffixes())
 
@@ -129,4 +129,7 @@ def print_points(result: dict[str, Any], title: str) -> None:
     delay = f"{model['delay_s']:.4g} s (fitted)" if model["delay_fitted"] else "0 (fixed)"
     print(f"model {model['order']}: num {model['num']}  den {model['den']}  delay {delay}")
     print("  " + "  ".join(f"{k} = {v:.5g} ± {model['params_std'][k]:.2g}" for k, v in model["params"].items()))
-    print(f"  fit {model['fit_percent']:.1f} % on the record windows (time domain), {model['frf_fit_percent']:.1f} % on the FRF")
+    unstable = [complex(re, im) for re, im in model["unstable_poles_rad_s"]]
+    print(f"  fit {time_domain_label(model['fit_percent'], unstable)}; {model['frf_fit_percent']:.1f} % on the FRF")
+    if unstable:
+        print("  UNSTABLE model: kept because the loop held the plant, which may itself be unstable; if it is not, fit fewer poles with --order")

@@ -63,6 +63,17 @@ def test_identify_orders_and_errors(tmp_path, capsys):
     assert exc.value.code == 2 and "--bogus" in capsys.readouterr().err
 
 
+def test_an_unstable_fit_of_the_open_loop_reference_sweep_is_refused_naming_its_pole(capsys):
+    """``--order 0/4`` on the reference sweep (open loop, six points 0.03–0.12 Hz): beside the plant's pair the fit puts
+    a pair the band does not determine out near 16 rad/s, at +0.04 rad/s, e-fold every 25 s. Its simulation over the
+    1727-s record stays finite and was scored (−7.9e26 %) and shown as a model. An open-loop sweep's steady sine
+    response shows the plant stable: the fit is refused with one line naming the pole and --order."""
+    code, out, err = run_cli(capsys, "identify", REFERENCE, "--order", "0/4")
+    assert code == 2 and not out and len(err.strip().splitlines()) == 1
+    assert f"{REFERENCE}: motor_V → elevation_rad: the 0/4 fit is refused: its unstable pole at +0.04" in err
+    assert "±16.1j rad/s" in err and "1727-s record" in err and "fit fewer poles with --order" in err
+
+
 @pytest.fixture(scope="module")
 def delayed_log(tmp_path_factory):
     path = tmp_path_factory.mktemp("delay") / "delayed.mcap"

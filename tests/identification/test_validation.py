@@ -80,3 +80,15 @@ def test_an_unstable_model_that_overflows_is_refused_by_name():
     with pytest.raises(ValueError, match=r"unstable pole at \+2 rad/s overflows within the 500-s record"):
         simulate(TfModel((1.0,), (1.0, -2.0)), np.ones(5000), 0.1)
     assert np.isfinite(simulate(TfModel((1.0,), (1.0, -0.01)), np.ones(5000), 0.1)).all()  # unstable, in range: simulated
+
+
+def test_unstable_poles_over_a_horizon_spare_integrators_and_undamped_modes():
+    """A pole is unstable over a horizon when its mode grows more than e-fold within it: a fitted integrator lands
+    on either side of 0, and +1e-4 rad/s is e^0.1 over 1000 s (one of 0 as far as that record can tell), e^10 over 1e5 s."""
+    assert TfModel((1.0,), (1.0, 0.5, 0.0)).unstable_poles(1000.0) == ()
+    near_integrator = TfModel((1.0,), (1.0, 0.5, -5e-5))  # poles −0.5001 and +0.99980e-4 rad/s
+    assert near_integrator.unstable_poles(1000.0) == ()
+    (pole,) = near_integrator.unstable_poles(1e5)
+    assert pole == pytest.approx(0.9998e-4, rel=1e-4)
+    assert TfModel((1.0,), (1.0, 0.0, 1.0)).unstable_poles(1e6) == ()  # undamped: ±1j
+    assert sorted(p.imag for p in TfModel((1.0,), (1.0, -0.1, 1.0)).unstable_poles(100.0)) == pytest.approx([-0.99875, 0.99875], rel=1e-4)

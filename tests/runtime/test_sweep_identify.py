@@ -98,7 +98,8 @@ def test_reference_injection_target_loop_identifies_the_closed_loop(tmp_path, ca
 def test_a_delayed_fit_that_trades_a_pole_for_the_delay_is_refused_not_a_traceback(tmp_path, capsys) -> None:
     """r → y of the loop above with ``--delay``: in its 0.02–0.2 Hz band the 0/2 fit's second pole and the delay are
     one and the same lag, so the fit sends that pole out to +7e5 rad/s (its FRF cost is the 0/1 fit's to 1e-11),
-    where one 0.1-s sample overflows. Refused with one line; 0/1 with a delay is what the data determine."""
+    where one 0.1-s sample overflows. The closed loop the sweep measured is stable: refused with one line, before any
+    simulation; 0/1 with a delay is what the data determine."""
     log = tmp_path / "sweep.mcap"
     run_cli_json(capsys, "run", "sweep", "--rig", HELICOPTER, "--backend", "lockstep", "--out", log, *REFERENCE_LOOP)
     code, out, err = run_cli(capsys, "identify", log, "--target", "loop", "--delay")
@@ -106,6 +107,43 @@ def test_a_delayed_fit_that_trades_a_pole_for_the_delay_is_refused_not_a_traceba
     assert str(log) in err and "0/2 fit with a fitted delay is refused" in err and "unstable pole" in err and "--order" in err
     model = run_cli_json(capsys, "identify", log, "--target", "loop", "--delay", "--order", "0/1")["model"]
     assert model["stable"] and model["delay_s"] > 0.1 and model["fit_percent"] > 80
+
+
+# Range 1 with its stiffness reversed, b / (s² + a1 s − 0.05): unstable open loop, a pole at +0.1948 rad/s. The rig
+# file's PID holds it: s³ + (a1 + b kd) s² + (a2 + b kp) s + b ki = s³ + 1.14 s² + 0.273 s + 0.108 (1.14 · 0.273 > 0.108),
+# the command around 0 V. settle_s: the plan cannot derive it from an unstable plant; 60 s is five of the loop's
+# slowest time constants (poles −0.97, −0.083 ± 0.32j without the derivative filter), then a settling period of 100 s.
+A2_UNSTABLE = -0.05
+UNSTABLE = ["--set", "plant.model=linear", "--set", f"plant.num=[{B}]", "--set", f"plant.den=[1.0, {A1}, {A2_UNSTABLE}]",
+            "--set", "experiment.controller=pid", "--set", "experiment.offset=0.0", "--set", "experiment.amplitude=0.1",
+            "--set", "experiment.pid.u_min=-0.5", "--set", "experiment.pid.u_max=0.5", "--set", "experiment.settle_s=60.0"]
+
+
+def test_an_unstable_plant_held_by_the_pid_is_kept_marked_unstable_and_not_scored(tmp_path, capsys) -> None:
+    """The plant a closed loop holds may be unstable: the fit recovers its pole and is kept, flagged, with no
+    time-domain fit % (simulated open loop on the logged command it grows e^120 over the record: it was scored −2e23 %)."""
+    _, ident = sweep_and_identify(capsys, tmp_path, HELICOPTER, *HELI, *EXCITATIONS["multisine"], *UNSTABLE)
+    model = ident["model"]
+    assert model["fit_percent"] is None and model["unstable"] and not model["stable"]
+    [(re, im)] = model["unstable_poles_rad_s"]
+    assert re == pytest.approx((-A1 + math.sqrt(A1**2 - 4 * A2_UNSTABLE)) / 2, rel=0.03) and im == 0
+    assert model["params"]["a2"] == pytest.approx(A2_UNSTABLE, rel=0.03) and model["frf_fit_percent"] > 95
+    code, out, _ = run_cli(capsys, "identify", tmp_path / "sweep.mcap")
+    assert code == 0 and "fit unstable: pole at +0.19" in out and "UNSTABLE model" in out and "--order" in out
+    report = run_cli_json(capsys, "report", tmp_path / "sweep.mcap", "--out", tmp_path / "report")
+    assert "bode" in report["figures"] and "fit 0/2, unstable: pole at +0.19" in (tmp_path / "report" / "index.html").read_text()
+
+
+def test_an_integrator_is_validated_not_refused_as_unstable(tmp_path, capsys) -> None:
+    """0.5 / (s (s + 0.5)) open loop, a stepped sine around 0 V: the 0/2 fit puts the integrator a hair right of 0
+    (+8e-5 rad/s when made: e^0.03 over the 313-s record), which no record of that length tells from 0. It is
+    simulated and scored like a stable fit."""
+    _, ident = sweep_and_identify(capsys, tmp_path, HELICOPTER, *HELI, "--set", "plant.model=linear", "--set", "plant.num=[0.5]",
+                                  "--set", "plant.den=[1.0, 0.5, 0.0]", "--set", "experiment.freq_hz=[0.05, 0.08, 0.12, 0.2]",
+                                  "--set", "experiment.offset=0.0", "--set", "experiment.amplitude=0.1", "--set", "experiment.settle_s=30.0")
+    model = ident["model"]
+    assert model["fit_percent"] > 95 and not model["unstable"] and model["unstable_poles_rad_s"] == []
+    assert abs(model["params"]["a2"]) < 1e-3 and model["params"]["a1"] == pytest.approx(0.5, rel=0.01)
 
 
 @pytest.mark.parametrize("excitation", sorted(LINEAR_EXCITATIONS))
