@@ -21,6 +21,7 @@ from scipy.optimize import minimize_scalar
 from identification.frf import Frf, gate
 from identification.model import TfModel
 from identification.tffit import TfFit
+from rig.errors import IdentificationError
 
 
 @dataclass(frozen=True)
@@ -84,7 +85,7 @@ def xcorr_delay(
     Lags up to ``max_lag_s`` either way (default ``default_max_lag_s``).
     The interval is a batch-means one: the record is cut into ``n_segments``
     pieces, each gives an estimate, and their spread (Student t) sets the
-    interval around the whole-record estimate. Raises ``ValueError`` when a
+    interval around the whole-record estimate. Raises ``IdentificationError`` when a
     piece is not much longer than the lag range, the input is constant, or the correlation peaks at the edge of
     the lag range (no dead time inside it).
     """
@@ -95,18 +96,18 @@ def xcorr_delay(
     if sample_rate_hz <= 0:
         raise ValueError("sample_rate_hz must be positive")
     if np.ptp(u) == 0:
-        raise ValueError("input is constant: no excitation to correlate")
+        raise IdentificationError("input is constant: no excitation to correlate")
     if n_segments < 2:
         raise ValueError("n_segments must be at least 2 for a confidence interval")
     n = len(u)
     max_lag = int(np.ceil((default_max_lag_s(n, sample_rate_hz) if max_lag_s is None else max_lag_s) * sample_rate_hz))
     seg = n // n_segments
     if max_lag < 1 or seg < 4 * max_lag + 16:
-        raise ValueError(f"record of {n} samples is too short: each of {n_segments} pieces needs more than {4 * max_lag + 16} samples for lags up to {max_lag}")
+        raise IdentificationError(f"record of {n} samples is too short: each of {n_segments} pieces needs more than {4 * max_lag + 16} samples for lags up to {max_lag}")
     lag = _peak_lag(u, y, max_lag)
     if abs(lag) >= max_lag:  # the correlation still rises at the edge: a slow response's lag, not a dead time
-        raise ValueError(f"the cross-correlation peaks at the edge of the lag range (±{max_lag / sample_rate_hz:g} s): "
-                         "no dead time inside it")
+        raise IdentificationError(f"the cross-correlation peaks at the edge of the lag range (±{max_lag / sample_rate_hz:g} s): "
+                                  "no dead time inside it")
     pieces = np.array([_peak_lag(u[i * seg : (i + 1) * seg], y[i * seg : (i + 1) * seg], max_lag) for i in range(n_segments)])
     std = float(np.std(pieces, ddof=1) / np.sqrt(n_segments)) / sample_rate_hz
     half = float(stats.t.ppf(0.5 + confidence / 2, n_segments - 1)) * std
@@ -135,7 +136,7 @@ def phase_slope_delay(
     _check_confidence(confidence)
     sel = gate(frf, min_coherence, band_hz=band_hz)
     if len(sel.freq_hz) < 3:
-        raise ValueError(f"phase slope needs at least 3 coherent points, got {len(sel.freq_hz)}")
+        raise IdentificationError(f"phase slope needs at least 3 coherent points, got {len(sel.freq_hz)}")
     h = sel.h
     if rational is not None:
         h = h / TfModel(rational.num, rational.den, 0.0).freq_response(sel.freq_hz)

@@ -10,6 +10,10 @@ The rig logs the *command* it held between samples (zero-order hold). With
 ``(1 − e^{−jωT})/(jωT)`` so that the result is the continuous plant seen by
 the held signal: without it, a fit would report the hold's half-sample lag
 as extra delay.
+
+What the data cannot give (no excitation, no coherent point, a window too short)
+raises ``rig.errors.IdentificationError`` (a ``ValueError``); bad arguments, a
+plain ``ValueError``.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ import numpy as np
 from scipy import signal
 
 from identification.sinestream import demodulate, sine_fit
+from rig.errors import IdentificationError
 
 
 @dataclass(frozen=True, eq=False)
@@ -62,7 +67,7 @@ class Frf:
         """The points where boolean ``mask`` is true."""
         mask = np.asarray(mask, dtype=bool)
         if not mask.any():
-            raise ValueError("selection leaves no frequency point")
+            raise IdentificationError("selection leaves no frequency point")
         return Frf(self.freq_hz[mask], self.h[mask], self.coherence[mask], self.h_std[mask], self.method)
 
 
@@ -74,7 +79,7 @@ def gate(frf: Frf, min_coherence: float = 0.8, *, band_hz: tuple[float, float] |
     if band_hz is not None:
         mask &= (frf.freq_hz >= band_hz[0]) & (frf.freq_hz <= band_hz[1])
     if not mask.any():
-        raise ValueError(f"no frequency point has coherence >= {min_coherence} (max {frf.coherence.max():.3f})" + (f" in {band_hz} Hz" if band_hz else ""))
+        raise IdentificationError(f"no frequency point has coherence >= {min_coherence} (max {frf.coherence.max():.3f})" + (f" in {band_hz} Hz" if band_hz else ""))
     return frf.select(mask)
 
 
@@ -127,7 +132,7 @@ def stepped_sine_frf(
     transient, then the longest whole number of periods that fits is
     demodulated. Coherence is the fraction of the output's variance explained
     by the sinusoid at the excitation frequency (1 for a noise-free linear
-    plant; harmonics, drift and noise lower it). Raises ``ValueError`` when a
+    plant; harmonics, drift and noise lower it). Raises ``IdentificationError`` when a
     segment holds less than one period after settling, or when the input's
     amplitude at the frequency is below ``min_input_snr`` times its residual.
     """
@@ -140,19 +145,19 @@ def stepped_sine_frf(
     freqs, hs, coh, std = [], [], [], []
     for seg in sorted((SineSegment(*s) if not isinstance(s, SineSegment) else s for s in segments), key=lambda s: s.freq_hz):
         if seg.freq_hz <= 0:
-            raise ValueError(f"segment frequency must be positive, got {seg.freq_hz} Hz")
+            raise IdentificationError(f"segment frequency must be positive, got {seg.freq_hz} Hz")
         t0 = seg.t_start_s + max(settle_s, settle_periods / seg.freq_hz)
         n_periods = np.floor((seg.t_stop_s - t0) * seg.freq_hz + 1e-9)
         if n_periods < 1:
-            raise ValueError(f"segment at {seg.freq_hz} Hz: less than one whole period left after settling ({seg.t_stop_s - t0:.4g} s)")
+            raise IdentificationError(f"segment at {seg.freq_hz} Hz: less than one whole period left after settling ({seg.t_stop_s - t0:.4g} s)")
         inside = (t >= t0 - 1e-12) & (t < t0 + n_periods / seg.freq_hz - 1e-9)
         n = int(inside.sum())
         if n < 4:
-            raise ValueError(f"segment at {seg.freq_hz} Hz: only {n} samples in {n_periods:.0f} whole periods")
+            raise IdentificationError(f"segment at {seg.freq_hz} Hz: only {n} samples in {n_periods:.0f} whole periods")
         fu = sine_fit(t[inside], u[inside], seg.freq_hz)
         fy = sine_fit(t[inside], y[inside], seg.freq_hz)
         if abs(fu.amplitude) <= min_input_snr * fu.residual_std * np.sqrt(4.0 / n) or abs(fu.amplitude) == 0:
-            raise ValueError(f"no excitation at {seg.freq_hz} Hz: input amplitude {abs(fu.amplitude):.3g} is not above its noise")
+            raise IdentificationError(f"no excitation at {seg.freq_hz} Hz: input amplitude {abs(fu.amplitude):.3g} is not above its noise")
         point = demodulate(t[inside], u[inside], y[inside], seg.freq_hz)
         freqs.append(seg.freq_hz)
         hs.append(point.h)
@@ -161,9 +166,9 @@ def stepped_sine_frf(
         # each LS sinusoid coefficient has variance 2σ²/N, so E|Δc|² = 4σ²/N
         std.append(np.sqrt(4.0 * (fy.residual_std**2 + abs(point.h) ** 2 * fu.residual_std**2) / n) / abs(fu.amplitude))
     if not freqs:
-        raise ValueError("no segments given")
+        raise IdentificationError("no segments given")
     if len(set(freqs)) != len(freqs):
-        raise ValueError("two segments share one frequency; merge them or drop one")
+        raise IdentificationError("two segments share one frequency; merge them or drop one")
     freqs_a = np.array(freqs)
     corr = _hold_correction(freqs_a, input_hold, period)
     return Frf(freqs_a, np.array(hs) / corr, np.array(coh), np.array(std) / np.abs(corr), "stepped-sine")
@@ -175,7 +180,7 @@ def _welch_setup(n: int, sample_rate_hz: float, nperseg: int | None, noverlap: i
     if nperseg is None:
         nperseg = min(n, max(256, int(2 ** np.floor(np.log2(max(n // 8, 1))))))
     if nperseg < 16 or nperseg > n:
-        raise ValueError(f"record of {n} samples is too short for segments of {nperseg} samples (need at least 16 and at most the record)")
+        raise IdentificationError(f"record of {n} samples is too short for segments of {nperseg} samples (need at least 16 and at most the record)")
     if noverlap is None:
         noverlap = nperseg // 2
     return nperseg, noverlap
@@ -185,7 +190,7 @@ def _band(f: np.ndarray, sample_rate_hz: float, max_freq_hz: float | None) -> np
     top = 0.1 * sample_rate_hz if max_freq_hz is None else float(max_freq_hz)
     keep = (f > 0) & (f <= top)
     if not keep.any():
-        raise ValueError(f"no frequency bin between 0 and max_freq_hz = {top} Hz; use longer segments")
+        raise IdentificationError(f"no frequency bin between 0 and max_freq_hz = {top} Hz; use longer segments")
     return keep
 
 
@@ -224,7 +229,7 @@ def broadband_frf(
     if u.shape != y.shape or u.ndim != 1:
         raise ValueError(f"u and y must be 1-D of equal length, got {u.shape} and {y.shape}")
     if np.ptp(u) == 0:
-        raise ValueError("input is constant: no excitation at any frequency")
+        raise IdentificationError("input is constant: no excitation at any frequency")
     if estimator not in ("H1", "H2"):
         raise ValueError(f"estimator must be 'H1' or 'H2', got {estimator!r}")
     nperseg, noverlap = _welch_setup(len(u), sample_rate_hz, nperseg, noverlap)
@@ -278,7 +283,7 @@ def closed_loop_frf(
     if not (r.shape == u.shape == y.shape and r.ndim == 1):
         raise ValueError(f"r, u, y must be 1-D of equal length, got {r.shape}, {u.shape}, {y.shape}")
     if np.ptp(r) == 0:
-        raise ValueError("reference is constant: no excitation at any frequency")
+        raise IdentificationError("reference is constant: no excitation at any frequency")
     nperseg, noverlap = _welch_setup(len(r), sample_rate_hz, nperseg, noverlap)
     f, prr = _spectra(r, r, sample_rate_hz, nperseg, noverlap)
     _, puu = _spectra(u, u, sample_rate_hz, nperseg, noverlap)
@@ -329,14 +334,14 @@ def multisine_frf(
     loop, the feedback of noise average out). The spread over periods is the
     noise: coherence ``|Ȳ|² / (|Ȳ|² + s_Y²)`` (1 for a noise-free linear plant
     in steady state), ``h_std = sqrt((s_Y² + |H|² s_U²) / P) / |Ū|``. Needs at
-    least two periods; raises ``ValueError`` when a period has too few samples
+    least two periods; raises ``IdentificationError`` when a period has too few samples
     or a line no excitation.
     """
     t, u, y = (np.asarray(a, dtype=float) for a in (t, u, y))
     if not (t.shape == u.shape == y.shape and t.ndim == 1):
         raise ValueError(f"t, u, y must be 1-D of equal length, got {t.shape}, {u.shape}, {y.shape}")
     if periods < 2:
-        raise ValueError("a multisine FRF needs at least two periods (their spread is the noise estimate)")
+        raise IdentificationError("a multisine FRF needs at least two periods (their spread is the noise estimate)")
     freqs = np.sort(np.asarray(lines_hz, dtype=float))
     sample_period = _sample_period(t)
     amps_u, amps_y = [], []
@@ -344,13 +349,13 @@ def multisine_frf(
         a = t_start_s + p * period_s
         inside = (t >= a - 1e-9) & (t < a + period_s - 1e-9)
         if inside.sum() < 2 * len(freqs) + 1:
-            raise ValueError(f"period {p} holds {int(inside.sum())} samples; {2 * len(freqs) + 1} are needed for {len(freqs)} lines")
+            raise IdentificationError(f"period {p} holds {int(inside.sum())} samples; {2 * len(freqs) + 1} are needed for {len(freqs)} lines")
         amps_u.append(_line_amplitudes(t[inside], u[inside], freqs))
         amps_y.append(_line_amplitudes(t[inside], y[inside], freqs))
     cu, cy = np.array(amps_u), np.array(amps_y)
     mu, my = cu.mean(axis=0), cy.mean(axis=0)
     if np.any(np.abs(mu) == 0):
-        raise ValueError("a multisine line has no excitation in the input")
+        raise IdentificationError("a multisine line has no excitation in the input")
     var_u = np.sum(np.abs(cu - mu) ** 2, axis=0) / (periods - 1)
     var_y = np.sum(np.abs(cy - my) ** 2, axis=0) / (periods - 1)
     h = my / mu

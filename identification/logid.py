@@ -21,7 +21,7 @@ from identification.logsignals import paths, signals
 from identification.sweep_log import SweepRecord, is_sweep_log, sweep_frf, sweep_record
 from identification.tffit import TfFit, fit_tf, select_order
 from identification.validation import nrmse_fit_percent, simulate
-from rig.errors import LogError
+from rig.errors import IdentificationError, LogError
 from rig.logread import Log
 
 #: default model order (zeros, poles): seed 003's b / (s² + a1 s + a2)
@@ -47,7 +47,7 @@ def parse_order(text: str) -> tuple[int, int] | None:
 def _coherent(frf: Frf, min_coherence: float, what: str) -> Frf:
     try:
         return gate(frf, min_coherence)
-    except ValueError as exc:
+    except IdentificationError as exc:
         raise LogError(f"{what}: {exc}") from None
 
 
@@ -56,7 +56,8 @@ def fit_model(frf: Frf, order: tuple[int, int] | None, *, fit_delay: bool, min_c
 
     Returns the fit and, for automatic selection, the candidates
     ``(n_poles, n_zeros, bic, stable)``. The delay is fitted when ``fit_delay``,
-    else fixed at 0. Raises ``LogError`` naming ``what`` when too few points are coherent.
+    else fixed at 0. Raises ``LogError`` naming ``what`` when too few points are coherent for the model
+    (an ``IdentificationError`` of the fit; any other error, a bug or a bad argument, propagates).
     """
     points = _coherent(frf, min_coherence, what)
     delay: float | str = "fit" if fit_delay else 0.0
@@ -65,7 +66,7 @@ def fit_model(frf: Frf, order: tuple[int, int] | None, *, fit_delay: bool, min_c
             selection = select_order(points, max_poles=4, delay=delay)
             return selection.best, selection.candidates
         return fit_tf(points, order[1], order[0], delay=delay), None
-    except ValueError as exc:
+    except IdentificationError as exc:
         raise LogError(f"{what}: {exc}") from None
 
 
@@ -258,7 +259,7 @@ def delay_report(log: Log, *, order: tuple[int, int] | None = SEED_ORDER, min_co
             frf = broadband_frf(sig.u, sig.y, sig.sample_rate_hz)
             fit, _ = fit_model(frf, order, fit_delay=True, min_coherence=min_coherence, what=f"{ufield} → {yfield}")
             estimates = path_delays(frf, fit, min_coherence=min_coherence, u=sig.u, y=sig.y, sample_rate_hz=sig.sample_rate_hz)
-        except (ValueError, LogError) as exc:
+        except (IdentificationError, LogError) as exc:
             skipped.append({"input": ufield, "output": yfield, "reason": str(exc)})
             continue
         results.append(_path_entry(ufield, yfield, "broadband-H1", estimates))

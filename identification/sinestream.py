@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rig.errors import IdentificationError
+
 
 @dataclass(frozen=True)
 class FrfPoint:
@@ -45,7 +47,7 @@ def sine_fit(t: np.ndarray, x: np.ndarray, freq_hz: float) -> SineFit:
     if t.shape != x.shape or t.ndim != 1:
         raise ValueError(f"t and x must be 1-D arrays of equal length, got shapes {t.shape} and {x.shape}")
     if len(t) < 4:
-        raise ValueError(f"window at {freq_hz} Hz has {len(t)} samples; at least 4 are needed")
+        raise IdentificationError(f"window at {freq_hz} Hz has {len(t)} samples; at least 4 are needed")
     basis = np.column_stack([np.ones_like(t), np.cos(w * t), np.sin(w * t)])
     coef, *_ = np.linalg.lstsq(basis, x, rcond=None)
     residual = x - basis @ coef
@@ -58,5 +60,5 @@ def demodulate(t: np.ndarray, u: np.ndarray, y: np.ndarray, freq_hz: float) -> F
     cu = sine_fit(t, u, freq_hz).amplitude
     cy = sine_fit(t, y, freq_hz).amplitude
     if cu == 0:
-        raise ValueError(f"no excitation at {freq_hz} Hz in the recorded window")
+        raise IdentificationError(f"no excitation at {freq_hz} Hz in the recorded window")
     return FrfPoint(freq_hz=freq_hz, h=cy / cu, u_amplitude=abs(cu), y_amplitude=abs(cy), samples=len(t))

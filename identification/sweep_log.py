@@ -30,7 +30,7 @@ import numpy as np
 
 from identification.frf import Frf, SineSegment, broadband_frf, closed_loop_frf, hold_response, multisine_frf, stepped_sine_frf
 from identification.logsignals import COMMANDS, SENSORS, common_times_ns, experiment_of, field_for, pick
-from rig.errors import LogError
+from rig.errors import IdentificationError, LogError
 from rig.logread import Log
 
 RECORD = "/experiment/sweep"
@@ -168,14 +168,15 @@ def sweep_frf(record: SweepRecord) -> tuple[Frf, Frf]:
     """FRFs with coherence over the complete windows: as sampled (hold lag included) and of the plant.
 
     The plant FRF has the command's zero-order hold divided out (the
-    continuous plant, for fitting). Raises ``LogError`` when no window is complete.
+    continuous plant, for fitting). Raises ``LogError`` when no window is complete or the estimator finds
+    nothing to estimate in them (an ``IdentificationError``: no excitation, a window too short).
     """
     windows = record.complete_windows()
     if not windows:
         raise LogError(f"no complete recorded window in this sweep log ({len(record.windows)} planned, log ends at {record.t[-1]:.4g} s)")
     try:
         sampled = _sampled_frf(record, windows)
-    except ValueError as exc:
+    except IdentificationError as exc:
         raise LogError(f"sweep log: {exc}") from None
     hold = hold_response(sampled.freq_hz, record.sample_period_s)
     plant = Frf(sampled.freq_hz, sampled.h / hold, sampled.coherence, sampled.h_std / np.abs(hold), sampled.method)

@@ -19,6 +19,7 @@ from scipy.optimize import least_squares
 
 from identification.frf import Frf
 from identification.model import SecondOrder, TfModel
+from rig.errors import IdentificationError
 
 _SK_ITERATIONS = 8
 
@@ -74,7 +75,7 @@ def _weights(frf: Frf, weights: np.ndarray | None) -> np.ndarray:
         if w.shape != frf.h.shape or np.any(w < 0) or not np.all(np.isfinite(w)):
             raise ValueError("weights must be finite, non-negative and one per frequency point")
     if np.count_nonzero(w) == 0:
-        raise ValueError("every frequency point has zero weight (no coherent data)")
+        raise IdentificationError("every frequency point has zero weight (no coherent data)")
     return w
 
 
@@ -116,7 +117,7 @@ def fit_tf(
     ``delay="fit"`` estimates τ ≥ 0 [s] (searched up to ``max_delay_s``,
     default ``20/ω_max``, a grid then joint refinement); a number fixes τ [s].
     ``weights`` (one per point) override the default ``1/h_std``. Needs more
-    real data (2 per point) than parameters; raises ``ValueError`` otherwise.
+    real data (2 per point) than parameters; raises ``IdentificationError`` otherwise.
     """
     if n_poles < 1 or n_zeros < 0 or n_zeros > n_poles:
         raise ValueError(f"need n_poles >= 1 and 0 <= n_zeros <= n_poles, got {n_poles}, {n_zeros}")
@@ -127,7 +128,7 @@ def fit_tf(
     used = w > 0
     n_par = n_poles + n_zeros + 1 + int(fit_delay)
     if 2 * int(used.sum()) <= n_par:
-        raise ValueError(f"{int(used.sum())} weighted frequency points are too few for {n_par} parameters")
+        raise IdentificationError(f"{int(used.sum())} weighted frequency points are too few for {n_par} parameters")
     omega = frf.omega_rad_s[used]
     h, w = frf.h[used], w[used]
     w0 = float(np.exp(np.mean(np.log(omega))))
@@ -236,7 +237,7 @@ def select_order(
                 continue
             fits.append(fit_tf(frf, n, m, delay=delay, max_delay_s=max_delay_s, weights=weights))
     if not fits:
-        raise ValueError("too few frequency points for any model order")
+        raise IdentificationError("too few frequency points for any model order")
     stable = [f for f in fits if f.stable]
     best = min(stable or fits, key=lambda f: f.bic)
     return OrderSelection(best, tuple((f.n_poles, f.n_zeros, f.bic, f.stable) for f in fits))

@@ -30,6 +30,17 @@ class LogError(RigError):
     """A log file is missing, not an MCAP file, or lacks what a command needs."""
 
 
+class IdentificationError(RigError, ValueError):
+    """The data cannot give what an estimator was asked for: no coherent point, fewer points than the model has
+    parameters, no excitation, a record or window too short for the analysis.
+
+    Raised by the pure estimators (``identification.frf``, ``sinestream``, ``tffit``, ``delay``) in place of a plain
+    ``ValueError``, which it still is for their other callers. ``identification.logid`` and ``sweep_log`` (``rig
+    identify``, ``rig delay``) turn this class alone into a one-line message naming the log and path, so any other
+    ``ValueError`` there (a bug, a bad argument) stays a traceback.
+    """
+
+
 class OutputError(RigError):
     """An output file cannot be written where asked: it exists, its folder is missing, or the write failed.
 

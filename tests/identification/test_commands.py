@@ -11,7 +11,10 @@ from scipy.io import loadmat
 from identification.synthlog import write_log
 
 from identification.export import to_control
+from identification.logid import delay_report, identify_sweep
 from identification.model import TfModel
+from rig import logread
+from rig.errors import LogError, RigError
 from tests.conftest import HELICOPTER, ROOT, run_cli, run_cli_json
 
 REFERENCE = ROOT / "logs" / "helicopter-sweep.mcap"
@@ -72,6 +75,24 @@ def test_an_unstable_fit_of_the_open_loop_reference_sweep_is_refused_naming_its_
     assert code == 2 and not out and len(err.strip().splitlines()) == 1
     assert f"{REFERENCE}: motor_V → elevation_rad: the 0/4 fit is refused: its unstable pole at +0.04" in err
     assert "±16.1j rad/s" in err and "1727-s record" in err and "fit fewer poles with --order" in err
+
+
+def test_a_bug_under_identify_or_delay_is_a_traceback_not_a_message_about_the_log(tmp_path):
+    """Only what the data cannot give (``IdentificationError``) becomes a one-line ``LogError``. An order no parser
+    lets through — a caller's bug — failed inside the fit with a plain ``ValueError``, and both catches turned it into
+    a message about the log: identify blamed the reference log's path, delay said no path had coherent excitation."""
+    log = logread.read(REFERENCE)
+    with pytest.raises(LogError, match=r"motor_V → elevation_rad: no frequency point has coherence >= 1\.0"):
+        identify_sweep(log, min_coherence=1.0)  # the data: still one line naming the path
+    with pytest.raises(ValueError, match=r"need n_poles >= 1 and 0 <= n_zeros <= n_poles, got 2, 3") as bug:
+        identify_sweep(log, order=(3, 2))
+    assert not isinstance(bug.value, RigError)
+    rng = np.random.default_rng(5)
+    u = np.repeat(rng.choice([-0.5, 0.5], 1000), 2)
+    write_log(tmp_path / "prbs.mcap", np.arange(len(u)) / 100.0, u, np.roll(u, 3), experiment={"name": "prbs"}, excitation={"value": u}, rate_hz=100.0)
+    with pytest.raises(ValueError, match=r"need n_poles >= 1 and 0 <= n_zeros <= n_poles, got 2, 3") as bug:
+        delay_report(logread.read(tmp_path / "prbs.mcap"), order=(3, 2))
+    assert not isinstance(bug.value, RigError)
 
 
 @pytest.fixture(scope="module")
