@@ -51,19 +51,21 @@ def _coherent(frf: Frf, min_coherence: float, what: str) -> Frf:
         raise LogError(f"{what}: {exc}") from None
 
 
-def fit_model(frf: Frf, order: tuple[int, int] | None, *, fit_delay: bool, min_coherence: float = 0.8, what: str = "path") -> tuple[TfFit, tuple | None]:
+def fit_model(frf: Frf, order: tuple[int, int] | None, *, fit_delay: bool, min_coherence: float = 0.8, what: str = "path",
+              horizon_s: float | None = None) -> tuple[TfFit, tuple | None]:
     """Fit the coherent points of ``frf``: ``order`` = (zeros, poles), or None to select by BIC (up to 4 poles).
 
     Returns the fit and, for automatic selection, the candidates
     ``(n_poles, n_zeros, bic, stable)``. The delay is fitted when ``fit_delay``,
-    else fixed at 0. Raises ``LogError`` naming ``what`` when too few points are coherent for the model
+    else fixed at 0. ``horizon_s`` [s]: the record the selection's stability is judged over (``select_order``).
+    Raises ``LogError`` naming ``what`` when too few points are coherent for the model
     (an ``IdentificationError`` of the fit; any other error, a bug or a bad argument, propagates).
     """
     points = _coherent(frf, min_coherence, what)
     delay: float | str = "fit" if fit_delay else 0.0
     try:
         if order is None:
-            selection = select_order(points, max_poles=4, delay=delay)
+            selection = select_order(points, max_poles=4, delay=delay, horizon_s=horizon_s)
             return selection.best, selection.candidates
         return fit_tf(points, order[1], order[0], delay=delay), None
     except IdentificationError as exc:
@@ -136,7 +138,8 @@ def identify_sweep(log: Log, *, order: tuple[int, int] | None = SEED_ORDER, fit_
     record = sweep_record(log, target)
     frf, frf_plant = sweep_frf(record)
     what = f"{log.path}: {record.input_field} → {record.output_field}"
-    fit, candidates = fit_model(frf_plant, order, fit_delay=fit_delay, min_coherence=min_coherence, what=what)
+    fit, candidates = fit_model(frf_plant, order, fit_delay=fit_delay, min_coherence=min_coherence, what=what,
+                                horizon_s=record.duration_s)
     unstable = fit.model.unstable_poles(record.duration_s)
     if unstable and not (record.closed_loop and record.target == "plant"):
         pole = _least_stable(unstable)

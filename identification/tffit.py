@@ -222,11 +222,15 @@ def select_order(
     delay: float | str = "fit",
     max_delay_s: float | None = None,
     weights: np.ndarray | None = None,
+    horizon_s: float | None = None,
 ) -> OrderSelection:
     """Fit every strictly proper order up to ``max_poles`` and keep the lowest BIC among stable fits.
 
-    Falls back to the lowest BIC overall when no candidate is stable. Other
-    arguments as ``fit_tf``; candidates with too few points are skipped.
+    Stable means every pole in the left half-plane, or with ``horizon_s`` [s] (the record a fit is validated on) no
+    pole that grows e-fold within it (``TfModel.unstable_poles``): a fitted integrator lands on either side of 0, and
+    a record that long cannot tell the two apart. Falls back to the lowest BIC overall when no candidate is stable.
+    Other arguments as ``fit_tf``; candidates with too few points are skipped. The candidates' ``stable`` is the
+    strict left-half-plane one either way.
     """
     if max_poles < 1:
         raise ValueError("max_poles must be at least 1")
@@ -238,6 +242,6 @@ def select_order(
             fits.append(fit_tf(frf, n, m, delay=delay, max_delay_s=max_delay_s, weights=weights))
     if not fits:
         raise IdentificationError("too few frequency points for any model order")
-    stable = [f for f in fits if f.stable]
+    stable = [f for f in fits if (f.stable if horizon_s is None else not f.model.unstable_poles(horizon_s))]
     best = min(stable or fits, key=lambda f: f.bic)
     return OrderSelection(best, tuple((f.n_poles, f.n_zeros, f.bic, f.stable) for f in fits))

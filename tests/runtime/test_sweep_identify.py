@@ -144,6 +144,11 @@ def test_an_integrator_is_validated_not_refused_as_unstable(tmp_path, capsys) ->
     model = ident["model"]
     assert model["fit_percent"] > 95 and not model["unstable"] and model["unstable_poles_rad_s"] == []
     assert abs(model["params"]["a2"]) < 1e-3 and model["params"]["a1"] == pytest.approx(0.5, rel=0.01)
+    # --order auto judges stability over the record too: every candidate's integrator lands a hair right of 0, so the
+    # strict test (every pole left of 0) found none stable and fell back to the lowest BIC, a 2/4 fit with a pair at
+    # +0.55 ± 1.19j, refused; now a candidate that the record cannot tell from stable is chosen and scored
+    auto = run_cli_json(capsys, "identify", tmp_path / "sweep.mcap", "--order", "auto")["model"]
+    assert auto["fit_percent"] > 95 and not auto["unstable"]
 
 
 @pytest.mark.parametrize("excitation", sorted(LINEAR_EXCITATIONS))
