@@ -50,6 +50,7 @@ RAW_FIELDS = {
     "seq": ("integer", "MAVLink sequence number"),
     "data": ("array", "105: acc x,y,z [m/s²], gyro x,y,z [rad/s], mag x,y,z [gauss]; 31: q w,x,y,z, rates x,y,z [rad/s]"),
 }
+SAMPLE_COUNTS = {codec.MSG_HIGHRES_IMU: "imu_samples", codec.MSG_ATTITUDE_QUATERNION: "attitude_samples"}  # health.extra key by msgid
 
 
 @dataclass(frozen=True)
@@ -204,10 +205,18 @@ class MavlinkFcDevice(StreamingDevice):
             self.events.report("warning", "heartbeat_lost", f"no HEARTBEAT from the flight controller for {(now - last) / 1e9:.1f} s")
 
     def poll(self) -> list[DeviceSample]:
-        """The HIGHRES_IMU and ATTITUDE_QUATERNION samples that arrived since the last poll, oldest first."""
-        return self._receive(self.transport.read(0))
+        """The HIGHRES_IMU and ATTITUDE_QUATERNION samples that arrived since the last poll, oldest first.
+
+        Only these are counted in ``health.samples`` (``imu_samples``, ``attitude_samples``): what ``open()`` decodes
+        while it waits for the heartbeat and the ACKs is handshake traffic, never delivered to the run.
+        """
+        samples = self._receive(self.transport.read(0))
+        for sample in samples:
+            self._counts[SAMPLE_COUNTS[sample.raw["msgid"]]] += 1
+        return samples
 
     def _receive(self, data: bytes) -> list[DeviceSample]:
+        """Decode ``data``: the finite samples from the FC (heartbeats, ACKs and faults are noted, not returned)."""
         if data:
             self.codec.receive_data(data)
         samples = []
@@ -235,7 +244,6 @@ class MavlinkFcDevice(StreamingDevice):
 
     def _imu(self, m: Any) -> DeviceSample:
         t = self._clock_ns()
-        self._counts["imu_samples"] += 1
         data = [m.xacc, m.yacc, m.zacc, m.xgyro, m.ygyro, m.zgyro, m.xmag, m.ymag, m.zmag]
         values = {f"{self.name}.{quantity}_{axis}": float(data[3 * k + i])
                   for k, quantity in enumerate(("accel", "gyro", "mag")) for i, axis in enumerate(AXES)}
@@ -243,7 +251,6 @@ class MavlinkFcDevice(StreamingDevice):
 
     def _attitude(self, m: Any) -> DeviceSample:
         t = self._clock_ns()
-        self._counts["attitude_samples"] += 1
         data = [m.q1, m.q2, m.q3, m.q4, m.rollspeed, m.pitchspeed, m.yawspeed]
         values = {f"{self.name}.q_{c}": float(v) for c, v in zip("wxyz", data)}
         return DeviceSample(t, m.time_boot_ms * 1_000_000, values, self._raw(t, m.time_boot_ms * 1_000_000, m, data))

@@ -28,7 +28,7 @@ from drivers.sim_world import SimWorld
 from drivers.transport import LoopbackLink, wait_readable
 from drivers.udp import UdpTransport
 from plants.rotations import quat_to_matrix
-from rig import config
+from rig import config, logread
 from rig.clock import VirtualClock, WallClock
 from rig.errors import ConfigError, DeviceError
 from tests.conftest import ROOT, fuzz_examples, run_cli_json, stall_tolerant
@@ -230,6 +230,21 @@ def test_requested_rates_are_what_arrives(imu_hz: float, attitude_hz: float) -> 
     assert health.extra["heartbeats"] >= 3 and device.awaiting() is False
 
 
+def test_samples_are_what_poll_delivered_not_what_the_handshake_read() -> None:
+    """An FC streams its default telemetry from power-up (the emulator's 50 + 50 Hz, as PX4 and ArduPilot do), so
+    open() decodes samples while it waits for the HEARTBEAT and the ACKs; they are never delivered and do not count."""
+    clock, _, emulator, device = fc_pair()
+    clock.sleep_until_ns(500_000_000)  # the host opens the port 0.5 s after the FC booted: that stream is waiting
+    streamed = emulator.sent[codec.MSG_HIGHRES_IMU] + emulator.sent[codec.MSG_ATTITUDE_QUATERNION]
+    assert streamed > 40  # what open() will read
+    device.open()
+    delivered = run_for(clock, device, 1.0)
+    imu = sum(s.raw["msgid"] == codec.MSG_HIGHRES_IMU for s in delivered)
+    health = device.health
+    assert health.samples == len(delivered) and imu == pytest.approx(100, abs=1)  # 1 s at the requested 100 Hz
+    assert health.extra["imu_samples"] == imu and health.extra["attitude_samples"] == len(delivered) - imu
+
+
 def test_imu_and_attitude_are_the_plant_truth_in_si() -> None:
     clock, world, _, device = fc_pair()
     device.open()
@@ -325,6 +340,7 @@ def test_hold_runs_on_the_fc(capsys, tmp_path, backend) -> None:
     fc = result["device_stats"]["imu"]
     assert fc["parse_errors"] == fc["crc_errors"] == fc["out_of_order"] == fc["extra"]["dropped"] == 0
     assert fc["extra"]["imu_samples"] > 290 and fc["commands"] == result["cycles"]
+    assert fc["samples"] == len(logread.read(tmp_path / "hold.mcap").channel("/devices/imu/sample").times_ns())  # what it logged
     if backend == "lockstep":  # exact receive times: what is left is ATTITUDE_QUATERNION's whole-ms stamp
         # (both streams stamp the time they describe; the attitude's at its send time gave 14 142 µs)
         assert fc["clock"]["jitter_us"] < 500
