@@ -19,7 +19,7 @@ device has a clock, the device time.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal, Protocol
 
@@ -193,17 +193,49 @@ def stale_limit_s(rate_hz: float | None, loop_rate_hz: float, timeout_ms: float,
     return max(5.0 / (rate_hz or loop_rate_hz), timeout_ms / 1000.0)
 
 
-def check_serial_stream(rig: Any, name: str, key: str, rate_hz: float, frame_bytes: int, frame: str) -> None:
-    """Refuse a stream that device ``name``'s serial link cannot carry: ``rate_hz`` [Hz] frames of at least
-    ``frame_bytes`` [bytes] (``frame`` names them in the message) against the link's byte rate, ``baud`` [bit/s] / 10 (8N1).
+@dataclass(frozen=True)
+class SerialStream:
+    """Frames one end of a serial link sends: ``rate_hz`` [Hz] frames of ``frame_bytes`` [bytes] (``frame`` names them
+    in messages); ``key`` is the dotted rig key that sets the rate ('' for a fixed rate, such as a heartbeat)."""
 
-    Raises ``ConfigError`` naming ``devices.NAME.KEY`` and the highest rate that fits; other transports pass.
+    rate_hz: float
+    frame_bytes: int
+    frame: str
+    key: str = ""
+
+    @property
+    def bytes_per_s(self) -> float:
+        """The stream's load [bytes/s]."""
+        return self.rate_hz * self.frame_bytes
+
+    def __str__(self) -> str:
+        return f"{self.rate_hz:g} Hz × {self.frame_bytes}-byte {self.frame}"
+
+
+def check_serial_link(rig: Any, name: str, streams: Sequence[SerialStream]) -> None:
+    """Refuse what one end of device ``name``'s serial link cannot send: ``streams`` together against the link's byte
+    rate, ``baud`` [bit/s] / 10 (8N1; each direction of a serial line carries that much).
+
+    Raises ``ConfigError`` naming the key of the keyed stream with the largest share and the highest rate of it that
+    fits beside the others as configured; other transports pass.
     """
     device = rig.devices[name]
     if device.transport != "serial":
         return
-    most_hz = device.baud / SERIAL_BITS_PER_BYTE / frame_bytes
-    if rate_hz > most_hz:
-        raise ConfigError(f"devices.{name}.{key}", f"{rate_hz:g} Hz × {frame_bytes}-byte {frame} needs "
-                                                   f"{rate_hz * frame_bytes * SERIAL_BITS_PER_BYTE:g} bit/s, more than the serial link's "
-                                                   f"{device.baud} baud: at most {most_hz:.4g} Hz ({SERIAL_BITS_PER_BYTE} bits per byte, 8N1)")
+    capacity = device.baud / SERIAL_BITS_PER_BYTE
+    need = sum(s.bytes_per_s for s in streams)
+    if need <= capacity:
+        return
+    worst = max((s for s in streams if s.key), key=lambda s: s.bytes_per_s)
+    others = sum(s.bytes_per_s for s in streams if s is not worst)
+    most_hz = max(0.0, (capacity - others) / worst.frame_bytes)
+    raise ConfigError(worst.key, f"{' + '.join(map(str, streams))} need{'s' if len(streams) == 1 else ''} "
+                                 f"{need * SERIAL_BITS_PER_BYTE:.0f} bit/s, more than the serial link's {device.baud} baud: "
+                                 f"at most {most_hz:.4g} Hz ({SERIAL_BITS_PER_BYTE} bits per byte, 8N1)")
+
+
+def check_serial_stream(rig: Any, name: str, key: str, rate_hz: float, frame_bytes: int, frame: str) -> None:
+    """Refuse a stream that device ``name``'s serial link cannot carry: ``rate_hz`` [Hz] frames of at least
+    ``frame_bytes`` [bytes] (``frame`` names them in the message), the link's only traffic that way
+    (``check_serial_link``, naming ``devices.NAME.KEY``)."""
+    check_serial_link(rig, name, [SerialStream(rate_hz, frame_bytes, frame, f"devices.{name}.{key}")])

@@ -234,6 +234,13 @@ def control_to_us(control: float) -> float:
     return PULSE_MIN_US + (c + 1.0) * (PULSE_MAX_US - PULSE_MIN_US) / 2.0
 
 
+def frame_bytes(message: Message, signed: bool = False) -> int:
+    """Bytes of ``message`` on the wire as this codec sends it: a MAVLink 2 frame (10-byte header, the payload less its
+    trailing zero bytes, which MAVLink 2 trims, 2-byte CRC) and a 13-byte signature when ``signed``. The host and the FC
+    here speak MAVLink 2 only (signing needs it; a MAVLink 1 frame would carry 8 bytes of framing and the whole payload)."""
+    return len(MavlinkCodec(1, 1, bytes(KEY_BYTES) if signed else None).encode(message))
+
+
 def interval_us(rate_hz: float) -> int:
     """SET_MESSAGE_INTERVAL's interval [µs] for ``rate_hz`` [Hz]."""
     return round(1e6 / rate_hz)

@@ -20,6 +20,17 @@ rest of the rig. Commands: ``motor1`` … ``motor<motors>`` [µs, 1000–2000, s
 1000], sent every cycle as SET_ACTUATOR_CONTROL_TARGET controls 0 … n−1 (the
 mapping and the choice of message: ``drivers.mavlink_fc.codec``). The
 command channels are not prefixed: they are the plant's ESC inputs.
+
+Link capacity: when the rig loads, what each end sends a second over a
+``serial`` transport (``link_streams``: the frames as the codec encodes them)
+must fit ``baud`` / 10 bytes/s, else a one-line ``ConfigError`` names the rate
+key of the largest stream (``imu_rate_hz``, ``attitude_rate_hz``, or the loop's
+``rate_hz`` for the commands) and the highest rate of it that fits. The check
+applies to the configured baud whatever the port: an FC on USB CDC ignores the
+baud, but a path does not tell a CDC port from a UART behind a USB bridge (a
+``/dev/serial/by-id/…`` name can be either), and a telemetry UART or radio
+really is bound by it; an FC on USB that is to stream more is given the baud
+of a link that carries it. UDP has no baud and is not checked.
 """
 
 from __future__ import annotations
@@ -31,7 +42,8 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from drivers.device import ChannelSpec, DeviceHealth, DeviceSample, EventQueue, StreamingDevice, StuckDetector, stale_limit_s
+from drivers.device import (ChannelSpec, DeviceHealth, DeviceSample, EventQueue, SerialStream, StreamingDevice, StuckDetector,
+                            check_serial_link, stale_limit_s)
 from drivers.mavlink_fc import codec
 from drivers.transport import Transport
 from plants.sensors import ImuParams
@@ -89,11 +101,37 @@ class MavlinkFcChannel:
     """The FC exports its channels itself: a ``[channels.X]`` table on it takes no keys but device/description."""
 
 
+def link_streams(rig: Any, name: str) -> tuple[list[SerialStream], list[SerialStream]]:
+    """What FC ``name`` sends (its two streams and its 1-Hz HEARTBEAT) and what its host sends (SET_ACTUATOR_CONTROL_TARGET
+    every loop cycle when it drives motors, and its 1-Hz HEARTBEAT), each frame as the codec encodes it (signed when
+    a signing key is set). MAVLink 2 trims a payload's trailing zero bytes: HIGHRES_IMU ends in its fields_updated mask
+    (never 0 while it reports), so its readings leave its length alone; ATTITUDE_QUATERNION ends in the body rates and
+    is counted with live, nonzero ones (only an exactly still vehicle's frame is shorter). The handshake's commands
+    are one-off and not counted."""
+    settings: MavlinkFcSettings = rig.devices[name].settings
+    signed = bool(settings.signing_key_file)
+    target = (settings.system_id, settings.component_id)
+
+    def stream(message: codec.Message, rate_hz: float, key: str = "") -> SerialStream:
+        return SerialStream(rate_hz, codec.frame_bytes(message, signed), f"{message.get_type()} frames", key)
+
+    heartbeat_hz = 1.0 / HEARTBEAT_PERIOD_S
+    fc = [stream(codec.highres_imu(0, (0.0,) * 3, (0.0,) * 3, (0.0,) * 3), settings.imu_rate_hz, f"devices.{name}.imu_rate_hz"),
+          stream(codec.attitude_quaternion(0, (1.0, 0.0, 0.0, 0.0), (1.0,) * 3), settings.attitude_rate_hz,
+                 f"devices.{name}.attitude_rate_hz"),
+          stream(codec.fc_heartbeat(), heartbeat_hz)]
+    host = [stream(codec.actuator_controls(target, 0, []), rig.rate_hz, "rate_hz")] if settings.motors else []
+    return fc, host + [stream(codec.gcs_heartbeat(), heartbeat_hz)]
+
+
 def exports(rig: Any, name: str) -> list[ChannelSpec]:
-    """The FC's sensor and ESC channels (see module docstring); ``rate_hz`` of the device table is refused."""
+    """The FC's sensor and ESC channels (see module docstring); ``rate_hz`` of the device table is refused, and so are
+    streams its serial link cannot carry either way (``link_streams``, ``drivers.device.check_serial_link``)."""
     config = rig.devices[name]
     if config.rate_hz is not None:
         raise ConfigError(f"devices.{name}.rate_hz", "a MAVLink FC takes imu_rate_hz and attitude_rate_hz instead")
+    for streams in link_streams(rig, name):
+        check_serial_link(rig, name, streams)
     specs = []
     for quantity, unit, what in (("gyro", "rad/s", "body rate"), ("accel", "m/s2", "specific force"), ("mag", "gauss", "magnetic field")):
         specs += [ChannelSpec(f"{name}.{quantity}_{a}", "sensor", unit, group=f"{name}.{quantity}",

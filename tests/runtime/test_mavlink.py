@@ -22,6 +22,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from drivers.mavlink_fc import codec
 from drivers.mavlink_fc.device import from_rig as device_from_rig
+from drivers.mavlink_fc.device import link_streams
 from drivers.mavlink_fc.emulator import OUTPUT_TIMEOUT_S
 from drivers.mavlink_fc.emulator import from_rig as emulator_from_rig
 from drivers.sim_world import SimWorld
@@ -174,30 +175,36 @@ def test_signing_key_file_must_be_private_and_signed_links_refuse_unsigned_frame
 
 
 class Muted:
-    """An emulator whose output is lost from ``after_s`` on (an FC that hangs or a cut cable)."""
+    """An emulator whose output is lost from ``after_s`` on (an FC that hangs or a cut cable); ``wire`` (if given) gets
+    every chunk that crossed the link, as (time [s], sender "host" | "fc", bytes)."""
 
-    def __init__(self, emulator, clock: VirtualClock, after_s: float) -> None:
-        self.emulator, self.clock, self.after_s = emulator, clock, after_s
+    def __init__(self, emulator, clock: VirtualClock, after_s: float, wire: list | None = None) -> None:
+        self.emulator, self.clock, self.after_s, self.wire = emulator, clock, after_s, wire
 
-    def _gate(self, data: bytes) -> bytes:
-        return b"" if self.clock.now_s() >= self.after_s else data
+    def _gate(self, sender: str, data: bytes) -> bytes:
+        data = b"" if self.clock.now_s() >= self.after_s else data
+        if data and self.wire is not None:
+            self.wire.append((self.clock.now_s(), sender, data))
+        return data
 
     def feed(self, data: bytes) -> bytes:
-        return self._gate(self.emulator.feed(data))
+        self._gate("host", data)
+        return self._gate("fc", self.emulator.feed(data))
 
     def next_event_s(self) -> float | None:
         return self.emulator.next_event_s()
 
     def emit(self) -> bytes:
-        return self._gate(self.emulator.emit())
+        return self._gate("fc", self.emulator.emit())
 
 
-def fc_pair(extra: list[str] = (), mute_after_s: float | None = None):
+def fc_pair(extra: list[str] = (), mute_after_s: float | None = None, wire: list | None = None):
     cfg, _ = config.load(RIG, QUIET + TILT + list(extra))
     clock = VirtualClock()
     world = SimWorld.from_spec(cfg.plant, 0.001)
     emulator = emulator_from_rig(cfg, "imu", world, clock.now_s)
-    peer = emulator if mute_after_s is None else Muted(emulator, clock, mute_after_s)
+    tapped = mute_after_s is not None or wire is not None
+    peer = Muted(emulator, clock, math.inf if mute_after_s is None else mute_after_s, wire) if tapped else emulator
     device = device_from_rig(cfg, "imu", LoopbackLink(peer, clock), clock.now_ns)
     return clock, world, emulator, device
 
@@ -329,6 +336,54 @@ def test_rig_file_rules() -> None:
     assert [n for n in specs if n.startswith("motor")] == ["motor1", "motor2", "motor3", "motor4"]
     assert specs["motor1"].unit == "us" and specs["motor1"].safe == 1000.0 and specs["imu.q_w"].group == "imu.q"
     assert specs["imu.accel_z"].unit == "m/s2" and specs["imu.mag_x"].unit == "gauss" and specs["imu.gyro_y"].unit == "rad/s"
+
+
+def test_streams_its_serial_link_cannot_carry_are_refused_by_key() -> None:
+    """Each way, a serial line carries baud / 10 bytes/s (8N1). The FC sends 74-byte HIGHRES_IMU, 44-byte
+    ATTITUDE_QUATERNION and 21-byte HEARTBEAT frames, the host a 55-byte SET_ACTUATOR_CONTROL_TARGET each cycle
+    (the emulated wire has them: next test). The shipped 921600 baud carries 100 + 50 Hz and 500 Hz."""
+    config.load(RIG)
+    # 57600 baud, 5760 bytes/s: beside 50 Hz of attitude and the heartbeat, (5760 − 2200 − 21) / 74 = 47.82 Hz of HIGHRES_IMU
+    with pytest.raises(ConfigError, match=r": devices\.imu\.imu_rate_hz: 100 Hz × 74-byte HIGHRES_IMU frames \+ 50 Hz × 44-byte "
+                                          r"ATTITUDE_QUATERNION frames \+ 1 Hz × 21-byte HEARTBEAT frames need 96210 bit/s, more than "
+                                          r"the serial link's 57600 baud: at most 47\.82 Hz \(10 bits per byte, 8N1\)$") as refused:
+        config.load(RIG, ["devices.imu.baud=57600"])
+    assert "\n" not in str(refused.value)
+    config.load(RIG, ["devices.imu.baud=57600", "devices.imu.imu_rate_hz=47.8", "rate_hz=100.0"])  # (the commands: below)
+    with pytest.raises(ConfigError, match=r"imu_rate_hz: 47\.9 Hz × 74-byte"):
+        config.load(RIG, ["devices.imu.baud=57600", "devices.imu.imu_rate_hz=47.9"])
+    # the stream with the larger share is named: (5760 − 20 × 74 − 21) / 44 = 96.8 Hz of attitude
+    with pytest.raises(ConfigError, match=r": devices\.imu\.attitude_rate_hz: .* at most 96\.8 Hz"):
+        config.load(RIG, ["devices.imu.baud=57600", "devices.imu.imu_rate_hz=20.0", "devices.imu.attitude_rate_hz=200.0"])
+    # signed, every frame carries 13 bytes more: (5760 − 50 × 57 − 34) / 87 = 33.06 Hz
+    with pytest.raises(ConfigError, match=r"imu_rate_hz: 100 Hz × 87-byte HIGHRES_IMU frames \+ 50 Hz × 57-byte .* at most 33\.06 Hz"):
+        config.load(RIG, ["devices.imu.baud=57600", "devices.imu.signing_key_file='fc.key'"])
+    # host → FC at 115200 baud (11520 bytes/s): the loop's commands fit (11520 − 21) / 55 = 209.1 Hz; without motors none
+    with pytest.raises(ConfigError, match=r": rate_hz: 500 Hz × 55-byte SET_ACTUATOR_CONTROL_TARGET frames \+ 1 Hz × 21-byte "
+                                          r"HEARTBEAT frames need 275210 bit/s, more than the serial link's 115200 baud: at most 209\.1 Hz"):
+        config.load(RIG, ["devices.imu.baud=115200"])
+    config.load(RIG, ["devices.imu.baud=115200", "rate_hz=200.0"])
+    # UDP has no baud to fill
+    config.load(RIG, ["devices.imu.transport='udp'", "devices.imu.port='udpin:127.0.0.1:14550'", "devices.imu.baud=9600"])
+
+
+def test_the_link_check_counts_the_frames_the_fc_and_the_host_put_on_the_wire() -> None:
+    wire: list = []
+    clock, _, _, device = fc_pair(["plant.com_offset_m=[0.0, 0.0, 0.02]"], wire=wire)  # pendular: it swings, rates are live
+    device.open()
+    run_for(clock, device, 2.0, {"motor1": 1100.0})
+    cfg, _ = config.load(RIG)
+    for sender, streams in zip(("fc", "host"), link_streams(cfg, "imu")):
+        peer = codec.MavlinkCodec(9, 9)
+        frames: dict[str, list[int]] = {}
+        for t, who, data in wire:
+            peer.receive_data(data)
+            for message in peer.events():
+                if who == sender and 0.5 <= t < 1.5:  # one second of steady traffic, after the handshake
+                    frames.setdefault(message.get_type(), []).append(len(message.get_msgbuf()))
+        assert {f"{kind} frames": set(sizes) for kind, sizes in frames.items()} == {s.frame: {s.frame_bytes} for s in streams}
+        assert {f"{kind} frames": len(sizes) for kind, sizes in frames.items()} == {s.frame: pytest.approx(s.rate_hz, abs=1)
+                                                                                    for s in streams}
 
 
 @pytest.mark.parametrize("backend", ["lockstep", "emulated"])
