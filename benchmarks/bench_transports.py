@@ -85,9 +85,7 @@ def _serve_can(address_queue, done, rate: float, seconds: float) -> None:
     end = time.monotonic() + seconds + 2.0
     while time.monotonic() < end and source.seq < rate * seconds:
         wait = max(0.0, source.next_event_s() - time.monotonic())
-        ready, writable, _ = select.select([pty.master], [pty.master] if pty.backlog else [], [], min(wait, 0.01))
-        if writable:
-            pty.flush()
+        ready, _, _ = select.select([pty.master], [], [], min(wait, 0.01))
         if ready:
             try:
                 pty.send(pty.host_bytes(os.read(pty.master, 4096)))
@@ -96,10 +94,7 @@ def _serve_can(address_queue, done, rate: float, seconds: float) -> None:
         if not pty.channel_open:  # the source starts when the host opens the channel (frames before are not reported)
             source.next_s = time.monotonic()
         elif time.monotonic() >= source.next_event_s():
-            pty.send(pty.due_output(time.monotonic()))
-    while pty.backlog and time.monotonic() < end + 5.0:
-        select.select([], [pty.master], [], 0.01)
-        pty.flush()
+            pty.send(pty.due_output(time.monotonic()))  # what the host's pty cannot take is lost, as on a real adapter
     address_queue.put(source.seq)
     done.wait(30.0)  # the host has stopped reading: closing the pty now cannot hang up on it
     pty.close()

@@ -52,7 +52,6 @@ from drivers.udp import UdpTransport
 from rig import config
 
 IDLE_STEP_S = 0.001  # while idle the plant is integrated up to now at least this often, so a request finds it nearly there
-MAX_BACKLOG_BYTES = 64 * 1024  # what a USB-CDC device's host-side tty buffers hold; beyond it output is dropped (counted)
 
 
 class _Port:
@@ -77,7 +76,6 @@ class _UdpPort(_Port):
 
     transport = "udp"
     plugged = True
-    backlog = b""  # a datagram is sent whole or not at all
 
     def __init__(self) -> None:
         super().__init__()
@@ -98,14 +96,19 @@ class _UdpPort(_Port):
 
 
 class _Pty(_Port):
-    """One pseudo-terminal and the emulators behind it. ``_SlcanPty`` speaks SLCAN instead, for a CAN bus."""
+    """One pseudo-terminal and the emulators behind it. ``_SlcanPty`` speaks SLCAN instead, for a CAN bus.
+
+    Output the pty cannot take now is dropped (``dropped_bytes``), never queued: a device on a UART or USB CDC
+    sends what its link takes and loses what nobody reads. What the pty does hold (~22 KB of kernel buffers on
+    Linux) is the host tty's input queue, which a host's open discards (pyserial flushes it, as a closed real
+    port never queued it), so a host that connects late reads telemetry from now, not from when it stopped.
+    """
 
     transport = "serial"
 
     def __init__(self, address: str) -> None:
         super().__init__()
         self.address = address  # a symlink to the current pty
-        self.backlog = bytearray()  # output the pty could not take yet
         self.dropped_bytes = 0
         self.master = -1
         self._slave = -1
@@ -126,7 +129,6 @@ class _Pty(_Port):
         os.unlink(self.address)
         self.close()
         self.master = self._slave = -1
-        self.backlog.clear()
 
     @property
     def plugged(self) -> bool:
@@ -140,23 +142,14 @@ class _Pty(_Port):
             return b""
 
     def send(self, data: bytes) -> None:
-        """Queue ``data`` for the host and write what the pty takes now (the rest waits for ``flush``)."""
-        if data:
-            self.backlog += data
-            excess = len(self.backlog) - MAX_BACKLOG_BYTES
-            if excess > 0:  # the host stopped reading: drop the oldest, as an overrun FIFO does
-                del self.backlog[:excess]
-                self.dropped_bytes += excess
-        self.flush()
-
-    def flush(self) -> None:
-        """Write as much of the backlog as the pty takes."""
-        while self.backlog:
-            try:
-                written = os.write(self.master, self.backlog)
-            except (BlockingIOError, OSError):
-                return
-            del self.backlog[:written]
+        """Write ``data`` for the host; what the pty cannot take now is dropped and counted (see class docstring)."""
+        if not data:
+            return
+        try:
+            written = os.write(self.master, data)
+        except (BlockingIOError, OSError):
+            written = 0
+        self.dropped_bytes += len(data) - written
 
     def close(self) -> None:
         if self.master >= 0:
@@ -265,10 +258,8 @@ def serve_forever(emulators: Emulators, clock_s: WorldClock, keep_running: Calla
         due = [t for p in ptys for e in p.emulators if (t := e.next_event_s()) is not None]
         due += [pending[0][0]] if pending and clock_s.started else []
         wait = IDLE_STEP_S if not due else min(IDLE_STEP_S, max(0.0, min(due) - clock_s()))
-        ready, writable, _ = select.select(watched, [p.master for p in ptys if p.backlog and p.plugged], [], wait)
-        for fd in writable:
-            by_fd[fd].flush()
-        if not ready and not writable:
+        ready, _, _ = select.select(watched, [], [], wait)
+        if not ready:
             world.advance_to(clock_s())
         for fd in ready:
             if fd == control_fd:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -12,6 +13,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
@@ -26,7 +28,7 @@ from drivers.mavlink_fc.device import link_streams
 from drivers.mavlink_fc.emulator import OUTPUT_TIMEOUT_S
 from drivers.mavlink_fc.emulator import from_rig as emulator_from_rig
 from drivers.sim_world import SimWorld
-from drivers.transport import LoopbackLink, wait_readable
+from drivers.transport import LoopbackLink, SerialTransport, wait_readable
 from drivers.udp import UdpTransport
 from plants.rotations import quat_to_matrix
 from rig import config, logread
@@ -414,11 +416,45 @@ def test_hold_runs_on_the_fc_over_udp_against_the_emulated_fc(capsys, tmp_path) 
     assert fc["extra"]["imu_samples"] > 190 and fc["commands"] == result["cycles"]
 
 
-def test_pymavlink_by_hand_reads_the_heartbeat_and_imu_of_rig_emulate_over_udp() -> None:
-    process = subprocess.Popen([sys.executable, "-m", "rig.cli", "emulate", "--rig", str(RIG), *UDP, "--json"],
+@contextlib.contextmanager
+def rig_emulate(*args: str) -> Iterator[dict]:
+    """``rig emulate --rig RIG ARGS --json`` in its own process: the FC's entry of the address table, while it serves."""
+    process = subprocess.Popen([sys.executable, "-m", "rig.cli", "emulate", "--rig", str(RIG), *args, "--json"],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
     try:
-        entry = json.loads(process.stdout.readline())["devices"]["imu"]
+        yield json.loads(process.stdout.readline())["devices"]["imu"]
+    finally:
+        process.send_signal(signal.SIGINT)
+        try:
+            process.wait(timeout=10)
+        finally:
+            if process.poll() is None:
+                process.kill()
+                process.wait()
+
+
+def test_a_host_that_connects_late_to_rig_emulate_reads_telemetry_of_now() -> None:
+    """The emulated FC streams 50 + 50 Hz (~5.9 kB/s) from its start, and nobody reads its pty for 6 s: more than the
+    ~22 kB its kernel buffers hold. Then a host opens the port (pyserial discards the tty's input queue, which a
+    closed real port never filled): its first HIGHRES_IMU is stamped about now, and 0.5 s bring no burst of old ones."""
+    with rig_emulate() as entry:
+        started = time.monotonic()  # the world clock started before the address table was printed: its time is later
+        time.sleep(6.0)
+        host = codec.MavlinkCodec(*GCS)
+        stamps = []
+        with SerialTransport(entry["address"]) as link:
+            opened_s = time.monotonic() - started
+            deadline = time.monotonic() + 0.5
+            while time.monotonic() < deadline:
+                host.receive_data(link.read(0.05))
+                stamps += [m.time_usec * 1e-6 for m in host.events() if not isinstance(m, codec.ParseError)
+                           and m.get_msgId() == codec.MSG_HIGHRES_IMU]
+    assert stamps and stamps[0] > opened_s - 0.2, (opened_s, stamps[:3])  # the model's 30-ms delay, a 20-ms period, slack
+    assert len(stamps) == pytest.approx(25, abs=3) and host.stats.parse_errors == host.stats.skipped_bytes == 0
+
+
+def test_pymavlink_by_hand_reads_the_heartbeat_and_imu_of_rig_emulate_over_udp() -> None:
+    with rig_emulate(*UDP) as entry:
         assert entry["transport"] == "udp" and entry["address"].startswith("udpout:127.0.0.1:")
         link = mavutil.mavlink_connection(entry["address"], source_system=255, dialect="common")
         deadline = time.monotonic() + 10.0
@@ -431,14 +467,6 @@ def test_pymavlink_by_hand_reads_the_heartbeat_and_imu_of_rig_emulate_over_udp()
         imu = link.recv_match(type="HIGHRES_IMU", blocking=True, timeout=5.0)
         assert imu is not None and imu.zacc == pytest.approx(-9.81, abs=0.5)  # at rest, level: the accelerometer reads −g
         link.close()
-    finally:
-        process.send_signal(signal.SIGINT)
-        try:
-            process.wait(timeout=10)
-        finally:
-            if process.poll() is None:
-                process.kill()
-                process.wait()
 
 
 
