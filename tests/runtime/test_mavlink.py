@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -12,6 +13,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
@@ -22,13 +24,14 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from drivers.mavlink_fc import codec
 from drivers.mavlink_fc.device import from_rig as device_from_rig
+from drivers.mavlink_fc.device import link_streams
 from drivers.mavlink_fc.emulator import OUTPUT_TIMEOUT_S
 from drivers.mavlink_fc.emulator import from_rig as emulator_from_rig
 from drivers.sim_world import SimWorld
-from drivers.transport import LoopbackLink, wait_readable
+from drivers.transport import LoopbackLink, SerialTransport, wait_readable
 from drivers.udp import UdpTransport
 from plants.rotations import quat_to_matrix
-from rig import config
+from rig import config, logread
 from rig.clock import VirtualClock, WallClock
 from rig.errors import ConfigError, DeviceError
 from tests.conftest import ROOT, fuzz_examples, run_cli_json, stall_tolerant
@@ -174,30 +177,36 @@ def test_signing_key_file_must_be_private_and_signed_links_refuse_unsigned_frame
 
 
 class Muted:
-    """An emulator whose output is lost from ``after_s`` on (an FC that hangs or a cut cable)."""
+    """An emulator whose output is lost from ``after_s`` on (an FC that hangs or a cut cable); ``wire`` (if given) gets
+    every chunk that crossed the link, as (time [s], sender "host" | "fc", bytes)."""
 
-    def __init__(self, emulator, clock: VirtualClock, after_s: float) -> None:
-        self.emulator, self.clock, self.after_s = emulator, clock, after_s
+    def __init__(self, emulator, clock: VirtualClock, after_s: float, wire: list | None = None) -> None:
+        self.emulator, self.clock, self.after_s, self.wire = emulator, clock, after_s, wire
 
-    def _gate(self, data: bytes) -> bytes:
-        return b"" if self.clock.now_s() >= self.after_s else data
+    def _gate(self, sender: str, data: bytes) -> bytes:
+        data = b"" if self.clock.now_s() >= self.after_s else data
+        if data and self.wire is not None:
+            self.wire.append((self.clock.now_s(), sender, data))
+        return data
 
     def feed(self, data: bytes) -> bytes:
-        return self._gate(self.emulator.feed(data))
+        self._gate("host", data)
+        return self._gate("fc", self.emulator.feed(data))
 
     def next_event_s(self) -> float | None:
         return self.emulator.next_event_s()
 
     def emit(self) -> bytes:
-        return self._gate(self.emulator.emit())
+        return self._gate("fc", self.emulator.emit())
 
 
-def fc_pair(extra: list[str] = (), mute_after_s: float | None = None):
+def fc_pair(extra: list[str] = (), mute_after_s: float | None = None, wire: list | None = None):
     cfg, _ = config.load(RIG, QUIET + TILT + list(extra))
     clock = VirtualClock()
     world = SimWorld.from_spec(cfg.plant, 0.001)
     emulator = emulator_from_rig(cfg, "imu", world, clock.now_s)
-    peer = emulator if mute_after_s is None else Muted(emulator, clock, mute_after_s)
+    tapped = mute_after_s is not None or wire is not None
+    peer = Muted(emulator, clock, math.inf if mute_after_s is None else mute_after_s, wire) if tapped else emulator
     device = device_from_rig(cfg, "imu", LoopbackLink(peer, clock), clock.now_ns)
     return clock, world, emulator, device
 
@@ -228,6 +237,21 @@ def test_requested_rates_are_what_arrives(imu_hz: float, attitude_hz: float) -> 
     health = device.health
     assert health.parse_errors == health.crc_errors == health.extra["dropped"] == health.out_of_order == 0
     assert health.extra["heartbeats"] >= 3 and device.awaiting() is False
+
+
+def test_samples_are_what_poll_delivered_not_what_the_handshake_read() -> None:
+    """An FC streams its default telemetry from power-up (the emulator's 50 + 50 Hz, as PX4 and ArduPilot do), so
+    open() decodes samples while it waits for the HEARTBEAT and the ACKs; they are never delivered and do not count."""
+    clock, _, emulator, device = fc_pair()
+    clock.sleep_until_ns(500_000_000)  # the host opens the port 0.5 s after the FC booted: that stream is waiting
+    streamed = emulator.sent[codec.MSG_HIGHRES_IMU] + emulator.sent[codec.MSG_ATTITUDE_QUATERNION]
+    assert streamed > 40  # what open() will read
+    device.open()
+    delivered = run_for(clock, device, 1.0)
+    imu = sum(s.raw["msgid"] == codec.MSG_HIGHRES_IMU for s in delivered)
+    health = device.health
+    assert health.samples == len(delivered) and imu == pytest.approx(100, abs=1)  # 1 s at the requested 100 Hz
+    assert health.extra["imu_samples"] == imu and health.extra["attitude_samples"] == len(delivered) - imu
 
 
 def test_imu_and_attitude_are_the_plant_truth_in_si() -> None:
@@ -316,6 +340,54 @@ def test_rig_file_rules() -> None:
     assert specs["imu.accel_z"].unit == "m/s2" and specs["imu.mag_x"].unit == "gauss" and specs["imu.gyro_y"].unit == "rad/s"
 
 
+def test_streams_its_serial_link_cannot_carry_are_refused_by_key() -> None:
+    """Each way, a serial line carries baud / 10 bytes/s (8N1). The FC sends 74-byte HIGHRES_IMU, 44-byte
+    ATTITUDE_QUATERNION and 21-byte HEARTBEAT frames, the host a 55-byte SET_ACTUATOR_CONTROL_TARGET each cycle
+    (the emulated wire has them: next test). The shipped 921600 baud carries 100 + 50 Hz and 500 Hz."""
+    config.load(RIG)
+    # 57600 baud, 5760 bytes/s: beside 50 Hz of attitude and the heartbeat, (5760 − 2200 − 21) / 74 = 47.82 Hz of HIGHRES_IMU
+    with pytest.raises(ConfigError, match=r": devices\.imu\.imu_rate_hz: 100 Hz × 74-byte HIGHRES_IMU frames \+ 50 Hz × 44-byte "
+                                          r"ATTITUDE_QUATERNION frames \+ 1 Hz × 21-byte HEARTBEAT frames need 96210 bit/s, more than "
+                                          r"the serial link's 57600 baud: at most 47\.82 Hz \(10 bits per byte, 8N1\)$") as refused:
+        config.load(RIG, ["devices.imu.baud=57600"])
+    assert "\n" not in str(refused.value)
+    config.load(RIG, ["devices.imu.baud=57600", "devices.imu.imu_rate_hz=47.8", "rate_hz=100.0"])  # (the commands: below)
+    with pytest.raises(ConfigError, match=r"imu_rate_hz: 47\.9 Hz × 74-byte"):
+        config.load(RIG, ["devices.imu.baud=57600", "devices.imu.imu_rate_hz=47.9"])
+    # the stream with the larger share is named: (5760 − 20 × 74 − 21) / 44 = 96.8 Hz of attitude
+    with pytest.raises(ConfigError, match=r": devices\.imu\.attitude_rate_hz: .* at most 96\.8 Hz"):
+        config.load(RIG, ["devices.imu.baud=57600", "devices.imu.imu_rate_hz=20.0", "devices.imu.attitude_rate_hz=200.0"])
+    # signed, every frame carries 13 bytes more: (5760 − 50 × 57 − 34) / 87 = 33.06 Hz
+    with pytest.raises(ConfigError, match=r"imu_rate_hz: 100 Hz × 87-byte HIGHRES_IMU frames \+ 50 Hz × 57-byte .* at most 33\.06 Hz"):
+        config.load(RIG, ["devices.imu.baud=57600", "devices.imu.signing_key_file='fc.key'"])
+    # host → FC at 115200 baud (11520 bytes/s): the loop's commands fit (11520 − 21) / 55 = 209.1 Hz; without motors none
+    with pytest.raises(ConfigError, match=r": rate_hz: 500 Hz × 55-byte SET_ACTUATOR_CONTROL_TARGET frames \+ 1 Hz × 21-byte "
+                                          r"HEARTBEAT frames need 275210 bit/s, more than the serial link's 115200 baud: at most 209\.1 Hz"):
+        config.load(RIG, ["devices.imu.baud=115200"])
+    config.load(RIG, ["devices.imu.baud=115200", "rate_hz=200.0"])
+    # UDP has no baud to fill
+    config.load(RIG, ["devices.imu.transport='udp'", "devices.imu.port='udpin:127.0.0.1:14550'", "devices.imu.baud=9600"])
+
+
+def test_the_link_check_counts_the_frames_the_fc_and_the_host_put_on_the_wire() -> None:
+    wire: list = []
+    clock, _, _, device = fc_pair(["plant.com_offset_m=[0.0, 0.0, 0.02]"], wire=wire)  # pendular: it swings, rates are live
+    device.open()
+    run_for(clock, device, 2.0, {"motor1": 1100.0})
+    cfg, _ = config.load(RIG)
+    for sender, streams in zip(("fc", "host"), link_streams(cfg, "imu")):
+        peer = codec.MavlinkCodec(9, 9)
+        frames: dict[str, list[int]] = {}
+        for t, who, data in wire:
+            peer.receive_data(data)
+            for message in peer.events():
+                if who == sender and 0.5 <= t < 1.5:  # one second of steady traffic, after the handshake
+                    frames.setdefault(message.get_type(), []).append(len(message.get_msgbuf()))
+        assert {f"{kind} frames": set(sizes) for kind, sizes in frames.items()} == {s.frame: {s.frame_bytes} for s in streams}
+        assert {f"{kind} frames": len(sizes) for kind, sizes in frames.items()} == {s.frame: pytest.approx(s.rate_hz, abs=1)
+                                                                                    for s in streams}
+
+
 @pytest.mark.parametrize("backend", ["lockstep", "emulated"])
 def test_hold_runs_on_the_fc(capsys, tmp_path, backend) -> None:
     tolerant = stall_tolerant(RIG) if backend == "emulated" else []
@@ -325,6 +397,7 @@ def test_hold_runs_on_the_fc(capsys, tmp_path, backend) -> None:
     fc = result["device_stats"]["imu"]
     assert fc["parse_errors"] == fc["crc_errors"] == fc["out_of_order"] == fc["extra"]["dropped"] == 0
     assert fc["extra"]["imu_samples"] > 290 and fc["commands"] == result["cycles"]
+    assert fc["samples"] == len(logread.read(tmp_path / "hold.mcap").channel("/devices/imu/sample").times_ns())  # what it logged
     if backend == "lockstep":  # exact receive times: what is left is ATTITUDE_QUATERNION's whole-ms stamp
         # (both streams stamp the time they describe; the attitude's at its send time gave 14 142 µs)
         assert fc["clock"]["jitter_us"] < 500
@@ -343,11 +416,45 @@ def test_hold_runs_on_the_fc_over_udp_against_the_emulated_fc(capsys, tmp_path) 
     assert fc["extra"]["imu_samples"] > 190 and fc["commands"] == result["cycles"]
 
 
-def test_pymavlink_by_hand_reads_the_heartbeat_and_imu_of_rig_emulate_over_udp() -> None:
-    process = subprocess.Popen([sys.executable, "-m", "rig.cli", "emulate", "--rig", str(RIG), *UDP, "--json"],
+@contextlib.contextmanager
+def rig_emulate(*args: str) -> Iterator[dict]:
+    """``rig emulate --rig RIG ARGS --json`` in its own process: the FC's entry of the address table, while it serves."""
+    process = subprocess.Popen([sys.executable, "-m", "rig.cli", "emulate", "--rig", str(RIG), *args, "--json"],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
     try:
-        entry = json.loads(process.stdout.readline())["devices"]["imu"]
+        yield json.loads(process.stdout.readline())["devices"]["imu"]
+    finally:
+        process.send_signal(signal.SIGINT)
+        try:
+            process.wait(timeout=10)
+        finally:
+            if process.poll() is None:
+                process.kill()
+                process.wait()
+
+
+def test_a_host_that_connects_late_to_rig_emulate_reads_telemetry_of_now() -> None:
+    """The emulated FC streams 50 + 50 Hz (~5.9 kB/s) from its start, and nobody reads its pty for 6 s: more than the
+    ~22 kB its kernel buffers hold. Then a host opens the port (pyserial discards the tty's input queue, which a
+    closed real port never filled): its first HIGHRES_IMU is stamped about now, and 0.5 s bring no burst of old ones."""
+    with rig_emulate() as entry:
+        started = time.monotonic()  # the world clock started before the address table was printed: its time is later
+        time.sleep(6.0)
+        host = codec.MavlinkCodec(*GCS)
+        stamps = []
+        with SerialTransport(entry["address"]) as link:
+            opened_s = time.monotonic() - started
+            deadline = time.monotonic() + 0.5
+            while time.monotonic() < deadline:
+                host.receive_data(link.read(0.05))
+                stamps += [m.time_usec * 1e-6 for m in host.events() if not isinstance(m, codec.ParseError)
+                           and m.get_msgId() == codec.MSG_HIGHRES_IMU]
+    assert stamps and stamps[0] > opened_s - 0.2, (opened_s, stamps[:3])  # the model's 30-ms delay, a 20-ms period, slack
+    assert len(stamps) == pytest.approx(25, abs=3) and host.stats.parse_errors == host.stats.skipped_bytes == 0
+
+
+def test_pymavlink_by_hand_reads_the_heartbeat_and_imu_of_rig_emulate_over_udp() -> None:
+    with rig_emulate(*UDP) as entry:
         assert entry["transport"] == "udp" and entry["address"].startswith("udpout:127.0.0.1:")
         link = mavutil.mavlink_connection(entry["address"], source_system=255, dialect="common")
         deadline = time.monotonic() + 10.0
@@ -360,14 +467,6 @@ def test_pymavlink_by_hand_reads_the_heartbeat_and_imu_of_rig_emulate_over_udp()
         imu = link.recv_match(type="HIGHRES_IMU", blocking=True, timeout=5.0)
         assert imu is not None and imu.zacc == pytest.approx(-9.81, abs=0.5)  # at rest, level: the accelerometer reads −g
         link.close()
-    finally:
-        process.send_signal(signal.SIGINT)
-        try:
-            process.wait(timeout=10)
-        finally:
-            if process.poll() is None:
-                process.kill()
-                process.wait()
 
 
 
