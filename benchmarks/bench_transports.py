@@ -17,7 +17,10 @@ this machine:
 - UDP on 127.0.0.1: datagrams of 32 bytes at 1 kHz, one way.
 Baselines for CAN: python-can's own slcan reader (one system call per byte) under
 rig's non-blocking drain, and ``can.Bus.recv(timeout)`` one frame at a time with a
-blocking timeout, the usual script pattern; each with the host's CPU per frame.
+blocking timeout, the usual script pattern; each with the host's CPU per frame. A reader that falls behind
+fills the pty, and the emulator drops what the pty cannot take, as a real tty cuts what its full buffer cannot:
+python-can's slcan parser raises ValueError on the cut line (counted, "reads that raised"; ours counts it and
+reads on).
 
 Run: ``.venv/bin/python benchmarks/bench_transports.py [--can-seconds 60]``.
 """
@@ -115,16 +118,21 @@ def can_run(rate: float, seconds: float, mode: str) -> dict[str, float]:
         bus = can.Bus(interface="slcan", channel=address, sleep_after_open=0, bitrate=1_000_000)
     link = SharedBus(bus, address).endpoint()
     seqs, latencies = [], []
+    raised = 0  # reads that raised: python-can's slcan parser fails on a line the full pty cut (a real tty cuts too)
     end = time.monotonic() + seconds + 1.5
     cpu0 = time.process_time()
     try:
         while time.monotonic() < end:
-            if mode == "naive":
-                frame = bus.recv(0.01)
-                frames = [] if frame is None else [frame]
-            else:
-                select.select([link.fileno()], [], [], 0.01)
-                frames = link.recv()
+            try:
+                if mode == "naive":
+                    frame = bus.recv(0.01)
+                    frames = [] if frame is None else [frame]
+                else:
+                    select.select([link.fileno()], [], [], 0.01)
+                    frames = link.recv()
+            except ValueError:
+                raised += 1
+                continue
             for frame in frames:
                 seq, sent = STAMP.unpack(bytes(frame.data))
                 seqs.append(seq)
@@ -143,7 +151,7 @@ def can_run(rate: float, seconds: float, mode: str) -> dict[str, float]:
         "sent": sent_total, "received": len(seq), "lost": sent_total - len(set(seqs)),
         "reordered": int(np.sum(np.diff(seq) < 0)) if len(seq) > 1 else 0,
         "rate": len(seq) / seconds, "p50_us": float(np.percentile(lat, 50)), "p99_us": float(np.percentile(lat, 99)),
-        "max_us": float(lat.max()), "cpu_us_per_frame": cpu_s / max(1, len(seq)) * 1e6,
+        "max_us": float(lat.max()), "cpu_us_per_frame": cpu_s / max(1, len(seq)) * 1e6, "raised": raised,
     }
 
 
@@ -266,7 +274,7 @@ def main() -> None:
         r = can_run(args.can_rate, args.can_seconds if mode == "rig" else min(args.can_seconds, 10.0), mode)
         print(f"CAN slcan pty, {args.can_rate:g} frames/s, {name}: sent {r['sent']}, received {r['received']}, lost {r['lost']},"
               f" reordered {r['reordered']}, {r['rate']:.0f}/s; latency p50 {r['p50_us']:.0f} µs p99 {r['p99_us']:.0f} µs"
-              f" max {r['max_us']:.0f} µs; host CPU {r['cpu_us_per_frame']:.1f} µs/frame")
+              f" max {r['max_us']:.0f} µs; host CPU {r['cpu_us_per_frame']:.1f} µs/frame; reads that raised {r['raised']}")
     s = serial_run(args.seconds)
     print(f"serial pty, I/O board request/response: {s['rate']:.0f} round trips/s; p50 {s['p50_us']:.0f} µs p99 {s['p99_us']:.0f} µs max {s['max_us']:.0f} µs")
     c = serial_calls()
