@@ -188,9 +188,11 @@ class MavlinkFcDevice(StreamingDevice):
 
     # -- handshake ------------------------------------------------------------------
     def open(self) -> None:
-        """Wait for the FC's HEARTBEAT, then request both streams (see module docstring)."""
+        """Wait for a HEARTBEAT of the FC's that arrives now (one from before a reopen, as after a replug, does not
+        count: the FC may be booting), then request both streams (see module docstring)."""
         timeout_s = self.settings.open_timeout_ms / 1000.0
-        if not self._exchange(lambda _: self._send(codec.gcs_heartbeat()), lambda: self._last_fc_heartbeat_ns is not None, timeout_s):
+        heard = self._counts["heartbeats"]
+        if not self._exchange(lambda _: self._send(codec.gcs_heartbeat()), lambda: self._counts["heartbeats"] > heard, timeout_s):
             raise DeviceError(f"{self.name}: no HEARTBEAT from MAVLink system {self._target[0]} component {self._target[1]} "
                               f"within {timeout_s:g} s (wrong port, baud or ids?)")
         for message_id, rate in ((codec.MSG_HIGHRES_IMU, self.settings.imu_rate_hz),

@@ -328,6 +328,16 @@ def test_open_names_the_device_when_the_fc_is_silent() -> None:
         device.open()
 
 
+def test_a_reopen_waits_for_a_heartbeat_of_now_not_one_from_before() -> None:
+    """The session repeats open() when the port comes back (a replug; a USB-powered FC is then booting): the heartbeat
+    of before the unplug proved nothing, and the silent FC was asked for its streams, failing as a missing ACK."""
+    clock, _, _, device = fc_pair(["devices.imu.open_timeout_ms=100"], mute_after_s=1.0)
+    device.open()
+    run_for(clock, device, 1.5)
+    with pytest.raises(DeviceError, match=r"^imu: no HEARTBEAT from MAVLink system 1 component 1 within 0.1 s"):
+        device.open()
+
+
 def test_rig_file_rules() -> None:
     with pytest.raises(ConfigError, match=r"devices\.imu\.rate_hz: a MAVLink FC takes imu_rate_hz"):
         config.load(RIG, ["devices.imu.rate_hz=100.0"])
