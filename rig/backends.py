@@ -55,6 +55,7 @@ class Backend:
     timeouts_ms: dict[str, float]
     world: SimWorld | None = None
     emulators: dict[str, Any] = field(default_factory=dict)
+    drained: dict[str, int] = field(default_factory=dict)  # samples each device delivered before t = 0, dropped (start)
     _process: subprocess.Popen | None = field(default=None, repr=False)
     _emulator_folder: str | None = field(default=None, repr=False)  # the emulator process's pty addresses
 
@@ -75,11 +76,16 @@ class Backend:
         ESCs queue ~250 in the ~0.15 s before the loop) whose decoding stalled the first cycle for 13–49 ms, past
         the host watchdog's limit. Their decoders still see every frame, so no transfer counts as lost. Frames
         keep arriving while the backlog is decoded: passes repeat until one takes nothing (at most
-        ``START_DRAIN_PASSES``).
+        ``START_DRAIN_PASSES``). ``drained`` counts, per device, the samples dropped so: its health's ``samples``
+        counts them too.
         """
+        self.drained = {name: 0 for name in self.devices}
         if not self.clock.virtual:
             for _ in range(START_DRAIN_PASSES):
-                if not any([device.poll() for device in self.devices.values()]):  # every device, each pass
+                taken = {name: len(device.poll()) for name, device in self.devices.items()}  # every device, each pass
+                for name, n in taken.items():
+                    self.drained[name] += n
+                if not any(taken.values()):
                     break
         self.clock.rebase()
         if self._process is not None:

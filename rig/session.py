@@ -571,6 +571,7 @@ def run(
                     drift = cycle.drift[name].result()
                     stats["clock"] = schema.dump(drift) if drift is not None else None
                     stats["reconnects"] = cycle.reconnects[name]
+                    stats["drained_before_start"] = backend.drained.get(name, 0)  # samples − these = the rows logged
             try:
                 backend.close()
             except Exception as exc:  # the log is finalized whatever closing does; the error is raised after

@@ -232,6 +232,7 @@ class EncoderDevice(StreamingDevice):
         """One sample per TPDO1 since the last poll; then the heartbeat and staleness checks."""
         now = self._clock_ns()
         samples = [s for event in self._decoder.feed(self.transport.recv()) if (s := self._handle(event, now)) is not None]
+        self._counts.samples += len(samples)  # what the run is given: not the TPDO open() awaited
         if now - self._last_tpdo_ns > self.stale_s * 1e9 and not self._silent:
             self._silent = True
             self._counts.stale += 1
@@ -264,7 +265,6 @@ class EncoderDevice(StreamingDevice):
         self.state = state
 
     def _sample(self, tpdo: codec.Tpdo, now: int) -> DeviceSample:
-        self._counts.samples += 1
         self._last_tpdo_ns, self._silent = now, False
         cal = self._calibration
         values = {self._channel: cal.counts_to_angle(tpdo.position, self._total_range)}

@@ -290,6 +290,10 @@ def test_a_bench_run_on_the_can_bus_drops_what_queued_before_its_loop(capsys, tm
     assert summary["stop_reason"] == "completed"
     log = logread.read(tmp_path / "b.mcap")
     assert np.sum(log.channel("/devices/esc/sample").times_ns() <= 2_000_000) <= 8
+    stats = summary["device_stats"]
+    assert all(stats[e]["drained_before_start"] > 0 for e in ("enc_yaw", "enc_roll", "enc_pitch"))  # they streamed before
+    for name, health in stats.items():  # what was dropped before t = 0 is told apart from what the log holds
+        assert health["samples"] - health["drained_before_start"] == len(log.channel(f"/devices/{name}/sample").times_ns()), name
     for encoder in ("enc_yaw", "enc_roll", "enc_pitch"):
         assert np.sum(log.channel(f"/devices/{encoder}/sample").times_ns() <= 2_000_000) <= 10, encoder
 
