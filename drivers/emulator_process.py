@@ -31,6 +31,7 @@ if __name__ == "__main__":  # before the imports below, which take a while
         signal.signal(_signum, signal.SIG_IGN)
 
 import argparse
+import functools
 import gc
 import json
 import os
@@ -228,6 +229,15 @@ def _build(doc: dict, step_s: float, clock_s: Callable[[], float], folder: str, 
     return table, buses, list(ptys.values()), world, by_device
 
 
+def _replug(pty: _Pty) -> None:
+    """The port comes back: a device that restarts on it (``replugged``, e.g. the I/O board's ``emulated_reset_ms``) does."""
+    pty.plug()
+    for emulator in pty.emulators:
+        replugged = getattr(emulator, "replugged", None)
+        if replugged is not None:
+            replugged()
+
+
 def fault_schedule(emulators: Emulators, faults: list[dict]) -> list[tuple[float, Callable[[], None]]]:
     """(run time [s], action) of every unplug's start and end, in time order (``rig.faults.Fault.as_dict``; the other
     kinds act inside the emulators, ``drivers.faulty``, or in the host)."""
@@ -235,7 +245,7 @@ def fault_schedule(emulators: Emulators, faults: list[dict]) -> list[tuple[float
     for fault in faults:
         if fault["kind"] == "unplug":
             pty = emulators.by_device[fault["device"]]
-            actions += [(fault["at_s"], pty.unplug), (fault["at_s"] + fault["duration_s"], pty.plug)]
+            actions += [(fault["at_s"], pty.unplug), (fault["at_s"] + fault["duration_s"], functools.partial(_replug, pty))]
     return sorted(actions, key=lambda action: action[0])
 
 

@@ -14,6 +14,7 @@ reason the run stopped.
 
 from __future__ import annotations
 
+import contextlib
 import datetime
 import math
 import platform
@@ -242,6 +243,7 @@ class _Cycle:
         self.nan_command: str | None = None
         self.reconnects = {name: 0 for name in backend.devices}
         self.received = {name: False for name in backend.devices}
+        self.resuming: set[str] = set()  # devices reopened that have not delivered a sample since: outputs stay safe
         self.period_s = period_ns * 1e-9
         policies = {name: StreamPolicy.for_device(device.stale_s, cfg.devices[name].warn_ms, cfg.devices[name].hold_ms)
                     for name, device in self.devices}
@@ -269,12 +271,15 @@ class _Cycle:
             self.log.event(round(t_s * 1e9), level, kind, message)
 
     def _take(self, name: str, device: Any) -> None:
-        for sample in device.poll():
+        samples = device.poll()
+        for sample in samples:
             self.latest.update(sample)
             self.taken.append((name, sample))  # logged and clock-checked after the write (off the sensor → command path)
             self.last_rx_ns[name] = sample.t_rx_ns
             self.cycle_rx_ns = max(self.cycle_rx_ns, sample.t_rx_ns)
             self.received[name] = True
+        if samples and self.resuming:
+            self.resuming.discard(name)
         for event in device.events.drain():
             self.event(event.level, event.kind, f"{name}: {event.message}")
         if self.reconnectable[name]:
@@ -294,9 +299,18 @@ class _Cycle:
                                                        "against the host's between two samples")
 
     def _reopen(self, name: str, device: Any) -> None:
-        """Repeat the handshake of a device whose port came back (the device restarted in its power-up state)."""
+        """Repeat the handshake of a device whose port came back (the device restarted in its power-up state).
+
+        The handshake blocks the loop (an Arduino Mega that the open reset answers after its ~1-s bootloader), so
+        every output is made safe first and the host watchdog does not count the bounded wait as a stall. The
+        outputs stay safe until the device delivers a sample again (``resuming``): the supervisor then judges what it
+        reports (a board that restarted trips ``device_restarted``; one that stayed powered resumes the run).
+        """
+        self.write(dict(self.safe))
+        self.resuming.add(name)
         try:
-            device.open()
+            with self.watchdog.paused() if self.watchdog is not None else contextlib.nullcontext():
+                device.open()
         except DeviceError as exc:
             self.event("error", "reopen_failed", f"{name}: handshake after reconnecting failed: {exc}")
         else:
@@ -406,7 +420,7 @@ class _Cycle:
             self.event(level, kind, message)
         self.limited = False
         self.nan_command = None
-        requested, commands, record = self._commands(decision.action, t_s)
+        requested, commands, record = self._commands("safe" if self.resuming else decision.action, t_s)
         commands = self.write(commands)
         t_tx_ns = self.backend.clock.now_ns()
         self.log_samples()  # logging after the write: it is not on the sensor → command path

@@ -11,9 +11,10 @@ entirely cannot run this thread either.
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 MIN_LIMIT_S = 0.010
 
@@ -34,6 +35,7 @@ class HostWatchdog:
         self._stop = threading.Event()
         self.fired = False
         self.stalled_for_s = 0.0  # how long the loop had been silent when it fired [s]
+        self._paused = False
         self._thread = threading.Thread(target=self._watch, daemon=True, name="host-watchdog")
 
     def start(self) -> None:
@@ -45,11 +47,23 @@ class HostWatchdog:
         """The loop completed a cycle."""
         self._last_kick = self._now_s()
 
+    @contextlib.contextmanager
+    def paused(self) -> Iterator[None]:
+        """Within the block the loop knowingly blocks in a bounded exchange, every output made safe before it
+        (``rig.session``: a device's handshake after its port came back): no stall is counted; watching resumes
+        from the block's end."""
+        self._paused = True
+        try:
+            yield
+        finally:
+            self._last_kick = self._now_s()
+            self._paused = False
+
     def _watch(self) -> None:
         poll_s = self.limit_s / 4.0
         while not self._stop.wait(poll_s):
             silent = self._now_s() - self._last_kick
-            if silent > self.limit_s:
+            if silent > self.limit_s and not self._paused:
                 self.fired, self.stalled_for_s = True, silent
                 self._on_stall(silent)
                 return

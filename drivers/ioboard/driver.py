@@ -39,6 +39,10 @@ class IOBoardSettings:
     boot_ms: float = field(default=2500.0, metadata={"gt": 0.0, "max": 60000.0,
                            "doc": "open(): how long the board may take to answer HELLO after the port opens (an Arduino Mega resets "
                                   "on the DTR of the open and its bootloader runs ~1 s) [ms]"})
+    emulated_reset_ms: float = field(default=0.0, metadata={"min": 0.0, "max": 60000.0,
+                                     "doc": "simulation only: the emulated board restarts when its port comes back after an unplug fault "
+                                            "(an Arduino Mega resets on the DTR of the open), mute this long (its bootloader), then "
+                                            "in its power-up state, its clock and encoder counts from 0; 0 = a board that stays powered [ms]"})
     emulated_clock_ppm: float = field(default=0.0, metadata={"min": -10000.0, "max": 10000.0,
                                       "doc": "simulation only: the emulated board's crystal error [ppm]"})
     emulator: Literal["python", "firmware"] = field(

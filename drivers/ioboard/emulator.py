@@ -12,7 +12,10 @@ rad): ``PlantPort``, shared with the C firmware's emulator
 (``drivers.ioboard.firmware_sim``). Time comes from the clock it is given
 (virtual in lockstep, wall in emulated mode), so the same object serves both
 backends; the watchdog expiry is its one self-timed event (``next_event_s``).
-``from_rig`` serves this emulator or the firmware, as the device's
+With ``reset_s`` the board restarts when its port comes back (``replugged``, an
+unplug fault's end; an Arduino Mega resets on the DTR of the host's open): its
+bootloader swallows what comes for ``reset_s``, then it runs from power-up, its
+clock and encoder counts from 0. ``from_rig`` serves this emulator or the firmware, as the device's
 ``emulator`` setting says.
 """
 
@@ -75,8 +78,12 @@ class PlantPort:
 class IOBoardEmulator:
     """The board: ``feed(host bytes) -> reply bytes``; the watchdog expiry is ``next_event_s``/``emit``."""
 
-    def __init__(self, world: SimWorld, binding: BoardBinding, clock_s: Callable[[], float], clock_ppm: float = 0.0) -> None:
+    def __init__(self, world: SimWorld, binding: BoardBinding, clock_s: Callable[[], float], clock_ppm: float = 0.0,
+                 reset_s: float = 0.0) -> None:
         self._port = PlantPort(world, binding)
+        self._reset_s = reset_s
+        self._booted_s = 0.0  # when its application last started: its clock's zero, and the end of a bootloader
+        self._count_zero = [0] * N_ENCODERS  # what the encoders read when it last restarted (its counts start at 0)
         self._clock_rate = 1.0 + clock_ppm * 1e-6  # its µs counter runs this much fast (a crystal error)
         self.stamp_offset_s = 0.0  # added to its timestamps only (a clock jump; drivers.faulty)
         self._clock_s = clock_s
@@ -101,9 +108,21 @@ class IOBoardEmulator:
         """Frames the board dropped (CRC, length, type, payload)."""
         return self._decoder.stats.errors
 
+    def replugged(self) -> None:
+        """The board's port came back: with ``reset_s``, it restarts (see module docstring)."""
+        if self._reset_s:
+            now = self._clock_s()
+            self._power_up(now)
+            self._last_command_s = None
+            self._booted_s = now + self._reset_s
+            self._count_zero = self._port.counts(now)
+            self._decoder = codec.FrameDecoder(codec.HOST_MESSAGES)
+
     def feed(self, data: bytes) -> bytes:
-        """Handle host bytes received now; return the board's answers."""
+        """Handle host bytes received now; return the board's answers (none while its bootloader runs)."""
         now = self._clock_s()
+        if now < self._booted_s:
+            return b""
         self._expire(now)
         decoder = self._decoder
         decoder.receive_data(data)
@@ -194,8 +213,8 @@ class IOBoardEmulator:
 
     def _sample(self, now: float) -> codec.Sample:
         return codec.Sample(
-            t_us=int((now * self._clock_rate + self.stamp_offset_s) * 1e6) & 0xFFFFFFFF,
-            counts=tuple(self._port.counts(now)),
+            t_us=int(((now - self._booted_s) * self._clock_rate + self.stamp_offset_s) * 1e6) & 0xFFFFFFFF,
+            counts=tuple((c - z + (1 << 31)) % (1 << 32) - (1 << 31) for c, z in zip(self._port.counts(now), self._count_zero)),
             status=self.status,
             last_command_seq=self._last_command_seq,
             rx_errors=self.rx_errors & 0xFFFF,
@@ -234,8 +253,12 @@ def from_rig(rig: Any, device_name: str, world: SimWorld, clock_s: Callable[[], 
     on its simulated hardware, ``firmware/build/ioboard-sim``; ``drivers.ioboard.firmware_sim``).
     """
     board = binding(rig, device_name, world)
-    if rig.devices[device_name].settings.emulator == "firmware":
+    settings = rig.devices[device_name].settings
+    if settings.emulator == "firmware":
+        if settings.emulated_reset_ms:
+            raise ConfigError(f"devices.{device_name}.emulated_reset_ms", "the firmware emulator does not restart on a replug "
+                                                                         "(emulator = \"python\" models it)")
         from drivers.ioboard.firmware_sim import FirmwareBoardEmulator
 
         return FirmwareBoardEmulator(PlantPort(world, board), clock_s)
-    return IOBoardEmulator(world, board, clock_s, rig.devices[device_name].settings.emulated_clock_ppm)
+    return IOBoardEmulator(world, board, clock_s, settings.emulated_clock_ppm, settings.emulated_reset_ms / 1000.0)

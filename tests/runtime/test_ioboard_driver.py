@@ -427,3 +427,29 @@ def test_the_firmware_emulator_takes_a_burst_as_long_as_a_port_read(kind: str) -
     assert len(burst) == 4096  # 341 twelve-byte COMMANDs and 4 bytes of noise
     emulator.feed(burst)
     assert emulator.outputs_raw[0] == 340 and host.send(codec.RequestSample()).last_command_seq == 100 + 340
+
+
+def test_an_emulated_board_that_restarts_on_replug_is_mute_in_its_bootloader_then_counts_from_0() -> None:
+    """``emulated_reset_ms``: when its port comes back the board restarts (a Mega's DTR reset), swallows what comes
+    for that long, then answers from power-up with its clock and encoder counts begun again at 0, which the host
+    reads as a restart (``device_restarted``)."""
+    _, clock, _, emulator, device = lockstep_device("python", rig=GIMBAL_QUAD, extra=[
+        "devices.ioboard.emulated_reset_ms=800", "plant.initial_angles_rad=[0.1745, 0.1745, 0.1745]"])
+    device.open()
+    clock.sleep_until_ns(1_000_000_000)
+    assert sample(device).raw["counts"][0] == 114  # yaw, off level (it does not move unpowered)
+    emulator.replugged()
+    clock.sleep_until_ns(1_700_000_000)
+    device.begin_cycle()
+    assert device.poll() == [] and device.awaiting()  # the bootloader swallowed the request
+    device.missed()
+    clock.sleep_until_ns(1_900_000_000)
+    device.open()  # HELLO → INFO from power-up, outputs configured again
+    after = sample(device)
+    assert after.raw["counts"][0] == 0 and after.t_device_ns == pytest.approx(0.1e9, abs=1e6)  # 1.9 s − the 1.8-s boot
+    assert [a.kind for a in device.alarms()] == ["device_restarted"]
+
+
+def test_the_firmware_emulator_refuses_a_reset_it_does_not_model() -> None:
+    with pytest.raises(ConfigError, match=r"devices.ioboard.emulated_reset_ms: the firmware emulator does not restart"):
+        lockstep_device("firmware", extra=["devices.ioboard.emulated_reset_ms=800"])

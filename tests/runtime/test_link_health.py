@@ -151,6 +151,27 @@ def test_a_board_unplugged_for_less_than_its_stale_limit_is_reopened_and_the_run
     assert log.meta("run")["faults"] == [{"device": "ioboard", "kind": "unplug", "at_s": 1.0, "duration_s": 0.3}]
 
 
+def test_a_board_that_the_replug_resets_stops_the_run_device_restarted_not_loop_stall(tmp_path, capsys) -> None:
+    """An Arduino Mega restarts on the open after a replug (DTR) and its bootloader swallows HELLO for ~1 s: the
+    repeated handshake blocked the loop past the host watchdog's 500 ms, and the run stopped ``loop_stall`` ("a busy
+    machine"), the restart unseen. Now the outputs go safe before that bounded wait, the watchdog does not count it,
+    and the board's clock, begun again at 0, stops the run ``device_restarted`` (its encoder zeros are lost)."""
+    code, summary, events, log = hold_with_unplug(tmp_path, capsys, "--set", "devices.ioboard.stale_ms=3000",
+                                                  "--set", "devices.ioboard.emulated_reset_ms=800")
+    kinds = [e["kind"] for e in events]
+    assert code == 1 and summary["stop_reason"] == "device_restarted", (summary["stop_reason"], summary["stop_detail"])
+    assert "loop_stall" not in kinds and kinds.index("link_back") < kinds.index("reopened") < kinds.index("device_restarted")
+    back = next(e for e in events if e["kind"] == "link_back")["t_ns"] * 1e-9
+    reopened = next(e for e in events if e["kind"] == "reopened")["t_ns"] * 1e-9
+    assert 0.75 < reopened - back < 1.5  # HELLO every 0.25 s through the 0.8-s bootloader
+    commands = log.channel("/commands")
+    motors = np.array([commands.column(f"motor{i}_us") for i in range(1, 5)])
+    written_after = np.asarray(commands.column("t_tx_ns")) * 1e-9 > back  # the reopen's cycle, then the trip's
+    assert written_after.sum() >= 2 and np.all(motors[:, written_after] == motors[:, -1:])  # safe, never the hold's
+    assert np.any(motors[:, ~written_after] != motors[:, -1:])  # (the hold ran the motors before)
+    assert kinds[-2:] == ["outputs_safe", "stop"]
+
+
 def test_a_board_unplugged_beyond_its_stale_limit_stops_the_run_with_outputs_safe(tmp_path, capsys) -> None:
     code, summary, events, log = hold_with_unplug(tmp_path, capsys, "--set", "devices.ioboard.stale_ms=150")
     assert code == 1 and summary["stop_reason"] == "device_stale" and summary["stop_detail"].startswith("ioboard: no sample for")
