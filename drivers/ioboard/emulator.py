@@ -113,7 +113,7 @@ class IOBoardEmulator:
         if self._reset_s:
             now = self._clock_s()
             self._power_up(now)
-            self._last_command_s = None
+            self._last_command_seq = 0  # its RAM is new: no COMMAND applied yet
             self._booted_s = now + self._reset_s
             self._count_zero = self._port.counts(now)
             self._decoder = codec.FrameDecoder(codec.HOST_MESSAGES)

@@ -27,11 +27,10 @@ from typing import Any
 
 from drivers.ioboard import codec
 from drivers.ioboard.emulator import PlantPort
-
-PASS_BYTES = 1024  # host bytes per main-loop pass (one `T` line of ioboard-sim)
 from rig.errors import DeviceError
 
 PROGRAM = Path(__file__).resolve().parents[2] / "firmware" / "build" / "ioboard-sim"
+PASS_BYTES = 1024  # host bytes per main-loop pass (one `T` line of ioboard-sim)
 
 
 def _stop(process: subprocess.Popen) -> None:

@@ -436,8 +436,10 @@ def test_an_emulated_board_that_restarts_on_replug_is_mute_in_its_bootloader_the
     _, clock, _, emulator, device = lockstep_device("python", rig=GIMBAL_QUAD, extra=[
         "devices.ioboard.emulated_reset_ms=800", "plant.initial_angles_rad=[0.1745, 0.1745, 0.1745]"])
     device.open()
+    device.write({})  # a COMMAND (every output safe) the board remembers applying
     clock.sleep_until_ns(1_000_000_000)
-    assert sample(device).raw["counts"][0] == 114  # yaw, off level (it does not move unpowered)
+    before = sample(device)
+    assert before.raw["counts"][0] == 114 and before.raw["last_command_seq"] > 0  # yaw off level (unpowered, it stays)
     emulator.replugged()
     clock.sleep_until_ns(1_700_000_000)
     device.begin_cycle()
@@ -447,6 +449,7 @@ def test_an_emulated_board_that_restarts_on_replug_is_mute_in_its_bootloader_the
     device.open()  # HELLO → INFO from power-up, outputs configured again
     after = sample(device)
     assert after.raw["counts"][0] == 0 and after.t_device_ns == pytest.approx(0.1e9, abs=1e6)  # 1.9 s − the 1.8-s boot
+    assert after.raw["last_command_seq"] == 0  # its RAM is new (HELLO alone keeps it)
     assert [a.kind for a in device.alarms()] == ["device_restarted"]
 
 
