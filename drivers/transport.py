@@ -18,12 +18,25 @@ may come back as another ``ttyACMn``.
 
 On a POSIX port (a device path or a pty; not a URL like ``loop://``) the
 cycle's calls go straight to the descriptor pyserial opened non-blocking: a
-non-waiting ``read`` is one ``os.read`` (an empty one asks ``in_waiting``,
-whose ioctl is what fails on a hung-up or orphaned port, as pyserial's own read
-would have), a ``write`` one ``os.write`` (pyserial's ``write`` takes over the
-rest of a partial one, with its write timeout). pyserial's calls add a
+non-waiting ``read`` asks ``in_waiting`` (the ``TIOCINQ`` ioctl, which is also
+what fails on a hung-up or orphaned port) and reads exactly that many bytes with
+one ``os.read``, a ``write`` is one ``os.write`` (pyserial's ``write`` takes over
+the rest of a partial one, with its write timeout). pyserial's calls add a
 ``select`` and its timeout bookkeeping to each: ``benchmarks/bench_transports.py``
 measures both paths.
+
+Why ask first, even non-blocking: Linux's tty read (``n_tty_read``), whenever
+the line discipline holds less than it was asked for, waits for the port's
+buffer work — the kernel worker, at normal priority, that moves what the port
+received into the line discipline — before it returns ``EAGAIN`` or a short
+read. On a busy machine that worker waits its turn, and so did the real-time
+loop: 3.5–5 % of the reads of a pty being written slept, some for 2.6 ms
+(``tests/runtime/test_serial_transport.py``); the emulated 1-kHz hold under load
+had 101 overruns in 14 858 cycles and latency p99 558 µs, against 33 and 201 µs
+asking first. USB-serial ports deliver through the same buffer work. The ioctl
+counts only what the line discipline holds; bytes still with the worker are read
+by a later call (a ``select`` on the descriptor, which the session uses to wait
+for a reply, does flush them).
 """
 
 from __future__ import annotations
@@ -44,7 +57,6 @@ from rig.errors import DeviceError, os_reason
 
 LINK_ERRORS = (serial.SerialException, OSError, termios.error)  # what an unplugged port raises, by call
 RETRY_S = 0.1  # how often a lost serial port is reopened [s]
-READ_CHUNK = 4096  # bytes per non-waiting read: a Linux tty's line discipline never holds more (in_waiting ≤ 4095)
 
 
 class Transport(Protocol):
@@ -79,14 +91,10 @@ def wait_readable(transports: Sequence[Transport], timeout_s: float) -> None:
 
 
 def _read_now(link: PosixSerial) -> bytes:
-    """What a POSIX port holds now, without waiting (``in_waiting`` raises when it reads empty because it is gone)."""
-    try:
-        data = os.read(link.fd, READ_CHUNK)
-    except BlockingIOError:
-        return b""
-    if not data:
-        link.in_waiting  # noqa: B018 -- its ioctl fails on a hung-up or orphaned port (which reads empty too)
-    return data
+    """What a POSIX port's line discipline holds now, read without waiting on the kernel's tty buffer work (module
+    docstring); ``in_waiting`` raises when the port is gone."""
+    waiting = link.in_waiting
+    return os.read(link.fd, waiting) if waiting else b""
 
 
 class SerialTransport:
