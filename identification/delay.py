@@ -40,6 +40,14 @@ def _check_confidence(confidence: float) -> None:
         raise ValueError(f"confidence must be in (0, 1), got {confidence}")
 
 
+def require_finite(name: str, x: np.ndarray) -> None:
+    """``IdentificationError`` when the samples ``x`` of the signal ``name`` hold a NaN or an infinity (a NaN reading,
+    a value the log lacks): a correlation or a fit over them gives no estimate, or a meaningless one."""
+    bad = int(np.count_nonzero(~np.isfinite(x)))
+    if bad:
+        raise IdentificationError(f"the {name} has {bad} NaN or infinite samples of {len(x)}")
+
+
 def _peak_lag(u: np.ndarray, y: np.ndarray, max_lag: int) -> float:
     """Sub-sample lag [samples] maximizing the band-limited cross-correlation of ``u`` and ``y``."""
     n = len(u)
@@ -86,8 +94,8 @@ def xcorr_delay(
     The interval is a batch-means one: the record is cut into ``n_segments``
     pieces, each gives an estimate, and their spread (Student t) sets the
     interval around the whole-record estimate. Raises ``IdentificationError`` when a
-    piece is not much longer than the lag range, the input is constant, or the correlation peaks at the edge of
-    the lag range (no dead time inside it).
+    sample is NaN or infinite, a piece is not much longer than the lag range, the input is constant, or the
+    correlation peaks at the edge of the lag range (no dead time inside it).
     """
     _check_confidence(confidence)
     u, y = np.asarray(u, dtype=float), np.asarray(y, dtype=float)
@@ -95,6 +103,8 @@ def xcorr_delay(
         raise ValueError(f"u and y must be 1-D of equal length, got {u.shape} and {y.shape}")
     if sample_rate_hz <= 0:
         raise ValueError("sample_rate_hz must be positive")
+    require_finite("input", u)
+    require_finite("output", y)
     if np.ptp(u) == 0:
         raise IdentificationError("input is constant: no excitation to correlate")
     if n_segments < 2:

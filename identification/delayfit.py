@@ -18,10 +18,11 @@ import numpy as np
 from scipy import signal, stats
 from scipy.optimize import least_squares, minimize_scalar
 
-from identification.delay import DelayEstimate
+from identification.delay import DelayEstimate, require_finite
 from identification.frf import broadband_frf
 from identification.model import TfModel
 from identification.validation import discretize
+from rig.errors import IdentificationError
 
 START_COHERENCE = 0.3  # the start model needs only rough poles: accept weakly coherent FRF points
 
@@ -69,17 +70,22 @@ def output_error_delay(
     """Delay [s] of ``y`` behind the held command ``u`` (sampled at ``sample_rate_hz``), and the fitted model.
 
     ``order`` = (zeros, poles). ``start`` is the initial model (default: the
-    frequency-domain fit of the record's broadband FRF). Raises ``ValueError``
-    for a constant input, a record too short for ``n_segments`` pieces, or a
-    start that cannot be found.
+    frequency-domain fit of the record's broadband FRF). Raises ``IdentificationError``
+    for a NaN or infinite sample, a constant input or a record too short for
+    ``n_segments`` pieces, ``LogError`` (``logid.fit_model``) for a start that
+    cannot be found, ``ValueError`` for bad arguments.
     """
     u, y = np.asarray(u, dtype=float), np.asarray(y, dtype=float)
     if u.shape != y.shape or u.ndim != 1:
         raise ValueError(f"u and y must be 1-D of equal length, got {u.shape} and {y.shape}")
+    if n_segments < 2:
+        raise ValueError("n_segments must be at least 2 for a confidence interval")
+    require_finite("input", u)
+    require_finite("output", y)
     if np.ptp(u) == 0:
-        raise ValueError("input is constant: no excitation")
-    if n_segments < 2 or len(u) // n_segments < 50:
-        raise ValueError(f"record of {len(u)} samples is too short for {n_segments} pieces of at least 50 samples")
+        raise IdentificationError("input is constant: no excitation")
+    if len(u) // n_segments < 50:
+        raise IdentificationError(f"record of {len(u)} samples is too short for {n_segments} pieces of at least 50 samples")
     n_zeros, n_poles = order
     period = 1.0 / sample_rate_hz
     if start is None:

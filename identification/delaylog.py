@@ -20,10 +20,10 @@ import numpy as np
 from scipy import signal
 from scipy.integrate import cumulative_trapezoid
 
-from identification.delay import DelayEstimate, xcorr_delay
+from identification.delay import DelayEstimate, require_finite, xcorr_delay
 from identification.delayfit import output_error_delay
 from identification.logsignals import COMMANDS, SENSORS, common_times_ns, experiment_of, field_for, pick
-from rig.errors import LogError
+from rig.errors import IdentificationError, LogError
 from rig.logread import Log
 
 
@@ -59,18 +59,28 @@ def _entry(name: str, kind: str, estimate: DelayEstimate, **extra: Any) -> dict[
 
 
 def measurement_delay(t_rx: np.ndarray, rate: np.ndarray, t_ref: np.ndarray, angle: np.ndarray, *, n_segments: int, max_delay_s: float) -> DelayEstimate:
-    """Delay [s] of a rate sensor's samples (arrival times ``t_rx``) behind the angle sensor sampled at ``t_ref``."""
+    """Delay [s] of a rate sensor's samples (arrival times ``t_rx``) behind the angle sensor sampled at ``t_ref``.
+
+    Raises ``IdentificationError`` when the data cannot give it: fewer than two rate samples during the excitation,
+    a NaN or infinite rate or angle, or what ``xcorr_delay`` refuses.
+    """
     inside = (t_rx >= t_ref[0]) & (t_rx <= t_ref[-1])
     t_rx, rate = t_rx[inside], rate[inside]
     if len(t_rx) < 2:
-        raise ValueError("no rate samples during the excitation")
+        raise IdentificationError("no rate samples during the excitation")
+    require_finite("rate sensor", rate)
+    require_finite("angle sensor", angle)
     seen = signal.detrend(cumulative_trapezoid(rate, t_rx, initial=0.0))  # the angle as the rate sensor saw it; detrended: bias drift
     truth = signal.detrend(np.interp(t_rx, t_ref, angle))
     return xcorr_delay(truth, seen, 1.0 / float(np.median(np.diff(t_rx))), max_lag_s=max_delay_s, n_segments=n_segments)
 
 
 def delay_paths(record: DelayRecord) -> dict[str, Any]:
-    """``paths`` (each ``name``, ``delay_s``, ``ci95_s`` [lo, hi] — or ``error``) and ``rig_latency_s`` {p50, p99} [s]."""
+    """``paths`` (each ``name``, ``delay_s``, ``ci95_s`` [lo, hi] — or ``error``) and ``rig_latency_s`` {p50, p99} [s].
+
+    ``error`` is what the data cannot give (an ``IdentificationError``; for an actuation path also the ``LogError`` of
+    a start model without coherent points); any other error — a bug — propagates.
+    """
     t, u = np.asarray(record.t), np.asarray(record.u)
     paths: list[dict[str, Any]] = []
     for name, y in record.outputs.items():
@@ -78,7 +88,7 @@ def delay_paths(record: DelayRecord) -> dict[str, Any]:
         try:
             estimate, model = output_error_delay(u, np.asarray(y), record.rate_hz, record.order, n_segments=record.n_segments)
             paths.append(_entry(label, "actuation", estimate, model={"num": list(model.num), "den": list(model.den)}))
-        except (ValueError, LogError) as exc:
+        except (IdentificationError, LogError) as exc:
             paths.append({"name": label, "kind": "actuation", "delay_s": None, "ci95_s": None, "error": str(exc)})
     for rate, angle in record.pairs:
         label = f"{angle} → {rate}"
@@ -87,7 +97,7 @@ def delay_paths(record: DelayRecord) -> dict[str, Any]:
             estimate = measurement_delay(np.asarray(times), np.asarray(values), t, np.asarray(record.angles[angle]),
                                          n_segments=record.n_segments, max_delay_s=record.max_delay_s)
             paths.append(_entry(label, "measurement", estimate, samples=len(times)))
-        except ValueError as exc:
+        except IdentificationError as exc:
             paths.append({"name": label, "kind": "measurement", "delay_s": None, "ci95_s": None, "error": str(exc)})
     latency = np.asarray(record.latency_s)
     rig_latency = {"p50": float(np.percentile(latency, 50)), "p99": float(np.percentile(latency, 99)), "cycles": len(latency)} if len(latency) else None

@@ -5,7 +5,8 @@ canvas: no display needed, pyplot's state untouched) and returns it; the
 caller saves it (``save``, once per format: PNG and SVG side by side). The Bode plot and the
 static map with its fit are drawn by ``identification.plot.bode_plot`` and
 ``identification.mapfit.map_plot``. A log without what a plot needs raises
-``LogError`` (or ``ValueError`` for a record too short), naming what is missing.
+``LogError`` naming what is missing, or ``rig.errors.IdentificationError`` for data
+the delay cannot be estimated from (a record too short, no excitation, NaN samples).
 """
 
 from __future__ import annotations

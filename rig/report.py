@@ -21,7 +21,7 @@ from typing import Any
 
 from identification import runplots
 from rig import outputs
-from rig.errors import LogError, OutputError
+from rig.errors import IdentificationError, LogError, OutputError
 from rig.logread import Log
 
 STYLE = """body{font-family:sans-serif;max-width:60rem;margin:2rem auto;padding:0 1rem;color:#222}
@@ -107,7 +107,7 @@ def _write(log: Log, folder: Path, batch: outputs.Batch) -> tuple[Path, list[str
     for name, draw in candidates:
         try:
             fig, caption = draw()
-        except (LogError, ValueError, KeyError) as exc:
+        except (LogError, IdentificationError) as exc:  # what the log cannot give; any other error is a bug: a traceback
             skipped[name] = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             continue
         png, svg = (batch.write(folder / f"{name}{suffix}", lambda p: runplots.save(fig, p)) for suffix in runplots.FORMATS)

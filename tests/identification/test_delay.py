@@ -1,14 +1,19 @@
-"""Delay estimators: cross-correlation, phase slope and model-based, each with a confidence interval."""
+"""Delay estimators: cross-correlation, phase slope, model-based and output-error, each with a confidence interval;
+a delay run's paths (``delaylog``): what the data cannot give is a path's error, a bug a traceback."""
 
 import numpy as np
 import pytest
 from idsynth import prbs, stepped_sine
 
+from identification import delay, delayfit
 from identification.delay import model_delay, phase_slope_delay, xcorr_delay
+from identification.delayfit import output_error_delay
+from identification.delaylog import DelayRecord, delay_paths, measurement_delay
 from identification.frf import Frf, broadband_frf, gate, stepped_sine_frf
 from identification.model import SecondOrder, TfModel
 from identification.tffit import fit_tf
 from identification.validation import simulate
+from rig.errors import IdentificationError, RigError
 
 FS = 1000.0
 
@@ -88,3 +93,69 @@ def test_xcorr_default_lag_range_works_and_a_peak_at_its_edge_is_no_dead_time():
     slow = np.sin(2 * np.pi * 0.05 * t)  # a 20-s period: the correlation of a slow sine still rises at ±(record / 40)
     with pytest.raises(ValueError, match="peaks at the edge of the lag range"):
         xcorr_delay(slow, np.roll(slow, 3000), FS)
+
+
+def _delay_run(n: int = 2000, fs: float = 100.0) -> DelayRecord:
+    """A delay run's record: a PRBS command, a first-order output 3 samples late, a rate sensor whose integral is the
+    angle sensor (the measurement pair ``angle → rate``)."""
+    u = prbs(n, hold=10, seed=3)
+    y = simulate(TfModel((10.0,), (1.0, 10.0), 0.03), u, 1 / fs)
+    t = np.arange(n) / fs
+    record = DelayRecord("motor", (0, 1), [("rate", "angle")], 8, 0.25, fs, t=t.tolist(), u=u.tolist())
+    record.outputs["elevation"] = y.tolist()
+    record.angles["angle"] = (np.cumsum(u) / fs).tolist()
+    record.rates["rate"] = (t.tolist(), u.tolist())
+    return record
+
+
+def test_what_a_delay_record_cannot_give_is_an_identification_error_naming_it():
+    """Too short, no excitation, no rate sample, NaN samples (a NaN reading, a value the log lacks). They were
+    plain ``ValueError``s; a NaN rate or angle failed inside scipy's detrend ("array must not contain infs or NaNs"),
+    a NaN output as a start model without coherent points, and a NaN in the cross-correlation gave an estimate."""
+    record = _delay_run()
+    u, y = np.asarray(record.u), np.asarray(record.outputs["elevation"])
+    t, angle = np.asarray(record.t), np.asarray(record.angles["angle"])
+    nan = np.where(np.arange(len(u)) % 100 == 7, np.nan, 1.0)  # 20 NaN samples in 2000
+    cases = [
+        (lambda: output_error_delay(u[:300], y[:300], 100.0, (0, 1)), r"^record of 300 samples is too short for 8 pieces of at least 50 samples$"),
+        (lambda: output_error_delay(np.ones_like(u), y, 100.0, (0, 1)), r"^input is constant: no excitation$"),
+        (lambda: output_error_delay(u, y * nan, 100.0, (0, 1)), r"^the output has 20 NaN or infinite samples of 2000$"),
+        (lambda: measurement_delay(t[:1], u[:1], t, angle, n_segments=8, max_delay_s=0.25), r"^no rate samples during the excitation$"),
+        (lambda: measurement_delay(t, u * nan, t, angle, n_segments=8, max_delay_s=0.25), r"^the rate sensor has 20 NaN or infinite samples of 2000$"),
+        (lambda: measurement_delay(t, u, t, angle * nan, n_segments=8, max_delay_s=0.25), r"^the angle sensor has 20 NaN or infinite samples of 2000$"),
+        (lambda: xcorr_delay(u, np.full_like(u, np.nan), 100.0), r"^the output has 2000 NaN or infinite samples of 2000$"),
+    ]
+    for estimate, message in cases:
+        with pytest.raises(IdentificationError, match=message):
+            estimate()
+    with pytest.raises(ValueError, match="n_segments must be at least 2") as bad_argument:
+        output_error_delay(u, y, 100.0, (0, 1), n_segments=1)
+    assert not isinstance(bad_argument.value, RigError)
+
+
+def test_a_delay_run_lists_what_its_data_cannot_give_as_the_path_s_error():
+    """``delay_paths`` (``rig run delay``'s metrics, ``rig delay`` of its log): a record too short, a rate sensor that
+    read NaN — each path says why it has no estimate, the others are estimated."""
+    good = delay_paths(_delay_run())["paths"]
+    assert [(p["name"], p["method"]) for p in good] == [("motor → elevation", "output-error"), ("angle → rate", "xcorr")]
+    assert good[0]["delay_s"] == pytest.approx(0.03, abs=1e-3)
+    assert delay_paths(_delay_run(300))["paths"][0]["error"] == "record of 300 samples is too short for 8 pieces of at least 50 samples"
+    broken = _delay_run()
+    broken.rates["rate"] = (broken.t, [np.nan] * len(broken.t))
+    paths = delay_paths(broken)["paths"]
+    assert paths[0]["delay_s"] == good[0]["delay_s"]
+    assert paths[1]["error"] == "the rate sensor has 2000 NaN or infinite samples of 2000"
+
+
+@pytest.mark.parametrize(("module", "name"), [(delayfit, "least_squares"), (delay, "_peak_lag")])
+def test_a_bug_under_a_delay_run_is_a_traceback_not_a_path_error(monkeypatch, module, name):
+    """``delay_paths`` turned every ``ValueError`` into a path's ``error``: a bug inside the output-error fit or the
+    cross-correlation read as a reason about the data."""
+
+    def bug(*args, **kwargs):
+        raise ValueError("bug")
+
+    monkeypatch.setattr(module, name, bug)
+    with pytest.raises(ValueError, match="^bug$") as raised:
+        delay_paths(_delay_run())
+    assert not isinstance(raised.value, RigError)

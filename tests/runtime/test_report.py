@@ -12,13 +12,16 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import pytest
 from PIL import Image
 
+from identification import delay
+from identification.synthlog import write_log
 from rig import config, logread, session
 from rig.cli import main
 from rig.commands.run import build_experiment
-from rig.errors import LogError
+from rig.errors import LogError, RigError
 from rig.report import write_report
 from tests.conftest import ROOT, run_cli, run_cli_json
 
@@ -119,6 +122,39 @@ def test_a_gimbal_report_compares_the_encoders_with_the_imu(tmp_path, capsys) ->
 def test_a_delay_experiment_report_draws_the_delay(tmp_path, capsys) -> None:
     result = run_cli_json(capsys, "report", ROOT / "logs" / "gimbal-delay.mcap", "--out", tmp_path / "rep")
     assert "delay" in result["figures"] and (tmp_path / "rep" / "delay.png").stat().st_size > 10_000
+
+
+def _prbs_log(path: Path, nan_output: bool = False) -> logread.Log:
+    """A 20-s PRBS log (100 Hz) whose elevation is the command 3 samples late, or NaN throughout (values the log lacks)."""
+    u = np.repeat(np.random.default_rng(5).choice([-0.5, 0.5], 1000), 2)
+    y = np.full_like(u, np.nan) if nan_output else np.roll(u, 3)
+    write_log(path, np.arange(len(u)) / 100.0, u, y, experiment={"name": "prbs"}, excitation={"value": u}, rate_hz=100.0)
+    return logread.read(path)
+
+
+def test_a_measurement_of_nan_skips_the_delay_figure_saying_so(tmp_path) -> None:
+    """The cross-correlation of an all-NaN elevation gave an estimate (−2.36 ms, a zero-width interval): the figure was
+    drawn with it. It is not drawn, and the page says why."""
+    _, drawn, skipped = write_report(_prbs_log(tmp_path / "nan.mcap", nan_output=True), tmp_path / "rep")
+    assert drawn == ["time-histories"] and "delay" in skipped
+    assert skipped["delay"] == "the output has 2000 NaN or infinite samples of 2000"
+    assert "delay: not drawn (the output has 2000 NaN or infinite samples of 2000)" in (tmp_path / "rep" / "index.html").read_text()
+
+
+@pytest.mark.parametrize("bug", [ValueError("bug"), KeyError("bug")])
+def test_a_bug_under_a_figure_is_a_traceback_not_a_figure_not_drawn(tmp_path, monkeypatch, bug) -> None:
+    """The figure loop caught every ValueError and KeyError: a bug inside the cross-correlation read as the reason the
+    log could not give the delay figure. Only what the log cannot give (``LogError``, ``IdentificationError``) is."""
+    log = _prbs_log(tmp_path / "prbs.mcap")
+    assert "delay" in write_report(log, tmp_path / "first")[1]
+
+    def broken(*args, **kwargs):
+        raise bug
+
+    monkeypatch.setattr(delay, "_peak_lag", broken)
+    with pytest.raises(type(bug), match="bug") as raised:
+        write_report(log, tmp_path / "rep")
+    assert not isinstance(raised.value, RigError) and not (tmp_path / "rep").exists()
 
 
 @dataclass
