@@ -18,6 +18,7 @@ import numpy as np
 from identification.delay import DelayEstimate, model_delay, phase_slope_delay, xcorr_delay
 from identification.frf import Frf, broadband_frf, gate
 from identification.logsignals import paths, signals
+from identification.model import pole_text
 from identification.sweep_log import SweepRecord, is_sweep_log, sweep_frf, sweep_record
 from identification.tffit import TfFit, fit_tf, select_order
 from identification.validation import nrmse_fit_percent, simulate
@@ -106,11 +107,6 @@ class SweepIdentification:
     min_coherence: float
 
 
-def _pole_text(pole: complex) -> str:
-    """A pole [rad/s] as ``+0.0403±16.1j`` (a complex pair) or ``+0.18`` (real)."""
-    return f"{pole.real:+.3g}" + (f"±{abs(pole.imag):.3g}j" if pole.imag else "")
-
-
 def _least_stable(poles: Sequence[complex]) -> complex:
     return max(poles, key=lambda p: p.real)
 
@@ -118,7 +114,7 @@ def _least_stable(poles: Sequence[complex]) -> complex:
 def time_domain_label(fit_percent: float | None, unstable_poles: Sequence[complex]) -> str:
     """``96.4 % (time domain)``, or for an unstable fit the pole that keeps it from being simulated."""
     if unstable_poles:
-        return f"unstable: pole at {_pole_text(_least_stable(unstable_poles))} rad/s, not simulated"
+        return f"unstable: pole at {pole_text(_least_stable(unstable_poles))} rad/s, not simulated"
     return f"{fit_percent:.1f} % (time domain)"
 
 
@@ -144,7 +140,7 @@ def identify_sweep(log: Log, *, order: tuple[int, int] | None = SEED_ORDER, fit_
     if unstable and not (record.closed_loop and record.target == "plant"):
         pole = _least_stable(unstable)
         delay = " with a fitted delay" if fit.delay_fitted else ""
-        raise LogError(f"{what}: the {fit.n_zeros}/{fit.n_poles} fit{delay} is refused: its unstable pole at {_pole_text(pole)} rad/s "
+        raise LogError(f"{what}: the {fit.n_zeros}/{fit.n_poles} fit{delay} is refused: its unstable pole at {pole_text(pole)} rad/s "
                        f"grows e-fold every {1 / pole.real:.3g} s, yet the sweep measured a steady response over the "
                        f"{record.duration_s:.4g}-s record (the data do not determine that pole: fit fewer poles with --order)")
     fit_percent = None if unstable else record_fit_percent(record, fit)

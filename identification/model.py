@@ -8,6 +8,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -71,6 +72,19 @@ class TfModel:
     def dc_gain(self) -> float:
         """Static gain ``num(0)/den(0)`` (infinite for an integrator)."""
         return self.num[-1] / self.den[-1] if self.den[-1] != 0 else float("inf")
+
+
+def pole_text(pole: complex) -> str:
+    """A pole [rad/s] as ``+0.0403±16.1j`` (a complex pair) or ``+0.18`` (real)."""
+    return f"{pole.real:+.3g}" + (f"±{abs(pole.imag):.3g}j" if pole.imag else "")
+
+
+def unstable_text(poles: Sequence[complex], horizon_s: float) -> str:
+    """``pole at +0.195 rad/s grows more than e-fold over the 613.4-s record``, for ``poles`` that
+    ``TfModel.unstable_poles(horizon_s)`` gave: the least stable first, a complex pair named once."""
+    shown = [pole_text(p) for p in sorted(poles, key=lambda p: -p.real) if p.imag >= 0]
+    many = len(shown) > 1
+    return f"{'poles' if many else 'pole'} at {', '.join(shown)} rad/s {'grow' if many else 'grows'} more than e-fold over the {horizon_s:.4g}-s record"
 
 
 @dataclass(frozen=True)

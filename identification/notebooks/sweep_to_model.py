@@ -14,20 +14,26 @@
 # The reference log `logs/helicopter-sweep.mcap` is a stepped-sine sweep of seed 003's
 # range-1 elevation model `b / (s² + a1 s + a2)` (a1 = 0.061824, a2 = 0.2890, b = 0.1613)
 # at 10 Hz with 1 mrad measurement noise. This notebook does what `rig identify` does,
-# step by step.
+# step by step (on another sweep log, set `LOG`: the cell tagged `parameters`, as papermill
+# does; the comparisons with range 1 below then say how far that plant is from it).
 
 # %%
 import math
 from pathlib import Path
 
-from identification.logid import identification_report, identify_sweep
+from identification.logid import identification_report, identify_sweep, time_domain_label
 from identification.plot import bode_plot
 from rig import logread
 
 ROOT = Path.cwd()
 while not (ROOT / "logs").is_dir() and ROOT != ROOT.parent:
     ROOT = ROOT.parent
-log = logread.read(ROOT / "logs" / "helicopter-sweep.mcap")
+
+# %% tags=["parameters"]
+LOG = ROOT / "logs" / "helicopter-sweep.mcap"
+
+# %%
+log = logread.read(LOG)
 print(log.meta("experiment")["settle_source"])
 
 # %% [markdown]
@@ -49,7 +55,7 @@ results = {
 }
 for name, (value, std) in results.items():
     print(f"{name:9s} {value:.5f} ± {std:.5f}   true {truth[name]:.5f}   ({(value - truth[name]) / std:+.1f} σ)")
-print(f"fit {ident.fit_percent:.1f} % on the record windows")
+print(f"fit {time_domain_label(ident.fit_percent, ident.unstable_poles)} on the record windows")  # an unstable fit: not scored
 
 # %%
 report = identification_report(ident)

@@ -95,14 +95,27 @@ def split_overrides(overrides: list[str], experiment: str | None) -> list[str]:
 
 
 def plant_table(path: str) -> dict[str, Any]:
-    """The ``[plant]`` table of the TOML file ``path`` (``ConfigError`` naming ``--plant`` otherwise)."""
+    """The ``[plant]`` table of the TOML file ``path`` (``ConfigError`` naming ``--plant`` otherwise).
+
+    A fit that ``rig identify --plant-out`` kept though unstable (its ``[identification]``, ``export.FitVerdict``,
+    says so) loads as any plant, with one line on stderr: identify never scored it, and without a loop that holds
+    it the simulated plant diverges.
+    """
     if Path(path).is_dir():
         raise ConfigError("--plant", "is a folder, not a TOML file", path)
     if not Path(path).is_file():
         raise ConfigError("--plant", "no such file", path)
-    table = config.read_document(path).get("plant")
+    document = config.read_document(path)
+    table = document.get("plant")
     if not isinstance(table, dict):
         raise ConfigError("--plant", "the file has no [plant] table", path)
+    if "identification" in document:
+        from identification.export import FitVerdict
+
+        verdict = schema.load(FitVerdict, document["identification"], "identification", path)
+        if verdict.unstable:
+            print(f"rig: --plant {path}: an unstable fit that rig identify did not score: its {verdict.unstable_note()}; "
+                  "it diverges unless a loop holds it", file=sys.stderr)
     return table
 
 

@@ -42,8 +42,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="plant: the logged command on the sweep's input → output (default; closed loop: joint input-output "
                         "with the excitation as instrument); loop: the logged excitation → output (reference injection: r → y)")
     p.add_argument("--min-coherence", type=float, default=0.8, help="points below this coherence are not fitted (default 0.8)")
-    p.add_argument("--plant-out", metavar="PATH.toml", help="write the model as a [plant] block (load with --plant)")
-    p.add_argument("--mat", metavar="PATH.mat", help="write the model to MATLAB (num, den, delay_s, standard errors)")
+    p.add_argument("--plant-out", metavar="PATH.toml", help="write the model as a [plant] block, with [identification]: unstable or not, scored or not (load with --plant)")
+    p.add_argument("--mat", metavar="PATH.mat", help="write the model to MATLAB (num, den, delay_s, standard errors, unstable and its poles)")
     add_overwrite_argument(p)
     p.set_defaults(func=main)
 
@@ -88,16 +88,19 @@ def _units(log_field: str) -> str:
 
 
 def write_exports(args: argparse.Namespace, result: dict[str, Any], ident: SweepIdentification) -> None:
-    """``--plant-out`` and ``--mat`` files; their paths are added to ``result``."""
+    """``--plant-out`` and ``--mat`` files, each with the verdict on the fit (``export.FitVerdict``: an unstable fit
+    says so, and that it was not scored); their paths are added to ``result``."""
     rec = ident.record
+    verdict = export.FitVerdict.of(ident.unstable_poles, rec.duration_s, ident.fit_percent)
     if args.plant_out:
         names = [f.rpartition("_")[0] or f for f in (rec.input_field, rec.output_field)]
-        text = export.plant_toml(ident.fit, input=names[0], output=names[1], input_unit=_units(rec.input_field), output_unit=_units(rec.output_field))
-        header = f"# fitted by `rig identify {args.log} --order {result['model']['order']}{' --delay' if args.delay else ''}`\n"
-        outputs.write(args.plant_out, "--plant-out", args.overwrite, lambda p: p.write_text(header + text), (".toml",))
+        command = f"fitted by `rig identify {args.log} --order {result['model']['order']}{' --delay' if args.delay else ''}`"
+        text = export.plant_file(ident.fit, verdict, command, input=names[0], output=names[1], input_unit=_units(rec.input_field),
+                                 output_unit=_units(rec.output_field))
+        outputs.write(args.plant_out, "--plant-out", args.overwrite, lambda p: p.write_text(text), (".toml",))
         result["plant_out"] = args.plant_out
     if args.mat:
-        outputs.write(args.mat, "--mat", args.overwrite, lambda p: export.save_mat(ident.fit, p), (".mat",))
+        outputs.write(args.mat, "--mat", args.overwrite, lambda p: export.save_mat(ident.fit, p, verdict), (".mat",))
         result["mat"] = args.mat
 
 

@@ -40,7 +40,11 @@ def test_identify_reference_log_recovers_range1_within_its_standard_errors(tmp_p
     assert (tmp_path / "b.png").stat().st_size > 10_000
     mat = loadmat(tmp_path / "m.mat")
     np.testing.assert_allclose(mat["den"][0], model["den"])
-    plant = tomllib.loads((tmp_path / "p.toml").read_text())["plant"]
+    assert mat["unstable"].item() == 0 and mat["unstable_poles_rad_s"].size == 0 and mat["record_s"].item() > 1000
+    document = tomllib.loads((tmp_path / "p.toml").read_text())
+    verdict = document["identification"]  # stable, and scored as the JSON says
+    assert verdict == {"unstable": False, "unstable_poles_rad_s": [], "record_s": mat["record_s"].item(), "fit_percent": model["fit_percent"]}
+    plant = document["plant"]
     assert plant["model"] == "linear" and plant["input"] == "motor" and plant["output"] == "elevation"
     assert plant["num"] == model["num"] and plant["den"] == model["den"]
     g = to_control(TfModel(plant["num"], plant["den"]))
@@ -138,13 +142,24 @@ def test_plant_out_round_trip_through_rig_run(tmp_path, capsys):
     log = tmp_path / "again.mcap"
     code, _, err = run_cli(capsys, "run", "sweep", "--rig", HELICOPTER, "--backend", "lockstep", "--out", log,
                            "--plant", tmp_path / "fitted.toml", "--set", "rate_hz=10", "--set", "plant.noise_std=0.001", "--set", "plant.seed=9")
-    assert code == 0, err
+    assert code == 0 and err == "", err  # a stable fit loads without a word
     again = run_cli_json(capsys, "identify", log)["model"]
     for name in ("k", "wn_rad_s", "rho"):
         tol = 4 * math.hypot(first["params_std"][name], again["params_std"][name])
         assert abs(again["params"][name] - first["params"][name]) < tol, name
     code, _, err = run_cli(capsys, "run", "sweep", "--rig", HELICOPTER, "--out", tmp_path / "never.mcap", "--plant", HELICOPTER.parent / "missing.toml")
     assert code == 2 and "--plant" in err
+
+
+@pytest.mark.parametrize(("unstable", "message"), [('"yes"', "expected true or false, got 'yes'"),
+                                                    ("true", "is true, but unstable_poles_rad_s has 0 entries")])
+def test_a_plant_file_whose_identification_table_is_malformed_stops_with_one_line_naming_the_key(tmp_path, capsys, unstable, message):
+    path = tmp_path / "edited.toml"
+    path.write_text('[plant]\nmodel = "linear"\nnum = [1.0]\nden = [1.0, 1.0]\n\n'
+                    f'[identification]\nunstable = {unstable}\nunstable_poles_rad_s = []\nrecord_s = 10.0\n')
+    code, out, err = run_cli(capsys, "plant", "--rig", HELICOPTER, "--plant", path)
+    assert code == 2 and not out and len(err.strip().splitlines()) == 1
+    assert f"{path}: identification.unstable: {message}" in err
 
 
 def test_staticmap_of_seed_table_5_1_and_a_staircase_log(tmp_path, capsys):

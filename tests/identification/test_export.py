@@ -7,7 +7,7 @@ import pytest
 from idsynth import prbs
 from scipy.io import loadmat
 
-from identification.export import mat_dict, plant_toml, save_mat, to_control
+from identification.export import FitVerdict, mat_dict, plant_file, plant_toml, save_mat, to_control
 from identification.frf import Frf
 from identification.model import TfModel
 from identification.tffit import fit_tf
@@ -51,6 +51,25 @@ def test_mat_roundtrip(tmp_path):
     assert data["delay_s"].item() == pytest.approx(fit.model.delay_s)
     assert data["covariance"].shape == (4, 4)
     assert set(mat_dict(MODEL)) == {"num", "den", "delay_s"}
+
+
+def test_an_unstable_verdict_names_each_pole_once_in_the_plant_file_and_every_one_in_the_mat():
+    """Poles +0.1 ± 2j and +0.3 rad/s over a 100-s record (e-fold in 10 s and 3.3 s), −1 rad/s stable: the comment names
+    the pair once, least stable first; ``[identification]`` and the .mat list all three; the ``[plant]`` still loads."""
+    model = TfModel((1.0,), tuple(np.poly([0.1 + 2j, 0.1 - 2j, 0.3, -1.0]).real))
+    verdict = FitVerdict.of(model.unstable_poles(100.0), 100.0, None)
+    text = plant_file(model, verdict, "made by hand", input="u", output="y")
+    lines = text.splitlines()
+    assert lines[:2] == ["# made by hand", "# UNSTABLE FIT, NOT SCORED: its poles at +0.3, +0.1±2j rad/s grow more than e-fold over the 100-s record"]
+    document = tomllib.loads(text)
+    assert load_spec(document["plant"]).params.den == list(model.den)
+    table = document["identification"]
+    assert table["unstable"] and table["record_s"] == 100.0 and "fit_percent" not in table and "# no fit_percent: not scored" in lines
+    listed = sorted((complex(re, im) for re, im in table["unstable_poles_rad_s"]), key=lambda p: (p.real, p.imag))
+    assert listed == pytest.approx([0.1 - 2j, 0.1 + 2j, 0.3])
+    data = mat_dict(model, verdict)
+    assert data["unstable"] is True and data["record_s"] == 100.0 and data["unstable_poles_rad_s"].shape == (3, 1)
+    assert sorted(data["unstable_poles_rad_s"].ravel(), key=lambda p: (p.real, p.imag)) == pytest.approx([0.1 - 2j, 0.1 + 2j, 0.3])
 
 
 def test_to_control():

@@ -7,12 +7,16 @@ emulated mode, one on the gimbal bench around its attitude hold.
 
 from __future__ import annotations
 
+import json
 import math
+import tomllib
 
 import numpy as np
 import pytest
+from scipy.io import loadmat
 
 from experiments.excitation import Chirp, ChirpParams
+from identification.logid import identify_sweep
 from rig import logread
 from tests.conftest import HELICOPTER, ROOT, run_cli, run_cli_json, stall_tolerant
 
@@ -132,6 +136,30 @@ def test_an_unstable_plant_held_by_the_pid_is_kept_marked_unstable_and_not_score
     assert code == 0 and "fit unstable: pole at +0.19" in out and "UNSTABLE model" in out and "--order" in out
     report = run_cli_json(capsys, "report", tmp_path / "sweep.mcap", "--out", tmp_path / "report")
     assert "bode" in report["figures"] and "fit 0/2, unstable: pole at +0.19" in (tmp_path / "report" / "index.html").read_text()
+
+
+def test_the_plant_file_and_mat_of_a_kept_unstable_fit_say_so_and_plant_warns_as_it_loads_it(tmp_path, capsys) -> None:
+    """``--plant-out`` and ``--mat`` wrote the kept unstable fit above as any fit, so whoever loaded it later could not
+    tell. The plant file now opens with comment lines naming the pole and that it was not scored, its
+    ``[identification]`` says the same for programs (the plant registry never sees it), the .mat holds ``unstable``
+    and the poles; ``--plant`` still loads it (a plant held by a loop is a plant to simulate) with one line on stderr."""
+    sweep_and_identify(capsys, tmp_path, HELICOPTER, *HELI, *EXCITATIONS["multisine"], *UNSTABLE)
+    log, plant, mat = tmp_path / "sweep.mcap", tmp_path / "fitted.toml", tmp_path / "fitted.mat"
+    model = run_cli_json(capsys, "identify", log, "--plant-out", plant, "--mat", mat)["model"]
+    [(re, im)] = model["unstable_poles_rad_s"]
+    record_s = identify_sweep(logread.read(log)).record.duration_s
+    note = f"pole at +{re:.3g} rad/s grows more than e-fold over the {record_s:.4g}-s record"
+    text = plant.read_text()
+    assert text.splitlines()[1] == f"# UNSTABLE FIT, NOT SCORED: its {note}" and re == pytest.approx(0.1948, rel=0.03)
+    document = tomllib.loads(text)
+    assert document["identification"] == {"unstable": True, "unstable_poles_rad_s": [[re, im]], "record_s": record_s}  # no fit_percent
+    assert document["plant"]["den"] == model["den"] and re * record_s > 1
+    data = loadmat(mat)
+    assert data["unstable"].item() == 1 and data["unstable_poles_rad_s"].tolist() == [[complex(re, im)]]
+    assert data["record_s"].item() == record_s and data["den"][0].tolist() == model["den"]
+    code, out, err = run_cli(capsys, "plant", "--rig", HELICOPTER, "--plant", plant, "--json")
+    assert code == 0 and json.loads(out)["model"] == "linear"
+    assert err == f"rig: --plant {plant}: an unstable fit that rig identify did not score: its {note}; it diverges unless a loop holds it\n"
 
 
 def test_an_integrator_is_validated_not_refused_as_unstable(tmp_path, capsys) -> None:
