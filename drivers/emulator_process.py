@@ -4,7 +4,11 @@ Run as ``python -m drivers.emulator_process`` (the ``emulated`` backend), it
 reads ``{"rig": DOCUMENT, "faults": [...]}`` as one JSON line on stdin, prints one JSON
 line ``{"devices": {NAME: {"protocol", "transport", "address"}}, "folder": F}``
 once the ptys are open (``F`` holds the addresses: the host removes it if this
-process dies first), then serves until its stdin closes (the host is done, or died).
+process dies first), then serves until its stdin closes (the host is done, or died),
+and prints one last JSON line ``{"dropped_bytes": {NAME: N}}`` before it exits: per
+device behind a pty, the bytes of output its pty could not take (``_Pty``; a device
+on a shared bus has its bus's count). The host reads it as it stops the process
+(``rig.backends``: the run summary's ``device_stats.NAME.emulator_dropped_bytes``).
 An address is a stable symlink to the pty (like ``/dev/serial/by-id/…``), so
 an ``unplug`` fault (``rig.faults``) can close the pty — the host's reads fail
 as on a pulled USB cable — and replug a new one under the same name.
@@ -193,6 +197,10 @@ class Emulators:
         gc.collect()
         gc.freeze()  # what lives now is never scanned again, so a full collection while serving takes ~1 ms, not ~60
 
+    def dropped_bytes(self) -> dict[str, int]:
+        """Per device behind a pty, the output bytes its pty could not take so far (``_Pty.dropped_bytes``)."""
+        return {name: port.dropped_bytes for name, port in self.by_device.items() if isinstance(port, _Pty)}
+
     def close(self) -> None:
         """Close every pty, remove the address folder and let the collector see what it built again."""
         for pty in self.ptys:
@@ -327,7 +335,8 @@ def main() -> None:
     try:
         print(json.dumps({"devices": emulators.table, "folder": emulators.folder}), flush=True)
         serve_forever(emulators, clock_s, lambda: True, stdin.fileno(), fault_schedule(emulators, request.get("faults", [])))
-    except BrokenPipeError:  # the host left while we started: exit quietly
+        print(json.dumps({"dropped_bytes": emulators.dropped_bytes()}), flush=True)
+    except BrokenPipeError:  # the host left while we started, or without reading our statistics: exit quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     finally:
         emulators.close()

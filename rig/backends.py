@@ -56,6 +56,7 @@ class Backend:
     world: SimWorld | None = None
     emulators: dict[str, Any] = field(default_factory=dict)
     drained: dict[str, int] = field(default_factory=dict)  # samples each device delivered before t = 0, dropped (start)
+    emulator_dropped_bytes: dict[str, int] = field(default_factory=dict)  # per device behind a pty: its output lost (close)
     _process: subprocess.Popen | None = field(default=None, repr=False)
     _emulator_folder: str | None = field(default=None, repr=False)  # the emulator process's pty addresses
 
@@ -93,12 +94,16 @@ class Backend:
             self._process.stdin.flush()
 
     def close(self) -> None:
-        """Make every output safe, close the drivers and stop the emulator process (idempotent)."""
+        """Make every output safe, close the drivers and stop the emulator process (idempotent).
+
+        The emulator process tells, as it stops, what each device's pty could not take while the host did not read
+        (``emulator_dropped_bytes``, by device; none if it died first).
+        """
         for device in self.devices.values():
             device.close()
         self.devices = {}
         if self._process is not None:
-            _stop_emulator(self._process, self._emulator_folder)
+            self.emulator_dropped_bytes = _stop_emulator(self._process, self._emulator_folder)
             self._process = None
 
     def __enter__(self) -> "Backend":
@@ -200,9 +205,10 @@ def _emulated(cfg: RigConfig, document: dict[str, Any], faults: Sequence[Fault])
     return Backend("emulated", clock, _devices(cfg, clock, links), _timeouts(cfg), _process=process, _emulator_folder=folder)
 
 
-def _stop_emulator(process: subprocess.Popen, folder: str | None) -> None:
-    """End the emulator process (it exits at EOF on its stdin; killed after 5 s) and remove its address folder,
-    which it removes itself unless it died first."""
+def _stop_emulator(process: subprocess.Popen, folder: str | None) -> dict[str, int]:
+    """End the emulator process (it exits at EOF on its stdin; killed after 5 s), remove its address folder,
+    which it removes itself unless it died first, and return the bytes each device's pty dropped, from the last
+    line it printed (``drivers.emulator_process``; empty if it died, or was killed, before printing it)."""
     try:
         process.stdin.close()
     except OSError:  # it died with our request unread
@@ -214,6 +220,9 @@ def _stop_emulator(process: subprocess.Popen, folder: str | None) -> None:
         process.wait()
     if folder is not None:
         shutil.rmtree(folder, ignore_errors=True)
+    printed = process.stdout.read()  # it has exited: all it printed that the host has not read (its ports too if the start failed)
+    last = printed.splitlines()[-1] if printed.endswith("\n") else ""
+    return json.loads(last).get("dropped_bytes", {}) if last else {}
 
 
 def _replay(cfg: RigConfig, document: dict[str, Any], faults: Sequence[Fault]) -> Backend:

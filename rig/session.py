@@ -593,6 +593,8 @@ def run(
                 stop, stop_detail = "error", f"closing the devices failed: {type(exc).__name__}: {exc}"
                 if run_log is not None:
                     run_log.event(backend.clock.now_ns(), "error", "exception", stop_detail)
+            for name, stats in device_stats.items():  # known once the emulator process has stopped; None: no pty
+                stats["emulator_dropped_bytes"] = backend.emulator_dropped_bytes.get(name)
         if cycle is not None:  # after the backend closed (outputs safe), whatever the log does
             cycle.log_samples()  # a run that ended between a cycle's read and its write: those samples too
             cycle.drain_control_events()
