@@ -531,7 +531,7 @@ def run(
     run_log: RunLog | None = None
     cycle: _Cycle | None = None
     stop, stop_detail = "completed", ""
-    close_error: Exception | None = None
+    deferred_error: Exception | None = None  # closing the devices (then no outputs_safe is claimed) or scoring failed: raised once the log is finalized
     failed = False  # the run raised (re-raised after the log is finalized)
 
     def on_timing(timing: CycleTiming) -> None:
@@ -589,7 +589,7 @@ def run(
             try:
                 backend.close()
             except Exception as exc:  # the log is finalized whatever closing does; the error is raised after
-                close_error = exc
+                deferred_error = exc
                 stop, stop_detail = "error", f"closing the devices failed: {type(exc).__name__}: {exc}"
                 if run_log is not None:
                     run_log.event(backend.clock.now_ns(), "error", "exception", stop_detail)
@@ -598,14 +598,20 @@ def run(
         if cycle is not None:  # after the backend closed (outputs safe), whatever the log does
             cycle.log_samples()  # a run that ended between a cycle's read and its write: those samples too
             cycle.drain_control_events()
-        if run_log is not None and close_error is None:  # also when the run failed before its first cycle
+        if run_log is not None and deferred_error is None:  # also when the run failed before its first cycle
             run_log.event(backend.clock.now_ns(), "info", "outputs_safe", "outputs commanded to their safe values as the devices closed: "
                           + ", ".join(f"{channel} {value:g}" for channel, value in safe_values(specs).items()))
         if run_log is not None:
             run_log.event(backend.clock.now_ns(), "info", "stop", f"stopped: {stop}" + (f" ({stop_detail})" if stop_detail else ""))
             run_log.flush_blocks()
         stats = recorder.stats()
-        metrics = experiment.metrics()
+        try:
+            metrics = experiment.metrics()
+        except Exception as exc:  # a bug in the scoring: the log keeps the run and says so; the error is raised after
+            metrics = {}
+            deferred_error = deferred_error or exc
+            if run_log is not None:
+                run_log.event(backend.clock.now_ns(), "error", "exception", f"the experiment's metrics failed: {type(exc).__name__}: {exc}")
         summary = RunSummary(
             experiment=experiment.name,
             backend=backend_name,
@@ -627,6 +633,6 @@ def run(
         log.metadata("timing", stats.as_dict())
         log.metadata("summary", summary.as_dict())
         log.close()
-        if close_error is not None and not failed:  # an error of the run itself is already on its way up
-            raise close_error
+        if deferred_error is not None and not failed:  # an error of the run itself is already on its way up
+            raise deferred_error
     return summary

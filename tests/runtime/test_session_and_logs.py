@@ -257,6 +257,26 @@ def test_a_failure_while_the_devices_close_still_finalizes_the_log(tmp_path, mon
     assert [r["kind"] for _, r in log.channel("/events").messages][-2:] == ["exception", "stop"]  # no outputs_safe claimed
 
 
+class FailingToScore(SweepExperiment):
+    """A sweep whose scoring has a bug."""
+
+    def metrics(self):
+        raise ZeroDivisionError("float division by zero")
+
+
+def test_a_bug_in_the_experiment_s_metrics_still_finalizes_the_log_with_its_summary(tmp_path) -> None:
+    """The run itself completed: its log keeps every row, its summary (no metrics) and the failure as an event, and
+    the error is raised after (it was raised out of the run's clean-up, leaving the log without its summary)."""
+    with pytest.raises(ZeroDivisionError):
+        run_lockstep(tmp_path, FailingToScore)
+    log = logread.read(tmp_path / "run.mcap")
+    assert log.finalized and log.damage is None
+    summary = log.meta("summary")
+    assert summary["stop_reason"] == "completed" and summary["metrics"] == {} and summary["cycles"] == len(log.channel("/commands").messages)
+    last = [r for _, r in log.channel("/events").messages][-1]
+    assert last["kind"] == "exception" and last["message"] == "the experiment's metrics failed: ZeroDivisionError: float division by zero"
+
+
 class FailingToBind(SweepExperiment):
     """A sweep whose binding to the run fails, after the devices opened and before the first cycle."""
 
