@@ -44,7 +44,14 @@ def _columns(den: np.ndarray, delay_s: float, u: np.ndarray, period_s: float, n_
 
 
 def _residual(den: np.ndarray, delay_s: float, u: np.ndarray, y: np.ndarray, period_s: float, n_zeros: int) -> tuple[np.ndarray, np.ndarray]:
+    """Output error and the linear coefficients for ``den`` and ``delay_s``; ``IdentificationError`` when the model's
+    response over the record is not finite (the search reached poles that grow past every float: the record does
+    not hold a model of this order)."""
     x = _columns(den, delay_s, u, period_s, n_zeros)
+    if not np.isfinite(x).all():
+        poles = ", ".join(f"{p:.4g}" for p in np.roots(den))
+        raise IdentificationError(f"the output-error fit diverged: the model with poles {poles} rad/s grows past every float over "
+                                  f"the {len(u)}-sample record (fit a lower order, or a longer or richer excitation)")
     beta, *_ = np.linalg.lstsq(x, y, rcond=None)
     return y - x @ beta, beta
 
@@ -71,9 +78,9 @@ def output_error_delay(
 
     ``order`` = (zeros, poles). ``start`` is the initial model (default: the
     frequency-domain fit of the record's broadband FRF). Raises ``IdentificationError``
-    for a NaN or infinite sample, a constant input or a record too short for
-    ``n_segments`` pieces, ``LogError`` (``logid.fit_model``) for a start that
-    cannot be found, ``ValueError`` for bad arguments.
+    for a NaN or infinite sample, a constant input, a record too short for
+    ``n_segments`` pieces or a fit that diverged, ``LogError`` (``logid.fit_model``)
+    for a start that cannot be found, ``ValueError`` for bad arguments.
     """
     u, y = np.asarray(u, dtype=float), np.asarray(y, dtype=float)
     if u.shape != y.shape or u.ndim != 1:

@@ -109,9 +109,10 @@ def _delay_run(n: int = 2000, fs: float = 100.0) -> DelayRecord:
 
 
 def test_what_a_delay_record_cannot_give_is_an_identification_error_naming_it():
-    """Too short, no excitation, no rate sample, NaN samples (a NaN reading, a value the log lacks). They were
-    plain ``ValueError``s; a NaN rate or angle failed inside scipy's detrend ("array must not contain infs or NaNs"),
-    a NaN output as a start model without coherent points, and a NaN in the cross-correlation gave an estimate."""
+    """Too short, no excitation, no rate sample, NaN samples (a NaN reading, a value the log lacks), a fit that
+    diverged. They were plain ``ValueError``s (the divergence numpy's ``LinAlgError``); a NaN rate or angle failed
+    inside scipy's detrend ("array must not contain infs or NaNs"), a NaN output as a start model without coherent
+    points, and a NaN in the cross-correlation gave an estimate."""
     record = _delay_run()
     u, y = np.asarray(record.u), np.asarray(record.outputs["elevation"])
     t, angle = np.asarray(record.t), np.asarray(record.angles["angle"])
@@ -124,6 +125,9 @@ def test_what_a_delay_record_cannot_give_is_an_identification_error_naming_it():
         (lambda: measurement_delay(t, u * nan, t, angle, n_segments=8, max_delay_s=0.25), r"^the rate sensor has 20 NaN or infinite samples of 2000$"),
         (lambda: measurement_delay(t, u, t, angle * nan, n_segments=8, max_delay_s=0.25), r"^the angle sensor has 20 NaN or infinite samples of 2000$"),
         (lambda: xcorr_delay(u, np.full_like(u, np.nan), 100.0), r"^the output has 2000 NaN or infinite samples of 2000$"),
+        # a search that reaches poles whose response overflows (seen: a 2.5-s emulated run); was numpy's LinAlgError
+        (lambda: output_error_delay(u, y, 100.0, (0, 2), start=TfModel((1.0,), (1.0, -2000.0, 1.0), 0.0)),
+         r"^the output-error fit diverged: the model with poles 2000, 0.0005 rad/s grows past every float over the 2000-sample record"),
     ]
     for estimate, message in cases:
         with pytest.raises(IdentificationError, match=message):
