@@ -1,13 +1,15 @@
-"""Row batching in the loop process: per-cycle records of one log channel gathered into column blocks.
+"""Row batching in the loop process: per-cycle records of one log channel gathered into blocks.
 
 The loop appends a row per cycle (``add``: the record's fields as one tuple);
 every ``rows_per_block`` rows (the first block may be shorter, so that channels
-of one loop end their blocks in different cycles) the block — numeric fields
-as arrays, the others as lists — goes to the log writer process in one item
-(``LogWriter.rows``), which writes one Protobuf message per row and keeps the
-columnar copy (``rig.log_process``). Batching keeps the loop's share of
-logging to appending one tuple per row and one pickle per block; a crash of
-the loop process loses at most the open block.
+of one loop end their blocks in different cycles) the block — the rows as they
+are, with the channel's field names — goes to the log writer process in one item
+(``LogWriter.rows``), which turns it into columns, writes one Protobuf message
+per row and keeps the columnar copy (``rig.log_process``). Batching keeps the
+loop's share of logging to appending one tuple per row and one pickle per block
+(the columns are built in the writer: in the loop a 250-row block of 15 fields
+cost ~170 µs of one cycle, its pickle of tuples ~70 µs in the flush after the
+cycle); a crash of the loop process loses at most the open block.
 """
 
 from __future__ import annotations
@@ -15,22 +17,7 @@ from __future__ import annotations
 import operator
 from typing import Any
 
-import numpy as np
-
 from rig.logfile import LogWriter, json_schema
-
-DTYPES = {"number": np.float64, "integer": np.int64, "boolean": np.bool_}
-
-
-def _to_array(values: list[Any], jtype: str) -> Any:
-    """Numeric values as an array of the field's dtype (missing values → NaN); others stay lists."""
-    if jtype not in DTYPES:
-        return values
-    try:
-        array = np.asarray(values, dtype=DTYPES[jtype])
-    except (TypeError, ValueError):
-        return values
-    return values if array.dtype == object else array
 
 
 class ColumnChannel:
@@ -42,9 +29,7 @@ class ColumnChannel:
             raise ValueError(f"{topic}: a column channel needs a t_ns field")
         self.topic = topic
         self.fields = tuple(fields)
-        self._types = [jtype for jtype, _ in fields.values()]
         self._row_of = operator.itemgetter(*self.fields)  # one C call per row: a tuple (the bare value for one field)
-        self._single = len(self.fields) == 1
         self._log = log
         self.id = log.channel(topic, json_schema(title, fields))
         self._rows_per_block = rows_per_block
@@ -60,10 +45,7 @@ class ColumnChannel:
 
     def flush(self) -> None:
         """Send the open block, if any rows are in it."""
-        rows = self._rows
-        if rows:
-            columns = [rows] if self._single else zip(*rows)
-            self._log.rows(self.id, {name: _to_array(list(values), jtype)
-                                     for name, jtype, values in zip(self.fields, self._types, columns)})
+        if self._rows:
+            self._log.rows(self.id, self.fields, self._rows)
             self._rows = []
             self._block_rows = self._rows_per_block

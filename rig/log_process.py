@@ -8,8 +8,10 @@ length-prefixed pickles of lists:
   Protobuf type built by ``rig.protolog``), ``foxglove.Log`` or
   ``foxglove.FrameTransform`` (``spec["source"]``: the channel whose rows it is
   computed from, ``spec["recipe"]``: ``rig.attitude.Recipe``);
-- ``("msg", index, t_ns, record)``: one row; ``("rows", index, block)``: a
-  block of rows as columns (``block["t_ns"]`` and every field, n values each);
+- ``("msg", index, t_ns, record)``: one row; ``("rows", index, fields, rows)``:
+  a block of rows, each a tuple of the values of ``fields`` (``t_ns`` among
+  them; a bare value when there is one field), made columns here (``columns``:
+  numeric fields as arrays) so that the loop process does not;
 - ``("origin", epoch_ns)``: the wall-clock time of the run's t = 0 — every
   message's ``log_time`` is ``origin + t_ns`` (the MCAP convention: epoch
   nanoseconds), recorded as the ``clock`` metadata;
@@ -214,6 +216,26 @@ def _json_values(data: dict[str, Any]) -> dict[str, str]:
     return {k: v if isinstance(v, str) else json.dumps(v) for k, v in data.items()}
 
 
+def columns(fields: tuple[str, ...], rows: list[Any], types: dict[str, str]) -> dict[str, Any]:
+    """The block ``rows`` (tuples of the values of ``fields``; bare values for one field) as columns: a numeric field
+    (``types[name]``, its JSON type) as an array of its dtype (a None in a number field → NaN), others — and a
+    numeric one that does not convert (a None in an integer field, a string) — as lists. A field the channel lacks
+    stays a list (``rows`` then refuses it)."""
+    block = {}
+    for name, values in zip(fields, [rows] if len(fields) == 1 else zip(*rows)):
+        dtype = colstore.DTYPES.get(types.get(name, "string"))
+        array = None if dtype is None else _array(values, dtype)
+        block[name] = list(values) if array is None else array
+    return block
+
+
+def _array(values: Any, dtype: type) -> np.ndarray | None:
+    try:
+        return np.asarray(values, dtype=dtype)
+    except (TypeError, ValueError):
+        return None
+
+
 class _Channel:
     """One channel of the file: its encoder, sequence counter and columnar copy."""
 
@@ -257,7 +279,9 @@ class LogProcess:
     def handle(self, item: tuple[Any, ...]) -> None:
         kind = item[0]
         if kind == "rows":
-            self.rows(self.channels[item[1]], item[2])
+            _, index, fields, rows = item
+            channel = self.channels[index]
+            self.rows(channel, columns(fields, rows, channel.columns.fields))
         elif kind == "msg":
             _, index, t_ns, record = item
             self.rows(self.channels[index], {k: [v] for k, v in {**record, "t_ns": t_ns}.items()})

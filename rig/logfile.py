@@ -1,8 +1,8 @@
 """MCAP log writer kept off the control loop: records go to a writer process through a pipe.
 
-The loop only appends ``(channel, t_ns, record)`` (or a block of rows as
-columns, ``rig.columns``) to a list; ``flush()`` (once per cycle) pickles the
-batch onto a pipe to ``rig.log_process``, which does the Protobuf encoding
+The loop only appends ``(channel, t_ns, record)`` (or a block of rows,
+``rig.columns``) to a list; ``flush()`` (once per cycle) pickles the
+batch onto a pipe to ``rig.log_process``, which builds the columns, does the Protobuf encoding
 (one message per sample), the columnar copy, the MCAP chunking, compression
 and fsync on another core — no GIL shared with the loop. Message log times
 are wall-clock epoch nanoseconds: ``origin + t_ns``, the origin being the
@@ -173,10 +173,11 @@ class LogWriter:
         self._message_time()
         self._pending.append(("msg", channel, t_ns, record))
 
-    def rows(self, channel: int, block: dict[str, Any]) -> None:
-        """Queue a block of rows as columns: ``block["t_ns"]`` and every field, one value per row."""
+    def rows(self, channel: int, fields: tuple[str, ...], rows: list[Any]) -> None:
+        """Queue a block of rows: each a tuple of the values of ``fields`` (``t_ns`` among them), in that order, or the
+        bare value when ``fields`` is one field."""
         self._message_time()
-        self._pending.append(("rows", channel, block))
+        self._pending.append(("rows", channel, fields, rows))
 
     def view(self, options: dict[str, Any]) -> None:
         """Stream everything also to a live viewer (``rig.liveview``), from the writer process."""
@@ -193,7 +194,7 @@ class LogWriter:
         items, self._pending = self._pending, []
         if len(self._backlog) > MAX_BACKLOG_BYTES:
             kept = [item for item in items if item[0] not in ("msg", "rows")]
-            self.dropped_messages += sum(len(i[2]["t_ns"]) if i[0] == "rows" else 1 for i in items if i[0] in ("msg", "rows"))
+            self.dropped_messages += sum(len(i[3]) if i[0] == "rows" else 1 for i in items if i[0] in ("msg", "rows"))
             if not kept:
                 return
             items = kept

@@ -134,7 +134,7 @@ def test_block_writes_give_the_file_add_message_gives(chunk_size: int) -> None:
 
 
 def stream_of(blocks: int) -> bytes:
-    """A writer process's input: a rig channel of column blocks, an event channel, metadata."""
+    """A writer process's input: a rig channel of row blocks, an event channel, metadata."""
     spec = {"kind": "rows", "title": "rig.Sensors", "fields": {**FIELDS, "text": ("string", "")}}
     items: list[list] = [[("channel", "/sensors", 0, {"kind": "rows", "title": "rig.T", "fields": FIELDS}, {"a": "b"}),
                           ("channel", "/text", 1, spec, {}), ("channel", "/events", 2, {"kind": "foxglove.Log"}, {}),
@@ -143,7 +143,8 @@ def stream_of(blocks: int) -> bytes:
     for b in range(blocks):
         n = 250
         t = np.arange(b * n, (b + 1) * n, dtype=np.int64) * 1000
-        batch = [("rows", 0, {"t_ns": t, "x": rng.normal(size=n), "k": rng.integers(-5, 5, n), "ok": rng.random(n) < 0.5}),
+        columns = {"t_ns": t.tolist(), "x": rng.normal(size=n).tolist(), "k": rng.integers(-5, 5, n).tolist(), "ok": (rng.random(n) < 0.5).tolist()}
+        batch = [("rows", 0, tuple(columns), list(zip(*columns.values()))),
                  ("msg", 1, int(t[0]), {"x": 1.0, "k": -3, "text": f"row {b}"}),
                  ("msg", 2, int(t[1]), {"level": "info", "kind": "note", "message": f"block {b}"})]
         if b == 3:
@@ -172,3 +173,17 @@ def test_a_whole_log_is_the_same_written_a_block_or_a_message_at_a_time(tmp_path
         written.append(path.read_bytes())
         assert len(calls) == (0 if bulk else 40 * 252)
     assert written[0] == written[1]
+
+
+def test_a_block_of_rows_becomes_columns_of_each_field_s_type_in_the_writer() -> None:
+    """The loop sends rows as tuples (``rig.columns``); the writer makes numeric fields arrays of their dtype — a
+    missing number NaN — and keeps what does not convert (a missing integer, text) as a list, values in row order."""
+    types = {"t_ns": "integer", "x": "number", "k": "integer", "ok": "boolean", "text": "string"}
+    rows = [(0, 0.5, 3, True, "a"), (10, None, None, False, "b")]
+    block = log_process.columns(("t_ns", "x", "k", "ok", "text"), rows, types)
+    assert block["t_ns"].dtype == np.int64 and block["t_ns"].tolist() == [0, 10]
+    assert block["x"].dtype == np.float64 and block["x"][0] == 0.5 and math.isnan(block["x"][1])
+    assert block["k"] == [3, None] and block["text"] == ["a", "b"]
+    assert block["ok"].dtype == np.bool_ and block["ok"].tolist() == [True, False]
+    single = log_process.columns(("t_ns",), [5, 6], types)  # one field: each row is the bare value
+    assert single["t_ns"].tolist() == [5, 6]

@@ -18,7 +18,7 @@ from rig import logread
 from rig.logfile import PIPE_BYTES, LogWriter, json_schema
 
 FIELDS = {"t_ns": ("integer", "[ns]"), "x": ("number", "[1]")}
-ROWS_PER_BLOCK = 4000  # ≈ 64 KiB of columns per block, pickled
+ROWS_PER_BLOCK = 4000  # ≈ 56 KiB of rows per block, pickled
 
 
 def _pipe_max() -> int:
@@ -29,12 +29,11 @@ def _pipe_max() -> int:
 
 
 def _send_blocks(log: LogWriter, channel: int, blocks: int) -> threading.Thread:
-    """``blocks`` column blocks, each flushed, from a thread (started)."""
+    """``blocks`` row blocks, each flushed, from a thread (started)."""
 
     def send() -> None:
         for b in range(blocks):
-            t = np.arange(b * ROWS_PER_BLOCK, (b + 1) * ROWS_PER_BLOCK, dtype=np.int64)
-            log.rows(channel, {"t_ns": t, "x": t * 0.5})
+            log.rows(channel, ("t_ns", "x"), [(t, t * 0.5) for t in range(b * ROWS_PER_BLOCK, (b + 1) * ROWS_PER_BLOCK)])
             log.flush()
 
     thread = threading.Thread(target=send, daemon=True)

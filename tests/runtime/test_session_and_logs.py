@@ -208,16 +208,16 @@ def test_status_bits_of_the_board_reach_the_log(tmp_path) -> None:
 
 def test_lockstep_logs_in_blocks_of_at_least_250_rows_and_wall_clock_runs_in_quarter_seconds(tmp_path, monkeypatch) -> None:
     """At 100 Hz a quarter second is 25 rows: a lockstep run sends its blocks ten times less often (each costs the
-    loop a conversion, a pickle and a pipe write); what reaches the log is the same rows."""
+    loop a pickle and a pipe write); what reaches the log is the same rows."""
     assert session.rows_per_block(100.0) == 25 and session.rows_per_block(100.0, virtual=True) == 250
     assert session.rows_per_block(1000.0) == session.rows_per_block(1000.0, virtual=True) == 250
     sizes: list[int] = []
     original = session.LogWriter.rows
 
-    def rows(self, channel, block):
+    def rows(self, channel, fields, block):
         if channel == 0:  # /sensors, the first channel registered
-            sizes.append(len(block["t_ns"]))
-        return original(self, channel, block)
+            sizes.append(len(block))
+        return original(self, channel, fields, block)
 
     monkeypatch.setattr(session.LogWriter, "rows", rows)
     summary, out, _ = run_lockstep(tmp_path, params=SweepParams(freq_hz=[5.0], amplitude=0.5, periods=2, settle_s=5.0))
@@ -313,13 +313,16 @@ def test_ctrl_c_while_the_emulators_start_ends_and_waits_for_their_process(tmp_p
     spawn = backends.spawn_shielded
 
     class Interrupted:
+        def __init__(self, stdout):
+            self.read = stdout.read  # what the host reads of it as it stops it
+
         def readline(self):
             raise KeyboardInterrupt
 
     def spawning(*args, **kwargs):
         process = spawn(*args, **kwargs)
         started.append((process, process.stdout))
-        process.stdout = Interrupted()
+        process.stdout = Interrupted(process.stdout)
         return process
 
     monkeypatch.setattr(backends, "spawn_shielded", spawning)
