@@ -24,7 +24,7 @@ from identification.staircase_log import recorded_levels, staircase_plateaus
 from identification.staticmap import CurveFit, fit_polynomial, fit_sinusoid
 from identification.logsignals import paths, signals
 from identification.sweep_log import is_sweep_log, sweep_record
-from rig.errors import LogError
+from rig.errors import IdentificationError, LogError
 from rig.logread import Log
 
 
@@ -146,7 +146,7 @@ def fit_map(points: MapPoints, *, x: str = "output", degrees: Sequence[int] = (1
     for form, degree, run in attempts:
         try:
             fit = run()
-        except ValueError as exc:
+        except IdentificationError as exc:  # what these points cannot give; any other error is a bug: a traceback
             skipped.append({"form": form, "degree": degree, "reason": str(exc)})
             continue
         fits.append(fit)

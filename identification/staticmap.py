@@ -4,6 +4,9 @@ Forms: seed 003's sinusoid ``a sin(b x + c)`` (eq. 5.25), polynomials
 (steady-state lines such as 6.5/6.15 are degree 1), and the shifted power
 ``c (x − x0)^p + d`` of the schedules (6.8). Every fit returns a ``CurveFit``
 with standard errors, residuals, RMSE and R², and is callable on new ``x``.
+What the data cannot give (too few points for the form, a NaN or infinite
+point, a constant ``x``, exactly linear data for a vertex) is a
+``rig.errors.IdentificationError``; a bad argument a plain ``ValueError``.
 """
 
 from __future__ import annotations
@@ -12,6 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares
+
+from rig.errors import IdentificationError
 
 _GRID = 400
 
@@ -53,11 +58,11 @@ def _xy(x: np.ndarray, y: np.ndarray, n_par: int) -> tuple[np.ndarray, np.ndarra
     if x.shape != y.shape or x.ndim != 1:
         raise ValueError(f"x and y must be 1-D of equal length, got {x.shape} and {y.shape}")
     if len(x) <= n_par:
-        raise ValueError(f"{len(x)} points are too few for {n_par} parameters (need more points than parameters)")
+        raise IdentificationError(f"{len(x)} points are too few for {n_par} parameters (need more points than parameters)")
     if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
-        raise ValueError("x and y must be finite")
+        raise IdentificationError("x and y must be finite")
     if np.ptp(x) == 0:
-        raise ValueError("x is constant: the map is not excited")
+        raise IdentificationError("x is constant: the map is not excited")
     return x, y
 
 
@@ -161,8 +166,8 @@ def fit_shifted_power(x: np.ndarray, y: np.ndarray, power: int) -> CurveFit:
     x, y = _xy(x, y, 3)
     if power == 2:  # a quadratic in vertex form: the linear fit is the global optimum
         a2, a1, a0 = fit_polynomial(x, y, 2).coef
-        if a2 == 0:
-            raise ValueError("data are exactly linear: the quadratic's vertex is at infinity")
+        if abs(a2) * np.ptp(x) ** 2 <= 1e-9 * np.ptp(y):  # the curvature moves no point past rounding
+            raise IdentificationError("data are exactly linear: the quadratic's vertex is at infinity")
         p = np.array([a2, -a1 / (2 * a2), a0 - a1**2 / (4 * a2)])
         return _result("shifted_power", p, _jacobian("shifted_power", p, x, power), x, y, power)
     span = float(np.ptp(x))

@@ -34,11 +34,12 @@ class IdentificationError(RigError, ValueError):
     """The data cannot give what an estimator was asked for: no coherent point, fewer points than the model has
     parameters, no excitation, NaN or infinite samples, a record or window too short for the analysis.
 
-    Raised by the pure estimators (``identification.frf``, ``sinestream``, ``tffit``, ``delay``, ``delayfit``) and
-    ``delaylog`` in place of a plain ``ValueError``, which it still is for their other callers. ``identification.logid``
-    and ``sweep_log`` (``rig identify``, ``rig delay``) turn this class alone into a one-line message naming the log and
-    path, ``delaylog`` (``rig run delay``, ``rig delay`` of its log) into a path's ``error``, ``rig.report`` into a
-    figure's reason for not being drawn; any other ``ValueError`` there (a bug, a bad argument) stays a traceback.
+    Raised by the pure estimators (``identification.frf``, ``sinestream``, ``tffit``, ``delay``, ``delayfit``,
+    ``staticmap``) and ``delaylog`` in place of a plain ``ValueError``, which it still is for their other callers.
+    ``identification.logid`` and ``sweep_log`` (``rig identify``, ``rig delay``) turn this class alone into a one-line
+    message naming the log and path, ``delaylog`` (``rig run delay``, ``rig delay`` of its log) into a path's
+    ``error``, ``rig.report`` into a figure's reason for not being drawn, ``mapfit`` (``rig staticmap``) into a form
+    skipped; any other ``ValueError`` there (a bug, a bad argument) stays a traceback.
     """
 
 

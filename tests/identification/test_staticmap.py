@@ -3,8 +3,11 @@
 import numpy as np
 import pytest
 
+from identification import staticmap
+from identification.mapfit import MapPoints, fit_map
 from identification.seeddata import seed003
 from identification.staticmap import evaluate_fit, fit_polynomial, fit_shifted_power, fit_sinusoid
+from rig.errors import IdentificationError, RigError
 
 SEED = seed003()
 
@@ -41,14 +44,38 @@ def test_polynomial_and_shifted_power():
 
 
 def test_curve_fit_errors():
-    with pytest.raises(ValueError, match="too few"):
+    """What the points cannot give is an ``IdentificationError``; a bad argument stays a plain ``ValueError``."""
+    with pytest.raises(IdentificationError, match="too few"):
         fit_sinusoid([0.0, 1.0, 2.0], [0.0, 1.0, 0.0])
-    with pytest.raises(ValueError, match="constant"):
+    with pytest.raises(IdentificationError, match="constant"):
         fit_polynomial([1.0, 1.0, 1.0], [0.0, 1.0, 2.0], 1)
-    with pytest.raises(ValueError, match="power"):
-        fit_shifted_power(np.arange(5.0), np.arange(5.0), 1)
-    with pytest.raises(ValueError, match="equal length"):
-        fit_polynomial([1.0, 2.0], [1.0], 0)
+    with pytest.raises(IdentificationError, match="finite"):
+        fit_polynomial([0.0, 1.0, np.nan], [0.0, 1.0, 2.0], 1)
+    with pytest.raises(IdentificationError, match="exactly linear"):
+        fit_shifted_power(np.arange(5.0), np.arange(5.0), 2)
+    for bad_argument, match in ((lambda: fit_shifted_power(np.arange(5.0), np.arange(5.0), 1), "power"),
+                                (lambda: fit_polynomial([1.0, 2.0], [1.0], 0), "equal length")):
+        with pytest.raises(ValueError, match=match) as raised:
+            bad_argument()
+        assert not isinstance(raised.value, RigError)
+
+
+def test_a_map_fit_skips_a_form_its_points_cannot_give_and_a_bug_is_a_traceback(monkeypatch):
+    """Four steady states: the cubic (four parameters) is skipped with its reason, the sinusoid and the line fitted.
+    A ``ValueError`` out of a fit's code is a bug: it propagates (it was a form "skipped" with the bug as reason)."""
+    u = np.array([0.1, 0.2, 0.3, 0.4])
+    points = MapPoints(u=u, y=np.sin(2.0 * u), input="motor_v", output="elevation_rad", origin=())
+    report, fits = fit_map(points, degrees=(1, 3))
+    assert [(s["form"], s["degree"]) for s in report["skipped"]] == [("polynomial", 3)]
+    assert "4 points are too few for 4 parameters" in report["skipped"][0]["reason"]
+    assert [f.form for f in fits] == ["sinusoid", "polynomial"]
+
+    def bug(*args, **kwargs):
+        raise ValueError("operands could not be broadcast together")
+
+    monkeypatch.setattr(staticmap, "_refine", bug)
+    with pytest.raises(ValueError, match="broadcast"):
+        fit_map(points, degrees=(1,))
 
 
 def test_table_5_1_refit_versus_printed_5_25():
