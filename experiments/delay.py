@@ -64,6 +64,16 @@ class DelayParams:
     n_segments: int = field(default=8, metadata={"min": 2, "doc": "pieces for the batch-means 95 % intervals"})
     max_delay_s: float = field(default=0.25, metadata={"gt": 0.0, "doc": "largest measurement delay searched [s]"})
 
+    def validate(self) -> None:
+        """A proper model order, an angle sensor per rate sensor, some excitation (``schema.load`` calls it: a rig
+        file's ``[experiment.delay]`` and a delay log's recorded parameters, ``identification.delaylog``)."""
+        if len(self.order) != 2 or self.order[1] < 1 or self.order[0] > self.order[1]:
+            raise ConfigError("order", f"expected [zeros, poles] with 0 <= zeros <= poles and poles >= 1, got {list(self.order)}")
+        if len(self.rate_channels) != len(self.angle_channels):
+            raise ConfigError("angle_channels", f"one angle sensor per rate sensor: {len(self.angle_channels)} for {len(self.rate_channels)}")
+        if self.steps == 0 and self.prbs_periods == 0:
+            raise ConfigError("steps", "no excitation: set steps or prbs_periods above 0")
+
 
 class DelayExperiment(ExperimentBase):
     """Runs the step train and PRBS (see module docstring) and estimates the delays at the end."""
@@ -73,12 +83,6 @@ class DelayExperiment(ExperimentBase):
     record_title = "rig.DelayExcitation"
 
     def __init__(self, params: DelayParams, plant: Plant | None) -> None:
-        if params.order[1] < 1 or params.order[0] > params.order[1] or len(params.order) != 2:
-            raise ConfigError(f"{KEY}.order", f"expected [zeros, poles] with 0 <= zeros <= poles and poles >= 1, got {list(params.order)}")
-        if len(params.rate_channels) != len(params.angle_channels):
-            raise ConfigError(f"{KEY}.angle_channels", f"one angle sensor per rate sensor: {len(params.angle_channels)} for {len(params.rate_channels)}")
-        if params.steps == 0 and params.prbs_periods == 0:
-            raise ConfigError(f"{KEY}.steps", "no excitation: set steps or prbs_periods above 0")
         self.params = params
         self.bits = [2.0 * b - 1.0 for b in signal.max_len_seq(params.prbs_order)[0].tolist()] if params.prbs_periods else []
         p = params

@@ -23,7 +23,8 @@ from scipy.integrate import cumulative_trapezoid
 from identification.delay import DelayEstimate, require_finite, xcorr_delay
 from identification.delayfit import output_error_delay
 from identification.logsignals import COMMANDS, SENSORS, common_times_ns, experiment_of, field_for, pick
-from rig.errors import IdentificationError, LogError
+from rig import schema
+from rig.errors import ConfigError, IdentificationError, LogError
 from rig.logread import Log
 
 
@@ -111,12 +112,15 @@ def is_delay_log(log: Log) -> bool:
 
 def delay_record(log: Log) -> DelayRecord:
     """The excited part of a delay log as the run buffered it (the same numbers ``metrics`` had)."""
+    from experiments.delay import DelayParams  # the run's own checks of its parameters (that module imports this one)
+
     meta = log.meta("experiment")
     try:
-        p, window = meta["params"], meta["excited_s"]
-        record = DelayRecord(str(p["input"]), tuple(p["order"]), list(zip(p["rate_channels"], p["angle_channels"])),
-                             int(p["n_segments"]), float(p["max_delay_s"]), float(log.meta("run")["rate_hz"]))
-    except (KeyError, TypeError, ValueError) as exc:
+        p = schema.load(DelayParams, meta["params"], "params")
+        window = [float(t) for t in meta["excited_s"]]
+        record = DelayRecord(p.input, p.order, list(zip(p.rate_channels, p.angle_channels)), p.n_segments, p.max_delay_s,
+                             float(log.meta("run")["rate_hz"]))
+    except (ConfigError, KeyError, TypeError, ValueError) as exc:  # ConfigError: a recorded parameter the run would refuse
         raise LogError(f"{log.path}: the experiment metadata does not hold a delay plan ({type(exc).__name__}: {exc})") from None
     experiment = "/experiment/delay"
     times = common_times_ns(log, [COMMANDS, SENSORS, experiment])
@@ -125,7 +129,7 @@ def delay_record(log: Log) -> DelayRecord:
     times = times[inside]
     record.t = (times * 1e-9).tolist()
     record.u = pick(log, COMMANDS, field_for(log, COMMANDS, record.input), times).tolist()
-    for name in p["outputs"]:
+    for name in p.outputs:
         record.outputs[name] = pick(log, SENSORS, field_for(log, SENSORS, name), times).tolist()
     for rate, angle in record.pairs:
         record.angles[angle] = pick(log, SENSORS, field_for(log, SENSORS, angle), times).tolist()

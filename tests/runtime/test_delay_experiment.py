@@ -89,3 +89,24 @@ def test_delay_runs_in_emulated_mode_and_measures_a_real_latency(tmp_path, capsy
     (path,) = summary["metrics"]["paths"]
     assert path["name"] == "motor → elevation"  # 2.5 s of a 0.5-rad/s plant: an estimate or a reason, either way reported
     assert ("error" in path) or path["delay_s"] is not None
+
+
+@pytest.mark.parametrize("edit, named", [({"order": [3, 2]}, "params.order: expected [zeros, poles] with 0 <= zeros <= poles"),
+                                         ({"n_segments": 1}, "params.n_segments: must be >= 2, got 1"),
+                                         ({"rate_channels": ["imu.gyro_y", "imu.gyro_x"]}, "params.angle_channels: one angle sensor per rate sensor")])
+def test_a_delay_log_whose_recorded_parameters_the_run_would_refuse_is_a_log_error_naming_them(edit, named, monkeypatch) -> None:
+    """``rig delay LOG`` reads the run's parameters back through the run's own checks (``DelayParams.validate``):
+    an edited log is one line naming the parameter (an order of 3 zeros over 2 poles, or one segment, got as far as the
+    estimators, whose errors were tracebacks)."""
+    from identification.delaylog import delay_record
+    from rig import logread
+    from rig.errors import LogError
+
+    log = logread.read(ROOT / "logs" / "gimbal-delay.mcap")
+    recorded = log.meta("experiment")
+    assert delay_record(log).order == (0, 2)  # the log as the run wrote it reads
+    edited = {**recorded, "params": {**recorded["params"], **edit}}
+    monkeypatch.setattr(log, "meta", lambda name, _meta=log.meta: edited if name == "experiment" else _meta(name))
+    with pytest.raises(LogError, match="does not hold a delay plan") as raised:
+        delay_record(log)
+    assert named in str(raised.value)
