@@ -8,7 +8,7 @@ are, with the channel's field names — goes to the log writer process in one it
 per row and keeps the columnar copy (``rig.log_process``). Batching keeps the
 loop's share of logging to appending one tuple per row and one pickle per block
 (the columns are built in the writer: in the loop a 250-row block of 15 fields
-cost ~170 µs of one cycle, its pickle of tuples ~70 µs in the flush after the
+cost 170–300 µs of one cycle, its pickle of tuples ~70 µs in the flush after the
 cycle); a crash of the loop process loses at most the open block.
 """
 
