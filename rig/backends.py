@@ -96,15 +96,24 @@ class Backend:
     def close(self) -> None:
         """Make every output safe, close the drivers and stop the emulator process (idempotent).
 
-        The emulator process tells, as it stops, what each device's pty could not take while the host did not read
+        A device whose close raises does not keep the others from closing (their outputs safe) nor the emulator
+        process from stopping: the first such error is raised afterwards, noting the device. The emulator process
+        tells, as it stops, what each device's pty could not take while the host did not read
         (``emulator_dropped_bytes``, by device; none if it died first).
         """
-        for device in self.devices.values():
-            device.close()
+        failure: Exception | None = None
+        for name, device in self.devices.items():
+            try:
+                device.close()
+            except Exception as exc:
+                exc.add_note(f"while closing device {name!r}")
+                failure = failure or exc
         self.devices = {}
         if self._process is not None:
             self.emulator_dropped_bytes = _stop_emulator(self._process, self._emulator_folder)
             self._process = None
+        if failure is not None:
+            raise failure
 
     def __enter__(self) -> "Backend":
         return self

@@ -257,6 +257,31 @@ def test_a_failure_while_the_devices_close_still_finalizes_the_log(tmp_path, mon
     assert [r["kind"] for _, r in log.channel("/events").messages][-2:] == ["exception", "stop"]  # no outputs_safe claimed
 
 
+def test_a_device_whose_close_raises_leaves_the_others_closed_and_the_emulators_stopped(tmp_path, monkeypatch) -> None:
+    """The first device's close raises (a port that vanished): every other device still closes — its outputs made
+    safe — and the emulator process is stopped and waited for; then the error is raised, naming the device. Before,
+    the devices after it were left as they were and the emulator process ran on."""
+    from rig import backends
+
+    monkeypatch.setenv("TMPDIR", str(tmp_path))  # where the emulator process makes its address folder
+    cfg, doc = config.load(GIMBAL_QUAD)
+    backend = backends.open_backend("emulated", cfg, doc)
+    process, names, closed = backend._process, list(backend.devices), []
+    assert len(names) >= 2
+    for name, device in backend.devices.items():
+        def close(device=device, name=name, original=device.close):
+            original()
+            closed.append(name)
+            if name == names[0]:
+                raise OSError(5, "Input/output error")
+        monkeypatch.setattr(device, "close", close)
+    with pytest.raises(OSError, match="Input/output error") as raised:
+        backend.close()
+    assert closed == names and backend.devices == {}
+    assert process.returncode is not None and list(tmp_path.iterdir()) == []  # stopped, waited for, its folder gone
+    assert f"while closing device {names[0]!r}" in raised.value.__notes__
+
+
 class FailingToScore(SweepExperiment):
     """A sweep whose scoring has a bug."""
 
