@@ -33,6 +33,7 @@ from pathlib import Path
 from types import TracebackType
 
 from rig.errors import OutputError
+from rig.processes import terminating_signals_held
 
 _inputs: dict[str, Path] = {}  # {argument: path} of the files this command reads (``reading``)
 
@@ -194,20 +195,22 @@ class Batch:
         return target
 
     def __exit__(self, kind: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
+        """Publish every file, or remove them all; a Ctrl-C or SIGTERM meanwhile waits until that is done."""
         published: list[Path] = []
         complete = False
-        try:
-            if kind is None:
-                for temp, target in self._staged:
-                    try:
-                        publish(temp, target, self.option, self.overwrite)
-                    except OSError as error:
-                        raise OutputError(self.option, target, f"cannot write ({error.strerror or error})") from None
-                    published.append(target)
-                complete = True
-        finally:
-            for path in [temp for temp, _ in self._staged] + ([] if complete else published):
-                path.unlink(missing_ok=True)
+        with terminating_signals_held():
+            try:
+                if kind is None:
+                    for temp, target in self._staged:
+                        try:
+                            publish(temp, target, self.option, self.overwrite)
+                        except OSError as error:
+                            raise OutputError(self.option, target, f"cannot write ({error.strerror or error})") from None
+                        published.append(target)
+                    complete = True
+            finally:
+                for path in [temp for temp, _ in self._staged] + ([] if complete else published):
+                    path.unlink(missing_ok=True)
 
 
 @contextlib.contextmanager

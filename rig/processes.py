@@ -11,18 +11,28 @@ signal stays pending until the child has set it to ignored.
 
 from __future__ import annotations
 
+import contextlib
 import signal
 import subprocess
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 TERMINATING_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
-def spawn_shielded(argv: Sequence[str], **popen: Any) -> subprocess.Popen:
-    """``subprocess.Popen(argv, **popen)`` with ``TERMINATING_SIGNALS`` blocked while the child starts."""
+@contextlib.contextmanager
+def terminating_signals_held() -> Iterator[None]:
+    """Within the block ``TERMINATING_SIGNALS`` are blocked: one that comes waits, pending, and is delivered (a
+    Ctrl-C raised) when the block ends. For a child's start, and for a clean-up that must run to its end
+    (``rig.outputs.Batch``: a second Ctrl-C amid it left temporaries behind)."""
     mask = signal.pthread_sigmask(signal.SIG_BLOCK, TERMINATING_SIGNALS)
     try:
-        return subprocess.Popen(argv, **popen)
+        yield
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+
+
+def spawn_shielded(argv: Sequence[str], **popen: Any) -> subprocess.Popen:
+    """``subprocess.Popen(argv, **popen)`` with ``TERMINATING_SIGNALS`` blocked while the child starts."""
+    with terminating_signals_held():
+        return subprocess.Popen(argv, **popen)

@@ -321,3 +321,25 @@ def test_a_demo_that_fails_before_writing_leaves_no_folder(tmp_path, capsys) -> 
     out.mkdir()  # a folder that was there stays
     code, _, _ = run_cli(capsys, "demo", "--out", out, "--set", "nosuch.key=1")
     assert code == 2 and out.is_dir()
+
+
+def test_a_ctrl_c_amid_a_batch_s_clean_up_waits_until_every_temporary_is_gone(tmp_path, monkeypatch) -> None:
+    """A batch that failed removes its temporaries; a second Ctrl-C that comes while it does (here: at the first
+    removal) is held until they are all gone, then raised. Before, it stopped the clean-up there, leaving the other
+    temporaries (hidden files) beside the outputs."""
+    unlink = Path.unlink
+    interrupted = []
+
+    def unlink_and_ctrl_c(self, missing_ok=False):
+        unlink(self, missing_ok=missing_ok)
+        if not interrupted:
+            interrupted.append(self)
+            os.kill(os.getpid(), signal.SIGINT)  # the operator presses Ctrl-C again
+
+    with pytest.raises(KeyboardInterrupt):
+        with outputs.Batch("--out", overwrite=False) as batch:
+            for name in ("a.png", "b.png", "c.png"):
+                batch.write(tmp_path / name, lambda p: p.write_bytes(b"figure"))
+            monkeypatch.setattr(Path, "unlink", unlink_and_ctrl_c)
+            raise RuntimeError("the report failed")  # the batch takes back what it wrote
+    assert interrupted and sorted(tmp_path.iterdir()) == []
