@@ -6,7 +6,9 @@ a clean stop (``rig.commands.run``); its children must live on until the host
 is done with them, so they ignore these signals from their first line. The
 gap before that line runs — the child interpreter starting up — is closed by
 spawning them with the signals blocked: the blocked mask survives exec and the
-signal stays pending until the child has set it to ignored.
+signal stays pending until the child has set it to ignored. The same block
+(``terminating_signals_held``) lets the host finish a clean-up that a second
+Ctrl-C must not cut short (``rig.outputs.Batch``).
 """
 
 from __future__ import annotations
