@@ -323,23 +323,33 @@ def test_a_demo_that_fails_before_writing_leaves_no_folder(tmp_path, capsys) -> 
     assert code == 2 and out.is_dir()
 
 
-def test_a_ctrl_c_amid_a_batch_s_clean_up_waits_until_every_temporary_is_gone(tmp_path, monkeypatch) -> None:
+CTRL_C_AMID_CLEAN_UP = """
+import os, signal, sys
+from pathlib import Path
+from rig import outputs
+
+folder, unlink, interrupted = Path(sys.argv[1]), Path.unlink, []
+
+def unlink_and_ctrl_c(self, missing_ok=False):
+    unlink(self, missing_ok=missing_ok)
+    if not interrupted:
+        interrupted.append(self)
+        os.kill(os.getpid(), signal.SIGINT)  # the operator presses Ctrl-C again
+
+with outputs.Batch("--out", overwrite=False) as batch:
+    for name in ("a.png", "b.png", "c.png"):
+        batch.write(folder / name, lambda p: p.write_bytes(b"figure"))
+    Path.unlink = unlink_and_ctrl_c
+    raise RuntimeError("the report failed")  # the batch takes back what it wrote
+"""
+
+
+def test_a_ctrl_c_amid_a_batch_s_clean_up_waits_until_every_temporary_is_gone(tmp_path) -> None:
     """A batch that failed removes its temporaries; a second Ctrl-C that comes while it does (here: at the first
     removal) is held until they are all gone, then raised. Before, it stopped the clean-up there, leaving the other
-    temporaries (hidden files) beside the outputs."""
-    unlink = Path.unlink
-    interrupted = []
-
-    def unlink_and_ctrl_c(self, missing_ok=False):
-        unlink(self, missing_ok=missing_ok)
-        if not interrupted:
-            interrupted.append(self)
-            os.kill(os.getpid(), signal.SIGINT)  # the operator presses Ctrl-C again
-
-    with pytest.raises(KeyboardInterrupt):
-        with outputs.Batch("--out", overwrite=False) as batch:
-            for name in ("a.png", "b.png", "c.png"):
-                batch.write(tmp_path / name, lambda p: p.write_bytes(b"figure"))
-            monkeypatch.setattr(Path, "unlink", unlink_and_ctrl_c)
-            raise RuntimeError("the report failed")  # the batch takes back what it wrote
-    assert interrupted and sorted(tmp_path.iterdir()) == []
+    temporaries (hidden files) beside the outputs. In a process of its own, as a command runs: its main thread takes
+    the signal (a test worker's thread may not)."""
+    done = subprocess.run([sys.executable, "-c", CTRL_C_AMID_CLEAN_UP, str(tmp_path)], capture_output=True, text=True,
+                          cwd=ROOT, timeout=60)
+    assert done.returncode != 0 and done.stderr.rstrip().endswith("KeyboardInterrupt")
+    assert sorted(tmp_path.iterdir()) == []
