@@ -5,6 +5,8 @@ backend uses, streaming at their own rates from one simulated plant), prints
 per device (and per ``[buses.X]`` table, for the devices on a CAN bus) what a bench rig file would put
 in its port field, then serves
 until Ctrl-C or SIGTERM — so drivers and third-party tools can be tried by hand.
+As it stops it says what output no one read was dropped, per device (as a tty
+drops it; ``--json``: a last line ``{"dropped_bytes": {NAME: N}}``).
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("emulate", help="serve a rig's device emulators on pseudo-terminals in real time until Ctrl-C")
     add_rig_arguments(p)
     p.add_argument("--json", action="store_true", help='print {"devices": {NAME: {protocol, transport, address}}, '
-                   '"buses": {BUS: {transport, address, devices}}} on one line')
+                   '"buses": {BUS: {transport, address, devices}}} on one line, and {"dropped_bytes": {NAME: N}} as it stops')
     p.set_defaults(func=main)
 
 
@@ -56,7 +58,11 @@ def main(args: argparse.Namespace) -> int:
     finally:
         interrupt = signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C does not cut the closing short
         signal.signal(signal.SIGTERM, previous)
+        dropped = emulators.dropped_bytes()
         emulators.close()
         signal.signal(signal.SIGINT, interrupt)
-    print("rig emulate: stopped; its ports are closed", file=sys.stderr)
+    if args.json:
+        print(json.dumps({"dropped_bytes": dropped}), flush=True)
+    lost = ", ".join(f"{name} {n} bytes" for name, n in dropped.items() if n)
+    print("rig emulate: stopped; its ports are closed" + (f" (output no one read, dropped: {lost})" if lost else ""), file=sys.stderr)
     return 0

@@ -171,6 +171,26 @@ def test_every_experiment_prints_stop_reason_log_and_metrics(capsys, tmp_path) -
             assert summary["metrics"]["recorded_s"] == pytest.approx(3 / 5.0)  # 3 periods of 5 Hz (rigs/helicopter.toml)
 
 
+def test_rig_emulate_says_what_output_no_one_read_it_dropped_as_it_stops() -> None:
+    """An IMU streaming ~30 KB/s of text angles that no one reads for 2 s overflows its pty (~22 KB): the emulator
+    drops the rest, as a tty does, and ``rig emulate`` says how much as it stops (``--json``: a last line)."""
+    process = subprocess.Popen([sys.executable, "-m", "rig.cli", "emulate", "--rig", str(QUAD), "--json",
+                                "--set", "devices.imu.baud=1000000", "--set", "devices.imu.rate_hz=1000.0"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        assert set(json.loads(process.stdout.readline())["devices"]) == {"ioboard", "imu"}
+        time.sleep(2.0)
+        process.send_signal(signal.SIGINT)
+        assert process.wait(timeout=10) == 0
+        dropped = json.loads(process.stdout.readline())["dropped_bytes"]
+        assert dropped["ioboard"] == 0 and dropped["imu"] > 5_000  # ~60 KB sent in 2 s, less what the pty held (~22 KB)
+        assert process.stderr.read().strip() == (f"rig emulate: stopped; its ports are closed (output no one read, dropped: "
+                                                 f"imu {dropped['imu']} bytes)")
+    finally:
+        if process.poll() is None:
+            process.kill()
+
+
 def test_rig_emulate_serves_each_device_on_its_own_pty_until_ctrl_c(tmp_path) -> None:
     process = subprocess.Popen([sys.executable, "-m", "rig.cli", "emulate", "--rig", str(QUAD), "--json"],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
@@ -198,6 +218,8 @@ def test_rig_emulate_serves_each_device_on_its_own_pty_until_ctrl_c(tmp_path) ->
         assert decoder.stats.frames >= 1
         process.send_signal(signal.SIGINT)
         assert process.wait(timeout=10) == 0
+        # Nothing dropped: the board's replies were read, and the IMU's ~1.5 KB/s of text angles fit the pty's ~22 KB.
+        assert json.loads(process.stdout.readline()) == {"dropped_bytes": {"ioboard": 0, "imu": 0}}
         assert process.stderr.read().strip() == "rig emulate: stopped; its ports are closed"
         assert not any((Path(entry["address"]).parent).exists() for entry in table.values())
     finally:
