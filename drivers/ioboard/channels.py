@@ -31,6 +31,11 @@ OUTPUT_KIND: dict[str, codec.OutputKind] = {
 I32 = 1 << 32
 
 
+def wrap_i32(counts: int) -> int:
+    """``counts`` as a signed 32-bit hardware counter holds it (wrapped into [−2³¹, 2³¹))."""
+    return (counts + (I32 >> 1)) % I32 - (I32 >> 1)
+
+
 @dataclass(frozen=True)
 class IOBoardChannel:
     """One channel on the board (see module docstring); ``safe`` [channel unit] defaults per kind."""
@@ -83,8 +88,7 @@ class IOBoardChannel:
 
     def value_to_counts(self, value: float) -> int:
         """Counts an ideal encoder reports for ``value`` [rad], wrapped like a 32-bit hardware counter."""
-        counts = round(self.sign * (value - self.offset) * self.counts_per_rev / (2.0 * math.pi))
-        return (counts + (I32 >> 1)) % I32 - (I32 >> 1)
+        return wrap_i32(round(self.sign * (value - self.offset) * self.counts_per_rev / (2.0 * math.pi)))
 
     def to_raw(self, value: float) -> int:
         """An output command [unit] in the board's unit (mV, or µs of pulse width)."""

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from drivers.ioboard import codec
-from drivers.ioboard.channels import IOBoardChannel, board_channels
+from drivers.ioboard.channels import IOBoardChannel, board_channels, wrap_i32
 from drivers.sim_world import SimWorld
 from rig.errors import ConfigError
 
@@ -83,7 +83,7 @@ class IOBoardEmulator:
         self._port = PlantPort(world, binding)
         self._reset_s = reset_s
         self._booted_s = 0.0  # when its application last started: its clock's zero, and the end of a bootloader
-        self._count_zero = [0] * N_ENCODERS  # what the encoders read when it last restarted (its counts start at 0)
+        self._count_zero: list[int] | None = None  # what the encoders read when it last restarted (its counts start at 0)
         self._clock_rate = 1.0 + clock_ppm * 1e-6  # its µs counter runs this much fast (a crystal error)
         self.stamp_offset_s = 0.0  # added to its timestamps only (a clock jump; drivers.faulty)
         self._clock_s = clock_s
@@ -211,10 +211,16 @@ class IOBoardEmulator:
         self.outputs_raw = raw
         self._port.drive(raw, t)
 
+    def _counts(self, now: float) -> list[int]:
+        """The encoder counters now: the plant's, less what they read when the board last restarted (if it did)."""
+        counts = self._port.counts(now)
+        zero = self._count_zero
+        return counts if zero is None else [wrap_i32(c - z) for c, z in zip(counts, zero)]
+
     def _sample(self, now: float) -> codec.Sample:
         return codec.Sample(
             t_us=int(((now - self._booted_s) * self._clock_rate + self.stamp_offset_s) * 1e6) & 0xFFFFFFFF,
-            counts=tuple((c - z + (1 << 31)) % (1 << 32) - (1 << 31) for c, z in zip(self._port.counts(now), self._count_zero)),
+            counts=tuple(self._counts(now)),
             status=self.status,
             last_command_seq=self._last_command_seq,
             rx_errors=self.rx_errors & 0xFFFF,
