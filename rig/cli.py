@@ -35,16 +35,21 @@ class OneLineParser(argparse.ArgumentParser):
         return parsed
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The full parser, with every discovered subcommand registered (they are ``OneLineParser``s too)."""
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The full parser, with every discovered subcommand registered (they are ``OneLineParser``s too).
+
+    ``command`` (the first word of the command line): when a module of ``rig.commands`` is named after it
+    (``replay-ci`` → ``replay_ci``), only that module is imported and registered, so a command loads its own
+    dependencies only (``rig estop`` in ~0.3 s instead of the ~2.5 s of importing every command's SciPy);
+    otherwise (``rig --help``, a misspelt command) every command is.
+    """
     parser = OneLineParser(prog="rig", description="Hardware-in-the-loop test-rig runtime.")
     parser.add_argument("--version", action="version", version=f"rig {rig.__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for info in sorted(pkgutil.iter_modules(rig.commands.__path__), key=lambda m: m.name):
-        if info.name.startswith("_"):
-            continue
-        module = importlib.import_module(f"rig.commands.{info.name}")
-        module.register(sub)
+    modules = {info.name.replace("_", "-"): info.name for info in pkgutil.iter_modules(rig.commands.__path__)
+               if not info.name.startswith("_")}
+    for word in [command] if command in modules else sorted(modules):
+        importlib.import_module(f"rig.commands.{modules[word]}").register(sub)
     _name_each(parser)
     return parser
 
@@ -68,8 +73,10 @@ def inputs_of(args: argparse.Namespace) -> dict[str, str | None]:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``rig`` console script."""
+    argv = sys.argv[1:] if argv is None else argv
     try:
-        parser = build_parser()  # imports every command's modules (NumPy, SciPy …): seconds in which Ctrl-C may come
+        parser = build_parser(argv[0] if argv and not argv[0].startswith("-") else None)  # imports the command's modules
+        # (NumPy, SciPy …): up to seconds in which Ctrl-C may come
     except KeyboardInterrupt:
         print("rig: interrupted", file=sys.stderr)
         return 130

@@ -37,11 +37,45 @@ def test_help_exits_0_with_a_usage_text(path: tuple[str, ...], flag: str, capsys
     assert out.startswith(f"usage: rig {' '.join(path)}".rstrip()) and len(out.splitlines()) > 3
 
 
+@pytest.mark.parametrize("command", [p[0] for p in COMMANDS if len(p) == 1])
+def test_a_command_line_loads_its_own_command_only(command: str) -> None:
+    """``rig NAME …`` registers NAME alone, with the same sub-commands as the full parser; others get the full list."""
+    def tree(parser: argparse.ArgumentParser) -> list[tuple[str, ...]]:
+        return [p for p in _commands(parser) if p[:1] == (command,)]
+
+    alone = build_parser(command)
+    assert [p for p in _commands(alone) if len(p) == 1] == [(command,)]
+    assert tree(alone) == tree(build_parser())
+    for word in (None, "--help", command.replace("-", "_") if "-" in command else command + "x"):
+        assert len([p for p in _commands(build_parser(word)) if len(p) == 1]) == len([p for p in COMMANDS if len(p) == 1])
+
+
+def test_rig_estop_starts_without_scipy(tmp_path) -> None:
+    """The software e-stop from another terminal acts in a fraction of a second: it does not import every
+    command's SciPy first (a fresh interpreter runs it, then lists what it imported)."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    script = ("import json, sys, rig.cli\n"
+              "code = rig.cli.main(['estop'])\n"
+              "print(json.dumps({'code': code, 'modules': sorted(sys.modules)}))\n")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60,
+                          env={**os.environ, "RIG_STATE_DIR": str(tmp_path)})
+    said, report = done.stdout.splitlines()
+    modules = json.loads(report)["modules"]
+    assert said == "no running rig found" and json.loads(report)["code"] == 0, done.stderr
+    assert "rig.commands.estop" in modules and "rig.estop" in modules
+    assert [m for m in modules if m.split(".")[0] == "scipy"] == []
+    assert [m for m in modules if m.startswith("rig.commands.") and m != "rig.commands.estop"] == []
+
+
 def test_ctrl_c_while_the_commands_load_is_one_line_and_exit_130(monkeypatch, capsys) -> None:
     """The first seconds of every command import its modules (NumPy, SciPy …): a Ctrl-C then is not a traceback."""
     import rig.cli
 
-    def interrupted() -> argparse.ArgumentParser:
+    def interrupted(command: str | None = None) -> argparse.ArgumentParser:
         raise KeyboardInterrupt
 
     monkeypatch.setattr(rig.cli, "build_parser", interrupted)
