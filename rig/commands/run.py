@@ -21,11 +21,11 @@ from typing import Any
 
 from experiments.base import EXPERIMENTS, Experiment, experiment_class
 from plants import registry as plant_registry
-from rig import estop, faults, outputs, realtime, schema, session
+from rig import estop, faults, outputs, realtime, schema, schemadoc, session
 from rig.backends import BACKENDS, VIRTUAL_BACKENDS
 from rig.commands._common import add_rig_arguments, check_cpus, check_fifo, load_rig, print_json, progress_bar
 from rig.config import RigConfig
-from rig.errors import ConfigError
+from rig.errors import ConfigError, RigError
 from rig.loop import STOP
 from rig.plancheck import DEFAULT_MAX_DURATION_S, check_plan
 from rig.processes import TERMINATING_SIGNALS
@@ -33,7 +33,9 @@ from rig.processes import TERMINATING_SIGNALS
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``run`` subcommand."""
-    p = sub.add_parser("run", help="run an experiment on a backend and log it as MCAP")
+    p = sub.add_parser("run", help="run an experiment on a backend and log it as MCAP", add_help=False)
+    p.add_argument("-h", "--help", action=ExperimentHelp, help="show this help message (after EXPERIMENT: with its parameters, "
+                                                                 "and after --rig too: what the rig file sets them to) and exit")
     p.add_argument("experiment", choices=sorted(EXPERIMENTS))
     add_rig_arguments(p)
     p.add_argument("--backend", choices=sorted(BACKENDS), default="lockstep", help="bench | emulated | lockstep (default)")
@@ -54,6 +56,34 @@ def register(sub: argparse._SubParsersAction) -> None:
     rt.add_argument("--spin-us", type=float, default=realtime.RealtimeSettings.spin_us, metavar="US",
                     help=f"busy-wait this long before each cycle's deadline (default {realtime.RealtimeSettings.spin_us:g} µs; costs that much CPU per cycle)")
     p.set_defaults(func=main)
+
+
+class ExperimentHelp(argparse.Action):
+    """``--help``; given after EXPERIMENT, also every ``experiment.NAME.KEY`` it takes (``rig.schemadoc``), and
+    given after ``--rig`` (and ``--plant``, ``--set``), the value that rig sets each to."""
+
+    def __init__(self, option_strings: list[str], dest: str = argparse.SUPPRESS, default: Any = argparse.SUPPRESS,
+                 help: str | None = None) -> None:
+        super().__init__(option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any,
+                 option_string: str | None = None) -> None:
+        parser.print_help()
+        name = getattr(namespace, "experiment", None)
+        if name is None:
+            print(f"\n`{parser.prog} EXPERIMENT --help` lists the experiment's parameters.")
+            parser.exit()
+        values, note, unread = None, "", ""
+        if getattr(namespace, "rig", None):
+            try:
+                values = load_rig(namespace, name)[0].experiment.get(name, {})
+                note = f", what {namespace.rig} sets"
+            except RigError as exc:
+                unread = f"\n  ({namespace.rig} not read: {exc})"
+        print(f"\n{name} parameters (--set experiment.{name}.KEY=VALUE, or [experiment.{name}] in the rig file): "
+              f"type, default{note} and meaning{unread}")
+        print(schemadoc.render(experiment_class(name).params_class, f"experiment.{name}", values))
+        parser.exit()
 
 
 def realtime_settings(args: argparse.Namespace, period_s: float) -> realtime.RealtimeSettings:
