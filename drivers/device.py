@@ -54,7 +54,15 @@ class DeviceSample:
 
 @dataclass
 class DeviceHealth:
-    """Per-device counters (PX4 style: all zero = healthy, except ``samples`` and ``commands``)."""
+    """Per-device counters (PX4 style: all zero = healthy, except ``samples`` and ``commands``).
+
+    ``dropped_write_bytes`` and ``dropped_write_datagrams`` are what the host wrote to the device that its link
+    dropped unsent, so commands (and requests) that never reached it (``link_write_losses``): bytes while a serial
+    port was gone (unplugged, until it reopened), datagrams on a ``udpin`` UDP endpoint before the peer first spoke.
+    Links that drop no write silently read 0: lockstep's in-process links, and a CAN bus, which counts the frames
+    python-can failed to send (bus-off, transmit buffer full, an SLCAN adapter's serial port gone) in
+    ``extra["bus_send_errors"]``.
+    """
 
     samples: int = 0
     commands: int = 0
@@ -64,7 +72,19 @@ class DeviceHealth:
     stale: int = 0
     out_of_order: int = 0
     skipped_bytes: int = 0
+    dropped_write_bytes: int = 0
+    dropped_write_datagrams: int = 0
     extra: dict[str, int] = field(default_factory=dict)
+
+
+WRITE_LOSSES = ("dropped_write_bytes", "dropped_write_datagrams")
+"""The counters a byte transport that drops writes keeps, each by its unit (``drivers.transport``, ``drivers.udp``)."""
+
+
+def link_write_losses(transport: Any) -> dict[str, int]:
+    """The ``DeviceHealth`` dropped-write fields of a device behind ``transport``: each counter of ``WRITE_LOSSES``
+    the transport keeps (``SerialTransport`` [bytes], ``UdpTransport`` [datagrams]), 0 for one it does not."""
+    return {name: getattr(transport, name, 0) for name in WRITE_LOSSES}
 
 
 @dataclass(frozen=True)

@@ -9,9 +9,10 @@ byte is already there). ``close`` is idempotent; transports are context managers
 A serial port survives being unplugged (``Reconnectable``): pyserial then
 raises ``SerialException``, ``OSError`` from ``in_waiting`` or
 ``termios.error`` from a flush. The port is closed, a ``link_lost`` event
-reported, reads return nothing and writes are dropped (counted) while it is
-gone, and the path is reopened every ``retry_s``; when that succeeds
-``reconnects`` grows and a ``link_back`` event is reported — the session then
+reported, reads return nothing and writes are dropped while it is gone (their
+bytes counted in ``dropped_write_bytes``, which the device's health reports),
+and the path is reopened every ``retry_s``; when that succeeds ``reconnects``
+grows and a ``link_back`` event is reported — the session then
 repeats the device's handshake (``Device.open``), which every protocol here
 allows. Use a stable path (``/dev/serial/by-id/…``): a replugged USB adapter
 may come back as another ``ttyACMn``.
@@ -106,7 +107,7 @@ class SerialTransport:
         self.retry_s = retry_s
         self.events = EventQueue()
         self.reconnects = 0
-        self.dropped_writes = 0  # bytes written while the port was gone
+        self.dropped_write_bytes = 0  # bytes written while the port was gone (the failing write's unsent rest too)
         self._lost_at: float | None = None
         self._next_try = 0.0
         self._closed = False
@@ -148,7 +149,7 @@ class SerialTransport:
         if link is None:
             if self._closed:
                 raise DeviceError(f"write to {self.port} after close")
-            self.dropped_writes += len(data)
+            self.dropped_write_bytes += len(data)
             return
         try:
             if type(link) is PosixSerial:
@@ -161,7 +162,7 @@ class SerialTransport:
                 data = data[written:]
             link.write(data)
         except LINK_ERRORS as exc:
-            self.dropped_writes += len(data)
+            self.dropped_write_bytes += len(data)
             self._lose("write", exc)
 
     def read(self, timeout_s: float) -> bytes:

@@ -1,9 +1,9 @@
 """A byte transport over one UDP socket, addressed like pymavlink: ``udpin:HOST:PORT`` or ``udpout:HOST:PORT``.
 
 - ``udpin:HOST:PORT`` — listen on HOST:PORT; send to whoever sent the latest
-  datagram (writes before anyone has spoken are dropped and counted in
-  ``dropped_writes``: a MAVLink peer such as PX4 SITL talks first, to its GCS
-  port 14550).
+  datagram (writes before anyone has spoken are dropped and counted, one per
+  write, in ``dropped_write_datagrams``, which the device's health reports: a
+  MAVLink peer such as PX4 SITL talks first, to its GCS port 14550).
 - ``udpout:HOST:PORT`` — send to HOST:PORT from an ephemeral local port (on
   127.0.0.1 when HOST is a loopback address) and read what comes back to it.
 
@@ -41,7 +41,7 @@ class UdpTransport:
     def __init__(self, port: str, baud: int = 0) -> None:
         self.mode, host, number = parse_address(port)
         self.port = port
-        self.dropped_writes = 0
+        self.dropped_write_datagrams = 0  # writes dropped before the peer spoke (udpin)
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             target = (socket.gethostbyname(host), number)
@@ -65,7 +65,7 @@ class UdpTransport:
         if self._sock.fileno() < 0:
             raise DeviceError(f"write on closed UDP endpoint {self.port}")
         if self._peer is None:
-            self.dropped_writes += 1
+            self.dropped_write_datagrams += 1
             return
         try:
             self._sock.sendto(data, self._peer)

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from drivers.device import Alarm, ChannelSpec, DeviceHealth, DeviceSample, EventQueue, stale_limit_s
+from drivers.device import Alarm, ChannelSpec, DeviceHealth, DeviceSample, EventQueue, link_write_losses, stale_limit_s
 from drivers.ioboard import codec
 from drivers.ioboard.channels import OUTPUT_KIND, IOBoardChannel, board_channels, exports
 from drivers.ioboard.driver import IOBoard
@@ -63,11 +63,12 @@ class IOBoardDevice:
 
     @property
     def health(self) -> DeviceHealth:
-        """The driver's counters as the runtime's health record."""
+        """The driver's counters as the runtime's health record, with what the transport dropped of its writes."""
         s, d = self.board.stats, self.board.stats.decoder
         return DeviceHealth(
             samples=s.samples, commands=s.commands, parse_errors=d.length_errors + d.truncated + d.unknown_type + d.payload_errors,
             crc_errors=d.crc_errors, timeouts=s.timeouts, stale=s.stale, out_of_order=s.out_of_order, skipped_bytes=d.skipped_bytes,
+            **link_write_losses(self.transport),
         )
 
     def _output_configs(self, info: codec.Info) -> list[codec.ConfigureOutput]:

@@ -38,7 +38,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from drivers.device import Alarm, ChannelSpec, DeviceHealth, DeviceSample, EventQueue, stale_limit_s
+from drivers.device import Alarm, ChannelSpec, DeviceHealth, DeviceSample, EventQueue, link_write_losses, stale_limit_s
 from drivers.maestro import codec
 from drivers.transport import Transport
 from rig.errors import ConfigError, DeviceError
@@ -167,10 +167,12 @@ class MaestroDevice:
 
     @property
     def health(self) -> DeviceHealth:
-        """Counters as the runtime's health record; the Maestro's error bits (and resyncs) in ``extra``."""
+        """Counters as the runtime's health record (with the transport's dropped writes); the Maestro's error bits
+        (and resyncs) in ``extra``."""
         c, d = self._counters, self._decoder.stats
         return DeviceHealth(samples=c.samples, commands=c.commands, parse_errors=d.errors, timeouts=c.timeouts, stale=c.stale,
-                            skipped_bytes=d.dropped_bytes, extra={**self._error_counts, "resyncs": c.resyncs})
+                            skipped_bytes=d.dropped_bytes, **link_write_losses(self.transport),
+                            extra={**self._error_counts, "resyncs": c.resyncs})
 
     def _count_errors(self, errors: codec.Errors) -> None:
         for bit, name in codec.ERROR_BITS.items():

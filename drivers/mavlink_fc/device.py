@@ -43,7 +43,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from drivers.device import (ChannelSpec, DeviceHealth, DeviceSample, EventQueue, SerialStream, StreamingDevice, StuckDetector,
-                            check_serial_link, stale_limit_s)
+                            check_serial_link, link_write_losses, stale_limit_s)
 from drivers.mavlink_fc import codec
 from drivers.transport import Transport
 from plants.sensors import ImuParams
@@ -179,12 +179,12 @@ class MavlinkFcDevice(StreamingDevice):
 
     @property
     def health(self) -> DeviceHealth:
-        """Codec and link counters as the runtime's health record."""
+        """Codec and link counters as the runtime's health record (with what the transport dropped of its writes)."""
         s = self.codec.stats
         extra = {**self._counts, "dropped": s.dropped, "signature_errors": s.signature_errors, "unknown_messages": s.unknown_messages}
         return DeviceHealth(samples=self._counts["imu_samples"] + self._counts["attitude_samples"], commands=self._commands,
                             parse_errors=s.parse_errors + self._counts["non_finite"], crc_errors=s.crc_errors, out_of_order=s.out_of_order,
-                            skipped_bytes=s.skipped_bytes, extra=extra)
+                            skipped_bytes=s.skipped_bytes, **link_write_losses(self.transport), extra=extra)
 
     # -- handshake ------------------------------------------------------------------
     def open(self) -> None:

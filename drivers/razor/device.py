@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from drivers.device import (ChannelSpec, DeviceHealth, DeviceSample, EventQueue, StreamingDevice, StuckDetector, check_serial_stream,
-                            stale_limit_s)
+                            link_write_losses, stale_limit_s)
 from drivers.razor import codec, firmware, units
 from drivers.transport import Transport
 from plants.sensors import ImuParams
@@ -120,10 +120,10 @@ class RazorDevice(StreamingDevice):
 
     @property
     def health(self) -> DeviceHealth:
-        """Decoder counters as the runtime's health record."""
+        """Decoder counters as the runtime's health record, with what the transport dropped of its writes."""
         s = self._decoder.stats
         return DeviceHealth(samples=s.frames - self.implausible, parse_errors=s.parse_errors + self.implausible,
-                            skipped_bytes=s.skipped_bytes,
+                            skipped_bytes=s.skipped_bytes, **link_write_losses(self.transport),
                             extra={"error_lines": s.error_lines, "ovf_fields": s.ovf_fields, "implausible": self.implausible,
                                    "resyncs": self.resyncs})
 

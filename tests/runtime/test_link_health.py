@@ -76,7 +76,7 @@ def test_an_unplugged_port_is_reported_reads_nothing_and_reconnects_when_it_come
     os.unlink(address)
     assert transport.read(0.05) == b"" and transport.fileno() is None
     transport.write(b"lost")
-    assert transport.dropped_writes == 4
+    assert transport.dropped_write_bytes == 4
     (lost,) = transport.events.drain()
     assert lost.kind == "link_lost" and address in lost.message
     time.sleep(0.05)

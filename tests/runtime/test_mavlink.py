@@ -13,7 +13,8 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from typing import Any
 
 import numpy as np
 import pytest
@@ -485,7 +486,7 @@ def test_udp_transport_pairs_udpin_and_udpout_on_localhost() -> None:
     with UdpTransport("udpin:127.0.0.1:0") as server:
         port = server.local_address[1]
         server.write(b"nobody yet")
-        assert server.dropped_writes == 1
+        assert server.dropped_write_datagrams == 1
         with UdpTransport(f"udpout:127.0.0.1:{port}") as client:
             assert client.local_address[0] == "127.0.0.1"
             client.write(b"ping")
@@ -498,7 +499,10 @@ def test_udp_transport_pairs_udpin_and_udpout_on_localhost() -> None:
         UdpTransport("udp:1.2.3.4:5")
 
 
-def test_device_talks_to_the_emulator_over_udp_on_the_wall_clock() -> None:
+@contextlib.contextmanager
+def fc_over_udp() -> Iterator[tuple[Any, UdpTransport, Any, Callable[[], None]]]:
+    """The FC device on ``udpin`` and its emulator behind a ``udpout`` socket to it, on the wall clock:
+    (emulator, the device's transport, the device, ``serve`` — which starts the emulator, so the FC talks)."""
     cfg, _ = config.load(RIG, ["devices.imu.transport='udp'", "devices.imu.port='udpin:127.0.0.1:0'"])
     clock = WallClock()
     world = SimWorld.from_spec(cfg.plant, 0.001)
@@ -508,23 +512,52 @@ def test_device_talks_to_the_emulator_over_udp_on_the_wall_clock() -> None:
     fc_link = UdpTransport(f"udpout:127.0.0.1:{host.local_address[1]}")
     stop = threading.Event()
     thread = threading.Thread(target=_serve, args=(emulator, fc_link, clock.now_s, stop), daemon=True)
-    thread.start()
     try:
+        yield emulator, host, device, thread.start
+    finally:
+        device.close()
+        stop.set()
+        if thread.is_alive():
+            thread.join(timeout=5)
+        fc_link.close()
+
+
+def _exchange_for(device, host: UdpTransport, seconds: float) -> list:
+    """Cycles of a 200-Hz-ish loop for ``seconds`` [s] of wall time (motor1 at 1200 µs); the samples."""
+    samples = []
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        wait_readable([host], 0.005)
+        device.begin_cycle()
+        samples += device.poll()
+        device.write({"motor1": 1200.0})
+    return samples
+
+
+def test_device_talks_to_the_emulator_over_udp_on_the_wall_clock() -> None:
+    with fc_over_udp() as (emulator, host, device, serve):
+        serve()
         device.open()  # the FC speaks first (udpin learns its address from the heartbeat)
-        samples = []
-        deadline = clock.now_s() + 0.5
-        while clock.now_s() < deadline:
-            wait_readable([host], 0.005)
-            device.begin_cycle()
-            samples += device.poll()
-            device.write({"motor1": 1200.0})
+        samples = _exchange_for(device, host, 0.5)
         assert sum("imu.gyro_x" in s.values for s in samples) >= 30  # 100 Hz, after the model's 30-ms delay
         assert emulator.outputs_us[0] == pytest.approx(1200.0, abs=1e-3) and device.health.parse_errors == 0
-        device.close()
-    finally:
-        stop.set()
-        thread.join(timeout=5)
-        fc_link.close()
+
+
+def test_the_datagrams_written_before_the_fc_spoke_over_udp_are_counted_in_its_health() -> None:
+    """On ``udpin`` the host learns where to send from the FC's first datagram: two motor commands and the host
+    heartbeat of the first cycle, written before, are dropped — and so is the heartbeat ``open()`` sends before it
+    has read anything; the device's health counts them as datagrams (none as bytes), and nothing once the FC spoke."""
+    with fc_over_udp() as (_, host, device, serve):
+        device.write({"motor1": 1200.0})
+        device.write({"motor1": 1200.0})
+        device.begin_cycle()  # the host heartbeat (1 Hz) is due
+        assert (device.health.dropped_write_datagrams, device.health.dropped_write_bytes) == (3, 0)
+        serve()
+        device.open()
+        before = device.health.dropped_write_datagrams
+        assert before >= 4 and before == host.dropped_write_datagrams  # one more each 0.25-s retry the FC was not heard
+        assert len(_exchange_for(device, host, 0.3)) > 0
+        assert device.health.dropped_write_datagrams == before and device.health.dropped_write_bytes == 0
 
 
 # -- mavsdk as the ground station ---------------------------------------------------------

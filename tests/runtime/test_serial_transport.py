@@ -75,7 +75,7 @@ def test_a_write_the_port_takes_only_in_part_is_finished_by_pyserial_in_order(pt
     reader.start()
     transport.write(data)
     reader.join(10.0)
-    assert bytes(received) == data and transport.dropped_writes == 0 and not transport.events.drain()
+    assert bytes(received) == data and transport.dropped_write_bytes == 0 and not transport.events.drain()
 
 
 def test_a_port_whose_other_end_closed_reads_empty_but_is_reported_lost(pty_port) -> None:

@@ -1,0 +1,105 @@
+"""Writes a link dropped are in the device's health: bytes to an unplugged serial port, through the run's summary,
+the log, ``rig info`` and the report; nothing in lockstep. (Datagrams before a UDP peer spoke: ``test_mavlink``.)"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import pytest
+
+from drivers import registry
+from drivers.ioboard import codec
+from drivers.transport import SerialTransport
+from rig import config, logread, session
+from rig.backends import open_backend
+from rig.commands.run import build_experiment
+from rig.faults import Fault
+from tests.conftest import HELICOPTER, ROOT, run_cli, run_cli_json
+from tests.runtime.test_link_health import GIMBAL_QUAD, hold_with_unplug, pty_behind_symlink
+
+MAESTRO = ROOT / "rigs" / "gimbal-birotor-maestro.toml"
+MAVLINK = ROOT / "rigs" / "gimbal-quad-mavlink.toml"
+DRONECAN = ROOT / "rigs" / "gimbal-quad-dronecan.toml"
+REQUEST_BYTES = len(codec.encode(codec.RequestSample(), 1))
+
+
+def command_bytes(outputs: int) -> int:
+    """The size [bytes] of an I/O board COMMAND setting ``outputs`` outputs."""
+    return len(codec.encode(codec.Command(values=(0,) * outputs), 1))
+
+
+@pytest.mark.parametrize(("rig", "name"), [(GIMBAL_QUAD, "ioboard"), (GIMBAL_QUAD, "imu"), (MAESTRO, "servo"), (MAVLINK, "imu")],
+                         ids=["ioboard", "razor", "maestro", "mavlink_fc"])
+def test_every_serial_device_counts_in_its_health_the_bytes_its_unplugged_port_dropped(tmp_path, rig, name) -> None:
+    cfg, _ = config.load(rig)
+    address = str(tmp_path / "ttyUSB-gone")
+    master = pty_behind_symlink(address)
+    transport = SerialTransport(address, retry_s=10.0)
+    device = registry.resolve(registry.PROTOCOLS[cfg.devices[name].protocol].device)(cfg, name, transport, time.monotonic_ns)
+    assert (device.health.dropped_write_bytes, device.health.dropped_write_datagrams) == (0, 0)
+    os.close(master)  # the cable is pulled
+    os.unlink(address)
+    transport.write(b"lost")
+    transport.write(b"too")
+    assert (device.health.dropped_write_bytes, device.health.dropped_write_datagrams) == (7, 0)
+    transport.close()
+
+
+def test_commands_written_while_the_board_is_unplugged_are_counted_byte_for_byte_in_its_health() -> None:
+    """The emulator process pulls the helicopter board's port from 0.2 s to 1.7 s of run time: the two COMMANDs
+    (two outputs each) and three REQUEST_SAMPLEs written at 0.5 s never reach it, and its health says how many bytes;
+    once the port is back and the board reopened, writes arrive again and the count stays."""
+    cfg, doc = config.load(HELICOPTER)
+    with open_backend("emulated", cfg, doc, [Fault("ioboard", "unplug", 0.2, 1.5)]) as backend:
+        device = backend.devices["ioboard"]
+        assert device.health.dropped_write_bytes == 0  # the handshake went through
+        backend.start()
+        time.sleep(0.5)
+        for _ in range(2):
+            device.write({"motor_front": 1.0, "motor_back": 1.0})
+        for _ in range(3):
+            device.begin_cycle()
+        lost = 2 * command_bytes(2) + 3 * REQUEST_BYTES
+        assert device.health.dropped_write_bytes == lost and device.transport.dropped_write_bytes == lost
+        assert [e.kind for e in device.transport.events.drain()] == ["link_lost"]
+        deadline = time.monotonic() + 5.0
+        while device.transport.reconnects == 0 and time.monotonic() < deadline:
+            device.poll()
+            time.sleep(0.01)
+        assert device.transport.reconnects == 1
+        device.open()  # what the session does on link_back
+        device.write({"motor_front": 1.0, "motor_back": 1.0})
+        assert device.health.dropped_write_bytes == lost and device.health.dropped_write_datagrams == 0
+
+
+def test_the_command_bytes_an_unplugged_board_lost_are_in_the_summary_the_log_rig_info_and_the_report(tmp_path, capsys) -> None:
+    """A 500-Hz loop sends the gimbal's board a REQUEST_SAMPLE and a COMMAND (four outputs) a cycle; its port is gone
+    for 0.3 s (and up to 0.1 s more until the reopen), so some 150 cycles' worth of bytes never reach it."""
+    code, summary, _, log = hold_with_unplug(tmp_path, capsys, "--set", "devices.ioboard.stale_ms=2000")
+    assert code == 0 and summary["stop_reason"] == "completed"
+    board, imu = summary["device_stats"]["ioboard"], summary["device_stats"]["imu"]
+    lost = board["dropped_write_bytes"]
+    per_cycle = REQUEST_BYTES + command_bytes(4)
+    assert 0.15 * 500 * per_cycle < lost < 0.5 * 500 * per_cycle, lost
+    assert board["dropped_write_datagrams"] == 0 and imu["dropped_write_bytes"] == imu["dropped_write_datagrams"] == 0
+    assert log.meta("summary")["device_stats"]["ioboard"]["dropped_write_bytes"] == lost
+    info = run_cli_json(capsys, "info", log.path)
+    assert info["devices"]["ioboard"]["dropped_write_bytes"] == lost
+    code, out, _ = run_cli(capsys, "info", log.path)
+    board_line = next(line for line in " ".join(out.split()).split("device ") if line.startswith("ioboard:"))
+    assert code == 0 and f"dropped_write_bytes {lost}," in board_line
+    report = run_cli_json(capsys, "report", log.path, "--out", tmp_path / "report")
+    page = Path(report["page"]).read_text(encoding="utf-8")
+    assert f"<tr><td>ioboard</td><td>dropped_write_bytes</td><td>{lost}</td></tr>" in page
+
+
+@pytest.mark.parametrize("rig", [MAESTRO, MAVLINK, DRONECAN], ids=["maestro", "mavlink", "dronecan"])
+def test_in_lockstep_no_device_drops_a_write(tmp_path, rig) -> None:
+    cfg, doc = config.load(rig, ["experiment.hold.duration_s=0.2"])
+    summary = session.run(cfg, doc, build_experiment("hold", cfg), "lockstep", str(tmp_path / "lockstep.mcap"))
+    stats = summary.device_stats
+    assert set(stats) == set(cfg.devices)
+    assert all(s["dropped_write_bytes"] == s["dropped_write_datagrams"] == 0 and s["commands"] + s["samples"] > 0 for s in stats.values())
+    assert logread.read(tmp_path / "lockstep.mcap").meta("summary")["device_stats"] == stats
