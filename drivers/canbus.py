@@ -51,7 +51,9 @@ class FrameLink(Protocol):
 
     @property
     def send_errors(self) -> int:
-        """Frames the controller could not send (bus-off, transmit buffer full): counted, never raised."""
+        """Frames of this link the controller could not send (bus-off, transmit buffer full): counted, never raised.
+
+        Per link, so per device: each device on a shared bus counts its own lost frames."""
 
     @property
     def malformed_lines(self) -> int:
@@ -65,11 +67,13 @@ class _Endpoint:
         self._owner = owner
         self.queue: list[can.Message] = []
         self.closed = False
+        self.send_errors = 0
 
     def send(self, frame: can.Message) -> None:
         if self.closed:
             raise DeviceError("send on a closed CAN link")
-        self._owner.send_from(self, frame)
+        if not self._owner.send_from(self, frame):
+            self.send_errors += 1
 
     def recv(self) -> list[can.Message]:
         self._owner.pump()
@@ -82,10 +86,6 @@ class _Endpoint:
     @property
     def error_frames(self) -> int:
         return self._owner.error_frames
-
-    @property
-    def send_errors(self) -> int:
-        return self._owner.send_errors
 
     @property
     def malformed_lines(self) -> int:
@@ -105,7 +105,6 @@ class SharedBus:
         self.name = name
         self._endpoints: list[_Endpoint] = []
         self.error_frames = 0
-        self.send_errors = 0
 
     def endpoint(self) -> FrameLink:
         """A new device link onto this bus."""
@@ -118,12 +117,13 @@ class SharedBus:
         """The SLCAN reader's garbled lines (``BufferedSlcanBus``); 0 on other interfaces."""
         return getattr(self._bus, "malformed_lines", 0)
 
-    def send_from(self, sender: _Endpoint, frame: can.Message) -> None:
-        """Send ``frame``; a controller that refuses (bus-off, buffer full) costs the frame, counted."""
+    def send_from(self, sender: _Endpoint, frame: can.Message) -> bool:
+        """Send ``frame``; whether it went (a controller that refuses — bus-off, buffer full — costs the frame)."""
         try:
             self._bus.send(frame)
         except can.CanError:
-            self.send_errors += 1
+            return False
+        return True
 
     def pump(self) -> None:
         """Move every frame waiting on the bus into each link's queue."""
@@ -163,7 +163,6 @@ class LockstepCanBus:
         self._timers: list[LockstepTimer] = []
         self._emulators: list[FrameEmulator] = []
         self._faults = faults or []
-        self.send_errors = 0
         self.malformed_lines = 0  # frames, not bytes: nothing to garble
 
     def _fault(self, kind: str) -> bool:
@@ -187,10 +186,10 @@ class LockstepCanBus:
         self._endpoints.append(link)
         return link
 
-    def send_from(self, sender: _Endpoint, frame: can.Message) -> None:
+    def send_from(self, sender: _Endpoint, frame: can.Message) -> bool:
+        """Deliver ``frame`` to the other links and every node at once; False (not sent) while bus-off."""
         if self._fault("bus_off"):
-            self.send_errors += 1
-            return
+            return False
         frame = _stamped(frame, self._clock.now_s())
         for link in self._endpoints:
             if link is not sender:
@@ -198,6 +197,7 @@ class LockstepCanBus:
         for emulator, timer in zip(self._emulators, self._timers):
             self._broadcast_from_nodes(emulator.feed(frame))
             timer.reschedule()
+        return True
 
     def _broadcast_from_nodes(self, frames: list[can.Message]) -> None:
         if self._fault("bus_off"):

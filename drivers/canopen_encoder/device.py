@@ -163,7 +163,7 @@ class EncoderDevice(StreamingDevice):
         c = self._counts
         return DeviceHealth(samples=c.samples, parse_errors=self._decoder.stats.parse_errors, stale=c.stale,
                             extra={"bus_error_frames": self.transport.error_frames,
-                                   "bus_send_errors": self.transport.send_errors,
+                                   "send_errors": self.transport.send_errors,
                                    "bus_malformed_lines": self.transport.malformed_lines, **c.extra})
 
     def _count(self, key: str) -> None:

@@ -192,7 +192,7 @@ class EscBusDevice(StreamingDevice):
         return DeviceHealth(samples=c.samples, commands=c.commands, parse_errors=s.parse_errors, crc_errors=s.crc,
                             timeouts=c.timeouts, stale=c.stale, out_of_order=s.out_of_order,
                             extra={"unknown_type": s.unknown_type, "bus_error_frames": self.transport.error_frames,
-                                   "bus_send_errors": self.transport.send_errors,
+                                   "send_errors": self.transport.send_errors,
                                    "bus_malformed_lines": self.transport.malformed_lines, **c.extra})
 
     def _count(self, key: str) -> None:

@@ -87,6 +87,21 @@ def summarize(log: logread.Log) -> dict[str, Any]:
     }
 
 
+def _device_counters(health: dict[str, Any]) -> list[tuple[str, Any]]:
+    """A device's health as ``rig info`` lists it: every counter, those in ``extra`` (the device's own) by their
+    names, a nested record (the clock fit) by dotted keys."""
+    rows = []
+    for key, value in health.items():
+        if key == "sample_rate_hz":
+            continue
+        rows += _flatten(value, "" if key == "extra" else f"{key}.") if isinstance(value, dict) else [(key, value)]
+    return rows
+
+
+def _shown(value: Any) -> str:
+    return f"{value:.4g}" if isinstance(value, float) else "none" if value is None else str(value)
+
+
 def _flatten(metrics: dict[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
     """Nested metrics as ``(dotted.key, value)`` rows."""
     rows = []
@@ -129,7 +144,7 @@ def main(args: argparse.Namespace) -> int:
         for key, value in _flatten(summary.get("metrics") or {}):
             console.print(f"  {key} = {value:.6g}" if isinstance(value, float) else f"  {key} = {value}")
     for name, d in info["devices"].items():
-        counters = ", ".join(f"{k} {v}" for k, v in d.items() if k != "sample_rate_hz" and not isinstance(v, dict))
+        counters = ", ".join(f"{k} {_shown(v)}" for k, v in _device_counters(d))
         console.print(f"device [bold]{name}[/bold]: {d['sample_rate_hz']:.2f} Hz; {counters}")
     meta = info["metadata"]
     for name in sorted(meta):

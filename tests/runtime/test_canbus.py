@@ -186,6 +186,35 @@ def test_the_lockstep_bus_delivers_at_once_and_runs_node_timers_on_the_virtual_c
     assert node.next_s == pytest.approx(0.4)  # timers stop with the last link
 
 
+def test_each_device_counts_the_frames_it_could_not_send_on_a_shared_bus() -> None:
+    """A python-can bus that refuses sends (one shut down raises ``CanOperationError``, as a bus-off controller
+    raises ``CanError``): the frames are lost, each counted by the link that sent it, not summed over the bus."""
+    channel = f"rig-test-send-{os.getpid()}"
+    bus = can.Bus(interface="virtual", channel=channel)
+    shared = SharedBus(bus, channel)
+    a, b = shared.endpoint(), shared.endpoint()
+    b.send(can.Message(arbitration_id=0x10, is_extended_id=False, data=b""))  # goes
+    bus.shutdown()
+    for _ in range(3):
+        a.send(can.Message(arbitration_id=0x11, is_extended_id=False, data=b""))
+    b.send(can.Message(arbitration_id=0x12, is_extended_id=False, data=b""))
+    assert (a.send_errors, b.send_errors) == (3, 1)
+
+
+def test_in_a_lockstep_bus_off_window_each_link_counts_its_own_lost_frames() -> None:
+    clock = VirtualClock()
+    hub = LockstepCanBus(clock, faults=[("bus_off", 0.1, 0.2)])
+    node = EchoNode(clock.now_s, period_s=10.0)
+    hub.attach(node)
+    host_a, host_b = hub.endpoint(), hub.endpoint()
+    for t_ns, link, n in ((0, host_a, 1), (150_000_000, host_a, 2), (150_000_000, host_b, 1), (250_000_000, host_b, 1)):
+        clock.sleep_until_ns(t_ns)
+        for _ in range(n):
+            link.send(can.Message(arbitration_id=0x20, is_extended_id=False, data=b""))
+    assert (host_a.send_errors, host_b.send_errors) == (2, 1)
+    assert len(node.seen) == 2  # only the frames outside the window reached the node
+
+
 def test_a_bus_its_devices_would_overfill_is_refused_when_the_rig_loads() -> None:
     """The least load of the shipped CAN rig — four ESCs' Status (3 frames each) at 50 Hz and NodeStatus at 1 Hz,
     a RawCommand every 2-ms cycle, three encoders' TPDO1 at 500 Hz, no stuff bits — fits 1 Mbit/s; an ESC rate or a

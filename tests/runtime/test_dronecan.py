@@ -382,7 +382,7 @@ def test_foreign_traffic_is_counted_not_fatal() -> None:
     assert device.poll() == []
     health = device.health
     assert health.crc_errors == 1
-    assert health.extra == {"unknown_type": 1, "node_error": 1, "foreign_commands": 1, "bus_error_frames": 0, "bus_send_errors": 0, "bus_malformed_lines": 0}
+    assert health.extra == {"unknown_type": 1, "node_error": 1, "foreign_commands": 1, "bus_error_frames": 0, "send_errors": 0, "bus_malformed_lines": 0}
 
 
 @pytest.mark.parametrize(
@@ -427,3 +427,22 @@ def test_one_silent_esc_on_a_live_bus_stops_the_run_naming_it(tmp_path, monkeypa
     assert summary.stop_reason == "device_stale"
     assert summary.stop_detail == "esc: motor4 (ESC 3) silent for more than stale_ms 100"
     assert 0.09 <= summary.duration_s <= 0.12  # the other three ESCs kept the device itself fresh until then
+
+
+def test_a_bus_off_costs_the_escs_their_commands_counted_by_the_esc_alone_and_listed_by_rig_info(tmp_path, capsys) -> None:
+    """50 ms bus-off in a 500-Hz lockstep hold: the ESC device loses exactly its 25 RawCommands; the encoders on the
+    same bus, which sent nothing then, lose none (a bus-wide sum would give them 25 each); `rig info` lists it."""
+    import json
+
+    from rig.cli import main
+
+    log = tmp_path / "bus-off.mcap"
+    assert main(["run", "hold", "--rig", str(ROOT / "rigs" / "gimbal-quad-dronecan.toml"), "--out", str(log), "--json",
+                 "--set", "experiment.hold.duration_s=1", "--fault", "can0.bus_off@0.2:0.05"]) == 0
+    stats = json.loads(capsys.readouterr().out)["device_stats"]
+    assert stats["esc"]["extra"]["send_errors"] == 25
+    assert [stats[name]["extra"]["send_errors"] for name in ("enc_yaw", "enc_roll", "enc_pitch")] == [0, 0, 0]
+    assert main(["info", str(log)]) == 0
+    text = " ".join(capsys.readouterr().out.split())
+    esc_line = next(part for part in text.split("device ") if part.startswith("esc:"))
+    assert "send_errors 25," in esc_line and "bus_error_frames 0," in esc_line
