@@ -109,6 +109,7 @@ class SerialTransport:
         self.reconnects = 0
         self.dropped_write_bytes = 0  # bytes written while the port was gone (the failing write's unsent rest too)
         self._lost_at: float | None = None
+        self._dropped_at_loss = 0  # dropped_write_bytes when the port was last lost
         self._next_try = 0.0
         self._closed = False
         try:
@@ -126,6 +127,7 @@ class SerialTransport:
             pass
         self._serial = None
         self._lost_at = time.monotonic()
+        self._dropped_at_loss = self.dropped_write_bytes
         self._next_try = self._lost_at + self.retry_s
         self.events.report("error", "link_lost", f"{self.port}: {what} failed ({type(exc).__name__}: {exc}); "
                                                  f"reopening every {self.retry_s:g} s")
@@ -141,7 +143,9 @@ class SerialTransport:
                 self._next_try = time.monotonic() + self.retry_s
                 return None
             self.reconnects += 1
-            self.events.report("info", "link_back", f"{self.port}: reopened after {time.monotonic() - self._lost_at:.3f} s")
+            self.events.report("info", "link_back", f"{self.port}: reopened after {time.monotonic() - self._lost_at:.3f} s; "
+                                                    f"{self.dropped_write_bytes - self._dropped_at_loss} bytes written "
+                                                    "meanwhile were dropped")
         return self._serial
 
     def write(self, data: bytes) -> None:
@@ -162,8 +166,8 @@ class SerialTransport:
                 data = data[written:]
             link.write(data)
         except LINK_ERRORS as exc:
-            self.dropped_write_bytes += len(data)
             self._lose("write", exc)
+            self.dropped_write_bytes += len(data)  # in this outage's count
 
     def read(self, timeout_s: float) -> bytes:
         link = self._link()

@@ -87,7 +87,19 @@ def test_an_unplugged_port_is_reported_reads_nothing_and_reconnects_when_it_come
         assert transport.read(0.01) == b""
     os.write(master, b"again")
     assert transport.read(0.5) == b"again" and transport.reconnects == 1
-    assert [e.kind for e in transport.events.drain()] == ["link_back"]
+    (back,) = transport.events.drain()
+    assert back.kind == "link_back" and back.message.endswith("; 4 bytes written meanwhile were dropped")
+    os.close(master)  # pulled again, noticed by a write this time: its bytes count in this outage, not the last
+    os.unlink(address)
+    transport.write(b"12345")
+    transport.write(b"67")
+    assert transport.dropped_write_bytes == 11
+    master = pty_behind_symlink(address)
+    deadline = time.monotonic() + 2.0
+    while transport.reconnects == 1 and time.monotonic() < deadline:
+        transport.read(0.01)
+    assert [e.message.endswith("; 7 bytes written meanwhile were dropped") for e in transport.events.drain()
+            if e.kind == "link_back"] == [True]
     transport.close()
     os.close(master)
 
