@@ -59,6 +59,18 @@ class FrameLink(Protocol):
     def malformed_lines(self) -> int:
         """Garbled lines from an SLCAN adapter (bytes damaged on its serial link): dropped, counted; 0 elsewhere."""
 
+    @property
+    def adapter_refusals(self) -> int:
+        """Commands an SLCAN adapter refused (its BEL reply: a frame it could not queue, lost); 0 elsewhere."""
+
+
+def link_counters(link: FrameLink) -> dict[str, int]:
+    """A CAN device's share of its link's counters, for its health's ``extra``: ``send_errors`` (its own frames
+    python-can failed to send) and the bus's ``bus_error_frames``, ``bus_malformed_lines`` and
+    ``bus_adapter_refusals`` (frames an SLCAN adapter refused to queue, whoever sent them)."""
+    return {"bus_error_frames": link.error_frames, "send_errors": link.send_errors, "bus_malformed_lines": link.malformed_lines,
+            "bus_adapter_refusals": link.adapter_refusals}
+
 
 class _Endpoint:
     """One device's view of a shared bus."""
@@ -91,6 +103,10 @@ class _Endpoint:
     def malformed_lines(self) -> int:
         return self._owner.malformed_lines
 
+    @property
+    def adapter_refusals(self) -> int:
+        return self._owner.adapter_refusals
+
     def close(self) -> None:
         if not self.closed:
             self.closed = True
@@ -116,6 +132,11 @@ class SharedBus:
     def malformed_lines(self) -> int:
         """The SLCAN reader's garbled lines (``BufferedSlcanBus``); 0 on other interfaces."""
         return getattr(self._bus, "malformed_lines", 0)
+
+    @property
+    def adapter_refusals(self) -> int:
+        """The SLCAN adapter's BEL replies (``BufferedSlcanBus``); 0 on other interfaces."""
+        return getattr(self._bus, "refusals", 0)
 
     def send_from(self, sender: _Endpoint, frame: can.Message) -> bool:
         """Send ``frame``; whether it went (a controller that refuses — bus-off, buffer full — costs the frame)."""
@@ -164,6 +185,7 @@ class LockstepCanBus:
         self._emulators: list[FrameEmulator] = []
         self._faults = faults or []
         self.malformed_lines = 0  # frames, not bytes: nothing to garble
+        self.adapter_refusals = 0  # no adapter
 
     def _fault(self, kind: str) -> bool:
         now = self._clock.now_s()

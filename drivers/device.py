@@ -61,8 +61,9 @@ class DeviceHealth:
     port was gone (unplugged, until it reopened), datagrams on a ``udpin`` UDP endpoint before the peer first spoke.
     Links that drop no write silently read 0: lockstep's in-process links, and a CAN bus, which counts the frames
     python-can failed to send (bus-off, transmit buffer full, an SLCAN adapter's serial port gone) in
-    ``extra["send_errors"]`` (its own frames; error frames and garbled SLCAN lines are the bus's, in
-    ``extra["bus_error_frames"]`` and ``extra["bus_malformed_lines"]``).
+    ``extra["send_errors"]`` (its own frames; error frames, garbled SLCAN lines and the frames an SLCAN adapter
+    refused to queue are the bus's, in ``extra["bus_error_frames"]``, ``["bus_malformed_lines"]`` and
+    ``["bus_adapter_refusals"]``: ``drivers.canbus.link_counters``).
     """
 
     samples: int = 0

@@ -30,10 +30,13 @@ class BufferedSlcanBus(slcanBus):
     """``slcanBus`` whose reads drain the port in one call (same constructor and behaviour).
 
     ``malformed_lines`` counts lines that were neither a frame nor a reply (garbled bytes on the serial link): they
-    are dropped, where python-can would raise ``ValueError`` out of ``recv``.
+    are dropped, where python-can would raise ``ValueError`` out of ``recv``. ``refusals`` counts the adapter's BEL
+    replies: a command it refused — a frame it could not queue for sending (transmit buffer full, channel closed), or a
+    malformed command — which python-can's ``send`` cannot see, as it never waits for the reply.
     """
 
     malformed_lines = 0
+    refusals = 0
     _line_read = False  # the last ``_read`` returned a line
 
     def _recv_internal(self, timeout: float | None) -> tuple[Message | None, bool]:
@@ -75,6 +78,7 @@ class BufferedSlcanBus(slcanBus):
         end = min(ends) + 1
         line = self._buffer[:end].decode(errors="replace")
         del self._buffer[:end]
+        self.refusals += line == "\a"
         return line
 
     def _wait_readable(self, seconds: float | None) -> None:

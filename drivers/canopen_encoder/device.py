@@ -39,6 +39,7 @@ from typing import Any
 from canopen.objectdictionary import ObjectDictionaryError
 
 from drivers import canload
+from drivers.canbus import link_counters
 from drivers.canopen_encoder import codec
 from drivers.device import ChannelSpec, DeviceHealth, DeviceSample, EventQueue, StreamingDevice, stale_limit_s
 from rig.errors import ConfigError, DeviceError
@@ -162,9 +163,7 @@ class EncoderDevice(StreamingDevice):
         """Decoder and supervision counters (see module docstring)."""
         c = self._counts
         return DeviceHealth(samples=c.samples, parse_errors=self._decoder.stats.parse_errors, stale=c.stale,
-                            extra={"bus_error_frames": self.transport.error_frames,
-                                   "send_errors": self.transport.send_errors,
-                                   "bus_malformed_lines": self.transport.malformed_lines, **c.extra})
+                            extra={**link_counters(self.transport), **c.extra})
 
     def _count(self, key: str) -> None:
         self._counts.extra[key] = self._counts.extra.get(key, 0) + 1

@@ -37,6 +37,7 @@ from typing import Any
 
 from drivers.device import Alarm, ChannelSpec, DeviceHealth, DeviceSample, EventQueue, StreamingDevice, stale_limit_s
 from drivers import canload
+from drivers.canbus import link_counters
 from drivers.dronecan_esc import codec
 from rig.errors import ConfigError, DeviceError
 
@@ -191,9 +192,7 @@ class EscBusDevice(StreamingDevice):
         s, c = self._decoder.stats, self._counts
         return DeviceHealth(samples=c.samples, commands=c.commands, parse_errors=s.parse_errors, crc_errors=s.crc,
                             timeouts=c.timeouts, stale=c.stale, out_of_order=s.out_of_order,
-                            extra={"unknown_type": s.unknown_type, "bus_error_frames": self.transport.error_frames,
-                                   "send_errors": self.transport.send_errors,
-                                   "bus_malformed_lines": self.transport.malformed_lines, **c.extra})
+                            extra={"unknown_type": s.unknown_type, **link_counters(self.transport), **c.extra})
 
     def _count(self, key: str) -> None:
         self._counts.extra[key] = self._counts.extra.get(key, 0) + 1

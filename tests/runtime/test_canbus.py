@@ -113,9 +113,10 @@ def test_python_can_slcan_talks_to_the_adapter_emulator_over_a_pty(tmp_path, ope
 
 
 def test_one_drain_of_an_slcan_bus_takes_every_line_the_adapter_sent_at_once(tmp_path) -> None:
-    """Twelve frames in one burst with transmit acks (``z\\r``), an OK and a garbled line among them: one drain of
-    the shared bus (``recv(0)`` until None) delivers all twelve in order, counts the garbled line, and leaves no
-    complete line in the reader's buffer, so the next ``select`` on the port is what tells of more. (python-can's
+    """Twelve frames in one burst with transmit acks (``z\\r``), an OK, a refusal (BEL) and a garbled line among them:
+    one drain of the shared bus (``recv(0)`` until None) delivers all twelve in order, counts the garbled line and the
+    refusal, and leaves no complete line in the reader's buffer, so the next ``select`` on the port is what tells of
+    more. (python-can's
     own reader stops a drain at the first ack and raises ``ValueError`` at the garbled line.)"""
     pty = _SlcanPty(str(tmp_path / "can0"))
     bus = BufferedSlcanBus(channel=pty.address, sleep_after_open=0, bitrate=1_000_000)
@@ -126,12 +127,14 @@ def test_one_drain_of_an_slcan_bus_takes_every_line_the_adapter_sent_at_once(tmp
         lines = [slcan.encode_frame(f) + (b"z\r" if k % 3 == 0 else b"") for k, f in enumerate(frames)]
         lines.insert(5, b"\r")
         lines.insert(8, b"t1X9\r")
+        lines.insert(10, b"\x07")  # the adapter refused a command (a frame it could not queue)
         os.write(pty.master, b"".join(lines))
         select.select([link.fileno()], [], [], 1.0)
         time.sleep(0.05)  # the whole burst is in the pty
         got = link.recv()
         assert [(f.arbitration_id, bytes(f.data)) for f in got] == [(f.arbitration_id, bytes(f.data)) for f in frames]
         assert bus.malformed_lines == link.malformed_lines == 1  # in each CAN device's health as bus_malformed_lines
+        assert bus.refusals == link.adapter_refusals == 1  # … and as bus_adapter_refusals
         assert b"\r" not in bus._buffer and select.select([link.fileno()], [], [], 0.0)[0] == []
         os.write(pty.master, slcan.encode_frame(frames[0])[:4])  # half a frame: nothing yet, and no wait for the rest
         t0 = time.monotonic()

@@ -200,7 +200,7 @@ def test_open_configures_the_node_and_angles_match_the_plant_to_one_count() -> N
             checked += 1
     assert checked == 501 and device.health.samples == 501
     assert abs(world.outputs(1.0)[1] - 0.2) > 0.01  # the joint swung from its initial 0.2 rad
-    assert device.health.parse_errors == 0 and device.health.stale == 0 and device.health.extra == {"bus_error_frames": 0, "send_errors": 0, "bus_malformed_lines": 0}
+    assert device.health.parse_errors == 0 and device.health.stale == 0 and device.health.extra == {"bus_error_frames": 0, "send_errors": 0, "bus_malformed_lines": 0, "bus_adapter_refusals": 0}
 
 
 def test_negative_angles_and_sign_come_back_through_the_wrapping_position() -> None:
@@ -237,7 +237,7 @@ def test_lost_pdos_and_heartbeats_are_counted_once_per_silence() -> None:
         clock.sleep_until_ns(k * 2_000_000)
         device.poll()
     health = device.health
-    assert health.stale == 1 and health.extra == {"bus_error_frames": 0, "send_errors": 0, "bus_malformed_lines": 0, "heartbeat_lost": 1}  # stale after 10 ms, lost after 3 × 100 ms
+    assert health.stale == 1 and health.extra == {"bus_error_frames": 0, "send_errors": 0, "bus_malformed_lines": 0, "bus_adapter_refusals": 0, "heartbeat_lost": 1}  # stale after 10 ms, lost after 3 × 100 ms
 
 
 def test_a_rebooted_node_is_configured_and_started_again() -> None:
@@ -250,7 +250,7 @@ def test_a_rebooted_node_is_configured_and_started_again() -> None:
     device.poll()  # sees the boot-up message
     assert emulators["enc_roll"].state == codec.OPERATIONAL and emulators["enc_roll"].values[(0x1800, 5)] == 2
     clock.sleep_until_ns(40_000_000)
-    assert len(device.poll()) == 11 and device.health.extra == {"bus_error_frames": 0, "send_errors": 0, "bus_malformed_lines": 0, "boot_ups": 1}  # at 20 ms (started), then every 2 ms
+    assert len(device.poll()) == 11 and device.health.extra == {"bus_error_frames": 0, "send_errors": 0, "bus_malformed_lines": 0, "bus_adapter_refusals": 0, "boot_ups": 1}  # at 20 ms (started), then every 2 ms
 
 
 def test_malformed_frames_on_the_bus_are_counted_not_fatal() -> None:
@@ -260,7 +260,7 @@ def test_malformed_frames_on_the_bus_are_counted_not_fatal() -> None:
                 can.Message(arbitration_id=0x282, data=b"\x00" * 8, is_extended_id=False),
                 can.Message(arbitration_id=0x082, data=b"\x10\x81\x01\x00\x00\x00\x00\x00", is_extended_id=False)])
     assert device.poll() == []
-    assert device.health.parse_errors == 2 and device.health.extra == {"bus_error_frames": 0, "send_errors": 0, "bus_malformed_lines": 0, "emergencies": 1}
+    assert device.health.parse_errors == 2 and device.health.extra == {"bus_error_frames": 0, "send_errors": 0, "bus_malformed_lines": 0, "bus_adapter_refusals": 0, "emergencies": 1}
 
 
 @pytest.mark.parametrize(

@@ -382,7 +382,7 @@ def test_foreign_traffic_is_counted_not_fatal() -> None:
     assert device.poll() == []
     health = device.health
     assert health.crc_errors == 1
-    assert health.extra == {"unknown_type": 1, "node_error": 1, "foreign_commands": 1, "bus_error_frames": 0, "send_errors": 0, "bus_malformed_lines": 0}
+    assert health.extra == {"unknown_type": 1, "node_error": 1, "foreign_commands": 1, "bus_error_frames": 0, "send_errors": 0, "bus_malformed_lines": 0, "bus_adapter_refusals": 0}
 
 
 @pytest.mark.parametrize(
