@@ -4,8 +4,10 @@ Each generator is a pure function of time: ``value(t)`` gives the excitation
 [unit of its injection point, ``amplitude`` scale] added to the operating
 point, with the part of the plan it is in. Times are seconds from the run's
 start; the generator starts at ``t0``. ``describe()`` is plain data for the
-log (``rig identify`` reads it back); ``frequencies()`` lists the excited
-frequencies [Hz] with the parameter key a refused plan names.
+log — a ``*Description`` dataclass dumped, which ``rig identify`` reads back
+through ``rig.schema`` (so a hand-edited description is refused naming its key
+before any analysis); ``frequencies()`` lists the excited frequencies [Hz] with
+the parameter key a refused plan names.
 
 * ``Stepped`` — sinestream: per frequency a linear amplitude ramp-in of
   ``ramp_periods`` periods, ``settle_s`` of settling, ``periods`` recorded whole periods.
@@ -31,7 +33,7 @@ from __future__ import annotations
 import math
 from bisect import bisect_right
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -40,18 +42,51 @@ from rig.errors import ConfigError
 
 GRID_TOLERANCE = 1e-6  # a listed multisine line may be off k/period_s by this fraction of 1/period_s
 PEAK_SAMPLES_PER_LINE = 64  # grid over one period for the multisine's peak
+WINDOW = {"each": True, "min": 0.0, "increasing": True}  # [start, stop] [s from the run's start]
+
+
+def _agrees(key: str, logged: tuple[float, ...], derived: tuple[float, ...], source: str, unit: str) -> None:
+    """``ConfigError`` naming ``key`` unless the logged values are the ones derived from ``source`` (to rounding)."""
+    if not all(math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-9) for a, b in zip(logged, derived)):
+        text = ", ".join(f"{v:g}" for v in logged), ", ".join(f"{v:g}" for v in derived)
+        raise ConfigError(key, f"[{text[0]}] {unit} is not {source} = [{text[1]}] {unit} (one of them edited?)")
 
 
 @dataclass(frozen=True)
 class Segment:
-    """One frequency of a stepped sine; times [s] from the start of the run."""
+    """One frequency of a stepped sine; times [s] from the start of the run (its ``record`` window is demodulated)."""
 
-    index: int
-    freq_hz: float
-    t_start: float
-    t_settle: float
-    t_record: float
-    t_end: float
+    index: int = field(metadata={"min": 0})
+    freq_hz: float = field(metadata={"gt": 0.0, "doc": "[Hz]"})
+    t_start: float = field(metadata={"min": 0.0, "doc": "ramp-in starts [s]"})
+    t_settle: float = field(metadata={"doc": "settling starts [s]"})
+    t_record: float = field(metadata={"doc": "recorded periods start [s]"})
+    t_end: float = field(metadata={"doc": "recorded periods end [s]"})
+
+    def validate(self) -> None:
+        """Times in order, ``t_start ≤ t_settle ≤ t_record < t_end`` (``rig.schema`` calls it as a log is read back)."""
+        for earlier, later in (("t_start", "t_settle"), ("t_settle", "t_record")):
+            if not getattr(self, earlier) <= getattr(self, later):
+                raise ConfigError(later, f"{getattr(self, later):g} s is before {earlier} {getattr(self, earlier):g} s")
+        if not self.t_record < self.t_end:
+            raise ConfigError("t_end", f"{self.t_end:g} s is not after t_record {self.t_record:g} s")
+
+
+@dataclass(frozen=True)
+class SteppedDescription:
+    """A stepped sine as logged (``Stepped.describe``): the segments, back to back."""
+
+    type: Literal["stepped"]
+    amplitude: float = field(metadata={"gt": 0.0, "doc": "[injection unit]"})
+    segments: tuple[Segment, ...] = field(metadata={"nonempty": True})
+
+    def validate(self) -> None:
+        """Each segment numbered by its place and starting at or after the end of the one before."""
+        for i, (before, seg) in enumerate(zip((None, *self.segments), self.segments)):
+            if seg.index != i:
+                raise ConfigError(f"segments[{i}].index", f"is {seg.index}, not its place {i}")
+            if before is not None and seg.t_start < before.t_end - 1e-9:
+                raise ConfigError(f"segments[{i}].t_start", f"{seg.t_start:g} s is inside segment {i - 1} (ends {before.t_end:g} s)")
 
 
 @dataclass(frozen=True)
@@ -100,7 +135,7 @@ class Stepped:
 
     def describe(self) -> dict[str, Any]:
         """Type, amplitude and the segments (their ``record`` windows are what ``rig identify`` demodulates)."""
-        return {"type": self.kind, "amplitude": self.amplitude, "segments": [schema.dump(s) for s in self.segments]}
+        return schema.dump(SteppedDescription(self.kind, self.amplitude, self.segments))
 
 
 @dataclass(frozen=True)
@@ -116,6 +151,29 @@ class ChirpParams:
     t_fade_in_s: float = field(default=0.0, metadata={"min": 0.0, "doc": "raised-cosine fade-in [s]"})
     t_fade_out_s: float = field(default=0.0, metadata={"min": 0.0, "doc": "raised-cosine fade-out [s]"})
     tail_s: float | None = field(default=None, metadata={"min": 0.0, "doc": "zero excitation after the waveform, in the FRF window [s]; None = settle time"})
+
+
+@dataclass(frozen=True, kw_only=True)
+class ChirpDescription(ChirpParams):
+    """A chirp as logged (``Chirp.describe``): its parameters, the tail it got, the start hold and the FRF window.
+
+    ``rig identify`` analyses ``window_s`` over the bins in ``band_hz``; both must be what the parameters give.
+    """
+
+    type: Literal["chirp"]
+    amplitude: float = field(metadata={"gt": 0.0, "doc": "magnitude [injection unit]"})
+    tail_s: float = field(metadata={"min": 0.0, "doc": "zero excitation after the waveform [s]"})
+    t_hold_s: float = field(metadata={"gt": 0.0, "doc": "constant-frequency start, 2/f_start [s]"})
+    sweep: Literal["exponential"] = "exponential"
+    t_start_s: float = field(metadata={"min": 0.0, "doc": "waveform starts [s]"})
+    window_s: tuple[float, float] = field(metadata=WINDOW | {"doc": "FRF window: waveform and tail [s]"})
+    band_hz: tuple[float, float] = field(metadata={"each": True, "gt": 0.0, "increasing": True, "doc": "[f_start, f_stop] [Hz]"})
+
+    def validate(self) -> None:
+        """``band_hz`` is ``[f_start_hz, f_stop_hz]``, ``window_s`` is ``[t_start_s, t_start_s + t_rec_s + tail_s]``."""
+        _agrees("band_hz", self.band_hz, (self.f_start_hz, self.f_stop_hz), "[f_start_hz, f_stop_hz]", "Hz")
+        stop = self.t_start_s + self.t_rec_s + self.tail_s
+        _agrees("window_s", self.window_s, (self.t_start_s, stop), "[t_start_s, t_start_s + t_rec_s + tail_s]", "s")
 
 
 @dataclass(frozen=True)
@@ -192,10 +250,11 @@ class Chirp:
         return [(f"{key}.chirp.f_start_hz", self.params.f_start_hz), (f"{key}.chirp.f_stop_hz", self.params.f_stop_hz)]
 
     def describe(self) -> dict[str, Any]:
-        """Type, magnitude, the ArduPilot parameters, the start hold and the FRF window [s]."""
-        return {"type": self.kind, "amplitude": self.magnitude, **schema.dump(self.params), "tail_s": self.tail_s,
-                "t_hold_s": self.t_hold_s, "sweep": "exponential", "t_start_s": self.t_start,
-                "window_s": [self.t_start, self.t_stop], "band_hz": [self.params.f_start_hz, self.params.f_stop_hz]}
+        """Type, magnitude, the ArduPilot parameters, the start hold and the FRF window [s] (``ChirpDescription``)."""
+        p = self.params
+        return schema.dump(ChirpDescription(**(schema.dump(p) | {"tail_s": self.tail_s}), type=self.kind, amplitude=self.magnitude,
+                                            t_hold_s=self.t_hold_s, t_start_s=self.t_start, window_s=(self.t_start, self.t_stop),
+                                            band_hz=(p.f_start_hz, p.f_stop_hz)))
 
 
 @dataclass(frozen=True)
@@ -208,6 +267,38 @@ class MultisineParams:
     freq_hz: list[float] = field(default_factory=list, metadata={"each": True, "gt": 0.0, "doc": "explicit lines instead of a band [Hz]"})
     periods: int = field(default=4, metadata={"min": 2, "doc": "recorded whole periods (≥ 2: coherence from their spread)"})
     settle_periods: int | None = field(default=None, metadata={"min": 1, "doc": "periods before recording; None = ⌈settle time/period⌉ (≥ 1)"})
+
+
+@dataclass(frozen=True, kw_only=True)
+class MultisineDescription(MultisineParams):
+    """A multisine as logged (``Multisine.describe``): its parameters, the settling it got, lines, phases, the window.
+
+    ``rig identify`` demodulates ``lines_hz`` over ``periods`` whole periods from ``window_s[0]``: the lines must be
+    the harmonics of ``1/period_s`` listed, the window those periods.
+    """
+
+    type: Literal["multisine"]
+    amplitude: float = field(metadata={"gt": 0.0, "doc": "peak [injection unit]"})
+    periods: int = field(metadata={"min": 2, "doc": "recorded whole periods, the ones demodulated (no default here)"})
+    settle_periods: int = field(metadata={"min": 1, "doc": "periods before recording"})
+    harmonics: tuple[int, ...] = field(metadata={"nonempty": True, "each": True, "min": 1, "increasing": True})
+    lines_hz: tuple[float, ...] = field(metadata={"nonempty": True, "each": True, "gt": 0.0, "increasing": True, "doc": "[Hz]"})
+    phases_rad: tuple[float, ...] = field(metadata={"doc": "Schroeder phases [rad]"})
+    line_amplitude: float = field(metadata={"gt": 0.0, "doc": "amplitude of each line [injection unit]"})
+    crest_factor: float = field(metadata={"gt": 0.0})
+    t_start_s: float = field(metadata={"min": 0.0, "doc": "excitation starts [s]"})
+    t_record_s: float = field(metadata={"min": 0.0, "doc": "recorded periods start [s]"})
+    window_s: tuple[float, float] = field(metadata=WINDOW | {"doc": "the recorded periods [s]"})
+
+    def validate(self) -> None:
+        """Line ``i`` is ``harmonics[i] / period_s``; ``window_s`` is ``[t_record_s, t_record_s + periods × period_s]``."""
+        if len(self.lines_hz) != len(self.harmonics):
+            raise ConfigError("lines_hz", f"{len(self.lines_hz)} lines for {len(self.harmonics)} harmonics")
+        for i, (f, k) in enumerate(zip(self.lines_hz, self.harmonics)):
+            if abs(f * self.period_s - k) > GRID_TOLERANCE:
+                raise ConfigError(f"lines_hz[{i}]", f"{f:g} Hz is not harmonics[{i}]/period_s = {k / self.period_s:g} Hz")
+        stop = self.t_record_s + self.periods * self.period_s
+        _agrees("window_s", self.window_s, (self.t_record_s, stop), "[t_record_s, t_record_s + periods × period_s]", "s")
 
 
 def _harmonics(p: MultisineParams, key: str) -> list[int]:
@@ -305,11 +396,12 @@ class Multisine:
         return [(f"{key}.multisine.{names[0]}", self.lines_hz[0]), (f"{key}.multisine.{names[1]}", self.lines_hz[-1])]
 
     def describe(self) -> dict[str, Any]:
-        """Type, peak amplitude, lines, phases, crest factor and the recorded window [s]."""
-        return {"type": self.kind, "amplitude": self.amplitude, **schema.dump(self.params), "settle_periods": self.settle_periods,
-                "harmonics": list(self.harmonics), "lines_hz": self.lines_hz, "phases_rad": schroeder_phases(len(self.harmonics)).tolist(),
-                "line_amplitude": self.amplitude / self.peak_unit, "crest_factor": self.crest_factor,
-                "t_start_s": self.t_start, "t_record_s": self.t_record, "window_s": [self.t_record, self.t_stop]}
+        """Type, peak amplitude, lines, phases, crest factor and the recorded window [s] (``MultisineDescription``)."""
+        return schema.dump(MultisineDescription(
+            **(schema.dump(self.params) | {"settle_periods": self.settle_periods}), type=self.kind, amplitude=self.amplitude,
+            harmonics=self.harmonics, lines_hz=tuple(self.lines_hz), phases_rad=tuple(schroeder_phases(len(self.harmonics)).tolist()),
+            line_amplitude=self.amplitude / self.peak_unit, crest_factor=self.crest_factor, t_start_s=self.t_start,
+            t_record_s=self.t_record, window_s=(self.t_record, self.t_stop)))
 
 
 def _unit_sum(tau: np.ndarray, harmonics: tuple[int, ...] | list[int], period_s: float) -> np.ndarray:
@@ -320,3 +412,6 @@ def _unit_sum(tau: np.ndarray, harmonics: tuple[int, ...] | list[int], period_s:
 
 
 Excitation = Stepped | Chirp | Multisine
+Description = SteppedDescription | ChirpDescription | MultisineDescription
+#: the logged ``type`` of each excitation → the dataclass its description loads as
+DESCRIPTIONS: dict[str, type[Description]] = {"stepped": SteppedDescription, "chirp": ChirpDescription, "multisine": MultisineDescription}

@@ -198,7 +198,7 @@ def identification_report(ident: SweepIdentification) -> dict[str, Any]:
     """Plain data of a sweep identification (the JSON of ``rig identify``)."""
     rec = ident.record
     report: dict[str, Any] = {
-        "excitation": rec.excitation["type"],
+        "excitation": rec.excitation_type,
         "target": rec.target,
         "frf_method": ident.frf.method,
         "input": rec.input_field,

@@ -19,18 +19,29 @@ estimates the FRF the way the excitation calls for:
 ``target="plant"`` (default): the logged command on the sweep's input → the
 output. ``target="loop"``: the logged excitation → the output (for
 ``reference`` injection the closed loop r → y).
+
+The plan is read back through the writer's own types (``rig.logmeta``):
+``params`` as ``SweepParams``, the excitation as its ``*Description``
+(``experiments.excitation.DESCRIPTIONS``, by its ``type``), the stepped
+``segments`` as ``Segment`` records. A hand-edited or foreign plan — a key
+missing, a window not two increasing times, an empty or unsorted band, a
+frequency not finite, a copy that contradicts the other — is a one-line
+``MetadataError`` naming the key before any signal is read.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
+from experiments.excitation import DESCRIPTIONS, Description, MultisineDescription, Segment, SteppedDescription
+from experiments.sweep import SweepParams
 from identification.frf import Frf, SineSegment, broadband_frf, closed_loop_frf, hold_response, multisine_frf, stepped_sine_frf
 from identification.logsignals import COMMANDS, SENSORS, common_times_ns, experiment_of, field_for, pick
-from rig.errors import IdentificationError, LogError
+from rig import logmeta
+from rig.errors import ConfigError, IdentificationError, LogError, MetadataError
 from rig.logread import Log
 
 RECORD = "/experiment/sweep"
@@ -45,7 +56,7 @@ class SweepRecord:
 
     ``windows``: stepped, the record window per frequency; chirp and multisine,
     the one analysed window (``freq_hz`` its lowest excited frequency).
-    ``excitation``: the logged excitation description (``type`` at least);
+    ``excitation``: the logged excitation description, checked (None: a stepped sine, its windows given);
     ``r``: the excitation at its injection point (None in logs that predate it);
     ``closed_loop``: the sweep ran around a controller.
     """
@@ -56,10 +67,15 @@ class SweepRecord:
     input_field: str
     output_field: str
     windows: tuple[SineSegment, ...]
-    excitation: dict[str, Any] = field(default_factory=lambda: {"type": "stepped"})
+    excitation: Description | None = None
     r: np.ndarray | None = None
     closed_loop: bool = False
     target: str = "plant"
+
+    @property
+    def excitation_type(self) -> str:
+        """``stepped``, ``chirp`` or ``multisine``."""
+        return "stepped" if self.excitation is None else self.excitation.type
 
     @property
     def sample_period_s(self) -> float:
@@ -97,47 +113,63 @@ def is_sweep_log(log: Log) -> bool:
     return experiment_of(log) == "sweep"
 
 
-def _windows(meta: dict[str, Any], excitation: dict[str, Any]) -> tuple[SineSegment, ...]:
-    kind = excitation["type"]
-    if kind == "stepped":
-        return tuple(SineSegment(float(s["freq_hz"]), float(s["t_record"]), float(s["t_end"])) for s in meta["segments"])
-    low = float(excitation["band_hz"][0]) if kind == "chirp" else float(excitation["lines_hz"][0])
-    start, stop = (float(v) for v in excitation["window_s"])
-    return (SineSegment(low, start, stop),)
+def logged_excitation(log: Log, params: SweepParams) -> Description:
+    """The excitation the sweep log describes, checked (``MetadataError`` naming the key); a log from before the
+    excitation was logged is the stepped sine of its ``segments`` at ``params.amplitude``.
+
+    A stepped description repeats the plan's ``segments``: the two must agree (an edit of one copy is refused).
+    """
+    if not logmeta.has(log, "experiment", "excitation"):
+        legacy = SteppedDescription("stepped", params.amplitude, _segments(log))
+        try:
+            legacy.validate()
+        except ConfigError as exc:
+            raise logmeta.refuse(log, "experiment", exc) from None
+        return legacy
+    kind = logmeta.load(log, "experiment", Literal["stepped", "chirp", "multisine"], "excitation.type")
+    description = logmeta.load(log, "experiment", DESCRIPTIONS[kind], "excitation")
+    if isinstance(description, SteppedDescription) and _segments(log) != description.segments:
+        raise MetadataError(log.path, "experiment", "segments", "differs from excitation.segments (both are the stepped plan: edit both or neither)")
+    return description
+
+
+def _segments(log: Log) -> tuple[Segment, ...]:
+    """The plan's stepped ``segments`` (each checked, at least one)."""
+    return logmeta.load(log, "experiment", tuple[Segment, ...], "segments", nonempty=True)
+
+
+def _windows(excitation: Description) -> tuple[SineSegment, ...]:
+    """The analysed windows: per stepped frequency its record window; else the one window, at its lowest frequency."""
+    if isinstance(excitation, SteppedDescription):
+        return tuple(SineSegment(s.freq_hz, s.t_record, s.t_end) for s in excitation.segments)
+    low = excitation.band_hz[0] if excitation.type == "chirp" else excitation.lines_hz[0]
+    return (SineSegment(low, *excitation.window_s),)
 
 
 def sweep_record(log: Log, target: str = "plant") -> SweepRecord:
-    """Align command, measurement and excitation of a sweep log by cycle time; the windows come from the plan."""
+    """Align command, measurement and excitation of a sweep log by cycle time; the windows come from the plan, checked
+    first (``logged_excitation``)."""
     if not is_sweep_log(log):
         raise LogError(f"{log.path}: not a sweep log (its experiment metadata does not name 'sweep'); run `rig run sweep`")
     if target not in TARGETS:
         raise LogError(f"target must be one of {', '.join(TARGETS)}, got {target!r}")
-    meta = log.meta("experiment")
-    try:
-        params = meta["params"]
-        input_channel, output_channel = str(params["input"]), str(params["output"])
-        excitation = dict(meta.get("excitation", {"type": "stepped"}))
-        windows = _windows(meta, excitation)
-    except KeyError as exc:
-        raise LogError(f"{log.path}: the experiment metadata lacks the sweep's {exc.args[0]!r} (not written by `rig run sweep`?)") from None
-    except (TypeError, ValueError) as exc:
-        raise LogError(f"{log.path}: the experiment metadata does not hold a sweep plan ({exc})") from None
-    if excitation["type"] not in ("stepped", "chirp", "multisine"):
-        raise LogError(f"{log.path}: unknown sweep excitation {excitation['type']!r}")
+    params = logmeta.load(log, "experiment", SweepParams, "params")
+    excitation = logged_excitation(log, params)
+    injection = logmeta.load(log, "experiment", str, "injection.channel") if logmeta.has(log, "experiment", "injection") else params.input
     has_r = RECORD in log.channels and "excitation" in log.channels[RECORD].schema.get("properties", {})
     common = common_times_ns(log, [COMMANDS, SENSORS] + ([RECORD] if has_r else []))
     if len(common) < 4:
         raise LogError(f"{log.path}: only {len(common)} cycles with both a command and a measurement")
-    input_field, output_field = field_for(log, COMMANDS, input_channel), field_for(log, SENSORS, output_channel)
+    input_field, output_field = field_for(log, COMMANDS, params.input), field_for(log, SENSORS, params.output)
     u = pick(log, COMMANDS, input_field, common).astype(float)
     r = pick(log, RECORD, "excitation", common).astype(float) if has_r else None
     if target == "loop":
         if r is None:
             raise LogError(f"{log.path}: this sweep log has no logged excitation; only --target plant")
-        u, input_field = r, f"excitation ({meta.get('injection', {}).get('channel', input_channel)})"
+        u, input_field = r, f"excitation ({injection})"
     return SweepRecord(t=common * 1e-9, u=u, y=pick(log, SENSORS, output_field, common).astype(float), input_field=input_field,
-                       output_field=output_field, windows=windows, excitation=excitation, r=r,
-                       closed_loop=params.get("controller", "none") != "none", target=target)
+                       output_field=output_field, windows=_windows(excitation), excitation=excitation, r=r,
+                       closed_loop=params.controller != "none", target=target)
 
 
 def welch_segment(n: int) -> int:
@@ -148,14 +180,14 @@ def welch_segment(n: int) -> int:
 def _sampled_frf(record: SweepRecord, windows: list[SineSegment]) -> Frf:
     """The FRF as sampled (no hold correction) by the record's excitation (see module docstring)."""
     ex, t = record.excitation, record.t
-    if ex["type"] == "stepped":
+    if ex is None or isinstance(ex, SteppedDescription):
         return stepped_sine_frf(t, record.u, record.y, windows, input_hold="none")
     w = windows[0]
-    if ex["type"] == "multisine":
-        return multisine_frf(t, record.u, record.y, ex["lines_hz"], float(ex["period_s"]), w.t_start_s, int(ex["periods"]), input_hold="none")
+    if isinstance(ex, MultisineDescription):
+        return multisine_frf(t, record.u, record.y, ex.lines_hz, ex.period_s, w.t_start_s, ex.periods, input_hold="none")
     inside = (t >= w.t_start_s - 1e-9) & (t < w.t_stop_s - 1e-9)
     u, y, rate = record.u[inside], record.y[inside], 1.0 / record.sample_period_s
-    f_start, f_stop = (float(v) for v in ex["band_hz"])
+    f_start, f_stop = ex.band_hz
     options = {"nperseg": welch_segment(int(inside.sum())), "input_hold": "none", "max_freq_hz": f_stop}
     if record.closed_loop and record.target == "plant":
         frf = closed_loop_frf(record.r[inside], u, y, rate, **options)

@@ -30,6 +30,23 @@ class LogError(RigError):
     """A log file is missing, not an MCAP file, or lacks what a command needs."""
 
 
+class MetadataError(LogError):
+    """A log's metadata record holds what its writer never writes: a key missing, a value of the wrong type, not
+    finite, out of range or inconsistent with another (a record edited by hand, or written by another tool).
+
+    ``str(error)`` is one line naming the log, the record and the dotted key, e.g.
+    ``runs/x.mcap: metadata 'experiment': excitation.window_s: expected 2 items, got 1``
+    (``rig.logmeta`` raises it, before any analysis).
+    """
+
+    def __init__(self, path: object, record: str, key: str, message: str) -> None:
+        self.path = str(path)
+        self.record = record
+        self.key = key
+        self.message = message
+        super().__init__(f"{path}: metadata {record!r}: {key}: {message}")
+
+
 class IdentificationError(RigError, ValueError):
     """The data cannot give what an estimator was asked for: no coherent point, fewer points than the model has
     parameters, no excitation, NaN or infinite samples, a record or window too short for the analysis.

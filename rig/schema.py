@@ -6,7 +6,11 @@ whose message is one line naming the dotted key. Unknown keys are rejected
 (python-control style), missing keys fall back to the dataclass default.
 
 Per-field constraints go in ``field(metadata=...)``: ``min``/``max`` (inclusive
-bounds), ``gt`` (strict lower bound), ``choices`` and ``doc`` (with the unit).
+bounds), ``gt`` (strict lower bound), ``choices``, ``nonempty``, ``increasing``
+(a list or tuple whose items each exceed the one before: a window [start, stop],
+a band, sorted lines) and ``doc`` (with the unit); ``each`` applies the bounds
+to every item of a list. ``check`` applies the same constraints to a value
+loaded without a field (a bare ``tuple[float, float]``).
 Every number must be finite — NaN and ±infinity pass no ``min``/``max`` test
 (``nan < 0`` is false), so they are refused before the bounds, anywhere in the
 field's value (list items, table values, untyped ``Any`` data). A field where
@@ -140,6 +144,11 @@ def _convert(tp: Any, value: Any, key: str, source: str | None, allow_inf: bool 
     raise TypeError(f"schema: unsupported type {tp!r} at {key}")  # programming error, not user input
 
 
+def check(meta: typing.Mapping[str, Any], value: Any, key: str, source: str | None = None) -> None:
+    """Refuse ``value`` (already converted) unless it meets the field constraints ``meta`` (``ConfigError`` naming ``key``)."""
+    _check(meta, value, key, source)
+
+
 def _check(meta: typing.Mapping[str, Any], value: Any, key: str, source: str | None) -> None:
     if value is None:
         return
@@ -155,6 +164,8 @@ def _check(meta: typing.Mapping[str, Any], value: Any, key: str, source: str | N
             raise ConfigError(key, f"expected one of {list(meta['choices'])}, got {_describe(v)}", source)
     if "nonempty" in meta and len(value) == 0:
         raise ConfigError(key, "must not be empty", source)
+    if meta.get("increasing") and any(not b > a for a, b in zip(value, value[1:])):
+        raise ConfigError(key, f"must be increasing, got {_describe(list(value))}", source)
 
 
 def _convert_dataclass(cls: Any, value: Any, key: str, source: str | None) -> Any:

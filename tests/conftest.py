@@ -1,7 +1,8 @@
-"""Shared test helpers: paths, in-process CLI invocation, the firmware's host build."""
+"""Shared test helpers: paths, in-process CLI invocation, the firmware's host build, hand-edited log copies."""
 
 from __future__ import annotations
 
+import copy
 import fcntl
 import functools
 import hashlib
@@ -9,8 +10,9 @@ import json
 import os
 import subprocess
 import tempfile
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -94,3 +96,25 @@ def run_experiment(capsys: pytest.CaptureFixture[str], out: Path, name: str, rig
     """``rig run NAME --rig RIG --backend B --out OUT --set …`` (stall-tolerant when emulated); the ``--json`` summary."""
     argv = ["run", name, "--rig", rig, "--backend", backend, "--out", out, *(stall_tolerant(rig) if backend == "emulated" else [])]
     return run_cli_json(capsys, *argv, *set_args(sets))
+
+
+def edited_log(source: Path, out: Path, record: str, edit: Callable[[dict[str, Any]], None]) -> Path:
+    """A copy at ``out`` of the log ``source`` with its metadata ``record`` decoded, changed in place by ``edit`` and
+    sealed again — what a log edited by hand (through rig's own writer, so its checksums hold) reads as.
+
+    Written as ``rig recover`` writes (``write_recovered``: every record, a ``recovered`` record added, no columnar
+    copy), so the copy reads through the decoding path; returns ``out``.
+    """
+    from mcap.records import Metadata
+
+    from rig import logread
+    from rig.commands.recover import report, write_recovered
+    from rig.integrity import seal
+
+    data = copy.deepcopy(logread.read(source).meta(record))
+    edit(data)
+    found = logread.scan(source)
+    (index,) = [i for i, r in enumerate(found.records) if isinstance(r, Metadata) and r.name == record]
+    found.records[index] = Metadata(name=record, metadata=seal(record, {k: v if isinstance(v, str) else json.dumps(v) for k, v in data.items()}))
+    write_recovered(found, report(str(source), found), out)
+    return out

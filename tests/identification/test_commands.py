@@ -209,9 +209,9 @@ def test_staticmap_from_sweeps_at_several_operating_points(tmp_path, capsys):
 @pytest.mark.parametrize(
     ("experiment", "fragment"),
     [
-        ({"name": "sweep"}, "the experiment metadata lacks the sweep's 'params'"),
-        ({"name": "sweep", "params": {"freq_hz": [1.0]}, "segments": []}, "the experiment metadata lacks the sweep's 'input'"),
-        ({"name": "sweep", "params": "hello", "segments": [1, 2]}, "the experiment metadata does not hold a sweep plan"),
+        ({"name": "sweep"}, "metadata 'experiment': params: missing required key"),
+        ({"name": "sweep", "params": {"freq_hz": [1.0]}, "segments": []}, "metadata 'experiment': params.amplitude: missing required key"),
+        ({"name": "sweep", "params": "hello", "segments": [1, 2]}, "metadata 'experiment': params: expected a table, got 'hello'"),
     ],
 )
 def test_a_sweep_log_with_missing_or_odd_metadata_is_one_line(tmp_path, capsys, experiment, fragment):

@@ -1,0 +1,68 @@
+"""Typed reading of a log's metadata: a part of a record → the type that describes it, checked by ``rig.schema``.
+
+A run writes its plan into the log's metadata (``experiment``: parameters,
+windows, the excitation; ``run``: the loop rate; ``metrics``). A command that
+analyses the log reads the parts it uses back through the dataclass (or plain
+type) that describes them, before any numbers are touched: a record edited by
+hand or written by another tool — a key missing, a value of the wrong type,
+not finite, out of range, inconsistent — is a ``MetadataError`` naming the
+log, the record and the dotted key
+(``runs/x.mcap: metadata 'experiment': excitation.window_s: expected 2 items, got 1``),
+never an exception deep in an estimator.
+
+Only the part asked for is read: a record holds more than one reader needs (the
+experiment's name, its checked plan, …), and that is the writer's business.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any, TypeVar
+
+from rig import schema
+from rig.errors import ConfigError, MetadataError
+
+T = TypeVar("T")
+
+
+def has(log: Any, record: str, key: str) -> bool:
+    """Whether metadata ``record`` of ``log`` holds the dotted ``key`` (every step of it a table but the last)."""
+    data: Any = log.meta(record)
+    for name in key.split("."):
+        if not isinstance(data, Mapping) or name not in data:
+            return False
+        data = data[name]
+    return True
+
+
+def part(log: Any, record: str, key: str) -> Any:
+    """The value at the dotted ``key`` of metadata ``record`` of ``log`` (``LogError`` if the record is missing;
+    ``MetadataError`` naming the key if it, or a table on the way to it, is)."""
+    data: Any = log.meta(record)
+    path = ""
+    for name in key.split("."):
+        if not isinstance(data, Mapping):
+            raise MetadataError(log.path, record, path, f"expected a table, got {type(data).__name__}")
+        path = f"{path}.{name}" if path else name
+        if name not in data:
+            raise MetadataError(log.path, record, path, "missing required key")
+        data = data[name]
+    return data
+
+
+def load(log: Any, record: str, tp: type[T] | Any, key: str, **constraints: Any) -> T:
+    """The part at ``key`` of metadata ``record`` as ``tp`` (a dataclass — its field constraints and ``validate`` —
+    or a plain type such as ``tuple[float, float]``), meeting ``constraints`` (``rig.schema`` field metadata:
+    ``min``, ``gt``, ``each``, ``increasing``, …); ``MetadataError`` naming the dotted key otherwise."""
+    data = part(log, record, key)
+    try:
+        value = schema.load(tp, data, key)
+        schema.check(constraints, value, key)
+    except ConfigError as exc:
+        raise MetadataError(log.path, record, exc.key, exc.message) from None
+    return value
+
+
+def refuse(log: Any, record: str, error: ConfigError, key: str = "") -> MetadataError:
+    """``error`` (a check of a part already loaded, its key relative to ``key``) as the ``MetadataError`` of ``record``."""
+    return MetadataError(log.path, record, f"{key}.{error.key}" if key else error.key, error.message)
