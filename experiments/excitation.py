@@ -42,7 +42,6 @@ from rig.errors import ConfigError
 
 GRID_TOLERANCE = 1e-6  # a listed multisine line may be off k/period_s by this fraction of 1/period_s
 PEAK_SAMPLES_PER_LINE = 64  # grid over one period for the multisine's peak
-WINDOW = {"each": True, "min": 0.0, "increasing": True}  # [start, stop] [s from the run's start]
 
 
 def _agrees(key: str, logged: tuple[float, ...], derived: tuple[float, ...], source: str, unit: str) -> None:
@@ -166,7 +165,7 @@ class ChirpDescription(ChirpParams):
     t_hold_s: float = field(metadata={"gt": 0.0, "doc": "constant-frequency start, 2/f_start [s]"})
     sweep: Literal["exponential"] = "exponential"
     t_start_s: float = field(metadata={"min": 0.0, "doc": "waveform starts [s]"})
-    window_s: tuple[float, float] = field(metadata=WINDOW | {"doc": "FRF window: waveform and tail [s]"})
+    window_s: tuple[float, float] = field(metadata=schema.WINDOW | {"doc": "FRF window: waveform and tail [s]"})
     band_hz: tuple[float, float] = field(metadata={"each": True, "gt": 0.0, "increasing": True, "doc": "[f_start, f_stop] [Hz]"})
 
     def validate(self) -> None:
@@ -288,7 +287,7 @@ class MultisineDescription(MultisineParams):
     crest_factor: float = field(metadata={"gt": 0.0})
     t_start_s: float = field(metadata={"min": 0.0, "doc": "excitation starts [s]"})
     t_record_s: float = field(metadata={"min": 0.0, "doc": "recorded periods start [s]"})
-    window_s: tuple[float, float] = field(metadata=WINDOW | {"doc": "the recorded periods [s]"})
+    window_s: tuple[float, float] = field(metadata=schema.WINDOW | {"doc": "the recorded periods [s]"})
 
     def validate(self) -> None:
         """Line ``i`` is ``harmonics[i] / period_s``; ``window_s`` is ``[t_record_s, t_record_s + periods × period_s]``."""

@@ -13,6 +13,7 @@ sample received → last command write returned.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -23,8 +24,8 @@ from scipy.integrate import cumulative_trapezoid
 from identification.delay import DelayEstimate, require_finite, xcorr_delay
 from identification.delayfit import output_error_delay
 from identification.logsignals import COMMANDS, SENSORS, common_times_ns, experiment_of, field_for, pick
-from rig import schema
-from rig.errors import ConfigError, IdentificationError, LogError
+from rig import logmeta, schema
+from rig.errors import IdentificationError, LogError, MetadataError
 from rig.logread import Log
 
 
@@ -111,21 +112,28 @@ def is_delay_log(log: Log) -> bool:
 
 
 def delay_record(log: Log) -> DelayRecord:
-    """The excited part of a delay log as the run buffered it (the same numbers ``metrics`` had)."""
+    """The excited part of a delay log as the run buffered it (the same numbers ``metrics`` had).
+
+    The plan is read back first (``rig.logmeta``): ``params`` through the run's own checks (``DelayParams``),
+    ``excited_s`` as a window (two increasing times ≥ 0), the ``run`` record's ``rate_hz`` (> 0) — a ``MetadataError``
+    naming the key otherwise; a window that holds no logged cycle is a ``LogError``.
+    """
     from experiments.delay import DelayParams  # the run's own checks of its parameters (that module imports this one)
 
-    meta = log.meta("experiment")
-    try:
-        p = schema.load(DelayParams, meta["params"], "params")
-        window = [float(t) for t in meta["excited_s"]]
-        record = DelayRecord(p.input, p.order, list(zip(p.rate_channels, p.angle_channels)), p.n_segments, p.max_delay_s,
-                             float(log.meta("run")["rate_hz"]))
-    except (ConfigError, KeyError, TypeError, ValueError) as exc:  # ConfigError: a recorded parameter the run would refuse
-        raise LogError(f"{log.path}: the experiment metadata does not hold a delay plan ({type(exc).__name__}: {exc})") from None
+    p = logmeta.load(log, "experiment", DelayParams, "params")
+    window = logmeta.load(log, "experiment", tuple[float, float], "excited_s", **schema.WINDOW)
+    record = DelayRecord(p.input, p.order, list(zip(p.rate_channels, p.angle_channels)), p.n_segments, p.max_delay_s,
+                         logmeta.load(log, "run", float, "rate_hz", gt=0.0))
     experiment = "/experiment/delay"
     times = common_times_ns(log, [COMMANDS, SENSORS, experiment])
     t = times * 1e-9
+    if len(t) > 1 and not math.isclose(1.0 / float(np.median(np.diff(t))), record.rate_hz, rel_tol=0.01):
+        raise MetadataError(log.path, "run", "rate_hz", f"{record.rate_hz:g} Hz, but the log's cycles come at "
+                                                        f"{1.0 / float(np.median(np.diff(t))):.6g} Hz")
     inside = (t >= window[0] - 1e-9) & (t < window[1] - 1e-9)
+    if not inside.any():
+        raise LogError(f"{log.path}: no logged cycle inside the excited window excited_s = [{window[0]:g}, {window[1]:g}] s "
+                       f"(the log holds {t[0]:g} … {t[-1]:g} s)")
     times = times[inside]
     record.t = (times * 1e-9).tolist()
     record.u = pick(log, COMMANDS, field_for(log, COMMANDS, record.input), times).tolist()

@@ -29,6 +29,8 @@ from typing import Any, Literal, TypeVar, Union, get_args, get_origin, get_type_
 from rig.errors import ConfigError
 
 T = TypeVar("T")
+#: constraints of a time window ``[start, stop]`` [s from a run's start]: two times ≥ 0, the stop after the start
+WINDOW = {"each": True, "min": 0.0, "increasing": True}
 
 
 def load(cls: type[T], data: Any, key: str = "", source: str | None = None) -> T:

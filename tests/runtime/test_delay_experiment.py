@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from tests.conftest import HELICOPTER, ROOT, run_cli, run_cli_json, set_args, stall_tolerant
+from tests.conftest import HELICOPTER, ROOT, edited_log, run_cli, run_cli_json, set_args, stall_tolerant
 
 GIMBAL_QUAD = ROOT / "rigs" / "gimbal-quad.toml"
 # Range 3 pinned (6.18) so a ±0.2-V excitation stays one LTI model (the rig file's ±0.025 V inside range 3 moves the arm
@@ -91,22 +91,42 @@ def test_delay_runs_in_emulated_mode_and_measures_a_real_latency(tmp_path, capsy
     assert ("error" in path) or path["delay_s"] is not None
 
 
+DELAY_LOG = ROOT / "logs" / "gimbal-delay.mcap"
+
+
 @pytest.mark.parametrize("edit, named", [({"order": [3, 2]}, "params.order: expected [zeros, poles] with 0 <= zeros <= poles"),
                                          ({"n_segments": 1}, "params.n_segments: must be >= 2, got 1"),
                                          ({"rate_channels": ["imu.gyro_y", "imu.gyro_x"]}, "params.angle_channels: one angle sensor per rate sensor")])
-def test_a_delay_log_whose_recorded_parameters_the_run_would_refuse_is_a_log_error_naming_them(edit, named, monkeypatch) -> None:
+def test_a_delay_log_whose_recorded_parameters_the_run_would_refuse_is_a_log_error_naming_them(edit, named, tmp_path, capsys) -> None:
     """``rig delay LOG`` reads the run's parameters back through the run's own checks (``DelayParams.validate``):
     an edited log is one line naming the parameter (an order of 3 zeros over 2 poles, or one segment, got as far as the
     estimators, whose errors were tracebacks)."""
     from identification.delaylog import delay_record
     from rig import logread
-    from rig.errors import LogError
+    from rig.errors import MetadataError
 
-    log = logread.read(ROOT / "logs" / "gimbal-delay.mcap")
-    recorded = log.meta("experiment")
-    assert delay_record(log).order == (0, 2)  # the log as the run wrote it reads
-    edited = {**recorded, "params": {**recorded["params"], **edit}}
-    monkeypatch.setattr(log, "meta", lambda name, _meta=log.meta: edited if name == "experiment" else _meta(name))
-    with pytest.raises(LogError, match="does not hold a delay plan") as raised:
-        delay_record(log)
-    assert named in str(raised.value)
+    assert delay_record(logread.read(DELAY_LOG)).order == (0, 2)  # the log as the run wrote it reads
+    log = edited_log(DELAY_LOG, tmp_path / "edited.mcap", "experiment", lambda meta: meta["params"].update(edit))
+    with pytest.raises(MetadataError) as raised:
+        delay_record(logread.read(log))
+    assert str(raised.value).startswith(f"{log}: metadata 'experiment': {named}")
+    code, out, err = run_cli(capsys, "delay", log)
+    assert code == 2 and not out and err == f"rig delay: error: {raised.value}\n"
+
+
+@pytest.mark.parametrize(("record", "key", "value", "message"), [
+    ("experiment", "excited_s", [1.0], "metadata 'experiment': excited_s: expected 2 items, got 1"),  # was an IndexError traceback
+    ("experiment", "excited_s", [3.26, 1.0], "metadata 'experiment': excited_s: must be increasing, got [3.26, 1.0]"),  # IndexError
+    ("experiment", "excited_s", [float("nan"), 3.26], "metadata 'experiment': excited_s[0]: must be a finite number, got nan"),
+    ("experiment", "excited_s", [-5.0, 1e9], "metadata 'experiment': excited_s: must be >= 0.0, got -5.0"),  # was analysed
+    ("experiment", "excited_s", "1-3", "metadata 'experiment': excited_s: expected a list, got '1-3'"),
+    ("experiment", "excited_s", None, "metadata 'experiment': excited_s: expected a list, got None"),
+    ("experiment", "excited_s", [100.0, 200.0], "no logged cycle inside the excited window excited_s = [100, 200] s (the log holds "),
+    ("run", "rate_hz", -100.0, "metadata 'run': rate_hz: must be > 0.0, got -100.0"),  # both were analysed, at that rate
+    ("run", "rate_hz", 50.0, "metadata 'run': rate_hz: 50 Hz, but the log's cycles come at 500 Hz"),
+    ("run", "rate_hz", "fast", "metadata 'run': rate_hz: expected a number, got 'fast'"),
+])
+def test_a_delay_log_whose_window_or_rate_was_edited_is_one_line_naming_the_key(record, key, value, message, tmp_path, capsys) -> None:
+    log = edited_log(DELAY_LOG, tmp_path / "edited.mcap", record, lambda meta: meta.update({key: value}))
+    code, out, err = run_cli(capsys, "delay", log)
+    assert code == 2 and not out and err.count("\n") == 1 and err.startswith(f"rig delay: error: {log}: {message}"), err
