@@ -67,10 +67,7 @@ class LoggedLevel:
 def recorded_levels(log: Log) -> tuple[LoggedLevel, ...] | None:
     """The level records of a staircase log's metrics, checked; None for another log, or one without them (cut short
     before its metrics, or a run whose metrics failed: ``{}``)."""
-    if experiment_of(log) != "staircase" or "metrics" not in log.metadata:
-        return None
-    metrics = logmeta.load(log, "metrics", dict[str, Any], "metrics")
-    if "levels" not in metrics:
+    if experiment_of(log) != "staircase" or not logmeta.has(log, "metrics", "metrics.levels"):
         return None
     levels = logmeta.load(log, "metrics", tuple[LoggedLevel, ...], "metrics.levels")
     for i, level in enumerate(levels):  # the levels done, in order: a level listed twice would be fitted twice

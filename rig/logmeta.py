@@ -25,29 +25,41 @@ from rig.errors import ConfigError, MetadataError
 T = TypeVar("T")
 
 
-def has(log: Any, record: str, key: str) -> bool:
-    """Whether metadata ``record`` of ``log`` holds the dotted ``key`` (every step of it a table but the last)."""
+def _walk(log: Any, record: str, key: str) -> tuple[bool, Any]:
+    """(found, value) of the dotted ``key`` in metadata ``record``; ``MetadataError`` if a step on the way is no table."""
     data: Any = log.meta(record)
+    path = ""
     for name in key.split("."):
-        if not isinstance(data, Mapping) or name not in data:
-            return False
+        if not isinstance(data, Mapping):
+            raise MetadataError(log.path, record, path, f"expected a table, got {schema.shown(data)}")
+        path = f"{path}.{name}" if path else name
+        if name not in data:
+            return False, path
         data = data[name]
-    return True
+    return True, data
+
+
+def has(log: Any, record: str, key: str) -> bool:
+    """Whether ``log`` has metadata ``record`` and it holds the dotted ``key`` (``MetadataError`` if a step on the
+    way to it is not a table: a malformed record is refused, not taken for one without the key)."""
+    return record in log.metadata and _walk(log, record, key)[0]
 
 
 def part(log: Any, record: str, key: str) -> Any:
     """The value at the dotted ``key`` of metadata ``record`` of ``log`` (``LogError`` if the record is missing;
     ``MetadataError`` naming the key if it, or a table on the way to it, is)."""
-    data: Any = log.meta(record)
-    path = ""
-    for name in key.split("."):
-        if not isinstance(data, Mapping):
-            raise MetadataError(log.path, record, path, f"expected a table, got {type(data).__name__}")
-        path = f"{path}.{name}" if path else name
-        if name not in data:
-            raise MetadataError(log.path, record, path, "missing required key")
-        data = data[name]
-    return data
+    found, value = _walk(log, record, key)
+    if not found:
+        raise MetadataError(log.path, record, value, "missing required key")
+    return value
+
+
+def table(log: Any, record: str, key: str) -> Mapping[str, Any]:
+    """``part``, which must be a table (its values are not checked: free-form data such as an experiment's metrics)."""
+    value = part(log, record, key)
+    if not isinstance(value, Mapping):
+        raise MetadataError(log.path, record, key, f"expected a table, got {schema.shown(value)}")
+    return value
 
 
 def load(log: Any, record: str, tp: type[T] | Any, key: str, **constraints: Any) -> T:

@@ -34,9 +34,10 @@ import numpy as np
 
 from drivers.device import ChannelSpec
 from experiments.base import ExperimentBase, Plan, Span
-from rig import config, logread, overrides, replaycompare, schema, session
+from rig import config, logmeta, logread, overrides, replaycompare, session
 from rig.commands._common import plant_table, split_overrides
 from rig.errors import ConfigError, LogError
+from rig.replaydevices import logged_specs
 
 MODES = ("open-loop", "closed-loop", "controller")
 BACKEND_OF = {"open-loop": "lockstep", "closed-loop": "lockstep", "controller": "replay"}
@@ -60,11 +61,7 @@ class Source:
         if not isinstance(document, dict):
             raise LogError(f"{path}: metadata 'rig' has no document (the rig file the run used)")
         document.pop("replay", None)
-        try:
-            specs = [schema.load(ChannelSpec, d) for d in log.meta("channels")["specs"]]
-        except (KeyError, TypeError) as exc:
-            raise LogError(f"{path}: metadata 'channels' has no specs ({exc}); the log predates replay") from None
-        return cls(str(path), log, document, str(log.meta("experiment")["name"]), specs)
+        return cls(str(path), log, document, logmeta.load(log, "experiment", str, "name"), logged_specs(log))
 
 
 class Playback(ExperimentBase):
@@ -171,6 +168,6 @@ def replay(path: str, mode: str, out: str | None = None, *, plant_path: str | No
         report["channels"] = channels
         report["min_fit_percent"], report["worst_channel"] = replaycompare.min_fit(channels)
     if mode == "closed-loop":
-        logged = source.log.meta("metrics").get("metrics", {}) if "metrics" in source.log.metadata else {}
+        logged = logmeta.table(source.log, "metrics", "metrics") if logmeta.has(source.log, "metrics", "metrics") else {}
         report["metrics"] = replaycompare.metric_differences(logged, summary.metrics)
     return report, source.log, replayed

@@ -21,12 +21,21 @@ from typing import Any
 import numpy as np
 
 from drivers.device import ChannelSpec, DeviceHealth, DeviceSample, EventQueue, StreamingDevice, stale_limit_s
-from rig import schema
+from rig import logmeta
 from rig.clock import VirtualClock
 from rig.config import RigConfig
 from rig.errors import ConfigError, LogError
 
 RAW_TITLE = "rig.ReplaySample"
+
+
+def logged_specs(log: Any) -> list[ChannelSpec]:
+    """The channels the run exported: the ``specs`` of the log's ``channels`` metadata, each a ``ChannelSpec``
+    (``rig.logmeta``: a malformed one is a ``MetadataError`` naming ``specs[i].KEY``); a log without that record
+    predates replay (``LogError``)."""
+    if "channels" not in log.metadata:
+        raise LogError(f"{log.path}: no metadata 'channels' (the channels the run exported): the log predates replay")
+    return list(logmeta.load(log, "channels", tuple[ChannelSpec, ...], "specs"))
 
 
 def field_name(channel: str, unit: str) -> str:
@@ -49,10 +58,7 @@ class Recording:
     @classmethod
     def from_log(cls, log: Any, devices: list[str]) -> "Recording":
         """Read it from ``log`` (``rig.logread.Log``) for the rig's ``devices``; ``LogError`` if the log lacks a part."""
-        try:
-            specs = [schema.load(ChannelSpec, d) for d in log.meta("channels")["specs"]]
-        except (KeyError, TypeError) as exc:
-            raise LogError(f"{log.path}: metadata 'channels' has no specs ({exc})") from None
+        specs = logged_specs(log)
         sensors = log.channel("/sensors")
         values = {s.name: sensors.column(field_name(s.name, s.unit)).astype(float) for s in specs if s.direction == "sensor"}
         arrivals = {name: log.channel(f"/devices/{name}/sample").column("t_ns").astype(np.int64) for name in devices}

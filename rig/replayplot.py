@@ -8,14 +8,14 @@ from typing import Any
 import numpy as np
 
 from drivers.device import ChannelSpec
-from rig import schema
+from rig.replaydevices import logged_specs
 from rig.session import field_name
 
 MAX_PANELS = 12  # a gimbal log has 15 sensor channels; the first dozen varying ones are drawn
 
 
 def _panels(report: dict[str, Any], source: Any) -> tuple[str, list[ChannelSpec]]:
-    specs = [schema.load(ChannelSpec, d) for d in source.meta("channels")["specs"]]
+    specs = logged_specs(source)
     if report["mode"] == "controller":
         return "/commands", [s for s in specs if s.direction == "command"][:MAX_PANELS]
     varying = {c["name"] for c in report["channels"] if c["fit_percent"] is not None}

@@ -55,7 +55,8 @@ def _join(key: str, name: str | int) -> str:
     return f"{key}.{name}" if key else name
 
 
-def _describe(value: Any) -> str:
+def shown(value: Any) -> str:
+    """``repr(value)`` cut to 60 characters: how an error message quotes a bad value."""
     text = repr(value)
     return text if len(text) <= 60 else text[:57] + "..."
 
@@ -105,11 +106,11 @@ def _convert(tp: Any, value: Any, key: str, source: str | None, allow_inf: bool 
     if origin is Literal:
         choices = get_args(tp)
         if value not in choices:
-            raise ConfigError(key, f"expected one of {list(choices)}, got {_describe(value)}", source)
+            raise ConfigError(key, f"expected one of {list(choices)}, got {shown(value)}", source)
         return value
     if origin in (list, tuple):
         if not isinstance(value, (list, tuple)):
-            raise ConfigError(key, f"expected a list, got {_describe(value)}", source)
+            raise ConfigError(key, f"expected a list, got {shown(value)}", source)
         args = get_args(tp)
         if origin is tuple and args and args[-1] is not Ellipsis:
             if len(value) != len(args):
@@ -120,28 +121,28 @@ def _convert(tp: Any, value: Any, key: str, source: str | None, allow_inf: bool 
         return tuple(items) if origin is tuple else items
     if origin is dict:
         if not isinstance(value, dict):
-            raise ConfigError(key, f"expected a table, got {_describe(value)}", source)
+            raise ConfigError(key, f"expected a table, got {shown(value)}", source)
         _, vt = get_args(tp) or (str, Any)
         return {k: _convert(vt, v, _join(key, k), source, allow_inf) for k, v in value.items()}
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(key, f"expected a number, got {_describe(value)}", source)
+            raise ConfigError(key, f"expected a number, got {shown(value)}", source)
         try:
             number = float(value)
         except OverflowError:
-            raise ConfigError(key, f"too large for a float, got {_describe(value)}", source) from None
+            raise ConfigError(key, f"too large for a float, got {shown(value)}", source) from None
         return _finite(number, key, source, allow_inf)
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(key, f"expected an integer, got {_describe(value)}", source)
+            raise ConfigError(key, f"expected an integer, got {shown(value)}", source)
         return value
     if tp is bool:
         if not isinstance(value, bool):
-            raise ConfigError(key, f"expected true or false, got {_describe(value)}", source)
+            raise ConfigError(key, f"expected true or false, got {shown(value)}", source)
         return value
     if tp is str:
         if not isinstance(value, str):
-            raise ConfigError(key, f"expected a string, got {_describe(value)}", source)
+            raise ConfigError(key, f"expected a string, got {shown(value)}", source)
         return value
     raise TypeError(f"schema: unsupported type {tp!r} at {key}")  # programming error, not user input
 
@@ -157,24 +158,24 @@ def _check(meta: typing.Mapping[str, Any], value: Any, key: str, source: str | N
     values = value if isinstance(value, (list, tuple)) and meta.get("each") else [value]
     for v in values:
         if "min" in meta and v < meta["min"]:
-            raise ConfigError(key, f"must be >= {meta['min']}, got {_describe(v)}", source)
+            raise ConfigError(key, f"must be >= {meta['min']}, got {shown(v)}", source)
         if "max" in meta and v > meta["max"]:
-            raise ConfigError(key, f"must be <= {meta['max']}, got {_describe(v)}", source)
+            raise ConfigError(key, f"must be <= {meta['max']}, got {shown(v)}", source)
         if "gt" in meta and not v > meta["gt"]:
-            raise ConfigError(key, f"must be > {meta['gt']}, got {_describe(v)}", source)
+            raise ConfigError(key, f"must be > {meta['gt']}, got {shown(v)}", source)
         if "choices" in meta and v not in meta["choices"]:
-            raise ConfigError(key, f"expected one of {list(meta['choices'])}, got {_describe(v)}", source)
+            raise ConfigError(key, f"expected one of {list(meta['choices'])}, got {shown(v)}", source)
     if "nonempty" in meta and len(value) == 0:
         raise ConfigError(key, "must not be empty", source)
     if meta.get("increasing") and any(not b > a for a, b in zip(value, value[1:])):
-        raise ConfigError(key, f"must be increasing, got {_describe(list(value))}", source)
+        raise ConfigError(key, f"must be increasing, got {shown(list(value))}", source)
 
 
 def _convert_dataclass(cls: Any, value: Any, key: str, source: str | None) -> Any:
     if dataclasses.is_dataclass(value) and isinstance(value, cls):
         return value
     if not isinstance(value, dict):
-        raise ConfigError(key or "(top level)", f"expected a table, got {_describe(value)}", source)
+        raise ConfigError(key or "(top level)", f"expected a table, got {shown(value)}", source)
     hints = get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     unknown = sorted(set(value) - set(fields))

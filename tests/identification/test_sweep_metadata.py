@@ -65,7 +65,7 @@ def setting(key: str, value: Any) -> Callable[[dict[str, Any]], None]:
 CASES = [  # (excitation, key edited, new value, the key named, the message)
     ("chirp", "excitation.type", DELETE, "excitation.type", "missing required key"),
     ("chirp", "excitation.type", "sawtooth", "excitation.type", "expected one of ['stepped', 'chirp', 'multisine'], got 'sawtooth'"),
-    ("chirp", "excitation", "chirp", "excitation", "expected a table, got str"),
+    ("chirp", "excitation", "chirp", "excitation", "expected a table, got 'chirp'"),
     ("chirp", "excitation.window_s", [1.2], "excitation.window_s", "expected 2 items, got 1"),
     ("chirp", "excitation.window_s", [1.2, "x"], "excitation.window_s[1]", "expected a number, got 'x'"),
     ("chirp", "excitation.window_s", "1.2-32.2", "excitation.window_s", "expected a list, got '1.2-32.2'"),
@@ -102,7 +102,7 @@ CASES = [  # (excitation, key edited, new value, the key named, the message)
     ("stepped", "excitation.segments[2].index", 5, "excitation.segments[2].index", "is 5, not its place 2"),
     ("stepped", "excitation.segments[0].t_record", DELETE, "excitation.segments[0].t_record", "missing required key"),
     ("stepped", "params.input", 3, "params.input", "expected a string, got 3"),
-    ("stepped", "injection", "motor", "injection", "expected a table, got str"),
+    ("stepped", "injection", "motor", "injection", "expected a table, got 'motor'"),
 ]
 
 

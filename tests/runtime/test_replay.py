@@ -17,7 +17,7 @@ from mcap.reader import make_reader
 from rig import logread, replaycompare
 from rig.commands.replay import print_report
 from rig.replay import Source
-from tests.conftest import HELICOPTER, ROOT, run_cli, run_cli_json, run_experiment
+from tests.conftest import HELICOPTER, ROOT, edited_log, run_cli, run_cli_json, run_experiment
 
 LOGS = Path(__file__).resolve().parents[2] / "logs"
 HOLD = LOGS / "gimbal-hold.mcap"
@@ -118,6 +118,23 @@ def test_a_log_without_channel_metadata_is_refused_in_one_line(capsys, tmp_path)
     bad.write_bytes(bad.read_bytes()[:200])  # cut inside the header records
     code, _, err = run_cli(capsys, "replay", bad)
     assert code == 2 and str(bad) in err and len(err.strip().splitlines()) == 1
+
+
+LANDING = LOGS / "helicopter-landing.mcap"
+
+
+@pytest.mark.parametrize(("record", "edit", "modes", "message"), [
+    ("channels", lambda meta: meta["specs"][0].update(direction="sideways"), ("open-loop", "controller"),
+     "metadata 'channels': specs[0].direction: expected one of ['sensor', 'command'], got 'sideways'"),  # named neither log nor record
+    ("channels", lambda meta: meta.update(specs="x"), ("open-loop",), "metadata 'channels': specs: expected a list, got 'x'"),
+    ("experiment", lambda meta: meta.pop("name"), ("open-loop", "closed-loop"), "metadata 'experiment': name: missing required key"),  # KeyError
+    ("metrics", lambda meta: meta.update(metrics="x"), ("closed-loop",), "metadata 'metrics': metrics: expected a table, got 'x'"),  # compared nothing
+])
+def test_an_edited_record_that_replay_reads_is_one_line_naming_its_key(capsys, tmp_path, record, edit, modes, message):
+    log = edited_log(LANDING, tmp_path / "edited.mcap", record, edit)
+    for mode in modes:
+        code, out, err = run_cli(capsys, "replay", log, "--mode", mode)
+        assert code == 2 and not out and err == f"rig replay: error: {log}: {message}\n", (mode, err)
 
 
 @pytest.mark.parametrize("mode", ["sideways"])
