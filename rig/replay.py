@@ -16,7 +16,12 @@
 
 The plant is the one in the log's rig document unless ``plant_path`` (a TOML
 file with a ``[plant]`` table, e.g. from ``rig identify --plant-out``)
-replaces it. The replay log carries a ``replay`` metadata record (source,
+replaces it. A fit that ``rig identify`` kept though unstable (its
+``[identification]`` says so) is refused open loop — the logged commands drive
+it and nothing holds it, so it diverges and its fit % say nothing — unless
+``allow_unstable``; then the report's ``meaningful`` is false and says why. In
+closed loop (the experiment's loop may hold it: if not, the sensor limits stop
+the run) and controller mode it loads with a warning, as for ``rig run``. The replay log carries a ``replay`` metadata record (source,
 mode, plant) and the same record as the ``replay`` table of its rig document,
 which is where the replay backend finds its source.
 """
@@ -24,6 +29,7 @@ which is where the replay backend finds its source.
 from __future__ import annotations
 
 import copy
+import sys
 import tempfile
 import time
 from dataclasses import dataclass
@@ -35,7 +41,7 @@ import numpy as np
 from drivers.device import ChannelSpec
 from experiments.base import ExperimentBase, Plan, Span
 from rig import config, logmeta, logread, overrides, replaycompare, session
-from rig.commands._common import plant_table, split_overrides
+from rig.commands._common import plant_table, read_plant_file, split_overrides, unstable_fit_text
 from rig.errors import ConfigError, LogError
 from rig.replaydevices import logged_specs
 
@@ -101,11 +107,34 @@ class Playback(ExperimentBase):
         return {"params": {"source": self._source}, "plan": {"rows": len(self._cycle_ns)}}
 
 
-def replay_rig(source: Source, mode: str, plant_path: str | None, assignments: list[str]) -> tuple[config.RigConfig, dict[str, Any]]:
-    """The rig of the replay: the logged document, ``[plant]`` from ``plant_path``, ``--set`` applied; open loop: no sensor limits."""
+def replay_plant(plant_path: str | None, mode: str, allow_unstable: bool) -> tuple[dict[str, Any] | None, str | None]:
+    """The ``[plant]`` table of ``plant_path`` (None: the log's own plant) and why the replay's scores say nothing, or None.
+
+    An unstable fit (the file's ``[identification]``) replayed open loop is a ``ConfigError`` naming ``--plant``, or with
+    ``allow_unstable`` a warning and that reason; in the other modes it loads with a warning (``plant_table``).
+    """
+    if not plant_path:
+        return None, None
+    if mode != "open-loop":
+        return plant_table(plant_path), None
+    table, verdict = read_plant_file(plant_path)
+    if verdict is None or not verdict.unstable:
+        return table, None
+    why = f"{unstable_fit_text(verdict)}; open loop the logged commands drive it and nothing holds it, so it diverges"
+    if not allow_unstable:
+        raise ConfigError("--plant", f"{why} (replay --mode closed-loop if the logged experiment holds the plant, or give "
+                                     "--allow-unstable to replay it open loop anyway)", plant_path)
+    print(f"rig: --plant {plant_path}: {why}: the replay's fits say nothing", file=sys.stderr)
+    return table, f"--plant {plant_path}: {why}: the fits say nothing about the model"
+
+
+def replay_rig(source: Source, mode: str, plant: dict[str, Any] | None, plant_path: str | None,
+               assignments: list[str]) -> tuple[config.RigConfig, dict[str, Any]]:
+    """The rig of the replay: the logged document, ``[plant]`` replaced by ``plant`` (from ``plant_path``), ``--set``
+    applied; open loop: no sensor limits."""
     document = copy.deepcopy(source.document)
-    if plant_path:
-        document["plant"] = plant_table(plant_path)
+    if plant is not None:
+        document["plant"] = plant
     document = overrides.apply(document, split_overrides(assignments, source.experiment))
     if mode == "open-loop":
         sensors = {s.name for s in source.specs if s.direction == "sensor"}
@@ -123,8 +152,10 @@ def playback_of(source: Source, rate_hz: float) -> Playback:
 
 
 def replay(path: str, mode: str, out: str | None = None, *, plant_path: str | None = None, assignments: list[str] | None = None,
-           overwrite: bool = False) -> tuple[dict[str, Any], Any, Any]:
+           overwrite: bool = False, allow_unstable: bool = False) -> tuple[dict[str, Any], Any, Any]:
     """Replay the log at ``path`` in ``mode`` (see module docstring); the replay's log goes to ``out`` (a temporary file if None).
+
+    ``allow_unstable``: replay an unstable ``plant_path`` fit open loop anyway (``replay_plant``).
 
     Returns the report (plain data), the source log and the replay log (``rig.logread.Log`` both).
     """
@@ -132,12 +163,13 @@ def replay(path: str, mode: str, out: str | None = None, *, plant_path: str | No
 
     if mode not in MODES:
         raise ConfigError("--mode", f"expected one of {list(MODES)}, got {mode!r}")
+    plant, unheld = replay_plant(plant_path, mode, allow_unstable)
     source = Source.read(path)
     topics = replaycompare.compared_topics(source.log, mode)
     empty = [t for t in topics if t not in source.log.channels or source.log.channels[t].rows == 0]
     if empty:
         raise LogError(f"{path}: nothing to replay in {mode} mode: no rows on {', '.join(empty)} (none logged, or none before the damage)")
-    cfg, document = replay_rig(source, mode, plant_path, assignments or [])
+    cfg, document = replay_rig(source, mode, plant, plant_path, assignments or [])
     experiment = playback_of(source, cfg.rate_hz) if mode == "open-loop" else build_experiment(source.experiment, cfg)
     record = document["replay"]
     with tempfile.TemporaryDirectory(prefix="rig-replay-") as tmp:
@@ -156,6 +188,7 @@ def replay(path: str, mode: str, out: str | None = None, *, plant_path: str | No
         "damage": source.log.damage, "compared_up_to_s": None if until is None else until * 1e-9,
         # a damaged log's replay that ran out of logged data (devices gone stale at its hole or end) did not fail
         "stopped_by_damage": until is not None and summary.stop_reason != "completed" and summary.duration_s * 1e9 >= until,
+        "meaningful": unheld is None, "not_meaningful_because": unheld,
     }
     if mode == "controller":
         errors = replaycompare.command_errors(source.log, replayed, source.specs, until)

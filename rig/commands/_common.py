@@ -9,13 +9,16 @@ import math
 import os
 import sys
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
 from rig import config, overrides, schema
 from rig.errors import ConfigError
+
+if TYPE_CHECKING:
+    from identification.export import FitVerdict
 
 T = TypeVar("T")
 #: most time steps (or samples) a command simulates: ~10⁸ bytes per stored signal, seconds to minutes of CPU
@@ -94,13 +97,9 @@ def split_overrides(overrides: list[str], experiment: str | None) -> list[str]:
     return out
 
 
-def plant_table(path: str) -> dict[str, Any]:
-    """The ``[plant]`` table of the TOML file ``path`` (``ConfigError`` naming ``--plant`` otherwise).
-
-    A fit that ``rig identify --plant-out`` kept though unstable (its ``[identification]``, ``export.FitVerdict``,
-    says so) loads as any plant, with one line on stderr: identify never scored it, and without a loop that holds
-    it the simulated plant diverges.
-    """
+def read_plant_file(path: str) -> tuple[dict[str, Any], "FitVerdict | None"]:
+    """The ``[plant]`` table of the TOML file ``path`` and how ``rig identify`` judged that fit (its ``[identification]``
+    table as an ``export.FitVerdict``; None for a file without one). ``ConfigError`` naming ``--plant`` otherwise."""
     if Path(path).is_dir():
         raise ConfigError("--plant", "is a folder, not a TOML file", path)
     if not Path(path).is_file():
@@ -109,13 +108,26 @@ def plant_table(path: str) -> dict[str, Any]:
     table = document.get("plant")
     if not isinstance(table, dict):
         raise ConfigError("--plant", "the file has no [plant] table", path)
-    if "identification" in document:
-        from identification.export import FitVerdict
+    if "identification" not in document:
+        return table, None
+    from identification.export import FitVerdict
 
-        verdict = schema.load(FitVerdict, document["identification"], "identification", path)
-        if verdict.unstable:
-            print(f"rig: --plant {path}: an unstable fit that rig identify did not score: its {verdict.unstable_note()}; "
-                  "it diverges unless a loop holds it", file=sys.stderr)
+    return table, schema.load(FitVerdict, document["identification"], "identification", path)
+
+
+def unstable_fit_text(verdict: "FitVerdict") -> str:
+    """``an unstable fit that rig identify did not score: its pole at … grows more than e-fold over the …-s record``."""
+    return f"an unstable fit that rig identify did not score: its {verdict.unstable_note()}"
+
+
+def plant_table(path: str) -> dict[str, Any]:
+    """The ``[plant]`` table of ``path`` (``read_plant_file``), for a command whose plant a loop may hold (``rig run``,
+    ``rig plant``, ``rig emulate``, closed-loop replay): a fit that ``rig identify --plant-out`` kept though unstable
+    loads with one line on stderr — identify never scored it, and without a loop that holds it it diverges (``rig run``
+    keeps its safety envelope). Open-loop replay, where nothing can hold it, refuses it instead (``rig.replay``)."""
+    table, verdict = read_plant_file(path)
+    if verdict is not None and verdict.unstable:
+        print(f"rig: --plant {path}: {unstable_fit_text(verdict)}; it diverges unless a loop holds it", file=sys.stderr)
     return table
 
 

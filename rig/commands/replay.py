@@ -1,9 +1,12 @@
-"""``rig replay LOG [--mode open-loop|closed-loop|controller] [--plant P.toml] [--set …] [--out R.mcap] [--plot P.png] [--json]``.
+"""``rig replay LOG [--mode open-loop|closed-loop|controller] [--plant P.toml [--allow-unstable]] [--set …] [--out R.mcap] [--plot P.png] [--json]``.
 
 Replays a log without hardware (``rig.replay``) and prints the verdict: per
 sensor channel the NRMSE fit %, largest error and time lag (open and closed
 loop), or per command channel the largest difference from the logged commands
-(controller). Exit 0 on a completed replay, 1 otherwise.
+(controller). Exit 0 on a completed replay, 1 otherwise. An unstable
+``--plant`` fit is refused open loop (exit 2) unless ``--allow-unstable``; then
+the report ends with a line saying its fits are not meaningful (JSON:
+``meaningful: false``, ``not_meaningful_because``).
 """
 
 from __future__ import annotations
@@ -23,6 +26,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="open-loop: logged commands → plant (default); closed-loop: the experiment on the plant; "
                         "controller: logged sensor samples → today's experiment code")
     p.add_argument("--plant", metavar="PATH.toml", help="a file whose [plant] table replaces the log's (e.g. `rig identify --plant-out`)")
+    p.add_argument("--allow-unstable", action="store_true",
+                   help="replay a --plant fit that rig identify kept though unstable open loop anyway (refused otherwise: "
+                        "nothing holds it and it diverges; the report says its fits are not meaningful)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a rig or experiment value of the logged rig document, e.g. --set experiment.kp=[1,1,1]")
     p.add_argument("--out", metavar="REPLAY.mcap", help="keep the replay's own log here (default: not kept)")
@@ -57,6 +63,8 @@ def print_report(report: dict[str, Any]) -> None:
         print("commands match the log exactly" if report["exact"] else f"commands differ on: {', '.join(report['differing_channels'])}")
     for metric in report.get("metrics", []):
         print(f"  metric {metric['key']}: logged {metric['original']:.6g}, replayed {metric['replayed']:.6g}")
+    if report.get("not_meaningful_because"):
+        print(f"NOT MEANINGFUL: {report['not_meaningful_because']}")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -67,7 +75,7 @@ def main(args: argparse.Namespace) -> int:
     if args.plot:
         outputs.check(args.plot, "--plot", args.overwrite, outputs.plot_suffixes())
     report, source, replayed = replay.replay(args.log, args.mode, args.out, plant_path=args.plant, assignments=args.overrides,
-                                             overwrite=args.overwrite)
+                                             overwrite=args.overwrite, allow_unstable=args.allow_unstable)
     if args.plot:
         outputs.write(args.plot, "--plot", args.overwrite, lambda p: replayplot.plot(report, source, replayed, p), outputs.plot_suffixes())
         report["plot"] = args.plot

@@ -7,6 +7,7 @@ today's unchanged experiment code its commands back, exactly.
 
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 
@@ -223,3 +224,56 @@ def test_a_sensor_channel_without_comparable_rows_is_printed_as_such(capsys):
                   "min_fit_percent": None})
     lines = capsys.readouterr().out.splitlines()[1:]
     assert len(lines) == len(channels) and all(line.split()[1:] == ["no", "rows", "compared"] for line in lines)
+
+
+def fit_file(path: Path, den: list[float]) -> Path:
+    """A ``rig identify --plant-out`` file (``export.plant_file``) of ``0.16 / den`` on motor → elevation, judged over a
+    20-s record: unstable if ``den`` has a pole growing more than e-fold in 20 s."""
+    from identification.export import FitVerdict, plant_file
+    from identification.model import TfModel
+
+    model = TfModel((0.16,), tuple(den))
+    verdict = FitVerdict.of(model.unstable_poles(20.0), 20.0, None if model.unstable_poles(20.0) else 97.0)
+    path.write_text(plant_file(model, verdict, "made for a test", input="motor", output="elevation"))
+    return path
+
+
+UNSTABLE_DEN = [1.0, 0.06, -0.05]  # a pole at +0.196 rad/s: e-fold in 5 s, e^4 over the record
+
+
+def test_an_unstable_fit_is_refused_open_loop_in_one_line_before_anything_runs(capsys, tmp_path):
+    """Open loop the logged commands drive the plant and nothing holds it (sensor limits dropped): the unstable fit of
+    a closed-loop sweep diverged and was scored (−1.7e10 % on such a sweep), exit 0, after one warning line."""
+    plant, out = fit_file(tmp_path / "unstable.toml", UNSTABLE_DEN), tmp_path / "replay.mcap"
+    code, stdout, err = run_cli(capsys, "replay", STAIRCASE, "--plant", plant, "--out", out)
+    assert code == 2 and not stdout and not out.exists()
+    assert err == (f"rig replay: error: {plant}: --plant: an unstable fit that rig identify did not score: its pole at +0.196 rad/s "
+                   "grows more than e-fold over the 20-s record; open loop the logged commands drive it and nothing holds it, so "
+                   "it diverges (replay --mode closed-loop if the logged experiment holds the plant, or give --allow-unstable to "
+                   "replay it open loop anyway)\n")
+
+
+def test_allow_unstable_replays_it_and_the_report_says_the_fits_are_not_meaningful(capsys, tmp_path):
+    plant = fit_file(tmp_path / "unstable.toml", UNSTABLE_DEN)
+    code, stdout, err = run_cli(capsys, "replay", STAIRCASE, "--plant", plant, "--allow-unstable", "--json")
+    report = json.loads(stdout)
+    assert code == 0 and report["stop_reason"] == "completed" and report["meaningful"] is False
+    assert report["not_meaningful_because"].startswith(f"--plant {plant}: an unstable fit that rig identify did not score: its pole at +0.196")
+    assert report["not_meaningful_because"].endswith("so it diverges: the fits say nothing about the model")
+    assert err.count("\n") == 1 and err.startswith(f"rig: --plant {plant}: an unstable fit")
+    code, stdout, _ = run_cli(capsys, "replay", STAIRCASE, "--plant", plant, "--allow-unstable")
+    assert code == 0 and stdout.splitlines()[-1] == f"NOT MEANINGFUL: {report['not_meaningful_because']}"
+
+
+def test_a_stable_fit_replays_open_loop_meaningfully_and_an_unstable_one_loads_with_a_warning_in_closed_loop(capsys, tmp_path):
+    """A stable fit: no warning, ``meaningful``. Closed loop the experiment's loop may hold an unstable plant (or the
+    sensor limits, kept in that mode, stop the run), so it is not refused: one warning line, as ``rig run --plant`` gives."""
+    stable = fit_file(tmp_path / "stable.toml", [1.0, 0.06, 0.29])
+    code, stdout, err = run_cli(capsys, "replay", STAIRCASE, "--plant", stable, "--json")
+    assert code == 0 and not err and json.loads(stdout)["meaningful"] is True and json.loads(stdout)["not_meaningful_because"] is None
+    unstable = fit_file(tmp_path / "unstable.toml", UNSTABLE_DEN)
+    code, stdout, err = run_cli(capsys, "replay", STAIRCASE, "--mode", "closed-loop", "--plant", unstable, "--json")
+    report = json.loads(stdout)  # the staircase holds nothing: the kept sensor limits stop it, exit 1, as a run would be
+    assert code == 1 and report["stop_reason"] == "envelope_trip" and report["stop_detail"].startswith("elevation = ")
+    assert err == (f"rig: --plant {unstable}: an unstable fit that rig identify did not score: its pole at +0.196 rad/s grows more "
+                   "than e-fold over the 20-s record; it diverges unless a loop holds it\n")
