@@ -118,9 +118,11 @@ def plant_toml(
 
 
 def mat_dict(model: TfModel | TfFit, verdict: FitVerdict | None = None) -> dict[str, Any]:
-    """MATLAB variables: ``num``, ``den`` (row vectors), ``delay_s``; for a fit also the standard errors, covariance
-    and ``fit_percent`` (of the FRF); with a ``verdict`` also ``unstable`` (logical), ``unstable_poles_rad_s`` (complex
-    column, as ``pole`` gives; empty if none) and ``record_s``.
+    """MATLAB variables: ``num``, ``den`` (row vectors), ``delay_s``; for a fit also the standard errors, covariance and
+    ``frf_fit_percent`` (the fit to the FRF points); with a ``verdict`` also ``fit_percent`` (the time-domain fit of
+    the model simulated on the record, as ``rig identify`` reports and the plant file's ``[identification]`` holds it;
+    NaN for a fit not scored: an unstable one), ``unstable`` (logical), ``unstable_poles_rad_s`` (complex column, as
+    ``pole`` gives; empty if none) and ``record_s``. The names are those of ``rig identify --json``'s ``model``.
 
     In MATLAB: ``G = tf(num, den, 'InputDelay', delay_s)``.
     """
@@ -132,11 +134,11 @@ def mat_dict(model: TfModel | TfFit, verdict: FitVerdict | None = None) -> dict[
             den_std=np.array([model.den_std]),
             delay_std_s=model.delay_std_s,
             covariance=model.covariance,
-            fit_percent=model.fit_percent,
+            frf_fit_percent=model.fit_percent,
         )
     if verdict is not None:
-        out.update(unstable=verdict.unstable, unstable_poles_rad_s=np.array(verdict.poles, dtype=complex).reshape(-1, 1),
-                   record_s=verdict.record_s)
+        out.update(fit_percent=np.nan if verdict.fit_percent is None else verdict.fit_percent, unstable=verdict.unstable,
+                   unstable_poles_rad_s=np.array(verdict.poles, dtype=complex).reshape(-1, 1), record_s=verdict.record_s)
     return out
 
 

@@ -43,7 +43,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "with the excitation as instrument); loop: the logged excitation → output (reference injection: r → y)")
     p.add_argument("--min-coherence", type=float, default=0.8, help="points below this coherence are not fitted (default 0.8)")
     p.add_argument("--plant-out", metavar="PATH.toml", help="write the model as a [plant] block, with [identification]: unstable or not, scored or not (load with --plant)")
-    p.add_argument("--mat", metavar="PATH.mat", help="write the model to MATLAB (num, den, delay_s, standard errors, unstable and its poles)")
+    p.add_argument("--mat", metavar="PATH.mat", help="write the model to MATLAB (num, den, delay_s, standard errors, fit_percent in the time domain "
+                                                             "and frf_fit_percent, unstable and its poles)")
     add_overwrite_argument(p)
     p.set_defaults(func=main)
 

@@ -41,6 +41,8 @@ def test_identify_reference_log_recovers_range1_within_its_standard_errors(tmp_p
     mat = loadmat(tmp_path / "m.mat")
     np.testing.assert_allclose(mat["den"][0], model["den"])
     assert mat["unstable"].item() == 0 and mat["unstable_poles_rad_s"].size == 0 and mat["record_s"].item() > 1000
+    # named as in the JSON (and the plant file): fit_percent is the time domain's; the .mat's fit_percent was the FRF's
+    assert mat["fit_percent"].item() == model["fit_percent"] and mat["frf_fit_percent"].item() == model["frf_fit_percent"]
     document = tomllib.loads((tmp_path / "p.toml").read_text())
     verdict = document["identification"]  # stable, and scored as the JSON says
     assert verdict == {"unstable": False, "unstable_poles_rad_s": [], "record_s": mat["record_s"].item(), "fit_percent": model["fit_percent"]}

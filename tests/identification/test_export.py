@@ -53,6 +53,20 @@ def test_mat_roundtrip(tmp_path):
     assert set(mat_dict(MODEL)) == {"num", "den", "delay_s"}
 
 
+def test_the_mat_names_the_time_domain_fit_fit_percent_and_the_frf_fit_frf_fit_percent(tmp_path):
+    """As ``rig identify --json`` and the plant file's ``[identification]`` do: ``fit_percent`` was the FRF's in the
+    .mat alone, and the time-domain fit was missing; a fit not scored (unstable) has NaN, not the FRF's number."""
+    fit = _fit()
+    scored, not_scored = tmp_path / "scored.mat", tmp_path / "not-scored.mat"
+    save_mat(fit, scored, FitVerdict.of((), 20.0, 87.5))
+    save_mat(fit, not_scored, FitVerdict.of((0.3 + 0j,), 20.0, None))
+    data = loadmat(scored)
+    assert data["fit_percent"].item() == 87.5 and data["frf_fit_percent"].item() == fit.fit_percent != 87.5
+    data = loadmat(not_scored)
+    assert np.isnan(data["fit_percent"].item()) and data["frf_fit_percent"].item() == fit.fit_percent
+    assert "fit_percent" not in mat_dict(fit) and mat_dict(fit)["frf_fit_percent"] == fit.fit_percent  # no verdict: no time-domain fit
+
+
 def test_an_unstable_verdict_names_each_pole_once_in_the_plant_file_and_every_one_in_the_mat():
     """Poles +0.1 ± 2j and +0.3 rad/s over a 100-s record (e-fold in 10 s and 3.3 s), −1 rad/s stable: the comment names
     the pair once, least stable first; ``[identification]`` and the .mat list all three; the ``[plant]`` still loads."""

@@ -157,6 +157,7 @@ def test_the_plant_file_and_mat_of_a_kept_unstable_fit_say_so_and_plant_warns_as
     data = loadmat(mat)
     assert data["unstable"].item() == 1 and data["unstable_poles_rad_s"].tolist() == [[complex(re, im)]]
     assert data["record_s"].item() == record_s and data["den"][0].tolist() == model["den"]
+    assert math.isnan(data["fit_percent"].item()) and data["frf_fit_percent"].item() == model["frf_fit_percent"]  # not scored: was the FRF's 99 %
     code, out, err = run_cli(capsys, "plant", "--rig", HELICOPTER, "--plant", plant, "--json")
     assert code == 0 and json.loads(out)["model"] == "linear"
     assert err == f"rig: --plant {plant}: an unstable fit that rig identify did not score: its {note}; it diverges unless a loop holds it\n"
