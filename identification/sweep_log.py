@@ -32,7 +32,6 @@ frequency not finite, a copy that contradicts the other — is a one-line
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 
@@ -117,7 +116,8 @@ def logged_excitation(log: Log, params: SweepParams) -> Description:
     """The excitation the sweep log describes, checked (``MetadataError`` naming the key); a log from before the
     excitation was logged is the stepped sine of its ``segments`` at ``params.amplitude``.
 
-    A stepped description repeats the plan's ``segments``: the two must agree (an edit of one copy is refused).
+    Its ``type`` must be the ``params.excitation`` the run was given, and a stepped description repeats the plan's
+    ``segments``: the copies must agree (an edit of one is refused).
     """
     if not logmeta.has(log, "experiment", "excitation"):
         legacy = SteppedDescription("stepped", params.amplitude, _segments(log))
@@ -126,7 +126,9 @@ def logged_excitation(log: Log, params: SweepParams) -> Description:
         except ConfigError as exc:
             raise logmeta.refuse(log, "experiment", exc) from None
         return legacy
-    kind = logmeta.load(log, "experiment", Literal["stepped", "chirp", "multisine"], "excitation.type")
+    kind = logmeta.load(log, "experiment", str, "excitation.type", choices=tuple(DESCRIPTIONS))
+    if kind != params.excitation:
+        raise MetadataError(log.path, "experiment", "excitation.type", f"is {kind!r}, but params.excitation is {params.excitation!r}")
     description = logmeta.load(log, "experiment", DESCRIPTIONS[kind], "excitation")
     if isinstance(description, SteppedDescription) and _segments(log) != description.segments:
         raise MetadataError(log.path, "experiment", "segments", "differs from excitation.segments (both are the stepped plan: edit both or neither)")

@@ -17,16 +17,20 @@ experiment's name, its checked plan, …), and that is the writer's business.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from rig import schema
 from rig.errors import ConfigError, MetadataError
 
+if TYPE_CHECKING:
+    from rig.logread import Log
+
 T = TypeVar("T")
 
 
-def _walk(log: Any, record: str, key: str) -> tuple[bool, Any]:
-    """(found, value) of the dotted ``key`` in metadata ``record``; ``MetadataError`` if a step on the way is no table."""
+def _walk(log: Log, record: str, key: str) -> tuple[bool, Any]:
+    """``(True, value)`` at the dotted ``key`` of metadata ``record``, or ``(False, the first step that is missing)``;
+    ``MetadataError`` if a step on the way is not a table."""
     data: Any = log.meta(record)
     path = ""
     for name in key.split("."):
@@ -39,13 +43,13 @@ def _walk(log: Any, record: str, key: str) -> tuple[bool, Any]:
     return True, data
 
 
-def has(log: Any, record: str, key: str) -> bool:
+def has(log: Log, record: str, key: str) -> bool:
     """Whether ``log`` has metadata ``record`` and it holds the dotted ``key`` (``MetadataError`` if a step on the
     way to it is not a table: a malformed record is refused, not taken for one without the key)."""
     return record in log.metadata and _walk(log, record, key)[0]
 
 
-def part(log: Any, record: str, key: str) -> Any:
+def part(log: Log, record: str, key: str) -> Any:
     """The value at the dotted ``key`` of metadata ``record`` of ``log`` (``LogError`` if the record is missing;
     ``MetadataError`` naming the key if it, or a table on the way to it, is)."""
     found, value = _walk(log, record, key)
@@ -54,7 +58,7 @@ def part(log: Any, record: str, key: str) -> Any:
     return value
 
 
-def table(log: Any, record: str, key: str) -> Mapping[str, Any]:
+def table(log: Log, record: str, key: str) -> Mapping[str, Any]:
     """``part``, which must be a table (its values are not checked: free-form data such as an experiment's metrics)."""
     value = part(log, record, key)
     if not isinstance(value, Mapping):
@@ -62,7 +66,7 @@ def table(log: Any, record: str, key: str) -> Mapping[str, Any]:
     return value
 
 
-def load(log: Any, record: str, tp: type[T] | Any, key: str, **constraints: Any) -> T:
+def load(log: Log, record: str, tp: type[T] | Any, key: str, **constraints: Any) -> T:
     """The part at ``key`` of metadata ``record`` as ``tp`` (a dataclass — its field constraints and ``validate`` —
     or a plain type such as ``tuple[float, float]``), meeting ``constraints`` (``rig.schema`` field metadata:
     ``min``, ``gt``, ``each``, ``increasing``, …); ``MetadataError`` naming the dotted key otherwise."""
@@ -75,6 +79,6 @@ def load(log: Any, record: str, tp: type[T] | Any, key: str, **constraints: Any)
     return value
 
 
-def refuse(log: Any, record: str, error: ConfigError, key: str = "") -> MetadataError:
+def refuse(log: Log, record: str, error: ConfigError, key: str = "") -> MetadataError:
     """``error`` (a check of a part already loaded, its key relative to ``key``) as the ``MetadataError`` of ``record``."""
     return MetadataError(log.path, record, f"{key}.{error.key}" if key else error.key, error.message)

@@ -65,6 +65,8 @@ def setting(key: str, value: Any) -> Callable[[dict[str, Any]], None]:
 CASES = [  # (excitation, key edited, new value, the key named, the message)
     ("chirp", "excitation.type", DELETE, "excitation.type", "missing required key"),
     ("chirp", "excitation.type", "sawtooth", "excitation.type", "expected one of ['stepped', 'chirp', 'multisine'], got 'sawtooth'"),
+    ("chirp", "excitation.type", 3, "excitation.type", "expected a string, got 3"),
+    ("chirp", "excitation.type", "multisine", "excitation.type", "is 'multisine', but params.excitation is 'chirp'"),
     ("chirp", "excitation", "chirp", "excitation", "expected a table, got 'chirp'"),
     ("chirp", "excitation.window_s", [1.2], "excitation.window_s", "expected 2 items, got 1"),
     ("chirp", "excitation.window_s", [1.2, "x"], "excitation.window_s[1]", "expected a number, got 'x'"),
