@@ -6,7 +6,11 @@ whose message is one line naming the dotted key. Unknown keys are rejected
 (python-control style), missing keys fall back to the dataclass default.
 
 Per-field constraints go in ``field(metadata=...)``: ``min``/``max`` (inclusive
-bounds), ``gt`` (strict lower bound), ``choices`` and ``doc`` (with the unit).
+bounds), ``gt`` (strict lower bound), ``choices``, ``nonempty``, ``increasing``
+(a list or tuple whose items each exceed the one before: a window [start, stop],
+a band, sorted lines) and ``doc`` (with the unit); ``each`` applies the bounds
+to every item of a list. ``check`` applies the same constraints to a value
+loaded without a field (a bare ``tuple[float, float]``).
 Every number must be finite — NaN and ±infinity pass no ``min``/``max`` test
 (``nan < 0`` is false), so they are refused before the bounds, anywhere in the
 field's value (list items, table values, untyped ``Any`` data). A field where
@@ -25,6 +29,8 @@ from typing import Any, Literal, TypeVar, Union, get_args, get_origin, get_type_
 from rig.errors import ConfigError
 
 T = TypeVar("T")
+#: constraints of a time window ``[start, stop]`` [s from a run's start]: two times ≥ 0, the stop after the start
+WINDOW = {"each": True, "min": 0.0, "increasing": True}
 
 
 def load(cls: type[T], data: Any, key: str = "", source: str | None = None) -> T:
@@ -49,7 +55,8 @@ def _join(key: str, name: str | int) -> str:
     return f"{key}.{name}" if key else name
 
 
-def _describe(value: Any) -> str:
+def shown(value: Any) -> str:
+    """``repr(value)`` cut to 60 characters: how an error message quotes a bad value."""
     text = repr(value)
     return text if len(text) <= 60 else text[:57] + "..."
 
@@ -99,11 +106,11 @@ def _convert(tp: Any, value: Any, key: str, source: str | None, allow_inf: bool 
     if origin is Literal:
         choices = get_args(tp)
         if value not in choices:
-            raise ConfigError(key, f"expected one of {list(choices)}, got {_describe(value)}", source)
+            raise ConfigError(key, f"expected one of {list(choices)}, got {shown(value)}", source)
         return value
     if origin in (list, tuple):
         if not isinstance(value, (list, tuple)):
-            raise ConfigError(key, f"expected a list, got {_describe(value)}", source)
+            raise ConfigError(key, f"expected a list, got {shown(value)}", source)
         args = get_args(tp)
         if origin is tuple and args and args[-1] is not Ellipsis:
             if len(value) != len(args):
@@ -114,30 +121,35 @@ def _convert(tp: Any, value: Any, key: str, source: str | None, allow_inf: bool 
         return tuple(items) if origin is tuple else items
     if origin is dict:
         if not isinstance(value, dict):
-            raise ConfigError(key, f"expected a table, got {_describe(value)}", source)
+            raise ConfigError(key, f"expected a table, got {shown(value)}", source)
         _, vt = get_args(tp) or (str, Any)
         return {k: _convert(vt, v, _join(key, k), source, allow_inf) for k, v in value.items()}
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(key, f"expected a number, got {_describe(value)}", source)
+            raise ConfigError(key, f"expected a number, got {shown(value)}", source)
         try:
             number = float(value)
         except OverflowError:
-            raise ConfigError(key, f"too large for a float, got {_describe(value)}", source) from None
+            raise ConfigError(key, f"too large for a float, got {shown(value)}", source) from None
         return _finite(number, key, source, allow_inf)
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(key, f"expected an integer, got {_describe(value)}", source)
+            raise ConfigError(key, f"expected an integer, got {shown(value)}", source)
         return value
     if tp is bool:
         if not isinstance(value, bool):
-            raise ConfigError(key, f"expected true or false, got {_describe(value)}", source)
+            raise ConfigError(key, f"expected true or false, got {shown(value)}", source)
         return value
     if tp is str:
         if not isinstance(value, str):
-            raise ConfigError(key, f"expected a string, got {_describe(value)}", source)
+            raise ConfigError(key, f"expected a string, got {shown(value)}", source)
         return value
     raise TypeError(f"schema: unsupported type {tp!r} at {key}")  # programming error, not user input
+
+
+def check(meta: typing.Mapping[str, Any], value: Any, key: str, source: str | None = None) -> None:
+    """Refuse ``value`` (already converted) unless it meets the field constraints ``meta`` (``ConfigError`` naming ``key``)."""
+    _check(meta, value, key, source)
 
 
 def _check(meta: typing.Mapping[str, Any], value: Any, key: str, source: str | None) -> None:
@@ -146,22 +158,24 @@ def _check(meta: typing.Mapping[str, Any], value: Any, key: str, source: str | N
     values = value if isinstance(value, (list, tuple)) and meta.get("each") else [value]
     for v in values:
         if "min" in meta and v < meta["min"]:
-            raise ConfigError(key, f"must be >= {meta['min']}, got {_describe(v)}", source)
+            raise ConfigError(key, f"must be >= {meta['min']}, got {shown(v)}", source)
         if "max" in meta and v > meta["max"]:
-            raise ConfigError(key, f"must be <= {meta['max']}, got {_describe(v)}", source)
+            raise ConfigError(key, f"must be <= {meta['max']}, got {shown(v)}", source)
         if "gt" in meta and not v > meta["gt"]:
-            raise ConfigError(key, f"must be > {meta['gt']}, got {_describe(v)}", source)
+            raise ConfigError(key, f"must be > {meta['gt']}, got {shown(v)}", source)
         if "choices" in meta and v not in meta["choices"]:
-            raise ConfigError(key, f"expected one of {list(meta['choices'])}, got {_describe(v)}", source)
+            raise ConfigError(key, f"expected one of {list(meta['choices'])}, got {shown(v)}", source)
     if "nonempty" in meta and len(value) == 0:
         raise ConfigError(key, "must not be empty", source)
+    if meta.get("increasing") and any(not b > a for a, b in zip(value, value[1:])):
+        raise ConfigError(key, f"must be increasing, got {shown(list(value))}", source)
 
 
 def _convert_dataclass(cls: Any, value: Any, key: str, source: str | None) -> Any:
     if dataclasses.is_dataclass(value) and isinstance(value, cls):
         return value
     if not isinstance(value, dict):
-        raise ConfigError(key or "(top level)", f"expected a table, got {_describe(value)}", source)
+        raise ConfigError(key or "(top level)", f"expected a table, got {shown(value)}", source)
     hints = get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     unknown = sorted(set(value) - set(fields))
