@@ -45,6 +45,8 @@ def keys(cls: type, prefix: str = "") -> Iterator[KeyDoc]:
             kind += (", each " if f.metadata.get("each") else " ") + " and ".join(bounds)
         if f.metadata.get("nonempty"):
             kind += ", not empty"
+        if f.metadata.get("increasing"):
+            kind += ", each item above the one before"
         if f.metadata.get("channel"):
             kind += f", {'each ' if _is_list(tp) else ''}a {f.metadata['channel']} channel of the rig"
         kind += ", or none" if optional else ""
