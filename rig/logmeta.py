@@ -82,3 +82,25 @@ def load(log: Log, record: str, tp: type[T] | Any, key: str, **constraints: Any)
 def refuse(log: Log, record: str, error: ConfigError, key: str = "") -> MetadataError:
     """``error`` (a check of a part already loaded, its key relative to ``key``) as the ``MetadataError`` of ``record``."""
     return MetadataError(log.path, record, f"{key}.{error.key}" if key else error.key, error.message)
+
+
+def shown_table(log: Log, record: str, key: str, problems: list[str], *, of_tables: bool = False) -> dict[str, Any]:
+    """For a display of the log (``rig info``, ``rig report``): the table at ``key`` of ``record``, ``{}`` if either is
+    absent; with ``of_tables``, only its entries that are tables themselves (a device's counters). What is not a table
+    is left out and its ``MetadataError`` line appended to ``problems``: one bad record must not hide the rest."""
+    if record not in log.metadata or not has(log, record, key):
+        return {}
+    try:
+        found = dict(table(log, record, key))
+    except MetadataError as exc:
+        problems.append(str(exc))
+        return {}
+    if not of_tables:
+        return found
+    kept = {}
+    for name, entry in found.items():
+        if isinstance(entry, Mapping):
+            kept[str(name)] = dict(entry)
+        else:
+            problems.append(str(MetadataError(log.path, record, f"{key}.{name}", f"expected a table, got {schema.shown(entry)}")))
+    return kept

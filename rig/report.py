@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from identification import runplots
-from rig import outputs
+from rig import logmeta, outputs
 from rig.errors import IdentificationError, LogError, OutputError
 from rig.logread import Log
 
@@ -129,8 +129,10 @@ def _write(log: Log, folder: Path, batch: outputs.Batch) -> tuple[Path, list[str
     parts.append(_section("Figures", "\n".join(figures) + ("".join(f"<p>{html.escape(n)}: not drawn ({html.escape(r)})</p>" for n, r in skipped.items()))))
     timing_rows = [(k, v) for k, v in timing.items() if not isinstance(v, (dict, list))]
     parts.append(_section("Loop timing", _table(timing_rows, ("statistic", "value")) if timing_rows else "<p>no timing statistics</p>"))
-    health = summary.get("device_stats", {})
+    problems: list[str] = []
+    health = logmeta.shown_table(log, "summary", "device_stats", problems, of_tables=True)
     rows = [(device, k, v) for device, stats in health.items() for k, v in _flat(stats) if v not in (0, None, {}, [])]
+    rows += [("", "not shown", problem) for problem in problems]
     events = []
     if "/events" in log.channels:
         events = [(f"{r['t_ns'] * 1e-9:.3f}", r["level"], r["kind"], r["message"]) for _, r in log.channel("/events").messages

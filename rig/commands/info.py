@@ -9,7 +9,7 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
-from rig import logread
+from rig import logmeta, logread
 from rig.commands._common import print_json
 
 TIMING_KEYS = {"cycles", "start_error_p50_ns", "start_error_p99_ns", "start_error_max_ns", "compute_p99_ns", "overruns"}
@@ -68,7 +68,9 @@ def summarize(log: logread.Log) -> dict[str, Any]:
         )
     duration = (max(ends) - min(starts)) * 1e-9 if starts else 0.0
     rates = {c["topic"]: c["rate_hz"] for c in channels}
-    health = (log.metadata.get("summary") or {}).get("device_stats") or {}
+    problems: list[str] = []
+    health = logmeta.shown_table(log, "summary", "device_stats", problems, of_tables=True)
+    metrics = logmeta.shown_table(log, "summary", "metrics", problems)
     devices = {
         name: {"sample_rate_hz": rates.get(f"/devices/{name}/sample", 0.0), **health.get(name, {})}
         for name in sorted({t.split("/")[2] for t in log.channels if t.startswith("/devices/")} | set(health))
@@ -84,6 +86,8 @@ def summarize(log: logread.Log) -> dict[str, Any]:
         "devices": devices,
         "timing": timing,
         "metadata": log.metadata,
+        "metrics": metrics,
+        "metadata_problems": problems,  # parts of a record left out above because they are not what rig writes
     }
 
 
@@ -141,8 +145,10 @@ def main(args: argparse.Namespace) -> int:
     if summary:
         detail = f" ({summary['stop_detail']})" if summary.get("stop_detail") else ""
         console.print(f"stop: [bold]{summary.get('stop_reason')}[/bold]{detail}")
-        for key, value in _flatten(summary.get("metrics") or {}):
+        for key, value in _flatten(info["metrics"]):
             console.print(f"  {key} = {value:.6g}" if isinstance(value, float) else f"  {key} = {value}")
+    for problem in info["metadata_problems"]:
+        console.print(f"not shown: {problem}", style="yellow", markup=False)
     for name, d in info["devices"].items():
         counters = ", ".join(f"{k} {_shown(v)}" for k, v in _device_counters(d))
         console.print(f"device [bold]{name}[/bold]: {d['sample_rate_hz']:.2f} Hz; {counters}")
