@@ -88,3 +88,13 @@ def test_help_before_the_experiment_points_to_the_listing(capsys) -> None:
     out = _help(capsys, "--help")
     assert out.rstrip().endswith("`rig run EXPERIMENT --help` lists the experiment's parameters.")
     assert "experiment.sweep." not in out
+
+
+def test_a_nested_table_s_increasing_bounded_pair_is_stated_as_the_loader_checks_it() -> None:
+    """``schemadoc.keys`` on a description type: a ``[start, stop]`` band with ``each``, ``gt`` and ``increasing``."""
+    from experiments.excitation import ChirpDescription
+
+    band = next(doc for doc in schemadoc.keys(ChirpDescription) if doc.key == "band_hz")
+    assert (band.kind, band.default) == ("[number, number], each > 0, each item above the one before", "required")
+    with pytest.raises(ConfigError, match="band_hz"):
+        schema.check({"each": True, "gt": 0.0, "increasing": True}, (2.0, 1.0), "band_hz")
