@@ -36,11 +36,11 @@ class OneLineParser(argparse.ArgumentParser):
 
 
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
-    """The full parser, with every discovered subcommand registered (they are ``OneLineParser``s too).
+    """The parser of ``rig``, its subcommands registered (``OneLineParser``s too): every discovered one, or ``command``'s.
 
     ``command`` (the first word of the command line): when a module of ``rig.commands`` is named after it
     (``replay-ci`` → ``replay_ci``), only that module is imported and registered, so a command loads its own
-    dependencies only (``rig estop`` in ~0.3 s instead of the ~2.5 s of importing every command's SciPy);
+    dependencies only (``rig estop`` in ~0.2 s instead of the ~2.4 s of importing every command's SciPy);
     otherwise (``rig --help``, a misspelt command) every command is.
     """
     parser = OneLineParser(prog="rig", description="Hardware-in-the-loop test-rig runtime.")
@@ -75,8 +75,8 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``rig`` console script."""
     argv = sys.argv[1:] if argv is None else argv
     try:
-        parser = build_parser(argv[0] if argv and not argv[0].startswith("-") else None)  # imports the command's modules
-        # (NumPy, SciPy …): up to seconds in which Ctrl-C may come
+        # imports the command's modules (NumPy, SciPy …): up to seconds in which Ctrl-C may come
+        parser = build_parser(argv[0] if argv and not argv[0].startswith("-") else None)
     except KeyboardInterrupt:
         print("rig: interrupted", file=sys.stderr)
         return 130

@@ -73,16 +73,16 @@ class ExperimentHelp(argparse.Action):
         if name is None:
             print(f"\n`{parser.prog} EXPERIMENT --help` lists the experiment's parameters.")
             parser.exit()
-        values, note, unread = None, "", ""
+        rig_values, note, unread = None, "", ""
         if getattr(namespace, "rig", None):
             try:
-                values = load_rig(namespace, name)[0].experiment.get(name, {})
+                rig_values = load_rig(namespace, name)[0].experiment.get(name, {})
                 note = f", what {namespace.rig} sets"
             except RigError as exc:
                 unread = f"\n  ({namespace.rig} not read: {exc})"
         print(f"\n{name} parameters (--set experiment.{name}.KEY=VALUE, or [experiment.{name}] in the rig file): "
               f"type, default{note} and meaning{unread}")
-        print(schemadoc.render(experiment_class(name).params_class, f"experiment.{name}", values))
+        print(schemadoc.render(experiment_class(name).params_class, f"experiment.{name}", rig_values))
         parser.exit()
 
 

@@ -29,6 +29,11 @@ def _info(capsys, log: Path, *extra: str) -> str:
     return out
 
 
+def _bare(text: str) -> str:
+    """``text`` without whitespace: rich wraps a long word (a path) anywhere at the console's width."""
+    return "".join(text.split())
+
+
 @pytest.mark.parametrize("stats, key, shown", [
     ("oops", "device_stats", "expected a table, got 'oops'"),
     ([1, 2], "device_stats", "expected a table, got [1, 2]"),
@@ -36,11 +41,11 @@ def _info(capsys, log: Path, *extra: str) -> str:
 ])
 def test_rig_info_leaves_out_a_device_stats_that_is_not_a_table_and_says_so(tmp_path, capsys, stats, key, shown) -> None:
     log = _edited(tmp_path, "device_stats", stats)
-    text = " ".join(_info(capsys, log).split())
-    assert f"not shown: {log}: metadata 'summary': {key}: {shown}" in text
-    assert "stop: completed" in text and "roll.rms_error_rad" in text  # the rest of the summary is shown
+    text = _bare(_info(capsys, log))
+    assert _bare(f"not shown: {log}: metadata 'summary': {key}: {shown}") in text
+    assert "stop:completed" in text and "roll.rms_error_rad" in text  # the rest of the summary is shown
     if isinstance(stats, dict):
-        assert "device imu: " in text and "samples 7, parse_errors 0" in text  # the good device keeps its counters
+        assert "deviceimu:" in text and "samples7,parse_errors0" in text  # the good device keeps its counters
     info = json.loads(_info(capsys, log, "--json"))
     assert info["metadata_problems"] == [f"{log}: metadata 'summary': {key}: {shown}"]
     assert "ioboard" not in info["devices"] or set(info["devices"]["ioboard"]) == {"sample_rate_hz"}
@@ -48,9 +53,9 @@ def test_rig_info_leaves_out_a_device_stats_that_is_not_a_table_and_says_so(tmp_
 
 def test_rig_info_leaves_out_metrics_that_are_not_a_table(tmp_path, capsys) -> None:
     log = _edited(tmp_path, "metrics", "oops")
-    text = " ".join(_info(capsys, log).split())
-    assert f"not shown: {log}: metadata 'summary': metrics: expected a table, got 'oops'" in text
-    assert "device ioboard: " in text and "samples " in text
+    text = _bare(_info(capsys, log))
+    assert _bare(f"not shown: {log}: metadata 'summary': metrics: expected a table, got 'oops'") in text
+    assert "deviceioboard:" in text and "samples" in text
 
 
 def test_rig_report_renders_a_page_with_the_bad_device_stats_named_in_its_health_table(tmp_path, capsys) -> None:
