@@ -24,6 +24,7 @@ import can
 
 from drivers.emulation import FrameEmulator, LockstepTimer
 from drivers.slcan_bus import BufferedSlcanBus
+from drivers.transport import port_reason
 from rig.errors import DeviceError, os_reason
 
 CAN_TRANSPORTS = ("socketcan", "slcan", "virtual")  # transports whose links carry frames, not bytes
@@ -273,4 +274,5 @@ def open_bus(kind: str, channel: str, bitrate: int = 1_000_000) -> SharedBus:
         hint = ""
         if kind == "socketcan" and isinstance(getattr(exc, "errno", None), int) and exc.errno == errno.EAFNOSUPPORT:
             hint = ' (this kernel has no SocketCAN; an SLCAN adapter is transport = "slcan", port = its serial path)'
-        raise DeviceError(f"cannot open CAN bus {kind}:{channel}: {os_reason(exc)}{hint}") from None
+        reason = port_reason(channel, exc) if kind == "slcan" else os_reason(exc)
+        raise DeviceError(f"cannot open CAN bus {kind}:{channel}: {reason}{hint}") from None

@@ -55,6 +55,7 @@ from drivers.canbus import CAN_TRANSPORTS
 from drivers.sim_world import SimWorld
 from drivers.udp import UdpTransport
 from rig import config
+from rig.errors import RigError
 
 IDLE_STEP_S = 0.001  # while idle the plant is integrated up to now at least this often, so a request finds it nearly there
 
@@ -193,7 +194,11 @@ class Emulators:
 
     def __init__(self, doc: dict, step_s: float, clock_s: Callable[[], float], faults: list[dict] = ()) -> None:
         self.folder = tempfile.mkdtemp(prefix="rig-emulated-")
-        self.table, self.buses, self.ptys, self.world, self.by_device = _build(doc, step_s, clock_s, self.folder, faults)
+        try:
+            self.table, self.buses, self.ptys, self.world, self.by_device = _build(doc, step_s, clock_s, self.folder, faults)
+        except BaseException:  # a device that cannot be emulated (firmware not built, a bad document): no folder left
+            shutil.rmtree(self.folder, ignore_errors=True)
+            raise
         gc.collect()
         gc.freeze()  # what lives now is never scanned again, so a full collection while serving takes ~1 ms, not ~60
 
@@ -331,7 +336,11 @@ def main() -> None:
         return  # the host left before it had sent the whole rig
     clock_s = WorldClock()
     request = json.loads(line)
-    emulators = Emulators(request["rig"], args.step_ms / 1000.0, clock_s, request.get("faults", []))
+    try:
+        emulators = Emulators(request["rig"], args.step_ms / 1000.0, clock_s, request.get("faults", []))
+    except RigError as exc:  # the host says it in one line (rig.backends); a traceback here would be a second voice
+        print(json.dumps({"error": str(exc)}), flush=True)
+        sys.exit(1)
     try:
         print(json.dumps({"devices": emulators.table, "folder": emulators.folder}), flush=True)
         serve_forever(emulators, clock_s, lambda: True, stdin.fileno(), fault_schedule(emulators, request.get("faults", [])))

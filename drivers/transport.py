@@ -42,8 +42,10 @@ for a reply, does flush them).
 
 from __future__ import annotations
 
+import errno
 import os
 import select
+import stat
 import termios
 import time
 from collections.abc import Sequence
@@ -91,6 +93,21 @@ def wait_readable(transports: Sequence[Transport], timeout_s: float) -> None:
         select.select(fds, [], [], timeout_s)
 
 
+def port_reason(port: str, exc: BaseException) -> str:
+    """Why serial path ``port`` did not open (``exc``): what the path is when it is not a terminal — a regular file, a
+    FIFO, a character device that is no tty (``/dev/null``: pyserial's configuring fails with ``ENOTTY``) — else the
+    operating system's reason."""
+    reason = os_reason(exc)
+    try:
+        mode = os.stat(port).st_mode
+    except OSError:  # missing, no permission, a URL: the OS's (or pyserial's) reason says it
+        return reason
+    for test, kind in ((stat.S_ISREG, "a regular file"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return f"{kind}, not a serial port"
+    return f"not a serial port ({reason})" if reason == os.strerror(errno.ENOTTY) else reason
+
+
 def _read_now(link: PosixSerial) -> bytes:
     """What a POSIX port's line discipline holds now, read without waiting on the kernel's tty buffer work (module
     docstring); ``in_waiting`` raises when the port is gone."""
@@ -115,7 +132,7 @@ class SerialTransport:
         try:
             self._serial: serial.SerialBase | None = self._open()
         except LINK_ERRORS as exc:
-            raise DeviceError(f"cannot open serial port {port!r}: {os_reason(exc)}") from None
+            raise DeviceError(f"cannot open serial port {port!r}: {port_reason(port, exc)}") from None
 
     def _open(self) -> serial.SerialBase:
         return serial.serial_for_url(self.port, baudrate=self.baud, timeout=0, write_timeout=1.0)

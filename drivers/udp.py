@@ -21,7 +21,7 @@ import ipaddress
 import select
 import socket
 
-from rig.errors import DeviceError
+from rig.errors import DeviceError, os_reason
 
 MAX_DATAGRAM = 65535
 
@@ -53,7 +53,7 @@ class UdpTransport:
                 self._peer = target
         except OSError as exc:
             self._sock.close()
-            raise DeviceError(f"cannot open UDP endpoint {port!r}: {exc}") from None
+            raise DeviceError(f"cannot open UDP endpoint {port!r}: {os_reason(exc)}") from None
         self._sock.setblocking(False)
 
     @property

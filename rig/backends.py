@@ -38,7 +38,7 @@ from rig.clock import Clock, VirtualClock, WallClock
 from rig.config import RigConfig
 from rig.errors import ConfigError, DeviceError
 from rig.faults import Fault
-from rig import logread
+from rig import logread, ports
 from rig.processes import spawn_shielded
 from rig.replaydevices import Recording, ReplayDevice, source_of
 
@@ -57,6 +57,7 @@ class Backend:
     emulators: dict[str, Any] = field(default_factory=dict)
     drained: dict[str, int] = field(default_factory=dict)  # samples each device delivered before t = 0, dropped (start)
     emulator_dropped_bytes: dict[str, int] = field(default_factory=dict)  # per device behind a pty: its output lost (close)
+    ports: dict[str, str] = field(default_factory=dict)  # per device on a real or pty port: where it was opened (errors)
     _process: subprocess.Popen | None = field(default=None, repr=False)
     _emulator_folder: str | None = field(default=None, repr=False)  # the emulator process's pty addresses
 
@@ -133,9 +134,10 @@ def _devices(cfg: RigConfig, clock: Clock, links: dict[str, Any]) -> dict[str, A
 
 def _shared(cfg: RigConfig, open_link: Callable[[str, str, int], Any]) -> dict[str, Any]:
     """One link per device, or per ``[buses.X]`` shared by its devices: ``open_link(key, transport, baud)``; a link
-    that cannot open is a ``DeviceError`` naming the device (or ``buses.X``)."""
+    that cannot open is a ``DeviceError`` naming the device (or ``buses.X``), the links opened before it closed again
+    (not left to the collector: python-can warns of a bus never shut down)."""
     by_bus: dict[str, Any] = {}
-    links = {}
+    links: dict[str, Any] = {}
 
     def opened(key: str, what: str, transport: str, rate: int) -> Any:
         try:
@@ -143,27 +145,53 @@ def _shared(cfg: RigConfig, open_link: Callable[[str, str, int], Any]) -> dict[s
         except DeviceError as exc:
             raise DeviceError(f"{what}: {exc}") from None
 
-    for name, device in cfg.devices.items():
-        if device.bus:
-            if device.bus not in by_bus:
-                bus = cfg.buses[device.bus]
-                rate = bus.bitrate if bus.transport in CAN_TRANSPORTS else bus.baud
-                by_bus[device.bus] = opened(device.bus, f"buses.{device.bus}", bus.transport, rate)
-            shared = by_bus[device.bus]
-            links[name] = shared.endpoint() if hasattr(shared, "endpoint") else shared  # a CAN bus: one view per device
-        else:
-            links[name] = opened(name, name, device.transport, device.baud)
+    try:
+        for name, device in cfg.devices.items():
+            if device.bus:
+                if device.bus not in by_bus:
+                    bus = cfg.buses[device.bus]
+                    rate = bus.bitrate if bus.transport in CAN_TRANSPORTS else bus.baud
+                    by_bus[device.bus] = opened(device.bus, f"buses.{device.bus}", bus.transport, rate)
+                shared = by_bus[device.bus]
+                links[name] = shared.endpoint() if hasattr(shared, "endpoint") else shared  # a CAN bus: one view per device
+            else:
+                links[name] = opened(name, name, device.transport, device.baud)
+    except BaseException:
+        close_links(links)
+        raise
     return links
+
+
+def close_links(links: dict[str, Any]) -> None:
+    """Close every link of ``links`` (a shared one once) while an error that stops the start propagates: what a
+    close raises then would only hide that error."""
+    for link in {id(link): link for link in links.values()}.values():
+        try:
+            link.close()
+        except Exception:  # noqa: BLE001 - the start's own error is the one to report
+            pass
+
+
+def _linked_devices(cfg: RigConfig, clock: Clock, open_link: Callable[[str, str, int], Any]) -> dict[str, Any]:
+    """The rig's devices on links from ``_shared(cfg, open_link)``; the links closed if a device cannot be built."""
+    links = _shared(cfg, open_link)
+    try:
+        return _devices(cfg, clock, links)
+    except BaseException:
+        close_links(links)
+        raise
 
 
 def _bench(cfg: RigConfig, document: dict[str, Any], faults: Sequence[Fault]) -> Backend:
     clock = WallClock()
 
-    def open_link(key: str, transport: str, baud: int) -> Any:
-        port = cfg.buses[key].port if key in cfg.buses else cfg.devices[key].port
-        return registry.open_transport(transport, port, baud)
+    ports.check_distinct(cfg)
 
-    return Backend("bench", clock, _devices(cfg, clock, _shared(cfg, open_link)), _timeouts(cfg))
+    def open_link(key: str, transport: str, baud: int) -> Any:
+        return registry.open_transport(transport, ports.port_of(cfg, key), baud)
+
+    where = {name: ports.port_of(cfg, device.bus or name) for name, device in cfg.devices.items()}
+    return Backend("bench", clock, _linked_devices(cfg, clock, open_link), _timeouts(cfg), ports=where)
 
 
 def _lockstep(cfg: RigConfig, document: dict[str, Any], faults: Sequence[Fault]) -> Backend:
@@ -204,14 +232,17 @@ def _emulated(cfg: RigConfig, document: dict[str, Any], faults: Sequence[Fault])
             process.wait(timeout=5)
             raise DeviceError(f"device emulator process exited with code {process.returncode} before opening its ports")
         table = json.loads(line)
+        if "error" in table:  # it could not build the emulators (drivers.emulator_process.main)
+            raise DeviceError(f"device emulator process could not start: {table['error']}")
         folder = table["folder"]
         served = {cfg.devices[name].bus or name: (entry["transport"], entry["address"]) for name, entry in table["devices"].items()}
         clock = WallClock()
-        links = _shared(cfg, lambda key, transport, baud: registry.open_transport(*served[key], baud))
+        devices = _linked_devices(cfg, clock, lambda key, transport, baud: registry.open_transport(*served[key], baud))
     except BaseException:
         _stop_emulator(process, folder)
         raise
-    return Backend("emulated", clock, _devices(cfg, clock, links), _timeouts(cfg), _process=process, _emulator_folder=folder)
+    where = {name: served[device.bus or name][1] for name, device in cfg.devices.items()}
+    return Backend("emulated", clock, devices, _timeouts(cfg), _process=process, _emulator_folder=folder, ports=where)
 
 
 def _stop_emulator(process: subprocess.Popen, folder: str | None) -> dict[str, int]:
@@ -257,13 +288,20 @@ BACKENDS: dict[str, Callable[[RigConfig, dict[str, Any], Sequence[Fault]], Backe
 
 
 def open_backend(kind: str, cfg: RigConfig, document: dict[str, Any], faults: Sequence[Fault] = ()) -> Backend:
-    """Open every device of ``cfg`` on backend ``kind`` (its emulators injecting ``faults``) and handshake with it."""
+    """Open every device of ``cfg`` on backend ``kind`` (its emulators injecting ``faults``) and handshake with it.
+
+    A handshake that fails is a ``DeviceError`` naming the device and the port it was opened on
+    (``rig.ports.opening_error``); every device is closed again, outputs safe, first.
+    """
     if kind not in BACKENDS:
         raise ConfigError("--backend", f"expected one of {list(BACKENDS)}, got {kind!r}")
     backend = BACKENDS[kind](cfg, document, faults)
     try:
-        for device in backend.devices.values():
-            device.open()
+        for name, device in backend.devices.items():
+            try:
+                device.open()
+            except DeviceError as exc:
+                raise DeviceError(ports.opening_error(name, backend.ports.get(name), str(exc))) from None
     except BaseException:
         backend.close()
         raise

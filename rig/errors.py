@@ -75,11 +75,13 @@ class OutputError(RigError):
 
 
 def os_reason(exc: BaseException) -> str:
-    """What the operating system said under ``exc`` (``strerror`` of the first errno in its chain of causes), for
-    a one-line message; libraries that wrap an ``OSError`` tend to repeat the path two or three times."""
+    """What the operating system said under ``exc`` (``strerror`` of the first errno in its chain of causes — an
+    ``OSError``'s, or the ``(errno, text)`` of a ``termios.error``, which pyserial wraps), for a one-line message; libraries that wrap an ``OSError`` tend to repeat the path two or three times."""
     cause: BaseException | None = exc
     while cause is not None:
-        if isinstance(getattr(cause, "errno", None), int):
-            return os.strerror(cause.errno)
+        if isinstance(code := getattr(cause, "errno", None), int):
+            return os.strerror(code)
+        if len(cause.args) == 2 and isinstance(cause.args[0], int) and isinstance(cause.args[1], str):  # termios.error
+            return os.strerror(cause.args[0])
         cause = cause.__cause__ or cause.__context__
     return str(exc)

@@ -1,0 +1,213 @@
+"""``rig run --backend bench`` (and ``emulated``) when the hardware is not right: one line naming the device, its port
+and the cause; nothing left at ``--out``; the ports opened before the failing one closed again.
+
+Every case uses real OS objects: ptys (``os.openpty``), symlinks to them, regular files, ``/dev/null``. A pty whose
+master nobody reads is a device that never answers; one served by an emulator in a thread answers in its own protocol.
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+import select
+import socket
+import subprocess
+import sys
+import threading
+import time
+import tty
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from drivers import registry
+from drivers.sim_world import SimWorld
+from rig import config
+from rig.backends import open_backend
+from rig.errors import ConfigError, DeviceError
+from tests.conftest import ROOT, run_cli
+
+GIMBAL_QUAD = ROOT / "rigs" / "gimbal-quad.toml"
+DRONECAN = ROOT / "rigs" / "gimbal-quad-dronecan.toml"
+SHORT = ["--set", "experiment.hold.duration_s=0.5"]
+
+
+@pytest.fixture
+def pty() -> Iterator[callable]:
+    """``pty()`` → the path of a new raw pty's slave (closed here: the port is the test's to open); masters closed after."""
+    masters: list[int] = []
+
+    def make() -> str:
+        master, slave = os.openpty()
+        tty.setraw(slave)
+        path = os.ttyname(slave)
+        os.close(slave)
+        masters.append(master)
+        return path
+
+    yield make
+    for master in masters:
+        os.close(master)
+
+
+def serve(master: int, protocol: str, name: str, stop: threading.Event) -> None:
+    """Answer the host on ``master`` as ``protocol``'s emulator of gimbal-quad's device ``name`` would, until ``stop``."""
+    cfg, _ = config.load(GIMBAL_QUAD)
+    t0 = time.monotonic()
+    emulator = registry.resolve(registry.PROTOCOLS[protocol].emulator)(cfg, name, SimWorld.from_spec(cfg.plant, 0.002),
+                                                                        lambda: time.monotonic() - t0)
+    while not stop.is_set():
+        readable, _, _ = select.select([master], [], [], 0.002)
+        try:
+            out = emulator.feed(os.read(master, 4096)) if readable else b""
+        except OSError:  # the host has not opened (or has closed) its end
+            time.sleep(0.005)
+            continue
+        due = emulator.next_event_s()
+        if due is not None and due <= time.monotonic() - t0:
+            out += emulator.emit()
+        if out:
+            os.write(master, out)
+
+
+@pytest.fixture
+def served() -> Iterator[callable]:
+    """``served(protocol, name)`` → a pty path its emulator answers on (threads stopped after)."""
+    stops: list[tuple[threading.Event, threading.Thread, int]] = []
+
+    def make(protocol: str, name: str) -> str:
+        master, slave = os.openpty()
+        tty.setraw(slave)
+        path = os.ttyname(slave)
+        os.close(slave)
+        stop = threading.Event()
+        thread = threading.Thread(target=serve, args=(master, protocol, name, stop), daemon=True)
+        thread.start()
+        stops.append((stop, thread, master))
+        return path
+
+    yield make
+    for stop, thread, master in stops:
+        stop.set()
+        thread.join()
+        os.close(master)
+
+
+def open_fds_on(path: str) -> list[int]:
+    """This process's descriptors open on ``path``."""
+    fds = []
+    for fd in os.listdir("/proc/self/fd"):
+        try:
+            if os.readlink(f"/proc/self/fd/{fd}") == path:
+                fds.append(int(fd))
+        except OSError:
+            pass
+    return fds
+
+
+def one_line(err: str) -> str:
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    return lines[0]
+
+
+def bench_run(capsys, out: Path, rig: Path, *sets: str) -> tuple[int, str]:
+    code, _, err = run_cli(capsys, "run", "hold", "--rig", rig, "--backend", "bench", "--out", out, *SHORT,
+                           *(arg for s in sets for arg in ("--set", s)))
+    return code, err
+
+
+@pytest.mark.parametrize("rig, first", [(GIMBAL_QUAD, "devices.ioboard.port"), (DRONECAN, "buses.can0.port")])
+def test_a_port_that_fails_to_open_closes_the_ports_opened_before_it(pty, rig, first) -> None:
+    path = pty()
+    extra = ["buses.can0.transport=slcan"] if rig == DRONECAN else []
+    cfg, document = config.load(rig, [*extra, f"{first}={path}", "devices.imu.port=/dev/rig-test-no-such-port"])
+    with pytest.raises(DeviceError, match="^imu: cannot open serial port '/dev/rig-test-no-such-port'"):
+        open_backend("bench", cfg, document)
+    assert open_fds_on(path) == []  # the I/O board's port (the CAN adapter's) is closed again, not left to the collector
+
+
+def test_a_can_adapter_opened_before_a_failing_port_says_nothing_more(tmp_path, pty) -> None:
+    # python-can logs "BufferedSlcanBus was not properly shut down" (a second stderr line) for a bus left to the
+    # collector; a separate process, as pytest captures logging in this one
+    argv = [sys.executable, "-m", "rig.cli", "run", "hold", "--rig", DRONECAN, "--backend", "bench", "--out", tmp_path / "a.mcap",
+            *SHORT, "--set", "buses.can0.transport=slcan", "--set", f"buses.can0.port={pty()}",
+            "--set", "devices.imu.port=/dev/rig-test-no-such-port"]
+    done = subprocess.run([str(a) for a in argv], capture_output=True, text=True, cwd=ROOT, timeout=120,
+                          env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert done.returncode == 2 and one_line(done.stderr) == ("rig run: error: imu: cannot open serial port "
+                                                              "'/dev/rig-test-no-such-port': No such file or directory")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_device_that_never_answers_is_named_with_its_port_and_the_time_waited(tmp_path, capsys, pty) -> None:
+    board = pty()
+    started = time.monotonic()
+    code, err = bench_run(capsys, tmp_path / "a.mcap", GIMBAL_QUAD, f"devices.ioboard.port={board}", f"devices.imu.port={pty()}",
+                           "devices.ioboard.boot_ms=300")
+    assert code == 2 and one_line(err) == (f"rig run: error: ioboard on {board}: I/O board did not answer HELLO within boot_ms 300 "
+                                           "(wrong port, or board not running protocol v2?)")
+    assert time.monotonic() - started < 10
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_device_answering_another_protocol_is_named_once_with_its_port(tmp_path, capsys, pty, served) -> None:
+    # the I/O board's own bytes on the Razor's port (the cables swapped); the board itself answers on its port
+    imu = served("ioboard", "ioboard")
+    code, err = bench_run(capsys, tmp_path / "a.mcap", GIMBAL_QUAD, f"devices.ioboard.port={served('ioboard', 'ioboard')}",
+                          f"devices.imu.port={imu}")
+    assert code == 2 and one_line(err) == (f"rig run: error: imu on {imu}: Razor IMU did not answer #s01 within 2 s "
+                                           "(wrong port or firmware?)")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_two_devices_on_one_port_is_a_config_error_before_any_port_opens(tmp_path, capsys, pty) -> None:
+    board = pty()
+    link = tmp_path / "imu-port"
+    link.symlink_to(board)  # a stable name (/dev/serial/by-id/…) for the same port
+    cfg, document = config.load(GIMBAL_QUAD, [f"devices.ioboard.port={board}", f"devices.imu.port={link}"])
+    with pytest.raises(ConfigError) as caught:
+        open_backend("bench", cfg, document)
+    assert caught.value.key == "devices.imu.port" and open_fds_on(board) == []
+    code, err = bench_run(capsys, tmp_path / "a.mcap", GIMBAL_QUAD, f"devices.ioboard.port={board}", f"devices.imu.port={link}")
+    assert code == 2 and one_line(err) == (f"rig run: error: devices.imu.port: {link} is the port of devices.ioboard.port "
+                                           f"({board}); give each device its own port")
+    assert [p.name for p in tmp_path.iterdir()] == ["imu-port"]
+
+
+@pytest.mark.parametrize("kind", ["regular file", "/dev/null"])
+def test_a_port_that_is_not_a_serial_port_says_so(tmp_path, capsys, kind) -> None:
+    if kind == "regular file":
+        port = tmp_path / "notes.txt"
+        port.write_text("not a port")
+        reason = "a regular file, not a serial port"
+    else:
+        port, reason = Path("/dev/null"), "not a serial port (Inappropriate ioctl for device)"
+    code, err = bench_run(capsys, tmp_path / "a.mcap", GIMBAL_QUAD, f"devices.ioboard.port={port}")
+    assert code == 2 and one_line(err) == f"rig run: error: ioboard: cannot open serial port '{port}': {reason}"
+    code, err = bench_run(capsys, tmp_path / "a.mcap", DRONECAN, "buses.can0.transport=slcan", f"buses.can0.port={port}")
+    assert code == 2 and one_line(err) == f"rig run: error: buses.can0: cannot open CAN bus slcan:{port}: {reason}"
+    assert not (tmp_path / "a.mcap").exists()
+
+
+def test_a_udp_port_in_use_is_one_line_with_the_os_reason(tmp_path, capsys, pty) -> None:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as taken:
+        taken.bind(("127.0.0.1", 0))
+        address = f"udpin:127.0.0.1:{taken.getsockname()[1]}"
+        code, err = bench_run(capsys, tmp_path / "a.mcap", ROOT / "rigs" / "gimbal-quad-mavlink.toml",
+                              f"devices.ioboard.port={pty()}", "devices.imu.transport=udp", f"devices.imu.port={address}")
+    assert code == 2 and one_line(err) == f"rig run: error: imu: cannot open UDP endpoint '{address}': Address already in use"
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_an_emulator_process_that_cannot_start_says_why_in_one_line(tmp_path, capfd, monkeypatch) -> None:
+    monkeypatch.setenv("TMPDIR", str(tmp_path))  # where the emulator process makes its address folder
+    cfg, document = config.load(GIMBAL_QUAD)
+    broken = copy.deepcopy(document)
+    broken["rate_hz"] = -1.0  # the emulator process validates the document it is sent
+    with pytest.raises(DeviceError) as caught:
+        open_backend("emulated", cfg, broken)
+    assert str(caught.value).startswith("device emulator process could not start: (emulator): rate_hz: must be")
+    assert capfd.readouterr().err == ""  # no traceback from the emulator process
+    assert list(tmp_path.iterdir()) == []  # its address folder removed
