@@ -28,6 +28,7 @@ from drivers.transport import port_reason
 from rig.errors import DeviceError, os_reason
 
 CAN_TRANSPORTS = ("socketcan", "slcan", "virtual")  # transports whose links carry frames, not bytes
+SLCAN_PROBE_S = 1.0  # an SLCAN adapter answers its version command within this [s] (USB CDC: ~1 ms)
 ERROR_FLOOD_PER_S = 5000  # error frames a second during an ``error_flood`` fault (a babbling node on a 1-Mbit/s bus)
 
 
@@ -264,11 +265,27 @@ def open_virtual(channel: str, bitrate: int) -> SharedBus:
     return open_bus("virtual", channel, bitrate)
 
 
+def _slcan_adapter(channel: str, bitrate: int) -> BufferedSlcanBus:
+    """python-can's SLCAN bus on serial port ``channel`` with our reader (``drivers.slcan_bus``), without its 2-s sleep,
+    once the adapter has answered its version command ``V``: python-can only writes at open, so a port with no
+    adapter behind it (the wrong tty, another device) would otherwise open fine and lose every frame."""
+    bus = BufferedSlcanBus(channel=channel, bitrate=bitrate, sleep_after_open=0)
+    try:
+        answered = bus.get_version(SLCAN_PROBE_S) != (None, None)
+    except ValueError:  # a line starting with V that is no version: garbage, or another protocol
+        answered = False
+    if not answered:
+        bus.shutdown()
+        raise DeviceError(f"cannot open CAN bus slcan:{channel}: not an SLCAN adapter (no reply to its version command V "
+                          f"within {SLCAN_PROBE_S:g} s)")
+    return bus
+
+
 def open_bus(kind: str, channel: str, bitrate: int = 1_000_000) -> SharedBus:
     """A CAN bus of ``kind`` on ``channel`` (slcan: a serial path, opened without its 2-s sleep)."""
     try:
-        if kind == "slcan":  # python-can's reader, draining the port at once (drivers.slcan_bus); no 2-s sleep
-            return SharedBus(BufferedSlcanBus(channel=channel, bitrate=bitrate, sleep_after_open=0), channel)
+        if kind == "slcan":
+            return SharedBus(_slcan_adapter(channel, bitrate), channel)
         return SharedBus(can.Bus(interface=kind, channel=channel), channel)  # socketcan's bitrate is the OS's (ip link)
     except (can.CanError, OSError, ValueError) as exc:
         hint = ""

@@ -211,3 +211,16 @@ def test_an_emulator_process_that_cannot_start_says_why_in_one_line(tmp_path, ca
     assert str(caught.value).startswith("device emulator process could not start: (emulator): rate_hz: must be")
     assert capfd.readouterr().err == ""  # no traceback from the emulator process
     assert list(tmp_path.iterdir()) == []  # its address folder removed
+
+
+@pytest.mark.parametrize("behind", ["nothing", "razor"])
+def test_an_slcan_port_with_no_adapter_behind_it_is_refused_at_open(tmp_path, capsys, pty, served, behind) -> None:
+    # python-can only writes as it opens an SLCAN bus: with no adapter there every frame was lost, and the first CAN
+    # device's handshake timed out instead ("enc_yaw: CANopen node 1 did not answer SDO …")
+    port = pty() if behind == "nothing" else served("razor", "imu")  # the IMU's stream on the adapter's port
+    started = time.monotonic()
+    code, err = bench_run(capsys, tmp_path / "a.mcap", DRONECAN, "buses.can0.transport=slcan", f"buses.can0.port={port}",
+                          f"devices.imu.port={pty()}")
+    assert code == 2 and one_line(err) == (f"rig run: error: buses.can0: cannot open CAN bus slcan:{port}: not an SLCAN adapter "
+                                           "(no reply to its version command V within 1 s)")
+    assert time.monotonic() - started < 10 and list(tmp_path.iterdir()) == []
