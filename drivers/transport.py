@@ -43,6 +43,7 @@ for a reply, does flush them).
 from __future__ import annotations
 
 import errno
+import grp
 import os
 import select
 import stat
@@ -105,7 +106,24 @@ def port_reason(port: str, exc: BaseException) -> str:
     for test, kind in ((stat.S_ISREG, "a regular file"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket")):
         if test(mode):
             return f"{kind}, not a serial port"
-    return f"not a serial port ({reason})" if reason == os.strerror(errno.ENOTTY) else reason
+    if reason == os.strerror(errno.ENOTTY):
+        return f"not a serial port ({reason})"
+    if reason == os.strerror(errno.EACCES):
+        return f"{reason} ({_access_hint(port)})"
+    return reason
+
+
+def _access_hint(port: str) -> str:
+    """What to do about a serial port this user may not open: join the group that may (``dialout`` on most Linux
+    systems), or, if not even its group may, its mode."""
+    info = os.stat(port)
+    if info.st_mode & 0o060 == 0o060:
+        try:
+            group = grp.getgrgid(info.st_gid).gr_name
+        except KeyError:
+            group = str(info.st_gid)
+        return f"only root and group {group} may open it: add yourself to {group} and log in again"
+    return f"its mode is {stat.S_IMODE(info.st_mode):03o}: only root may open it"
 
 
 def _read_now(link: PosixSerial) -> bytes:

@@ -7,12 +7,15 @@ master nobody reads is a device that never answers; one served by an emulator in
 
 from __future__ import annotations
 
+import contextlib
 import copy
+import grp
 import os
 import select
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 import tty
@@ -23,6 +26,7 @@ import pytest
 
 from drivers import registry
 from drivers.sim_world import SimWorld
+from drivers.transport import SerialTransport
 from rig import config
 from rig.backends import open_backend
 from rig.errors import ConfigError, DeviceError
@@ -224,3 +228,42 @@ def test_an_slcan_port_with_no_adapter_behind_it_is_refused_at_open(tmp_path, ca
     assert code == 2 and one_line(err) == (f"rig run: error: buses.can0: cannot open CAN bus slcan:{port}: not an SLCAN adapter "
                                            "(no reply to its version command V within 1 s)")
     assert time.monotonic() - started < 10 and list(tmp_path.iterdir()) == []
+
+
+@contextlib.contextmanager
+def as_nobody() -> Iterator[None]:
+    """Open files as user and group nobody if this is root (for whom permissions do not apply), else as oneself."""
+    root = os.geteuid() == 0
+    if root:
+        os.setegid(65534)
+        os.seteuid(65534)
+    try:
+        yield
+    finally:
+        if root:
+            os.seteuid(0)
+            os.setegid(0)
+
+
+def refusal(port: str) -> str:
+    with as_nobody(), pytest.raises(DeviceError) as caught:
+        SerialTransport(port)
+    return str(caught.value)
+
+
+@pytest.mark.parametrize("how", ["pty", "symlink"])
+def test_a_port_this_user_may_not_open_says_permission_denied_and_why(pty, how) -> None:
+    """A chmod-000 pty (or a symlink to one, in a folder anyone may read). As root, permissions do not apply: the open
+    is tried as user nobody (``seteuid``; every module already imported), so the kernel refuses it for real."""
+    path = pty()
+    with tempfile.TemporaryDirectory() as folder:
+        os.chmod(folder, 0o755)
+        port = path if how == "pty" else os.path.join(folder, "by-id")
+        if how == "symlink":
+            os.symlink(path, port)
+        os.chmod(path, 0)
+        assert refusal(port) == f"cannot open serial port {port!r}: Permission denied (its mode is 000: only root may open it)"
+        os.chmod(path, 0o060)  # its group alone may (as the owner, were this not root, would not)
+        group = grp.getgrgid(os.stat(path).st_gid).gr_name
+        assert refusal(port) == (f"cannot open serial port {port!r}: Permission denied (only root and group {group} may "
+                                 f"open it: add yourself to {group} and log in again)")
