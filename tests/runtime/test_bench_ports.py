@@ -24,7 +24,7 @@ from pathlib import Path
 
 import pytest
 
-from drivers import registry
+from drivers import registry, slcan
 from drivers.sim_world import SimWorld
 from drivers.transport import SerialTransport
 from rig import config
@@ -55,12 +55,30 @@ def pty() -> Iterator[callable]:
         os.close(master)
 
 
+class SlcanAdapter:
+    """An SLCAN adapter with nothing on its bus: it answers the host's commands (``drivers.slcan``)."""
+
+    def __init__(self) -> None:
+        self._decoder = slcan.SlcanAdapterDecoder()
+
+    def feed(self, data: bytes) -> bytes:
+        self._decoder.receive_data(data)
+        out = b""
+        while (event := self._decoder.next_event()) is not None:
+            out += slcan.reply_to(event)
+        return out
+
+    def next_event_s(self) -> None:
+        return None
+
+
 def serve(master: int, protocol: str, name: str, stop: threading.Event) -> None:
-    """Answer the host on ``master`` as ``protocol``'s emulator of gimbal-quad's device ``name`` would, until ``stop``."""
+    """Answer the host on ``master`` as ``protocol``'s emulator of gimbal-quad's device ``name`` would (``slcan``: an
+    adapter), until ``stop``."""
     cfg, _ = config.load(GIMBAL_QUAD)
     t0 = time.monotonic()
-    emulator = registry.resolve(registry.PROTOCOLS[protocol].emulator)(cfg, name, SimWorld.from_spec(cfg.plant, 0.002),
-                                                                        lambda: time.monotonic() - t0)
+    emulator = SlcanAdapter() if protocol == "slcan" else registry.resolve(registry.PROTOCOLS[protocol].emulator)(
+        cfg, name, SimWorld.from_spec(cfg.plant, 0.002), lambda: time.monotonic() - t0)
     while not stop.is_set():
         readable, _, _ = select.select([master], [], [], 0.002)
         try:
@@ -123,8 +141,8 @@ def bench_run(capsys, out: Path, rig: Path, *sets: str) -> tuple[int, str]:
 
 
 @pytest.mark.parametrize("rig, first", [(GIMBAL_QUAD, "devices.ioboard.port"), (DRONECAN, "buses.can0.port")])
-def test_a_port_that_fails_to_open_closes_the_ports_opened_before_it(pty, rig, first) -> None:
-    path = pty()
+def test_a_port_that_fails_to_open_closes_the_ports_opened_before_it(pty, served, rig, first) -> None:
+    path = served("slcan", "") if rig == DRONECAN else pty()
     extra = ["buses.can0.transport=slcan"] if rig == DRONECAN else []
     cfg, document = config.load(rig, [*extra, f"{first}={path}", "devices.imu.port=/dev/rig-test-no-such-port"])
     with pytest.raises(DeviceError, match="^imu: cannot open serial port '/dev/rig-test-no-such-port'"):
@@ -132,11 +150,11 @@ def test_a_port_that_fails_to_open_closes_the_ports_opened_before_it(pty, rig, f
     assert open_fds_on(path) == []  # the I/O board's port (the CAN adapter's) is closed again, not left to the collector
 
 
-def test_a_can_adapter_opened_before_a_failing_port_says_nothing_more(tmp_path, pty) -> None:
+def test_a_can_adapter_opened_before_a_failing_port_says_nothing_more(tmp_path, served) -> None:
     # python-can logs "BufferedSlcanBus was not properly shut down" (a second stderr line) for a bus left to the
     # collector; a separate process, as pytest captures logging in this one
     argv = [sys.executable, "-m", "rig.cli", "run", "hold", "--rig", DRONECAN, "--backend", "bench", "--out", tmp_path / "a.mcap",
-            *SHORT, "--set", "buses.can0.transport=slcan", "--set", f"buses.can0.port={pty()}",
+            *SHORT, "--set", "buses.can0.transport=slcan", "--set", f"buses.can0.port={served('slcan', '')}",
             "--set", "devices.imu.port=/dev/rig-test-no-such-port"]
     done = subprocess.run([str(a) for a in argv], capture_output=True, text=True, cwd=ROOT, timeout=120,
                           env={**os.environ, "PYTHONPATH": str(ROOT)})
