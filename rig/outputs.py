@@ -54,7 +54,7 @@ def plot_suffixes() -> tuple[str, ...]:
 def check(path: str | os.PathLike[str], option: str, overwrite: bool = False, suffixes: Iterable[str] | None = None) -> Path:
     """``path`` as a ``Path`` if a file may be written there, else a one-line ``OutputError`` naming ``option``.
 
-    Refused: a folder; a path whose folder is missing or is a file; a file the
+    Refused: a folder; a path whose folder is missing, is a file or is not writable; a file the
     command reads (``reading``); an existing file unless ``overwrite`` (and even
     then anything but a regular file, such as a device); with ``suffixes``, a name
     ending otherwise (case-insensitive).
@@ -67,6 +67,8 @@ def check(path: str | os.PathLike[str], option: str, overwrite: bool = False, su
         raise OutputError(option, target, f"folder {parent} does not exist (it is not created for you)")
     if not parent.is_dir():
         raise OutputError(option, target, f"{parent} is a file, not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK, effective_ids=os.access in os.supports_effective_ids):
+        raise OutputError(option, target, f"folder {parent} is not writable by this user")  # its temporary goes there too
     if target.exists() or target.is_symlink():
         read = next((name for name, source in _inputs.items() if source.exists() and os.path.samefile(target, source)), None)
         if read is not None:

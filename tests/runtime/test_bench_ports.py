@@ -29,7 +29,8 @@ from drivers.sim_world import SimWorld
 from drivers.transport import SerialTransport
 from rig import config
 from rig.backends import open_backend
-from rig.errors import ConfigError, DeviceError
+from rig import outputs
+from rig.errors import ConfigError, DeviceError, OutputError
 from tests.conftest import ROOT, run_cli
 
 GIMBAL_QUAD = ROOT / "rigs" / "gimbal-quad.toml"
@@ -285,3 +286,15 @@ def test_a_port_this_user_may_not_open_says_permission_denied_and_why(pty, how) 
         group = grp.getgrgid(os.stat(path).st_gid).gr_name
         assert refusal(port) == (f"cannot open serial port {port!r}: Permission denied (only root and group {group} may "
                                  f"open it: add yourself to {group} and log in again)")
+
+
+def test_an_out_folder_this_user_may_not_write_is_refused_before_anything(tmp_path) -> None:
+    """Checked with the rest of ``--out``, first (it was found only as the log's temporary was made, after the rig
+    was loaded, and named ``log`` rather than the option). As nobody if this is root (``as_nobody``)."""
+    with tempfile.TemporaryDirectory() as folder:
+        os.chmod(folder, 0o555)
+        with as_nobody(), pytest.raises(OutputError) as caught:
+            outputs.check(Path(folder) / "run.mcap", "--out", False, (".mcap",))
+        assert str(caught.value) == f"--out {folder}/run.mcap: folder {folder} is not writable by this user"
+        assert os.listdir(folder) == []
+    assert outputs.check(tmp_path / "run.mcap", "--out", False, (".mcap",)) == tmp_path / "run.mcap"
