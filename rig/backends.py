@@ -184,8 +184,7 @@ def _linked_devices(cfg: RigConfig, clock: Clock, open_link: Callable[[str, str,
 
 def _bench(cfg: RigConfig, document: dict[str, Any], faults: Sequence[Fault]) -> Backend:
     clock = WallClock()
-
-    ports.check_distinct(cfg)
+    ports.check_distinct(cfg)  # before any port opens
 
     def open_link(key: str, transport: str, baud: int) -> Any:
         return registry.open_transport(transport, ports.port_of(cfg, key), baud)

@@ -19,7 +19,7 @@ import tempfile
 import threading
 import time
 import tty
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
@@ -39,7 +39,7 @@ SHORT = ["--set", "experiment.hold.duration_s=0.5"]
 
 
 @pytest.fixture
-def pty() -> Iterator[callable]:
+def pty() -> Iterator[Callable[[], str]]:
     """``pty()`` → the path of a new raw pty's slave (closed here: the port is the test's to open); masters closed after."""
     masters: list[int] = []
 
@@ -95,7 +95,7 @@ def serve(master: int, protocol: str, name: str, stop: threading.Event) -> None:
 
 
 @pytest.fixture
-def served() -> Iterator[callable]:
+def served() -> Iterator[Callable[[str, str], str]]:
     """``served(protocol, name)`` → a pty path its emulator answers on (threads stopped after)."""
     stops: list[tuple[threading.Event, threading.Thread, int]] = []
 
