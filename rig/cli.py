@@ -40,7 +40,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
 
     ``command`` (the first word of the command line): when a module of ``rig.commands`` is named after it
     (``replay-ci`` → ``replay_ci``), only that module is imported and registered, so a command loads its own
-    dependencies only (``rig estop`` in ~0.2 s instead of the ~2.4 s of importing every command's SciPy);
+    dependencies only (``rig estop`` in 0.2–0.3 s instead of the 2.1–2.8 s of importing every command's SciPy);
     otherwise (``rig --help``, a misspelt command) every command is.
     """
     parser = OneLineParser(prog="rig", description="Hardware-in-the-loop test-rig runtime.")
