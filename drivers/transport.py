@@ -143,6 +143,7 @@ class SerialTransport:
         self.events = EventQueue()
         self.reconnects = 0
         self.dropped_write_bytes = 0  # bytes written while the port was gone (the failing write's unsent rest too)
+        self.bytes_read = 0  # every byte read so far (a failed handshake says whether anything arrived)
         self._lost_at: float | None = None
         self._dropped_at_loss = 0  # dropped_write_bytes when the port was last lost
         self._next_try = 0.0
@@ -211,18 +212,20 @@ class SerialTransport:
         try:
             if timeout_s <= 0:
                 if type(link) is PosixSerial:
-                    return _read_now(link)
-                waiting = link.in_waiting
-                return link.read(waiting) if waiting else b""
-            link.timeout = timeout_s
-            first = link.read(1)
-            if not first:
-                return b""
-            waiting = link.in_waiting
-            return first + (link.read(waiting) if waiting else b"")
+                    data = _read_now(link)
+                else:
+                    waiting = link.in_waiting
+                    data = link.read(waiting) if waiting else b""
+            else:
+                link.timeout = timeout_s
+                data = link.read(1)
+                if data and (waiting := link.in_waiting):
+                    data += link.read(waiting)
         except LINK_ERRORS as exc:
             self._lose("read", exc)
             return b""
+        self.bytes_read += len(data)
+        return data
 
     def close(self) -> None:
         self._closed = True

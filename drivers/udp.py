@@ -42,6 +42,7 @@ class UdpTransport:
         self.mode, host, number = parse_address(port)
         self.port = port
         self.dropped_write_datagrams = 0  # writes dropped before the peer spoke (udpin)
+        self.bytes_read = 0  # every byte received so far (a failed handshake says whether anything arrived)
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             target = (socket.gethostbyname(host), number)
@@ -88,7 +89,9 @@ class UdpTransport:
             chunks.append(data)
             if self.mode == "udpin":
                 self._peer = sender
-        return b"".join(chunks)
+        data = b"".join(chunks)
+        self.bytes_read += len(data)
+        return data
 
     def close(self) -> None:
         self._sock.close()

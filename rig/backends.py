@@ -286,21 +286,28 @@ BACKENDS: dict[str, Callable[[RigConfig, dict[str, Any], Sequence[Fault]], Backe
 }
 
 
+def _bytes_read(device: Any) -> int | None:
+    """The bytes the device's link has read so far (``SerialTransport``, ``UdpTransport``); None for other links."""
+    return getattr(getattr(device, "transport", None), "bytes_read", None)
+
+
 def open_backend(kind: str, cfg: RigConfig, document: dict[str, Any], faults: Sequence[Fault] = ()) -> Backend:
     """Open every device of ``cfg`` on backend ``kind`` (its emulators injecting ``faults``) and handshake with it.
 
-    A handshake that fails is a ``DeviceError`` naming the device and the port it was opened on
-    (``rig.ports.opening_error``); every device is closed again, outputs safe, first.
+    A handshake that fails is a ``DeviceError`` naming the device, the port it was opened on and whether anything
+    arrived from it meanwhile (``rig.ports.opening_error``); every device is closed again, outputs safe, first.
     """
     if kind not in BACKENDS:
         raise ConfigError("--backend", f"expected one of {list(BACKENDS)}, got {kind!r}")
     backend = BACKENDS[kind](cfg, document, faults)
     try:
         for name, device in backend.devices.items():
+            before = _bytes_read(device)
             try:
                 device.open()
             except DeviceError as exc:
-                raise DeviceError(ports.opening_error(name, backend.ports.get(name), str(exc))) from None
+                received = None if before is None else _bytes_read(device) - before
+                raise DeviceError(ports.opening_error(name, backend.ports.get(name), str(exc), received)) from None
     except BaseException:
         backend.close()
         raise

@@ -3,7 +3,7 @@
 A device's port is its own ``[devices.NAME] port``, or that of its ``[buses.X]``. Two links on one serial path
 (directly or through a symlink such as ``/dev/serial/by-id/…``) would each take part of the other's bytes: the
 bench refuses that before opening anything (``check_distinct``). ``opening_error`` turns a device's handshake error
-into one line naming the device and the port it was tried on.
+into one line naming the device, the port it was tried on and whether anything arrived from it.
 """
 
 from __future__ import annotations
@@ -44,7 +44,13 @@ def check_distinct(cfg: Any) -> None:
             raise ConfigError(key, f"{port} is the port of {first[0]}{also}; give each device its own port")
 
 
-def opening_error(name: str, port: str | None, message: str) -> str:
-    """``NAME on PORT: REASON`` for device ``name``'s handshake error ``message`` (a leading ``NAME: `` not repeated)."""
+def opening_error(name: str, port: str | None, message: str, received: int | None = None) -> str:
+    """``NAME on PORT: REASON`` for device ``name``'s handshake error ``message`` (a leading ``NAME: `` not repeated),
+    with what arrived meanwhile when its byte link counts that (``received`` [bytes]; None: it does not, a CAN link):
+    nothing (a device not powered, or not on this port) or bytes that held no reply (another device, the wrong baud)."""
     reason = message.removeprefix(f"{name}: ")
+    if received == 0:
+        reason += "; nothing arrived from the port meanwhile (not powered, or another port?)"
+    elif received is not None:
+        reason += f"; {received} bytes arrived meanwhile, none of them its reply (another device, or the wrong baud?)"
     return f"{name} on {port}: {reason}" if port else f"{name}: {reason}"

@@ -170,7 +170,8 @@ def test_a_device_that_never_answers_is_named_with_its_port_and_the_time_waited(
     code, err = bench_run(capsys, tmp_path / "a.mcap", GIMBAL_QUAD, f"devices.ioboard.port={board}", f"devices.imu.port={pty()}",
                            "devices.ioboard.boot_ms=300")
     assert code == 2 and one_line(err) == (f"rig run: error: ioboard on {board}: I/O board did not answer HELLO within boot_ms 300 "
-                                           "(wrong port, or board not running protocol v2?)")
+                                           "(wrong port, or board not running protocol v2?); nothing arrived from the port "
+                                           "meanwhile (not powered, or another port?)")
     assert time.monotonic() - started < 10
     assert list(tmp_path.iterdir()) == []
 
@@ -181,7 +182,23 @@ def test_a_device_answering_another_protocol_is_named_once_with_its_port(tmp_pat
     code, err = bench_run(capsys, tmp_path / "a.mcap", GIMBAL_QUAD, f"devices.ioboard.port={served('ioboard', 'ioboard')}",
                           f"devices.imu.port={imu}")
     assert code == 2 and one_line(err) == (f"rig run: error: imu on {imu}: Razor IMU did not answer #s01 within 2 s "
-                                           "(wrong port or firmware?)")
+                                           "(wrong port or firmware?); nothing arrived from the port meanwhile (not powered, "
+                                           "or another port?)")  # the board answers only its own requests
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_device_streaming_another_protocol_is_told_from_a_silent_one_by_what_arrived(tmp_path, capsys, served) -> None:
+    """The Razor's stream on the I/O board's port: bytes arrive, none a reply; the line says how many came."""
+    board = served("razor", "imu")
+    code, err = bench_run(capsys, tmp_path / "a.mcap", GIMBAL_QUAD, f"devices.ioboard.port={board}",
+                          f"devices.imu.port={served('razor', 'imu')}", "devices.ioboard.boot_ms=300")
+    line = one_line(err)
+    head = (f"rig run: error: ioboard on {board}: I/O board did not answer HELLO within boot_ms 300 (wrong port, or board "
+            "not running protocol v2?); ")
+    tail = " bytes arrived meanwhile, none of them its reply (another device, or the wrong baud?)"
+    assert code == 2 and line.startswith(head) and line.endswith(tail)
+    received = int(line[len(head):-len(tail)])
+    assert received > 100  # the Razor streams ~50 frames a second; 0.3 s of it
     assert list(tmp_path.iterdir()) == []
 
 
