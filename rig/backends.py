@@ -36,7 +36,7 @@ from drivers.canbus import CAN_TRANSPORTS, LockstepCanBus
 from drivers.transport import LoopbackLink
 from rig.clock import Clock, VirtualClock, WallClock
 from rig.config import RigConfig
-from rig.errors import ConfigError, DeviceError
+from rig.errors import ConfigError, DeviceError, NoReplyError
 from rig.faults import Fault
 from rig import logread, ports
 from rig.processes import spawn_shielded
@@ -294,8 +294,9 @@ def _bytes_read(device: Any) -> int | None:
 def open_backend(kind: str, cfg: RigConfig, document: dict[str, Any], faults: Sequence[Fault] = ()) -> Backend:
     """Open every device of ``cfg`` on backend ``kind`` (its emulators injecting ``faults``) and handshake with it.
 
-    A handshake that fails is a ``DeviceError`` naming the device, the port it was opened on and whether anything
-    arrived from it meanwhile (``rig.ports.opening_error``); every device is closed again, outputs safe, first.
+    A handshake that fails is a ``DeviceError`` naming the device and the port it was opened on, and for one that
+    went unanswered (``NoReplyError``) whether anything arrived meanwhile (``rig.ports.opening_error``); every device
+    is closed again, outputs safe, first.
     """
     if kind not in BACKENDS:
         raise ConfigError("--backend", f"expected one of {list(BACKENDS)}, got {kind!r}")
@@ -305,8 +306,8 @@ def open_backend(kind: str, cfg: RigConfig, document: dict[str, Any], faults: Se
             before = _bytes_read(device)
             try:
                 device.open()
-            except DeviceError as exc:
-                received = None if before is None else _bytes_read(device) - before
+            except DeviceError as exc:  # what arrived meanwhile tells of a device that did not answer: off, or another
+                received = _bytes_read(device) - before if before is not None and isinstance(exc, NoReplyError) else None
                 raise DeviceError(ports.opening_error(name, backend.ports.get(name), str(exc), received)) from None
     except BaseException:
         backend.close()

@@ -26,6 +26,11 @@ class DeviceError(RigError):
     """A device did not answer, answered garbage beyond recovery, or reported a fault."""
 
 
+class NoReplyError(DeviceError):
+    """A device did not answer a request of its handshake within the time it is given (off, or another port or device:
+    the bench's error line then says whether any bytes arrived meanwhile, ``rig.ports.opening_error``)."""
+
+
 class LogError(RigError):
     """A log file is missing, not an MCAP file, or lacks what a command needs."""
 

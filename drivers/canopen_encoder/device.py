@@ -42,7 +42,7 @@ from drivers import canload
 from drivers.canbus import link_counters
 from drivers.canopen_encoder import codec
 from drivers.device import ChannelSpec, DeviceHealth, DeviceSample, EventQueue, StreamingDevice, stale_limit_s
-from rig.errors import ConfigError, DeviceError
+from rig.errors import ConfigError, DeviceError, NoReplyError
 
 DEFAULT_RATE_HZ = 100.0
 HEARTBEAT_LOSS_PERIODS = 3  # heartbeats missed before the node counts as lost
@@ -187,7 +187,7 @@ class EncoderDevice(StreamingDevice):
         self.transport.send(request)
         reply = self._await(lambda e: isinstance(e, codec.SdoReply) and (e.index, e.subindex) == (index, subindex))
         if reply is None:
-            raise DeviceError(f"{self.name}: CANopen node {self.node_id} did not answer SDO 0x{index:04X}.{subindex} "
+            raise NoReplyError(f"{self.name}: CANopen node {self.node_id} did not answer SDO 0x{index:04X}.{subindex} "
                               f"within {self._timeout_s * 1000:g} ms (powered, node id, bus?)")
         if reply.abort:
             raise DeviceError(f"{self.name}: node {self.node_id} aborted SDO 0x{index:04X}.{subindex} with 0x{reply.abort:08X}")

@@ -23,7 +23,7 @@ from typing import Literal
 
 from drivers.ioboard import codec
 from drivers.transport import Transport
-from rig.errors import DeviceError
+from rig.errors import DeviceError, NoReplyError
 
 OPEN_TIMEOUT_S = 1.0  # handshake replies may take longer than a cycle's reply timeout (board boot, first exchange)
 HELLO_RETRY_S = 0.25  # open(): HELLO again this often until INFO (a board still in its bootloader swallowed it)
@@ -127,7 +127,7 @@ class IOBoard:
             sent.add(self._send(codec.Hello()))
             info = self._await(codec.Info, sent, min(HELLO_RETRY_S, left), count=False)  # a board still booting: no fault
         if not isinstance(info, codec.Info):
-            raise DeviceError(f"I/O board did not answer HELLO within boot_ms {self._settings.boot_ms:g} "
+            raise NoReplyError(f"I/O board did not answer HELLO within boot_ms {self._settings.boot_ms:g} "
                               f"(wrong port, or board not running protocol v{codec.PROTOCOL_VERSION}?)")
         if info.protocol_version != codec.PROTOCOL_VERSION:
             raise DeviceError(f"I/O board speaks protocol v{info.protocol_version}, rig speaks v{codec.PROTOCOL_VERSION}")

@@ -41,7 +41,7 @@ from typing import Any
 from drivers.device import Alarm, ChannelSpec, DeviceHealth, DeviceSample, EventQueue, link_write_losses, stale_limit_s
 from drivers.maestro import codec
 from drivers.transport import Transport
-from rig.errors import ConfigError, DeviceError
+from rig.errors import ConfigError, DeviceError, NoReplyError
 
 OPEN_TIMEOUT_S = 1.0  # the first reply may take longer than a cycle's reply timeout
 MAX_PULSE_US = codec.MAX_14BIT / codec.QUARTER_US_PER_US
@@ -194,7 +194,7 @@ class MaestroDevice:
             now = time.monotonic()
             if now >= deadline:
                 self._counters.timeouts += 1
-                raise DeviceError(f"{self.name}: Pololu Maestro did not answer Get Errors within {wait_s:g} s "
+                raise NoReplyError(f"{self.name}: Pololu Maestro did not answer Get Errors within {wait_s:g} s "
                                   f"(wrong port, or not in a serial mode that accepts commands?)")
             self._decoder.receive_data(self.transport.read(deadline - now))
             for event in self._decoder.events():

@@ -48,7 +48,7 @@ from drivers.mavlink_fc import codec
 from drivers.transport import Transport
 from plants.sensors import ImuParams
 from pymavlink.dialects.v20 import common as mavlink
-from rig.errors import ConfigError, DeviceError
+from rig.errors import ConfigError, DeviceError, NoReplyError
 
 HEARTBEAT_PERIOD_S = 1.0  # MAVLink heartbeat rate (1 Hz)
 HEARTBEAT_LOSS_S = 3.0  # FC silent this long = heartbeat lost (3 missed heartbeats)
@@ -193,7 +193,7 @@ class MavlinkFcDevice(StreamingDevice):
         timeout_s = self.settings.open_timeout_ms / 1000.0
         heard = self._counts["heartbeats"]
         if not self._exchange(lambda _: self._send(codec.gcs_heartbeat()), lambda: self._counts["heartbeats"] > heard, timeout_s):
-            raise DeviceError(f"{self.name}: no HEARTBEAT from MAVLink system {self._target[0]} component {self._target[1]} "
+            raise NoReplyError(f"{self.name}: no HEARTBEAT from MAVLink system {self._target[0]} component {self._target[1]} "
                               f"within {timeout_s:g} s (wrong port, baud or ids?)")
         for message_id, rate in ((codec.MSG_HIGHRES_IMU, self.settings.imu_rate_hz),
                                  (codec.MSG_ATTITUDE_QUATERNION, self.settings.attitude_rate_hz)):
@@ -211,7 +211,7 @@ class MavlinkFcDevice(StreamingDevice):
             return any(a.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL for a in self._acks)
 
         if not self._exchange(send, acked, timeout_s):
-            raise DeviceError(f"{self.name}: no COMMAND_ACK to SET_MESSAGE_INTERVAL({name}) within {timeout_s:g} s")
+            raise NoReplyError(f"{self.name}: no COMMAND_ACK to SET_MESSAGE_INTERVAL({name}) within {timeout_s:g} s")
         result = next(a.result for a in self._acks if a.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL)
         if result != mavlink.MAV_RESULT_ACCEPTED:
             reason = getattr(mavlink.enums["MAV_RESULT"].get(result), "name", result)

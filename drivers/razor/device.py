@@ -26,7 +26,7 @@ from drivers.device import (ChannelSpec, DeviceHealth, DeviceSample, EventQueue,
 from drivers.razor import codec, firmware, units
 from drivers.transport import Transport
 from plants.sensors import ImuParams
-from rig.errors import ConfigError, DeviceError
+from rig.errors import ConfigError, DeviceError, NoReplyError
 
 SYNCH_TOKEN = b"01"
 SYNCH_RETRY_S = 0.2  # the reference host resends #s every 200 ms
@@ -142,7 +142,7 @@ class RazorDevice(StreamingDevice):
                 if any(isinstance(e, codec.Synch) and e.token == SYNCH_TOKEN for e in self._decoder.events()):
                     self.transport.write(firmware.encode_command(firmware.SetStreaming(True)))
                     return
-        raise DeviceError(f"{self.name}: Razor IMU did not answer #s{SYNCH_TOKEN.decode()} within {OPEN_TIMEOUT_S:g} s (wrong port or firmware?)")
+        raise NoReplyError(f"{self.name}: Razor IMU did not answer #s{SYNCH_TOKEN.decode()} within {OPEN_TIMEOUT_S:g} s (wrong port or firmware?)")
 
     def poll(self) -> list[DeviceSample]:
         """The frames that arrived since the last poll, in SI."""

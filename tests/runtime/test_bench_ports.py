@@ -29,7 +29,7 @@ from drivers.sim_world import SimWorld
 from drivers.transport import SerialTransport
 from rig import config
 from rig.backends import open_backend
-from rig import outputs
+from rig import outputs, ports
 from rig.errors import ConfigError, DeviceError, OutputError
 from tests.conftest import ROOT, run_cli
 
@@ -200,6 +200,16 @@ def test_a_device_streaming_another_protocol_is_told_from_a_silent_one_by_what_a
     received = int(line[len(head):-len(tail)])
     assert received > 100  # the Razor streams ~50 frames a second; 0.3 s of it
     assert list(tmp_path.iterdir()) == []
+
+
+def test_the_arrived_part_is_said_of_an_unanswered_request_only() -> None:
+    """``opening_error``: with no count (a CAN link, or an error that is not ``NoReplyError`` — a device that replied
+    with a refusal has answered) the line is the device's own; 0 and N bytes are told apart."""
+    assert ports.opening_error("imu", "/dev/ttyUSB0", "imu: refused X") == "imu on /dev/ttyUSB0: refused X"
+    assert ports.opening_error("esc", None, "node 20 did not answer", None) == "esc: node 20 did not answer"
+    assert ports.opening_error("imu", "/dev/x", "no", 0).endswith("; nothing arrived from the port meanwhile (not powered, or another port?)")
+    assert ports.opening_error("imu", "/dev/x", "no", 12).endswith("; 12 bytes arrived meanwhile, none of them its reply "
+                                                                  "(another device, or the wrong baud?)")
 
 
 def test_two_devices_on_one_port_is_a_config_error_before_any_port_opens(tmp_path, capsys, pty) -> None:
