@@ -125,8 +125,18 @@ def test_a_device_that_dies_mid_run_stops_the_run_and_the_log_says_why(tmp_path)
     temp.mkdir()
     process, out = start(tmp_path, "emulated", env={**os.environ, "TMPDIR": str(temp)})
     wait_for_rows(out, 100, process)
-    os.kill(_child_running(process.pid, "drivers.emulator_process"), signal.SIGKILL)  # the "board" is unplugged for good
-    stdout, stderr = process.communicate(timeout=30)
+    # Each pty stays allocated (hung up) while this test holds its slave, so a test running beside this one cannot be
+    # given the same /dev/pts/N: the host's reopen through the dead emulator's symlink would reach that test's
+    # device (a "restarted" board) instead of finding the port gone.
+    held = [os.open(address, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK) for address in temp.glob("rig-emulated-*/*")
+            if address.is_symlink()]
+    assert held
+    try:
+        os.kill(_child_running(process.pid, "drivers.emulator_process"), signal.SIGKILL)  # the "board" is unplugged for good
+        stdout, stderr = process.communicate(timeout=30)
+    finally:
+        for fd in held:
+            os.close(fd)
     # The host sees the pty hang up on its next read or write: the link is lost (reopened in vain), the board goes stale.
     assert process.returncode == 1 and stderr == ""
     summary = json.loads(stdout)
