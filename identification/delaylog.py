@@ -127,9 +127,9 @@ def delay_record(log: Log) -> DelayRecord:
     experiment = "/experiment/delay"
     times = common_times_ns(log, [COMMANDS, SENSORS, experiment])
     t = times * 1e-9
-    if len(t) > 1 and not math.isclose(1.0 / float(np.median(np.diff(t))), record.rate_hz, rel_tol=0.01):
-        raise MetadataError(log.path, "run", "rate_hz", f"{record.rate_hz:g} Hz, but the log's cycles come at "
-                                                        f"{1.0 / float(np.median(np.diff(t))):.6g} Hz")
+    logged_hz = 1.0 / float(np.median(np.diff(t))) if len(t) > 1 else record.rate_hz
+    if not math.isclose(logged_hz, record.rate_hz, rel_tol=0.01):
+        raise MetadataError(log.path, "run", "rate_hz", f"{record.rate_hz:g} Hz, but the log's cycles come at {logged_hz:.6g} Hz")
     inside = (t >= window[0] - 1e-9) & (t < window[1] - 1e-9)
     if not inside.any():
         raise LogError(f"{log.path}: no logged cycle inside the excited window excited_s = [{window[0]:g}, {window[1]:g}] s "

@@ -1,6 +1,7 @@
 """The project's exception tree: every error a user can cause has one typed home."""
 
 import os
+import termios
 
 
 class RigError(Exception):
@@ -81,12 +82,13 @@ class OutputError(RigError):
 
 def os_reason(exc: BaseException) -> str:
     """What the operating system said under ``exc`` (``strerror`` of the first errno in its chain of causes — an
-    ``OSError``'s, or the ``(errno, text)`` of a ``termios.error``, which pyserial wraps), for a one-line message; libraries that wrap an ``OSError`` tend to repeat the path two or three times."""
+    ``OSError``'s, or the ``(errno, text)`` of a ``termios.error``, which pyserial wraps), for a one-line message;
+    libraries that wrap an ``OSError`` tend to repeat the path two or three times."""
     cause: BaseException | None = exc
     while cause is not None:
         if isinstance(code := getattr(cause, "errno", None), int):
             return os.strerror(code)
-        if len(cause.args) == 2 and isinstance(cause.args[0], int) and isinstance(cause.args[1], str):  # termios.error
+        if isinstance(cause, termios.error) and cause.args and isinstance(cause.args[0], int):  # (errno, text)
             return os.strerror(cause.args[0])
         cause = cause.__cause__ or cause.__context__
     return str(exc)

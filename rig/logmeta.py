@@ -88,9 +88,9 @@ def shown_table(log: Log, record: str, key: str, problems: list[str], *, of_tabl
     """For a display of the log (``rig info``, ``rig report``): the table at ``key`` of ``record``, ``{}`` if either is
     absent; with ``of_tables``, only its entries that are tables themselves (a device's counters). What is not a table
     is left out and its ``MetadataError`` line appended to ``problems``: one bad record must not hide the rest."""
-    if record not in log.metadata or not has(log, record, key):
-        return {}
     try:
+        if not has(log, record, key):
+            return {}
         found = dict(table(log, record, key))
     except MetadataError as exc:
         problems.append(str(exc))

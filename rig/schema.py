@@ -149,10 +149,6 @@ def _convert(tp: Any, value: Any, key: str, source: str | None, allow_inf: bool 
 
 def check(meta: typing.Mapping[str, Any], value: Any, key: str, source: str | None = None) -> None:
     """Refuse ``value`` (already converted) unless it meets the field constraints ``meta`` (``ConfigError`` naming ``key``)."""
-    _check(meta, value, key, source)
-
-
-def _check(meta: typing.Mapping[str, Any], value: Any, key: str, source: str | None) -> None:
     if value is None:
         return
     values = value if isinstance(value, (list, tuple)) and meta.get("each") else [value]
@@ -190,7 +186,7 @@ def _convert_dataclass(cls: Any, value: Any, key: str, source: str | None) -> An
                 raise ConfigError(sub, "missing required key", source)
             continue
         converted = _convert(hints[name], value[name], sub, source, f.metadata.get("finite", True) is False)
-        _check(f.metadata, converted, sub, source)
+        check(f.metadata, converted, sub, source)
         kwargs[name] = converted
     obj = cls(**kwargs)
     validate = getattr(obj, "validate", None)
