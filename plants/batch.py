@@ -96,9 +96,8 @@ class BatchSimulator:
     Compiled members step in a kernel specialized on the coefficients every
     member shares (``specialize``; ``plants.kernels.source``): ``shared`` lists
     them (indices in ``plants.trace.leaves`` order), and only the others are read per member.
-    ``threads`` share the kernel's blocks of members (results bit for bit those of one thread; 1 where the
-    kernel was built without OpenMP, and on the Python path). The threads of OpenMP wait for the next step
-    spinning a while: give a batch the cores no other busy process needs.
+    ``threads`` share the kernel's blocks of members (``plants/batch_pool.c``; results bit for bit those of one
+    thread; 1 on the Python path). Its workers wait for the next step spinning 0.2 ms, then sleep.
     """
 
     def __init__(
@@ -137,7 +136,7 @@ class BatchSimulator:
         self.shared = [int(k) for k in np.flatnonzero(same)] if specialize else None  # coefficients baked into the kernel
         self._kernel = kernels.kernel_for(
             self.plant, None if self.shared is None else {k: float(rows[0, k]) for k in self.shared})
-        self.threads = threads if self._kernel is not None and self._kernel.threaded else 1
+        self.threads = threads if self._kernel is not None else 1
         if self._kernel is not None:
             self._packed = self._kernel.pack(np.stack([self._kernel.params(p) for p in plants]))
             held = self._held

@@ -18,9 +18,9 @@ the scalar ``libm`` ones ``math`` calls, as NumPy's own ``tanh`` on the Python
 batch path differs from ``libm`` too) where libmvec exists, and its ``tanh`` is
 computed from libmvec's ``expm1`` (``TANH_FROM_EXPM1``: half the cost of libmvec's ``tanh``); ``scalar_trig()`` builds it with scalar ``libm``
 calls instead. The one-member ``rk4`` always calls scalar ``libm``. Blocks are
-independent, so with OpenMP (``-fopenmp``, libgomp; where the compiler lacks it
-the kernel is built without and runs one thread) a batch call shares them among
-``threads`` threads: the same operations on the same members, so the results are
+independent, so a batch call shares them among ``threads`` threads (``batch_pool.c``,
+POSIX threads: the caller takes blocks too and never waits for a worker that has
+not taken one): the same operations on the same members, so the results are
 bit for bit those of one thread.
 
 Why C through the system compiler rather than numba: no new dependency (a
@@ -52,7 +52,6 @@ from plants.base import VectorPlant
 from plants.trace import Sym, Tape, TraceError, leaves, symbolize
 
 _enabled = True
-_openmp = True  # cc builds with -fopenmp (cleared by the first build that needs -fopenmp-simd instead)
 _vector_trig = True  # batch blocks call glibc's vector sin/cos/expm1 (libmvec) where it exists; see scalar_trig()
 _loaded: dict[str, "Kernel"] = {}
 why_not: dict[str, str] = {}  # plant model → why it runs in Python
@@ -324,19 +323,15 @@ static inline void rk4_block(long m0, long members, double t, double h, long n, 
     for (int l = 0; l < W && m0 + l < members; l++)
         for (int j = 0; j < NX; j++) xout[(m0 + l) * NX + j] = x[j * W + l];
 }}
+{pool}
 /* The same RK4 for members rows of xin (members x NX) and u (member m's inputs at us + m * u_stride:
    NU for members x NU, 0 for one row for all) into xout, with pk from pack (one [NB][W] block per
-   W members); xout may be xin. */
+   W members); xout may be xin. Blocks are independent (each reads and writes its own rows only), so up to
+   `threads` threads share them (batch_pool.c), each taking the next one free. */
 static void rk4_rows(long members, double t, double h, long n, const double *xin, double *xout, const double *us,
                      long u_stride, const double *pk, int threads) {{
-    if (threads <= 1) {{  /* no parallel region at all: libgomp's costs ~1 us a call even when its if() is false */
-        for (long m0 = 0; m0 < members; m0 += W) rk4_block(m0, members, t, h, n, xin, xout, us, u_stride, pk);
-        return;
-    }}
-    /* blocks are independent (each reads and writes its own rows only), so any thread may take any block: each takes
-       the next one free, and a thread the host holds up takes fewer (a static split waits for its share) */
-    _Pragma("omp parallel for schedule(dynamic, 1) num_threads(threads)")
-    for (long m0 = 0; m0 < members; m0 += W) rk4_block(m0, members, t, h, n, xin, xout, us, u_stride, pk);
+    const pool_job job = {{members, (members + W - 1) / W, threads, n, u_stride, t, h, xin, xout, us, pk}};
+    pool_run(job);
 }}
 void rk4_batch(long members, double t, double h, long n, const double *xin, double *xout, const double *us, const double *pk) {{
     rk4_rows(members, t, h, n, xin, xout, us, NU, pk, 1);
@@ -352,11 +347,13 @@ void rk4_batch_args(const struct rk4_args *a, double t) {{
 
 class Rk4Args(ctypes.Structure):
     """The ``struct rk4_args`` of ``rk4_batch_args``: everything but ``t``, kept between calls (``threads``: how many
-    share the blocks; 1 unless the kernel is ``threaded``)."""
+    share the blocks)."""
 
     _fields_ = [("members", ctypes.c_long), ("h", ctypes.c_double), ("n", ctypes.c_long), ("xin", ctypes.c_void_p),
                 ("xout", ctypes.c_void_p), ("us", ctypes.c_void_p), ("u_stride", ctypes.c_long), ("pk", ctypes.c_void_p),
                 ("threads", ctypes.c_long)]
+#: the threads that share a batch call's blocks (``batch_pool.c``), part of every kernel's source
+POOL_SOURCE = (Path(__file__).with_name("batch_pool.c")).read_text()
 _DECLARE_SIMD = "".join(f"#pragma omp declare simd notinbranch\nextern double {fn}(double);\n" for fn in ("sin", "cos", "expm1"))
 #: the batch block's tanh with vector math: from libmvec's expm1, at half the cost of libmvec's tanh (AMD EPYC, glibc
 #: 2.36: the gimbal batch's kernel 13 % faster); a few ulp from libm's tanh for every z (expm1 keeps small z accurate)
@@ -403,7 +400,7 @@ def source(plant: VectorPlant, vector_trig: bool | None = None,
     held = {i: k for k, i in enumerate(hoisted)}
     code = _TEMPLATE.format(
         declare=_DECLARE_SIMD + TANH_FROM_EXPM1 if vec else "", nx=len(plant.states), nu=max(1, len(plant.inputs)), np_=max(1, n_params),
-        nb=max(1, len(used)), w=width, nh=max(1, len(hoisted)), body=_c_rhs(tape, dx, live),
+        nb=max(1, len(used)), w=width, nh=max(1, len(hoisted)), body=_c_rhs(tape, dx, live), pool=POOL_SOURCE,
         pre=_c_block(tape, [Sym(tape, i) for i in hoisted], inv, columns, vec, out="hv"),
         block=_c_block(tape, dx, rest, columns, vec, held))
     return code, n_params, used
@@ -444,26 +441,15 @@ def _isa() -> tuple[int, tuple[str, ...], bool]:
     return 2, (), False
 
 
-def _flags(vector_trig: bool, openmp: bool = True) -> list[str]:
-    """``-fopenmp`` (the ``omp simd`` loops, and the batch's blocks shared among threads: libgomp), or ``-fopenmp-simd``
-    where the compiler has no OpenMP runtime (one thread); ``-lmvec`` with ``vector_trig``."""
-    return [*_FLAGS, *_isa()[1], "-fopenmp" if openmp else "-fopenmp-simd", *(["-lmvec"] if vector_trig else [])]
+def _flags(vector_trig: bool) -> list[str]:
+    """``-fopenmp-simd`` (the ``omp simd`` loops; no OpenMP runtime), ``-pthread`` (``POOL_SOURCE``'s threads),
+    ``-lmvec`` with ``vector_trig``."""
+    return [*_FLAGS, *_isa()[1], "-fopenmp-simd", "-pthread", *(["-lmvec"] if vector_trig else [])]
 
 
-def _compile(code: str, vector_trig: bool) -> tuple[ctypes.CDLL, bool]:
-    """The loaded library of ``code`` and whether it can share a batch among threads (``OSError`` if neither builds).
-
-    Once an OpenMP build has failed where the one-thread build worked, later kernels go straight to the latter.
-    """
-    global _openmp
-    if _openmp:
-        try:
-            return ctypes.CDLL(str(_build(code, _flags(vector_trig)))), True
-        except OSError:
-            lib = ctypes.CDLL(str(_build(code, _flags(vector_trig, openmp=False))))
-            _openmp = False
-            return lib, False
-    return ctypes.CDLL(str(_build(code, _flags(vector_trig, openmp=False)))), False
+def _compile(code: str, vector_trig: bool) -> ctypes.CDLL:
+    """The loaded library of ``code`` (``OSError`` if it does not build)."""
+    return ctypes.CDLL(str(_build(code, _flags(vector_trig))))
 
 
 def _build(code: str, flags: list[str]) -> Path:
@@ -493,13 +479,13 @@ class Kernel:
     ``batch`` is the raw C entry ``rk4_batch(members, t, h, n, xin, xout, u, pk)``
     on addresses, for callers that keep their arrays' addresses; ``batch_args(address of
     an Rk4Args, t)`` the same with the arguments kept in a struct (``plants.batch``; ``u_stride``
-    0 reads one input row for every member; ``threads`` share its blocks where ``threaded``, built with OpenMP).
+    0 reads one input row for every member; ``threads`` share its blocks: ``POOL_SOURCE``).
     """
 
     def __init__(self, lib: ctypes.CDLL, n_states: int, n_inputs: int, n_params: int, used: list[int],
-                 width: int, vector_trig: bool, threaded: bool = False) -> None:
+                 width: int, vector_trig: bool) -> None:
         self.n_states, self.n_inputs, self.n_params = n_states, n_inputs, n_params
-        self.width, self.vector_trig, self.threaded = width, vector_trig, threaded
+        self.width, self.vector_trig = width, vector_trig
         self.used = list(used)  # coefficient indices the batch block reads from p (the others: literals or dead)
         self._used = np.array(used, dtype=np.intp)
         self._rhs = lib.rhs
@@ -582,16 +568,16 @@ def kernel_for(plant: object, shared: dict[int, float] | None = None) -> Kernel 
         first = code
         try:
             try:
-                lib, threaded = _compile(code, vector)
+                lib = _compile(code, vector)
             except OSError:
                 if not vector:
                     raise
                 vector = False  # no libmvec (or no vector sin for this target): scalar libm in the block too
                 code, n_params, used = source(plant, False, shared)
-                lib, threaded = _compile(code, False)
+                lib = _compile(code, False)
         except OSError as exc:
             why_not[plant.model] = f"no compiled kernel: {exc}"
             return None
-        kernel = Kernel(lib, len(plant.states), len(plant.inputs), max(1, n_params), used, _isa()[0], vector, threaded)
+        kernel = Kernel(lib, len(plant.states), len(plant.inputs), max(1, n_params), used, _isa()[0], vector)
         _loaded[code] = _loaded[first] = kernel
     return kernel

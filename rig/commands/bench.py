@@ -12,7 +12,8 @@
    one-message-at-a-time writer, the loop's CPU per message of each [µs],
    and the loop's CPU share and drops at 20 k messages/s;
 4. lockstep speed [× real time] of the helicopter sweep, the gimbal hold and a
-   gimbal batch of 256, against the pure-Python plant path; and where a lockstep
+   gimbal batch of 256, against the pure-Python plant path (the batch also on one
+   thread, and beside a CPU-bound process); and where a lockstep
    cycle of each goes (``rig.perf.cycle``: µs per part against the per-cycle
    budget of the issue's target speed);
 5. identification time of a 10-minute 1 kHz sweep log.
@@ -154,7 +155,7 @@ def run_all(duration: float, cpus: tuple[int, ...], fifo_priority: int, say: Cal
 
 def lockstep_figures(tmp: Path, duration: float) -> dict[str, float]:
     """× real time of the three lockstep figures, compiled plants and the pure-Python path; the compiled batch on
-    every CPU this process may use (``gimbal_batch_threads``) and on one."""
+    every CPU this process may use (``gimbal_batch_threads``), on one, and on every CPU beside a busy process."""
     settle = 15.0 * duration
     threads = lockstep.batch_threads()
     figures = {}
@@ -167,6 +168,8 @@ def lockstep_figures(tmp: Path, duration: float) -> dict[str, float]:
     figures["gimbal_batch_threads"] = threads
     figures["gimbal_batch_1thread_x_realtime"] = (figures["gimbal_batch_x_realtime"] if threads == 1
                                                   else lockstep.gimbal_batch(BATCH, duration / 10))
+    with lockstep.busy_neighbour():
+        figures["gimbal_batch_busy_x_realtime"] = lockstep.gimbal_batch(BATCH, duration / 10, threads=threads)
     figures["helicopter_plant_compiled"] = lockstep.steps_compiled(lockstep.HELICOPTER)
     figures["gimbal_plant_compiled"] = lockstep.steps_compiled(loops.GIMBAL)
     return figures
@@ -226,7 +229,8 @@ ROWS = [
     ("lockstep helicopter sweep 100 Hz", "{lockstep.helicopter_x_realtime:9.1f}× real time   {helicopter_baseline} {lockstep.helicopter_baseline_x_realtime:9.1f}×"),
     ("lockstep gimbal hold 1 kHz", "{lockstep.gimbal_x_realtime:9.1f}× real time   {gimbal_baseline} {lockstep.gimbal_baseline_x_realtime:9.1f}×"),
     (f"lockstep gimbal batch of {BATCH}", "{lockstep.gimbal_batch_x_realtime:9.0f}× member-s/s on {lockstep.gimbal_batch_threads} threads"
-                                          " (one thread {lockstep.gimbal_batch_1thread_x_realtime:.0f}×)"
+                                          " (one thread {lockstep.gimbal_batch_1thread_x_realtime:.0f}×;"
+                                          " beside a busy process {lockstep.gimbal_batch_busy_x_realtime:.0f}×)"
                                           "   pure-Python plants {lockstep.gimbal_batch_baseline_x_realtime:9.0f}×"),
     ("identification of a {identify.log_s:.0f}-s 1 kHz sweep log", "{identify.seconds:.2f} s"),
 ]

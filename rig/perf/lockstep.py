@@ -8,8 +8,12 @@ member-seconds per wall second).
 
 from __future__ import annotations
 
+import contextlib
 import os
+import subprocess
+import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -67,6 +71,22 @@ def gimbal_batch(n: int, seconds: float, rig: Path = GIMBAL, threads: int = 1) -
 def batch_threads() -> int:
     """The threads a batch gets here: one per CPU this process may run on."""
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+@contextlib.contextmanager
+def busy_neighbour() -> Iterator[None]:
+    """Within the block, one CPU-bound process runs beside this one (a shared machine's other work).
+
+    It shows what a batch on every CPU does when one of them is busy: a worker the host holds up must not hold up
+    every step (``plants/batch_pool.c``).
+    """
+    hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        time.sleep(0.2)  # past its start-up
+        yield
+    finally:
+        hog.kill()
+        hog.wait()
 
 
 def steps_compiled(rig: Path) -> bool:

@@ -141,7 +141,7 @@ def test_the_batch_blocks_tanh_from_expm1_is_within_a_few_ulp_of_libm():
         "void many(long n, const double *z, double *out) {\n"
         "    _Pragma(\"omp simd\") for (long i = 0; i < n; i++) out[i] = tanh_expm1(z[i]);\n}\n")
     try:
-        lib = ctypes.CDLL(str(kernels._build(code, kernels._flags(True, openmp=False))))
+        lib = ctypes.CDLL(str(kernels._build(code, kernels._flags(True))))
     except OSError as exc:
         pytest.skip(f"no libmvec to link: {exc}")
     rng = np.random.default_rng(1)
@@ -224,7 +224,7 @@ def test_a_batch_shared_among_threads_gives_one_threads_results_bit_for_bit():
     runs = {}
     for threads in (1, 2, 3):
         sim = BatchSimulator(plants, 1e-3, threads=threads)
-        assert sim.threads == (threads if sim._kernel.threaded else 1)
+        assert sim.threads == threads
         sim.x = np.tile(x0, (13, 1)) + np.linspace(0.0, 0.1, 13)[:, None]
         for k in range(300):
             sim.set_input(u0 * (1 + 0.05 * np.sin(k / 15 + np.arange(13)[:, None])))  # (N, m): every member its own
@@ -275,35 +275,3 @@ def test_kernel_library_is_cached_by_source_and_flags(tmp_path, monkeypatch):
     a = kernels._build(code, kernels._flags(False))
     assert kernels._build(code, kernels._flags(False)) == a
     assert kernels._build(code, [*kernels._flags(False), "-g0"]) != a
-
-
-def test_a_compiler_without_openmp_still_builds_the_kernel_for_one_thread(tmp_path, monkeypatch):
-    """A ``cc`` that refuses ``-fopenmp`` (no OpenMP runtime): the kernel is built with ``-fopenmp-simd`` instead,
-    runs a batch asked for two threads on one, and gives the threaded kernel's results."""
-    wrapper = tmp_path / "cc-no-openmp"
-    wrapper.write_text('#!/bin/sh\nfor a in "$@"; do [ "$a" = "-fopenmp" ] && { echo "no OpenMP here" >&2; exit 1; }; done\n'
-                       'exec cc "$@"\n')
-    wrapper.chmod(0o755)
-    plants = _plants("gimbal-quad.toml", 5)
-    x0, u0 = plants[0].operating_point()
-
-    def run() -> tuple[BatchSimulator, np.ndarray]:
-        kernels._loaded.clear()
-        sim = BatchSimulator(plants, 1e-3, threads=2)
-        sim.x = np.tile(x0 + 0.05, (5, 1))
-        return sim, _drive(sim, u0, 200, 1e-3)
-
-    threaded, expected = run()
-    if not threaded._kernel.threaded:
-        pytest.skip("this machine's cc has no OpenMP runtime: every kernel already takes the path tested here")
-    assert threaded.threads == 2
-    monkeypatch.setenv("CC", str(wrapper))
-    monkeypatch.setenv("RIG_KERNEL_CACHE", str(tmp_path / "cache"))
-    monkeypatch.setattr(kernels, "_openmp", True)
-    try:
-        single, got = run()
-        assert kernels._openmp is False  # found once: the next kernel does not try -fopenmp again
-    finally:
-        kernels._loaded.clear()
-    assert single._kernel is not None and not single._kernel.threaded and single.threads == 1
-    assert np.array_equal(got, expected)

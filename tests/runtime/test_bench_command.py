@@ -21,7 +21,8 @@ NUMBERS = [
     "logger.loop_us_per_msg", "logger.baseline_loop_us_per_msg",
     "lockstep.helicopter_x_realtime", "lockstep.gimbal_x_realtime", "lockstep.gimbal_batch_x_realtime",
     "lockstep.helicopter_baseline_x_realtime", "lockstep.gimbal_baseline_x_realtime",
-    "lockstep.gimbal_batch_baseline_x_realtime", "lockstep.gimbal_batch_1thread_x_realtime", "identify.seconds",
+    "lockstep.gimbal_batch_baseline_x_realtime", "lockstep.gimbal_batch_1thread_x_realtime",
+    "lockstep.gimbal_batch_busy_x_realtime", "identify.seconds",
 ]
 
 

@@ -1,0 +1,99 @@
+"""The threads that share a batch call's blocks (``plants/batch_pool.c``): correct with concurrent callers and after a
+fork, as many workers as asked for, asleep when idle.
+
+Results are compared bit for bit with one thread's: every block is the same
+operations on the same members, whoever computes it.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+
+from plants.batch import BatchSimulator
+from tests.plants.test_kernels import _plants
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _run(plants: list, threads: int, steps: int = 300) -> np.ndarray:
+    x0, u0 = plants[0].operating_point()
+    sim = BatchSimulator(plants, 1e-3, threads=threads)
+    sim.x = np.tile(x0, (len(plants), 1)) + np.linspace(0.0, 0.1, len(plants))[:, None]
+    for k in range(steps):
+        sim.set_input(u0 * (1 + 0.05 * np.sin(k / 15 + np.arange(len(plants))[:, None])))
+        sim.advance_to((k + 1) * 1e-3)
+    return sim.x.copy()
+
+
+def test_two_python_threads_stepping_batches_of_one_kernel_at_once_each_get_one_threads_results():
+    """ctypes lets go of the GIL during a call, so both callers are in the same library's pool at once: one uses the
+    workers, the other steps its batch alone (``caller_lock``); neither sees the other's blocks."""
+    plants = _plants("gimbal-quad.toml", 40)
+    expected = _run(plants, 1)
+    results: dict[int, np.ndarray] = {}
+    start = threading.Barrier(2)
+
+    def caller(i: int) -> None:
+        start.wait()
+        results[i] = _run(plants, 2, steps=600)
+
+    callers = [threading.Thread(target=caller, args=(i,)) for i in range(2)]
+    for t in callers:
+        t.start()
+    for t in callers:
+        t.join()
+    longer = _run(plants, 1, steps=600)
+    assert not np.array_equal(longer, expected)  # the 600-step state is not the 300-step one
+    assert np.array_equal(results[0], longer) and np.array_equal(results[1], longer)
+
+
+_CHILD = """
+import json, os, sys, time
+import numpy as np
+sys.path.insert(0, {root!r})
+from tests.plants.test_batch_pool import _run
+from tests.plants.test_kernels import _plants
+
+def tasks():
+    return len(os.listdir("/proc/self/task"))
+
+plants = _plants("gimbal-quad.toml", 40)
+single = _run(plants, 1)
+before = tasks()
+threaded = _run(plants, 3)
+grown = tasks() - before
+cpu0, wall0 = time.process_time(), time.perf_counter()
+time.sleep(0.3)
+idle_cpu = (time.process_time() - cpu0) / (time.perf_counter() - wall0)
+read, write = os.pipe()
+pid = os.fork()
+if pid == 0:
+    alone = tasks()
+    again = _run(plants, 2)
+    os.write(write, json.dumps({{"alone": alone, "after": tasks(), "same": bool(np.array_equal(again, single))}}).encode())
+    os._exit(0)
+os.waitpid(pid, 0)
+child = json.loads(os.read(read, 1000))
+print(json.dumps({{"grown": grown, "same": bool(np.array_equal(threaded, single)), "idle_cpu": idle_cpu, "child": child}}))
+"""
+
+
+def test_workers_are_started_as_asked_sleep_when_idle_and_a_forked_child_makes_its_own():
+    """In a fresh interpreter: three threads start two workers; 0.3 s after the batch the process uses almost no CPU
+    (the workers spin 0.2 ms, then sleep: spinning on would be 200 % of a core); a child forked afterwards has none of
+    its parent's workers, starts its own (``pthread_atfork``), and gets one thread's results."""
+    out = subprocess.run([sys.executable, "-c", _CHILD.format(root=str(ROOT))], capture_output=True, text=True,
+                         timeout=120, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    got = json.loads(out.stdout.splitlines()[-1])
+    assert got["grown"] == 2
+    assert got["same"]
+    assert got["idle_cpu"] < 0.1
+    assert got["child"]["same"]
+    assert got["child"]["after"] - got["child"]["alone"] == 1  # threads=2: one worker of its own
