@@ -77,6 +77,12 @@ class HeldInput:
             self.full[...] = u
             self.rowwise = False
 
+    def next_change(self, default: int) -> int:
+        """The step at which the next held command takes effect (``default`` if none is pending)."""
+        if self._single:
+            return self._pending[0][0] if self._pending else default
+        return min((pending[0][0] for _, _, pending in self._groups if pending), default=default)
+
     def at(self, step: int) -> bool:
         """Apply every command due by ``step``; returns ``rowwise``."""
         if self._single:
@@ -152,7 +158,7 @@ class BatchSimulator:
     def _struct(self) -> kernels.Rk4Args:
         us, stride = self._u_modes[self._rowwise]
         return kernels.Rk4Args(self.n, self.step_s / self.substeps, self.substeps, None, None, us, stride,
-                               self._packed.ctypes.data, self.threads)
+                               self._packed.ctypes.data, self.threads, self.step_s)
 
     def _wire(self, j: int) -> None:
         """Point the structs at buffer ``j`` (new or replaced): into it from the other one, in it, and from it into the other."""
@@ -197,7 +203,8 @@ class BatchSimulator:
         return [a, a.ctypes.data]  # ndarray.ctypes costs ~1 µs: asked once per buffer
 
     def _advance_compiled(self, target: int) -> None:
-        """The C steps, from ``self.x`` into the other of two buffers, which becomes ``self.x``.
+        """The C steps, from ``self.x`` into the other of two buffers, which becomes ``self.x``: one call for the
+        steps between two changes of the held input (each thread steps its blocks through all of them).
 
         As on the Python path, ``self.x`` is a new array after an advance as far
         as any holder of the old one can tell: a buffer that something besides
@@ -217,13 +224,14 @@ class BatchSimulator:
             scratch = self._args[4]
             scratch.xin, scratch.xout = x.ctypes.data, buffers[j][1]
             at = self._args_at[4]
-        call, held, step_s, steps, inplace = self._kernel.batch_args, self._held, self.step_s, self._steps, self._args_at[2 + j]
+        call, held, steps, inplace = self._kernel.batch_args, self._held, self._steps, self._args_at[2 + j]
         while steps < target:
             if held.at(steps) is not self._rowwise:
                 self._use_rows(held.rowwise)
-            call(at, steps * step_s)
+            span = min(target, held.next_change(target)) - steps  # the steps until a command takes effect: one call
+            call(at, steps, span)
             at = inplace  # further steps in place
-            steps += 1
+            steps += span
         self._steps = steps
         self.x = buffers[j][0]
 

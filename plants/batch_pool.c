@@ -26,9 +26,10 @@
 #define CPU_RELAX() ((void)0)
 #endif
 
-/* one call: the arguments of rk4_block for blocks 0 .. blocks - 1, and how many threads may take them */
-typedef struct { long members, blocks, threads, n, u_stride; double t, h; const double *xin; double *xout; const double *us;
-                 const double *pk; } pool_job;
+/* one call: `steps` steps of blocks 0 .. blocks - 1 from step k0 (the first at time t, step k at k * step_s), each
+   rk4_block's n RK4 steps of h, and how many threads may take the blocks */
+typedef struct { long members, blocks, threads, n, u_stride, k0, steps; double t, step_s, h; const double *xin; double *xout;
+                 const double *us; const double *pk; } pool_job;
 
 static pool_job jobs[2];                 /* generation g's call is jobs[g & 1]: a late worker reads the older one */
 static _Atomic unsigned long ticket;     /* generation << 32 | the next block not taken */
@@ -47,8 +48,11 @@ static int fork_handler;
 #define STALL_NS 10000L  /* a wait shorter than this is no stall, whatever the call's own work [ns] */
 static long backoff = BACKOFF_MIN, solo_calls, good_calls;  /* changed by the caller holding caller_lock */
 
+/* every step of one block: the block's rows of xout after the first step, in place */
 static void run_job_block(const pool_job *job, long block) {
-    rk4_block(block * W, job->members, job->t, job->h, job->n, job->xin, job->xout, job->us, job->u_stride, job->pk);
+    for (long s = 0; s < job->steps; s++)
+        rk4_block(block * W, job->members, s ? (double)(job->k0 + s) * job->step_s : job->t, job->h, job->n,
+                  s ? job->xout : job->xin, job->xout, job->us, job->u_stride, job->pk);
 }
 
 /* block `i` of generation `gen` if it is still that generation's call and a block is left, else -1 */

@@ -298,7 +298,7 @@ static inline void fb(const double t, const double *restrict x, const double *re
                       const double *restrict hv, double *restrict dx) {{
 {block}
 }}
-/* The RK4 of the W members from m0 of rk4_rows (below). A short last block repeats its first member. */
+/* The RK4 of the W members from m0 (pool_job, below). A short last block repeats its first member. */
 static inline void rk4_block(long m0, long members, double t, double h, long n, const double *xin, double *xout,
                              const double *us, long u_stride, const double *pk) {{
     double x[NX * W], u[NU * W], hv[NH * W], k1[NX * W], k2[NX * W], k3[NX * W], k4[NX * W], y[NX * W];
@@ -324,34 +324,34 @@ static inline void rk4_block(long m0, long members, double t, double h, long n, 
         for (int j = 0; j < NX; j++) xout[(m0 + l) * NX + j] = x[j * W + l];
 }}
 {pool}
-/* The same RK4 for members rows of xin (members x NX) and u (member m's inputs at us + m * u_stride:
-   NU for members x NU, 0 for one row for all) into xout, with pk from pack (one [NB][W] block per
-   W members); xout may be xin. Blocks are independent (each reads and writes its own rows only), so up to
-   `threads` threads share them (batch_pool.c), each taking the next one free. */
-static void rk4_rows(long members, double t, double h, long n, const double *xin, double *xout, const double *us,
-                     long u_stride, const double *pk, int threads) {{
-    const pool_job job = {{members, (members + W - 1) / W, threads, n, u_stride, t, h, xin, xout, us, pk}};
+/* Every block of a call, over up to `threads` threads (batch_pool.c). Blocks are independent (each reads and
+   writes its own rows only), so any thread may take any block. */
+void rk4_batch(long members, double t, double h, long n, const double *xin, double *xout, const double *us, const double *pk) {{
+    const pool_job job = {{members, (members + W - 1) / W, 1, n, NU, 0, 1, t, 0.0, h, xin, xout, us, pk}};
     pool_run(job);
 }}
-void rk4_batch(long members, double t, double h, long n, const double *xin, double *xout, const double *us, const double *pk) {{
-    rk4_rows(members, t, h, n, xin, xout, us, NU, pk, 1);
-}}
-/* rk4_rows with its arguments but t in one struct (a ctypes call costs ~0.15 us an argument) */
+/* `steps` steps of the batch from step k0, in one call: step k starts at k * step_s (as plants.batch computes it) and
+   is n RK4 steps of h, all with the held input. Members rows of xin (members x NX) and u (member m's inputs at
+   us + m * u_stride: NU for members x NU, 0 for one row for all) into xout, with pk from pack (one [NB][W] block per
+   W members); xout may be xin. The arguments but k0 and steps are in one struct (a ctypes call costs ~0.15 us an
+   argument). */
 struct rk4_args {{ long members; double h; long n; const double *xin; double *xout; const double *us; long u_stride; const double *pk;
-                   long threads; }};
-void rk4_batch_args(const struct rk4_args *a, double t) {{
-    rk4_rows(a->members, t, a->h, a->n, a->xin, a->xout, a->us, a->u_stride, a->pk, (int)a->threads);
+                   long threads; double step_s; }};
+void rk4_batch_args(const struct rk4_args *a, long k0, long steps) {{
+    const pool_job job = {{a->members, (a->members + W - 1) / W, a->threads, a->n, a->u_stride, k0, steps,
+                          (double)k0 * a->step_s, a->step_s, a->h, a->xin, a->xout, a->us, a->pk}};
+    pool_run(job);
 }}
 """
 
 
 class Rk4Args(ctypes.Structure):
-    """The ``struct rk4_args`` of ``rk4_batch_args``: everything but ``t``, kept between calls (``threads``: how many
-    share the blocks)."""
+    """The ``struct rk4_args`` of ``rk4_batch_args``: everything but the first step and the step count, kept between
+    calls (``threads``: how many share the blocks; ``step_s``: a step [s], ``n`` RK4 steps of ``h`` [s])."""
 
     _fields_ = [("members", ctypes.c_long), ("h", ctypes.c_double), ("n", ctypes.c_long), ("xin", ctypes.c_void_p),
                 ("xout", ctypes.c_void_p), ("us", ctypes.c_void_p), ("u_stride", ctypes.c_long), ("pk", ctypes.c_void_p),
-                ("threads", ctypes.c_long)]
+                ("threads", ctypes.c_long), ("step_s", ctypes.c_double)]
 #: the threads that share a batch call's blocks (``batch_pool.c``), part of every kernel's source
 POOL_SOURCE = (Path(__file__).with_name("batch_pool.c")).read_text()
 _DECLARE_SIMD = "".join(f"#pragma omp declare simd notinbranch\nextern double {fn}(double);\n" for fn in ("sin", "cos", "expm1"))
@@ -478,7 +478,8 @@ class Kernel:
 
     ``batch`` is the raw C entry ``rk4_batch(members, t, h, n, xin, xout, u, pk)``
     on addresses, for callers that keep their arrays' addresses; ``batch_args(address of
-    an Rk4Args, t)`` the same with the arguments kept in a struct (``plants.batch``; ``u_stride``
+    an Rk4Args, k0, steps)`` runs ``steps`` such steps from step ``k0`` (step ``k`` from ``k · step_s``) in one call,
+    with the arguments kept in a struct (``plants.batch``; ``u_stride``
     0 reads one input row for every member; ``threads`` share its blocks: ``POOL_SOURCE``).
     """
 
@@ -494,8 +495,8 @@ class Kernel:
         self._rk4.argtypes = [_D, _D, _L, _P, _P, _P]
         self.batch = lib.rk4_batch
         self.batch.argtypes = [_L, _D, _D, _L, _P, _P, _P, _P]
-        self.batch_args = lib.rk4_batch_args  # (ctypes.addressof(Rk4Args), t)
-        self.batch_args.argtypes = [_P, _D]
+        self.batch_args = lib.rk4_batch_args  # (ctypes.addressof(Rk4Args), k0, steps)
+        self.batch_args.argtypes = [_P, _L, _L]
         self._held: list[tuple[np.ndarray, int] | None] = [None, None]  # (array, address) of the last u and p
 
     def params(self, plant: VectorPlant) -> np.ndarray:

@@ -13,7 +13,7 @@
    and the loop's CPU share and drops at 20 k messages/s;
 4. lockstep speed [× real time] of the helicopter sweep, the gimbal hold and a
    gimbal batch of 256, against the pure-Python plant path (the batch also on one
-   thread, and beside a CPU-bound process); and where a lockstep
+   thread, beside a CPU-bound process, and open loop); and where a lockstep
    cycle of each goes (``rig.perf.cycle``: µs per part against the per-cycle
    budget of the issue's target speed);
 5. identification time of a 10-minute 1 kHz sweep log.
@@ -44,6 +44,7 @@ from experiments.sweep import SweepExperiment
 from rig.perf import cycle, identify, lockstep, logger, loops
 
 BATCH = 256
+BATCH_SHARE = 2.0  # a compiled batch runs duration / BATCH_SHARE simulated seconds (5 000 steps at the default: ~0.15 s)
 SAME_PATH = "again (no kernel: exact-ZOH plant; same code)"  # the baseline label of a plant with nothing to compile
 LOGGER_RATE = 20_000.0  # messages/s of the paced logger run (the issue's "zero drops at 20 k/s")
 FIFO_PRIORITY = 80
@@ -155,7 +156,8 @@ def run_all(duration: float, cpus: tuple[int, ...], fifo_priority: int, say: Cal
 
 def lockstep_figures(tmp: Path, duration: float) -> dict[str, float]:
     """× real time of the three lockstep figures, compiled plants and the pure-Python path; the compiled batch on
-    every CPU this process may use (``gimbal_batch_threads``), on one, and on every CPU beside a busy process."""
+    every CPU this process may use (``gimbal_batch_threads``), on one, on every CPU beside a busy process, and open
+    loop (one advance over the span)."""
     settle = 15.0 * duration
     threads = lockstep.batch_threads()
     figures = {}
@@ -163,13 +165,15 @@ def lockstep_figures(tmp: Path, duration: float) -> dict[str, float]:
         with context():
             figures[f"helicopter{suffix}_x_realtime"] = lockstep.sweep(tmp / f"sweep{suffix}.mcap", settle).speed_x
             figures[f"gimbal{suffix}_x_realtime"] = lockstep.gimbal_hold(tmp / f"hold{suffix}.mcap", duration / (5 if suffix else 1)).speed_x
-            figures[f"gimbal_batch{suffix}_x_realtime"] = lockstep.gimbal_batch(BATCH, duration / (100 if suffix else 10),
+            figures[f"gimbal_batch{suffix}_x_realtime"] = lockstep.gimbal_batch(BATCH, duration / (100 if suffix else BATCH_SHARE),
                                                                                threads=1 if suffix else threads)
     figures["gimbal_batch_threads"] = threads
     figures["gimbal_batch_1thread_x_realtime"] = (figures["gimbal_batch_x_realtime"] if threads == 1
-                                                  else lockstep.gimbal_batch(BATCH, duration / 10))
+                                                  else lockstep.gimbal_batch(BATCH, duration / BATCH_SHARE))
+    figures["gimbal_batch_open_loop_x_realtime"] = lockstep.gimbal_batch(BATCH, duration / BATCH_SHARE, threads=threads,
+                                                                     open_loop=True)
     with lockstep.busy_neighbour():
-        figures["gimbal_batch_busy_x_realtime"] = lockstep.gimbal_batch(BATCH, duration / 10, threads=threads)
+        figures["gimbal_batch_busy_x_realtime"] = lockstep.gimbal_batch(BATCH, duration / BATCH_SHARE, threads=threads)
     figures["helicopter_plant_compiled"] = lockstep.steps_compiled(lockstep.HELICOPTER)
     figures["gimbal_plant_compiled"] = lockstep.steps_compiled(loops.GIMBAL)
     return figures
@@ -230,7 +234,8 @@ ROWS = [
     ("lockstep gimbal hold 1 kHz", "{lockstep.gimbal_x_realtime:9.1f}× real time   {gimbal_baseline} {lockstep.gimbal_baseline_x_realtime:9.1f}×"),
     (f"lockstep gimbal batch of {BATCH}", "{lockstep.gimbal_batch_x_realtime:9.0f}× member-s/s on {lockstep.gimbal_batch_threads} threads"
                                           " (one thread {lockstep.gimbal_batch_1thread_x_realtime:.0f}×;"
-                                          " beside a busy process {lockstep.gimbal_batch_busy_x_realtime:.0f}×)"
+                                          " beside a busy process {lockstep.gimbal_batch_busy_x_realtime:.0f}×;"
+                                          " open loop, one advance {lockstep.gimbal_batch_open_loop_x_realtime:.0f}×)"
                                           "   pure-Python plants {lockstep.gimbal_batch_baseline_x_realtime:9.0f}×"),
     ("identification of a {identify.log_s:.0f}-s 1 kHz sweep log", "{identify.seconds:.2f} s"),
 ]

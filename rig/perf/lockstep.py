@@ -49,9 +49,13 @@ def gimbal_hold(out: Path, seconds: float) -> session.RunSummary:
     return hold("lockstep", 1000.0, seconds, out)
 
 
-def gimbal_batch(n: int, seconds: float, rig: Path = GIMBAL, threads: int = 1) -> float:
+def gimbal_batch(n: int, seconds: float, rig: Path = GIMBAL, threads: int = 1, open_loop: bool = False) -> float:
     """Member-seconds per wall second of ``n`` gimbals (vehicle mass ±10 %) stepped at 1 kHz from hover,
-    the compiled kernel's blocks shared by ``threads`` threads."""
+    the compiled kernel's blocks shared by ``threads`` threads.
+
+    Each 1-ms step sets the input, advances and reads the outputs, as a controller in the loop would; with
+    ``open_loop``, one ``advance_to`` covers the whole span (a Monte Carlo run of a planned input: one C call).
+    """
     base = registry.build(config.load(rig)[0].plant)
     key = "vehicle_mass_kg"
     plants = [registry.build(config.load(rig, [f"plant.{key}={getattr(base.params, key) * m}"])[0].plant)
@@ -61,6 +65,11 @@ def gimbal_batch(n: int, seconds: float, rig: Path = GIMBAL, threads: int = 1) -
     sim.x[:] = x0
     steps = max(1, int(seconds / BATCH_STEP_S))
     t0 = time.perf_counter()
+    if open_loop:
+        sim.set_input(u0)
+        sim.advance_to(steps * BATCH_STEP_S)
+        sim.output()
+        return n * steps * BATCH_STEP_S / (time.perf_counter() - t0)
     for k in range(steps):
         sim.set_input(u0)
         sim.advance_to((k + 1) * BATCH_STEP_S)

@@ -1,5 +1,5 @@
 """The threads that share a batch call's blocks (``plants/batch_pool.c``): correct with concurrent callers and after a
-fork, as many workers as asked for, asleep when idle.
+fork, as many workers as asked for, asleep when idle; one call for the steps between two input changes.
 
 Results are compared bit for bit with one thread's: every block is the same
 operations on the same members, whoever computes it.
@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from plants.batch import BatchSimulator
-from tests.plants.test_kernels import _plants
+from tests.plants.test_kernels import DISTURBED, _plants
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -58,7 +58,7 @@ import json, os, sys, time
 import numpy as np
 sys.path.insert(0, {root!r})
 from tests.plants.test_batch_pool import _run
-from tests.plants.test_kernels import _plants
+from tests.plants.test_kernels import DISTURBED, _plants
 
 def tasks():
     return len(os.listdir("/proc/self/task"))
@@ -97,3 +97,27 @@ def test_workers_are_started_as_asked_sleep_when_idle_and_a_forked_child_makes_i
     assert got["idle_cpu"] < 0.1
     assert got["child"]["same"]
     assert got["child"]["after"] - got["child"]["alone"] == 1  # threads=2: one worker of its own
+
+
+
+def test_one_advance_over_many_steps_is_the_step_by_step_run_bit_for_bit():
+    """A disturbed gimbal batch (its torque and gust terms depend on t) with a 2.5-ms input delay and 40 commands
+    given up front for every 50 ms: a long advance is split where each takes effect and runs each stretch in one C
+    call. Advancing 1 ms at a time, 370 ms at a time or 2 s at once, on one thread or three, gives the same states
+    bit for bit."""
+    plants = _plants("gimbal-quad.toml", 13, DISTURBED["torque and gust"])
+    x0, u0 = plants[0].operating_point()
+
+    def run(chunk_steps: int, threads: int) -> np.ndarray:
+        sim = BatchSimulator(plants, 1e-3, delay_s=2.5e-3, threads=threads)
+        sim.x = np.tile(x0, (13, 1)) + np.linspace(0.0, 0.1, 13)[:, None]
+        for k in range(40):
+            sim.set_input(u0 * (1 + 0.05 * np.sin(k / 3 + np.arange(13)[:, None])), t=k * 0.05)
+        for step in range(chunk_steps, 2000 + chunk_steps, chunk_steps):
+            sim.advance_to(min(step, 2000) * 1e-3)
+        return sim.x.copy()
+
+    stepwise = run(1, 1)
+    assert np.isfinite(stepwise).all() and len(np.unique(stepwise[:, 3])) == 13
+    for chunk_steps, threads in ((1, 3), (370, 1), (370, 3), (2000, 1), (2000, 3)):
+        assert np.array_equal(run(chunk_steps, threads), stepwise), (chunk_steps, threads)

@@ -22,7 +22,7 @@ NUMBERS = [
     "lockstep.helicopter_x_realtime", "lockstep.gimbal_x_realtime", "lockstep.gimbal_batch_x_realtime",
     "lockstep.helicopter_baseline_x_realtime", "lockstep.gimbal_baseline_x_realtime",
     "lockstep.gimbal_batch_baseline_x_realtime", "lockstep.gimbal_batch_1thread_x_realtime",
-    "lockstep.gimbal_batch_busy_x_realtime", "identify.seconds",
+    "lockstep.gimbal_batch_busy_x_realtime", "lockstep.gimbal_batch_open_loop_x_realtime", "identify.seconds",
 ]
 
 
