@@ -23,6 +23,9 @@ from plants.simulate import default_substeps, rk4_step
 from plants.trace import leaves
 
 
+CALL_WORK = 1_000_000  # member RK4 steps of one kernel call at most (~0.1 s on one core): Python checks for Ctrl-C between calls
+
+
 class HeldInput:
     """The batch's held input ``(N, m)`` with a transport delay per input, on its step grid; one command row kept as a row.
 
@@ -143,6 +146,7 @@ class BatchSimulator:
         self._kernel = kernels.kernel_for(
             self.plant, None if self.shared is None else {k: float(rows[0, k]) for k in self.shared})
         self.threads = threads if self._kernel is not None else 1
+        self._call_steps = max(1, CALL_WORK // (self.n * self.substeps))  # steps of one kernel call at most
         if self._kernel is not None:
             self._packed = self._kernel.pack(np.stack([self._kernel.params(p) for p in plants]))
             held = self._held
@@ -228,7 +232,8 @@ class BatchSimulator:
         while steps < target:
             if held.at(steps) is not self._rowwise:
                 self._use_rows(held.rowwise)
-            span = min(target, held.next_change(target)) - steps  # the steps until a command takes effect: one call
+            # the steps until a command takes effect, in calls of at most CALL_WORK RK4 steps (Ctrl-C is seen between calls)
+            span = min(target, held.next_change(target), steps + self._call_steps) - steps
             call(at, steps, span)
             at = inplace  # further steps in place
             steps += span

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from plants import batch
 from plants.batch import BatchSimulator
 from tests.plants.test_kernels import DISTURBED, _plants
 
@@ -121,3 +122,37 @@ def test_one_advance_over_many_steps_is_the_step_by_step_run_bit_for_bit():
     assert np.isfinite(stepwise).all() and len(np.unique(stepwise[:, 3])) == 13
     for chunk_steps, threads in ((1, 3), (370, 1), (370, 3), (2000, 1), (2000, 3)):
         assert np.array_equal(run(chunk_steps, threads), stepwise), (chunk_steps, threads)
+
+
+
+def test_a_long_advance_is_cut_into_calls_of_bounded_work_that_python_can_interrupt_between(monkeypatch):
+    """``CALL_WORK`` member RK4 steps per kernel call at most: 13 members and a work bound of 1 300 make calls of at
+    most 100 steps. 2 s at 1 kHz, the command taking effect after the ESCs' 4-ms delay: one call of 4 steps, then
+    one of 1 996, or 20 of at most 100 (Ctrl-C is seen between two), with the same states bit for bit."""
+    plants = _plants("gimbal-quad.toml", 13)
+    x0, u0 = plants[0].operating_point()
+
+    def run() -> tuple[np.ndarray, list[int]]:
+        sim = BatchSimulator(plants, 1e-3, threads=2)
+        sim.x = np.tile(x0, (13, 1)) + np.linspace(0.0, 0.1, 13)[:, None]
+        sim.set_input(u0)
+        kernel = sim._kernel
+        kernel_call, spans = kernel.batch_args, []
+
+        def counted(at: int, k0: int, steps: int) -> None:
+            spans.append(steps)
+            kernel_call(at, k0, steps)
+
+        kernel.batch_args = counted
+        try:
+            sim.advance_to(2.0)
+        finally:
+            kernel.batch_args = kernel_call
+        return sim.x.copy(), spans
+
+    whole, calls = run()
+    assert calls == [4, 1996]
+    monkeypatch.setattr(batch, "CALL_WORK", 1300)
+    cut, calls = run()
+    assert calls == [4] + [100] * 19 + [96]
+    assert np.array_equal(cut, whole)
