@@ -40,9 +40,12 @@ static pthread_cond_t wake = PTHREAD_COND_INITIALIZER;
 static pthread_mutex_t caller_lock = PTHREAD_MUTEX_INITIALIZER;  /* one call at a time uses the workers */
 static long workers;                     /* started so far (changed by the caller holding caller_lock) */
 static int fork_handler;
-/* A worker the host deschedules while it holds a block makes the caller wait for the host's next time slice for it
-   (milliseconds, against a call's tens of microseconds). After such a call the caller steps alone for `backoff` calls,
-   doubling after each further one up to BACKOFF_MAX; BACKOFF_MAX calls in a row without one halve it again. */
+/* On a busy machine workers cost more than they give. One the host deschedules while it holds a block makes the
+   caller wait for the host's next time slice for it (milliseconds, against a 1-ms step's tens of microseconds); one
+   that spins where the host does not run it takes few blocks, and its spinning takes CPU time the caller could have
+   had. After a call that waited for workers longer than it worked itself (and over STALL_NS), or whose awake workers
+   took under half their share of its blocks, the caller makes the next `backoff` calls alone (the workers go to
+   sleep), and `backoff` doubles up to BACKOFF_MAX; BACKOFF_MAX calls in a row without one halve it again. */
 #define BACKOFF_MIN 16
 #define BACKOFF_MAX 4096
 #define STALL_NS 10000L  /* a wait shorter than this is no stall, whatever the call's own work [ns] */
@@ -117,8 +120,9 @@ static void pool_forget_workers(void) {  /* in a forked child: the parent's work
     pthread_mutex_init(&caller_lock, NULL);
 }
 
-/* start workers until `wanted` run (fewer if the system refuses a thread) */
-static void pool_grow(long wanted) {
+/* start workers until `wanted` run (fewer if the system refuses a thread); whether it started any */
+static int pool_grow(long wanted) {
+    const long before = workers;
     if (!fork_handler)
         fork_handler = pthread_atfork(NULL, NULL, pool_forget_workers) == 0;
     while (workers < wanted && workers < POOL_MAX) {
@@ -129,9 +133,10 @@ static void pool_grow(long wanted) {
         const int failed = pthread_create(&thread, &attr, pool_worker, (void *)(workers + 1));
         pthread_attr_destroy(&attr);
         if (failed)
-            return;
+            break;
         workers++;
     }
+    return workers > before;
 }
 
 /* every block of `job`, shared with up to job->threads - 1 workers */
@@ -148,12 +153,13 @@ static void pool_run(pool_job job) {
             run_job_block(&job, b);
         return;
     }
-    pool_grow(job.threads - 1);
+    const int started = pool_grow(job.threads - 1);
     const unsigned long gen = ((atomic_load_explicit(&ticket, memory_order_relaxed) >> 32) + 1) & 0xffffffffUL;
     jobs[gen & 1] = job;
     atomic_store_explicit(&worker_done, 0, memory_order_relaxed);
     atomic_store(&ticket, gen << 32);  /* publishes jobs[gen & 1] and the reset count */
-    if (atomic_load(&sleepers) > 0) {
+    const int asleep = atomic_load(&sleepers) > 0;
+    if (asleep) {
         pthread_mutex_lock(&sleep_lock);
         pthread_cond_broadcast(&wake);
         pthread_mutex_unlock(&sleep_lock);
@@ -172,9 +178,14 @@ static void pool_run(pool_job job) {
         else
             CPU_RELAX();
     const long waited_ns = elapsed_ns(&start) - own_ns;
-    if (waited_ns > own_ns && waited_ns > STALL_NS) {  /* waited longer than it worked: the host held a worker up mid-block */
-        backoff = backoff < BACKOFF_MAX ? 2 * backoff : BACKOFF_MAX;
+    const int held_up = waited_ns > own_ns && waited_ns > STALL_NS;  /* waited longer than it worked: a worker held up mid-block */
+    /* the workers took under half their share, though none had to be woken or started (a worker that spins where the
+       host does not run it: on a busy machine, its spinning takes the CPU from the caller) */
+    const int idle = !asleep && !started && 2 * job.threads * (job.blocks - mine) < job.blocks;
+    if (held_up || idle) {
         solo_calls = backoff;
+        backoff = backoff < BACKOFF_MAX ? 2 * backoff : BACKOFF_MAX;
+        good_calls = 0;
     } else if (backoff > BACKOFF_MIN && ++good_calls >= BACKOFF_MAX) {
         backoff /= 2;
         good_calls = 0;
