@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import signal
 import subprocess
 import sys
 from collections.abc import Callable, Sequence
@@ -65,6 +66,22 @@ class Backend:
     def emulator_pid(self) -> int | None:
         """The device emulators' process (emulated backend), else None."""
         return self._process.pid if self._process is not None else None
+
+    def emulator_gone(self) -> str | None:
+        """How the device emulator process ended, if it has ("was killed by SIGKILL", "exited with code 1"); None
+        while it runs, and on the backends without one.
+
+        Once it has ended, its folder of pty addresses is removed: a port reopened through one of its symlinks could
+        reach a pseudo-terminal the system has since given to another program, so its devices are gone for good,
+        as a pulled cable's.
+        """
+        if self._process is None or self._process.poll() is None:
+            return None
+        if self._emulator_folder is not None:
+            shutil.rmtree(self._emulator_folder, ignore_errors=True)
+            self._emulator_folder = None
+        code = self._process.returncode
+        return f"was killed by {signal.Signals(-code).name}" if code < 0 else f"exited with code {code}"
 
     def exports(self) -> list[ChannelSpec]:
         """Every open device's exported channels."""

@@ -230,6 +230,7 @@ class _Cycle:
         self.progress = progress
         self.stop = "completed"
         self.stop_detail = ""
+        self.emulator_exit: str | None = None  # how the device emulator process ended, once a lost link found it so
         self.saturated = 0
         self.latency_ns = self.cycle_rx_ns = -1
         self.prepared = False
@@ -286,9 +287,18 @@ class _Cycle:
             link = device.transport
             for event in link.events.drain():
                 self.event(event.level, event.kind, f"{name}: {event.message}")
+                if event.kind == "link_lost" and self.emulator_exit is None:
+                    self.check_emulator()
             if link.reconnects != self.reconnects[name]:
                 self.reconnects[name] = link.reconnects
                 self._reopen(name, device)
+
+    def check_emulator(self) -> None:
+        """After a lost link: an ``emulator_exited`` event if the device emulator process has ended (emulated backend;
+        ``Backend.emulator_gone`` then removes its pty addresses, so nothing reopens through them)."""
+        self.emulator_exit = self.backend.emulator_gone()
+        if self.emulator_exit is not None:
+            self.event("error", "emulator_exited", f"the device emulator process {self.emulator_exit}: its devices will not come back")
 
     def _watch_device_clock(self, name: str, offset_ns: int) -> None:
         """A ``device_clock_jump`` event when device time − receive time moves by more than ``CLOCK_JUMP_NS``."""
@@ -562,6 +572,10 @@ def run(
         run_loop(backend.clock, period_ns, cycle, on_timing=on_timing, recorder=recorder, on_start=start,
                  end_ns=(n_cycles - 1) * period_ns, prepare=cycle.prepare, lead_ns=round(cfg.request_lead_us * 1e3))
         stop, stop_detail = cycle.stop, cycle.stop_detail
+        if cycle.emulator_exit is None:
+            cycle.check_emulator()  # a link that is not reopened (UDP, CAN) says nothing of its loss
+        if cycle.emulator_exit is not None:
+            stop_detail = f"{stop_detail} (the device emulator process {cycle.emulator_exit})".lstrip()
     except KeyboardInterrupt as exc:
         estop = bool(exc.args) and exc.args[0] == ESTOP_REASON
         stop = "estop" if estop else "interrupted"

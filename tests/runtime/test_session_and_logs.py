@@ -282,6 +282,31 @@ def test_a_device_whose_close_raises_leaves_the_others_closed_and_the_emulators_
     assert f"while closing device {names[0]!r}" in raised.value.__notes__
 
 
+def test_an_ended_emulator_process_is_told_and_its_pty_addresses_go_at_once(tmp_path, monkeypatch) -> None:
+    """``Backend.emulator_gone``: None while the emulator process runs (and on a backend without one); once it has
+    ended, how it ended, and its folder of pty symlinks is removed then, not at close, so no reopen can follow them to
+    a pseudo-terminal the system has given to another program. Closing afterwards still works."""
+    from rig import backends
+
+    monkeypatch.setenv("TMPDIR", str(tmp_path))  # where the emulator process makes its address folder
+    cfg, doc = config.load(GIMBAL_QUAD)
+    with backends.open_backend("lockstep", cfg, doc) as lockstep:
+        assert lockstep.emulator_gone() is None
+    backend = backends.open_backend("emulated", cfg, doc)
+    try:
+        folder, = tmp_path.iterdir()
+        assert any(p.is_symlink() for p in folder.iterdir())
+        assert backend.emulator_gone() is None and folder.exists()
+        backend._process.kill()  # it ignores SIGINT and SIGTERM: the host stops it (rig.processes.spawn_shielded)
+        backend._process.wait(timeout=10)
+        assert backend.emulator_gone() == "was killed by SIGKILL"
+        assert not folder.exists()
+        assert backend.emulator_gone() == "was killed by SIGKILL"  # asked again: the same answer
+    finally:
+        backend.close()
+    assert list(tmp_path.iterdir()) == []
+
+
 class FailingToScore(SweepExperiment):
     """A sweep whose scoring has a bug."""
 

@@ -137,14 +137,21 @@ def test_a_device_that_dies_mid_run_stops_the_run_and_the_log_says_why(tmp_path)
     finally:
         for fd in held:
             os.close(fd)
-    # The host sees the pty hang up on its next read or write: the link is lost (reopened in vain), the board goes stale.
+    # The host sees the pty hang up on its next read or write: the link is lost, the host finds the emulator process
+    # ended and removes its addresses (so nothing reopens through them), and the board goes stale.
     assert process.returncode == 1 and stderr == ""
     summary = json.loads(stdout)
-    assert summary["stop_reason"] == "device_stale" and re.match(r"ioboard: no sample for [\d.]+ ms \(stale_ms [\d.]+\)$", summary["stop_detail"])
+    assert summary["stop_reason"] == "device_stale"
+    assert re.match(r"ioboard: no sample for [\d.]+ ms \(stale_ms [\d.]+\) \(the device emulator process was killed by SIGKILL\)$",
+                    summary["stop_detail"]), summary["stop_detail"]
     log = logread.read(out)
     assert log.finalized and log.meta("summary")["stop_reason"] == "device_stale"
-    kinds = [r["kind"] for _, r in log.channel("/events").messages]
-    assert kinds.index("link_lost") < kinds.index("device_stale") and kinds[-1] == "stop"
+    events = [r for _, r in log.channel("/events").messages]
+    kinds = [r["kind"] for r in events]
+    assert kinds.index("link_lost") < kinds.index("emulator_exited") < kinds.index("device_stale") and kinds[-1] == "stop"
+    assert kinds.count("emulator_exited") == 1
+    assert events[kinds.index("emulator_exited")]["message"] == \
+        "the device emulator process was killed by SIGKILL: its devices will not come back"
     assert list(temp.iterdir()) == []  # the dead emulator's address folder was removed by the host
 
 
