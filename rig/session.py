@@ -231,6 +231,7 @@ class _Cycle:
         self.stop = "completed"
         self.stop_detail = ""
         self.emulator_exit: str | None = None  # how the device emulator process ended, once a lost link found it so
+        self.links_down: set[str] = set()  # devices whose port is lost (link_lost, not yet link_back)
         self.saturated = 0
         self.latency_ns = self.cycle_rx_ns = -1
         self.prepared = False
@@ -287,15 +288,21 @@ class _Cycle:
             link = device.transport
             for event in link.events.drain():
                 self.event(event.level, event.kind, f"{name}: {event.message}")
-                if event.kind == "link_lost" and self.emulator_exit is None:
-                    self.check_emulator()
+                if event.kind == "link_lost":
+                    self.links_down.add(name)
+                elif event.kind == "link_back":
+                    self.links_down.discard(name)
+            # asked each cycle while a port is gone, not once: a killed emulator's pty hangs up before its process can
+            # be waited for; the reopen through its symlink comes 0.1 s after the loss
+            if self.links_down and self.emulator_exit is None:
+                self.check_emulator()
             if link.reconnects != self.reconnects[name]:
                 self.reconnects[name] = link.reconnects
                 self._reopen(name, device)
 
     def check_emulator(self) -> None:
-        """After a lost link: an ``emulator_exited`` event if the device emulator process has ended (emulated backend;
-        ``Backend.emulator_gone`` then removes its pty addresses, so nothing reopens through them)."""
+        """While a link is lost: an ``emulator_exited`` event if the device emulator process has ended (emulated
+        backend; ``Backend.emulator_gone`` then removes its pty addresses, so nothing reopens through them)."""
         self.emulator_exit = self.backend.emulator_gone()
         if self.emulator_exit is not None:
             self.event("error", "emulator_exited", f"the device emulator process {self.emulator_exit}: its devices will not come back")
