@@ -40,16 +40,40 @@ static pthread_cond_t wake = PTHREAD_COND_INITIALIZER;
 static pthread_mutex_t caller_lock = PTHREAD_MUTEX_INITIALIZER;  /* one call at a time uses the workers */
 static long workers;                     /* started so far (changed by the caller holding caller_lock) */
 static int fork_handler;
-/* On a busy machine workers cost more than they give. One the host deschedules while it holds a block makes the
-   caller wait for the host's next time slice for it (milliseconds, against a 1-ms step's tens of microseconds); one
-   that spins where the host does not run it takes few blocks, and its spinning takes CPU time the caller could have
-   had. After a call that waited for workers longer than it worked itself (and over STALL_NS), or whose awake workers
-   took under half their share of its blocks, the caller makes the next `backoff` calls alone (the workers go to
-   sleep), and `backoff` doubles up to BACKOFF_MAX; BACKOFF_MAX calls in a row without one halve it again. */
-#define BACKOFF_MIN 16
-#define BACKOFF_MAX 4096
-#define STALL_NS 10000L  /* a wait shorter than this is no stall, whatever the call's own work [ns] */
-static long backoff = BACKOFF_MIN, solo_calls, good_calls;  /* changed by the caller holding caller_lock */
+/* On a busy machine workers can cost more than they give. One the host deschedules while it holds a block makes
+   the caller wait for the host's next time slice for it (milliseconds, against a 1-ms step's tens of microseconds);
+   one that spins where the host does not run it takes few blocks, and its spinning takes CPU time the caller could
+   have had. So the caller measures: calls run in epochs of EPOCH_NS of call time, each epoch either shared with the
+   workers or alone (the workers then go to sleep), and an epoch's cost is its time per block-step. The first epoch
+   goes alone, the next one shared; then each epoch takes the way whose last epoch cost less, and every `explore`-th
+   epoch the other way, to keep its cost current. An exploring epoch that loses doubles `explore` (up to
+   EXPLORE_MAX); one that wins makes its way the chosen one and `explore` EXPLORE_MIN again. An epoch that has cost
+   twice the other way's after a tenth of EPOCH_NS ends there. */
+#define EPOCH_NS 10000000.0  /* call time an epoch's cost is measured over, at least [ns] */
+#define EXPLORE_MIN 4
+#define EXPLORE_MAX 64
+static double epoch_ns, epoch_work;  /* this epoch's call time [ns] and block-steps so far */
+static double cost_ns[2];            /* the last epoch's ns per block-step: [0] alone, [1] shared; 0 = not measured */
+static int shared = 0;               /* this epoch's way: alone first (sharing on a busy machine can cost milliseconds) */
+static long explore = EXPLORE_MIN, since_explored = 1;  /* epochs since the last exploring one; all these are
+                                                         changed by the caller holding caller_lock */
+
+/* the way of the next epoch, from the one just measured */
+static void next_epoch(void) {
+    cost_ns[shared] = epoch_ns / epoch_work;
+    epoch_ns = epoch_work = 0.0;
+    const int exploring = since_explored == 0;  /* this epoch went the other way */
+    const int best = cost_ns[!shared] == 0.0 ? !shared : cost_ns[1] <= cost_ns[0];
+    if (exploring)
+        explore = best == shared ? EXPLORE_MIN : (explore < EXPLORE_MAX ? 2 * explore : EXPLORE_MAX);
+    since_explored++;
+    if (since_explored >= explore) {
+        shared = !best;
+        since_explored = 0;
+    } else {
+        shared = best;
+    }
+}
 
 /* every step of one block: the block's rows of xout after the first step, in place */
 static void run_job_block(const pool_job *job, long block) {
@@ -120,9 +144,8 @@ static void pool_forget_workers(void) {  /* in a forked child: the parent's work
     pthread_mutex_init(&caller_lock, NULL);
 }
 
-/* start workers until `wanted` run (fewer if the system refuses a thread); whether it started any */
-static int pool_grow(long wanted) {
-    const long before = workers;
+/* start workers until `wanted` run (fewer if the system refuses a thread) */
+static void pool_grow(long wanted) {
     if (!fork_handler)
         fork_handler = pthread_atfork(NULL, NULL, pool_forget_workers) == 0;
     while (workers < wanted && workers < POOL_MAX) {
@@ -133,62 +156,55 @@ static int pool_grow(long wanted) {
         const int failed = pthread_create(&thread, &attr, pool_worker, (void *)(workers + 1));
         pthread_attr_destroy(&attr);
         if (failed)
-            break;
+            return;
         workers++;
     }
-    return workers > before;
 }
 
-/* every block of `job`, shared with up to job->threads - 1 workers */
+static void pool_share(const pool_job *job);
+
+/* every block of `job`, shared with up to job->threads - 1 workers when that has lately been faster */
 static void pool_run(pool_job job) {
     if (job.threads <= 1 || job.blocks <= 1 || pthread_mutex_trylock(&caller_lock) != 0) {
         for (long b = 0; b < job.blocks; b++)
             run_job_block(&job, b);
         return;
     }
-    if (solo_calls > 0) {
-        solo_calls--;
-        pthread_mutex_unlock(&caller_lock);
+    struct timespec start;
+    clock_gettime(CLOCK_MONOTONIC, &start);
+    if (!shared)
         for (long b = 0; b < job.blocks; b++)
             run_job_block(&job, b);
-        return;
-    }
-    const int started = pool_grow(job.threads - 1);
+    else
+        pool_share(&job);
+    epoch_ns += (double)elapsed_ns(&start);
+    epoch_work += (double)job.blocks * (double)job.steps;
+    const double other = cost_ns[!shared];
+    if (epoch_ns >= EPOCH_NS || (epoch_ns >= EPOCH_NS / 10 && other > 0.0 && epoch_ns > 2.0 * other * epoch_work))
+        next_epoch();  /* an epoch already twice as dear as the other way ends early: a lost cause */
+    pthread_mutex_unlock(&caller_lock);
+}
+
+/* every block of `job`, taken by the caller and the workers */
+static void pool_share(const pool_job *job) {
+    pool_grow(job->threads - 1);
     const unsigned long gen = ((atomic_load_explicit(&ticket, memory_order_relaxed) >> 32) + 1) & 0xffffffffUL;
-    jobs[gen & 1] = job;
+    jobs[gen & 1] = *job;
     atomic_store_explicit(&worker_done, 0, memory_order_relaxed);
     atomic_store(&ticket, gen << 32);  /* publishes jobs[gen & 1] and the reset count */
-    const int asleep = atomic_load(&sleepers) > 0;
-    if (asleep) {
+    if (atomic_load(&sleepers) > 0) {
         pthread_mutex_lock(&sleep_lock);
         pthread_cond_broadcast(&wake);
         pthread_mutex_unlock(&sleep_lock);
     }
-    struct timespec start;
-    clock_gettime(CLOCK_MONOTONIC, &start);
     long mine = 0, block;
-    while ((block = take_block(gen, job.blocks)) >= 0) {
-        run_job_block(&job, block);
+    while ((block = take_block(gen, job->blocks)) >= 0) {
+        run_job_block(job, block);
         mine++;
     }
-    const long own_ns = elapsed_ns(&start);
-    for (long spins = 0; atomic_load_explicit(&worker_done, memory_order_acquire) < job.blocks - mine; spins++)
+    for (long spins = 0; atomic_load_explicit(&worker_done, memory_order_acquire) < job->blocks - mine; spins++)
         if ((spins & 1023) == 1023)
             sched_yield();  /* a worker holds a block: on a CPU we share with it, let it finish */
         else
             CPU_RELAX();
-    const long waited_ns = elapsed_ns(&start) - own_ns;
-    const int held_up = waited_ns > own_ns && waited_ns > STALL_NS;  /* waited longer than it worked: a worker held up mid-block */
-    /* the workers took under half their share, though none had to be woken or started (a worker that spins where the
-       host does not run it: on a busy machine, its spinning takes the CPU from the caller) */
-    const int idle = !asleep && !started && 2 * job.threads * (job.blocks - mine) < job.blocks;
-    if (held_up || idle) {
-        solo_calls = backoff;
-        backoff = backoff < BACKOFF_MAX ? 2 * backoff : BACKOFF_MAX;
-        good_calls = 0;
-    } else if (backoff > BACKOFF_MIN && ++good_calls >= BACKOFF_MAX) {
-        backoff /= 2;
-        good_calls = 0;
-    }
-    pthread_mutex_unlock(&caller_lock);
 }
