@@ -55,6 +55,7 @@ static int fork_handler;
 static double epoch_ns, epoch_work;  /* this epoch's call time [ns] and block-steps so far */
 static double cost_ns[2];            /* the last epoch's ns per block-step: [0] alone, [1] shared; 0 = not measured */
 static int shared = 0;               /* this epoch's way: alone first (sharing on a busy machine can cost milliseconds) */
+static int sharing = -1;             /* pool_set_sharing: -1 measure (the above), 0 always alone, 1 always shared */
 static long explore = EXPLORE_MIN, since_explored = 1;  /* epochs since the last exploring one; all these are
                                                          changed by the caller holding caller_lock */
 
@@ -163,6 +164,13 @@ static void pool_grow(long wanted) {
 
 static void pool_share(const pool_job *job);
 
+/* -1: choose by measured cost (the default); 0: the caller always steps alone; 1: it always shares */
+void pool_set_sharing(int mode) {
+    pthread_mutex_lock(&caller_lock);
+    sharing = mode;
+    pthread_mutex_unlock(&caller_lock);
+}
+
 /* every block of `job`, shared with up to job->threads - 1 workers when that has lately been faster */
 static void pool_run(pool_job job) {
     if (job.threads <= 1 || job.blocks <= 1 || pthread_mutex_trylock(&caller_lock) != 0) {
@@ -172,11 +180,15 @@ static void pool_run(pool_job job) {
     }
     struct timespec start;
     clock_gettime(CLOCK_MONOTONIC, &start);
-    if (!shared)
+    if (sharing >= 0 ? !sharing : !shared)
         for (long b = 0; b < job.blocks; b++)
             run_job_block(&job, b);
     else
         pool_share(&job);
+    if (sharing >= 0) {
+        pthread_mutex_unlock(&caller_lock);
+        return;
+    }
     epoch_ns += (double)elapsed_ns(&start);
     epoch_work += (double)job.blocks * (double)job.steps;
     const double other = cost_ns[!shared];

@@ -498,6 +498,14 @@ class Kernel:
         self.batch_args = lib.rk4_batch_args  # (ctypes.addressof(Rk4Args), k0, steps)
         self.batch_args.argtypes = [_P, _L, _L]
         self._held: list[tuple[np.ndarray, int] | None] = [None, None]  # (array, address) of the last u and p
+        self._set_sharing = lib.pool_set_sharing
+        self._set_sharing.argtypes = [ctypes.c_int]
+
+    def share(self, mode: str) -> None:
+        """How a batch call with ``threads`` > 1 uses the workers (``batch_pool.c``; for every batch on this kernel):
+        ``"measure"`` (the default) shares or steps alone, whichever has lately cost less; ``"always"`` shares every
+        call (a machine whose cores nothing else needs); ``"never"`` steps alone."""
+        self._set_sharing({"measure": -1, "never": 0, "always": 1}[mode])
 
     def params(self, plant: VectorPlant) -> np.ndarray:
         """``plant``'s coefficient row (at least one entry, as the C side declares)."""

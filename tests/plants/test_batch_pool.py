@@ -7,10 +7,12 @@ operations on the same members, whoever computes it.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import subprocess
 import sys
 import threading
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -22,19 +24,31 @@ from tests.plants.test_kernels import DISTURBED, _plants
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _run(plants: list, threads: int, steps: int = 300) -> np.ndarray:
+def _run(plants: list, threads: int, steps: int = 300, share: str = "always") -> np.ndarray:
+    """``steps`` 1-ms steps of a batch of ``plants`` with member-wise inputs, its kernel sharing as ``share`` says."""
     x0, u0 = plants[0].operating_point()
     sim = BatchSimulator(plants, 1e-3, threads=threads)
     sim.x = np.tile(x0, (len(plants), 1)) + np.linspace(0.0, 0.1, len(plants))[:, None]
-    for k in range(steps):
-        sim.set_input(u0 * (1 + 0.05 * np.sin(k / 15 + np.arange(len(plants))[:, None])))
-        sim.advance_to((k + 1) * 1e-3)
+    with sharing(sim, share):
+        for k in range(steps):
+            sim.set_input(u0 * (1 + 0.05 * np.sin(k / 15 + np.arange(len(plants))[:, None])))
+            sim.advance_to((k + 1) * 1e-3)
     return sim.x.copy()
+
+
+@contextlib.contextmanager
+def sharing(sim: BatchSimulator, mode: str) -> Iterator[None]:
+    """``sim``'s kernel shares as ``mode`` says within the block (``Kernel.share``), and measures again after it."""
+    sim._kernel.share(mode)
+    try:
+        yield
+    finally:
+        sim._kernel.share("measure")
 
 
 def test_two_python_threads_stepping_batches_of_one_kernel_at_once_each_get_one_threads_results():
     """ctypes lets go of the GIL during a call, so both callers are in the same library's pool at once: one uses the
-    workers, the other steps its batch alone (``caller_lock``); neither sees the other's blocks."""
+    workers (sharing every call), the other steps its batch alone (``caller_lock``); neither sees the other's blocks."""
     plants = _plants("gimbal-quad.toml", 40)
     expected = _run(plants, 1)
     results: dict[int, np.ndarray] = {}
@@ -49,7 +63,7 @@ def test_two_python_threads_stepping_batches_of_one_kernel_at_once_each_get_one_
         t.start()
     for t in callers:
         t.join()
-    longer = _run(plants, 1, steps=600)
+    longer = _run(plants, 1, steps=600, share="measure")
     assert not np.array_equal(longer, expected)  # the 600-step state is not the 300-step one
     assert np.array_equal(results[0], longer) and np.array_equal(results[1], longer)
 
@@ -67,6 +81,10 @@ def tasks():
 plants = _plants("gimbal-quad.toml", 40)
 single = _run(plants, 1)
 before = tasks()
+measured = _run(plants, 3, share="measure")  # 300 small calls: ~2 ms, within the first epoch, which goes alone
+alone = tasks() - before
+_run(plants, 3, steps=8000, share="measure")  # ~35 ms of calls: the second epoch shares
+shared_later = tasks() - before
 threaded = _run(plants, 3)
 grown = tasks() - before
 cpu0, wall0 = time.process_time(), time.perf_counter()
@@ -81,19 +99,21 @@ if pid == 0:
     os._exit(0)
 os.waitpid(pid, 0)
 child = json.loads(os.read(read, 1000))
-print(json.dumps({{"grown": grown, "same": bool(np.array_equal(threaded, single)), "idle_cpu": idle_cpu, "child": child}}))
+print(json.dumps({{"alone": alone, "shared_later": shared_later, "grown": grown, "same": bool(np.array_equal(threaded, single) and np.array_equal(measured, single)),
+                  "idle_cpu": idle_cpu, "child": child}}))
 """
 
 
 def test_workers_are_started_as_asked_sleep_when_idle_and_a_forked_child_makes_its_own():
-    """In a fresh interpreter: three threads start two workers; 0.3 s after the batch the process uses almost no CPU
+    """In a fresh interpreter: a short batch that lets the kernel choose starts no worker (its first 10-ms epoch goes
+    alone), a longer one starts two for three threads (its second epoch shares); sharing every call keeps them; 0.3 s after the batch the process uses almost no CPU
     (the workers spin 0.2 ms, then sleep: spinning on would be 200 % of a core); a child forked afterwards has none of
     its parent's workers, starts its own (``pthread_atfork``), and gets one thread's results."""
     out = subprocess.run([sys.executable, "-c", _CHILD.format(root=str(ROOT))], capture_output=True, text=True,
                          timeout=120, cwd=ROOT)
     assert out.returncode == 0, out.stderr
     got = json.loads(out.stdout.splitlines()[-1])
-    assert got["grown"] == 2
+    assert got["alone"] == 0 and got["shared_later"] == 2 and got["grown"] == 2
     assert got["same"]
     assert got["idle_cpu"] < 0.1
     assert got["child"]["same"]
@@ -114,8 +134,9 @@ def test_one_advance_over_many_steps_is_the_step_by_step_run_bit_for_bit():
         sim.x = np.tile(x0, (13, 1)) + np.linspace(0.0, 0.1, 13)[:, None]
         for k in range(40):
             sim.set_input(u0 * (1 + 0.05 * np.sin(k / 3 + np.arange(13)[:, None])), t=k * 0.05)
-        for step in range(chunk_steps, 2000 + chunk_steps, chunk_steps):
-            sim.advance_to(min(step, 2000) * 1e-3)
+        with sharing(sim, "always"):
+            for step in range(chunk_steps, 2000 + chunk_steps, chunk_steps):
+                sim.advance_to(min(step, 2000) * 1e-3)
         return sim.x.copy()
 
     stepwise = run(1, 1)
