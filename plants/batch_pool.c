@@ -49,7 +49,7 @@ static int fork_handler;
    epoch the other way, to keep its cost current. An exploring epoch that loses doubles `explore` (up to
    EXPLORE_MAX); one that wins makes its way the chosen one and `explore` EXPLORE_MIN again. An epoch that has cost
    twice the other way's after a tenth of EPOCH_NS ends there. */
-#define EPOCH_NS 10000000.0  /* call time an epoch's cost is measured over, at least [ns] */
+#define EPOCH_NS 10000000.0  /* call time an epoch's cost is measured over [ns] */
 #define EXPLORE_MIN 4
 #define EXPLORE_MAX 64
 static double epoch_ns, epoch_work;  /* this epoch's call time [ns] and block-steps so far */
