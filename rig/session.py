@@ -230,7 +230,7 @@ class _Cycle:
         self.progress = progress
         self.stop = "completed"
         self.stop_detail = ""
-        self.emulator_exit: str | None = None  # how the device emulator process ended, once a lost link found it so
+        self.emulator_exit: str | None = None  # how the device emulator process ended, once seen (check_emulator)
         self.links_down: set[str] = set()  # devices whose port is lost (link_lost, not yet link_back)
         self.saturated = 0
         self.latency_ns = self.cycle_rx_ns = -1
@@ -301,8 +301,9 @@ class _Cycle:
                 self._reopen(name, device)
 
     def check_emulator(self) -> None:
-        """While a link is lost: an ``emulator_exited`` event if the device emulator process has ended (emulated
-        backend; ``Backend.emulator_gone`` then removes its pty addresses, so nothing reopens through them)."""
+        """An ``emulator_exited`` event if the device emulator process has ended (emulated backend; asked while a link
+        is lost and once as the run ends; ``Backend.emulator_gone`` then removes its pty addresses, so nothing
+        reopens through them)."""
         self.emulator_exit = self.backend.emulator_gone()
         if self.emulator_exit is not None:
             self.event("error", "emulator_exited", f"the device emulator process {self.emulator_exit}: its devices will not come back")

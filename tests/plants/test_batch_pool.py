@@ -83,7 +83,7 @@ single = _run(plants, 1)
 before = tasks()
 measured = _run(plants, 3, share="measure")  # 300 small calls: ~2 ms, within the first epoch, which goes alone
 alone = tasks() - before
-_run(plants, 3, steps=8000, share="measure")  # ~35 ms of calls: the second epoch shares
+_run(plants, 3, steps=20000, share="measure")  # ~80 ms of calls here (10 needed): the second epoch shares
 shared_later = tasks() - before
 threaded = _run(plants, 3)
 grown = tasks() - before
@@ -99,16 +99,18 @@ if pid == 0:
     os._exit(0)
 os.waitpid(pid, 0)
 child = json.loads(os.read(read, 1000))
-print(json.dumps({{"alone": alone, "shared_later": shared_later, "grown": grown, "same": bool(np.array_equal(threaded, single) and np.array_equal(measured, single)),
-                  "idle_cpu": idle_cpu, "child": child}}))
+same = bool(np.array_equal(threaded, single) and np.array_equal(measured, single))
+print(json.dumps({{"alone": alone, "shared_later": shared_later, "grown": grown, "same": same, "idle_cpu": idle_cpu,
+                  "child": child}}))
 """
 
 
 def test_workers_are_started_as_asked_sleep_when_idle_and_a_forked_child_makes_its_own():
     """In a fresh interpreter: a short batch that lets the kernel choose starts no worker (its first 10-ms epoch goes
-    alone), a longer one starts two for three threads (its second epoch shares); sharing every call keeps them; 0.3 s after the batch the process uses almost no CPU
-    (the workers spin 0.2 ms, then sleep: spinning on would be 200 % of a core); a child forked afterwards has none of
-    its parent's workers, starts its own (``pthread_atfork``), and gets one thread's results."""
+    alone), a longer one starts two for three threads (its second epoch shares), and sharing every call keeps them.
+    0.3 s after the batch the process uses almost no CPU (the workers spin 0.2 ms, then sleep: spinning on would be
+    200 % of a core). A child forked afterwards has none of its parent's workers, starts its own (``pthread_atfork``),
+    and gets one thread's results."""
     out = subprocess.run([sys.executable, "-c", _CHILD.format(root=str(ROOT))], capture_output=True, text=True,
                          timeout=120, cwd=ROOT)
     assert out.returncode == 0, out.stderr
