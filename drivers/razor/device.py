@@ -30,7 +30,6 @@ from rig.errors import ConfigError, DeviceError, NoReplyError
 
 SYNCH_TOKEN = b"01"
 SYNCH_RETRY_S = 0.2  # the reference host resends #s every 200 ms
-OPEN_TIMEOUT_S = 2.0
 # The firmware's frames carry no checksum: a sample beyond what its sensors can measure (ITG-3200 ±2000 °/s,
 # ADXL345 ±16 g; HMC5883L ±8 gauss — calibrated, the field is of order 1) is damage, dropped and counted, and
 # RESYNC_AFTER of them in a row mean the binary stream lost its frame alignment: the host asks for a new #SYNCH.
@@ -54,6 +53,8 @@ class RazorSettings:
 
     output: codec.Format = "sensors_calibrated"
     encoding: codec.Encoding = "binary"
+    open_timeout_ms: float = field(default=2000.0, metadata={
+        "gt": 0.0, "doc": "open(): how long to ask for #SYNCH before giving up [ms] (a board the open reset boots first)"})
     model: ImuParams = field(default_factory=ImuParams)
 
     def validate(self) -> None:
@@ -107,6 +108,7 @@ class RazorDevice(StreamingDevice):
         self._clock_ns = clock_ns
         self._specs = specs
         self._mode = codec.OutputMode(settings.output, settings.encoding)
+        self._open_timeout_s = settings.open_timeout_ms / 1000.0
         self._decoder = codec.RazorDecoder(self._mode)
         self._closed = False
         self.implausible = 0  # samples dropped as beyond the sensors' ranges (or not finite)
@@ -132,7 +134,7 @@ class RazorDevice(StreamingDevice):
         self.transport.write(firmware.encode_command(
             firmware.SetStreaming(False), firmware.SetErrorOutput(False), firmware.SetOutputMode(self._mode.format, self._mode.encoding)
         ))
-        deadline = time.monotonic() + OPEN_TIMEOUT_S
+        deadline = time.monotonic() + self._open_timeout_s
         while time.monotonic() < deadline:
             self._decoder.expect_synch(SYNCH_TOKEN)
             self.transport.write(firmware.encode_command(firmware.RequestSynch(SYNCH_TOKEN)))
@@ -142,7 +144,8 @@ class RazorDevice(StreamingDevice):
                 if any(isinstance(e, codec.Synch) and e.token == SYNCH_TOKEN for e in self._decoder.events()):
                     self.transport.write(firmware.encode_command(firmware.SetStreaming(True)))
                     return
-        raise NoReplyError(f"{self.name}: Razor IMU did not answer #s{SYNCH_TOKEN.decode()} within {OPEN_TIMEOUT_S:g} s (wrong port or firmware?)")
+        raise NoReplyError(f"{self.name}: Razor IMU did not answer #s{SYNCH_TOKEN.decode()} within open_timeout_ms "
+                           f"{self._open_timeout_s * 1e3:g} (wrong port or firmware?)")
 
     def poll(self) -> list[DeviceSample]:
         """The frames that arrived since the last poll, in SI."""

@@ -179,9 +179,11 @@ def test_a_device_that_never_answers_is_named_with_its_port_and_the_time_waited(
 def test_a_device_answering_another_protocol_is_named_once_with_its_port(tmp_path, capsys, pty, served) -> None:
     # the I/O board's own bytes on the Razor's port (the cables swapped); the board itself answers on its port
     imu = served("ioboard", "ioboard")
+    started = time.monotonic()
     code, err = bench_run(capsys, tmp_path / "a.mcap", GIMBAL_QUAD, f"devices.ioboard.port={served('ioboard', 'ioboard')}",
-                          f"devices.imu.port={imu}")
-    assert code == 2 and one_line(err) == (f"rig run: error: imu on {imu}: Razor IMU did not answer #s01 within 2 s "
+                          f"devices.imu.port={imu}", "devices.imu.open_timeout_ms=300")
+    assert time.monotonic() - started < 2.0  # the default 2 s would not have been given up on yet
+    assert code == 2 and one_line(err) == (f"rig run: error: imu on {imu}: Razor IMU did not answer #s01 within open_timeout_ms 300 "
                                            "(wrong port or firmware?); nothing arrived from the port meanwhile (not powered, "
                                            "or another port?)")  # the board answers only its own requests
     assert list(tmp_path.iterdir()) == []
