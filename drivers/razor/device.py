@@ -54,7 +54,7 @@ class RazorSettings:
     output: codec.Format = "sensors_calibrated"
     encoding: codec.Encoding = "binary"
     open_timeout_ms: float = field(default=2000.0, metadata={
-        "gt": 0.0, "doc": "open(): how long to ask for #SYNCH before giving up [ms] (a board the open reset boots first)"})
+        "gt": 0.0, "doc": "open(): how long to ask for #SYNCH before giving up [ms]; allow for a board that opening its port resets"})
     model: ImuParams = field(default_factory=ImuParams)
 
     def validate(self) -> None:
