@@ -172,6 +172,13 @@ class BatchSimulator:
         inplace.xin = inplace.xout = a
         out_of.xin = a
 
+    def share(self, mode: str) -> None:
+        """How a step with ``threads`` > 1 uses the workers, for every batch of this kernel (``Kernel.share``):
+        ``"measure"`` (the default) shares or steps alone, whichever has lately cost less; ``"always"`` shares (cores
+        nothing else needs); ``"never"`` steps alone. No effect on the Python path."""
+        if self._kernel is not None:
+            self._kernel.share(mode)
+
     @property
     def t(self) -> float:
         """Simulated time [s]."""

@@ -38,12 +38,12 @@ def _run(plants: list, threads: int, steps: int = 300, share: str = "always") ->
 
 @contextlib.contextmanager
 def sharing(sim: BatchSimulator, mode: str) -> Iterator[None]:
-    """``sim``'s kernel shares as ``mode`` says within the block (``Kernel.share``), and measures again after it."""
-    sim._kernel.share(mode)
+    """``sim``'s kernel shares as ``mode`` says within the block (``BatchSimulator.share``), and measures again after it."""
+    sim.share(mode)
     try:
         yield
     finally:
-        sim._kernel.share("measure")
+        sim.share("measure")
 
 
 def test_two_python_threads_stepping_batches_of_one_kernel_at_once_each_get_one_threads_results():

@@ -226,13 +226,13 @@ def test_a_batch_shared_among_threads_gives_one_threads_results_bit_for_bit():
         sim = BatchSimulator(plants, 1e-3, threads=threads)
         assert sim.threads == threads
         sim.x = np.tile(x0, (13, 1)) + np.linspace(0.0, 0.1, 13)[:, None]
-        sim._kernel.share("always")  # every call shared (measuring, 300 small calls would all go alone)
+        sim.share("always")  # every call shared (measuring, 300 small calls would all go alone)
         try:
             for k in range(300):
                 sim.set_input(u0 * (1 + 0.05 * np.sin(k / 15 + np.arange(13)[:, None])))  # (N, m): every member its own
                 sim.advance_to((k + 1) * 1e-3)
         finally:
-            sim._kernel.share("measure")
+            sim.share("measure")
         runs[threads] = sim.x.copy()
     assert len(np.unique(runs[1][:, 3])) == 13  # the members really differ
     assert np.array_equal(runs[2], runs[1]) and np.array_equal(runs[3], runs[1])
