@@ -7,6 +7,7 @@ import os
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from drivers import registry
@@ -76,13 +77,18 @@ def test_commands_written_while_the_board_is_unplugged_are_counted_byte_for_byte
 
 def test_the_command_bytes_an_unplugged_board_lost_are_in_the_summary_the_log_rig_info_and_the_report(tmp_path, capsys) -> None:
     """A 500-Hz loop sends the gimbal's board a REQUEST_SAMPLE and a COMMAND (four outputs) a cycle; its port is gone
-    for 0.3 s (and up to 0.1 s more until the reopen), so some 150 cycles' worth of bytes never reach it."""
-    code, summary, _, log = hold_with_unplug(tmp_path, capsys, "--set", "devices.ioboard.stale_ms=2000")
+    for 0.3 s (and up to 0.1 s more until the reopen). Every cycle the log has between the link_lost and link_back
+    events lost its bytes, give or take the frames of the cycle that found the port gone and of the one that reopened
+    it. (How many cycles ran meanwhile is the host's business: ~150 on an idle machine, 72 in one CI run.)"""
+    code, summary, events, log = hold_with_unplug(tmp_path, capsys, "--set", "devices.ioboard.stale_ms=2000")
     assert code == 0 and summary["stop_reason"] == "completed"
     board, imu = summary["device_stats"]["ioboard"], summary["device_stats"]["imu"]
     lost = board["dropped_write_bytes"]
     per_cycle = REQUEST_BYTES + command_bytes(4)
-    assert 0.15 * 500 * per_cycle < lost < 0.5 * 500 * per_cycle, lost
+    gone, back = (next(e["t_ns"] for e in events if e["kind"] == kind) for kind in ("link_lost", "link_back"))
+    cycle_t = np.asarray(log.channel("/loop/timing").column("t_ns"))
+    n = int(((cycle_t >= gone) & (cycle_t <= back)).sum())
+    assert n >= 10 and (n - 1) * per_cycle <= lost <= (n + 1) * per_cycle, (lost, n)
     assert board["dropped_write_datagrams"] == 0 and imu["dropped_write_bytes"] == imu["dropped_write_datagrams"] == 0
     assert log.meta("summary")["device_stats"]["ioboard"]["dropped_write_bytes"] == lost
     info = run_cli_json(capsys, "info", log.path)
