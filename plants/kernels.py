@@ -65,6 +65,7 @@ _TRIG = ("sin", "cos", "tanh")
 # compute both sides of a clip/where and blend them, which vectorizes the blocks that hold one (gcc 12
 # left their divisions scalar; the gimbal batch's kernel 21 % faster, every value bit for bit the same)
 _FLAGS = ["-O3", "-ffp-contract=off", "-fno-math-errno", "-fno-trapping-math", "-fPIC", "-shared"]
+SHARING = {"measure": -1, "never": 0, "always": 1}  # Kernel.share's modes → pool_set_sharing's argument
 _D = ctypes.c_double
 _P = ctypes.c_void_p
 _L = ctypes.c_long
@@ -505,7 +506,9 @@ class Kernel:
         """How a batch call with ``threads`` > 1 uses the workers (``batch_pool.c``; for every batch on this kernel):
         ``"measure"`` (the default) shares or steps alone, whichever has lately cost less; ``"always"`` shares every
         call (a machine whose cores nothing else needs); ``"never"`` steps alone."""
-        self._set_sharing({"measure": -1, "never": 0, "always": 1}[mode])
+        if mode not in SHARING:
+            raise ValueError(f"sharing mode must be one of {list(SHARING)}, got {mode!r}")
+        self._set_sharing(SHARING[mode])
 
     def params(self, plant: VectorPlant) -> np.ndarray:
         """``plant``'s coefficient row (at least one entry, as the C side declares)."""

@@ -292,10 +292,6 @@ class _Cycle:
                     self.links_down.add(name)
                 elif event.kind == "link_back":
                     self.links_down.discard(name)
-            # asked each cycle while a port is gone, not once: a killed emulator's pty hangs up before its process can
-            # be waited for; the reopen through its symlink comes 0.1 s after the loss
-            if self.links_down and self.emulator_exit is None:
-                self.check_emulator()
             if link.reconnects != self.reconnects[name]:
                 self.reconnects[name] = link.reconnects
                 self._reopen(name, device)
@@ -430,6 +426,10 @@ class _Cycle:
             time.sleep(self.stalls.pop(0)[1])  # an injected host stall (``--fault loop.stall@T:D``)
         latest.begin_cycle(t_ns)
         self.latency_ns = self.cycle_rx_ns = -1
+        # once a cycle while a port is gone, not once at the loss: a killed emulator's pty hangs up before its process
+        # can be waited for; the reopen through its symlink comes 0.1 s after the loss
+        if self.links_down and self.emulator_exit is None:
+            self.check_emulator()
         self._gather()
         t_s = t_ns * 1e-9
         decision = self.supervisor.step(t_s, self._ages(t_ns), {name: d.alarms() for name, d in self.devices},

@@ -44,7 +44,7 @@ from experiments.sweep import SweepExperiment
 from rig.perf import cycle, identify, lockstep, logger, loops
 
 BATCH = 256
-BATCH_SHARE = 2.0  # a compiled batch runs duration / BATCH_SHARE simulated seconds (5 000 steps at the default: ~0.15 s)
+BATCH_DURATION_DIVISOR = 2.0  # a compiled batch runs duration / this simulated seconds (5 000 steps at the default: ~0.15 s)
 SAME_PATH = "again (no kernel: exact-ZOH plant; same code)"  # the baseline label of a plant with nothing to compile
 LOGGER_RATE = 20_000.0  # messages/s of the paced logger run (the "zero drops at 20 k/s")
 FIFO_PRIORITY = 80
@@ -165,15 +165,15 @@ def lockstep_figures(tmp: Path, duration: float) -> dict[str, float]:
         with context():
             figures[f"helicopter{suffix}_x_realtime"] = lockstep.sweep(tmp / f"sweep{suffix}.mcap", settle).speed_x
             figures[f"gimbal{suffix}_x_realtime"] = lockstep.gimbal_hold(tmp / f"hold{suffix}.mcap", duration / (5 if suffix else 1)).speed_x
-            figures[f"gimbal_batch{suffix}_x_realtime"] = lockstep.gimbal_batch(BATCH, duration / (100 if suffix else BATCH_SHARE),
-                                                                               threads=1 if suffix else threads)
+            batch_s = duration / (100 if suffix else BATCH_DURATION_DIVISOR)
+            figures[f"gimbal_batch{suffix}_x_realtime"] = lockstep.gimbal_batch(BATCH, batch_s, threads=1 if suffix else threads)
     figures["gimbal_batch_threads"] = threads
     figures["gimbal_batch_1thread_x_realtime"] = (figures["gimbal_batch_x_realtime"] if threads == 1
-                                                  else lockstep.gimbal_batch(BATCH, duration / BATCH_SHARE))
-    figures["gimbal_batch_open_loop_x_realtime"] = lockstep.gimbal_batch(BATCH, duration / BATCH_SHARE, threads=threads,
+                                                  else lockstep.gimbal_batch(BATCH, duration / BATCH_DURATION_DIVISOR))
+    figures["gimbal_batch_open_loop_x_realtime"] = lockstep.gimbal_batch(BATCH, duration / BATCH_DURATION_DIVISOR, threads=threads,
                                                                      open_loop=True)
     with lockstep.busy_neighbour():
-        figures["gimbal_batch_busy_x_realtime"] = lockstep.gimbal_batch(BATCH, duration / BATCH_SHARE, threads=threads)
+        figures["gimbal_batch_busy_x_realtime"] = lockstep.gimbal_batch(BATCH, duration / BATCH_DURATION_DIVISOR, threads=threads)
     figures["helicopter_plant_compiled"] = lockstep.steps_compiled(lockstep.HELICOPTER)
     figures["gimbal_plant_compiled"] = lockstep.steps_compiled(loops.GIMBAL)
     return figures

@@ -16,6 +16,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from plants import batch
 from plants.batch import BatchSimulator
@@ -64,6 +65,8 @@ def test_two_python_threads_stepping_batches_of_one_kernel_at_once_each_get_one_
     for t in callers:
         t.join()
     longer = _run(plants, 1, steps=600, share="measure")
+    with pytest.raises(ValueError, match=r"sharing mode must be one of \['measure', 'never', 'always'\], got 'sometimes'"):
+        BatchSimulator(plants, 1e-3, threads=2).share("sometimes")
     assert not np.array_equal(longer, expected)  # the 600-step state is not the 300-step one
     assert np.array_equal(results[0], longer) and np.array_equal(results[1], longer)
 
