@@ -342,6 +342,7 @@ class _Cycle:
 
         A polled reply is waited for up to its budget from when its request went out (``prepare``'s time when it did).
         Devices awaiting no reply are read first, so the least work stands between a reply's arrival and the write.
+        A device whose port is lost is not waited for (its request was dropped, and the port has nothing to wait on).
         """
         clock = self.backend.clock
         if not self.prepared:
@@ -359,6 +360,9 @@ class _Cycle:
         while True:
             for name, device in waiting:
                 self._take(name, device)
+            for name, device in waiting:
+                if name in self.links_down and device.awaiting():
+                    device.missed()  # its request went to a lost port: no reply can come
             waiting = [(name, device) for name, device in waiting if device.awaiting()]
             if not waiting:
                 return

@@ -101,6 +101,23 @@ def test_the_command_bytes_an_unplugged_board_lost_are_in_the_summary_the_log_ri
     assert f"<tr><td>ioboard</td><td>dropped_write_bytes</td><td>{lost}</td></tr>" in page
 
 
+def test_while_the_board_is_unplugged_the_loop_does_not_wait_for_a_reply_to_a_request_that_went_nowhere(tmp_path, capsys) -> None:
+    """The board's REQUEST_SAMPLE written to a lost port is dropped, so no SAMPLE can answer it: an outage cycle
+    gives that reply up at once (median compute time under half the budget; 0.23 ms on an idle machine) instead of
+    spinning out the board's 1.6-ms reply budget (0.8 of the 2-ms period), which the lost port, with no descriptor,
+    cannot wait on. Before, an outage cycle took that budget (median 1.74 ms) and, under CI load, the loop ran at
+    half its rate while the board was gone. The replies the outage missed are counted as timeouts."""
+    code, summary, events, log = hold_with_unplug(tmp_path, capsys, "--set", "devices.ioboard.stale_ms=2000")
+    assert code == 0 and summary["stop_reason"] == "completed"
+    gone, back = (next(e["t_ns"] for e in events if e["kind"] == kind) for kind in ("link_lost", "link_back"))
+    timing = log.channel("/loop/timing")
+    cycle_t = np.asarray(timing.column("t_ns"))
+    outage = (cycle_t > gone) & (cycle_t < back)
+    compute_ms = np.asarray(timing.column("compute_ns"))[outage] * 1e-6
+    assert outage.sum() >= 10 and np.median(compute_ms) < 0.8, (outage.sum(), np.median(compute_ms))
+    assert summary["device_stats"]["ioboard"]["timeouts"] >= outage.sum() - 2
+
+
 @pytest.mark.parametrize("rig", [MAESTRO, MAVLINK, DRONECAN], ids=["maestro", "mavlink", "dronecan"])
 def test_in_lockstep_no_device_drops_a_write(tmp_path, rig) -> None:
     cfg, doc = config.load(rig, ["experiment.hold.duration_s=0.2"])
