@@ -104,3 +104,15 @@ def shown_table(log: Log, record: str, key: str, problems: list[str], *, of_tabl
         else:
             problems.append(str(MetadataError(log.path, record, f"{key}.{name}", f"expected a table, got {schema.shown(entry)}")))
     return kept
+
+
+def dotted_rows(record: Mapping[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
+    """A nested record (metrics, parameters, device health) as ``(dotted.key, value)`` rows, in its order, for
+    display (``rig info``, ``rig report``); an empty table gives no row."""
+    rows = []
+    for key, value in record.items():
+        if isinstance(value, Mapping):
+            rows += dotted_rows(value, f"{prefix}{key}.")
+        else:
+            rows.append((f"{prefix}{key}", value))
+    return rows

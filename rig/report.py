@@ -40,12 +40,6 @@ def _table(rows: list[tuple[Any, ...]], header: tuple[str, ...]) -> str:
     return f"<table><tr>{head}</tr>{body}</table>"
 
 
-def _flat(data: Any, prefix: str = "") -> list[tuple[str, Any]]:
-    if isinstance(data, dict):
-        return [item for k, v in data.items() for item in _flat(v, f"{prefix}{k}." if not isinstance(v, dict) else f"{prefix}{k}.")]
-    return [(prefix.rstrip("."), data)]
-
-
 def _figures(log: Log) -> list[tuple[str, Callable[[], tuple[Any, str]]]]:
     """(name, draw) per figure; ``draw`` returns (figure, caption) or raises saying why the log cannot give it."""
     from identification import plot
@@ -123,15 +117,15 @@ def _write(log: Log, folder: Path, batch: outputs.Batch) -> tuple[Path, list[str
                      ("loop rate [Hz]", run.get("rate_hz", "")), ("stop", f"{summary.get('stop_reason', '?')} {summary.get('stop_detail', '')}".strip()),
                      ("cycles", summary.get("cycles", "")), ("rig file", rig.get("source", "")), ("log format version", log.version),
                      ("damage", log.damage or "none")], ("", ""))]
-    parts.append(_section("Parameters", _table(_flat(experiment.get("params", {})), ("parameter", "value"))))
+    parts.append(_section("Parameters", _table(logmeta.dotted_rows(experiment.get("params", {})), ("parameter", "value"))))
     metrics = (meta.get("metrics") or {}).get("metrics", {})
-    parts.append(_section("Metrics", _table(_flat(metrics), ("metric", "value")) if metrics else "<p>none recorded</p>"))
+    parts.append(_section("Metrics", _table(logmeta.dotted_rows(metrics), ("metric", "value")) if metrics else "<p>none recorded</p>"))
     parts.append(_section("Figures", "\n".join(figures) + ("".join(f"<p>{html.escape(n)}: not drawn ({html.escape(r)})</p>" for n, r in skipped.items()))))
     timing_rows = [(k, v) for k, v in timing.items() if not isinstance(v, (dict, list))]
     parts.append(_section("Loop timing", _table(timing_rows, ("statistic", "value")) if timing_rows else "<p>no timing statistics</p>"))
     problems: list[str] = []
     health = logmeta.shown_table(log, "summary", "device_stats", problems, of_tables=True)
-    rows = [(device, k, v) for device, stats in health.items() for k, v in _flat(stats) if v not in (0, None, {}, [])]
+    rows = [(device, k, v) for device, stats in health.items() for k, v in logmeta.dotted_rows(stats) if v not in (0, None, {}, [])]
     rows += [("", "not shown", problem) for problem in problems]
     events = []
     if "/events" in log.channels:

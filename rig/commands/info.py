@@ -98,23 +98,12 @@ def _device_counters(health: dict[str, Any]) -> list[tuple[str, Any]]:
     for key, value in health.items():
         if key == "sample_rate_hz":
             continue
-        rows += _flatten(value, "" if key == "extra" else f"{key}.") if isinstance(value, dict) else [(key, value)]
+        rows += logmeta.dotted_rows(value, "" if key == "extra" else f"{key}.") if isinstance(value, dict) else [(key, value)]
     return rows
 
 
 def _shown(value: Any) -> str:
     return f"{value:.4g}" if isinstance(value, float) else "none" if value is None else str(value)
-
-
-def _flatten(metrics: dict[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
-    """Nested metrics as ``(dotted.key, value)`` rows."""
-    rows = []
-    for key, value in metrics.items():
-        if isinstance(value, dict):
-            rows += _flatten(value, f"{prefix}{key}.")
-        else:
-            rows.append((f"{prefix}{key}", value))
-    return rows
 
 
 def main(args: argparse.Namespace) -> int:
@@ -145,7 +134,7 @@ def main(args: argparse.Namespace) -> int:
     if summary:
         detail = f" ({summary['stop_detail']})" if summary.get("stop_detail") else ""
         console.print(f"stop: [bold]{summary.get('stop_reason')}[/bold]{detail}")
-        for key, value in _flatten(info["metrics"]):
+        for key, value in logmeta.dotted_rows(info["metrics"]):
             console.print(f"  {key} = {value:.6g}" if isinstance(value, float) else f"  {key} = {value}")
     for problem in info["metadata_problems"]:
         console.print(f"not shown: {problem}", style="yellow", markup=False)
