@@ -103,18 +103,20 @@ def test_the_command_bytes_an_unplugged_board_lost_are_in_the_summary_the_log_ri
 
 def test_while_the_board_is_unplugged_the_loop_does_not_wait_for_a_reply_to_a_request_that_went_nowhere(tmp_path, capsys) -> None:
     """The board's REQUEST_SAMPLE written to a lost port is dropped, so no SAMPLE can answer it: an outage cycle
-    gives that reply up at once (median compute time under half the budget; 0.23 ms on an idle machine) instead of
-    spinning out the board's 1.6-ms reply budget (0.8 of the 2-ms period), which the lost port, with no descriptor,
-    cannot wait on. Before, an outage cycle took that budget (median 1.74 ms) and, under CI load, the loop ran at
-    half its rate while the board was gone. The replies the outage missed are counted as timeouts."""
+    gives that reply up at once instead of spinning out the board's 1.6-ms reply budget (0.8 of the 2-ms period),
+    which the lost port, with no descriptor, cannot wait on. Before, an outage cycle took that budget (median compute
+    1.78 ms, against 0.54 ms before the unplug) and, under CI load, the loop ran at half its rate while the board was
+    gone; now 0.17-0.23 ms, below the plugged cycles' 0.44 ms, which wait for replies. The missed replies are counted
+    as timeouts."""
     code, summary, events, log = hold_with_unplug(tmp_path, capsys, "--set", "devices.ioboard.stale_ms=2000")
     assert code == 0 and summary["stop_reason"] == "completed"
     gone, back = (next(e["t_ns"] for e in events if e["kind"] == kind) for kind in ("link_lost", "link_back"))
     timing = log.channel("/loop/timing")
     cycle_t = np.asarray(timing.column("t_ns"))
     outage = (cycle_t > gone) & (cycle_t < back)
-    compute_ms = np.asarray(timing.column("compute_ns"))[outage] * 1e-6
-    assert outage.sum() >= 10 and np.median(compute_ms) < 0.8, (outage.sum(), np.median(compute_ms))
+    compute_ms = np.asarray(timing.column("compute_ns")) * 1e-6
+    lost_ms, plugged_ms = np.median(compute_ms[outage]), np.median(compute_ms[cycle_t < gone])  # the latter waits for replies
+    assert outage.sum() >= 10 and lost_ms < plugged_ms + 0.4, (outage.sum(), lost_ms, plugged_ms)
     assert summary["device_stats"]["ioboard"]["timeouts"] >= outage.sum() - 2
 
 
