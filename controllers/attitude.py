@@ -8,6 +8,7 @@ matrices, angle wrapping, the skew matrix, and the Euler-rate map
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -33,9 +34,14 @@ def euler_to_matrix(phi: float, theta: float, psi: float) -> np.ndarray:
 
 
 def matrix_to_euler(r: np.ndarray) -> np.ndarray:
-    """(φ, θ, ψ) [rad] of one ZYX rotation matrix (3 × 3; scalar math: this runs every control cycle)."""
-    (r00, _, _), (r10, _, _), (r20, r21, r22) = np.asarray(r, dtype=float).tolist()
-    return np.array([math.atan2(r21, r22), -math.asin(min(max(r20, -1.0), 1.0)), math.atan2(r10, r00)])
+    """(φ, θ, ψ) [rad] of one ZYX rotation matrix (3 × 3)."""
+    return np.array(euler_of_columns(np.asarray(r, dtype=float).T.tolist()))
+
+
+def euler_of_columns(columns: Sequence[Sequence[float]]) -> list[float]:
+    """(φ, θ, ψ) [rad] of one ZYX rotation matrix given by its columns, as floats (the control cycle's form)."""
+    (r00, r10, r20), (_, _, r21), (_, _, r22) = columns
+    return [math.atan2(r21, r22), -math.asin(min(max(r20, -1.0), 1.0)), math.atan2(r10, r00)]
 
 
 def euler_rates(phi: float, theta: float, omega: np.ndarray) -> np.ndarray:

@@ -68,6 +68,11 @@ from plants.allocation import FrameParams
 AXES = ("roll", "pitch", "yaw")
 
 
+def _floats(v: Sequence[float] | np.ndarray) -> list[float]:
+    """``v`` as a list of floats: a list as it is (the control cycle passes lists), an array converted."""
+    return v if type(v) is list else np.asarray(v, dtype=float).tolist()
+
+
 def _controllable(rows: np.ndarray) -> list[int]:
     """Indices of the rows kept in order: each one that raises the rank of those before it."""
     tol = 1e-9 * float(np.abs(rows).max())
@@ -123,7 +128,7 @@ class TorqueMixer:
 
         Scalar math on the rotor path (it runs every control cycle); NumPy for the tilting layouts.
         """
-        torque = torque_nm if type(torque_nm) is list else np.asarray(torque_nm, dtype=float).tolist()
+        torque = _floats(torque_nm)
         demand = [torque[k] for k in self._kept]
         comp = [sum(map(operator.mul, row, demand)) for row in self._gain_rows]
         base, limit, esc = self.base_thrust_n, self.max_thrust_n, self.esc
@@ -164,16 +169,16 @@ class AttitudeHold:
             pid.reset()
         self.torque_nm[:] = 0.0
 
-    def step(self, attitude_rad: np.ndarray, gyro_rad_s: np.ndarray, reference_rad: np.ndarray, dt: float) -> dict[str, float]:
+    def step(self, attitude_rad: Sequence[float], gyro_rad_s: Sequence[float], reference_rad: Sequence[float], dt: float) -> dict[str, float]:
         """Commands for one cycle.
 
         ``attitude_rad`` (φ, θ, ψ) and ``reference_rad`` are ZYX Euler angles [rad],
         ``gyro_rad_s`` the body rates [rad/s], ``dt`` [s] the time since the previous step.
         The error is wrapped to [−π, π), so a yaw near ±π takes the short way.
         """
-        phi, theta, _ = attitude = np.asarray(attitude_rad, dtype=float).tolist()
-        rates = euler_rate_values(phi, theta, *np.asarray(gyro_rad_s, dtype=float).tolist())
-        reference = np.asarray(reference_rad, dtype=float).tolist()
+        phi, theta, _ = attitude = _floats(attitude_rad)
+        rates = euler_rate_values(phi, theta, *_floats(gyro_rad_s))
+        reference = _floats(reference_rad)
         offset = self.torque_offset_nm.tolist()
         torque = [0.0, 0.0, 0.0]
         for k, pid in enumerate(self.pids):

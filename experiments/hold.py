@@ -36,7 +36,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from controllers.attitude import matrix_to_euler, wrap_angle
+from controllers.attitude import euler_of_columns, wrap_angle
 from controllers.attitude_hold import AXES, AttitudeHold, TorqueMixer
 from controllers.estimators import DCMFilter, VectorKalmanFilter
 from experiments.base import ExperimentBase, Plan, SensorView, Span
@@ -119,7 +119,7 @@ class HoldExperiment(ExperimentBase):
             raise ConfigError("plant.model", "the hold experiment runs on the gimbal bench (model 'gimbal')")
         p = plant.params
         self._gyro_x = f"{params.imu}.gyro_x"  # its arrival marks a new IMU sample
-        self._gyro = f"{params.imu}.gyro"
+        self._gyro = [f"{params.imu}.gyro_{c}" for c in "xyz"]  # read as floats each cycle (no array)
         if p.esc.command != "us":
             raise ConfigError("plant.esc.command", "hold writes ESC pulse widths: set it to 'us'")
         try:
@@ -138,12 +138,11 @@ class HoldExperiment(ExperimentBase):
                               if params.estimator == "kalman" else DCMFilter(kp=params.dcm.kp, ki=params.dcm.ki))
         self.reference = np.array(params.reference_rad, dtype=float)
         self._reference = self.reference.tolist()
-        self._x = np.zeros(len(plant.states))
         self._joints_seen: list[float] | None = None  # the joint angles [rad] _joints_attitude is of
-        self._joints_attitude = np.full(3, math.nan)
+        self._joints_attitude = [math.nan] * 3
         self._t_prev: float | None = None
         self._imu_prev: float | None = None
-        self._attitude = np.full(3, math.nan)
+        self._attitude = [math.nan] * 3  # (φ, θ, ψ) [rad] the controller acts on
         self._gyro_seen = False
         self._count = 0
         self._sum_sq = [0.0, 0.0, 0.0]
@@ -169,17 +168,18 @@ class HoldExperiment(ExperimentBase):
         imu = [f"{self.params.imu}.{s}_{c}" for s in ("gyro", "accel", "mag") for c in "xyz"]
         return imu[:3] + (imu[3:] if self.estimator else self.joints)
 
-    def _encoder_attitude(self, sensors: SensorView) -> np.ndarray:
-        """ZYX Euler angles [rad] of the joint angles through the bench's kinematics.
+    def _encoder_attitude(self, sensors: SensorView) -> list[float]:
+        """ZYX Euler angles [rad] of the joint angles through the bench's kinematics, as floats.
 
         Encoders are quantized, so most fast cycles read the angles of the cycle before (three in four of the 1-kHz
-        hold's): those reuse its attitude, which is the same function of the same numbers.
+        hold's): those reuse its attitude, which is the same function of the same numbers. A cycle whose encoders
+        moved computes it on floats (``GimbalBench.attitude_columns``): those rare cycles made the latency's tail
+        when they built arrays (33 µs against 3 µs for a reused attitude, in an emulated 1-kHz hold).
         """
         joints = [sensors[name] for name in self.joints]
         if joints != self._joints_seen:
             self._joints_seen = joints
-            self._x[0:3] = joints
-            self._joints_attitude = matrix_to_euler(self.plant.attitude(self._x))
+            self._joints_attitude = euler_of_columns(self.plant.attitude_columns(joints))
         return self._joints_attitude
 
     def _estimate(self, t_s: float, dt: float, sensors: SensorView) -> None:
@@ -193,7 +193,7 @@ class HoldExperiment(ExperimentBase):
         imu = self.params.imu
         mag = sensors.vector(f"{imu}.mag")
         sample = (sensors.vector(f"{imu}.gyro"), sensors.vector(f"{imu}.accel"), mag / np.linalg.norm(mag))
-        self._attitude = np.array(self.estimator.step(sample, dt_imu), dtype=float)
+        self._attitude = np.asarray(self.estimator.step(sample, dt_imu), dtype=float).tolist()
 
     def step(self, t_s: float, sensors: SensorView) -> tuple[dict[str, float], dict[str, Any]]:
         """Commands for this cycle and its record."""
@@ -208,10 +208,10 @@ class HoldExperiment(ExperimentBase):
             self._estimate(t_s, dt, sensors)
         engaged = self._gyro_seen and not first
         if engaged:
-            commands = self.hold.step(self._attitude, sensors.vector(self._gyro), self.reference, dt)
+            commands = self.hold.step(self._attitude, [sensors[name] for name in self._gyro], self._reference, dt)
         else:
-            commands = self.hold.mixer.mix(np.zeros(3))
-        attitude = self._attitude.tolist()
+            commands = self.hold.mixer.mix([0.0, 0.0, 0.0])
+        attitude = self._attitude
         error = [wrap_angle(r - a) for r, a in zip(self._reference, attitude)]
         if engaged:
             self._score(t_s, error)

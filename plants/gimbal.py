@@ -18,6 +18,7 @@ joints at ``initial_angles_rad`` (default level).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from types import SimpleNamespace
 from typing import Literal
@@ -181,14 +182,22 @@ class GimbalBench(VectorPlant):
     def attitude(self, x: np.ndarray) -> np.ndarray:
         """Vehicle rotation matrix (body → NED) for states ``x``."""
         ops = lanes.ops_for(x, self.c.g)
-        inward = self._joints(lanes.split(x[..., 0:3], ops), ops)[::-1]  # the bar's rotation first
+        return lanes.matrix(self._attitude_columns(lanes.split(x[..., 0:3], ops), ops), ops)
+
+    def attitude_columns(self, joints: Sequence[float]) -> Cols:
+        """``attitude``'s matrix by columns, as floats, for joint angles ``joints`` [rad] (the states' first three,
+        outer ring first): the form a control cycle reads without building arrays."""
+        return self._attitude_columns(list(joints), lanes.MATH)
+
+    def _attitude_columns(self, q: list[Lane], ops: Ops) -> Cols:
+        inward = self._joints(q, ops)[::-1]  # the bar's rotation first
         columns = []
         for k in range(3):
             col = lanes.unit(k)
             for a, cq, sq in inward:
                 col = lanes.rotate(a, cq, sq, col)
             columns.append(col)
-        return lanes.matrix(tuple(columns), ops)
+        return tuple(columns)
 
     def body_rates(self, x: np.ndarray) -> np.ndarray:
         """Vehicle angular velocity in body axes [rad/s] (what a gyro measures)."""

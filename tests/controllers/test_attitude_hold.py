@@ -362,6 +362,6 @@ def test_encoder_attitude_follows_every_change_of_a_joint_and_reuses_only_unchan
         x = np.zeros(len(plant.states))
         x[0:3] = q
         got = experiment._encoder_attitude(view)
-        assert got.tolist() == matrix_to_euler(plant.attitude(x)).tolist()
-        seen.append(tuple(got.tolist()))
+        assert got == matrix_to_euler(plant.attitude(x)).tolist()  # the float path's angles, bit for bit
+        seen.append(tuple(got))
     assert len(set(seen)) == 4  # four distinct joint triples: each moved joint changed the attitude
