@@ -178,8 +178,11 @@ def test_a_loop_that_skips_ticks_still_ends_at_its_last_tick():
 
         stats = run(WallClock(0), period, cycle, end_ns=20_000_000)
         assert max(starts) <= 20_000_000 and all(t % period == 0 for t in starts)
-        assert stats.skipped_ticks >= 3 or slow[0] >= 16_000_000  # (an overrun at the end skips only what is left)
         assert stats.ticks == 11 == stats.cycles + stats.skipped_ticks
+        if not slow:  # the host stalled the loop past every tick from slow_from_ns (CI, once): all of them skipped
+            assert max(starts) < slow_from_ns and stats.skipped_ticks >= (20_000_000 - slow_from_ns) // period + 1
+            continue
+        assert stats.skipped_ticks >= 3 or slow[0] >= 16_000_000  # (an overrun at the end skips only what is left)
         if slow[0] >= 16_000_000:
             assert starts[-1] == slow[0]  # its overrun reached past the end: it was the last cycle
 
