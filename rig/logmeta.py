@@ -106,9 +106,12 @@ def shown_table(log: Log, record: str, key: str, problems: list[str], *, of_tabl
     return kept
 
 
-def dotted_rows(record: Mapping[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
+def dotted_rows(record: Any, prefix: str = "") -> list[tuple[str, Any]]:
     """A nested record (metrics, parameters, device health) as ``(dotted.key, value)`` rows, in its order, for
-    display (``rig info``, ``rig report``); an empty table gives no row."""
+    display (``rig info``, ``rig report``); an empty table gives no row, a value that is no table (a hand-edited
+    log's) one row under ``prefix``."""
+    if not isinstance(record, Mapping):
+        return [(prefix.rstrip("."), record)]
     rows = []
     for key, value in record.items():
         if isinstance(value, Mapping):

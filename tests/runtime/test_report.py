@@ -141,6 +141,19 @@ def test_a_measurement_of_nan_skips_the_delay_figure_saying_so(tmp_path) -> None
     assert "delay: not drawn (the output has 2000 NaN or infinite samples of 2000)" in (tmp_path / "rep" / "index.html").read_text()
 
 
+@pytest.mark.parametrize(("params", "row"), [({"gains": {"kp": 2.5}, "n": 3}, "<td>gains.kp</td><td>2.5</td>"),
+                                             ("fast", "<td></td><td>fast</td>")], ids=["nested", "not-a-table"])
+def test_the_parameters_table_shows_nested_parameters_by_dotted_keys_and_a_hand_edited_value_as_it_is(tmp_path, params, row) -> None:
+    """A log's experiment parameters are rows by dotted key; parameters that are no table (a log edited by hand)
+    are one row with the value, not a crash of the report."""
+    u = np.zeros(200)
+    write_log(tmp_path / "p.mcap", np.arange(200) / 100.0, u, u, experiment={"name": "prbs", "params": params},
+              excitation={"value": u}, rate_hz=100.0)
+    write_report(logread.read(tmp_path / "p.mcap"), tmp_path / "rep")
+    page = (tmp_path / "rep" / "index.html").read_text()
+    assert row in page
+
+
 @pytest.mark.parametrize("bug", [ValueError("bug"), KeyError("bug")])
 def test_a_bug_under_a_figure_is_a_traceback_not_a_figure_not_drawn(tmp_path, monkeypatch, bug) -> None:
     """The figure loop caught every ValueError and KeyError: a bug inside the cross-correlation read as the reason the
