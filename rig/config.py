@@ -169,6 +169,15 @@ def read_document(path: str | Path) -> dict[str, Any]:
         raise ConfigError("(syntax)", str(exc), str(path)) from None
 
 
+def rig_name(path: str | Path) -> str:
+    """The ``name`` of rig file ``path``, read without validating the rest (``rig estop``: an e-stop must not wait
+    for the plant classes to load, nor fail on a typo elsewhere in the file)."""
+    name = read_document(path).get("name")
+    if not isinstance(name, str) or not name:
+        raise ConfigError("name", f"expected the rig's name (a non-empty string), got {name!r}", str(path))
+    return name
+
+
 def from_document(doc: dict[str, Any], source: str | None = None) -> RigConfig:
     """Validate plain data (a parsed rig file after overrides) into a ``RigConfig``."""
     doc = dict(doc)

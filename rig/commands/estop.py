@@ -24,7 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def main(args: argparse.Namespace) -> int:
     """Handler of ``rig estop``."""
-    name = config.load(args.rig)[0].name if args.rig else None
+    name = config.rig_name(args.rig) if args.rig else None
     if args.clear:
         if name is None:
             raise ConfigError("--clear", "needs --rig: re-arming is per rig")

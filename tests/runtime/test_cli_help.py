@@ -7,6 +7,7 @@ import argparse
 import pytest
 
 from rig.cli import build_parser
+from tests.conftest import ROOT
 
 
 def _commands(parser: argparse.ArgumentParser, prefix: tuple[str, ...] = ()) -> list[tuple[str, ...]]:
@@ -50,22 +51,37 @@ def test_a_command_line_loads_its_own_command_only(command: str) -> None:
         assert len([p for p in _commands(build_parser(word)) if len(p) == 1]) == len([p for p in COMMANDS if len(p) == 1])
 
 
-def test_rig_estop_starts_without_scipy(tmp_path) -> None:
+@pytest.mark.parametrize("rig", [None, "gimbal-quad", "broken"])
+def test_rig_estop_starts_without_scipy(tmp_path, rig) -> None:
     """The software e-stop from another terminal acts in a fraction of a second: it does not import every
-    command's SciPy first (a fresh interpreter runs it, then lists what it imported)."""
+    command's SciPy first (a fresh interpreter runs it, then lists what it imported). With ``--rig`` it reads the
+    rig's name alone: loading the whole rig file imported every plant class's SciPy (1.1-1.7 s here), and a rig file
+    with an error elsewhere (``broken``: an unknown plant model) refused the e-stop instead of sending it."""
     import json
     import os
     import subprocess
     import sys
 
+    args = ["estop"]
+    if rig is not None:
+        path = ROOT / "rigs" / "gimbal-quad.toml"
+        if rig == "broken":
+            path = tmp_path / "broken.toml"
+            text = (ROOT / "rigs" / "gimbal-quad.toml").read_text(encoding="utf-8")
+            path.write_text(text.replace('model = "gimbal"', 'model = "no-such-model"', 1), encoding="utf-8")
+            assert "no-such-model" in path.read_text(encoding="utf-8")
+        args += ["--rig", str(path)]
     script = ("import json, sys, rig.cli\n"
-              "code = rig.cli.main(['estop'])\n"
+              f"code = rig.cli.main({args!r})\n"
               "print(json.dumps({'code': code, 'modules': sorted(sys.modules)}))\n")
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60,
                           env={**os.environ, "RIG_STATE_DIR": str(tmp_path)})
-    said, report = done.stdout.splitlines()
+    *said, report = done.stdout.splitlines()
     modules = json.loads(report)["modules"]
-    assert said == "no running rig found" and json.loads(report)["code"] == 0, done.stderr
+    name = "" if rig is None else " for gimbal-quad"
+    assert said[0] == f"no running rig found{name}" and json.loads(report)["code"] == 0, done.stderr
+    if rig is not None:
+        assert said[1].startswith("gimbal-quad: latched until `rig estop --clear --rig ")
     assert "rig.commands.estop" in modules and "rig.estop" in modules
     assert [m for m in modules if m.split(".")[0] == "scipy"] == []
     assert [m for m in modules if m.startswith("rig.commands.") and m != "rig.commands.estop"] == []
