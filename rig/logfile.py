@@ -36,6 +36,7 @@ import fcntl
 import json
 import os
 import pickle
+import signal
 import subprocess
 import sys
 import time
@@ -211,14 +212,18 @@ class LogWriter:
                 return
             except OSError as exc:
                 if exc.errno == errno.EPIPE:
-                    raise LogError(f"log writer for {self.path} died: {self._stderr()}") from None
+                    raise LogError(f"log writer for {self.path} died ({self._stderr()}): what it wrote before is readable; "
+                                   f"`rig recover` writes a finalized copy") from None
                 raise
             del self._backlog[:n]
 
     def _stderr(self) -> str:
-        self._process.wait(timeout=10)
+        """Why the writer process ended: its last line on stderr, else the signal that killed it or its exit code."""
+        code = self._process.wait(timeout=10)
         err = self._process.stderr.read().decode(errors="replace").strip() if self._process.stderr else ""
-        return err.splitlines()[-1] if err else f"exit code {self._process.returncode}"
+        if err:
+            return err.splitlines()[-1]
+        return f"killed by {signal.Signals(-code).name}" if code < 0 else f"exit code {code}"
 
     def commit(self) -> None:
         """Publish the log at its final path (call once the run has really started; idempotent).

@@ -68,3 +68,48 @@ def test_one_hundred_sigkills(tmp_path, capsys) -> None:
     losses = [kill_and_recover(tmp_path, capsys, rng, k) for k in range(100)]
     with capsys.disabled():
         print("\n" + report(losses))
+
+
+def test_a_log_writer_killed_mid_run_stops_the_run_with_outputs_safe_and_its_log_readable(tmp_path, monkeypatch) -> None:
+    """The writer process alone is SIGKILLed at 1.5 s of a 2.5-s emulated hold: the next flush finds the pipe
+    broken, the run stops with one error naming the signal and `rig recover`, the devices were closed (outputs
+    safe), and the log holds the cycles before the kill, less at most ``MAX_LOSS_S`` (the writer lands a chunk at
+    the latest ``CHUNK_MAX_AGE_S`` after its first message), with no gap."""
+    from rig import config, logfile, session
+    from rig.commands.run import build_experiment
+    from rig.errors import LogError
+    from tests.conftest import ROOT
+
+    writers: list[logfile.LogWriter] = []
+    original = logfile.LogWriter.__init__
+
+    def keep(self, *args, **kwargs) -> None:
+        original(self, *args, **kwargs)
+        writers.append(self)
+
+    monkeypatch.setattr(logfile.LogWriter, "__init__", keep)
+    cfg, doc = config.load(ROOT / "rigs" / "gimbal-quad.toml", ["experiment.hold.duration_s=2.5"])
+    experiment = build_experiment("hold", cfg)
+    step = experiment.step
+
+    def step_then_kill(t_s, sensors):
+        if t_s >= 1.5 and writers[0]._process.poll() is None:
+            writers[0]._process.kill()
+            writers[0]._process.wait()
+        return step(t_s, sensors)
+
+    experiment.step = step_then_kill
+    closed = []
+    from rig import backends
+    close = backends.Backend.close
+    monkeypatch.setattr(backends.Backend, "close", lambda self: (closed.append(True), close(self))[1])
+    out = tmp_path / "killed-writer.mcap"
+    with pytest.raises(LogError) as caught:
+        session.run(cfg, doc, experiment, "emulated", str(out))
+    message = str(caught.value)
+    assert message.startswith(f"log writer for {out} died (killed by SIGKILL)") and "`rig recover`" in message
+    assert closed == [True]
+    log = logread.read(out)
+    t = np.asarray(log.channel("/loop/timing").column("t_ns")) * 1e-9
+    assert not log.finalized and 1.5 - MAX_LOSS_S <= t[-1] < 1.5 + 1e-9 and t[0] == 0.0
+    assert np.all(np.diff(log.channel("/loop/timing").column("cycle")) == 1)
