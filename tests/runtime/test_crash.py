@@ -5,7 +5,8 @@ all die at once) the recovered log must hold every cycle older than 1 s before
 the kill, with no gap: the ``/loop/timing`` cycles are consecutive from 0 and
 the newest one logged is at most ``MAX_LOSS_S`` older than the kill (its
 ``log_time`` is wall-clock epoch ns). CI kills a bounded sample (``KILLS``);
-``-m slow`` kills 100 times and prints the loss figures.
+``-m slow`` kills 100 times and prints the loss figures. The log writer killed alone stops the run with one
+error and the same bound on what its log loses.
 """
 
 from __future__ import annotations
@@ -19,8 +20,10 @@ import time
 import numpy as np
 import pytest
 
-from rig import logread
-from tests.conftest import run_cli
+from rig import backends, config, logfile, logread, session
+from rig.commands.run import build_experiment
+from rig.errors import LogError
+from tests.conftest import ROOT, run_cli
 from tests.runtime.test_signals import start, wait_for_rows
 
 MAX_LOSS_S = 1.0
@@ -75,11 +78,6 @@ def test_a_log_writer_killed_mid_run_stops_the_run_with_outputs_safe_and_its_log
     broken, the run stops with one error naming the signal and `rig recover`, the devices were closed (outputs
     safe), and the log holds the cycles before the kill, less at most ``MAX_LOSS_S`` (the writer lands a chunk at
     the latest ``CHUNK_MAX_AGE_S`` after its first message), with no gap."""
-    from rig import config, logfile, session
-    from rig.commands.run import build_experiment
-    from rig.errors import LogError
-    from tests.conftest import ROOT
-
     writers: list[logfile.LogWriter] = []
     original = logfile.LogWriter.__init__
 
@@ -100,7 +98,6 @@ def test_a_log_writer_killed_mid_run_stops_the_run_with_outputs_safe_and_its_log
 
     experiment.step = step_then_kill
     closed = []
-    from rig import backends
     close = backends.Backend.close
     monkeypatch.setattr(backends.Backend, "close", lambda self: (closed.append(True), close(self))[1])
     out = tmp_path / "killed-writer.mcap"
