@@ -360,7 +360,6 @@ class _Cycle:
         while True:
             for name, device in waiting:
                 self._take(name, device)
-            for name, device in waiting:
                 if name in self.links_down and device.awaiting():
                     device.missed()  # its request went to a lost port: no reply can come
             waiting = [(name, device) for name, device in waiting if device.awaiting()]

@@ -7,12 +7,10 @@ operations on the same members, whoever computes it.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import subprocess
 import sys
 import threading
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +18,7 @@ import pytest
 
 from plants import batch
 from plants.batch import BatchSimulator
-from tests.plants.test_kernels import DISTURBED, _plants
+from tests.plants.test_kernels import DISTURBED, _plants, sharing
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -35,16 +33,6 @@ def _run(plants: list, threads: int, steps: int = 300, share: str = "always") ->
             sim.set_input(u0 * (1 + 0.05 * np.sin(k / 15 + np.arange(len(plants))[:, None])))
             sim.advance_to((k + 1) * 1e-3)
     return sim.x.copy()
-
-
-@contextlib.contextmanager
-def sharing(sim: BatchSimulator, mode: str) -> Iterator[None]:
-    """``sim``'s kernel shares as ``mode`` says within the block (``BatchSimulator.share``), and measures again after it."""
-    sim.share(mode)
-    try:
-        yield
-    finally:
-        sim.share("measure")
 
 
 def test_two_python_threads_stepping_batches_of_one_kernel_at_once_each_get_one_threads_results():
@@ -76,7 +64,7 @@ import json, os, sys, time
 import numpy as np
 sys.path.insert(0, {root!r})
 from tests.plants.test_batch_pool import _run
-from tests.plants.test_kernels import DISTURBED, _plants
+from tests.plants.test_kernels import DISTURBED, _plants, sharing
 
 def tasks():
     return len(os.listdir("/proc/self/task"))

@@ -6,8 +6,10 @@ Each comparison runs the same inputs through the compiled path and, inside
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import math
+from collections.abc import Iterator
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -77,6 +79,16 @@ def test_rhs_of_the_kernel_is_the_plants_f_at_random_points():
             x = x0 + 0.3 * rng.standard_normal(len(x0))
             u = u0 + 0.1 * rng.standard_normal(len(u0))
             assert np.allclose(k.rhs(0.4, x, u, k.params(p)), p.f(0.4, x, u, p.params), rtol=1e-12, atol=1e-12)
+
+
+@contextlib.contextmanager
+def sharing(sim: BatchSimulator, mode: str) -> Iterator[None]:
+    """``sim``'s kernel shares as ``mode`` says within the block (``BatchSimulator.share``), and measures again after it."""
+    sim.share(mode)
+    try:
+        yield
+    finally:
+        sim.share("measure")
 
 
 DISTURBED = {  # each switches on mid-run, inside an RK4 step (1.2345 s is off the 1-ms grid)
@@ -226,13 +238,10 @@ def test_a_batch_shared_among_threads_gives_one_threads_results_bit_for_bit():
         sim = BatchSimulator(plants, 1e-3, threads=threads)
         assert sim.threads == threads
         sim.x = np.tile(x0, (13, 1)) + np.linspace(0.0, 0.1, 13)[:, None]
-        sim.share("always")  # every call shared (measuring, 300 small calls would all go alone)
-        try:
+        with sharing(sim, "always"):  # every call shared (measuring, 300 small calls would all go alone)
             for k in range(300):
                 sim.set_input(u0 * (1 + 0.05 * np.sin(k / 15 + np.arange(13)[:, None])))  # (N, m): every member its own
                 sim.advance_to((k + 1) * 1e-3)
-        finally:
-            sim.share("measure")
         runs[threads] = sim.x.copy()
     assert len(np.unique(runs[1][:, 3])) == 13  # the members really differ
     assert np.array_equal(runs[2], runs[1]) and np.array_equal(runs[3], runs[1])

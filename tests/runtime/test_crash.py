@@ -99,7 +99,12 @@ def test_a_log_writer_killed_mid_run_stops_the_run_with_outputs_safe_and_its_log
     experiment.step = step_then_kill
     closed = []
     close = backends.Backend.close
-    monkeypatch.setattr(backends.Backend, "close", lambda self: (closed.append(True), close(self))[1])
+
+    def close_and_note(self) -> None:
+        closed.append(True)
+        close(self)
+
+    monkeypatch.setattr(backends.Backend, "close", close_and_note)
     out = tmp_path / "killed-writer.mcap"
     with pytest.raises(LogError) as caught:
         session.run(cfg, doc, experiment, "emulated", str(out))
