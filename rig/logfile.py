@@ -90,6 +90,10 @@ class LogWriter:
 
     ``path`` must be writable (``rig.outputs.check``: its folder exists, and it
     does not exist unless ``overwrite``), else ``OutputError``.
+
+    A writer process that dies is raised once, as ``LogError`` from the ``flush`` that found it; later
+    flushes discard what they are given and ``close`` only cleans up, so a
+    caller finishing its run (outputs safe, its summary) is not stopped a second time by the same death.
     """
 
     def __init__(self, path: str | os.PathLike[str], *, chunk_size: int = 64 * 1024, blocking: bool = True,
@@ -114,6 +118,7 @@ class LogWriter:
         self._channels = 0
         self.dropped_messages = 0
         self._closed = False
+        self._died = False  # the writer process died, and that was raised
         self.origin_ns = time.time_ns()
         self._origin_sent = False
 
@@ -193,6 +198,8 @@ class LogWriter:
         if not self._pending:
             return
         items, self._pending = self._pending, []
+        if self._died:
+            return
         if len(self._backlog) > MAX_BACKLOG_BYTES:
             kept = [item for item in items if item[0] not in ("msg", "rows")]
             self.dropped_messages += sum(len(i[3]) if i[0] == "rows" else 1 for i in items if i[0] in ("msg", "rows"))
@@ -212,10 +219,19 @@ class LogWriter:
                 return
             except OSError as exc:
                 if exc.errno == errno.EPIPE:
-                    raise LogError(f"log writer for {self.path} died ({self._stderr()}): what it wrote before is readable; "
-                                   f"`rig recover` writes a finalized copy") from None
+                    self._backlog.clear()
+                    self._died = True
+                    raise LogError(f"log writer for {self.path} died ({self._stderr()}): {self._what_is_left()}") from None
                 raise
             del self._backlog[:n]
+
+    def _what_is_left(self) -> str:
+        """What a dead writer left at the log's path: readable chunks, or nothing (it lands a chunk at the
+        latest ``CHUNK_MAX_AGE_S`` after its first message)."""
+        path = self._target if self.committed else self._temp
+        if path.exists() and path.stat().st_size > 0:
+            return "what it wrote before is readable; `rig recover` writes a finalized copy"
+        return "it had written nothing yet"
 
     def _stderr(self) -> str:
         """Why the writer process ended: its last line on stderr, else the signal that killed it or its exit code."""
@@ -250,7 +266,7 @@ class LogWriter:
             self._process.stdin.close()
             code = self._process.wait(timeout=120)
             self._temp.unlink(missing_ok=True)
-        if code != 0:
+        if code != 0 and not self._died:
             raise LogError(f"log writer for {self.path} failed: {self._stderr()}")
 
     def __enter__(self) -> "LogWriter":

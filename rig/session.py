@@ -52,6 +52,7 @@ from rig.supervisor import StreamPolicy, Supervisor
 from rig.watchdog import HostWatchdog, stall_limit_s
 
 ESTOP_REASON = "estop"  # the stop request ``rig estop`` makes (SIGUSR1)
+_SUMMARY_ATTRIBUTE = "rig_run_summary"  # where ``run`` leaves its summary on the error it re-raises
 CLOCK_JUMP_NS = 100_000_000  # a device clock moving this much against the host between two samples is a jump
 REPLY_FRACTION = 0.8  # a polled device's reply may take this share of the loop period at most
 BLOCKS_PER_SECOND = 4  # column blocks per channel per second of run time …
@@ -519,6 +520,8 @@ def run(
     ``view`` streams the run live to rerun from the log writer process (``rig.liveview``: a viewer if
     there is a display, else an ``.rrd`` next to the log);
     ``metadata`` adds records of the caller's (a replay names its source).
+    An error that stops the run is raised once the log is finalized, with the run's summary attached
+    (``summary_of``).
     """
     plan = experiment.plan()
     check_plan(plan, cfg, max_duration_s, backend_name)
@@ -553,7 +556,7 @@ def run(
     cycle: _Cycle | None = None
     stop, stop_detail = "completed", ""
     deferred_error: Exception | None = None  # closing the devices (then no outputs_safe is claimed) or scoring failed: raised once the log is finalized
-    failed = False  # the run raised (re-raised after the log is finalized)
+    failure: Exception | None = None  # what the run raised: re-raised once the log is finalized
 
     def on_timing(timing: CycleTiming) -> None:
         run_log.timing.add({**timing.__dict__, "latency_ns": cycle.latency_ns})
@@ -594,7 +597,7 @@ def run(
             run_log.event(backend.clock.now_ns(), "error" if estop else "warning", stop,
                           "rig estop: outputs made safe, log finalized" if estop else "Ctrl-C / SIGTERM: outputs made safe, log finalized")
     except Exception as exc:  # a device or plant failure: record it, make safe, finalize, then re-raise
-        failed = True
+        failure = exc
         stop, stop_detail = "error", f"{type(exc).__name__}: {exc}"
         if run_log is not None:
             run_log.event(backend.clock.now_ns(), "error", "exception", stop_detail)
@@ -658,6 +661,15 @@ def run(
         log.metadata("timing", stats.as_dict())
         log.metadata("summary", summary.as_dict())
         log.close()
-        if deferred_error is not None and not failed:  # an error of the run itself is already on its way up
+        for error in (failure, deferred_error):
+            if error is not None:
+                setattr(error, _SUMMARY_ATTRIBUTE, summary)
+        if deferred_error is not None and failure is None:  # an error of the run itself is already on its way up
             raise deferred_error
     return summary
+
+
+def summary_of(error: BaseException) -> RunSummary | None:
+    """The summary of the run that ``error`` ended (``run`` attaches it before re-raising: ``stop_reason``
+    ``error``, the log as finalized), or None when ``error`` came before the run began (its plan refused, its log not creatable) or from outside it."""
+    return getattr(error, _SUMMARY_ATTRIBUTE, None)

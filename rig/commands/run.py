@@ -167,13 +167,32 @@ def interrupt_on_signals() -> Iterator[None]:
 
 
 def main(args: argparse.Namespace) -> int:
-    """Handler of ``rig run``."""
-    summary = execute(args)
+    """Handler of ``rig run``. With ``--json`` a run that fails still prints its one object (``stop_reason``
+    ``error``) before the error goes to the CLI's one line on stderr and exit 2."""
+    try:
+        summary = execute(args)
+    except (Exception, KeyboardInterrupt) as exc:
+        if args.json:
+            print_json(failure_record(args, exc))
+        raise
     if args.json:
         print_json(summary.as_dict())
     else:
         print_summary(summary, summary.log or "no log (stopped before the devices were open)")
     return exit_code(summary)
+
+
+def failure_record(args: argparse.Namespace, error: BaseException) -> dict[str, Any]:
+    """What ``rig run --json`` prints for a run ``error`` stopped: the run's summary, or, for an error before the
+    run began (the rig file, the plan, ``--out``), the summary's identifying keys with ``"log": null``."""
+    summary = session.summary_of(error)
+    if summary is not None:
+        return summary.as_dict()
+    interrupted = isinstance(error, KeyboardInterrupt)
+    return {"experiment": args.experiment, "backend": args.backend, "log": None,
+            "stop_reason": "interrupted" if interrupted else "error",
+            "stop_detail": str(error) if isinstance(error, RigError) or interrupted else f"{type(error).__name__}: {error}",
+            "metrics": {}}
 
 
 def execute(args: argparse.Namespace) -> session.RunSummary:

@@ -11,6 +11,7 @@ error and the same bound on what its log loses.
 
 from __future__ import annotations
 
+import json
 import os
 import random
 import signal
@@ -21,9 +22,10 @@ import numpy as np
 import pytest
 
 from rig import backends, config, logfile, logread, session
+from experiments.hold import HoldExperiment
 from rig.commands.run import build_experiment
 from rig.errors import LogError
-from tests.conftest import ROOT, run_cli
+from tests.conftest import ROOT, run_cli, stall_tolerant
 from tests.runtime.test_signals import start, wait_for_rows
 
 MAX_LOSS_S = 1.0
@@ -73,11 +75,9 @@ def test_one_hundred_sigkills(tmp_path, capsys) -> None:
         print("\n" + report(losses))
 
 
-def test_a_log_writer_killed_mid_run_stops_the_run_with_outputs_safe_and_its_log_readable(tmp_path, monkeypatch) -> None:
-    """The writer process alone is SIGKILLed at 1.5 s of a 2.5-s emulated hold: the next flush finds the pipe
-    broken, the run stops with one error naming the signal and `rig recover`, the devices were closed (outputs
-    safe), and the log holds the cycles before the kill, less at most ``MAX_LOSS_S`` (the writer lands a chunk at
-    the latest ``CHUNK_MAX_AGE_S`` after its first message), with no gap."""
+def kill_the_writer_at(monkeypatch, t_kill_s: float) -> list[bool]:
+    """From now on the first hold to reach ``t_kill_s`` [s] of run time SIGKILLs its run's log writer process
+    (the writer alone) first; the list returned gets one entry each time a backend closes."""
     writers: list[logfile.LogWriter] = []
     original = logfile.LogWriter.__init__
 
@@ -85,33 +85,63 @@ def test_a_log_writer_killed_mid_run_stops_the_run_with_outputs_safe_and_its_log
         original(self, *args, **kwargs)
         writers.append(self)
 
-    monkeypatch.setattr(logfile.LogWriter, "__init__", keep)
-    cfg, doc = config.load(ROOT / "rigs" / "gimbal-quad.toml", ["experiment.hold.duration_s=2.5"])
-    experiment = build_experiment("hold", cfg)
-    step = experiment.step
+    step = HoldExperiment.step
 
-    def step_then_kill(t_s, sensors):
-        if t_s >= 1.5 and writers[0]._process.poll() is None:
-            writers[0]._process.kill()
-            writers[0]._process.wait()
-        return step(t_s, sensors)
+    def step_then_kill(self, t_s, sensors):
+        if t_s >= t_kill_s and writers[-1]._process.poll() is None:
+            writers[-1]._process.kill()
+            writers[-1]._process.wait()
+        return step(self, t_s, sensors)
 
-    experiment.step = step_then_kill
-    closed = []
+    closed: list[bool] = []
     close = backends.Backend.close
 
     def close_and_note(self) -> None:
         closed.append(True)
         close(self)
 
+    monkeypatch.setattr(logfile.LogWriter, "__init__", keep)
+    monkeypatch.setattr(HoldExperiment, "step", step_then_kill)
     monkeypatch.setattr(backends.Backend, "close", close_and_note)
+    return closed
+
+
+def test_a_log_writer_killed_mid_run_stops_the_run_with_outputs_safe_and_its_log_readable(tmp_path, monkeypatch) -> None:
+    """The writer process alone is SIGKILLed at 1.5 s of a 2.5-s emulated hold: the next flush finds the pipe
+    broken, the run stops with one error naming the signal and `rig recover`, the devices were closed (outputs
+    safe), and the log holds the cycles before the kill, less at most ``MAX_LOSS_S`` (the writer lands a chunk at
+    the latest ``CHUNK_MAX_AGE_S`` after its first message), with no gap."""
+    closed = kill_the_writer_at(monkeypatch, 1.5)
+    cfg, doc = config.load(ROOT / "rigs" / "gimbal-quad.toml", ["experiment.hold.duration_s=2.5"])
     out = tmp_path / "killed-writer.mcap"
     with pytest.raises(LogError) as caught:
-        session.run(cfg, doc, experiment, "emulated", str(out))
+        session.run(cfg, doc, build_experiment("hold", cfg), "emulated", str(out))
     message = str(caught.value)
     assert message.startswith(f"log writer for {out} died (killed by SIGKILL)") and "`rig recover`" in message
     assert closed == [True]
+    summary = session.summary_of(caught.value)
+    assert summary.stop_reason == "error" and summary.stop_detail == f"LogError: {message}" and summary.log == str(out)
     log = logread.read(out)
     t = np.asarray(log.channel("/loop/timing").column("t_ns")) * 1e-9
     assert not log.finalized and 1.5 - MAX_LOSS_S <= t[-1] < 1.5 + 1e-9 and t[0] == 0.0
     assert np.all(np.diff(log.channel("/loop/timing").column("cycle")) == 1)
+    assert summary.cycles >= t.size  # the summary counts every cycle run, the log lost the last ones
+
+
+def test_rig_run_json_prints_the_summary_of_a_run_its_log_writer_died_in(tmp_path, capsys, monkeypatch) -> None:
+    """``rig run --json`` whose writer is killed at 1.5 s of a 2.5-s emulated hold (500 Hz): one line on stderr
+    and exit 2 as for any error, and on stdout the run's one summary object: ``stop_reason`` ``error`` with the
+    writer's death, the log (readable up to the kill), the cycles run and the hold's metrics."""
+    closed = kill_the_writer_at(monkeypatch, 1.5)
+    out = tmp_path / "killed-writer.mcap"
+    rig = ROOT / "rigs" / "gimbal-quad.toml"
+    code, stdout, err = run_cli(capsys, "run", "hold", "--rig", rig, "--backend", "emulated", "--out", out,
+                                *stall_tolerant(rig), "--set", "experiment.hold.duration_s=2.5", "--json")
+    summary = json.loads(stdout)
+    assert code == 2 and err.strip() == f"rig run: error: {summary['stop_detail'].removeprefix('LogError: ')}"
+    assert summary["stop_detail"].startswith(f"LogError: log writer for {out} died (killed by SIGKILL): what it wrote")
+    assert summary["stop_reason"] == "error" and summary["log"] == str(out) and closed == [True]
+    assert 1.5 <= summary["duration_s"] < 2.5 and summary["cycles"] > 500  # cycles: the ticks less those a busy host skipped
+    assert summary["metrics"]["roll"]["rms_error_rad"] < 0.05  # the hold held until the kill (NaN: never engaged)
+    t = logread.read(out).channel("/loop/timing").column("t_ns") * 1e-9
+    assert 1.5 - MAX_LOSS_S <= t[-1] < 1.5 + 1e-9

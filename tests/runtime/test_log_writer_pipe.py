@@ -7,14 +7,17 @@ side runs in a thread so that a write that blocks shows as a thread still runnin
 from __future__ import annotations
 
 import os
+import re
 import signal
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from rig import logread
+from rig.errors import LogError
 from rig.logfile import PIPE_BYTES, LogWriter, json_schema
 
 FIELDS = {"t_ns": ("integer", "[ns]"), "x": ("number", "[1]")}
@@ -88,3 +91,33 @@ def test_a_wall_clock_log_never_waits_for_a_stopped_writer_and_loses_nothing_bel
     assert finished, "a wall-clock flush waited for the writer"
     assert log.dropped_messages == 0
     np.testing.assert_array_equal(_rows_in(tmp_path / "wall.mcap"), np.arange(40 * ROWS_PER_BLOCK))
+
+
+@pytest.mark.parametrize("landed", [False, True], ids=["nothing-landed", "a-chunk-landed"])
+def test_a_dead_writer_is_raised_once_and_says_whether_it_left_anything(tmp_path, landed: bool) -> None:
+    """The flush that finds the writer dead raises, saying whether the file holds anything; what comes after
+    (the caller making its outputs safe, finalizing) is discarded without a second error, and ``close`` cleans up."""
+    out = tmp_path / "dead.mcap"
+    log = LogWriter(out)
+    log.commit()
+    channel = log.channel("/rows", json_schema("test.Rows", FIELDS))
+    if landed:
+        _send_blocks(log, channel, 1).join(30.0)
+        deadline = time.monotonic() + 10
+        while out.stat().st_size == 0 and time.monotonic() < deadline:
+            time.sleep(0.05)  # the writer lands its chunk at the latest CHUNK_MAX_AGE_S after its first row
+    os.kill(log.pid, signal.SIGKILL)
+    log._process.wait(timeout=10)  # the pipe's reader is gone
+    log.rows(channel, ("t_ns", "x"), [(0, 0.0)])
+    left = "what it wrote before is readable; `rig recover`" if landed else "it had written nothing yet"
+    with pytest.raises(LogError, match=rf"^log writer for {re.escape(str(out))} died \(killed by SIGKILL\): {re.escape(left)}"):
+        log.flush()
+    log.rows(channel, ("t_ns", "x"), [(1, 0.5)])
+    log.flush()
+    log.metadata("summary", {"stop_reason": "error"})
+    log.close()
+    if landed:
+        rows = _rows_in(out)
+        assert rows.size > 0 and np.array_equal(rows, np.arange(rows.size))
+    else:
+        assert out.stat().st_size == 0

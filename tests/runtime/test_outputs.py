@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import signal
 import subprocess
@@ -94,6 +95,27 @@ def test_a_run_that_fails_to_start_never_touches_the_existing_log(tmp_path, caps
                                            " No such file or directory")
     assert good.read_bytes() == REFERENCE.read_bytes()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["good.mcap"]  # no temporary left behind
+
+
+@pytest.mark.parametrize("case", ["the log exists", "the port is absent"])
+def test_a_run_that_fails_before_its_first_cycle_still_prints_one_json_object(tmp_path, capsys, case) -> None:
+    """``--json`` gives a CI consumer one object whatever happens: ``stop_reason`` ``error``, ``"log": null``, the
+    reason in ``stop_detail``; the one line on stderr and exit 2 as without ``--json``."""
+    good = tmp_path / "good.mcap"
+    good.write_bytes(REFERENCE.read_bytes())
+    extra = ["--backend", "bench", "--set", "devices.ioboard.port=/dev/rig-test-no-such-port", "--overwrite"] if case == "the port is absent" else []
+    code, out, err = run(capsys, good, *extra, "--json")
+    line = one_line(err)
+    summary = json.loads(out)
+    assert code == 2 and summary["stop_reason"] == "error" and summary["log"] is None
+    assert summary["experiment"] == "sweep" and summary["backend"] == ("bench" if extra else "lockstep")
+    if extra:  # the session's summary: the device that failed, no cycle run, the sweep's metrics of no frequency
+        assert summary["stop_detail"] == "DeviceError: " + line.removeprefix("rig run: error: ") and summary["cycles"] == 0
+        assert summary["metrics"]["completed"] is False and summary["metrics"]["completed_frequencies"] == 0
+        assert "cannot open serial port '/dev/rig-test-no-such-port'" in line
+    else:  # before the run: what the CLI says, no more
+        assert line == f"rig run: error: {summary['stop_detail']}" and f"--out {good}" in line and summary["metrics"] == {}
+    assert good.read_bytes() == REFERENCE.read_bytes()
 
 
 def test_overwrite_replaces_an_existing_log_once_the_run_started(tmp_path, capsys) -> None:
