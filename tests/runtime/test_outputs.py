@@ -15,6 +15,7 @@ import pytest
 
 from rig import liveview, logread, outputs
 from rig.cli import build_parser
+from rig.commands import run as run_command
 from rig.errors import LogError, OutputError
 from rig.logfile import LogWriter
 from tests.conftest import HELICOPTER, ROOT, run_cli
@@ -116,6 +117,18 @@ def test_a_run_that_fails_before_its_first_cycle_still_prints_one_json_object(tm
     else:  # before the run: what the CLI says, no more
         assert line == f"rig run: error: {summary['stop_detail']}" and f"--out {good}" in line and summary["metrics"] == {}
     assert good.read_bytes() == REFERENCE.read_bytes()
+
+
+def test_ctrl_c_while_the_rig_file_loads_prints_the_interrupted_json_object(tmp_path, capsys, monkeypatch) -> None:
+    def loading(*args, **kwargs):
+        raise KeyboardInterrupt  # Ctrl-C before the run began: nothing opened, nothing written
+
+    monkeypatch.setattr(run_command, "load_rig", loading)
+    code, out, err = run(capsys, tmp_path / "run.mcap", "--json")
+    summary = json.loads(out)
+    assert code == 130 and one_line(err) == "rig run: interrupted"
+    assert summary["stop_reason"] == "interrupted" and summary["log"] is None and summary["metrics"] == {}
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_overwrite_replaces_an_existing_log_once_the_run_started(tmp_path, capsys) -> None:
