@@ -184,15 +184,15 @@ def main(args: argparse.Namespace) -> int:
 
 def failure_record(args: argparse.Namespace, error: BaseException) -> dict[str, Any]:
     """What ``rig run --json`` prints for a run ``error`` stopped: the run's summary, or, for an error before the
-    run began (the rig file, the plan, ``--out``), the summary's identifying keys with ``"log": null``."""
+    run began (the rig file, the plan, ``--out``), the summary's identifying keys with ``"log": null``; and, unless it
+    was a Ctrl-C, ``error``: what the CLI's line on stderr says (also when the run completed and its scoring failed)."""
     summary = session.summary_of(error)
-    if summary is not None:
-        return summary.as_dict()
     interrupted = isinstance(error, KeyboardInterrupt)
-    return {"experiment": args.experiment, "backend": args.backend, "log": None,
-            "stop_reason": "interrupted" if interrupted else "error",
-            "stop_detail": str(error) if isinstance(error, RigError) or interrupted else f"{type(error).__name__}: {error}",
-            "metrics": {}}
+    message = str(error) if isinstance(error, RigError) or interrupted else f"{type(error).__name__}: {error}"
+    record = summary.as_dict() if summary is not None else {
+        "experiment": args.experiment, "backend": args.backend, "log": None,
+        "stop_reason": "interrupted" if interrupted else "error", "stop_detail": message, "metrics": {}}
+    return record if interrupted else {**record, "error": message}
 
 
 def execute(args: argparse.Namespace) -> session.RunSummary:

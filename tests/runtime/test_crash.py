@@ -138,7 +138,8 @@ def test_rig_run_json_prints_the_summary_of_a_run_its_log_writer_died_in(tmp_pat
     code, stdout, err = run_cli(capsys, "run", "hold", "--rig", rig, "--backend", "emulated", "--out", out,
                                 *stall_tolerant(rig), "--set", "experiment.hold.duration_s=2.5", "--json")
     summary = json.loads(stdout)
-    assert code == 2 and err.strip() == f"rig run: error: {summary['stop_detail'].removeprefix('LogError: ')}"
+    assert code == 2 and err.strip() == f"rig run: error: {summary['error']}"
+    assert summary["stop_detail"] == f"LogError: {summary['error']}"
     assert summary["stop_detail"].startswith(f"LogError: log writer for {out} died (killed by SIGKILL): what it wrote")
     assert summary["stop_reason"] == "error" and summary["log"] == str(out) and closed == [True]
     assert 1.5 <= summary["duration_s"] < 2.5 and summary["cycles"] > 500  # cycles: the ticks less those a busy host skipped

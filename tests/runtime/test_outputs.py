@@ -109,6 +109,7 @@ def test_a_run_that_fails_before_its_first_cycle_still_prints_one_json_object(tm
     line = one_line(err)
     summary = json.loads(out)
     assert code == 2 and summary["stop_reason"] == "error" and summary["log"] is None
+    assert summary["error"] == line.removeprefix("rig run: error: ")
     assert summary["experiment"] == "sweep" and summary["backend"] == ("bench" if extra else "lockstep")
     if extra:  # the session's summary: the device that failed, no cycle run, the sweep's metrics of no frequency
         assert summary["stop_detail"] == "DeviceError: " + line.removeprefix("rig run: error: ") and summary["cycles"] == 0
@@ -127,7 +128,7 @@ def test_ctrl_c_while_the_rig_file_loads_prints_the_interrupted_json_object(tmp_
     code, out, err = run(capsys, tmp_path / "run.mcap", "--json")
     summary = json.loads(out)
     assert code == 130 and one_line(err) == "rig run: interrupted"
-    assert summary["stop_reason"] == "interrupted" and summary["log"] is None and summary["metrics"] == {}
+    assert summary["stop_reason"] == "interrupted" and summary["log"] is None and summary["metrics"] == {} and "error" not in summary
     assert list(tmp_path.iterdir()) == []
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import signal
@@ -17,7 +18,7 @@ from plants import kernels, registry
 from rig import config, logread, rerunenv, session
 from rig.commands.run import build_experiment, interrupt_on_signals
 from rig.errors import ConfigError, LogError
-from tests.conftest import HELICOPTER, ROOT, run_cli_json
+from tests.conftest import HELICOPTER, ROOT, run_cli, run_cli_json
 
 GIMBAL_QUAD = ROOT / "rigs" / "gimbal-quad.toml"
 
@@ -325,6 +326,21 @@ def test_a_bug_in_the_experiment_s_metrics_still_finalizes_the_log_with_its_summ
     assert summary["stop_reason"] == "completed" and summary["metrics"] == {} and summary["cycles"] == len(log.channel("/commands").messages)
     last = [r for _, r in log.channel("/events").messages][-1]
     assert last["kind"] == "exception" and last["message"] == "the experiment's metrics failed: ZeroDivisionError: float division by zero"
+
+
+def test_rig_run_json_of_a_run_whose_scoring_failed_says_completed_and_names_the_error(tmp_path, capsys, monkeypatch) -> None:
+    """The run completed, its metrics raised (a bug: the traceback follows): ``--json`` still prints its object,
+    ``stop_reason`` ``completed`` with no metrics, and ``error`` naming the failure."""
+    monkeypatch.setattr(SweepExperiment, "metrics", FailingToScore.metrics)
+    out = tmp_path / "run.mcap"
+    sets = [arg for a in [*FAST, "experiment.freq_hz=[5.0]", "experiment.settle_s=0.5", "experiment.approach_s=0.1",
+                          "experiment.periods=2", "experiment.amplitude=0.5"] for arg in ("--set", a)]
+    with pytest.raises(ZeroDivisionError):
+        run_cli(capsys, "run", "sweep", "--rig", HELICOPTER, "--out", out, *sets, "--json")
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["stop_reason"] == "completed" and summary["metrics"] == {} and summary["log"] == str(out)
+    assert summary["error"] == "ZeroDivisionError: float division by zero" and summary["cycles"] > 0
+    assert logread.read(out).meta("summary")["cycles"] == summary["cycles"]
 
 
 class FailingToBind(SweepExperiment):
