@@ -670,6 +670,7 @@ def run(
 
 
 def summary_of(error: BaseException) -> RunSummary | None:
-    """The summary of the run that ``error`` ended (``run`` attaches it before re-raising: ``stop_reason``
-    ``error``, the log as finalized), or None when ``error`` came before the run began (its plan refused, its log not creatable) or from outside it."""
+    """The summary of the run that ``error`` ended (``run`` attaches it before raising: ``stop_reason``
+    ``error``, or the run's own when only its scoring failed), or None when ``error`` came before the run began (its
+    plan refused, its log not creatable) or from outside it."""
     return getattr(error, _SUMMARY_ATTRIBUTE, None)
