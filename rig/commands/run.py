@@ -48,7 +48,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         + "; ".join(f"{k} ({v[0]}; {'/'.join(v[1])})" for k, v in faults.KINDS.items()))
     p.add_argument("--view", action="store_true",
                    help="stream the run live to rerun (a viewer if there is a display, else OUT.rrd next to the log)")
-    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object, also for a run that fails (its error in \"error\")")
     rt = p.add_argument_group("real time (bench and emulated backends; README: running on the bench)")
     rt.add_argument("--fifo", type=int, default=0, metavar="PRIO", help="run the loop thread under SCHED_FIFO at PRIO 1..99")
     rt.add_argument("--cpu", type=int, action="append", default=[], metavar="N", help="pin the loop thread to CPU N (repeatable)")
