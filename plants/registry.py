@@ -64,9 +64,11 @@ def load_spec(table: dict[str, Any], key: str = "plant", source: str | None = No
         raise ConfigError(f"{key}.model", f"missing required key (one of {sorted(MODELS)})", source)
     generic = schema.load(PlantSpec, {k: v for k, v in table.items() if k in common}, key, source)
     own = _model_keys(generic.model)
-    known_elsewhere = set().union(*(_model_keys(m) for m in MODELS if m != generic.model))
+    known_elsewhere: set[str] | None = None  # the other models' keys: their modules (and SciPy) load only if asked
     for k in table:
         if k not in common and k not in own:
+            if known_elsewhere is None:
+                known_elsewhere = set().union(*(_model_keys(m) for m in MODELS if m != generic.model))
             if k not in known_elsewhere:
                 raise ConfigError(f"{key}.{k}", f"unknown key for any plant model (model {generic.model!r} takes: {', '.join(sorted(own | common))})", source)
             schema.check_finite(table[k], f"{key}.{k}", source)  # another model's key: not validated, but finite

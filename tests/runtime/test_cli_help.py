@@ -55,7 +55,7 @@ def test_a_command_line_loads_its_own_command_only(command: str) -> None:
 def test_rig_estop_starts_without_scipy(tmp_path, rig) -> None:
     """The software e-stop from another terminal acts in a fraction of a second: it does not import every
     command's SciPy first (a fresh interpreter runs it, then lists what it imported). With ``--rig`` it reads the
-    rig's name alone: loading the whole rig file imported every plant class's SciPy (1.2 s here), and a rig file
+    rig's name alone: loading the whole rig file then imported every plant class's SciPy (1.2 s here), and a rig file
     with an error elsewhere (``broken``: an unknown plant model) refused the e-stop instead of sending it."""
     import json
     import os

@@ -6,9 +6,10 @@ import math
 
 import pytest
 
+from plants import registry
 from rig import config, overrides
 from rig.errors import ConfigError
-from tests.conftest import HELICOPTER, run_cli
+from tests.conftest import HELICOPTER, ROOT, run_cli
 
 
 def test_helicopter_rig_loads_with_seed_numbers() -> None:
@@ -142,3 +143,30 @@ def test_bus_references_are_checked(extra: dict, key: str, fragment: str) -> Non
     with pytest.raises(ConfigError) as info:
         config.from_document(_with_bus(extra))
     assert key in str(info.value) and fragment in str(info.value)
+
+
+GIMBAL_QUAD = ROOT / "rigs" / "gimbal-quad.toml"
+
+
+def test_a_rig_file_loads_only_its_own_plant_model() -> None:
+    """Checking the gimbal's ``[plant]`` table imports the gimbal's module alone: the other models' modules (with
+    their SciPy: 0.5–0.8 s here, before every run's first cycle and in the emulator process too) are imported only
+    to tell a key of another model from an unknown one. A fresh interpreter loads the rig, then lists its modules."""
+    import json
+    import subprocess
+    import sys
+
+    script = ("import json, sys\nfrom rig import config\n"
+              f"config.load({str(GIMBAL_QUAD)!r}{{extra}})\n"
+              "print(json.dumps(sorted(sys.modules)))\n")
+    others = {module for model, (module, _, _) in registry.MODELS.items() if model != "gimbal"}
+
+    def modules(extra: str) -> set[str]:
+        done = subprocess.run([sys.executable, "-c", script.format(extra=extra)], capture_output=True, text=True, timeout=60,
+                              cwd=ROOT, check=True)
+        return set(json.loads(done.stdout))
+
+    alone = modules("")
+    assert "plants.gimbal" in alone and not alone & others and not any(m.split(".")[0] == "scipy" for m in alone)
+    with_foreign_key = modules(", ['plant.den=[1.0, 2.0]']")  # the linear model's key: accepted, not validated
+    assert others <= with_foreign_key
