@@ -16,7 +16,8 @@ replay to run::
     "pitch.rms_error_rad" = 1e-9
 
 A replay must also complete. ``run`` returns one result per replay with the
-failures found (empty: passed) and the replay's speed.
+failures found (empty: passed) and the replay's speed; a replay that raises a ``RigError`` (its log unreadable or
+missing, its ``set`` refused) is one failure, ``error: …``, and the other replays still run.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from rig import schema
-from rig.errors import ConfigError
+from rig.errors import ConfigError, RigError
 from rig.replay import MODES, replay
 
 
@@ -70,7 +71,10 @@ def load(path: Path) -> tuple[Path, list[Expectation]]:
 def check(log: Path, expect: Expectation, base: Path) -> Result:
     """Replay ``log`` as ``expect`` says; ``base`` is the folder relative plant paths start from."""
     plant = str(base / expect.plant) if expect.plant else None
-    report, _, _ = replay(str(log), expect.mode, plant_path=plant, assignments=list(expect.set))
+    try:
+        report, _, _ = replay(str(log), expect.mode, plant_path=plant, assignments=list(expect.set))
+    except RigError as exc:  # the log unreadable or gone, the replay's rig refused, a device failed: this replay fails
+        return Result(str(log), expect.mode, expect.plant or "log", [f"error: {exc}"], None, 0.0)
     failures = []
     if report["stop_reason"] != "completed":
         failures.append(f"stopped: {report['stop_reason']} ({report['stop_detail']})")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from tests.conftest import run_cli, run_cli_json
@@ -34,3 +35,24 @@ min_fit_percent = 99.9
     assert code == 1 and "0/2 replays passed" in out
     assert "motor: command differs from the log by" in out
     assert "elevation: fit" in out and "metric levels.0.mean: logged" in out
+
+
+def test_a_replay_that_cannot_run_fails_alone_and_the_others_still_run(capsys, tmp_path):
+    """One expectations file names a log that is gone, another refuses its ``set``: each is one failure saying why,
+    and the good replay between them still runs and passes; ``--json`` lists all three, exit 1."""
+    (tmp_path / "a-gone.expect.toml").write_text('log = "no-such.mcap"\n[[replay]]\nmode = "controller"\n')
+    (tmp_path / "b-good.expect.toml").write_text(f'''log = "{LOGS / 'helicopter-staircase.mcap'}"
+[[replay]]
+mode = "controller"
+max_abs_command_error = 1e-9
+[[replay]]
+mode = "open-loop"
+set = ["plant.bogus=1"]
+''')
+    code, out, err = run_cli(capsys, "replay-ci", "--logs", tmp_path, "--json")
+    result = json.loads(out)
+    assert code == 1 and not result["passed"] and err == ""
+    gone, good, refused = result["results"]
+    assert gone["failures"] == [f"error: {tmp_path / 'no-such.mcap'}: no such log file"]
+    assert good["failures"] == [] and good["speed_x"] > 1
+    assert len(refused["failures"]) == 1 and "plant.bogus" in refused["failures"][0] and refused["failures"][0].startswith("error: ")
