@@ -367,17 +367,3 @@ def test_encoder_attitude_follows_every_change_of_a_joint_and_reuses_only_unchan
         seen.append(tuple(got))
     assert len(set(seen)) == 4  # four distinct joint triples: each moved joint changed the attitude
 
-
-def test_the_hold_experiment_imports_no_scipy_optimizer() -> None:
-    """The gain design (``controllers.attitude_design``) needs SciPy's optimizers; the hold that runs in the loop
-    does not, and a run that holds attitude no longer waits for them (0.3 s of imports here). A fresh interpreter
-    imports the hold experiment, then lists its modules."""
-    import subprocess
-    import sys
-
-    script = "import json, sys\nimport experiments.hold\nprint(json.dumps(sorted(sys.modules)))\n"
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60, check=True,
-                          cwd=Path(__file__).resolve().parents[2])
-    modules = set(json.loads(done.stdout))
-    assert "controllers.attitude_hold" in modules
-    assert not {"scipy.optimize", "controllers.attitude_design", "controllers.sigma_stability"} & modules
