@@ -366,4 +366,3 @@ def test_encoder_attitude_follows_every_change_of_a_joint_and_reuses_only_unchan
         assert got == matrix_to_euler(plant.attitude(x)).tolist()  # the float path's angles, bit for bit
         seen.append(tuple(got))
     assert len(set(seen)) == 4  # four distinct joint triples: each moved joint changed the attitude
-
