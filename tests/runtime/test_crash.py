@@ -21,8 +21,8 @@ import time
 import numpy as np
 import pytest
 
-from rig import backends, config, logfile, logread, session
 from experiments.hold import HoldExperiment
+from rig import backends, config, logfile, logread, session
 from rig.commands.run import build_experiment
 from rig.errors import LogError
 from tests.conftest import ROOT, run_cli, stall_tolerant
