@@ -167,8 +167,8 @@ def interrupt_on_signals() -> Iterator[None]:
 
 
 def main(args: argparse.Namespace) -> int:
-    """Handler of ``rig run``. With ``--json`` a run that fails still prints its one object (``stop_reason``
-    ``error``) before the error goes to the CLI's one line on stderr and exit 2."""
+    """Handler of ``rig run``. With ``--json`` a run that fails still prints its one object (``failure_record``)
+    before the error goes to the CLI's one line on stderr and its exit code."""
     try:
         summary = execute(args)
     except (Exception, KeyboardInterrupt) as exc:
