@@ -86,6 +86,19 @@ def run_cli_json(capsys: pytest.CaptureFixture[str], *argv: str) -> dict:
     return json.loads(out)
 
 
+def fresh_interpreter(code: str, env: dict[str, str] | None = None) -> tuple[list[str], set[str]]:
+    """Run ``code`` in a fresh interpreter in the repository (environment ``os.environ`` plus ``env``); the lines it
+    printed and the modules (``sys.modules``) it then holds: what a command imports, seen from outside."""
+    import sys
+
+    script = f"import json as _json, sys as _sys\n{code}\nprint(_json.dumps(sorted(_sys.modules)))\n"
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, cwd=ROOT,
+                          env={**os.environ, **(env or {})})
+    assert done.returncode == 0, done.stderr
+    *said, modules = done.stdout.splitlines()
+    return said, set(json.loads(modules))
+
+
 def set_args(assignments: Iterable[str]) -> list[str]:
     """``--set A`` for every assignment ``A``."""
     return [arg for assignment in assignments for arg in ("--set", assignment)]

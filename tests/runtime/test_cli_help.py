@@ -7,7 +7,7 @@ import argparse
 import pytest
 
 from rig.cli import build_parser
-from tests.conftest import ROOT
+from tests.conftest import ROOT, fresh_interpreter
 
 
 def _commands(parser: argparse.ArgumentParser, prefix: tuple[str, ...] = ()) -> list[tuple[str, ...]]:
@@ -57,11 +57,6 @@ def test_rig_estop_starts_without_scipy(tmp_path, rig) -> None:
     command's SciPy first (a fresh interpreter runs it, then lists what it imported). With ``--rig`` it reads the
     rig's name alone: loading the whole rig file then imported every plant class's SciPy (1.2 s here), and a rig file
     with an error elsewhere (``broken``: an unknown plant model) refused the e-stop instead of sending it."""
-    import json
-    import os
-    import subprocess
-    import sys
-
     args = ["estop"]
     if rig is not None:
         path = ROOT / "rigs" / "gimbal-quad.toml"
@@ -71,15 +66,9 @@ def test_rig_estop_starts_without_scipy(tmp_path, rig) -> None:
             path.write_text(text.replace('model = "gimbal"', 'model = "no-such-model"', 1), encoding="utf-8")
             assert "no-such-model" in path.read_text(encoding="utf-8")
         args += ["--rig", str(path)]
-    script = ("import json, sys, rig.cli\n"
-              f"code = rig.cli.main({args!r})\n"
-              "print(json.dumps({'code': code, 'modules': sorted(sys.modules)}))\n")
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60,
-                          env={**os.environ, "RIG_STATE_DIR": str(tmp_path)})
-    *said, report = done.stdout.splitlines()
-    modules = json.loads(report)["modules"]
+    said, modules = fresh_interpreter(f"import rig.cli\nassert rig.cli.main({args!r}) == 0", {"RIG_STATE_DIR": str(tmp_path)})
     name = "" if rig is None else " for gimbal-quad"
-    assert said[0] == f"no running rig found{name}" and json.loads(report)["code"] == 0, done.stderr
+    assert said[0] == f"no running rig found{name}"
     if rig is not None:
         assert said[1].startswith("gimbal-quad: latched until `rig estop --clear --rig ")
     assert "rig.commands.estop" in modules and "rig.estop" in modules

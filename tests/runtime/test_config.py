@@ -9,7 +9,7 @@ import pytest
 from plants import registry
 from rig import config, overrides
 from rig.errors import ConfigError
-from tests.conftest import HELICOPTER, ROOT, run_cli
+from tests.conftest import HELICOPTER, ROOT, fresh_interpreter, run_cli
 
 
 def test_helicopter_rig_loads_with_seed_numbers() -> None:
@@ -152,19 +152,10 @@ def test_a_rig_file_loads_only_its_own_plant_model() -> None:
     """Checking the gimbal's ``[plant]`` table imports the gimbal's module alone: the other models' modules (with
     their SciPy: 0.5–0.8 s here, before every run's first cycle and in the emulator process too) are imported only
     to tell a key of another model from an unknown one. A fresh interpreter loads the rig, then lists its modules."""
-    import json
-    import subprocess
-    import sys
-
-    script = ("import json, sys\nfrom rig import config\n"
-              f"config.load({str(GIMBAL_QUAD)!r}{{extra}})\n"
-              "print(json.dumps(sorted(sys.modules)))\n")
     others = {module for model, (module, _, _) in registry.MODELS.items() if model != "gimbal"}
 
     def modules(extra: str) -> set[str]:
-        done = subprocess.run([sys.executable, "-c", script.format(extra=extra)], capture_output=True, text=True, timeout=60,
-                              cwd=ROOT, check=True)
-        return set(json.loads(done.stdout))
+        return fresh_interpreter(f"from rig import config\nconfig.load({str(GIMBAL_QUAD)!r}{extra})")[1]
 
     alone = modules("")
     assert "plants.gimbal" in alone and not alone & others and not any(m.split(".")[0] == "scipy" for m in alone)

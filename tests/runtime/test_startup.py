@@ -7,20 +7,14 @@ A fresh interpreter does the work, then lists its modules (``sys.modules``): the
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
-
-from tests.conftest import ROOT
+from tests.conftest import fresh_interpreter
 
 SCIPY_PARTS = {"scipy.linalg", "scipy.optimize", "scipy.signal", "scipy.integrate", "scipy.stats"}
 
 
 def modules_after(code: str) -> set[str]:
-    """The modules a fresh interpreter (in the repository) holds after running ``code``."""
-    script = f"import json, sys\n{code}\nprint(json.dumps(sorted(sys.modules)))\n"
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=True, cwd=ROOT)
-    return set(json.loads(done.stdout.splitlines()[-1]))
+    """The modules a fresh interpreter holds after running ``code``."""
+    return fresh_interpreter(code)[1]
 
 
 def test_a_lockstep_gimbal_hold_runs_without_scipy_s_heavy_parts(tmp_path) -> None:
@@ -46,7 +40,7 @@ def test_the_zoh_imports_its_expm_when_it_is_first_used() -> None:
     """``plants.discretize.zoh`` alone, in a fresh interpreter: it imports SciPy's ``expm`` itself and gives the exact
     ZOH of ``x' = −a x + b u``: ``Ad = e^{−a dt}``, ``Bd = b (1 − e^{−a dt}) / a``."""
     modules = modules_after("import numpy as np\nfrom plants.base import StateSpace\nfrom plants.discretize import zoh\n"
-                            "assert 'scipy.linalg' not in sys.modules\n"
+                            "import sys\nassert 'scipy.linalg' not in sys.modules\n"
                             "a, b, dt = 2.0, 3.0, 0.1\n"
                             "ad, bd = zoh(StateSpace(np.array([[-a]]), np.array([[b]]), np.eye(1), np.zeros((1, 1))), dt)\n"
                             "assert abs(ad[0, 0] - np.exp(-a * dt)) < 1e-15 and abs(bd[0, 0] - b * (1 - np.exp(-a * dt)) / a) < 1e-15")
