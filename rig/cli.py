@@ -3,6 +3,8 @@
 Each public module in ``rig/commands/`` (no leading underscore) exposes ``register(subparsers)``, which adds
 its parser and sets ``func(args) -> int`` as the handler. Errors the user
 caused (``RigError``, and bad arguments) print one line and exit 2; Ctrl-C exits 130; a closed stdout (``| head``) exits 1 quietly.
+A command given ``--json`` that fails in its handler prints one JSON object first (``json_failure``), so whoever
+parses its stdout always gets one.
 """
 
 from __future__ import annotations
@@ -91,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
 def _dispatch(args: argparse.Namespace) -> int:
     """Run the command's handler; its errors as one line and an exit code."""
     try:
-        code = int(args.func(args) or 0)
+        code = _handle(args)
         sys.stdout.flush()  # a reader that left early (``rig info LOG | head``) shows here, not as noise at exit
         return code
     except RigError as exc:
@@ -103,6 +105,20 @@ def _dispatch(args: argparse.Namespace) -> int:
     except BrokenPipeError:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # nothing more to say, and nobody to say it to
         return 1  # as Python itself on a closed pipe
+
+
+def _handle(args: argparse.Namespace) -> int:
+    """The handler's exit code. With ``--json``, an error it raises is printed as one JSON object first: the
+    record of the parser's ``json_failure`` (``rig run``: the run's summary), by default ``failure_record``."""
+    try:
+        return int(args.func(args) or 0)
+    except (Exception, KeyboardInterrupt) as exc:
+        if getattr(args, "json", False) is True and not isinstance(exc, BrokenPipeError):
+            # every command with --json prints with _common, so it is loaded by now; rig estop never gets here
+            from rig.commands._common import failure_record, print_json
+
+            print_json(getattr(args, "json_failure", failure_record)(args, exc))
+        raise
 
 
 if __name__ == "__main__":

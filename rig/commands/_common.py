@@ -15,7 +15,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
 from rig import config, overrides, schema
-from rig.errors import ConfigError
+from rig.errors import ConfigError, RigError
 
 if TYPE_CHECKING:
     from identification.export import FitVerdict
@@ -157,6 +157,20 @@ def print_json(data: Any) -> None:
     """Print strict JSON (non-finite numbers become null) on stdout."""
     json.dump(_clean(data), sys.stdout, indent=2, allow_nan=False)
     sys.stdout.write("\n")
+
+
+def error_text(error: BaseException) -> str:
+    """What went wrong, in one line: a ``RigError``'s message (the CLI's line on stderr says it), ``interrupted`` for
+    Ctrl-C, else the exception's type and message (the last line of its traceback)."""
+    if isinstance(error, KeyboardInterrupt):
+        return "interrupted"
+    return str(error) if isinstance(error, RigError) else f"{type(error).__name__}: {error}"
+
+
+def failure_record(args: argparse.Namespace, error: BaseException) -> dict[str, Any]:
+    """The one object a ``--json`` command prints when ``error`` stopped it (``rig.cli``), unless its parser sets its
+    own ``json_failure`` (``rig run``: the run's summary): ``command`` as typed (``design sigma``) and ``error``."""
+    return {"command": args.prog.removeprefix("rig "), "error": error_text(error)}
 
 
 def progress_bar(enabled: bool) -> Progress | None:

@@ -23,7 +23,7 @@ from experiments.base import EXPERIMENTS, Experiment, experiment_class
 from plants import registry as plant_registry
 from rig import estop, faults, outputs, realtime, schema, schemadoc, session
 from rig.backends import BACKENDS, VIRTUAL_BACKENDS
-from rig.commands._common import add_rig_arguments, check_cpus, check_fifo, load_rig, print_json, progress_bar
+from rig.commands._common import add_rig_arguments, check_cpus, check_fifo, error_text, load_rig, print_json, progress_bar
 from rig.config import RigConfig
 from rig.errors import ConfigError, RigError
 from rig.loop import STOP
@@ -55,7 +55,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     rt.add_argument("--mlock", action="store_true", help="mlockall the process during the loop (no page faults)")
     rt.add_argument("--spin-us", type=float, default=realtime.RealtimeSettings.spin_us, metavar="US",
                     help=f"busy-wait this long before each cycle's deadline (default {realtime.RealtimeSettings.spin_us:g} µs; costs that much CPU per cycle)")
-    p.set_defaults(func=main)
+    p.set_defaults(func=main, json_failure=failure_record)
 
 
 class ExperimentHelp(argparse.Action):
@@ -167,14 +167,9 @@ def interrupt_on_signals() -> Iterator[None]:
 
 
 def main(args: argparse.Namespace) -> int:
-    """Handler of ``rig run``. With ``--json`` a run that fails still prints its one object (``failure_record``)
-    before the error goes to the CLI's one line on stderr and its exit code."""
-    try:
-        summary = execute(args)
-    except (Exception, KeyboardInterrupt) as exc:
-        if args.json:
-            print_json(failure_record(args, exc))
-        raise
+    """Handler of ``rig run``. With ``--json`` a run that fails still prints its one object (``rig.cli`` prints
+    ``failure_record``) before the error goes to the CLI's one line on stderr and its exit code."""
+    summary = execute(args)
     if args.json:
         print_json(summary.as_dict())
     else:
@@ -188,7 +183,7 @@ def failure_record(args: argparse.Namespace, error: BaseException) -> dict[str, 
     was a Ctrl-C, ``error``: what the CLI's line on stderr says (also when the run completed and its scoring failed)."""
     summary = session.summary_of(error)
     interrupted = isinstance(error, KeyboardInterrupt)
-    message = str(error) if isinstance(error, RigError) or interrupted else f"{type(error).__name__}: {error}"
+    message = error_text(error)
     record = summary.as_dict() if summary is not None else {
         "experiment": args.experiment, "backend": args.backend, "log": None,
         "stop_reason": "interrupted" if interrupted else "error", "stop_detail": message, "metrics": {}}
