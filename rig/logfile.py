@@ -221,17 +221,22 @@ class LogWriter:
                 if exc.errno == errno.EPIPE:
                     self._backlog.clear()
                     self._died = True
-                    raise LogError(f"log writer for {self.path} died ({self._stderr()}): {self._what_is_left()}") from None
+                    why = self._stderr()  # waits for the process: it writes nothing more
+                    raise LogError(f"log writer for {self.path} died ({why}): {self._settle_what_is_left()}") from None
                 raise
             del self._backlog[:n]
 
-    def _what_is_left(self) -> str:
-        """What a dead writer left at the log's path: readable chunks, or nothing (it lands a chunk at the
-        latest ``CHUNK_MAX_AGE_S`` after its first message)."""
+    def _settle_what_is_left(self) -> str:
+        """What a dead writer left at the log's path, in words: readable chunks, or nothing (it lands a chunk at the
+        latest ``CHUNK_MAX_AGE_S`` after its first message). An empty file at the path is removed and the log
+        counts as not committed, so a run to the same path needs no ``--overwrite`` for a file that never held a byte."""
         path = self._target if self.committed else self._temp
         if path.exists() and path.stat().st_size > 0:
             return "what it wrote before is readable; `rig recover` writes a finalized copy"
-        return "it had written nothing yet"
+        if self.committed:
+            self._target.unlink(missing_ok=True)
+            self.committed = False
+        return "it had written nothing yet, so no file is left at that path"
 
     def _stderr(self) -> str:
         """Why the writer process ended: its last line on stderr, else the signal that killed it or its exit code."""

@@ -146,3 +146,20 @@ def test_rig_run_json_prints_the_summary_of_a_run_its_log_writer_died_in(tmp_pat
     assert summary["metrics"]["roll"]["rms_error_rad"] < 0.05  # the hold held until the kill (NaN: never engaged)
     t = logread.read(out).channel("/loop/timing").column("t_ns") * 1e-9
     assert 1.5 - MAX_LOSS_S <= t[-1] < 1.5 + 1e-9
+
+
+def test_a_log_writer_killed_before_it_wrote_a_byte_leaves_no_file_and_the_path_free(tmp_path, capsys, monkeypatch) -> None:
+    """Killed at the hold's first cycle (lockstep), the writer has landed nothing: no empty file is left at
+    ``--out`` (``"log": null``), so the next run to the same path needs no ``--overwrite``."""
+    kill_the_writer_at(monkeypatch, 0.0)
+    out = tmp_path / "never-written.mcap"
+    rig = ROOT / "rigs" / "gimbal-quad.toml"
+    line = ["run", "hold", "--rig", rig, "--out", out, "--set", "experiment.hold.duration_s=0.5", "--json"]
+    code, stdout, err = run_cli(capsys, *line)
+    summary = json.loads(stdout)
+    assert code == 2 and summary["stop_reason"] == "error" and summary["log"] is None and summary["cycles"] >= 1
+    assert summary["error"].endswith("it had written nothing yet, so no file is left at that path")
+    assert list(tmp_path.iterdir()) == []
+    monkeypatch.undo()
+    code, stdout, err = run_cli(capsys, *line)
+    assert code == 0 and json.loads(stdout)["log"] == str(out) and logread.read(out).finalized, err

@@ -109,7 +109,7 @@ def test_a_dead_writer_is_raised_once_and_says_whether_it_left_anything(tmp_path
     os.kill(log.pid, signal.SIGKILL)
     log._process.wait(timeout=10)  # the pipe's reader is gone
     log.rows(channel, ("t_ns", "x"), [(0, 0.0)])
-    left = "what it wrote before is readable; `rig recover`" if landed else "it had written nothing yet"
+    left = "what it wrote before is readable; `rig recover`" if landed else "it had written nothing yet, so no file is left"
     with pytest.raises(LogError, match=rf"^log writer for {re.escape(str(out))} died \(killed by SIGKILL\): {re.escape(left)}"):
         log.flush()
     log.rows(channel, ("t_ns", "x"), [(1, 0.5)])
@@ -119,5 +119,5 @@ def test_a_dead_writer_is_raised_once_and_says_whether_it_left_anything(tmp_path
     if landed:
         rows = _rows_in(out)
         assert rows.size > 0 and np.array_equal(rows, np.arange(rows.size))
-    else:
-        assert out.stat().st_size == 0
+    else:  # an empty file would only stand in the way of the next run to that path
+        assert not out.exists() and not log.committed and list(tmp_path.iterdir()) == []
