@@ -23,13 +23,12 @@ from typing import Any, Protocol
 import can
 
 from drivers.emulation import FrameEmulator, LockstepTimer
+from drivers.faulty import ERROR_FLOOD_PER_S
 from drivers.slcan_bus import BufferedSlcanBus
 from drivers.transport import port_reason
 from rig.errors import DeviceError, os_reason
 
-CAN_TRANSPORTS = ("socketcan", "slcan", "virtual")  # transports whose links carry frames, not bytes
 SLCAN_PROBE_S = 1.0  # an SLCAN adapter answers its version command within this [s] (USB CDC: ~1 ms)
-ERROR_FLOOD_PER_S = 5000  # error frames a second during an ``error_flood`` fault (a babbling node on a 1-Mbit/s bus)
 
 
 class FrameLink(Protocol):

@@ -6,7 +6,7 @@ line ``{"devices": {NAME: {"protocol", "transport", "address"}}, "folder": F}``
 once the ptys are open (``F`` holds the addresses: the host removes it if this
 process dies first), then serves until its stdin closes (the host is done, or died),
 and prints one last JSON line ``{"dropped_bytes": {NAME: N}}`` before it exits: per
-device behind a pty, the bytes of output its pty could not take (``_Pty``; a device
+device behind a pty, the bytes of output its pty could not take (``drivers.emulator_ports.Pty``; a device
 on a shared bus has its bus's count). The host reads it as it stops the process
 (``rig.backends``: the run summary's ``device_stats.NAME.emulator_dropped_bytes``).
 An address is a stable symlink to the pty (like ``/dev/serial/by-id/…``), so
@@ -44,149 +44,16 @@ import shutil
 import sys
 import tempfile
 import time
-import tty
 from collections.abc import Callable
 from typing import Any
 
-import can
-
-from drivers import faulty, registry, slcan
-from drivers.canbus import CAN_TRANSPORTS
+from drivers import faulty, registry
+from drivers.emulator_ports import Port, Pty, UdpPort
 from drivers.sim_world import SimWorld
-from drivers.udp import UdpTransport
 from rig import config
 from rig.errors import RigError
 
 IDLE_STEP_S = 0.001  # while idle the plant is integrated up to now at least this often, so a request finds it nearly there
-
-
-class _Port:
-    """Where a host reaches emulators: ``host_bytes`` hands the host's bytes to every emulator and returns
-    the answer to send back; ``due_output(now)`` the bytes of every emulator whose own output is due."""
-
-    def __init__(self) -> None:
-        self.emulators: list[Any] = []
-
-    def host_bytes(self, data: bytes) -> bytes:
-        return b"".join(emulator.feed(data) for emulator in self.emulators)
-
-    def due_output(self, now: float) -> bytes:
-        return b"".join(emulator.emit() for emulator in self.emulators if (t := emulator.next_event_s()) is not None and t <= now)
-
-
-class _UdpPort(_Port):
-    """A MAVLink-over-UDP device: listens on 127.0.0.1 only and answers whoever spoke last; datagrams go whole.
-
-    Its address is what a host connects with: ``udpout:127.0.0.1:PORT`` (pymavlink; mavsdk ``udpout://…``).
-    """
-
-    transport = "udp"
-    plugged = True
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.link = UdpTransport("udpin:127.0.0.1:0")
-        self.master = self.link.fileno()
-        host, port = self.link.local_address
-        self.address = f"udpout:{host}:{port}"
-
-    def receive(self) -> bytes:
-        return self.link.read(0)
-
-    def send(self, data: bytes) -> None:
-        if data:
-            self.link.write(data)  # dropped (counted) until a host has spoken
-
-    def close(self) -> None:
-        self.link.close()
-
-
-class _Pty(_Port):
-    """One pseudo-terminal and the emulators behind it. ``_SlcanPty`` speaks SLCAN instead, for a CAN bus.
-
-    Output the pty cannot take now is dropped (``dropped_bytes``), never queued: a device on a UART or USB CDC
-    sends what its link takes and loses what nobody reads. What the pty does hold (~22 KB of kernel buffers on
-    Linux) is the host tty's input queue, which a host's open discards (pyserial flushes it, as a closed real
-    port never queued it), so a host that connects late reads telemetry from now, not from when it stopped.
-    """
-
-    transport = "serial"
-
-    def __init__(self, address: str) -> None:
-        super().__init__()
-        self.address = address  # a symlink to the current pty
-        self.dropped_bytes = 0
-        self.master = -1
-        self._slave = -1
-        self.plug()
-
-    def plug(self) -> None:
-        """Open a new pty and point ``address`` at it (atomically)."""
-        self.master, slave = os.openpty()
-        tty.setraw(slave)
-        os.set_blocking(self.master, False)
-        self._slave = slave  # kept open so the master never sees EOF/EIO between host opens
-        staging = self.address + ".new"
-        os.symlink(os.ttyname(slave), staging)
-        os.replace(staging, self.address)
-
-    def unplug(self) -> None:
-        """Close the pty and remove ``address``: the host's next read fails, as on a pulled cable."""
-        os.unlink(self.address)
-        self.close()
-        self.master = self._slave = -1
-
-    @property
-    def plugged(self) -> bool:
-        return self.master >= 0
-
-    def receive(self) -> bytes:
-        """What the host wrote (nothing if the read fails: the host closed its side)."""
-        try:
-            return os.read(self.master, 4096)
-        except (BlockingIOError, OSError):
-            return b""
-
-    def send(self, data: bytes) -> None:
-        """Write ``data`` for the host; what the pty cannot take now is dropped and counted (see class docstring)."""
-        if not data:
-            return
-        try:
-            written = os.write(self.master, data)
-        except (BlockingIOError, OSError):
-            written = 0
-        self.dropped_bytes += len(data) - written
-
-    def close(self) -> None:
-        if self.master >= 0:
-            os.close(self.master)
-            os.close(self._slave)
-
-
-class _SlcanPty(_Pty):
-    """A CAN bus: an SLCAN adapter emulator (``drivers.slcan``) in front of the bus's node emulators."""
-
-    transport = "slcan"
-
-    def __init__(self, address: str) -> None:
-        super().__init__(address)
-        self._decoder = slcan.SlcanAdapterDecoder()
-        self.channel_open = False  # an adapter reports bus traffic only between O (or L) and C
-
-    def host_bytes(self, data: bytes) -> bytes:
-        self._decoder.receive_data(data)
-        out = b""
-        while (event := self._decoder.next_event()) is not None:
-            out += slcan.reply_to(event)
-            if isinstance(event, slcan.Control) and event.letter in ("O", "L", "C"):
-                self.channel_open = event.letter != "C"
-            if isinstance(event, can.Message):
-                out += b"".join(slcan.encode_frame(f) for emulator in self.emulators for f in emulator.feed(event))
-        return out
-
-    def due_output(self, now: float) -> bytes:
-        frames = [f for emulator in self.emulators if (t := emulator.next_event_s()) is not None and t <= now for f in emulator.emit()]
-        return b"".join(slcan.encode_frame(f) for f in frames) if self.channel_open else b""
 
 
 class Emulators:
@@ -203,8 +70,8 @@ class Emulators:
         gc.freeze()  # what lives now is never scanned again, so a full collection while serving takes ~1 ms, not ~60
 
     def dropped_bytes(self) -> dict[str, int]:
-        """Per device behind a pty, the output bytes its pty could not take so far (``_Pty.dropped_bytes``)."""
-        return {name: port.dropped_bytes for name, port in self.by_device.items() if isinstance(port, _Pty)}
+        """Per device behind a pty, the output bytes its pty could not take so far (``Pty.dropped_bytes``)."""
+        return {name: port.dropped_bytes for name, port in self.by_device.items() if isinstance(port, Pty)}
 
     def close(self) -> None:
         """Close every pty, remove the address folder and let the collector see what it built again."""
@@ -215,23 +82,28 @@ class Emulators:
 
 
 def _build(doc: dict, step_s: float, clock_s: Callable[[], float], folder: str, faults: list[dict]
-           ) -> tuple[dict[str, dict[str, str]], dict[str, dict[str, Any]], list[_Port], SimWorld, dict[str, _Port]]:
+           ) -> tuple[dict[str, dict[str, str]], dict[str, dict[str, Any]], list[Port], SimWorld, dict[str, Port]]:
     """The address table (per device: ``transport`` — ``serial``, or ``slcan`` for a CAN bus whatever the
     bench uses — and ``address``, a symlink to the pty: python-can's ``slcan`` channel for a CAN bus), the
     same per ``[buses.X]`` (what a bench rig file puts in that table's ``transport`` and ``port``) with the
     ``devices`` on it, the ptys, the world and each device's pty."""
     cfg = config.from_document(doc, "(emulator)")
     world = SimWorld.from_spec(cfg.plant, step_s)
-    ptys: dict[str, _Port] = {}
+    ptys: dict[str, Port] = {}
     table: dict[str, dict[str, str]] = {}
     buses: dict[str, dict[str, Any]] = {}
-    by_device: dict[str, _Port] = {}
+    by_device: dict[str, Port] = {}
     for name, device in cfg.devices.items():
         key = f"bus:{device.bus}" if device.bus else name
-        is_can = bool(device.bus) and cfg.buses[device.bus].transport in CAN_TRANSPORTS
+        is_can = bool(device.bus) and cfg.buses[device.bus].transport in registry.CAN_TRANSPORTS
         address = os.path.join(folder, device.bus or name)
         if key not in ptys:
-            ptys[key] = _SlcanPty(address) if is_can else _UdpPort() if device.transport == "udp" else _Pty(address)
+            if is_can:
+                from drivers.slcan_pty import SlcanPty  # python-can: imported for a rig with a CAN bus only
+
+                ptys[key] = SlcanPty(address)
+            else:
+                ptys[key] = UdpPort() if device.transport == "udp" else Pty(address)
         pty = ptys[key]
         by_device[name] = pty
         factory = registry.resolve(registry.PROTOCOLS[device.protocol].emulator)
@@ -242,7 +114,7 @@ def _build(doc: dict, step_s: float, clock_s: Callable[[], float], folder: str, 
     return table, buses, list(ptys.values()), world, by_device
 
 
-def _replug(pty: _Pty) -> None:
+def _replug(pty: Pty) -> None:
     """The port comes back: a device that restarts on it (``replugged``, e.g. the I/O board's ``emulated_reset_ms``) does."""
     pty.plug()
     for emulator in pty.emulators:

@@ -38,6 +38,7 @@ import numpy as np
 OUTPUT_KINDS = ("dropout", "corrupt", "garbage", "delay", "reorder", "stuck", "clock_jump")
 VALUE_KINDS = ("spikes", "nan")
 BUS_KINDS = ("bus_off", "error_flood")  # applied by the lockstep CAN bus itself (drivers.canbus.LockstepCanBus)
+ERROR_FLOOD_PER_S = 5000  # error frames a second during an ``error_flood`` fault (a babbling node on a 1-Mbit/s bus)
 TIME_RESOLUTION_S = 1e-9  # the lockstep clock runs in ns: a release "at" the window's end may read 1 ns early
 GARBAGE_BYTES = 16
 SPIKE = 0.3

@@ -85,6 +85,7 @@ TRANSPORTS: dict[str, str] = {
     "slcan": "drivers.canbus:open_slcan",
     "virtual": "drivers.canbus:open_virtual",
 }
+CAN_TRANSPORTS = ("socketcan", "slcan", "virtual")  # transports whose links carry frames, not bytes
 
 
 def resolve(path: str) -> Any:

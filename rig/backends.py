@@ -28,12 +28,11 @@ import subprocess
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from drivers import faulty, registry
 from drivers.device import ChannelSpec
 from drivers.sim_world import SimWorld
-from drivers.canbus import CAN_TRANSPORTS, LockstepCanBus
 from drivers.transport import LoopbackLink
 from rig.clock import Clock, VirtualClock, WallClock
 from rig.config import RigConfig
@@ -42,6 +41,9 @@ from rig.faults import Fault
 from rig import logread, ports
 from rig.processes import spawn_shielded
 from rig.replaydevices import Recording, ReplayDevice, source_of
+
+if TYPE_CHECKING:
+    from drivers.canbus import LockstepCanBus
 
 START_DRAIN_PASSES = 5  # passes over the devices before t = 0 that take in (and drop) what arrived since they opened
 
@@ -167,7 +169,7 @@ def _shared(cfg: RigConfig, open_link: Callable[[str, str, int], Any]) -> dict[s
             if device.bus:
                 if device.bus not in by_bus:
                     bus = cfg.buses[device.bus]
-                    rate = bus.bitrate if bus.transport in CAN_TRANSPORTS else bus.baud
+                    rate = bus.bitrate if bus.transport in registry.CAN_TRANSPORTS else bus.baud
                     by_bus[device.bus] = opened(device.bus, f"buses.{device.bus}", bus.transport, rate)
                 shared = by_bus[device.bus]
                 links[name] = shared.endpoint() if hasattr(shared, "endpoint") else shared  # a CAN bus: one view per device
@@ -220,8 +222,10 @@ def _lockstep(cfg: RigConfig, document: dict[str, Any], faults: Sequence[Fault])
     for name, device in cfg.devices.items():
         factory = registry.resolve(registry.PROTOCOLS[device.protocol].emulator)
         emulators[name] = faulty.build(factory, cfg, name, world, clock.now_s, injected)
-        if device.bus and cfg.buses[device.bus].transport in CAN_TRANSPORTS:
+        if device.bus and cfg.buses[device.bus].transport in registry.CAN_TRANSPORTS:
             if device.bus not in can_buses:
+                from drivers.canbus import LockstepCanBus  # python-can: imported for a rig with a CAN bus only
+
                 can_buses[device.bus] = LockstepCanBus(clock, faulty.windows(device.bus, injected, faulty.BUS_KINDS))
             hub = can_buses[device.bus]
             hub.attach(emulators[name])

@@ -12,8 +12,7 @@ import math
 import re
 from dataclasses import dataclass
 
-from drivers.canbus import ERROR_FLOOD_PER_S
-from drivers.faulty import SPIKE
+from drivers.faulty import ERROR_FLOOD_PER_S, SPIKE
 from rig.config import RigConfig
 from rig.errors import ConfigError
 

@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 from drivers import slcan
 from drivers.canbus import LockstepCanBus, SharedBus
 from drivers.slcan_bus import BufferedSlcanBus
-from drivers.emulator_process import _SlcanPty
+from drivers.slcan_pty import SlcanPty
 from rig.clock import VirtualClock
 from tests.conftest import fuzz_examples
 
@@ -74,7 +74,7 @@ def test_any_bytes_give_events_and_chunking_does_not_matter(data: bytes, chunk: 
                          ids=["python-can", "buffered"])
 def test_python_can_slcan_talks_to_the_adapter_emulator_over_a_pty(tmp_path, opener) -> None:
     t0 = time.monotonic()
-    pty = _SlcanPty(str(tmp_path / "can0"))
+    pty = SlcanPty(str(tmp_path / "can0"))
     node = EchoNode(lambda: time.monotonic() - t0, period_s=0.05)
     pty.emulators.append(node)
     stop = threading.Event()
@@ -118,7 +118,7 @@ def test_one_drain_of_an_slcan_bus_takes_every_line_the_adapter_sent_at_once(tmp
     refusal, and leaves no complete line in the reader's buffer, so the next ``select`` on the port is what tells of
     more. (python-can's
     own reader stops a drain at the first ack and raises ``ValueError`` at the garbled line.)"""
-    pty = _SlcanPty(str(tmp_path / "can0"))
+    pty = SlcanPty(str(tmp_path / "can0"))
     bus = BufferedSlcanBus(channel=pty.address, sleep_after_open=0, bitrate=1_000_000)
     shared = SharedBus(bus, "can0")
     link = shared.endpoint()
