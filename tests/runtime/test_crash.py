@@ -149,16 +149,28 @@ def test_rig_run_json_prints_the_summary_of_a_run_its_log_writer_died_in(tmp_pat
 
 
 def test_a_log_writer_killed_before_it_wrote_a_byte_leaves_no_file_and_the_path_free(tmp_path, capsys, monkeypatch) -> None:
-    """Killed at the hold's first cycle (lockstep), the writer has landed nothing: no empty file is left at
-    ``--out`` (``"log": null``), so the next run to the same path needs no ``--overwrite``."""
-    kill_the_writer_at(monkeypatch, 0.0)
+    """The writer process is stopped (SIGSTOP) as it starts, so it writes nothing, and SIGKILLed as the log is
+    published at ``--out``: the run's next flush finds it dead, no empty file is left (``"log": null``), and the next
+    run to the same path needs no ``--overwrite``."""
+    start, commit = logfile.LogWriter.__init__, logfile.LogWriter.commit
+
+    def start_stopped(self, *args, **kwargs) -> None:
+        start(self, *args, **kwargs)
+        os.kill(self.pid, signal.SIGSTOP)
+
+    def commit_then_kill(self) -> None:
+        commit(self)
+        self._process.kill()
+        self._process.wait()
+
+    monkeypatch.setattr(logfile.LogWriter, "__init__", start_stopped)
+    monkeypatch.setattr(logfile.LogWriter, "commit", commit_then_kill)
     out = tmp_path / "never-written.mcap"
-    rig = ROOT / "rigs" / "gimbal-quad.toml"
-    line = ["run", "hold", "--rig", rig, "--out", out, "--set", "experiment.hold.duration_s=0.5", "--json"]
+    line = ["run", "hold", "--rig", ROOT / "rigs" / "gimbal-quad.toml", "--out", out, "--set", "experiment.hold.duration_s=0.5", "--json"]
     code, stdout, err = run_cli(capsys, *line)
     summary = json.loads(stdout)
-    assert code == 2 and summary["stop_reason"] == "error" and summary["log"] is None and summary["cycles"] >= 1
-    assert summary["error"].endswith("it had written nothing yet, so no file is left at that path")
+    assert code == 2 and summary["stop_reason"] == "error" and summary["log"] is None
+    assert summary["error"].endswith("died (killed by SIGKILL): it had written nothing yet, so no file is left at that path")
     assert list(tmp_path.iterdir()) == []
     monkeypatch.undo()
     code, stdout, err = run_cli(capsys, *line)
