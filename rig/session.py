@@ -36,7 +36,7 @@ from drivers.device import ChannelSpec, DeviceSample
 from drivers.transport import Reconnectable, wait_readable
 from plants import kernels
 from plants import registry as plant_registry
-from rig import attitude, liveview, realtime, schema
+from rig import attitude, liveview, ports, realtime, schema
 from rig.backends import VIRTUAL_BACKENDS, Backend, open_backend
 from rig.columns import ColumnChannel
 from rig.config import RigConfig
@@ -567,6 +567,9 @@ def run(
         if not backend.clock.virtual:
             for message in realtime.place_helpers(backend.emulator_pid, log.pid):
                 print(f"rig: {message}", file=sys.stderr)
+        slow_adapters = ports.latency_timer_warnings(cfg) if backend_name == "bench" else []
+        for message in slow_adapters:
+            print(f"rig: {message}", file=sys.stderr)
         log.commit()
         specs = backend.exports()
         log.metadata("channels", {"specs": [schema.dump(spec) for spec in specs]})
@@ -579,6 +582,8 @@ def run(
             backend.start()
             log.set_origin(time.time_ns() - backend.clock.now_ns())
             cycle.event("info", "start", f"{experiment.name} on {backend_name}: {n_cycles} cycles at {cfg.rate_hz:g} Hz")
+            for message in slow_adapters:
+                cycle.event("warning", "usb_latency_timer", message)
             if not backend.clock.virtual:
                 cycle.watchdog = HostWatchdog(stall_limit_s(period_ns * 1e-9, cfg.safety.loop_stall_ms), cycle.on_stall)
                 cycle.watchdog.start()
