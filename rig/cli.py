@@ -117,7 +117,7 @@ def _handle(args: argparse.Namespace) -> int:
             # every command with --json prints with _common, so it is loaded by now; rig estop never gets here
             from rig.commands._common import failure_record, print_json
 
-            print_json(getattr(args, "json_failure", failure_record)(args, exc))
+            print_json(getattr(args, "json_failure", failure_record)(args, exc), one_line=getattr(args, "json_lines", False))
         raise
 
 

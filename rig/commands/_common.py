@@ -153,9 +153,9 @@ def _clean(value: Any) -> Any:
     return value
 
 
-def print_json(data: Any) -> None:
-    """Print strict JSON (non-finite numbers become null) on stdout."""
-    json.dump(_clean(data), sys.stdout, indent=2, allow_nan=False)
+def print_json(data: Any, one_line: bool = False) -> None:
+    """Print strict JSON (non-finite numbers become null) on stdout, indented or ``one_line`` (a JSON-lines stream)."""
+    json.dump(_clean(data), sys.stdout, indent=None if one_line else 2, allow_nan=False)
     sys.stdout.write("\n")
 
 
@@ -169,7 +169,8 @@ def error_text(error: BaseException) -> str:
 
 def failure_record(args: argparse.Namespace, error: BaseException) -> dict[str, Any]:
     """The one object a ``--json`` command prints when ``error`` stopped it (``rig.cli``), unless its parser sets its
-    own ``json_failure`` (``rig run``: the run's summary): ``command`` as typed (``design sigma``) and ``error``."""
+    own ``json_failure`` (``rig run``: the run's summary): ``command`` as typed (``design sigma``) and ``error``. A
+    command whose ``--json`` is a stream of one-line objects (``rig emulate``) sets ``json_lines``: this one is a line too."""
     return {"command": args.prog.removeprefix("rig "), "error": error_text(error)}
 
 

@@ -27,8 +27,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("emulate", help="serve a rig's device emulators on pseudo-terminals in real time until Ctrl-C")
     add_rig_arguments(p)
     p.add_argument("--json", action="store_true", help='print {"devices": {NAME: {protocol, transport, address}}, '
-                   '"buses": {BUS: {transport, address, devices}}} on one line, and {"dropped_bytes": {NAME: N}} as it stops')
-    p.set_defaults(func=main)
+                   '"buses": {BUS: {transport, address, devices}}} on one line, and {"dropped_bytes": {NAME: N}} as it stops '
+                   '(a failure: {"command", "error"} on one line)')
+    p.set_defaults(func=main, json_lines=True)
 
 
 def main(args: argparse.Namespace) -> int:

@@ -65,6 +65,8 @@ def test_a_json_command_that_fails_prints_one_object_with_the_error(path, tmp_pa
     record = json.loads(out)  # one object: json.loads refuses anything after it
     assert code == 2 and err.count("\n") == 1 and line.startswith(f"rig {path[0]}: error: ")
     assert record["error"] == line.removeprefix(f"rig {path[0]}: error: ")
+    if path == ("emulate",):  # its --json is a stream of one-line objects: a reader of lines gets this one whole
+        assert out.count("\n") == 1
     if path == ("run",):  # the run's own record (tests/runtime/test_outputs.py)
         assert record["stop_reason"] == "error" and record["log"] is None
     else:
