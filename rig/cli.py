@@ -37,21 +37,31 @@ class OneLineParser(argparse.ArgumentParser):
         return parsed
 
 
-def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+def command_modules() -> dict[str, str]:
+    """Each command's name (``replay-ci``) and its module's (``replay_ci``): the public modules of ``rig.commands``."""
+    return {info.name.replace("_", "-"): info.name for info in pkgutil.iter_modules(rig.commands.__path__)
+            if not info.name.startswith("_")}
+
+
+def build_parser(command: str | None = None, *, listing: bool = False) -> argparse.ArgumentParser:
     """The parser of ``rig``, its subcommands registered (``OneLineParser``s too): every discovered one, or ``command``'s.
 
     ``command`` (the first word of the command line): when a module of ``rig.commands`` is named after it
     (``replay-ci`` → ``replay_ci``), only that module is imported and registered, so a command loads its own
     dependencies only (``rig estop`` in 0.2–0.3 s instead of the 2.1–2.8 s of importing every command's SciPy);
-    otherwise (``rig --help``, a misspelt command) every command is.
+    otherwise (``rig --help``, a misspelt command) every command is, or, with ``listing``, every command is given a
+    parser with its summary alone (``rig.commands.SUMMARIES``), importing none: all that such a command line shows.
     """
     parser = OneLineParser(prog="rig", description="Hardware-in-the-loop test-rig runtime.")
     parser.add_argument("--version", action="version", version=f"rig {rig.__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    modules = {info.name.replace("_", "-"): info.name for info in pkgutil.iter_modules(rig.commands.__path__)
-               if not info.name.startswith("_")}
-    for word in [command] if command in modules else sorted(modules):
-        importlib.import_module(f"rig.commands.{modules[word]}").register(sub)
+    modules = command_modules()
+    if command in modules or not listing:
+        for word in [command] if command in modules else sorted(modules):
+            importlib.import_module(f"rig.commands.{modules[word]}").register(sub)
+    else:
+        for word in sorted(modules):
+            sub.add_parser(word, help=rig.commands.SUMMARIES[word])
     _name_each(parser)
     return parser
 
@@ -78,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     try:
         # imports the command's modules (NumPy, SciPy …): up to seconds in which Ctrl-C may come
-        parser = build_parser(argv[0] if argv and not argv[0].startswith("-") else None)
+        parser = build_parser(argv[0] if argv and not argv[0].startswith("-") else None, listing=True)
     except KeyboardInterrupt:
         print("rig: interrupted", file=sys.stderr)
         return 130

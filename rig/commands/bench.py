@@ -38,6 +38,7 @@ from typing import Any
 import numpy as np
 
 from rig import config, realtime
+from rig.commands import SUMMARIES
 from rig.commands._common import check_cpus, check_fifo, print_json
 from experiments.hold import HoldExperiment
 from experiments.sweep import SweepExperiment
@@ -54,7 +55,7 @@ REQUEST_LEAD_US = 400.0  # the 1-kHz loop asks the I/O board this early (README,
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``bench`` subcommand."""
-    p = sub.add_parser("bench", help="measure loop timing, latency, logging, simulation and identification speed against baselines")
+    p = sub.add_parser("bench", help=SUMMARIES["bench"])
     p.add_argument("--duration", type=_positive, default=10.0, metavar="S",
                    help="seconds per real-time measurement; scales the others (default 10)")
     p.add_argument("--json", action="store_true", help="print the figures as one flat JSON object")

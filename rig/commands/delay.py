@@ -7,6 +7,7 @@ import argparse
 from identification.delaylog import delay_paths, delay_record, is_delay_log
 from identification.logid import delay_report
 from rig import logread
+from rig.commands import SUMMARIES
 from rig.commands._common import print_json
 from rig.commands.identify import add_order_argument, order_of
 from rig.errors import ConfigError
@@ -14,7 +15,7 @@ from rig.errors import ConfigError
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``delay`` subcommand."""
-    p = sub.add_parser("delay", help="pure delay per command → measurement path of a log, with 95 %% intervals")
+    p = sub.add_parser("delay", help=SUMMARIES["delay"])
     p.add_argument("log", help="MCAP log (a delay or sweep run, or any log with a command and a measurement)")
     p.add_argument("--json", action="store_true", help="print as JSON")
     add_order_argument(p)

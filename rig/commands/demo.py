@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from rig import outputs
-from rig.commands import identify, run
+from rig.commands import SUMMARIES, identify, run
 from rig.errors import ConfigError, LogError
 from rig.plancheck import DEFAULT_MAX_DURATION_S
 from rig.session import RunSummary
@@ -32,7 +32,7 @@ DEFAULT_RIG = Path(__file__).resolve().parents[2] / "rigs" / "helicopter.toml"
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``demo`` subcommand."""
-    p = sub.add_parser("demo", help="sweep the simulated helicopter, identify its Bode points, plot them")
+    p = sub.add_parser("demo", help=SUMMARIES["demo"])
     p.add_argument("--out", default="out", help="output folder (default: out; created, but not its parent)")
     p.add_argument("--overwrite", action="store_true", help="replace the files of an earlier demo in --out")
     p.add_argument("--rig", default=str(DEFAULT_RIG), help="rig file (default: the shipped helicopter)")

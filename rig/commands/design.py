@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rig import outputs
+from rig.commands import SUMMARIES
 from rig.commands._common import add_overwrite_argument, check_steps, load_options
 from rig.errors import ConfigError, RigError
 
@@ -208,7 +209,7 @@ def _write_plot(args: argparse.Namespace, draw) -> None:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``rig design`` and its sub-commands."""
-    parser = subparsers.add_parser("design", help="offline controller design (right inverse, σ-stability, regulator)")
+    parser = subparsers.add_parser("design", help=SUMMARIES["design"])
     sub = parser.add_subparsers(dest="design_command", metavar="DESIGN", required=True)
 
     def common(p: argparse.ArgumentParser) -> None:

@@ -17,6 +17,7 @@ import signal
 import sys
 
 from drivers.emulator_process import Emulators, WorldClock, serve_forever
+from rig.commands import SUMMARIES
 from rig.commands._common import add_rig_arguments, load_rig
 
 STEP_S = 0.001  # longest plant integration sub-step [s]
@@ -24,7 +25,7 @@ STEP_S = 0.001  # longest plant integration sub-step [s]
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``emulate`` subcommand."""
-    p = sub.add_parser("emulate", help="serve a rig's device emulators on pseudo-terminals in real time until Ctrl-C")
+    p = sub.add_parser("emulate", help=SUMMARIES["emulate"])
     add_rig_arguments(p)
     p.add_argument("--json", action="store_true", help='print {"devices": {NAME: {protocol, transport, address}}, '
                    '"buses": {BUS: {transport, address, devices}}} on one line, and {"dropped_bytes": {NAME: N}} as it stops '

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from rig import outputs
+from rig.commands import SUMMARIES
 from rig.commands._common import add_overwrite_argument, add_rig_arguments, check_steps, load_rig, print_json
 from rig.errors import ConfigError, RigError
 
@@ -29,7 +30,7 @@ AXES = ("roll", "pitch", "yaw")
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``estimators`` subcommand."""
-    parser = subparsers.add_parser("estimators", help="compare attitude estimators on the simulated gimbal IMU (Table 5.5)")
+    parser = subparsers.add_parser("estimators", help=SUMMARIES["estimators"])
     add_rig_arguments(parser)
     parser.add_argument("--seconds", type=float, default=120.0, help="simulated time [s] (default 120)")
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")

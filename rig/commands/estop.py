@@ -11,12 +11,13 @@ from __future__ import annotations
 import argparse
 
 from rig import config, estop
+from rig.commands import SUMMARIES
 from rig.errors import ConfigError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``estop`` subcommand."""
-    p = sub.add_parser("estop", help="e-stop running rigs (latched), or --clear a rig's latch to re-arm it")
+    p = sub.add_parser("estop", help=SUMMARIES["estop"])
     p.add_argument("--rig", help="rig file (default: every running rig)")
     p.add_argument("--clear", action="store_true", help="re-arm: remove the rig's e-stop latch (needs --rig)")
     p.set_defaults(func=main)

@@ -10,6 +10,7 @@ from typing import Any
 from identification import export, plot
 from identification.logid import SweepIdentification, identification_report, identify_sweep, parse_order, time_domain_label
 from rig import logread, outputs
+from rig.commands import SUMMARIES
 from rig.commands._common import add_overwrite_argument, print_json
 from rig.errors import ConfigError, LogError
 
@@ -32,7 +33,7 @@ def order_of(args: argparse.Namespace) -> tuple[int, int] | None:
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``identify`` subcommand."""
-    p = sub.add_parser("identify", help="FRF, fitted transfer function and exports from a sweep log")
+    p = sub.add_parser("identify", help=SUMMARIES["identify"])
     p.add_argument("log", help="MCAP log of `rig run sweep`")
     p.add_argument("--json", action="store_true", help="print as JSON")
     p.add_argument("--plot", metavar="PATH.png", help="draw the Bode plot: measured points shaded by coherence, fitted model")

@@ -10,6 +10,7 @@ from rich.console import Console
 from rich.table import Table
 
 from rig import logmeta, logread
+from rig.commands import SUMMARIES
 from rig.commands._common import print_json
 
 TIMING_KEYS = {"cycles", "start_error_p50_ns", "start_error_p99_ns", "start_error_max_ns", "compute_p99_ns", "overruns"}
@@ -17,7 +18,7 @@ TIMING_KEYS = {"cycles", "start_error_p50_ns", "start_error_p99_ns", "start_erro
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``info`` subcommand."""
-    p = sub.add_parser("info", help="summarize a log: channels, rates, timing, metadata")
+    p = sub.add_parser("info", help=SUMMARIES["info"])
     p.add_argument("log", help="MCAP log written by rig run")
     p.add_argument("--json", action="store_true", help="print as JSON")
     p.set_defaults(func=main)

@@ -12,12 +12,13 @@ from plants import registry
 from plants.base import Plant, StateSpace
 from plants.linearize import ctrb_rank, linearize, obsv_rank, transfer_functions
 from rig import outputs
+from rig.commands import SUMMARIES
 from rig.commands._common import add_overwrite_argument, add_rig_arguments, load_rig, print_json
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``plant`` subcommand."""
-    parser = subparsers.add_parser("plant", help="show a rig's simulated plant and its linearization")
+    parser = subparsers.add_parser("plant", help=SUMMARIES["plant"])
     add_rig_arguments(parser)
     parser.add_argument("--linearize", action="store_true", help="linearize about the plant's operating point")
     parser.add_argument("--json", action="store_true", help="print JSON instead of text")

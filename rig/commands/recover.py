@@ -20,6 +20,7 @@ from mcap.records import Message
 from mcap.writer import CompressionType, Writer
 
 from rig import logread, outputs
+from rig.commands import SUMMARIES
 from rig.commands._common import add_overwrite_argument, print_json
 from rig.integrity import seal
 from rig.mcapscan import Scan
@@ -29,7 +30,7 @@ CHUNK_BYTES = 64 * 1024  # as rig's own logs
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``recover`` subcommand."""
-    p = sub.add_parser("recover", help="rewrite a damaged or unfinalized log as a finalized, readable one")
+    p = sub.add_parser("recover", help=SUMMARIES["recover"])
     p.add_argument("log", help="the damaged MCAP log (left untouched)")
     p.add_argument("--out", required=True, metavar="FIXED.mcap", help="the finalized copy to write")
     add_overwrite_argument(p)

@@ -15,12 +15,13 @@ import argparse
 from typing import Any
 
 from rig import outputs, replay, replayplot
+from rig.commands import SUMMARIES
 from rig.commands._common import add_overwrite_argument, print_json
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``replay`` subcommand."""
-    p = sub.add_parser("replay", help="replay a log against the simulated plant or today's controller and score it")
+    p = sub.add_parser("replay", help=SUMMARIES["replay"])
     p.add_argument("log", help="MCAP log of `rig run` (bench or simulation)")
     p.add_argument("--mode", choices=replay.MODES, default="open-loop",
                    help="open-loop: logged commands → plant (default); closed-loop: the experiment on the plant; "

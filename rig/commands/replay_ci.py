@@ -9,12 +9,13 @@ from __future__ import annotations
 import argparse
 
 from rig import replayci
+from rig.commands import SUMMARIES
 from rig.commands._common import print_json
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``replay-ci`` subcommand."""
-    p = sub.add_parser("replay-ci", help="replay the reference logs and fail on any regression")
+    p = sub.add_parser("replay-ci", help=SUMMARIES["replay-ci"])
     p.add_argument("--logs", default="logs", help="folder of logs and their *.expect.toml (default logs)")
     p.add_argument("--json", action="store_true", help="print the results as JSON")
     p.set_defaults(func=main)

@@ -6,12 +6,13 @@ import argparse
 from pathlib import Path
 
 from rig import logread
+from rig.commands import SUMMARIES
 from rig.commands._common import print_json
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``report`` subcommand."""
-    p = sub.add_parser("report", help="write an HTML report of a run (figures as PNG and SVG) from its log")
+    p = sub.add_parser("report", help=SUMMARIES["report"])
     p.add_argument("log", help="MCAP log of `rig run`")
     p.add_argument("--out", metavar="DIR", help="folder for index.html and the figures (default: LOG without .mcap, + -report)")
     p.add_argument("--overwrite", action="store_true", help="replace the files of a report in DIR (index.html, the figures)")

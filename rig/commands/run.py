@@ -23,6 +23,7 @@ from experiments.base import EXPERIMENTS, Experiment, experiment_class
 from plants import registry as plant_registry
 from rig import estop, faults, outputs, realtime, schema, schemadoc, session
 from rig.backends import BACKENDS, VIRTUAL_BACKENDS
+from rig.commands import SUMMARIES
 from rig.commands._common import add_rig_arguments, check_cpus, check_fifo, error_text, load_rig, print_json, progress_bar
 from rig.config import RigConfig
 from rig.errors import ConfigError, RigError
@@ -33,7 +34,7 @@ from rig.processes import TERMINATING_SIGNALS
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``run`` subcommand."""
-    p = sub.add_parser("run", help="run an experiment on a backend and log it as MCAP", add_help=False)
+    p = sub.add_parser("run", help=SUMMARIES["run"], add_help=False)
     p.add_argument("-h", "--help", action=ExperimentHelp, help="show this help message (after EXPERIMENT: with its parameters, "
                                                                  "and after --rig too: what the rig file sets them to) and exit")
     p.add_argument("experiment", choices=sorted(EXPERIMENTS))

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from identification.mapfit import fit_map, map_plot, points_from_logs, points_from_table
 from rig import logread, outputs
+from rig.commands import SUMMARIES
 from rig.commands._common import add_overwrite_argument, print_json
 from rig.errors import ConfigError
 
@@ -16,7 +17,7 @@ MAX_DEGREE = 20  # beyond this a polynomial map is noise fitting (and numericall
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``staticmap`` subcommand."""
-    p = sub.add_parser("staticmap", help="static map from plateaus of logs (or a table): sinusoid and polynomial fits")
+    p = sub.add_parser("staticmap", help=SUMMARIES["staticmap"])
     p.add_argument("logs", nargs="*", metavar="LOG", help="MCAP logs of one command → measurement path (plateaus or sweeps at several operating points)")
     p.add_argument("--table", metavar="NAME", help="a table of steady states instead of logs: NAME in seed 003's data (e.g. table_5_1) or PATH.toml:NAME")
     p.add_argument("--columns", metavar="IN,OUT", help="the table's input and output keys (default: its first and last arrays)")

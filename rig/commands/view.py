@@ -11,13 +11,14 @@ import argparse
 from pathlib import Path
 
 from rig import logread, outputs
+from rig.commands import SUMMARIES
 from rig.commands._common import add_overwrite_argument
 from rig.errors import LogError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``view`` subcommand."""
-    p = sub.add_parser("view", help="show a log in rerun (or write it as a .rrd recording)")
+    p = sub.add_parser("view", help=SUMMARIES["view"])
     p.add_argument("log", help="MCAP log written by rig run")
     p.add_argument("--rrd", metavar="OUT.rrd", help="write the recording here instead of opening a viewer")
     add_overwrite_argument(p)

@@ -6,7 +6,8 @@ import argparse
 
 import pytest
 
-from rig.cli import build_parser
+from rig.cli import build_parser, command_modules
+from rig.commands import SUMMARIES
 from tests.conftest import ROOT, fresh_interpreter
 
 
@@ -76,11 +77,32 @@ def test_rig_estop_starts_without_scipy(tmp_path, rig) -> None:
     assert [m for m in modules if m.startswith("rig.commands.") and m != "rig.commands.estop"] == []
 
 
+def test_rig_help_lists_every_command_as_the_full_parser_does_without_importing_one(capsys) -> None:
+    """``rig --help`` and a misspelt command show each command's summary (``rig.commands.SUMMARIES``), word for word
+    what the parser of every registered command shows, and import none of the commands' modules: a fresh interpreter
+    holds no ``rig.commands.NAME`` and no NumPy after them (0.04 s here, against 1.2–1.4 s importing them all)."""
+    assert sorted(SUMMARIES) == sorted(command_modules())
+    shown = []
+    for listing in (False, True):
+        with pytest.raises(SystemExit) as stop:
+            build_parser(None, listing=listing).parse_args(["--help"])
+        shown.append((stop.value.code, capsys.readouterr().out))
+    assert shown[0] == shown[1] and shown[0][0] == 0
+    assert all(summary.replace("%%", "%")[:30] in " ".join(shown[0][1].split()) for summary in SUMMARIES.values())
+    code = ("import rig.cli\n"
+            "for argv, expected in ((['--help'], 0), (['nosuch'], 2), ([], 2)):\n"
+            "    try:\n        rig.cli.main(argv)\n    except SystemExit as stop:\n        assert stop.code == expected, argv\n"
+            "    else:\n        raise AssertionError(argv)")
+    said, modules = fresh_interpreter(code)
+    assert said[0] == "usage: rig [-h] [--version] COMMAND ..."
+    assert [m for m in modules if m.startswith("rig.commands.")] == [] and "numpy" not in modules
+
+
 def test_ctrl_c_while_the_commands_load_is_one_line_and_exit_130(monkeypatch, capsys) -> None:
     """The first seconds of every command import its modules (NumPy, SciPy …): a Ctrl-C then is not a traceback."""
     import rig.cli
 
-    def interrupted(command: str | None = None) -> argparse.ArgumentParser:
+    def interrupted(command: str | None = None, **kwargs: object) -> argparse.ArgumentParser:
         raise KeyboardInterrupt
 
     monkeypatch.setattr(rig.cli, "build_parser", interrupted)
