@@ -56,12 +56,14 @@ def build_parser(command: str | None = None, *, listing: bool = False) -> argpar
     parser.add_argument("--version", action="version", version=f"rig {rig.__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     modules = command_modules()
-    if command in modules or not listing:
-        for word in [command] if command in modules else sorted(modules):
-            importlib.import_module(f"rig.commands.{modules[word]}").register(sub)
-    else:
+    if command in modules:
+        importlib.import_module(f"rig.commands.{modules[command]}").register(sub)
+    elif listing:
         for word in sorted(modules):
             sub.add_parser(word, help=rig.commands.SUMMARIES[word])
+    else:
+        for word in sorted(modules):
+            importlib.import_module(f"rig.commands.{modules[word]}").register(sub)
     _name_each(parser)
     return parser
 
@@ -124,7 +126,7 @@ def _handle(args: argparse.Namespace) -> int:
         return int(args.func(args) or 0)
     except (Exception, KeyboardInterrupt) as exc:
         if getattr(args, "json", False) is True and not isinstance(exc, BrokenPipeError):
-            # every command with --json prints with _common, so it is loaded by now; rig estop never gets here
+            # not imported at the top, so `rig --help` and `rig estop` load no NumPy or rich; a --json command has
             from rig.commands._common import failure_record, print_json
 
             print_json(getattr(args, "json_failure", failure_record)(args, exc), one_line=getattr(args, "json_lines", False))
