@@ -224,9 +224,9 @@ def _lockstep(cfg: RigConfig, document: dict[str, Any], faults: Sequence[Fault])
         emulators[name] = faulty.build(factory, cfg, name, world, clock.now_s, injected)
         if device.bus and cfg.buses[device.bus].transport in registry.CAN_TRANSPORTS:
             if device.bus not in can_buses:
-                from drivers.canbus import LockstepCanBus  # python-can: imported for a rig with a CAN bus only
+                from drivers import canbus  # python-can: imported for a rig with a CAN bus only
 
-                can_buses[device.bus] = LockstepCanBus(clock, faulty.windows(device.bus, injected, faulty.BUS_KINDS))
+                can_buses[device.bus] = canbus.LockstepCanBus(clock, faulty.windows(device.bus, injected, faulty.BUS_KINDS))
             hub = can_buses[device.bus]
             hub.attach(emulators[name])
             links[name] = hub.endpoint()
