@@ -14,7 +14,6 @@ takes its RK4 steps in C, with the same results to rounding.
 
 from __future__ import annotations
 
-import collections
 import heapq
 import math
 
