@@ -17,6 +17,7 @@ from __future__ import annotations
 import contextlib
 import datetime
 import math
+import os
 import platform
 import sys
 import threading
@@ -36,7 +37,7 @@ from drivers.device import ChannelSpec, DeviceSample
 from drivers.transport import Reconnectable, wait_readable
 from plants import kernels
 from plants import registry as plant_registry
-from rig import attitude, liveview, ports, realtime, schema
+from rig import attitude, hostinfo, liveview, ports, realtime, schema
 from rig.backends import VIRTUAL_BACKENDS, Backend, open_backend
 from rig.columns import ColumnChannel
 from rig.config import RigConfig
@@ -564,11 +565,16 @@ def run(
 
     try:
         backend = open_backend(backend_name, cfg, document, faults)
+        bench_warnings: list[tuple[str, str]] = []  # (event kind, message): what on the bench may delay samples or cycles
         if not backend.clock.virtual:
             for message in realtime.place_helpers(backend.emulator_pid, log.pid):
                 print(f"rig: {message}", file=sys.stderr)
-        slow_adapters = ports.latency_timer_warnings(cfg) if backend_name == "bench" else []
-        for message in slow_adapters:
+            loop_cpus = realtime.current().cpus or tuple(sorted(os.sched_getaffinity(0)))
+            log.metadata("host", hostinfo.facts(loop_cpus))
+            if backend_name == "bench":
+                bench_warnings = ([("usb_latency_timer", m) for m in ports.latency_timer_warnings(cfg)]
+                                  + [("cpu_governor", m) for m in hostinfo.governor_warnings(loop_cpus)])
+        for _, message in bench_warnings:
             print(f"rig: {message}", file=sys.stderr)
         log.commit()
         specs = backend.exports()
@@ -582,8 +588,8 @@ def run(
             backend.start()
             log.set_origin(time.time_ns() - backend.clock.now_ns())
             cycle.event("info", "start", f"{experiment.name} on {backend_name}: {n_cycles} cycles at {cfg.rate_hz:g} Hz")
-            for message in slow_adapters:
-                cycle.event("warning", "usb_latency_timer", message)
+            for kind, message in bench_warnings:
+                cycle.event("warning", kind, message)
             if not backend.clock.virtual:
                 cycle.watchdog = HostWatchdog(stall_limit_s(period_ns * 1e-9, cfg.safety.loop_stall_ms), cycle.on_stall)
                 cycle.watchdog.start()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import fcntl
 import functools
@@ -9,8 +10,9 @@ import hashlib
 import json
 import os
 import subprocess
+import sys
 import tempfile
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -89,14 +91,30 @@ def run_cli_json(capsys: pytest.CaptureFixture[str], *argv: str) -> dict:
 def fresh_interpreter(code: str, env: dict[str, str] | None = None) -> tuple[list[str], set[str]]:
     """Run ``code`` in a fresh interpreter in the repository (environment ``os.environ`` plus ``env``); the lines it
     printed and the modules (``sys.modules``) it then holds: what a command imports, seen from outside."""
-    import sys
-
     script = f"import json as _json, sys as _sys\n{code}\nprint(_json.dumps(sorted(_sys.modules)))\n"
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, cwd=ROOT,
                           env={**os.environ, **(env or {})})
     assert done.returncode == 0, done.stderr
     *said, modules = done.stdout.splitlines()
     return said, set(json.loads(modules))
+
+
+@contextlib.contextmanager
+def emulators_served(rig: Path) -> Iterator[dict[str, Any]]:
+    """``rig emulate --rig RIG --json`` in a subprocess while the block runs: its first line (``devices``, ``buses``:
+    the ports a bench rig file names)."""
+    process = subprocess.Popen([sys.executable, "-m", "rig.cli", "emulate", "--rig", str(rig), "--json"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        yield json.loads(process.stdout.readline())
+    finally:
+        process.terminate()
+        process.wait(timeout=10)
+
+
+def bench_ports(table: dict[str, Any]) -> list[str]:
+    """``--set devices.NAME.port=ADDRESS`` for every device of an ``emulators_served`` table."""
+    return [arg for name, entry in table["devices"].items() for arg in ("--set", f"devices.{name}.port={entry['address']}")]
 
 
 def set_args(assignments: Iterable[str]) -> list[str]:

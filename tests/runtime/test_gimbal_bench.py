@@ -23,7 +23,7 @@ from drivers.transport import SerialTransport
 from experiments.base import experiment_class
 from plants import registry
 from rig import config, logread, schema, session
-from tests.conftest import ROOT, run_cli, run_cli_json, stall_tolerant
+from tests.conftest import ROOT, emulators_served, run_cli, run_cli_json, stall_tolerant
 
 QUAD = ROOT / "rigs" / "gimbal-quad.toml"
 BIROTOR = ROOT / "rigs" / "gimbal-birotor.toml"
@@ -295,10 +295,7 @@ def test_a_bench_run_on_the_can_bus_drops_what_queued_before_its_loop(capsys, tm
     stopped ``loop_stall`` at cycle 1). The log starts with the run: the first 2 ms hold about one Status per ESC
     and one position per encoder (bounds with room for an emulator that falls a few ms behind on this shared
     machine), where the backlog put 16–24 Status and ~70 positions each."""
-    process = subprocess.Popen([sys.executable, "-m", "rig.cli", "emulate", "--rig", str(CAN_RIG), "--json"],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
-    try:
-        served = json.loads(process.stdout.readline())
+    with emulators_served(CAN_RIG) as served:
         table, can0 = served["devices"], served["buses"]["can0"]
         assert sorted(can0["devices"]) == ["enc_pitch", "enc_roll", "enc_yaw", "esc"] and list(served["buses"]) == ["can0"]
         assert can0["address"] == table["esc"]["address"] and can0["transport"] == "slcan"
@@ -306,9 +303,6 @@ def test_a_bench_run_on_the_can_bus_drops_what_queued_before_its_loop(capsys, tm
                                "--set", "experiment.hold.duration_s=1", "--set", f"buses.can0.transport={can0['transport']}",
                                "--set", f"buses.can0.port={can0['address']}", "--set", f"devices.imu.port={table['imu']['address']}",
                                *stall_tolerant(CAN_RIG))
-    finally:
-        process.terminate()
-        process.wait(timeout=10)
     assert summary["stop_reason"] == "completed"
     log = logread.read(tmp_path / "b.mcap")
     assert np.sum(log.channel("/devices/esc/sample").times_ns() <= 2_000_000) <= 8

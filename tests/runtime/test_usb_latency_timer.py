@@ -10,12 +10,10 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 from rig import config, logread, ports
-from tests.conftest import ROOT, run_cli, stall_tolerant
+from tests.conftest import ROOT, bench_ports, emulators_served, run_cli, stall_tolerant
 
 GIMBAL_QUAD = ROOT / "rigs" / "gimbal-quad.toml"
 
@@ -49,23 +47,17 @@ def test_a_slow_adapter_behind_a_by_id_symlink_is_named_with_its_key_timer_and_f
 
 def test_a_bench_run_says_it_on_stderr_and_logs_it_as_a_warning(tmp_path, capsys, monkeypatch) -> None:
     """Against ``rig emulate``'s ptys: the IMU's tty is given a 16-ms timer, the board's 1 ms (no line for it)."""
-    process = subprocess.Popen([sys.executable, "-m", "rig.cli", "emulate", "--rig", str(GIMBAL_QUAD), "--json"],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
-    try:
-        table = json.loads(process.stdout.readline())["devices"]
+    with emulators_served(GIMBAL_QUAD) as table:
         sysfs = tmp_path / "sys"
         for name, timer in (("imu", "16"), ("ioboard", "1")):
-            adapter(sysfs, os.path.basename(os.path.realpath(table[name]["address"])), timer)
+            adapter(sysfs, os.path.basename(os.path.realpath(table["devices"][name]["address"])), timer)
         monkeypatch.setattr(ports, "USB_SERIAL_SYSFS", str(sysfs))
         out = tmp_path / "bench.mcap"
         code, stdout, err = run_cli(capsys, "run", "hold", "--rig", GIMBAL_QUAD, "--backend", "bench", "--out", out, "--json",
-                                    "--set", "experiment.hold.duration_s=0.5", *stall_tolerant(GIMBAL_QUAD),
-                                    *(a for name in table for a in ("--set", f"devices.{name}.port={table[name]['address']}")))
-    finally:
-        process.terminate()
-        process.wait(timeout=10)
+                                    "--set", "experiment.hold.duration_s=0.5", *stall_tolerant(GIMBAL_QUAD), *bench_ports(table))
     assert code == 0 and json.loads(stdout)["stop_reason"] == "completed", err
     said = [line for line in err.splitlines() if "latency_timer" in line]
-    assert len(said) == 1 and said[0].startswith(f"rig: devices.imu.port {table['imu']['address']}: ") and " 16 ms " in said[0]
+    imu = table["devices"]["imu"]["address"]
+    assert len(said) == 1 and said[0].startswith(f"rig: devices.imu.port {imu}: ") and " 16 ms " in said[0]
     warnings = [r for _, r in logread.read(out).channel("/events").messages if r["kind"] == "usb_latency_timer"]
     assert [(w["level"], w["message"]) for w in warnings] == [("warning", said[0].removeprefix("rig: "))]
