@@ -16,7 +16,10 @@
    thread, beside a CPU-bound process, and open loop); and where a lockstep
    cycle of each goes (``rig.perf.cycle``: µs per part against the per-cycle
    budget of the issue's target speed);
-5. identification time of a 10-minute 1 kHz sweep log.
+5. identification time of a 10-minute 1 kHz sweep log;
+
+and the host they were measured on (``host.*``, ``rig.hostinfo``: the kernel, PREEMPT_RT or not, the frequency
+governor of the loop's CPU, the isolated CPUs).
 
 ``--duration`` scales every measurement (default 10 s per real-time figure;
 the identification log is ``duration`` minutes long, at most 10). The figures
@@ -37,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from rig import config, realtime
+from rig import config, hostinfo, realtime
 from rig.commands import SUMMARIES
 from rig.commands._common import check_cpus, check_fifo, print_json
 from experiments.hold import HoldExperiment
@@ -111,6 +114,8 @@ def run_all(duration: float, cpus: tuple[int, ...], fifo_priority: int, say: Cal
     granted = realtime.probe(fifo) if fifo_priority else realtime.Engagement()
     for message in granted.messages:
         say(f"rig bench: {message}")
+    facts = hostinfo.facts(cpus)
+    put("host", {**facts, "governors": ", ".join(f"CPU {cpu} {g}" for cpu, g in facts["governors"].items()) or "none shown"})
     with tempfile.TemporaryDirectory(prefix="rig-bench-") as d:
         tmp = Path(d)
         say("1 kHz loop, emulated gimbal hold …")
@@ -218,6 +223,7 @@ def parts_lines(groups: dict[str, dict[str, Any]]) -> list[str]:
 
 
 ROWS = [
+    ("host", "kernel {host.kernel}, PREEMPT_RT: {preempt_rt}, loop CPU governors: {host.governors}"),
     ("1 kHz loop period error |interval − 1 ms| (emulated gimbal hold)", None),
     ("  rig loop{fifo}", "p50 {loop.p50_us:8.1f} µs  p99 {loop.p99_us:8.1f} µs  p99.9 {loop.p999_us:8.1f} µs  max {loop.max_us:8.1f} µs  overruns {pct_overrun:.3f} %"),
     ("  rig loop, no FIFO", "p50 {loop_nofifo.p50_us:8.1f} µs  p99 {loop_nofifo.p99_us:8.1f} µs  p99.9 {loop_nofifo.p999_us:8.1f} µs  max {loop_nofifo.max_us:8.1f} µs"),
@@ -250,6 +256,7 @@ def report(figures: dict[str, Any]) -> list[str]:
         groups.setdefault(group, {})[name] = value
     values: dict[str, Any] = {group: SimpleNamespace(**fields) for group, fields in groups.items()}
     values["fifo"] = " (SCHED_FIFO)" if figures.get("loop.fifo") else " (normal scheduler)"
+    values["preempt_rt"] = "yes" if figures.get("host.preempt_rt") else "no"
     for rig in ("helicopter", "gimbal"):
         values[f"{rig}_baseline"] = "pure-Python plants" if figures.get(f"lockstep.{rig}_plant_compiled", True) else SAME_PATH
     values["pct_overrun"] = 100 * figures.get("loop.overrun_fraction", 0.0)

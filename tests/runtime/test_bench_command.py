@@ -7,11 +7,14 @@ never tested, on this shared machine.
 from __future__ import annotations
 
 import math
+import os
 
 import pytest
 
 from rig.cli import main
+from rig import hostinfo
 from rig.commands import bench
+from rig.perf import loops
 from tests.conftest import run_cli_json
 
 NUMBERS = [
@@ -31,6 +34,10 @@ def test_bench_json_has_every_figure(capsys):
     for key in NUMBERS:
         assert isinstance(out[key], float) and math.isfinite(out[key]) and out[key] >= 0, key
     assert out["loop.fifo"] is False  # --fifo 0: the FIFO measurement is skipped
+    # the host the figures were measured on (rig.hostinfo, of the loop's CPU)
+    assert out["host.kernel"] == f"{os.uname().release} {os.uname().version}" and isinstance(out["host.preempt_rt"], bool)
+    assert out["host.governors"] == (", ".join(f"CPU {c} {g}" for c, g in hostinfo.governors(loops.default_cpu()).items())
+                                     or "none shown")
     assert 0 <= out["loop.overrun_fraction"] <= 1 and 0 <= out["logger.cpu_fraction"]
     assert out["loop.p50_us"] <= out["loop.p99_us"] <= out["loop.p999_us"] <= out["loop.max_us"]
     assert out["latency.p50_us"] <= out["latency.p99_us"]
@@ -44,6 +51,7 @@ def test_bench_json_has_every_figure(capsys):
             assert out[f"{group}.{part}_us"] > 0, (group, part)
     assert out["gimbal_cycle.imu_driver_us"] > 0 and "helicopter_cycle.imu_driver_us" not in out  # the helicopter has no IMU
     report = bench.report(out)
+    assert report[0].startswith("host ") and out["host.kernel"] in report[0] and out["host.governors"] in report[0]
     lines = [line for line in report if "µs by part" in line]
     assert len(lines) == 2 and "50× needs ≤ 20" in lines[0] and "500× needs ≤ 20" in lines[1]
     # the helicopter's LTI plant has no kernel: its "baseline" times the same code, and the report says so
