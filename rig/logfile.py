@@ -247,11 +247,12 @@ class LogWriter:
         return f"killed by {signal.Signals(-code).name}" if code < 0 else f"exit code {code}"
 
     def commit(self) -> None:
-        """Publish the log at its final path (call once the run has really started; idempotent).
+        """Publish the log at its final path (call once the run has really started; idempotent; nothing once the
+        writer has died: what it left is where it is).
 
         Raises ``OutputError`` if the path was taken meanwhile (without ``overwrite``).
         """
-        if not self.committed:
+        if not self.committed and not self._died:
             outputs.publish(self._temp, self._target, "log", self._overwrite)
             self.committed = True
 

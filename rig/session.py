@@ -574,8 +574,8 @@ def run(
             if backend_name == "bench":
                 bench_warnings = ([("usb_latency_timer", m) for m in ports.latency_timer_warnings(cfg)]
                                   + [("cpu_governor", m) for m in hostinfo.governor_warnings(loop_cpus)])
-        for _, message in bench_warnings:
-            print(f"rig: {message}", file=sys.stderr)
+                for _, message in bench_warnings:
+                    print(f"rig: {message}", file=sys.stderr)
         log.commit()
         specs = backend.exports()
         log.metadata("channels", {"specs": [schema.dump(spec) for spec in specs]})

@@ -115,6 +115,7 @@ def test_a_dead_writer_is_raised_once_and_says_whether_it_left_anything(tmp_path
     log.rows(channel, ("t_ns", "x"), [(1, 0.5)])
     log.flush()
     log.metadata("summary", {"stop_reason": "error"})
+    log.commit()  # a caller that commits again (a `with` block left normally) publishes nothing of a dead writer
     log.close()
     if landed:
         rows = _rows_in(out)
