@@ -230,16 +230,25 @@ def test_a_chirp_on_one_esc_around_the_gimbal_attitude_hold(tmp_path, capsys) ->
 
 def test_emulated_and_lockstep_multisines_measure_the_same_plant(tmp_path, capsys) -> None:
     """A 4.4-s plan in emulated mode (ptys, real time) against lockstep on the linear plant 400/(s² + 8 s + 400):
-    four lines 1…4 Hz (through the 3.2-Hz resonance) of a 1-s period, two settling periods (8 time constants), two recorded."""
+    four lines 1…4 Hz (through the 3.2-Hz resonance) of a 1-s period, two settling periods (8 time constants), two recorded.
+
+    An emulated run in which this shared host stalled the loop so that it skipped ticks, and identify then refused
+    the recorded window for its hole (rightly: more than 1 % of it missing), is run again, up to three times in all."""
     short = [*LINEAR, "--set", "experiment.excitation=multisine",
              "--set", "experiment.multisine={period_s=1.0, f_min_hz=1.0, f_max_hz=4.0, periods=2, settle_periods=2}"]
     results = {}
     for backend in ("lockstep", "emulated"):
         log = tmp_path / f"{backend}.mcap"
         tolerant = stall_tolerant(HELICOPTER) if backend == "emulated" else []
-        summary = run_cli_json(capsys, "run", "sweep", "--rig", HELICOPTER, "--backend", backend, "--out", log, *short, *tolerant)
-        assert summary["stop_reason"] == "completed"
-        results[backend] = run_cli_json(capsys, "identify", log)
+        for _ in range(3 if backend == "emulated" else 1):
+            summary = run_cli_json(capsys, "run", "sweep", "--rig", HELICOPTER, "--backend", backend, "--out", log, "--overwrite",
+                                   *short, *tolerant)
+            assert summary["stop_reason"] == "completed"
+            code, out, err = run_cli(capsys, "identify", log, "--json")
+            if code == 0 or summary["timing"]["skipped_ticks"] == 0:
+                break
+        assert code == 0, err or out
+        results[backend] = json.loads(out)
     lock, emu = results["lockstep"]["frf"], results["emulated"]["frf"]
     assert lock["freq_hz"] == emu["freq_hz"] == pytest.approx([1.0, 2.0, 3.0, 4.0])
     # Stated tolerance: 0.5 dB and 3°, looser than the stepped sine's 0.2 dB / 3° in test_sweep.py: emulated mode applies
