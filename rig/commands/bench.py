@@ -22,7 +22,8 @@ and the host they were measured on (``host.*``, ``rig.hostinfo``: the kernel, PR
 governor of the loop's CPU, the isolated CPUs).
 
 ``--duration`` scales every measurement (default 10 s per real-time figure;
-the identification log is ``duration`` minutes long, at most 10). The figures
+the identification log is ``duration`` minutes long, at most 10); ``--only SECTION``
+(repeatable, ``SECTIONS``) measures those sections alone, the host always. The figures
 are measurements of this machine now, not pass/fail checks.
 """
 
@@ -53,6 +54,13 @@ SAME_PATH = "again (no kernel: exact-ZOH plant; same code)"  # the baseline labe
 LOGGER_RATE = 20_000.0  # messages/s of the paced logger run (the issue's "zero drops at 20 k/s")
 FIFO_PRIORITY = 80
 TARGET_X = {"gimbal_cycle": (1000.0, 50.0), "helicopter_cycle": (100.0, 500.0)}  # rate [Hz], the issue's lockstep target [×]
+SECTIONS = {  # what --only picks: its name, and the groups of figures it measures
+    "loop": "the 1-kHz loop with and without FIFO, its sleep baselines, the latency and the spin cost",
+    "logger": "the logger's throughput, CPU and drops",
+    "lockstep": "lockstep speed of the sweep, the hold and the batch",
+    "cycle": "where a lockstep cycle goes, by part",
+    "identify": "identification time of a sweep log",
+}
 REQUEST_LEAD_US = 400.0  # the 1-kHz loop asks the I/O board this early (README, "Request lead"): its pty round trip is 0.2–1 ms
 
 
@@ -66,6 +74,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="pin the measured loops to CPU N (repeatable; default: the last CPU)")
     p.add_argument("--fifo", type=int, default=FIFO_PRIORITY, metavar="PRIO",
                    help=f"SCHED_FIFO priority of the FIFO measurement (default {FIFO_PRIORITY}; 0 = skip it)")
+    p.add_argument("--only", action="append", choices=list(SECTIONS), default=None, metavar="SECTION",
+                   help="measure this section alone (repeatable; default: all): "
+                        + "; ".join(f"{name}: {what}" for name, what in SECTIONS.items()))
     p.set_defaults(func=main)
 
 
@@ -102,62 +113,81 @@ def measure_loop(tmp: Path, seconds: float, settings: realtime.RealtimeSettings,
     return figures, out
 
 
-def run_all(duration: float, cpus: tuple[int, ...], fifo_priority: int, say: Callable[[str], None]) -> dict[str, Any]:
-    """Every figure, measured in this order in one process; flat ``group.name`` keys."""
+def run_all(duration: float, cpus: tuple[int, ...], fifo_priority: int, say: Callable[[str], None],
+            sections: frozenset[str] = frozenset(SECTIONS)) -> dict[str, Any]:
+    """The host and every figure of ``sections`` (``SECTIONS``' names), measured in this order in one process; flat
+    ``group.name`` keys."""
     out: dict[str, Any] = {}
 
     def put(group: str, figures: dict[str, Any]) -> None:
         out.update({f"{group}.{k}": v for k, v in figures.items()})
 
+    facts = hostinfo.facts(cpus)
+    put("host", {**facts, "governors": ", ".join(f"CPU {cpu} {g}" for cpu, g in facts["governors"].items()) or "none shown"})
+    with tempfile.TemporaryDirectory(prefix="rig-bench-") as d:
+        tmp = Path(d)
+        if "loop" in sections:
+            for group, figures in loop_figures(tmp, duration, cpus, fifo_priority, say).items():
+                put(group, figures)
+        if "logger" in sections:
+            say("logger …")
+            put("logger", logger_figures(tmp, duration))
+        if "lockstep" in sections:
+            say("lockstep …")
+            put("lockstep", lockstep_figures(tmp, duration))
+        if "cycle" in sections:
+            say("where a lockstep cycle goes …")
+            for group, figures in cycle_figures(tmp, duration).items():
+                put(group, figures)
+        if "identify" in sections:
+            say("identification …")
+            minutes = min(10.0, duration)
+            log_s = identify.sweep_log_of(tmp / "identify-sweep.mcap", minutes)
+            put("identify", {"seconds": identify.identify_seconds(tmp / "identify-sweep.mcap"), "log_s": log_s})
+    return out
+
+
+def loop_figures(tmp: Path, duration: float, cpus: tuple[int, ...], fifo_priority: int,
+                 say: Callable[[str], None]) -> dict[str, dict[str, Any]]:
+    """By group: the emulated 1-kHz hold's period errors (``loop``, with FIFO when granted; ``loop_nofifo`` then),
+    its ``latency``, the two sleep baselines, and the empty loop's CPU with the spin budget and without."""
+    out: dict[str, dict[str, Any]] = {}
     base = realtime.RealtimeSettings(cpus=cpus, lock_memory=True)
     fifo = dataclasses.replace(base, fifo_priority=fifo_priority)
     granted = realtime.probe(fifo) if fifo_priority else realtime.Engagement()
     for message in granted.messages:
         say(f"rig bench: {message}")
-    facts = hostinfo.facts(cpus)
-    put("host", {**facts, "governors": ", ".join(f"CPU {cpu} {g}" for cpu, g in facts["governors"].items()) or "none shown"})
-    with tempfile.TemporaryDirectory(prefix="rig-bench-") as d:
-        tmp = Path(d)
-        say("1 kHz loop, emulated gimbal hold …")
-        plain, plain_log = measure_loop(tmp, duration, base, "normal")
-        if granted.fifo:
-            figures, log = measure_loop(tmp, duration, fifo, "fifo")
-            put("loop", figures)
-            put("loop_nofifo", plain)
-        else:
-            figures, log = plain, plain_log
-            put("loop", plain)
-        latency, no_sample = loops.latencies_ns(log)
-        put("latency", {k: v for k, v in loops.percentiles_us(latency).items() if k in ("p50_us", "p99_us", "max_us")})
-        put("latency", {"no_sample_fraction": no_sample})
-        with realtime.using(fifo if granted.fifo else base):
-            say("sleep-paced baselines …")
-            for group, absolute in (("baseline_sleep", False), ("baseline_deadline", True)):
-                starts = loops.gimbal_sleep_loop(1000.0, duration, absolute=absolute)
-                put(group, {**loops.percentiles_us(loops.period_errors_ns(starts, 1000.0)),
-                            "schedule_lag_ms": loops.schedule_lag_ms(starts, 1000.0)})
-        with realtime.using(fifo if granted.fifo else base):
-            spin_us = realtime.current().spin_us
-            put("spin", {"budget_us": spin_us, **loops.spin_cost(duration / 2, spin_us)})
-            put("nospin", loops.spin_cost(duration / 2, 0.0))
-        say("logger …")
-        n = max(2_000, int(50_000 * duration))
-        ours = logger.sustained_figures(tmp / "log-rig.mcap", n)
-        naive = logger.sustained_figures(tmp / "log-naive.mcap", max(1_000, n // 10), naive=True)
-        put("logger", {"msgs_per_s": ours["msgs_per_s"], "baseline_msgs_per_s": naive["msgs_per_s"],
-                       "loop_us_per_msg": ours["loop_us_per_msg"], "baseline_loop_us_per_msg": naive["loop_us_per_msg"]})
-        paced = logger.paced(tmp / "log-paced.mcap", LOGGER_RATE, duration / 2)
-        put("logger", {"cpu_fraction": paced["cpu_fraction"], "dropped_at_20k": paced["dropped"]})
-        say("lockstep …")
-        put("lockstep", lockstep_figures(tmp, duration))
-        say("where a lockstep cycle goes …")
-        for group, figures in cycle_figures(tmp, duration).items():
-            put(group, figures)
-        say("identification …")
-        minutes = min(10.0, duration)
-        log_s = identify.sweep_log_of(tmp / "identify-sweep.mcap", minutes)
-        put("identify", {"seconds": identify.identify_seconds(tmp / "identify-sweep.mcap"), "log_s": log_s})
+    say("1 kHz loop, emulated gimbal hold …")
+    plain, log = measure_loop(tmp, duration, base, "normal")
+    out["loop"] = plain
+    if granted.fifo:
+        out["loop"], log = measure_loop(tmp, duration, fifo, "fifo")
+        out["loop_nofifo"] = plain
+    latency, no_sample = loops.latencies_ns(log)
+    out["latency"] = {**{k: v for k, v in loops.percentiles_us(latency).items() if k in ("p50_us", "p99_us", "max_us")},
+                      "no_sample_fraction": no_sample}
+    with realtime.using(fifo if granted.fifo else base):
+        say("sleep-paced baselines …")
+        for group, absolute in (("baseline_sleep", False), ("baseline_deadline", True)):
+            starts = loops.gimbal_sleep_loop(1000.0, duration, absolute=absolute)
+            out[group] = {**loops.percentiles_us(loops.period_errors_ns(starts, 1000.0)),
+                          "schedule_lag_ms": loops.schedule_lag_ms(starts, 1000.0)}
+        spin_us = realtime.current().spin_us
+        out["spin"] = {"budget_us": spin_us, **loops.spin_cost(duration / 2, spin_us)}
+        out["nospin"] = loops.spin_cost(duration / 2, 0.0)
     return out
+
+
+def logger_figures(tmp: Path, duration: float) -> dict[str, Any]:
+    """Sustained messages/s and the loop's CPU per message, ours and the naive writer's; CPU share and drops at
+    ``LOGGER_RATE``."""
+    n = max(2_000, int(50_000 * duration))
+    ours = logger.sustained_figures(tmp / "log-rig.mcap", n)
+    naive = logger.sustained_figures(tmp / "log-naive.mcap", max(1_000, n // 10), naive=True)
+    paced = logger.paced(tmp / "log-paced.mcap", LOGGER_RATE, duration / 2)
+    return {"msgs_per_s": ours["msgs_per_s"], "baseline_msgs_per_s": naive["msgs_per_s"],
+            "loop_us_per_msg": ours["loop_us_per_msg"], "baseline_loop_us_per_msg": naive["loop_us_per_msg"],
+            "cpu_fraction": paced["cpu_fraction"], "dropped_at_20k": paced["dropped"]}
 
 
 def lockstep_figures(tmp: Path, duration: float) -> dict[str, float]:
@@ -259,18 +289,30 @@ def report(figures: dict[str, Any]) -> list[str]:
     values["preempt_rt"] = "yes" if figures.get("host.preempt_rt") else "no"
     for rig in ("helicopter", "gimbal"):
         values[f"{rig}_baseline"] = "pure-Python plants" if figures.get(f"lockstep.{rig}_plant_compiled", True) else SAME_PATH
-    values["pct_overrun"] = 100 * figures.get("loop.overrun_fraction", 0.0)
-    ours = max(figures.get("loop.p99_us", 0.0), 1e-3)
-    values["ratio_sleep"] = figures.get("baseline_sleep.p99_us", 0.0) / ours
-    values["ratio_deadline"] = figures.get("baseline_deadline.p99_us", 0.0) / ours
-    lines = []
+    if "loop.p99_us" in figures:
+        values["pct_overrun"] = 100 * figures["loop.overrun_fraction"]
+        ours = max(figures["loop.p99_us"], 1e-3)
+        values["ratio_sleep"] = figures["baseline_sleep.p99_us"] / ours
+        values["ratio_deadline"] = figures["baseline_deadline.p99_us"] / ours
+    lines: list[str] = []
+    header = None  # a row without figures heads the rows under it: printed before the first of them that is
     for label, text in ROWS:
+        if text is None:
+            header = label
+            continue
         try:
-            lines.append(label.format_map(values) if text is None else f"{label.format_map(values):46s} {text.format_map(values)}")
+            line = f"{label.format_map(values):46s} {text.format_map(values)}"
         except (KeyError, AttributeError):
             continue
+        if header is not None and label.startswith("  "):
+            lines.append(header)
+        header = None
+        lines.append(line)
         if label.startswith("lockstep gimbal batch"):
             lines += parts_lines(groups)
+    if "lockstep.gimbal_batch_x_realtime" not in figures:  # --only cycle: the parts stand alone, before identification
+        at = next((i for i, line in enumerate(lines) if line.startswith("identification")), len(lines))
+        lines[at:at] = parts_lines(groups)
     return lines
 
 
@@ -279,7 +321,8 @@ def main(args: argparse.Namespace) -> int:
     check_fifo(args.fifo)
     cpus = tuple(args.cpu) if args.cpu else loops.default_cpu()
     check_cpus(cpus)
-    figures = run_all(args.duration, cpus, args.fifo, lambda line: print(line, file=sys.stderr))
+    sections = frozenset(args.only or SECTIONS)
+    figures = run_all(args.duration, cpus, args.fifo, lambda line: print(line, file=sys.stderr), sections)
     if args.json:
         print_json(figures)
     else:

@@ -66,3 +66,22 @@ def test_bench_refuses_a_duration_too_short_to_measure(capsys):
     with pytest.raises(SystemExit) as exited:
         main(["bench", "--duration", "0.001"])
     assert exited.value.code == 2 and "--duration: must be a finite number of seconds ≥ 0.01" in capsys.readouterr().err
+
+
+def test_bench_only_measures_the_sections_asked_for_and_the_host(capsys):
+    out = run_cli_json(capsys, "bench", "--duration", "0.05", "--fifo", "0", "--only", "cycle", "--only", "identify")
+    groups = {key.split(".", 1)[0] for key in out}
+    assert groups == {"host", "gimbal_cycle", "helicopter_cycle", "identify"}, groups
+    assert out["identify.seconds"] > 0 and out["gimbal_cycle.budget_us"] == pytest.approx(20.0)
+    report = bench.report(out)
+    # no loop figures: neither the loop's header nor its p99 ratio (which would read 0×); the parts stand alone
+    assert report[0].startswith("host ") and not any("loop period error" in line or "lower than" in line for line in report)
+    assert len(report) == 4 and report[1].startswith("  a gimbal hold 1 kHz cycle, µs by part")
+    assert report[2].startswith("  a helicopter sweep 100 Hz cycle, µs by part") and report[3].startswith("identification of a")
+
+
+def test_bench_only_refuses_a_section_it_does_not_have(capsys):
+    with pytest.raises(SystemExit) as exited:
+        main(["bench", "--only", "lockstp"])
+    err = capsys.readouterr().err
+    assert exited.value.code == 2 and "--only: invalid choice: 'lockstp'" in err and "'lockstep'" in err
