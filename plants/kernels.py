@@ -542,7 +542,7 @@ class Kernel:
 
     def rk4(self, t: float, h: float, n: int, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> None:
         """``n`` RK4 steps of ``h`` [s] from time ``t`` of one member: ``x`` (contiguous float64) in place."""
-        self._rk4(t, h, n, x.ctypes.data, self._address(u, 0), self._address(p, 1))
+        self._rk4(t, h, n, ctypes.addressof(ctypes.c_char.from_buffer(x)), self._address(u, 0), self._address(p, 1))
 
     def rk4_batch(self, t: float, h: float, n: int, x: np.ndarray, u: np.ndarray, packed: np.ndarray,
                   out: np.ndarray | None = None) -> None:

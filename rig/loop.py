@@ -171,7 +171,6 @@ def run(
 def _run(clock: Clock, period_ns: int, cycle: Callable[[int, int], bool], on_timing: Callable[[CycleTiming], None] | None,
          max_cycles: int | None, end_ns: int | None, recorder: TimingRecorder, on_start: Callable[[], None] | None,
          prepare: Callable[[int], None] | None = None, lead_ns: int = 0) -> TimingStats:
-    recorder.start()
     gc.collect()
     gc.freeze()
     was_enabled = gc.isenabled()
@@ -181,6 +180,7 @@ def _run(clock: Clock, period_ns: int, cycle: Callable[[int, int], bool], on_tim
     try:
         if on_start is not None:
             on_start()
+        recorder.start()  # after the collection (~20 ms in a gimbal run): the loop's wall time runs from its t = 0
         t0 = clock.now_ns()
         k = 0
         last_tick = end_ns // period_ns if end_ns is not None else None

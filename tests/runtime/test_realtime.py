@@ -187,6 +187,26 @@ def test_a_loop_that_skips_ticks_still_ends_at_its_last_tick():
             assert starts[-1] == slow[0]  # its overrun reached past the end: it was the last cycle
 
 
+def test_a_loops_wall_time_runs_from_its_start_not_from_the_collection_before_it(monkeypatch):
+    """``wall_s`` (and so a run's ``speed_x``) times the loop from its t = 0: the full collection before it (~20 ms
+    in a gimbal run, a tenth of a short lockstep run's wall time) is start-up, as the imports are."""
+    import gc
+
+    from rig import loop
+    from rig.clock import VirtualClock
+
+    collect = gc.collect
+
+    def slow_collect(*generation: int) -> int:
+        if not generation:  # the full collection before the loop
+            time.sleep(0.2)
+        return collect(*generation)
+
+    monkeypatch.setattr(loop.gc, "collect", slow_collect)
+    stats = loop.run(VirtualClock(), 1_000_000, lambda k, t_ns: True, max_cycles=10)
+    assert stats.cycles == 10 and stats.wall_s < 0.2
+
+
 def test_an_emulated_run_that_stalls_ends_on_its_plan_and_reports_the_time_it_spanned(capsys, tmp_path):
     """A 0.1-s host stall at 0.5 s of a 1-s hold (limits raised so it trips nothing): the ~50 ticks it cost are
     skipped, not appended, so the last cycle is still at 1.0 s and the run's duration is 1.002 s (501 ticks)."""
