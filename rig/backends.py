@@ -39,7 +39,7 @@ from rig.config import RigConfig
 from rig.errors import ConfigError, DeviceError, NoReplyError
 from rig.faults import Fault
 from rig import logread, ports
-from rig.processes import spawn_shielded
+from rig.processes import end_at_end_of_input, spawn_shielded
 from rig.replaydevices import Recording, ReplayDevice, source_of
 
 if TYPE_CHECKING:
@@ -269,15 +269,7 @@ def _stop_emulator(process: subprocess.Popen, folder: str | None) -> dict[str, i
     """End the emulator process (it exits at EOF on its stdin; killed after 5 s), remove its address folder,
     which it removes itself unless it died first, and return the bytes each device's pty dropped, from the last
     line it printed (``drivers.emulator_process``; empty if it died, or was killed, before printing it)."""
-    try:
-        process.stdin.close()
-    except OSError:  # it died with our request unread
-        pass
-    try:
-        process.wait(timeout=5)
-    except subprocess.TimeoutExpired:
-        process.kill()
-        process.wait()
+    end_at_end_of_input(process)
     if folder is not None:
         shutil.rmtree(folder, ignore_errors=True)
     printed = process.stdout.read()  # it has exited: all it printed that the host has not read (its ports too if the start failed)

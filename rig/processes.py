@@ -38,3 +38,17 @@ def spawn_shielded(argv: Sequence[str], **popen: Any) -> subprocess.Popen:
     """``subprocess.Popen(argv, **popen)`` with ``TERMINATING_SIGNALS`` blocked while the child starts."""
     with terminating_signals_held():
         return subprocess.Popen(argv, **popen)
+
+
+def end_at_end_of_input(process: subprocess.Popen, timeout_s: float = 5.0) -> None:
+    """End a child that exits at end of input on its stdin: close it, wait up to ``timeout_s`` [s], kill it if it
+    has not exited by then, and wait for it. A child that died first (its stdin a broken pipe) is only waited for."""
+    try:
+        process.stdin.close()
+    except OSError:  # it died with our last bytes unread
+        pass
+    try:
+        process.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.wait()

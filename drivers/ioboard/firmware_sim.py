@@ -28,6 +28,7 @@ from typing import Any
 from drivers.ioboard import codec
 from drivers.ioboard.emulator import PlantPort
 from rig.errors import DeviceError
+from rig.processes import end_at_end_of_input
 
 PROGRAM = Path(__file__).resolve().parents[2] / "firmware" / "build" / "ioboard-sim"
 PASS_BYTES = 1024  # host bytes per main-loop pass (one `T` line of ioboard-sim)
@@ -35,15 +36,7 @@ PASS_BYTES = 1024  # host bytes per main-loop pass (one `T` line of ioboard-sim)
 
 def _stop(process: subprocess.Popen) -> None:
     """End the simulator: end of input makes it exit; kill it if it does not."""
-    try:
-        process.stdin.close()
-    except OSError:
-        pass
-    try:
-        process.wait(timeout=5)
-    except subprocess.TimeoutExpired:
-        process.kill()
-        process.wait()
+    end_at_end_of_input(process)
     process.stdout.close()
     process.stderr.close()
 
