@@ -14,6 +14,9 @@ import numpy as np
 from plants import registry
 from plants.base import Plant
 from plants.simulate import Simulator
+from rig.errors import ConfigError
+
+VEHICLE = ("attitude", "body_rates", "rotor_speeds")  # what an IMU's emulator reads of a plant's state
 
 
 class SimWorld:
@@ -56,3 +59,15 @@ class SimWorld:
         """The plant's state at time ``t`` (for sensors that read more than the outputs, e.g. an IMU)."""
         self.sim.advance_to(t)
         return self.sim.x
+
+    def require_vehicle(self, emulator: str) -> None:
+        """A ``ConfigError`` on ``plant.model`` unless the plant has a vehicle an IMU can ride (``VEHICLE``)."""
+        if not all(hasattr(self.plant, name) for name in VEHICLE):
+            raise ConfigError("plant.model", f"the {emulator} emulator needs a plant with an attitude (e.g. gimbal), "
+                                             f"got {self.plant.model!r}")
+
+    def vehicle(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The vehicle at time ``t``: body → NED rotation matrix, body rates [rad/s], rotor speeds [rad/s]
+        (``require_vehicle`` first)."""
+        plant, x = self.plant, self.state(t)
+        return plant.attitude(x), plant.body_rates(x), plant.rotor_speeds(x)  # type: ignore[attr-defined]

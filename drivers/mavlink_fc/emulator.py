@@ -50,10 +50,7 @@ class MavlinkFcEmulator:
 
     def __init__(self, world: SimWorld, settings: MavlinkFcSettings, motor_inputs: list[int | None],
                  clock_s: Callable[[], float]) -> None:
-        plant = world.plant
-        for needed in ("attitude", "body_rates", "rotor_speeds"):
-            if not hasattr(plant, needed):
-                raise ConfigError("plant.model", f"the mavlink_fc emulator needs a plant with an attitude (e.g. gimbal), got {plant.model!r}")
+        world.require_vehicle("mavlink_fc")
         self._world = world
         self._clock_s = clock_s
         self._motor_inputs = motor_inputs
@@ -139,10 +136,8 @@ class MavlinkFcEmulator:
         return self.codec.encode(codec.fc_heartbeat())
 
     def _stream(self, kind: int, t: float) -> bytes:
-        plant = self._world.plant
-        x = self._world.state(t)
-        R, rates = plant.attitude(x), plant.body_rates(x)
-        sample = self._imu.update(t, R, rates, rotor_speeds=plant.rotor_speeds(x))
+        R, rates, speeds = self._world.vehicle(t)
+        sample = self._imu.update(t, R, rates, rotor_speeds=speeds)
         self._truth.push(t, (t, R, rates))
         if kind == codec.MSG_HIGHRES_IMU:
             if sample is None:

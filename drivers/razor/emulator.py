@@ -26,7 +26,6 @@ from drivers.razor import firmware, units
 from drivers.razor.device import RazorSettings, sample_rate_hz
 from drivers.sim_world import SimWorld
 from plants.sensors import Imu, ImuSample
-from rig.errors import ConfigError
 
 SAME_INSTANT_S = 1e-9  # events this close are one (the clocks' resolution: a slot and a print time may differ by rounding)
 MAG_UNITS_PER_FIELD = 100.0  # calibrated magnetometer units per model field unit (the firmware's ±100 calibration)
@@ -36,10 +35,7 @@ class RazorEmulator:
     """The IMU: ``feed(host bytes) -> replies``; frames at ``next_event_s`` via ``emit``."""
 
     def __init__(self, world: SimWorld, settings: RazorSettings, rate_hz: float, clock_s: Callable[[], float]) -> None:
-        plant = world.plant
-        for needed in ("attitude", "body_rates", "rotor_speeds"):
-            if not hasattr(plant, needed):
-                raise ConfigError("plant.model", f"the razor emulator needs a plant with an attitude (e.g. gimbal), got {plant.model!r}")
+        world.require_vehicle("razor")
         self._world = world
         self._clock_s = clock_s
         self._period = 1.0 / rate_hz
@@ -95,9 +91,8 @@ class RazorEmulator:
         return frame
 
     def _sample(self, t: float) -> ImuSample | None:
-        plant = self._world.plant
-        x = self._world.state(t)
-        return self._imu.update(t, plant.attitude(x), plant.body_rates(x), rotor_speeds=plant.rotor_speeds(x))
+        R, rates, speeds = self._world.vehicle(t)
+        return self._imu.update(t, R, rates, rotor_speeds=speeds)
 
 
 def from_rig(rig: Any, name: str, world: SimWorld, clock_s: Callable[[], float]) -> RazorEmulator:

@@ -77,12 +77,18 @@ def test_binary_sensor_frames_carry_float32_firmware_units() -> None:
     assert units.accel_to_si(counts) == pytest.approx([sample.values[f"imu.accel_{a}"] for a in "xyz"])
 
 
-def test_a_plant_without_attitude_cannot_feed_a_razor() -> None:
+def test_a_plant_without_attitude_cannot_feed_a_razor_or_a_flight_controller() -> None:
+    from drivers.mavlink_fc.emulator import MavlinkFcEmulator
+
     cfg, _ = config.load(QUAD)
+    fc, _ = config.load(ROOT / "rigs" / "gimbal-quad-mavlink.toml")
     helicopter, _ = config.load(ROOT / "rigs" / "helicopter.toml")
     world = SimWorld.from_spec(helicopter.plant, 0.01)
-    with pytest.raises(ConfigError, match="needs a plant with an attitude"):
+    with pytest.raises(ConfigError, match="^plant.model: the razor emulator needs a plant with an attitude .*'helicopter"):
         emulator_from_rig(cfg, "imu", world, lambda: 0.0)
+    name = next(n for n, d in fc.devices.items() if d.protocol == "mavlink_fc")
+    with pytest.raises(ConfigError, match="^plant.model: the mavlink_fc emulator needs a plant with an attitude"):
+        MavlinkFcEmulator(world, fc.devices[name].settings, [], lambda: 0.0)
 
 
 def test_model_rate_is_refused_in_favour_of_the_device_rate() -> None:
