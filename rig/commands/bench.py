@@ -19,7 +19,8 @@
 5. identification time of a 10-minute 1 kHz sweep log;
 
 and the host they were measured on (``host.*``, ``rig.hostinfo``: the kernel, PREEMPT_RT or not, the frequency
-governor of the loop's CPU, the isolated CPUs).
+governor of the loop's CPU, the isolated CPUs); last, which of the targets for this class of machine the figures meet
+(``targets.*``, ``rig.perf.targets``).
 
 ``--duration`` scales every measurement (default 10 s per real-time figure;
 the identification log is ``duration`` minutes long, at most 10); ``--only SECTION``
@@ -46,7 +47,7 @@ from rig.commands import SUMMARIES
 from rig.commands._common import check_cpus, check_fifo, print_json
 from experiments.hold import HoldExperiment
 from experiments.sweep import SweepExperiment
-from rig.perf import cycle, identify, lockstep, logger, loops
+from rig.perf import cycle, identify, lockstep, logger, loops, targets
 
 BATCH = 256
 BATCH_DURATION_DIVISOR = 2.0  # a compiled batch runs duration / this simulated seconds (5 000 steps at the default: ~0.15 s)
@@ -313,7 +314,7 @@ def report(figures: dict[str, Any]) -> list[str]:
     if "lockstep.gimbal_batch_x_realtime" not in figures:  # --only cycle: the parts stand alone, before identification
         at = next((i for i, line in enumerate(lines) if line.startswith("identification")), len(lines))
         lines[at:at] = parts_lines(groups)
-    return lines
+    return lines + targets.lines(figures)
 
 
 def main(args: argparse.Namespace) -> int:
@@ -323,6 +324,7 @@ def main(args: argparse.Namespace) -> int:
     check_cpus(cpus)
     sections = frozenset(args.only or SECTIONS)
     figures = run_all(args.duration, cpus, args.fifo, lambda line: print(line, file=sys.stderr), sections)
+    figures.update(targets.figures_of(figures))
     if args.json:
         print_json(figures)
     else:

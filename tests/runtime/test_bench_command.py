@@ -14,7 +14,7 @@ import pytest
 from rig.cli import main
 from rig import hostinfo
 from rig.commands import bench
-from rig.perf import loops
+from rig.perf import loops, targets
 from tests.conftest import run_cli_json
 
 NUMBERS = [
@@ -60,6 +60,12 @@ def test_bench_json_has_every_figure(capsys):
     gimbal = next(line for line in report if line.startswith("lockstep gimbal hold"))
     assert bench.SAME_PATH in helicopter and "pure-Python" not in helicopter
     assert "pure-Python plants" in gimbal and bench.SAME_PATH not in gimbal
+    # the targets' verdicts on this run's own figures; a 3-s identification log is not the 10-minute target's
+    judged = targets.verdicts(out)
+    assert out["targets.checked"] == len(judged) == len(targets.TARGETS) - 1 and "targets.identify" not in out
+    assert all(out[f"targets.{name}"] is met for name, (_, met) in judged.items())
+    assert out["targets.lockstep_gimbal"] is (out["lockstep.gimbal_x_realtime"] >= 50)
+    assert report[-len(judged) - 1] == f"targets for this machine: {out['targets.met']} of {len(judged)} met"
 
 
 def test_bench_refuses_a_duration_too_short_to_measure(capsys):
@@ -71,7 +77,8 @@ def test_bench_refuses_a_duration_too_short_to_measure(capsys):
 def test_bench_only_measures_the_sections_asked_for_and_the_host(capsys):
     out = run_cli_json(capsys, "bench", "--duration", "0.05", "--fifo", "0", "--only", "cycle", "--only", "identify")
     groups = {key.split(".", 1)[0] for key in out}
-    assert groups == {"host", "gimbal_cycle", "helicopter_cycle", "identify"}, groups
+    assert groups == {"host", "gimbal_cycle", "helicopter_cycle", "identify", "targets"}, groups
+    assert out["targets.checked"] == 0  # no target is set on the parts, and a 3-s log is not the 10-minute one
     assert out["identify.seconds"] > 0 and out["gimbal_cycle.budget_us"] == pytest.approx(20.0)
     report = bench.report(out)
     # no loop figures: neither the loop's header nor its p99 ratio (which would read 0×); the parts stand alone
