@@ -199,6 +199,7 @@ class HoldExperiment(ExperimentBase):
         """Commands for this cycle and its record."""
         first = self._t_prev is None
         dt = 0.0 if first else t_s - self._t_prev
+        self._reference = self.reference.tolist()  # as floats; a swept loop moves ``reference`` between cycles
         self._t_prev = t_s
         fresh = sensors.updated(self._gyro_x)
         self._gyro_seen = self._gyro_seen or fresh

@@ -158,7 +158,7 @@ class HoldLoop:
         except ConfigError as exc:
             raise ConfigError(exc.key if exc.key.startswith("plant") else f"{key}.hold.{exc.key.rpartition('.')[2]}", exc.message) from None
         self.input, self.output, self.injection = input, output, injection
-        if injection == "actuator" and input not in self.hold.outputs():
+        if input not in self.hold.outputs():  # with every injection: each cycle records the command on the input
             raise ConfigError(f"{key}.input", f"{input!r} is not driven by the hold (drives {', '.join(self.hold.outputs())})")
         if injection != "actuator" and output not in AXES:
             raise ConfigError(f"{key}.output", f"{injection} injection needs an attitude axis as output ({', '.join(AXES)}), got {output!r}")

@@ -200,6 +200,42 @@ def hold_table() -> str:
     return "experiment.hold={" + ", ".join(f"{k} = {hold[k]}" for k in ("kp", "ki", "kd", "throttle_us")) + "}"
 
 
+HOLD_ON_PITCH = [*sum((["--set", a] for a in ("experiment.controller=hold", "experiment.output=pitch", "experiment.amplitude=0.1",
+                                              "experiment.settle_s=1.0", "experiment.approach_s=1.0", "experiment.freq_hz=[0.5]")), [])]
+
+
+def test_a_reference_swept_through_the_gimbal_attitude_hold_moves_the_attitude(tmp_path, capsys) -> None:
+    """The sweep moves the hold's pitch reference ±0.1 rad at 0.5 Hz, and the hold follows it: the closed loop
+    passes 0.75 of it, 72° late, here. It did not follow: the hold read a copy of its reference taken when it was
+    built, so pitch sat within one encoder count (0.0015 rad peak to peak) while the logged reference swung."""
+    log = tmp_path / "hold-reference.mcap"
+    summary = run_cli_json(capsys, "run", "sweep", "--rig", GIMBAL_QUAD, "--out", log, "--set", hold_table(), *HOLD_ON_PITCH,
+                           "--set", "experiment.input=motor1", "--set", "experiment.injection=reference")
+    assert summary["stop_reason"] == "completed" and summary["metrics"]["completed"]
+    data = logread.read(log)
+    record, sensors = data.channel("/experiment/sweep"), data.channel("/sensors")
+    t_ns = record.times_ns()
+    recorded = record.column("segment") == "record"
+    pitch = sensors.column("pitch_rad")[np.searchsorted(sensors.times_ns(), t_ns)][recorded]
+    reference, t = record.column("reference")[recorded], t_ns[recorded] * 1e-9
+    assert np.ptp(reference) == pytest.approx(0.2)
+    turn = np.exp(-2j * math.pi * 0.5 * t)
+    ratio = np.sum((pitch - pitch.mean()) * turn) / np.sum((reference - reference.mean()) * turn)
+    assert 0.5 < abs(ratio) < 1.0 and -120 < math.degrees(np.angle(ratio)) < -30
+
+
+@pytest.mark.parametrize("injection", ["reference", "controller_output", "actuator"])
+def test_a_hold_sweep_whose_input_the_hold_does_not_drive_is_refused_before_it_runs(tmp_path, capsys, injection) -> None:
+    """Every cycle records the command on the input, whatever the injection: with the reference or the controller's
+    output excited, an input the hold does not drive ended the run on its first cycle in a KeyError."""
+    out = tmp_path / "refused.mcap"
+    code, stdout, err = run_cli(capsys, "run", "sweep", "--rig", GIMBAL_QUAD, "--out", out, "--set", hold_table(), *HOLD_ON_PITCH,
+                                "--set", "experiment.input=motor", "--set", f"experiment.injection={injection}")
+    assert code == 2 and not stdout and not out.exists()
+    assert err.strip().splitlines() == ["rig run: error: experiment.sweep.input: 'motor' is not driven by the hold "
+                                        "(drives motor1, motor2, motor3, motor4)"]
+
+
 def test_a_chirp_on_one_esc_around_the_gimbal_attitude_hold(tmp_path, capsys) -> None:
     """ESC motor1 [µs] → pitch on the X quad, open loop impossible (one rotor alone tips the bar onto its stop):
     the hold runs and the chirp is added to motor1's command after the mixer."""
