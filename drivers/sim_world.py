@@ -60,14 +60,16 @@ class SimWorld:
         self.sim.advance_to(t)
         return self.sim.x
 
-    def require_vehicle(self, emulator: str) -> None:
-        """A ``ConfigError`` on ``plant.model`` unless the plant has a vehicle an IMU can ride (``VEHICLE``)."""
-        if not all(hasattr(self.plant, name) for name in VEHICLE):
-            raise ConfigError("plant.model", f"the {emulator} emulator needs a plant with an attitude (e.g. gimbal), "
-                                             f"got {self.plant.model!r}")
 
-    def vehicle(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The vehicle at time ``t``: body → NED rotation matrix, body rates [rad/s], rotor speeds [rad/s]
-        (``require_vehicle`` first)."""
-        plant, x = self.plant, self.state(t)
-        return plant.attitude(x), plant.body_rates(x), plant.rotor_speeds(x)  # type: ignore[attr-defined]
+def require_vehicle(world: SimWorld, emulator: str) -> None:
+    """A ``ConfigError`` on ``plant.model`` unless ``world``'s plant has a vehicle an IMU can ride (``VEHICLE``)."""
+    if not all(hasattr(world.plant, name) for name in VEHICLE):
+        raise ConfigError("plant.model", f"the {emulator} emulator needs a plant with an attitude (e.g. gimbal), "
+                                         f"got {world.plant.model!r}")
+
+
+def vehicle(world: SimWorld, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The vehicle at time ``t`` through ``world.state`` (so a device's faulty view of the world, ``drivers.faulty``,
+    applies): body → NED rotation matrix, body rates [rad/s], rotor speeds [rad/s] (``require_vehicle`` first)."""
+    plant, x = world.plant, world.state(t)
+    return plant.attitude(x), plant.body_rates(x), plant.rotor_speeds(x)  # type: ignore[attr-defined]

@@ -32,6 +32,7 @@ from typing import Any
 
 from drivers.mavlink_fc import codec
 from drivers.mavlink_fc.device import MavlinkFcSettings
+from drivers import sim_world
 from drivers.sim_world import SimWorld
 from plants.rotations import euler_zyx_to_quat, matrix_to_euler_zyx
 from plants.sensors import DelayLine, Imu
@@ -50,7 +51,7 @@ class MavlinkFcEmulator:
 
     def __init__(self, world: SimWorld, settings: MavlinkFcSettings, motor_inputs: list[int | None],
                  clock_s: Callable[[], float]) -> None:
-        world.require_vehicle("mavlink_fc")
+        sim_world.require_vehicle(world, "mavlink_fc")
         self._world = world
         self._clock_s = clock_s
         self._motor_inputs = motor_inputs
@@ -136,7 +137,7 @@ class MavlinkFcEmulator:
         return self.codec.encode(codec.fc_heartbeat())
 
     def _stream(self, kind: int, t: float) -> bytes:
-        R, rates, speeds = self._world.vehicle(t)
+        R, rates, speeds = sim_world.vehicle(self._world, t)
         sample = self._imu.update(t, R, rates, rotor_speeds=speeds)
         self._truth.push(t, (t, R, rates))
         if kind == codec.MSG_HIGHRES_IMU:

@@ -24,6 +24,7 @@ import numpy as np
 from controllers.estimators import DCMFilter
 from drivers.razor import firmware, units
 from drivers.razor.device import RazorSettings, sample_rate_hz
+from drivers import sim_world
 from drivers.sim_world import SimWorld
 from plants.sensors import Imu, ImuSample
 
@@ -35,7 +36,7 @@ class RazorEmulator:
     """The IMU: ``feed(host bytes) -> replies``; frames at ``next_event_s`` via ``emit``."""
 
     def __init__(self, world: SimWorld, settings: RazorSettings, rate_hz: float, clock_s: Callable[[], float]) -> None:
-        world.require_vehicle("razor")
+        sim_world.require_vehicle(world, "razor")
         self._world = world
         self._clock_s = clock_s
         self._period = 1.0 / rate_hz
@@ -91,7 +92,7 @@ class RazorEmulator:
         return frame
 
     def _sample(self, t: float) -> ImuSample | None:
-        R, rates, speeds = self._world.vehicle(t)
+        R, rates, speeds = sim_world.vehicle(self._world, t)
         return self._imu.update(t, R, rates, rotor_speeds=speeds)
 
 
