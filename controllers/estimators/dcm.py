@@ -48,12 +48,18 @@ class DCMFilter:
     def step(self, measurement: tuple[np.ndarray, np.ndarray, np.ndarray], dt: float) -> np.ndarray:
         """(φ, θ, ψ) [rad] after one sample of (gyro, accel, mag).
 
-        Scalar math on 3-vectors (it runs at the IMU's rate, in the loop and in the Razor's emulator).
+        A sample with no specific force (free fall, or an accelerometer reading zero) gives no gravity direction:
+        it corrects nothing of roll and pitch (the gyro and the heading still act), and before the first estimate
+        it starts none (NaN angles until a sample that does). The Razor firmware's AHRS weighs its gravity
+        correction to zero there too. Scalar math on 3-vectors (it runs at the IMU's rate, in the loop and in the
+        Razor's emulator).
         """
         gyro, accel, mag = measurement
         down = [-float(a) for a in accel]
         norm = math.sqrt(_dot(down, down))
-        g_meas = [d / norm for d in down]
+        if norm == 0.0 and not self._started:
+            return np.full(3, math.nan)
+        g_meas = None if norm == 0.0 else [d / norm for d in down]  # (a NaN reading stays NaN, as before)
         if not self._started:
             phi, theta = tilt_from_gravity(g_meas)
             self.r = euler_to_matrix(phi, theta, heading_from_magnetometer(mag, phi, theta))
@@ -63,7 +69,8 @@ class DCMFilter:
         g_est = r[2]  # R^T e_z: gravity direction in body axes
         phi, theta, psi = matrix_to_euler(self.r).tolist()
         yaw_err = wrap_angle(heading_from_magnetometer(mag, phi, theta) - psi)
-        error = [e + g * yaw_err for e, g in zip(_cross(g_meas, g_est), g_est)]
+        tilt_err = _cross(g_meas, g_est) if g_meas is not None else [0.0, 0.0, 0.0]
+        error = [e + g * yaw_err for e, g in zip(tilt_err, g_est)]
         bias = [b - self.ki * e * dt for b, e in zip(self.bias.tolist(), error)]
         wx, wy, wz = (float(g) - b + self.kp * e for g, b, e in zip(gyro, bias, error))
         step = ((1.0, -wz * dt, wy * dt), (wz * dt, 1.0, -wx * dt), (-wy * dt, wx * dt, 1.0))  # I + [w]× dt

@@ -46,3 +46,21 @@ def test_kalman_error_variance_below_complementary():
     score = compare_estimates(ang, est, skip=250)
     assert np.all(score["kalman"].variance < score["complementary"].variance)
     assert np.all(score["dcm"].rms < 0.05)  # PI drift correction removes the gyro bias
+
+
+def test_dcm_takes_no_gravity_direction_from_a_zero_accelerometer_and_keeps_its_estimate():
+    """A sample with no specific force (free fall, an accelerometer reading zero) corrects nothing of roll and pitch,
+    as the Razor firmware's AHRS weighs its gravity term to zero there. It raised ZeroDivisionError, which stopped a
+    run, and in the Razor's emulator (the same filter) even an encoder-attitude hold."""
+    level, still, mag = np.array([0.0, 0.0, -9.81]), np.zeros(3), np.array([0.4, 0.0, 0.3])
+    tilted = np.array([-(euler_to_matrix(0.2, -0.1, 0.0).T @ [0, 0, 9.81])])[0]
+    dcm = DCMFilter(kp=1.0, ki=0.0)
+    assert np.isnan(dcm.step((still, still, mag), 0.01)).all()  # no estimate before a gravity direction
+    assert dcm.step((still, tilted, mag), 0.01)[:2] == pytest.approx([0.2, -0.1])  # it starts on the first one
+    for _ in range(200):  # 2 s of zero specific force at rest: the tilt stays where it was
+        held = dcm.step((still, still, mag), 0.01)
+    assert held[:2] == pytest.approx([0.2, -0.1], abs=1e-12)
+    for _ in range(1000):  # gravity back, level: the correction pulls the tilt in again
+        back = dcm.step((still, level, mag), 0.01)
+    assert np.abs(back[:2]).max() < 0.01
+    assert np.isnan(DCMFilter().step((still, np.full(3, np.nan), mag), 0.01)).all()  # a NaN reading stays NaN

@@ -12,10 +12,10 @@ from drivers.razor.device import from_rig as device_from_rig
 from drivers.razor.emulator import from_rig as emulator_from_rig
 from drivers.sim_world import SimWorld
 from drivers.transport import LoopbackLink
-from rig import config
+from rig import config, logread
 from rig.clock import VirtualClock
 from rig.errors import ConfigError
-from tests.conftest import ROOT
+from tests.conftest import ROOT, run_cli_json
 
 QUAD = ROOT / "rigs" / "gimbal-quad.toml"
 QUIET = [f"devices.imu.model.{k}=0.0" for k in ("gyro_noise_density", "gyro_bias_walk", "accel_noise_density", "accel_bias_walk",
@@ -127,3 +127,17 @@ def test_a_delay_off_the_slot_grid_is_printed_exactly_that_late() -> None:
     arrivals_ms = np.array([s.t_rx_ns for s in samples]) / 1e6
     assert arrivals_ms == pytest.approx(13.7 + 10.0 * np.arange(len(samples)), abs=1e-6)
     assert len(samples) == 9  # slots 0 … 80 ms are due by 100 ms; the 90-ms one at 103.7 ms
+
+
+def test_a_razor_reading_zero_specific_force_streams_on_and_the_hold_runs(tmp_path, capsys) -> None:
+    """The emulator's on-board DCM steps on every frame: a model reading no specific force (no gravity, no noise,
+    no vibration, no bias) stopped the run with a ZeroDivisionError there, even a hold on the encoders."""
+    log = tmp_path / "zero-g.mcap"
+    zero = [f"devices.imu.model.{k}=0.0" for k in ("gravity_m_s2", "accel_noise_density", "vibration_accel", "accel_bias_walk")]
+    summary = run_cli_json(capsys, "run", "hold", "--rig", QUAD, "--backend", "lockstep", "--out", log,
+                           "--set", "experiment.hold.duration_s=0.5", *sum((["--set", z] for z in zero), []))
+    assert summary["stop_reason"] == "completed"
+    sensors = logread.read(log).channel("/sensors")
+    accel = np.column_stack([sensors.column(f"imu.accel_{a}_m_s2") for a in "xyz"])
+    seen = ~np.isnan(accel).any(axis=1)
+    assert seen.sum() > 0.8 * len(accel) and not accel[seen].any()  # frames kept coming, each reading zero
