@@ -66,11 +66,11 @@ def _derived_settle(params: SweepParams, plant: Plant | None) -> tuple[float, st
     if params.settle_s is not None:
         return params.settle_s, "set explicitly"
     if plant is None:
-        raise ConfigError("experiment.settle_s", "no plant model to derive settling from; set it explicitly")
+        raise ConfigError(f"{KEY}.settle_s", "no plant model to derive settling from; set it explicitly")
     try:
         tau = plant.slowest_time_constant_s(_operating_input(plant, params))
     except (NotImplementedError, ValueError) as exc:
-        raise ConfigError("experiment.settle_s", str(exc)) from None
+        raise ConfigError(f"{KEY}.settle_s", str(exc)) from None
     return tau * math.log(1.0 / params.settle_tolerance), f"derived: slowest time constant {tau:.4g} s × ln(1/{params.settle_tolerance:g})"
 
 

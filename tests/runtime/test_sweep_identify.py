@@ -224,6 +224,14 @@ def test_a_reference_swept_through_the_gimbal_attitude_hold_moves_the_attitude(t
     assert 0.5 < abs(ratio) < 1.0 and -120 < math.degrees(np.angle(ratio)) < -30
 
 
+def test_a_gimbal_sweep_without_settle_s_names_its_key_as_every_sweep_error_does(tmp_path, capsys) -> None:
+    """The gimbal model has no time constant to derive the settling from: the error names experiment.sweep.settle_s
+    (it said experiment.settle_s, unlike the sweep's other keys)."""
+    code, _, err = run_cli(capsys, "run", "sweep", "--rig", GIMBAL_QUAD, "--out", tmp_path / "x.mcap", "--set", hold_table(),
+                           "--set", "experiment.controller=hold", "--set", "experiment.input=motor1", "--set", "experiment.amplitude=5.0")
+    assert code == 2 and err.startswith("rig run: error: experiment.sweep.settle_s: ") and "set settle_s explicitly" in err
+
+
 @pytest.mark.parametrize("injection", ["reference", "controller_output", "actuator"])
 def test_a_hold_sweep_whose_input_the_hold_does_not_drive_is_refused_before_it_runs(tmp_path, capsys, injection) -> None:
     """Every cycle records the command on the input, whatever the injection: with the reference or the controller's
