@@ -496,6 +496,15 @@ class _Cycle:
                                               "(stuck in a write): the board watchdogs make the outputs safe")
 
 
+TICK_TOLERANCE = 1e-6  # of a period: a plan that ends this close to a tick runs to it (2.01 s × 100 Hz = 200.99999…)
+
+
+def cycles_of(duration_s: float, rate_hz: float) -> int:
+    """Cycles of a plan of ``duration_s`` [s] at ``rate_hz`` [Hz]: every tick from t = 0 up to its end, the end's own
+    tick included even when the product rounds just below it."""
+    return math.floor(duration_s * rate_hz + TICK_TOLERANCE) + 1
+
+
 def run(
     cfg: RigConfig,
     document: dict[str, Any],
@@ -527,7 +536,7 @@ def run(
     plan = experiment.plan()
     check_plan(plan, cfg, max_duration_s, backend_name)
     period_ns = round(1e9 / cfg.rate_hz)
-    n_cycles = math.floor(plan.duration_s * cfg.rate_hz) + 1
+    n_cycles = cycles_of(plan.duration_s, cfg.rate_hz)
     plant = plant_registry.build(cfg.plant)
     recorder = TimingRecorder(period_ns)
     rrd = liveview.live_recording(out_path, overwrite) if view else None

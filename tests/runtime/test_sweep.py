@@ -117,3 +117,16 @@ def test_the_reshaped_runtime_gives_the_same_bode_points_as_the_reference_log(tm
     assert a["freq_hz"] == b["freq_hz"] and len(a["freq_hz"]) == 6
     assert a["mag_db"] == pytest.approx(b["mag_db"], abs=1e-6)
     assert a["phase_deg"] == pytest.approx(b["phase_deg"], abs=1e-6)
+
+
+def test_a_plan_ending_on_a_tick_runs_that_tick_though_its_product_rounds_below_it(tmp_path, capsys) -> None:
+    """2.01 s × 100 Hz is 200.99999… in floating point: the plan's last tick (t = 2.01 s) was dropped, so a
+    one-period dwell settled 1.01 s recorded 0.99 s of its period and the sweep said it had not completed."""
+    from rig.session import cycles_of
+
+    assert [cycles_of(2.01, 100.0), cycles_of(2.0, 100.0), cycles_of(0.5, 1000.0), cycles_of(2.0149, 100.0)] == [202, 201, 501, 202]
+    summary = run_cli_json(capsys, "run", "sweep", "--rig", HELICOPTER, "--backend", "lockstep", "--out", tmp_path / "s.mcap",
+                           *sum((["--set", s] for s in ("experiment.freq_hz=[1.0]", "experiment.periods=1", "experiment.ramp_periods=0",
+                                                        "experiment.settle_s=1.01", "experiment.approach_s=0")), []))
+    assert summary["cycles"] == 202 and summary["metrics"]["completed"] and summary["metrics"]["completed_frequencies"] == 1
+    assert summary["metrics"]["recorded_s"] == pytest.approx(1.0)
