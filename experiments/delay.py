@@ -73,6 +73,9 @@ class DelayParams:
             raise ConfigError("angle_channels", f"one angle sensor per rate sensor: {len(self.angle_channels)} for {len(self.rate_channels)}")
         if self.steps == 0 and self.prbs_periods == 0:
             raise ConfigError("steps", "no excitation: set steps or prbs_periods above 0")
+        if self.input in self.mix:
+            raise ConfigError(f"mix.{self.input}", f"{self.input!r} is the input, stepped by itself: mix names the other "
+                                                   "channels that move with it")
 
 
 class DelayExperiment(ExperimentBase):
@@ -97,6 +100,8 @@ class DelayExperiment(ExperimentBase):
             **{f"{rate}_rx_s": ("number", f"arrival time of the newest {rate} sample [s since run start]; NaN before any") for rate in p.rate_channels},
         }
         self.buffer = DelayRecord(p.input, tuple(p.order), list(zip(p.rate_channels, p.angle_channels)), p.n_segments, p.max_delay_s, 0.0)
+        # each channel buffered once, however many paths or pairs name it (two rate sensors against one angle)
+        self._rates, self._angles, self._outputs = (list(dict.fromkeys(c)) for c in (p.rate_channels, p.angle_channels, p.outputs))
         self._t_prev: float | None = None
 
     def plan(self) -> Plan:
@@ -154,7 +159,7 @@ class DelayExperiment(ExperimentBase):
         value, segment = self._value(t_s)
         excited = segment in ("steps", "prbs")
         record: dict[str, Any] = {"value": value, "segment": segment}
-        for rate in p.rate_channels:
+        for rate in self._rates:
             age = sensors.age_s(rate)
             rx = round((t_s - age) * 1e9) * 1e-9 if math.isfinite(age) else math.nan  # to the clock's ns
             record[f"{rate}_rx_s"] = rx
@@ -169,9 +174,9 @@ class DelayExperiment(ExperimentBase):
         if excited:
             buf.t.append(t_s)
             buf.u.append(value)
-            for name in p.outputs:
+            for name in self._outputs:
                 buf.outputs.setdefault(name, []).append(sensors[name])
-            for name in p.angle_channels:
+            for name in self._angles:
                 buf.angles.setdefault(name, []).append(sensors[name])
         ramping = segment in ("approach", "return")  # every driven channel ramps alike; around the operating point, gain × deviation
         commands = {p.input: value, **{name: value if ramping else p.offset + gain * (value - p.offset) for name, gain in p.mix.items()}}

@@ -21,7 +21,7 @@ from scipy.optimize import least_squares, minimize_scalar
 from identification.delay import DelayEstimate, require_finite
 from identification.frf import broadband_frf
 from identification.model import TfModel
-from identification.validation import discretize
+from identification.validation import SimulationOverflow, discretize
 from rig.errors import IdentificationError
 
 START_COHERENCE = 0.3  # the start model needs only rough poles: accept weakly coherent FRF points
@@ -43,15 +43,22 @@ def _columns(den: np.ndarray, delay_s: float, u: np.ndarray, period_s: float, n_
     return np.column_stack(cols)
 
 
+def _diverged(den: np.ndarray, n_samples: int) -> IdentificationError:
+    """The refusal of a search that reached poles growing past every float: the record holds no model of this order."""
+    poles = ", ".join(f"{p:.4g}" for p in np.roots(den))
+    return IdentificationError(f"the output-error fit diverged: the model with poles {poles} rad/s grows past every float over "
+                               f"the {n_samples}-sample record (fit a lower order, or a longer or richer excitation)")
+
+
 def _residual(den: np.ndarray, delay_s: float, u: np.ndarray, y: np.ndarray, period_s: float, n_zeros: int) -> tuple[np.ndarray, np.ndarray]:
-    """Output error and the linear coefficients for ``den`` and ``delay_s``; ``IdentificationError`` when the model's
-    response over the record is not finite (the search reached poles that grow past every float: the record does
-    not hold a model of this order)."""
-    x = _columns(den, delay_s, u, period_s, n_zeros)
+    """Output error and the linear coefficients for ``den`` and ``delay_s``; ``IdentificationError`` (``_diverged``)
+    when the model's response over the record is not finite, or overflows within one sample already."""
+    try:
+        x = _columns(den, delay_s, u, period_s, n_zeros)
+    except SimulationOverflow:
+        raise _diverged(den, len(u)) from None
     if not np.isfinite(x).all():
-        poles = ", ".join(f"{p:.4g}" for p in np.roots(den))
-        raise IdentificationError(f"the output-error fit diverged: the model with poles {poles} rad/s grows past every float over "
-                                  f"the {len(u)}-sample record (fit a lower order, or a longer or richer excitation)")
+        raise _diverged(den, len(u))
     beta, *_ = np.linalg.lstsq(x, y, rcond=None)
     return y - x @ beta, beta
 

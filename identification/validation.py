@@ -31,16 +31,22 @@ def _hold_step(a: np.ndarray, b: np.ndarray, h: float) -> tuple[np.ndarray, np.n
     return phi[:n, :n], phi[:n, n:]
 
 
-def _overflow(model: TfModel, span: str) -> ValueError:
+class SimulationOverflow(ValueError):
+    """A model whose response leaves floating point: an unstable pole far out (a ``ValueError``, as before it had a
+    type of its own)."""
+
+
+def _overflow(model: TfModel, span: str) -> SimulationOverflow:
     """The refusal of a simulation that leaves floating point within ``span``: ``model``'s least stable pole [rad/s]."""
     pole = max(model.poles, key=lambda p: p.real)
-    return ValueError(f"the model cannot be simulated: its unstable pole at {pole.real:+.3g} rad/s overflows within {span}")
+    return SimulationOverflow(f"the model cannot be simulated: its unstable pole at {pole.real:+.3g} rad/s overflows within {span}")
 
 
 def discretize(model: TfModel, sample_period_s: float) -> tuple[np.ndarray, np.ndarray]:
     """``(b, a)`` in powers of z⁻¹ of the held-input discretization of ``model`` at ``sample_period_s`` [s].
 
-    Raises ``ValueError`` for a model whose growth over one sample overflows (an unstable pole far out).
+    Raises ``SimulationOverflow`` (a ``ValueError``) for a model whose growth over one sample overflows (an unstable
+    pole far out).
     """
     if sample_period_s <= 0:
         raise ValueError("sample_period_s must be positive")

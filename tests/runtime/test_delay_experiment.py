@@ -53,6 +53,33 @@ def test_the_imu_measurement_delay_on_the_gimbal_is_the_emulated_30_ms(tmp_path,
     assert run_cli_json(capsys, "delay", log)["paths"] == summary["metrics"]["paths"]
 
 
+def test_two_rate_sensors_against_one_angle_sensor_buffer_it_once(tmp_path, capsys) -> None:
+    """Both pairs name pitch: its samples went into the buffer once per pair (twice per cycle), and the run's own
+    scoring raised on the mismatched lengths (the log scored fine afterwards); a repeated output did the same."""
+    log = tmp_path / "shared.mcap"
+    summary = run_cli_json(capsys, "run", "delay", "--rig", GIMBAL_QUAD, "--backend", "lockstep", "--out", log,
+                           *set_args(['experiment.rate_channels=["imu.gyro_y", "imu.gyro_x"]', 'experiment.angle_channels=["pitch", "pitch"]',
+                                      'experiment.outputs=["pitch", "pitch"]']))
+    assert summary["stop_reason"] == "completed" and "error" not in summary
+    paths = {p["name"]: p for p in summary["metrics"]["paths"]}
+    assert paths["pitch → imu.gyro_y"]["delay_s"] == pytest.approx(0.030, abs=0.003)  # the pair that sees pitch's motion
+    assert set(paths) == {"motor1 → pitch", "pitch → imu.gyro_y", "pitch → imu.gyro_x"}  # the output once
+    assert run_cli_json(capsys, "delay", log)["paths"] == summary["metrics"]["paths"]
+
+
+def test_a_record_that_drives_the_fit_to_an_overflowing_pole_gives_that_path_an_error(tmp_path, capsys) -> None:
+    """Two steps and no PRBS: the 0/2 search reached a pole at +1.4e5 rad/s, whose one-sample discretization
+    overflowed, and the ValueError escaped the run's scoring (and ``rig delay``) as a traceback."""
+    log = tmp_path / "weak.mcap"
+    summary = run_cli_json(capsys, "run", "delay", "--rig", HELICOPTER, "--backend", "lockstep", "--out", log, *HELI_WIDE,
+                           *set_args(["experiment.steps=2", "experiment.hold_s=2", "experiment.prbs_periods=0",
+                                      "experiment.approach_s=1", "experiment.settle_s=1"]))
+    assert summary["stop_reason"] == "completed" and "error" not in summary
+    (path,) = summary["metrics"]["paths"]
+    assert path["delay_s"] is None and path["error"].startswith("the output-error fit diverged: the model with poles ")
+    assert run_cli_json(capsys, "delay", log)["paths"] == summary["metrics"]["paths"]
+
+
 @pytest.mark.parametrize(
     ("rig", "assignments", "message"),
     [
@@ -65,6 +92,9 @@ def test_the_imu_measurement_delay_on_the_gimbal_is_the_emulated_30_ms(tmp_path,
         (HELICOPTER, ["experiment.order=[3, 2]"], "experiment.delay.order: expected [zeros, poles] with 0 <= zeros <= poles and poles >= 1, got [3, 2]"),
         (HELICOPTER, ["experiment.rate_channels=['pitch']"], "experiment.delay.angle_channels: one angle sensor per rate sensor: 0 for 1"),
         (HELICOPTER, ["experiment.steps=0", "experiment.prbs_periods=0"], "experiment.delay.steps: no excitation: set steps or prbs_periods above 0"),
+        # a mix entry on the input replaced the input's own command: the motor sat still while the fit's u stepped
+        (HELICOPTER, ["experiment.mix={motor = 0.0}"],
+         "experiment.delay.mix.motor: 'motor' is the input, stepped by itself: mix names the other channels that move with it"),
     ],
 )
 def test_a_delay_plan_that_fails_a_check_is_refused_naming_the_parameter(tmp_path, capsys, rig, assignments, message) -> None:
