@@ -45,7 +45,7 @@ class SweepParams:
 
     amplitude: float = field(metadata={"gt": 0.0, "doc": "sine amplitude, chirp magnitude or multisine peak [injection unit]"})
     freq_hz: list[float] = field(default_factory=list, metadata={"each": True, "gt": 0.0, "max": 10000.0, "doc": "stepped: frequencies [Hz]"})
-    offset: float = field(default=0.0, metadata={"doc": "operating point [input unit]"})
+    offset: float = field(default=0.0, metadata={"doc": "operating point [input unit] (controller none or pid; the hold has its own)"})
     input: str = field(default="motor", metadata={"channel": "command", "doc": "the command channel driven"})
     output: str = field(default="elevation", metadata={"channel": "sensor", "doc": "the sensor channel measured"})
     excitation: Literal["stepped", "chirp", "multisine"] = "stepped"
@@ -55,7 +55,7 @@ class SweepParams:
     ramp_periods: float = field(default=1.0, metadata={"min": 0.0, "doc": "stepped: amplitude ramp-in [periods]"})
     settle_s: float | None = field(default=None, metadata={"min": 0.0, "doc": "settling [s]; None = derived"})
     settle_tolerance: float = field(default=1e-3, metadata={"gt": 0.0, "max": 0.5, "doc": "residual transient for derived settling"})
-    approach_s: float = field(default=5.0, metadata={"min": 0.0, "doc": "ramp to/from the operating point [s]"})
+    approach_s: float = field(default=5.0, metadata={"min": 0.0, "doc": "ramp to/from the operating point [s] (under the hold: a wait, the hold running)"})
     chirp: ChirpParams | None = None
     multisine: MultisineParams | None = None
     pid: PidLoopParams | None = None
@@ -159,6 +159,9 @@ def _loop(params: SweepParams, plant: Plant | None) -> Loop:
         return OpenLoop(p.input, p.offset)
     if p.controller == "pid":
         return PidLoop(_table(p, "pid"), p.input, p.output, p.offset, p.injection, plant, KEY)
+    if p.offset != 0.0:
+        raise ConfigError(f"{KEY}.offset", "the hold's throttle_us and reference_rad are its operating point: offset applies "
+                                           "to controller 'none' or 'pid'")
     return HoldLoop(_table(p, "hold"), p.input, p.output, p.injection, plant, KEY)
 
 

@@ -14,8 +14,9 @@ Injection points (``experiment.sweep.injection``), excitation ``e`` [unit of the
 ``pid.reference`` or, if unset, the plant model's steady state at ``offset`` (planning only).
 During the approach and return ramps the feedforward and the reference scale together.
 ``HoldLoop`` (``controller = "hold"``): the hold experiment itself (``experiments.hold``, gains
-and throttle from ``experiment.sweep.hold``) steps every cycle; its throttle is the operating
-point, ``offset`` is not used.
+and throttle from ``experiment.sweep.hold``) steps every cycle; its throttle and reference are the
+operating point, so a non-zero ``offset`` is refused, and the sweep's plan sets the run's length (the
+table's ``duration_s`` is the hold experiment's own and is not used here).
 """
 
 from __future__ import annotations
@@ -162,6 +163,10 @@ class HoldLoop:
             raise ConfigError(f"{key}.input", f"{input!r} is not driven by the hold (drives {', '.join(self.hold.outputs())})")
         if injection != "actuator" and output not in AXES:
             raise ConfigError(f"{key}.output", f"{injection} injection needs an attitude axis as output ({', '.join(AXES)}), got {output!r}")
+        controlled = self.hold.hold.mixer.axes
+        if injection != "actuator" and output not in controlled:  # its PID is off: the excitation would move nothing
+            raise ConfigError(f"{key}.output", f"{injection} injection on {output!r}, an axis this mixer cannot control "
+                                               f"(it controls {', '.join(controlled) or 'none'})")
         self.axis = AXES.index(output) if output in AXES else None
         self.reference0 = self.hold.reference.copy()
 

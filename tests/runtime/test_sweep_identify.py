@@ -232,6 +232,23 @@ def test_a_gimbal_sweep_without_settle_s_names_its_key_as_every_sweep_error_does
     assert code == 2 and err.startswith("rig run: error: experiment.sweep.settle_s: ") and "set settle_s explicitly" in err
 
 
+@pytest.mark.parametrize(("assignments", "message"), [
+    # the hold sets its own operating point: an offset was logged as the operating point and changed nothing
+    (["experiment.injection=actuator", "experiment.offset=1700"],
+     "experiment.sweep.offset: the hold's throttle_us and reference_rad are its operating point: offset applies to controller 'none' or 'pid'"),
+    # without yaw torque (k_m = 0) the mixer leaves yaw uncontrolled: the logged reference swung, yaw sat still
+    (["plant.frame.k_m=0.0", "experiment.output=yaw", "experiment.injection=reference"],
+     "experiment.sweep.output: reference injection on 'yaw', an axis this mixer cannot control (it controls roll, pitch)"),
+    (["plant.frame.k_m=0.0", "experiment.output=yaw", "experiment.injection=controller_output"],
+     "experiment.sweep.output: controller_output injection on 'yaw', an axis this mixer cannot control (it controls roll, pitch)"),
+])
+def test_a_hold_sweep_option_that_would_change_nothing_is_refused(tmp_path, capsys, assignments, message) -> None:
+    out = tmp_path / "refused.mcap"
+    code, stdout, err = run_cli(capsys, "run", "sweep", "--rig", GIMBAL_QUAD, "--out", out, "--set", hold_table(), *HOLD_ON_PITCH,
+                                "--set", "experiment.input=motor1", *sum((["--set", a] for a in assignments), []))
+    assert code == 2 and not stdout and not out.exists() and err.strip().splitlines() == [f"rig run: error: {message}"]
+
+
 @pytest.mark.parametrize("injection", ["reference", "controller_output", "actuator"])
 def test_a_hold_sweep_whose_input_the_hold_does_not_drive_is_refused_before_it_runs(tmp_path, capsys, injection) -> None:
     """Every cycle records the command on the input, whatever the injection: with the reference or the controller's
