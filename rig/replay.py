@@ -177,6 +177,8 @@ def replay(path: str, mode: str, out: str | None = None, *, plant_path: str | No
         started = time.perf_counter()
         summary = session.run(cfg, document, experiment, BACKEND_OF[mode], target, source=path, overwrite=overwrite,
                               metadata={"replay": record})
+        if summary.stop_reason == "interrupted":  # Ctrl-C: the command stops (exit 130), not a replay that regressed
+            raise KeyboardInterrupt("interrupted")
         wall_s = time.perf_counter() - started
         replayed = logread.read(target)
     until = replaycompare.intact_until_ns(source.log, topics)

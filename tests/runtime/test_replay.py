@@ -277,3 +277,32 @@ def test_a_stable_fit_replays_open_loop_meaningfully_and_an_unstable_one_loads_w
     assert code == 1 and report["stop_reason"] == "envelope_trip" and report["stop_detail"].startswith("elevation = ")
     assert err == (f"rig: --plant {unstable}: an unstable fit that rig identify did not score: its pole at +0.196 rad/s grows more "
                    "than e-fold over the 20-s record; it diverges unless a loop holds it\n")
+
+
+@pytest.fixture
+def ctrl_c_in_the_loop():
+    """Ctrl-C as the CLI's handlers deliver it (``rig.loop.STOP.request``), once the replay's loop runs."""
+    import threading
+    import time
+
+    from rig import loop
+
+    def press() -> None:
+        deadline = time.monotonic() + 120
+        while not loop.STOP.in_loop and time.monotonic() < deadline:
+            time.sleep(0.0005)
+        loop.STOP.request("SIGINT")
+
+    thread = threading.Thread(target=press, daemon=True)
+    thread.start()
+    yield
+    thread.join(timeout=130)
+    loop.STOP.pending = None  # (a request that landed after the last cycle must not stop the next test's loop)
+
+
+@pytest.mark.parametrize("command", [["replay", str(BENCH_SWEEP)], ["replay-ci", "--logs", str(LOGS)]])
+def test_ctrl_c_during_a_replay_stops_the_command_as_interrupted_not_as_a_regression(capsys, ctrl_c_in_the_loop, command):
+    """The interrupted replay's run summary read as a replay that had not completed: ``rig replay`` printed a full
+    report and exited 1, ``rig replay-ci`` counted a failure and went on to the next log."""
+    code, out, err = run_cli(capsys, *command, "--json")
+    assert code == 130 and json.loads(out) == {"command": command[0], "error": "interrupted"}
