@@ -128,6 +128,17 @@ def replay_plant(plant_path: str | None, mode: str, allow_unstable: bool) -> tup
     return table, f"--plant {plant_path}: {why}: the fits say nothing about the model"
 
 
+def _pin_derived_settling(document: dict[str, Any], source: Source) -> None:
+    """A sweep whose settling the logged run derived from its plant replays with the logged value (``--set`` still
+    overrides it): the replay's plan is the log's, and a replacement plant it cannot be derived from (an unstable
+    fit) is not asked for it."""
+    described = source.log.metadata.get("experiment", {})
+    derived = str(described.get("settle_source", "")).startswith("derived") and described.get("settle_s") is not None
+    table = document.setdefault("experiment", {}).setdefault(source.experiment, {})
+    if derived and table.get("settle_s") is None:
+        table["settle_s"] = float(described["settle_s"])
+
+
 def replay_rig(source: Source, mode: str, plant: dict[str, Any] | None, plant_path: str | None,
                assignments: list[str]) -> tuple[config.RigConfig, dict[str, Any]]:
     """The rig of the replay: the logged document, ``[plant]`` replaced by ``plant`` (from ``plant_path``), ``--set``
@@ -135,6 +146,7 @@ def replay_rig(source: Source, mode: str, plant: dict[str, Any] | None, plant_pa
     document = copy.deepcopy(source.document)
     if plant is not None:
         document["plant"] = plant
+    _pin_derived_settling(document, source)
     document = overrides.apply(document, split_overrides(assignments, source.experiment))
     if mode == "open-loop":
         sensors = {s.name for s in source.specs if s.direction == "sensor"}

@@ -279,6 +279,19 @@ def test_a_stable_fit_replays_open_loop_meaningfully_and_an_unstable_one_loads_w
                    "than e-fold over the 20-s record; it diverges unless a loop holds it\n")
 
 
+def test_a_sweep_whose_settling_was_derived_replays_its_logged_plan_against_an_unstable_fit(capsys, tmp_path):
+    """The bench sweep derived its settling from the logged plant (223.5 s). Replayed against an unstable fit, the
+    settling was derived again from the fit, which has no time constant, and both modes were refused before running
+    (exit 2, ``experiment.settle_s: linear: not asymptotically stable``), against the README: the logged plan runs."""
+    unstable = fit_file(tmp_path / "unstable.toml", UNSTABLE_DEN)
+    code, stdout, _ = run_cli(capsys, "replay", BENCH_SWEEP, "--mode", "controller", "--plant", unstable, "--json")
+    report = json.loads(stdout)  # the controller sees the logged sensors: the plant is not simulated at all
+    assert code == 0 and report["exact"] and report["duration_s"] == pytest.approx(Source.read(BENCH_SWEEP).log.meta("summary")["duration_s"])
+    code, stdout, _ = run_cli(capsys, "replay", BENCH_SWEEP, "--mode", "closed-loop", "--plant", unstable, "--json")
+    report = json.loads(stdout)  # the sweep holds nothing: the kept sensor limits stop it, exit 1
+    assert code == 1 and report["stop_reason"] == "envelope_trip" and report["stop_detail"].startswith("elevation = ")
+
+
 @pytest.fixture
 def ctrl_c_in_the_loop():
     """Ctrl-C as the CLI's handlers deliver it (``rig.loop.STOP.request``), once the replay's loop runs."""
