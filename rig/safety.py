@@ -64,13 +64,14 @@ class Envelope:
             clamped = min(previous + step, max(previous - step, clamped))
         return clamped, clamped != value
 
-    def violation(self, sensors: Iterable[tuple[str, float]]) -> str | None:
-        """The first ``(channel, value)`` outside its [min, max] (NaN included), as one line; no latching."""
+    def violations(self, sensors: Iterable[tuple[str, float]]) -> list[str]:
+        """Every ``(channel, value)`` outside its [min, max] (NaN included), one line each; no latching."""
+        out = []
         for name, value in sensors:
             limit = self._limits.get(name)
             if limit is not None and not limit.min <= value <= limit.max:
-                return Trip(name, value, limit).message()
-        return None
+                out.append(Trip(name, value, limit).message())
+        return out
 
     def observe(self, t_s: float, sensors: Iterable[tuple[str, float]],
                 measured_at: Callable[[str], float] | None = None) -> list[tuple[str, float]]:

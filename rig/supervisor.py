@@ -103,10 +103,7 @@ class Supervisor:
                 failed.append(f"{name}: newest sample {age * 1e3:.1f} ms old (warn_ms {self.policies[name].warn_s * 1e3:g})")
         for name, device_alarms in alarms.items():
             failed += [f"{name}: {alarm.message}" for alarm in device_alarms]
-        outside = self.envelope.violation(sensors)
-        if outside is not None:
-            failed.append(outside)
-        return failed
+        return failed + self.envelope.violations(sensors)
 
     def step(self, t_s: float, ages: Mapping[str, float | None], alarms: Mapping[str, list[Alarm]],
              sensors: Iterable[tuple[str, float]], measured_at: Callable[[str], float] | None = None) -> Decision:

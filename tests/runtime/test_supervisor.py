@@ -52,6 +52,10 @@ def test_arms_on_the_first_cycle_every_check_passes() -> None:
         ({"board": 0.015, "imu": 0.005}, QUIET, [("roll", 0.0)], "board: newest sample 15.0 ms old (warn_ms 10)"),
         (FRESH, QUIET, [("roll", 0.3)], "roll = 0.3 outside [-0.26, 0.26]"),
         (FRESH, QUIET, [("roll", math.nan)], "roll = nan outside [-0.26, 0.26]"),
+        # every channel outside its limits, not only the first (the README's "naming every failed check")
+        (FRESH, QUIET, [("roll", 0.3), ("motor", 7.0)], "roll = 0.3 outside [-0.26, 0.26]; motor = 7 outside [0, 6]"),
+        ({"board": 0.001, "imu": None}, QUIET, [("roll", 0.3), ("motor", 7.0)],
+         "imu: no sample yet; roll = 0.3 outside [-0.26, 0.26]; motor = 7 outside [0, 6]"),
         (FRESH, {"board": [Alarm("estop", "the hardware emergency stop is pressed")], "imu": []}, [("roll", 0.0)],
          "board: the hardware emergency stop is pressed"),
     ],
