@@ -107,11 +107,11 @@ class DelayExperiment(ExperimentBase):
     def plan(self) -> Plan:
         """Duration, the step and PRBS rates, the command range of every driven channel."""
         p = self.params
-        spans = [Span(f"{KEY}.amplitude", p.input, p.offset - p.amplitude, p.offset + p.amplitude),
-                 Span(f"{KEY}.offset", p.input, min(p.rest, p.offset), max(p.rest, p.offset))]
+        spans = [Span(f"{KEY}.offset", p.input, min(p.rest, p.offset), max(p.rest, p.offset)),  # first: an offset out of
+                 Span(f"{KEY}.amplitude", p.input, p.offset - p.amplitude, p.offset + p.amplitude)]  # range is named as such
         for name, gain in p.mix.items():
-            spans += [Span(f"{KEY}.mix.{name}", name, p.offset - abs(gain) * p.amplitude, p.offset + abs(gain) * p.amplitude),
-                      Span(f"{KEY}.offset", name, min(p.rest, p.offset), max(p.rest, p.offset))]
+            spans += [Span(f"{KEY}.offset", name, min(p.rest, p.offset), max(p.rest, p.offset)),
+                      Span(f"{KEY}.mix.{name}", name, p.offset - abs(gain) * p.amplitude, p.offset + abs(gain) * p.amplitude)]
         frequencies = []
         if p.steps:
             frequencies.append(Frequency(f"{KEY}.hold_s", 0.5 / p.hold_s))

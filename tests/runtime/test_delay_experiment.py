@@ -84,6 +84,8 @@ def test_a_record_that_drives_the_fit_to_an_overflowing_pole_gives_that_path_an_
     ("rig", "assignments", "message"),
     [
         (HELICOPTER, ["experiment.amplitude=6.0"], "experiment.delay.amplitude: command range of motor [-5.7172, 6.2828] leaves its limits [-6, 6]"),
+        # the offset itself out of range: it named amplitude, whose span around the offset is checked too
+        (HELICOPTER, ["experiment.offset=-7.0"], "experiment.delay.offset: command range of motor [-7, 0] leaves its limits [-6, 6]"),
         (GIMBAL_QUAD, ["experiment.mix={motor2 = 2000.0}"],
          "experiment.delay.mix.motor2: command range of motor2 [-6480, 9520] leaves its limits [1000, 2000]"),
         (HELICOPTER, ["experiment.bit_s=0.01"], "experiment.delay.bit_s: 50 Hz is above 40 Hz (0.8 × Nyquist of the 100-Hz loop)"),
