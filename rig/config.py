@@ -52,7 +52,7 @@ class DeviceConfig:
     timeout_ms: float = field(default=50.0, metadata={"gt": 0.0, "doc": "reply timeout [ms]"})
     rate_hz: float | None = field(default=None, metadata={"gt": 0.0, "doc": "sample rate [Hz]; None = every loop cycle"})
     stale_ms: float | None = field(default=None, metadata={"gt": 0.0, "doc": "staleness limit [ms]: the run is disarmed"})
-    warn_ms: float | None = field(default=None, metadata={"gt": 0.0, "doc": "sample age that logs a warning [ms]; None = stale/2"})
+    warn_ms: float | None = field(default=None, metadata={"gt": 0.0, "doc": "sample age that logs a warning [ms]; None = half of hold_ms, else of stale_ms"})
     hold_ms: float | None = field(default=None, metadata={"gt": 0.0, "doc": "sample age that holds the outputs [ms]; None = no hold"})
     settings: Any = None
 

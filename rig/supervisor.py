@@ -54,9 +54,10 @@ class StreamPolicy:
 
     @classmethod
     def for_device(cls, stale_s: float, warn_ms: float | None, hold_ms: float | None) -> "StreamPolicy":
-        """Defaults: warn at half the staleness limit, no hold phase."""
-        warn_s = warn_ms / 1000.0 if warn_ms is not None else stale_s / 2.0
+        """Defaults: warn at half the age of the first action after it (the hold when there is one, else the
+        staleness limit), so the default keeps warn < hold; no hold phase."""
         hold_s = hold_ms / 1000.0 if hold_ms is not None else None
+        warn_s = warn_ms / 1000.0 if warn_ms is not None else (hold_s if hold_s is not None and hold_s < stale_s else stale_s) / 2.0
         return cls(min(warn_s, stale_s), hold_s if hold_s is None or hold_s < stale_s else None, stale_s)
 
 

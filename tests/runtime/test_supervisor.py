@@ -141,6 +141,8 @@ ROOT_GIMBAL = HELICOPTER.parent / "gimbal-quad.toml"
 def test_stream_policy_defaults_and_rig_file_ordering() -> None:
     assert StreamPolicy.for_device(0.06, None, None) == StreamPolicy(0.03, None, 0.06)
     assert StreamPolicy.for_device(0.06, 10.0, 40.0) == StreamPolicy(0.01, 0.04, 0.06)
+    # a hold and no warn_ms: the warning comes at half the hold's age (half the staleness, 100 ms, came after a 30-ms hold)
+    assert StreamPolicy.for_device(0.2, None, 30.0) == StreamPolicy(0.015, 0.03, 0.2)
     with pytest.raises(ConfigError, match=r"devices\.imu\.hold_ms: must be below stale_ms \(60\)"):
         config.load(ROOT_GIMBAL, ["devices.imu.hold_ms=60"])
     with pytest.raises(ConfigError, match=r"limits\.roll\.rate_max: must be > 0.0"):
