@@ -3,14 +3,15 @@
 Each public module in ``rig/commands/`` (no leading underscore) exposes ``register(subparsers)``, which adds
 its parser and sets ``func(args) -> int`` as the handler. Errors the user
 caused (``RigError``, and bad arguments) print one line and exit 2; Ctrl-C exits 130; a closed stdout (``| head``) exits 1 quietly.
-A command given ``--json`` that fails in its handler prints one JSON object first (``json_failure``), so whoever
-parses its stdout always gets one.
+A command given ``--json`` that fails in its handler prints one JSON object first (``json_failure``), and so does one
+whose arguments the parser refuses (``OneLineParser``), so whoever parses its stdout always gets one.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import json
 import os
 import pkgutil
 import sys
@@ -23,18 +24,28 @@ from rig.errors import RigError
 
 
 class OneLineParser(argparse.ArgumentParser):
-    """An argument parser whose errors are one line, as every other refusal of ``rig`` (``--help`` shows the usage)."""
+    """An argument parser whose errors are one line, as every other refusal of ``rig`` (``--help`` shows the usage).
+
+    When the command line asks for ``--json`` (``json_wanted``, set by ``main``), the refusal is also printed on
+    stdout as the one JSON object every failing ``--json`` command prints, ``{"command", "error"}``.
+    """
+
+    json_wanted = False
 
     def error(self, message: str) -> NoReturn:
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+        self._refuse(self.prog, message)
 
     def parse_args(self, args=None, namespace=None):  # type: ignore[override]
         """As argparse's, but arguments no parser took are refused by the (sub-)command that was given them."""
         parsed, extras = self.parse_known_args(args, namespace)
         if extras:
-            prog = getattr(parsed, "prog", self.prog)
-            self.exit(2, f"{prog}: error: unrecognized arguments: {' '.join(extras)} (see {prog} --help)\n")
+            self._refuse(getattr(parsed, "prog", self.prog), f"unrecognized arguments: {' '.join(extras)}")
         return parsed
+
+    def _refuse(self, prog: str, message: str) -> NoReturn:
+        if OneLineParser.json_wanted:
+            print(json.dumps({"command": prog.removeprefix("rig").strip(), "error": message}))  # one line: a JSON-lines reader too
+        self.exit(2, f"{prog}: error: {message} (see {prog} --help)\n")
 
 
 def command_modules() -> dict[str, str]:
@@ -94,6 +105,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("rig: interrupted", file=sys.stderr)
         return 130
+    OneLineParser.json_wanted = "--json" in argv
     args = parser.parse_args(argv)
     outputs.reading(inputs_of(args))
     try:

@@ -98,3 +98,26 @@ def test_a_bug_in_a_json_command_prints_its_object_and_still_raises(capsys, monk
     with pytest.raises(ZeroDivisionError):
         cli.main(["info", str(REFERENCE), "--json"])
     assert json.loads(capsys.readouterr().out) == {"command": "info", "error": "ZeroDivisionError: division by zero"}
+
+
+@pytest.mark.parametrize("path", JSON_COMMANDS, ids=" ".join)
+def test_a_json_command_line_the_parser_refuses_prints_one_object_too(path, capsys) -> None:
+    """Arguments argparse refuses (a missing one, an unknown option) ended the command before any handler: stderr's
+    line and exit 2, nothing on stdout. Now the object comes first, on one line, as for a failing handler."""
+    with pytest.raises(SystemExit) as exited:
+        cli.main([*path, "--json", "--no-such-option"])
+    out, err = capsys.readouterr()
+    record, command = json.loads(out), " ".join(path)
+    assert exited.value.code == 2 and out.count("\n") == 1 and set(record) == {"command", "error"} and record["command"] == command
+    assert err == f"rig {command}: error: {record['error']} (see rig {command} --help)\n"
+
+
+def test_a_missing_argument_with_json_is_an_object_and_without_json_nothing_on_stdout(capsys) -> None:
+    with pytest.raises(SystemExit):
+        cli.main(["design", "sigma", "--num", "1", "--den", "0", "--json"])
+    out, err = capsys.readouterr()
+    assert json.loads(out) == {"command": "design sigma", "error": "the following arguments are required: --delay"}
+    assert err == "rig design sigma: error: the following arguments are required: --delay (see rig design sigma --help)\n"
+    with pytest.raises(SystemExit):
+        cli.main(["design", "sigma", "--num", "1", "--den", "0"])
+    assert capsys.readouterr().out == ""
