@@ -120,11 +120,11 @@ def _dispatch(args: argparse.Namespace) -> int:
         code = _handle(args)
         sys.stdout.flush()  # a reader that left early (``rig info LOG | head``) shows here, not as noise at exit
         return code
-    except RigError as exc:
-        print(f"rig {args.command}: error: {exc}", file=sys.stderr)
+    except RigError as exc:  # named as the parser names its refusals: the whole command (``rig design sigma``)
+        print(f"{args.prog}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"rig {args.command}: interrupted", file=sys.stderr)
+        print(f"{args.prog}: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # nothing more to say, and nobody to say it to

@@ -16,24 +16,24 @@ REG = ["design", "regulator", "--t-end", "1"]
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
-        (["design", "right-inverse", "--num", "0", "--den", "1", "1"], "rig design: error: numerator must not be zero"),
-        (["design", "right-inverse", "--num", "nan", "--den", "1", "1"], "rig design: error: --num[0]: must be a finite number, got nan"),
-        (["design", "right-inverse", "--num", "1", "--den", "1", "inf"], "rig design: error: --den[1]: must be a finite number, got inf"),
-        ([*LANDING, "--tf", "0", "--t1", "0.1"], "rig design: error: --tf: must be > 0.0, got 0.0"),
-        ([*LANDING, "--tf", "10", "--t1", "-1"], "rig design: error: --t1: must be > 0.0, got -1.0"),
-        ([*LANDING, "--theta0", "nan", "--tf", "10", "--t1", "1"], "rig design: error: --theta0: must be a finite number, got nan"),
-        ([*LANDING, "--tf", "1e12", "--t1", "1"], "rig design: error: --tf: 1e+12 s in steps of 0.01 s is 1e+14 steps; at most 1000000"),
+        (["design", "right-inverse", "--num", "0", "--den", "1", "1"], "rig design right-inverse: error: numerator must not be zero"),
+        (["design", "right-inverse", "--num", "nan", "--den", "1", "1"], "rig design right-inverse: error: --num[0]: must be a finite number, got nan"),
+        (["design", "right-inverse", "--num", "1", "--den", "1", "inf"], "rig design right-inverse: error: --den[1]: must be a finite number, got inf"),
+        ([*LANDING, "--tf", "0", "--t1", "0.1"], "rig design right-inverse: error: --tf: must be > 0.0, got 0.0"),
+        ([*LANDING, "--tf", "10", "--t1", "-1"], "rig design right-inverse: error: --t1: must be > 0.0, got -1.0"),
+        ([*LANDING, "--theta0", "nan", "--tf", "10", "--t1", "1"], "rig design right-inverse: error: --theta0: must be a finite number, got nan"),
+        ([*LANDING, "--tf", "1e12", "--t1", "1"], "rig design right-inverse: error: --tf: 1e+12 s in steps of 0.01 s is 1e+14 steps; at most 1000000"),
         (["design", "sigma", "--num", "1", "--den", "1", "--delay", "0.03", "--check", "25"],
-         "rig design: error: --check: expected KP KD pairs (an even count of numbers), got 1"),
-        (["design", "sigma", "--num", "1", "--den", "1", "--delay", "nan"], "rig design: error: --delay: must be a finite number, got nan"),
-        (["design", "sigma", "--num", "1", "--den", "1", "--delay", "-0.1"], "rig design: error: --delay: must be > 0.0, got -0.1"),
-        ([*REG, "--omega0", "-5"], "rig design: error: --omega0: must be > 0.0, got -5.0"),
-        ([*REG, "--omega0", "nan"], "rig design: error: --omega0: must be a finite number, got nan"),
-        ([*REG, "--omega0", "1e300"], "rig design: error: --omega0: must be below π/dt = 314.2 rad/s (the Nyquist rate of --dt), got 1e+300"),
-        (["design", "regulator", "--t-end", "-1"], "rig design: error: --t-end: must be > 0.0, got -1.0"),
-        ([*REG, "--dt", "0"], "rig design: error: --dt: must be > 0.0, got 0.0"),
-        ([*REG, "--dt", "2"], "rig design: error: --dt: must not exceed --t-end (1 s), got 2"),
-        (["design", "regulator", "--t-end", "1e9"], "rig design: error: --t-end: 1e+09 s in steps of 0.01 s is 1e+11 steps; at most 1000000"),
+         "rig design sigma: error: --check: expected KP KD pairs (an even count of numbers), got 1"),
+        (["design", "sigma", "--num", "1", "--den", "1", "--delay", "nan"], "rig design sigma: error: --delay: must be a finite number, got nan"),
+        (["design", "sigma", "--num", "1", "--den", "1", "--delay", "-0.1"], "rig design sigma: error: --delay: must be > 0.0, got -0.1"),
+        ([*REG, "--omega0", "-5"], "rig design regulator: error: --omega0: must be > 0.0, got -5.0"),
+        ([*REG, "--omega0", "nan"], "rig design regulator: error: --omega0: must be a finite number, got nan"),
+        ([*REG, "--omega0", "1e300"], "rig design regulator: error: --omega0: must be below π/dt = 314.2 rad/s (the Nyquist rate of --dt), got 1e+300"),
+        (["design", "regulator", "--t-end", "-1"], "rig design regulator: error: --t-end: must be > 0.0, got -1.0"),
+        ([*REG, "--dt", "0"], "rig design regulator: error: --dt: must be > 0.0, got 0.0"),
+        ([*REG, "--dt", "2"], "rig design regulator: error: --dt: must not exceed --t-end (1 s), got 2"),
+        (["design", "regulator", "--t-end", "1e9"], "rig design regulator: error: --t-end: 1e+09 s in steps of 0.01 s is 1e+11 steps; at most 1000000"),
         (["estimators", "--rig", GIMBAL, "--seconds", "nan"], "rig estimators: error: --seconds: must be a finite number > 0, got nan"),
         (["estimators", "--rig", GIMBAL, "--seconds", "-1"], "rig estimators: error: --seconds: must be a finite number > 0, got -1.0"),
         (["estimators", "--rig", GIMBAL, "--seconds", "1e12"],
@@ -51,7 +51,7 @@ def test_bad_option_values_are_one_line(capsys, argv, message: str) -> None:
 
 def test_a_plot_with_an_unknown_extension_is_refused_before_any_work(tmp_path, capsys) -> None:
     code, _, err = run_cli(capsys, *RI, "--theta1", "1", "--tf", "10", "--t1", "1", "--plot", tmp_path / "landing.jpeg2000")
-    assert code == 2 and err.startswith(f"rig design: error: --plot {tmp_path / 'landing.jpeg2000'}: unknown file type ('.jpeg2000')")
+    assert code == 2 and err.startswith(f"rig design right-inverse: error: --plot {tmp_path / 'landing.jpeg2000'}: unknown file type ('.jpeg2000')")
     assert list(tmp_path.iterdir()) == []
 
 

@@ -61,10 +61,10 @@ def test_every_json_command_has_a_failing_command_line_here(tmp_path) -> None:
 @pytest.mark.parametrize("path", JSON_COMMANDS, ids=" ".join)
 def test_a_json_command_that_fails_prints_one_object_with_the_error(path, tmp_path, capsys) -> None:
     code, out, err = run_cli(capsys, [*failing(path, tmp_path / "absent"), "--json"])
-    line = err.splitlines()[-1]
+    line, command = err.splitlines()[-1], " ".join(path)
     record = json.loads(out)  # one object: json.loads refuses anything after it
-    assert code == 2 and err.count("\n") == 1 and line.startswith(f"rig {path[0]}: error: ")
-    assert record["error"] == line.removeprefix(f"rig {path[0]}: error: ")
+    assert code == 2 and err.count("\n") == 1 and line.startswith(f"rig {command}: error: ")  # the whole command, as the JSON's
+    assert record["error"] == line.removeprefix(f"rig {command}: error: ")
     if path == ("emulate",):  # its --json is a stream of one-line objects: a reader of lines gets this one whole
         assert out.count("\n") == 1
     if path == ("run",):  # the run's own record (tests/runtime/test_outputs.py)
