@@ -84,7 +84,7 @@ class HoldParams:
         default=(0.0, 0.0, 0.0),
         metadata={"each": True, "min": -RANGE_RAD, "max": RANGE_RAD, "doc": "roll, pitch, yaw reference, ZYX Euler [rad]"})
     attitude: Literal["encoders", "imu"] = "encoders"
-    imu: str = field(default="imu", metadata={"doc": "the device whose <imu>.gyro/.accel/.mag groups the hold reads"})
+    imu: str = field(default="imu", metadata={"device": "sensor", "doc": "the device whose <imu>.gyro/.accel/.mag groups the hold reads"})
     estimator: Literal["kalman", "dcm"] = "kalman"
     kalman: KalmanTuning = field(default_factory=KalmanTuning)
     dcm: DcmTuning = field(default_factory=DcmTuning)

@@ -131,12 +131,22 @@ def build_experiment(name: str, cfg: RigConfig, max_duration_s: float = DEFAULT_
 
 def channel_key(params: Any, kind: str, channel: str) -> str:
     """``.KEY`` of the parameter that names ``channel``: one marked as naming ``kind`` channels (field metadata
-    ``channel``) first, else any whose value is it, lists it or names its device (``imu`` of ``imu.gyro_x``);
-    "" when none does."""
-    kinds = {f.name: f.metadata.get("channel") for f in dataclasses.fields(params)}
-    names = [k for k, v in schema.dump(params).items()
+    ``channel``) first, then one whose value is it or lists it, then one marked as naming a device (metadata
+    ``device``) whose value is its device (``imu`` of ``imu.gyro_x``), then any other whose value is that device
+    (a literal such as ``attitude = "imu"`` may equal a device's name); "" when none does."""
+    fields = {f.name: f.metadata for f in dataclasses.fields(params)}
+    values = schema.dump(params)
+    names = [k for k, v in values.items()
              if v == channel or (isinstance(v, list) and channel in v) or (isinstance(v, str) and channel.startswith(f"{v}."))]
-    key = next((k for k in names if kinds.get(k) == kind), names[0] if names else None)
+
+    def rank(name: str) -> int:
+        if fields[name].get("channel") == kind:
+            return 0
+        if not isinstance(values[name], str) or values[name] == channel:
+            return 1
+        return 2 if fields[name].get("device") else 3
+
+    key = min(names, key=rank, default=None)
     return "" if key is None else f".{key}"
 
 

@@ -82,6 +82,14 @@ def test_a_channel_no_device_has_names_the_parameter_that_asked_for_it(tmp_path,
     assert code == 2 and err.strip().startswith(f"rig run: error: {message}") and "\n" not in err.strip(), err
 
 
+def test_a_missing_imu_channel_names_the_imu_device_key_not_a_literal_equal_to_its_name(tmp_path, capsys) -> None:
+    """An IMU in angles mode has no gyro: ``attitude = "imu"`` (a literal) and ``imu = "imu"`` (the device) both
+    read "imu", and the refusal named experiment.hold.attitude."""
+    code, _, err = run_cli(capsys, "run", "hold", "--rig", GIMBAL, "--out", tmp_path / "x.mcap",
+                           "--set", "devices.imu.output=angles", "--set", "experiment.hold.attitude=imu")
+    assert code == 2 and err.startswith("rig run: error: experiment.hold.imu: no sensor channel 'imu.gyro_x' in this rig")
+
+
 def test_the_experiments_own_table_is_set_whole_not_as_a_key_of_itself(tmp_path, capsys) -> None:
     """``experiment.hold=…`` running hold is the [experiment.hold] table (it was taken for a key experiment.hold.hold)."""
     for value, message in (("{kp=1}", "experiment.hold.kp: expected a list, got 1"), ("5", "experiment.hold: expected a table, got 5")):
