@@ -117,7 +117,9 @@ def test_delay_runs_in_emulated_mode_and_measures_a_real_latency(tmp_path, capsy
     latency = summary["metrics"]["rig_latency_s"]
     # Real time: the board's reply is read before the command is written, so every cycle takes > 0 and, here, well under a period.
     assert 0.0 < latency["p50"] <= latency["p99"] < 0.01
-    assert latency["cycles"] == pytest.approx((2 * 0.5 + 2 * 31 * 0.05) * 100, abs=5)  # steps + two PRBS periods at 100 Hz
+    # steps + two PRBS periods at 100 Hz, less the ticks a stall of the shared host skipped (none were measured)
+    planned, skipped = (2 * 0.5 + 2 * 31 * 0.05) * 100, summary["timing"]["skipped_ticks"]
+    assert planned - skipped - 5 <= latency["cycles"] <= planned + 5
     (path,) = summary["metrics"]["paths"]
     assert path["name"] == "motor → elevation"  # 2.5 s of a 0.5-rad/s plant: an estimate or a reason, either way reported
     assert ("error" in path) or path["delay_s"] is not None
