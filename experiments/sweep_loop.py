@@ -75,8 +75,10 @@ class OpenLoop(_DrivesInput):
         self.input, self.offset = input, offset
 
     def spans(self, key: str, amplitude: float) -> tuple[tuple[Span, ...], tuple[Span, ...]]:
-        """Command range ``offset ± amplitude``; no reference."""
-        return (Span(f"{key}.amplitude", self.input, self.offset - amplitude, self.offset + amplitude),), ()
+        """Command range: the ramp from 0 to ``offset`` (first, so an offset out of range is named as such), then
+        ``offset ± amplitude``; no reference."""
+        return (Span(f"{key}.offset", self.input, min(0.0, self.offset), max(0.0, self.offset)),
+                Span(f"{key}.amplitude", self.input, self.offset - amplitude, self.offset + amplitude)), ()
 
     def step(self, t_s: float, sensors: SensorView, ramp: float, e: float) -> tuple[dict[str, float], float]:
         """Commands and the reference (NaN: none)."""

@@ -34,6 +34,8 @@ def test_nyquist_limit_has_its_margin() -> None:
          "experiment.sweep.freq_hz[1]: 41 Hz is above 40 Hz (0.8 × Nyquist of the 100-Hz loop)"),
         (HELICOPTER, ["experiment.amplitude=7.0"],
          "experiment.sweep.amplitude: command range of motor [-6.8268, 7.1732] leaves its limits [-6, 6]"),
+        # the offset itself out of range: it named amplitude, whose span around the offset is checked too
+        (HELICOPTER, ["experiment.offset=100.0"], "experiment.sweep.offset: command range of motor [0, 100] leaves its limits [-6, 6]"),
         (GIMBAL_QUAD, ["limits.roll.max=0.05", "experiment.hold.reference_rad=[0.1, 0.0, 0.0]"],
          "experiment.hold.reference_rad: reference range of roll [0.1, 0.1] leaves its limits [-0.2618, 0.05]"),
         (GIMBAL_QUAD, ["limits.motor1.max=1500"],
