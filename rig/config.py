@@ -129,10 +129,17 @@ class RigConfig:
         for name, ch in self.channels.items():
             if ch.device not in self.devices:
                 raise ConfigError(f"channels.{name}.device", f"no device {ch.device!r} (devices: {', '.join(self.devices)})")
-        exported = {spec.name for spec in self.exports()}
-        for name in self.limits:
+        exported = {spec.name: spec.direction for spec in self.exports()}
+        for name, limit in self.limits.items():
             if name not in exported:
                 raise ConfigError(f"limits.{name}", f"no channel {name!r} (channels: {', '.join(sorted(exported))})")
+            # each rate bound acts on one direction only: on the other it would be accepted and do nothing
+            if limit.rate_max is not None and exported[name] == "command":
+                raise ConfigError(f"limits.{name}.rate_max", f"{name!r} is a command channel: rate_max trips on sensors; "
+                                                             "slew_max limits a command's change")
+            if limit.slew_max is not None and exported[name] == "sensor":
+                raise ConfigError(f"limits.{name}.slew_max", f"{name!r} is a sensor channel: slew_max limits commands; "
+                                                             "rate_max trips on a sensor's change")
         canload.check_buses(self, device_registry.bus_loads(self))
 
     def device_exports(self, device: str) -> list[ChannelSpec]:

@@ -53,7 +53,8 @@ class IOBoardChannel:
     safe: float | None = field(default=None, metadata={"doc": "safe command [unit]; default 0 V, pulse_min_us, 0 rad"})
 
     def validate(self) -> None:
-        """Unit matches the kind; an encoder has one slot; pulse and angle ranges are ordered; safe inside."""
+        """Unit matches the kind; an encoder has one slot; pulse and angle ranges are ordered; safe inside (and, analog,
+        on the wire's 16 bits)."""
         if self.unit and self.unit != UNITS[self.kind]:
             raise ConfigError("unit", f"a {self.kind} channel is in {UNITS[self.kind]!r}, got {self.unit!r}")
         if self.kind == "encoder" and len(self.index) != 1:
@@ -69,6 +70,10 @@ class IOBoardChannel:
             low, high = sorted((self.from_raw(self.pulse_min_us), self.from_raw(self.pulse_max_us)))
             if not low <= self.safe <= high:
                 raise ConfigError("safe", f"must lie in the output's range [{low:g}, {high:g}] {UNITS[self.kind]}")
+        if self.kind == "analog" and self.safe is not None:  # CONFIGURE_OUTPUT carries it in mV as i16 (the codec raised at open)
+            raw, (low, high) = self.to_raw(self.safe), codec.OUTPUT_VALUE_RANGE
+            if not low <= raw <= high:
+                raise ConfigError("safe", f"is {raw} mV on the wire, outside the protocol's 16-bit range [{low}, {high}] mV")
 
     @property
     def unit_name(self) -> str:

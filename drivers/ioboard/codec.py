@@ -42,6 +42,7 @@ CAP_ANALOG, CAP_PWM = 0x01, 0x02  # INFO capability bits of one output
 _OUTPUT_INFO = struct.Struct("<BhhH")  # INFO, per output: capabilities, analog_min_mv, analog_max_mv, pwm_frame_hz
 
 _LIMITS = {"u8": (0, 0xFF), "u16": (0, 0xFFFF), "u32": (0, 0xFFFFFFFF), "i16": (-0x8000, 0x7FFF), "i32": (-0x80000000, 0x7FFFFFFF)}
+OUTPUT_VALUE_RANGE = _LIMITS["i16"]  # an output's value on the wire (COMMAND values, CONFIGURE_OUTPUT limits and safe) [mV or µs]
 
 
 def crc16(data: bytes) -> int:

@@ -39,6 +39,11 @@ def test_encoder_calibration_and_sign() -> None:
         ("channels.elevation.colour=1", "channels.elevation.colour", "unknown key"),
         ("channels.elevation.device=nope", "channels.elevation.device", "no device 'nope'"),
         ("limits.motor.max=-7", "limits.motor.max", "must exceed min"),
+        # accepted and doing nothing, each: a rate bound on a command, a slew bound on a sensor
+        ("limits.motor.rate_max=1.0", "limits.motor.rate_max", "'motor' is a command channel: rate_max trips on sensors"),
+        ("limits.elevation.slew_max=1.0", "limits.elevation.slew_max", "'elevation' is a sensor channel: slew_max limits commands"),
+        # 100 V is 100 000 mV, more than CONFIGURE_OUTPUT's i16 carries: the codec raised a traceback at open
+        ("channels.motor.safe=100.0", "channels.motor.safe", "is 100000 mV on the wire, outside the protocol's 16-bit range [-32768, 32767] mV"),
         ("plant.model=warp", "plant.model", "expected one of"),
         ("plant.bogus=1", "plant.bogus", "unknown key for any plant model"),
         ("plant.ranges[0]=1", "plant.ranges[0]", "unknown key"),
