@@ -606,6 +606,10 @@ def run(
         run_loop(backend.clock, period_ns, cycle, on_timing=on_timing, recorder=recorder, on_start=start,
                  end_ns=(n_cycles - 1) * period_ns, prepare=cycle.prepare, lead_ns=round(cfg.request_lead_us * 1e3))
         stop, stop_detail = cycle.stop, cycle.stop_detail
+        unarmed = cycle.supervisor.unarmed_end(backend.clock.now_ns() * 1e-9) if stop == "completed" else None
+        if unarmed is not None:  # shorter than the pre-arm timeout and never armed: the experiment never ran
+            stop, stop_detail = unarmed.reason, unarmed.detail
+            cycle.event("error", unarmed.reason, unarmed.detail)
         if cycle.emulator_exit is None:
             cycle.check_emulator()  # a link that is not reopened (UDP, CAN) says nothing of its loss
         if cycle.emulator_exit is not None:

@@ -1,4 +1,5 @@
-"""The run's safety supervisor: DISARMED → ARMED → TRIPPED (latched) or DONE, one decision per cycle.
+"""The run's safety supervisor: DISARMED → ARMED → TRIPPED (latched), one decision per cycle; a plan that ends before
+it ever armed is a ``prearm_failed`` run too (``unarmed_end``).
 
 Pure logic: time comes in as a parameter, so every rule is unit-tested with
 injected time. Each cycle the session hands it the time, every device's sample
@@ -41,7 +42,6 @@ class State(Enum):
     DISARMED = "disarmed"
     ARMED = "armed"
     TRIPPED = "tripped"
-    DONE = "done"
 
 
 @dataclass(frozen=True)
@@ -92,6 +92,8 @@ class Supervisor:
         self.trip: Trip | None = None
         self._late: set[str] = set()  # devices past their warning age (one event per episode)
         self._t_disarmed = 0.0
+        self.ever_armed = False
+        self.pending: list[str] = ["no cycle ran"]  # the pre-arm checks that failed on the latest disarmed cycle
 
     def prearm_failures(self, ages: Mapping[str, float | None], alarms: Mapping[str, list[Alarm]],
                         sensors: Iterable[tuple[str, float]]) -> list[str]:
@@ -111,13 +113,14 @@ class Supervisor:
         """The decision for the cycle at ``t_s`` [s] (see module docstring); ``measured_at(channel)`` [s], when
         given, times each value for the rate checks (``Envelope.observe``)."""
         sensors = list(sensors)
-        if self.state in (State.TRIPPED, State.DONE):
+        if self.state is State.TRIPPED:
             return Decision("safe")
         if self.state is State.DISARMED:
             failed = self.prearm_failures(ages, alarms, sensors)
             self.envelope.observe(t_s, sensors, measured_at)
+            self.pending = failed
             if not failed:
-                self.state = State.ARMED
+                self.state, self.ever_armed = State.ARMED, True
                 return Decision("run", (("info", "armed", f"armed at {t_s:.3f} s: every pre-arm check passed"),))
             if t_s - self._t_disarmed >= self.prearm_timeout_s:
                 return self._trip("prearm_failed", f"not armed within {self.prearm_timeout_s:g} s: " + "; ".join(failed))
@@ -167,7 +170,9 @@ class Supervisor:
             self.envelope.reset()
             self._t_disarmed = t_s
 
-    def finish(self) -> None:
-        """The run ended normally."""
-        if self.state is not State.TRIPPED:
-            self.state = State.DONE
+    def unarmed_end(self, t_s: float) -> Trip | None:
+        """A ``prearm_failed`` trip for a plan that ended at ``t_s`` [s], before ``prearm_timeout_s``, without the
+        run ever arming (its experiment never ran: not a completed run); None once it has armed."""
+        if self.ever_armed:
+            return None
+        return Trip("prearm_failed", f"the plan ended at {t_s:.3f} s before the run armed: " + "; ".join(self.pending))

@@ -69,6 +69,21 @@ def test_each_prearm_check_keeps_it_disarmed_and_names_itself_at_the_timeout(age
     assert decision.trip.reason == "prearm_failed" and decision.trip.detail == f"not armed within 0.5 s: {failure}"
 
 
+def test_a_plan_that_ends_before_the_run_armed_is_a_prearm_failure_not_a_completed_run(tmp_path, capsys) -> None:
+    """Shorter than the 1-s pre-arm timeout, a run whose checks never passed ended ``completed``, exit 0, metrics
+    null: its experiment never ran. Now ``prearm_failed`` names the checks that were failing when the plan ended."""
+    sup = supervisor(timeout_s=1.0)
+    assert sup.step(0.0, FRESH, QUIET, [("roll", 0.3)]).action == "safe"
+    trip = sup.unarmed_end(0.5)
+    assert (trip.reason, trip.detail) == ("prearm_failed", "the plan ended at 0.500 s before the run armed: roll = 0.3 outside [-0.26, 0.26]")
+    assert armed().unarmed_end(0.5) is None
+    summary = json.loads(run_cli(capsys, "run", "hold", "--rig", ROOT_GIMBAL, "--out", tmp_path / "x.mcap", "--json",
+                                 "--set", "experiment.duration_s=0.5", "--set", "plant.noise_std=5.0")[1])  # encoders read far out
+    assert summary["stop_reason"] == "prearm_failed" and summary["stop_detail"].startswith("the plan ended at 0.500 s before the run armed: roll = ")
+    events = [r for _, r in logread.read(tmp_path / "x.mcap").channel("/events").messages]
+    assert not any(e["kind"] == "armed" for e in events) and any(e["kind"] == "prearm_failed" for e in events)
+
+
 def test_a_late_stream_arms_once_it_arrives() -> None:
     sup = supervisor()
     assert sup.step(0.0, {"board": 0.001, "imu": None}, QUIET, []).action == "safe"
