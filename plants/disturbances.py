@@ -51,7 +51,7 @@ class Gust:
     std_nm: tuple[float, float, float] = (0.0, 0.0, 0.0)
     bandwidth_hz: float = field(default=1.0, metadata={"gt": 0.0})
     components: int = field(default=16, metadata={"min": 1})
-    seed: int = 0
+    seed: int = field(default=0, metadata={"min": 0, "doc": "seed of the gust generator"})
 
 
 @dataclass(frozen=True)

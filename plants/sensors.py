@@ -63,7 +63,7 @@ class ImuParams:
     vibration_accel: float = field(default=2.0, metadata={"min": 0.0, "doc": "m/s² at the reference speed"})
     vibration_ref_speed_rad_s: float = field(default=500.0, metadata={"gt": 0.0})
     gravity_m_s2: float = 9.81
-    seed: int = 0
+    seed: int = field(default=0, metadata={"min": 0, "doc": "seed of the noise generator"})
 
 
 @dataclass(frozen=True)

@@ -62,7 +62,10 @@ class Result:
 
 def load(path: Path) -> tuple[Path, list[Expectation]]:
     """The log and the expectations of ``path`` (``ConfigError`` naming the key on a bad file)."""
-    doc = tomllib.loads(path.read_text(encoding="utf-8"))
+    try:
+        doc = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:  # a hand-edited expectations file: one line, as a rig file's syntax error
+        raise ConfigError("(syntax)", str(exc), str(path)) from None
     if "log" not in doc or not isinstance(doc.get("replay"), list):
         raise ConfigError("log", "an expectations file needs log = \"NAME.mcap\" and [[replay]] tables", str(path))
     return path.parent / doc["log"], [schema.load(Expectation, table, f"replay[{i}]", str(path)) for i, table in enumerate(doc["replay"])]

@@ -51,6 +51,9 @@ def test_encoder_calibration_and_sign() -> None:
         ("devices.ioboard.watchdog_ms=5", "devices.ioboard.watchdog_ms", "must be >= 10"),
         ("devices.ioboard.transport=carrier-pigeon", "devices.ioboard.transport", "expected one of"),
         ("rate_hz=-1", "rate_hz", "must be >= 0.001"),
+        # each raised from deep inside a run as a traceback (NumPy's generator, the session's timeout in ns)
+        ("plant.seed=-1", "plant.seed", "must be >= 0, got -1"),
+        ("devices.ioboard.timeout_ms=1e308", "devices.ioboard.timeout_ms", "must be <= 60000.0"),
     ],
 )
 def test_bad_values_fail_with_one_line_naming_the_key(assignment: str, key: str, fragment: str) -> None:

@@ -56,3 +56,11 @@ set = ["plant.bogus=1"]
     assert gone["failures"] == [f"error: {tmp_path / 'no-such.mcap'}: no such log file"]
     assert good["failures"] == [] and good["speed_x"] > 1
     assert len(refused["failures"]) == 1 and "plant.bogus" in refused["failures"][0] and refused["failures"][0].startswith("error: ")
+
+
+def test_an_expectations_file_that_is_not_toml_is_one_line_naming_it(capsys, tmp_path):
+    """A hand-edited ``*.expect.toml`` with a syntax error raised tomllib's TOMLDecodeError as a traceback."""
+    broken = tmp_path / "broken.expect.toml"
+    broken.write_text("x = = 1\n")
+    code, out, err = run_cli(capsys, "replay-ci", "--logs", tmp_path)
+    assert code == 2 and not out and err.startswith(f"rig replay-ci: error: {broken}: (syntax): ") and err.count("\n") == 1
