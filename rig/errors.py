@@ -32,6 +32,11 @@ class NoReplyError(DeviceError):
     the bench's error line then says whether any bytes arrived meanwhile, ``rig.ports.opening_error``)."""
 
 
+class SimulationError(RigError):
+    """The simulated plant behind the emulators left floating point (its outputs are not finite): the rig file's
+    or ``--set``'s plant parameters, or the commands, drive it past what a float holds."""
+
+
 class LogError(RigError):
     """A log file is missing, not an MCAP file, or lacks what a command needs."""
 
