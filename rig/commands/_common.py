@@ -139,6 +139,12 @@ def load_rig(args: argparse.Namespace, experiment: str | None = None) -> tuple[c
         return config.load(args.rig, assignments)
     document = config.read_document(args.rig)
     document["plant"] = plant_table(plant_path)
+    try:  # the file's own [plant] first, so what is wrong in it is named in it (not in the rig file)
+        config.from_document(document, args.rig)
+    except ConfigError as exc:
+        if exc.key == "plant" or exc.key.startswith(("plant.", "plant[")):
+            raise ConfigError(exc.key, exc.message, plant_path) from None
+        # anything else is the rig file's, and the --set below may mend it: judged with them
     document = overrides.apply(document, assignments)
     return config.from_document(document, args.rig), document
 

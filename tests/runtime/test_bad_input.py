@@ -104,3 +104,13 @@ def test_a_plant_its_parameters_drive_past_floating_point_stops_in_one_line(tmp_
                              "--set", "plant.outer.viscous_nms=1e6", "--set", "experiment.hold.duration_s=0.5")
     assert code == 2 and err.count("\n") == 1
     assert err.startswith("rig run: error: the simulated gimbal plant diverged by t = ") and "its outputs are not finite" in err
+
+
+def test_what_is_wrong_in_a_plant_file_is_named_in_that_file_not_in_the_rig_file(tmp_path, capsys) -> None:
+    """``--plant FILE`` with a bad [plant]: the line blamed the rig file (``rigs/helicopter.toml: plant.num[0]: …``)."""
+    plant = tmp_path / "nan.toml"
+    plant.write_text('[plant]\nmodel = "linear"\nnum = [nan]\nden = [1.0, 1.0]\ninput = "motor"\noutput = "elevation"\n')
+    code, _, err = run_cli(capsys, "run", "sweep", "--rig", HELICOPTER, "--out", tmp_path / "x.mcap", "--plant", plant)
+    assert code == 2 and err == f"rig run: error: {plant}: plant.num[0]: must be a finite number, got nan\n"
+    code, _, err = run_cli(capsys, "run", "sweep", "--rig", HELICOPTER, "--out", tmp_path / "x.mcap", "--set", "plant.noise_std=nan")
+    assert code == 2 and err.startswith(f"rig run: error: {HELICOPTER}: plant.noise_std")  # a --set on the rig: the rig's
