@@ -13,14 +13,13 @@ bad value stops with one line naming the option.
 from __future__ import annotations
 
 import argparse
-import json
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from rig import outputs
 from rig.commands import SUMMARIES
-from rig.commands._common import add_overwrite_argument, check_steps, load_options
+from rig.commands._common import add_overwrite_argument, check_steps, load_options, print_json
 from rig.errors import ConfigError, RigError
 
 
@@ -102,7 +101,7 @@ def _right_inverse(args: argparse.Namespace) -> int:
         if args.plot:
             _write_plot(args, lambda p: landing_plot(run, p))
     if args.json:
-        print(json.dumps(out))
+        print_json(out, one_line=True)
     else:
         print(f"controllability indices: {out['indices']}")
         print(f"F_B = {np.array2string(plant.form.F_B, precision=4)}")
@@ -143,7 +142,7 @@ def _sigma(args: argparse.Namespace) -> int:
     if args.plot:
         _write_plot(args, lambda p: sigma_plot(design, p))
     if args.json:
-        print(json.dumps(out))
+        print_json(out, one_line=True)
     else:
         print(f"sigma_max = {design.sigma_max:.6g} 1/s at kp = {g.kp:.6g}, kd = {g.kd:.6g} "
               f"(rightmost root {g.rightmost_root:.6g})")
@@ -167,6 +166,9 @@ def _regulator(args: argparse.Namespace) -> int:
     quad, reg, sc = seed["quadrotor"], seed["regulator"], seed["scenario"]
     model = AttitudeModel(quad["mass_kg"], quad["arm_m"], tuple(quad["inertia_kg_m2"]), quad["g"])
     w0 = opts.omega0 if opts.omega0 is not None else reg["omega0"]
+    if opts.omega0 is None and not w0 < np.pi / opts.dt:  # the default too (an explicit --omega0 is checked at load)
+        raise ConfigError("--dt", f"the default --omega0 {w0:.4g} rad/s must be below π/dt = {np.pi / opts.dt:.4g} rad/s "
+                                f"(the Nyquist rate of --dt), got --dt {opts.dt:g}")
     freqs = (w0, w0, w0) if args.internal_model == "disturbance" else (w0, w0, 2 * w0)
     if opts.reference_omega is not None and args.case != "tracking":
         raise RigError("--reference-omega needs --case tracking")
@@ -180,6 +182,9 @@ def _regulator(args: argparse.Namespace) -> int:
     run = simulate_regulator(model, OutputRegulator(model, gains), q0=np.array(sc["q0"]), z0=sc["z0_m"],
                              z_ref=sc["z_ref_m"], disturbance=dist, t_end=opts.t_end, dt=opts.dt, reference=reference)
     err = run.attitude_error()
+    if not (np.isfinite(err).all() and np.isfinite(run.z).all()):  # it was printed as a result (final z = nan m)
+        raise RigError(f"--dt {opts.dt:g}: the simulation diverged (final z = {run.z[-1]:g} m): the regulator's poles are "
+                       "too fast for this step; give a smaller --dt")
     tail = run.t >= 0.75 * opts.t_end
     out = {"case": args.case, "K": gains.K.tolist(), "G1": gains.G1.tolist(), "G2": gains.G2.tolist(),
            "internal_model_rad_s": list(freqs),
@@ -189,7 +194,7 @@ def _regulator(args: argparse.Namespace) -> int:
     if args.plot:
         _write_plot(args, lambda p: regulator_plot(run, p))
     if args.json:
-        print(json.dumps(out))
+        print_json(out, one_line=True)
     else:
         print("K =\n" + np.array2string(gains.K, precision=4))
         print(f"case {args.case}; internal model ω = {np.round(freqs, 4)} rad/s"

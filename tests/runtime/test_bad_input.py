@@ -33,6 +33,12 @@ REG = ["design", "regulator", "--t-end", "1"]
         (["design", "regulator", "--t-end", "-1"], "rig design regulator: error: --t-end: must be > 0.0, got -1.0"),
         ([*REG, "--dt", "0"], "rig design regulator: error: --dt: must be > 0.0, got 0.0"),
         ([*REG, "--dt", "2"], "rig design regulator: error: --dt: must not exceed --t-end (1 s), got 2"),
+        # the default ω0 (π/5) was not held to the Nyquist rate of --dt: the run diverged to z = 2.5e46 m, exit 0
+        (["design", "regulator", "--dt", "10"],
+         "rig design regulator: error: --dt: the default --omega0 0.6283 rad/s must be below π/dt = 0.3142 rad/s (the Nyquist rate of --dt), got --dt 10"),
+        # within Nyquist but too coarse for the regulator's poles: "final z = nan m" was printed as a result
+        (["design", "regulator", "--dt", "0.1"],
+         "rig design regulator: error: --dt 0.1: the simulation diverged (final z = nan m): the regulator's poles are too fast for this step; give a smaller --dt"),
         (["design", "regulator", "--t-end", "1e9"], "rig design regulator: error: --t-end: 1e+09 s in steps of 0.01 s is 1e+11 steps; at most 1000000"),
         (["estimators", "--rig", GIMBAL, "--seconds", "nan"], "rig estimators: error: --seconds: must be a finite number > 0, got nan"),
         (["estimators", "--rig", GIMBAL, "--seconds", "-1"], "rig estimators: error: --seconds: must be a finite number > 0, got -1.0"),
