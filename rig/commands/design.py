@@ -179,8 +179,9 @@ def _regulator(args: argparse.Namespace) -> int:
     dist = Disturbance(tuple(sc["disturbance_amplitude"]), tuple(sc["disturbance_phase"]), sc["disturbance_omega"])
     ref_omega = opts.reference_omega if opts.reference_omega is not None else reg["omega0"]
     reference = ConingReference(sc["coning_phi_r"], ref_omega) if args.case == "tracking" else None
-    run = simulate_regulator(model, OutputRegulator(model, gains), q0=np.array(sc["q0"]), z0=sc["z0_m"],
-                             z_ref=sc["z_ref_m"], disturbance=dist, t_end=opts.t_end, dt=opts.dt, reference=reference)
+    with np.errstate(over="ignore", invalid="ignore"):  # a diverging run is refused below in one line, not warned about
+        run = simulate_regulator(model, OutputRegulator(model, gains), q0=np.array(sc["q0"]), z0=sc["z0_m"],
+                                 z_ref=sc["z_ref_m"], disturbance=dist, t_end=opts.t_end, dt=opts.dt, reference=reference)
     err = run.attitude_error()
     if not (np.isfinite(err).all() and np.isfinite(run.z).all()):  # it was printed as a result (final z = nan m)
         raise RigError(f"--dt {opts.dt:g}: the simulation diverged (final z = {run.z[-1]:g} m): the regulator's poles are "
