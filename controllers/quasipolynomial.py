@@ -19,6 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+MAX_LINE_POINTS = 2e6  # frequency points of one root count along a vertical line (32 MB of complex values)
+
 
 @dataclass(frozen=True)
 class QuasiPolynomial:
@@ -154,7 +156,11 @@ def count_roots_right_of(qp: QuasiPolynomial, c: float) -> int:
     m = max(1, np.count_nonzero(lower))
     radius = (2.0 * m * lower / abs(p[0])) ** (1.0 / (n - powers))
     w_max = 2.0 * max(1.0, abs(c), float(radius.max()))
-    omega = np.linspace(0.0, w_max, int(max(2000, 20 * w_max * qp.tau)))
+    points = max(2000.0, 20.0 * w_max * qp.tau)  # the delay's phase turns once per 2π/τ rad/s: 20 points a turn
+    if not points <= MAX_LINE_POINTS:  # (a 1e9-s delay asked for 298 GiB)
+        raise ValueError(f"the root count along Re s = {c:g} needs {points:.3g} points (|s| up to {w_max:.3g} rad/s with a "
+                         f"{qp.tau:g}-s delay); at most {MAX_LINE_POINTS:.0e}")
+    omega = np.linspace(0.0, w_max, int(points))
     values = qp(c + 1j * omega)
     for _ in range(60):  # refine until consecutive phase steps are small
         with np.errstate(divide="ignore", invalid="ignore"):  # a value of 0 is a root on the line: refused below

@@ -137,8 +137,11 @@ def _sigma(args: argparse.Namespace) -> int:
     }
     if opts.check:
         pairs = np.asarray(opts.check, dtype=float).reshape(-1, 2)
-        out["checks"] = [{"kp": c.kp, "kd": c.kd, "rightmost_root": _cplx(c.rightmost_root)}
-                         for c in (check_gains(plant, *k) for k in pairs)]
+        try:
+            out["checks"] = [{"kp": c.kp, "kd": c.kd, "rightmost_root": _cplx(c.rightmost_root)}
+                             for c in (check_gains(plant, *k) for k in pairs)]
+        except ValueError as exc:  # gains so large the root search cannot be run (controllers.quasipolynomial)
+            raise ConfigError("--check", str(exc)) from None
     if args.plot:
         _write_plot(args, lambda p: sigma_plot(design, p))
     if args.json:

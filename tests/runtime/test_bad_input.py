@@ -27,6 +27,10 @@ REG = ["design", "regulator", "--t-end", "1"]
          "rig design sigma: error: --check: expected KP KD pairs (an even count of numbers), got 1"),
         (["design", "sigma", "--num", "1", "--den", "1", "--delay", "nan"], "rig design sigma: error: --delay: must be a finite number, got nan"),
         (["design", "sigma", "--num", "1", "--den", "1", "--delay", "-0.1"], "rig design sigma: error: --delay: must be > 0.0, got -0.1"),
+        # gains whose root search would need 7e154 frequency points: numpy's "Maximum allowed size exceeded", a traceback
+        (["design", "sigma", "--num", "1", "--den", "1", "--delay", "0.03", "--check", "1e308", "1e308"],
+         "rig design sigma: error: --check: the root count along Re s = 5.77928e+154 needs 6.94e+154 points (|s| up to "
+         "1.16e+155 rad/s with a 0.03-s delay); at most 2e+06"),
         ([*REG, "--omega0", "-5"], "rig design regulator: error: --omega0: must be > 0.0, got -5.0"),
         ([*REG, "--omega0", "nan"], "rig design regulator: error: --omega0: must be a finite number, got nan"),
         ([*REG, "--omega0", "1e300"], "rig design regulator: error: --omega0: must be below π/dt = 314.2 rad/s (the Nyquist rate of --dt), got 1e+300"),
