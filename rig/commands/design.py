@@ -138,8 +138,9 @@ def _sigma(args: argparse.Namespace) -> int:
     if opts.check:
         pairs = np.asarray(opts.check, dtype=float).reshape(-1, 2)
         try:
-            out["checks"] = [{"kp": c.kp, "kd": c.kd, "rightmost_root": _cplx(c.rightmost_root)}
-                             for c in (check_gains(plant, *k) for k in pairs)]
+            with np.errstate(all="ignore"):  # gains out of float's reach are refused in one line below, not warned about
+                out["checks"] = [{"kp": c.kp, "kd": c.kd, "rightmost_root": _cplx(c.rightmost_root)}
+                                 for c in (check_gains(plant, *k) for k in pairs)]
         except ValueError as exc:  # gains so large the root search cannot be run (controllers.quasipolynomial)
             raise ConfigError("--check", str(exc)) from None
     if args.plot:

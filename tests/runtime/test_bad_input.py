@@ -53,6 +53,7 @@ REG = ["design", "regulator", "--t-end", "1"]
         (["identify", REFERENCE, "--min-coherence", "nan"], "rig identify: error: --min-coherence: must be in [0, 1], got nan"),
     ],
 )
+@pytest.mark.filterwarnings("error::RuntimeWarning")  # a NumPy warning would be a second line on stderr
 def test_bad_option_values_are_one_line(capsys, argv, message: str) -> None:
     code, out, err = run_cli(capsys, *argv)
     assert code == 2 and err.strip() == message and "\n" not in err.strip(), err
