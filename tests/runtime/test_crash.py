@@ -112,7 +112,9 @@ def test_a_log_writer_killed_mid_run_stops_the_run_with_outputs_safe_and_its_log
     safe), and the log holds the cycles before the kill, less at most ``MAX_LOSS_S`` (the writer lands a chunk at
     the latest ``CHUNK_MAX_AGE_S`` after its first message), with no gap."""
     closed = kill_the_writer_at(monkeypatch, 1.5)
-    cfg, doc = config.load(ROOT / "rigs" / "gimbal-quad.toml", ["experiment.hold.duration_s=2.5"])
+    rig = ROOT / "rigs" / "gimbal-quad.toml"
+    # stall-tolerant, as the --json twin below: a run a loaded host stalled stopped before 1.5 s, and nothing was killed
+    cfg, doc = config.load(rig, ["experiment.hold.duration_s=2.5", *stall_tolerant(rig)[1::2]])
     out = tmp_path / "killed-writer.mcap"
     with pytest.raises(LogError) as caught:
         session.run(cfg, doc, build_experiment("hold", cfg), "emulated", str(out))
