@@ -292,9 +292,8 @@ def report(figures: dict[str, Any]) -> list[str]:
         values[f"{rig}_baseline"] = "pure-Python plants" if figures.get(f"lockstep.{rig}_plant_compiled", True) else SAME_PATH
     if "loop.p99_us" in figures:
         values["pct_overrun"] = 100 * figures["loop.overrun_fraction"]
-        ours = max(figures["loop.p99_us"], 1e-3)
-        values["ratio_sleep"] = figures["baseline_sleep.p99_us"] / ours
-        values["ratio_deadline"] = figures["baseline_deadline.p99_us"] / ours
+        values["ratio_sleep"] = targets.below_baseline(figures, "baseline_sleep")
+        values["ratio_deadline"] = targets.below_baseline(figures, "baseline_deadline")
     lines: list[str] = []
     header = None  # a row without figures heads the rows under it: printed before the first of them that is
     for label, text in ROWS:

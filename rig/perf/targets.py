@@ -35,15 +35,16 @@ class Target:
         return f"{self.what} {self.relation} {self.bound:,g}{' ' if self.unit not in ('', '×', '%') else ''}{self.unit}"
 
 
-def _get(*keys: str) -> Callable[[Mapping[str, Any]], float | None]:
-    """The figure ``keys[0]`` (None unless every one of ``keys`` was measured)."""
-    return lambda f: float(f[keys[0]]) if all(k in f for k in keys) else None
+def _get(key: str, scale: float = 1.0) -> Callable[[Mapping[str, Any]], float | None]:
+    """The figure ``key`` times ``scale`` (None when it was not measured)."""
+    return lambda f: scale * float(f[key]) if key in f else None
 
 
-def _below_sleep(f: Mapping[str, Any]) -> float | None:
-    if "loop.p99_us" not in f or "baseline_sleep.p99_us" not in f:
+def below_baseline(f: Mapping[str, Any], baseline: str) -> float | None:
+    """How many times lower the loop's p99 is than ``baseline``'s (``baseline_sleep``, ``baseline_deadline``), or None."""
+    if "loop.p99_us" not in f or f"{baseline}.p99_us" not in f:
         return None
-    return float(f["baseline_sleep.p99_us"]) / max(float(f["loop.p99_us"]), 1e-3)
+    return float(f[f"{baseline}.p99_us"]) / max(float(f["loop.p99_us"]), 1e-3)
 
 
 def _identify(f: Mapping[str, Any]) -> float | None:
@@ -53,9 +54,9 @@ def _identify(f: Mapping[str, Any]) -> float | None:
 TARGETS = (
     Target("loop_p99", "1 kHz loop period error p99", _get("loop.p99_us"), "≤", 50.0, "µs"),
     Target("loop_p999", "1 kHz loop period error p99.9", _get("loop.p999_us"), "≤", 1000.0, "µs"),
-    Target("loop_overruns", "1 kHz loop overruns", lambda f: None if "loop.overrun_fraction" not in f
-           else 100.0 * float(f["loop.overrun_fraction"]), "≤", 0.1, "%"),
-    Target("loop_below_sleep", "1 kHz loop p99 below the plain sleep loop's by", _below_sleep, "≥", 20.0, "×"),
+    Target("loop_overruns", "1 kHz loop overruns", _get("loop.overrun_fraction", 100.0), "≤", 0.1, "%"),
+    Target("loop_below_sleep", "1 kHz loop p99 below the plain sleep loop's by", lambda f: below_baseline(f, "baseline_sleep"),
+           "≥", 20.0, "×"),
     Target("latency_p99", "latency sensor in → command out p99", _get("latency.p99_us"), "≤", 200.0, "µs"),
     Target("logger_rate", "logger throughput", _get("logger.msgs_per_s"), "≥", 100_000.0, "msg/s"),
     Target("logger_drops", "logger drops at 20 k msg/s", _get("logger.dropped_at_20k"), "≤", 0.0, ""),
