@@ -88,7 +88,9 @@ def test_the_command_bytes_an_unplugged_board_lost_are_in_the_summary_the_log_ri
     gone, back = (next(e["t_ns"] for e in events if e["kind"] == kind) for kind in ("link_lost", "link_back"))
     cycle_t = np.asarray(log.channel("/loop/timing").column("t_ns"))
     n = int(((cycle_t >= gone) & (cycle_t <= back)).sum())
-    assert n >= 10 and (n - 1) * per_cycle <= lost <= (n + 1) * per_cycle, (lost, n)
+    # one cycle more at the start on a loaded host, which notices the hang-up a cycle late: the cycle before the one
+    # that logged link_lost had its frames dropped already (3 796 bytes for 144 cycles, once in `make test`)
+    assert n >= 10 and (n - 1) * per_cycle <= lost <= (n + 2) * per_cycle, (lost, n)
     assert board["dropped_write_datagrams"] == 0 and imu["dropped_write_bytes"] == imu["dropped_write_datagrams"] == 0
     assert log.meta("summary")["device_stats"]["ioboard"]["dropped_write_bytes"] == lost
     info = run_cli_json(capsys, "info", log.path)
