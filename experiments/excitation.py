@@ -265,7 +265,7 @@ class MultisineParams:
     f_max_hz: float | None = field(default=None, metadata={"gt": 0.0, "doc": "highest line of the band [Hz]"})
     freq_hz: list[float] = field(default_factory=list, metadata={"each": True, "gt": 0.0, "doc": "explicit lines instead of a band [Hz]"})
     periods: int = field(default=4, metadata={"min": 2, "doc": "recorded whole periods (≥ 2: coherence from their spread)"})
-    settle_periods: int | None = field(default=None, metadata={"min": 1, "doc": "periods before recording; None = ⌈settle time/period⌉ (≥ 1)"})
+    settle_periods: int | None = field(default=None, metadata={"min": 1, "doc": "periods of settling after the one-period ramp-in, before recording; None = ⌈settle time/period⌉ (≥ 1)"})
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -279,7 +279,7 @@ class MultisineDescription(MultisineParams):
     type: Literal["multisine"]
     amplitude: float = field(metadata={"gt": 0.0, "doc": "peak [injection unit]"})
     periods: int = field(metadata={"min": 2, "doc": "recorded whole periods, the ones demodulated (no default here)"})
-    settle_periods: int = field(metadata={"min": 1, "doc": "periods before recording"})
+    settle_periods: int = field(metadata={"min": 1, "doc": "periods of settling after the one-period ramp-in, before recording"})
     harmonics: tuple[int, ...] = field(metadata={"nonempty": True, "each": True, "min": 1, "increasing": True})
     lines_hz: tuple[float, ...] = field(metadata={"nonempty": True, "each": True, "gt": 0.0, "increasing": True, "doc": "[Hz]"})
     phases_rad: tuple[float, ...] = field(metadata={"doc": "Schroeder phases [rad]"})
@@ -360,8 +360,8 @@ class Multisine:
 
     @property
     def t_record(self) -> float:
-        """Start of the recorded periods [s]."""
-        return self.t0 + self.settle_periods * self.params.period_s
+        """Start of the recorded periods [s]: after the one-period ramp-in and the settling periods."""
+        return self.t0 + (1 + self.settle_periods) * self.params.period_s
 
     @property
     def t_start(self) -> float:

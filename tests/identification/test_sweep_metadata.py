@@ -95,7 +95,7 @@ CASES = [  # (excitation, key edited, new value, the key named, the message)
     ("multisine", "excitation.periods", 2.5, "excitation.periods", "expected an integer, got 2.5"),
     ("multisine", "excitation.periods", 1, "excitation.periods", "must be >= 2, got 1"),
     ("multisine", "excitation.window_s", [4.2, 12.2], "excitation.window_s",
-     "[4.2, 12.2] s is not [t_record_s, t_record_s + periods × period_s] = [4.2, 16.2] s (one of them edited?)"),
+     "[4.2, 12.2] s is not [t_record_s, t_record_s + periods × period_s] = [8.2, 20.2] s (one of them edited?)"),
     ("stepped", "segments", [], "segments", "must not be empty"),
     ("stepped", "segments", "x", "segments", "expected a list, got 'x'"),
     ("stepped", "segments[1].freq_hz", 2.5, "segments", "differs from excitation.segments (both are the stepped plan: edit both or neither)"),

@@ -52,7 +52,10 @@ def test_multisine_has_schroeder_phases_equal_lines_and_its_peak_at_the_amplitud
     assert schroeder_phases(4) == pytest.approx([0.0, -math.pi / 2, -3 * math.pi / 2, -3 * math.pi])
     m = Multisine.build(MultisineParams(period_s=4.0, f_min_hz=0.5, f_max_hz=3.0, periods=2), 0.2, 1.0, 9.0, KEY)
     assert m.harmonics == tuple(range(2, 13)) and m.settle_periods == 3  # ⌈9 s / 4 s⌉
-    t = 1.0 + 4 * 4.0 + np.arange(4000) * 1e-3  # one recorded period, 1-ms samples
+    # the settling follows the one-period ramp-in: at least settle_s = 9 s at full amplitude before recording
+    # (the ramp was counted as a settling period: 8 s, recording from t = 13 s)
+    assert m.t_record == 1.0 + 4.0 + 3 * 4.0 and m.t_record - (1.0 + 4.0) >= 9.0
+    t = 1.0 + 5 * 4.0 + np.arange(4000) * 1e-3  # one recorded period, 1-ms samples
     x = np.array([m.value(v)[0] for v in t])
     spectrum = np.fft.rfft(x) / len(x) * 2
     lines = np.abs(spectrum[list(m.harmonics)])
@@ -61,7 +64,8 @@ def test_multisine_has_schroeder_phases_equal_lines_and_its_peak_at_the_amplitud
     assert np.abs(x).max() == pytest.approx(0.2, rel=1e-3)
     # Schroeder's phases give a crest factor well below zero phases' √(2N) = 4.69
     assert m.crest_factor < 0.5 * math.sqrt(2 * 11)
-    assert m.value(1.0 + 2.0)[1] == "ramp" and m.value(1.0 + 5.0)[1] == "settle" and m.value(1.0 + 12.0 + 5.0)[1:3] == ("record", 1)
+    assert m.value(1.0 + 2.0)[1] == "ramp" and m.value(1.0 + 5.0)[1] == "settle" and m.value(16.5)[1] == "settle"
+    assert m.value(1.0 + 16.0 + 5.0)[1:3] == ("record", 1) and m.describe()["t_record_s"] == 17.0
 
 
 @pytest.mark.parametrize(
