@@ -19,7 +19,7 @@ from typing import NoReturn
 
 import rig
 import rig.commands
-from rig import outputs
+from rig import interrupts, outputs
 from rig.errors import RigError
 
 
@@ -109,7 +109,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     outputs.reading(inputs_of(args))
     try:
-        return _dispatch(args)
+        with interrupts.watched():  # a Ctrl-C swallowed on its way still stops a command that writes files
+            return _dispatch(args)
     finally:
         outputs.reading({})  # this command's inputs guard nothing after it (a caller in the same process)
 

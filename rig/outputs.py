@@ -14,7 +14,7 @@ never an output, ``--overwrite`` or not.
 A command that writes several files (``rig report``: a page and its figures;
 ``rig demo``: a log, a plot and the points) writes them as one ``Batch``: every
 file into its temporary first, all published together at the end, so a failed
-or interrupted command leaves none of them.
+or interrupted command leaves none of them (a Ctrl-C that a library swallowed included: ``rig.interrupts``).
 A command's output folder (``folder``) is created for it if missing and removed
 again if the command leaves it empty.
 
@@ -32,6 +32,7 @@ from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from types import TracebackType
 
+from rig import interrupts
 from rig.errors import OutputError
 from rig.processes import terminating_signals_held
 
@@ -197,12 +198,14 @@ class Batch:
         return target
 
     def __exit__(self, kind: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
-        """Publish every file, or remove them all; a Ctrl-C or SIGTERM meanwhile waits until that is done."""
+        """Publish every file, or remove them all; a Ctrl-C or SIGTERM meanwhile waits until that is done. A Ctrl-C
+        that a library swallowed on its way (``rig.interrupts``) removes them all too, and is raised again."""
         published: list[Path] = []
         complete = False
+        interrupted = kind is None and interrupts.requested()
         with terminating_signals_held():
             try:
-                if kind is None:
+                if kind is None and not interrupted:
                     for temp, target in self._staged:
                         try:
                             publish(temp, target, self.option, self.overwrite)
@@ -213,6 +216,8 @@ class Batch:
             finally:
                 for path in [temp for temp, _ in self._staged] + ([] if complete else published):
                     path.unlink(missing_ok=True)
+        if interrupted:
+            raise KeyboardInterrupt
 
 
 @contextlib.contextmanager

@@ -6,8 +6,11 @@ import contextlib
 import html.parser
 import io
 import json
+import os
 import shutil
+import signal
 import subprocess
+import weakref
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -210,6 +213,29 @@ def test_an_interrupted_report_leaves_nothing_and_a_rerun_writes_it(tmp_path, ca
     result = run_cli_json(capsys, "report", HOLD, "--out", folder)
     assert result["figures"] == ["time-histories", "loop-timing", "delay"]
     assert sorted(p.name for p in folder.iterdir()) == sorted(["index.html"] + [f"{n}{s}" for n in result["figures"] for s in (".png", ".svg")])
+
+
+def test_a_ctrl_c_that_a_library_swallowed_still_stops_the_report(tmp_path, capsys, spy, monkeypatch) -> None:
+    """A real SIGINT whose ``KeyboardInterrupt`` lands in a weakref callback, as matplotlib's transforms have: Python
+    prints "Exception ignored" and drops it. The report ran on to exit 0 with its files (1 Ctrl-C in ~15 at the
+    terminal); now it stops as interrupted and leaves nothing."""
+    from identification import runplots
+
+    class Transform:
+        pass
+
+    steps: list[str] = []
+
+    def swallowing_attitude(log):
+        weakref.finalize(Transform(), lambda: (os.kill(os.getpid(), signal.SIGINT), steps.append("callback ran on")))
+        steps.append("figure ran on")  # the interrupt did not come out of the callback
+        raise LogError("no attitude today")  # skipped, as for a log without an IMU: the report goes on
+
+    monkeypatch.setattr(runplots, "attitude_comparison", swallowing_attitude)
+    code, out, err = run_cli(capsys, "report", HOLD, "--out", tmp_path / "rep")
+    assert steps == ["figure ran on"]  # raised in the callback (which stopped), swallowed there
+    assert code == 130 and err == "rig report: interrupted\n" and not out  # no "Exception ignored" traceback either
+    assert len(spy.saved) == 6 and list(tmp_path.iterdir()) == []
 
 
 def test_a_failed_report_over_an_earlier_one_leaves_it_as_it_was(tmp_path, capsys, spy) -> None:

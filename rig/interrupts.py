@@ -1,0 +1,58 @@
+"""A Ctrl-C that no library can swallow.
+
+Python raises ``KeyboardInterrupt`` in whatever code runs when SIGINT comes.
+In a weakref callback or a ``__del__`` (matplotlib's transform tree has both,
+and ``rig report`` runs through them thousands of times) the exception is
+printed as "Exception ignored" and dropped: the command ran on, published its
+files and exited 0, about one Ctrl-C in fifteen. ``watched`` installs a SIGINT
+handler that records the request as well as raising it; ``rig.outputs.Batch``
+asks ``requested`` before it publishes, so an interrupted command leaves
+nothing, however the interrupt was lost on its way. The "Exception ignored"
+traceback of such a lost interrupt is not printed: the command's one line
+(``rig report: interrupted``) says it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import sys
+import threading
+from collections.abc import Iterator
+from types import FrameType
+from typing import Any
+
+_requested = False
+
+
+def _on_sigint(signum: int, frame: FrameType | None) -> None:
+    global _requested
+    _requested = True
+    raise KeyboardInterrupt
+
+
+def requested() -> bool:
+    """Whether a Ctrl-C came within the ``watched`` block, raised or not."""
+    return _requested
+
+
+@contextlib.contextmanager
+def watched() -> Iterator[None]:
+    """Within the block a SIGINT is recorded (``requested``) and raised as ``KeyboardInterrupt``; the previous
+    handler is restored after it. Outside the main thread, where no handler can be set, it does nothing."""
+    global _requested
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous, hook = signal.signal(signal.SIGINT, _on_sigint), sys.unraisablehook
+
+    def unraisable(report: Any) -> None:
+        if not (report.exc_type is KeyboardInterrupt and _requested):
+            hook(report)
+
+    _requested, sys.unraisablehook = False, unraisable
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        _requested, sys.unraisablehook = False, hook
