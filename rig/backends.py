@@ -61,6 +61,7 @@ class Backend:
     drained: dict[str, int] = field(default_factory=dict)  # samples each device delivered before t = 0, dropped (start)
     emulator_dropped_bytes: dict[str, int] = field(default_factory=dict)  # per device behind a pty: its output lost (close)
     ports: dict[str, str] = field(default_factory=dict)  # per device on a real or pty port: where it was opened (errors)
+    ticks: list[int] | None = None  # the loop ticks to run when not every one: a replay runs its source's logged cycles
     _process: subprocess.Popen | None = field(default=None, repr=False)
     _emulator_folder: str | None = field(default=None, repr=False)  # the emulator process's pty addresses
 
@@ -281,14 +282,12 @@ def _replay(cfg: RigConfig, document: dict[str, Any], faults: Sequence[Fault]) -
     clock = VirtualClock()
     recording = Recording.from_log(logread.read(source_of(document)), list(cfg.devices))
     devices = {name: ReplayDevice(cfg, name, recording, clock) for name in cfg.devices}
-    return Backend("replay", clock, devices, _timeouts(cfg))
+    period_ns = round(1e9 / cfg.rate_hz)
+    return Backend("replay", clock, devices, _timeouts(cfg), ticks=[round(t / period_ns) for t in recording.cycle_ns.tolist()])
 
 
 def _timeouts(cfg: RigConfig) -> dict[str, float]:
     return {name: device.timeout_ms for name, device in cfg.devices.items()}
-
-
-VIRTUAL_BACKENDS = ("lockstep", "replay")  # on a virtual clock: the log writer may block rather than drop
 
 
 BACKENDS: dict[str, Callable[[RigConfig, dict[str, Any], Sequence[Fault]], Backend]] = {

@@ -48,6 +48,9 @@ class WallClock:
             pass
 
 
+VIRTUAL_BACKENDS = ("lockstep", "replay")  # the backends on a ``VirtualClock``: the log writer may block rather than drop
+
+
 class VirtualClock:
     """Simulated time with an event queue: ``sleep_until_ns`` runs every event due, in order, then jumps.
 

@@ -12,7 +12,7 @@ import contextlib
 import gc
 import time
 from array import array
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -142,6 +142,8 @@ def run(
     on_start: Callable[[], None] | None = None,
     prepare: Callable[[int], None] | None = None,
     lead_ns: int = 0,
+    origin_ns: int | None = None,
+    ticks: Sequence[int] | None = None,
 ) -> TimingStats:
     """Run ``cycle(k, scheduled_t_ns)`` at fixed rate until it returns False, after ``max_cycles`` cycles, or at the
     first tick scheduled past ``end_ns`` [ns from t = 0] (a run's plan ends in time: ticks skipped after an overrun
@@ -159,18 +161,24 @@ def run(
     cannot land inside a cycle; it is restored afterwards. On a wall clock the
     loop thread engages ``rig.realtime.current()`` (FIFO, pinning, mlockall)
     for the loop's duration; ``recorder.realtime`` says what was granted.
+    ``origin_ns`` is the clock time of the schedule's t = 0 (default: the clock's time once ``on_start`` has run); a
+    run whose ``on_start`` rebases the clock passes 0, so that the devices' receive times, on that clock, and the
+    cycles' scheduled times share one origin (what ``on_start`` took after the rebase is cycle 0's start error).
+    ``ticks``, increasing, are the ticks to run, one cycle each (default: every tick): a replay runs its source's
+    logged cycles, so the ticks that run skipped are skipped again (and counted as skipped) and it ends with them.
     """
     recorder = recorder if recorder is not None else TimingRecorder(period_ns)
     with contextlib.ExitStack() as stack:
         if not clock.virtual:
             recorder.realtime = stack.enter_context(realtime.engaged())
         lead = lead_ns if prepare is not None and not clock.virtual else 0
-        return _run(clock, period_ns, cycle, on_timing, max_cycles, end_ns, recorder, on_start, prepare, lead)
+        return _run(clock, period_ns, cycle, on_timing, max_cycles, end_ns, recorder, on_start, prepare, lead, origin_ns, ticks)
 
 
 def _run(clock: Clock, period_ns: int, cycle: Callable[[int, int], bool], on_timing: Callable[[CycleTiming], None] | None,
          max_cycles: int | None, end_ns: int | None, recorder: TimingRecorder, on_start: Callable[[], None] | None,
-         prepare: Callable[[int], None] | None = None, lead_ns: int = 0) -> TimingStats:
+         prepare: Callable[[int], None] | None = None, lead_ns: int = 0, origin_ns: int | None = None,
+         ticks: Sequence[int] | None = None) -> TimingStats:
     gc.collect()
     gc.freeze()
     was_enabled = gc.isenabled()
@@ -181,10 +189,17 @@ def _run(clock: Clock, period_ns: int, cycle: Callable[[int, int], bool], on_tim
         if on_start is not None:
             on_start()
         recorder.start()  # after the collection (~20 ms in a gimbal run): the loop's wall time runs from its t = 0
-        t0 = clock.now_ns()
+        t0 = clock.now_ns() if origin_ns is None else origin_ns
         k = 0
         last_tick = end_ns // period_ns if end_ns is not None else None
-        while (max_cycles is None or k < max_cycles) and (last_tick is None or tick <= last_tick):
+        while max_cycles is None or k < max_cycles:
+            if ticks is not None:
+                if k >= len(ticks) or (last_tick is not None and ticks[k] > last_tick):
+                    break
+                recorder.skipped_ticks += max(0, ticks[k] - tick)
+                tick = max(tick, ticks[k])
+            if last_tick is not None and tick > last_tick:
+                break
             scheduled = t0 + tick * period_ns
             if lead_ns and scheduled - lead_ns >= t0:  # (cycle 0's lead would be before the start: it requests itself)
                 clock.sleep_until_ns(scheduled - lead_ns)

@@ -6,9 +6,14 @@ cycle times and the sensor values each cycle saw (``/sensors``), and each
 device's sample arrival times (the ``t_ns`` of ``/devices/<name>/sample``, the
 host receive time). A ``ReplayDevice`` stands in for one of the rig's devices:
 it exports that device's logged channels, and each ``poll()`` returns the
-samples whose logged arrival time has come, carrying the values of the first
-cycle that saw them — exactly what the experiment's sensor view held then,
-with the same ages and ``updated`` flags. Commands written to it are counted;
+samples the logged cycle of this tick took, carrying that cycle's values —
+exactly what the experiment's sensor view held then, with the same ages and
+``updated`` flags. The cycle that took a sample is the first one that had not
+ended when it was received: on a virtual clock a cycle takes no time, so it is
+the first cycle at or after the arrival; on a wall clock a cycle ends at its
+scheduled time + its start error + its compute time (``/loop/timing``), and a
+sample read during the cycle (a polled reply, a stream read as it comes) is
+stamped after the cycle's scheduled time. Commands written to it are counted;
 the run's ``/commands`` channel records them as on any backend.
 """
 
@@ -22,7 +27,7 @@ import numpy as np
 
 from drivers.device import ChannelSpec, DeviceHealth, DeviceSample, EventQueue, StreamingDevice, stale_limit_s
 from rig import logmeta
-from rig.clock import VirtualClock
+from rig.clock import VIRTUAL_BACKENDS, VirtualClock
 from rig.config import RigConfig
 from rig.errors import ConfigError, LogError
 
@@ -48,12 +53,14 @@ def field_name(channel: str, unit: str) -> str:
 @dataclass(frozen=True)
 class Recording:
     """A log's sensor side: ``specs`` exported; ``cycle_ns`` [ns since run start]; ``values[channel]`` per cycle;
-    ``arrivals[device]`` sample receive times [ns]."""
+    ``arrivals[device]`` sample receive times [ns]; ``ended_ns`` per cycle, when it had taken its last sample [ns]
+    (its end on a wall clock, its scheduled time on a virtual one)."""
 
     specs: list[ChannelSpec]
     cycle_ns: np.ndarray
     values: dict[str, np.ndarray]
     arrivals: dict[str, np.ndarray]
+    ended_ns: np.ndarray
 
     @classmethod
     def from_log(cls, log: Any, devices: list[str]) -> "Recording":
@@ -62,7 +69,23 @@ class Recording:
         sensors = log.channel("/sensors")
         values = {s.name: sensors.column(field_name(s.name, s.unit)).astype(float) for s in specs if s.direction == "sensor"}
         arrivals = {name: log.channel(f"/devices/{name}/sample").column("t_ns").astype(np.int64) for name in devices}
-        return cls(specs, sensors.column("t_ns").astype(np.int64), values, arrivals)
+        cycle_ns = sensors.column("t_ns").astype(np.int64)
+        return cls(specs, cycle_ns, values, arrivals, cycle_ends_ns(log, cycle_ns))
+
+
+def cycle_ends_ns(log: Any, cycle_ns: np.ndarray) -> np.ndarray:
+    """When each cycle at ``cycle_ns`` [ns] had taken its samples: on a wall-clock backend its end, scheduled time +
+    ``start_error_ns`` + ``compute_ns`` of its ``/loop/timing`` row (a cycle without one, lost to damage: its scheduled
+    time); on a virtual clock (lockstep, replay), where a cycle takes no time, its scheduled time."""
+    backend = log.metadata.get("run", {}).get("backend") if isinstance(log.metadata.get("run"), dict) else None
+    if backend in VIRTUAL_BACKENDS or "/loop/timing" not in log.channels:
+        return cycle_ns
+    timing = log.channel("/loop/timing")
+    t_ns = timing.column("t_ns").astype(np.int64)
+    took = timing.column("start_error_ns").astype(np.int64) + timing.column("compute_ns").astype(np.int64)
+    at = np.minimum(np.searchsorted(t_ns, cycle_ns), max(len(t_ns) - 1, 0))
+    found = (at < len(t_ns)) & (t_ns[at] == cycle_ns) if len(t_ns) else np.zeros(len(cycle_ns), bool)
+    return cycle_ns + np.where(found, took[at] if len(t_ns) else 0, 0)
 
 
 class ReplayDevice(StreamingDevice):
@@ -87,8 +110,8 @@ class ReplayDevice(StreamingDevice):
                 self.raw_fields[field_name(spec.name, spec.unit)] = ("number", f"{spec.name} [{spec.unit}] as logged")
         self._recording = recording
         self._arrivals = recording.arrivals[name]
-        # the cycle that first saw each arrival: the first cycle at or after it
-        self._row = np.searchsorted(recording.cycle_ns, self._arrivals, side="left")
+        # the cycle that took each arrival: the first one that had not ended when it came
+        self._row = np.searchsorted(recording.ended_ns, self._arrivals, side="left")
         self._next = 0
         self._clock = clock
 
@@ -101,15 +124,18 @@ class ReplayDevice(StreamingDevice):
         self._next = 0
 
     def poll(self) -> list[DeviceSample]:
-        """The samples whose logged arrival time is now or earlier, oldest first."""
+        """The samples that the logged cycle of this tick, or an earlier one, took, oldest first."""
         now, out = self._clock.now_ns(), []
-        values = self._recording.values
-        while self._next < len(self._arrivals) and self._arrivals[self._next] <= now:
+        values, cycle_ns = self._recording.values, self._recording.cycle_ns
+        while self._next < len(self._arrivals):
             row = int(self._row[self._next])
+            if row >= len(cycle_ns):  # arrived after the last logged cycle: no cycle took it
+                self._next = len(self._arrivals)
+                break
+            if cycle_ns[row] > now:
+                break
             t_rx = int(self._arrivals[self._next])
             self._next += 1
-            if row >= len(self._recording.cycle_ns):
-                continue  # arrived after the last logged cycle: no cycle saw its value
             sample = {name: float(values[name][row]) for name in self._sensors}
             raw: dict[str, Any] = {"t_ns": t_rx}
             raw.update({field_name(s.name, s.unit): sample[s.name] for s in self._specs if s.direction == "sensor"})

@@ -38,7 +38,8 @@ from drivers.transport import Reconnectable, wait_readable
 from plants import kernels
 from plants import registry as plant_registry
 from rig import attitude, hostinfo, liveview, ports, realtime, schema
-from rig.backends import VIRTUAL_BACKENDS, Backend, open_backend
+from rig.backends import Backend, open_backend
+from rig.clock import VIRTUAL_BACKENDS
 from rig.columns import ColumnChannel
 from rig.config import RigConfig
 from rig.errors import DeviceError
@@ -604,7 +605,9 @@ def run(
                 cycle.watchdog.start()
 
         run_loop(backend.clock, period_ns, cycle, on_timing=on_timing, recorder=recorder, on_start=start,
-                 end_ns=(n_cycles - 1) * period_ns, prepare=cycle.prepare, lead_ns=round(cfg.request_lead_us * 1e3))
+                 end_ns=(n_cycles - 1) * period_ns, prepare=cycle.prepare, lead_ns=round(cfg.request_lead_us * 1e3),
+                 origin_ns=0,  # ``backend.start`` rebased the clock: cycle times and device receive times share its zero
+                 ticks=backend.ticks)
         stop, stop_detail = cycle.stop, cycle.stop_detail
         unarmed = cycle.supervisor.unarmed_end(backend.clock.now_ns() * 1e-9) if stop == "completed" else None
         if unarmed is not None:  # shorter than the pre-arm timeout and never armed: the experiment never ran

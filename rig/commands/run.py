@@ -22,7 +22,8 @@ from typing import Any
 from experiments.base import EXPERIMENTS, Experiment, experiment_class
 from plants import registry as plant_registry
 from rig import estop, faults, outputs, realtime, schema, schemadoc, session
-from rig.backends import BACKENDS, VIRTUAL_BACKENDS
+from rig.backends import BACKENDS
+from rig.clock import VIRTUAL_BACKENDS
 from rig.commands import SUMMARIES
 from rig.commands._common import add_rig_arguments, check_cpus, check_fifo, error_text, load_rig, print_json, progress_bar
 from rig.config import RigConfig

@@ -207,6 +207,19 @@ def test_a_loops_wall_time_runs_from_its_start_not_from_the_collection_before_it
     assert stats.cycles == 10 and stats.wall_s < 0.2
 
 
+def test_a_loop_given_its_ticks_runs_those_alone_counts_the_others_skipped_and_ends_with_them():
+    """A replay's loop runs its source's logged cycles: ticks 0, 1, 5, 6 of a 1-ms schedule (3 skipped), and not
+    past the plan's end (tick 9, of end_ns = 8 ms, is not run)."""
+    from rig import loop
+    from rig.clock import VirtualClock
+
+    seen: list[int] = []
+    stats = loop.run(VirtualClock(), 1_000_000, lambda k, t_ns: seen.append(t_ns) is None, end_ns=8_000_000,
+                     ticks=[0, 1, 5, 6, 9])
+    assert seen == [0, 1_000_000, 5_000_000, 6_000_000]
+    assert (stats.cycles, stats.skipped_ticks, stats.ticks) == (4, 3, 7)
+
+
 def test_an_emulated_run_that_stalls_ends_on_its_plan_and_reports_the_time_it_spanned(capsys, tmp_path):
     """A 0.1-s host stall at 0.5 s of a 1-s hold (limits raised so it trips nothing): the ~50 ticks it cost are
     skipped, not appended, so the last cycle is still at 1.0 s and the run's duration is 1.002 s (501 ticks)."""

@@ -18,7 +18,7 @@ from mcap.reader import make_reader
 from rig import logread, replaycompare
 from rig.commands.replay import print_report
 from rig.replay import Source
-from tests.conftest import HELICOPTER, ROOT, edited_log, run_cli, run_cli_json, run_experiment
+from tests.conftest import HELICOPTER, ROOT, edited_log, run_cli, run_cli_json, run_experiment, stall_tolerant
 
 LOGS = Path(__file__).resolve().parents[2] / "logs"
 HOLD = LOGS / "gimbal-hold.mcap"
@@ -319,3 +319,25 @@ def test_ctrl_c_during_a_replay_stops_the_command_as_interrupted_not_as_a_regres
     report and exited 1, ``rig replay-ci`` counted a failure and went on to the next log."""
     code, out, err = run_cli(capsys, *command, "--json")
     assert code == 130 and json.loads(out) == {"command": command[0], "error": "interrupted"}
+
+
+def test_an_emulated_run_that_skipped_ticks_replays_exactly_through_its_controller(capsys, tmp_path):
+    """A wall-clock log: a 30-ms host stall at 0.6 s skips ~15 ticks, and every sample is stamped as its cycle reads
+    it, after the cycle's scheduled time. The controller replay runs the logged cycles (the skipped ticks skipped
+    again) and hands each sample to the cycle that took it: every command matches exactly. Before, the replay gave
+    each sample to the first cycle scheduled after its receive time, one cycle late, and ran the skipped ticks: the
+    motors differed by 520 µs; and the device times ran ~0.35 ms ahead of the cycles' (two origins)."""
+    log = tmp_path / "emulated.mcap"
+    summary = run_cli_json(capsys, "run", "hold", "--rig", GIMBAL, "--backend", "emulated", "--out", log,
+                           *stall_tolerant(GIMBAL), "--set", "experiment.hold.duration_s=1.5", "--fault", "loop.stall@0.6:0.03")
+    assert summary["stop_reason"] == "completed" and summary["timing"]["skipped_ticks"] >= 10
+    source = logread.read(log)
+    timing, sensors = source.channel("/loop/timing"), source.channel("/sensors")
+    ended_ns = (np.asarray(timing.column("t_ns")) + np.asarray(timing.column("start_error_ns"))
+                + np.asarray(timing.column("compute_ns")))
+    assert np.array_equal(timing.column("t_ns"), sensors.column("t_ns"))
+    # one origin: no cycle saw a sample received after it had ended
+    assert np.all(np.asarray(sensors.column("t_rx_ns")) <= ended_ns)
+    report = run_cli_json(capsys, "replay", log, "--mode", "controller")
+    assert report["stop_reason"] == "completed" and report["cycles"] == summary["cycles"]
+    assert report["exact"], report["max_abs_command_error"]
