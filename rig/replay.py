@@ -69,6 +69,16 @@ class Source:
         document.pop("replay", None)
         return cls(str(path), log, document, logmeta.load(log, "experiment", str, "name"), logged_specs(log))
 
+    def stopped_early(self) -> tuple[str, float] | None:
+        """(stop reason, last logged cycle [s]) of a run that stopped before its plan ended (interrupted, tripped,
+        failed): its replay ends there too. None for a completed run, and for one without a summary (cut short:
+        its damage bounds what is compared)."""
+        summary = self.log.metadata.get("summary")
+        reason = summary.get("stop_reason") if isinstance(summary, dict) else None
+        if reason in (None, "completed") or self.log.channels.get("/sensors") is None or self.log.channel("/sensors").rows == 0:
+            return None
+        return str(reason), int(self.log.channel("/sensors").column("t_ns")[-1]) * 1e-9
+
 
 class Playback(ExperimentBase):
     """The open-loop replay's experiment: writes the logged commands of each cycle (held between logged cycles)."""
@@ -77,15 +87,15 @@ class Playback(ExperimentBase):
     record_title = "rig.Playback"
     record_fields = {"t_ns": ("integer", "cycle time [ns since run start]"), "row": ("integer", "logged /commands row written")}
 
-    def __init__(self, cycle_ns: np.ndarray, commands: dict[str, np.ndarray], rate_hz: float, source: str) -> None:
+    def __init__(self, cycle_ns: np.ndarray, commands: dict[str, np.ndarray], source: str) -> None:
         self._cycle_ns = cycle_ns
         self._commands = commands
-        self._rate_hz = rate_hz
         self._source = source
 
     def plan(self) -> Plan:
-        """The logged run's length; each command channel's logged range (checked against the limits)."""
-        duration = (len(self._cycle_ns) - 0.5) / self._rate_hz  # exactly the logged number of cycles
+        """The logged run's length, through its last logged cycle (a run that skipped ticks logged fewer cycles than
+        it spanned ticks); each command channel's logged range (checked against the limits)."""
+        duration = int(self._cycle_ns[-1]) * 1e-9
         spans = tuple(Span("replay.commands", name, float(np.min(v)), float(np.max(v))) for name, v in self._commands.items() if len(v))
         return Plan(duration, "replay.duration_s", commands=spans, excitation={"type": "playback", "source": self._source})
 
@@ -156,11 +166,17 @@ def replay_rig(source: Source, mode: str, plant: dict[str, Any] | None, plant_pa
     return config.from_document(cfg_document, source.path), document
 
 
-def playback_of(source: Source, rate_hz: float) -> Playback:
+def playback_of(source: Source) -> Playback:
     """The open-loop experiment: the written commands of ``source``'s ``/commands``."""
     commands = source.log.channel("/commands")
     values = {s.name: commands.column(session.field_name(s.name, s.unit)).astype(float) for s in source.specs if s.direction == "command"}
-    return Playback(commands.column("t_ns").astype(np.int64), values, rate_hz, source.path)
+    return Playback(commands.column("t_ns").astype(np.int64), values, source.path)
+
+
+def ended_well(report: dict[str, Any]) -> bool:
+    """Whether a replay's ``report`` ended as it should: it completed, ran out of logged data at its source's damage
+    (``stopped_by_damage``), or stopped as its source had stopped early (``ended_as_source``)."""
+    return report["stop_reason"] == "completed" or report["stopped_by_damage"] or report["ended_as_source"]
 
 
 def replay(path: str, mode: str, out: str | None = None, *, plant_path: str | None = None, assignments: list[str] | None = None,
@@ -182,13 +198,14 @@ def replay(path: str, mode: str, out: str | None = None, *, plant_path: str | No
     if empty:
         raise LogError(f"{path}: nothing to replay in {mode} mode: no rows on {', '.join(empty)} (none logged, or none before the damage)")
     cfg, document = replay_rig(source, mode, plant, plant_path, assignments or [])
-    experiment = playback_of(source, cfg.rate_hz) if mode == "open-loop" else build_experiment(source.experiment, cfg)
+    stopped_early = source.stopped_early()
+    experiment = playback_of(source) if mode == "open-loop" else build_experiment(source.experiment, cfg)
     record = document["replay"]
     with tempfile.TemporaryDirectory(prefix="rig-replay-") as tmp:
         target = out or str(Path(tmp) / "replay.mcap")
         started = time.perf_counter()
         summary = session.run(cfg, document, experiment, BACKEND_OF[mode], target, source=path, overwrite=overwrite,
-                              metadata={"replay": record})
+                              metadata={"replay": record}, end_s=None if stopped_early is None else stopped_early[1])
         if summary.stop_reason == "interrupted":  # Ctrl-C: the command stops (exit 130), not a replay that regressed
             raise KeyboardInterrupt("interrupted")
         wall_s = time.perf_counter() - started
@@ -199,6 +216,12 @@ def replay(path: str, mode: str, out: str | None = None, *, plant_path: str | No
         "backend": summary.backend, "log": out, "stop_reason": summary.stop_reason, "stop_detail": summary.stop_detail,
         "cycles": summary.cycles, "duration_s": summary.duration_s, "wall_s": wall_s,
         "speed_x": summary.duration_s / wall_s if wall_s > 0 else float("inf"),
+        "source_stop_reason": None if stopped_early is None else stopped_early[0],
+        "ended_with_source_s": None if stopped_early is None else stopped_early[1],
+        # a replay that stopped as its source did (the same reason, at the same last cycle) reproduced it
+        "ended_as_source": stopped_early is not None and summary.stop_reason == stopped_early[0]
+                           and replayed.channel("/sensors").rows > 0
+                           and int(replayed.channel("/sensors").column("t_ns")[-1]) * 1e-9 == stopped_early[1],
         "damage": source.log.damage, "compared_up_to_s": None if until is None else until * 1e-9,
         # a damaged log's replay that ran out of logged data (devices gone stale at its hole or end) did not fail
         "stopped_by_damage": until is not None and summary.stop_reason != "completed" and summary.duration_s * 1e9 >= until,

@@ -29,7 +29,7 @@ from typing import Any
 
 from rig import schema
 from rig.errors import ConfigError, RigError
-from rig.replay import MODES, replay
+from rig.replay import MODES, ended_well, replay
 
 
 @dataclass(frozen=True)
@@ -79,7 +79,7 @@ def check(log: Path, expect: Expectation, base: Path) -> Result:
     except RigError as exc:  # the log unreadable or gone, the replay's rig refused, a device failed: this replay fails
         return Result(str(log), expect.mode, expect.plant or "log", [f"error: {exc}"], None, 0.0)
     failures = []
-    if report["stop_reason"] != "completed":
+    if not ended_well(report):
         failures.append(f"stopped: {report['stop_reason']} ({report['stop_detail']})")
     if expect.min_fit_percent is not None:
         for channel in report["channels"]:

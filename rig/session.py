@@ -521,6 +521,7 @@ def run(
     faults: Sequence[Fault] = (),
     view: bool = False,
     metadata: dict[str, dict[str, Any]] | None = None,
+    end_s: float | None = None,
 ) -> RunSummary:
     """Run ``experiment`` on ``backend_name`` and log to ``out_path``; returns the summary.
 
@@ -530,14 +531,16 @@ def run(
     bench, none in simulation); ``faults`` are injected by the emulators (``rig.faults``);
     ``view`` streams the run live to rerun from the log writer process (``rig.liveview``: a viewer if
     there is a display, else an ``.rrd`` next to the log);
-    ``metadata`` adds records of the caller's (a replay names its source).
+    ``metadata`` adds records of the caller's (a replay names its source);
+    ``end_s`` [s] ends the run at that tick if it comes before the plan's end (the replay of a run that stopped early
+    ends where its source did).
     An error that stops the run is raised once the log is finalized, with the run's summary attached
     (``summary_of``).
     """
     plan = experiment.plan()
     check_plan(plan, cfg, max_duration_s, backend_name)
     period_ns = round(1e9 / cfg.rate_hz)
-    n_cycles = cycles_of(plan.duration_s, cfg.rate_hz)
+    n_cycles = cycles_of(plan.duration_s if end_s is None else min(plan.duration_s, end_s), cfg.rate_hz)
     plant = plant_registry.build(cfg.plant)
     recorder = TimingRecorder(period_ns)
     rrd = liveview.live_recording(out_path, overwrite) if view else None

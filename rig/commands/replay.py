@@ -51,6 +51,9 @@ def print_report(report: dict[str, Any]) -> None:
     """The report as a few lines of text."""
     print(f"{report['mode']} replay of {report['source']} ({report['experiment']} on {report['backend']}, plant: {report['plant']}): "
           f"{report['stop_reason']}, {report['cycles']} cycles, {report['speed_x']:.1f}× real time")
+    if report["source_stop_reason"] is not None:
+        print(f"the source run stopped early ({report['source_stop_reason']}): replayed up to its last cycle, "
+              f"{report['ended_with_source_s']:.3f} s" + (", where the replay stopped as it did" if report["ended_as_source"] else ""))
     if report["damage"]:
         print(f"source log damaged: {report['damage']}; compared up to {report['compared_up_to_s']:.3f} s"
               + (" (the replay ran out of logged data there)" if report["stopped_by_damage"] else ""))
@@ -84,4 +87,4 @@ def main(args: argparse.Namespace) -> int:
         print_json(report)
     else:
         print_report(report)
-    return 0 if report["stop_reason"] == "completed" or report["stopped_by_damage"] else 1
+    return 0 if replay.ended_well(report) else 1

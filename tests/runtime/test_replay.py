@@ -220,7 +220,7 @@ def test_a_sensor_channel_without_comparable_rows_is_printed_as_such(capsys):
     channels = replaycompare.sensor_fits(source.log, source.log, source.specs, 500.0, until_ns=-1)
     assert channels and all(c["rows"] == 0 and c["max_abs_error"] is None and c["fit_percent"] is None for c in channels)
     print_report({"mode": "open-loop", "source": str(HOLD), "experiment": "playback", "backend": "lockstep", "plant": "log",
-                  "stop_reason": "completed", "cycles": 0, "speed_x": 1.0, "damage": None, "channels": channels,
+                  "stop_reason": "completed", "cycles": 0, "speed_x": 1.0, "source_stop_reason": None, "damage": None, "channels": channels,
                   "min_fit_percent": None})
     lines = capsys.readouterr().out.splitlines()[1:]
     assert len(lines) == len(channels) and all(line.split()[1:] == ["no", "rows", "compared"] for line in lines)
@@ -341,3 +341,34 @@ def test_an_emulated_run_that_skipped_ticks_replays_exactly_through_its_controll
     report = run_cli_json(capsys, "replay", log, "--mode", "controller")
     assert report["stop_reason"] == "completed" and report["cycles"] == summary["cycles"]
     assert report["exact"], report["max_abs_command_error"]
+    # open loop plays every tick up to the last logged cycle (at most 1.5 s: 751 ticks); it stopped after as many
+    # ticks as the log has rows, ~15 short of its end
+    ticks = int(sensors.column("t_ns")[-1]) // 2_000_000 + 1
+    open_loop = run_cli_json(capsys, "replay", log, "--mode", "open-loop")
+    assert open_loop["cycles"] == ticks >= summary["cycles"] + 10 and open_loop["duration_s"] == pytest.approx(ticks / 500)
+
+
+def test_a_run_that_stopped_early_replays_up_to_where_it_stopped(capsys, tmp_path):
+    """A 3-s hold whose IMU drops out at 1 s trips device_stale at 1.05 s. The closed-loop replay (no fault injected)
+    ran the whole 3-s plan and compared runs of different lengths; now every mode ends at the source's last cycle. The
+    controller replay, fed the same samples, trips as its source did, there: it reproduced the run (exit 0; it was
+    exit 1)."""
+    log = tmp_path / "dropout.mcap"
+    code, out, _ = run_cli(capsys, "run", "hold", "--rig", GIMBAL, "--out", log, "--json", "--set", "experiment.hold.duration_s=3",
+                           "--fault", "imu.dropout@1.0:5")
+    source = json.loads(out)
+    assert code == 1 and source["stop_reason"] == "device_stale"
+    last_s = logread.read(log).channel("/sensors").column("t_ns")[-1] * 1e-9
+    assert 1.0 < last_s < 1.2
+    for mode in ("open-loop", "closed-loop", "controller"):
+        code, out, err = run_cli(capsys, "replay", log, "--mode", mode, "--json")
+        report = json.loads(out)
+        assert code == 0, (mode, err)
+        assert report["source_stop_reason"] == "device_stale" and report["ended_with_source_s"] == pytest.approx(last_s)
+        assert report["duration_s"] == pytest.approx(last_s + 1 / 500), mode
+    assert report["stop_reason"] == "device_stale" and report["ended_as_source"] and report["exact"]
+    # the same trip earlier (a tighter staleness limit) did not reproduce the run
+    code, out, _ = run_cli(capsys, "replay", log, "--mode", "controller", "--json", "--set", "devices.imu.stale_ms=30")
+    report = json.loads(out)
+    assert code == 1 and report["stop_reason"] == "device_stale" and not report["ended_as_source"]
+    assert report["duration_s"] < last_s
