@@ -106,7 +106,10 @@ def main(argv: list[str] | None = None) -> int:
         print("rig: interrupted", file=sys.stderr)
         return 130
     OneLineParser.json_wanted = "--json" in argv
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)  # ``--help`` prints here (``rig run sweep --help | head``)
+    except BrokenPipeError:
+        return _reader_gone()
     outputs.reading(inputs_of(args))
     try:
         with interrupts.watched():  # a Ctrl-C swallowed on its way still stops a command that writes files
@@ -128,8 +131,13 @@ def _dispatch(args: argparse.Namespace) -> int:
         print(f"{args.prog}: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # nothing more to say, and nobody to say it to
-        return 1  # as Python itself on a closed pipe
+        return _reader_gone()
+
+
+def _reader_gone() -> int:
+    """Exit code of a command whose reader closed stdout early: nothing more to say, and nobody to say it to."""
+    os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # the interpreter's own flush at exit fails no more
+    return 1  # as Python itself on a closed pipe
 
 
 def _handle(args: argparse.Namespace) -> int:

@@ -110,15 +110,16 @@ def test_ctrl_c_while_the_commands_load_is_one_line_and_exit_130(monkeypatch, ca
     assert capsys.readouterr().err == "rig: interrupted\n"
 
 
-def test_a_reader_that_leaves_early_gets_no_traceback() -> None:
-    """``rig identify LOG | head -1``: the pipe closes before rig writes; rig exits 1 with nothing on stderr."""
+@pytest.mark.parametrize("argv", [["identify", "logs/helicopter-sweep.mcap"], ["run", "sweep", "--help"]], ids=" ".join)
+def test_a_reader_that_leaves_early_gets_no_traceback(argv: list[str]) -> None:
+    """``rig identify LOG | head -1``: the pipe closes before rig writes; rig exits 1 with nothing on stderr. So for
+    a help page, printed while the arguments are parsed (``rig run sweep --help | head``: a BrokenPipeError traceback)."""
     import subprocess
     import sys
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[2]
-    process = subprocess.Popen([sys.executable, "-m", "rig.cli", "identify", str(root / "logs" / "helicopter-sweep.mcap")],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=root)
+    process = subprocess.Popen([sys.executable, "-m", "rig.cli", *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=root)
     process.stdout.close()  # before rig has written a byte
     _, err = process.communicate(timeout=120)
     assert process.returncode == 1 and err == b""
