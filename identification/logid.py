@@ -27,6 +27,10 @@ from rig.logread import Log
 
 #: default model order (zeros, poles): seed 003's b / (s² + a1 s + a2)
 SEED_ORDER = (0, 2)
+# a broadband path's fit needs this many coherent points per parameter: with fewer, the input excited too narrow a
+# band (a staircase's steps: 3 points from 0.63 to 0.86 Hz for k, ωn, ρ, τ) and the fitted delay trades off against
+# the poles (3.6 s, 95 % [3.5, 3.8] s, on a plant without delay)
+BROADBAND_POINTS_PER_PARAMETER = 2
 #: flatness [dB] of |H| over the coherent band below which a path counts as gain + delay (cross-correlation meaningful)
 FLAT_DB = 1.0
 
@@ -254,18 +258,30 @@ def delay_report(log: Log, *, order: tuple[int, int] | None = SEED_ORDER, min_co
         if np.ptp(sig.y) == 0 or np.ptp(sig.u) == 0:
             skipped.append({"input": ufield, "output": yfield, "reason": "constant signal: no excitation or no response"})
             continue
+        label = f"{ufield} → {yfield}"
         try:
             frf = broadband_frf(sig.u, sig.y, sig.sample_rate_hz)
-            fit, _ = fit_model(frf, order, fit_delay=True, min_coherence=min_coherence, what=f"{ufield} → {yfield}")
+            fit, _ = fit_model(frf, order, fit_delay=True, min_coherence=min_coherence, what=label)
+            _require_broadband(frf, fit, min_coherence)
             estimates = path_delays(frf, fit, min_coherence=min_coherence, u=sig.u, y=sig.y, sample_rate_hz=sig.sample_rate_hz)
-        except (IdentificationError, LogError) as exc:
-            skipped.append({"input": ufield, "output": yfield, "reason": str(exc)})
+        except (IdentificationError, LogError) as exc:  # the reason without the path, which the entry names
+            skipped.append({"input": ufield, "output": yfield, "reason": str(exc).removeprefix(f"{label}: ")})
             continue
         results.append(_path_entry(ufield, yfield, "broadband-H1", estimates))
     if not results:
         reasons = "; ".join(f"{s['input']} → {s['output']}: {s['reason']}" for s in skipped)
         raise LogError(f"{log.path}: no path with coherent excitation ({reasons})")
     return {"log": str(log.path), "paths": results, "skipped": skipped}
+
+
+def _require_broadband(frf: Frf, fit: TfFit, min_coherence: float) -> None:
+    """``LogError`` unless ``fit`` rests on ``BROADBAND_POINTS_PER_PARAMETER`` coherent points of ``frf`` per parameter."""
+    needed = BROADBAND_POINTS_PER_PARAMETER * len(fit.covariance)
+    if fit.n_points < needed:
+        band = gate(frf, min_coherence).freq_hz
+        raise LogError(f"{fit.n_points} coherent frequency points ({band[0]:.3g}–{band[-1]:.3g} Hz) for {len(fit.covariance)} "
+                       f"parameters: the input excited too narrow a band to tell the delay from the poles (needs {needed}; "
+                       "a sweep or a `rig run delay` measures it)")
 
 
 def _path_entry(ufield: str, yfield: str, frf_method: str, estimates: list[DelayEstimate]) -> dict[str, Any]:

@@ -139,6 +139,17 @@ def test_delay_on_a_non_sweep_log_with_a_pure_delay_path(tmp_path, capsys):
     assert xcorr["delay_s"] == pytest.approx(lag / fs, abs=0.2 / fs)
 
 
+@pytest.mark.parametrize("log", ["helicopter-staircase.mcap", "helicopter-landing.mcap"])
+def test_delay_refuses_a_log_whose_input_excited_too_narrow_a_band(capsys, log):
+    """Neither plant has a delay. The staircase's steps leave 3 coherent points (0.63–0.86 Hz) and the landing's
+    closed loop 5 for the model's 4 parameters: `rig delay` reported 3.6 s, 95 % [3.5, 3.8] s, and 78 ms, 95 %
+    [66, 91] ms, exit 0. Now each path is skipped with its reason, named once, and the command stops in one line."""
+    code, out, err = run_cli(capsys, "delay", ROOT / "logs" / log)
+    assert code == 2 and not out and err.count("\n") == 1
+    assert "motor_V → elevation_rad: " in err and "coherent frequency points" in err and "too narrow a band" in err
+    assert err.count("motor_V → elevation_rad") == 1
+
+
 def test_plant_out_round_trip_through_rig_run(tmp_path, capsys):
     first = run_cli_json(capsys, "identify", REFERENCE, "--plant-out", tmp_path / "fitted.toml")["model"]
     log = tmp_path / "again.mcap"
