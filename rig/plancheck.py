@@ -5,12 +5,14 @@ Nyquist limit with a margin, a finite total duration capped by
 ``--max-duration``, every command range inside the channel's ``[limits]``,
 every reference inside the sensor envelope and, on the bench, every value the
 plan bounds there (``Plan.bench_bounds``). The first failure is a
-``ConfigError`` naming the experiment parameter.
+``ConfigError`` naming the experiment parameter. In simulation, ``check_wiring``
+asks that the plant has a signal for every rig channel the experiment drives or reads.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 from experiments.base import Plan
 from rig.config import RigConfig
@@ -50,3 +52,23 @@ def check_plan(plan: Plan, cfg: RigConfig, max_duration_s: float = DEFAULT_MAX_D
             if not b.low <= b.value <= b.high:
                 raise ConfigError(b.key, f"{b.value:g} {b.unit} is outside {b.what} [{b.low:.4g}, {b.high:.4g}] {b.unit}"
                                          + (f" ({b.why})" if b.why else ""))
+
+
+SIMULATED_BACKENDS = ("lockstep", "emulated")  # the backends whose devices are emulated on a simulated plant
+
+
+def check_wiring(outputs: list[str], sensors: list[str], cfg: RigConfig, plant: Any, backend: str) -> None:
+    """On a simulated ``backend``, a ``ConfigError`` naming ``plant.model`` unless every rig channel (a
+    ``[channels.NAME]`` table) among the experiment's ``outputs`` is an input of ``plant`` of that name and every one
+    among its ``sensors`` an output: the emulators wire channels to plant signals by name, and a channel without one
+    drives nothing or reads 0, which a run would score as a result (a staircase "settled" at 0.0 on a plant that has
+    no input ``motor``). Device channels (an IMU's) come from the plant's state, not from a signal of their name."""
+    if backend not in SIMULATED_BACKENDS:
+        return
+    for names, signals, what, role in ((outputs, plant.inputs, "input", "drives"), (sensors, plant.outputs, "output", "reads")):
+        have = [signal.name for signal in signals]
+        missing = [name for name in names if name in cfg.channels and name not in have]
+        if missing:
+            raise ConfigError("plant.model", f"{cfg.plant.model!r} has no {what} {missing[0]!r}, a channel the experiment {role} "
+                                             f"(its {what}s: {', '.join(have) or 'none'}): in simulation it would "
+                                             f"{'drive nothing' if what == 'input' else 'read 0'}")

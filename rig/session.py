@@ -47,7 +47,7 @@ from rig.faults import Fault
 from rig.latest import LatestValues
 from rig.logfile import LogWriter
 from rig.loop import CycleTiming, TimingRecorder, TimingStats, run as run_loop
-from rig.plancheck import DEFAULT_MAX_DURATION_S, check_plan
+from rig.plancheck import DEFAULT_MAX_DURATION_S, check_plan, check_wiring
 from rig.runcontrol import Control
 from rig.safety import Envelope
 from rig.supervisor import StreamPolicy, Supervisor
@@ -542,6 +542,7 @@ def run(
     period_ns = round(1e9 / cfg.rate_hz)
     n_cycles = cycles_of(plan.duration_s if end_s is None else min(plan.duration_s, end_s), cfg.rate_hz)
     plant = plant_registry.build(cfg.plant)
+    check_wiring(experiment.outputs(), experiment.sensors(), cfg, plant, backend_name)
     recorder = TimingRecorder(period_ns)
     rrd = liveview.live_recording(out_path, overwrite) if view else None
     log = LogWriter(out_path, blocking=backend_name in VIRTUAL_BACKENDS, overwrite=overwrite)

@@ -50,6 +50,29 @@ def test_a_plan_that_fails_a_check_is_refused_with_one_line_and_no_log(tmp_path,
     assert not out.exists()
 
 
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        # the gimbal's plant for the helicopter's staircase: it "settled" at 0.0 ± 0.0 after 0.01 s, completed
+        (["run", "staircase", "--rig", HELICOPTER, "--plant", GIMBAL_QUAD, "--set", "experiment.levels=[0.2]"],
+         "plant.model: 'gimbal' has no input 'motor', a channel the experiment drives (its inputs: motor1, motor2, "
+         "motor3, motor4): in simulation it would drive nothing"),
+        (["run", "sweep", "--rig", HELICOPTER, "--set", "plant.model=linear", "--set", "plant.output=travel"],
+         "plant.model: 'linear' has no output 'elevation', a channel the experiment reads (its outputs: travel): in "
+         "simulation it would read 0"),
+        # an open-loop replay against it completed with every replayed sensor exactly 0 and a fit of -82 %
+        (["replay", ROOT / "logs" / "helicopter-landing.mcap", "--plant", GIMBAL_QUAD],
+         "plant.model: 'gimbal' has no input 'motor', a channel the experiment drives (its inputs: motor1, motor2, "
+         "motor3, motor4): in simulation it would drive nothing"),
+    ],
+)
+def test_a_simulated_plant_without_a_signal_the_experiment_uses_is_refused(tmp_path, capsys, argv, message) -> None:
+    out = tmp_path / "never.mcap"
+    code, _, err = run_cli(capsys, *argv, "--out", out)
+    assert code == 2 and len(err.strip().splitlines()) == 1 and err.strip().endswith(message), err
+    assert not out.exists()
+
+
 def test_max_duration_caps_the_plan_and_names_the_option(tmp_path, capsys) -> None:
     out = tmp_path / "never.mcap"
     code, _, err = run_cli(capsys, "run", "hold", "--rig", GIMBAL_QUAD, "--out", out, "--max-duration", "10")
