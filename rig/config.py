@@ -129,7 +129,15 @@ class RigConfig:
         for name, ch in self.channels.items():
             if ch.device not in self.devices:
                 raise ConfigError(f"channels.{name}.device", f"no device {ch.device!r} (devices: {', '.join(self.devices)})")
-        exported = {spec.name: spec.direction for spec in self.exports()}
+        exported: dict[str, str] = {}
+        owner: dict[str, str] = {}
+        for device in self.devices:
+            for spec in self.device_exports(device):
+                if spec.name in owner:  # one column per name in the log, one value per name in a cycle: one would be lost
+                    key = f"channels.{spec.name}" if spec.name in self.channels else f"devices.{device}"
+                    raise ConfigError(key, f"channel {spec.name!r} is exported by {owner[spec.name]!r} and by {device!r}: "
+                                           "every channel needs a name of its own")
+                exported[spec.name], owner[spec.name] = spec.direction, device
         for name, limit in self.limits.items():
             if name not in exported:
                 raise ConfigError(f"limits.{name}", f"no channel {name!r} (channels: {', '.join(sorted(exported))})")

@@ -65,6 +65,17 @@ def test_bad_values_fail_with_one_line_naming_the_key(assignment: str, key: str,
     assert fragment in message
 
 
+def test_a_channel_name_that_two_devices_export_is_refused(tmp_path) -> None:
+    """The gimbal's yaw encoder renamed ``imu.gyro_z``, the name the IMU exports too: the run completed with one
+    ``imu.gyro_z_rad_s`` column reading 0.0 on every row, and the real gyro lost."""
+    rig = tmp_path / "dup.toml"
+    rig.write_text((ROOT / "rigs" / "gimbal-quad.toml").read_text().replace("[channels.yaw]", '[channels."imu.gyro_z"]', 1))
+    with pytest.raises(ConfigError) as info:
+        config.load(rig)
+    assert str(info.value).endswith("channels.imu.gyro_z: channel 'imu.gyro_z' is exported by 'ioboard' and by 'imu': "
+                                    "every channel needs a name of its own")
+
+
 def test_linear_plant_overrides_from_the_issue() -> None:
     cfg, doc = config.load(
         HELICOPTER,
