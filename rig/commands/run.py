@@ -55,8 +55,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     rt.add_argument("--fifo", type=int, default=0, metavar="PRIO", help="run the loop thread under SCHED_FIFO at PRIO 1..99")
     rt.add_argument("--cpu", type=int, action="append", default=[], metavar="N", help="pin the loop thread to CPU N (repeatable)")
     rt.add_argument("--mlock", action="store_true", help="mlockall the process during the loop (no page faults)")
-    rt.add_argument("--spin-us", type=float, default=realtime.RealtimeSettings.spin_us, metavar="US",
-                    help=f"busy-wait this long before each cycle's deadline (default {realtime.RealtimeSettings.spin_us:g} µs; costs that much CPU per cycle)")
+    rt.add_argument("--spin-us", type=float, default=None, metavar="US",
+                    help=f"busy-wait this long before each cycle's deadline (default {realtime.RealtimeSettings.spin_us:g} µs, "
+                         "at most half the period; costs that much CPU per cycle)")
     p.set_defaults(func=main, json_failure=failure_record)
 
 
@@ -90,11 +91,13 @@ class ExperimentHelp(argparse.Action):
 
 def realtime_settings(args: argparse.Namespace, period_s: float) -> realtime.RealtimeSettings:
     """The ``--fifo/--cpu/--mlock/--spin-us`` options (absent ones: defaults), checked (``ConfigError`` names the option);
-    the spin must end before a loop period of ``period_s`` [s] does."""
+    a spin given must end before a loop period of ``period_s`` [s] does, and the default is at most half of one."""
     d = realtime.RealtimeSettings()
-    fifo, spin_us, cpus = getattr(args, "fifo", d.fifo_priority), getattr(args, "spin_us", d.spin_us), tuple(getattr(args, "cpu", d.cpus))
+    fifo, spin_us, cpus = getattr(args, "fifo", d.fifo_priority), getattr(args, "spin_us", None), tuple(getattr(args, "cpu", d.cpus))
     check_fifo(fifo)
     check_cpus(cpus)
+    if spin_us is None:  # the default, shortened for a loop faster than 1/(2 × 300 µs) = 1.7 kHz
+        spin_us = min(d.spin_us, 0.5 * period_s * 1e6)
     if not (0 <= spin_us < float("inf")):
         raise ConfigError("--spin-us", f"must be a finite number of µs >= 0, got {spin_us}")
     if spin_us * 1e-6 >= period_s:

@@ -62,6 +62,21 @@ def test_run_and_bench_refuse_the_same_real_time_options_before_any_work(capsys,
     assert list(tmp_path.iterdir()) == []
 
 
+def test_the_default_spin_fits_a_fast_loop_and_an_explicit_one_is_checked(capsys, tmp_path):
+    """A 5-kHz hold (rate_hz admits 20 kHz) was refused for the default 300-µs spin the user never gave: the default is
+    now at most half the period (100 µs here); an explicit spin is checked as before."""
+    import argparse
+
+    from rig.commands.run import realtime_settings
+
+    assert realtime_settings(argparse.Namespace(), 200e-6).spin_us == 100.0
+    assert realtime_settings(argparse.Namespace(), 1e-3).spin_us == 300.0
+    assert realtime_settings(argparse.Namespace(spin_us=150.0), 200e-6).spin_us == 150.0
+    summary = run_cli_json(capsys, "run", "hold", "--rig", ROOT / "rigs" / "gimbal-quad.toml", "--out", tmp_path / "fast.mcap",
+                           "--set", "rate_hz=5000", "--set", "experiment.hold.duration_s=0.05")
+    assert summary["stop_reason"] == "completed" and summary["cycles"] == 251
+
+
 def test_latency_is_logged_every_cycle(capsys, tmp_path):
     """Lockstep: the command is written at the virtual time of the newest sample's receipt or later, within the cycle."""
     out = tmp_path / "hold.mcap"
