@@ -57,10 +57,10 @@ class KalmanTuning:
     Defaults: the X quad at hover, ``controllers.estimators.bench.noise_levels(ImuParams(), 495, 4)``.
     """
 
-    gyro_noise_rad_s: float = field(default=0.07, metadata={"gt": 0.0, "doc": "gyro noise incl. motor vibration [rad/s]"})
-    accel_noise_m_s2: float = field(default=2.8, metadata={"gt": 0.0, "doc": "accelerometer noise incl. vibration [m/s²]"})
-    mag_noise: float = field(default=0.01, metadata={"gt": 0.0, "doc": "magnetometer noise / field magnitude [1]"})
-    gyro_bias_rad_s: float = field(default=0.0, metadata={"min": 0.0, "doc": "unmodelled gyro bias [rad/s]"})
+    gyro_noise_rad_s: float = field(default=0.07, metadata={"gt": 0.0, "max": 1000.0, "doc": "gyro noise incl. motor vibration [rad/s]"})
+    accel_noise_m_s2: float = field(default=2.8, metadata={"gt": 0.0, "max": 1000.0, "doc": "accelerometer noise incl. vibration [m/s²]"})
+    mag_noise: float = field(default=0.01, metadata={"gt": 0.0, "max": 1000.0, "doc": "magnetometer noise / field magnitude [1]"})
+    gyro_bias_rad_s: float = field(default=0.0, metadata={"min": 0.0, "max": 1000.0, "doc": "unmodelled gyro bias [rad/s]"})
 
 
 @dataclass(frozen=True)

@@ -61,6 +61,7 @@ from rig.errors import ConfigError
 
 KEY = "experiment.landing"
 KNOT_TOLERANCE_S = 1e-9
+MAX_INTERVALS = 100_000  # re-plans of a landing: each solves the right inverse (seed 003's runs: 10)
 
 
 @dataclass(frozen=True)
@@ -68,14 +69,14 @@ class LandingParams:
     """``[experiment.landing]``: target, timing, reference case, command limit, observer, settle window."""
 
     target_rad: float = field(metadata={"doc": "elevation to land at [rad]"})
-    t_final_s: float = field(metadata={"doc": "landing time t_f [s]"})
+    t_final_s: float = field(metadata={"max": 86400.0, "doc": "landing time t_f [s]"})
     t1_s: float = field(metadata={"doc": "re-planning interval t1 [s]; must divide t_f"})
     case: Literal[1, 2, 3] = 1
-    final_velocity_rad_s: float = field(default=0.01, metadata={"doc": "reference velocity at the end (cases 2, 3) [rad/s]"})
-    final_accel_rad_s2: float = field(default=0.001, metadata={"doc": "reference acceleration at the end (case 3) [rad/s²]"})
+    final_velocity_rad_s: float = field(default=0.01, metadata={"min": -1000.0, "max": 1000.0, "doc": "reference velocity at the end (cases 2, 3) [rad/s]"})
+    final_accel_rad_s2: float = field(default=0.001, metadata={"min": -1000.0, "max": 1000.0, "doc": "reference acceleration at the end (case 3) [rad/s²]"})
     command_limit_v: float = field(default=6.0, metadata={"gt": 0.0, "doc": "saturation of the motor command, ± [V]"})
-    observer_omega_rad_s: float = field(default=2.0, metadata={"gt": 0.0, "doc": "observer natural frequency [rad/s]"})
-    observer_zeta: float = field(default=0.7071, metadata={"gt": 0.0, "doc": "observer damping [1]"})
+    observer_omega_rad_s: float = field(default=2.0, metadata={"gt": 0.0, "max": 10000.0, "doc": "observer natural frequency [rad/s]"})
+    observer_zeta: float = field(default=0.7071, metadata={"gt": 0.0, "max": 1000.0, "doc": "observer damping [1]"})
     settle_s: float = field(default=5.0, metadata={"min": 0.0, "doc": "final control held after t_f [s]"})
     fit_half_window_s: float = field(default=3.0, metadata={"gt": 0.0, "doc": "half width of the final fit around t_f [s]"})
     input: str = field(default="motor", metadata={"channel": "command", "doc": "the command channel driven"})
@@ -149,6 +150,8 @@ class LandingExperiment(ExperimentBase):
         if not params.t1_s > 0:
             raise ConfigError(f"{KEY}.t1_s", f"{params.t1_s:g} s: must be > 0")
         intervals = params.t_final_s / params.t1_s
+        if not intervals <= MAX_INTERVALS:
+            raise ConfigError(f"{KEY}.t1_s", f"{params.t1_s:g} s divides t_final_s {params.t_final_s:g} s into more than {MAX_INTERVALS} intervals")
         if abs(intervals - round(intervals)) > 1e-6 or round(intervals) < 2:
             raise ConfigError(f"{KEY}.t1_s", f"{params.t1_s:g} s must divide t_final_s {params.t_final_s:g} s into ≥ 2 intervals")
         if params.fit_half_window_s > min(params.settle_s, params.t_final_s):

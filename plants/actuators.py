@@ -34,7 +34,7 @@ class EscParams:
     us_min: float = 1000.0
     us_max: float = 2000.0
     deadband: float = field(default=0.05, metadata={"min": 0.0, "max": 0.9})
-    speed_max_rad_s: float = field(default=1000.0, metadata={"gt": 0.0})
+    speed_max_rad_s: float = field(default=1000.0, metadata={"gt": 0.0, "max": 1e5, "doc": "rotor speed at full command [rad/s]"})
     time_constant_s: float = field(default=0.05, metadata={"gt": 0.0})
     delay_s: float = field(default=0.0, metadata={"min": 0.0, "doc": "ESC/PWM transport delay [s]"})
 

@@ -27,7 +27,7 @@ class BirotorParams:
     arm_m: float = field(default=0.10, metadata={"gt": 0.0})
     gravity_m_s2: float = 9.81
     servo: ServoParams = field(default_factory=ServoParams)
-    max_step_s: float = field(default=2e-3, metadata={"gt": 0.0})
+    max_step_s: float = field(default=2e-3, metadata={"min": 1e-6, "doc": "longest integration sub-step [s]"})
 
 
 class TiltBirotor(VectorPlant):

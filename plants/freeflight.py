@@ -38,7 +38,7 @@ class FreeFlightParams:
     disturbances: disturbances.Disturbances = field(default_factory=disturbances.Disturbances)
     initial_position_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     initial_euler_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    max_step_s: float = field(default=5e-3, metadata={"gt": 0.0})
+    max_step_s: float = field(default=5e-3, metadata={"min": 1e-6, "doc": "longest integration sub-step [s]"})
 
 
 def input_signals(p: FreeFlightParams, n_rotors: int) -> tuple[Signal, ...]:

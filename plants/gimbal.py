@@ -52,7 +52,8 @@ class GimbalParams:
 
     joint_order: Literal["zxy", "zyx"] = "zxy"
     initial_angles_rad: tuple[float, float, float] = field(
-        default=(0.0, 0.0, 0.0), metadata={"doc": "joint angles at t = 0 [rad], joint order (outer, inner, bar)"})
+        default=(0.0, 0.0, 0.0), metadata={"each": True, "min": -1000.0, "max": 1000.0,
+                                          "doc": "joint angles at t = 0 [rad], joint order (outer, inner, bar)"})
     outer: JointParams = field(default_factory=JointParams)
     inner: JointParams = field(default_factory=JointParams)
     bar: JointParams = field(default_factory=JointParams)
@@ -68,7 +69,7 @@ class GimbalParams:
     esc: EscParams = field(default_factory=EscParams)
     servo: ServoParams = field(default_factory=ServoParams)
     disturbances: disturbances.Disturbances = field(default_factory=disturbances.Disturbances)
-    max_step_s: float = field(default=1e-3, metadata={"gt": 0.0, "doc": "longest RK4 sub-step [s]"})
+    max_step_s: float = field(default=1e-3, metadata={"min": 1e-6, "doc": "longest RK4 sub-step [s]"})
 
 
 def _floats(a: np.ndarray) -> Lane:

@@ -55,7 +55,7 @@ class Helicopter3DofParams:
     input_mode: Literal["common", "separate"] = "separate"
     amplifier: AmplifierParams = field(default_factory=AmplifierParams)
     gravity_m_s2: float = 9.81
-    max_step_s: float = field(default=2e-3, metadata={"gt": 0.0})
+    max_step_s: float = field(default=2e-3, metadata={"min": 1e-6, "doc": "longest integration sub-step [s]"})
 
     def inertias(self) -> tuple[float, float, float]:
         """``(J_e, J_p, J_t)``: the given values, or point masses (body split between the two motors)."""

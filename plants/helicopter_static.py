@@ -31,7 +31,7 @@ class StaticMapParams:
     table_sign: int = field(default=-1, metadata={"choices": (-1, 1), "doc": "table θ = table_sign · ε"})
     trim_voltage_v: float = field(default=2.8, metadata={"doc": "operating point used by linearize [V]"})
     amplifier: AmplifierParams = field(default_factory=AmplifierParams)
-    max_step_s: float = field(default=0.01, metadata={"gt": 0.0})
+    max_step_s: float = field(default=0.01, metadata={"min": 1e-6, "doc": "longest integration sub-step [s]"})
 
 
 def static_map(theta, a: float, k: float, phi: float):

@@ -39,7 +39,7 @@ class PlantSpec:
 
     model: str = field(metadata={"choices": tuple(MODELS)})
     delay_s: float = field(default=0.0, metadata={"min": 0.0, "max": 60.0, "doc": "input (transport) delay [s]"})
-    noise_std: float = field(default=0.0, metadata={"min": 0.0, "doc": "measurement noise std, output unit"})
+    noise_std: float = field(default=0.0, metadata={"min": 0.0, "max": 1000.0, "doc": "measurement noise std, output unit"})
     seed: int = field(default=0, metadata={"min": 0, "doc": "seed of the noise generator"})
     params: Any = None
 

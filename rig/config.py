@@ -50,7 +50,7 @@ class DeviceConfig:
     bus: str = ""
     baud: int = field(default=115200, metadata={"gt": 0})
     timeout_ms: float = field(default=50.0, metadata={"gt": 0.0, "max": 60000.0, "doc": "reply timeout [ms]"})
-    rate_hz: float | None = field(default=None, metadata={"gt": 0.0, "doc": "sample rate [Hz]; None = every loop cycle"})
+    rate_hz: float | None = field(default=None, metadata={"min": 0.001, "max": 20000.0, "doc": "sample rate [Hz]; None = every loop cycle"})
     stale_ms: float | None = field(default=None, metadata={"gt": 0.0, "doc": "staleness limit [ms]: the run is disarmed"})
     warn_ms: float | None = field(default=None, metadata={"gt": 0.0, "doc": "sample age that logs a warning [ms]; None = half of hold_ms, else of stale_ms"})
     hold_ms: float | None = field(default=None, metadata={"gt": 0.0, "doc": "sample age that holds the outputs [ms]; None = no hold"})

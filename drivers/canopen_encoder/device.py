@@ -68,7 +68,7 @@ class EncoderChannel:
     unit: str = field(default="", metadata={"doc": "optional; must be 'rad'"})
     counts_per_rev: int = field(default=4096, metadata={"gt": 0, "max": 1 << 30, "doc": "must equal the encoder's 0x6001"})
     sign: int = field(default=1, metadata={"choices": (-1, 1)})
-    offset: float = field(default=0.0, metadata={"doc": "angle at position 0 [rad]"})
+    offset: float = field(default=0.0, metadata={"min": -1000.0, "max": 1000.0, "doc": "angle at position 0 [rad]"})
 
     def validate(self) -> None:
         """The angle is in rad."""

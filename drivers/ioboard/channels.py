@@ -45,7 +45,7 @@ class IOBoardChannel:
     unit: str = field(default="", metadata={"doc": "optional; must be the kind's unit (rad, V, us, rad)"})
     counts_per_rev: int = field(default=2048, metadata={"gt": 0, "max": 1 << 30})
     sign: int = field(default=1, metadata={"choices": (-1, 1)})
-    offset: float = field(default=0.0, metadata={"doc": "encoder offset [rad]"})
+    offset: float = field(default=0.0, metadata={"min": -1000.0, "max": 1000.0, "doc": "encoder offset [rad]"})
     pulse_min_us: int = field(default=1000, metadata={"min": 500, "max": 2500})
     pulse_max_us: int = field(default=2000, metadata={"min": 500, "max": 2500})
     angle_min_rad: float = field(default=-math.pi / 4, metadata={"doc": "servo angle at pulse_min_us [rad]"})

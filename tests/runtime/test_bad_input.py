@@ -93,6 +93,29 @@ def test_a_channel_no_device_has_names_the_parameter_that_asked_for_it(tmp_path,
     assert code == 2 and err.strip().startswith(f"rig run: error: {message}") and "\n" not in err.strip(), err
 
 
+@pytest.mark.parametrize(("experiment", "rig", "assignment", "message"), [
+    # each passed validation and raised from deep inside the run: OverflowError (encoder counts, sub-steps, sample
+    # times, the hold's mixer, the Kalman filter's squares, the landing's interval count) or a kernel too big to build
+    ("hold", GIMBAL, "channels.yaw.offset=1e308", "channels.yaw.offset: must be <= 1000.0, got 1e+308"),
+    ("hold", GIMBAL, "plant.initial_angles_rad=[1e308, 0, 0]", "plant.initial_angles_rad: must be <= 1000.0, got 1e+308"),
+    ("hold", GIMBAL, "plant.max_step_s=1e-320", "plant.max_step_s: must be >= 1e-06, got 1e-320"),
+    ("hold", GIMBAL, "devices.imu.rate_hz=1e-300", "devices.imu.rate_hz: must be >= 0.001, got 1e-300"),
+    ("hold", GIMBAL, "plant.esc.speed_max_rad_s=1e308", "plant.esc.speed_max_rad_s: must be <= 100000.0, got 1e+308"),
+    # 1e200 rad of noise wrapped the encoder counts mod 2³² to exactly 0: a hold with zero error
+    ("hold", GIMBAL, "plant.noise_std=1e200", "plant.noise_std: must be <= 1000.0, got 1e+200"),
+    ("hold", GIMBAL, "plant.disturbances.gust.components=200", "plant.disturbances.gust.components: must be <= 64, got 200"),
+    ("hold", GIMBAL, "experiment.hold.kalman.gyro_noise_rad_s=1e308", "experiment.hold.kalman.gyro_noise_rad_s: must be <= 1000.0, got 1e+308"),
+    ("landing", HELICOPTER, "experiment.t1_s=1e-320", "experiment.landing.t1_s: 9.99989e-321 s divides t_final_s 100 s into more than 100000 intervals"),
+    ("landing", HELICOPTER, "experiment.t_final_s=1e308", "experiment.landing.t_final_s: must be <= 86400.0, got 1e+308"),
+    ("landing", HELICOPTER, "experiment.observer_omega_rad_s=1e308", "experiment.landing.observer_omega_rad_s: must be <= 10000.0, got 1e+308"),
+    ("landing", HELICOPTER, "experiment.final_velocity_rad_s=1e308", "experiment.landing.final_velocity_rad_s: must be <= 1000.0, got 1e+308"),
+])
+def test_a_value_past_what_the_simulation_can_carry_is_one_line_naming_its_key(tmp_path, capsys, experiment, rig, assignment, message):
+    code, out, err = run_cli(capsys, "run", experiment, "--rig", rig, "--out", tmp_path / "x.mcap", "--json", "--set", assignment)
+    assert code == 2 and err.count("\n") == 1 and err.strip().endswith(message), err
+    assert '"error"' in out and not (tmp_path / "x.mcap").exists()
+
+
 def test_a_missing_imu_channel_names_the_imu_device_key_not_a_literal_equal_to_its_name(tmp_path, capsys) -> None:
     """An IMU in angles mode has no gyro: ``attitude = "imu"`` (a literal) and ``imu = "imu"`` (the device) both
     read "imu", and the refusal named experiment.hold.attitude."""
