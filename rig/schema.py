@@ -21,6 +21,7 @@ infinity means something opts out with ``"finite": False`` (it then admits
 from __future__ import annotations
 
 import dataclasses
+import datetime
 import math
 import types
 import typing
@@ -69,9 +70,12 @@ def _finite(number: float, key: str, source: str | None, allow_inf: bool) -> flo
 
 
 def check_finite(value: Any, key: str, source: str | None = None, allow_inf: bool = False) -> None:
-    """Refuse NaN (and ±inf unless ``allow_inf``) anywhere inside untyped data: tables and lists of a TOML document."""
+    """Refuse NaN (and ±inf unless ``allow_inf``) anywhere inside untyped data: tables and lists of a TOML document;
+    and TOML's dates and times, which no rig value is (and the log's JSON records cannot carry)."""
     if isinstance(value, float):
         _finite(value, key, source, allow_inf)
+    elif isinstance(value, (datetime.date, datetime.time)):
+        raise ConfigError(key, f"{value.isoformat()} is a TOML date or time: no rig value is one", source)
     elif isinstance(value, dict):
         for k, v in value.items():
             check_finite(v, _join(key, k), source, allow_inf)

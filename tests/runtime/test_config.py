@@ -54,6 +54,10 @@ def test_encoder_calibration_and_sign() -> None:
         # each raised from deep inside a run as a traceback (NumPy's generator, the session's timeout in ns)
         ("plant.seed=-1", "plant.seed", "must be >= 0, got -1"),
         ("devices.ioboard.timeout_ms=1e308", "devices.ioboard.timeout_ms", "must be <= 60000.0"),
+        # untyped parts (another model's keys, an experiment's table before it is loaded): the log writer's JSON raised
+        # "Object of type date is not JSON serializable", a traceback
+        ("plant.num=1979-05-27", "plant.num", "1979-05-27 is a TOML date or time: no rig value is one"),
+        ("experiment.sweep.when=07:32:00", "experiment.sweep.when", "07:32:00 is a TOML date or time: no rig value is one"),
     ],
 )
 def test_bad_values_fail_with_one_line_naming_the_key(assignment: str, key: str, fragment: str) -> None:
