@@ -51,7 +51,7 @@ from drivers import faulty, registry
 from drivers.emulator_ports import Port, Pty, UdpPort
 from drivers.sim_world import SimWorld
 from rig import config
-from rig.errors import RigError
+from rig.errors import RigError, SimulationError
 
 IDLE_STEP_S = 0.001  # while idle the plant is integrated up to now at least this often, so a request finds it nearly there
 
@@ -219,6 +219,9 @@ def main() -> None:
         print(json.dumps({"dropped_bytes": emulators.dropped_bytes()}), flush=True)
     except BrokenPipeError:  # the host left while we started, or without reading our statistics: exit quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    except SimulationError as exc:  # the plant left floating point: the host stops the run with this line (rig.backends)
+        print(json.dumps({"error": str(exc)}), flush=True)
+        sys.exit(1)
     finally:
         emulators.close()
 

@@ -62,6 +62,7 @@ class Backend:
     emulator_dropped_bytes: dict[str, int] = field(default_factory=dict)  # per device behind a pty: its output lost (close)
     ports: dict[str, str] = field(default_factory=dict)  # per device on a real or pty port: where it was opened (errors)
     ticks: list[int] | None = None  # the loop ticks to run when not every one: a replay runs its source's logged cycles
+    emulator_error: str | None = None  # the error line the device emulator process stopped on (its simulated plant diverged)
     _process: subprocess.Popen | None = field(default=None, repr=False)
     _emulator_folder: str | None = field(default=None, repr=False)  # the emulator process's pty addresses
 
@@ -84,6 +85,9 @@ class Backend:
             shutil.rmtree(self._emulator_folder, ignore_errors=True)
             self._emulator_folder = None
         code = self._process.returncode
+        if code > 0 and self.emulator_error is None:  # its last words: the line of the error that stopped it, if any
+            said = [json.loads(line) for line in self._process.stdout.read().splitlines() if line.startswith("{")]
+            self.emulator_error = next((d["error"] for d in reversed(said) if "error" in d), None)
         return f"was killed by {signal.Signals(-code).name}" if code < 0 else f"exited with code {code}"
 
     def exports(self) -> list[ChannelSpec]:

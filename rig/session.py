@@ -42,7 +42,7 @@ from rig.backends import Backend, open_backend
 from rig.clock import VIRTUAL_BACKENDS
 from rig.columns import ColumnChannel
 from rig.config import RigConfig
-from rig.errors import DeviceError
+from rig.errors import DeviceError, SimulationError
 from rig.faults import Fault
 from rig.latest import LatestValues
 from rig.logfile import LogWriter
@@ -619,6 +619,8 @@ def run(
             cycle.event("error", unarmed.reason, unarmed.detail)
         if cycle.emulator_exit is None:
             cycle.check_emulator()  # a link that is not reopened (UDP, CAN) says nothing of its loss
+        if backend.emulator_error is not None:  # its simulated plant left floating point: as in lockstep, one line
+            raise SimulationError(backend.emulator_error)
         if cycle.emulator_exit is not None:
             stop_detail = f"{stop_detail} (the device emulator process {cycle.emulator_exit})".lstrip()
     except KeyboardInterrupt as exc:

@@ -131,10 +131,12 @@ def test_the_experiments_own_table_is_set_whole_not_as_a_key_of_itself(tmp_path,
         assert code == 2 and err.strip().endswith(message) and "\n" not in err.strip(), err
 
 
-def test_a_plant_its_parameters_drive_past_floating_point_stops_in_one_line(tmp_path, capsys) -> None:
+@pytest.mark.parametrize("backend", ["lockstep", "emulated"])
+def test_a_plant_its_parameters_drive_past_floating_point_stops_in_one_line(tmp_path, capsys, backend) -> None:
     """A viscous friction of 1e6 N·m·s on the outer ring makes the 1-kHz RK4 blow up: the I/O board's emulator then
-    rounded NaN to encoder counts and raised ValueError, a traceback."""
-    code, out, err = run_cli(capsys, "run", "hold", "--rig", GIMBAL, "--out", tmp_path / "x.mcap",
+    rounded NaN to encoder counts and raised ValueError, a traceback. Emulated, the emulator process printed its
+    traceback and died, and the run stopped on device_stale (exit 1); it now says why, in the same one line."""
+    code, out, err = run_cli(capsys, "run", "hold", "--rig", GIMBAL, "--backend", backend, "--out", tmp_path / "x.mcap",
                              "--set", "plant.outer.viscous_nms=1e6", "--set", "experiment.hold.duration_s=0.5")
     assert code == 2 and err.count("\n") == 1
     assert err.startswith("rig run: error: the simulated gimbal plant diverged by t = ") and "its outputs are not finite" in err
