@@ -52,30 +52,39 @@ def log_plateaus(log: Log, *, input: str | None = None, output: str | None = Non
     """Steady states of one log, the ``(input, output)`` fields used, and the recorded levels that are none.
 
     A staircase log gives its own settled levels (its unsettled ones are
-    returned apart). Otherwise the path is the sweep's for a sweep log, else
-    the one named, else the only command → measurement pair whose measurement
-    moves. Plateaus of constant command last at least ``min_duration_s`` [s]
-    (default 20 samples); a sweep's complete record windows are added as points.
+    returned apart), also when ``input``/``output`` name its own path.
+    Otherwise the path is the sweep's for a sweep log, else the one named, else
+    the only command → measurement pair whose measurement moves. Plateaus of
+    constant command last at least ``min_duration_s`` [s] (default 20 samples);
+    a sweep's complete record windows are added as points.
     """
-    levels = recorded_levels(log) if input is None and output is None else None
+    named = input is not None or output is not None
+    levels = recorded_levels(log)
     if levels is not None:
-        return staircase_plateaus(log, levels)
-    sweep = is_sweep_log(log) and input is None and output is None
+        staircase = staircase_plateaus(log, levels)
+        if not named or _path_of(log, input, output) == staircase[1:3]:  # not its timed-out levels as plateaus
+            return staircase
+    sweep = is_sweep_log(log) and not named
     if sweep:
         record = sweep_record(log)
         ufield, yfield = record.input_field, record.output_field
     else:
-        candidates = [p for p in paths(log, input, output) if _output_varies(log, *p)]
-        if len(candidates) != 1:
-            names = ", ".join(f"{u} → {y}" for u, y in candidates) or "none whose measurement moves"
-            raise LogError(f"{log.path}: pick the path with --input/--output (candidates: {names})")
-        ufield, yfield = candidates[0]
+        ufield, yfield = _path_of(log, input, output)
     sig = signals(log, ufield, yfield)
     min_s = 20 / sig.sample_rate_hz if min_duration_s is None else min_duration_s
     found = constant_plateaus(sig.t, sig.u, sig.y, min_duration_s=min_s, tail_fraction=tail_fraction)
     if sweep:
         found += window_means(record.t, record.u, record.y, record.complete_windows())
     return found, ufield, yfield, []
+
+
+def _path_of(log: Log, input: str | None, output: str | None) -> tuple[str, str]:
+    """The one command → measurement path of ``log`` that ``input``/``output`` leave whose measurement moves."""
+    candidates = [p for p in paths(log, input, output) if _output_varies(log, *p)]
+    if len(candidates) != 1:
+        names = ", ".join(f"{u} → {y}" for u, y in candidates) or "none whose measurement moves"
+        raise LogError(f"{log.path}: pick the path with --input/--output (candidates: {names})")
+    return candidates[0]
 
 
 def points_from_logs(logs: Sequence[Log], **options: Any) -> MapPoints:

@@ -67,6 +67,9 @@ def test_a_level_that_does_not_settle_in_time_is_recorded_unsettled_and_left_out
     assert {"level": 0, "command": 0.175, "reason": "did not settle within timeout_s"} in [
         {k: e[k] for k in ("level", "command", "reason")} for e in report["excluded"]]
     assert len(report["points"]) == sum(lv["settled"] for lv in levels)
+    # naming the staircase's own path is the same map: its timed-out level was fitted as a plateau (3 points, not 2)
+    named = run_cli_json(capsys, "staticmap", log, "--degree", "0", "--input", "motor_V", "--output", "elevation_rad")
+    assert named["points"] == report["points"] and named["excluded"] == report["excluded"]
 
 
 @pytest.mark.parametrize(
