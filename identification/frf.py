@@ -255,9 +255,9 @@ def broadband_frf(
 
 def _coherence_std(h: np.ndarray, coherence: np.ndarray, n_avg: int) -> np.ndarray:
     """``sqrt(E|ΔH|²) ≈ |H| sqrt((1 − γ²) / (n γ²))`` (Bendat & Piersol), infinite where γ² = 0."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        rel = np.sqrt((1.0 - coherence) / (n_avg * coherence))
-    return np.where(coherence > 0, np.abs(h) * rel, np.inf)
+    with np.errstate(divide="ignore", invalid="ignore"):  # γ² = 0 (and |H| = 0 there: 0 · ∞) is set to ∞ below
+        rel = np.abs(h) * np.sqrt((1.0 - coherence) / (n_avg * coherence))
+    return np.where(coherence > 0, rel, np.inf)
 
 
 def closed_loop_frf(

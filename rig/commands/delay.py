@@ -10,7 +10,7 @@ from rig import logread
 from rig.commands import SUMMARIES
 from rig.commands._common import print_json
 from rig.commands.identify import add_order_argument, order_of
-from rig.errors import ConfigError
+from rig.errors import ConfigError, LogError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -49,6 +49,9 @@ def main(args: argparse.Namespace) -> int:
 def _delay_experiment(log: logread.Log, as_json: bool) -> int:
     """A ``rig run delay`` log: its paths recomputed from the log (the run's own estimators and record)."""
     report = {"log": str(log.path), **delay_paths(delay_record(log))}
+    if all(path["delay_s"] is None for path in report["paths"]):  # as a broadband log with no path left: an error
+        reasons = "; ".join(f"{path['name']}: {path['error']}" for path in report["paths"])
+        raise LogError(f"{log.path}: no path of this delay run gives an estimate ({reasons})")
     if as_json:
         print_json(report)
         return 0

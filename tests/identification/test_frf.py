@@ -1,5 +1,7 @@
 """FRF estimators on simulated records: stepped sine, H1/H2, closed loop, gating."""
 
+import warnings
+
 import numpy as np
 import pytest
 from scipy import signal
@@ -158,3 +160,13 @@ def test_hold_response():
     assert h[0] == pytest.approx(1.0)
     assert np.angle(h[1]) == pytest.approx(-np.pi * 10 * 1e-3)
     assert abs(h[2]) == pytest.approx(np.sinc(0.25))
+
+
+def test_a_frequency_without_coherence_has_an_infinite_std_without_a_warning():
+    """|H| = 0 where γ² = 0 (an output that does not answer): its std is ∞, not NaN, and 0 · ∞ warned
+    ("invalid value encountered in multiply") on every `rig run delay` whose output did not move at some frequency."""
+    u = np.sign(np.sin(np.arange(4096) * 0.37))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        frf = broadband_frf(u, np.zeros_like(u), FS, nperseg=512)
+    assert np.all(frf.coherence == 0) and np.all(np.isinf(frf.h_std))
