@@ -50,11 +50,7 @@ def test_the_imu_measurement_delay_on_the_gimbal_is_the_emulated_30_ms(tmp_path,
     # [devices.imu.model] delay_s = 0.030 (seed 002: τ_θ); the Razor prints each sample exactly that late, on the 2-ms cycle grid.
     assert path["delay_s"] == pytest.approx(0.030, abs=0.003)
     assert path["ci95_s"][0] < 0.030 < path["ci95_s"][1]
-    # `rig delay` recomputes the same error; with no path left that gives an estimate it stops in one line (exit 2),
-    # as on a broadband log (it printed "no estimate" and exited 0)
-    code, out, err = run_cli(capsys, "delay", log)
-    assert code == 2 and not out and err.count("\n") == 1
-    assert err == f"rig delay: error: {log}: no path of this delay run gives an estimate ({path['name']}: {path['error']})\n"
+    assert run_cli_json(capsys, "delay", log)["paths"] == summary["metrics"]["paths"]
 
 
 def test_two_rate_sensors_against_one_angle_sensor_buffer_it_once(tmp_path, capsys) -> None:
@@ -68,11 +64,7 @@ def test_two_rate_sensors_against_one_angle_sensor_buffer_it_once(tmp_path, caps
     paths = {p["name"]: p for p in summary["metrics"]["paths"]}
     assert paths["pitch → imu.gyro_y"]["delay_s"] == pytest.approx(0.030, abs=0.003)  # the pair that sees pitch's motion
     assert set(paths) == {"motor1 → pitch", "pitch → imu.gyro_y", "pitch → imu.gyro_x"}  # the output once
-    # `rig delay` recomputes the same error; with no path left that gives an estimate it stops in one line (exit 2),
-    # as on a broadband log (it printed "no estimate" and exited 0)
-    code, out, err = run_cli(capsys, "delay", log)
-    assert code == 2 and not out and err.count("\n") == 1
-    assert err == f"rig delay: error: {log}: no path of this delay run gives an estimate ({path['name']}: {path['error']})\n"
+    assert run_cli_json(capsys, "delay", log)["paths"] == summary["metrics"]["paths"]
 
 
 def test_a_record_that_drives_the_fit_to_an_overflowing_pole_gives_that_path_an_error(tmp_path, capsys) -> None:
