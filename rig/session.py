@@ -666,8 +666,8 @@ def run(
             run_log.event(backend.clock.now_ns(), "info", "stop", f"stopped: {stop}" + (f" ({stop_detail})" if stop_detail else ""))
             run_log.flush_blocks()
         stats = recorder.stats()
-        try:
-            metrics = experiment.metrics()
+        try:  # a run that never ran a cycle (its devices did not open) has no metrics, not a table of nulls
+            metrics = experiment.metrics() if stats.cycles else {}
         except Exception as exc:  # a bug in the scoring: the log keeps the run and says so; the error is raised after
             metrics = {}
             deferred_error = deferred_error or exc

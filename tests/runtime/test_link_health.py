@@ -239,3 +239,14 @@ def test_a_fault_may_start_until_the_plan_ends(tmp_path, capsys) -> None:
     code, stdout, _ = run_cli(capsys, *hold, "--fault", "imu.dropout@0.9:5", "--json")
     summary = json.loads(stdout)
     assert code == 1 and summary["stop_reason"] == "device_stale" and "imu" in summary["stop_detail"] and out.exists()
+
+
+def test_a_run_whose_devices_never_opened_has_no_metrics(tmp_path, capsys) -> None:
+    """The IMU silent from t = 0: its handshake fails, no cycle runs and no log is written; the summary's metrics were
+    the hold's table of nulls (roll, pitch, yaw: rms, max, final), as if a run had been scored. Now ``{}``."""
+    out = tmp_path / "never.mcap"
+    code, stdout, err = run_cli(capsys, "run", "hold", "--rig", GIMBAL_QUAD, "--out", out, "--json", "--fault", "imu.dropout@0:3",
+                                "--set", "devices.imu.open_timeout_ms=300")
+    summary = json.loads(stdout)
+    assert code == 2 and summary["stop_reason"] == "error" and "did not answer" in summary["error"]
+    assert summary["log"] is None and summary["cycles"] == 0 and summary["metrics"] == {} and not out.exists()
