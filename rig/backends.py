@@ -86,8 +86,7 @@ class Backend:
             self._emulator_folder = None
         code = self._process.returncode
         if code > 0 and self.emulator_error is None:  # its last words: the line of the error that stopped it, if any
-            said = [json.loads(line) for line in self._process.stdout.read().splitlines() if line.startswith("{")]
-            self.emulator_error = next((d["error"] for d in reversed(said) if "error" in d), None)
+            self.emulator_error = _last_record(self._process.stdout.read()).get("error")
         return f"was killed by {signal.Signals(-code).name}" if code < 0 else f"exited with code {code}"
 
     def exports(self) -> list[ChannelSpec]:
@@ -135,7 +134,9 @@ class Backend:
                 failure = failure or exc
         self.devices = {}
         if self._process is not None:
-            self.emulator_dropped_bytes = _stop_emulator(self._process, self._emulator_folder)
+            said = _stop_emulator(self._process, self._emulator_folder)
+            self.emulator_dropped_bytes = said.get("dropped_bytes", {})
+            self.emulator_error = self.emulator_error or said.get("error")
             self._process = None
         if failure is not None:
             raise failure
@@ -270,16 +271,21 @@ def _emulated(cfg: RigConfig, document: dict[str, Any], faults: Sequence[Fault])
     return Backend("emulated", clock, devices, _timeouts(cfg), _process=process, _emulator_folder=folder, ports=where)
 
 
-def _stop_emulator(process: subprocess.Popen, folder: str | None) -> dict[str, int]:
+def _stop_emulator(process: subprocess.Popen, folder: str | None) -> dict[str, Any]:
     """End the emulator process (it exits at EOF on its stdin; killed after 5 s), remove its address folder,
-    which it removes itself unless it died first, and return the bytes each device's pty dropped, from the last
-    line it printed (``drivers.emulator_process``; empty if it died, or was killed, before printing it)."""
+    which it removes itself unless it died first, and return the record of the last line it printed
+    (``drivers.emulator_process``): ``dropped_bytes``, the bytes each device's pty dropped, or the ``error`` it
+    stopped on; empty if it died, or was killed, before printing one."""
     end_at_end_of_input(process)
     if folder is not None:
         shutil.rmtree(folder, ignore_errors=True)
-    printed = process.stdout.read()  # it has exited: all it printed that the host has not read (its ports too if the start failed)
+    return _last_record(process.stdout.read())  # it has exited: all it printed that the host has not read
+
+
+def _last_record(printed: str) -> dict[str, Any]:
+    """The JSON record of the last whole line the emulator process printed, {} if none."""
     last = printed.splitlines()[-1] if printed.endswith("\n") else ""
-    return json.loads(last).get("dropped_bytes", {}) if last else {}
+    return json.loads(last) if last else {}
 
 
 def _replay(cfg: RigConfig, document: dict[str, Any], faults: Sequence[Fault]) -> Backend:

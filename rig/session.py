@@ -572,6 +572,7 @@ def run(
     stop, stop_detail = "completed", ""
     deferred_error: Exception | None = None  # closing the devices (then no outputs_safe is claimed) or scoring failed: raised once the log is finalized
     failure: Exception | None = None  # what the run raised: re-raised once the log is finalized
+    close_failure: Exception | None = None  # closing the devices failed: no outputs_safe is claimed
 
     def on_timing(timing: CycleTiming) -> None:
         run_log.timing.add({**timing.__dict__, "latency_ns": cycle.latency_ns})
@@ -619,8 +620,6 @@ def run(
             cycle.event("error", unarmed.reason, unarmed.detail)
         if cycle.emulator_exit is None:
             cycle.check_emulator()  # a link that is not reopened (UDP, CAN) says nothing of its loss
-        if backend.emulator_error is not None:  # its simulated plant left floating point: as in lockstep, one line
-            raise SimulationError(backend.emulator_error)
         if cycle.emulator_exit is not None:
             stop_detail = f"{stop_detail} (the device emulator process {cycle.emulator_exit})".lstrip()
     except KeyboardInterrupt as exc:
@@ -650,8 +649,15 @@ def run(
             try:
                 backend.close()
             except Exception as exc:  # the log is finalized whatever closing does; the error is raised after
-                deferred_error = exc
+                deferred_error = close_failure = exc
                 stop, stop_detail = "error", f"closing the devices failed: {type(exc).__name__}: {exc}"
+                if run_log is not None:
+                    run_log.event(backend.clock.now_ns(), "error", "exception", stop_detail)
+            if backend.emulator_error is not None and failure is None and deferred_error is None:
+                # the emulator process's simulated plant left floating point (known by the time it has ended): as in
+                # lockstep, the run stops on that one line, whatever the host saw of it (devices gone stale)
+                deferred_error = SimulationError(backend.emulator_error)
+                stop, stop_detail = "error", f"SimulationError: {backend.emulator_error}"
                 if run_log is not None:
                     run_log.event(backend.clock.now_ns(), "error", "exception", stop_detail)
             for name, stats in device_stats.items():  # known once the emulator process has stopped; None: no pty
@@ -659,7 +665,7 @@ def run(
         if cycle is not None:  # after the backend closed (outputs safe), whatever the log does
             cycle.log_samples()  # a run that ended between a cycle's read and its write: those samples too
             cycle.drain_control_events()
-        if run_log is not None and deferred_error is None:  # also when the run failed before its first cycle
+        if run_log is not None and close_failure is None:  # also when the run failed before its first cycle
             run_log.event(backend.clock.now_ns(), "info", "outputs_safe", "outputs commanded to their safe values as the devices closed: "
                           + ", ".join(f"{channel} {value:g}" for channel, value in safe_values(specs).items()))
         if run_log is not None:

@@ -135,23 +135,30 @@ def build_experiment(name: str, cfg: RigConfig, max_duration_s: float = DEFAULT_
 
 def channel_key(params: Any, kind: str, channel: str) -> str:
     """``.KEY`` of the parameter that names ``channel``: one marked as naming ``kind`` channels (field metadata
-    ``channel``) first, then one whose value is it or lists it, then one marked as naming a device (metadata
-    ``device``) whose value is its device (``imu`` of ``imu.gyro_x``), then any other whose value is that device
-    (a literal such as ``attitude = "imu"`` may equal a device's name); "" when none does."""
+    ``channel``) first, then one whose value is it or lists it (a table keyed by it: ``.KEY.CHANNEL``), then one
+    marked as naming a device (metadata ``device``) whose value is its device (``imu`` of ``imu.gyro_x``), then any
+    other whose value is that device (a literal such as ``attitude = "imu"`` may equal a device's name), and last one
+    marked as naming channels of the other kind (``input = "motor1"`` is not what asked for a sensor ``motor1``);
+    "" when none does."""
     fields = {f.name: f.metadata for f in dataclasses.fields(params)}
     values = schema.dump(params)
     names = [k for k, v in values.items()
-             if v == channel or (isinstance(v, list) and channel in v) or (isinstance(v, str) and channel.startswith(f"{v}."))]
+             if v == channel or (isinstance(v, (list, dict)) and channel in v) or (isinstance(v, str) and channel.startswith(f"{v}."))]
 
     def rank(name: str) -> int:
-        if fields[name].get("channel") == kind:
+        marked = fields[name].get("channel")
+        if marked == kind:
             return 0
+        if marked is not None:
+            return 4
         if not isinstance(values[name], str) or values[name] == channel:
             return 1
         return 2 if fields[name].get("device") else 3
 
     key = min(names, key=rank, default=None)
-    return "" if key is None else f".{key}"
+    if key is None:
+        return ""
+    return f".{key}.{channel}" if isinstance(values[key], dict) else f".{key}"
 
 
 @contextlib.contextmanager

@@ -86,6 +86,11 @@ def test_a_folder_or_a_non_utf8_file_as_the_rig_is_one_line(tmp_path, capsys, co
     (HELICOPTER, "experiment.delay.outputs=['elevation', 'nosuch']",
      "experiment.delay.outputs: no sensor channel 'nosuch' in this rig (has: elevation, pitch, travel)"),
     (GIMBAL, "experiment.hold.imu=nosuch", "experiment.hold.imu: no sensor channel 'nosuch.gyro_x' in this rig"),
+    # the input (a command channel) equals it too: the refusal named experiment.delay.input
+    (GIMBAL, "experiment.delay.angle_channels=['motor1']", "experiment.delay.angle_channels: no sensor channel 'motor1' in this rig"),
+    # a table keyed by channels: it named experiment.delay.outputs (which lists elevation) and, for nochan, no key at all
+    (HELICOPTER, "experiment.delay.mix={elevation = 1.0}", "experiment.delay.mix.elevation: no command channel 'elevation' in this rig (has: motor)"),
+    (HELICOPTER, "experiment.delay.mix={nochan = 1.0}", "experiment.delay.mix.nochan: no command channel 'nochan' in this rig (has: motor)"),
 ])
 def test_a_channel_no_device_has_names_the_parameter_that_asked_for_it(tmp_path, capsys, rig, assignment, message) -> None:
     experiment = assignment.split(".")[1]
