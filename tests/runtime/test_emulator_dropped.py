@@ -59,7 +59,7 @@ def test_a_host_that_reads_each_answer_before_asking_again_loses_nothing() -> No
             assert len(read) == len(codec.encode(sample, seq))  # nothing else, nothing lost
     finally:
         os.close(host)
-    assert _stop_emulator(process, folder) == {"ioboard": 0} and process.returncode == 0
+    assert _stop_emulator(process, folder) == {"dropped_bytes": {"ioboard": 0}} and process.returncode == 0
 
 
 def test_a_host_that_stops_reading_is_told_how_many_bytes_the_pty_dropped() -> None:
@@ -83,7 +83,7 @@ def test_a_host_that_stops_reading_is_told_how_many_bytes_the_pty_dropped() -> N
         os.close(host)
     dropped = (requests + 1) * size - len(held) - len(rest)
     assert dropped > requests * size - 64 * 1024  # most of the answers: the pty holds far less than they fill
-    assert _stop_emulator(process, folder) == {"ioboard": dropped} and process.returncode == 0
+    assert _stop_emulator(process, folder) == {"dropped_bytes": {"ioboard": dropped}} and process.returncode == 0
 
 
 def test_an_emulated_run_reports_per_device_what_its_pty_dropped_in_the_summary_and_the_log(capsys, tmp_path) -> None:
