@@ -27,6 +27,8 @@ from identification.sweep_log import is_sweep_log, sweep_record
 from rig.errors import IdentificationError, LogError
 from rig.logread import Log
 
+DISTINCT = 1e-9  # commands closer than this (relative) are one operating point
+
 
 @dataclass(frozen=True)
 class MapPoints:
@@ -76,6 +78,19 @@ def log_plateaus(log: Log, *, input: str | None = None, output: str | None = Non
     if sweep:
         found += window_means(record.t, record.u, record.y, record.complete_windows())
     return found, ufield, yfield, []
+
+
+def distinct_commands(points: MapPoints) -> int:
+    """Operating points among ``points``: commands apart by more than the spread of either (a sweep window's command
+    swings by its amplitude about its offset, and its mean lands within 2e-5 V of it) and by more than ``DISTINCT``
+    of the largest |command| (at least 1 unit)."""
+    if not len(points.u):
+        return 0
+    order = np.argsort(points.u)
+    u = points.u[order]
+    spread = np.array([points.origin[i].get("u_std", 0.0) for i in order])
+    floor = DISTINCT * max(1.0, float(np.max(np.abs(u))))
+    return 1 + int(np.count_nonzero(np.diff(u) > np.maximum(np.maximum(spread[1:], spread[:-1]), floor)))
 
 
 def _path_of(log: Log, input: str | None, output: str | None) -> tuple[str, str]:
@@ -150,11 +165,16 @@ def fit_map(points: MapPoints, *, x: str = "output", degrees: Sequence[int] = (1
         raise ValueError(f"x must be 'output' or 'input', got {x!r}")
     xs, ys = (points.y, points.u) if x == "output" else (points.u, points.y)
     xname, yname = (points.output, points.input) if x == "output" else (points.input, points.output)
-    attempts = [("sinusoid", None, lambda: fit_sinusoid(xs, ys))] + [("polynomial", d, lambda d=d: fit_polynomial(xs, ys, d)) for d in degrees]
+    attempts = [("sinusoid", None, 3, lambda: fit_sinusoid(xs, ys))] + [
+        ("polynomial", d, d + 1, lambda d=d: fit_polynomial(xs, ys, d)) for d in degrees]
+    operating_points = distinct_commands(points)
     entries, fits, skipped = [], [], []
-    for form, degree, run in attempts:
+    for form, degree, n_par, run in attempts:
         try:
             fit = run()
+            if operating_points < n_par:  # a sweep's windows all at its one offset: a cubic through one point, R² 0.9997
+                raise IdentificationError(f"{operating_points} operating point{'s' if operating_points != 1 else ''} (distinct "
+                                          f"{points.input}) for {n_par} parameters: a map needs as many distinct commands as parameters")
         except IdentificationError as exc:  # what these points cannot give; any other error is a bug: a traceback
             skipped.append({"form": form, "degree": degree, "reason": str(exc)})
             continue

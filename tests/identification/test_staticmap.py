@@ -4,10 +4,11 @@ import numpy as np
 import pytest
 
 from identification import staticmap
-from identification.mapfit import MapPoints, fit_map
+from identification.mapfit import MapPoints, distinct_commands, fit_map
 from identification.seeddata import seed003
 from identification.staticmap import evaluate_fit, fit_polynomial, fit_shifted_power, fit_sinusoid
 from rig.errors import IdentificationError, RigError
+from tests.conftest import ROOT, run_cli
 
 SEED = seed003()
 
@@ -64,7 +65,7 @@ def test_a_map_fit_skips_a_form_its_points_cannot_give_and_a_bug_is_a_traceback(
     """Four steady states: the cubic (four parameters) is skipped with its reason, the sinusoid and the line fitted.
     A ``ValueError`` out of a fit's code is a bug: it propagates (it was a form "skipped" with the bug as reason)."""
     u = np.array([0.1, 0.2, 0.3, 0.4])
-    points = MapPoints(u=u, y=np.sin(2.0 * u), input="motor_v", output="elevation_rad", origin=())
+    points = MapPoints(u=u, y=np.sin(2.0 * u), input="motor_v", output="elevation_rad", origin=({"source": "table"},) * 4)
     report, fits = fit_map(points, degrees=(1, 3))
     assert [(s["form"], s["degree"]) for s in report["skipped"]] == [("polynomial", 3)]
     assert "4 points are too few for 4 parameters" in report["skipped"][0]["reason"]
@@ -137,3 +138,22 @@ def test_table_7_1_is_close_to_linear_with_a_kink():
     assert line.coef[0] == pytest.approx(1.45, abs=0.05)
     assert line.rmse < 0.025
     assert np.any(np.diff(theta) < 0)  # the non-monotonic point at r = 0.412
+
+
+def test_commands_within_their_own_swing_are_one_operating_point():
+    """Sweep windows at one 0.1732-V offset: their means differ by up to 1.7e-5 V, inside the ±0.018-V swing of each,
+    so they are one operating point; constant levels (no swing) are apart when they differ at all."""
+    windows = MapPoints(u=np.array([0.1732, 0.17319984, 0.17321654]), y=np.zeros(3), input="motor_V", output="elevation_rad",
+                        origin=({"u_std": 0.0177},) * 3)
+    assert distinct_commands(windows) == 1
+    levels = MapPoints(u=np.array([0.2, 0.25, 0.25, 0.3]), y=np.zeros(4), input="motor_V", output="elevation_rad",
+                       origin=({"u_std": 0.0},) * 4)
+    assert distinct_commands(levels) == 3
+
+
+def test_a_map_of_one_operating_point_is_refused(capsys):
+    """The reference sweep's six windows, all at its one offset: `rig staticmap` printed a cubic with R² 0.9997 and
+    coefficients of 1e7 ± 4e-5, exit 0 (and a sinusoid, and a line). Now no form is fitted, in one line."""
+    code, out, err = run_cli(capsys, "staticmap", ROOT / "logs" / "helicopter-sweep.mcap")
+    assert code == 2 and not out and err.count("\n") == 1
+    assert "1 operating point (distinct motor_V) for 2 parameters: a map needs as many distinct commands as parameters" in err
