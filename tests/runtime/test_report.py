@@ -81,8 +81,10 @@ def sweep_report(tmp_path_factory) -> tuple[Path, dict]:
 def test_the_report_holds_the_metrics_and_every_figure_decodes(sweep_report) -> None:
     folder, result = sweep_report
     page = _parse(folder / "index.html")
-    assert {"time-histories", "loop-timing", "bode", "static-map"} <= set(result["figures"])
-    assert len(page.images) == len(result["figures"]) and set(result["skipped"]) == {"delay", "attitude"}  # no IMU; slow sines: no dead time in the lag range
+    assert {"time-histories", "loop-timing", "bode"} <= set(result["figures"])
+    # no IMU; slow sines: no dead time in the lag range; one operating point (every window at the sweep's offset): no
+    # static map (it drew a cubic through it)
+    assert len(page.images) == len(result["figures"]) and set(result["skipped"]) == {"delay", "attitude", "static-map"}
     for src in page.images:
         with Image.open(folder / src) as image:
             image.verify()
