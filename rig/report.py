@@ -43,8 +43,8 @@ def _table(rows: list[tuple[Any, ...]], header: tuple[str, ...]) -> str:
 def _figures(log: Log) -> list[tuple[str, Callable[[], tuple[Any, str]]]]:
     """(name, draw) per figure; ``draw`` returns (figure, caption) or raises saying why the log cannot give it."""
     from identification import plot
-    from identification.logid import identify_sweep, time_domain_label
-    from identification.logsignals import paths, signals
+    from identification.logid import delay_report, identify_sweep, time_domain_label
+    from identification.logsignals import signals
     from identification.mapfit import fit_map, map_plot, points_from_logs
 
     def bode() -> tuple[Any, str]:
@@ -59,7 +59,17 @@ def _figures(log: Log) -> list[tuple[str, Callable[[], tuple[Any, str]]]]:
         return map_plot(points, fits, report), f"static map: {len(points.u)} steady states with the fitted curves and their residuals"
 
     def delay() -> tuple[Any, str]:
-        u, y = paths(log)[0]
+        # the path `rig delay` gives a cross-correlation lag for (broadband, coherent, a flat gain): on any other, the
+        # correlation peak is not the dead time (a hold's gave -47 ms; a delay-free sweep's 160 ms)
+        try:
+            found = delay_report(log)["paths"]
+        except LogError:  # its reasons, path by path, are `rig delay`'s to list
+            raise LogError(f"{log.path}: no path with coherent broadband excitation (`rig delay LOG` says why, path by path)") from None
+        lagged = [p for p in found if any(e["method"] == "xcorr" for e in p["estimates"])]
+        if not lagged:
+            raise LogError(f"{log.path}: no broadband path whose gain is flat: a cross-correlation lag would not be its delay "
+                           "(`rig delay LOG` fits one)")
+        u, y = lagged[0]["input"], lagged[0]["output"]
         fig, est = runplots.delay_plot(signals(log, u, y))
         return fig, f"delay of {y} behind {u}: {est.delay_s * 1e3:.2f} ms, {est.confidence:.0%} interval [{est.ci_s[0] * 1e3:.2f}, {est.ci_s[1] * 1e3:.2f}] ms"
 

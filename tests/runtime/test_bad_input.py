@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from tests.conftest import HELICOPTER, ROOT, run_cli
+from tests.conftest import HELICOPTER, ROOT, run_cli, stall_tolerant
 
 GIMBAL = ROOT / "rigs" / "gimbal-quad.toml"
 REFERENCE = ROOT / "logs" / "helicopter-sweep.mcap"
@@ -141,7 +141,8 @@ def test_a_plant_its_parameters_drive_past_floating_point_stops_in_one_line(tmp_
     """A viscous friction of 1e6 N·m·s on the outer ring makes the 1-kHz RK4 blow up: the I/O board's emulator then
     rounded NaN to encoder counts and raised ValueError, a traceback. Emulated, the emulator process printed its
     traceback and died, and the run stopped on device_stale (exit 1); it now says why, in the same one line."""
-    code, out, err = run_cli(capsys, "run", "hold", "--rig", GIMBAL, "--backend", backend, "--out", tmp_path / "x.mcap",
+    tolerant = stall_tolerant(GIMBAL) if backend == "emulated" else []  # a starved emulator must not go stale first
+    code, out, err = run_cli(capsys, "run", "hold", "--rig", GIMBAL, "--backend", backend, "--out", tmp_path / "x.mcap", *tolerant,
                              "--set", "plant.outer.viscous_nms=1e6", "--set", "experiment.hold.duration_s=0.5")
     assert code == 2 and err.count("\n") == 1
     assert err.startswith("rig run: error: the simulated gimbal plant diverged by t = ") and "its outputs are not finite" in err

@@ -111,9 +111,9 @@ def test_a_run_that_fails_before_its_first_cycle_still_prints_one_json_object(tm
     assert code == 2 and summary["stop_reason"] == "error" and summary["log"] is None
     assert summary["error"] == line.removeprefix("rig run: error: ")
     assert summary["experiment"] == "sweep" and summary["backend"] == ("bench" if extra else "lockstep")
-    if extra:  # the session's summary: the device that failed, no cycle run, the sweep's metrics of no frequency
+    if extra:  # the session's summary: the device that failed, no cycle run, so no metrics (the run never began)
         assert summary["stop_detail"] == "DeviceError: " + line.removeprefix("rig run: error: ") and summary["cycles"] == 0
-        assert summary["metrics"]["completed"] is False and summary["metrics"]["completed_frequencies"] == 0
+        assert summary["metrics"] == {}
         assert "cannot open serial port '/dev/rig-test-no-such-port'" in line
     else:  # before the run: what the CLI says, no more
         assert line == f"rig run: error: {summary['stop_detail']}" and f"--out {good}" in line and summary["metrics"] == {}

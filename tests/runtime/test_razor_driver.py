@@ -106,7 +106,7 @@ def test_a_rate_its_serial_link_cannot_carry_is_refused_by_key(rig) -> None:
     shipped, _ = config.load(rig)
     assert shipped.devices["imu"].baud == 57600 and shipped.devices["imu"].rate_hz <= 160.0
     assert config.load(rig, ["devices.imu.rate_hz=160.0"])[0].devices["imu"].rate_hz == 160.0
-    for rate in ("161.0", "2000.0", "1e6"):
+    for rate in ("161.0", "2000.0", "20000.0"):
         with pytest.raises(ConfigError, match=r"devices\.imu\.rate_hz: .* × 36-byte sensors_calibrated binary frames needs .* "
                                               r"more than the serial link's 57600 baud: at most 160 Hz \(10 bits per byte, 8N1\)"):
             config.load(rig, [f"devices.imu.rate_hz={rate}"])

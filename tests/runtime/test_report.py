@@ -124,9 +124,17 @@ def test_a_gimbal_report_compares_the_encoders_with_the_imu(tmp_path, capsys) ->
     assert code == 2 and "already holds a report" in err
 
 
-def test_a_delay_experiment_report_draws_the_delay(tmp_path, capsys) -> None:
-    result = run_cli_json(capsys, "report", ROOT / "logs" / "gimbal-delay.mcap", "--out", tmp_path / "rep")
+def test_the_delay_figure_is_drawn_for_a_flat_broadband_path_alone(tmp_path, capsys) -> None:
+    """A PRBS whose elevation is the command 3 samples late (a gain and a delay): the figure, at 30 ms (3 samples at
+    100 Hz). It was drawn on the first command → measurement path of any log: 2.00 ms, [2.00, 2.00] ms, of
+    a yaw that never moves in the gimbal's delay log; -47 ms on a hold; 160 ms on a delay-free sweep."""
+    _prbs_log(tmp_path / "prbs.mcap")
+    result = run_cli_json(capsys, "report", tmp_path / "prbs.mcap", "--out", tmp_path / "rep")
     assert "delay" in result["figures"] and (tmp_path / "rep" / "delay.png").stat().st_size > 10_000
+    assert "delay of elevation_rad behind motor_V: 30.00 ms" in (tmp_path / "rep" / "index.html").read_text()
+    for log in (ROOT / "logs" / "gimbal-delay.mcap", HOLD, REFERENCE):
+        result = run_cli_json(capsys, "report", log, "--out", tmp_path / log.stem)
+        assert "delay" not in result["figures"] and "delay" in result["skipped"], log
 
 
 def _prbs_log(path: Path, nan_output: bool = False) -> logread.Log:
@@ -142,8 +150,7 @@ def test_a_measurement_of_nan_skips_the_delay_figure_saying_so(tmp_path) -> None
     drawn with it. It is not drawn, and the page says why."""
     _, drawn, skipped = write_report(_prbs_log(tmp_path / "nan.mcap", nan_output=True), tmp_path / "rep")
     assert drawn == ["time-histories"] and "delay" in skipped
-    assert skipped["delay"] == "the output has 2000 NaN or infinite samples of 2000"
-    assert "delay: not drawn (the output has 2000 NaN or infinite samples of 2000)" in (tmp_path / "rep" / "index.html").read_text()
+    assert skipped["delay"].endswith("no path with coherent broadband excitation (`rig delay LOG` says why, path by path)")
 
 
 @pytest.mark.parametrize(("params", "row"), [({"gains": {"kp": 2.5}, "n": 3}, "<td>gains.kp</td><td>2.5</td>"),
@@ -209,11 +216,12 @@ def test_an_interrupted_report_leaves_nothing_and_a_rerun_writes_it(tmp_path, ca
     folder = tmp_path / "rep"
     code, _, err = run_cli(capsys, "report", HOLD, "--out", folder)
     assert code == 130 and "interrupted" in err
-    assert len(spy.saved) == 6 and not any(p.exists() for p in spy.saved)  # 3 figures, PNG and SVG each
+    # 2 figures, PNG and SVG each (the hold's closed loop gives no delay figure: its correlation peak said -47 ms)
+    assert len(spy.saved) == 4 and not any(p.exists() for p in spy.saved)
     assert list(tmp_path.iterdir()) == []
     spy.failure = LogError("no attitude today")  # the figure is skipped, as for a log without an IMU
     result = run_cli_json(capsys, "report", HOLD, "--out", folder)
-    assert result["figures"] == ["time-histories", "loop-timing", "delay"]
+    assert result["figures"] == ["time-histories", "loop-timing"]
     assert sorted(p.name for p in folder.iterdir()) == sorted(["index.html"] + [f"{n}{s}" for n in result["figures"] for s in (".png", ".svg")])
 
 
@@ -237,7 +245,7 @@ def test_a_ctrl_c_that_a_library_swallowed_still_stops_the_report(tmp_path, caps
     code, out, err = run_cli(capsys, "report", HOLD, "--out", tmp_path / "rep")
     assert steps == ["figure ran on"]  # raised in the callback (which stopped), swallowed there
     assert code == 130 and err == "rig report: interrupted\n" and not out  # no "Exception ignored" traceback either
-    assert len(spy.saved) == 6 and list(tmp_path.iterdir()) == []
+    assert len(spy.saved) == 4 and list(tmp_path.iterdir()) == []
 
 
 def test_a_failed_report_over_an_earlier_one_leaves_it_as_it_was(tmp_path, capsys, spy) -> None:
@@ -253,4 +261,4 @@ def test_a_failed_report_over_an_earlier_one_leaves_it_as_it_was(tmp_path, capsy
     spy.failure = RuntimeError("disk on fire")
     with pytest.raises(RuntimeError, match="disk on fire"):
         write_report(logread.read(HOLD), folder, overwrite=True)
-    assert len(spy.saved) == 6 and {p.name: p.read_bytes() for p in folder.iterdir()} == before
+    assert len(spy.saved) == 4 and {p.name: p.read_bytes() for p in folder.iterdir()} == before
