@@ -19,10 +19,13 @@ Metrics per axis (roll, pitch, yaw), from the hold's error (reference − attitu
 ``rms_error_before_rad`` (engaged cycles before the load), ``peak_deviation_rad``
 and ``rms_error_after_rad`` (from the load on), ``recovery_time_s`` (from the
 load until |error| stays inside the band max(``band_rms_factor`` × pre-load RMS,
-``band_floor_rad``) to the end; None if it never does), and the residual
+``band_floor_rad``) to the end, for at least the last ``residual_window_s``; None if it
+does not: an oscillation still swinging through the band is not a recovery), and the residual
 oscillation over the last ``residual_window_s``: ``residual_amplitude_rad`` and
 ``residual_frequency_hz`` of a least-squares sine fit (started at the
-zero-padded FFT peak).
+zero-padded FFT peak; between one period in the window and Nyquist; a fit
+pinned at one period, or none converging: NaN, with half the peak-to-peak
+when none converges).
 """
 
 from __future__ import annotations
@@ -66,24 +69,30 @@ def _rekey(key: str) -> str:
 
 
 def sine_fit(t: np.ndarray, y: np.ndarray) -> tuple[float, float]:
-    """(amplitude, frequency [Hz]) of the sine best fitting ``y(t)`` (offset free); start: zero-padded FFT peak."""
+    """(amplitude, frequency [Hz]) of the sine best fitting ``y(t)`` (offset free), its frequency between one period
+    in the record and Nyquist; start: the zero-padded FFT peak. A record that holds no whole period of any sine (the
+    fit does not converge) gives half its peak-to-peak and NaN: unbounded, a fit at 1/(16 × the record) traded two
+    huge cancelling terms for a 0.45-rad "amplitude" of a ±1.5-mrad error."""
     y = y - np.mean(y)
     if len(y) < 4 or not np.any(y):
         return 0.0, math.nan
     dt = float(np.mean(np.diff(t)))
+    s = t - t[0]
+    f_min, f_max = 1.0 / float(s[-1]), 0.5 / dt
     n = 16 * len(y)
     spectrum = np.abs(np.fft.rfft(y * np.hanning(len(y)), n))
-    f0 = float(np.fft.rfftfreq(n, dt)[1 + np.argmax(spectrum[1:])])
-    s = t - t[0]
+    f0 = min(max(float(np.fft.rfftfreq(n, dt)[1 + np.argmax(spectrum[1:])]), f_min), f_max)
 
     def model(s, f, a, b, c):
         return a * np.sin(2 * np.pi * f * s) + b * np.cos(2 * np.pi * f * s) + c
 
     try:
-        (f, a, b, _), _ = curve_fit(model, s, y, p0=(f0, np.std(y), 0.0, 0.0))
-    except RuntimeError:  # no convergence: keep the FFT estimate
-        return float(np.sqrt(2.0) * np.std(y)), f0
-    return float(math.hypot(a, b)), abs(float(f))
+        (f, a, b, _), _ = curve_fit(model, s, y, p0=(f0, np.std(y), 0.0, 0.0),
+                                    bounds=([f_min, -np.inf, -np.inf, -np.inf], [f_max, np.inf, np.inf, np.inf]))
+    except RuntimeError:  # no sine: what the record swings, and no frequency (not the FFT's start as a result)
+        return float(np.ptp(y) / 2.0), math.nan
+    pinned = f <= f_min * (1 + 1e-6)  # the slowest sine the window holds: no oscillation of its own was found
+    return float(math.hypot(a, b)), math.nan if pinned else float(f)
 
 
 class DisturbanceExperiment(ExperimentBase):
@@ -198,8 +207,8 @@ class DisturbanceExperiment(ExperimentBase):
             outside = np.nonzero(after & (e > band))[0]
             if outside.size == 0:
                 recovery = 0.0
-            elif outside[-1] == len(t) - 1:
-                recovery = None
+            elif t[-1] - t[outside[-1]] < self.params.residual_window_s:
+                recovery = None  # inside the band for less than the residual window at the end: not shown to stay
             else:
                 recovery = float(t[outside[-1] + 1] - self._t_load)
             amplitude, frequency = sine_fit(t[residual], err[residual, k])

@@ -72,12 +72,28 @@ def test_the_torque_profile_leaves_a_residual_at_seed_000s_frequency(capsys, tmp
     assert m["pitch"]["residual_amplitude_rad"] == pytest.approx(_closed_loop_amplitude(1, 0.00923, 0.02), rel=0.03)
     assert m["roll"]["residual_amplitude_rad"] == pytest.approx(_closed_loop_amplitude(0, 0.06463, 0.02), rel=0.10)
     assert m["pitch"]["recovery_time_s"] is None  # a persistent 0.06-rad oscillation never enters a 3.5-mrad band
+    # nor does yaw's 5.5 mrad one: it passes through the band, and its last pass before the end counted as recovered
+    assert m["yaw"]["residual_amplitude_rad"] > m["yaw"]["band_rad"] and m["yaw"]["recovery_time_s"] is None
 
 
 def test_sine_fit_finds_frequency_and_amplitude():
     t = np.arange(0.0, 15.0, 0.002)
     amplitude, frequency = sine_fit(t, 0.3 + 0.05 * np.sin(2 * np.pi * 0.1 * t + 1.0))
     assert (amplitude, frequency) == pytest.approx((0.05, 0.1), rel=1e-6)
+
+
+def test_sine_fit_reports_no_frequency_where_the_window_holds_no_oscillation():
+    """A 5-s encoder error stepping between three counts (±1.5 mrad), and a slow drift: unbounded, the fit went to
+    1/(16 × 5 s) with two huge cancelling terms, an "amplitude" of 0.45 rad (300 × the data's range), or returned the
+    FFT's starting bin as the frequency. The amplitude now stays within the data's swing; a drift with no period in
+    the window has no frequency (NaN), not the slowest one the fit could reach."""
+    t = np.arange(0.0, 5.0, 0.002)
+    counts = np.round(np.random.default_rng(3).normal(0.0, 0.6, len(t))).clip(-1, 1) * 0.0015
+    amplitude, frequency = sine_fit(t, counts)
+    assert amplitude <= np.ptp(counts) / 2 and 1 / 5.0 <= frequency <= 250.0
+    for drift in (0.01 * t, np.exp(-t)):  # a ramp, a decay: the best sine is the slowest the window holds
+        amplitude, frequency = sine_fit(t, drift)
+        assert amplitude <= np.ptp(drift) / 2 and math.isnan(frequency)
 
 
 @pytest.mark.parametrize(
