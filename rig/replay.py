@@ -153,6 +153,11 @@ def replay_rig(source: Source, mode: str, plant: dict[str, Any] | None, plant_pa
                assignments: list[str]) -> tuple[config.RigConfig, dict[str, Any]]:
     """The rig of the replay: the logged document, ``[plant]`` replaced by ``plant`` (from ``plant_path``), ``--set``
     applied; open loop: no sensor limits."""
+    if mode == "open-loop":  # the logged commands are played back: the experiment does not run
+        for key in (item.split("=", 1)[0].strip() for item in assignments):
+            if key == "experiment" or key.startswith("experiment."):
+                raise ConfigError(key, "open loop plays the logged commands back and runs no experiment: its parameters "
+                                       "change nothing (--mode closed-loop or controller runs it)")
     document = copy.deepcopy(source.document)
     if plant is not None:
         document["plant"] = plant

@@ -372,3 +372,13 @@ def test_a_run_that_stopped_early_replays_up_to_where_it_stopped(capsys, tmp_pat
     report = json.loads(out)
     assert code == 1 and report["stop_reason"] == "device_stale" and not report["ended_as_source"]
     assert report["duration_s"] < last_s
+
+
+def test_an_experiment_parameter_is_refused_in_open_loop_where_no_experiment_runs(capsys):
+    """Open loop plays the logged commands back: `--set experiment.bogus=1` (and any real parameter) was accepted and
+    changed nothing, exit 0; closed loop refused the unknown key. Now open loop refuses every experiment key."""
+    for key in ("experiment.bogus=1", "experiment.hold.kp=[1, 1, 1]"):
+        code, out, err = run_cli(capsys, "replay", HOLD, "--mode", "open-loop", "--set", key)
+        assert code == 2 and not out and err.count("\n") == 1
+        assert err.startswith(f"rig replay: error: {key.split('=')[0]}: open loop plays the logged commands back")
+    assert run_cli_json(capsys, "replay", HOLD, "--mode", "open-loop", "--set", "plant.noise_std=0.0")["stop_reason"] == "completed"
