@@ -8,6 +8,7 @@ import numpy as np
 from scipy import signal
 
 from plants.base import Plant, StateSpace
+from rig.errors import SimulationError
 
 
 def jacobians(plant: Plant, x0: np.ndarray, u0: np.ndarray, t: float = 0.0, rel_step: float = 1e-6) -> StateSpace:
@@ -44,8 +45,13 @@ def linearize(plant: Plant, x0: np.ndarray | None = None, u0: np.ndarray | None 
     xd, ud = plant.operating_point()
     x0 = xd if x0 is None else np.asarray(x0, dtype=float)
     u0 = ud if u0 is None else np.asarray(u0, dtype=float)
-    ss = plant.lti(u0)
-    return ss if ss is not None else jacobians(plant, x0, u0)
+    with np.errstate(invalid="ignore", over="ignore"):  # a plant past floating point is refused below, in one line
+        ss = plant.lti(u0)
+        ss = ss if ss is not None else jacobians(plant, x0, u0)
+    if not all(np.all(np.isfinite(m)) for m in (ss.A, ss.B, ss.C, ss.D)):  # LAPACK would refuse it later, in a traceback
+        raise SimulationError(f"the {plant.model} plant's linearization at its operating point is not finite: its parameters "
+                              "drive it past floating point")
+    return ss
 
 
 def _reachable_dimension(A: np.ndarray, B: np.ndarray, rel_tol: float = 1e-9) -> int:

@@ -51,6 +51,10 @@ REG = ["design", "regulator", "--t-end", "1"]
         (["staticmap", REFERENCE, "--min-plateau-s", "nan"], "rig staticmap: error: --min-plateau-s: must be a finite number > 0, got nan"),
         (["staticmap", "--table", "table_5_1", "--degree", "100"], "rig staticmap: error: --degree: degrees must be in [0, 20], got [100]"),
         (["identify", REFERENCE, "--min-coherence", "nan"], "rig identify: error: --min-coherence: must be in [0, 1], got nan"),
+        # LAPACK's "Array must not contain infs or NaNs" as a traceback, and NumPy's warnings before it
+        *[(["plant", "--rig", GIMBAL, "--linearize", "--set", assignment],
+           "rig plant: error: the gimbal plant's linearization at its operating point is not finite: its parameters drive "
+           "it past floating point") for assignment in ("plant.vehicle_mass_kg=1e308", "plant.gravity_m_s2=1e308")],
     ],
 )
 @pytest.mark.filterwarnings("error::RuntimeWarning")  # a NumPy warning would be a second line on stderr
