@@ -81,19 +81,30 @@ def _right_inverse(args: argparse.Namespace) -> int:
     _check_plot(args)
     if opts.theta1 is None and args.plot:
         raise RigError("--plot needs a landing spec (--theta1, --tf, --t1)")
+    if opts.theta1 is None and (opts.tf is not None or opts.t1 is not None):  # as the regulator's options of a case
+        raise ConfigError("--tf" if opts.tf is not None else "--t1", "needs --theta1 (the landing's target): without it no landing is planned")
+    if opts.den[0] == 0:  # it was dropped without a word: the order fell by one
+        raise ConfigError("--den[0]", "the leading coefficient must be non-zero")
     if opts.theta1 is not None:
         if opts.tf is None or opts.t1 is None or opts.tf <= opts.t1:
             raise RigError("--theta1 needs --tf and --t1 with tf > t1")
         dt = min(opts.t1 / 20, 0.01)
         check_steps("--tf", opts.tf, dt)
     try:
-        plant = design_from_transfer_function(opts.num, opts.den)
+        with np.errstate(all="ignore"):  # a design past floating point is refused below, in one line
+            plant = design_from_transfer_function(opts.num, opts.den)
     except (ValueError, np.linalg.LinAlgError) as exc:
         raise RigError(str(exc)) from exc
+    if not all(np.all(np.isfinite(m)) for m in (plant.form.F_B, plant.form.G_B, plant.form.T_B)):
+        raise RigError("the Brunovsky form of --num/--den is not finite: its coefficients are past floating point")
     out: dict = {"F_B": plant.form.F_B.tolist(), "G_B": plant.form.G_B.tolist(),
                  "T_B": plant.form.T_B.tolist(), "indices": list(plant.form.indices)}
     if opts.theta1 is not None:
-        run = simulate_landing(plant, theta0=opts.theta0, theta1=opts.theta1, tf=opts.tf, t1=opts.t1, dt=dt)
+        with np.errstate(all="ignore"):
+            run = simulate_landing(plant, theta0=opts.theta0, theta1=opts.theta1, tf=opts.tf, t1=opts.t1, dt=dt)
+        if not (np.all(np.isfinite(run.x)) and np.all(np.isfinite(run.u))):  # printed as "final state [nan nan]", exit 0
+            raise RigError(f"the landing simulation left floating point (final state {run.x[-1].tolist()}): --theta0/--theta1 "
+                           "or --tf/--t1 are past what it can carry")
         stride = max(1, len(run.t) // 200)
         out["landing"] = {"t_s": run.t[::stride].tolist(), "x1": run.x[::stride, 0].tolist(),
                           "u": run.u[::stride, 0].tolist(), "final_state": run.x[-1].tolist(),

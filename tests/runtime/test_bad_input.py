@@ -23,6 +23,13 @@ REG = ["design", "regulator", "--t-end", "1"]
         ([*LANDING, "--tf", "10", "--t1", "-1"], "rig design right-inverse: error: --t1: must be > 0.0, got -1.0"),
         ([*LANDING, "--theta0", "nan", "--tf", "10", "--t1", "1"], "rig design right-inverse: error: --theta0: must be a finite number, got nan"),
         ([*LANDING, "--tf", "1e12", "--t1", "1"], "rig design right-inverse: error: --tf: 1e+12 s in steps of 0.01 s is 1e+14 steps; at most 1000000"),
+        # printed "landing: final state [nan nan], max |u| nan" after 12 warning lines, exit 0
+        ([*RI[:-2], "1", "1", "--theta1", "1e308", "--tf", "10", "--t1", "1"],
+         "rig design right-inverse: error: the landing simulation left floating point (final state [nan]): "
+         "--theta0/--theta1 or --tf/--t1 are past what it can carry"),
+        # ignored without a word (the regulator refuses its like), and a zero leading coefficient dropped (an order lost)
+        ([*RI, "--tf", "1e308"], "rig design right-inverse: error: --tf: needs --theta1 (the landing's target): without it no landing is planned"),
+        (["design", "right-inverse", "--num", "1", "--den", "0", "1", "1"], "rig design right-inverse: error: --den[0]: the leading coefficient must be non-zero"),
         (["design", "sigma", "--num", "1", "--den", "1", "--delay", "0.03", "--check", "25"],
          "rig design sigma: error: --check: expected KP KD pairs (an even count of numbers), got 1"),
         (["design", "sigma", "--num", "1", "--den", "1", "--delay", "nan"], "rig design sigma: error: --delay: must be a finite number, got nan"),
