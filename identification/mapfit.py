@@ -107,7 +107,11 @@ def points_from_logs(logs: Sequence[Log], **options: Any) -> MapPoints:
     found: list[tuple[str, Plateau]] = []
     excluded: list[dict[str, Any]] = []
     names: tuple[str, str] | None = None
+    seen: set[Path] = set()
     for log in logs:
+        if Path(log.path).resolve() in seen:  # its steady states counted twice: every standard error shrank by √2
+            raise LogError(f"{log.path}: given twice: its steady states would count as independent data")
+        seen.add(Path(log.path).resolve())
         plateaus, ufield, yfield, unsettled = log_plateaus(log, **options)
         excluded += [{"log": str(log.path), **e} for e in unsettled]
         if names is not None and names != (ufield, yfield):

@@ -157,3 +157,11 @@ def test_a_map_of_one_operating_point_is_refused(capsys):
     code, out, err = run_cli(capsys, "staticmap", ROOT / "logs" / "helicopter-sweep.mcap")
     assert code == 2 and not out and err.count("\n") == 1
     assert "1 operating point (distinct motor_V) for 2 parameters: a map needs as many distinct commands as parameters" in err
+
+
+def test_a_log_given_twice_is_refused(capsys):
+    """Its steady states counted twice (28 for 14), every standard error √2 too small, without a word."""
+    log = ROOT / "logs" / "helicopter-staircase.mcap"
+    code, out, err = run_cli(capsys, "staticmap", log, ROOT / "logs" / ".." / "logs" / "helicopter-staircase.mcap")
+    assert code == 2 and not out and err.strip().endswith("helicopter-staircase.mcap: given twice: its steady states would count "
+                                                          "as independent data")
