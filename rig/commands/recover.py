@@ -4,7 +4,8 @@ Everything the damage-tolerant read (``rig.mcapscan``) finds intact — schemas,
 channels, messages and metadata, in their original order — is written to a new
 MCAP file with a summary and indexes, so every MCAP tool reads it; a
 ``recovered`` metadata record says from what file, which byte ranges were
-damaged (and why) and what was kept. The source is never modified; ``--out`` follows
+damaged (and why) and what was kept (and, for a log recovered before, what the earlier passes
+said: ``earlier_recoveries``). The source is never modified; ``--out`` follows
 the usual output rules (refused if it exists unless ``--overwrite``, written
 atomically).
 """
@@ -48,6 +49,9 @@ def report(source: str, found: Scan) -> dict[str, Any]:
         "channels": len(found.channels),
         "messages": len(found.messages),
         "metadata": [m.name for m in found.metadata],
+        # a recovered log recovered again: what the earlier passes found (the source's first damage) is kept here, in
+        # the one ``recovered`` record of the copy (a second record hid the first from `rig info`: damaged [], finalized)
+        "earlier_recoveries": [dict(m.metadata) for m in found.metadata if m.name == "recovered"],
     }
 
 
@@ -67,7 +71,7 @@ def write_recovered(found: Scan, info: dict[str, Any], path: Path) -> None:
             if isinstance(record, Message):
                 writer.add_message(channel_ids[record.channel_id], log_time=record.log_time, publish_time=record.publish_time,
                                    data=record.data, sequence=record.sequence)
-            else:
+            elif record.name != "recovered":  # an earlier pass's record: in this one's ``earlier_recoveries``
                 writer.add_metadata(record.name, record.metadata)
         writer.add_metadata("recovered", seal("recovered", {k: v if isinstance(v, str) else json.dumps(v) for k, v in info.items()}))
         writer.finish()

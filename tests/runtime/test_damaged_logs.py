@@ -209,6 +209,24 @@ def test_recover_writes_a_finalized_log_with_everything_readable(small_log, tmp_
     assert code == 2 and "already exists" in err
 
 
+def test_a_recovered_log_recovered_again_keeps_the_first_damage(tmp_path, capsys) -> None:
+    """The second pass finds the first copy intact: its own record says damaged [], finalized. A second ``recovered``
+    record beside the first hid the source's damage from `rig info` (a log's metadata keeps one record per name);
+    now the copy has one, whose ``earlier_recoveries`` hold what the first pass found."""
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(REFERENCE.read_bytes()[:300_000])
+    first, second = tmp_path / "first.mcap", tmp_path / "second.mcap"
+    damaged = run_cli_json(capsys, "recover", cut, "--out", first)["damaged"]
+    assert damaged
+    run_cli_json(capsys, "recover", first, "--out", second)
+    recovered = run_cli_json(capsys, "info", second)["metadata"]["recovered"]
+    assert recovered["source"] == str(first) and recovered["damaged"] == [] and recovered["source_finalized"] is True
+    (earlier,) = recovered["earlier_recoveries"]
+    assert earlier["source"] == str(cut) and json.loads(earlier["damaged"]) == damaged and earlier["source_finalized"] == "false"
+    with open(second, "rb") as f:
+        assert [m.name for m in make_reader(f).iter_metadata()].count("recovered") == 1
+
+
 def test_recover_of_the_reference_log_changes_no_message(tmp_path, capsys) -> None:
     fixed = tmp_path / "ref.mcap"
     report = run_cli_json(capsys, "recover", REFERENCE, "--out", fixed)
