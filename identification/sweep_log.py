@@ -152,6 +152,9 @@ def sweep_record(log: Log, target: str = "plant") -> SweepRecord:
     """Align command, measurement and excitation of a sweep log by cycle time; the windows come from the plan, checked
     first (``logged_excitation``)."""
     if not is_sweep_log(log):
+        if "experiment" not in log.metadata:  # a log cut before its plan was written names nothing at all
+            raise LogError(f"{log.path}: no experiment metadata (cut short before it, or not a log of `rig run`): "
+                           "nothing says it is a sweep")
         raise LogError(f"{log.path}: not a sweep log (its experiment metadata does not name 'sweep'); run `rig run sweep`")
     if target not in TARGETS:
         raise LogError(f"target must be one of {', '.join(TARGETS)}, got {target!r}")

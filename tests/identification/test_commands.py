@@ -67,6 +67,11 @@ def test_identify_orders_and_errors(tmp_path, capsys):
     write_log(tmp_path / "other.mcap", t, np.ones_like(t), t, experiment={"name": "staircase"}, excitation={"value": np.ones_like(t)}, rate_hz=10.0)
     code, _, err = run_cli(capsys, "identify", tmp_path / "other.mcap")
     assert code == 2 and "not a sweep log" in err
+    # a sweep log cut before its plan was written: it said "not a sweep log (its experiment metadata does not name
+    # 'sweep')", though there is none to name anything
+    (tmp_path / "cut.mcap").write_bytes(REFERENCE.read_bytes()[:5000])
+    code, _, err = run_cli(capsys, "identify", tmp_path / "cut.mcap")
+    assert code == 2 and "no experiment metadata (cut short before it, or not a log of `rig run`)" in err
     with pytest.raises(SystemExit) as exc:
         run_cli(capsys, "identify", REFERENCE, "--bogus")
     assert exc.value.code == 2 and "--bogus" in capsys.readouterr().err
