@@ -30,6 +30,11 @@ class LinearParams:
             raise ConfigError("num", f"improper transfer function: num has {len(self.num)} coefficients, den {len(self.den)}")
         if len(self.den) < 2:
             raise ConfigError("den", "needs at least one pole (two coefficients)")
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # the realization divides by den[0]
+            scaled = np.concatenate([np.asarray(self.num, dtype=float), np.asarray(self.den, dtype=float)]) / self.den[0]
+        if not np.all(np.isfinite(scaled)):
+            raise ConfigError("den", f"leading coefficient {self.den[0]:g} is too small: the coefficients divided by it "
+                                     "leave floating point")
 
 
 class LinearPlant(Plant):

@@ -184,3 +184,14 @@ def test_a_rig_file_loads_only_its_own_plant_model() -> None:
     assert "plants.gimbal" in alone and not alone & others and not any(m.split(".")[0] == "scipy" for m in alone)
     with_foreign_key = modules(", ['plant.den=[1.0, 2.0]']")  # the linear model's key: accepted, not validated
     assert others <= with_foreign_key
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+def test_a_linear_plant_whose_leading_coefficient_is_too_small_to_divide_by_is_refused() -> None:
+    """``den = [1e-320, 1]``: only an exact 0 was refused; the realization's division printed eight overflow warnings
+    before failing further down."""
+    with pytest.raises(ConfigError) as info:
+        config.load(HELICOPTER, ["plant.model=linear", "plant.den=[1e-320, 1]"])
+    assert str(info.value).endswith("plant.den: leading coefficient 9.99989e-321 is too small: the coefficients divided by "
+                                    "it leave floating point")
+    assert config.load(HELICOPTER, ["plant.model=linear", "plant.den=[1e-6, 1]"])[0].plant.params.den == [1e-6, 1.0]
