@@ -13,6 +13,7 @@ bad value stops with one line naming the option.
 from __future__ import annotations
 
 import argparse
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -41,7 +42,7 @@ class SigmaOptions:
 
     num: list[float] = field(metadata={"nonempty": True, "doc": "N(s), descending powers"})
     den: list[float] = field(metadata={"nonempty": True, "doc": "D(s), descending powers"})
-    delay: float = field(metadata={"gt": 0.0, "doc": "loop delay τ [s]"})
+    delay: float = field(metadata={"min": 1e-9, "doc": "loop delay τ [s]"})
     check: list[float] | None = field(default=None, metadata={"doc": "kp, kd pairs"})
 
     def validate(self) -> None:
@@ -132,9 +133,11 @@ def _sigma(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise RigError(str(exc)) from exc
     try:
-        design = sigma_design(plant)
-    except ValueError as exc:
-        raise RigError(str(exc)) from exc
+        with np.errstate(all="ignore"), warnings.catch_warnings():  # a plant past floating point fails here, in one line
+            warnings.simplefilter("ignore", RuntimeWarning)
+            design = sigma_design(plant)
+    except ValueError as exc:  # SciPy's own words ("linprog: A_ub must not contain inf") name no option: ours do
+        raise RigError(f"--num/--den/--delay: no σ design for this plant ({exc})") from exc
     g = design.gains_sigma_max
     out = {
         "sigma_max": design.sigma_max,

@@ -33,7 +33,13 @@ REG = ["design", "regulator", "--t-end", "1"]
         (["design", "sigma", "--num", "1", "--den", "1", "--delay", "0.03", "--check", "25"],
          "rig design sigma: error: --check: expected KP KD pairs (an even count of numbers), got 1"),
         (["design", "sigma", "--num", "1", "--den", "1", "--delay", "nan"], "rig design sigma: error: --delay: must be a finite number, got nan"),
-        (["design", "sigma", "--num", "1", "--den", "1", "--delay", "-0.1"], "rig design sigma: error: --delay: must be > 0.0, got -0.1"),
+        (["design", "sigma", "--num", "1", "--den", "1", "--delay", "-0.1"], "rig design sigma: error: --delay: must be >= 1e-09, got -0.1"),
+        # ten warning lines, then SciPy's "The function value at x=inf is NaN; solver cannot continue."
+        (["design", "sigma", "--num", "1", "--den", "1", "--delay", "1e-320"], "rig design sigma: error: --delay: must be >= 1e-09, got 1e-320"),
+        # SciPy's own words, naming no option, after NumPy's warnings
+        (["design", "sigma", "--num", "1e-300", "--den", "1", "--delay", "0.03"],
+         "rig design sigma: error: --num/--den/--delay: no σ design for this plant (Invalid input for linprog: A_ub must not "
+         "contain values inf, nan, or None)"),
         # gains whose root search would need 7e154 frequency points: numpy's "Maximum allowed size exceeded", a traceback
         (["design", "sigma", "--num", "1", "--den", "1", "--delay", "0.03", "--check", "1e308", "1e308"],
          "rig design sigma: error: --check: the root count along Re s = 5.77928e+154 needs 6.94e+154 points (|s| up to "
