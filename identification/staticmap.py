@@ -66,11 +66,21 @@ def _xy(x: np.ndarray, y: np.ndarray, n_par: int) -> tuple[np.ndarray, np.ndarra
     return x, y
 
 
+def _inverse_normal_matrix(jac: np.ndarray) -> np.ndarray:
+    """``(JᵀJ)⁻¹`` through the SVD of ``J``, every direction kept: a direction the points barely determine has a huge
+    variance (∞ if none), where ``pinv`` dropped it and reported a tiny one (a staircase's sinusoid, where only the
+    product a·b is determined: a = 38.047 ± 1.9e-6)."""
+    _, s, vt = np.linalg.svd(jac, full_matrices=False)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        cov = (vt.T / s**2) @ vt
+    return np.where(np.isfinite(cov), cov, np.inf)
+
+
 def _result(form: str, p: np.ndarray, jac: np.ndarray, x: np.ndarray, y: np.ndarray, power: int = 0) -> CurveFit:
     resid = y - _evaluate(form, p, x, power)
     ssr = float(resid @ resid)
     dof = len(x) - len(p)
-    cov = ssr / dof * np.linalg.pinv(jac.T @ jac)
+    cov = ssr / dof * _inverse_normal_matrix(jac)
     sst = float(np.sum((y - y.mean()) ** 2))
     return CurveFit(
         form=form,

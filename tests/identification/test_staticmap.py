@@ -165,3 +165,17 @@ def test_a_log_given_twice_is_refused(capsys):
     code, out, err = run_cli(capsys, "staticmap", log, ROOT / "logs" / ".." / "logs" / "helicopter-staircase.mcap")
     assert code == 2 and not out and err.strip().endswith("helicopter-staircase.mcap: given twice: its steady states would count "
                                                           "as independent data")
+
+
+def test_a_coefficient_the_points_barely_determine_has_a_large_standard_error():
+    """The default staircase's 14 settled levels (θ [rad] → u [V], from `rig run staircase --rig rigs/helicopter.toml`):
+    over them b·θ ≪ 1, so only a·b is determined, not a or b alone. Their standard errors came from pinv(JᵀJ) (its
+    condition ~1e18), which drops the direction the points cannot see: a = 38.058 ± 1.9e-06, b ± 0.0038. Through the
+    SVD, every direction kept, each exceeds its value."""
+    theta = np.array([0.097414, 0.10008, 0.111681, 0.313817, 0.338937, 0.19143, 0.206396, 0.221384, 0.22309, 0.251119,
+                      0.310373, 0.406248, 0.443107, 0.479959])
+    u = np.array([0.175, 0.18, 0.2, 0.222, 0.24, 0.26, 0.28, 0.3, 0.32, 0.36, 0.4, 0.44, 0.48, 0.52])
+    fit = fit_sinusoid(theta, u)
+    a, b = fit.coef[0], fit.coef[1]
+    assert fit.coef_std[0] > abs(a) and fit.coef_std[1] > abs(b)
+    assert a * b == pytest.approx(0.7735, rel=0.01)  # what the points do determine: the slope near θ = 0
