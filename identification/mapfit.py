@@ -119,7 +119,8 @@ def points_from_logs(logs: Sequence[Log], **options: Any) -> MapPoints:
         names = (ufield, yfield)
         found += [(str(log.path), p) for p in plateaus]
     if not found or names is None:
-        raise LogError("no steady state found: no plateau of constant command long enough and no complete sweep window")
+        raise LogError(f"{', '.join(str(log.path) for log in logs)}: no steady state found: no plateau of constant command "
+                       "long enough and no complete sweep window")
     origin = tuple({"log": path, "source": p.source, "t_start_s": p.t_start_s, "t_stop_s": p.t_stop_s, "samples": p.samples, "u_std": p.u_std, "y_std": p.y_std}
                    | ({"settle_time_s": p.settle_time_s} if p.settle_time_s is not None else {}) for path, p in found)
     return MapPoints(np.array([p.u for _, p in found]), np.array([p.y for _, p in found]), names[0], names[1], origin, tuple(excluded))
@@ -185,7 +186,9 @@ def fit_map(points: MapPoints, *, x: str = "output", degrees: Sequence[int] = (1
         fits.append(fit)
         entries.append(_fit_entry(fit, degree))
     if not fits:
-        raise LogError(f"{len(xs)} steady states: too few for any fit ({'; '.join(s['reason'] for s in skipped)})")
+        sources = sorted({o["log"] for o in points.origin if "log" in o})
+        raise LogError(f"{', '.join(sources) + ': ' if sources else ''}{len(xs)} steady states: too few for any fit "
+                       f"({'; '.join(s['reason'] for s in skipped)})")
     report = {
         "input": points.input,
         "output": points.output,

@@ -70,6 +70,7 @@ class SweepRecord:
     r: np.ndarray | None = None
     closed_loop: bool = False
     target: str = "plant"
+    path: str = "this sweep log"  # the log it was read from (what its errors name)
 
     @property
     def excitation_type(self) -> str:
@@ -174,7 +175,7 @@ def sweep_record(log: Log, target: str = "plant") -> SweepRecord:
         u, input_field = r, f"excitation ({injection})"
     return SweepRecord(t=common * 1e-9, u=u, y=pick(log, SENSORS, output_field, common).astype(float), input_field=input_field,
                        output_field=output_field, windows=_windows(excitation), excitation=excitation, r=r,
-                       closed_loop=params.controller != "none", target=target)
+                       closed_loop=params.controller != "none", target=target, path=str(log.path))
 
 
 def welch_segment(n: int) -> int:
@@ -210,7 +211,7 @@ def sweep_frf(record: SweepRecord) -> tuple[Frf, Frf]:
     """
     windows = record.complete_windows()
     if not windows:
-        raise LogError(f"no complete recorded window in this sweep log ({len(record.windows)} planned, log ends at {record.t[-1]:.4g} s)")
+        raise LogError(f"{record.path}: no complete recorded window ({len(record.windows)} planned, the log ends at {record.t[-1]:.4g} s)")
     try:
         sampled = _sampled_frf(record, windows)
     except IdentificationError as exc:

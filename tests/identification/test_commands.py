@@ -72,6 +72,12 @@ def test_identify_orders_and_errors(tmp_path, capsys):
     (tmp_path / "cut.mcap").write_bytes(REFERENCE.read_bytes()[:5000])
     code, _, err = run_cli(capsys, "identify", tmp_path / "cut.mcap")
     assert code == 2 and "no experiment metadata (cut short before it, or not a log of `rig run`)" in err
+    # cut before its first window ended: the line named no log ("no complete recorded window in this sweep log")
+    (tmp_path / "early.mcap").write_bytes(REFERENCE.read_bytes()[:60_000])
+    code, _, err = run_cli(capsys, "identify", tmp_path / "early.mcap")
+    assert code == 2 and err.startswith(f"rig identify: error: {tmp_path / 'early.mcap'}: no complete recorded window (6 planned")
+    code, _, err = run_cli(capsys, "staticmap", REFERENCE)
+    assert code == 2 and err.startswith(f"rig staticmap: error: {REFERENCE}: 6 steady states: too few for any fit")
     with pytest.raises(SystemExit) as exc:
         run_cli(capsys, "identify", REFERENCE, "--bogus")
     assert exc.value.code == 2 and "--bogus" in capsys.readouterr().err
