@@ -50,7 +50,7 @@ class DelayParams:
     rest: float = field(default=0.0, metadata={"doc": "command before and after the run [input unit]"})
     input: str = field(default="motor", metadata={"channel": "command", "doc": "the command channel stepped"})
     mix: dict[str, float] = field(default_factory=dict, metadata={"doc": "other channels moving with the input: gain on the deviation"})
-    outputs: list[str] = field(default_factory=lambda: ["elevation"], metadata={"channel": "sensor", "doc": "sensors of the actuation paths"})
+    outputs: list[str] = field(default_factory=lambda: ["elevation"], metadata={"channel": "sensor", "unique": True, "doc": "sensors of the actuation paths"})
     order: tuple[int, int] = field(default=(0, 2), metadata={"each": True, "min": 0, "doc": "model zeros, poles of the actuation paths"})
     rate_channels: list[str] = field(default_factory=list, metadata={"doc": "rate sensors (IMU gyro) of the measurement pairs"})
     angle_channels: list[str] = field(default_factory=list, metadata={"doc": "angle sensors (encoders) they are compared with"})

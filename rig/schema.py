@@ -8,7 +8,7 @@ whose message is one line naming the dotted key. Unknown keys are rejected
 Per-field constraints go in ``field(metadata=...)``: ``min``/``max`` (inclusive
 bounds), ``gt`` (strict lower bound), ``choices``, ``nonempty``, ``increasing``
 (a list or tuple whose items each exceed the one before: a window [start, stop],
-a band, sorted lines) and ``doc`` (with the unit); ``each`` applies the bounds
+a band, sorted lines), ``unique`` (no item twice) and ``doc`` (with the unit); ``each`` applies the bounds
 to every item of a list. ``check`` applies the same constraints to a value
 loaded without a field (a bare ``tuple[float, float]``).
 Every number must be finite — NaN and ±infinity pass no ``min``/``max`` test
@@ -169,6 +169,10 @@ def check(meta: typing.Mapping[str, Any], value: Any, key: str, source: str | No
         raise ConfigError(key, "must not be empty", source)
     if meta.get("increasing") and any(not b > a for a, b in zip(value, value[1:])):
         raise ConfigError(key, f"must be increasing, got {shown(list(value))}", source)
+    if meta.get("unique"):
+        repeated = next((v for i, v in enumerate(value) if v in value[:i]), None)
+        if repeated is not None:
+            raise ConfigError(key, f"lists {shown(repeated)} twice, got {shown(list(value))}", source)
 
 
 def _convert_dataclass(cls: Any, value: Any, key: str, source: str | None) -> Any:

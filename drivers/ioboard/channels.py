@@ -41,7 +41,7 @@ class IOBoardChannel:
     """One channel on the board (see module docstring); ``safe`` [channel unit] defaults per kind."""
 
     kind: Kind
-    index: list[int] = field(metadata={"nonempty": True, "each": True, "min": 0, "doc": "board slot(s); outputs may drive several"})
+    index: list[int] = field(metadata={"nonempty": True, "unique": True, "each": True, "min": 0, "doc": "board slot(s); outputs may drive several"})
     unit: str = field(default="", metadata={"doc": "optional; must be the kind's unit (rad, V, us, rad)"})
     counts_per_rev: int = field(default=2048, metadata={"gt": 0, "max": 1 << 30})
     sign: int = field(default=1, metadata={"choices": (-1, 1)})

@@ -57,6 +57,8 @@ def test_encoder_calibration_and_sign() -> None:
         # untyped parts (another model's keys, an experiment's table before it is loaded): the log writer's JSON raised
         # "Object of type date is not JSON serializable", a traceback
         ("plant.num=1979-05-27", "plant.num", "1979-05-27 is a TOML date or time: no rig value is one"),
+        # one slot twice: accepted, the channel drove it twice
+        ("channels.motor.index=[0, 0]", "channels.motor.index", "lists 0 twice, got [0, 0]"),
         ("experiment.sweep.when=07:32:00", "experiment.sweep.when", "07:32:00 is a TOML date or time: no rig value is one"),
     ],
 )

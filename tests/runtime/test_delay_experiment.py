@@ -55,15 +55,16 @@ def test_the_imu_measurement_delay_on_the_gimbal_is_the_emulated_30_ms(tmp_path,
 
 def test_two_rate_sensors_against_one_angle_sensor_buffer_it_once(tmp_path, capsys) -> None:
     """Both pairs name pitch: its samples went into the buffer once per pair (twice per cycle), and the run's own
-    scoring raised on the mismatched lengths (the log scored fine afterwards); a repeated output did the same."""
+    scoring raised on the mismatched lengths (the log scored fine afterwards). (A repeated output did the same; it is
+    refused now, as a path named twice.)"""
     log = tmp_path / "shared.mcap"
     summary = run_cli_json(capsys, "run", "delay", "--rig", GIMBAL_QUAD, "--backend", "lockstep", "--out", log,
                            *set_args(['experiment.rate_channels=["imu.gyro_y", "imu.gyro_x"]', 'experiment.angle_channels=["pitch", "pitch"]',
-                                      'experiment.outputs=["pitch", "pitch"]']))
+                                      'experiment.outputs=["pitch"]']))
     assert summary["stop_reason"] == "completed" and "error" not in summary
     paths = {p["name"]: p for p in summary["metrics"]["paths"]}
     assert paths["pitch → imu.gyro_y"]["delay_s"] == pytest.approx(0.030, abs=0.003)  # the pair that sees pitch's motion
-    assert set(paths) == {"motor1 → pitch", "pitch → imu.gyro_y", "pitch → imu.gyro_x"}  # the output once
+    assert set(paths) == {"motor1 → pitch", "pitch → imu.gyro_y", "pitch → imu.gyro_x"}
     assert run_cli_json(capsys, "delay", log)["paths"] == summary["metrics"]["paths"]
 
 
@@ -98,6 +99,8 @@ def test_a_record_that_drives_the_fit_to_an_overflowing_pole_gives_that_path_an_
         (HELICOPTER, ["experiment.order=[3, 2]"], "experiment.delay.order: expected [zeros, poles] with 0 <= zeros <= poles and poles >= 1, got [3, 2]"),
         (HELICOPTER, ["experiment.rate_channels=['pitch']"], "experiment.delay.angle_channels: one angle sensor per rate sensor: 0 for 1"),
         (HELICOPTER, ["experiment.steps=0", "experiment.prbs_periods=0"], "experiment.delay.steps: no excitation: set steps or prbs_periods above 0"),
+        # silently one path
+        (HELICOPTER, ["experiment.outputs=['elevation', 'elevation']"], "experiment.delay.outputs: lists 'elevation' twice, got ['elevation', 'elevation']"),
         # a mix entry on the input replaced the input's own command: the motor sat still while the fit's u stepped
         (HELICOPTER, ["experiment.mix={motor = 0.0}"],
          "experiment.delay.mix.motor: 'motor' is the input, stepped by itself: mix names the other channels that move with it"),
