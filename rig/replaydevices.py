@@ -82,10 +82,12 @@ def cycle_ends_ns(log: Any, cycle_ns: np.ndarray) -> np.ndarray:
         return cycle_ns
     timing = log.channel("/loop/timing")
     t_ns = timing.column("t_ns").astype(np.int64)
+    if len(t_ns) == 0:
+        return cycle_ns
     took = timing.column("start_error_ns").astype(np.int64) + timing.column("compute_ns").astype(np.int64)
-    at = np.minimum(np.searchsorted(t_ns, cycle_ns), max(len(t_ns) - 1, 0))
-    found = (at < len(t_ns)) & (t_ns[at] == cycle_ns) if len(t_ns) else np.zeros(len(cycle_ns), bool)
-    return cycle_ns + np.where(found, took[at] if len(t_ns) else 0, 0)
+    at = np.minimum(np.searchsorted(t_ns, cycle_ns), len(t_ns) - 1)
+    ended = cycle_ns + np.where(t_ns[at] == cycle_ns, took[at], 0)
+    return np.maximum.accumulate(ended)  # a cycle starts once the one before has ended (a lost row's fallback may not)
 
 
 class ReplayDevice(StreamingDevice):

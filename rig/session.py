@@ -570,7 +570,7 @@ def run(
     run_log: RunLog | None = None
     cycle: _Cycle | None = None
     stop, stop_detail = "completed", ""
-    deferred_error: Exception | None = None  # closing the devices (then no outputs_safe is claimed) or scoring failed: raised once the log is finalized
+    deferred_error: Exception | None = None  # closing the devices, the emulator's plant or the scoring failed: raised once the log is finalized
     failure: Exception | None = None  # what the run raised: re-raised once the log is finalized
     close_failure: Exception | None = None  # closing the devices failed: no outputs_safe is claimed
 
