@@ -9,12 +9,18 @@ time of every read and write.
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
+from typing import TypeVar
+
 import numpy as np
 
 from plants import registry
 from plants.base import Plant
 from plants.simulate import Simulator
-from rig.errors import ConfigError
+from rig.errors import ConfigError, SimulationError
+
+Counted = TypeVar("Counted")
 
 VEHICLE = ("attitude", "body_rates", "rotor_speeds")  # what an IMU's emulator reads of a plant's state
 
@@ -73,3 +79,17 @@ def vehicle(world: SimWorld, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarr
     applies): body → NED rotation matrix, body rates [rad/s], rotor speeds [rad/s] (``require_vehicle`` first)."""
     plant, x = world.plant, world.state(t)
     return plant.attitude(x), plant.body_rates(x), plant.rotor_speeds(x)  # type: ignore[attr-defined]
+
+
+def counted(world: SimWorld, t: float, count: Callable[[list[float]], Counted]) -> Counted:
+    """What ``count`` makes of the plant's outputs at ``t`` [s] (an encoder emulator's counts); ``SimulationError``
+    if they are not finite or too large to count (``round`` of an infinite product raised ``OverflowError``)."""
+    y = world.outputs(t).tolist()
+    what = "not finite"
+    if all(math.isfinite(v) for v in y):
+        try:
+            return count(y)
+        except OverflowError:
+            what = "too large for an encoder to count"
+    raise SimulationError(f"the simulated {world.plant.model} plant diverged by t = {t:.3f} s: its outputs are {what} "
+                          f"({', '.join(f'{v:g}' for v in y)}); its parameters drive it past floating point")

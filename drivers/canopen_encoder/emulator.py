@@ -25,7 +25,7 @@ from canopen.objectdictionary import ODVariable
 from drivers.canopen_encoder import codec
 from drivers.canopen_encoder.device import EncoderChannel, encoder_channel
 from drivers.emulation import next_period_s
-from drivers.sim_world import SimWorld
+from drivers.sim_world import SimWorld, counted
 
 CLOCK_RESOLUTION_S = 1e-9  # event times travel as integer ns: an event "at" its time may read 1 ns early
 INT16 = (-0x8000, 0x7FFF)
@@ -143,8 +143,8 @@ class EncoderEmulator:
         """Position value [units] and speed value [units/s] of the plant's angle now."""
         total = self.values[(codec.TOTAL_RANGE, 0)]
         sensor = dataclasses.replace(self._channel, counts_per_rev=self.values[(codec.UNITS_PER_REVOLUTION, 0)])
-        angle = float(self._world.outputs(now)[self._output]) if self._output is not None else sensor.offset
-        position = sensor.angle_to_counts(angle, total)
+        position = counted(self._world, now, lambda y: sensor.angle_to_counts(y[self._output] if self._output is not None
+                                                                               else sensor.offset, total))
         speed = 0
         if self._last_position is not None and now > self._last_position[0]:
             step = (position - self._last_position[1] + total // 2) % total - total // 2

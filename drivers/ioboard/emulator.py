@@ -21,16 +21,14 @@ clock and encoder counts from 0. ``from_rig`` serves this emulator or the firmwa
 
 from __future__ import annotations
 
-import math
-
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 from drivers.ioboard import codec
 from drivers.ioboard.channels import IOBoardChannel, board_channels, wrap_i32
-from drivers.sim_world import SimWorld
-from rig.errors import ConfigError, SimulationError
+from drivers.sim_world import SimWorld, counted
+from rig.errors import ConfigError
 
 N_ENCODERS = 3
 N_OUTPUTS = 8
@@ -63,11 +61,8 @@ class PlantPort:
 
     def counts(self, t: float) -> list[int]:
         """What each encoder slot counts at time ``t`` [s] (0 for a slot no plant output is bound to)."""
-        y = self._world.outputs(t).tolist()
-        if not math.isfinite(sum(y)):  # a NaN or inf anywhere (the encoders cannot count it)
-            raise SimulationError(f"the simulated {self._world.plant.model} plant diverged by t = {t:.3f} s: its outputs are "
-                                  f"not finite ({', '.join(f'{v:g}' for v in y)}); its parameters drive it past floating point")
-        return [0 if source is None else source[1].value_to_counts(y[source[0]]) for source in self._binding.encoders]
+        return counted(self._world, t, lambda y: [0 if source is None else source[1].value_to_counts(y[source[0]])
+                                                  for source in self._binding.encoders])
 
     def drive(self, raw: list[int], t: float) -> None:
         """The board's outputs are ``raw`` [mV or µs] from time ``t`` [s] on; outputs sharing a plant input average."""

@@ -165,6 +165,20 @@ def test_a_plant_its_parameters_drive_past_floating_point_stops_in_one_line(tmp_
     assert err.startswith("rig run: error: the simulated gimbal plant diverged by t = ") and "its outputs are not finite" in err
 
 
+@pytest.mark.parametrize("backend", ["lockstep", "emulated"])
+def test_a_plant_output_too_large_to_count_stops_in_one_line(tmp_path, capsys, backend) -> None:
+    """A pole at +4000 rad/s with the elevation limits opened: the output grows past what an encoder counts while still
+    finite (1.2e306 rad): round() of the infinite product raised OverflowError, a traceback (the emulator process's
+    own, and a device_stale stop, emulated)."""
+    tolerant = stall_tolerant(HELICOPTER) if backend == "emulated" else []
+    code, out, err = run_cli(capsys, "run", "sweep", "--rig", HELICOPTER, "--backend", backend, "--out", tmp_path / "x.mcap", *tolerant,
+                             *[a for kv in ("plant.model=linear", "plant.num=[1.0]", "plant.den=[1, -4000]", "experiment.freq_hz=[1]",
+                                            "experiment.offset=0", "experiment.amplitude=0.5", "experiment.settle_s=5",
+                                            "limits.elevation={min=-1e300, max=1e300}") for a in ("--set", kv)])
+    assert code == 2 and err.count("\n") == 1
+    assert err.startswith("rig run: error: the simulated linear plant diverged by t = ") and "its outputs are " in err
+
+
 def test_what_is_wrong_in_a_plant_file_is_named_in_that_file_not_in_the_rig_file(tmp_path, capsys) -> None:
     """``--plant FILE`` with a bad [plant]: the line blamed the rig file (``rigs/helicopter.toml: plant.num[0]: …``)."""
     plant = tmp_path / "nan.toml"
