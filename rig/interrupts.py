@@ -36,12 +36,20 @@ def requested() -> bool:
     return _requested
 
 
+def record() -> None:
+    """A terminating signal that another handler took (``rig run``'s, around ``rig demo``'s run and plots) counts as
+    a Ctrl-C here too: a ``Batch`` after it publishes nothing."""
+    global _requested
+    _requested = True
+
+
 @contextlib.contextmanager
 def watched() -> Iterator[None]:
     """Within the block a SIGINT is recorded (``requested``) and raised as ``KeyboardInterrupt``; the previous
-    handler is restored after it. Outside the main thread, where no handler can be set, it does nothing."""
+    handler is restored after it. Outside the main thread, where no handler can be set, and where SIGINT is ignored
+    (a background job of a script, ``trap '' INT``: its Ctrl-C is not for us), it does nothing."""
     global _requested
-    if threading.current_thread() is not threading.main_thread():
+    if threading.current_thread() is not threading.main_thread() or signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
         yield
         return
     previous, hook = signal.signal(signal.SIGINT, _on_sigint), sys.unraisablehook

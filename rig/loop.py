@@ -164,8 +164,9 @@ def run(
     ``origin_ns`` is the clock time of the schedule's t = 0 (default: the clock's time once ``on_start`` has run); a
     run whose ``on_start`` rebases the clock passes 0, so that the devices' receive times, on that clock, and the
     cycles' scheduled times share one origin (what ``on_start`` took after the rebase is cycle 0's start error).
-    ``ticks``, increasing, are the ticks to run, one cycle each (default: every tick): a replay runs its source's
-    logged cycles, so the ticks that run skipped are skipped again (and counted as skipped) and it ends with them.
+    ``ticks``, increasing, are the ticks to run, one cycle each, and every tick after the last of them (default:
+    every tick): a replay runs its source's logged cycles, so the ticks that run skipped are skipped again (and counted
+    as skipped); a plan longer than the log runs on past it (its replay devices then go stale, as they should).
     """
     recorder = recorder if recorder is not None else TimingRecorder(period_ns)
     with contextlib.ExitStack() as stack:
@@ -193,8 +194,8 @@ def _run(clock: Clock, period_ns: int, cycle: Callable[[int, int], bool], on_tim
         k = 0
         last_tick = end_ns // period_ns if end_ns is not None else None
         while max_cycles is None or k < max_cycles:
-            if ticks is not None:
-                if k >= len(ticks) or (last_tick is not None and ticks[k] > last_tick):
+            if ticks is not None and k < len(ticks):  # after the last one, every tick (a plan longer than its log)
+                if last_tick is not None and ticks[k] > last_tick:
                     break
                 recorder.skipped_ticks += max(0, ticks[k] - tick)
                 tick = max(tick, ticks[k])

@@ -87,15 +87,16 @@ class Playback(ExperimentBase):
     record_title = "rig.Playback"
     record_fields = {"t_ns": ("integer", "cycle time [ns since run start]"), "row": ("integer", "logged /commands row written")}
 
-    def __init__(self, cycle_ns: np.ndarray, commands: dict[str, np.ndarray], source: str) -> None:
+    def __init__(self, cycle_ns: np.ndarray, commands: dict[str, np.ndarray], rate_hz: float, source: str) -> None:
         self._cycle_ns = cycle_ns
         self._commands = commands
+        self._rate_hz = rate_hz
         self._source = source
 
     def plan(self) -> Plan:
         """The logged run's length, through its last logged cycle (a run that skipped ticks logged fewer cycles than
         it spanned ticks); each command channel's logged range (checked against the limits)."""
-        duration = int(self._cycle_ns[-1]) * 1e-9
+        duration = int(self._cycle_ns[-1]) * 1e-9 + 0.5 / self._rate_hz  # half a period on: a one-cycle log plans > 0 s
         spans = tuple(Span("replay.commands", name, float(np.min(v)), float(np.max(v))) for name, v in self._commands.items() if len(v))
         return Plan(duration, "replay.duration_s", commands=spans, excitation={"type": "playback", "source": self._source})
 
@@ -171,11 +172,11 @@ def replay_rig(source: Source, mode: str, plant: dict[str, Any] | None, plant_pa
     return config.from_document(cfg_document, source.path), document
 
 
-def playback_of(source: Source) -> Playback:
+def playback_of(source: Source, rate_hz: float) -> Playback:
     """The open-loop experiment: the written commands of ``source``'s ``/commands``."""
     commands = source.log.channel("/commands")
     values = {s.name: commands.column(session.field_name(s.name, s.unit)).astype(float) for s in source.specs if s.direction == "command"}
-    return Playback(commands.column("t_ns").astype(np.int64), values, source.path)
+    return Playback(commands.column("t_ns").astype(np.int64), values, rate_hz, source.path)
 
 
 def ended_well(report: dict[str, Any]) -> bool:
@@ -204,7 +205,7 @@ def replay(path: str, mode: str, out: str | None = None, *, plant_path: str | No
         raise LogError(f"{path}: nothing to replay in {mode} mode: no rows on {', '.join(empty)} (none logged, or none before the damage)")
     cfg, document = replay_rig(source, mode, plant, plant_path, assignments or [])
     stopped_early = source.stopped_early()
-    experiment = playback_of(source) if mode == "open-loop" else build_experiment(source.experiment, cfg)
+    experiment = playback_of(source, cfg.rate_hz) if mode == "open-loop" else build_experiment(source.experiment, cfg)
     record = document["replay"]
     with tempfile.TemporaryDirectory(prefix="rig-replay-") as tmp:
         target = out or str(Path(tmp) / "replay.mcap")

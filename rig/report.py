@@ -43,6 +43,7 @@ def _table(rows: list[tuple[Any, ...]], header: tuple[str, ...]) -> str:
 def _figures(log: Log) -> list[tuple[str, Callable[[], tuple[Any, str]]]]:
     """(name, draw) per figure; ``draw`` returns (figure, caption) or raises saying why the log cannot give it."""
     from identification import plot
+    from identification.delaylog import is_delay_log
     from identification.logid import delay_report, identify_sweep, time_domain_label
     from identification.logsignals import signals
     from identification.mapfit import fit_map, map_plot, points_from_logs
@@ -61,6 +62,8 @@ def _figures(log: Log) -> list[tuple[str, Callable[[], tuple[Any, str]]]]:
     def delay() -> tuple[Any, str]:
         # the path `rig delay` gives a cross-correlation lag for (broadband, coherent, a flat gain): on any other, the
         # correlation peak is not the dead time (a hold's gave -47 ms; a delay-free sweep's 160 ms)
+        if is_delay_log(log):  # its own estimators, per path, are its metrics (above), not a broadband correlation
+            raise LogError(f"{log.path}: a `rig run delay` log: its delays are the run's metrics (`rig delay LOG` recomputes them)")
         try:
             found = delay_report(log)["paths"]
         except LogError:  # its reasons, path by path, are `rig delay`'s to list

@@ -21,7 +21,7 @@ from typing import Any
 
 from experiments.base import EXPERIMENTS, Experiment, experiment_class
 from plants import registry as plant_registry
-from rig import estop, faults, outputs, realtime, schema, schemadoc, session
+from rig import estop, faults, interrupts, outputs, realtime, schema, schemadoc, session
 from rig.backends import BACKENDS
 from rig.clock import VIRTUAL_BACKENDS
 from rig.commands import SUMMARIES
@@ -163,7 +163,8 @@ def channel_key(params: Any, kind: str, channel: str) -> str:
 
 @contextlib.contextmanager
 def interrupt_on_signals() -> Iterator[None]:
-    """Within the block, the first of ``TERMINATING_SIGNALS`` stops the run; later ones are ignored.
+    """Within the block, the first of ``TERMINATING_SIGNALS`` stops the run; later ones are ignored, and so is one
+    that was ignored as the block began.
 
     During the loop the stop comes at the next cycle boundary (``rig.loop.STOP``,
     within one period); before it (opening devices) at once, as ``KeyboardInterrupt``.
@@ -173,13 +174,15 @@ def interrupt_on_signals() -> Iterator[None]:
     def handler(signum: int, frame: object) -> None:
         received.append(signum)
         if len(received) == 1:
+            interrupts.record()  # ``rig demo``'s Batch, around the run, then publishes nothing
             STOP.request(signal.Signals(signum).name)
 
     def on_estop(signum: int, frame: object) -> None:
         received.append(signum)
         STOP.request(session.ESTOP_REASON)
 
-    previous = {signum: signal.signal(signum, handler) for signum in TERMINATING_SIGNALS}
+    # a signal ignored when rig started stays ignored (``nohup`` through a hang-up, a script's background job)
+    previous = {signum: signal.signal(signum, handler) for signum in TERMINATING_SIGNALS if signal.getsignal(signum) is not signal.SIG_IGN}
     previous[estop.ESTOP_SIGNAL] = signal.signal(estop.ESTOP_SIGNAL, on_estop)
     try:
         yield

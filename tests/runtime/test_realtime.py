@@ -222,9 +222,11 @@ def test_a_loops_wall_time_runs_from_its_start_not_from_the_collection_before_it
     assert stats.cycles == 10 and stats.wall_s < 0.2
 
 
-def test_a_loop_given_its_ticks_runs_those_alone_counts_the_others_skipped_and_ends_with_them():
+def test_a_loop_given_its_ticks_runs_those_alone_counts_the_others_skipped_and_every_tick_after_them():
     """A replay's loop runs its source's logged cycles: ticks 0, 1, 5, 6 of a 1-ms schedule (3 skipped), and not
-    past the plan's end (tick 9, of end_ns = 8 ms, is not run)."""
+    past the plan's end (tick 9, of end_ns = 8 ms, is not run). A plan longer than its ticks runs every tick after the
+    last (its replay devices go stale there): it ended with the log, and a replay planning more than was logged said
+    completed."""
     from rig import loop
     from rig.clock import VirtualClock
 
@@ -233,6 +235,9 @@ def test_a_loop_given_its_ticks_runs_those_alone_counts_the_others_skipped_and_e
                      ticks=[0, 1, 5, 6, 9])
     assert seen == [0, 1_000_000, 5_000_000, 6_000_000]
     assert (stats.cycles, stats.skipped_ticks, stats.ticks) == (4, 3, 7)
+    seen.clear()
+    stats = loop.run(VirtualClock(), 1_000_000, lambda k, t_ns: seen.append(t_ns) is None, end_ns=5_000_000, ticks=[0, 2])
+    assert seen == [0, 2_000_000, 3_000_000, 4_000_000, 5_000_000] and stats.skipped_ticks == 1
 
 
 def test_an_emulated_run_that_stalls_ends_on_its_plan_and_reports_the_time_it_spanned(capsys, tmp_path):

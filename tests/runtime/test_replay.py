@@ -382,3 +382,22 @@ def test_an_experiment_parameter_is_refused_in_open_loop_where_no_experiment_run
         assert code == 2 and not out and err.count("\n") == 1
         assert err.startswith(f"rig replay: error: {key.split('=')[0]}: open loop plays the logged commands back")
     assert run_cli_json(capsys, "replay", HOLD, "--mode", "open-loop", "--set", "plant.noise_std=0.0")["stop_reason"] == "completed"
+
+
+def test_a_controller_replay_planning_past_its_log_runs_out_of_logged_data(capsys):
+    """Today's hold planned 3 s against a 2-s log: the replay ended with the logged cycles and said completed (exit 0),
+    cutting the plan short without a word. It runs on past the log, whose devices then go stale: a regression."""
+    code, out, _ = run_cli(capsys, "replay", HOLD, "--mode", "controller", "--json", "--set", "experiment.duration_s=3")
+    report = json.loads(out)
+    assert code == 1 and report["stop_reason"] == "device_stale" and report["duration_s"] > 2.002
+
+
+def test_a_one_cycle_log_replays_open_loop(capsys, tmp_path):
+    """A 1-ms hold logs one cycle, at t = 0: open loop planned 0 s ("replay.duration_s: plans a run of 0 s"), though
+    the other modes replay it. It replays its one cycle, as the source ran it (never armed: prearm_failed)."""
+    log = tmp_path / "one.mcap"
+    run_cli(capsys, "run", "hold", "--rig", GIMBAL, "--out", log, "--set", "experiment.hold.duration_s=0.001")
+    assert logread.read(log).channel("/sensors").rows == 1
+    code, out, err = run_cli(capsys, "replay", log, "--mode", "open-loop", "--json")
+    report = json.loads(out)
+    assert report["cycles"] == 1 and report["stop_reason"] == "prearm_failed" and report["ended_as_source"], err
