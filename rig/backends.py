@@ -293,7 +293,10 @@ def _replay(cfg: RigConfig, document: dict[str, Any], faults: Sequence[Fault]) -
     recording = Recording.from_log(logread.read(source_of(document)), list(cfg.devices))
     devices = {name: ReplayDevice(cfg, name, recording, clock) for name in cfg.devices}
     period_ns = round(1e9 / cfg.rate_hz)
-    return Backend("replay", clock, devices, _timeouts(cfg), ticks=[round(t / period_ns) for t in recording.cycle_ns.tolist()])
+    ticks = [round(t / period_ns) for t in recording.cycle_ns.tolist()]
+    if ticks and recording.spanned_ticks is not None and recording.spanned_ticks > ticks[-1] + 1:
+        ticks.append(recording.spanned_ticks)  # its last ticks skipped too; a longer plan runs on from the first unspanned
+    return Backend("replay", clock, devices, _timeouts(cfg), ticks=ticks)
 
 
 def _timeouts(cfg: RigConfig) -> dict[str, float]:

@@ -54,13 +54,15 @@ def field_name(channel: str, unit: str) -> str:
 class Recording:
     """A log's sensor side: ``specs`` exported; ``cycle_ns`` [ns since run start]; ``values[channel]`` per cycle;
     ``arrivals[device]`` sample receive times [ns]; ``ended_ns`` per cycle, when it had taken its last sample [ns]
-    (its end on a wall clock, its scheduled time on a virtual one)."""
+    (its end on a wall clock, its scheduled time on a virtual one); ``spanned_ticks``, the ticks the run's loop spanned
+    (its summary's ``timing.ticks``: more than its cycles when it skipped some, the last ones included), or None."""
 
     specs: list[ChannelSpec]
     cycle_ns: np.ndarray
     values: dict[str, np.ndarray]
     arrivals: dict[str, np.ndarray]
     ended_ns: np.ndarray
+    spanned_ticks: int | None = None
 
     @classmethod
     def from_log(cls, log: Any, devices: list[str]) -> "Recording":
@@ -70,7 +72,9 @@ class Recording:
         values = {s.name: sensors.column(field_name(s.name, s.unit)).astype(float) for s in specs if s.direction == "sensor"}
         arrivals = {name: log.channel(f"/devices/{name}/sample").column("t_ns").astype(np.int64) for name in devices}
         cycle_ns = sensors.column("t_ns").astype(np.int64)
-        return cls(specs, cycle_ns, values, arrivals, cycle_ends_ns(log, cycle_ns))
+        timing = log.metadata.get("timing")
+        spanned = timing.get("ticks") if isinstance(timing, dict) and isinstance(timing.get("ticks"), int) else None
+        return cls(specs, cycle_ns, values, arrivals, cycle_ends_ns(log, cycle_ns), spanned)
 
 
 def cycle_ends_ns(log: Any, cycle_ns: np.ndarray) -> np.ndarray:

@@ -401,3 +401,15 @@ def test_a_one_cycle_log_replays_open_loop(capsys, tmp_path):
     code, out, err = run_cli(capsys, "replay", log, "--mode", "open-loop", "--json")
     report = json.loads(out)
     assert report["cycles"] == 1 and report["stop_reason"] == "prearm_failed" and report["ended_as_source"], err
+
+
+def test_a_run_whose_last_ticks_were_skipped_replays_the_same_cycles(capsys, tmp_path):
+    """A host stall over the plan's end: the source completed, its last ticks skipped. The controller replay ran them
+    (one cycle more than the source, 670 against 669, in a CI run); it skips them too, as its summary's ticks say."""
+    log = tmp_path / "late.mcap"
+    summary = run_cli_json(capsys, "run", "hold", "--rig", GIMBAL, "--backend", "emulated", "--out", log,
+                           *stall_tolerant(GIMBAL), "--set", "experiment.hold.duration_s=1.0", "--fault", "loop.stall@0.98:0.03")
+    last_tick = int(logread.read(log).channel("/sensors").column("t_ns")[-1]) // 2_000_000
+    assert summary["stop_reason"] == "completed" and last_tick < 500  # the 1.0-s tick (500) was skipped
+    report = run_cli_json(capsys, "replay", log, "--mode", "controller")
+    assert report["stop_reason"] == "completed" and report["cycles"] == summary["cycles"] and report["exact"]
