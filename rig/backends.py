@@ -85,8 +85,6 @@ class Backend:
             shutil.rmtree(self._emulator_folder, ignore_errors=True)
             self._emulator_folder = None
         code = self._process.returncode
-        if code > 0 and self.emulator_error is None:  # its last words: the line of the error that stopped it, if any
-            self.emulator_error = _last_record(self._process.stdout.read()).get("error")
         return f"was killed by {signal.Signals(-code).name}" if code < 0 else f"exited with code {code}"
 
     def exports(self) -> list[ChannelSpec]:
@@ -136,7 +134,7 @@ class Backend:
         if self._process is not None:
             said = _stop_emulator(self._process, self._emulator_folder)
             self.emulator_dropped_bytes = said.get("dropped_bytes", {})
-            self.emulator_error = self.emulator_error or said.get("error")
+            self.emulator_error = said.get("error")
             self._process = None
         if failure is not None:
             raise failure

@@ -25,10 +25,11 @@ from typing import Any
 _requested = False
 
 
-def _on_sigint(signum: int, frame: FrameType | None) -> None:
+def record() -> None:
+    """A Ctrl-C came: ours (``watched``), or a terminating signal another handler took (``rig run``'s, around
+    ``rig demo``'s run and plots); a ``Batch`` after it publishes nothing."""
     global _requested
     _requested = True
-    raise KeyboardInterrupt
 
 
 def requested() -> bool:
@@ -36,11 +37,9 @@ def requested() -> bool:
     return _requested
 
 
-def record() -> None:
-    """A terminating signal that another handler took (``rig run``'s, around ``rig demo``'s run and plots) counts as
-    a Ctrl-C here too: a ``Batch`` after it publishes nothing."""
-    global _requested
-    _requested = True
+def _on_sigint(signum: int, frame: FrameType | None) -> None:
+    record()
+    raise KeyboardInterrupt
 
 
 @contextlib.contextmanager
