@@ -21,6 +21,7 @@ import can
 OK, ERROR = b"\r", b"\x07"
 MAX_LINE = 64  # longest command (T + 8 id + 1 dlc + 16 data = 26) with room; longer is garbage
 VERSION_REPLY = b"V1013\r"  # hardware 10, software 13
+HEX_DIGITS = frozenset("0123456789abcdefABCDEF")
 
 
 @dataclass(frozen=True)
@@ -51,11 +52,14 @@ def _frame(line: str) -> can.Message | None:
     kind = line[0]
     extended = kind in "TR"
     id_len = 8 if extended else 3
+    fields = line[1:] if kind in "tT" else line[1 : 2 + id_len]  # a remote frame has no data field
+    if len(line) < 2 + id_len or not HEX_DIGITS.issuperset(fields):  # int(…, 16) and fromhex take signs, spaces, "_"
+        return None
+    arbitration_id = int(line[1 : 1 + id_len], 16)
+    dlc = int(line[1 + id_len], 16)
     try:
-        arbitration_id = int(line[1 : 1 + id_len], 16)
-        dlc = int(line[1 + id_len])
         data = bytes.fromhex(line[2 + id_len :]) if kind in "tT" else b""
-    except (ValueError, IndexError):
+    except ValueError:  # an odd number of digits
         return None
     if dlc > 8 or (kind in "tT" and len(data) != dlc) or arbitration_id >= (1 << (29 if extended else 11)):
         return None

@@ -100,7 +100,7 @@ class EncoderEmulator:
     def _sdo(self, request: codec.SdoRequest) -> can.Message:
         index, sub = request.index, request.subindex
         variable = self._od.get_variable(index, sub)
-        if variable is None:
+        if variable is None or variable.subindex != sub:  # canopen gives a plain object for any sub-index
             code = codec.ABORT_NO_OBJECT if index not in self._od else codec.ABORT_NO_SUBINDEX
             return codec.sdo_abort(self.node_id, index, sub, code)
         if request.specifier == codec.SDO_UPLOAD:

@@ -96,13 +96,16 @@ class IOBoardChannel:
         return wrap_i32(round(self.sign * (value - self.offset) * self.counts_per_rev / (2.0 * math.pi)))
 
     def to_raw(self, value: float) -> int:
-        """An output command [unit] in the board's unit (mV, or µs of pulse width)."""
+        """An output command [unit] in the board's unit (mV, or µs of pulse width), within the wire's i16 (an
+        infinite command is its end; the board clamps to the output's configured range)."""
         if self.kind == "analog":
-            return round(value * 1000.0)
-        if self.kind == "pwm":
-            return round(value)
-        span = self.pulse_max_us - self.pulse_min_us
-        return round(self.pulse_min_us + (value - self.angle_min_rad) / (self.angle_max_rad - self.angle_min_rad) * span)
+            raw = value * 1000.0
+        elif self.kind == "pwm":
+            raw = value
+        else:
+            span = self.pulse_max_us - self.pulse_min_us
+            raw = self.pulse_min_us + (value - self.angle_min_rad) / (self.angle_max_rad - self.angle_min_rad) * span
+        return round(min(32767.0, max(-32768.0, raw)))
 
     def from_raw(self, raw: float) -> float:
         """An output value in the board's unit (mV or µs) back in the channel's unit."""

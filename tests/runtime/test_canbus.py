@@ -54,6 +54,15 @@ def test_golden_slcan_lines_both_ways() -> None:
     assert decoder.next_event() is None and decoder.stats.malformed == 1
 
 
+@pytest.mark.parametrize("line", [b"t-1211A", b"t+1F1AA", b"t 1F1AA", b"t1_F1AA", b"t1F21A A", b"t1F2 1AA", b"T-00000010", b"t1F+0"])
+def test_a_frame_line_with_anything_but_hex_digits_in_its_fields_is_malformed(line: bytes) -> None:
+    """``int(…, 16)`` and ``bytes.fromhex`` take a sign, spaces and ``_``: ``t-1211A`` was a frame of id -18."""
+    decoder = slcan.SlcanAdapterDecoder()
+    decoder.receive_data(line + b"\rt1233112233\r")
+    assert decoder.next_event() == slcan.Malformed(line) and decoder.next_event().arbitration_id == 0x123
+    assert (decoder.stats.malformed, decoder.stats.frames) == (1, 1)
+
+
 @settings(max_examples=fuzz_examples(150), deadline=None)
 @given(st.binary(max_size=300), st.integers(min_value=1, max_value=40))
 def test_any_bytes_give_events_and_chunking_does_not_matter(data: bytes, chunk: int) -> None:

@@ -278,3 +278,18 @@ def test_load_time_errors_name_the_key(devices, channels, key, fragment) -> None
     with pytest.raises(ConfigError) as info:
         encoder_rig(devices, channels)
     assert key in str(info.value) and fragment in str(info.value) and "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize(("index", "sub", "code"), [(0x6001, 1, codec.ABORT_NO_SUBINDEX), (0x1017, 3, codec.ABORT_NO_SUBINDEX),
+                                                     (0x1800, 200, codec.ABORT_NO_SUBINDEX), (0x2100, 0, codec.ABORT_NO_OBJECT)])
+def test_an_sdo_naming_a_sub_index_the_object_lacks_is_aborted_and_changes_nothing(index, sub, code) -> None:
+    """CiA 301: 0x06090011 for a sub-index a plain object does not have (canopen's ``get_variable`` returns the
+    plain object for any sub-index: the upload raised ``KeyError``, the download said OK and changed nothing)."""
+    _, _, _, emulators, _ = lockstep()
+    node = emulators["enc_roll"]
+    before = dict(node.values)
+    requests = [codec.sdo_upload_request(2, index, sub),
+                can.Message(arbitration_id=0x602, is_extended_id=False, data=bytes([0x2B, index & 0xFF, index >> 8, sub, 50, 0, 0, 0]))]
+    for request in requests:
+        assert [hexed(r) for r in node.feed(request) if r.arbitration_id == 0x582] == [hexed(codec.sdo_abort(2, index, sub, code))]
+    assert node.values == before

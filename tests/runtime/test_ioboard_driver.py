@@ -3,6 +3,7 @@ hardware (firmware/build/ioboard-sim): handshake, samples, commands, watchdog, t
 
 from __future__ import annotations
 
+import math
 import os
 import threading
 import time
@@ -11,6 +12,7 @@ import tty
 import pytest
 
 from drivers.ioboard import codec
+from drivers.ioboard.channels import IOBoardChannel
 from drivers.ioboard.device import from_rig as device_from_rig
 from drivers.ioboard.driver import IOBoard, IOBoardSettings
 from drivers.ioboard.emulator import from_rig as emulator_from_rig
@@ -211,6 +213,15 @@ def test_servo_channels_convert_radians_to_pulses_and_back() -> None:
     assert tilt.to_raw(tilt.angle_min_rad) == tilt.pulse_min_us and tilt.to_raw(tilt.angle_max_rad) == tilt.pulse_max_us
     assert tilt.to_raw(mid) == (tilt.pulse_min_us + tilt.pulse_max_us) // 2
     assert tilt.from_raw(tilt.to_raw(0.1)) == pytest.approx(0.1, abs=(tilt.angle_max_rad - tilt.angle_min_rad) / 1000)
+
+
+@pytest.mark.parametrize("output_kind", ["analog", "pwm", "servo"])
+def test_an_infinite_or_huge_command_is_the_wires_end_not_an_overflow(output_kind: str) -> None:
+    """A rig without limits on an output passes ±inf through the envelope; ``round(inf)`` raised ``OverflowError``
+    from the driver's write (the board clamps the i16 it gets to the output's configured range)."""
+    channel = IOBoardChannel(kind=output_kind, index=[0])
+    assert [channel.to_raw(v) for v in (math.inf, 1e300, -1e300, -math.inf)] == [32767, 32767, -32768, -32768]
+    assert channel.to_raw(channel.from_raw(1500)) == 1500
 
 
 def test_a_late_reply_is_counted_stale_and_the_current_one_is_used(kind: str) -> None:
