@@ -144,6 +144,7 @@ def run(
     lead_ns: int = 0,
     origin_ns: int | None = None,
     ticks: Sequence[int] | None = None,
+    on_end: Callable[[], None] | None = None,
 ) -> TimingStats:
     """Run ``cycle(k, scheduled_t_ns)`` at fixed rate until it returns False, after ``max_cycles`` cycles, or at the
     first tick scheduled past ``end_ns`` [ns from t = 0] (a run's plan ends in time: ticks skipped after an overrun
@@ -167,11 +168,15 @@ def run(
     ``ticks``, increasing, are the ticks to run, one cycle each, and every tick after the last of them (default:
     every tick): a replay runs its source's logged cycles, so the ticks that run skipped are skipped again (and counted
     as skipped); a plan longer than the log runs on past it (its replay devices then go stale, as they should).
+    ``on_end`` runs as the loop ends, however it ends, before the real-time settings are released: ``munlockall``
+    takes ~25 ms, which a host watchdog still watching would count as a stall of the loop.
     """
     recorder = recorder if recorder is not None else TimingRecorder(period_ns)
     with contextlib.ExitStack() as stack:
         if not clock.virtual:
             recorder.realtime = stack.enter_context(realtime.engaged())
+        if on_end is not None:
+            stack.callback(on_end)  # exits run last-in first-out: before the release above
         lead = lead_ns if prepare is not None and not clock.virtual else 0
         return _run(clock, period_ns, cycle, on_timing, max_cycles, end_ns, recorder, on_start, prepare, lead, origin_ns, ticks)
 

@@ -483,6 +483,11 @@ class _Cycle:
             return False
         return True  # the loop ends the run at its plan's last tick
 
+    def stop_watching(self) -> None:
+        """Stop the host watchdog, if one runs (the loop has ended; idempotent)."""
+        if self.watchdog is not None:
+            self.watchdog.stop()
+
     def on_stall(self, silent_s: float) -> None:
         """The host watchdog's action (its thread): every output safe, logged."""
         if self.write_lock.acquire(timeout=0.1):
@@ -612,7 +617,7 @@ def run(
         run_loop(backend.clock, period_ns, cycle, on_timing=on_timing, recorder=recorder, on_start=start,
                  end_ns=(n_cycles - 1) * period_ns, prepare=cycle.prepare, lead_ns=round(cfg.request_lead_us * 1e3),
                  origin_ns=0,  # ``backend.start`` rebased the clock: cycle times and device receive times share its zero
-                 ticks=backend.ticks)
+                 ticks=backend.ticks, on_end=cycle.stop_watching)
         stop, stop_detail = cycle.stop, cycle.stop_detail
         unarmed = cycle.supervisor.unarmed_end(backend.clock.now_ns() * 1e-9) if stop == "completed" else None
         if unarmed is not None:  # shorter than the pre-arm timeout and never armed: the experiment never ran
@@ -635,8 +640,8 @@ def run(
             run_log.event(backend.clock.now_ns(), "error", "exception", stop_detail)
         raise
     finally:
-        if cycle is not None and cycle.watchdog is not None:
-            cycle.watchdog.stop()
+        if cycle is not None:
+            cycle.stop_watching()
         device_stats = {}
         if backend is not None:
             device_stats = {name: schema.dump(d.health) for name, d in backend.devices.items()}

@@ -253,3 +253,34 @@ def test_an_emulated_run_that_stalls_ends_on_its_plan_and_reports_the_time_it_sp
     assert summary["duration_s"] == pytest.approx(501 / 500.0)
     t_ns = np.asarray(logread.read(out).channel("/loop/timing").column("t_ns"))
     assert t_ns[-1] <= 1_000_000_000 and len(t_ns) == summary["cycles"]
+
+
+class SlowToUnlock:
+    """libc whose ``mlockall`` is granted (nothing locked) and whose ``munlockall`` takes ``release_s`` (~25 ms here)."""
+
+    def __init__(self, release_s: float) -> None:
+        self.release_s = release_s
+        self.released_at: float | None = None
+
+    def mlockall(self, _flags: int) -> int:
+        return 0
+
+    def munlockall(self) -> int:
+        time.sleep(self.release_s)
+        self.released_at = time.monotonic()
+        return 0
+
+
+def test_releasing_mlockall_after_the_loop_is_not_a_loop_stall(tmp_path, capsys, monkeypatch) -> None:
+    """``munlockall`` at the loop's end ran while the host watchdog still watched: every ``--mlock`` run logged
+    "loop_stall: no loop cycle for 26 ms" after its last cycle. The watchdog stops as the loop ends, before the
+    real-time settings are released (here a release longer than the 500-ms limit)."""
+    libc = SlowToUnlock(0.7)
+    monkeypatch.setattr(realtime, "_libc", lambda: libc)
+    out = tmp_path / "mlock.mcap"
+    summary = run_cli_json(capsys, "run", "hold", "--rig", ROOT / "rigs" / "gimbal-quad.toml", "--backend", "emulated", "--out", out,
+                           "--set", "experiment.hold.duration_s=0.5", *stall_tolerant(ROOT / "rigs" / "gimbal-quad.toml"), "--mlock")
+    events = [r for _, r in logread.read(out).channel("/events").messages]
+    assert summary["stop_reason"] == "completed" and libc.released_at is not None
+    assert "loop_stall" not in [e["kind"] for e in events]
+    assert logread.read(out).meta("timing")["memory_locked"] is True
