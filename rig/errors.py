@@ -1,6 +1,7 @@
 """The project's exception tree: every error a user can cause has one typed home."""
 
 import os
+import socket
 import termios
 
 
@@ -35,6 +36,10 @@ class NoReplyError(DeviceError):
 class SimulationError(RigError):
     """The simulated plant behind the emulators left floating point (its outputs are not finite): the rig file's
     or ``--set``'s plant parameters, or the commands, drive it past what a float holds."""
+
+
+class StateError(RigError):
+    """The state folder (``$RIG_STATE_DIR``: run registrations, e-stop latches) cannot be read or written."""
 
 
 class LogError(RigError):
@@ -92,6 +97,8 @@ def os_reason(exc: BaseException) -> str:
     cause: BaseException | None = exc
     while cause is not None:
         if isinstance(code := getattr(cause, "errno", None), int):
+            if isinstance(cause, socket.gaierror) and cause.strerror:  # the resolver's EAI_* codes are not errnos
+                return cause.strerror
             return os.strerror(code)
         if isinstance(cause, termios.error) and cause.args and isinstance(cause.args[0], int):  # (errno, text)
             return os.strerror(cause.args[0])

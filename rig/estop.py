@@ -20,6 +20,8 @@ import signal
 from pathlib import Path
 from typing import Any
 
+from rig.errors import StateError, os_reason
+
 ESTOP_SIGNAL = signal.SIGUSR1
 
 
@@ -29,11 +31,19 @@ def state_dir() -> Path:
     return Path(root)
 
 
+def _state_error(verb: str, path: Path, exc: OSError) -> StateError:
+    root = state_dir()
+    return StateError(f"state folder {root} (RIG_STATE_DIR): cannot {verb} {path.relative_to(root)}: {os_reason(exc)}")
+
+
 def _write_json(path: Path, data: dict[str, Any]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    staging = path.with_suffix(".tmp")
-    staging.write_text(json.dumps(data))
-    os.replace(staging, path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        staging = path.with_suffix(".tmp")
+        staging.write_text(json.dumps(data))
+        os.replace(staging, path)
+    except OSError as exc:
+        raise _state_error("write", path, exc) from exc
 
 
 def register_run(rig: str) -> Path:
@@ -75,19 +85,34 @@ def latch(rig: str, reason: str) -> None:
 
 
 def latched(rig: str) -> dict[str, Any] | None:
-    """The latch of rig ``rig`` (``since``, ``reason``) or None."""
+    """The latch of rig ``rig`` (``since``, ``reason``) or None. A latch file that does not parse still latches (its
+    ``since`` unknown): only ``clear`` re-arms; a folder that cannot be read is a ``StateError``."""
+    path = state_dir() / "estop" / f"{rig}.json"
     try:
-        return json.loads((state_dir() / "estop" / f"{rig}.json").read_text())
-    except (OSError, ValueError):
+        text = path.read_text()
+    except FileNotFoundError:
         return None
+    except OSError as exc:
+        raise _state_error("read", path, exc) from exc
+    try:
+        latch = json.loads(text)
+        if isinstance(latch, dict) and isinstance(latch.get("since"), str) and isinstance(latch.get("reason"), str):
+            return latch
+    except ValueError:
+        pass
+    return {"rig": rig, "since": "(unknown)", "reason": f"a latch file that does not parse: {path}"}
 
 
 def clear(rig: str) -> bool:
     """Remove rig ``rig``'s latch (the explicit re-arm); whether there was one."""
     path = state_dir() / "estop" / f"{rig}.json"
-    existed = path.exists()
-    path.unlink(missing_ok=True)
-    return existed
+    try:
+        path.unlink()
+    except FileNotFoundError:
+        return False
+    except OSError as exc:
+        raise _state_error("remove", path, exc) from exc
+    return True
 
 
 def request(rig: str | None) -> list[dict[str, Any]]:

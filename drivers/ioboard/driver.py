@@ -16,6 +16,7 @@ encoder counts began again at 0) — its clock only ever counts up, and a wrap s
 
 from __future__ import annotations
 
+import re
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -28,6 +29,7 @@ from rig.errors import DeviceError, NoReplyError
 OPEN_TIMEOUT_S = 1.0  # handshake replies may take longer than a cycle's reply timeout (board boot, first exchange)
 HELLO_RETRY_S = 0.25  # open(): HELLO again this often until INFO (a board still in its bootloader swallowed it)
 SEQ_WINDOW = 0x8000  # a reply within this many seqs behind the outstanding request is late, not foreign
+ACK_REASONS = {codec.ACK_BAD_VALUE: "bad value", codec.ACK_UNKNOWN_TYPE: "unknown message type", codec.ACK_BUSY: "busy (outputs enabled)"}
 RESTART_JUMP_S = 60.0  # the board's clock ahead of the host's by more than this since the last SAMPLE: a restart
 
 
@@ -146,8 +148,12 @@ class IOBoard:
 
     def _configure(self, message: codec.Message, what: str) -> None:
         ack = self._await(codec.Ack, {self._send(message)})
-        if not isinstance(ack, codec.Ack) or ack.code != codec.ACK_OK:
-            raise DeviceError(f"I/O board refused {what}: {ack}")
+        if not isinstance(ack, codec.Ack):
+            wait_s = max(self._timeout_s, OPEN_TIMEOUT_S)
+            name = re.sub(r"(?<=[a-z])(?=[A-Z])", "_", type(message).__name__).upper()  # ConfigureOutput: CONFIGURE_OUTPUT
+            raise NoReplyError(f"I/O board did not answer {name} {what} within {wait_s:g} s")
+        if ack.code != codec.ACK_OK:
+            raise DeviceError(f"I/O board refused {what}: {ACK_REASONS.get(ack.code, f'ACK code {ack.code}')}")
 
     # -- per cycle ------------------------------------------------------------------
     @property

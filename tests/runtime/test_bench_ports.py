@@ -253,6 +253,18 @@ def test_a_udp_port_in_use_is_one_line_with_the_os_reason(tmp_path, capsys, pty)
     assert list(tmp_path.iterdir()) == []
 
 
+def test_a_udp_host_that_does_not_resolve_is_one_line_with_the_resolvers_reason(tmp_path, capsys, pty, monkeypatch) -> None:
+    """The resolver's errors are negative (EAI_*): ``os.strerror(-2)`` said "Unknown error -2"."""
+    def no_such_host(host: str) -> str:
+        raise socket.gaierror(socket.EAI_NONAME, "Name or service not known")
+
+    monkeypatch.setattr(socket, "gethostbyname", no_such_host)  # no lookup leaves the machine
+    address = "udpout:nohost.invalid:14550"
+    code, err = bench_run(capsys, tmp_path / "a.mcap", ROOT / "rigs" / "gimbal-quad-mavlink.toml",
+                          f"devices.ioboard.port={pty()}", "devices.imu.transport=udp", f"devices.imu.port={address}")
+    assert code == 2 and one_line(err) == f"rig run: error: imu: cannot open UDP endpoint '{address}': Name or service not known"
+
+
 def test_an_emulator_process_that_cannot_start_says_why_in_one_line(tmp_path, capfd, monkeypatch) -> None:
     monkeypatch.setenv("TMPDIR", str(tmp_path))  # where the emulator process makes its address folder
     cfg, document = config.load(GIMBAL_QUAD)

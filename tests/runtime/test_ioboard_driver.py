@@ -20,7 +20,7 @@ from drivers.sim_world import SimWorld
 from drivers.transport import LoopbackLink, SerialTransport, wait_readable
 from rig import config
 from rig.clock import VirtualClock
-from rig.errors import ConfigError, DeviceError
+from rig.errors import ConfigError, DeviceError, NoReplyError
 from tests.conftest import HELICOPTER, ROOT, firmware_build
 
 # A first-order lag y' = -y + u: at rest it follows the input with gain 1.
@@ -345,6 +345,36 @@ def test_a_board_in_its_bootloader_gets_hello_again_until_it_answers(kind: str) 
             assert board.open().protocol_version == 2
             assert len(hellos) >= 3  # 0.6 s swallowed: HELLO at 0, 0.25 and 0.5 s went unanswered
             assert board.stats.timeouts == 0  # a board still booting is no fault (bring-up checks timeouts stay 0)
+    finally:
+        stop.set()
+
+
+@pytest.mark.parametrize(("answer", "message"), [
+    (None, "I/O board did not answer CONFIGURE watchdog_ms=50 within 1 s"),
+    (codec.ACK_BAD_VALUE, "I/O board refused watchdog_ms=50: bad value"),
+    (codec.ACK_BUSY, "I/O board refused watchdog_ms=50: busy (outputs enabled)"),
+])
+def test_a_configure_the_board_does_not_ack_is_told_from_one_it_refuses(kind: str, answer: int | None, message: str) -> None:
+    """A board that answered HELLO and never ACKed CONFIGURE was said to have "refused watchdog_ms=…: None"; a refusal
+    printed the Ack's repr."""
+    _, _, _, emulator, _ = lockstep_device(kind)
+    stop = threading.Event()
+
+    def board_without_configure(data: bytes) -> bytes:
+        decoder = codec.FrameDecoder(codec.HOST_MESSAGES)
+        decoder.receive_data(data)
+        configures = [e for e in decoder.events() if isinstance(e, codec.Configure)]
+        if not configures:
+            return emulator.feed(data)
+        return b"" if answer is None else codec.encode(codec.Ack(acked_type=codec.Configure.TYPE, code=answer), configures[0].seq)
+
+    port = serve_pty(board_without_configure, stop)
+    try:
+        with SerialTransport(port, 1_000_000) as transport:
+            board = IOBoard(transport, IOBoardSettings(watchdog_ms=50), timeout_s=0.05)
+            with pytest.raises(DeviceError) as info:
+                board.open()
+            assert str(info.value) == message and isinstance(info.value, NoReplyError) == (answer is None)
     finally:
         stop.set()
 

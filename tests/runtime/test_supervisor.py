@@ -19,7 +19,7 @@ from rig.errors import ConfigError
 from rig.safety import Envelope
 from rig.supervisor import State, StreamPolicy, Supervisor
 from rig.watchdog import HostWatchdog, stall_limit_s
-from tests.conftest import HELICOPTER, run_cli, stall_tolerant
+from tests.conftest import HELICOPTER, ROOT, run_cli, stall_tolerant
 from tests.runtime.test_signals import start, wait_for_rows
 
 LIMITS = {"roll": Limit(-0.26, 0.26, rate_max=2.0), "motor": Limit(0.0, 6.0, slew_max=10.0)}
@@ -211,6 +211,35 @@ def test_rig_estop_from_another_terminal_stops_the_run_safely_and_latches_the_ri
     code, printed, _ = run_cli(capsys, "estop", "--clear", "--rig", HELICOPTER)
     assert code == 0 and printed.strip() == "helicopter-3dof: re-armed (latch cleared)"
     assert estop.latched("helicopter-3dof") is None
+
+
+GIMBAL_QUAD = ROOT / "rigs" / "gimbal-quad.toml"
+SHORT_HOLD = ("hold", "--rig", GIMBAL_QUAD, "--backend", "emulated", "--set", "experiment.hold.duration_s=0.5")
+
+
+def test_a_state_folder_that_cannot_be_written_refuses_a_real_time_run_in_one_line(tmp_path, capsys, monkeypatch) -> None:
+    """A run ``rig estop`` could not reach must not start; it died with a ``NotADirectoryError`` traceback. ``rig estop``
+    itself says so in one line too (after signalling the runs it found)."""
+    plain = tmp_path / "plain"
+    plain.write_text("")
+    monkeypatch.setenv("RIG_STATE_DIR", str(plain / "state"))
+    out = tmp_path / "x.mcap"
+    code, _, err = run_cli(capsys, "run", *SHORT_HOLD, "--out", out)
+    assert code == 2 and err.strip() == (f"rig run: error: state folder {plain / 'state'} (RIG_STATE_DIR): cannot read "
+                                         "estop/gimbal-quad.json: Not a directory") and not out.exists()
+    code, _, err = run_cli(capsys, "estop", "--rig", GIMBAL_QUAD)
+    assert code == 2 and err.strip().startswith(f"rig estop: error: state folder {plain / 'state'} (RIG_STATE_DIR): cannot")
+
+
+def test_a_latch_file_that_does_not_parse_still_holds_the_rig(private_state_dir, capsys, tmp_path) -> None:
+    """A damaged latch was read as no latch: the e-stopped rig ran again without its re-arm."""
+    estop.latch("gimbal-quad", "rig estop")
+    (private_state_dir / "estop" / "gimbal-quad.json").write_text('{"rig": "gimbal-qu')
+    out = tmp_path / "x.mcap"
+    code, _, err = run_cli(capsys, "run", *SHORT_HOLD, "--out", out)
+    assert code == 2 and "gimbal-quad is e-stopped since (unknown)" in err and "a latch file that does not parse" in err
+    assert not out.exists()
+    assert estop.clear("gimbal-quad") and estop.latched("gimbal-quad") is None
 
 
 def test_estop_clear_needs_a_rig(capsys) -> None:
