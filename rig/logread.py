@@ -161,6 +161,7 @@ class Log:
     damaged: list[Damage] = field(default_factory=list)
     version: int = SCHEMA_VERSION
     columnar: bool = False
+    source_damage: list[str] = field(default_factory=list)  # a `rig recover` copy: what its source lost, one line each
 
     def channel(self, topic: str) -> ChannelData:
         """The channel ``topic`` (LogError naming the topics present if absent)."""
@@ -341,10 +342,31 @@ class _Reader:
         lines = [str(d) for d in found.damage]
         if not found.finalized:
             lines.append("log was not finalized (no footer): recording was interrupted")
-        self.log = Log(str(self.path), {}, self.metadata, found.finalized, "; ".join(lines) or None, list(found.damage), version,
-                       self.segments is not None)
+        lost = recovered_losses(self.metadata.get("recovered"))
+        self.log = Log(str(self.path), {}, self.metadata, found.finalized, "; ".join(lines + lost) or None, list(found.damage),
+                       version, self.segments is not None, lost)
         self.log.channels = {c.topic: self.channel(cid, c) for cid, c in found.channels.items()}
         return self.log
+
+
+def recovered_losses(record: Any) -> list[str]:
+    """What the source of a ``rig recover`` copy had lost (its ``recovered`` record, and the ``earlier_recoveries`` of
+    a copy recovered again), one line each: the copy reads intact, but it holds only what the damage left."""
+    if not isinstance(record, dict):
+        return []
+    earlier = record.get("earlier_recoveries")
+    passes = [record] + [_decode_meta({k: v for k, v in e.items() if isinstance(v, str)})  # their raw metadata: JSON texts
+                         for e in (earlier if isinstance(earlier, list) else []) if isinstance(e, dict)]
+    lines = []
+    for found in passes:
+        source = found.get("source", "?")
+        damaged = found.get("damaged")
+        for d in damaged if isinstance(damaged, list) else []:
+            if isinstance(d, dict):
+                lines.append(f"recovered from {source}, which lost bytes {d.get('start')}–{d.get('end')}: {d.get('what')}")
+        if found.get("source_finalized") is False:
+            lines.append(f"recovered from {source}, which was not finalized: its recording was interrupted")
+    return lines
 
 
 def _undecodable(name: str) -> Callable[[bytes], dict[str, Any]]:

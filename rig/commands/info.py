@@ -118,6 +118,8 @@ def main(args: argparse.Namespace) -> int:
     console.print(f"[bold]{info['path']}[/bold]  duration {info['duration_s']:.3f} s  finalized: {info['finalized']}")
     for damage in log.damaged:
         console.print(f"damaged: {damage}", style="yellow", markup=False)
+    for line in log.source_damage:
+        console.print(line, style="yellow", markup=False)
     if not info["finalized"]:
         console.print("not finalized (no footer): recording was interrupted; `rig recover` writes a finalized copy", style="yellow")
     table = Table("topic", "schema", "samples", "messages", "rate [Hz]")

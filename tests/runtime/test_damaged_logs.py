@@ -193,7 +193,10 @@ def test_recover_writes_a_finalized_log_with_everything_readable(small_log, tmp_
     report = run_cli_json(capsys, "recover", source, "--out", fixed)
     assert report["messages"] == sum(len(c.raw) for c in before.channels.values()) and report["out"] == str(fixed)
     after = logread.read(fixed)
-    assert after.finalized and after.damage is None
+    assert after.finalized and after.damaged == [] and after.source_damage == [
+        f"recovered from {source}, which lost bytes {d.start}–{d.end}: {d.what}" for d in before.damaged] + [
+        f"recovered from {source}, which was not finalized: its recording was interrupted"]
+    assert after.damage == "; ".join(after.source_damage)
     assert messages(after) == messages(before)
     assert set(after.metadata) == set(before.metadata) | {"recovered"}
     recovered = after.meta("recovered")
@@ -223,6 +226,8 @@ def test_a_recovered_log_recovered_again_keeps_the_first_damage(tmp_path, capsys
     assert recovered["source"] == str(first) and recovered["damaged"] == [] and recovered["source_finalized"] is True
     (earlier,) = recovered["earlier_recoveries"]
     assert earlier["source"] == str(cut) and json.loads(earlier["damaged"]) == damaged and earlier["source_finalized"] == "false"
+    assert logread.read(second).source_damage == [f"recovered from {cut}, which lost bytes {d['start']}–{d['end']}: {d['what']}"
+                                                  for d in damaged] + [f"recovered from {cut}, which was not finalized: its recording was interrupted"]
     with open(second, "rb") as f:
         assert [m.name for m in make_reader(f).iter_metadata()].count("recovered") == 1
 

@@ -163,6 +163,26 @@ def test_a_cut_log_replays_up_to_its_damage_and_says_so(capsys, tmp_path):
     assert whole["damage"] is None and whole["compared_up_to_s"] is None and not whole["stopped_by_damage"]
 
 
+def test_a_recovered_copy_of_a_cut_log_replays_as_the_cut_log_does(capsys, tmp_path):
+    """``rig recover``'s copy is finalized and reads intact, but holds only what the cut left: read as an undamaged
+    log, its controller replay ran out of data, stopped ``device_stale`` and exited 1 (a regression), and ``rig info``
+    showed nothing lost. Its ``recovered`` record now counts as the copy's damage."""
+    cut, copy = tmp_path / "cut.mcap", tmp_path / "copy.mcap"
+    data = HOLD.read_bytes()
+    cut.write_bytes(data[: int(len(data) * 0.9)])
+    run_cli_json(capsys, "recover", cut, "--out", copy)
+    original = run_cli_json(capsys, "replay", cut, "--mode", "controller")
+    code, out, err = run_cli(capsys, "replay", copy, "--mode", "controller", "--json")
+    report = json.loads(out)
+    assert code == 0, err
+    assert report["stopped_by_damage"] and report["compared_up_to_s"] == original["compared_up_to_s"]
+    (lost,) = logread.read(cut).damaged  # the cut, inside a record
+    assert report["damage"] == (f"recovered from {cut}, which lost bytes {lost.start}–{lost.end}: {lost.what}; "
+                                f"recovered from {cut}, which was not finalized: its recording was interrupted")
+    code, out, _ = run_cli(capsys, "info", copy)
+    assert code == 0 and f"recovered from {cut}, which was not finalized" in " ".join(out.split()) and "finalized: True" in out
+
+
 def test_a_lost_chunk_in_the_middle_ends_the_comparison_at_the_hole(capsys, tmp_path):
     holed = tmp_path / "holed.mcap"
     data = bytearray(STAIRCASE.read_bytes())
