@@ -80,7 +80,8 @@ class RerunSink:
 
     def _times(self, t_ns: np.ndarray) -> list[Any]:
         rr = self.rr
-        return [rr.TimeColumn("t", duration=t_ns * 1e-9), rr.TimeColumn("log_time", timestamp=(self.origin_ns + t_ns) * 1e-9)]
+        return [rr.TimeColumn("t", duration=t_ns.astype("timedelta64[ns]")),  # integer ns: float seconds lose ~0.3 µs of epoch
+                rr.TimeColumn("log_time", timestamp=(self.origin_ns + t_ns).astype("datetime64[ns]"))]
 
     def rows(self, topic: str, block: Mapping[str, Any]) -> None:
         """Send a block of rows of ``topic`` (``t_ns`` and every field as columns)."""
@@ -166,8 +167,7 @@ def write_log(log: Any, rrd: str | Path | None) -> str:
     else:
         target = str(rrd or Path(log.path).with_suffix(".rrd"))
         rec.save(target)
-    clock = log.metadata.get("clock", {}).get("origin_epoch_ns", 0)
-    sink = RerunSink(rec, clock if isinstance(clock, int) else 0)
+    sink = RerunSink(rec, log.origin_epoch_ns())
     channels = {topic: ch for topic, ch in log.channels.items() if getattr(ch, "kind", "rows") != "foreign" and hasattr(ch, "fields")}
     for topic, ch in channels.items():
         sink.channel(topic, ch.kind, ch.fields)

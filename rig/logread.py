@@ -169,6 +169,15 @@ class Log:
             raise LogError(f"{self.path}: no channel {topic!r} (has: {', '.join(sorted(self.channels))})")
         return self.channels[topic]
 
+    def origin_epoch_ns(self) -> int:
+        """Epoch ns of the run's t = 0: the ``clock`` record's, else what a rig message's log time says (a damaged
+        record), else 0."""
+        for channel in self.channels.values():
+            if isinstance(channel, ProtoChannel):
+                return channel.origin_ns()
+        clock = self.metadata.get("clock", {}).get("origin_epoch_ns")
+        return clock if isinstance(clock, int) else 0
+
     def meta(self, name: str) -> dict[str, Any]:
         """Metadata record ``name`` with JSON values decoded."""
         if name not in self.metadata:

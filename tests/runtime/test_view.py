@@ -78,3 +78,36 @@ def test_rig_view_of_a_cut_log_says_it_is_damaged(tmp_path, capsys) -> None:
     assert code == 0, err
     assert stdout.splitlines()[0] == f"log damaged: {logread.read(cut).damage}; the recording holds what could be read"
     assert (tmp_path / "cut.rrd").stat().st_size > 1000
+
+
+def rrd_times(path, entity: str, timeline: str) -> list[int]:
+    """Every row's ``timeline`` [ns] of ``entity`` in a recording, read with rerun's own Python API."""
+    from rerun.chunk import RrdReader
+
+    out: list[int] = []
+    for chunk in RrdReader(str(path)).stream():
+        batch = chunk.to_record_batch()
+        if batch.schema.metadata[b"rerun:entity_path"].decode() == entity and timeline in batch.schema.names:
+            out += batch.column(timeline).cast("int64").to_pylist()
+    return out
+
+
+@pytest.mark.parametrize("damaged", [False, True])
+def test_rig_views_log_time_is_the_logs_to_the_nanosecond_even_without_its_clock_record(tmp_path, capsys, damaged) -> None:
+    """The clock record failing its checksum put every log_time at 1970 (the view took the origin from that record
+    alone, the reader has it from the messages too); and epoch ns went through float seconds (~0.3 µs off)."""
+    source = ROOT / "logs" / "helicopter-staircase.mcap"
+    log = tmp_path / "s.mcap"
+    data = bytearray(source.read_bytes())
+    if damaged:
+        data[data.find(b"origin_utc") + 3] ^= 1
+    log.write_bytes(bytes(data))
+    assert ("clock" in logread.read(log).metadata) != damaged
+    rrd = tmp_path / "s.rrd"
+    code, _, err = run_cli(capsys, "view", log, "--rrd", rrd)
+    assert code == 0, err
+    intact = logread.read(source)
+    t_ns = intact.channel("/sensors").column("t_ns").astype(np.int64)
+    expected = (intact.meta("clock")["origin_epoch_ns"] + t_ns).tolist()
+    assert rrd_times(rrd, "/sensors/elevation_rad", "log_time") == expected
+    assert rrd_times(rrd, "/sensors/elevation_rad", "t") == t_ns.tolist()
