@@ -141,7 +141,7 @@ class StaircaseExperiment(ExperimentBase):
         "value": ("number", "command, in the input channel's unit"),
         "segment": ("string", "approach | level | return | done"),
         "level": ("integer", "level index (-1 outside levels)"),
-        "window_range": ("number", "output max − min over the settling window so far [output unit]; NaN outside levels"),
+        "window_range": ("number", "output max − min over the settling window so far, in the output's unit; NaN outside levels"),
     }
 
     def __init__(self, params: StaircaseParams, plant: Plant | None) -> None:

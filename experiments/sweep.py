@@ -179,7 +179,7 @@ class SweepExperiment(ExperimentBase):
         "freq_hz": ("number", "stepped: frequency; chirp: instantaneous frequency [Hz]; 0 otherwise"),
         "excitation": ("number", "excitation at the injection point, in that point's unit"),
         "injection": ("string", "actuator | reference | controller_output"),
-        "reference": ("number", "closed loop: the controller's reference on the output [output unit]; NaN open loop"),
+        "reference": ("number", "closed loop: the controller's reference on the output, in its unit; NaN open loop"),
     }
 
     def __init__(self, params: SweepParams, plant: Plant | None) -> None:

@@ -47,7 +47,7 @@ PROTO_TYPES = {"number": FDP.TYPE_DOUBLE, "integer": FDP.TYPE_INT64, "boolean": 
 DEFAULTS = {"number": math.nan, "integer": 0, "boolean": False, "string": "", "array": ()}
 FIELDS_KEY = "rig.fields"  # channel metadata: JSON [[rig name, JSON type, unit, description], ...] in field order
 TITLE_KEY = "rig.title"
-UNIT = re.compile(r"\[([^\]\s]+)")  # the first bracketed word of a description: its unit
+UNIT = re.compile(r"\[([^\]\s,]+)[\]\s]")  # the first bracketed word of a description: its unit ("[−π, π)" is not one)
 
 
 def unit_of(description: str) -> str:

@@ -168,7 +168,7 @@ class RunLog:
                 fname = self.command_fields[spec.name]
                 command_schema[fname] = ("number", f"{spec.name} [{spec.unit}] as written, after clamping (safe: {spec.safe:g})")
                 command_schema[fname + "_requested"] = ("number", f"{spec.name} [{spec.unit}] as the experiment asked")
-        command_schema["saturated"] = ("boolean", "any command clamped by [limits] this cycle")
+        command_schema["saturated"] = ("boolean", "any command clamped by its channel's limits this cycle")
         command_schema["t_tx_ns"] = ("integer", "host time the cycle's last device write returned [ns since run start]")
         # Each channel's first block is shorter by its share of a block: no two end in the same cycle, so the
         # conversion of a finished block (~0.1 ms each) never lands on one cycle several times over.

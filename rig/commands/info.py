@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from rig import logmeta, logread
@@ -115,7 +116,7 @@ def main(args: argparse.Namespace) -> int:
         print_json(info)
         return 0
     console = Console()
-    console.print(f"[bold]{info['path']}[/bold]  duration {info['duration_s']:.3f} s  finalized: {info['finalized']}")
+    console.print(f"[bold]{escape(info['path'])}[/bold]  duration {info['duration_s']:.3f} s  finalized: {info['finalized']}")
     for damage in log.damaged:
         console.print(f"damaged: {damage}", style="yellow", markup=False)
     for line in log.source_damage:
@@ -124,7 +125,7 @@ def main(args: argparse.Namespace) -> int:
         console.print("not finalized (no footer): recording was interrupted; `rig recover` writes a finalized copy", style="yellow")
     table = Table("topic", "schema", "samples", "messages", "rate [Hz]")
     for c in info["channels"]:
-        table.add_row(c["topic"], c["schema"], str(c["samples"]), str(c["messages"]), f"{c['rate_hz']:.2f}")
+        table.add_row(escape(c["topic"]), escape(c["schema"]), str(c["samples"]), str(c["messages"]), f"{c['rate_hz']:.2f}")
     console.print(table)
     t = info["timing"]
     if isinstance(t, dict) and TIMING_KEYS <= set(t):
@@ -135,17 +136,17 @@ def main(args: argparse.Namespace) -> int:
         )
     summary = info["metadata"].get("summary") or {}
     if summary:
-        detail = f" ({summary['stop_detail']})" if summary.get("stop_detail") else ""
-        console.print(f"stop: [bold]{summary.get('stop_reason')}[/bold]{detail}")
+        detail = f" ({escape(str(summary['stop_detail']))})" if summary.get("stop_detail") else ""
+        console.print(f"stop: [bold]{escape(str(summary.get('stop_reason')))}[/bold]{detail}")
         for key, value in logmeta.dotted_rows(info["metrics"]):
-            console.print(f"  {key} = {value:.6g}" if isinstance(value, float) else f"  {key} = {value}")
+            console.print(f"  {key} = {value:.6g}" if isinstance(value, float) else f"  {key} = {value}", markup=False)
     for problem in info["metadata_problems"]:
         console.print(f"not shown: {problem}", style="yellow", markup=False)
     for name, d in info["devices"].items():
         counters = ", ".join(f"{k} {_shown(v)}" for k, v in _device_counters(d))
-        console.print(f"device [bold]{name}[/bold]: {d['sample_rate_hz']:.2f} Hz; {counters}")
+        console.print(f"device [bold]{escape(name)}[/bold]: {d['sample_rate_hz']:.2f} Hz; {escape(counters)}")
     meta = info["metadata"]
     for name in sorted(meta):
         keys = ", ".join(sorted(meta[name]))
-        console.print(f"metadata [bold]{name}[/bold]: {keys}")
+        console.print(f"metadata [bold]{escape(name)}[/bold]: {escape(keys)}")
     return 0

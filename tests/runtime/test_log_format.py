@@ -125,6 +125,17 @@ def test_field_units_are_in_the_schema_comments_and_the_channel_metadata(gimbal_
     assert next(f for f in fields if f.json_name == "imu.gyro_x_rad_s").name == "imu_gyro_x_rad_s"
 
 
+def test_a_bracket_in_a_description_that_is_not_a_unit_gives_no_unit(gimbal_log) -> None:
+    """The first bracketed word was taken as the unit: the hold's errors, "wrapped to [−π, π) [rad]", had unit "−π,",
+    and /commands' saturated, "clamped by [limits]", had "limits"."""
+    with open(gimbal_log[0], "rb") as f:
+        channels = {c.topic: c for c in make_reader(f).get_summary().channels.values()}
+    hold = {name: unit for name, _, unit, _ in field_table(channels["/experiment/hold"].metadata)}
+    commands = {name: unit for name, _, unit, _ in field_table(channels["/commands"].metadata)}
+    assert [hold[f"{axis}_error_rad"] for axis in ("roll", "pitch", "yaw")] == ["rad"] * 3
+    assert commands["saturated"] == "" and commands["t_ns"] == "ns" and commands["motor1_us"] == "us"
+
+
 def test_the_previous_format_still_reads(capsys) -> None:
     log = logread.read(LEGACY)
     assert log.version == 1 and not log.columnar and log.finalized and log.damage is None
@@ -235,3 +246,17 @@ def test_the_foxglove_layouts_plot_fields_a_fresh_log_has(layout, log_of, gimbal
         topic, _, field = value.rpartition(".")
         assert field in fields[topic], value
     assert next(p for k, p in config.items() if k.startswith("RosOut!"))["topicToRender"] == "/events"
+
+
+def test_rig_info_prints_bracketed_text_of_the_log_as_it_is(tmp_path, capsys) -> None:
+    """rich took "[run]" in a path and "[safety]" in a stop detail for markup and dropped them."""
+    from tests.conftest import edited_log
+
+    folder = tmp_path / "[run]"
+    folder.mkdir()
+    detail = "no cycle for 41.0 ms: a busy machine stalls a loop too: [safety] loop_stall_ms sets the limit"
+    log = edited_log(ROOT / "logs" / "helicopter-staircase.mcap", folder / "s.mcap", "summary",
+                     lambda summary: summary.update(stop_reason="loop_stall", stop_detail=detail))
+    code, out, _ = run_cli(capsys, "info", log)
+    flat = " ".join(out.split())
+    assert code == 0 and flat.startswith(f"{log} duration") and f"stop: loop_stall ({detail})" in flat
