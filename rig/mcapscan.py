@@ -26,6 +26,7 @@ Nothing here raises on damage; ``scan`` returns what it could read.
 
 from __future__ import annotations
 
+import datetime
 import re
 import struct
 import zlib
@@ -204,12 +205,22 @@ def _attachment(content: bytes) -> Attachment:
     return record
 
 
-def _chunk_times(content: bytes) -> str:
-    """The log-time span a (damaged) chunk's header claims, for the damage report."""
+EPOCH_FLOOR_NS = 10**17  # log times past this are epoch ns (1973 on); rig's version-1 logs counted from the run's start
+
+
+def _chunk_times(content: bytes, origin_ns: int | None) -> str:
+    """The log-time span a (damaged) chunk's header claims, for the damage report: in seconds of the run when its
+    t = 0 (``origin_ns``, epoch ns: the ``clock`` record) is known, else as UTC times."""
     if len(content) < 16:
         return ""
     start, end = struct.unpack_from("<QQ", content)
-    return f" (messages logged {start * 1e-9:.3f}–{end * 1e-9:.3f} s)"
+    if start < EPOCH_FLOOR_NS:
+        return f" (messages logged {start * 1e-9:.3f}–{end * 1e-9:.3f} s)"
+    if origin_ns is not None:
+        return f" (messages logged {(start - origin_ns) * 1e-9:.3f}–{(end - origin_ns) * 1e-9:.3f} s into the run)"
+    utc = [datetime.datetime.fromtimestamp(t // 10**9, datetime.timezone.utc).strftime("%Y-%m-%d %H:%M:%S") + f".{t % 10**9 // 10**6:03d}"
+           for t in (start, end)]
+    return f" (messages logged {utc[0]}–{utc[1]} UTC)"
 
 
 def _metadata(content: bytes, sealed: bool = False) -> Metadata:
@@ -394,7 +405,7 @@ class _Walk:
             cut_inside = end == len(data) and not data.endswith(MAGIC)
             nxt = end if cut_inside or self.valid_at(end) or self.closing_magic_at(end) else self.resync(pos + 1)
             if opcode == Opcode.CHUNK:
-                what = f"chunk {reason}{_chunk_times(content)}"
+                what = f"chunk {reason}{_chunk_times(content, self.origin_ns())}"
             elif opcode == Opcode.METADATA:
                 what = reason if reason.startswith("metadata") else f"metadata record {reason}"
             else:
@@ -403,6 +414,13 @@ class _Walk:
             pos = nxt
         self.finish()
         return scan
+
+    def origin_ns(self) -> int | None:
+        """Epoch ns of the run's t = 0, from a ``clock`` record read so far (rig writes it before the first chunk)."""
+        for record in self.scan.metadata:
+            if record.name == "clock" and (origin := record.metadata.get("origin_epoch_ns", "")).isdigit():
+                return int(origin)
+        return None
 
     def finish(self) -> None:
         """Definitions from the summary for channels whose chunk was lost; drop messages of undefined channels."""

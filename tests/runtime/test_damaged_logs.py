@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import datetime
 import json
 import os
 import random
@@ -311,3 +312,27 @@ def test_a_lost_log_format_record_still_reads_as_the_current_format(small_log, t
     assert "log_format" not in log.metadata and log.damaged  # the record is gone, and that is reported …
     assert log.version == logread.read(path).version == 2  # … but its Protobuf channels say which format it is
     assert messages(log) == messages(logread.read(path))
+
+
+@pytest.mark.parametrize("clock_intact", [True, False])
+def test_a_damaged_chunk_says_when_its_messages_were_logged_in_the_runs_time(tmp_path, clock_intact) -> None:
+    """It said "messages logged 1797356451.021–1797356457.721 s": epoch seconds (version-1 logs counted from the run's
+    start). Now seconds of the run, or UTC times when the clock record is lost too."""
+    staircase = ROOT / "logs" / "helicopter-staircase.mcap"
+    data = bytearray(staircase.read_bytes())
+    with open(staircase, "rb") as f:
+        summary = make_reader(f).get_summary()
+    chunk = summary.chunk_indexes[2]
+    data[chunk.chunk_start_offset + chunk.chunk_length // 2] ^= 0xFF
+    if not clock_intact:
+        data[data.find(b"origin_utc") + 3] ^= 1
+    path = tmp_path / "damaged.mcap"
+    path.write_bytes(bytes(data))
+    (damage,) = [d for d in logread.read(path).damaged if d.what.startswith("chunk")]
+    origin = logread.read(staircase).meta("clock")["origin_epoch_ns"]
+    start, end = chunk.message_start_time, chunk.message_end_time
+    if clock_intact:
+        assert damage.what.endswith(f" (messages logged {(start - origin) * 1e-9:.3f}–{(end - origin) * 1e-9:.3f} s into the run)")
+    else:
+        utc = [datetime.datetime.fromtimestamp(t * 1e-9, datetime.timezone.utc).strftime("%Y-%m-%d %H:%M:%S.%f")[:-3] for t in (start, end)]
+        assert damage.what.endswith(f" (messages logged {utc[0]}–{utc[1]} UTC)")
