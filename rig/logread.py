@@ -358,6 +358,29 @@ class _Reader:
         return self.log
 
 
+def loop_timing(log: Log) -> dict[str, Any] | None:
+    """The loop's timing statistics: the ``timing`` record, else recomputed from ``/loop/timing`` (a log cut short
+    before its summary), else None."""
+    if log.metadata.get("timing"):
+        return log.metadata["timing"]
+    if "/loop/timing" not in log.channels or not log.channels["/loop/timing"].rows:
+        return None
+    ch = log.channels["/loop/timing"]
+    err = ch.column("start_error_ns").astype(float)
+    comp = ch.column("compute_ns").astype(float)
+    return {
+        "cycles": len(err),
+        "start_error_p50_ns": float(np.percentile(err, 50)),
+        "start_error_p99_ns": float(np.percentile(err, 99)),
+        "start_error_max_ns": float(err.max()),
+        "compute_p50_ns": float(np.percentile(comp, 50)),
+        "compute_p99_ns": float(np.percentile(comp, 99)),
+        "compute_max_ns": float(comp.max()),
+        "overruns": int(ch.column("overrun").sum()),
+        "source": "recomputed from /loop/timing",
+    }
+
+
 def recovered_losses(record: Any) -> list[str]:
     """What the source of a ``rig recover`` copy had lost (its ``recovered`` record, and the ``earlier_recoveries`` of
     a copy recovered again), one line each: the copy reads intact, but it holds only what the damage left."""

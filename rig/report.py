@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from identification import runplots
-from rig import logmeta, outputs
+from rig import logmeta, logread, outputs
 from rig.errors import IdentificationError, LogError, OutputError
 from rig.logread import Log
 
@@ -123,12 +123,12 @@ def _write(log: Log, folder: Path, batch: outputs.Batch) -> tuple[Path, list[str
                        f'(<a href="{svg.name}">SVG</a>)</figcaption></figure>')
     meta = log.metadata
     rig, experiment, run = meta.get("rig", {}), meta.get("experiment", {}), meta.get("run", {})
-    summary, timing = meta.get("summary", {}), meta.get("timing", {})
+    summary, timing = meta.get("summary", {}), logread.loop_timing(log) or {}
     title = f"{experiment.get('name', 'run')} on {rig.get('name', '?')}"
     parts = [f"<h1>{html.escape(title)}</h1>",
              _table([("log", log.path), ("backend", run.get("backend", "")), ("started (UTC)", run.get("started_utc", "")),
                      ("loop rate [Hz]", run.get("rate_hz", "")), ("stop", f"{summary.get('stop_reason', '?')} {summary.get('stop_detail', '')}".strip()),
-                     ("cycles", summary.get("cycles", "")), ("rig file", rig.get("source", "")), ("log format version", log.version),
+                     ("cycles", summary.get("cycles", timing.get("cycles", ""))), ("rig file", rig.get("source", "")), ("log format version", log.version),
                      ("damage", log.damage or "none")], ("", ""))]
     parts.append(_section("Parameters", _table(logmeta.dotted_rows(experiment.get("params", {})), ("parameter", "value"))))
     metrics = (meta.get("metrics") or {}).get("metrics", {})

@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-import numpy as np
 from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
@@ -23,27 +22,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("log", help="MCAP log written by rig run")
     p.add_argument("--json", action="store_true", help="print as JSON")
     p.set_defaults(func=main)
-
-
-def timing_from_channel(log: logread.Log) -> dict[str, Any] | None:
-    """Loop timing statistics recomputed from ``/loop/timing`` (for logs cut short)."""
-    if "/loop/timing" not in log.channels or not log.channels["/loop/timing"].messages:
-        return None
-    ch = log.channels["/loop/timing"]
-    err = ch.column("start_error_ns").astype(float)
-    comp = ch.column("compute_ns").astype(float)
-    overruns = ch.column("overrun").sum()
-    return {
-        "cycles": len(err),
-        "start_error_p50_ns": float(np.percentile(err, 50)),
-        "start_error_p99_ns": float(np.percentile(err, 99)),
-        "start_error_max_ns": float(err.max()),
-        "compute_p50_ns": float(np.percentile(comp, 50)),
-        "compute_p99_ns": float(np.percentile(comp, 99)),
-        "compute_max_ns": float(comp.max()),
-        "overruns": int(overruns),
-        "source": "recomputed from /loop/timing",
-    }
 
 
 def summarize(log: logread.Log) -> dict[str, Any]:
@@ -77,7 +55,7 @@ def summarize(log: logread.Log) -> dict[str, Any]:
         name: {"sample_rate_hz": rates.get(f"/devices/{name}/sample", 0.0), **health.get(name, {})}
         for name in sorted({t.split("/")[2] for t in log.channels if t.startswith("/devices/")} | set(health))
     }
-    timing = log.metadata.get("timing") or timing_from_channel(log)
+    timing = logread.loop_timing(log)
     return {
         "path": log.path,
         "finalized": log.finalized,

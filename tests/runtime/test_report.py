@@ -124,6 +124,22 @@ def test_a_gimbal_report_compares_the_encoders_with_the_imu(tmp_path, capsys) ->
     assert code == 2 and "already holds a report" in err
 
 
+def test_the_report_of_a_log_cut_before_its_summary_has_the_timing_from_its_rows(tmp_path, capsys) -> None:
+    """``rig info`` recomputed the loop statistics from ``/loop/timing`` when the record was lost; the report said
+    "no timing statistics" and left its cycle count empty."""
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes((ROOT / "logs" / "helicopter-staircase.mcap").read_bytes()[:50_000])
+    log = logread.read(cut)
+    assert "timing" not in log.metadata and "summary" not in log.metadata
+    rows = log.channel("/loop/timing")
+    page = Path(run_cli_json(capsys, "report", cut)["page"])
+    cells = _parse(page).cells
+    assert "no timing statistics" not in page.read_text(encoding="utf-8")
+    assert cells[cells.index("cycles") + 1] == str(rows.rows)
+    p99 = float(np.percentile(rows.column("start_error_ns").astype(float), 99))
+    assert float(cells[cells.index("start_error_p99_ns") + 1]) == pytest.approx(p99, rel=1e-3)
+
+
 def test_the_delay_figure_is_drawn_for_a_flat_broadband_path_alone(tmp_path, capsys) -> None:
     """A PRBS whose elevation is the command 3 samples late (a gain and a delay): the figure, at 30 ms (3 samples at
     100 Hz). It was drawn on the first command → measurement path of any log: 2.00 ms, [2.00, 2.00] ms, of
