@@ -283,15 +283,24 @@ class _Walk:
             raise _Bad("a footer that is not at the end of the file")
         if opcode == Opcode.HEADER and pos != len(MAGIC):
             raise _Bad("a header that is not at the start of the file")
+        if opcode != Opcode.HEADER and pos == len(MAGIC):  # MCAP: the header comes first (it says whether rig sealed it)
+            raise _Bad(f"the first record is opcode 0x{opcode:02x}, not the header")
         if opcode in PARSERS:
             return _parse(PARSERS[opcode], content)
         if opcode >= 0x80:
             return None  # a private record (MCAP reserves 0x80–0xff for them): skipped
         raise _Bad(f"unknown record opcode 0x{opcode:02x}")
 
-    def salvage(self, content: bytes) -> Any:
-        """A record whose opcode is damaged but whose content checks out as a chunk or a checksummed metadata record."""
-        for attempt in (_chunk_records, _metadata):
+    def salvage(self, content: bytes, pos: int) -> tuple[int, str, Any] | None:
+        """``(opcode, what, record)`` of a record whose opcode is damaged but whose content checks out: a chunk, a
+        checksummed metadata record or an attachment with its CRC; at the start of the file, the header (which has
+        no CRC: there it is the only record the format allows)."""
+        if pos == len(MAGIC):
+            try:
+                return Opcode.HEADER, "header", _parse(Header.read, content)
+            except _Bad:
+                return None
+        for attempt in (_chunk_records, _metadata, _attachment):
             try:
                 found = attempt(content)
             except _Bad:
@@ -300,7 +309,13 @@ class _Walk:
                 continue  # without a checksum, a metadata-shaped record proves nothing
             if attempt is _chunk_records and not _parse(Chunk.read, content).uncompressed_crc:
                 continue  # likewise a chunk without a CRC
-            return found
+            if attempt is _attachment and not struct.unpack_from("<I", content, len(content) - 4)[0]:
+                continue  # and an attachment
+            if isinstance(found, list):
+                return Opcode.CHUNK, "chunk", found
+            if isinstance(found, Metadata):
+                return Opcode.METADATA, f"metadata {found.name!r}", found
+            return Opcode.ATTACHMENT, f"attachment {found.name!r}", found
         return None
 
     def valid_at(self, pos: int) -> bool:
@@ -390,11 +405,11 @@ class _Walk:
                 pos = end
                 continue
             # A damaged record, or a private one: is it a chunk or metadata record whose opcode was hit?
-            salvaged = self.salvage(content) if opcode not in (Opcode.CHUNK, Opcode.METADATA) else None
+            salvaged = self.salvage(content, pos) if opcode not in (Opcode.CHUNK, Opcode.METADATA, Opcode.ATTACHMENT) else None
             if salvaged is not None:
-                kind = "chunk" if isinstance(salvaged, list) else f"metadata {salvaged.name!r}"
-                scan.damage.append(Damage(pos, pos + 1, f"record opcode 0x{opcode:02x} damaged; its content is an intact {kind}, read"))
-                self.keep(Opcode.CHUNK if isinstance(salvaged, list) else Opcode.METADATA, salvaged, pos, end)
+                kind, what, record = salvaged
+                scan.damage.append(Damage(pos, pos + 1, f"record opcode 0x{opcode:02x} damaged; its content is an intact {what}, read"))
+                self.keep(kind, record, pos, end)
                 pos = end
                 continue
             if not reason:  # a private record: skipped, as MCAP says

@@ -336,3 +336,27 @@ def test_a_damaged_chunk_says_when_its_messages_were_logged_in_the_runs_time(tmp
     else:
         utc = [datetime.datetime.fromtimestamp(t * 1e-9, datetime.timezone.utc).strftime("%Y-%m-%d %H:%M:%S.%f")[:-3] for t in (start, end)]
         assert damage.what.endswith(f" (messages logged {utc[0]}–{utc[1]} UTC)")
+
+
+@pytest.mark.parametrize("record", ["header", "attachment"])
+def test_a_header_or_attachment_whose_opcode_reads_as_a_private_record_is_damage_reported_and_read(tmp_path, record) -> None:
+    """An opcode flipped into 0x80–0xff made the record a private one, skipped in silence: no damage reported, and a
+    lost header also dropped the rule that each metadata record carry its checksum."""
+    staircase = ROOT / "logs" / "helicopter-staircase.mcap"
+    with open(staircase, "rb") as f:
+        summary = make_reader(f).get_summary()
+    offset = 8 if record == "header" else summary.attachment_indexes[0].offset
+    data = bytearray(staircase.read_bytes())
+    data[offset] = 0x90
+    path = tmp_path / "flipped.mcap"
+    path.write_bytes(bytes(data))
+    log, intact = logread.read(path), logread.read(staircase)
+    assert [(d.start, d.end) for d in log.damaged] == [(offset, offset + 1)]
+    assert log.damaged[0].what == f"record opcode 0x90 damaged; its content is an intact {'header' if record == 'header' else 'attachment ' + repr(summary.attachment_indexes[0].name)}, read"
+    assert log.metadata == intact.metadata and messages(log) == messages(intact)
+    if record == "header":  # still sealed: a metadata record without its checksum is damage
+        unsealed = bytearray(data)
+        at = unsealed.find(b"sha256", unsealed.find(b"origin_utc"))  # the clock record's checksum key
+        unsealed[at:at + 6] = b"sha257"
+        path.write_bytes(bytes(unsealed))
+        assert [d.what for d in logread.read(path).damaged][1] == "metadata 'clock' has no checksum, unlike every record of this file (key damaged?)"
