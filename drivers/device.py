@@ -44,12 +44,18 @@ class ChannelSpec:
 
 @dataclass(frozen=True)
 class DeviceSample:
-    """One reading: host receive time [ns], device time [ns] or None, values by channel, raw record."""
+    """One reading: host receive time [ns], device time [ns] or None, values by channel, raw record.
+
+    ``clock`` says whether its device time is the device's clock at its finest (the session fits drift and watches for
+    jumps on those): a flight controller's ``time_usec`` is, its ATTITUDE_QUATERNION's ``time_boot_ms`` (whole ms,
+    an estimate of another age) is not.
+    """
 
     t_rx_ns: int
     t_device_ns: int | None
     values: dict[str, float]
     raw: dict[str, Any]
+    clock: bool = True
 
 
 @dataclass
@@ -206,6 +212,21 @@ class StuckDetector:
         self._count = self._count + 1 if reading == self._last else 1
         self._last = reading
         return self._count == self.repeats
+
+
+class Unwrap32:
+    """A 32-bit counter that only counts up, unwrapped: a step back by more than half its range is a wrap."""
+
+    def __init__(self) -> None:
+        self._last: int | None = None
+        self._wraps = 0
+
+    def unwrap(self, value: int) -> int:
+        """``value`` (0 … 2³² − 1) plus 2³² per wrap seen so far."""
+        if self._last is not None and self._last - value > 1 << 31:
+            self._wraps += 1
+        self._last = value
+        return value + (self._wraps << 32)
 
 
 def stale_limit_s(rate_hz: float | None, loop_rate_hz: float, timeout_ms: float, stale_ms: float | None) -> float:

@@ -245,6 +245,7 @@ class _Cycle:
         self.last_rx_ns = {name: 0 for name in backend.devices}
         self.drift = {name: DriftEstimator() for name in backend.devices}
         self.clock_offset_ns: dict[str, int] = {}
+        self.clock_jumps = {name: 0 for name in backend.devices}
         self.nan_command: str | None = None
         self.reconnects = {name: 0 for name in backend.devices}
         self.received = {name: False for name in backend.devices}
@@ -313,7 +314,9 @@ class _Cycle:
         self.clock_offset_ns[name] = offset_ns
         if previous is not None and abs(offset_ns - previous) > CLOCK_JUMP_NS:
             self.event("warning", "device_clock_jump", f"{name}: its clock moved {(offset_ns - previous) / 1e6:+.1f} ms "
-                                                       "against the host's between two samples")
+                                                       "against the host's between two samples; its clock fit starts again")
+            self.drift[name] = DriftEstimator()  # a line through the jump is no crystal's drift
+            self.clock_jumps[name] += 1
 
     def _reopen(self, name: str, device: Any) -> None:
         """Repeat the handshake of a device whose port came back (the device restarted in its power-up state).
@@ -408,9 +411,9 @@ class _Cycle:
         taken, self.taken = self.taken, []
         for name, sample in taken:
             self.log.device_samples[name].add(sample.raw)
-            if sample.t_device_ns is not None:
-                self.drift[name].add(sample.t_rx_ns, sample.t_device_ns)
+            if sample.t_device_ns is not None and sample.clock:
                 self._watch_device_clock(name, sample.t_device_ns - sample.t_rx_ns)
+                self.drift[name].add(sample.t_rx_ns, sample.t_device_ns)
 
     def write(self, commands: dict[str, float]) -> dict[str, float]:
         """Every device gets the cycle's commands (under the lock the host watchdog also takes); what was written.
@@ -649,6 +652,7 @@ def run(
                 for name, stats in device_stats.items():
                     drift = cycle.drift[name].result()
                     stats["clock"] = schema.dump(drift) if drift is not None else None
+                    stats["clock_jumps"] = cycle.clock_jumps[name]  # the fit covers the samples after the last one
                     stats["reconnects"] = cycle.reconnects[name]
                     stats["drained_before_start"] = backend.drained.get(name, 0)  # samples − these = the rows logged
             try:

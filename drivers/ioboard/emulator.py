@@ -264,6 +264,9 @@ def from_rig(rig: Any, device_name: str, world: SimWorld, clock_s: Callable[[], 
         if settings.emulated_reset_ms:
             raise ConfigError(f"devices.{device_name}.emulated_reset_ms", "the firmware emulator does not restart on a replug "
                                                                          "(emulator = \"python\" models it)")
+        if settings.emulated_clock_ppm:
+            raise ConfigError(f"devices.{device_name}.emulated_clock_ppm", "the firmware emulator's clock has no crystal error "
+                                                                          "(emulator = \"python\" models it)")
         from drivers.ioboard.firmware_sim import FirmwareBoardEmulator
 
         return FirmwareBoardEmulator(PlantPort(world, board), clock_s)

@@ -43,7 +43,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from drivers.device import (ChannelSpec, DeviceHealth, DeviceSample, EventQueue, SerialStream, StreamingDevice, StuckDetector,
-                            check_serial_link, link_write_losses, stale_limit_s)
+                            Unwrap32, check_serial_link, link_write_losses, stale_limit_s)
 from drivers.mavlink_fc import codec
 from drivers.transport import Transport
 from plants.sensors import ImuParams
@@ -170,6 +170,7 @@ class MavlinkFcDevice(StreamingDevice):
         self._counts = {"imu_samples": 0, "attitude_samples": 0, "heartbeats": 0, "heartbeat_losses": 0, "heartbeat_lost": 0,
                         "non_finite": 0}
         self._stuck = StuckDetector()
+        self._boot_ms = Unwrap32()  # ATTITUDE_QUATERNION's time_boot_ms wraps after 49.7 days of FC uptime
         self._commands = 0
         self._closed = False
 
@@ -293,7 +294,8 @@ class MavlinkFcDevice(StreamingDevice):
         t = self._clock_ns()
         data = [m.q1, m.q2, m.q3, m.q4, m.rollspeed, m.pitchspeed, m.yawspeed]
         values = {f"{self.name}.q_{c}": float(v) for c, v in zip("wxyz", data)}
-        return DeviceSample(t, m.time_boot_ms * 1_000_000, values, self._raw(t, m.time_boot_ms * 1_000_000, m, data))
+        boot_ms = self._boot_ms.unwrap(m.time_boot_ms)
+        return DeviceSample(t, boot_ms * 1_000_000, values, self._raw(t, boot_ms * 1_000_000, m, data), clock=False)
 
     @staticmethod
     def _raw(t: int, t_device: int, m: Any, data: list[float]) -> dict[str, Any]:

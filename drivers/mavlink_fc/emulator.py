@@ -13,10 +13,13 @@ HIGHRES_IMU carries the newest sample of ``plants.sensors.Imu`` (noise, bias
 drift, vibration, the model's ``delay_s``) running at the device's
 ``imu_rate_hz``, magnetometer in the model's field units taken as gauss;
 ATTITUDE_QUATERNION the plant's true attitude (and body rates) as the FC's
-estimator would report it, delayed by the same ``delay_s`` (on the grid of
-the stream times). Both carry the time their content describes (``time_usec``
-the IMU sample's, ``time_boot_ms`` the attitude's, ``delay_s`` before it is
-sent; PX4's ``timestamp_sample``), so the host sees one clock offset on both.
+estimator would report it, delayed by the same ``delay_s`` (the newest truth
+it held ``delay_s`` before the send: it keeps the truth at the stream times,
+so the attitude is up to one stream interval older still). Both carry the
+time their content describes (``time_usec`` the IMU sample's, ``time_boot_ms``
+the attitude's, in whole ms and wrapping as the uint32 does; PX4's
+``timestamp_sample``): what each is older than its send differs, as an FC's
+streams do, so the host fits the clock on ``time_usec`` alone.
 SET_ACTUATOR_CONTROL_TARGET group 0 addressed to this FC sets the plant inputs ``motor1`` … (µs, ``codec.control_to_us``); without a
 command for ``OUTPUT_TIMEOUT_S`` every motor drops to 1000 µs (stop). Time
 comes from the clock it is given (virtual in lockstep, the world clock in
@@ -149,7 +152,8 @@ class MavlinkFcEmulator:
             if truth is None:
                 return b""
             t_seen, R_seen, rates_seen = truth  # stamped with the time it describes, as HIGHRES_IMU is
-            message = codec.attitude_quaternion(round((t_seen + self.stamp_offset_s) * 1e3), euler_zyx_to_quat(*matrix_to_euler_zyx(R_seen)), rates_seen)
+            boot_ms = round((t_seen + self.stamp_offset_s) * 1e3) & 0xFFFFFFFF  # uint32: wraps after 49.7 days
+            message = codec.attitude_quaternion(boot_ms, euler_zyx_to_quat(*matrix_to_euler_zyx(R_seen)), rates_seen)
         self.sent[kind] += 1
         return self.codec.encode(message)
 

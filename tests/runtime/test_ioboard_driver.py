@@ -494,6 +494,9 @@ def test_an_emulated_board_that_restarts_on_replug_is_mute_in_its_bootloader_the
     assert [a.kind for a in device.alarms()] == ["device_restarted"]
 
 
-def test_the_firmware_emulator_refuses_a_reset_it_does_not_model() -> None:
+def test_the_firmware_emulator_refuses_a_reset_or_a_crystal_error_it_does_not_model() -> None:
+    """A crystal error was dropped in silence: 500 ppm asked, a drift of 0.0 reported."""
     with pytest.raises(ConfigError, match=r"devices.ioboard.emulated_reset_ms: the firmware emulator does not restart"):
         lockstep_device("firmware", extra=["devices.ioboard.emulated_reset_ms=800"])
+    with pytest.raises(ConfigError, match=r"devices.ioboard.emulated_clock_ppm: the firmware emulator's clock has no crystal error"):
+        lockstep_device("firmware", extra=["devices.ioboard.emulated_clock_ppm=500"])

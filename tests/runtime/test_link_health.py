@@ -37,6 +37,27 @@ def test_drift_estimator_recovers_a_crystal_error_under_receive_jitter() -> None
     assert drift.offset_change_us == pytest.approx(73.0 * drift.span_s, rel=0.02)
 
 
+@pytest.mark.parametrize(("hours", "rate_hz", "ppm"), [(4.0, 250.0, 10_000.0), (1.0, 100.0, 10_000.0), (0.00005, 1000.0, 10_000.0)])
+def test_the_jitter_of_a_long_run_with_a_large_drift_is_its_own_not_a_rounding_error(hours, rate_hz, ppm) -> None:
+    """Raw sums cancelled once the offset grew to seconds: 4 h (the longest run) at 10 000 ppm (the
+    largest emulated crystal error) gave a jitter of 0.000 µs for 5 µs; 1 h at 100 Hz gave 3.8 µs. The numbers
+    are numpy's least squares over the same pairs (and a run shorter than the estimator's warm-up: 180 pairs)."""
+    rng = np.random.default_rng(7)
+    k = np.arange(int(hours * 3600 * rate_hz))
+    t_host = np.round(k * 1e9 / rate_hz + rng.normal(0.0, 5_000.0, len(k))).astype(np.int64)
+    t_device = (3_000_000_000 + np.round(k * 1e9 / rate_hz * (1 + ppm * 1e-6))).astype(np.int64)
+    estimator = DriftEstimator()
+    for h, d in zip(t_host.tolist(), t_device.tolist()):
+        estimator.add(h, d)
+    x = (t_host - t_host[0]) * 1e-9
+    y = ((t_device - t_device[0]) - (t_host - t_host[0])) * 1e-3
+    slope, intercept = np.polyfit(x, y, 1)
+    jitter = float(np.sqrt(np.mean((y - (slope * x + intercept)) ** 2)))
+    drift = estimator.result()
+    assert drift.drift_ppm == pytest.approx(slope, abs=1e-6 * max(1.0, abs(slope)))
+    assert drift.jitter_us == pytest.approx(jitter, rel=1e-3) and jitter == pytest.approx(5.0, rel=0.2)
+
+
 def test_too_few_samples_give_no_drift() -> None:
     estimator = DriftEstimator()
     estimator.add(0, 0)
@@ -53,6 +74,19 @@ def test_a_board_crystal_error_shows_as_its_drift_in_the_run_summary(tmp_path) -
     assert summary.device_stats["imu"]["clock"] is None  # the Razor does not stamp its frames
     logged = logread.read(tmp_path / "drift.mcap").meta("summary")["device_stats"]["ioboard"]["clock"]
     assert logged["drift_ppm"] == clock["drift_ppm"]
+
+
+def test_a_device_clock_jump_is_an_event_and_the_clock_fit_starts_again_after_it(tmp_path) -> None:
+    """The fit ran straight across the jump it had reported: a 0.5-s jump of the board's clock at 1 s gave a
+    "crystal drift" of 143 923 ppm. The fit now covers the samples after the last jump (``clock_jumps`` counts them)."""
+    cfg, doc = config.load(GIMBAL_QUAD, ["experiment.hold.duration_s=2.0", "devices.ioboard.emulated_clock_ppm=120"])
+    out = tmp_path / "jump.mcap"
+    summary = session.run(cfg, doc, build_experiment("hold", cfg), "lockstep", str(out), faults=[faults.parse("ioboard.clock_jump@1.0:0.5", cfg, "lockstep", 2.0)])
+    stats = summary.device_stats["ioboard"]
+    events = [r for _, r in logread.read(out).channel("/events").messages if r["kind"] == "device_clock_jump"]
+    assert len(events) == 1 and "+500.0 ms" in events[0]["message"] and stats["clock_jumps"] == 1
+    assert stats["clock"]["drift_ppm"] == pytest.approx(120.0, abs=0.5) and stats["clock"]["span_s"] == pytest.approx(1.0, abs=0.01)
+    assert summary.device_stats["imu"]["clock_jumps"] == 0
 
 
 def pty_behind_symlink(path: str) -> int:

@@ -409,9 +409,33 @@ def test_hold_runs_on_the_fc(capsys, tmp_path, backend) -> None:
     assert fc["parse_errors"] == fc["crc_errors"] == fc["out_of_order"] == fc["extra"]["dropped"] == 0
     assert fc["extra"]["imu_samples"] > 290 and fc["commands"] == result["cycles"]
     assert fc["samples"] == len(logread.read(tmp_path / "hold.mcap").channel("/devices/imu/sample").times_ns())  # what it logged
-    if backend == "lockstep":  # exact receive times: what is left is ATTITUDE_QUATERNION's whole-ms stamp
-        # (both streams stamp the time they describe; the attitude's at its send time gave 14 142 µs)
-        assert fc["clock"]["jitter_us"] < 500
+    if backend == "lockstep":  # exact receive times, 100-Hz samples sent at 100 Hz: time_usec alone, to the µs
+        assert fc["clock"]["jitter_us"] < 1.0 and fc["clock"]["samples"] == fc["extra"]["imu_samples"]
+
+
+def test_the_fcs_clock_is_fitted_on_time_usec_alone(capsys, tmp_path) -> None:
+    """ATTITUDE_QUATERNION's whole-ms stamp of an estimate of another age went into the same fit: 30-Hz IMU and 50-Hz
+    attitude streams gave a jitter of 3 158 µs in lockstep, where the IMU stream alone varies by its samples' age on
+    their 100-Hz grid (~545 µs)."""
+    result = run_cli_json(capsys, "run", "hold", "--rig", RIG, "--set", "experiment.duration_s=3", "--set", "devices.imu.imu_rate_hz=30",
+                          "--set", "devices.imu.attitude_rate_hz=50", "--set", "devices.imu.stale_ms=200", "--out", tmp_path / "hold.mcap")
+    fc = result["device_stats"]["imu"]
+    assert fc["clock"]["samples"] == fc["extra"]["imu_samples"] and fc["extra"]["attitude_samples"] > 140
+    assert 300 < fc["clock"]["jitter_us"] < 800
+
+
+def test_an_fc_uptime_past_the_uint32_of_time_boot_ms_unwraps_on_the_host() -> None:
+    """time_boot_ms wraps after 49.7 days: the emulator raised struct.error, and the host read the attitude's device
+    time 4.29e6 s back (with time_usec on, each stream alternation a clock jump)."""
+    clock, _, emulator, device = fc_pair()
+    emulator.stamp_offset_s = 2**32 / 1e3 - 0.5  # the FC's uptime: 0.5 s before the wrap
+    device.open()
+    samples = run_for(clock, device, 1.5)
+    attitude = [s.t_device_ns for s in samples if s.raw["msgid"] == codec.MSG_ATTITUDE_QUATERNION]
+    usec = [s.t_device_ns for s in samples if s.raw["msgid"] == codec.MSG_HIGHRES_IMU]
+    assert len(attitude) > 60 and attitude[0] < 2**32 * 1_000_000 < attitude[-1]  # through the wrap
+    assert all(0 < b - a < 50_000_000 for a, b in zip(attitude, attitude[1:]))
+    assert abs(attitude[-1] - usec[-1]) < 50_000_000 and not any(s.clock for s in samples if s.raw["msgid"] == codec.MSG_ATTITUDE_QUATERNION)
 
 
 # -- UDP ------------------------------------------------------------------------------------
