@@ -116,9 +116,9 @@ class SlidingRange:
             while queue[0][0] < start - 1e-9:
                 queue.popleft()
 
-    def full(self, t_first: float) -> bool:
-        """Whether the samples since ``t_first`` [s] already span a whole window."""
-        return bool(self.samples) and self.samples[-1][0] - t_first >= self.window_s - 1e-9
+    def full(self) -> bool:
+        """Whether the samples held span a whole window (a level's first sample comes a cycle after its start)."""
+        return bool(self.samples) and self.samples[-1][0] - self.samples[0][0] >= self.window_s - 1e-9
 
     def range(self) -> float:
         """Max − min over the window."""
@@ -225,7 +225,7 @@ class StaircaseExperiment(ExperimentBase):
             level = self.results[-1]
             self._window.add(t_s, sensors[self.params.output])
             window_range = self._window.range()
-            if self._window.full(level.t_start_s) and window_range <= self.params.tolerance:
+            if self._window.full() and window_range <= self.params.tolerance:
                 self._close_level(t_s, settled=True)
             elif t_s - level.t_start_s >= self.params.timeout_s - 1e-9:
                 self._close_level(t_s, settled=False)

@@ -187,7 +187,9 @@ def test_a_lost_chunk_in_the_middle_ends_the_comparison_at_the_hole(capsys, tmp_
     holed = tmp_path / "holed.mcap"
     data = bytearray(STAIRCASE.read_bytes())
     with open(STAIRCASE, "rb") as f:
-        chunks = make_reader(f).get_summary().chunk_indexes
+        summary = make_reader(f).get_summary()
+    sensors = next(c.id for c in summary.channels.values() if c.topic == "/sensors")
+    chunks = [c for c in summary.chunk_indexes if sensors in c.message_index_offsets]  # chunks holding /sensors rows
     chunk = chunks[len(chunks) // 2]
     data[chunk.chunk_start_offset + chunk.chunk_length // 2] ^= 0xFF  # inside a chunk: its CRC fails and its rows are lost
     holed.write_bytes(bytes(data))

@@ -49,6 +49,19 @@ def test_staircase_and_staticmap_give_back_the_range_models_static_map(tmp_path,
     assert sum(e["kind"] == "level_settled" for e in events) == 6
 
 
+def test_a_level_that_settles_on_its_first_window_holds_a_whole_window(tmp_path, capsys) -> None:
+    """The first sample of a level is a cycle after its command switched, so a level settled as early as it could
+    was accepted on one sample less than window_s (the default staircase at 10 Hz: level 8, 150 samples over
+    14.9 s, where every other level had 151 over 15 s)."""
+    log = tmp_path / "stairs.mcap"
+    metrics = run_cli_json(capsys, "run", "staircase", "--rig", HELICOPTER, "--out", log, "--set", "rate_hz=10")["metrics"]
+    settled = [lv for lv in metrics["levels"] if lv["settled"]]
+    assert len(settled) == len(metrics["levels"]) == 14
+    assert [lv["n"] for lv in settled] == [151] * 14
+    assert [round(lv["t_stop_s"] - lv["t_tail_start_s"], 6) for lv in settled] == [15.0] * 14
+    assert min(lv["settle_time_s"] for lv in settled) == pytest.approx(0.1)  # its first sample: one cycle in
+
+
 def test_a_level_that_does_not_settle_in_time_is_recorded_unsettled_and_left_out_of_the_map(tmp_path, capsys) -> None:
     # Range 1 decays as e^(−a1 t/2), a1 = 0.061824 (6.16): 60 s after the step to 0.175 V (≈ 0.098 rad) the swing is
     # still ≈ 0.098 · e^(−1.85) = 0.015 rad (range ≈ 0.03 > 0.01); by 180 s it is 0.4 mrad, inside one count.
