@@ -150,6 +150,13 @@ class LiveView:
     def origin(self, origin_ns: int) -> None:
         self.sink.origin_ns = origin_ns
 
+    def publish(self, target: Path, overwrite: bool) -> None:
+        """Give the recording file its final name ``target`` (it was written under a temporary one; it goes on being
+        written there: the file is open)."""
+        if self.target != "viewer":
+            outputs.publish(Path(self.target), target, "--view", overwrite)
+            self.target = str(target)
+
     def rows(self, topic: str, block: Mapping[str, Any]) -> None:
         self.sink.rows(topic, block)
 

@@ -16,7 +16,8 @@ length-prefixed pickles of lists:
   message's ``log_time`` is ``origin + t_ns`` (the MCAP convention: epoch
   nanoseconds), recorded as the ``clock`` metadata;
 - ``("meta", name, data)``; ``("view", options)``: stream to a live viewer
-  (``rig.liveview``) too.
+  (``rig.liveview``) too; ``("publish_view", path, overwrite)``: give its
+  recording (written under a temporary name) its final name, as the log's.
 
 Each row becomes one Protobuf message; every channel's rows are also kept as
 columns and written as attachments (``rig.colstore``) every
@@ -302,6 +303,8 @@ class LogProcess:
             self.writer.add_metadata(item[1], seal(item[1], item[2]))
         elif kind == "view":
             self.start_view(item[1])
+        elif kind == "publish_view":
+            self.viewing("publish", Path(item[1]), item[2])
 
     def start_view(self, options: dict[str, Any]) -> None:
         """Open the live view (``rig.liveview``) and tell it the channels so far; a failure only ends the viewing."""

@@ -40,6 +40,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 from typing import Any
 
 from rig import outputs, wellknown
@@ -114,6 +115,7 @@ class LogWriter:
         self._blocking = blocking
         os.set_blocking(self._fd, blocking)
         self._pending: list[tuple[Any, ...]] = []
+        self._views: list[tuple[Path, Path]] = []  # (temporary, final) name of each live recording to a file
         self._backlog = bytearray()
         self._channels = 0
         self.dropped_messages = 0
@@ -186,7 +188,14 @@ class LogWriter:
         self._pending.append(("rows", channel, fields, rows))
 
     def view(self, options: dict[str, Any]) -> None:
-        """Stream everything also to a live viewer (``rig.liveview``), from the writer process."""
+        """Stream everything also to a live viewer (``rig.liveview``), from the writer process. A recording to a file
+        (``options["rrd"]``) is written under a temporary name, published when the log is (``commit``): a run that
+        fails to start leaves an earlier recording as it was; a temporary one left unpublished is removed at ``close``."""
+        if options.get("rrd") is not None:
+            target = Path(options["rrd"])
+            temp = outputs.temporary(target, "--view")
+            self._views.append((temp, target))
+            options = {**options, "rrd": str(temp)}
         self._pending.append(("view", options))
 
     def metadata(self, name: str, data: dict[str, Any]) -> None:
@@ -255,6 +264,8 @@ class LogWriter:
         if not self.committed and not self._died:
             outputs.publish(self._temp, self._target, "log", self._overwrite)
             self.committed = True
+            for _, target in self._views:  # the writer process renames it: it may not have opened it yet
+                self._pending.append(("publish_view", str(target), self._overwrite))
 
     def close(self) -> None:
         """Send everything, let the writer finalize the file, and wait for it (idempotent).
@@ -271,7 +282,8 @@ class LogWriter:
         finally:
             self._process.stdin.close()
             code = self._process.wait(timeout=120)
-            self._temp.unlink(missing_ok=True)
+            for temp in [self._temp] + [temp for temp, _ in self._views]:  # published ones no longer have that name
+                temp.unlink(missing_ok=True)
         if code != 0 and not self._died:
             raise LogError(f"log writer for {self.path} failed: {self._stderr()}")
 

@@ -111,3 +111,19 @@ def test_rig_views_log_time_is_the_logs_to_the_nanosecond_even_without_its_clock
     expected = (intact.meta("clock")["origin_epoch_ns"] + t_ns).tolist()
     assert rrd_times(rrd, "/sensors/elevation_rad", "log_time") == expected
     assert rrd_times(rrd, "/sensors/elevation_rad", "t") == t_ns.tolist()
+
+
+def test_a_run_that_fails_to_start_leaves_an_earlier_live_recording_as_it_was(tmp_path, capsys, monkeypatch) -> None:
+    """The live view saved straight to LOG.rrd before the devices opened: a bench run whose port was missing replaced
+    a 4.9-MB recording with a 3-kB stub under --overwrite (the log beside it was kept), and without --overwrite left a
+    stub that the next run refused. It now records under a temporary name, published with the log."""
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    out, rrd = tmp_path / "keep.mcap", tmp_path / "keep.rrd"
+    out.write_bytes(b"an earlier log")
+    rrd.write_bytes(b"an earlier recording")
+    code, _, err = run_cli(capsys, "run", "hold", "--rig", GIMBAL_QUAD, "--backend", "bench", "--out", out, "--view", "--overwrite",
+                           "--set", f"devices.ioboard.port={tmp_path / 'no-such-port'}")
+    assert code == 2 and "cannot open serial port" in err
+    assert out.read_bytes() == b"an earlier log" and rrd.read_bytes() == b"an earlier recording"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.mcap", "keep.rrd"]  # no temporary file left
