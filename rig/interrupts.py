@@ -1,4 +1,4 @@
-"""A Ctrl-C that no library can swallow.
+"""A Ctrl-C (or SIGTERM, SIGHUP) that no library can swallow.
 
 Python raises ``KeyboardInterrupt`` in whatever code runs when SIGINT comes.
 In a weakref callback or a ``__del__`` (matplotlib's transform tree has both,
@@ -22,6 +22,8 @@ from collections.abc import Iterator
 from types import FrameType
 from typing import Any
 
+from rig.processes import TERMINATING_SIGNALS
+
 _requested = False
 
 
@@ -37,21 +39,25 @@ def requested() -> bool:
     return _requested
 
 
-def _on_sigint(signum: int, frame: FrameType | None) -> None:
+def _on_signal(signum: int, frame: FrameType | None) -> None:
     record()
     raise KeyboardInterrupt
 
 
 @contextlib.contextmanager
 def watched() -> Iterator[None]:
-    """Within the block a SIGINT is recorded (``requested``) and raised as ``KeyboardInterrupt``; the previous
-    handler is restored after it. Outside the main thread, where no handler can be set, and where SIGINT is ignored
-    (a background job of a script, ``trap '' INT``: its Ctrl-C is not for us), it does nothing."""
+    """Within the block a SIGINT, SIGTERM or SIGHUP (``TERMINATING_SIGNALS``: Ctrl-C, ``timeout``, ``kill``, a closed
+    terminal) is recorded (``requested``) and raised as ``KeyboardInterrupt``, so a command stops as interrupted and
+    leaves no temporary file; the previous handlers are restored after it. Outside the main thread, where no handler
+    can be set, it does nothing; a signal ignored as it begins (a background job of a script, ``trap '' INT``,
+    ``nohup``: that signal is not for us) stays ignored."""
     global _requested
-    if threading.current_thread() is not threading.main_thread() or signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    if threading.current_thread() is not threading.main_thread():
         yield
         return
-    previous, hook = signal.signal(signal.SIGINT, _on_sigint), sys.unraisablehook
+    previous = {signum: signal.signal(signum, _on_signal) for signum in TERMINATING_SIGNALS
+                if signal.getsignal(signum) not in (signal.SIG_IGN, None)}  # None: a handler set from C, left alone
+    hook = sys.unraisablehook
 
     def unraisable(report: Any) -> None:
         if not (report.exc_type is KeyboardInterrupt and _requested):
@@ -61,5 +67,6 @@ def watched() -> Iterator[None]:
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for signum, action in previous.items():
+            signal.signal(signum, action)
         _requested, sys.unraisablehook = False, hook

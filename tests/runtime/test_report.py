@@ -10,6 +10,7 @@ import os
 import shutil
 import signal
 import subprocess
+import sys
 import weakref
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
@@ -239,6 +240,26 @@ def test_an_interrupted_report_leaves_nothing_and_a_rerun_writes_it(tmp_path, ca
     result = run_cli_json(capsys, "report", HOLD, "--out", folder)
     assert result["figures"] == ["time-histories", "loop-timing"]
     assert sorted(p.name for p in folder.iterdir()) == sorted(["index.html"] + [f"{n}{s}" for n in result["figures"] for s in (".png", ".svg")])
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGHUP])
+def test_a_sigterm_or_sighup_stops_the_report_as_interrupted_and_leaves_nothing(tmp_path, signum) -> None:
+    """Only SIGINT was turned into an interruption: ``timeout``'s SIGTERM or a closed terminal's SIGHUP killed the
+    report mid-write and left its temporary figure files (``.time-histories.*.tmp.png``) behind."""
+    folder = tmp_path / "rep"
+    code = f"""
+import os, signal, sys
+from identification import runplots
+def attitude_comparison(log):
+    os.kill(os.getpid(), {int(signum)})
+    raise AssertionError("ran on after the signal")
+runplots.attitude_comparison = attitude_comparison
+from rig.cli import main
+sys.exit(main(["report", {str(HOLD)!r}, "--out", {str(folder)!r}]))
+"""
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 130 and done.stderr.strip().splitlines()[-1] == "rig report: interrupted", done.stderr
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_a_ctrl_c_that_a_library_swallowed_still_stops_the_report(tmp_path, capsys, spy, monkeypatch) -> None:
