@@ -70,19 +70,20 @@ def check(path: str | os.PathLike[str], option: str, overwrite: bool = False, su
         raise OutputError(option, target, f"{parent} is a file, not a folder")
     if not os.access(parent, os.W_OK | os.X_OK, effective_ids=os.access in os.supports_effective_ids):
         raise OutputError(option, target, f"folder {parent} is not writable by this user")  # its temporary goes there too
-    if target.exists() or target.is_symlink():
-        read = next((name for name, source in _inputs.items() if source.exists() and os.path.samefile(target, source)), None)
-        if read is not None:
-            raise OutputError(option, target, f"is the file {read} reads; give the output its own name")
-        if not overwrite:
-            raise OutputError(option, target, "already exists (give --overwrite to replace it)")
-        if not target.is_file():
-            raise OutputError(option, target, "exists and is not a regular file; not replacing it")
-    if suffixes is not None:
+    read = next((name for name, source in _inputs.items()  # a dangling link exists() not: samefile cannot stat it
+                 if target.exists() and source.exists() and os.path.samefile(target, source)), None)
+    if read is not None:
+        raise OutputError(option, target, f"is the file {read} reads; give the output its own name")
+    if suffixes is not None:  # before the existence: an existing file of the wrong type is not one to --overwrite
         allowed = tuple(suffixes)
         if target.suffix.lower() not in allowed:
             got = f"'{target.suffix}'" if target.suffix else "no extension"
             raise OutputError(option, target, f"unknown file type ({got}); use one of {', '.join(allowed)}")
+    if target.exists() or target.is_symlink():
+        if not overwrite:
+            raise OutputError(option, target, "already exists (give --overwrite to replace it)")
+        if not target.is_file():
+            raise OutputError(option, target, "exists and is not a regular file; not replacing it")
     return target
 
 

@@ -160,6 +160,25 @@ def test_bad_output_paths_fail_first_with_one_line(tmp_path, capsys, where: str,
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file.txt", "folder"]  # no folder created
 
 
+@pytest.mark.parametrize("overwrite", [False, True])
+def test_a_dangling_symlink_at_the_output_is_one_line_and_left_alone(tmp_path, capsys, overwrite: bool) -> None:
+    """``samefile`` stat'ed the link's missing target: a FileNotFoundError traceback and exit 1 from every command."""
+    out = tmp_path / "dangling.mcap"
+    out.symlink_to(tmp_path / "nowhere.mcap")
+    code, _, err = run(capsys, out, *(["--overwrite"] if overwrite else []))
+    reason = "exists and is not a regular file; not replacing it" if overwrite else "already exists (give --overwrite to replace it)"
+    assert code == 2 and one_line(err) == f"rig run: error: --out {out}: {reason}"
+    assert out.is_symlink() and not (tmp_path / "nowhere.mcap").exists()
+
+
+def test_an_existing_output_of_the_wrong_type_is_refused_for_its_type_first(tmp_path, capsys) -> None:
+    """It was refused as existing ("give --overwrite"), and with --overwrite then for its type."""
+    out = tmp_path / "notes.txt"
+    out.write_text("x")
+    code, _, err = run(capsys, out)
+    assert code == 2 and one_line(err) == f"rig run: error: --out {out}: unknown file type ('.txt'); use one of .mcap"
+
+
 def test_identify_exports_respect_existing_files_and_fail_before_writing(tmp_path, capsys) -> None:
     plot, plant, mat = tmp_path / "b.png", tmp_path / "p.toml", tmp_path / "m.mat"
     plant.write_text("precious")
