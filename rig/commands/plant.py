@@ -127,10 +127,10 @@ def handler(args: argparse.Namespace) -> int:
     rig, _ = load_rig(args)
     plant = registry.build(rig.plant)
     report, ss = plant_report(plant, args.linearize or bool(args.bode))
+    if args.bode and ss is not None:  # first: a plot that fails leaves --json its one object, the error's
+        outputs.write(args.bode, "--bode", args.overwrite, lambda p: bode_plot(plant, ss, p), outputs.plot_suffixes())
     if args.json:
         print_json(report)
     else:
         _print_text(report)
-    if args.bode and ss is not None:
-        outputs.write(args.bode, "--bode", args.overwrite, lambda p: bode_plot(plant, ss, p), outputs.plot_suffixes())
     return 0

@@ -408,3 +408,22 @@ def test_a_ctrl_c_amid_a_batch_s_clean_up_waits_until_every_temporary_is_gone(tm
                           cwd=ROOT, timeout=60)
     assert done.returncode != 0 and done.stderr.rstrip().endswith("KeyboardInterrupt")
     assert sorted(tmp_path.iterdir()) == []
+
+
+def test_a_bode_plot_that_fails_leaves_plant_json_one_object(tmp_path, capsys, monkeypatch) -> None:
+    """The report was printed before the plot was written: a Ctrl-C (or a target that appeared) during the write
+    printed a second object, the error's, after it."""
+    from rig.commands import plant
+
+    def interrupted(*_: object) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(plant, "bode_plot", interrupted)
+    code, out, _ = run_cli(capsys, "plant", "--rig", HELICOPTER, "--bode", tmp_path / "bode.png", "--json")
+    decoder, objects, at = json.JSONDecoder(), [], 0
+    while out[at:].strip():
+        obj, end = decoder.raw_decode(out[at:].lstrip())
+        objects.append(obj)
+        at = len(out) - len(out[at:].lstrip()) + end
+    assert code == 130 and objects == [{"command": "plant", "error": "interrupted"}]
+    assert list(tmp_path.iterdir()) == []
