@@ -15,7 +15,8 @@ import json
 import os
 import pkgutil
 import sys
-from typing import NoReturn
+from collections.abc import Callable
+from typing import Any, NoReturn
 
 import rig
 import rig.commands
@@ -32,19 +33,27 @@ class OneLineParser(argparse.ArgumentParser):
 
     json_wanted = False
 
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("allow_abbrev", False)  # ``--js`` for ``--json`` would escape ``json_wanted``; options are spelt out
+        super().__init__(*args, **kwargs)
+
     def error(self, message: str) -> NoReturn:
-        self._refuse(self.prog, message)
+        self._refuse(self.prog, message, self._defaults.get("json_refusal"))
 
     def parse_args(self, args=None, namespace=None):  # type: ignore[override]
         """As argparse's, but arguments no parser took are refused by the (sub-)command that was given them."""
         parsed, extras = self.parse_known_args(args, namespace)
         if extras:
-            self._refuse(getattr(parsed, "prog", self.prog), f"unrecognized arguments: {' '.join(extras)}")
+            self._refuse(getattr(parsed, "prog", self.prog), f"unrecognized arguments: {' '.join(extras)}",
+                         getattr(parsed, "json_refusal", None))
         return parsed
 
-    def _refuse(self, prog: str, message: str) -> NoReturn:
+    def _refuse(self, prog: str, message: str, record: Callable[[str], dict[str, Any]] | None = None) -> NoReturn:
+        """``record``: the parser's ``json_refusal`` default, the keys its command's object always has (``rig run``:
+        ``stop_reason``, ``log``, ``metrics``)."""
         if OneLineParser.json_wanted:
-            print(json.dumps({"command": prog.removeprefix("rig").strip(), "error": message}))  # one line: a JSON-lines reader too
+            refusal = {**(record(message) if record is not None else {}), "command": prog.removeprefix("rig").strip(), "error": message}
+            print(json.dumps(refusal))  # one line: a JSON-lines reader too
         self.exit(2, f"{prog}: error: {message} (see {prog} --help)\n")
 
 

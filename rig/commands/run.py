@@ -58,7 +58,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     rt.add_argument("--spin-us", type=float, default=None, metavar="US",
                     help=f"busy-wait this long before each cycle's deadline (default {realtime.RealtimeSettings.spin_us:g} µs, "
                          "at most half the period; costs that much CPU per cycle)")
-    p.set_defaults(func=main, json_failure=failure_record)
+    p.set_defaults(func=main, json_failure=failure_record, json_refusal=refusal_record)
 
 
 class ExperimentHelp(argparse.Action):
@@ -200,6 +200,11 @@ def main(args: argparse.Namespace) -> int:
     else:
         print_summary(summary, summary.log or "no log (stopped before the devices were open)")
     return exit_code(summary)
+
+
+def refusal_record(message: str) -> dict[str, Any]:
+    """What ``rig run --json`` prints for a command line its parser refuses: a run that never began."""
+    return {"log": None, "stop_reason": "error", "stop_detail": message, "metrics": {}}
 
 
 def failure_record(args: argparse.Namespace, error: BaseException) -> dict[str, Any]:

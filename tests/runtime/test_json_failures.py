@@ -108,7 +108,11 @@ def test_a_json_command_line_the_parser_refuses_prints_one_object_too(path, caps
         cli.main([*path, "--json", "--no-such-option"])
     out, err = capsys.readouterr()
     record, command = json.loads(out), " ".join(path)
-    assert exited.value.code == 2 and out.count("\n") == 1 and set(record) == {"command", "error"} and record["command"] == command
+    # rig run's object always has stop_reason, log and metrics (the brief's contract), a refused one too
+    keys = {"command", "error"} | ({"stop_reason", "stop_detail", "log", "metrics"} if path[0] == "run" else set())
+    assert exited.value.code == 2 and out.count("\n") == 1 and set(record) == keys and record["command"] == command
+    if path[0] == "run":
+        assert (record["stop_reason"], record["log"], record["metrics"], record["stop_detail"]) == ("error", None, {}, record["error"])
     assert err == f"rig {command}: error: {record['error']} (see rig {command} --help)\n"
 
 
@@ -121,3 +125,12 @@ def test_a_missing_argument_with_json_is_an_object_and_without_json_nothing_on_s
     with pytest.raises(SystemExit):
         cli.main(["design", "sigma", "--num", "1", "--den", "0"])
     assert capsys.readouterr().out == ""
+
+
+def test_an_abbreviated_option_is_refused_so_json_is_never_missed(capsys) -> None:
+    """argparse took ``--js`` for ``--json``, but a refusal looked for the literal ``--json``: ``rig run … --js
+    --bogus`` printed nothing on stdout. Options are spelt out now."""
+    with pytest.raises(SystemExit) as exited:
+        cli.main(["info", str(REFERENCE), "--js"])
+    out, err = capsys.readouterr()
+    assert exited.value.code == 2 and out == "" and err == "rig info: error: unrecognized arguments: --js (see rig info --help)\n"
