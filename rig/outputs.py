@@ -174,6 +174,7 @@ class Batch:
         self.option = option
         self.overwrite = overwrite
         self._staged: list[tuple[Path, Path]] = []  # (temporary, target)
+        self._withdrawn: list[Path] = []  # files of an earlier batch that this one replaces by their absence
 
     def __enter__(self) -> "Batch":
         return self
@@ -198,6 +199,13 @@ class Batch:
             raise OutputError(self.option, target, f"cannot write ({exc.strerror or exc})") from None
         return target
 
+    def withdraw(self, path: str | os.PathLike[str]) -> None:
+        """Remove the existing file ``path`` when the batch publishes (an earlier report's figure that this one does
+        not draw), checked as ``write`` checks it; a batch that fails leaves it as it was."""
+        target = check(path, self.option, self.overwrite)
+        if target.exists():
+            self._withdrawn.append(target)
+
     def __exit__(self, kind: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
         """Publish every file, or remove them all; a Ctrl-C or SIGTERM meanwhile waits until that is done. A Ctrl-C
         that a library swallowed on its way (``rig.interrupts``) removes them all too, and is raised again."""
@@ -213,6 +221,8 @@ class Batch:
                         except OSError as error:
                             raise OutputError(self.option, target, f"cannot write ({error.strerror or error})") from None
                         published.append(target)
+                    for target in self._withdrawn:
+                        target.unlink(missing_ok=True)
                     complete = True
             finally:
                 for path in [temp for temp, _ in self._staged] + ([] if complete else published):

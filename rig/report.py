@@ -116,6 +116,8 @@ def _write(log: Log, folder: Path, batch: outputs.Batch) -> tuple[Path, list[str
             fig, caption = draw()
         except (LogError, IdentificationError) as exc:  # what the log cannot give; any other error is a bug: a traceback
             skipped[name] = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            for suffix in runplots.FORMATS:  # an earlier report's (--overwrite) would sit beside a page without it
+                batch.withdraw(folder / f"{name}{suffix}")
             continue
         png, svg = (batch.write(folder / f"{name}{suffix}", lambda p: runplots.save(fig, p)) for suffix in runplots.FORMATS)
         drawn.append(name)

@@ -141,6 +141,17 @@ def test_the_report_of_a_log_cut_before_its_summary_has_the_timing_from_its_rows
     assert float(cells[cells.index("start_error_p99_ns") + 1]) == pytest.approx(p99, rel=1e-3)
 
 
+def test_a_report_over_an_earlier_one_takes_away_the_figures_it_does_not_draw(tmp_path, capsys) -> None:
+    """--overwrite replaced the files it drew and left the others: a hold's report over a sweep's kept the sweep's
+    bode.png and bode.svg in the folder, which its page does not show."""
+    folder = tmp_path / "rep"
+    sweep = run_cli_json(capsys, "report", REFERENCE, "--out", folder)
+    assert "bode" in sweep["figures"]
+    hold = run_cli_json(capsys, "report", HOLD, "--out", folder, "--overwrite")
+    assert "bode" not in hold["figures"]
+    assert sorted(p.name for p in folder.iterdir()) == sorted(["index.html"] + [f"{n}{s}" for n in hold["figures"] for s in (".png", ".svg")])
+
+
 def test_the_delay_figure_is_drawn_for_a_flat_broadband_path_alone(tmp_path, capsys) -> None:
     """A PRBS whose elevation is the command 3 samples late (a gain and a delay): the figure, at 30 ms (3 samples at
     100 Hz). It was drawn on the first command → measurement path of any log: 2.00 ms, [2.00, 2.00] ms, of
