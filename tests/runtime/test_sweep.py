@@ -130,3 +130,17 @@ def test_a_plan_ending_on_a_tick_runs_that_tick_though_its_product_rounds_below_
                                                         "experiment.settle_s=1.01", "experiment.approach_s=0")), []))
     assert summary["cycles"] == 202 and summary["metrics"]["completed"] and summary["metrics"]["completed_frequencies"] == 1
     assert summary["metrics"]["recorded_s"] == pytest.approx(1.0)
+
+
+def test_the_output_range_is_the_outputs_under_the_excitation_not_on_the_way_there(tmp_path, capsys) -> None:
+    """output_min counted the approach from rest: a sweep about an offset reported the rest angle, 0.0, as its minimum."""
+    from rig import logread
+
+    log = tmp_path / "s.mcap"
+    summary = run_cli_json(capsys, "run", "sweep", "--rig", HELICOPTER, "--out", log, "--set", "rate_hz=10",
+                           "--set", "experiment.freq_hz=[0.1]", "--set", "experiment.periods=2")
+    record, sensors = logread.read(log).channel("/experiment/sweep"), logread.read(log).channel("/sensors")
+    segment, y = record.column("segment"), sensors.column("elevation_rad")
+    under = ~np.isin(segment, ["approach", "return"])
+    assert summary["metrics"]["output_min"] == y[under].min() > y[segment == "approach"].min() == 0.0
+    assert summary["metrics"]["output_max"] == y[under].max()
