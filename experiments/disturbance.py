@@ -72,7 +72,8 @@ def sine_fit(t: np.ndarray, y: np.ndarray) -> tuple[float, float]:
     """(amplitude, frequency [Hz]) of the sine best fitting ``y(t)`` (offset free), its frequency between one period
     in the record and Nyquist; start: the zero-padded FFT peak. A record that holds no whole period of any sine (the
     fit does not converge) gives half its peak-to-peak and NaN: unbounded, a fit at 1/(16 × the record) traded two
-    huge cancelling terms for a 0.45-rad "amplitude" of a ±1.5-mrad error."""
+    huge cancelling terms for a 0.45-rad "amplitude" of a ±1.5-mrad error. A sine that swings less than one step of a
+    quantized record (an encoder count) is the flicker of a count, not an oscillation: it has no frequency (NaN)."""
     y = y - np.mean(y)
     if len(y) < 4 or not np.any(y):
         return 0.0, math.nan
@@ -92,7 +93,10 @@ def sine_fit(t: np.ndarray, y: np.ndarray) -> tuple[float, float]:
     except RuntimeError:  # no sine: what the record swings, and no frequency (not the FFT's start as a result)
         return float(np.ptp(y) / 2.0), math.nan
     pinned = f <= f_min * (1 + 1e-6)  # the slowest sine the window holds: no oscillation of its own was found
-    return float(math.hypot(a, b)), math.nan if pinned else float(f)
+    amplitude = float(math.hypot(a, b))
+    levels = np.unique(y)
+    flicker = 2.0 * amplitude < float(np.min(np.diff(levels)))  # swings less than one step of a quantized record
+    return amplitude, math.nan if pinned or flicker else float(f)
 
 
 class DisturbanceExperiment(ExperimentBase):

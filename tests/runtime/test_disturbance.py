@@ -90,10 +90,23 @@ def test_sine_fit_reports_no_frequency_where_the_window_holds_no_oscillation():
     t = np.arange(0.0, 5.0, 0.002)
     counts = np.round(np.random.default_rng(3).normal(0.0, 0.6, len(t))).clip(-1, 1) * 0.0015
     amplitude, frequency = sine_fit(t, counts)
-    assert amplitude <= np.ptp(counts) / 2 and 1 / 5.0 <= frequency <= 250.0
+    assert amplitude <= np.ptp(counts) / 2 and math.isnan(frequency)  # white noise on the counts: its best sine is sub-count
     for drift in (0.01 * t, np.exp(-t)):  # a ramp, a decay: the best sine is the slowest the window holds
         amplitude, frequency = sine_fit(t, drift)
         assert amplitude <= np.ptp(drift) / 2 and math.isnan(frequency)
+
+
+def test_the_flicker_of_one_count_is_no_oscillation_and_a_one_count_limit_cycle_is_one():
+    """The default load run's roll error over its last 5 s: 0 with three short blips to −1 count; a sine of a fifth
+    of a count at 0.88 Hz was reported as its residual oscillation. A square wave between two counts at 1.3 Hz (a
+    limit cycle of the hold) keeps its frequency."""
+    t = np.arange(0.0, 5.0, 0.002)
+    count = 2 * np.pi / 4096
+    blips = -count * ((np.abs(t - 0.95) < 0.10) | (np.abs(t - 2.13) < 0.13) | (np.abs(t - 2.44) < 0.015))
+    amplitude, frequency = sine_fit(t, blips)
+    assert 2 * amplitude < count and math.isnan(frequency)
+    amplitude, frequency = sine_fit(t, -count * (np.sin(2 * np.pi * 1.3 * t) > 0))
+    assert frequency == pytest.approx(1.3, rel=0.01) and amplitude == pytest.approx(2 / np.pi * count, rel=0.05)
 
 
 @pytest.mark.parametrize(
