@@ -91,7 +91,8 @@ def split_overrides(overrides: list[str], experiment: str | None) -> list[str]:
     own = f"experiment.{experiment}"
     for item in overrides:
         key = item.split("=", 1)[0].strip()
-        if experiment and key.startswith("experiment.") and key != own and not key.startswith(f"{own}."):
+        if "=" in item and experiment and key.startswith("experiment.") and key != own and not key.startswith(f"{own}."):
+            # (without "=" it stays as typed: its refusal quotes what the user wrote)
             item = f"{own}.{item[len('experiment.'):]}"
         out.append(item)
     return out

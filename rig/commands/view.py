@@ -38,7 +38,8 @@ def main(args: argparse.Namespace) -> int:
     if args.rrd is None and has_display():
         print(f"{args.log} → {write_log(log, None)}")
         return 0
-    target = outputs.write(args.rrd or Path(args.log).with_suffix(".rrd"), "--rrd", args.overwrite, lambda p: write_log(log, p),
+    option = "--rrd" if args.rrd is not None else "the recording next to LOG,"  # no --rrd was given: do not name it
+    target = outputs.write(args.rrd or Path(args.log).with_suffix(".rrd"), option, args.overwrite, lambda p: write_log(log, p),
                            suffixes=(".rrd",))
     print(f"{args.log} → {target}")
     return 0

@@ -187,3 +187,9 @@ def test_what_is_wrong_in_a_plant_file_is_named_in_that_file_not_in_the_rig_file
     assert code == 2 and err == f"rig run: error: {plant}: plant.num[0]: must be a finite number, got nan\n"
     code, _, err = run_cli(capsys, "run", "sweep", "--rig", HELICOPTER, "--out", tmp_path / "x.mcap", "--set", "plant.noise_std=nan")
     assert code == 2 and err.startswith(f"rig run: error: {HELICOPTER}: plant.noise_std")  # a --set on the rig: the rig's
+
+
+def test_a_set_without_a_value_is_refused_as_the_user_typed_it(tmp_path, capsys) -> None:
+    """The refusal quoted the key rewritten into the experiment's table: experiment.hold.duration_s."""
+    code, _, err = run_cli(capsys, "run", "hold", "--rig", GIMBAL, "--out", tmp_path / "x.mcap", "--set", "experiment.duration_s")
+    assert code == 2 and err.strip() == "rig run: error: --set: experiment.duration_s: expected --set KEY=VALUE with a dotted KEY"

@@ -127,3 +127,15 @@ def test_a_run_that_fails_to_start_leaves_an_earlier_live_recording_as_it_was(tm
     assert code == 2 and "cannot open serial port" in err
     assert out.read_bytes() == b"an earlier log" and rrd.read_bytes() == b"an earlier recording"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.mcap", "keep.rrd"]  # no temporary file left
+
+
+def test_rig_view_without_rrd_does_not_name_rrd_when_the_recording_exists(tmp_path, capsys, monkeypatch) -> None:
+    """It refused LOG.rrd as "--rrd …: already exists" though no --rrd was given."""
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    log = tmp_path / "hold.mcap"
+    log.write_bytes((ROOT / "logs" / "gimbal-hold.mcap").read_bytes())
+    log.with_suffix(".rrd").write_bytes(b"earlier")
+    code, _, err = run_cli(capsys, "view", log)
+    assert code == 2 and err.strip() == (f"rig view: error: the recording next to LOG, {log.with_suffix('.rrd')}: already exists "
+                                         "(give --overwrite to replace it)")
