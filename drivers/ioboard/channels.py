@@ -71,7 +71,7 @@ class IOBoardChannel:
             if not low <= self.safe <= high:
                 raise ConfigError("safe", f"must lie in the output's range [{low:g}, {high:g}] {UNITS[self.kind]}")
         if self.kind == "analog" and self.safe is not None:  # CONFIGURE_OUTPUT carries it in mV as i16 (the codec raised at open)
-            raw, (low, high) = self.to_raw(self.safe), codec.OUTPUT_VALUE_RANGE
+            raw, (low, high) = round(self.safe * 1000.0), codec.OUTPUT_VALUE_RANGE  # unclamped: to_raw ends at the i16
             if not low <= raw <= high:
                 raise ConfigError("safe", f"is {raw} mV on the wire, outside the protocol's 16-bit range [{low}, {high}] mV")
 

@@ -46,7 +46,7 @@ def level(i: int, **changes: Any):
     (level(1, mean=math.nan), "metrics.levels[1].mean", "must be a finite number, got nan"),
     (level(1, mean="0.2"), "metrics.levels[1].mean", "expected a number, got '0.2'"),
     (level(1, std=-1.0), "metrics.levels[1].std", "must be >= 0.0, got -1.0"),
-    (level(1, t_tail_start_s=30.0), "metrics.levels[1].t_tail_start_s", "30 s is not inside the level [t_start_s 2, t_stop_s 3.69) s"),
+    (level(1, t_tail_start_s=30.0), "metrics.levels[1].t_tail_start_s", "30 s is not inside the level [t_start_s 2.01, t_stop_s 3.7) s"),
     (level(2, index=1), "metrics.levels[2].index", "is 1, not its place 2"),
     (lambda meta: meta["metrics"]["levels"][1].pop("command"), "metrics.levels[1].command", "missing required key"),
     (lambda meta: meta["metrics"]["levels"].append("zz"), "metrics.levels[5]", "expected a table, got 'zz'"),

@@ -248,9 +248,11 @@ def test_the_foxglove_layouts_plot_fields_a_fresh_log_has(layout, log_of, gimbal
     assert next(p for k, p in config.items() if k.startswith("RosOut!"))["topicToRender"] == "/events"
 
 
-def test_rig_info_prints_bracketed_text_of_the_log_as_it_is(tmp_path, capsys) -> None:
+def test_rig_info_prints_bracketed_text_of_the_log_as_it_is(tmp_path, capsys, monkeypatch) -> None:
     """rich took "[run]" in a path and "[safety]" in a stop detail for markup and dropped them."""
     from tests.conftest import edited_log
+
+    monkeypatch.setenv("COLUMNS", "1000")  # rich wraps at the terminal's width, inside a long path too
 
     folder = tmp_path / "[run]"
     folder.mkdir()
@@ -258,5 +260,4 @@ def test_rig_info_prints_bracketed_text_of_the_log_as_it_is(tmp_path, capsys) ->
     log = edited_log(ROOT / "logs" / "helicopter-staircase.mcap", folder / "s.mcap", "summary",
                      lambda summary: summary.update(stop_reason="loop_stall", stop_detail=detail))
     code, out, _ = run_cli(capsys, "info", log)
-    flat = " ".join(out.split())
-    assert code == 0 and flat.startswith(f"{log} duration") and f"stop: loop_stall ({detail})" in flat
+    assert code == 0 and out.startswith(f"{log}  duration") and f"stop: loop_stall ({detail})" in out

@@ -163,7 +163,7 @@ def test_a_cut_log_replays_up_to_its_damage_and_says_so(capsys, tmp_path):
     assert whole["damage"] is None and whole["compared_up_to_s"] is None and not whole["stopped_by_damage"]
 
 
-def test_a_recovered_copy_of_a_cut_log_replays_as_the_cut_log_does(capsys, tmp_path):
+def test_a_recovered_copy_of_a_cut_log_replays_as_the_cut_log_does(capsys, tmp_path, monkeypatch):
     """``rig recover``'s copy is finalized and reads intact, but holds only what the cut left: read as an undamaged
     log, its controller replay ran out of data, stopped ``device_stale`` and exited 1 (a regression), and ``rig info``
     showed nothing lost. Its ``recovered`` record now counts as the copy's damage."""
@@ -179,8 +179,9 @@ def test_a_recovered_copy_of_a_cut_log_replays_as_the_cut_log_does(capsys, tmp_p
     (lost,) = logread.read(cut).damaged  # the cut, inside a record
     assert report["damage"] == (f"recovered from {cut}, which lost bytes {lost.start}–{lost.end}: {lost.what}; "
                                 f"recovered from {cut}, which was not finalized: its recording was interrupted")
+    monkeypatch.setenv("COLUMNS", "1000")  # rich wraps at the terminal's width, inside a long path too
     code, out, _ = run_cli(capsys, "info", copy)
-    assert code == 0 and f"recovered from {cut}, which was not finalized" in " ".join(out.split()) and "finalized: True" in out
+    assert code == 0 and f"recovered from {cut}, which was not finalized: its recording was interrupted" in out and "finalized: True" in out
 
 
 def test_a_lost_chunk_in_the_middle_ends_the_comparison_at_the_hole(capsys, tmp_path):
