@@ -36,7 +36,8 @@ def kill_and_recover(tmp_path, capsys, rng: random.Random, k: int) -> float:
     """One kill at a random moment; returns the seconds of run lost before the kill."""
     run_dir = tmp_path / f"kill{k}"
     run_dir.mkdir()
-    process, out = start(run_dir, "emulated")
+    # the SIGKILL takes the emulator process too, before it can remove its address folder: let it be the test's
+    process, out = start(run_dir, "emulated", env={**os.environ, "TMPDIR": str(run_dir)})
     wait_for_rows(out, 20, process)
     time.sleep(rng.uniform(0.0, 2.0))
     killed_ns = time.time_ns()
