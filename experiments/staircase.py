@@ -99,11 +99,14 @@ class SlidingRange:
     def __init__(self, window_s: float) -> None:
         self.window_s = window_s
         self.samples: collections.deque[tuple[float, float]] = collections.deque()
+        self._t_first: float | None = None  # time of the first sample since the last clear
         self._max: collections.deque[tuple[float, float]] = collections.deque()
         self._min: collections.deque[tuple[float, float]] = collections.deque()
 
     def add(self, t: float, y: float) -> None:
         """Take sample ``y`` at ``t`` [s]; drop what left the window."""
+        if self._t_first is None:
+            self._t_first = t
         self.samples.append((t, y))
         while self._max and self._max[-1][1] <= y:
             self._max.pop()
@@ -117,8 +120,10 @@ class SlidingRange:
                 queue.popleft()
 
     def full(self) -> bool:
-        """Whether the samples held span a whole window (a level's first sample comes a cycle after its start)."""
-        return bool(self.samples) and self.samples[-1][0] - self.samples[0][0] >= self.window_s - 1e-9
+        """Whether a whole window has passed since the first sample (a level's comes a cycle after its start; the
+        window then holds every sample of the last ``window_s``, a period's fraction short of it when ``window_s`` is
+        not a whole number of periods)."""
+        return self._t_first is not None and self.samples[-1][0] - self._t_first >= self.window_s - 1e-9
 
     def range(self) -> float:
         """Max − min over the window."""
@@ -128,6 +133,7 @@ class SlidingRange:
         """Forget every sample (a new level)."""
         for queue in (self.samples, self._max, self._min):
             queue.clear()
+        self._t_first = None
 
 
 class StaircaseExperiment(ExperimentBase):

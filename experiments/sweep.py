@@ -243,7 +243,8 @@ class SweepExperiment(ExperimentBase):
         ramp, e, segment, index, freq = self.schedule.parts(t_s)
         commands, reference = self.loop.step(t_s, sensors, ramp, e)
         self._t_last = t_s
-        if segment not in ("approach", "return"):  # the output's range under the excitation, not on the way there and back
+        ex = self.schedule.excitation
+        if ex.t_start <= t_s < ex.t_stop:  # the output's range under the excitation: not on the way there (a chirp's settling too) and back
             y = sensors[self.params.output]
             self._y_min, self._y_max = min(self._y_min, y), max(self._y_max, y)
         return commands, {"value": commands[self.params.input], "segment": segment, "index": index, "freq_hz": freq,
@@ -251,7 +252,7 @@ class SweepExperiment(ExperimentBase):
 
     def metrics(self) -> dict[str, Any]:
         """Excitation and injection, what the run covered [s], the measured output range [output unit] while the
-        excitation ran (not the approach from rest nor the return).
+        excitation ran (not the approach from rest, a chirp's settling before its waveform, nor the return).
 
         ``frequencies_hz``: stepped dwells, chirp start and stop, multisine lines;
         ``recorded_s``: time of the analysed windows the run covered;

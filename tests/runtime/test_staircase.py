@@ -62,6 +62,16 @@ def test_a_level_that_settles_on_its_first_window_holds_a_whole_window(tmp_path,
     assert min(lv["settle_time_s"] for lv in settled) == pytest.approx(0.1)  # its first sample: one cycle in
 
 
+@pytest.mark.parametrize("assignments", [["rate_hz=30"], ["experiment.window_s=15.005"]], ids=["30 Hz", "window 15.005 s"])
+def test_a_window_that_is_not_a_whole_number_of_periods_settles(tmp_path, capsys, assignments) -> None:
+    """The review: with the window's span measured on the samples held, a window of no whole number of periods (30 Hz:
+    450 periods of 33 333 333 ns are 14.99999985 s) never filled, and a still output timed out unsettled."""
+    metrics = run_cli_json(capsys, "run", "staircase", "--rig", HELICOPTER, "--out", tmp_path / "s.mcap",
+                           "--set", "experiment.levels=[0.3]", *set_args(assignments))["metrics"]
+    (level,) = metrics["levels"]
+    assert level["settled"] and level["t_stop_s"] < 150.0 and level["t_stop_s"] - level["t_tail_start_s"] == pytest.approx(15.0, abs=0.034)
+
+
 def test_a_level_that_does_not_settle_in_time_is_recorded_unsettled_and_left_out_of_the_map(tmp_path, capsys) -> None:
     # Range 1 decays as e^(−a1 t/2), a1 = 0.061824 (6.16): 60 s after the step to 0.175 V (≈ 0.098 rad) the swing is
     # still ≈ 0.098 · e^(−1.85) = 0.015 rad (range ≈ 0.03 > 0.01); by 180 s it is 0.4 mrad, inside one count.

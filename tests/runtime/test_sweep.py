@@ -132,15 +132,22 @@ def test_a_plan_ending_on_a_tick_runs_that_tick_though_its_product_rounds_below_
     assert summary["metrics"]["recorded_s"] == pytest.approx(1.0)
 
 
-def test_the_output_range_is_the_outputs_under_the_excitation_not_on_the_way_there(tmp_path, capsys) -> None:
-    """output_min counted the approach from rest: a sweep about an offset reported the rest angle, 0.0, as its minimum."""
+@pytest.mark.parametrize("excitation", [
+    ["--set", "experiment.freq_hz=[0.1]", "--set", "experiment.periods=2"],
+    ["--set", "experiment.excitation=chirp", "--set", "experiment.chirp={f_start_hz=0.05, f_stop_hz=0.3, t_rec_s=60.0}",
+     "--set", "experiment.settle_s=60", "--set", "experiment.amplitude=0.005"]], ids=["stepped", "chirp"])
+def test_the_output_range_is_the_outputs_under_the_excitation_not_on_the_way_there(tmp_path, capsys, excitation) -> None:
+    """output_min counted the approach from rest (a sweep about an offset reported the rest angle, 0.0, as its minimum)
+    and a chirp's settling at the operating point before its waveform (the review)."""
     from rig import logread
 
     log = tmp_path / "s.mcap"
-    summary = run_cli_json(capsys, "run", "sweep", "--rig", HELICOPTER, "--out", log, "--set", "rate_hz=10",
-                           "--set", "experiment.freq_hz=[0.1]", "--set", "experiment.periods=2")
+    summary = run_cli_json(capsys, "run", "sweep", "--rig", HELICOPTER, "--out", log, "--set", "rate_hz=10", *excitation)
     record, sensors = logread.read(log).channel("/experiment/sweep"), logread.read(log).channel("/sensors")
     segment, y = record.column("segment"), sensors.column("elevation_rad")
-    under = ~np.isin(segment, ["approach", "return"])
+    chirp = "experiment.excitation=chirp" in excitation
+    under = ~np.isin(segment, ["approach", "return"] + (["settle"] if chirp else []))
     assert summary["metrics"]["output_min"] == y[under].min() > y[segment == "approach"].min() == 0.0
     assert summary["metrics"]["output_max"] == y[under].max()
+    if chirp:  # the settling overshoots what the waveform then swings: what was counted before
+        assert y[segment == "settle"].max() > summary["metrics"]["output_max"]
