@@ -263,6 +263,10 @@ class _Walk:
 
     def interpret(self, opcode: int, content: bytes, pos: int, end: int) -> Any:
         """The record's meaning: a list of chunk records, a Metadata, a parsed record, or ``_Bad``."""
+        if opcode == Opcode.HEADER and pos != len(MAGIC):
+            raise _Bad("a header that is not at the start of the file")
+        if opcode != Opcode.HEADER and pos == len(MAGIC):  # MCAP: the header comes first (it says whether rig sealed it)
+            raise _Bad(f"the first record is opcode 0x{opcode:02x}, not the header")
         if opcode == Opcode.CHUNK:
             return _chunk_checked(content) if self.shallow else _chunk_records(content)
         if opcode == Opcode.MESSAGE_INDEX and self.shallow:
@@ -281,10 +285,6 @@ class _Walk:
                             publish_time=publish_time, sequence=sequence)]
         if opcode == Opcode.FOOTER and not self.closing_magic_at(end):
             raise _Bad("a footer that is not at the end of the file")
-        if opcode == Opcode.HEADER and pos != len(MAGIC):
-            raise _Bad("a header that is not at the start of the file")
-        if opcode != Opcode.HEADER and pos == len(MAGIC):  # MCAP: the header comes first (it says whether rig sealed it)
-            raise _Bad(f"the first record is opcode 0x{opcode:02x}, not the header")
         if opcode in PARSERS:
             return _parse(PARSERS[opcode], content)
         if opcode >= 0x80:
@@ -405,7 +405,8 @@ class _Walk:
                 pos = end
                 continue
             # A damaged record, or a private one: is it a chunk or metadata record whose opcode was hit?
-            salvaged = self.salvage(content, pos) if opcode not in (Opcode.CHUNK, Opcode.METADATA, Opcode.ATTACHMENT) else None
+            damaged_kind = opcode in (Opcode.CHUNK, Opcode.METADATA, Opcode.ATTACHMENT) and pos != len(MAGIC)  # its own damage
+            salvaged = None if damaged_kind else self.salvage(content, pos)
             if salvaged is not None:
                 kind, what, record = salvaged
                 scan.damage.append(Damage(pos, pos + 1, f"record opcode 0x{opcode:02x} damaged; its content is an intact {what}, read"))

@@ -338,21 +338,24 @@ def test_a_damaged_chunk_says_when_its_messages_were_logged_in_the_runs_time(tmp
         assert damage.what.endswith(f" (messages logged {utc[0]}–{utc[1]} UTC)")
 
 
-@pytest.mark.parametrize("record", ["header", "attachment"])
-def test_a_header_or_attachment_whose_opcode_reads_as_a_private_record_is_damage_reported_and_read(tmp_path, record) -> None:
+@pytest.mark.parametrize(("record", "opcode"), [("header", 0x90), ("header", 0x05), ("header", 0x09), ("header", 0x0C),
+                                                ("attachment", 0x90)])
+def test_a_header_or_attachment_whose_opcode_reads_as_a_private_record_is_damage_reported_and_read(tmp_path, record, opcode) -> None:
     """An opcode flipped into 0x80–0xff made the record a private one, skipped in silence: no damage reported, and a
-    lost header also dropped the rule that each metadata record carry its checksum."""
+    lost header also dropped the rule that each metadata record carry its checksum. The review: one flipped bit of the
+    header's opcode to a chunk's (0x05), an attachment's (0x09) or a metadata record's (0x0c) lost it too."""
     staircase = ROOT / "logs" / "helicopter-staircase.mcap"
     with open(staircase, "rb") as f:
         summary = make_reader(f).get_summary()
     offset = 8 if record == "header" else summary.attachment_indexes[0].offset
     data = bytearray(staircase.read_bytes())
-    data[offset] = 0x90
+    data[offset] = opcode
     path = tmp_path / "flipped.mcap"
     path.write_bytes(bytes(data))
     log, intact = logread.read(path), logread.read(staircase)
     assert [(d.start, d.end) for d in log.damaged] == [(offset, offset + 1)]
-    assert log.damaged[0].what == f"record opcode 0x90 damaged; its content is an intact {'header' if record == 'header' else 'attachment ' + repr(summary.attachment_indexes[0].name)}, read"
+    assert log.damaged[0].what == (f"record opcode 0x{opcode:02x} damaged; its content is an intact "
+                                   f"{'header' if record == 'header' else 'attachment ' + repr(summary.attachment_indexes[0].name)}, read")
     assert log.metadata == intact.metadata and messages(log) == messages(intact)
     if record == "header":  # still sealed: a metadata record without its checksum is damage
         unsealed = bytearray(data)
