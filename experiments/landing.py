@@ -22,7 +22,8 @@ every ``t1_s`` by the right inverse (seed 003 ch. 3, Theorem 3.2;
   ``helicopter_elevation_refined`` plant's ranges, seed 003 (6.16)–(6.21)). At
   each knot the range is the one whose model's reference control lies in it (or
   nearest to it): the ranges' equilibria b u / a2 do not join up (gaps at
-  0.112–0.188, 0.255–0.283, 0.361–0.388 rad), so in a gap the plant runs another
+  0.112–0.144, 0.183–0.188, 0.228–0.247 and 0.325–0.388 rad; ranges 4 and 5
+  overlap over 0.283–0.291 rad), so in a gap the plant runs another
   range than the design and the re-plans absorb the mismatch — the seed's
   "transients at the range switches". Seed 003's averaged model (8.2) belongs
   to the ch. 7 inner loop, a different plant.

@@ -55,7 +55,8 @@ def test_gauss_filter_bandwidth_decides_stability():
     # Appendix A's ω = 5 rad/s destabilizes the ε = 0.01 loop: the velocity loop crosses over near b/ε = 16 rad/s
     seed_filter = SingularPerturbationLoop(epsilon=SP["epsilon"], derivative_omega=load("seed003")["gauss"]["omega"])
     assert np.linalg.eigvals(seed_filter.closed_loop_matrix(A1, A2, B)).real.max() == pytest.approx(1.874, abs=1e-3)
-    # ω = 50 rad/s fails in range 2 (b = 0.3646); the default ω = 100 rad/s is stable for ε = 0.01 … 0.05 in every range of (6.16)–(6.21), not for ε = 0.001
+    # ω = 50 rad/s fails in range 2 as printed (b = 0.3646; the rig's b = k ωn² = 0.1853 holds at -0.507); the default
+    # ω = 100 rad/s is stable for ε = 0.01 … 0.05 in every range of the rig's (6.16)–(6.21), not for ε = 0.001
     for rng in RIG["plant"]["ranges"]:
         for eps in (0.01, 0.05):
             a = SingularPerturbationLoop(epsilon=eps).closed_loop_matrix(rng["a1"], rng["a2"], rng["b"])

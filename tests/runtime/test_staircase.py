@@ -51,15 +51,15 @@ def test_staircase_and_staticmap_give_back_the_range_models_static_map(tmp_path,
 
 def test_a_level_that_settles_on_its_first_window_holds_a_whole_window(tmp_path, capsys) -> None:
     """The first sample of a level is a cycle after its command switched, so a level settled as early as it could
-    was accepted on one sample less than window_s (the default staircase at 10 Hz: level 8, 150 samples over
-    14.9 s, where every other level had 151 over 15 s)."""
+    was accepted on one sample less than window_s (150 samples over 14.9 s at 10 Hz, where every other level had 151
+    over 15 s). A second level at the first one's command is still from its first sample on."""
     log = tmp_path / "stairs.mcap"
-    metrics = run_cli_json(capsys, "run", "staircase", "--rig", HELICOPTER, "--out", log, "--set", "rate_hz=10")["metrics"]
-    settled = [lv for lv in metrics["levels"] if lv["settled"]]
-    assert len(settled) == len(metrics["levels"]) == 14
-    assert [lv["n"] for lv in settled] == [151] * 14
-    assert [round(lv["t_stop_s"] - lv["t_tail_start_s"], 6) for lv in settled] == [15.0] * 14
-    assert min(lv["settle_time_s"] for lv in settled) == pytest.approx(0.1)  # its first sample: one cycle in
+    metrics = run_cli_json(capsys, "run", "staircase", "--rig", HELICOPTER, "--out", log, "--set", "rate_hz=10",
+                           "--set", "experiment.levels=[0.3, 0.3]")["metrics"]
+    first, second = metrics["levels"]
+    assert first["settled"] and second["settled"] and [first["n"], second["n"]] == [151, 151]
+    assert second["settle_time_s"] == pytest.approx(0.1)  # its first sample: one cycle in
+    assert [round(lv["t_stop_s"] - lv["t_tail_start_s"], 6) for lv in (first, second)] == [15.0, 15.0]
 
 
 @pytest.mark.parametrize("assignments", [["rate_hz=30"], ["experiment.window_s=15.005"]], ids=["30 Hz", "window 15.005 s"])
