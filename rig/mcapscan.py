@@ -246,6 +246,7 @@ class _Walk:
         self.summary: list[Schema | Channel] = []
         self.origin: list[tuple[int, int]] = []  # byte range of the record each of scan.records came from
         self.sealed = False  # the header promises a checksum on every metadata record
+        self.clock_origin_ns: int | None = None  # epoch ns of the run's t = 0, once a ``clock`` record is read (before the chunks)
 
     def closing_magic_at(self, pos: int) -> bool:
         """The file's last 8 bytes, the closing magic, start at ``pos``."""
@@ -355,6 +356,8 @@ class _Walk:
         elif isinstance(found, Metadata):
             scan.records.append(found)
             self.origin.append((pos, end))
+            if found.name == "clock" and (origin := found.metadata.get("origin_epoch_ns", "")).isdigit():
+                self.clock_origin_ns = int(origin)
         elif isinstance(found, Attachment):
             scan.attachments.append(found)
         elif isinstance(found, Statistics):
@@ -421,7 +424,7 @@ class _Walk:
             cut_inside = end == len(data) and not data.endswith(MAGIC)
             nxt = end if cut_inside or self.valid_at(end) or self.closing_magic_at(end) else self.resync(pos + 1)
             if opcode == Opcode.CHUNK:
-                what = f"chunk {reason}{_chunk_times(content, self.origin_ns())}"
+                what = f"chunk {reason}{_chunk_times(content, self.clock_origin_ns)}"
             elif opcode == Opcode.METADATA:
                 what = reason if reason.startswith("metadata") else f"metadata record {reason}"
             else:
@@ -430,13 +433,6 @@ class _Walk:
             pos = nxt
         self.finish()
         return scan
-
-    def origin_ns(self) -> int | None:
-        """Epoch ns of the run's t = 0, from a ``clock`` record read so far (rig writes it before the first chunk)."""
-        for record in self.scan.metadata:
-            if record.name == "clock" and (origin := record.metadata.get("origin_epoch_ns", "")).isdigit():
-                return int(origin)
-        return None
 
     def finish(self) -> None:
         """Definitions from the summary for channels whose chunk was lost; drop messages of undefined channels."""
