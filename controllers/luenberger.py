@@ -24,14 +24,14 @@ def second_order_gain(a1: float, a2: float, omega: float, zeta: float) -> np.nda
 
 
 class SwitchedObserver:
-    """Observer over models ``(a1, a2, b)``; ``select(u)`` gives the model index for input u.
+    """Observer over models ``(a1, a2, b)``; ``select(u, theta)`` gives the model index at input u and elevation θ.
 
     ``omega`` [rad/s] and ``zeta`` [1] set the observer poles. ``x`` holds the
     estimate for the current cycle; ``update(u, theta, dt)`` absorbs this cycle's
     measurement and applied input and predicts the next cycle's.
     """
 
-    def __init__(self, models: Sequence[tuple[float, float, float]], select: Callable[[float], int], *,
+    def __init__(self, models: Sequence[tuple[float, float, float]], select: Callable[[float, float], int], *,
                  omega: float, zeta: float) -> None:
         self.select = select
         self._blocks = []
@@ -48,7 +48,7 @@ class SwitchedObserver:
 
     def update(self, u: float, theta: float, dt: float) -> np.ndarray:
         """Absorb input ``u`` and measurement ``theta`` [rad] of this cycle; the estimate dt [s] later."""
-        block = self._blocks[self.select(u)]
+        block = self._blocks[self.select(u, theta)]
         block.x[:] = self.x
         self._input[0], self._input[1] = u, theta
         block.step(self._input, dt)

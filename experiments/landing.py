@@ -18,27 +18,35 @@ every ``t1_s`` by the right inverse (seed 003 ch. 3, Theorem 3.2;
   control sampled at t_k; inside the interval apply the plan's control
   ``u = F_B x_plan + G_B f''`` (open loop within the interval). The control of
   interval k thus uses only what was measured at its start: no algebraic loop.
-* Design model: per range — the rig's own identified models (the
-  ``helicopter_elevation_refined`` plant's ranges, seed 003 (6.16)–(6.21)). At
-  each knot the range is the one whose model's reference control lies in it (or
-  nearest to it): the ranges' equilibria b u / a2 do not join up (gaps at
-  0.112–0.144, 0.183–0.188, 0.228–0.247 and 0.325–0.388 rad; ranges 4 and 5
-  overlap over 0.283–0.291 rad), so in a gap the plant runs another
-  range than the design and the re-plans absorb the mismatch — the seed's
-  "transients at the range switches". Seed 003's averaged model (8.2) belongs
-  to the ch. 7 inner loop, a different plant.
+* Plant: the rig's range models, either of seed 003's two sets
+  (``plants.helicopter``): the refined loop's (6.16)–(6.21), switched on the
+  input (the rig's default), or the ch. 7 inner loop's (7.9)–(7.12), switched on
+  θ — the plant seed 003 ch. 8 lands (``--set
+  plant.model=helicopter_elevation_closed_loop``).
+* Design model (``design``): ``ranges`` — per range, the plant's own models. At
+  each knot the range is the one whose switching rule holds the model's own
+  reference (its control for the refined models, its θ for the closed-loop
+  ones), or the nearest. The refined ranges' equilibria b u / a2 do not join up
+  (gaps at 0.112–0.144, 0.183–0.188, 0.228–0.247 and 0.325–0.388 rad; ranges 4
+  and 5 overlap over 0.283–0.291 rad), so in a gap the plant runs another range
+  than the design and the re-plans absorb the mismatch — the seed's "transients
+  at the range switches". ``averaged`` — one model, the mean (ρ, ωn, k) of the
+  ranges, as seed 003 (8.2) designs (8.3) on (7.9)–(7.12); every range differs
+  from it a little, and every knot corrects that.
 * State: θ from the elevation encoder; θ' from a Luenberger observer
-  (``controllers.luenberger``) on the same range models driven by the applied
-  command, poles ``observer_omega_rad_s``, ``observer_zeta``. The seed's Gauss
-  derivative filter lags ~1 s, ten intervals of t1 = 0.1 s.
+  (``controllers.luenberger``) on the plant's range models, switched as the
+  plant is, driven by the applied command, poles ``observer_omega_rad_s``,
+  ``observer_zeta``. The seed's Gauss derivative filter lags ~1 s, ten
+  intervals of t1 = 0.1 s.
 * Saturation at ±``command_limit_v`` (declared to the plan check against
   ``[limits.motor]``), flagged per cycle (``saturated``).
 * After t_f the final control is held for ``settle_s``; final value, velocity
   and acceleration come from a least-squares C² cubic spline with a knot at t_f
   through the encoder samples within ±``fit_half_window_s`` of t_f (``final_fit``).
 
-On the bench the target must lie inside the identified range: the equilibrium
-angles b u / a2 of the ranges' inputs u_min … u_max (``identified_range_rad`` in
+On the bench the target must lie inside the identified range (the equilibrium
+angles b u / a2 of the refined ranges' inputs u_min … u_max; the closed-loop
+ranges' θ span) (``identified_range_rad`` in
 the plan's excitation, and a bound of its ``bench_bounds``: checked with the plan,
 before anything opens).
 """
@@ -56,7 +64,8 @@ from controllers.luenberger import SwitchedObserver
 from controllers.right_inverse import RightInverseController, design
 from experiments.base import BenchBound, ExperimentBase, Frequency, Plan, RunControl, SensorView, Span
 from plants.base import Plant
-from plants.helicopter import HelicopterElevationRefined
+from identification.model import SecondOrder
+from plants.helicopter import SwitchedElevation
 from rig import schema
 from rig.errors import ConfigError
 
@@ -73,6 +82,7 @@ class LandingParams:
     t_final_s: float = field(metadata={"max": 86400.0, "doc": "landing time t_f [s]"})
     t1_s: float = field(metadata={"doc": "re-planning interval t1 [s]; must divide t_f"})
     case: Literal[1, 2, 3] = 1
+    design: Literal["ranges", "averaged"] = field(default="ranges", metadata={"doc": "design model: each range's own (switched per knot) | one model, the mean (ρ, ωn, k) of the ranges (seed 003 (8.2))"})
     final_velocity_rad_s: float = field(default=0.01, metadata={"min": -1000.0, "max": 1000.0, "doc": "reference velocity at the end (cases 2, 3) [rad/s]"})
     final_accel_rad_s2: float = field(default=0.001, metadata={"min": -1000.0, "max": 1000.0, "doc": "reference acceleration at the end (case 3) [rad/s²]"})
     command_limit_v: float = field(default=6.0, metadata={"gt": 0.0, "doc": "saturation of the motor command, ± [V]"})
@@ -104,10 +114,11 @@ class LandingReference:
         return np.array([th, dth]), np.array([(ddth + a1 * dth + a2 * th) / b])
 
 
-def identified_range(plant: HelicopterElevationRefined) -> tuple[float, float]:
-    """Lowest and highest equilibrium angle b u / a2 [rad] over the ranges' inputs u_min … u_max."""
-    ends = [r.b * u / r.a2 for r in plant.params.ranges for u in (r.u_min, r.u_max)]
-    return min(ends), max(ends)
+def averaged_model(models: list[tuple[float, float, float]]) -> tuple[float, float, float]:
+    """``(a1, a2, b)`` of the mean ``(ρ, ωn, k)`` of ``models`` — how seed 003 (8.2) averages (7.9)–(7.12)."""
+    forms = [SecondOrder.from_coefficients(*m) for m in models]
+    return SecondOrder(k=float(np.mean([f.k for f in forms])), wn_rad_s=float(np.mean([f.wn_rad_s for f in forms])),
+                       rho=float(np.mean([f.rho for f in forms]))).coefficients()
 
 
 def final_fit(s: np.ndarray, theta: np.ndarray) -> tuple[float, float, float]:
@@ -144,8 +155,9 @@ class LandingExperiment(ExperimentBase):
     }
 
     def __init__(self, params: LandingParams, plant: Plant | None) -> None:
-        if not isinstance(plant, HelicopterElevationRefined):
-            raise ConfigError("plant.model", "the landing runs on the helicopter's range models (model 'helicopter_elevation_refined')")
+        if not isinstance(plant, SwitchedElevation):
+            raise ConfigError("plant.model", "the landing runs on the helicopter's range models "
+                                             "(model 'helicopter_elevation_refined' or 'helicopter_elevation_closed_loop')")
         if not params.t_final_s > 0:
             raise ConfigError(f"{KEY}.t_final_s", f"{params.t_final_s:g} s: must be > 0")
         if not params.t1_s > 0:
@@ -160,8 +172,8 @@ class LandingExperiment(ExperimentBase):
                               f"{params.fit_half_window_s:g} s exceeds settle_s {params.settle_s:g} s or t_final_s")
         self.params = params
         self.plant = plant
-        self.models = [(r.a1, r.a2, r.b) for r in plant.params.ranges]
-        self.range_rad = identified_range(plant)
+        self.models = [averaged_model(plant.models)] if params.design == "averaged" else plant.models
+        self.range_rad = plant.identified_elevation_rad()
         self.intervals = round(intervals)
         p = params
         v_f = p.final_velocity_rad_s if p.case in (2, 3) else 0.0
@@ -174,7 +186,7 @@ class LandingExperiment(ExperimentBase):
                                    reference=lambda t, m=m: self.reference.at(t, m))
             for m in self.models
         ]
-        self.observer = SwitchedObserver(self.models, plant.range_index, omega=p.observer_omega_rad_s, zeta=p.observer_zeta)
+        self.observer = SwitchedObserver(plant.models, plant.range_index, omega=p.observer_omega_rad_s, zeta=p.observer_zeta)
         self._dt = 0.0
         self._u_end = 0.0
         self._knot = 0
@@ -197,7 +209,7 @@ class LandingExperiment(ExperimentBase):
                         "t_start_s": 0.0, "t_final_s": p.t_final_s, "t1_s": p.t1_s, "t_stop_s": p.t_final_s + p.settle_s,
                         "identified_range_rad": list(self.range_rad)},
             bench_bounds=(BenchBound(f"{KEY}.target_rad", p.target_rad, *self.range_rad, "rad", "the identified range",
-                                     "equilibria of the rig's range models"),),
+                                     self.plant.identified_by),),
         )
 
     def bind(self, control: RunControl) -> None:
@@ -231,15 +243,20 @@ class LandingExperiment(ExperimentBase):
 
         The first range whose model's reference control the plant's own switching
         rule (``range_index``: nearest range outside the table) puts in that same
-        range; if none, the range whose interval lies nearest its reference
-        control. Depends on the reference only: the range sequence is fixed by the plan.
+        range, at that model's reference state and control; if none, the range
+        that lies nearest its own. Depends on the reference only: the range
+        sequence is fixed by the plan. With the averaged design, its one model.
         """
+        if self.params.design == "averaged":
+            x_r, u_r = self.controllers[0].reference(t)
+            return 0, x_r, u_r
         best = None
-        for i, (ctrl, r) in enumerate(zip(self.controllers, self.plant.params.ranges)):
+        for i, ctrl in enumerate(self.controllers):
             x_r, u_r = ctrl.reference(t)
-            if self.plant.range_index(float(u_r[0])) == i:
+            u, theta = float(u_r[0]), float(x_r[0])
+            if self.plant.range_index(u, theta) == i:
                 return i, x_r, u_r
-            distance = max(r.u_min - u_r[0], 0.0, u_r[0] - r.u_max)
+            distance = self.plant.range_distance(i, u, theta)
             if best is None or distance < best[0]:
                 best = (distance, i, x_r, u_r)
         return best[1], best[2], best[3]
@@ -321,7 +338,10 @@ class LandingExperiment(ExperimentBase):
                 "intervals": self.intervals,
                 "reference": {"kind": "quintic", "start": "rest at the first measured θ", "end_at_s": self.t_ref_end,
                               "end": list(self.end)},
-                "design_model": "per range: the plant's identified range models (seed 003 (6.16)-(6.21)), chosen by the applied control at each knot",
+                "design_model": ("one model: the mean (ρ, ωn, k) of the plant's range models (seed 003 (8.2))"
+                                 if p.design == "averaged" else
+                                 f"per range: the plant's range models ({self.plant.model}), the one whose switching rule "
+                                 "holds the reference at each knot"),
                 "models": [list(m) for m in self.models],
                 "state": "θ from the encoder, θ' from a Luenberger observer on the range models",
                 "within_interval": "planned control (open loop), plan from the state at the knot",

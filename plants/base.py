@@ -91,10 +91,14 @@ class Plant:
         ss = self.lti(u)
         if ss is None:
             raise NotImplementedError(f"{self.model}: no time constant available; set settle_s explicitly")
+        return self.time_constant_s(ss, f"around u={u}")
+
+    def time_constant_s(self, ss: StateSpace, where: str) -> float:
+        """Longest time constant [s] of ``ss``; raises naming ``where`` when it is not asymptotically stable."""
         real = -np.real(np.linalg.eigvals(ss.A))
         stable = real[real > 0]
         if len(stable) < len(real):
-            raise ValueError(f"{self.model}: not asymptotically stable around u={u}; set settle_s explicitly")
+            raise ValueError(f"{self.model}: not asymptotically stable {where}; set settle_s explicitly")
         return float(1.0 / stable.min()) if len(stable) else 0.0
 
     def index(self, group: str, name: str) -> int:

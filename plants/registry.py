@@ -24,6 +24,7 @@ from rig.errors import ConfigError
 MODELS: dict[str, tuple[str, str, str]] = {
     "linear": ("plants.linear", "LinearParams", "LinearPlant"),
     "helicopter_elevation_refined": ("plants.helicopter", "ElevationRefinedParams", "HelicopterElevationRefined"),
+    "helicopter_elevation_closed_loop": ("plants.helicopter", "ElevationClosedLoopParams", "HelicopterElevationClosedLoop"),
     "helicopter_static_map": ("plants.helicopter_static", "StaticMapParams", "HelicopterStaticMap"),
     "helicopter_3dof": ("plants.helicopter_3dof", "Helicopter3DofParams", "Helicopter3Dof"),
     "gimbal": ("plants.gimbal", "GimbalParams", "GimbalBench"),

@@ -1,4 +1,4 @@
-"""Helicopter static-map and 3-DOF models (seed 003), tilt-birotor (seed 002)."""
+"""Helicopter static-map, closed-loop range and 3-DOF models (seed 003), tilt-birotor (seed 002)."""
 
 import numpy as np
 import pytest
@@ -9,6 +9,9 @@ from plants.linearize import ctrb_rank, linearize, obsv_rank
 from plants.registry import build
 from plants.simulate import Simulator
 from rig.config import load
+from rig.errors import ConfigError
+
+HELICOPTER = "rigs/helicopter.toml"
 
 TABLE_5_1_V = np.array([-0.6, -0.4, 0, 0.4, 0.6, 0.8, 1.0, 1.2, 1.4, 1.6, 1.8, 2.0, 2.2, 2.4, 2.6, 2.8, 3.0, 3.2, 3.4, 3.5])
 TABLE_5_1_THETA = np.array([0.0519, 0.0399, 0.0486, 0.0376, 0.0418, 0.0192, -0.0128, -0.0212, -0.0517, -0.0989, -0.1471, -0.1826, -0.2352, -0.2915, -0.3720, -0.4374, -0.5396, -0.6174, -0.7444, -0.8412])
@@ -81,3 +84,39 @@ def test_birotor_hover_and_linearization():
     assert ss.B[5, :2] == pytest.approx([5.0, -5.0])
     # x'' = −(U_T/m)(β + θ): −g per rad of pitch
     assert ss.A[3, 2] == pytest.approx(-9.81)
+
+
+def _closed_loop(*sets: str):
+    return build(load(HELICOPTER, ["plant.model=helicopter_elevation_closed_loop", *sets])[0].plant)
+
+
+def test_closed_loop_models_switch_on_the_elevation_and_the_state_stays_continuous():
+    """Seed 003 (7.9)–(7.12): the range follows θ, not r; each range's equilibrium is its own b r / a2."""
+    plant = _closed_loop()
+    assert [plant.range_index(0.15, theta) for theta in (0.0, 0.2806 - 1e-9, 0.2806, 0.5, 0.6, 2.0)] == [0, 0, 1, 2, 3, 3]
+    assert plant.range_index(0.45, 0.2) == 0  # an r of range 4 [0.4, 0.5] does not pick range 4
+    assert plant.lti() is None  # the range follows the state: integrated through f
+    assert plant.identified_elevation_rad() == (0.1431, 0.7041)
+    assert plant.slowest_time_constant_s() == pytest.approx(2 / 0.0066)  # range 4's decay (7.12)
+    # Held at r = 1 V from rest, θ rises through ranges 1 and 2 towards range 2's equilibrium 0.0095 / 0.0274 = 0.347:
+    # θ'' = b r − a1 θ' − a2 θ with the coefficients of the range θ is in.
+    sim = Simulator(plant, 0.01)
+    sim.set_input([1.0])
+    sim.advance_to(1500.0)  # ≈ 5 time constants 2/a1 of range 2
+    assert sim.output(noisy=False)[0] == pytest.approx(0.0095 / 0.0274, abs=2e-3)
+    x = np.array([0.3, 0.01])
+    assert plant.f(0.0, x, np.array([1.0]), plant.params) == pytest.approx([0.01, 0.0095 - 0.0067 * 0.01 - 0.0274 * 0.3])
+
+
+@pytest.mark.parametrize(("assignment", "message"), [
+    ("plant.closed_loop_ranges=[{theta_min=0.1, theta_max=0.2, a1=0.007, a2=0.026, b=0.01}, "
+     "{theta_min=0.3, theta_max=0.4, a1=0.007, a2=0.026, b=0.01}]",
+     "plant.closed_loop_ranges[1].theta_min: ranges must be contiguous: 0.3 != previous theta_max 0.2"),
+    ("plant.closed_loop_ranges=[{theta_min=0.2, theta_max=0.2, a1=0.007, a2=0.026, b=0.01}]",
+     "plant.closed_loop_ranges[0].theta_max: must exceed theta_min (0.2)"),
+    ("plant.fixed_range=5", "plant.fixed_range: only 4 ranges defined"),
+])
+def test_bad_closed_loop_ranges_are_refused_by_key(assignment, message):
+    with pytest.raises(ConfigError) as err:
+        _closed_loop(assignment)
+    assert str(err.value).endswith(message)

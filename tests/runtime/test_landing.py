@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from controllers.right_inverse import design
 from experiments.base import experiment_class
-from experiments.landing import LandingParams, final_fit, identified_range
+from experiments.landing import LandingParams, final_fit
 from plants import registry
 from rig import config, logread, schema
 from rig.errors import ConfigError
@@ -75,7 +76,8 @@ def test_final_fit_recovers_value_velocity_and_acceleration_across_a_jerk_jump()
         (["experiment.landing.target_rad=1.3"], "experiment.landing.target_rad: reference range of elevation [0, 1.3] leaves its limits [-1.2, 1.2]"),
         (["experiment.landing.command_limit_v=7"], "experiment.landing.command_limit_v: command range of motor [-7, 7] leaves its limits [-6, 6]"),
         (["experiment.landing.fit_half_window_s=6"], "experiment.landing.fit_half_window_s: 6 s exceeds settle_s 5 s or t_final_s"),
-        (["plant.model=linear"], "plant.model: the landing runs on the helicopter's range models (model 'helicopter_elevation_refined')"),
+        (["plant.model=linear"], "plant.model: the landing runs on the helicopter's range models "
+                                   "(model 'helicopter_elevation_refined' or 'helicopter_elevation_closed_loop')"),
     ],
 )
 def test_a_bad_landing_plan_is_refused_with_one_line_and_no_log(tmp_path, capsys, assignments, message):
@@ -93,7 +95,7 @@ def _experiment(target: float):
 
 def test_on_the_bench_the_target_must_lie_in_the_identified_range():
     exp = _experiment(1.0)  # seed 003 ch. 8's target: above every range model's equilibrium
-    lo, hi = identified_range(exp.plant)
+    lo, hi = exp.plant.identified_elevation_rad()
     # Equilibria b u / a2 at the ends of range 1 (6.16) and range 6 (6.21).
     assert (lo, hi) == pytest.approx((0.1613 * 0.1458 / 0.2890, 0.2097 * 0.4745 / 0.2271))
     cfg, _ = config.load(HELICOPTER)
@@ -123,3 +125,56 @@ def test_a_short_landing_runs_in_emulated_mode(capsys, tmp_path):
     assert summary["stop_reason"] == "completed" and m["knots"] == 21
     assert abs(m["final_error_rad"]) < 2 * COUNT_RAD
     assert logread.read(out).meta("run")["backend"] == "emulated"
+
+
+CLOSED_LOOP = ("plant.model=helicopter_elevation_closed_loop", "experiment.landing.design=averaged")
+FINE_ENCODER = "channels.elevation.counts_per_rev=1048576"  # seed 003 ch. 8 simulated θ unquantized (Simulink)
+
+
+def test_seed_ch8_lands_on_the_closed_loop_models_with_the_averaged_design(capsys, tmp_path):
+    """Seed 003 ch. 8 as it ran: θ 0 → 1 rad at t_f = 100 s, t1 = 0.1 s, plant (7.9)–(7.12) switched on θ, design
+    on the mean of their (ρ, ωn, k) — (8.2), whose gains are (8.3) — and θ unquantized, as in its Simulink model."""
+    summary, out = land(capsys, tmp_path, *CLOSED_LOOP, FINE_ENCODER)
+    m = summary["metrics"]
+    assert summary["stop_reason"] == "completed" and m["knots"] == 1001
+    assert abs(m["final_error_rad"]) < 1e-5 and abs(m["final_accel_rad_s2"]) < 2e-4
+    # Range 4 (7.12) holds θ = 1 rad at r = a2 / b = 2.355 V; the plan never needs the amplifiers' ±6 V.
+    assert m["saturated_fraction"] == 0.0 and 0.0219 / 0.0093 < m["max_abs_command"] < 6.0
+    # Every range's model differs from the averaged design (range 3's b by 24 %): each knot absorbs its interval's share.
+    assert 2e-5 < m["max_knot_error_rad"] < 2e-4
+    assert m["identified_range_rad"] == [0.1431, 0.7041]
+    log = logread.read(out)
+    theta = log.channel("/sensors").column("elevation_rad")
+    assert [int(np.argmax(theta >= edge)) > 0 for edge in (0.2806, 0.4638, 0.5632)] == [True] * 3  # through every switch
+    assert np.all(log.channel("/experiment/landing").column("range") == 1)  # one design model throughout
+    (model,) = log.meta("experiment")["plan"]["models"]
+    a1, a2, b = model
+    # (8.2) printed (ρ, ωn, k) = (0.0227, 0.1574, 0.4221); the mean of (7.9)–(7.12)'s is (0.02273, 0.15758, 0.42209):
+    # ωn differs by 0.0002 (tests/identification/test_schedule.py), so G_B = 1/(k ωn²) is 95.41, printed 95.63 (8.3).
+    form = design(np.array([[0.0, 1.0], [-a2, -a1]]), np.array([[0.0], [b]])).form
+    assert form.F_B.ravel() == pytest.approx([2.3691, 0.6833], abs=2e-4)
+    assert form.G_B[0, 0] == pytest.approx(95.41, abs=0.01) and abs(form.G_B[0, 0] - 95.6258) > 0.2
+
+
+def test_with_the_seeds_encoder_the_ch8_plan_asks_more_than_the_amplifiers_give_unless_t1_is_longer(capsys, tmp_path):
+    """On the bench's 2048-count encoder the same landing fails: b ≈ 0.01 of (7.9)–(7.12) is 18 × smaller than the
+    refined models', so re-planning every 0.1 s turns each 3-mrad count into commands of thousands of volts, clamped
+    at ±6 V, and the plan is lost. Re-planning every t1 = 1 s lands it within a count."""
+    summary, _ = land(capsys, tmp_path, *CLOSED_LOOP)
+    m = summary["metrics"]
+    assert summary["stop_reason"] == "completed"
+    assert m["max_abs_command"] > 100.0 and m["saturated_fraction"] > 0.2 and abs(m["final_error_rad"]) > 0.1
+    summary, _ = land(capsys, tmp_path, *CLOSED_LOOP, "experiment.landing.t1_s=1")
+    m = summary["metrics"]
+    assert m["saturated_fraction"] == 0.0 and m["max_abs_command"] < 6.0
+    assert abs(m["final_error_rad"]) < COUNT_RAD and m["max_knot_error_rad"] < 2 * COUNT_RAD
+
+
+def test_on_the_bench_the_closed_loop_models_bound_the_target_by_their_elevation_ranges(capsys, tmp_path):
+    out = tmp_path / "landing.mcap"
+    code, _, err = run_cli(capsys, "run", "landing", "--rig", HELICOPTER, "--backend", "bench", "--out", out,
+                           "--set", CLOSED_LOOP[0], "--set", f"devices.ioboard.port={tmp_path / 'no-board'}")
+    assert code == 2 and err.strip().splitlines() == [
+        "rig run: error: experiment.landing.target_rad: 1 rad is outside the identified range [0.1431, 0.7041] rad "
+        "(the elevation ranges of the rig's range models)"]
+    assert list(tmp_path.iterdir()) == []

@@ -17,7 +17,7 @@ def model_equilibrium(u: float) -> float:
     """θ̄ = b u / a2 of the range model that u falls in: the static map of the rig's plant from its equations (6.16)–(6.21)."""
     cfg, _ = config.load(HELICOPTER)
     plant = registry.build(cfg.plant)
-    r = plant.params.ranges[plant.range_index(u)]
+    r = plant.params.ranges[plant.range_index(u, 0.0)]
     return r.b * u / r.a2
 
 
