@@ -86,16 +86,29 @@ def check_cpus(cpus: tuple[int, ...]) -> None:
 
 def split_overrides(overrides: list[str], experiment: str | None) -> list[str]:
     """Map ``experiment.KEY=V`` to ``experiment.<experiment>.KEY=V``; rig keys, and ``experiment.<experiment>`` itself
-    (the whole table) or its keys, pass through."""
+    (the whole table) or its keys, pass through. ``experiment.<other experiment>.KEY``, where KEY is no parameter of
+    this experiment's, is refused naming it: it would change nothing this run does."""
     out = []
     own = f"experiment.{experiment}"
     for item in overrides:
         key = item.split("=", 1)[0].strip()
         if "=" in item and experiment and key.startswith("experiment.") and key != own and not key.startswith(f"{own}."):
             # (without "=" it stays as typed: its refusal quotes what the user wrote)
+            _refuse_another_experiments_key(key, experiment)
             item = f"{own}.{item[len('experiment.'):]}"
         out.append(item)
     return out
+
+
+def _refuse_another_experiments_key(key: str, experiment: str) -> None:
+    """``ConfigError`` naming ``key`` when it is ``experiment.<another experiment>[.…]`` and not a parameter of ``experiment``."""
+    from experiments.base import EXPERIMENTS, experiment_class
+
+    first = key.split(".")[1]
+    if first in EXPERIMENTS and experiment in EXPERIMENTS and first not in {
+            f.name for f in dataclasses.fields(experiment_class(experiment).params_class)}:
+        raise ConfigError(key, f"sets the {first} experiment's parameters, and this run is {experiment}: its own are "
+                               f"experiment.KEY or experiment.{experiment}.KEY")
 
 
 def read_plant_file(path: str) -> tuple[dict[str, Any], "FitVerdict | None"]:

@@ -197,3 +197,17 @@ def test_a_linear_plant_whose_leading_coefficient_is_too_small_to_divide_by_is_r
     assert str(info.value).endswith("plant.den: leading coefficient 9.99989e-321 is too small: the coefficients divided by "
                                     "it leave floating point")
     assert config.load(HELICOPTER, ["plant.model=linear", "plant.den=[1e-6, 1]"])[0].plant.params.den == [1e-6, 1.0]
+
+
+def test_a_key_of_another_experiment_is_refused_naming_it(capsys, tmp_path) -> None:
+    """``rig run hold --set experiment.sweep.amplitude=0.1`` had said "experiment.hold.sweep: unknown key": the
+    key the user typed was not the one named. A sub-table of this experiment's that bears another one's name (the
+    sweep's ``hold``) is still its own."""
+    gimbal, out = ROOT / "rigs" / "gimbal-quad.toml", tmp_path / "never.mcap"
+    code, _, err = run_cli(capsys, "run", "hold", "--rig", gimbal, "--out", out, "--set", "experiment.sweep.amplitude=0.1")
+    assert code == 2 and err.strip().splitlines() == [
+        "rig run: error: experiment.sweep.amplitude: sets the sweep experiment's parameters, and this run is hold: "
+        "its own are experiment.KEY or experiment.hold.KEY"]
+    code, _, err = run_cli(capsys, "run", "sweep", "--rig", HELICOPTER, "--out", out, "--set", "experiment.hold.bogus=1")
+    assert code == 2 and err.startswith("rig run: error: experiment.sweep.hold.bogus: unknown key (known: attitude, ")
+    assert not out.exists()
