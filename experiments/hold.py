@@ -228,7 +228,7 @@ class HoldExperiment(ExperimentBase):
         self._sum_sq = [total + m * m for total, m in zip(self._sum_sq, magnitude)]
         self._max_abs = [max(peak, m) for peak, m in zip(self._max_abs, magnitude)]
         self._recent.append((t_s, magnitude))
-        while t_s - self._recent[0][0] > FINAL_WINDOW_S:
+        while t_s - self._recent[0][0] > FINAL_WINDOW_S - 1e-9:  # (t − 1 s, t]: a whole second's cycles, no more
             self._recent.popleft()
 
     def metrics(self) -> dict[str, dict[str, float]]:

@@ -134,8 +134,9 @@ def runs() -> dict[tuple[str, str], ClosedLoop]:
 
 
 def scores(error: np.ndarray, t: np.ndarray) -> dict[str, np.ndarray]:
-    """RMS, max |e| and mean |e| over the last 1 s of (N, 3) errors at times t."""
-    final = t >= t[-1] - 1.0 - 1e-9
+    """RMS, max |e| and mean |e| over the last 1 s, (t_end − 1 s, t_end], of (N, 3) errors at times t."""
+    final = t > t[-1] - 1.0 + 1e-9
+    assert np.sum(final) == round(1.0 / np.median(np.diff(t)))  # a second's cycles: the closed [t − 1, t] had one more
     return {"rms_error_rad": np.sqrt(np.mean(error**2, axis=0)), "max_abs_error_rad": np.max(np.abs(error), axis=0),
             "final_abs_error_rad": np.mean(np.abs(error[final]), axis=0)}
 
