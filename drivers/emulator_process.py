@@ -37,6 +37,7 @@ if __name__ == "__main__":  # before the imports below, which take a while
 import argparse
 import functools
 import gc
+import glob
 import json
 import os
 import select
@@ -56,11 +57,42 @@ from rig.errors import RigError, SimulationError
 IDLE_STEP_S = 0.001  # while idle the plant is integrated up to now at least this often, so a request finds it nearly there
 
 
+FOLDER_PREFIX = "rig-emulated-"
+OWNER_FILE = ".owner-pid"  # in an address folder: the process that serves it (no device name starts with a dot)
+
+
+def remove_stale_folders(tmp: str) -> list[str]:
+    """Remove the address folders under ``tmp`` whose owner process is gone; returns them.
+
+    A SIGKILL (of the run's process group, say) takes the emulator process before it can remove its folder. A
+    folder without a readable owner file is left alone: it is being made, or an older ``rig`` made it.
+    """
+    removed = []
+    for folder in sorted(glob.glob(os.path.join(glob.escape(tmp), FOLDER_PREFIX + "*"))):
+        try:
+            with open(os.path.join(folder, OWNER_FILE)) as owner:
+                pid = int(owner.read())
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            shutil.rmtree(folder, ignore_errors=True)
+            removed.append(folder)
+        except (OSError, ValueError):  # no owner file, or a live process of another user
+            pass
+    return removed
+
+
 class Emulators:
-    """The rig's emulators on one simulated world behind their ptys, in the folder of their addresses."""
+    """The rig's emulators on one simulated world behind their ptys, in the folder of their addresses.
+
+    The folder is made in the temporary folder, after removing those of emulators that died without removing
+    theirs (``remove_stale_folders``).
+    """
 
     def __init__(self, doc: dict, step_s: float, clock_s: Callable[[], float], faults: list[dict] = ()) -> None:
-        self.folder = tempfile.mkdtemp(prefix="rig-emulated-")
+        remove_stale_folders(tempfile.gettempdir())
+        self.folder = tempfile.mkdtemp(prefix=FOLDER_PREFIX)
+        with open(os.path.join(self.folder, OWNER_FILE), "w") as owner:
+            owner.write(str(os.getpid()))
         try:
             self.table, self.buses, self.ptys, self.world, self.by_device = _build(doc, step_s, clock_s, self.folder, faults)
         except BaseException:  # a device that cannot be emulated (firmware not built, a bad document): no folder left

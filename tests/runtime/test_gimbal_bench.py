@@ -5,6 +5,7 @@ from __future__ import annotations
 import gc
 import json
 import math
+import os
 import select
 import signal
 import subprocess
@@ -367,3 +368,36 @@ def test_a_pressed_e_stop_trips_the_run_and_refuses_to_arm(tmp_path) -> None:
     assert pressed_from_start.stop_reason == "prearm_failed"
     assert "ioboard: the hardware emergency stop is pressed" in pressed_from_start.stop_detail
     assert log.channel("/commands").column("motor1_us").max() == 1000.0  # never armed: every output stayed safe
+
+
+def test_the_next_emulator_removes_the_folder_a_sigkilled_one_left(tmp_path) -> None:
+    """A SIGKILL takes an emulator before it can remove its address folder; the next one to start (here ``rig
+    emulate``, as the emulated backend's process does) removes it, and leaves a folder whose owner it cannot tell."""
+    env = {**os.environ, "TMPDIR": str(tmp_path)}
+    unknown = tmp_path / "rig-emulated-unknown"  # no owner file: being made, or an older rig's
+    unknown.mkdir()
+
+    def emulate() -> tuple[subprocess.Popen, Path]:
+        process = subprocess.Popen([sys.executable, "-m", "rig.cli", "emulate", "--rig", str(QUAD), "--json"],
+                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)
+        table = json.loads(process.stdout.readline())["devices"]
+        (folder,) = {Path(entry["address"]).parent for entry in table.values()}
+        return process, folder
+
+    first, killed = emulate()
+    try:
+        assert (killed / ".owner-pid").read_text() == str(first.pid)
+    finally:
+        first.kill()
+        first.wait()
+    assert killed.is_dir()  # what a SIGKILL leaves
+    second, folder = emulate()
+    try:
+        assert not killed.exists() and unknown.is_dir() and folder.is_dir()
+        second.send_signal(signal.SIGINT)
+        assert second.wait(timeout=10) == 0
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["rig-emulated-unknown"]
+    finally:
+        if second.poll() is None:
+            second.kill()
+            second.wait()
