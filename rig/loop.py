@@ -27,18 +27,27 @@ class StopRequest:
     While a loop runs, ``request`` only marks it, and the loop raises
     ``KeyboardInterrupt`` before its next cycle, so no cycle is cut in half (no
     half-written command frame, no cycle logged but not counted); outside a loop
-    ``request`` raises at once.
+    ``request`` raises at once — except while ``shielded``, when it only marks
+    it too: what a run does then (committing its log, making the outputs safe and
+    finalizing the log as it stops) is never cut short. ``reset`` ends the shield
+    and says what was asked meanwhile.
     """
 
     def __init__(self) -> None:
         self.pending: str | None = None
         self.in_loop = False
+        self.shielded = False
 
     def request(self, reason: str) -> None:
-        """Ask the running loop to stop (or raise ``KeyboardInterrupt`` now when none runs)."""
-        if not self.in_loop:
+        """Ask the running loop to stop (or raise ``KeyboardInterrupt`` now when none runs and nothing is shielded)."""
+        if not (self.in_loop or self.shielded):
             raise KeyboardInterrupt(reason)
         self.pending = reason
+
+    def reset(self) -> str | None:
+        """Back to no loop and no shield; returns the stop asked for and not raised, if any."""
+        reason, self.pending, self.in_loop, self.shielded = self.pending, None, False, False
+        return reason
 
     def check(self) -> None:
         """Raise ``KeyboardInterrupt`` if a stop was requested."""

@@ -46,7 +46,7 @@ from rig.errors import DeviceError, SimulationError
 from rig.faults import Fault
 from rig.latest import LatestValues
 from rig.logfile import LogWriter
-from rig.loop import CycleTiming, TimingRecorder, TimingStats, run as run_loop
+from rig.loop import STOP, CycleTiming, TimingRecorder, TimingStats, run as run_loop
 from rig.plancheck import DEFAULT_MAX_DURATION_S, check_plan, check_wiring
 from rig.runcontrol import Control
 from rig.safety import Envelope
@@ -543,8 +543,10 @@ def run(
     ``end_s`` [s] ends the run at that tick if it comes before the plan's end (the replay of a run that stopped early
     ends where its source did).
     An error that stops the run is raised once the log is finalized, with the run's summary attached
-    (``summary_of``).
+    (``summary_of``). From the end of its loop on, ``rig.loop.STOP`` is shielded: a stop requested then (``rig run``'s
+    signal handlers) is only marked, until the caller's ``STOP.reset()``, so nothing cuts the closing short.
     """
+    STOP.reset()  # what an earlier run in this process left
     plan = experiment.plan()
     check_plan(plan, cfg, max_duration_s, backend_name)
     period_ns = round(1e9 / cfg.rate_hz)
@@ -599,10 +601,12 @@ def run(
                                   + [("cpu_governor", m) for m in hostinfo.governor_warnings(loop_cpus)])
                 for _, message in bench_warnings:
                     print(f"rig: {message}", file=sys.stderr)
+        STOP.shielded = True  # from the log's publication to its run records: a Ctrl-C waits for the loop's first check
         log.commit()
         specs = backend.exports()
         log.metadata("channels", {"specs": [schema.dump(spec) for spec in specs]})
         run_log = RunLog(log, cfg, experiment, backend.devices, specs, backend.clock.virtual)
+        STOP.shielded = False
         control = Control(backend_name, cfg.rate_hz, lambda: backend.clock.now_ns() * 1e-9, operator)
         experiment.bind(control)
         cycle = _Cycle(run_log, backend, experiment, control, cfg, specs, period_ns, progress, faults)
@@ -643,6 +647,7 @@ def run(
             run_log.event(backend.clock.now_ns(), "error", "exception", stop_detail)
         raise
     finally:
+        STOP.shielded = True  # making the outputs safe and finalizing the log: a signal now changes nothing (``StopRequest``)
         if cycle is not None:
             cycle.stop_watching()
         device_stats = {}

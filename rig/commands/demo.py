@@ -21,7 +21,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from rig import outputs
+from rig import interrupts, outputs
 from rig.commands import SUMMARIES, identify, run
 from rig.errors import ConfigError, LogError
 from rig.plancheck import DEFAULT_MAX_DURATION_S
@@ -89,6 +89,8 @@ def _sweep_and_identify(args: argparse.Namespace, batch: outputs.Batch, log: Pat
     if summary.stop_reason != "completed":
         run.print_summary(summary, "not kept (a demo that stops keeps none of its files)")
         raise _SweepStopped(run.exit_code(summary))
+    if interrupts.requested():  # a Ctrl-C as the sweep closed (which nothing cuts short): the demo stops now
+        raise KeyboardInterrupt
     try:
         result, ident, title = identify.analyse(str(staged))
     except LogError as exc:  # it names the file it read, the batch's temporary, removed as the demo stops

@@ -167,7 +167,8 @@ def interrupt_on_signals() -> Iterator[None]:
     that was ignored as the block began.
 
     During the loop the stop comes at the next cycle boundary (``rig.loop.STOP``,
-    within one period); before it (opening devices) at once, as ``KeyboardInterrupt``.
+    within one period); before it (opening devices) at once, as ``KeyboardInterrupt``; while the run commits its log
+    or closes, not at all (``StopRequest.shielded``: the block's end forgets it).
     """
     received: list[int] = []
 
@@ -189,6 +190,7 @@ def interrupt_on_signals() -> Iterator[None]:
     finally:
         for signum, action in previous.items():
             signal.signal(signum, action)
+        STOP.reset()
 
 
 def main(args: argparse.Namespace) -> int:

@@ -138,3 +138,20 @@ def test_sigterm_during_the_identification_leaves_nothing(tmp_path, capsys, monk
     code, _, err = run_cli(capsys, "demo", "--out", tmp_path / "demo", *THREE)
     assert code == 130 and "rig demo: interrupted" in err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_sigterm_as_the_sweep_closes_stops_the_demo_once_closed(tmp_path, capsys, monkeypatch, sigterm_guard) -> None:
+    """The run's closing is shielded (``rig.loop.StopRequest``): the sweep closes its devices and log, then the demo
+    stops as on Ctrl-C and leaves none of its files."""
+    from rig import backends
+
+    close = backends.Backend.close
+
+    def terminated(self):
+        os.kill(os.getpid(), signal.SIGTERM)
+        return close(self)
+
+    monkeypatch.setattr(backends.Backend, "close", terminated)
+    code, _, err = run_cli(capsys, "demo", "--out", tmp_path / "demo", *ONE)
+    assert code == 130 and "rig demo: interrupted" in err
+    assert list(tmp_path.iterdir()) == []

@@ -245,3 +245,43 @@ def test_ctrl_c_while_the_emulator_starts_prints_one_line_and_leaves_no_log(tmp_
     assert stderr == ""
     assert json.loads(stdout)["stop_reason"] == "interrupted"
     assert not out.exists() and list(tmp_path.iterdir()) == []  # never committed: no log, no temporary left
+
+
+@pytest.mark.parametrize("where", ["Backend.close", "LogWriter.close", "LogWriter.commit"])
+def test_a_signal_while_the_run_commits_its_log_or_closes_cuts_nothing_short(capsys, tmp_path, monkeypatch, where) -> None:
+    """A SIGINT at the entry of ``Backend.close`` had left every device unclosed (the board driving its last command,
+    no ``outputs_safe``, no summary; exit 130); at ``LogWriter.close``, a completed run's log without its summary and
+    ``"log": null``; at ``LogWriter.commit``, a log with no events. While the run closes a signal now changes nothing;
+    during the commit it stops the run at the loop's first check, with its events."""
+    from drivers.ioboard.emulator import IOBoardEmulator
+    from rig import backends, logfile
+    from tests.conftest import ROOT, run_cli
+
+    owner, name = where.split(".")
+    cls = {"Backend": backends.Backend, "LogWriter": logfile.LogWriter}[owner]
+    original = getattr(cls, name)
+
+    def signalled(self, *args, **kwargs):
+        os.kill(os.getpid(), signal.SIGINT)  # its handler runs before the next line
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(cls, name, signalled)
+    commands: list[tuple[bool, list[int]]] = []
+    handle = IOBoardEmulator._command
+
+    def observed(self, message, now):  # what the emulated board applied, command by command
+        handle(self, message, now)
+        commands.append((message.enable, list(self.outputs_raw)))
+
+    monkeypatch.setattr(IOBoardEmulator, "_command", observed)
+    out = tmp_path / "hold.mcap"
+    code, stdout, err = run_cli(capsys, "run", "hold", "--rig", ROOT / "rigs" / "gimbal-quad.toml", "--out", out,
+                                "--set", "experiment.duration_s=0.5", "--json")
+    summary = json.loads(stdout)
+    expected = "interrupted" if name == "commit" else "completed"
+    assert (summary["stop_reason"], summary["log"], code) == (expected, str(out), 130 if expected == "interrupted" else 0), err
+    log = logread.read(out)
+    kinds = [r["kind"] for _, r in log.channel("/events").messages]
+    assert kinds[-2:] == ["outputs_safe", "stop"] and log.meta("summary")["stop_reason"] == expected
+    enabled, raw = commands[-1]
+    assert not enabled and raw == [1000] * 4 + [0] * 4  # the ESCs at their safe 1000 µs: the board was closed
