@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from drivers import faulty, registry
-from drivers.device import ChannelSpec
+from drivers.device import ChannelSpec, link_write_losses
 from drivers.sim_world import SimWorld
 from drivers.transport import LoopbackLink
 from rig.clock import Clock, VirtualClock, WallClock
@@ -63,6 +63,7 @@ class Backend:
     ports: dict[str, str] = field(default_factory=dict)  # per device on a real or pty port: where it was opened (errors)
     ticks: list[int] | None = None  # the loop ticks to run when not every one: a replay runs its source's logged cycles
     emulator_error: str | None = None  # the error line the device emulator process stopped on (its simulated plant diverged)
+    unsafe: dict[str, str] = field(default_factory=dict)  # per device whose link dropped its safe command as it closed: why
     _process: subprocess.Popen | None = field(default=None, repr=False)
     _emulator_folder: str | None = field(default=None, repr=False)  # the emulator process's pty addresses
 
@@ -119,17 +120,25 @@ class Backend:
         """Make every output safe, close the drivers and stop the emulator process (idempotent).
 
         A device whose close raises does not keep the others from closing (their outputs safe) nor the emulator
-        process from stopping: the first such error is raised afterwards, noting the device. The emulator process
-        tells, as it stops, what each device's pty could not take while the host did not read
-        (``emulator_dropped_bytes``, by device; none if it died first).
+        process from stopping: the first such error is raised afterwards, noting the device. A device whose link
+        dropped what its close wrote (a serial port gone, unplugged: ``link_write_losses``) was not made safe by the
+        host: ``unsafe`` says why, by device. The emulator process tells, as it stops, what each device's pty could
+        not take while the host did not read (``emulator_dropped_bytes``, by device; none if it died first).
         """
         failure: Exception | None = None
         for name, device in self.devices.items():
+            transport = getattr(device, "transport", None)
+            before = link_write_losses(transport)
             try:
                 device.close()
             except Exception as exc:
                 exc.add_note(f"while closing device {name!r}")
                 failure = failure or exc
+            lost = {kind: n - before[kind] for kind, n in link_write_losses(transport).items() if n > before[kind]}
+            if lost:
+                where = f" {self.ports[name]}" if name in self.ports else ""
+                self.unsafe[name] = (f"its link{where} was gone as it closed: its safe command was dropped ("
+                                     + ", ".join(f"{n} {kind.removeprefix('dropped_write_')}" for kind, n in lost.items()) + " of it)")
         self.devices = {}
         if self._process is not None:
             said = _stop_emulator(self._process, self._emulator_folder)

@@ -651,8 +651,11 @@ def run(
         if cycle is not None:
             cycle.stop_watching()
         device_stats = {}
+        commands_of: dict[str, list[str]] = {}  # per device, its command channels
         if backend is not None:
             device_stats = {name: schema.dump(d.health) for name, d in backend.devices.items()}
+            commands_of = {name: [spec.name for spec in d.exports() if spec.direction == "command"]
+                           for name, d in backend.devices.items()}
             if cycle is not None:
                 for name, stats in device_stats.items():
                     drift = cycle.drift[name].result()
@@ -679,9 +682,21 @@ def run(
         if cycle is not None:  # after the backend closed (outputs safe), whatever the log does
             cycle.log_samples()  # a run that ended between a cycle's read and its write: those samples too
             cycle.drain_control_events()
+        unsafe = {name: why for name, why in (backend.unsafe if backend is not None else {}).items() if commands_of.get(name)}
+        if unsafe:
+            said = "; ".join(f"{name} ({', '.join(commands_of[name])}): {why}" for name, why in unsafe.items())
+            stop_detail = f"{stop_detail}; outputs not made safe: {said}".lstrip("; ")
+            for name, why in unsafe.items():
+                device_stats[name]["outputs_left_unsafe"] = why
+        if run_log is not None and unsafe:
+            run_log.event(backend.clock.now_ns(), "error", "outputs_unsafe", f"not made safe by the host (only the devices' "
+                          f"own fail-safes, a board's watchdog, can act): {said}")
         if run_log is not None and close_failure is None:  # also when the run failed before its first cycle
-            run_log.event(backend.clock.now_ns(), "info", "outputs_safe", "outputs commanded to their safe values as the devices closed: "
-                          + ", ".join(f"{channel} {value:g}" for channel, value in safe_values(specs).items()))
+            left = [name for names in (commands_of[d] for d in commands_of if d in unsafe) for name in names]
+            made_safe = {channel: value for channel, value in safe_values(specs).items() if channel not in left}
+            if made_safe or not left:
+                run_log.event(backend.clock.now_ns(), "info", "outputs_safe", "outputs commanded to their safe values as the devices closed: "
+                              + ", ".join(f"{channel} {value:g}" for channel, value in made_safe.items()))
         if run_log is not None:
             run_log.event(backend.clock.now_ns(), "info", "stop", f"stopped: {stop}" + (f" ({stop_detail})" if stop_detail else ""))
             run_log.flush_blocks()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import os
 import termios
 import time
@@ -284,3 +285,24 @@ def test_a_run_whose_devices_never_opened_has_no_metrics(tmp_path, capsys) -> No
     summary = json.loads(stdout)
     assert code == 2 and summary["stop_reason"] == "error" and "did not answer" in summary["error"]
     assert summary["log"] is None and summary["cycles"] == 0 and summary["metrics"] == {} and not out.exists()
+
+
+def test_a_board_whose_port_is_gone_as_the_run_closes_is_said_not_made_safe(tmp_path, capsys) -> None:
+    """The safe command of a closing device whose port is gone is dropped by its link: the log had said
+    ``outputs_safe`` for it all the same (an audit found the emulated ESCs left at 1482–1554 µs). Now an
+    ``outputs_unsafe`` event, the stop detail and the device's stats say that only its own fail-safe (the board's
+    watchdog) can act."""
+    out = tmp_path / "unplug.mcap"
+    code, stdout, _ = run_cli(capsys, "run", "hold", "--rig", GIMBAL_QUAD, "--backend", "emulated", "--out", out,
+                              "--set", "experiment.hold.duration_s=2.5", "--set", "devices.imu.stale_ms=500",
+                              "--set", "safety.loop_stall_ms=500", "--set", "devices.ioboard.stale_ms=150",
+                              "--fault", "ioboard.unplug@1.0:1.0", "--json")
+    summary = json.loads(stdout)
+    assert code == 1 and summary["stop_reason"] == "device_stale"
+    said = summary["device_stats"]["ioboard"]["outputs_left_unsafe"]
+    assert re.fullmatch(r"its link \S+/ioboard was gone as it closed: its safe command was dropped \(\d+ bytes of it\)", said)
+    assert summary["stop_detail"].endswith(f"; outputs not made safe: ioboard (motor1, motor2, motor3, motor4): {said}")
+    assert summary["device_stats"]["imu"].get("outputs_left_unsafe") is None  # the Razor has no outputs, and its port stayed
+    events = [r for _, r in logread.read(out).channel("/events").messages]
+    assert [e["kind"] for e in events][-2:] == ["outputs_unsafe", "stop"]  # no outputs_safe: every output is the board's
+    assert "only the devices' own fail-safes, a board's watchdog, can act" in events[-2]["message"]

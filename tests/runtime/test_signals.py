@@ -142,13 +142,16 @@ def test_a_device_that_dies_mid_run_stops_the_run_and_the_log_says_why(tmp_path)
     assert process.returncode == 1 and stderr == ""
     summary = json.loads(stdout)
     assert summary["stop_reason"] == "device_stale"
-    assert re.match(r"ioboard: no sample for [\d.]+ ms \(stale_ms [\d.]+\) \(the device emulator process was killed by SIGKILL\)$",
-                    summary["stop_detail"]), summary["stop_detail"]
+    # ... and its safe command, written as the host closed it, went nowhere: the host says so (no outputs_safe)
+    assert re.match(r"ioboard: no sample for [\d.]+ ms \(stale_ms [\d.]+\) \(the device emulator process was killed by SIGKILL\); "
+                    r"outputs not made safe: ioboard \(motor\): its link \S+/ioboard was gone as it closed: its safe command was "
+                    r"dropped \(\d+ bytes of it\)$", summary["stop_detail"]), summary["stop_detail"]
     log = logread.read(out)
     assert log.finalized and log.meta("summary")["stop_reason"] == "device_stale"
     events = [r for _, r in log.channel("/events").messages]
     kinds = [r["kind"] for r in events]
-    assert kinds.index("link_lost") < kinds.index("emulator_exited") < kinds.index("device_stale") and kinds[-1] == "stop"
+    assert kinds.index("link_lost") < kinds.index("emulator_exited") < kinds.index("device_stale")
+    assert kinds[-2:] == ["outputs_unsafe", "stop"]
     assert kinds.count("emulator_exited") == 1
     assert events[kinds.index("emulator_exited")]["message"] == \
         "the device emulator process was killed by SIGKILL: its devices will not come back"
