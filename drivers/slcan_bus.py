@@ -20,7 +20,7 @@ from __future__ import annotations
 import select
 
 import serial
-from can import Message
+from can import CanOperationError, Message
 from can.interfaces.slcan import slcanBus
 
 TERMINATORS = (0x0D, 0x07)  # an adapter ends every line with CR (a frame, OK) or answers BEL (error)
@@ -63,10 +63,13 @@ class BufferedSlcanBus(slcanBus):
             if line is not None:
                 self._line_read = True
                 return line
-            waiting = port.in_waiting
-            if waiting:
-                self._buffer.extend(port.read(waiting))
-                continue
+            try:
+                waiting = port.in_waiting
+                if waiting:
+                    self._buffer.extend(port.read(waiting))
+                    continue
+            except (OSError, serial.SerialException) as exc:  # the adapter's port is gone (unplugged, its emulator killed)
+                raise CanOperationError(f"the SLCAN adapter's serial port failed: {exc}") from None
             if deadline.expired():
                 return None
             self._wait_readable(deadline.time_left())

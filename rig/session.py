@@ -645,6 +645,10 @@ def run(
         stop, stop_detail = "error", f"{type(exc).__name__}: {exc}"
         if run_log is not None:
             run_log.event(backend.clock.now_ns(), "error", "exception", stop_detail)
+        if cycle is not None and cycle.emulator_exit is None:
+            cycle.check_emulator()  # a link that fails outright (a CAN adapter's port) when the emulator process died
+        if cycle is not None and cycle.emulator_exit is not None:
+            stop_detail = f"{stop_detail} (the device emulator process {cycle.emulator_exit})"
         raise
     finally:
         STOP.shielded = True  # making the outputs safe and finalizing the log: a signal now changes nothing (``StopRequest``)
@@ -667,9 +671,11 @@ def run(
                 backend.close()
             except Exception as exc:  # the log is finalized whatever closing does; the error is raised after
                 deferred_error = close_failure = exc
-                stop, stop_detail = "error", f"closing the devices failed: {type(exc).__name__}: {exc}"
+                closing = f"closing the devices failed: {type(exc).__name__}: {exc}"
+                # what stopped the run stays its reason; a run that had completed ends in error
+                stop, stop_detail = ("error", closing) if stop == "completed" else (stop, f"{stop_detail}; {closing}".lstrip("; "))
                 if run_log is not None:
-                    run_log.event(backend.clock.now_ns(), "error", "exception", stop_detail)
+                    run_log.event(backend.clock.now_ns(), "error", "exception", closing)
             if backend.emulator_error is not None and failure is None and deferred_error is None:
                 # the emulator process's simulated plant left floating point (known by the time it has ended): as in
                 # lockstep, the run stops on that one line, whatever the host saw of it (devices gone stale)

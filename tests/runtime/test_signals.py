@@ -288,3 +288,30 @@ def test_a_signal_while_the_run_commits_its_log_or_closes_cuts_nothing_short(cap
     assert kinds[-2:] == ["outputs_safe", "stop"] and log.meta("summary")["stop_reason"] == expected
     enabled, raw = commands[-1]
     assert not enabled and raw == [1000] * 4 + [0] * 4  # the ESCs at their safe 1000 µs: the board was closed
+
+
+def test_a_can_rig_whose_emulator_dies_mid_run_stops_in_one_line_and_says_why(tmp_path) -> None:
+    """The SLCAN adapter's pty hangs up when the emulator process dies: pyserial's bare ``OSError`` had escaped as a
+    traceback (exit 1), and the close's failure had replaced the run's stop detail."""
+    temp = tmp_path / "temp"
+    temp.mkdir()
+    out = tmp_path / "can.mcap"
+    process = subprocess.Popen(
+        [str(RIG), "run", "hold", "--rig", str(Path(__file__).resolve().parents[2] / "rigs" / "gimbal-quad-dronecan.toml"),
+         "--backend", "emulated", "--out", str(out), "--json", "--set", "experiment.hold.duration_s=30",
+         "--set", "safety.loop_stall_ms=1000"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+        env={**os.environ, "TMPDIR": str(temp)})
+    wait_for_rows(out, 200, process)
+    os.kill(_child_running(process.pid, "drivers.emulator_process"), signal.SIGKILL)
+    stdout, stderr = process.communicate(timeout=30)
+    summary = json.loads(stdout)
+    assert process.returncode == 2 and re.fullmatch(
+        r"rig run: error: CAN bus \S+/can0: receive failed: the SLCAN adapter's serial port failed: \[Errno 5\] "
+        r"Input/output error\n", stderr), stderr
+    assert summary["stop_reason"] == "error"
+    assert re.match(r"DeviceError: CAN bus \S+: receive failed: .* \(the device emulator process was killed by SIGKILL\)",
+                    summary["stop_detail"]), summary["stop_detail"]
+    log = logread.read(out)
+    kinds = [r["kind"] for _, r in log.channel("/events").messages]
+    assert log.finalized and "emulator_exited" in kinds and "outputs_safe" not in kinds  # the adapter took no safe frame
