@@ -108,23 +108,29 @@ def inputs_of(args: argparse.Namespace) -> dict[str, str | None]:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``rig`` console script."""
     argv = sys.argv[1:] if argv is None else argv
-    try:
-        # imports the command's modules (NumPy, SciPy …): up to seconds in which Ctrl-C may come
-        parser = build_parser(argv[0] if argv and not argv[0].startswith("-") else None, listing=True)
-    except KeyboardInterrupt:
-        print("rig: interrupted", file=sys.stderr)
-        return 130
     OneLineParser.json_wanted = "--json" in argv
-    try:
-        args = parser.parse_args(argv)  # ``--help`` prints here (``rig run sweep --help | head``)
-    except BrokenPipeError:
-        return _reader_gone()
-    outputs.reading(inputs_of(args))
-    try:
-        with interrupts.watched():  # a Ctrl-C swallowed on its way still stops a command that writes files
+    command = argv[0] if argv and not argv[0].startswith("-") else None
+    # a Ctrl-C (or SIGTERM, SIGHUP) swallowed on its way still stops a command that writes files; from here on, also
+    # while the command's modules load
+    with interrupts.watched():
+        try:
+            # imports the command's modules (NumPy, SciPy …): up to seconds in which Ctrl-C may come
+            parser = build_parser(command, listing=True)
+        except KeyboardInterrupt:
+            if OneLineParser.json_wanted:
+                print(json.dumps({**rig.commands.never_began(command or "", "interrupted"), "command": command,
+                                  "error": "interrupted"}))
+            print("rig: interrupted", file=sys.stderr)
+            return 130
+        try:
+            args = parser.parse_args(argv)  # ``--help`` prints here (``rig run sweep --help | head``)
+        except BrokenPipeError:
+            return _reader_gone()
+        outputs.reading(inputs_of(args))
+        try:
             return _dispatch(args)
-    finally:
-        outputs.reading({})  # this command's inputs guard nothing after it (a caller in the same process)
+        finally:
+            outputs.reading({})  # this command's inputs guard nothing after it (a caller in the same process)
 
 
 def _dispatch(args: argparse.Namespace) -> int:

@@ -24,3 +24,10 @@ SUMMARIES: dict[str, str] = {
     "staticmap": "static map from plateaus of logs (or a table): sinusoid and polynomial fits",
     "view": "show a log in rerun (or write it as a .rrd recording)",
 }
+
+
+def never_began(command: str, stop_reason: str) -> dict[str, object]:
+    """The keys a command's ``--json`` object always has, for a command stopped before it began (its command line
+    refused, or interrupted while it loads): ``rig run``'s ``log`` (null), ``stop_reason`` and ``metrics``; none for
+    the others, whose object is ``{"command", "error"}``."""
+    return {"log": None, "stop_reason": stop_reason, "metrics": {}} if command == "run" else {}

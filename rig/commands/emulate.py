@@ -4,7 +4,7 @@ Opens one pseudo-terminal per device (the same emulators the ``emulated``
 backend uses, streaming at their own rates from one simulated plant), prints
 per device (and per ``[buses.X]`` table, for the devices on a CAN bus) what a bench rig file would put
 in its port field, then serves
-until Ctrl-C or SIGTERM — so drivers and third-party tools can be tried by hand.
+until Ctrl-C, SIGTERM or SIGHUP — so drivers and third-party tools can be tried by hand.
 As it stops it says what output no one read was dropped, per device (as a tty
 drops it; ``--json``: a last line ``{"dropped_bytes": {NAME: N}}``).
 """
@@ -15,10 +15,12 @@ import argparse
 import json
 import signal
 import sys
+from typing import Any
 
 from drivers.emulator_process import Emulators, WorldClock, serve_forever
 from rig.commands import SUMMARIES
 from rig.commands._common import add_rig_arguments, load_rig
+from rig.processes import TERMINATING_SIGNALS
 
 STEP_S = 0.001  # longest plant integration sub-step [s]
 
@@ -34,37 +36,47 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    """Handler of ``rig emulate``."""
-    _, document = load_rig(args)
-    clock_s = WorldClock(started=True)
-    emulators = Emulators(document, STEP_S, clock_s)
-    if args.json:
-        print(json.dumps({"devices": emulators.table, "buses": emulators.buses}), flush=True)
-    else:
-        for name, entry in emulators.table.items():
-            print(f"{name}: {entry['protocol']} over {entry['transport']} at {entry['address']}", flush=True)
-        for bus, entry in emulators.buses.items():
-            print(f"buses.{bus}: {entry['transport']} at {entry['address']} ({', '.join(entry['devices'])})", flush=True)
-        print("serving; Ctrl-C to stop", flush=True)
+    """Handler of ``rig emulate``. Ctrl-C, SIGTERM and SIGHUP stop it from the start: once the emulators are built
+    (at once, if one came while they were), their ports are closed and their address folder removed."""
     running = True
 
     def stop(*_: object) -> None:
         nonlocal running
         running = False
 
-    previous = signal.signal(signal.SIGTERM, stop)
+    # a signal ignored as rig started stays ignored (``nohup``); none raises, so none can come between the ports'
+    # opening and the ``finally`` that closes them
+    previous = {signum: signal.signal(signum, stop) for signum in TERMINATING_SIGNALS
+                if signal.getsignal(signum) is not signal.SIG_IGN}
     try:
+        _, document = load_rig(args)
+        clock_s = WorldClock(started=True)
+        emulators = Emulators(document, STEP_S, clock_s)
+    except BaseException:
+        _restore(previous)
+        raise
+    try:
+        if args.json:
+            print(json.dumps({"devices": emulators.table, "buses": emulators.buses}), flush=True)
+        else:
+            for name, entry in emulators.table.items():
+                print(f"{name}: {entry['protocol']} over {entry['transport']} at {entry['address']}", flush=True)
+            for bus, entry in emulators.buses.items():
+                print(f"buses.{bus}: {entry['transport']} at {entry['address']} ({', '.join(entry['devices'])})", flush=True)
+            print("serving; Ctrl-C to stop", flush=True)
         serve_forever(emulators, clock_s, lambda: running)
-    except KeyboardInterrupt:
-        pass
     finally:
-        interrupt = signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C does not cut the closing short
-        signal.signal(signal.SIGTERM, previous)
         dropped = emulators.dropped_bytes()
         emulators.close()
-        signal.signal(signal.SIGINT, interrupt)
+        _restore(previous)
     if args.json:
         print(json.dumps({"dropped_bytes": dropped}), flush=True)
     lost = ", ".join(f"{name} {n} bytes" for name, n in dropped.items() if n)
     print("rig emulate: stopped; its ports are closed" + (f" (output no one read, dropped: {lost})" if lost else ""), file=sys.stderr)
     return 0
+
+
+def _restore(previous: dict[int, Any]) -> None:
+    """The signal handlers as they were before ``main``."""
+    for signum, action in previous.items():
+        signal.signal(signum, action)

@@ -24,7 +24,7 @@ from plants import registry as plant_registry
 from rig import estop, faults, interrupts, outputs, realtime, schema, schemadoc, session
 from rig.backends import BACKENDS
 from rig.clock import VIRTUAL_BACKENDS
-from rig.commands import SUMMARIES
+from rig.commands import SUMMARIES, never_began
 from rig.commands._common import add_rig_arguments, check_cpus, check_fifo, error_text, load_rig, print_json, progress_bar
 from rig.config import RigConfig
 from rig.errors import ConfigError, RigError
@@ -206,7 +206,7 @@ def main(args: argparse.Namespace) -> int:
 
 def refusal_record(message: str) -> dict[str, Any]:
     """What ``rig run --json`` prints for a command line its parser refuses: a run that never began."""
-    return {"log": None, "stop_reason": "error", "stop_detail": message, "metrics": {}}
+    return {**never_began("run", "error"), "stop_detail": message}
 
 
 def failure_record(args: argparse.Namespace, error: BaseException) -> dict[str, Any]:

@@ -315,3 +315,41 @@ def test_a_can_rig_whose_emulator_dies_mid_run_stops_in_one_line_and_says_why(tm
     log = logread.read(out)
     kinds = [r["kind"] for _, r in log.channel("/events").messages]
     assert log.finalized and "emulator_exited" in kinds and "outputs_safe" not in kinds  # the adapter took no safe frame
+
+
+def _catches(pid: int, signum: int) -> bool:
+    """True once process ``pid`` has a handler for ``signum`` (its SigCgt mask in /proc)."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return False
+    return bool(int(re.search(r"^SigCgt:\s*([0-9a-f]+)", status, re.M).group(1), 16) >> (signum - 1) & 1)
+
+
+def _maps(pid: int, fragment: str) -> bool:
+    """Whether process ``pid`` has a file whose path contains ``fragment`` mapped (a loaded extension module)."""
+    try:
+        return fragment in Path(f"/proc/{pid}/maps").read_text()
+    except OSError:
+        return False
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGHUP], ids=["SIGTERM", "SIGHUP"])
+def test_a_terminating_signal_while_the_command_loads_stops_it_as_interrupted(tmp_path, signum) -> None:
+    """SIGTERM or SIGHUP as ``rig run --json`` imports its modules (~0.5 s) had killed it (exit −15 / −1, no line, no
+    object): only SIGINT was caught then. Sent as soon as rig's handler is in place, before the run's own."""
+    out = tmp_path / "never.mcap"
+    process = subprocess.Popen([str(RIG), "run", "sweep", "--rig", str(HELICOPTER), "--out", str(out), "--json"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.monotonic() + 30
+    # as soon as rig catches it, or (where it would not) once NumPy, early among the modules the command loads, is in
+    while not (_catches(process.pid, signum) or _maps(process.pid, "_multiarray_umath")) and time.monotonic() < deadline:
+        time.sleep(0.001)
+    assert not _maps(process.pid, "scipy")  # still loading: SciPy comes later
+    process.send_signal(signum)
+    stdout, stderr = process.communicate(timeout=30)
+    assert process.returncode == 130, stderr
+    record = json.loads(stdout)
+    assert (record["stop_reason"], record["log"], record["metrics"]) == ("interrupted", None, {})
+    assert stderr.strip().splitlines()[-1].endswith("interrupted") and len(stderr.strip().splitlines()) == 1
+    assert not out.exists()
