@@ -42,6 +42,7 @@ from rig.errors import ConfigError
 
 GRID_TOLERANCE = 1e-6  # a listed multisine line may be off k/period_s by this fraction of 1/period_s
 PEAK_SAMPLES_PER_LINE = 64  # grid over one period for the multisine's peak
+MAX_PEAK_SAMPLES = 20_000_000  # lines × grid points of that peak search (~160 MB of float64 at most)
 
 
 def _agrees(key: str, logged: tuple[float, ...], derived: tuple[float, ...], source: str, unit: str) -> None:
@@ -320,10 +321,21 @@ def _harmonics(p: MultisineParams, key: str) -> list[int]:
         raise ConfigError(f"{key}.multisine.f_min_hz", "give the band f_min_hz and f_max_hz, or the lines freq_hz")
     if not p.f_min_hz <= p.f_max_hz:
         raise ConfigError(f"{key}.multisine.f_min_hz", f"{p.f_min_hz:g} Hz is above f_max_hz {p.f_max_hz:g} Hz")
+    if p.f_max_hz / f0 * PEAK_SAMPLES_PER_LINE > MAX_PEAK_SAMPLES:  # before listing the lines: there could be 1e300
+        _refuse_peak_search(f"{key}.multisine.f_max_hz", p.f_max_hz, p.f_max_hz / f0, None)
     ks = list(range(math.ceil(p.f_min_hz / f0 - GRID_TOLERANCE), math.floor(p.f_max_hz / f0 + GRID_TOLERANCE) + 1))
     if not ks:
         raise ConfigError(f"{key}.multisine.period_s", f"no harmonic of 1/period_s = {f0:g} Hz lies in [{p.f_min_hz:g}, {p.f_max_hz:g}] Hz")
     return ks
+
+
+def _refuse_peak_search(key: str, f_hz: float, harmonic: float, lines: int | None) -> None:
+    """``ConfigError`` naming ``key``: a multisine whose peak search (``PEAK_SAMPLES_PER_LINE`` points per period of its
+    highest ``harmonic``, at ``f_hz``, for each of its ``lines``) exceeds ``MAX_PEAK_SAMPLES``."""
+    what = f"{lines} line{'s' if lines != 1 else ''} up to" if lines is not None else "a line at"
+    raise ConfigError(key, f"{what} {f_hz:g} Hz, harmonic {harmonic:.6g} of 1/period_s: more lines × harmonics than a "
+                           f"multisine takes (lines × highest harmonic ≤ {MAX_PEAK_SAMPLES // PEAK_SAMPLES_PER_LINE}); "
+                           "a narrower band or a shorter period_s")
 
 
 def schroeder_phases(n: int) -> np.ndarray:
@@ -348,6 +360,9 @@ class Multisine:
     def build(cls, params: MultisineParams, amplitude: float, t0: float, settle_s: float, key: str) -> Multisine:
         """Lines from the band or the list; settling periods from ``params`` or ``⌈settle_s/period⌉``."""
         ks = tuple(_harmonics(params, key))
+        if len(ks) * PEAK_SAMPLES_PER_LINE * max(ks) > MAX_PEAK_SAMPLES:
+            which = "freq_hz" if params.freq_hz else "f_max_hz"
+            _refuse_peak_search(f"{key}.multisine.{which}", max(ks) / params.period_s, max(ks), len(ks))
         settle = params.settle_periods if params.settle_periods is not None else max(1, math.ceil(settle_s / params.period_s - 1e-9))
         grid = np.linspace(0.0, params.period_s, PEAK_SAMPLES_PER_LINE * max(ks), endpoint=False)
         peak = float(np.max(np.abs(_unit_sum(grid, ks, params.period_s))))

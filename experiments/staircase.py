@@ -68,9 +68,10 @@ def level_list(p: StaircaseParams) -> list[float]:
             raise ConfigError(f"{KEY}.{missing[0]}", "start, stop and step go together")
         if p.step == 0 or (p.stop - p.start) * p.step < 0:
             raise ConfigError(f"{KEY}.step", f"{p.step:g} does not lead from start {p.start:g} to stop {p.stop:g}")
-        count = math.floor((p.stop - p.start) / p.step + 1e-9) + 1
+        span = (p.stop - p.start) / p.step  # inf when stop − start overflows (start −1e308, stop 1e308)
+        count = math.floor(span + 1e-9) + 1 if math.isfinite(span) else math.inf
         if count > MAX_LEVELS:
-            raise ConfigError(f"{KEY}.step", f"gives {count} levels (at most {MAX_LEVELS})")
+            raise ConfigError(f"{KEY}.step", f"gives {count:.6g} levels (at most {MAX_LEVELS})")
         values = [p.start + i * p.step for i in range(count)]
     if len(values) > MAX_LEVELS:
         raise ConfigError(f"{KEY}.levels", f"{len(values)} levels (at most {MAX_LEVELS})")

@@ -96,6 +96,17 @@ def test_multisine_has_schroeder_phases_equal_lines_and_its_peak_at_the_amplitud
          "experiment.sweep.multisine.period_s: no harmonic of 1/period_s = 0.1 Hz lies in [0.11, 0.19] Hz"),
         (HELICOPTER, ["experiment.excitation=multisine", "experiment.multisine={period_s=10.0, f_min_hz=0.1, f_max_hz=1.0, periods=1}"],
          "experiment.sweep.multisine.periods: must be >= 2, got 1"),
+        # lines beyond what the peak search takes, refused before the lines are listed (a list of 1e9 ints had raised
+        # MemoryError, a line at 1e300 Hz numpy's "Maximum allowed size exceeded": tracebacks)
+        (HELICOPTER, ["experiment.excitation=multisine", "experiment.multisine={period_s=100.0, f_min_hz=0.02, f_max_hz=1e7}"],
+         "experiment.sweep.multisine.f_max_hz: a line at 1e+07 Hz, harmonic 1e+09 of 1/period_s: more lines × harmonics than "
+         "a multisine takes (lines × highest harmonic ≤ 312500); a narrower band or a shorter period_s"),
+        (HELICOPTER, ["experiment.excitation=multisine", "experiment.multisine={period_s=100.0, freq_hz=[0.02, 1e300]}"],
+         "experiment.sweep.multisine.freq_hz: 2 lines up to 1e+300 Hz, harmonic 1e+302 of 1/period_s: more lines × harmonics "
+         "than a multisine takes (lines × highest harmonic ≤ 312500); a narrower band or a shorter period_s"),
+        (HELICOPTER, ["experiment.excitation=multisine", "experiment.multisine={period_s=100.0, f_min_hz=0.01, f_max_hz=10.0}"],
+         "experiment.sweep.multisine.f_max_hz: 1000 lines up to 10 Hz, harmonic 1000 of 1/period_s: more lines × harmonics "
+         "than a multisine takes (lines × highest harmonic ≤ 312500); a narrower band or a shorter period_s"),
         # injection points need a loop, a loop needs its bounds around the operating point
         (HELICOPTER, ["experiment.injection=reference"],
          "experiment.sweep.injection: 'reference' needs a closed loop: set controller to 'pid' or 'hold'"),

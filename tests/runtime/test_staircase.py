@@ -123,6 +123,11 @@ def test_a_grid_of_levels_steps_towards_stop_and_a_wrong_sign_is_refused(capsys,
         level_list(StaircaseParams(start=0.3, stop=0.2, step=0.05))
     with pytest.raises(ConfigError, match=r"experiment.staircase.stop: start, stop and step go together"):
         level_list(StaircaseParams(start=0.3, step=0.05))
+    with pytest.raises(ConfigError, match=r"^experiment.staircase.step: gives 1001 levels \(at most 1000\)$"):
+        level_list(StaircaseParams(start=0.0, stop=1000.0, step=1.0))
+    # stop − start overflows to inf: it had raised OverflowError (a traceback) before the count was checked
+    with pytest.raises(ConfigError, match=r"^experiment.staircase.step: gives inf levels \(at most 1000\)$"):
+        level_list(StaircaseParams(start=-1e308, stop=1e308, step=1.0))
 
 
 def test_staircase_runs_in_emulated_mode(tmp_path, capsys) -> None:
