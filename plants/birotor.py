@@ -25,7 +25,7 @@ class BirotorParams:
     mass_kg: float = field(default=1.0, metadata={"gt": 0.0})
     inertia_y_kgm2: float = field(default=0.02, metadata={"gt": 0.0})
     arm_m: float = field(default=0.10, metadata={"gt": 0.0})
-    gravity_m_s2: float = 9.81
+    gravity_m_s2: float = field(default=9.81, metadata={"min": 0.0, "doc": "[m/s²], down"})
     servo: ServoParams = field(default_factory=ServoParams)
     max_step_s: float = field(default=2e-3, metadata={"min": 1e-6, "doc": "longest integration sub-step [s]"})
 

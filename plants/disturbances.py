@@ -48,7 +48,7 @@ class Gust:
     standard deviation per axis is ``std_nm``; phases come from ``seed``.
     """
 
-    std_nm: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    std_nm: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0), metadata={"each": True, "min": 0.0})
     bandwidth_hz: float = field(default=1.0, metadata={"gt": 0.0})
     components: int = field(default=16, metadata={"min": 1, "max": 64, "doc": "sinusoids summed; the kernel compile grows faster than their count (64: ~17 s, 200: ~7 min)"})
     seed: int = field(default=0, metadata={"min": 0, "doc": "seed of the gust generator"})

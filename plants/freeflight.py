@@ -30,8 +30,8 @@ class FreeFlightParams:
     """A multirotor in free flight (seed 000 numbers by default; see rigs/quadrotor-sim.toml)."""
 
     mass_kg: float = field(default=0.7, metadata={"gt": 0.0})
-    inertia_kgm2: tuple[float, float, float] = (1.2416, 1.2416, 1.2416)
-    gravity_m_s2: float = 9.81
+    inertia_kgm2: tuple[float, float, float] = field(default=(1.2416, 1.2416, 1.2416), metadata={"each": True, "gt": 0.0})
+    gravity_m_s2: float = field(default=9.81, metadata={"min": 0.0, "doc": "[m/s²], down"})
     input_mode: Literal["wrench", "rotors"] = "wrench"
     frame: FrameParams = field(default_factory=lambda: FrameParams(layout="quad_plus", arm_m=0.3))
     rotor_inertia_kgm2: float = field(default=0.0, metadata={"min": 0.0})

@@ -40,7 +40,8 @@ AXIS_NAMES = {"z": "yaw", "x": "roll", "y": "pitch"}
 class JointParams:
     """One gimbal body and its bearing: inertia [kg·m²] about its own axes, friction, stop."""
 
-    inertia_kgm2: tuple[float, float, float] = (0.01, 0.01, 0.01)
+    inertia_kgm2: tuple[float, float, float] = field(default=(0.01, 0.01, 0.01), metadata={"each": True, "min": 0.0,
+                                                                                           "doc": "principal inertias [kg·m²]"})
     viscous_nms: float = field(default=0.0, metadata={"min": 0.0, "doc": "viscous friction [N·m·s/rad]"})
     coulomb_nm: float = field(default=0.0, metadata={"min": 0.0, "doc": "Coulomb friction [N·m]"})
     limit_rad: float = field(default=0.0, metadata={"min": 0.0, "finite": False, "doc": "|angle| stop [rad]; 0 or inf = none"})
@@ -58,10 +59,10 @@ class GimbalParams:
     inner: JointParams = field(default_factory=JointParams)
     bar: JointParams = field(default_factory=JointParams)
     vehicle_mass_kg: float = field(default=1.2, metadata={"gt": 0.0})
-    vehicle_inertia_kgm2: tuple[float, float, float] = (0.0091, 0.0091, 0.0176)
+    vehicle_inertia_kgm2: tuple[float, float, float] = field(default=(0.0091, 0.0091, 0.0176), metadata={"each": True, "gt": 0.0})
     com_offset_m: tuple[float, float, float] = (0.0, 0.0, 0.005)
     rotor_inertia_kgm2: float = field(default=0.0, metadata={"min": 0.0})
-    gravity_m_s2: float = 9.81
+    gravity_m_s2: float = field(default=9.81, metadata={"min": 0.0, "doc": "[m/s²], down"})
     coulomb_smoothing_rad_s: float = field(default=0.01, metadata={"gt": 0.0})
     stop_stiffness_nm_rad: float = field(default=50.0, metadata={"gt": 0.0})
     stop_damping_nms_rad: float = field(default=2.0, metadata={"min": 0.0})

@@ -45,8 +45,8 @@ class Helicopter3DofParams:
     inertia_elevation: float = field(default=0.0, metadata={"min": 0.0, "doc": "0 = point-mass estimate"})
     inertia_pitch: float = field(default=0.0, metadata={"min": 0.0, "doc": "0 = point-mass estimate"})
     inertia_travel: float = field(default=0.0, metadata={"min": 0.0, "doc": "0 = point-mass estimate"})
-    viscous_nms: tuple[float, float, float] = (0.05, 0.005, 0.05)
-    coulomb_nm: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    viscous_nms: tuple[float, float, float] = field(default=(0.05, 0.005, 0.05), metadata={"each": True, "min": 0.0})
+    coulomb_nm: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0), metadata={"each": True, "min": 0.0})
     coulomb_smoothing_rad_s: float = field(default=0.01, metadata={"gt": 0.0})
     limits_rad: tuple[float, float, float] = (0.55, 0.56, 0.0)
     stop_stiffness_nm_rad: float = 200.0
@@ -54,7 +54,7 @@ class Helicopter3DofParams:
     motor_time_constant_s: float = field(default=0.05, metadata={"gt": 0.0})
     input_mode: Literal["common", "separate"] = "separate"
     amplifier: AmplifierParams = field(default_factory=AmplifierParams)
-    gravity_m_s2: float = 9.81
+    gravity_m_s2: float = field(default=9.81, metadata={"min": 0.0, "doc": "[m/s²], down"})
     max_step_s: float = field(default=2e-3, metadata={"min": 1e-6, "doc": "longest integration sub-step [s]"})
 
     def inertias(self) -> tuple[float, float, float]:

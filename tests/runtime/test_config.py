@@ -211,3 +211,21 @@ def test_a_key_of_another_experiment_is_refused_naming_it(capsys, tmp_path) -> N
     code, _, err = run_cli(capsys, "run", "sweep", "--rig", HELICOPTER, "--out", out, "--set", "experiment.hold.bogus=1")
     assert code == 2 and err.startswith("rig run: error: experiment.sweep.hold.bogus: unknown key (known: attitude, ")
     assert not out.exists()
+
+
+@pytest.mark.parametrize(("rig", "assignment", "message"), [
+    ("gimbal-quad", "plant.bar.inertia_kgm2=[-0.0015, -0.0001, -0.0015]", "plant.bar.inertia_kgm2: must be >= 0.0, got -0.0015"),
+    ("gimbal-quad", "plant.vehicle_inertia_kgm2=[0.0091, 0.0, 0.0176]", "plant.vehicle_inertia_kgm2: must be > 0.0, got 0.0"),
+    ("gimbal-quad", "plant.gravity_m_s2=-9.81", "plant.gravity_m_s2: must be >= 0.0, got -9.81"),
+    ("gimbal-quad", "plant.disturbances.gust.std_nm=[0.0, -0.02, 0.0]", "plant.disturbances.gust.std_nm: must be >= 0.0, got -0.02"),
+    ("helicopter-3dof", "plant.coulomb_nm=[0.0, -1.0, 0.0]", "plant.coulomb_nm: must be >= 0.0, got -1.0"),
+    ("helicopter-3dof", "plant.viscous_nms=[-0.05, 0.005, 0.05]", "plant.viscous_nms: must be >= 0.0, got -0.05"),
+    ("quadrotor-sim", "plant.inertia_kgm2=[0.0, 1.0, 1.0]", "plant.inertia_kgm2: must be > 0.0, got 0.0"),
+    ("birotor-sim", "plant.gravity_m_s2=-1.0", "plant.gravity_m_s2: must be >= 0.0, got -1.0"),
+])
+def test_a_physical_parameter_of_the_wrong_sign_is_refused_naming_it(rig, assignment, message) -> None:
+    """A negative inertia, gravity, friction or noise std had loaded, and a gimbal hold on negative bar inertias
+    completed with plausible metrics (a config fuzz audit)."""
+    with pytest.raises(ConfigError) as refused:
+        config.load(ROOT / "rigs" / f"{rig}.toml", [assignment])
+    assert str(refused.value).endswith(message)
