@@ -13,6 +13,7 @@ validation failure is a one-line ``ConfigError`` naming the dotted key.
 from __future__ import annotations
 
 import dataclasses
+import re
 import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -184,13 +185,22 @@ def read_document(path: str | Path) -> dict[str, Any]:
         raise ConfigError("(syntax)", str(exc), str(path)) from None
 
 
+RIG_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")  # it names the rig's e-stop latch file: no path, no hidden file
+
+
+def check_rig_name(name: Any, source: str | None = None) -> str:
+    """``name`` if it can name a rig (``RIG_NAME``: letters, digits, ``_ . -``, not leading ``.`` or ``-``), else a
+    ``ConfigError`` naming ``name``."""
+    if not isinstance(name, str) or not RIG_NAME.fullmatch(name):
+        raise ConfigError("name", f"expected the rig's name (letters, digits, '_', '.', '-'; it names its e-stop "
+                                  f"latch), got {name!r}", source)
+    return name
+
+
 def rig_name(path: str | Path) -> str:
     """The ``name`` of rig file ``path``, read without validating the rest (``rig estop``: an e-stop must not wait
     for the plant classes to load, nor fail on a typo elsewhere in the file)."""
-    name = read_document(path).get("name")
-    if not isinstance(name, str) or not name:
-        raise ConfigError("name", f"expected the rig's name (a non-empty string), got {name!r}", str(path))
-    return name
+    return check_rig_name(read_document(path).get("name"), str(path))
 
 
 def from_document(doc: dict[str, Any], source: str | None = None) -> RigConfig:
@@ -209,6 +219,7 @@ def from_document(doc: dict[str, Any], source: str | None = None) -> RigConfig:
         raise ConfigError("channels", "expected a table", source)
     doc["channels"] = {name: _load_channel(name, table, loaded_devices, source) for name, table in channels.items()}
     doc["plant"] = plant_registry.load_spec(plant_table, "plant", source)
+    check_rig_name(doc.get("name"), source)
     return schema.load(RigConfig, doc, "", source)
 
 

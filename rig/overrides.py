@@ -26,8 +26,9 @@ def parse_assignment(item: str) -> tuple[list[str], Any]:
     """Split ``a.b.c=value`` into its key path and parsed value."""
     key, sep, value = item.partition("=")
     key = key.strip()
-    if not sep or not key or any(not part for part in key.split(".")):
-        raise ConfigError(item, "expected --set KEY=VALUE with a dotted KEY", "--set")
+    if not sep or not key or any(not part for part in key.split(".")) or not key.isprintable():
+        # quoted as typed, unless it holds a line break or another control character: the refusal stays one line
+        raise ConfigError(item if item.isprintable() else repr(item), "expected --set KEY=VALUE with a dotted KEY", "--set")
     return key.split("."), parse_value(value.strip())
 
 

@@ -229,3 +229,21 @@ def test_a_physical_parameter_of_the_wrong_sign_is_refused_naming_it(rig, assign
     with pytest.raises(ConfigError) as refused:
         config.load(ROOT / "rigs" / f"{rig}.toml", [assignment])
     assert str(refused.value).endswith(message)
+
+
+@pytest.mark.parametrize(("assignment", "shown"), [
+    ("name=", "''"), ('name="../helicopter"', "'../helicopter'"), ('name="a/b"', "'a/b'"), ('name=".hidden"', "'.hidden'"),
+    ('name="a\\nb"', "'a\\nb'"), ("name=3", "3"),
+])
+def test_a_rig_name_that_cannot_name_its_latch_file_is_refused(assignment, shown) -> None:
+    """The name names the rig's e-stop latch (``$RIG_STATE_DIR/estop/NAME.json``): an empty one had loaded (and
+    ``rig estop --rig`` then refused the file), one with a '/' or '..' would have put the latch elsewhere."""
+    with pytest.raises(ConfigError) as refused:
+        config.load(HELICOPTER, [assignment])
+    assert str(refused.value).endswith(f"name: expected the rig's name (letters, digits, '_', '.', '-'; it names its "
+                                       f"e-stop latch), got {shown}")
+
+
+def test_a_set_key_with_a_line_break_is_refused_on_one_line(capsys, tmp_path) -> None:
+    code, _, err = run_cli(capsys, "run", "sweep", "--rig", HELICOPTER, "--out", tmp_path / "x.mcap", "--set", "plant.de\nlay_s=1")
+    assert code == 2 and err == "rig run: error: --set: 'plant.de\\nlay_s=1': expected --set KEY=VALUE with a dotted KEY\n"
