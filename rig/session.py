@@ -50,7 +50,7 @@ from rig.loop import STOP, CycleTiming, TimingRecorder, TimingStats, run as run_
 from rig.plancheck import DEFAULT_MAX_DURATION_S, check_plan, check_wiring
 from rig.runcontrol import Control
 from rig.safety import Envelope
-from rig.supervisor import StreamPolicy, Supervisor
+from rig.supervisor import State, StreamPolicy, Supervisor
 from rig.watchdog import HostWatchdog, stall_limit_s
 
 ESTOP_REASON = "estop"  # the stop request ``rig estop`` makes (SIGUSR1)
@@ -483,6 +483,11 @@ class _Cycle:
             return False
         if self.control.stop is not None:
             self.stop, self.stop_detail = self.control.stop
+            return False
+        if self.emulator_exit is not None and self.supervisor.state is State.DISARMED:
+            # never armed, and its devices will not come back: the pre-arm timeout would only say that a check failed
+            self.stop = "device_stale"
+            self.stop_detail = f"{', '.join(sorted(self.links_down)) or 'the devices'}: link lost before the run armed"
             return False
         return True  # the loop ends the run at its plan's last tick
 

@@ -353,3 +353,29 @@ def test_a_terminating_signal_while_the_command_loads_stops_it_as_interrupted(tm
     assert (record["stop_reason"], record["log"], record["metrics"]) == ("interrupted", None, {})
     assert stderr.strip().splitlines()[-1].endswith("interrupted") and len(stderr.strip().splitlines()) == 1
     assert not out.exists()
+
+
+def test_an_emulator_that_dies_before_the_run_arms_stops_it_at_once(tmp_path) -> None:
+    """The IMU's first sample is 4 s away (its model's delay), so the run waits disarmed; the emulator process is
+    killed meanwhile. The run had idled until its pre-arm timeout and stopped ``prearm_failed``; its devices will not
+    come back, so it stops ``device_stale`` as soon as it sees the process gone."""
+    temp = tmp_path / "temp"
+    temp.mkdir()
+    out = tmp_path / "hold.mcap"
+    process = subprocess.Popen(
+        [str(RIG), "run", "hold", "--rig", str(Path(__file__).resolve().parents[2] / "rigs" / "gimbal-quad.toml"),
+         "--backend", "emulated", "--out", str(out), "--json", "--set", "devices.imu.model.delay_s=4",
+         "--set", "safety.prearm_timeout_s=20", "--set", "devices.imu.stale_ms=6000", "--set", "safety.loop_stall_ms=1000"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+        env={**os.environ, "TMPDIR": str(temp)})
+    wait_for_rows(out, 50, process)  # 0.5 s of disarmed cycles
+    os.kill(_child_running(process.pid, "drivers.emulator_process"), signal.SIGKILL)
+    stdout, stderr = process.communicate(timeout=30)
+    summary = json.loads(stdout)
+    assert process.returncode == 1, stderr
+    assert summary["stop_reason"] == "device_stale", summary["stop_detail"]
+    assert re.match(r"(imu, ioboard|imu|ioboard): link lost before the run armed \(the device emulator process was killed "
+                    r"by SIGKILL\)", summary["stop_detail"]), summary["stop_detail"]  # whichever links saw it first
+    assert summary["duration_s"] < 3.0  # not the 20-s pre-arm timeout, nor the IMU's 4 s
+    kinds = [r["kind"] for _, r in logread.read(out).channel("/events").messages]
+    assert "armed" not in kinds and "emulator_exited" in kinds
