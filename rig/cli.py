@@ -15,6 +15,7 @@ import json
 import os
 import pkgutil
 import sys
+import time
 from collections.abc import Callable
 from typing import Any, NoReturn
 
@@ -107,6 +108,7 @@ def inputs_of(args: argparse.Namespace) -> dict[str, str | None]:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``rig`` console script."""
+    started_s = time.time()  # ``rig run``: an e-stop sent from here on stops it (``rig.estop.missed``)
     argv = sys.argv[1:] if argv is None else argv
     OneLineParser.json_wanted = "--json" in argv
     command = argv[0] if argv and not argv[0].startswith("-") else None
@@ -126,6 +128,7 @@ def main(argv: list[str] | None = None) -> int:
             args = parser.parse_args(argv)  # ``--help`` prints here (``rig run sweep --help | head``)
         except BrokenPipeError:
             return _reader_gone()
+        args.started_s = started_s
         outputs.reading(inputs_of(args))
         try:
             return _dispatch(args)

@@ -8,7 +8,11 @@ outputs are safe within one period and the log is finalized — and writes the
 latch ``estop/RIG.json``. While a rig's latch exists, ``rig run`` refuses to
 start on it; ``rig estop --clear --rig RIG`` is the explicit re-arm. A
 hardware e-stop seen on the I/O board trips the run the same way (the
-supervisor) and latches too.
+supervisor) and latches too. A run registers once its modules and rig file
+have loaded (~0.6 s after it starts): ``rig estop`` without ``--rig`` also
+notes when it was sent (``all.json``), and a run that registers after an
+e-stop sent since it started latches its rig and stops before opening anything
+(``missed``).
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ import datetime
 import json
 import os
 import signal
+import time
 from pathlib import Path
 from typing import Any
 
@@ -115,8 +120,29 @@ def clear(rig: str) -> bool:
     return True
 
 
+def missed(rig: str, started_s: float) -> dict[str, Any] | None:
+    """The latch of rig ``rig`` if an e-stop of every rig was sent at or after ``started_s`` [s, epoch] (a run that
+    started then and registered after it: the e-stop could not reach it), latching it first; else None."""
+    path = state_dir() / "all.json"
+    try:
+        sent = json.loads(path.read_text())["at_s"]
+    except FileNotFoundError:
+        return None
+    except OSError as exc:
+        raise _state_error("read", path, exc) from exc
+    except (ValueError, KeyError, TypeError):
+        sent = float("inf")  # unreadable: as the latches, it stops the run (only a rewrite by rig estop mends it)
+    if not sent >= started_s:
+        return None
+    latch(rig, "rig estop (sent while this run was starting)")
+    return latched(rig)
+
+
 def request(rig: str | None) -> list[dict[str, Any]]:
-    """E-stop every registered run (of ``rig``, or all) and latch their rigs; returns the runs signalled."""
+    """E-stop every registered run (of ``rig``, or all) and latch their rigs; returns the runs signalled. Without
+    ``rig`` it also notes when (``missed``: a run still starting registers later)."""
+    if rig is None:
+        _write_json(state_dir() / "all.json", {"at_s": time.time()})
     runs = running(rig)
     for entry in runs:
         try:

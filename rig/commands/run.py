@@ -16,6 +16,7 @@ import contextlib
 import dataclasses
 import signal
 import sys
+import time
 from collections.abc import Iterator
 from typing import Any
 
@@ -236,10 +237,18 @@ def execute(args: argparse.Namespace) -> session.RunSummary:
         options = {"source": args.rig, "overwrite": args.overwrite, "max_duration_s": args.max_duration, "faults": injected,
                    "view": args.view}
         real_time = args.backend not in VIRTUAL_BACKENDS  # where rig estop reaches the run and an e-stop latches
-        if real_time and (held := estop.latched(cfg.name)) is not None:
-            raise ConfigError("--rig", f"{cfg.name} is e-stopped since {held['since']} ({held['reason']}); "
-                                       f"`rig estop --clear --rig {args.rig}` re-arms it")
         registration = estop.register_run(cfg.name) if real_time else None
+        try:
+            # registered first: an e-stop from now on reaches the run; one sent while it started latched it
+            started_s = getattr(args, "started_s", time.time())  # set by rig.cli (rig demo's run: now)
+            held = (estop.latched(cfg.name) or estop.missed(cfg.name, started_s)) if real_time else None
+            if held is not None:
+                raise ConfigError("--rig", f"{cfg.name} is e-stopped since {held['since']} ({held['reason']}); "
+                                           f"`rig estop --clear --rig {args.rig}` re-arms it")
+        except BaseException:
+            if registration is not None:
+                registration.unlink(missing_ok=True)
+            raise
         bar = progress_bar(not args.json)
         try:
             with realtime.using(settings):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import threading
 import time
 from pathlib import Path
@@ -225,8 +226,8 @@ def test_a_state_folder_that_cannot_be_written_refuses_a_real_time_run_in_one_li
     monkeypatch.setenv("RIG_STATE_DIR", str(plain / "state"))
     out = tmp_path / "x.mcap"
     code, _, err = run_cli(capsys, "run", *SHORT_HOLD, "--out", out)
-    assert code == 2 and err.strip() == (f"rig run: error: state folder {plain / 'state'} (RIG_STATE_DIR): cannot read "
-                                         "estop/gimbal-quad.json: Not a directory") and not out.exists()
+    assert code == 2 and re.fullmatch(rf"rig run: error: state folder {re.escape(str(plain / 'state'))} \(RIG_STATE_DIR\): "
+                                      r"cannot write runs/\d+\.json: Not a directory", err.strip()) and not out.exists()
     code, _, err = run_cli(capsys, "estop", "--rig", GIMBAL_QUAD)
     assert code == 2 and err.strip().startswith(f"rig estop: error: state folder {plain / 'state'} (RIG_STATE_DIR): cannot")
 
@@ -338,3 +339,32 @@ def test_values_are_timed_by_their_device_clock_when_samples_carry_one_else_by_a
     latest.update(DeviceSample(t_rx_ns=5_003_000_000, t_device_ns=None, values={"gyro_x": 0.2}, raw={}))
     assert latest.measured_at_s("roll") == pytest.approx(7.0) and latest.measured_at_s("gyro_x") == pytest.approx(5.003)
     assert latest.age_s("roll") == pytest.approx((latest.now_ns - 5_000_900_000) * 1e-9)  # ages stay on the host's clock
+
+
+def test_an_estop_sent_while_a_run_is_still_starting_stops_it_before_it_opens_anything(tmp_path, capsys) -> None:
+    """A run registers once its modules have loaded (~0.6 s): ``rig estop`` before that had found no run, latched
+    nothing, and the run then ran to completion. Now the e-stop of every rig is noted, and the run, registering
+    after it, latches its rig and stops before opening a device."""
+    import os
+    import signal
+    import subprocess
+
+    from tests.runtime.test_signals import RIG, _catches
+
+    out = tmp_path / "never.mcap"
+    process = subprocess.Popen([str(RIG), "run", *SHORT_HOLD, "--out", str(out), "--json"], stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True, env=os.environ.copy())
+    deadline = time.monotonic() + 30
+    while not _catches(process.pid, signal.SIGTERM) and time.monotonic() < deadline:  # its main() has begun
+        time.sleep(0.001)
+    code, printed, _ = run_cli(capsys, "estop")
+    assert code == 0 and printed.strip() == "no running rig found"  # it is still loading: not registered yet
+    stdout, stderr = process.communicate(timeout=60)
+    assert process.returncode == 2 and json.loads(stdout)["log"] is None, stderr
+    assert stderr.strip().startswith("rig run: error: --rig: gimbal-quad is e-stopped since ") and stderr.strip().endswith(
+        "(rig estop (sent while this run was starting)); `rig estop --clear --rig " + str(GIMBAL_QUAD) + "` re-arms it")
+    assert not out.exists() and estop.latched("gimbal-quad") is not None and estop.running() == []
+    # a run started after the e-stop (its latch cleared) is not stopped by it
+    run_cli(capsys, "estop", "--clear", "--rig", GIMBAL_QUAD)
+    code, _, err = run_cli(capsys, "run", *SHORT_HOLD, "--out", out, *stall_tolerant(GIMBAL_QUAD))
+    assert code == 0, err
