@@ -30,7 +30,7 @@ class StopRequest:
     ``request`` raises at once — except while ``shielded``, when it only marks
     it too: what a run does then (committing its log, making the outputs safe and
     finalizing the log as it stops) is never cut short. ``reset`` ends the shield
-    and says what was asked meanwhile.
+    and forgets what was asked meanwhile.
     """
 
     def __init__(self) -> None:
@@ -44,10 +44,9 @@ class StopRequest:
             raise KeyboardInterrupt(reason)
         self.pending = reason
 
-    def reset(self) -> str | None:
-        """Back to no loop and no shield; returns the stop asked for and not raised, if any."""
-        reason, self.pending, self.in_loop, self.shielded = self.pending, None, False, False
-        return reason
+    def reset(self) -> None:
+        """Back to no loop and no shield, forgetting a stop asked for and not raised."""
+        self.pending, self.in_loop, self.shielded = None, False, False
 
     def check(self) -> None:
         """Raise ``KeyboardInterrupt`` if a stop was requested."""

@@ -703,7 +703,7 @@ def run(
             run_log.event(backend.clock.now_ns(), "error", "outputs_unsafe", f"not made safe by the host (only the devices' "
                           f"own fail-safes, a board's watchdog, can act): {said}")
         if run_log is not None and close_failure is None:  # also when the run failed before its first cycle
-            left = [name for names in (commands_of[d] for d in commands_of if d in unsafe) for name in names]
+            left = {channel for name in unsafe for channel in commands_of[name]}
             made_safe = {channel: value for channel, value in safe_values(specs).items() if channel not in left}
             if made_safe or not left:
                 run_log.event(backend.clock.now_ns(), "info", "outputs_safe", "outputs commanded to their safe values as the devices closed: "
