@@ -290,18 +290,25 @@ def test_a_signal_while_the_run_commits_its_log_or_closes_cuts_nothing_short(cap
     assert not enabled and raw == [1000] * 4 + [0] * 4  # the ESCs at their safe 1000 µs: the board was closed
 
 
+def emulated_hold(tmp_path: Path, rig: str, *sets: str) -> tuple[subprocess.Popen, Path]:
+    """``rig run hold --rig rigs/RIG.toml --backend emulated --json`` in its own process group, with ``--set`` ``sets``
+    and a 1-s stall limit; its emulator's address folder in ``tmp_path/temp`` (a SIGKILL leaves it there)."""
+    temp = tmp_path / "temp"
+    temp.mkdir()
+    out = tmp_path / "hold.mcap"
+    rig_file = Path(__file__).resolve().parents[2] / "rigs" / f"{rig}.toml"
+    process = subprocess.Popen(
+        [str(RIG), "run", "hold", "--rig", str(rig_file), "--backend", "emulated", "--out", str(out), "--json",
+         *(arg for item in (*sets, "safety.loop_stall_ms=1000") for arg in ("--set", item))],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+        env={**os.environ, "TMPDIR": str(temp)})
+    return process, out
+
+
 def test_a_can_rig_whose_emulator_dies_mid_run_stops_in_one_line_and_says_why(tmp_path) -> None:
     """The SLCAN adapter's pty hangs up when the emulator process dies: pyserial's bare ``OSError`` had escaped as a
     traceback (exit 1), and the close's failure had replaced the run's stop detail."""
-    temp = tmp_path / "temp"
-    temp.mkdir()
-    out = tmp_path / "can.mcap"
-    process = subprocess.Popen(
-        [str(RIG), "run", "hold", "--rig", str(Path(__file__).resolve().parents[2] / "rigs" / "gimbal-quad-dronecan.toml"),
-         "--backend", "emulated", "--out", str(out), "--json", "--set", "experiment.hold.duration_s=30",
-         "--set", "safety.loop_stall_ms=1000"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
-        env={**os.environ, "TMPDIR": str(temp)})
+    process, out = emulated_hold(tmp_path, "gimbal-quad-dronecan", "experiment.hold.duration_s=30")
     wait_for_rows(out, 200, process)
     os.kill(_child_running(process.pid, "drivers.emulator_process"), signal.SIGKILL)
     stdout, stderr = process.communicate(timeout=30)
@@ -359,15 +366,8 @@ def test_an_emulator_that_dies_before_the_run_arms_stops_it_at_once(tmp_path) ->
     """The IMU's first sample is 4 s away (its model's delay), so the run waits disarmed; the emulator process is
     killed meanwhile. The run had idled until its pre-arm timeout and stopped ``prearm_failed``; its devices will not
     come back, so it stops ``device_stale`` as soon as it sees the process gone."""
-    temp = tmp_path / "temp"
-    temp.mkdir()
-    out = tmp_path / "hold.mcap"
-    process = subprocess.Popen(
-        [str(RIG), "run", "hold", "--rig", str(Path(__file__).resolve().parents[2] / "rigs" / "gimbal-quad.toml"),
-         "--backend", "emulated", "--out", str(out), "--json", "--set", "devices.imu.model.delay_s=4",
-         "--set", "safety.prearm_timeout_s=20", "--set", "devices.imu.stale_ms=6000", "--set", "safety.loop_stall_ms=1000"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
-        env={**os.environ, "TMPDIR": str(temp)})
+    process, out = emulated_hold(tmp_path, "gimbal-quad", "devices.imu.model.delay_s=4", "safety.prearm_timeout_s=20",
+                                 "devices.imu.stale_ms=6000")
     wait_for_rows(out, 50, process)  # 0.5 s of disarmed cycles
     os.kill(_child_running(process.pid, "drivers.emulator_process"), signal.SIGKILL)
     stdout, stderr = process.communicate(timeout=30)
