@@ -200,7 +200,7 @@ class LandingExperiment(ExperimentBase):
         """Duration t_f + settle, re-planning rate 1/t1, command ±limit, the reference up to the target."""
         p = self.params
         return Plan(
-            duration_s=p.t_final_s + p.settle_s, duration_key=f"{KEY}.t_final_s",
+            duration_s=p.t_final_s + p.settle_s, duration_key=f"{KEY}.{'settle_s' if p.settle_s > p.t_final_s else 't_final_s'}",
             frequencies=(Frequency(f"{KEY}.t1_s", 1.0 / p.t1_s),),
             commands=(Span(f"{KEY}.command_limit_v", p.input, -p.command_limit_v, p.command_limit_v),),
             references=(Span(f"{KEY}.target_rad", p.output, min(0.0, p.target_rad), max(0.0, p.target_rad)),),

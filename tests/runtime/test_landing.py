@@ -76,6 +76,10 @@ def test_final_fit_recovers_value_velocity_and_acceleration_across_a_jerk_jump()
         (["experiment.landing.target_rad=1.3"], "experiment.landing.target_rad: reference range of elevation [0, 1.3] leaves its limits [-1.2, 1.2]"),
         (["experiment.landing.command_limit_v=7"], "experiment.landing.command_limit_v: command range of motor [-7, 7] leaves its limits [-6, 6]"),
         (["experiment.landing.fit_half_window_s=6"], "experiment.landing.fit_half_window_s: 6 s exceeds settle_s 5 s or t_final_s"),
+        # the longer of the two parts of the plan is named (it had always been t_final_s)
+        (["experiment.landing.settle_s=20000"], "experiment.landing.settle_s: plans 20100 s, more than --max-duration 14400 s"),
+        (["experiment.landing.t_final_s=20000", "experiment.landing.t1_s=1"],
+         "experiment.landing.t_final_s: plans 20005 s, more than --max-duration 14400 s"),
         (["plant.model=linear"], "plant.model: the landing runs on the helicopter's range models "
                                    "(model 'helicopter_elevation_refined' or 'helicopter_elevation_closed_loop')"),
     ],
