@@ -247,3 +247,16 @@ def test_a_rig_name_that_cannot_name_its_latch_file_is_refused(assignment, shown
 def test_a_set_key_with_a_line_break_is_refused_on_one_line(capsys, tmp_path) -> None:
     code, _, err = run_cli(capsys, "run", "sweep", "--rig", HELICOPTER, "--out", tmp_path / "x.mcap", "--set", "plant.de\nlay_s=1")
     assert code == 2 and err == "rig run: error: --set: 'plant.de\\nlay_s=1': expected --set KEY=VALUE with a dotted KEY\n"
+
+
+@pytest.mark.parametrize(("assignment", "message"), [
+    ("devices.imu.stale_ms=1e-9", "devices.imu.stale_ms: 1e-09 ms is not longer than one sample period (10 ms at 100 Hz): "
+                                  "every sample would be stale"),
+    ("devices.ioboard.stale_ms=2", "devices.ioboard.stale_ms: 2 ms is not longer than one sample period (2 ms at 500 Hz): "
+                                   "every sample would be stale"),  # one sample per loop cycle
+])
+def test_a_staleness_limit_within_one_sample_period_is_refused(assignment, message) -> None:
+    """It had loaded, and stopped every run ``device_stale`` (the IMU at once; the board on the bench)."""
+    with pytest.raises(ConfigError) as refused:
+        config.load(ROOT / "rigs" / "gimbal-quad.toml", [assignment])
+    assert str(refused.value).endswith(message)
