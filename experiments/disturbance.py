@@ -203,7 +203,7 @@ class DisturbanceExperiment(ExperimentBase):
         if self._t_load is None:
             return out
         before, after = t < self._t_load, t >= self._t_load
-        residual = t >= t[-1] - self.params.residual_window_s
+        residual = t > t[-1] - self.params.residual_window_s + 1e-9  # (t − W, t]: the window's cycles, not one more
         for k, axis in enumerate(AXES):
             e = np.abs(err[:, k])
             rms_before = float(np.sqrt(np.mean(e[before] ** 2))) if before.any() else math.nan

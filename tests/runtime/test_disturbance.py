@@ -62,7 +62,7 @@ def _closed_loop_amplitude(axis: int, inertia: float, amplitude: float) -> float
 
 
 def test_the_torque_profile_leaves_a_residual_at_seed_000s_frequency(capsys, tmp_path):
-    summary, _ = run(capsys, tmp_path, *TORQUE)
+    summary, out = run(capsys, tmp_path, *TORQUE)
     m = summary["metrics"]
     assert summary["stop_reason"] == "completed" and m["kind"] == "torque"
     for axis in ("roll", "pitch", "yaw"):
@@ -74,6 +74,15 @@ def test_the_torque_profile_leaves_a_residual_at_seed_000s_frequency(capsys, tmp
     assert m["pitch"]["recovery_time_s"] is None  # a persistent 0.06-rad oscillation never enters a 3.5-mrad band
     # nor does yaw's 5.5 mrad one: it passes through the band, and its last pass before the end counted as recovered
     assert m["yaw"]["residual_amplitude_rad"] > m["yaw"]["band_rad"] and m["yaw"]["recovery_time_s"] is None
+    # the residual is the fit over the last residual_window_s (15 s) of cycles, (t − 15 s, t]: 7500 at 500 Hz (the
+    # closed window had one more)
+    record = logread.read(out).channel("/experiment/disturbance")
+    t = record.times_ns() * 1e-9
+    last = t > t[-1] - 15.0 + 1e-9
+    assert last.sum() == 7500
+    for axis in ("roll", "pitch", "yaw"):
+        fitted = sine_fit(t[last], record.column(f"{axis}_error_rad")[last])
+        assert (m[axis]["residual_amplitude_rad"], m[axis]["residual_frequency_hz"]) == pytest.approx(fitted, rel=1e-12), axis
 
 
 def test_sine_fit_finds_frequency_and_amplitude():
