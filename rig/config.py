@@ -127,10 +127,6 @@ class RigConfig:
         for name, device in self.devices.items():
             if device.bus and device.bus not in self.buses:
                 raise ConfigError(f"devices.{name}.bus", f"no bus {device.bus!r} (buses: {', '.join(self.buses) or 'none'})")
-            rate_hz = device.rate_hz or self.rate_hz  # its samples come at its own rate, or one per loop cycle
-            if device.stale_ms is not None and not device.stale_ms > 1000.0 / rate_hz:
-                raise ConfigError(f"devices.{name}.stale_ms", f"{device.stale_ms:g} ms is not longer than one sample period "
-                                                              f"({1000.0 / rate_hz:g} ms at {rate_hz:g} Hz): every sample would be stale")
         for name, ch in self.channels.items():
             if ch.device not in self.devices:
                 raise ConfigError(f"channels.{name}.device", f"no device {ch.device!r} (devices: {', '.join(self.devices)})")
@@ -153,6 +149,11 @@ class RigConfig:
             if limit.slew_max is not None and exported[name] == "sensor":
                 raise ConfigError(f"limits.{name}.slew_max", f"{name!r} is a sensor channel: slew_max limits commands; "
                                                              "rate_max trips on a sensor's change")
+        for name, device in self.devices.items():  # after each protocol's own checks of its rate (a link's capacity)
+            rate_hz = device.rate_hz or self.rate_hz  # its samples come at its own rate, or one per loop cycle
+            if device.stale_ms is not None and not device.stale_ms > 1000.0 / rate_hz:
+                raise ConfigError(f"devices.{name}.stale_ms", f"{device.stale_ms:g} ms is not longer than one sample period "
+                                                              f"({1000.0 / rate_hz:g} ms at {rate_hz:g} Hz): every sample would be stale")
         canload.check_buses(self, device_registry.bus_loads(self))
 
     def device_exports(self, device: str) -> list[ChannelSpec]:
