@@ -122,7 +122,8 @@ def clear(rig: str) -> bool:
 
 def missed(rig: str, started_s: float) -> dict[str, Any] | None:
     """The latch of rig ``rig`` if an e-stop of every rig was sent at or after ``started_s`` [s, epoch] (a run that
-    started then and registered after it: the e-stop could not reach it), latching it first; else None."""
+    started then and registered after it: the e-stop could not reach it), latching it first; else None. A record
+    that is not ``request``'s is a ``StateError``: whether it came too late cannot be told, so no run starts."""
     path = state_dir() / "all.json"
     try:
         sent = json.loads(path.read_text())["at_s"]
@@ -131,8 +132,11 @@ def missed(rig: str, started_s: float) -> dict[str, Any] | None:
     except OSError as exc:
         raise _state_error("read", path, exc) from exc
     except (ValueError, KeyError, TypeError):
-        sent = float("inf")  # unreadable: as the latches, it stops the run (only a rewrite by rig estop mends it)
-    if not sent >= started_s:
+        sent = None
+    if not isinstance(sent, (int, float)) or isinstance(sent, bool):
+        raise StateError(f"state folder {state_dir()} (RIG_STATE_DIR): all.json is not the record `rig estop` writes; "
+                         "remove it (or send `rig estop` again) to start a run")
+    if sent < started_s:
         return None
     latch(rig, "rig estop (sent while this run was starting)")
     return latched(rig)

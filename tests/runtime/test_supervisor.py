@@ -368,3 +368,12 @@ def test_an_estop_sent_while_a_run_is_still_starting_stops_it_before_it_opens_an
     run_cli(capsys, "estop", "--clear", "--rig", GIMBAL_QUAD)
     code, _, err = run_cli(capsys, "run", *SHORT_HOLD, "--out", out, *stall_tolerant(GIMBAL_QUAD))
     assert code == 0, err
+
+
+def test_an_estop_record_that_is_not_rig_estops_refuses_a_run_in_one_line(tmp_path, capsys, private_state_dir) -> None:
+    (private_state_dir / "all.json").write_text("{not json")
+    out = tmp_path / "x.mcap"
+    code, _, err = run_cli(capsys, "run", *SHORT_HOLD, "--out", out)
+    assert code == 2 and err.strip() == (f"rig run: error: state folder {private_state_dir} (RIG_STATE_DIR): all.json is not "
+                                         "the record `rig estop` writes; remove it (or send `rig estop` again) to start a run")
+    assert not out.exists() and estop.running() == []
