@@ -61,24 +61,21 @@ FOLDER_PREFIX = "rig-emulated-"
 OWNER_FILE = ".owner-pid"  # in an address folder: the process that serves it (no device name starts with a dot)
 
 
-def remove_stale_folders(tmp: str) -> list[str]:
-    """Remove the address folders under ``tmp`` whose owner process is gone; returns them.
+def remove_stale_folders(tmp: str) -> None:
+    """Remove the address folders under ``tmp`` whose owner process is gone.
 
     A SIGKILL (of the run's process group, say) takes the emulator process before it can remove its folder. A
     folder without a readable owner file is left alone: it is being made, or an older ``rig`` made it.
     """
-    removed = []
-    for folder in sorted(glob.glob(os.path.join(glob.escape(tmp), FOLDER_PREFIX + "*"))):
+    for folder in glob.glob(os.path.join(glob.escape(tmp), FOLDER_PREFIX + "*")):
         try:
             with open(os.path.join(folder, OWNER_FILE)) as owner:
                 pid = int(owner.read())
             os.kill(pid, 0)
         except ProcessLookupError:
             shutil.rmtree(folder, ignore_errors=True)
-            removed.append(folder)
         except (OSError, ValueError):  # no owner file, or a live process of another user
             pass
-    return removed
 
 
 class Emulators:

@@ -308,6 +308,13 @@ class _Cycle:
         if self.emulator_exit is not None:
             self.event("error", "emulator_exited", f"the device emulator process {self.emulator_exit}: its devices will not come back")
 
+    def emulator_note(self) -> str:
+        """``(the device emulator process was killed by …)`` for a stop detail if that process has ended, asking once
+        more if that is not known yet (``check_emulator``); '' while it runs and on the backends without one."""
+        if self.emulator_exit is None:
+            self.check_emulator()
+        return f"(the device emulator process {self.emulator_exit})" if self.emulator_exit is not None else ""
+
     def _watch_device_clock(self, name: str, offset_ns: int) -> None:
         """A ``device_clock_jump`` event when device time − receive time moves by more than ``CLOCK_JUMP_NS``."""
         previous = self.clock_offset_ns.get(name)
@@ -635,10 +642,7 @@ def run(
         if unarmed is not None:  # shorter than the pre-arm timeout and never armed: the experiment never ran
             stop, stop_detail = unarmed.reason, unarmed.detail
             cycle.event("error", unarmed.reason, unarmed.detail)
-        if cycle.emulator_exit is None:
-            cycle.check_emulator()  # a link that is not reopened (UDP, CAN) says nothing of its loss
-        if cycle.emulator_exit is not None:
-            stop_detail = f"{stop_detail} (the device emulator process {cycle.emulator_exit})".lstrip()
+        stop_detail = f"{stop_detail} {cycle.emulator_note()}".strip()  # a link not reopened (UDP, CAN) says nothing of its loss
     except KeyboardInterrupt as exc:
         estop = bool(exc.args) and exc.args[0] == ESTOP_REASON
         stop = "estop" if estop else "interrupted"
@@ -650,10 +654,8 @@ def run(
         stop, stop_detail = "error", f"{type(exc).__name__}: {exc}"
         if run_log is not None:
             run_log.event(backend.clock.now_ns(), "error", "exception", stop_detail)
-        if cycle is not None and cycle.emulator_exit is None:
-            cycle.check_emulator()  # a link that fails outright (a CAN adapter's port) when the emulator process died
-        if cycle is not None and cycle.emulator_exit is not None:
-            stop_detail = f"{stop_detail} (the device emulator process {cycle.emulator_exit})"
+        if cycle is not None:  # a link that fails outright (a CAN adapter's port) when the emulator process died
+            stop_detail = f"{stop_detail} {cycle.emulator_note()}".strip()
         raise
     finally:
         STOP.shielded = True  # making the outputs safe and finalizing the log: a signal now changes nothing (``StopRequest``)

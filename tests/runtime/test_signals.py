@@ -161,14 +161,25 @@ def test_a_device_that_dies_mid_run_stops_the_run_and_the_log_says_why(tmp_path)
 TERMINATING = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
-def _ignores(pid: int, signals=TERMINATING) -> bool:
-    """True once process ``pid`` ignores every one of ``signals`` (its SigIgn mask in /proc)."""
+def _in_mask(pid: int, mask: str, signals) -> bool:
+    """True once every one of ``signals`` is in process ``pid``'s ``mask`` in /proc (``SigIgn``: ignored, ``SigCgt``:
+    caught by a handler); False while the process is not there."""
     try:
         status = Path(f"/proc/{pid}/status").read_text()
     except OSError:
         return False
-    mask = int(re.search(r"^SigIgn:\s*([0-9a-f]+)", status, re.M).group(1), 16)
-    return all(mask >> (s - 1) & 1 for s in signals)
+    bits = int(re.search(rf"^{mask}:\s*([0-9a-f]+)", status, re.M).group(1), 16)
+    return all(bits >> (s - 1) & 1 for s in signals)
+
+
+def _ignores(pid: int, signals=TERMINATING) -> bool:
+    """True once process ``pid`` ignores every one of ``signals``."""
+    return _in_mask(pid, "SigIgn", signals)
+
+
+def _catches(pid: int, signum: int) -> bool:
+    """True once process ``pid`` has a handler for ``signum``."""
+    return _in_mask(pid, "SigCgt", [signum])
 
 
 @pytest.mark.parametrize(
@@ -322,15 +333,6 @@ def test_a_can_rig_whose_emulator_dies_mid_run_stops_in_one_line_and_says_why(tm
     log = logread.read(out)
     kinds = [r["kind"] for _, r in log.channel("/events").messages]
     assert log.finalized and "emulator_exited" in kinds and "outputs_safe" not in kinds  # the adapter took no safe frame
-
-
-def _catches(pid: int, signum: int) -> bool:
-    """True once process ``pid`` has a handler for ``signum`` (its SigCgt mask in /proc)."""
-    try:
-        status = Path(f"/proc/{pid}/status").read_text()
-    except OSError:
-        return False
-    return bool(int(re.search(r"^SigCgt:\s*([0-9a-f]+)", status, re.M).group(1), 16) >> (signum - 1) & 1)
 
 
 def _maps(pid: int, fragment: str) -> bool:
