@@ -444,7 +444,8 @@ class _Cycle:
     def __call__(self, k: int, t_ns: int) -> bool:
         run_log, latest, row = self.log, self.latest, self.sensor_row
         if self.stalls and t_ns >= self.stalls[0][0] * 1e9:
-            time.sleep(self.stalls.pop(0)[1])  # an injected host stall (``--fault loop.stall@T:D``)
+            stall_s = self.stalls.pop(0)[1]  # an injected host stall (``--fault loop.stall@T:D``), which a stop cuts short
+            STOP.unless_stopped(lambda: time.sleep(stall_s))
         latest.begin_cycle(t_ns)
         self.latency_ns = self.cycle_rx_ns = -1
         # once a cycle while a port is gone, not once at the loss: a killed emulator's pty hangs up before its process

@@ -464,6 +464,29 @@ def test_ctrl_c_during_the_first_handshake_stops_the_run_at_once(tmp_path) -> No
     assert (summary["stop_reason"], summary["log"]) == ("interrupted", None) and not out.exists()
 
 
+def test_ctrl_c_during_an_injected_loop_stall_stops_the_run_at_once(tmp_path) -> None:
+    """``--fault loop.stall@1.5:20`` blocks the host loop for 20 s from t = 1.5 s. A SIGINT ~0.5 s into that stall
+    was honoured only when the stall's sleep ended, ~19.5 s later. Now the signal cuts the stall short: the run
+    stops at that cycle's end, its outputs safe and its log finalized: interrupted, or board_watchdog when that
+    cycle's sample already shows the board's own watchdog tripped by the stall (0.5 s without commands), or
+    loop_stall, should a loaded host have let the 1-s host watchdog fire first."""
+    process, out = emulated_hold(tmp_path, "gimbal-quad", "experiment.hold.duration_s=30", faults=["loop.stall@1.5:20"])
+    wait_for_rows(out, 500, process)  # the block that ends at 1 s (on disk by ~1.25 s): the stall comes 0.5 s later
+    time.sleep(1.0)
+    sent = time.monotonic()
+    os.killpg(process.pid, signal.SIGINT)
+    stdout, stderr = process.communicate(timeout=60)
+    took_s = time.monotonic() - sent
+    assert took_s < 5.0, took_s  # a Ctrl-C's closing (~0.4 s), not the ~19 s left of the stall
+    summary = json.loads(stdout)
+    assert summary["stop_reason"] in ("interrupted", "board_watchdog", "loop_stall"), (summary, stderr)
+    log = logread.read(out)
+    assert log.finalized and log.damage is None
+    kinds = [r["kind"] for _, r in log.channel("/events").messages]
+    assert kinds[-2:] == ["outputs_safe", "stop"], kinds
+    assert log.channel("/sensors").rows < 1.5 * 500 + 5  # no cycle ran after the stall
+
+
 def test_a_stop_cuts_a_wait_in_a_cycle_short_and_stays_pending_for_the_loop() -> None:
     """``StopRequest.unless_stopped``: a SIGINT in the wait raises in it at once, and the stop then waits for the
     loop's boundary; a stop already pending skips the wait; a ``KeyboardInterrupt`` it did not raise goes on."""
