@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import io
 import re
+import zipfile
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -94,9 +95,15 @@ class ColumnBuffer:
 
 
 def pack(arrays: Mapping[str, np.ndarray]) -> bytes:
-    """A segment's bytes: ``.npz`` of ``arrays``, zstd-compressed."""
+    """A segment's bytes: ``.npz`` of ``arrays``, zstd-compressed.
+
+    The archive is written member by member, as ``np.savez`` does, because ``np.savez(buf, **arrays)`` takes a
+    field named ``file`` or ``allow_pickle`` (a channel name a rig file may choose) for its own argument."""
     buf = io.BytesIO()
-    np.savez(buf, **arrays)
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_STORED, allowZip64=True) as archive:
+        for name, array in arrays.items():
+            with archive.open(f"{name}.npy", "w", force_zip64=True) as member:
+                np.lib.format.write_array(member, np.asanyarray(array), allow_pickle=False)
     return zstandard.ZstdCompressor(level=3).compress(buf.getvalue())
 
 

@@ -20,7 +20,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from mcap.writer import CompressionType, Writer
 
-from rig import log_process
+from rig import colstore, log_process
 from rig.log_process import LENGTH, Messages, write_log
 from rig.protolog import RowType, varint
 
@@ -187,3 +187,15 @@ def test_a_block_of_rows_becomes_columns_of_each_field_s_type_in_the_writer() ->
     assert block["ok"].dtype == np.bool_ and block["ok"].tolist() == [True, False]
     single = log_process.columns(("t_ns",), [5, 6], types)  # one field: each row is the bare value
     assert single["t_ns"].tolist() == [5, 6]
+
+
+@pytest.mark.parametrize("name", ["file", "allow_pickle", "args", "x"])
+def test_a_column_segment_keeps_a_field_whatever_its_name(name) -> None:
+    """A field is a channel name the rig file chose (``[channels.file]``). ``np.savez(buf, **arrays)`` had raised a
+    ``TypeError`` for a field named ``file`` and silently dropped one named ``allow_pickle`` (its own arguments)."""
+    fields = {name: "number", "t_ns": "integer", "v": "array"}
+    buffer = colstore.ColumnBuffer(fields)
+    buffer.append({name: [1.5, 2.5], "t_ns": [0, 10], "v": [[1.0, 2.0], [3.0, 4.0]]}, 2)
+    joined = colstore.join([colstore.unpack(colstore.pack(buffer.take()[1]))], fields)
+    assert joined[name].tolist() == [1.5, 2.5] and joined["t_ns"].tolist() == [0, 10]
+    assert joined["v"].tolist() == [[1.0, 2.0], [3.0, 4.0]]
