@@ -26,7 +26,7 @@ Metrics: ``paths`` (``name``, ``delay_s``, ``ci95_s`` [lo, hi], method, …) and
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 from scipy import signal
@@ -117,17 +117,27 @@ class DelayExperiment(ExperimentBase):
             frequencies.append(Frequency(f"{KEY}.hold_s", 0.5 / p.hold_s))
         if p.prbs_periods:
             frequencies.append(Frequency(f"{KEY}.bit_s", 0.5 / p.bit_s))  # a bit per half period at the highest rate
-        parts = {"approach_s": 2 * p.approach_s, "settle_s": p.settle_s, "hold_s": p.steps * p.hold_s,
-                 "bit_s": p.prbs_periods * len(self.bits) * p.bit_s}
         return Plan(
             duration_s=self.times["end"],
-            duration_key=f"{KEY}.{max(parts, key=lambda k: parts[k])}",
+            duration_key=f"{KEY}.{self._longest_factor()}",
             frequencies=tuple(frequencies),
             commands=tuple(spans),
             excitation={"type": "steps+prbs", "injection": "actuator", "channel": p.input, "mix": dict(p.mix),
                         "steps": p.steps, "hold_s": p.hold_s, "prbs_order": p.prbs_order, "prbs_bits": len(self.bits),
                         "bit_s": p.bit_s, "t_start_s": self.times["steps"], "t_stop_s": self.times["return"]},
         )
+
+    def _longest_factor(self) -> str:
+        """The parameter behind most of the run time (what a refused duration names): of the longest part, the
+        factor furthest above its default (``steps = 400`` is named, not the ``hold_s`` it multiplies)."""
+        p, default = self.params, {f.name: f.default for f in fields(DelayParams)}
+        parts = [(2 * p.approach_s, {"approach_s": 1.0}), (p.settle_s, {"settle_s": 1.0}),
+                 (p.steps * p.hold_s, {"steps": p.steps / default["steps"], "hold_s": p.hold_s / default["hold_s"]}),
+                 (p.prbs_periods * len(self.bits) * p.bit_s,
+                  {"prbs_periods": p.prbs_periods / default["prbs_periods"],
+                   "prbs_order": len(self.bits) / (2 ** default["prbs_order"] - 1), "bit_s": p.bit_s / default["bit_s"]})]
+        factors = max(parts, key=lambda part: part[0])[1]
+        return max(factors, key=lambda name: factors[name])
 
     def outputs(self) -> list[str]:
         """The input and the channels mixed with it."""

@@ -95,7 +95,12 @@ def test_a_record_that_drives_the_fit_to_an_overflowing_pole_gives_that_path_an_
          "experiment.delay.mix.motor2: command range of motor2 [-6480, 9520] leaves its limits [1000, 2000]"),
         (HELICOPTER, ["experiment.bit_s=0.01"], "experiment.delay.bit_s: 50 Hz is above 40 Hz (0.8 × Nyquist of the 100-Hz loop)"),
         (HELICOPTER, ["experiment.hold_s=0.001"], "experiment.delay.hold_s: 500 Hz is above 40 Hz (0.8 × Nyquist of the 100-Hz loop)"),
-        (HELICOPTER, ["experiment.steps=400"], "experiment.delay.hold_s: plans 20157 s, more than --max-duration 14400 s"),
+        # the count that makes the run long, not the hold it multiplies (it named hold_s)
+        (HELICOPTER, ["experiment.steps=400"], "experiment.delay.steps: plans 20157 s, more than --max-duration 14400 s"),
+        (HELICOPTER, ["experiment.hold_s=3000"], "experiment.delay.hold_s: plans 18157 s, more than --max-duration 14400 s"),
+        (HELICOPTER, ["experiment.prbs_periods=500"], "experiment.delay.prbs_periods: plans 32080 s, more than --max-duration 14400 s"),
+        (HELICOPTER, ["experiment.prbs_order=16"], "experiment.delay.prbs_order: plans 65865 s, more than --max-duration 14400 s"),
+        (HELICOPTER, ["experiment.bit_s=60"], "experiment.delay.bit_s: plans 15570 s, more than --max-duration 14400 s"),
         (HELICOPTER, ["experiment.order=[3, 2]"], "experiment.delay.order: expected [zeros, poles] with 0 <= zeros <= poles and poles >= 1, got [3, 2]"),
         (HELICOPTER, ["experiment.rate_channels=['pitch']"], "experiment.delay.angle_channels: one angle sensor per rate sensor: 0 for 1"),
         (HELICOPTER, ["experiment.steps=0", "experiment.prbs_periods=0"], "experiment.delay.steps: no excitation: set steps or prbs_periods above 0"),
