@@ -138,8 +138,12 @@ def identify_sweep(log: Log, *, order: tuple[int, int] | None = SEED_ORDER, fit_
     record = sweep_record(log, target)
     frf, frf_plant = sweep_frf(record)
     what = f"{log.path}: {record.input_field} → {record.output_field}"
-    fit, candidates = fit_model(frf_plant, order, fit_delay=fit_delay, min_coherence=min_coherence, what=what,
-                                horizon_s=record.duration_s)
+    try:
+        fit, candidates = fit_model(frf_plant, order, fit_delay=fit_delay, min_coherence=min_coherence, what=what,
+                                    horizon_s=record.duration_s)
+    except LogError as exc:  # too few points: the windows left out may be why
+        left_out = record.left_out_text()
+        raise LogError(f"{exc} (windows left out: {left_out})" if left_out else str(exc)) from None
     unstable = fit.model.unstable_poles(record.duration_s)
     if unstable and not (record.closed_loop and record.target == "plant"):
         pole = _least_stable(unstable)
@@ -212,6 +216,8 @@ def identification_report(ident: SweepIdentification) -> dict[str, Any]:
         "frf_plant": bode_data(ident.frf_plant) | {"input_hold": "zero-order hold divided out (fitted)"},
         "min_coherence": ident.min_coherence,
         "model": model_report(ident.fit, ident.fit_percent, ident.unstable_poles),
+        "windows_left_out": [{"freq_hz": w.freq_hz, "t_start_s": w.t_start_s, "t_stop_s": w.t_stop_s, "reason": reason}
+                             for w, reason in rec.left_out().items()],
     }
     if ident.candidates is not None:
         report["order_candidates"] = [{"order": f"{m}/{n}", "bic": bic, "stable": st} for n, m, bic, st in ident.candidates]

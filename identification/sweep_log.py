@@ -47,6 +47,8 @@ RECORD = "/experiment/sweep"
 SEGMENTS_PER_WINDOW = 4  # chirp: Welch segment ≈ window / 4 (a power of two)
 TARGETS = ("plant", "loop")
 MAX_MISSING_FRACTION = 0.01  # a window missing rows for longer than this share of it is left out (complete_windows)
+SKIPPED_TICKS_MAX = 4  # a gap of at most this many missing cycles is ticks the loop skipped after an overrun, not a hole
+MAX_SKIPPED_FRACTION = 0.1  # a least-squares window missing more of its cycles so is left out: the host was starved
 
 
 @dataclass(frozen=True)
@@ -88,24 +90,51 @@ class SweepRecord:
         return float(self.t[-1] - self.t[0])
 
     def complete_windows(self) -> list[SineSegment]:
-        """The windows (frequency [Hz], start, stop [s]) that the log holds completely.
+        """The windows (frequency [Hz], start, stop [s]) that the log holds completely (``left_out`` says why the
+        others are not)."""
+        reasons = self.left_out()
+        return [w for w in self.windows if w not in reasons]
+
+    def left_out(self) -> dict[SineSegment, str]:
+        """The windows not analysed, each with why.
 
         A window cut short (a run that stopped early, a truncated log), or with rows missing inside it for more than
         ``MAX_MISSING_FRACTION`` of its length (a hole: chunks of a damaged log lost), is left out rather than
-        analysed over a fraction of its length. A loop that skipped a tick or two after an overrun stays far below.
+        analysed over a fraction of its length. Stepped-sine and multisine windows are fitted by least squares on
+        their samples' own times, so there a gap of up to ``SKIPPED_TICKS_MAX`` cycles (ticks a loop skipped after
+        an overrun) only costs its samples: it is no hole, and such gaps may add up to ``MAX_SKIPPED_FRACTION`` of
+        the window's cycles. A chirp's Welch estimate takes its samples as a uniform grid: every gap is a hole.
         """
         if len(self.t) < 2:
-            return []
+            return {w: "the log holds no cycles" for w in self.windows}
         period = self.sample_period_s
         last = self.t[-1] + 1.5 * period
         gaps = np.flatnonzero(np.diff(self.t) > 1.5 * period)
-        holes = [(self.t[k], self.t[k + 1]) for k in gaps]  # (last row before, first row after) [s]
+        # (last row before, first row after) [s], and whether the gap is skipped ticks, not a hole
+        skips = (np.round(np.diff(self.t)[gaps] / period) - 1 <= SKIPPED_TICKS_MAX) & (self.excitation_type != "chirp")
+        gaps_s = [(self.t[k], self.t[k + 1], skipped) for k, skipped in zip(gaps, skips)]
 
-        def missing_s(w: SineSegment) -> float:
-            return sum(max(0.0, min(b, w.t_stop_s) - max(a, w.t_start_s) - period) for a, b in holes)
+        def missing_s(w: SineSegment, skipped: bool) -> float:
+            return sum(max(0.0, min(b, w.t_stop_s) - max(a, w.t_start_s) - period) for a, b, s in gaps_s if s == skipped)
 
-        return [w for w in self.windows if w.t_stop_s <= last and w.t_start_s >= self.t[0]
-                and missing_s(w) <= MAX_MISSING_FRACTION * (w.t_stop_s - w.t_start_s)]
+        reasons = {}
+        for w in self.windows:
+            length_s = w.t_stop_s - w.t_start_s
+            holes_s, skipped_s = missing_s(w, False), missing_s(w, True)
+            if w.t_stop_s > last:
+                reasons[w] = f"cut short: it ends at {w.t_stop_s:.4g} s, the log at {self.t[-1]:.4g} s"
+            elif w.t_start_s < self.t[0]:
+                reasons[w] = f"cut short: it starts at {w.t_start_s:.4g} s, the log at {self.t[0]:.4g} s"
+            elif holes_s > MAX_MISSING_FRACTION * length_s:
+                reasons[w] = f"rows missing for {holes_s:.3g} s of its {length_s:.4g} s (more than {MAX_MISSING_FRACTION:.0%})"
+            elif skipped_s > MAX_SKIPPED_FRACTION * length_s:
+                reasons[w] = (f"{skipped_s / length_s:.1%} of its cycles skipped by an overrun loop (more than "
+                              f"{MAX_SKIPPED_FRACTION:.0%}: a starved host)")
+        return reasons
+
+    def left_out_text(self) -> str:
+        """``left_out`` in one line: ``F Hz: why; …`` (empty when every window is analysed)."""
+        return "; ".join(f"{w.freq_hz:g} Hz: {reason}" for w, reason in self.left_out().items())
 
 
 def is_sweep_log(log: Log) -> bool:
@@ -211,7 +240,7 @@ def sweep_frf(record: SweepRecord) -> tuple[Frf, Frf]:
     """
     windows = record.complete_windows()
     if not windows:
-        raise LogError(f"{record.path}: no complete recorded window ({len(record.windows)} planned, the log ends at {record.t[-1]:.4g} s)")
+        raise LogError(f"{record.path}: no complete recorded window ({len(record.windows)} planned; {record.left_out_text()})")
     try:
         sampled = _sampled_frf(record, windows)
     except IdentificationError as exc:

@@ -129,6 +129,8 @@ def print_points(result: dict[str, Any], title: str) -> None:
     bode, model = result["frf"], result["model"]
     if result.get("damage"):
         print(f"log damaged: {result['damage']}; windows it cut short or holed are left out")
+    for window in result["windows_left_out"]:
+        print(f"window at {window['freq_hz']:g} Hz left out: {window['reason']}")
     print(f"{len(bode['freq_hz'])} Bode points, {title} (as sampled; coherence ≥ {result['min_coherence']} fitted)")
     for f, m, ph, c in zip(bode["freq_hz"], bode["mag_db"], bode["phase_deg"], bode["coherence"]):
         print(f"  {f:10.4g} Hz  {m:8.3f} dB  {ph:8.2f}°  coherence {c:.4f}")

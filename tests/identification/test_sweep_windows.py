@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from experiments.excitation import Chirp, ChirpDescription, ChirpParams
 from identification.frf import SineSegment
 from identification.sweep_log import MAX_MISSING_FRACTION, SweepRecord
+from rig import schema
 from tests.conftest import ROOT, run_cli
 
 REFERENCE = ROOT / "logs" / "helicopter-sweep.mcap"
+CHIRP = schema.load(ChirpDescription, Chirp(ChirpParams(f_start_hz=0.2, f_stop_hz=5.0, t_rec_s=20.0), 0.3, 40.0, 0.0).describe(), "chirp")
 WINDOWS = (SineSegment(0.1, 10.0, 30.0), SineSegment(0.2, 40.0, 60.0), SineSegment(0.3, 70.0, 90.0), SineSegment(0.4, 95.0, 120.0))
 
 
@@ -22,6 +25,7 @@ def record(keep: np.ndarray) -> SweepRecord:
 def test_a_hole_inside_a_window_leaves_that_window_out() -> None:
     holed = record(lambda t: (t < 45.0) | (t > 50.0))  # 5 s of rows lost, inside the 0.2-Hz window
     assert [w.freq_hz for w in holed.complete_windows()] == [0.1, 0.3]
+    assert holed.left_out()[WINDOWS[1]] == "rows missing for 5.01 s of its 20 s (more than 1%)"
 
 
 def test_rows_missing_between_windows_or_a_skipped_tick_leave_every_complete_window_in() -> None:
@@ -46,5 +50,35 @@ def test_identify_says_the_log_is_damaged_in_its_text_report(tmp_path, capsys) -
     code, out, err = run_cli(capsys, "identify", cut)
     assert code == 0, err
     assert out.splitlines()[0].startswith("log damaged: ") and "cut short or holed are left out" in out.splitlines()[0]
+    assert out.splitlines()[1].startswith("window at 0.12 Hz left out: cut short: it ends at ")
     code, out, _ = run_cli(capsys, "identify", REFERENCE)
     assert code == 0 and not out.startswith("log damaged")
+
+
+def scattered(every: int) -> np.ndarray:
+    """Cycle numbers of one skipped tick in each ``every`` (a loaded host's overruns), through the 0.2-Hz window."""
+    return np.arange(4000, 6000, every)
+
+
+def test_a_windows_scattered_skipped_ticks_leave_it_in_up_to_a_tenth_of_its_cycles() -> None:
+    """A stepped-sine window is fitted by least squares on its samples' own times: a tick the loop skipped after an
+    overrun costs a sample, not the fit. An emulated sweep on a loaded host (16 skipped ticks in 1 136, 7 of them
+    in its 4-s window) had been refused by identify ("no complete recorded window"): each gap counted as 1 % holes."""
+    kept = record(lambda t: ~np.isin(np.round(t * 100).astype(int), scattered(50)))  # 2 % of the window's cycles
+    assert [w.freq_hz for w in kept.complete_windows()] == [0.1, 0.2, 0.3]
+    starved = record(lambda t: ~np.isin(np.round(t * 100).astype(int), scattered(8)))  # 12.5 %: the timing is suspect
+    assert [w.freq_hz for w in starved.complete_windows()] == [0.1, 0.3]
+    assert [(w.freq_hz, why) for w, why in starved.left_out().items()] == [
+        (0.2, "12.5% of its cycles skipped by an overrun loop (more than 10%: a starved host)"), (0.4, "cut short: it ends at 120 s, the log at 100 s")]
+    runs = np.concatenate([k + np.arange(5) for k in range(4000, 4150, 25)])  # 6 gaps of 5 ticks (0.3 s): holes, 1 % rule
+    assert [w.freq_hz for w in record(lambda t: ~np.isin(np.round(t * 100).astype(int), runs)).complete_windows()] == [0.1, 0.3]
+
+
+def test_a_welch_window_counts_every_missing_tick_as_a_hole() -> None:
+    """A chirp window is analysed by Welch on the samples as a uniform grid: there a skipped tick shifts the rest,
+    so the 1 % limit holds for all missing rows."""
+    t = np.arange(10_001) * 0.01
+    t = t[~np.isin(np.round(t * 100).astype(int), scattered(50))]
+    chirp = SweepRecord(t=t, u=np.sin(t), y=np.cos(t), input_field="u", output_field="y", windows=(SineSegment(0.2, 40.0, 60.0),),
+                        excitation=CHIRP)
+    assert chirp.complete_windows() == []
