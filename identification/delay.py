@@ -20,7 +20,7 @@ from scipy.optimize import minimize_scalar
 
 from identification.frf import Frf, gate
 from identification.model import TfModel
-from identification.tffit import TfFit
+from identification.tffit import TfFit, correlated_covariance, correlated_dof
 from rig.errors import IdentificationError
 
 
@@ -141,7 +141,8 @@ def phase_slope_delay(
     group delay of the whole plant over the band. A free intercept absorbs a
     constant phase (sign inversion, an integrator). Points must be dense
     enough for unwrapping (phase step below π between neighbours). Needs at
-    least three points; the interval is Student t from the weighted residuals.
+    least three points; the interval is Student t from the weighted residuals
+    (over correlated points as ``fit_tf``: ``correlated_covariance``).
     """
     _check_confidence(confidence)
     sel = gate(frf, min_coherence, band_hz=band_hz)
@@ -157,9 +158,12 @@ def phase_slope_delay(
     a = np.column_stack([np.ones_like(omega), -omega]) * w[:, None]
     coef, *_ = np.linalg.lstsq(a, phase * w, rcond=None)
     resid = phase * w - a @ coef
-    dof = len(omega) - 2
-    s2 = float(resid @ resid) / dof
-    cov = s2 * np.linalg.pinv(a.T @ a)
+    if sel.correlated_points:
+        cov = correlated_covariance(a.T @ a, a * resid[:, None], len(omega), sel.correlated_points)
+        dof = correlated_dof(len(omega), sel.correlated_points)
+    else:
+        dof = len(omega) - 2
+        cov = float(resid @ resid) / dof * np.linalg.pinv(a.T @ a)
     std = float(np.sqrt(cov[1, 1]))
     half = float(stats.t.ppf(0.5 + confidence / 2, dof)) * std
     d = float(coef[1])
@@ -168,12 +172,11 @@ def phase_slope_delay(
 
 def model_delay(fit: TfFit, confidence: float = 0.95) -> DelayEstimate:
     """The fitted delay of ``fit`` [s] with a Student-t interval from its standard error: the fit scaled its covariance
-    by the residuals, over 2 × points − parameters degrees of freedom (a stepped sine's 6 points and 4 parameters
-    leave 8, where the normal quantile covered 92 %)."""
+    by the residuals, over ``fit.dof`` degrees of freedom (a stepped sine's 6 points and 4 parameters leave 8, where
+    the normal quantile covered 92 %)."""
     _check_confidence(confidence)
     if not fit.delay_fitted:
         raise ValueError("the fit did not estimate the delay (it was fixed)")
-    dof = max(2 * fit.n_points - len(fit.covariance), 1)
-    half = float(stats.t.ppf(0.5 + confidence / 2, dof)) * fit.delay_std_s
+    half = float(stats.t.ppf(0.5 + confidence / 2, fit.dof)) * fit.delay_std_s
     d = fit.model.delay_s
     return DelayEstimate(d, fit.delay_std_s, (d - half, d + half), confidence, "model")

@@ -3,7 +3,10 @@
 Every estimator returns an ``Frf``: frequencies [Hz], the complex response
 ``h`` (output unit per input unit), a coherence in [0, 1] per point and
 ``h_std``, the standard deviation of the complex estimation error
-(``sqrt(E|ĥ − h|²)``), which the transfer-function fit uses as weights.
+(``sqrt(E|ĥ − h|²)``), which the transfer-function fit uses as weights, and
+``correlated_points``, how far apart points' errors still correlate (a Welch
+estimate's neighbouring bins share data), which the fit and the phase slope
+take their intervals' covariance over.
 
 The rig logs the *command* it held between samples (zero-order hold). With
 ``input_hold="zoh"`` (default) the estimators divide out the hold's response
@@ -19,7 +22,7 @@ plain ``ValueError``.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy import signal
@@ -34,7 +37,9 @@ class Frf:
 
     ``freq_hz`` [Hz], ascending; ``h`` complex, output/input units;
     ``coherence`` in [0, 1]; ``h_std`` std of the complex error of ``h``;
-    ``method`` names the estimator.
+    ``method`` names the estimator; ``correlated_points``, how many points on
+    either side of one have errors correlated with its own: 0 for independent
+    points (stepped sine, multisine lines), 2 for ``broadband_frf``'s Welch bins.
     """
 
     freq_hz: np.ndarray
@@ -42,6 +47,7 @@ class Frf:
     coherence: np.ndarray
     h_std: np.ndarray
     method: str
+    correlated_points: int = 0
 
     def __post_init__(self) -> None:
         arrays = {}
@@ -57,6 +63,8 @@ class Frf:
             raise ValueError("freq_hz, h, coherence and h_std must have the same length")
         if np.any(arrays["freq_hz"] <= 0) or np.any(np.diff(arrays["freq_hz"]) <= 0):
             raise ValueError("freq_hz must be positive and strictly ascending")
+        if self.correlated_points < 0:
+            raise ValueError(f"correlated_points must be non-negative, got {self.correlated_points}")
 
     @property
     def omega_rad_s(self) -> np.ndarray:
@@ -68,7 +76,7 @@ class Frf:
         mask = np.asarray(mask, dtype=bool)
         if not mask.any():
             raise IdentificationError("selection leaves no frequency point")
-        return Frf(self.freq_hz[mask], self.h[mask], self.coherence[mask], self.h_std[mask], self.method)
+        return replace(self, freq_hz=self.freq_hz[mask], h=self.h[mask], coherence=self.coherence[mask], h_std=self.h_std[mask])
 
 
 def gate(frf: Frf, min_coherence: float = 0.8, *, band_hz: tuple[float, float] | None = None) -> Frf:
@@ -187,10 +195,13 @@ def _welch_setup(n: int, sample_rate_hz: float, nperseg: int | None, noverlap: i
 
 
 def _band(f: np.ndarray, sample_rate_hz: float, max_freq_hz: float | None) -> np.ndarray:
+    """Bins up to ``max_freq_hz`` (default a tenth of the rate) that ``_unsmoothed`` can correct: from the second bin
+    on (the first's neighbour, DC, is the detrended mean) and below the last (it has no upper neighbour)."""
     top = 0.1 * sample_rate_hz if max_freq_hz is None else float(max_freq_hz)
-    keep = (f > 0) & (f <= top)
+    inner = np.arange(len(f)) < len(f) - 1
+    keep = (f >= 2 * f[1]) & (f <= top) & inner if len(f) > 1 else np.zeros(len(f), dtype=bool)
     if not keep.any():
-        raise IdentificationError(f"no frequency bin between 0 and max_freq_hz = {top} Hz; use longer segments")
+        raise IdentificationError(f"no frequency bin between the second and max_freq_hz = {top} Hz; use longer segments")
     return keep
 
 
@@ -201,6 +212,73 @@ def _n_segments(n: int, nperseg: int, noverlap: int) -> int:
 def _spectra(a: np.ndarray, b: np.ndarray, fs: float, nperseg: int, noverlap: int) -> tuple[np.ndarray, np.ndarray]:
     f, p = signal.csd(a, b, fs=fs, window="hann", nperseg=nperseg, noverlap=noverlap, detrend="constant")
     return f, p
+
+
+# The periodic Hann window's DFT is (−X[k−1] + 2 X[k] − X[k+1]) / 4 of the unwindowed one, so a Welch spectrum is
+# the true one smoothed over adjacent bins with weights (1, 4, 1) / 6: an estimate ĥ = Ŝ_uy / Ŝ_uu of a plant under a
+# locally flat input spectrum is h + Δ²h / 6 (Δ² the second difference over bins), a bias that does not average
+# out (noise-free PRBS through 400 / (s² + 28 s + 400) with segments of 4096 samples: a2 401.6 ± 0.2 over 30 records).
+# Subtracting the measured second difference, (−ĥ[k−1] + 8 ĥ[k] − ĥ[k+1]) / 6, leaves a bias of fourth order.
+_UNSMOOTH = np.array([-1.0, 8.0, -1.0]) / 6.0
+
+
+def _error_covariance(nperseg: int, noverlap: int, n_segments: int) -> np.ndarray:
+    """Covariance of a Welch-averaged estimate's error at bins k and k + m, for m = 0 … nperseg − 1 (circular in m),
+    in units of one segment's error variance over ``n_segments``.
+
+    Under locally white input and noise, segment i's error at bin k is U_i(k)* N_i(k) / S_uu. Segments i and i + s
+    overlap where the window products w(n) w(n + s·step) are non-zero (step = nperseg − noverlap); the DFT of that
+    product over Σ w² is the correlation ρ_s(m) of U (and of N) between bin k of one and bin k + m of the other, so
+    the errors' correlation is |ρ_s(m)|², summed over the (n_segments − |s|) pairs of each shift. At m = 0 this is
+    Welch's overlap correction: for Hann with 50 % overlap, 1 + 2 (1/6)² (1 − 1/K), the standard equivalent degrees of
+    freedom 36 K² / (19 K − 1); over all m (Parseval) it sums to 2 for that window: 50 % overlap and Hann's 1.5-bin
+    noise bandwidth give twice as many bins × segments as independent values. Once ``_unsmoothed``, the errors'
+    correlation is 0.27 one bin apart, −0.07 two apart and below 0.2 % further (``correlated_points`` = 2).
+    """
+    w = signal.get_window("hann", nperseg)
+    step = nperseg - noverlap
+    cov = np.zeros(nperseg)
+    for s in range(min(n_segments - 1, (nperseg - 1) // step) + 1):
+        product = np.zeros(nperseg)
+        product[: nperseg - s * step] = w[: nperseg - s * step] * w[s * step :]
+        pairs = (n_segments - s) / n_segments * (1 if s == 0 else 2)
+        cov += pairs * np.abs(np.fft.fft(product) / np.sum(w**2)) ** 2
+    return cov
+
+
+@dataclass(frozen=True)
+class _WelchErrors:
+    """``correlation`` of the Welch estimate's errors at lags 0, 1, 2 bins; ``averages``, the number of independent
+    segments its variance equals (Welch's equivalent averages); ``correlated_points`` (see ``Frf``) of the estimate
+    once ``_unsmoothed``."""
+
+    correlation: np.ndarray
+    averages: float
+    correlated_points: int
+
+
+_NEGLIGIBLE_CORRELATION = 0.01  # errors correlated less than this count as uncorrelated (correlated_points)
+
+
+def _welch_errors(nperseg: int, noverlap: int, n_segments: int) -> _WelchErrors:
+    """The error statistics of ``_unsmoothed`` estimates from ``n_segments`` Welch segments (``_error_covariance``)."""
+    cov = _error_covariance(nperseg, noverlap, n_segments)
+    pair = np.subtract.outer(np.arange(3), np.arange(3))
+    unsmoothed = np.array([_UNSMOOTH @ cov[(pair + m) % nperseg] @ _UNSMOOTH for m in range(nperseg // 2)])
+    reach = int(np.flatnonzero(np.abs(unsmoothed) >= _NEGLIGIBLE_CORRELATION * unsmoothed[0]).max())
+    return _WelchErrors(cov[:3] / cov[0], n_segments / float(cov[0]), reach)
+
+
+def _unsmoothed(h: np.ndarray, h_std: np.ndarray, correlation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``_UNSMOOTH`` applied to the Welch estimate ``h`` (all bins), and the std of each result from the bins' ``h_std``
+    and their error ``correlation`` at lags 0, 1, 2; the first and last bin (no neighbour) are left as they are."""
+    hc, std = h.copy(), h_std.copy()
+    hc[1:-1] = _UNSMOOTH[0] * (h[:-2] + h[2:]) + _UNSMOOTH[1] * h[1:-1]
+    s = [h_std[:-2], h_std[1:-1], h_std[2:]]
+    with np.errstate(invalid="ignore"):  # an infinite neighbour's std (no coherence) gives an infinite one: 0 · ∞ is not
+        var = sum(_UNSMOOTH[i] * _UNSMOOTH[j] * correlation[abs(i - j)] * s[i] * s[j] for i in range(3) for j in range(3))
+    std[1:-1] = np.where(np.isfinite(s[0] * s[1] * s[2]), np.sqrt(np.abs(var)), np.inf)
+    return hc, std
 
 
 def broadband_frf(
@@ -219,11 +297,12 @@ def broadband_frf(
     ``estimator="H1"`` (``S_uy/S_uu``, unbiased under output noise) or
     ``"H2"`` (``S_yy/S_yu``, unbiased under input noise). ``nperseg`` samples
     per segment (default about an eighth of the record, a power of two);
-    the frequency resolution is ``sample_rate_hz / nperseg``. Bins without
-    excitation get coherence 0; ``gate`` removes them. The DC bin is dropped,
-    and so are bins above ``max_freq_hz`` (default a tenth of the sample
-    rate: nearer Nyquist the aliased images of the held input make the hold
-    correction inexact and bias phase and delay).
+    the frequency resolution is ``sample_rate_hz / nperseg``. The window's
+    smoothing over adjacent bins is undone to second order (``_UNSMOOTH``).
+    Bins without excitation get coherence 0; ``gate`` removes them. The DC
+    bin and the first are dropped, and so are bins above ``max_freq_hz``
+    (default a tenth of the sample rate: nearer Nyquist the aliased images of
+    the held input make the hold correction inexact and bias phase and delay).
     """
     u, y = np.asarray(u, dtype=float), np.asarray(y, dtype=float)
     if u.shape != y.shape or u.ndim != 1:
@@ -238,8 +317,7 @@ def broadband_frf(
     _, puy = _spectra(u, y, sample_rate_hz, nperseg, noverlap)
     puu, pyy = puu.real, pyy.real
     keep = _band(f, sample_rate_hz, max_freq_hz)
-    f, puu, pyy, puy = f[keep], puu[keep], pyy[keep], puy[keep]
-    tiny = 1e-12 * max(puu.max(), np.finfo(float).tiny)
+    tiny = 1e-12 * max(puu[keep].max(), np.finfo(float).tiny)
     excited = puu > tiny
     safe_uu = np.where(excited, puu, 1.0)
     coherence = np.where(excited & (pyy > 0), np.abs(puy) ** 2 / (safe_uu * np.where(pyy > 0, pyy, 1.0)), 0.0)
@@ -248,13 +326,16 @@ def broadband_frf(
         h = np.where(excited, puy / safe_uu, 0.0)
     else:
         h = np.where(np.abs(puy) > 0, pyy / np.where(np.abs(puy) > 0, np.conj(puy), 1.0), 0.0)
-    h_std = _coherence_std(h, coherence, _n_segments(len(u), nperseg, noverlap))
+    errors = _welch_errors(nperseg, noverlap, _n_segments(len(u), nperseg, noverlap))
+    h, h_std = _unsmoothed(h, _coherence_std(h, coherence, errors.averages), errors.correlation)
+    f, h, coherence, h_std = f[keep], h[keep], coherence[keep], h_std[keep]
     corr = _hold_correction(f, input_hold, 1.0 / sample_rate_hz)
-    return Frf(f, h / corr, coherence, h_std / np.abs(corr), f"broadband-{estimator}")
+    return Frf(f, h / corr, coherence, h_std / np.abs(corr), f"broadband-{estimator}", errors.correlated_points)
 
 
-def _coherence_std(h: np.ndarray, coherence: np.ndarray, n_avg: int) -> np.ndarray:
-    """``sqrt(E|ΔH|²) ≈ |H| sqrt((1 − γ²) / (n γ²))`` (Bendat & Piersol), infinite where γ² = 0."""
+def _coherence_std(h: np.ndarray, coherence: np.ndarray, n_avg: float) -> np.ndarray:
+    """``sqrt(E|ΔH|²) ≈ |H| sqrt((1 − γ²) / (n γ²))`` (Bendat & Piersol) for ``n_avg`` independent averages, infinite
+    where γ² = 0."""
     with np.errstate(divide="ignore", invalid="ignore"):  # γ² = 0 (and |H| = 0 there: 0 · ∞) is set to ∞ below
         rel = np.abs(h) * np.sqrt((1.0 - coherence) / (n_avg * coherence))
     return np.where(coherence > 0, rel, np.inf)
@@ -277,7 +358,7 @@ def closed_loop_frf(
     is uncorrelated with ``r``, so the estimate is not biased by feedback, unlike
     ``broadband_frf(u, y)``, which tends to ``−1/C`` where noise dominates.
     Coherence is the smaller of the ``r→u`` and ``r→y`` coherences.
-    Other arguments as ``broadband_frf``.
+    Other arguments (and the window's smoothing undone) as ``broadband_frf``.
     """
     r, u, y = (np.asarray(a, dtype=float) for a in (r, u, y))
     if not (r.shape == u.shape == y.shape and r.ndim == 1):
@@ -291,19 +372,20 @@ def closed_loop_frf(
     _, pru = _spectra(r, u, sample_rate_hz, nperseg, noverlap)
     _, pry = _spectra(r, y, sample_rate_hz, nperseg, noverlap)
     keep = _band(f, sample_rate_hz, max_freq_hz)
-    f, prr, puu, pyy, pru, pry = f[keep], prr.real[keep], puu.real[keep], pyy.real[keep], pru[keep], pry[keep]
-    ok = (prr > 1e-12 * prr.max()) & (np.abs(pru) > 0) & (puu > 0) & (pyy > 0)
+    prr, puu, pyy = prr.real, puu.real, pyy.real
+    ok = (prr > 1e-12 * prr[keep].max()) & (np.abs(pru) > 0) & (puu > 0) & (pyy > 0)
     one = np.ones_like(prr)
     coh_ru = np.where(ok, np.abs(pru) ** 2 / np.where(ok, prr * puu, one), 0.0)
     coh_ry = np.where(ok, np.abs(pry) ** 2 / np.where(ok, prr * pyy, one), 0.0)
     coherence = np.clip(np.minimum(coh_ru, coh_ry), 0.0, 1.0)
     h = np.where(ok, pry / np.where(ok, pru, one), 0.0)
-    n_avg = _n_segments(len(r), nperseg, noverlap)
     with np.errstate(divide="ignore", invalid="ignore"):
-        rel2 = (1 - coh_ru) / (n_avg * coh_ru) + (1 - coh_ry) / (n_avg * coh_ry)
-    h_std = np.where(coherence > 0, np.abs(h) * np.sqrt(rel2), np.inf)
+        rel2 = (1 - coh_ru) / coh_ru + (1 - coh_ry) / coh_ry
+    errors = _welch_errors(nperseg, noverlap, _n_segments(len(r), nperseg, noverlap))
+    h, h_std = _unsmoothed(h, np.where(coherence > 0, np.abs(h) * np.sqrt(rel2 / errors.averages), np.inf), errors.correlation)
+    f, h, coherence, h_std = f[keep], h[keep], coherence[keep], h_std[keep]
     corr = _hold_correction(f, input_hold, 1.0 / sample_rate_hz)
-    return Frf(f, h / corr, coherence, h_std / np.abs(corr), "closed-loop-joint-io")
+    return Frf(f, h / corr, coherence, h_std / np.abs(corr), "closed-loop-joint-io", errors.correlated_points)
 
 
 def _line_amplitudes(t: np.ndarray, x: np.ndarray, freqs_hz: np.ndarray) -> np.ndarray:
@@ -313,6 +395,22 @@ def _line_amplitudes(t: np.ndarray, x: np.ndarray, freqs_hz: np.ndarray) -> np.n
     coef, *_ = np.linalg.lstsq(basis, x, rcond=None)
     n = len(freqs_hz)
     return coef[1 : n + 1] - 1j * coef[n + 1 :]
+
+
+# One line's variance over P periods has 2 (P − 1) degrees of freedom: 2 at the default 2 periods, an exponential
+# variate, often a tenth or ten times the truth. Weighted by it as if known, a fit leans on the lines whose noise
+# happened to look small: 95 % intervals of b covered 74.5 % (200 trials). Noise spectra are smooth over
+# neighbouring lines, so each line's variance is pooled with its neighbours' until the estimate has at least this
+# many degrees of freedom (its relative std sqrt(2 / dof) ≤ 32 %).
+_POOLED_DOF = 20
+
+
+def _pooled(var: np.ndarray, periods: int) -> np.ndarray:
+    """Each line's noise variance ``var`` (over ``periods`` periods) averaged with its neighbours' (fewer at the ends)
+    to ``_POOLED_DOF`` degrees of freedom."""
+    half = max(0, int(np.ceil((_POOLED_DOF / (2 * (periods - 1)) - 1) / 2)))
+    kernel = np.ones(2 * half + 1)
+    return np.convolve(var, kernel, "same") / np.convolve(np.ones_like(var), kernel, "same")
 
 
 def multisine_frf(
@@ -333,7 +431,8 @@ def multisine_frf(
     ``H = mean Y_p / mean U_p`` (the periodic parts only: noise and, in closed
     loop, the feedback of noise average out). The spread over periods is the
     noise: coherence ``|Ȳ|² / (|Ȳ|² + s_Y²)`` (1 for a noise-free linear plant
-    in steady state), ``h_std = sqrt((s_Y² + |H|² s_U²) / P) / |Ū|``. Needs at
+    in steady state), ``h_std = sqrt((s_Y² + |H|² s_U²) / P) / |Ū|`` with the
+    variances pooled over neighbouring lines (``_pooled``). Needs at
     least two periods; raises ``IdentificationError`` when a period has too few samples
     or a line no excitation.
     """
@@ -361,6 +460,6 @@ def multisine_frf(
     h = my / mu
     power = np.abs(my) ** 2
     coherence = np.where(power + var_y > 0, power / np.where(power + var_y > 0, power + var_y, 1.0), 0.0)
-    std = np.sqrt((var_y + np.abs(h) ** 2 * var_u) / periods) / np.abs(mu)
+    std = np.sqrt((_pooled(var_y, periods) + np.abs(h) ** 2 * _pooled(var_u, periods)) / periods) / np.abs(mu)
     corr = _hold_correction(freqs, input_hold, sample_period)
     return Frf(freqs, h / corr, coherence, std / np.abs(corr), "multisine")

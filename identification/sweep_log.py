@@ -31,7 +31,7 @@ frequency not finite, a copy that contradicts the other — is a one-line
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -246,5 +246,5 @@ def sweep_frf(record: SweepRecord) -> tuple[Frf, Frf]:
     except IdentificationError as exc:
         raise LogError(f"sweep log: {exc}") from None
     hold = hold_response(sampled.freq_hz, record.sample_period_s)
-    plant = Frf(sampled.freq_hz, sampled.h / hold, sampled.coherence, sampled.h_std / np.abs(hold), sampled.method)
+    plant = replace(sampled, h=sampled.h / hold, h_std=sampled.h_std / np.abs(hold))
     return sampled, plant

@@ -7,7 +7,10 @@ squares, reweighted by the previous denominator) on a grid of delays; the
 refinement (scipy ``least_squares``) frees all coefficients and the delay.
 Frequencies are normalized by their geometric mean for conditioning.
 Standard errors come from the Jacobian at the optimum, scaled by the residual
-variance. ``select_order`` picks orders by the Bayesian information criterion.
+variance; where the FRF's points have correlated errors (neighbouring Welch
+bins share data) from the residuals' own covariance over those neighbours
+(``correlated_covariance``), over fewer independent values than points.
+``select_order`` picks orders by the Bayesian information criterion.
 """
 
 from __future__ import annotations
@@ -33,7 +36,9 @@ class TfFit:
     ``covariance`` is over ``(num..., den[1:]..., delay_s if fitted)``.
     ``cost`` is the weighted sum of squared residuals over ``n_points``
     complex points, ``bic`` the information criterion used by
-    ``select_order``, ``fit_percent`` = ``100 (1 − ‖w(ĥ−h)‖/‖w h‖)``.
+    ``select_order``, ``fit_percent`` = ``100 (1 − ‖w(ĥ−h)‖/‖w h‖)``;
+    ``dof`` the degrees of freedom of the residual variance the covariance is
+    scaled by (for a Student-t interval): independent real values less parameters.
     """
 
     model: TfModel
@@ -48,6 +53,7 @@ class TfFit:
     bic: float
     fit_percent: float
     delay_fitted: bool
+    dof: float
 
     @property
     def stable(self) -> bool:
@@ -77,6 +83,35 @@ def _weights(frf: Frf, weights: np.ndarray | None) -> np.ndarray:
     if np.count_nonzero(w) == 0:
         raise IdentificationError("every frequency point has zero weight (no coherent data)")
     return w
+
+
+def correlated_covariance(normal: np.ndarray, scores: np.ndarray, n_res: int, lags: int) -> np.ndarray:
+    """Covariance of least-squares parameters whose points' errors correlate up to ``lags`` points apart.
+
+    ``normal`` is JᵀJ, ``scores`` one row per point, Jₖᵀrₖ (its Jacobian rows times its residuals). The sandwich
+    (JᵀJ)⁻¹ M (JᵀJ)⁻¹ with M = Σ_{|m| ≤ lags} Σₖ gₖ gₖ₊ₘᵀ (Newey–West truncated at the known reach, ×
+    n_res / (n_res − parameters)) holds whatever the errors' size and correlation within that reach: a Welch
+    estimate's noise correlates positively with its neighbours' (the fit treating the points as independent reported
+    delays 1.4× too narrow), its leakage error (a segment's transient, which dominates where the plant's response is
+    large) negatively, which a single correlation length cannot describe. M's negative eigenvalues (a truncated sum
+    need not be positive) are set to 0.
+    """
+    n = len(scores)
+    m = scores.T @ scores
+    for lag in range(1, min(lags, n - 1) + 1):
+        cross = scores[:-lag].T @ scores[lag:]
+        m += cross + cross.T
+    values, vectors = np.linalg.eigh(m)
+    m = (vectors * np.clip(values, 0.0, None)) @ vectors.T
+    bread = np.linalg.pinv(normal)
+    return bread @ m @ bread * n_res / max(n_res - len(normal), 1)
+
+
+def correlated_dof(n_points: int, lags: int) -> float:
+    """Degrees of freedom of ``correlated_covariance`` over ``n_points`` scores: a truncated sum of 2 lags + 1
+    autocovariances estimates the long-run variance with relative variance 2 (2 lags + 1) / n (Andrews 1991), that of
+    a χ² over n / (2 lags + 1) degrees of freedom."""
+    return max(n_points / (2 * lags + 1), 1.0)
 
 
 def _sk(x: np.ndarray, hc: np.ndarray, w: np.ndarray, n: int, m: int) -> np.ndarray:
@@ -176,9 +211,15 @@ def fit_tf(
     p = sol.x
     ssr = float(2 * sol.cost)
     n_res = 2 * len(h)
-    dof = max(n_res - len(p), 1)
     jac = jacobian(p)
-    cov_scaled = (ssr / dof) * np.linalg.pinv(jac.T @ jac)
+    if frf.correlated_points:
+        r, n = residual(p), len(h)
+        scores = jac[:n] * r[:n, None] + jac[n:] * r[n:, None]
+        cov_scaled = correlated_covariance(jac.T @ jac, scores, n_res, frf.correlated_points)
+        dof = correlated_dof(n, frf.correlated_points)
+    else:
+        dof = max(n_res - len(p), 1)
+        cov_scaled = (ssr / dof) * np.linalg.pinv(jac.T @ jac)
     # unscale: coefficient of s^j (in num or den) is its scaled value times w0^(n−j); τ = τ'/w0
     scale = np.concatenate([
         w0 ** (n_poles - np.arange(n_zeros, -1, -1)),
@@ -204,6 +245,7 @@ def fit_tf(
         bic=float(n_res * np.log(max(ssr, 1e-300) / n_res) + len(p) * np.log(n_res)),
         fit_percent=float(100 * (1 - rel)),
         delay_fitted=fit_delay,
+        dof=dof,
     )
 
 
