@@ -17,7 +17,7 @@ import numpy as np
 
 from identification.delay import DelayEstimate, model_delay, phase_slope_delay, xcorr_delay
 from identification.frf import Frf, broadband_frf, gate
-from identification.logsignals import paths, signals
+from identification.logsignals import experiment_of, paths, signals
 from identification.model import pole_text
 from identification.sweep_log import SweepRecord, is_sweep_log, sweep_frf, sweep_record
 from identification.tffit import TfFit, fit_tf, select_order
@@ -247,6 +247,12 @@ def path_delays(frf: Frf, fit: TfFit, *, min_coherence: float, u: np.ndarray | N
     return out
 
 
+#: experiments whose commands follow the measurements (a controller closes the loop) with nothing exciting the loop
+#: independently of them: a broadband u → y FRF of their logs is biased (toward the controller's inverse where noise
+#: drives the loop), whatever its coherence, so ``delay_report`` skips their paths
+CLOSED_LOOP_EXPERIMENTS = ("hold", "disturbance", "landing")
+
+
 def delay_report(log: Log, *, order: tuple[int, int] | None = SEED_ORDER, min_coherence: float = 0.8, input: str | None = None, output: str | None = None) -> dict[str, Any]:
     """Delays per input→output path of ``log``: the sweep's path for a sweep log, else every command × measurement
     (broadband FRF). Paths without excitation or coherent points are listed under ``skipped`` with the reason;
@@ -259,7 +265,14 @@ def delay_report(log: Log, *, order: tuple[int, int] | None = SEED_ORDER, min_co
         estimates = path_delays(frf, fit, min_coherence=min_coherence)
         return {"log": str(log.path), "paths": [_path_entry(record.input_field, record.output_field, frf.method, estimates)], "skipped": []}
     results, skipped = [], []
+    experiment = experiment_of(log)
     for ufield, yfield in paths(log, input, output):
+        if experiment in CLOSED_LOOP_EXPERIMENTS:
+            skipped.append({"input": ufield, "output": yfield, "reason": (
+                f"a {experiment} log: its controller closes the loop (the commands follow the measurements) and nothing "
+                "excites it independently of them, so the command → measurement FRF is biased (a sweep or a `rig run "
+                "delay` measures the delay)")})
+            continue
         sig = signals(log, ufield, yfield)
         if np.ptp(sig.y) == 0 or np.ptp(sig.u) == 0:
             skipped.append({"input": ufield, "output": yfield, "reason": "constant signal: no excitation or no response"})

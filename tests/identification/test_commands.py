@@ -11,7 +11,8 @@ from scipy.io import loadmat
 from identification.synthlog import write_log
 
 from identification.export import to_control
-from identification.logid import delay_report, identify_sweep
+from identification.delay import DelayEstimate
+from identification.logid import _require_agreement, delay_report, identify_sweep
 from identification.model import TfModel
 from rig import logread
 from rig.errors import LogError, RigError
@@ -161,18 +162,32 @@ def test_delay_refuses_a_log_whose_input_excited_too_narrow_a_band(capsys, log):
     assert err.count("motor_V → elevation_rad") == 1
 
 
-def test_delay_skips_a_path_whose_model_and_phase_slope_delays_exclude_each_other(capsys, tmp_path):
+def test_delay_skips_every_path_of_a_closed_loop_experiments_log(capsys, tmp_path):
     """The default landing (100 s at 100 Hz) leaves enough coherent points for the count above, but its closed loop
-    biases the FRF: `rig delay` reported 70.9 ms, 95 % [59.9, 81.8] ms, exit 0, for a plant without delay, while the
-    phase slope of the same fit said −4.3 ms, [−35.2, 26.6] ms (a README audit). Two estimates of one delay whose
-    intervals exclude each other mean the record does not determine it: the path is skipped, naming both."""
+    biases the FRF: `rig delay` reported 70.9 ms, 95 % [59.9, 81.8] ms, exit 0, for a plant without delay (a README
+    audit). The check that its model and phase-slope delays exclude each other caught it only while the broadband
+    intervals were too narrow: with honest ones (69.9 ms [44.7, 95.1] and 34.2 ms [7.7, 60.8]) they overlap, and
+    both miss the plant's 0. A closed-loop experiment's log is skipped as such."""
     log = tmp_path / "land.mcap"
     assert run_cli_json(capsys, "run", "landing", "--rig", HELICOPTER, "--out", log)["stop_reason"] == "completed"
     code, out, err = run_cli(capsys, "delay", log)
     assert code == 2 and not out and err.count("\n") == 1
     reason = err.split("motor_V → elevation_rad: ", 1)[1].split(";", 1)[0]
-    assert reason.startswith("the model's delay (70.9 ms, 95 % [59.6, 82.1] ms) and the phase slope's (-4.3 ms, "
-                             "95 % [-35.2, 26.6] ms) exclude each other: the record does not determine the delay"), reason
+    assert reason.startswith("a landing log: its controller closes the loop (the commands follow the measurements)"), reason
+
+
+def test_two_delay_estimates_whose_intervals_exclude_each_other_refuse_the_path():
+    """``_require_agreement``: the model's and the phase slope's 95 % intervals must overlap (touching is enough)."""
+    def estimates(slope_ms: float) -> list[DelayEstimate]:
+        return [DelayEstimate(0.010, 0.001, (0.008, 0.012), 0.95, "model"),
+                DelayEstimate(slope_ms * 1e-3, 0.001, (slope_ms * 1e-3 - 0.002, slope_ms * 1e-3 + 0.002), 0.95, "phase-slope")]
+    _require_agreement(estimates(13.9))
+    _require_agreement(estimates(14.0))
+    with pytest.raises(LogError, match=r"the model's delay \(10.0 ms, 95 % \[8.0, 12.0\] ms\) and the phase slope's \(14.1 ms"):
+        _require_agreement(estimates(14.1))
+    with pytest.raises(LogError, match="exclude each other"):
+        _require_agreement(estimates(5.9))
+    _require_agreement(estimates(10.0)[:1])  # one estimate: nothing to compare
 
 
 def test_plant_out_round_trip_through_rig_run(tmp_path, capsys):
