@@ -151,12 +151,12 @@ def test_delay_on_a_non_sweep_log_with_a_pure_delay_path(tmp_path, capsys):
     assert xcorr["delay_s"] == pytest.approx(lag / fs, abs=0.2 / fs)
 
 
-@pytest.mark.parametrize("log", ["helicopter-staircase.mcap", "helicopter-landing.mcap"])
-def test_delay_refuses_a_log_whose_input_excited_too_narrow_a_band(capsys, log):
-    """Neither plant has a delay. The staircase's steps leave 3 coherent points (0.63–0.86 Hz) and the landing's
-    closed loop 5 for the model's 4 parameters: `rig delay` reported 3.6 s, 95 % [3.5, 3.8] s, and 78 ms, 95 %
-    [66, 91] ms, exit 0. Now each path is skipped with its reason, named once, and the command stops in one line."""
-    code, out, err = run_cli(capsys, "delay", ROOT / "logs" / log)
+def test_delay_refuses_a_log_whose_input_excited_too_narrow_a_band(capsys):
+    """The plant has no delay. The staircase's steps leave 3 coherent points (0.63–0.86 Hz) for the model's 4
+    parameters: `rig delay` reported 3.6 s, 95 % [3.5, 3.8] s, exit 0. Now each path is skipped with its reason, named
+    once, and the command stops in one line. (The reference landing log, 5 points, reported 78 ms, 95 % [66, 91] ms:
+    it is now skipped as a closed loop's, below.)"""
+    code, out, err = run_cli(capsys, "delay", ROOT / "logs" / "helicopter-staircase.mcap")
     assert code == 2 and not out and err.count("\n") == 1
     assert "motor_V → elevation_rad: " in err and "coherent frequency points" in err and "too narrow a band" in err
     assert err.count("motor_V → elevation_rad") == 1
@@ -170,10 +170,11 @@ def test_delay_skips_every_path_of_a_closed_loop_experiments_log(capsys, tmp_pat
     both miss the plant's 0. A closed-loop experiment's log is skipped as such."""
     log = tmp_path / "land.mcap"
     assert run_cli_json(capsys, "run", "landing", "--rig", HELICOPTER, "--out", log)["stop_reason"] == "completed"
-    code, out, err = run_cli(capsys, "delay", log)
-    assert code == 2 and not out and err.count("\n") == 1
-    reason = err.split("motor_V → elevation_rad: ", 1)[1].split(";", 1)[0]
-    assert reason.startswith("a landing log: its controller closes the loop (the commands follow the measurements)"), reason
+    for landing in (log, ROOT / "logs" / "helicopter-landing.mcap"):
+        code, out, err = run_cli(capsys, "delay", landing)
+        assert code == 2 and not out and err.count("\n") == 1
+        reason = err.split("motor_V → elevation_rad: ", 1)[1].split(";", 1)[0]
+        assert reason.startswith("a landing log: its controller closes the loop (the commands follow the measurements)"), reason
 
 
 def test_two_delay_estimates_whose_intervals_exclude_each_other_refuse_the_path():
