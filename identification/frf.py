@@ -409,8 +409,10 @@ def _pooled(var: np.ndarray, periods: int) -> np.ndarray:
     """Each line's noise variance ``var`` (over ``periods`` periods) averaged with its neighbours' (fewer at the ends)
     to ``_POOLED_DOF`` degrees of freedom."""
     half = max(0, int(np.ceil((_POOLED_DOF / (2 * (periods - 1)) - 1) / 2)))
-    kernel = np.ones(2 * half + 1)
-    return np.convolve(var, kernel, "same") / np.convolve(np.ones_like(var), kernel, "same")
+    k = np.arange(len(var))
+    low, high = np.clip(k - half, 0, len(var)), np.clip(k + half + 1, 0, len(var))
+    sums = np.concatenate([[0.0], np.cumsum(var)])
+    return (sums[high] - sums[low]) / (high - low)
 
 
 def multisine_frf(

@@ -82,3 +82,14 @@ def test_multisine_intervals_of_two_periods_cover_95_percent():
 def test_intervals_cover_95_percent_over_300_trials(coverage):
     result = coverage(300)
     assert all(0.89 <= c <= 0.98 for c in result.values()), result  # binomial std over 300 trials: 1.3 %
+
+
+def test_a_multisine_of_fewer_lines_than_the_pooling_reaches_keeps_one_point_per_line():
+    """Two periods pool each line's variance over 11 neighbouring lines: with 4 lines, ``np.convolve(…, "same")``
+    had returned 11 values (the longer input's length), and the emulated 4-line multisine test failed on it."""
+    lines = np.array([1.0, 2.0, 3.0, 4.0])
+    t = np.arange(3000) / FS
+    u = np.cos(2 * np.pi * lines[:, None] * t).sum(axis=0)
+    y = simulate(TfModel(PLANT.num, PLANT.den, 0.0), u, 1 / FS) + np.random.default_rng(0).normal(0, 0.01, len(t))
+    frf = multisine_frf(t, u, y, lines, 1.0, 1.0, 2)
+    assert len(frf.h_std) == 4 and np.all(np.isfinite(frf.h_std)) and np.all(frf.h_std > 0)

@@ -70,10 +70,11 @@ def test_two_rate_sensors_against_one_angle_sensor_buffer_it_once(tmp_path, caps
 
 def test_a_record_that_drives_the_fit_to_an_overflowing_pole_gives_that_path_an_error(tmp_path, capsys) -> None:
     """Two steps and no PRBS: the 0/2 search reached a pole at +1.4e5 rad/s, whose one-sample discretization
-    overflowed, and the ValueError escaped the run's scoring (and ``rig delay``) as a traceback."""
+    overflowed, and the ValueError escaped the run's scoring (and ``rig delay``) as a traceback. (Holds of 2 s did it
+    until the broadband FRF that starts the search had the window's smoothing undone; 3-s holds still do.)"""
     log = tmp_path / "weak.mcap"
     summary = run_cli_json(capsys, "run", "delay", "--rig", HELICOPTER, "--backend", "lockstep", "--out", log, *HELI_WIDE,
-                           *set_args(["experiment.steps=2", "experiment.hold_s=2", "experiment.prbs_periods=0",
+                           *set_args(["experiment.steps=2", "experiment.hold_s=3", "experiment.prbs_periods=0",
                                       "experiment.approach_s=1", "experiment.settle_s=1"]))
     assert summary["stop_reason"] == "completed" and "error" not in summary
     (path,) = summary["metrics"]["paths"]

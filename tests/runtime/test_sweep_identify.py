@@ -294,7 +294,8 @@ def test_emulated_and_lockstep_multisines_measure_the_same_plant(tmp_path, capsy
     four lines 1…4 Hz (through the 3.2-Hz resonance) of a 1-s period, two settling periods (8 time constants), two recorded.
 
     An emulated run in which this shared host stalled the loop so that it skipped ticks, and identify then refused
-    the recorded window for its hole (rightly: more than 1 % of it missing), is run again, up to three times in all."""
+    the recorded window (rightly: more than 10 % of its cycles skipped, or a longer hole), is run again, up to three
+    times in all."""
     short = [*LINEAR, "--set", "experiment.excitation=multisine",
              "--set", "experiment.multisine={period_s=1.0, f_min_hz=1.0, f_max_hz=4.0, periods=2, settle_periods=2}"]
     results = {}
