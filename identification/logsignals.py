@@ -4,7 +4,9 @@ A rig log has the commands as written in ``/commands`` (``<channel>_<unit>``,
 plus ``*_requested`` and ``saturated``) and the calibrated measurements in
 ``/sensors`` (``<channel>_<unit>``, plus ``t_rx_ns``). This module names the
 signal fields of both and aligns a command with a measurement on the cycles
-that hold both (by scheduled cycle time ``t_ns``).
+that hold both (by scheduled cycle time ``t_ns``); ``/commands``' last row, the
+safe values written as the devices closed (``closing``), is no cycle's and is
+left out (``rig.logread.cycle_rows``).
 """
 
 from __future__ import annotations
@@ -14,10 +16,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from rig.errors import LogError
-from rig.logread import Log
+from rig.logread import CLOSING, Log, cycle_rows
 
 COMMANDS, SENSORS = "/commands", "/sensors"
-_NOT_SIGNALS = {COMMANDS: ("t_ns", "saturated", "t_tx_ns"), SENSORS: ("t_ns", "t_rx_ns")}
+_NOT_SIGNALS = {COMMANDS: ("t_ns", "saturated", "t_tx_ns", CLOSING), SENSORS: ("t_ns", "t_rx_ns")}
 
 
 @dataclass(frozen=True)
@@ -66,11 +68,17 @@ def _channel(log: Log, topic: str):
         raise LogError(f"{log.path}: no {topic} channel (not a rig run log?)") from None
 
 
+def _cycle_times_ns(log: Log, topic: str) -> np.ndarray:
+    """The cycle times [ns] of ``topic``'s rows that cycles wrote (``cycle_rows``)."""
+    ch = _channel(log, topic)
+    return ch.times_ns()[cycle_rows(ch)]
+
+
 def common_times_ns(log: Log, topics: list[str]) -> np.ndarray:
     """Cycle times [ns] present in every one of ``topics``."""
-    common = _channel(log, topics[0]).times_ns()
+    common = _cycle_times_ns(log, topics[0])
     for topic in topics[1:]:
-        times = _channel(log, topic).times_ns()
+        times = _cycle_times_ns(log, topic)
         if not np.array_equal(common, times):
             common = np.intersect1d(common, times)
     if len(common) == 0:
@@ -79,9 +87,10 @@ def common_times_ns(log: Log, topics: list[str]) -> np.ndarray:
 
 
 def pick(log: Log, topic: str, name: str, times_ns: np.ndarray) -> np.ndarray:
-    """Column ``name`` of ``topic`` at the cycle times ``times_ns`` (which it must contain)."""
+    """Column ``name`` of ``topic`` at the cycle times ``times_ns`` (which it must contain), from the rows cycles wrote."""
     ch = _channel(log, topic)
-    return ch.column(name)[np.searchsorted(ch.times_ns(), times_ns)]
+    cycles = cycle_rows(ch)
+    return ch.column(name)[cycles][np.searchsorted(ch.times_ns()[cycles], times_ns)]
 
 
 def signals(log: Log, input_field: str, output_field: str) -> Signals:

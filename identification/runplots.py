@@ -21,7 +21,7 @@ from identification.delay import default_max_lag_s, xcorr_delay
 from identification.logsignals import COMMANDS, SENSORS, Signals, signal_fields
 from rig.attitude import tilt
 from rig.errors import LogError
-from rig.logread import Log
+from rig.logread import Log, cycle_rows
 
 FORMATS = (".png", ".svg")
 
@@ -49,14 +49,16 @@ def _with_rows(log: Log, topic: str) -> Any:
 
 
 def time_histories(log: Log) -> Any:
-    """Every signal of ``/sensors``, ``/commands`` and the experiment's numeric record fields against run time [s]."""
+    """Every signal of ``/sensors``, ``/commands`` and the experiment's numeric record fields against run time [s]:
+    ``/commands`` through its last row, the safe values written as the devices closed (a log without cycles has no
+    panel)."""
     panels = [(SENSORS, signal_fields(log, SENSORS)), (COMMANDS, signal_fields(log, COMMANDS))]
     experiment = next((t for t in log.channels if t.startswith("/experiment/")), None)
     if experiment is not None:
         ch = log.channel(experiment)
         numeric = [n for n, p in ch.schema.get("properties", {}).items() if p.get("type") == "number" and n != "t_ns"]
         panels.append((experiment, numeric[:8]))
-    panels = [(topic, names) for topic, names in panels if names and log.channel(topic).rows]
+    panels = [(topic, names) for topic, names in panels if names and cycle_rows(log.channel(topic)).any()]
     if not panels:
         raise LogError(f"{log.path}: no rows on {SENSORS}, {COMMANDS} or the experiment's record (the run logged no cycles)")
     fig = _figure(2.4 * len(panels) + 0.6)

@@ -64,6 +64,7 @@ class Backend:
     ticks: list[int] | None = None  # the loop ticks to run when not every one: a replay runs its source's logged cycles
     emulator_error: str | None = None  # the error line the device emulator process stopped on (its simulated plant diverged)
     unsafe: dict[str, str] = field(default_factory=dict)  # per device whose link dropped its safe command as it closed: why
+    closed_ns: tuple[int, int] | None = None  # the devices' close, when their safe values were written: (start, end) [ns on clock]
     _process: subprocess.Popen | None = field(default=None, repr=False)
     _emulator_folder: str | None = field(default=None, repr=False)  # the emulator process's pty addresses
 
@@ -124,8 +125,10 @@ class Backend:
         dropped what its close wrote (a serial port gone, unplugged: ``link_write_losses``) was not made safe by the
         host: ``unsafe`` says why, by device. The emulator process tells, as it stops, what each device's pty could
         not take while the host did not read (``emulator_dropped_bytes``, by device; none if it died first).
+        ``closed_ns`` is when the devices closed: from the first close's start to the last one's return.
         """
         failure: Exception | None = None
+        started_ns = self.clock.now_ns()
         for name, device in self.devices.items():
             transport = getattr(device, "transport", None)
             before = link_write_losses(transport)
@@ -139,6 +142,8 @@ class Backend:
                 where = f" {self.ports[name]}" if name in self.ports else ""
                 self.unsafe[name] = (f"its link{where} was gone as it closed: its safe command was dropped ("
                                      + ", ".join(f"{n} {kind.removeprefix('dropped_write_')}" for kind, n in lost.items()) + " of it)")
+        if self.devices:
+            self.closed_ns = (started_ns, self.clock.now_ns())
         self.devices = {}
         if self._process is not None:
             said = _stop_emulator(self._process, self._emulator_folder)

@@ -20,7 +20,8 @@ one Protobuf message per sample on every channel (``rig.protolog``; events as
 Logs of the previous format (JSON column blocks, schema version 1) are read
 by ``rig.legacylog``; a log of a newer version than this rig knows is refused
 in one line naming it. Either way each channel gives numpy columns by field
-(``column``, ``times_ns``, ``rows``) and records (``messages``). A log that is
+(``column``, ``times_ns``, ``rows``) and records (``messages``); ``cycle_rows`` picks the rows loop cycles wrote
+(not ``/commands``' last, the safe values written as the devices closed). A log that is
 not rig's — undecodable messages, records without the fields asked for —
 raises ``LogError`` naming the channel, never a traceback.
 """
@@ -43,6 +44,7 @@ from rig.mcapscan import Damage
 
 ROWS = "rows"
 FOREIGN = "foreign"
+CLOSING = "closing"  # the flag of ``/commands``' last row: the safe values written as the devices closed, no cycle's
 
 
 @dataclass
@@ -143,6 +145,15 @@ class ProtoChannel:
 
 
 ChannelData = ProtoChannel | JsonChannel
+
+
+def cycle_rows(channel: ChannelData) -> np.ndarray:
+    """Which rows of ``channel`` loop cycles wrote (a boolean mask): all but a row flagged ``closing`` (``/commands``'
+    last, the safe values written as the devices closed, which may share the last cycle's ``t_ns``); every row of a
+    channel without the flag (the other channels, and logs written before it)."""
+    if CLOSING not in channel.schema.get("properties", {}):
+        return np.ones(channel.rows, dtype=bool)
+    return ~channel.column(CLOSING).astype(bool)
 
 
 @dataclass

@@ -182,10 +182,13 @@ def replay_rig(source: Source, mode: str, plant: dict[str, Any] | None, plant_pa
 
 
 def playback_of(source: Source, rate_hz: float) -> Playback:
-    """The open-loop experiment: the written commands of ``source``'s ``/commands``."""
+    """The open-loop experiment: the written commands of ``source``'s ``/commands``, cycle by cycle (not the safe values
+    written as its devices closed: the replay's own devices write theirs as they close)."""
     commands = source.log.channel("/commands")
-    values = {s.name: commands.column(session.field_name(s.name, s.unit)).astype(float) for s in source.specs if s.direction == "command"}
-    return Playback(commands.column("t_ns").astype(np.int64), values, rate_hz, source.path)
+    cycles = logread.cycle_rows(commands)
+    values = {s.name: commands.column(session.field_name(s.name, s.unit)).astype(float)[cycles]
+              for s in source.specs if s.direction == "command"}
+    return Playback(commands.column("t_ns").astype(np.int64)[cycles], values, rate_hz, source.path)
 
 
 def ended_well(report: dict[str, Any]) -> bool:
@@ -209,7 +212,7 @@ def replay(path: str, mode: str, out: str | None = None, *, plant_path: str | No
     plant, unheld = replay_plant(plant_path, mode, allow_unstable)
     source = Source.read(path)
     topics = replaycompare.compared_topics(source.log, mode)
-    empty = [t for t in topics if t not in source.log.channels or source.log.channels[t].rows == 0]
+    empty = [t for t in topics if t not in source.log.channels or not logread.cycle_rows(source.log.channels[t]).any()]
     if empty:
         raise LogError(f"{path}: nothing to replay in {mode} mode: no rows on {', '.join(empty)} (none logged, or none before the damage)")
     cfg, document = replay_rig(source, mode, plant, plant_path, assignments or [])

@@ -1,6 +1,7 @@
 """Scoring a replay against its source log: sensor fit per channel, command errors, metric differences.
 
-Both logs are read through ``rig.logread``; rows are matched by their cycle
+Both logs are read through ``rig.logread``; the rows cycles wrote (``rig.logread.cycle_rows``: not ``/commands``'
+last, the safe values written as the devices closed) are matched by their cycle
 time (``t_ns``), so a replay that stopped early is compared on the cycles both
 have, and a damaged source log only up to the first hole in the channels the replay reads (``intact_until_ns``). The fit is the NRMSE fit % of ``identification.validation``
 (``100 (1 − ‖y − ŷ‖ / ‖y − ȳ‖)``, y measured, ŷ replayed); a channel whose
@@ -19,6 +20,7 @@ import numpy as np
 
 from drivers.device import ChannelSpec
 from identification.validation import nrmse_fit_percent
+from rig.logread import cycle_rows
 from rig.session import field_name
 
 MAX_LAG = 5  # cycles searched either side for the time alignment
@@ -43,7 +45,7 @@ def intact_until_ns(log: Any, topics: Iterable[str]) -> int | None:
         return None
     until = None
     for topic in topics:
-        t = log.channel(topic).column("t_ns").astype(np.int64)
+        t = _cycles(log.channel(topic))[0]
         if len(t) == 0:
             return 0
         steps = np.diff(t)
@@ -53,14 +55,21 @@ def intact_until_ns(log: Any, topics: Iterable[str]) -> int | None:
     return until
 
 
+def _cycles(channel: Any) -> tuple[np.ndarray, np.ndarray]:
+    """``(t_ns, row index)`` of the rows of ``channel`` that cycles wrote (``cycle_rows``)."""
+    rows = np.flatnonzero(cycle_rows(channel))
+    return channel.column("t_ns").astype(np.int64)[rows], rows
+
+
 def matched_rows(original: Any, replayed: Any, topic: str, until_ns: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Indices into ``original`` and ``replayed`` channel ``topic`` of the cycles both logged (equal ``t_ns``), up to
     ``until_ns`` (``intact_until_ns``: the whole of a damaged log the replay can be compared with) when given."""
-    a, b = original.channel(topic).column("t_ns").astype(np.int64), replayed.channel(topic).column("t_ns").astype(np.int64)
+    (a, rows_a), (b, rows_b) = _cycles(original.channel(topic)), _cycles(replayed.channel(topic))
     if until_ns is not None:
-        a = a[a <= until_ns]
+        kept = a <= until_ns
+        a, rows_a = a[kept], rows_a[kept]
     _, ia, ib = np.intersect1d(a, b, assume_unique=True, return_indices=True)
-    return ia, ib
+    return rows_a[ia], rows_b[ib]
 
 
 def fit_or_none(y: np.ndarray, y_hat: np.ndarray) -> float | None:

@@ -46,6 +46,7 @@ from rig.errors import DeviceError, SimulationError
 from rig.faults import Fault
 from rig.latest import LatestValues
 from rig.logfile import LogWriter
+from rig.logread import CLOSING
 from rig.loop import STOP, CycleTiming, TimingRecorder, TimingStats, run as run_loop
 from rig.plancheck import DEFAULT_MAX_DURATION_S, check_plan, check_wiring
 from rig.runcontrol import Control
@@ -142,7 +143,8 @@ class RunLog:
     """The run's log channels, built from the devices' exported channels.
 
     Per loop cycle: ``/sensors`` (latest value of every sensor channel),
-    ``/commands``, ``/experiment/<name>``, ``/loop/timing``. Per device sample,
+    ``/commands`` (and, last, the safe values written as the devices closed:
+    ``close_commands``), ``/experiment/<name>``, ``/loop/timing``. Per device sample,
     at the device's own rate: ``/devices/<name>/sample``. Events on
     ``/events`` (``foxglove.Log``). Attitude (``rig.attitude``) as
     ``foxglove.FrameTransform`` channels under ``/tf/``, computed from the
@@ -170,6 +172,9 @@ class RunLog:
                 command_schema[fname + "_requested"] = ("number", f"{spec.name} [{spec.unit}] as the experiment asked")
         command_schema["saturated"] = ("boolean", "any command clamped by its channel's limits this cycle")
         command_schema["t_tx_ns"] = ("integer", "host time the cycle's last device write returned [ns since run start]")
+        command_schema[CLOSING] = ("boolean", "no cycle's row: the safe values written as the devices closed, at t_ns, the "
+                                              "close's start (its last write returned at t_tx_ns); NaN: a channel whose "
+                                              "device's link dropped its safe value, not made safe")
         # Each channel's first block is shorter by its share of a block: no two end in the same cycle, so the
         # conversion of a finished block (~0.1 ms each) never lands on one cycle several times over.
         n = 4 + len(devices)
@@ -195,6 +200,15 @@ class RunLog:
     def event(self, t_ns: int, level: str, kind: str, message: str) -> None:
         """Log one event row."""
         self.log.write(self._events, t_ns, {"level": level, "kind": kind, "message": message})
+
+    def close_commands(self, t_ns: int, t_tx_ns: int, made_safe: dict[str, float]) -> None:
+        """The last ``/commands`` row, flagged ``closing``: the safe values ``made_safe`` [channel unit] written as the
+        devices closed, from ``t_ns`` to ``t_tx_ns`` [ns since run start], as written and as requested; a command channel
+        not in ``made_safe`` (its device's link dropped what its close wrote) is NaN, nothing claimed for it."""
+        row: dict[str, Any] = {"t_ns": t_ns, "saturated": False, "t_tx_ns": t_tx_ns, CLOSING: True}
+        for channel, fname in self.command_fields.items():
+            row[fname] = row[fname + "_requested"] = made_safe.get(channel, math.nan)
+        self.commands.add(row)
 
     def flush_blocks(self) -> None:
         """Write every open column block (at the end of a run)."""
@@ -470,7 +484,7 @@ class _Cycle:
         run_log.sensors.add(row)
         if record is not None:
             run_log.experiment.add(record)
-        command_row: dict[str, Any] = {"t_ns": t_ns, "saturated": self.limited}
+        command_row: dict[str, Any] = {"t_ns": t_ns, "saturated": self.limited, CLOSING: False}
         for channel, fname in run_log.command_fields.items():
             command_row[fname] = commands[channel]
             command_row[fname + "_requested"] = requested[channel]
@@ -716,6 +730,8 @@ def run(
             if made_safe or not left:
                 run_log.event(backend.clock.now_ns(), "info", "outputs_safe", "outputs commanded to their safe values as the devices closed: "
                               + ", ".join(f"{channel} {value:g}" for channel, value in made_safe.items()))
+            if made_safe:
+                run_log.close_commands(*backend.closed_ns, made_safe)
         if run_log is not None:
             run_log.event(backend.clock.now_ns(), "info", "stop", f"stopped: {stop}" + (f" ({stop_detail})" if stop_detail else ""))
             run_log.flush_blocks()

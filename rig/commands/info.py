@@ -31,7 +31,8 @@ def summarize(log: logread.Log) -> dict[str, Any]:
     for topic, ch in sorted(log.channels.items()):
         times = ch.times_ns()
         n = len(times)
-        span = (times[-1] - times[0]) * 1e-9 if n > 1 else 0.0
+        cycles = times[logread.cycle_rows(ch)]  # the rate is the cycles' (``/commands``' close row is none of them)
+        span = (cycles[-1] - cycles[0]) * 1e-9 if len(cycles) > 1 else 0.0
         if n:
             starts.append(times[0])
             ends.append(times[-1])
@@ -42,7 +43,7 @@ def summarize(log: logread.Log) -> dict[str, Any]:
                 "layout": ch.layout,
                 "messages": ch.message_count,
                 "samples": n,
-                "rate_hz": (n - 1) / span if span > 0 else 0.0,
+                "rate_hz": (len(cycles) - 1) / span if span > 0 else 0.0,
                 "fields": sorted(ch.schema.get("properties", {})),
             }
         )

@@ -133,8 +133,8 @@ def test_an_abort_writes_safe_values_on_its_cycle_and_stops_as_aborted(tmp_path)
     summary, log = run_talking(tmp_path, "abort")
     assert (summary.stop_reason, summary.stop_detail) == ("aborted", "abort at 0.3 s")
     commands = log.channel("/commands")
-    motor = commands.column("motor_V")
-    assert commands.rows == 31 and motor[-1] == 0.0 and motor[-2] != 0.0
+    motor = commands.column("motor_V")[logread.cycle_rows(commands)]
+    assert len(motor) == 31 and motor[-1] == 0.0 and motor[-2] != 0.0
 
 
 def test_cli_exit_code_and_json_of_an_aborted_run(tmp_path, capsys, monkeypatch) -> None:

@@ -47,7 +47,8 @@ def test_each_reference_case_lands_on_target_with_its_final_velocity_and_acceler
     assert int(np.sum(knots)) == 1001 and np.all(np.diff(t[knots]) == pytest.approx(0.1))
     assert np.nanmax(np.abs(record.column("knot_error_rad")[knots][1:])) == pytest.approx(m["max_knot_error_rad"])
     settle = record.column("phase") == "settle"
-    assert np.ptp(log.channel("/commands").column("motor_V")[settle]) == 0.0  # final control held after t_f
+    commands = log.channel("/commands")
+    assert np.ptp(commands.column("motor_V")[logread.cycle_rows(commands)][settle]) == 0.0  # final control held after t_f
     assert log.meta("experiment")["checked_plan"]["excitation"]["identified_range_rad"] == pytest.approx([0.08138, 0.4381], abs=1e-4)
 
 

@@ -305,4 +305,5 @@ def test_a_board_whose_port_is_gone_as_the_run_closes_is_said_not_made_safe(tmp_
     assert summary["device_stats"]["imu"].get("outputs_left_unsafe") is None  # the Razor has no outputs, and its port stayed
     events = [r for _, r in logread.read(out).channel("/events").messages]
     assert [e["kind"] for e in events][-2:] == ["outputs_unsafe", "stop"]  # no outputs_safe: every output is the board's
+    assert not logread.read(out).channel("/commands").column("closing").any()  # nor a close row claiming it
     assert "only the devices' own fail-safes, a board's watchdog, can act" in events[-2]["message"]

@@ -183,7 +183,8 @@ def rrd_columns(path: Path) -> dict[str, dict[str, list]]:
 
 def test_a_log_of_a_run_that_failed_before_its_first_cycle_reads(tmp_path, capsys, monkeypatch) -> None:
     """The devices opened, then the experiment failed as it bound, before the first cycle: the finalized log has no
-    rows on any rig channel, yet its columns read (empty), `rig info` lists 0 samples, `rig replay` says in one
+    cycle's rows on any rig channel (``/commands`` has the one of the devices' close), yet its columns read (empty),
+    `rig info` lists 0 samples, `rig replay` says in one
     line there is nothing to replay, and `rig report` writes its page with every figure listed as not drawn."""
     cfg, doc = config.load(GIMBAL_QUAD, [])
     experiment = build_experiment("hold", cfg)
@@ -197,10 +198,12 @@ def test_a_log_of_a_run_that_failed_before_its_first_cycle_reads(tmp_path, capsy
         session.run(cfg, doc, experiment, "lockstep", str(out))
     log = logread.read(out)
     assert log.finalized and log.damage is None and log.columnar  # read from its columnar copy
-    assert {len(ch.times_ns()) for topic, ch in log.channels.items() if topic != "/events"} == {0}
+    assert {len(ch.times_ns()) for topic, ch in log.channels.items() if topic not in ("/events", "/commands")} == {0}
+    assert log.channel("/commands").column("closing").tolist() == [True]
     assert log.channel("/sensors").column("imu.accel_x_m_s2").dtype == np.float64  # empty, of its field's type
     samples = {c["topic"]: c["samples"] for c in run_cli_json(capsys, "info", out)["channels"]}
-    assert samples.pop("/events") == 3 and set(samples.values()) == {0}  # the exception, outputs_safe and the stop
+    assert samples.pop("/events") == 3 and samples.pop("/commands") == 1  # the exception, outputs_safe and the stop; the close
+    assert set(samples.values()) == {0}
     code, _, err = run_cli(capsys, "replay", out)
     assert code == 2 and len(err.strip().splitlines()) == 1 and "nothing to replay" in err
     report = run_cli_json(capsys, "report", out, "--out", tmp_path / "report")

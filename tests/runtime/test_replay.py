@@ -96,9 +96,10 @@ def test_replay_log_names_its_source_and_keeps_the_schemas(capsys, tmp_path):
     assert replayed.meta("rig")["document"]["replay"]["source"] == str(STAIRCASE)
     fields = {"/sensors": ["t_ns", "t_rx_ns", "elevation_rad", "pitch_rad", "travel_rad"],
               "/commands": ["t_ns", "motor_V", "motor_V_requested", "saturated", "t_tx_ns"]}
-    for topic, names in fields.items():  # the same fields, row for row (through logread's stable API only)
+    for topic, names in fields.items():  # the same fields, cycle for cycle (through logread's stable API only)
         for name in names:
-            assert len(replayed.channel(topic).column(name)) == len(source.channel(topic).column(name)), (topic, name)
+            lengths = {len(log.channel(topic).column(name)[logread.cycle_rows(log.channel(topic))]) for log in (replayed, source)}
+            assert len(lengths) == 1, (topic, name)
     code, _, err = run_cli(capsys, "replay", STAIRCASE, "--out", out)
     assert code == 2 and "--out" in err and "already exists" in err
     # a replay of the replay: its own document's replay table does not get in the way

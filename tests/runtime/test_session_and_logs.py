@@ -120,11 +120,12 @@ def test_sigterm_and_sighup_make_outputs_safe_and_finalize_like_ctrl_c(tmp_path,
         summary, out, backend = run_lockstep(tmp_path, experiment_cls)
     assert signal.getsignal(signum) == before  # restored afterwards
     # The signal arrives during cycle 30 (t = 0.3 s): that cycle finishes — its command frame is written
-    # whole — and the loop stops at the next boundary, so 31 cycles, each logged in full.
+    # whole — and the loop stops at the next boundary, so 31 cycles, each logged in full (and the close's safe values).
     assert summary.stop_reason == "interrupted" and summary.cycles == 31
     log = logread.read(out)
     assert log.finalized and log.damage is None
-    assert log.channel("/sensors").rows == log.channel("/commands").rows == 31
+    assert log.channel("/sensors").rows == log.channel("/commands").rows - 1 == 31
+    assert log.channel("/commands").column("motor_V")[-1] == 0.0
     assert [r["kind"] for _, r in log.channel("/events").messages] == ["start", "armed", "interrupted", "outputs_safe", "stop"]
     assert log.meta("summary")["stop_reason"] == "interrupted"
     board = backend.emulators["ioboard"]
@@ -256,6 +257,7 @@ def test_a_failure_while_the_devices_close_still_finalizes_the_log(tmp_path, mon
     assert log.finalized and log.damage is None
     assert log.meta("summary")["stop_reason"] == "error" and "closing the devices failed: OverflowError" in log.meta("summary")["stop_detail"]
     assert [r["kind"] for _, r in log.channel("/events").messages][-2:] == ["exception", "stop"]  # no outputs_safe claimed
+    assert not log.channel("/commands").column("closing").any()  # nor a close row of safe values
 
 
 def test_a_device_whose_close_raises_leaves_the_others_closed_and_the_emulators_stopped(tmp_path, monkeypatch) -> None:
@@ -323,7 +325,7 @@ def test_a_bug_in_the_experiment_s_metrics_still_finalizes_the_log_with_its_summ
     log = logread.read(tmp_path / "run.mcap")
     assert log.finalized and log.damage is None
     summary = log.meta("summary")
-    assert summary["stop_reason"] == "completed" and summary["metrics"] == {} and summary["cycles"] == len(log.channel("/commands").messages)
+    assert summary["stop_reason"] == "completed" and summary["metrics"] == {} and summary["cycles"] == len(log.channel("/sensors").messages)
     last = [r for _, r in log.channel("/events").messages][-1]
     assert last["kind"] == "exception" and last["message"] == "the experiment's metrics failed: ZeroDivisionError: float division by zero"
 
@@ -360,6 +362,8 @@ def test_a_run_that_fails_before_its_first_cycle_still_logs_its_outputs_safe(tmp
     events = [r for _, r in log.channel("/events").messages]
     assert [r["kind"] for r in events] == ["exception", "outputs_safe", "stop"]
     assert events[1]["message"].endswith(": motor 0")
+    commands = log.channel("/commands")  # its one row: the close's, no cycle's
+    assert commands.column("closing").tolist() == [True] and commands.column("motor_V").tolist() == [0.0]
 
 
 def test_a_completed_run_writes_nothing_on_stderr(tmp_path) -> None:

@@ -286,7 +286,8 @@ def _assert_the_stalled_cycle_wrote_safe_values(out) -> None:
     log = logread.read(out)
     [motor] = [s for s in log.meta("channels")["specs"] if s["direction"] == "command"]
     commands = log.channel("/commands")
-    assert commands.column("motor_V")[-1] == motor["safe"] != commands.column("motor_V_requested")[-1]
+    cycles = logread.cycle_rows(commands)
+    assert commands.column("motor_V")[cycles][-1] == motor["safe"] != commands.column("motor_V_requested")[cycles][-1]
 
 
 def test_a_stall_longer_than_the_board_watchdog_stops_as_the_stall_it_was(tmp_path, capsys, monkeypatch) -> None:

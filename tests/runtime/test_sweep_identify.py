@@ -280,9 +280,10 @@ def test_a_chirp_on_one_esc_around_the_gimbal_attitude_hold(tmp_path, capsys) ->
     assert set(record.column("injection")) == {"actuator"}
     # The experiment runs from the cycle the supervisor armed (the IMU's first frame, after its 30-ms delay);
     # from then on every command is the recorded one: nothing clamped.
-    armed = np.isin(commands.times_ns(), record.times_ns())
+    cycles = logread.cycle_rows(commands)  # not the close's row (the safe values, at the last cycle's time)
+    armed = np.isin(commands.times_ns()[cycles], record.times_ns())
     assert 0 < np.argmax(armed) <= 0.040 * 500 and armed[np.argmax(armed):].all()
-    np.testing.assert_allclose(commands.column("motor1_us")[armed], record.column("value"))
+    np.testing.assert_allclose(commands.column("motor1_us")[cycles][armed], record.column("value"))
     ident = run_cli_json(capsys, "identify", log, "--order", "auto")
     assert ident["excitation"] == "chirp" and ident["frf_method"] == "closed-loop-joint-io" and ident["input"] == "motor1_us"
     assert min(ident["frf"]["freq_hz"]) >= 0.5 and max(ident["frf"]["freq_hz"]) <= 5.0
