@@ -172,8 +172,8 @@ class RunLog:
                 command_schema[fname + "_requested"] = ("number", f"{spec.name} [{spec.unit}] as the experiment asked")
         command_schema["saturated"] = ("boolean", "any command clamped by its channel's limits this cycle")
         command_schema["t_tx_ns"] = ("integer", "host time the cycle's last device write returned [ns since run start]")
-        command_schema[CLOSING] = ("boolean", "no cycle's row: the safe values written as the devices closed, at t_ns, the "
-                                              "close's start (its last write returned at t_tx_ns); NaN: a channel whose "
+        command_schema[CLOSING] = ("boolean", "no cycle's row: the safe values written as the loop ended (t_ns) and as the "
+                                              "devices closed (its last write returned at t_tx_ns); NaN: a channel whose "
                                               "device's link dropped its safe value, not made safe")
         # Each channel's first block is shorter by its share of a block: no two end in the same cycle, so the
         # conversion of a finished block (~0.1 ms each) never lands on one cycle several times over.
@@ -203,7 +203,7 @@ class RunLog:
 
     def close_commands(self, t_ns: int, t_tx_ns: int, made_safe: dict[str, float]) -> None:
         """The last ``/commands`` row, flagged ``closing``: the safe values ``made_safe`` [channel unit] written as the
-        devices closed, from ``t_ns`` to ``t_tx_ns`` [ns since run start], as written and as requested; a command channel
+        loop ended and as the devices closed, from ``t_ns`` to ``t_tx_ns`` [ns since run start], as written and as requested; a command channel
         not in ``made_safe`` (its device's link dropped what its close wrote) is NaN, nothing claimed for it."""
         row: dict[str, Any] = {"t_ns": t_ns, "saturated": False, "t_tx_ns": t_tx_ns, CLOSING: True}
         for channel, fname in self.command_fields.items():
@@ -255,6 +255,7 @@ class _Cycle:
         self.requested_ns = 0  # when this cycle's polled requests went out [ns]
         self.latest = LatestValues(specs)
         self.safe = safe_values(specs)
+        self.safe_at_ns: int | None = None  # when the loop's end commanded every output safe (``end``) [clock ns]
         self.written = dict(self.safe)
         self.last_rx_ns = {name: 0 for name in backend.devices}
         self.drift = {name: DriftEstimator() for name in backend.devices}
@@ -523,6 +524,19 @@ class _Cycle:
         if self.watchdog is not None:
             self.watchdog.stop()
 
+    def end(self) -> None:
+        """The loop's end (its first act as it ends, however it ends): the host watchdog stops, then every device is
+        commanded its safe values at once (``safe_at_ns``, clock ns), before what follows the loop (the collector
+        restored, the timing summed, the devices' statistics: 16–27 ms of an emulated 500-Hz hold, during which the
+        motors had kept their last command). A write that fails here is left to the devices' close, which writes the
+        safe values again and says what it could not make safe."""
+        self.stop_watching()
+        self.safe_at_ns = self.backend.clock.now_ns()
+        with self.write_lock:
+            for _, device in self.devices:
+                with contextlib.suppress(Exception):
+                    device.write(self.safe)
+
     def on_stall(self, silent_s: float) -> None:
         """The host watchdog's action (its thread): every output safe, logged."""
         if self.write_lock.acquire(timeout=0.1):
@@ -656,7 +670,7 @@ def run(
         run_loop(backend.clock, period_ns, cycle, on_timing=on_timing, recorder=recorder, on_start=start,
                  end_ns=(n_cycles - 1) * period_ns, prepare=cycle.prepare, lead_ns=round(cfg.request_lead_us * 1e3),
                  origin_ns=0,  # ``backend.start`` rebased the clock: cycle times and device receive times share its zero
-                 ticks=backend.ticks, on_end=cycle.stop_watching)
+                 ticks=backend.ticks, on_end=cycle.end)
         stop, stop_detail = cycle.stop, cycle.stop_detail
         unarmed = cycle.supervisor.unarmed_end(backend.clock.now_ns() * 1e-9) if stop == "completed" else None
         if unarmed is not None:  # shorter than the pre-arm timeout and never armed: the experiment never ran
@@ -730,8 +744,9 @@ def run(
             if made_safe or not left:
                 run_log.event(backend.clock.now_ns(), "info", "outputs_safe", "outputs commanded to their safe values as the devices closed: "
                               + ", ".join(f"{channel} {value:g}" for channel, value in made_safe.items()))
-            if made_safe:
-                run_log.close_commands(*backend.closed_ns, made_safe)
+            if made_safe:  # commanded from the loop's end on (``_Cycle.end``), or from the close's start
+                first_ns = cycle.safe_at_ns if cycle is not None and cycle.safe_at_ns is not None else backend.closed_ns[0]
+                run_log.close_commands(first_ns, backend.closed_ns[1], made_safe)
         if run_log is not None:
             run_log.event(backend.clock.now_ns(), "info", "stop", f"stopped: {stop}" + (f" ({stop_detail})" if stop_detail else ""))
             run_log.flush_blocks()

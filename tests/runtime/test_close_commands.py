@@ -7,7 +7,7 @@ import numpy as np
 
 from identification import logsignals
 from rig import logread
-from tests.conftest import ROOT, run_cli, run_cli_json
+from tests.conftest import ROOT, run_cli, run_cli_json, stall_tolerant
 
 GIMBAL_QUAD = ROOT / "rigs" / "gimbal-quad.toml"
 BIROTOR_MAESTRO = ROOT / "rigs" / "gimbal-birotor-maestro.toml"
@@ -71,3 +71,20 @@ def test_replays_of_a_log_that_ends_with_its_close_row_compare_its_cycles_alone(
         mine, theirs = (ch.column(name)[logread.cycle_rows(ch)] for ch in (ours, cycles))
         assert np.array_equal(mine, theirs)
         assert ours.column(name)[-1] == 1000.0
+
+
+def test_the_outputs_are_commanded_safe_as_the_loop_ends_not_after_its_clean_up(capsys, tmp_path) -> None:
+    """Between a run's last cycle and its devices' close, the loop restores the collector, sums its timing and the
+    devices' statistics: 16–27 ms of an emulated 500-Hz hold (36–90 ms on a loaded host), the motors at their last
+    command all the while. The loop's end now writes every safe value first: one write more than the cycles' before
+    the close, and the close row's time within a few ms of the last cycle's write (0.3–0.4 ms measured)."""
+    out = tmp_path / "hold.mcap"
+    summary = run_cli_json(capsys, "run", "hold", "--rig", GIMBAL_QUAD, "--backend", "emulated", "--out", out,
+                           "--set", "experiment.hold.duration_s=0.5", *stall_tolerant(GIMBAL_QUAD))
+    assert summary["stop_reason"] == "completed"
+    assert summary["device_stats"]["ioboard"]["commands"] == summary["cycles"] + 1
+    commands = logread.read(out).channel("/commands")
+    t_ns, t_tx_ns = commands.column("t_ns"), commands.column("t_tx_ns")
+    assert commands.column("closing")[-1] and 0 <= t_ns[-1] - t_tx_ns[-2] < 10e6, (t_ns[-1] - t_tx_ns[-2]) * 1e-6
+    for name in MOTORS:
+        assert commands.column(name)[-1] == 1000.0

@@ -569,7 +569,7 @@ def test_hold_runs_with_the_tilt_servos_on_the_maestro(capsys, tmp_path, backend
     # late reply's bytes are counted as stray (parse errors) instead of being misread. In lockstep there
     # are none; over ptys on a loaded machine a few (6 in 150 read-backs seen with the suite twice over).
     assert servo["parse_errors"] == 0 if backend == "lockstep" else servo["parse_errors"] <= 0.1 * servo["samples"]
-    assert servo["samples"] >= 0.8 * 3 * 50 and servo["commands"] == summary["cycles"]
+    assert servo["samples"] >= 0.8 * 3 * 50 and servo["commands"] == summary["cycles"] + 1  # and the loop's end: the safe values
     log = logread.read(out)
     commands = log.channel("/commands").column("tilt1_rad")
     assert np.abs(commands).max() > 0.01  # pitch and yaw were held through the tilt servos

@@ -427,7 +427,7 @@ def test_hold_runs_on_the_fc(capsys, tmp_path, backend) -> None:
     assert result["stop_reason"] == "completed"
     fc = result["device_stats"]["imu"]
     assert fc["parse_errors"] == fc["crc_errors"] == fc["out_of_order"] == fc["extra"]["dropped"] == 0
-    assert fc["extra"]["imu_samples"] > 290 and fc["commands"] == result["cycles"]
+    assert fc["extra"]["imu_samples"] > 290 and fc["commands"] == result["cycles"] + 1  # and the loop's end: the safe values
     assert fc["samples"] == len(logread.read(tmp_path / "hold.mcap").channel("/devices/imu/sample").times_ns())  # what it logged
     if backend == "lockstep":  # exact receive times, 100-Hz samples sent at 100 Hz: time_usec alone, to the µs
         assert fc["clock"]["jitter_us"] < 1.0 and fc["clock"]["samples"] == fc["extra"]["imu_samples"]
@@ -469,7 +469,7 @@ def test_hold_runs_on_the_fc_over_udp_against_the_emulated_fc(capsys, tmp_path) 
     fc = result["device_stats"]["imu"]
     assert fc["parse_errors"] == fc["crc_errors"] == fc["extra"]["dropped"] == fc["extra"]["heartbeat_losses"] == 0
     # 100 Hz for 2 s: ~200, fewer only when the emulator process is starved on this shared host (none lost: dropped 0)
-    assert fc["extra"]["imu_samples"] > 160 and fc["commands"] == result["cycles"]
+    assert fc["extra"]["imu_samples"] > 160 and fc["commands"] == result["cycles"] + 1
 
 
 @contextlib.contextmanager
