@@ -54,7 +54,7 @@ class SimWorld:
             return
         for index, value in values.items():
             self._u[index] = value
-        self.sim.set_input(self._u.copy(), t)
+        self.sim.set_input(self._u, t)  # which copies it
 
     def outputs(self, t: float) -> np.ndarray:
         """Plant outputs (with measurement noise) at time ``t``."""

@@ -43,6 +43,10 @@ _OUTPUT_INFO = struct.Struct("<BhhH")  # INFO, per output: capabilities, analog_
 
 _LIMITS = {"u8": (0, 0xFF), "u16": (0, 0xFFFF), "u32": (0, 0xFFFFFFFF), "i16": (-0x8000, 0x7FFF), "i32": (-0x80000000, 0x7FFFFFFF)}
 OUTPUT_VALUE_RANGE = _LIMITS["i16"]  # an output's value on the wire (COMMAND values, CONFIGURE_OUTPUT limits and safe) [mV or µs]
+# COMMAND and SAMPLE per count of values, compiled once (``struct.pack(f"…")`` formats and looks up its string each call)
+_COMMAND = [struct.Struct(f"<BB{n}h") for n in range(MAX_OUTPUTS + 1)]  # flags, n, n values
+_VALUES = [struct.Struct(f"<{n}h") for n in range(MAX_OUTPUTS + 1)]
+_SAMPLE = [struct.Struct(f"<IB{n}iBHH") for n in range(MAX_ENCODERS + 1)]  # t_us, n, n counts, status, last seq, rx errors
 
 
 def crc16(data: bytes) -> int:
@@ -121,8 +125,10 @@ class Message:
         return b""
 
     @classmethod
-    def _decoded(cls, **fields: object) -> "Message":
-        """A message of every field just unpacked from a frame: the wire types bound them, so the range checks are skipped."""
+    def unchecked(cls, **fields: object) -> "Message":
+        """A message of every field (``seq`` included), each already known to fit its wire field — just unpacked from a
+        frame, or computed within it (masked, wrapped) by an emulator — so the range checks are skipped; sequence
+        fields must be tuples. A frozen dataclass's own ``__init__`` costs about 1 µs a message besides its checks."""
         message = object.__new__(cls)
         message.__dict__.update(fields)
         return message
@@ -132,7 +138,7 @@ class Message:
         """Decode a payload (raises ``PayloadError`` when it does not fit)."""
         if payload:
             raise PayloadError(f"{cls.__name__} takes no payload, got {len(payload)} bytes")
-        return cls(seq=seq)
+        return cls.unchecked(seq=seq)
 
 
 # -- host → board -------------------------------------------------------------------
@@ -162,7 +168,7 @@ class Command(Message):
 
     def payload(self) -> bytes:
         n = len(self.values)
-        return struct.pack(f"<BB{n}h", 1 if self.enable else 0, n, *self.values)
+        return _COMMAND[n].pack(1 if self.enable else 0, n, *self.values)
 
     @classmethod
     def parse(cls, payload: bytes, seq: int) -> "Command":
@@ -171,7 +177,7 @@ class Command(Message):
         flags, n = payload[0], payload[1]
         if n > MAX_OUTPUTS or len(payload) != 2 + 2 * n:
             raise PayloadError(f"COMMAND with n={n} outputs has {len(payload)} payload bytes")
-        return cls._decoded(values=struct.unpack_from(f"<{n}h", payload, 2), enable=bool(flags & 1), seq=seq)
+        return cls.unchecked(values=_VALUES[n].unpack_from(payload, 2), enable=bool(flags & 1), seq=seq)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -264,11 +270,7 @@ class Sample(Message):
 
     def payload(self) -> bytes:
         n = len(self.counts)
-        return (
-            self._HEAD.pack(self.t_us, n)
-            + struct.pack(f"<{n}i", *self.counts)
-            + self._TAIL.pack(self.status, self.last_command_seq, self.rx_errors)
-        )
+        return _SAMPLE[n].pack(self.t_us, n, *self.counts, self.status, self.last_command_seq, self.rx_errors)
 
     @classmethod
     def parse(cls, payload: bytes, seq: int) -> "Sample":
@@ -278,9 +280,8 @@ class Sample(Message):
         size = cls._HEAD.size + 4 * n + cls._TAIL.size
         if n > MAX_ENCODERS or len(payload) != size:
             raise PayloadError(f"SAMPLE with n_enc={n} has {len(payload)} payload bytes")
-        counts = struct.unpack_from(f"<{n}i", payload, cls._HEAD.size)
-        status, last, errors = cls._TAIL.unpack_from(payload, size - cls._TAIL.size)
-        return cls._decoded(t_us=t_us, counts=counts, status=status, last_command_seq=last, rx_errors=errors, seq=seq)
+        fields = _SAMPLE[n].unpack(payload)  # t_us, n, the counts, status, last seq, rx errors
+        return cls.unchecked(t_us=t_us, counts=fields[2:-3], status=fields[-3], last_command_seq=fields[-2], rx_errors=fields[-1], seq=seq)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -500,8 +501,10 @@ class FrameDecoder:
             self.stats.length_errors += 1
             return FrameError("length", f"payload length {length} > {MAX_PAYLOAD}")
         end = FRAME_OVERHEAD + length
-        # Only bytes before `end` are looked at, so this is settled before the candidate is complete.
-        if _valid_frame_within(buf, 1, min(end - 1, len(buf))):
+        # Only bytes before `end` are looked at, so this is settled before the candidate is complete. (The find
+        # first: a frame seldom holds a second sync, and then the call is spared.)
+        limit = min(end - 1, len(buf))
+        if buf.find(SYNC, 1, limit) >= 0 and _valid_frame_within(buf, 1, limit):
             del buf[:1]
             self.stats.truncated += 1
             return FrameError("truncated", f"frame of type 0x{mtype:02x} and length {length} cut short by a complete frame")

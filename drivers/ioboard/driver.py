@@ -20,7 +20,7 @@ import re
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, NamedTuple
 
 from drivers.ioboard import codec
 from drivers.transport import Transport
@@ -31,6 +31,7 @@ HELLO_RETRY_S = 0.25  # open(): HELLO again this often until INFO (a board still
 SEQ_WINDOW = 0x8000  # a reply within this many seqs behind the outstanding request is late, not foreign
 ACK_REASONS = {codec.ACK_BAD_VALUE: "bad value", codec.ACK_UNKNOWN_TYPE: "unknown message type", codec.ACK_BUSY: "busy (outputs enabled)"}
 RESTART_JUMP_S = 60.0  # the board's clock ahead of the host's by more than this since the last SAMPLE: a restart
+_REQUEST_SAMPLE = codec.RequestSample()  # it has no fields (its seq goes to encode): one serves every request
 
 
 @dataclass(frozen=True)
@@ -51,9 +52,9 @@ class IOBoardSettings:
         default="python", metadata={"doc": "what serves the board in lockstep/emulated runs: drivers/ioboard/emulator.py, or the C firmware (make firmware)"})
 
 
-@dataclass(frozen=True)
-class BoardReading:
-    """One SAMPLE as the host saw it; times in ns (host: the run's clock)."""
+class BoardReading(NamedTuple):
+    """One SAMPLE as the host saw it; times in ns (host: the run's clock). A named tuple: immutable like a frozen
+    dataclass, built in a third of its time (one a cycle)."""
 
     seq: int
     t_host_ns: int
@@ -165,7 +166,7 @@ class IOBoard:
         """Send REQUEST_SAMPLE (an unanswered previous request is given up first)."""
         if self._pending is not None:
             self.give_up()
-        self._pending = self._send(codec.RequestSample())
+        self._pending = self._send(_REQUEST_SAMPLE)
 
     def give_up(self) -> None:
         """Stop waiting for the outstanding reply (counted as a timeout)."""

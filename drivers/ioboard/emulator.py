@@ -58,21 +58,32 @@ class PlantPort:
     def __init__(self, world: SimWorld, binding: BoardBinding) -> None:
         self._world = world
         self._binding = binding
+        # per plant input, in order of first appearance, the (output slot, channel) pairs that drive it: drive()'s
+        # grouping, done once per binding instead of once per COMMAND
+        inputs: dict[int, list[tuple[int, IOBoardChannel]]] = {}
+        for slot, target in enumerate(binding.outputs):
+            if target is not None:
+                inputs.setdefault(target[0], []).append((slot, target[1]))
+        self._inputs = [(index, tuple(slots)) for index, slots in inputs.items()]
+
+    def _encoder_counts(self, y: list[float]) -> list[int]:
+        """Each encoder slot's counts of plant outputs ``y`` (0 for a slot no plant output is bound to)."""
+        return [0 if source is None else source[1].value_to_counts(y[source[0]]) for source in self._binding.encoders]
 
     def counts(self, t: float) -> list[int]:
         """What each encoder slot counts at time ``t`` [s] (0 for a slot no plant output is bound to)."""
-        return counted(self._world, t, lambda y: [0 if source is None else source[1].value_to_counts(y[source[0]])
-                                                  for source in self._binding.encoders])
+        return counted(self._world, t, self._encoder_counts)
 
     def drive(self, raw: list[int], t: float) -> None:
         """The board's outputs are ``raw`` [mV or µs] from time ``t`` [s] on; outputs sharing a plant input average."""
         self._world.advance_to(t)
-        per_input: dict[int, list[float]] = {}
-        for value, target in zip(raw, self._binding.outputs):
-            if target is not None:
-                index, channel = target
-                per_input.setdefault(index, []).append(channel.from_raw(value))
-        self._world.set_inputs({index: sum(values) / len(values) for index, values in per_input.items()}, t)
+        n = len(raw)
+        values = {}
+        for index, slots in self._inputs:
+            driven = [channel.from_raw(raw[slot]) for slot, channel in slots if slot < n]
+            if driven:
+                values[index] = sum(driven) / len(driven)
+        self._world.set_inputs(values, t)
 
 
 class IOBoardEmulator:
@@ -218,12 +229,15 @@ class IOBoardEmulator:
         return counts if zero is None else [wrap_i32(c - z) for c, z in zip(counts, zero)]
 
     def _sample(self, now: float) -> codec.Sample:
-        return codec.Sample(
+        # unchecked: every field fits by construction (masked to u32 / u16, counts wrapped to i32, status bits of a
+        # u8, the seq of a decoded COMMAND)
+        return codec.Sample.unchecked(
             t_us=int(((now - self._booted_s) * self._clock_rate + self.stamp_offset_s) * 1e6) & 0xFFFFFFFF,
             counts=tuple(self._counts(now)),
             status=self.status,
             last_command_seq=self._last_command_seq,
             rx_errors=self.rx_errors & 0xFFFF,
+            seq=0,
         )
 
 
