@@ -10,6 +10,7 @@ whose arguments the parser refuses (``OneLineParser``), so whoever parses its st
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import json
 import os
@@ -114,8 +115,10 @@ def main(argv: list[str] | None = None) -> int:
     command = argv[0] if argv and not argv[0].startswith("-") else None
     # a Ctrl-C (or SIGTERM, SIGHUP) swallowed on its way still stops a command that writes files; from here on, also
     # while the command's modules load
-    with interrupts.watched():
+    with contextlib.ExitStack() as watching:
         try:
+            # a signal may come as soon as its handler is set, while ``watched`` still sets the others
+            watching.enter_context(interrupts.watched())
             # imports the command's modules (NumPy, SciPy …): up to seconds in which Ctrl-C may come
             parser = build_parser(command, listing=True)
         except KeyboardInterrupt:

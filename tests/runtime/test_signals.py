@@ -16,9 +16,10 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from rig import logread
+from rig import cli, interrupts, logread
 from rig.errors import LogError
 from rig.loop import StopRequest
+from rig.processes import TERMINATING_SIGNALS
 from tests.conftest import HELICOPTER, stall_tolerant
 
 RIG = Path(sys.executable).with_name("rig")
@@ -512,3 +513,26 @@ def test_a_stop_cuts_a_wait_in_a_cycle_short_and_stays_pending_for_the_loop() ->
         assert stop.pending == "SIGINT"
     finally:
         signal.signal(signal.SIGINT, previous)
+
+
+def test_a_signal_while_the_handlers_are_being_set_stops_the_command_as_interrupted(monkeypatch, capsys) -> None:
+    """``watched`` sets SIGINT's, SIGTERM's and SIGHUP's handlers one after another: a SIGHUP that came as soon as its
+    own was set raised in ``watched``'s start, before the block that turns it into exit 130, and the process died of
+    an uncaught ``KeyboardInterrupt`` (exit −2; make test saw it once in the test above). The start is in that block
+    now. Here the signal comes as the handler for SIGTERM is set."""
+    set_handler = signal.signal
+
+    def then_a_signal(signum, handler):
+        previous = set_handler(signum, handler)
+        if signum == signal.SIGTERM:
+            os.kill(os.getpid(), signal.SIGTERM)
+        return previous
+
+    before = {signum: signal.getsignal(signum) for signum in TERMINATING_SIGNALS}
+    monkeypatch.setattr(interrupts.signal, "signal", then_a_signal)
+    try:
+        assert cli.main(["info", "--help"]) == 130
+    finally:  # what the interrupted start had set stays set in a process that would now exit
+        for signum, handler in before.items():
+            set_handler(signum, handler)
+    assert capsys.readouterr().err == "rig: interrupted\n"
