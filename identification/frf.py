@@ -379,10 +379,10 @@ def closed_loop_frf(
     coh_ry = np.where(ok, np.abs(pry) ** 2 / np.where(ok, prr * pyy, one), 0.0)
     coherence = np.clip(np.minimum(coh_ru, coh_ry), 0.0, 1.0)
     h = np.where(ok, pry / np.where(ok, pru, one), 0.0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        rel2 = (1 - coh_ru) / coh_ru + (1 - coh_ry) / coh_ry
     errors = _welch_errors(nperseg, noverlap, _n_segments(len(r), nperseg, noverlap))
-    h, h_std = _unsmoothed(h, np.where(coherence > 0, np.abs(h) * np.sqrt(rel2 / errors.averages), np.inf), errors.correlation)
+    with np.errstate(divide="ignore", invalid="ignore"):  # no coherence (the DC bin, an unexcited one): set to ∞ below
+        std = np.abs(h) * np.sqrt(((1 - coh_ru) / coh_ru + (1 - coh_ry) / coh_ry) / errors.averages)
+    h, h_std = _unsmoothed(h, np.where(coherence > 0, std, np.inf), errors.correlation)
     f, h, coherence, h_std = f[keep], h[keep], coherence[keep], h_std[keep]
     corr = _hold_correction(f, input_hold, 1.0 / sample_rate_hz)
     return Frf(f, h / corr, coherence, h_std / np.abs(corr), "closed-loop-joint-io", errors.correlated_points)
