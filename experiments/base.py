@@ -171,6 +171,9 @@ class ExperimentBase:
     """Defaults for the optional parts of the contract; a subclass defines ``plan`` (``duration_s`` reads it)."""
 
     control: RunControl | None = None
+    # its commands follow the measurements (a controller closes the loop) and nothing excites the loop independently
+    # of them: a command → measurement FRF of its logs is biased whatever its coherence (``rig delay`` skips them)
+    closed_loop = False
 
     def duration_s(self) -> float:
         """Planned run time [s]."""

@@ -103,6 +103,7 @@ class DisturbanceExperiment(ExperimentBase):
     """Attitude hold with a load attached or a torque profile started mid-run (see module docstring)."""
 
     name = "disturbance"
+    closed_loop = True
     params_class = DisturbanceParams
     record_title = "rig.DisturbanceHold"
     record_fields = {**HoldExperiment.record_fields,

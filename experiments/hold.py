@@ -105,6 +105,7 @@ class HoldExperiment(ExperimentBase):
     """Holds ``params.reference_rad`` on a gimbal plant (see module docstring)."""
 
     name = "hold"
+    closed_loop = True
     params_class = HoldParams
     record_title = "rig.AttitudeHold"
     record_fields = {

@@ -138,6 +138,7 @@ class LandingExperiment(ExperimentBase):
     """Runs the landing on the elevation axis (see module docstring)."""
 
     name = "landing"
+    closed_loop = True
     params_class = LandingParams
     record_title = "rig.Landing"
     record_fields = {

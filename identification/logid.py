@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from experiments.base import EXPERIMENTS, experiment_class
 from identification.delay import DelayEstimate, model_delay, phase_slope_delay, xcorr_delay
 from identification.frf import Frf, broadband_frf, gate
 from identification.logsignals import experiment_of, paths, signals
@@ -247,10 +248,11 @@ def path_delays(frf: Frf, fit: TfFit, *, min_coherence: float, u: np.ndarray | N
     return out
 
 
-#: experiments whose commands follow the measurements (a controller closes the loop) with nothing exciting the loop
-#: independently of them: a broadband u → y FRF of their logs is biased (toward the controller's inverse where noise
-#: drives the loop), whatever its coherence, so ``delay_report`` skips their paths
-CLOSED_LOOP_EXPERIMENTS = ("hold", "disturbance", "landing")
+def _closed_loop(experiment: str | None) -> bool:
+    """Whether the registered experiment ``experiment`` closes its loop with nothing exciting it independently of the
+    measurements (``ExperimentBase.closed_loop``); a log of no registered experiment (a foreign or synthetic log) is
+    not known to."""
+    return experiment in EXPERIMENTS and experiment_class(experiment).closed_loop
 
 
 def delay_report(log: Log, *, order: tuple[int, int] | None = SEED_ORDER, min_coherence: float = 0.8, input: str | None = None, output: str | None = None) -> dict[str, Any]:
@@ -266,8 +268,9 @@ def delay_report(log: Log, *, order: tuple[int, int] | None = SEED_ORDER, min_co
         return {"log": str(log.path), "paths": [_path_entry(record.input_field, record.output_field, frf.method, estimates)], "skipped": []}
     results, skipped = [], []
     experiment = experiment_of(log)
+    closed_loop = _closed_loop(experiment)
     for ufield, yfield in paths(log, input, output):
-        if experiment in CLOSED_LOOP_EXPERIMENTS:
+        if closed_loop:
             skipped.append({"input": ufield, "output": yfield, "reason": (
                 f"a {experiment} log: its controller closes the loop (the commands follow the measurements) and nothing "
                 "excites it independently of them, so the command → measurement FRF is biased (a sweep or a `rig run "

@@ -8,12 +8,13 @@ import tomllib
 import numpy as np
 import pytest
 from scipy.io import loadmat
-from identification.synthlog import write_log
 
-from identification.export import to_control
+from experiments.base import EXPERIMENTS, experiment_class
 from identification.delay import DelayEstimate
+from identification.export import to_control
 from identification.logid import _require_agreement, delay_report, identify_sweep
 from identification.model import TfModel
+from identification.synthlog import write_log
 from rig import logread
 from rig.errors import LogError, RigError
 from tests.conftest import HELICOPTER, ROOT, run_cli, run_cli_json
@@ -168,6 +169,8 @@ def test_delay_skips_every_path_of_a_closed_loop_experiments_log(capsys, tmp_pat
     audit). The check that its model and phase-slope delays exclude each other caught it only while the broadband
     intervals were too narrow: with honest ones (69.9 ms [44.7, 95.1] and 34.2 ms [7.7, 60.8]) they overlap, and
     both miss the plant's 0. A closed-loop experiment's log is skipped as such."""
+    # the experiments that say so of themselves (``ExperimentBase.closed_loop``)
+    assert {name for name in EXPERIMENTS if experiment_class(name).closed_loop} == {"hold", "disturbance", "landing"}
     log = tmp_path / "land.mcap"
     assert run_cli_json(capsys, "run", "landing", "--rig", HELICOPTER, "--out", log)["stop_reason"] == "completed"
     for landing in (log, ROOT / "logs" / "helicopter-landing.mcap"):
