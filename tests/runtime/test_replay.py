@@ -53,7 +53,7 @@ def test_controller_mode_matches_the_logged_commands_and_a_changed_gain_does_not
     assert same["backend"] == "replay"
     assert set(same["max_abs_command_error"]) == {"motor1", "motor2", "motor3", "motor4"}
     assert max(same["max_abs_command_error"].values()) <= 1e-9
-    assert same["cycles"] == logread.read(HOLD).channel("/commands").rows
+    assert same["cycles"] == np.count_nonzero(logread.cycle_rows(logread.read(HOLD).channel("/commands")))  # not the closing row
     changed = run_cli_json(capsys, "replay", HOLD, "--mode", "controller", "--set", "experiment.kd=[0.5284, 0.15, 1.178]")
     assert changed["exact"] is False and set(changed["differing_channels"]) == {"motor1", "motor2", "motor3", "motor4"}
     assert min(changed["max_abs_command_error"].values()) > 1e-3
@@ -145,12 +145,30 @@ def test_unknown_mode_is_refused(capsys, mode):
         run_cli(capsys, "replay", STAIRCASE, "--mode", mode)
 
 
-def test_a_cut_log_replays_up_to_its_damage_and_says_so(capsys, tmp_path):
-    """The hold's log cut at 90 %: the IMU's samples end before /sensors does; the controller replay runs out of them
-    (its IMU goes stale), matches every command up to there, names the damage and does not fail."""
-    cut = tmp_path / "cut.mcap"
-    data = HOLD.read_bytes()
-    cut.write_bytes(data[: int(len(data) * 0.9)])
+@pytest.fixture
+def cut_hold(capsys, tmp_path) -> tuple[Path, Path]:
+    """A 6-s lockstep hold (``whole``) and a copy cut inside the last chunk holding IMU samples (``cut``: that chunk
+    is lost, a damaged record).
+
+    A lockstep run sends each channel's rows in blocks of at least 250 (``rig.session.rows_per_block``): the
+    reference hold's 200 IMU samples (2 s at 100 Hz) are all in its last chunk, so no cut of it leaves a part of
+    them. Cutting inside an IMU chunk, not at a fraction of the bytes, keeps the test off the writer's layout.
+    """
+    whole, cut = tmp_path / "whole.mcap", tmp_path / "cut.mcap"
+    run_experiment(capsys, whole, "hold", GIMBAL, "experiment.duration_s=6.0")
+    with open(whole, "rb") as f:
+        index = make_reader(f).get_summary()
+    imu = next(c.id for c in index.channels.values() if c.topic == "/devices/imu/sample")
+    starts = sorted(c.chunk_start_offset for c in index.chunk_indexes if imu in c.message_index_offsets)
+    assert len(starts) >= 2, "the IMU's samples must span chunks for a cut to leave a part of them"
+    cut.write_bytes(whole.read_bytes()[: starts[-1] + 100])
+    return whole, cut
+
+
+def test_a_cut_log_replays_up_to_its_damage_and_says_so(capsys, cut_hold):
+    """A hold's log cut inside its last chunk of IMU samples: they end before /sensors does; the controller replay
+    runs out of them (its IMU goes stale), matches every command up to there, names the damage and does not fail."""
+    whole_log, cut = cut_hold
     source = logread.read(cut)
     imu_end_s = source.channel("/devices/imu/sample").column("t_ns")[-1] * 1e-9
     assert imu_end_s < source.channel("/sensors").column("t_ns")[-1] * 1e-9  # what made the replay fail before
@@ -160,17 +178,15 @@ def test_a_cut_log_replays_up_to_its_damage_and_says_so(capsys, tmp_path):
     assert report["damage"] == source.damage and report["compared_up_to_s"] == pytest.approx(imu_end_s)
     assert report["stopped_by_damage"] and report["stop_reason"] == "device_stale"
     assert max(report["max_abs_command_error"].values()) <= 1e-9  # as the whole log (see above)
-    whole = run_cli_json(capsys, "replay", HOLD, "--mode", "controller")
+    whole = run_cli_json(capsys, "replay", whole_log, "--mode", "controller")
     assert whole["damage"] is None and whole["compared_up_to_s"] is None and not whole["stopped_by_damage"]
 
 
-def test_a_recovered_copy_of_a_cut_log_replays_as_the_cut_log_does(capsys, tmp_path, monkeypatch):
+def test_a_recovered_copy_of_a_cut_log_replays_as_the_cut_log_does(capsys, tmp_path, monkeypatch, cut_hold):
     """``rig recover``'s copy is finalized and reads intact, but holds only what the cut left: read as an undamaged
     log, its controller replay ran out of data, stopped ``device_stale`` and exited 1 (a regression), and ``rig info``
     showed nothing lost. Its ``recovered`` record now counts as the copy's damage."""
-    cut, copy = tmp_path / "cut.mcap", tmp_path / "copy.mcap"
-    data = HOLD.read_bytes()
-    cut.write_bytes(data[: int(len(data) * 0.9)])
+    cut, copy = cut_hold[1], tmp_path / "copy.mcap"
     run_cli_json(capsys, "recover", cut, "--out", copy)
     original = run_cli_json(capsys, "replay", cut, "--mode", "controller")
     code, out, err = run_cli(capsys, "replay", copy, "--mode", "controller", "--json")
