@@ -86,6 +86,9 @@ class Limit:
     min: float
     max: float
     rate_max: float | None = field(default=None, metadata={"gt": 0.0, "doc": "sensor: largest |rate| between samples [unit/s]; trips"})
+    rate_window_ms: float | None = field(default=None, metadata={"min": 0.0, "max": 10000.0,
+                                         "doc": "sensor: rate_max is judged over at least this span of the value's changes "
+                                                "[ms]; None = 5 (rig.safety.RATE_WINDOW_S); 0 = between two changes"})
     slew_max: float | None = field(default=None, metadata={"gt": 0.0, "doc": "command: largest change [unit/s]; limits the step"})
 
     def validate(self) -> None:
@@ -151,6 +154,9 @@ class RigConfig:
             if limit.rate_max is not None and direction == "command":
                 raise ConfigError(f"limits.{name}.rate_max", f"{name!r} is a command channel: rate_max trips on sensors; "
                                                              "slew_max limits a command's change")
+            if limit.rate_window_ms is not None and limit.rate_max is None:
+                raise ConfigError(f"limits.{name}.rate_window_ms", "is the span rate_max is judged over: without a rate_max "
+                                                                   "it would do nothing")
             if limit.slew_max is not None and direction == "sensor":
                 raise ConfigError(f"limits.{name}.slew_max", f"{name!r} is a sensor channel: slew_max limits commands; "
                                                              "rate_max trips on a sensor's change")

@@ -12,15 +12,33 @@ by when it was measured (the device's own clock when its samples carry one,
 else their arrival), not by the cycle's scheduled time: a cycle that starts
 late reads data newer than its schedule says, and a polled reply's arrival
 jitters by a good part of a 1-kHz period.
+
+A rate spans at least the limit's window (``rate_window_ms``, default
+``RATE_WINDOW_S``, 5 ms): it is taken from the latest change at least that long
+before the new value, not from the change just before it. Times of arrival
+bunch: frames that queued while the host or the adapter was held up arrive
+in one read, the next a fraction of a millisecond later (an SLCAN encoder on a
+loaded host: nothing for 9 ms, then position 75 and, 1.8 ms later by arrival,
+69: 6 counts read as 5.1 rad/s where the arm moved at 0.9 rad/s, 17 counts in
+28 ms), and one count of a quantized encoder over 0.25 ms is 6 rad/s. Over 5 ms one
+count (4096 a turn) is 0.3 rad/s, and that run's rate reads 1.1 rad/s. A
+stream of 200 Hz or slower is judged between its samples' changes as
+before. The price: a step inside the window is judged with what came before
+it, so a trip needs the motion to last; and no rate is judged before the
+channel's first change is a window old.
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 from rig.config import Limit
+
+RATE_WINDOW_S = 0.005  # a rate spans at least this much of its changes unless the limit says otherwise [s]
+SPAN_TOLERANCE_S = 1e-6  # a span this much short of the window counts as the window: a 200-Hz stream's 5 ms, in floats
 
 
 @dataclass(frozen=True)
@@ -46,7 +64,10 @@ class Envelope:
         self._limits = limits
         self.channels = tuple(limits)  # the channels it checks: the others' values change nothing here
         self.trip: Trip | None = None
-        self._changed: dict[str, tuple[float, float]] = {}  # channel → (time [s], value) of its latest change
+        self._window_s = {name: RATE_WINDOW_S if limit.rate_window_ms is None else limit.rate_window_ms / 1000.0
+                          for name, limit in limits.items()}
+        # channel → its changes (time [s], value), oldest first: the latest one at least a window old, then the newer
+        self._changed: dict[str, deque[tuple[float, float]]] = {}
 
     def clamp(self, channel: str, value: float, safe: float = 0.0, previous: float | None = None, dt_s: float = 0.0) -> tuple[float, bool]:
         """Command within its limits and its slew rate from ``previous`` over ``dt_s`` [s], and whether it was limited.
@@ -75,10 +96,12 @@ class Envelope:
 
     def observe(self, t_s: float, sensors: Iterable[tuple[str, float]],
                 measured_at: Callable[[str], float] | None = None) -> list[tuple[str, float]]:
-        """Record values for the rate checks; returns the rates [unit/s] of the channels that changed.
+        """Record values for the rate checks; returns the rates [unit/s] of the channels that changed, each from the
+        latest change at least the channel's window before (none yet when no change is that old; see module docstring).
 
         A value's time is ``measured_at(channel)`` [s] when given — when its sample was measured, so a cycle
         that starts late (its data newer than its scheduled time) does not inflate the rate — else ``t_s`` [s].
+        A time before the channel's latest change (a device clock that restarted) starts its history again.
         """
         rates = []
         for name, value in sensors:
@@ -86,11 +109,22 @@ class Envelope:
             if limit is None or limit.rate_max is None:
                 continue
             t = t_s if measured_at is None else measured_at(name)
-            last = self._changed.get(name)
-            if last is None or value != last[1]:
-                if last is not None and t > last[0]:
-                    rates.append((name, (value - last[1]) / (t - last[0])))
-                self._changed[name] = (t, value)
+            changes = self._changed.get(name)
+            if changes is None:
+                self._changed[name] = deque([(t, value)])
+                continue
+            if value == changes[-1][1]:
+                continue
+            if t <= changes[-1][0]:  # no time between them: the newer value stands; none back: a history anew
+                changes.pop() if t == changes[-1][0] else changes.clear()
+            else:
+                since = t - self._window_s[name] + SPAN_TOLERANCE_S
+                while len(changes) > 1 and changes[1][0] <= since:
+                    changes.popleft()
+                t_ref, value_ref = changes[0]
+                if t_ref <= since:  # before t: every change kept is
+                    rates.append((name, (value - value_ref) / (t - t_ref)))
+            changes.append((t, value))
         return rates
 
     def check(self, sensors: Iterable[tuple[str, float]], t_s: float | None = None,

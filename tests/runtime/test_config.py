@@ -42,6 +42,8 @@ def test_encoder_calibration_and_sign() -> None:
         # accepted and doing nothing, each: a rate bound on a command, a slew bound on a sensor
         ("limits.motor.rate_max=1.0", "limits.motor.rate_max", "'motor' is a command channel: rate_max trips on sensors"),
         ("limits.elevation.slew_max=1.0", "limits.elevation.slew_max", "'elevation' is a sensor channel: slew_max limits commands"),
+        ("limits.motor.rate_window_ms=20", "limits.motor.rate_window_ms", "is the span rate_max is judged over: without a rate_max"),
+        ("limits.elevation.rate_window_ms=-1", "limits.elevation.rate_window_ms", "must be >= 0.0"),
         # 100 V is 100 000 mV, more than CONFIGURE_OUTPUT's i16 carries: the codec raised a traceback at open
         ("channels.motor.safe=100.0", "channels.motor.safe", "is 100000 mV on the wire, outside the protocol's 16-bit range [-32768, 32767] mV"),
         ("plant.model=warp", "plant.model", "expected one of"),

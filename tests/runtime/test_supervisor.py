@@ -134,13 +134,42 @@ def test_disarm_makes_outputs_safe_until_armed_again() -> None:
     assert sup.step(1.01, FRESH, QUIET, []).action == "run"
 
 
-def test_rate_limit_trips_on_a_jump_but_not_on_a_slow_stream_changing_every_fifth_cycle() -> None:
+def test_rate_limit_trips_on_a_fast_motion_but_not_on_a_slow_stream_changing_every_fifth_cycle() -> None:
     env = Envelope(LIMITS)
     for k in range(50):  # 1.5 rad/s seen as a new sample every 5 cycles of 2 ms (7.5 rad/s if taken per cycle)
         assert env.check([("roll", 0.015 * (k // 5))], k * 0.002) is None
-    assert env.check([("roll", 0.0)], 1.0) is None
-    trip = env.check([("roll", 0.01)], 1.002)  # 5 rad/s
-    assert trip is not None and trip.message() == "roll moving at 5/s, beyond rate_max 2/s"
+    assert env.check([("roll", 0.0)], 1.0) is None  # back at 0 after 0.91 s still: -0.15 rad/s
+    trips = [env.check([("roll", 0.005 * k)], 1.0 + 0.002 * k) for k in range(1, 7)]  # 2.5 rad/s from 1.0 s on
+    # each rate spans the latest change at least 5 ms before: the one at 0.09 s until 1.005 s, then 1.0 s's
+    assert trips[:2] == [None] * 2, [t.message() for t in trips if t]
+    assert trips[2] is not None and trips[2].message() == "roll moving at 2.5/s, beyond rate_max 2/s"  # 0.015 rad in 6 ms
+    assert trips[5] is trips[2]  # latched
+
+
+def test_a_rate_spans_the_window_so_bunched_arrivals_and_a_count_over_them_do_not_trip() -> None:
+    """The run that tripped (an SLCAN encoder, a loaded host, the arm moving at ~1 rad/s, 4096 counts a turn, timed by
+    arrival): nothing came for 9 ms, then position 75 at 201.07 ms and 69 at 202.88 ms (queued frames): 6 counts over
+    1.8 ms read as 5.1 rad/s against rate_max 5. Over the 5-ms window the rate is the arm's."""
+    count = 2 * math.pi / 4096
+    changes = [(0.177832435, 84), (0.182130896, 83), (0.187716367, 79), (0.192069800, 77), (0.201071776, 75), (0.202877640, 69)]
+    windowed = Envelope({"pitch": Limit(-1.0, 1.0, rate_max=5.0)})
+    between_changes = Envelope({"pitch": Limit(-1.0, 1.0, rate_max=5.0, rate_window_ms=0.0)})
+    trips = []
+    for t, position in changes:
+        assert windowed.check([("pitch", position * count)], t) is None
+        trips.append(between_changes.check([("pitch", position * count)], t))
+    assert trips[:-1] == [None] * 5 and trips[-1].rate == pytest.approx(-6 * count / (0.202877640 - 0.201071776))  # 5.1
+    (name, rate), = windowed.observe(0.2045, [("pitch", 68 * count)])  # from 192.07 ms's change, the latest 5 ms old
+    assert name == "pitch" and rate == pytest.approx(-9 * count / (0.2045 - 0.192069800))  # 1.1 rad/s
+
+
+def test_no_rate_is_judged_until_a_change_is_a_window_old_and_a_clock_that_steps_back_starts_again() -> None:
+    env = Envelope({"roll": Limit(-1.0, 1.0, rate_max=2.0, rate_window_ms=20.0)})
+    assert env.observe(0.0, [("roll", 0.0)]) == []
+    assert env.observe(0.005, [("roll", 0.1)]) == [] and env.observe(0.019, [("roll", 0.2)]) == []  # 5 ms, 19 ms: too soon
+    assert env.observe(0.021, [("roll", 0.3)]) == [("roll", pytest.approx(0.3 / 0.021))]
+    assert env.observe(0.010, [("roll", 0.4)]) == []  # back in time (a device clock restarted): no span to judge
+    assert env.observe(0.025, [("roll", 0.5)]) == [] and env.observe(0.030, [("roll", 0.6)]) == [("roll", pytest.approx(10.0))]  # 20 ms in floats
 
 
 def test_slew_limit_steps_the_command_and_nan_goes_safe_at_once() -> None:
