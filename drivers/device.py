@@ -240,7 +240,8 @@ def stale_limit_s(rate_hz: float | None, loop_rate_hz: float, timeout_ms: float,
 @dataclass(frozen=True)
 class SerialStream:
     """Frames one end of a serial link sends: ``rate_hz`` [Hz] frames of ``frame_bytes`` [bytes] (``frame`` names them
-    in messages); ``key`` is the dotted rig key that sets the rate ('' for a fixed rate, such as a heartbeat)."""
+    in messages); ``key`` is the dotted rig key that sets the rate ('' for a fixed rate, such as a heartbeat). Streams
+    that share a key go at the one rate it sets (a polled device's request and command, each loop cycle)."""
 
     rate_hz: float
     frame_bytes: int
@@ -260,8 +261,8 @@ def check_serial_link(rig: Any, name: str, streams: Sequence[SerialStream]) -> N
     """Refuse what one end of device ``name``'s serial link cannot send: ``streams`` together against the link's byte
     rate, ``baud`` [bit/s] / 10 (8N1; each direction of a serial line carries that much).
 
-    Raises ``ConfigError`` naming the key of the keyed stream with the largest share and the highest rate of it that
-    fits beside the others as configured; other transports pass.
+    Raises ``ConfigError`` naming the key whose streams have the largest share and the highest rate of it that fits
+    beside the others as configured (its streams' frames together each period); other transports pass.
     """
     device = rig.devices[name]
     if device.transport != "serial":
@@ -270,12 +271,16 @@ def check_serial_link(rig: Any, name: str, streams: Sequence[SerialStream]) -> N
     need = sum(s.bytes_per_s for s in streams)
     if need <= capacity:
         return
-    worst = max((s for s in streams if s.key), key=lambda s: s.bytes_per_s)
-    others = sum(s.bytes_per_s for s in streams if s is not worst)
-    most_hz = max(0.0, (capacity - others) / worst.frame_bytes)
-    raise ConfigError(worst.key, f"{' + '.join(map(str, streams))} need{'s' if len(streams) == 1 else ''} "
-                                 f"{need * SERIAL_BITS_PER_BYTE:.0f} bit/s, more than the serial link's {device.baud} baud: "
-                                 f"at most {most_hz:.4g} Hz ({SERIAL_BITS_PER_BYTE} bits per byte, 8N1)")
+    shares: dict[str, float] = {}  # key → load of its streams [bytes/s]
+    for s in streams:
+        if s.key:
+            shares[s.key] = shares.get(s.key, 0.0) + s.bytes_per_s
+    worst = max(shares, key=shares.__getitem__)
+    others = sum(s.bytes_per_s for s in streams if s.key != worst)
+    most_hz = max(0.0, (capacity - others) / sum(s.frame_bytes for s in streams if s.key == worst))
+    raise ConfigError(worst, f"{' + '.join(map(str, streams))} need{'s' if len(streams) == 1 else ''} "
+                             f"{need * SERIAL_BITS_PER_BYTE:.0f} bit/s, more than the serial link's {device.baud} baud: "
+                             f"at most {most_hz:.4g} Hz ({SERIAL_BITS_PER_BYTE} bits per byte, 8N1)")
 
 
 def check_serial_stream(rig: Any, name: str, key: str, rate_hz: float, frame_bytes: int, frame: str) -> None:
@@ -283,3 +288,21 @@ def check_serial_stream(rig: Any, name: str, key: str, rate_hz: float, frame_byt
     ``frame_bytes`` [bytes] (``frame`` names them in the message), the link's only traffic that way
     (``check_serial_link``, naming ``devices.NAME.KEY``)."""
     check_serial_link(rig, name, [SerialStream(rate_hz, frame_bytes, frame, f"devices.{name}.{key}")])
+
+
+def check_serial_duplex(rig: Any, name: str, ends: Sequence[Sequence[SerialStream]]) -> None:
+    """``check_serial_link`` for what each end of device ``name``'s serial link sends (``ends``: one list of streams per
+    end), the heavier end first: when every stream goes at one key's rate (a device polled each loop cycle), the rate
+    its refusal names fits the other end too."""
+    for streams in sorted(ends, key=lambda end: sum(s.bytes_per_s for s in end), reverse=True):
+        check_serial_link(rig, name, streams)
+
+
+def polled_rate(rig: Any, name: str) -> tuple[float, str]:
+    """The rate [Hz] polled device ``name`` is sent its request at, and the rig key that sets it. Requests go from
+    ``begin_cycle``, at most one a loop cycle: its own ``rate_hz`` when below the loop's (``devices.NAME.rate_hz``),
+    else once per loop cycle (``rate_hz``, the key that then moves it)."""
+    own = rig.devices[name].rate_hz
+    if own is not None and own < rig.rate_hz:
+        return own, f"devices.{name}.rate_hz"
+    return rig.rate_hz, "rate_hz"

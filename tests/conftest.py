@@ -1,4 +1,5 @@
-"""Shared test helpers: paths, in-process CLI invocation, the firmware's host build, hand-edited log copies."""
+"""Shared test helpers: paths, in-process CLI invocation, the firmware's host build, hand-edited log copies, a link's
+byte counts by cycle."""
 
 from __future__ import annotations
 
@@ -127,6 +128,33 @@ def run_experiment(capsys: pytest.CaptureFixture[str], out: Path, name: str, rig
     """``rig run NAME --rig RIG --backend B --out OUT --set …`` (stall-tolerant when emulated); the ``--json`` summary."""
     argv = ["run", name, "--rig", rig, "--backend", backend, "--out", out, *(stall_tolerant(rig) if backend == "emulated" else [])]
     return run_cli_json(capsys, *argv, *set_args(sets))
+
+
+class WireTap:
+    """A byte link in front of ``link`` that counts what the host writes and reads through it, by cycle: each
+    ``next_cycle()`` starts a pair [written, read] [bytes] in ``cycles`` (nothing is counted before the first)."""
+
+    def __init__(self, link: Any) -> None:
+        self.link = link
+        self.cycles: list[list[int]] = []
+
+    def next_cycle(self) -> None:
+        """Count from here on in a new cycle's pair."""
+        self.cycles.append([0, 0])
+
+    def write(self, data: bytes) -> None:
+        if self.cycles:
+            self.cycles[-1][0] += len(data)
+        self.link.write(data)
+
+    def read(self, timeout_s: float) -> bytes:
+        data = self.link.read(timeout_s)
+        if self.cycles:
+            self.cycles[-1][1] += len(data)
+        return data
+
+    def close(self) -> None:
+        self.link.close()
 
 
 def edited_log(source: Path, out: Path, record: str, edit: Callable[[dict[str, Any]], None]) -> Path:

@@ -8,16 +8,20 @@ and servo outputs [rad ↔ µs, linear between (``pulse_min_us``,
 ``angle_min_rad``) and (``pulse_max_us``, ``angle_max_rad``)]. Slots are
 checked here against the protocol's maxima and against each other (two
 channels on one counter or one output are refused); ``open()`` checks them
-again against the board's INFO.
+again against the board's INFO. On a ``serial`` transport, what each end sends
+a second (``link_streams``: frames as the codec encodes them) must fit
+``baud`` / 10 bytes/s, else the rig is refused naming the rate key
+(``drivers.device.check_serial_link``).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from drivers.device import ChannelSpec
+from drivers.device import ChannelSpec, SerialStream, check_serial_duplex, polled_rate
 from drivers.ioboard import codec
 from rig.errors import ConfigError
 
@@ -130,6 +134,33 @@ def board_channels(rig: Any, device: str) -> dict[str, IOBoardChannel]:
     return channels
 
 
+def slots_used(channels: Iterable[IOBoardChannel], space: Literal["encoder", "output"]) -> int:
+    """One more than the highest board slot of ``space`` (encoder counters or outputs) ``channels`` use; 0 for none."""
+    return max((slot for ch in channels if (ch.kind == "encoder") == (space == "encoder") for slot in ch.index), default=-1) + 1
+
+
+def link_streams(rig: Any, device: str) -> tuple[list[SerialStream], list[SerialStream]]:
+    """What board ``device`` sends and what its host sends, each frame as ``codec.encode`` builds it.
+
+    The host sends REQUEST_SAMPLE at the poll rate (``drivers.device.polled_rate``) and, each loop cycle, one COMMAND
+    naming outputs 0 … the highest slot the rig drives (none when it drives none); the board answers each request with
+    one SAMPLE. A SAMPLE carries INFO's n_encoders counts, which only the board knows: counted here is the highest
+    encoder slot the rig reads + 1, the fewest counters of a board that passes ``open()``'s check (the emulated
+    board has 3, as many as the shipped rigs read). The handshake (HELLO, CONFIGURE, CONFIGURE_OUTPUT) is one-off and
+    not counted.
+    """
+    channels = board_channels(rig, device).values()
+    n_encoders, n_outputs = slots_used(channels, "encoder"), slots_used(channels, "output")
+    poll_hz, poll_key = polled_rate(rig, device)
+    sample = codec.Sample(t_us=0, counts=(0,) * n_encoders, status=0, last_command_seq=0, rx_errors=0)
+    board = [SerialStream(poll_hz, len(codec.encode(sample, 0)), f"SAMPLE frames ({n_encoders} encoders)", poll_key)]
+    host = [SerialStream(poll_hz, len(codec.encode(codec.RequestSample(), 0)), "REQUEST_SAMPLE frames", poll_key)]
+    if n_outputs:
+        command = codec.Command(values=(0,) * n_outputs)
+        host.append(SerialStream(rig.rate_hz, len(codec.encode(command, 0)), f"COMMAND frames ({n_outputs} outputs)", "rate_hz"))
+    return board, host
+
+
 WATCHDOG_PERIODS = 2  # the board watchdog must outlast this many loop periods (a command per period, one may be late)
 
 
@@ -138,12 +169,14 @@ def exports(rig: Any, device: str) -> list[ChannelSpec]:
 
     The board's command watchdog must outlast ``WATCHDOG_PERIODS`` loop periods
     of a rig whose outputs it drives: otherwise it expires between two commands.
+    Each end's frames must fit a serial link (``link_streams``, ``drivers.device.check_serial_duplex``).
     """
     watchdog_ms = rig.devices[device].settings.watchdog_ms
     if any(ch.kind != "encoder" for ch in board_channels(rig, device).values()) and watchdog_ms <= WATCHDOG_PERIODS * 1000.0 / rig.rate_hz:
         raise ConfigError(f"devices.{device}.watchdog_ms", f"{watchdog_ms} ms does not outlast {WATCHDOG_PERIODS} loop periods "
                                                            f"({WATCHDOG_PERIODS * 1000.0 / rig.rate_hz:g} ms at {rig.rate_hz:g} Hz): "
                                                            "the board would go safe between commands")
+    check_serial_duplex(rig, device, link_streams(rig, device))
     specs = []
     for name, ch in board_channels(rig, device).items():
         if ch.kind == "encoder":

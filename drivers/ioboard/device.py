@@ -7,7 +7,7 @@ from typing import Any
 
 from drivers.device import Alarm, ChannelSpec, DeviceHealth, DeviceSample, EventQueue, link_write_losses, stale_limit_s
 from drivers.ioboard import codec
-from drivers.ioboard.channels import OUTPUT_KIND, IOBoardChannel, board_channels, exports
+from drivers.ioboard.channels import OUTPUT_KIND, IOBoardChannel, board_channels, exports, slots_used
 from drivers.ioboard.driver import IOBoard
 from drivers.transport import Transport
 from rig.errors import DeviceError
@@ -50,7 +50,7 @@ class IOBoardDevice:
         self._specs = specs
         self._encoders = [(name, ch) for name, ch in channels.items() if ch.kind == "encoder"]
         self._outputs = [(name, ch) for name, ch in channels.items() if ch.kind != "encoder"]
-        self._n_outputs = max((slot for _, ch in self._outputs for slot in ch.index), default=-1) + 1
+        self._n_outputs = slots_used(channels.values(), "output")
         self._status = 0  # last status bits seen (events on changes)
         self._safe_raw = [0] * self._n_outputs
         for _, ch in self._outputs:

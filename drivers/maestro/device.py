@@ -41,6 +41,16 @@ framing to tell). ``write`` sends Set Target for every channel
 (commands clamped to the pulse range; absent or NaN → safe); ``close`` sends
 the safe targets — not 0 (pulses off), so the servos hold the safe angle
 rather than going limp — and releases the transport.
+
+Link capacity: when the rig loads, what each end sends a second over a
+``serial`` transport (``link_streams``: the bytes as the codec encodes them)
+must fit ``baud`` / 10 bytes/s, else a one-line ``ConfigError`` names the rate
+key and the highest rate that fits: with any channel the loop's ``rate_hz``,
+since a channel's Set Target every cycle outweighs its Get Position (and the
+reply) at most every cycle. As for a MAVLink FC, the configured baud counts
+whatever the port: the Maestro's USB command port
+ignores it, but its TTL serial port (or a UART behind a USB bridge) is bound by
+it, and a path does not tell them apart.
 """
 
 from __future__ import annotations
@@ -51,7 +61,8 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from drivers.device import Alarm, ChannelSpec, DeviceHealth, DeviceSample, EventQueue, link_write_losses, stale_limit_s
+from drivers.device import (Alarm, ChannelSpec, DeviceHealth, DeviceSample, EventQueue, SerialStream, check_serial_duplex,
+                            link_write_losses, polled_rate, stale_limit_s)
 from drivers.maestro import codec
 from drivers.transport import Transport
 from rig.errors import ConfigError, DeviceError, NoReplyError
@@ -137,14 +148,34 @@ def maestro_channels(rig: Any, device: str) -> dict[str, MaestroChannel]:
     return channels
 
 
+def link_streams(rig: Any, name: str) -> tuple[list[SerialStream], list[SerialStream]]:
+    """What Maestro ``name`` sends (each read-back's replies: a position per channel and the error bits) and what its
+    host sends (a Set Target per channel every loop cycle, when it has channels; each read-back's Get Position per
+    channel and Get Errors, at the read-back rate ``drivers.device.polled_rate``), as the codec encodes them. The
+    compact protocol has no framing: a command is its own bytes, a reply its ``REPLY_SIZE``. ``open()``'s Get Errors,
+    Set Speed and Set Acceleration are one-off and not counted."""
+    servos = maestro_channels(rig, name).values()
+    read_hz, read_key = polled_rate(rig, name)
+    queries = [*(codec.GetPosition(servo.index) for servo in servos), codec.GetErrors()]
+    replies = [SerialStream(read_hz, sum(query.REPLY_SIZE for query in queries), f"read-back replies ({len(servos)} positions, errors)",
+                            read_key)]
+    host = [SerialStream(read_hz, len(codec.encode(*queries)), f"read-back queries ({len(servos)} Get Position, Get Errors)", read_key)]
+    if servos:
+        targets = codec.encode(*(codec.SetTarget(servo.index, 0) for servo in servos))
+        host.insert(0, SerialStream(rig.rate_hz, len(targets), f"Set Target commands ({len(servos)} channels)", "rate_hz"))
+    return replies, host
+
+
 def exports(rig: Any, name: str) -> list[ChannelSpec]:
     """Per channel ``X``: the command ``X`` [rad] and the read-back ``NAME.X_position`` [rad] (a serial timeout shorter
-    than the loop period refused: the Maestro would send its servos home between any two cycles)."""
+    than the loop period refused: the Maestro would send its servos home between any two cycles; so is traffic its
+    serial link cannot carry either way: ``link_streams``, ``drivers.device.check_serial_duplex``)."""
     timeout_ms = rig.devices[name].settings.serial_timeout_ms
     if timeout_ms and not timeout_ms > 1000.0 / rig.rate_hz:
         raise ConfigError(f"devices.{name}.serial_timeout_ms", f"{timeout_ms} ms is not longer than the loop period "
                                                               f"({1000.0 / rig.rate_hz:g} ms at {rig.rate_hz:g} Hz): the Maestro "
                                                               "would time out between the commands of two cycles")
+    check_serial_duplex(rig, name, link_streams(rig, name))
     specs = []
     for channel, servo in maestro_channels(rig, name).items():
         specs.append(ChannelSpec(channel, "command", "rad", safe=servo.safe, description=f"servo on Maestro channel {servo.index}"))

@@ -11,6 +11,7 @@ import tty
 
 import pytest
 
+from drivers.ioboard import channels as board_channels
 from drivers.ioboard import codec
 from drivers.ioboard.channels import IOBoardChannel
 from drivers.ioboard.device import from_rig as device_from_rig
@@ -21,7 +22,7 @@ from drivers.transport import LoopbackLink, SerialTransport, wait_readable
 from rig import config
 from rig.clock import VirtualClock
 from rig.errors import ConfigError, DeviceError, NoReplyError
-from tests.conftest import HELICOPTER, ROOT, firmware_build
+from tests.conftest import HELICOPTER, ROOT, WireTap, firmware_build
 
 # A first-order lag y' = -y + u: at rest it follows the input with gain 1.
 LAG = ["plant.model=linear", "plant.num=[1.0]", "plant.den=[1.0, 1.0]"]
@@ -249,6 +250,105 @@ def test_slots_are_checked_at_load_time(assignment: str, key: str, fragment: str
     with pytest.raises(ConfigError) as info:
         config.load(HELICOPTER, [assignment])
     assert key in str(info.value) and fragment in str(info.value) and "\n" not in str(info.value)
+
+
+# -- what the board's serial link carries ----------------------------------------------------
+
+LINK_BAUD = 115200
+LINK_BYTES_PER_S = LINK_BAUD / 10  # 8N1: start bit, 8 data bits, stop bit
+
+
+def frame_bytes(message: codec.Message) -> int:
+    """Bytes of ``message``'s frame, as the codec builds it."""
+    return len(codec.encode(message, 0))
+
+
+def sample_bytes(n_encoders: int) -> int:
+    """Bytes of a SAMPLE frame carrying ``n_encoders`` counts."""
+    return frame_bytes(codec.Sample(t_us=0, counts=(0,) * n_encoders, status=0, last_command_seq=0, rx_errors=0))
+
+
+def cycle_bytes(n_outputs: int) -> int:
+    """Bytes the host sends the board a cycle: REQUEST_SAMPLE and a COMMAND naming ``n_outputs`` outputs."""
+    return frame_bytes(codec.RequestSample()) + frame_bytes(codec.Command(values=(0,) * n_outputs))
+
+
+def refusal(rig, assignments: list[str]) -> ConfigError:
+    """The ``ConfigError`` loading ``rig`` with ``assignments`` raises (it must be one line)."""
+    with pytest.raises(ConfigError) as refused:
+        config.load(rig, assignments)
+    assert "\n" not in str(refused.value)
+    return refused.value
+
+
+def test_a_loop_rate_whose_frames_the_boards_serial_link_cannot_carry_is_refused_naming_rate_hz() -> None:
+    """Each way, 115200 baud carries 11520 bytes/s. The gimbal quad's board answers each 500-Hz cycle with a SAMPLE of
+    its 3 encoders and is sent a REQUEST_SAMPLE and a COMMAND of its 4 ESCs: the SAMPLEs are the heavier end, and fit
+    11520 / their size cycles a second."""
+    sample = sample_bytes(3)
+    assert sample == 30 and cycle_bytes(4) < sample  # PROTOCOL.md's worked SAMPLE; the host's end is the lighter
+    most_hz = LINK_BYTES_PER_S / sample
+    baud = f"devices.ioboard.baud={LINK_BAUD}"
+    refused = refusal(GIMBAL_QUAD, [baud])
+    assert (refused.key, refused.message) == ("rate_hz", f"500 Hz × {sample}-byte SAMPLE frames (3 encoders) needs {500 * sample * 10} "
+                                                         f"bit/s, more than the serial link's {LINK_BAUD} baud: at most {most_hz:.4g} Hz "
+                                                         "(10 bits per byte, 8N1)")
+    config.load(GIMBAL_QUAD, [baud, f"rate_hz={most_hz}"])
+    assert refusal(GIMBAL_QUAD, [baud, f"rate_hz={most_hz + 0.01}"]).key == "rate_hz"
+
+
+def test_when_the_host_sends_more_a_cycle_its_request_and_command_together_set_the_rate_named() -> None:
+    """An output on slot 7 makes every COMMAND name 8 outputs: REQUEST_SAMPLE and COMMAND, both each loop cycle,
+    outweigh the SAMPLE, and the loop rate that fits is the link over both frames."""
+    sample, host, request = sample_bytes(3), cycle_bytes(8), frame_bytes(codec.RequestSample())
+    assert host > sample
+    most_hz = LINK_BYTES_PER_S / host
+    wide = [f"devices.ioboard.baud={LINK_BAUD}", "channels.motor.index=[0, 7]"]
+    refused = refusal(HELICOPTER, [*wide, "rate_hz=1000.0"])
+    assert refused.key == "rate_hz" and refused.message.startswith(f"1000 Hz × {request}-byte REQUEST_SAMPLE frames + 1000 Hz × "
+                                                                   f"{host - request}-byte COMMAND frames (8 outputs) need ")
+    assert refused.message.endswith(f"at most {most_hz:.4g} Hz (10 bits per byte, 8N1)")
+    config.load(HELICOPTER, [*wide, f"rate_hz={most_hz}"])
+    assert refusal(HELICOPTER, [*wide, f"rate_hz={most_hz + 0.01}"]).key == "rate_hz"
+
+
+def test_a_board_polled_at_its_own_rate_that_its_link_cannot_carry_is_refused_naming_that_key() -> None:
+    """Its requests and SAMPLEs go at ``devices.ioboard.rate_hz`` while the COMMANDs go every cycle of the 400-Hz loop
+    (their share fits). Requests go at most once per loop cycle: an own rate above the loop's is the loop's, and the
+    loop's key then moves it."""
+    sample, request = sample_bytes(3), frame_bytes(codec.RequestSample())
+    most_hz = LINK_BYTES_PER_S / sample
+    slow = [f"devices.ioboard.baud={LINK_BAUD}", "rate_hz=400.0"]
+    assert most_hz * request + 400.0 * (cycle_bytes(4) - request) <= LINK_BYTES_PER_S  # the host's end fits
+    refused = refusal(GIMBAL_QUAD, [*slow, f"devices.ioboard.rate_hz={most_hz + 0.01}"])
+    assert refused.key == "devices.ioboard.rate_hz" and refused.message.endswith(f"at most {most_hz:.4g} Hz (10 bits per byte, 8N1)")
+    config.load(GIMBAL_QUAD, [*slow, f"devices.ioboard.rate_hz={most_hz}"])
+    refused = refusal(GIMBAL_QUAD, [*slow, "devices.ioboard.rate_hz=2000.0"])
+    assert refused.key == "rate_hz" and refused.message.startswith(f"400 Hz × {sample}-byte SAMPLE frames")
+    assert refused.message.endswith(f"at most {most_hz:.4g} Hz (10 bits per byte, 8N1)")
+
+
+def test_a_board_on_a_link_without_a_baud_is_not_held_to_one() -> None:
+    config.load(GIMBAL_QUAD, ["devices.ioboard.transport='udp'", "devices.ioboard.port='udpin:127.0.0.1:14560'", "devices.ioboard.baud=9600"])
+    assert refusal(GIMBAL_QUAD, ["devices.ioboard.baud=9600"]).key == "rate_hz"  # the same baud on serial
+
+
+def test_the_link_check_counts_the_bytes_the_host_and_the_board_put_on_the_wire(kind: str) -> None:
+    """Each cycle of the gimbal quad: REQUEST_SAMPLE and COMMAND from the host, the SAMPLE back, as ``link_streams`` says."""
+    cfg, _ = config.load(GIMBAL_QUAD, [f"devices.ioboard.emulator={kind}"])
+    clock = VirtualClock()
+    tap = WireTap(LoopbackLink(emulator_from_rig(cfg, "ioboard", SimWorld.from_spec(cfg.plant, 0.002), clock.now_s), clock))
+    device = device_from_rig(cfg, "ioboard", tap, clock.now_ns)
+    device.open()
+    for k in range(1, 11):
+        clock.sleep_until_ns(k * 2_000_000)
+        tap.next_cycle()
+        device.begin_cycle()
+        assert len(device.poll()) == 1
+        device.write({"motor1": 1100.0})
+    board, host = board_channels.link_streams(cfg, "ioboard")
+    assert {(sent, received) for sent, received in tap.cycles} == {(sum(s.frame_bytes for s in host), sum(s.frame_bytes for s in board))}
+    assert {s.rate_hz for s in board + host} == {cfg.rate_hz}
 
 
 def test_slots_beyond_the_board_are_refused_at_open_naming_the_channel(kind: str) -> None:

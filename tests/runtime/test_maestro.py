@@ -21,7 +21,7 @@ from rig import config, logread
 from rig.backends import open_backend
 from rig.clock import VirtualClock
 from rig.errors import ConfigError, DeviceError
-from tests.conftest import ROOT, fuzz_examples, run_cli, run_cli_json, stall_tolerant
+from tests.conftest import ROOT, WireTap, fuzz_examples, run_cli, run_cli_json, stall_tolerant
 
 RIG = ROOT / "rigs" / "gimbal-birotor-maestro.toml"
 OFF_LEVEL = f"plant.initial_angles_rad=[{math.radians(10)}, {math.radians(10)}, {math.radians(10)}]"
@@ -544,6 +544,65 @@ def test_load_time_errors_name_the_key(overrides, key, message) -> None:
     with pytest.raises(ConfigError) as caught:
         config.load(RIG, overrides)
     assert caught.value.key == key and message in caught.value.message
+
+
+LINK_BYTES_PER_S = 115200 / 10  # the shipped baud, 8N1: start bit, 8 data bits, stop bit
+
+
+def test_a_loop_rate_whose_set_targets_the_maestros_serial_link_cannot_carry_is_refused_naming_rate_hz() -> None:
+    """At 115200 baud the host may send 11520 bytes/s: a Set Target for both tilt servos each loop cycle, beside each
+    50-Hz read-back's Get Position for both and Get Errors. The host's end is the heavier (the replies are fewer bytes
+    than the queries and targets), and the loop's rate the one named, read-back rate or not."""
+    cfg, _ = config.load(RIG)
+    assert (cfg.devices["servo"].baud, cfg.devices["servo"].rate_hz, cfg.rate_hz) == (115200, 50.0, 500.0)
+    targets = len(codec.encode(codec.SetTarget(0, 0), codec.SetTarget(1, 0)))
+    queries = len(codec.encode(codec.GetPosition(0), codec.GetPosition(1), codec.GetErrors()))
+    replies = 2 * codec.GetPosition.REPLY_SIZE + codec.GetErrors.REPLY_SIZE
+    assert replies < queries + targets
+    most_hz = (LINK_BYTES_PER_S - 50.0 * queries) / targets
+    with pytest.raises(ConfigError) as refused:
+        config.load(RIG, ["rate_hz=2000.0"])
+    assert "\n" not in str(refused.value) and refused.value.key == "rate_hz"
+    assert refused.value.message == (f"2000 Hz × {targets}-byte Set Target commands (2 channels) + 50 Hz × {queries}-byte read-back queries "
+                                     f"(2 Get Position, Get Errors) need {(2000 * targets + 50 * queries) * 10:.0f} bit/s, more than the "
+                                     f"serial link's 115200 baud: at most {most_hz:.4g} Hz (10 bits per byte, 8N1)")
+    config.load(RIG, [f"rate_hz={most_hz}"])
+    with pytest.raises(ConfigError) as refused:
+        config.load(RIG, [f"rate_hz={most_hz + 0.01}"])
+    assert refused.value.key == "rate_hz"
+    # read back every cycle (an own rate above the loop's is the loop's): targets and queries go at the loop's rate together
+    every_cycle = ["devices.servo.rate_hz=2000.0"]
+    most_hz = LINK_BYTES_PER_S / (targets + queries)
+    config.load(RIG, [*every_cycle, f"rate_hz={most_hz}"])
+    with pytest.raises(ConfigError) as refused:
+        config.load(RIG, [*every_cycle, f"rate_hz={most_hz + 0.01}"])
+    assert refused.value.key == "rate_hz" and refused.value.message.endswith(f"at most {most_hz:.4g} Hz (10 bits per byte, 8N1)")
+
+
+def test_a_maestro_on_a_link_without_a_baud_is_not_held_to_one() -> None:
+    config.load(RIG, ["devices.servo.transport='udp'", "devices.servo.port='udpin:127.0.0.1:14561'", "devices.servo.baud=300"])
+    with pytest.raises(ConfigError, match=r"rate_hz: .* more than the serial link's 300 baud"):  # the same baud on serial
+        config.load(RIG, ["devices.servo.baud=300"])
+
+
+def test_the_link_check_counts_the_bytes_the_host_and_the_maestro_put_on_the_wire() -> None:
+    """Each cycle the host sends both Set Targets; every tenth (50 Hz of a 500-Hz loop) also the read-back's queries,
+    which the Maestro answers."""
+    cfg, clock, _, _, device, _ = lockstep()
+    device.open()
+    device.transport = tap = WireTap(device.transport)
+    loop_hz, cycles = cfg.rate_hz, 50
+    for k in range(1, cycles + 1):
+        clock.sleep_until_ns(round(k * 1e9 / loop_hz))
+        tap.next_cycle()
+        device.begin_cycle()
+        device.poll()
+        device.write({"tilt1": 0.1, "tilt2": -0.1})
+    replies, (targets, queries) = maestro_device.link_streams(cfg, "servo")
+    each_cycle, with_read_back = (targets.frame_bytes, 0), (targets.frame_bytes + queries.frame_bytes, replies[0].frame_bytes)
+    assert {tuple(pair) for pair in tap.cycles} == {each_cycle, with_read_back}
+    assert (targets.rate_hz, queries.rate_hz) == (loop_hz, replies[0].rate_hz) == (loop_hz, 50.0)
+    assert [tuple(pair) for pair in tap.cycles].count(with_read_back) == pytest.approx(cycles * queries.rate_hz / loop_hz, abs=1)
 
 
 def test_the_rig_file_moves_only_the_tilt_servos_to_the_maestro() -> None:

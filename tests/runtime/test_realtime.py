@@ -64,7 +64,8 @@ def test_run_and_bench_refuse_the_same_real_time_options_before_any_work(capsys,
 
 def test_the_default_spin_fits_a_fast_loop_and_an_explicit_one_is_checked(capsys, tmp_path):
     """A 5-kHz hold (rate_hz admits 20 kHz) was refused for the default 300-µs spin the user never gave: the default is
-    now at most half the period (100 µs here); an explicit spin is checked as before."""
+    now at most half the period (100 µs here); an explicit spin is checked as before. (The I/O board's link is raised to
+    2 Mbaud: 5 kHz of its 30-byte SAMPLEs need 1.5 Mbit/s.)"""
     import argparse
 
     from rig.commands.run import realtime_settings
@@ -73,7 +74,7 @@ def test_the_default_spin_fits_a_fast_loop_and_an_explicit_one_is_checked(capsys
     assert realtime_settings(argparse.Namespace(), 1e-3).spin_us == 300.0
     assert realtime_settings(argparse.Namespace(spin_us=150.0), 200e-6).spin_us == 150.0
     summary = run_cli_json(capsys, "run", "hold", "--rig", ROOT / "rigs" / "gimbal-quad.toml", "--out", tmp_path / "fast.mcap",
-                           "--set", "rate_hz=5000", "--set", "experiment.hold.duration_s=0.05")
+                           "--set", "rate_hz=5000", "--set", "devices.ioboard.baud=2000000", "--set", "experiment.hold.duration_s=0.05")
     assert summary["stop_reason"] == "completed" and summary["cycles"] == 251
 
 
