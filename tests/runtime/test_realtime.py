@@ -132,22 +132,24 @@ def test_emulated_hold_with_a_request_lead_runs_on_prepared_requests(capsys, tmp
     latched each one about the lead earlier before the host read it than without a lead (board time vs host
     time: the offset between the two clocks cancels in the comparison)."""
     rig = ROOT / "rigs" / "gimbal-quad.toml"
-    differences = []
-    for attempt in range(3):  # a pair on a host busy with the other test worker can have its replies read a cycle late
-        waits = {}
+    attempts = []
+    # a pair on a host busy with the other test worker can have its replies read a cycle late, or miss some (seen:
+    # 221 SAMPLEs in 284 cycles): each attempt is judged whole, and one of three must pass
+    for attempt in range(3):
+        waits, counts = {}, []
         for lead in (0, 1200):
             out = tmp_path / f"lead{lead}-{attempt}.mcap"
             summary = run_cli_json(capsys, "run", "hold", "--rig", rig, "--backend", "emulated", "--out", out, *stall_tolerant(rig),
                                    "--set", "experiment.hold.duration_s=1", "--set", f"request_lead_us={lead}")
             assert summary["stop_reason"] == "completed"
             board = summary["device_stats"]["ioboard"]
-            assert board["samples"] >= 0.9 * summary["cycles"] and board["timeouts"] <= 0.1 * summary["cycles"]
+            counts.append(board["samples"] >= 0.9 * summary["cycles"] and board["timeouts"] <= 0.1 * summary["cycles"])
             samples = logread.read(out).channel("/devices/ioboard/sample")
             waits[lead] = np.median(np.asarray(samples.column("t_ns")) - np.asarray(samples.column("t_device_ns")))
-        differences.append(waits[1200] - waits[0])
-        if differences[-1] > 600_000:
+        attempts.append((all(counts), waits[1200] - waits[0]))  # ns: the replies waited for the cycle, ~1 ms longer
+        if attempts[-1][0] and attempts[-1][1] > 600_000:
             break
-    assert max(differences) > 600_000, differences  # ns: the replies waited for the cycle, ~1 ms longer
+    assert any(complete and difference > 600_000 for complete, difference in attempts), attempts
 
 
 def test_a_pinned_loops_helpers_are_placed_off_its_cpus(tmp_path):

@@ -147,26 +147,32 @@ def test_unknown_mode_is_refused(capsys, mode):
 
 @pytest.fixture
 def cut_hold(capsys, tmp_path) -> tuple[Path, Path]:
-    """A 6-s lockstep hold (``whole``) and a copy cut inside the last chunk holding IMU samples (``cut``: that chunk
-    is lost, a damaged record).
+    """A 6-s lockstep hold (``whole``) and a copy cut inside a chunk holding IMU samples (``cut``: that chunk is lost, a
+    damaged record), the last such cut that leaves the IMU's samples ending 0.2 s before /sensors' do (the writer's
+    chunks differ from run to run: a cut that left the two ending together replayed to the end, not stale).
 
     A lockstep run sends each channel's rows in blocks of at least 250 (``rig.session.rows_per_block``): the
     reference hold's 200 IMU samples (2 s at 100 Hz) are all in its last chunk, so no cut of it leaves a part of
-    them. Cutting inside an IMU chunk, not at a fraction of the bytes, keeps the test off the writer's layout.
+    them. Cutting where the chunks say, not at a fraction of the bytes, keeps the test off the writer's layout.
     """
     whole, cut = tmp_path / "whole.mcap", tmp_path / "cut.mcap"
     run_experiment(capsys, whole, "hold", GIMBAL, "experiment.duration_s=6.0")
     with open(whole, "rb") as f:
         index = make_reader(f).get_summary()
     imu = next(c.id for c in index.channels.values() if c.topic == "/devices/imu/sample")
-    starts = sorted(c.chunk_start_offset for c in index.chunk_indexes if imu in c.message_index_offsets)
-    assert len(starts) >= 2, "the IMU's samples must span chunks for a cut to leave a part of them"
-    cut.write_bytes(whole.read_bytes()[: starts[-1] + 100])
-    return whole, cut
+    data = whole.read_bytes()
+    for start in sorted((c.chunk_start_offset for c in index.chunk_indexes if imu in c.message_index_offsets), reverse=True):
+        cut.write_bytes(data[: start + 100])
+        left = logread.read(cut)
+        imu_rows, sensor_rows = (left.channel(topic).column("t_ns") for topic in ("/devices/imu/sample", "/sensors"))
+        # the IMU must end well before /sensors does (by more than its 60-ms staleness) for the replay to run out of it
+        if len(imu_rows) and sensor_rows[-1] - imu_rows[-1] > 200_000_000:
+            return whole, cut
+    raise AssertionError(f"no cut of {whole} inside an IMU chunk leaves its samples ending 0.2 s before /sensors'")
 
 
 def test_a_cut_log_replays_up_to_its_damage_and_says_so(capsys, cut_hold):
-    """A hold's log cut inside its last chunk of IMU samples: they end before /sensors does; the controller replay
+    """A hold's log cut inside a chunk of IMU samples: they end before /sensors does; the controller replay
     runs out of them (its IMU goes stale), matches every command up to there, names the damage and does not fail."""
     whole_log, cut = cut_hold
     source = logread.read(cut)
