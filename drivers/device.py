@@ -298,10 +298,20 @@ def check_serial_duplex(rig: Any, name: str, ends: Sequence[Sequence[SerialStrea
         check_serial_link(rig, name, streams)
 
 
+def check_polled_rate(rig: Any, name: str, request: str) -> None:
+    """Refuse an own ``rate_hz`` of polled device ``name`` above the loop's: it is sent ``request`` from
+    ``begin_cycle``, at most once a loop cycle, so it would be polled at the loop's rate while the rig file says
+    more (a 2-kHz I/O board under a 500-Hz loop delivered 500 SAMPLEs a second, without a word)."""
+    own = rig.devices[name].rate_hz
+    if own is not None and own > rig.rate_hz:
+        raise ConfigError(f"devices.{name}.rate_hz", f"{own:g} Hz is above the loop's rate_hz {rig.rate_hz:g}: the device is sent "
+                                                     f"{request} at most once a loop cycle (leave rate_hz out for every cycle)")
+
+
 def polled_rate(rig: Any, name: str) -> tuple[float, str]:
     """The rate [Hz] polled device ``name`` is sent its request at, and the rig key that sets it. Requests go from
     ``begin_cycle``, at most one a loop cycle: its own ``rate_hz`` when below the loop's (``devices.NAME.rate_hz``),
-    else once per loop cycle (``rate_hz``, the key that then moves it)."""
+    else once per loop cycle (``rate_hz``, the key that then moves it; one above it is refused: ``check_polled_rate``)."""
     own = rig.devices[name].rate_hz
     if own is not None and own < rig.rate_hz:
         return own, f"devices.{name}.rate_hz"

@@ -21,7 +21,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from drivers.device import ChannelSpec, SerialStream, check_serial_duplex, polled_rate
+from drivers.device import ChannelSpec, SerialStream, check_polled_rate, check_serial_duplex, polled_rate
 from drivers.ioboard import codec
 from rig.errors import ConfigError
 
@@ -169,13 +169,15 @@ def exports(rig: Any, device: str) -> list[ChannelSpec]:
 
     The board's command watchdog must outlast ``WATCHDOG_PERIODS`` loop periods
     of a rig whose outputs it drives: otherwise it expires between two commands.
-    Each end's frames must fit a serial link (``link_streams``, ``drivers.device.check_serial_duplex``).
+    Each end's frames must fit a serial link (``link_streams``, ``drivers.device.check_serial_duplex``), and the board's
+    own ``rate_hz`` may not exceed the loop's (``drivers.device.check_polled_rate``).
     """
     watchdog_ms = rig.devices[device].settings.watchdog_ms
     if any(ch.kind != "encoder" for ch in board_channels(rig, device).values()) and watchdog_ms <= WATCHDOG_PERIODS * 1000.0 / rig.rate_hz:
         raise ConfigError(f"devices.{device}.watchdog_ms", f"{watchdog_ms} ms does not outlast {WATCHDOG_PERIODS} loop periods "
                                                            f"({WATCHDOG_PERIODS * 1000.0 / rig.rate_hz:g} ms at {rig.rate_hz:g} Hz): "
                                                            "the board would go safe between commands")
+    check_polled_rate(rig, device, "REQUEST_SAMPLE")
     check_serial_duplex(rig, device, link_streams(rig, device))
     specs = []
     for name, ch in board_channels(rig, device).items():

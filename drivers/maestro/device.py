@@ -61,8 +61,8 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from drivers.device import (Alarm, ChannelSpec, DeviceHealth, DeviceSample, EventQueue, SerialStream, check_serial_duplex,
-                            link_write_losses, polled_rate, stale_limit_s)
+from drivers.device import (Alarm, ChannelSpec, DeviceHealth, DeviceSample, EventQueue, SerialStream, check_polled_rate,
+                            check_serial_duplex, link_write_losses, polled_rate, stale_limit_s)
 from drivers.maestro import codec
 from drivers.transport import Transport
 from rig.errors import ConfigError, DeviceError, NoReplyError
@@ -175,6 +175,7 @@ def exports(rig: Any, name: str) -> list[ChannelSpec]:
         raise ConfigError(f"devices.{name}.serial_timeout_ms", f"{timeout_ms} ms is not longer than the loop period "
                                                               f"({1000.0 / rig.rate_hz:g} ms at {rig.rate_hz:g} Hz): the Maestro "
                                                               "would time out between the commands of two cycles")
+    check_polled_rate(rig, name, "its read-back queries")
     check_serial_duplex(rig, name, link_streams(rig, name))
     specs = []
     for channel, servo in maestro_channels(rig, name).items():

@@ -314,8 +314,8 @@ def test_when_the_host_sends_more_a_cycle_its_request_and_command_together_set_t
 
 def test_a_board_polled_at_its_own_rate_that_its_link_cannot_carry_is_refused_naming_that_key() -> None:
     """Its requests and SAMPLEs go at ``devices.ioboard.rate_hz`` while the COMMANDs go every cycle of the 400-Hz loop
-    (their share fits). Requests go at most once per loop cycle: an own rate above the loop's is the loop's, and the
-    loop's key then moves it."""
+    (their share fits). Requests go at most once per loop cycle: an own rate equal to the loop's is the loop's, and the
+    loop's key then moves it; one above it is refused."""
     sample, request = sample_bytes(3), frame_bytes(codec.RequestSample())
     most_hz = LINK_BYTES_PER_S / sample
     slow = [f"devices.ioboard.baud={LINK_BAUD}", "rate_hz=400.0"]
@@ -323,9 +323,21 @@ def test_a_board_polled_at_its_own_rate_that_its_link_cannot_carry_is_refused_na
     refused = refusal(GIMBAL_QUAD, [*slow, f"devices.ioboard.rate_hz={most_hz + 0.01}"])
     assert refused.key == "devices.ioboard.rate_hz" and refused.message.endswith(f"at most {most_hz:.4g} Hz (10 bits per byte, 8N1)")
     config.load(GIMBAL_QUAD, [*slow, f"devices.ioboard.rate_hz={most_hz}"])
-    refused = refusal(GIMBAL_QUAD, [*slow, "devices.ioboard.rate_hz=2000.0"])
+    refused = refusal(GIMBAL_QUAD, [*slow, "devices.ioboard.rate_hz=400.0"])
     assert refused.key == "rate_hz" and refused.message.startswith(f"400 Hz × {sample}-byte SAMPLE frames")
     assert refused.message.endswith(f"at most {most_hz:.4g} Hz (10 bits per byte, 8N1)")
+
+
+@pytest.mark.parametrize("rig, device, request_", [(GIMBAL_QUAD, "ioboard", "REQUEST_SAMPLE"),
+                                                   (ROOT / "rigs" / "gimbal-birotor-maestro.toml", "servo", "its read-back queries")])
+def test_a_polled_device_asked_for_more_than_the_loops_rate_is_refused(rig, device, request_) -> None:
+    """It is polled from ``begin_cycle``, once a cycle at most: a 2-kHz I/O board under the 500-Hz loop delivered 500
+    SAMPLEs a second, without a word. Equal to the loop's rate is every cycle, as without a rate."""
+    refused = refusal(rig, [f"devices.{device}.rate_hz=500.5"])
+    assert (refused.key, refused.message) == (f"devices.{device}.rate_hz", f"500.5 Hz is above the loop's rate_hz 500: the device "
+                                                                           f"is sent {request_} at most once a loop cycle (leave "
+                                                                           "rate_hz out for every cycle)")
+    config.load(rig, [f"devices.{device}.rate_hz=500.0"])
 
 
 def test_a_board_on_a_link_without_a_baud_is_not_held_to_one() -> None:

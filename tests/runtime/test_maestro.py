@@ -570,12 +570,11 @@ def test_a_loop_rate_whose_set_targets_the_maestros_serial_link_cannot_carry_is_
     with pytest.raises(ConfigError) as refused:
         config.load(RIG, [f"rate_hz={most_hz + 0.01}"])
     assert refused.value.key == "rate_hz"
-    # read back every cycle (an own rate above the loop's is the loop's): targets and queries go at the loop's rate together
-    every_cycle = ["devices.servo.rate_hz=2000.0"]
+    # read back every cycle (an own rate equal to the loop's): targets and queries go at the loop's rate together
     most_hz = LINK_BYTES_PER_S / (targets + queries)
-    config.load(RIG, [*every_cycle, f"rate_hz={most_hz}"])
+    config.load(RIG, [f"devices.servo.rate_hz={most_hz}", f"rate_hz={most_hz}"])
     with pytest.raises(ConfigError) as refused:
-        config.load(RIG, [*every_cycle, f"rate_hz={most_hz + 0.01}"])
+        config.load(RIG, [f"devices.servo.rate_hz={most_hz + 0.01}", f"rate_hz={most_hz + 0.01}"])
     assert refused.value.key == "rate_hz" and refused.value.message.endswith(f"at most {most_hz:.4g} Hz (10 bits per byte, 8N1)")
 
 
