@@ -11,6 +11,7 @@ its broadband FRF). The interval is a batch-means one, as in
 ``identification.delay.xcorr_delay``: ``den`` and τ are refitted on each of
 ``n_segments`` pieces (numerator, initial state and offset free in each, as
 in the whole fit) and the spread of their τ (Student t) sets the interval.
+Every search for τ (≥ 0) starts off that bound (``_search``).
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from identification.validation import SimulationOverflow, discretize
 from rig.errors import IdentificationError
 
 START_COHERENCE = 0.3  # the start model needs only rough poles: accept weakly coherent FRF points
+START_OFF_BOUND = 0.5  # the delay's search starts at least this many samples above 0 (``_search``)
 
 
 def _columns(den: np.ndarray, delay_s: float, u: np.ndarray, period_s: float, n_zeros: int) -> np.ndarray:
@@ -64,22 +66,34 @@ def _residual(den: np.ndarray, delay_s: float, u: np.ndarray, y: np.ndarray, per
     return y - x @ beta, beta
 
 
-def _segment_delay(den: np.ndarray, delay_s: float, u: np.ndarray, y: np.ndarray, period_s: float, n_zeros: int) -> float:
-    """τ [s] of one piece, refitted jointly with ``den`` from the whole record's ``den`` and ``delay_s``.
+def _search(den: np.ndarray, delay_s: float, u: np.ndarray, y: np.ndarray, period_s: float, n_zeros: int) -> tuple[np.ndarray, float]:
+    """``den`` and τ ≥ 0 [s] of least output error, searched from ``den`` and ``delay_s``, τ from at least
+    ``START_OFF_BOUND`` samples up.
 
-    ``den`` is refitted too: with it held at the whole record's estimate, every piece inherits that estimate's error
-    (the delay trades off against the poles' phase), which the pieces' spread then cannot show — 95 % intervals
-    covered 85 % (300 trials, PRBS through a 2-pole plant). A piece whose own fit diverges keeps ``den`` fixed."""
+    scipy's trust-region search started on the bound 0 stayed there, and so did the pieces started from its result: of
+    6 seeded PRBS records through a delay-free plant, 5 have their optimum at 0.2–0.5 samples, and 4 of those fits,
+    started at 0, ended there (started 0.01 samples up or more, each found its optimum). The FRF fit that starts the
+    whole record's search may well put τ at 0 (the helicopter's: 3 · 10⁻²⁹ s)."""
     n_poles = len(den) - 1
-    p0 = np.concatenate([den[1:], [delay_s]])
+    p0 = np.concatenate([den[1:], [max(delay_s, START_OFF_BOUND * period_s)]])
     scale = np.concatenate([np.maximum(np.abs(den[1:]), 1e-6), [period_s]])
     lower = np.concatenate([np.full(n_poles, -np.inf), [0.0]])
 
     def residual(p: np.ndarray) -> np.ndarray:
         return _residual(np.concatenate([[1.0], p[:-1]]), p[-1], u, y, period_s, n_zeros)[0]
 
+    x = least_squares(residual, p0, bounds=(lower, np.inf), x_scale=scale, diff_step=1e-6).x
+    return np.concatenate([[1.0], x[:-1]]), float(x[-1])
+
+
+def _segment_delay(den: np.ndarray, delay_s: float, u: np.ndarray, y: np.ndarray, period_s: float, n_zeros: int) -> float:
+    """τ [s] of one piece, refitted jointly with ``den`` from the whole record's ``den`` and ``delay_s``.
+
+    ``den`` is refitted too: with it held at the whole record's estimate, every piece inherits that estimate's error
+    (the delay trades off against the poles' phase), which the pieces' spread then cannot show — 95 % intervals
+    covered 85 % (300 trials, PRBS through a 2-pole plant). A piece whose own fit diverges keeps ``den`` fixed."""
     try:
-        return float(least_squares(residual, p0, bounds=(lower, np.inf), x_scale=scale, diff_step=1e-6).x[-1])
+        return _search(den, delay_s, u, y, period_s, n_zeros)[1]
     except IdentificationError:
         lo, hi = max(0.0, delay_s - 2 * period_s), delay_s + 2 * period_s
         sol = minimize_scalar(lambda d: float(np.sum(_residual(den, d, u, y, period_s, n_zeros)[0] ** 2)),
@@ -116,24 +130,14 @@ def output_error_delay(
         raise IdentificationError("input is constant: no excitation")
     if len(u) // n_segments < 50:
         raise IdentificationError(f"record of {len(u)} samples is too short for {n_segments} pieces of at least 50 samples")
-    n_zeros, n_poles = order
+    n_zeros = order[0]
     period = 1.0 / sample_rate_hz
     if start is None:
         from identification.logid import fit_model  # the FRF fit (logid imports this module's callers)
 
         fit, _ = fit_model(broadband_frf(u, y, sample_rate_hz), order, fit_delay=True, min_coherence=START_COHERENCE, what="start model")
         start = fit.model
-    den0 = np.asarray(start.den[1:], dtype=float)
-    p0 = np.concatenate([den0, [max(start.delay_s, 0.0)]])
-    scale = np.concatenate([np.maximum(np.abs(den0), 1e-6), [period]])
-
-    def residual(p: np.ndarray) -> np.ndarray:
-        return _residual(np.concatenate([[1.0], p[:-1]]), p[-1], u, y, period, n_zeros)[0]
-
-    lower = np.concatenate([np.full(n_poles, -np.inf), [0.0]])
-    sol = least_squares(residual, p0, bounds=(lower, np.inf), x_scale=scale, diff_step=1e-6)
-    den = np.concatenate([[1.0], sol.x[:-1]])
-    delay = float(sol.x[-1])
+    den, delay = _search(np.concatenate([[1.0], np.asarray(start.den[1:], dtype=float)]), start.delay_s, u, y, period, n_zeros)
     _, beta = _residual(den, delay, u, y, period, n_zeros)
     num = beta[: n_zeros + 1][::-1]
     seg = len(u) // n_segments

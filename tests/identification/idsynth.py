@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from scipy import signal
 
 from identification.frf import SineSegment
 from identification.model import TfModel
@@ -46,3 +47,13 @@ def prbs(n: int, *, hold: int = 1, seed: int = 0) -> np.ndarray:
     """±1 random binary sequence of ``n`` samples, each value held ``hold`` samples."""
     bits = np.random.default_rng(seed).integers(0, 2, size=n // hold + 1) * 2.0 - 1.0
     return np.repeat(bits, hold)[:n]
+
+
+def prbs_record(model: TfModel, n: int, *, snr_db: float, seed: int, noise_pole: float = 0.0, fs: float = 1000.0):
+    """``u, y``: a PRBS of ``n`` samples (each bit held 2, seed ``1000 + seed``) through ``model`` at ``fs`` [Hz], plus
+    noise of ``snr_db`` (seed ``seed``): white, or with ``noise_pole`` in (0, 1) first-order autoregressive, each
+    sample that fraction of the one before plus a white one (correlated residuals, as an encoder's counts give)."""
+    u = prbs(n, hold=2, seed=1000 + seed)
+    y = simulate(model, u, 1 / fs)
+    noise = signal.lfilter([1.0], [1.0, -noise_pole], np.random.default_rng(seed).standard_normal(n))
+    return u, y + noise / np.std(noise) * snr_noise_std(y, snr_db)

@@ -3,7 +3,7 @@ a delay run's paths (``delaylog``): what the data cannot give is a path's error,
 
 import numpy as np
 import pytest
-from idsynth import prbs, stepped_sine
+from idsynth import prbs, prbs_record, stepped_sine
 
 from identification import delay, delayfit
 from identification.delay import model_delay, phase_slope_delay, xcorr_delay
@@ -183,6 +183,21 @@ def test_output_error_batch_means_interval_carries_the_poles_uncertainty():
     ratio = np.std(est, ddof=1) / np.sqrt(np.mean(np.square(std)))
     assert ratio < 1.3, ratio  # old code 1.41, new 1.01 (covered 39 of 40); the sampling error of a 40-trial std is about 11 %
     assert covered >= 34, covered  # 95 % of 40 = 38; P(binomial(40, 0.95) < 34) < 0.1 %
+
+
+def test_a_delay_search_started_on_its_bound_finds_what_one_started_above_it_does() -> None:
+    """PRBS through a delay-free plant (4000 samples, SNR 10 dB), started from the plant itself, τ = 0 on the bound,
+    and from τ = 1 sample: 5 of these 6 records have their optimum at 0.2–0.5 samples, and 4 of the fits started on
+    the bound stayed at 0 (scipy's trust-region search, and the pieces started from its result)."""
+    plant = TfModel((400.0,), (1.0, 28.0, 400.0), 0.0)
+    found = []
+    for seed in range(6):
+        u, y = prbs_record(plant, 4000, snr_db=10.0, seed=seed)
+        on_bound, _ = output_error_delay(u, y, FS, (0, 2), start=plant)
+        above, _ = output_error_delay(u, y, FS, (0, 2), start=TfModel(plant.num, plant.den, 1 / FS))
+        assert on_bound.delay_s * FS == pytest.approx(above.delay_s * FS, abs=0.005), seed
+        found.append(above.delay_s * FS)
+    assert sum(d > 0.1 for d in found) == 5, found
 
 
 def test_the_model_delays_interval_on_a_few_frf_points_covers_95_percent() -> None:
