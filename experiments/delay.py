@@ -19,7 +19,7 @@ Estimated (``identification.delaylog``) over the step train and PRBS:
   command write returned (``t_rx_ns`` of ``/sensors`` → ``t_tx_ns`` of
   ``/commands``), as percentiles.
 
-Metrics: ``paths`` (``name``, ``delay_s``, ``ci95_s`` [lo, hi], method, …) and
+Metrics: ``paths`` (``name``, ``delay_s``, ``ci95_s`` [lo, hi], ``method``, ``interval``, …) and
 ``rig_latency_s`` {p50, p99}. ``rig delay LOG`` recomputes them from the log.
 """
 

@@ -8,6 +8,9 @@
 * ``phase_slope_delay``: weighted line through the unwrapped phase over the
   coherent band (optionally after dividing out a delay-free model).
 * ``model_delay``: the delay of a ``TfFit`` and its standard error.
+
+Each ``DelayEstimate`` says how its interval was found (``interval``); the
+output-error fit with free delay (``identification.delayfit``) gives one too.
 """
 
 from __future__ import annotations
@@ -26,18 +29,32 @@ from rig.errors import IdentificationError
 
 @dataclass(frozen=True)
 class DelayEstimate:
-    """``delay_s`` [s] with standard error ``std_s`` and the ``confidence`` interval ``ci_s`` [s]."""
+    """``delay_s`` [s] with standard error ``std_s`` and the ``confidence`` interval ``ci_s`` [s].
+
+    ``method`` names the estimator, ``interval`` how ``ci_s`` was found: ``"batch-means"`` (Student t over the
+    estimates of ``n_segments`` pieces), ``"student-t"`` (over the fit's own standard error), ``"profile"`` (the delays
+    whose refitted output error stays within the threshold, ``identification.delayfit``) or ``"one-sided-profile"``
+    (the same, reaching down to the bound 0: ``ci_s`` is ``(0, upper)``, read as "no delay above ``upper`` shows").
+    """
 
     delay_s: float
     std_s: float
     ci_s: tuple[float, float]
     confidence: float
     method: str
+    interval: str
 
 
 def _check_confidence(confidence: float) -> None:
     if not 0.0 < confidence < 1.0:
         raise ValueError(f"confidence must be in (0, 1), got {confidence}")
+
+
+def batch_means(pieces: np.ndarray, confidence: float) -> tuple[float, float]:
+    """Standard error of the mean of ``pieces`` (one estimate per piece of a record, any unit) and the Student-t
+    half-width of its ``confidence`` interval over ``len(pieces) − 1`` degrees of freedom, in that unit."""
+    std = float(np.std(pieces, ddof=1) / np.sqrt(len(pieces)))
+    return std, float(stats.t.ppf(0.5 + confidence / 2, len(pieces) - 1)) * std
 
 
 def require_finite(name: str, x: np.ndarray) -> None:
@@ -93,9 +110,11 @@ def xcorr_delay(
     Lags up to ``max_lag_s`` either way (default ``default_max_lag_s``).
     The interval is a batch-means one: the record is cut into ``n_segments``
     pieces, each gives an estimate, and their spread (Student t) sets the
-    interval around the whole-record estimate. Raises ``IdentificationError`` when a
-    sample is NaN or infinite, a piece is not much longer than the lag range, the input is constant, or the
-    correlation peaks at the edge of the lag range (no dead time inside it).
+    interval around the whole-record estimate. With lags either way a zero delay is no bound, unlike
+    ``delayfit.output_error_delay``'s: the pieces of a pair without delay land either side of it (100 seeded
+    band-limited pairs of 8000 samples: 49 % of the pieces below 0, 95 % intervals covered 92 %). Raises
+    ``IdentificationError`` when a sample is NaN or infinite, a piece is not much longer than the lag range, the input
+    is constant, or the correlation peaks at the edge of the lag range (no dead time inside it).
     """
     _check_confidence(confidence)
     u, y = np.asarray(u, dtype=float), np.asarray(y, dtype=float)
@@ -119,10 +138,9 @@ def xcorr_delay(
         raise IdentificationError(f"the cross-correlation peaks at the edge of the lag range (±{max_lag / sample_rate_hz:g} s): "
                                   "no dead time inside it")
     pieces = np.array([_peak_lag(u[i * seg : (i + 1) * seg], y[i * seg : (i + 1) * seg], max_lag) for i in range(n_segments)])
-    std = float(np.std(pieces, ddof=1) / np.sqrt(n_segments)) / sample_rate_hz
-    half = float(stats.t.ppf(0.5 + confidence / 2, n_segments - 1)) * std
+    std, half = (x / sample_rate_hz for x in batch_means(pieces, confidence))
     d = lag / sample_rate_hz
-    return DelayEstimate(d, std, (d - half, d + half), confidence, "xcorr")
+    return DelayEstimate(d, std, (d - half, d + half), confidence, "xcorr", "batch-means")
 
 
 def phase_slope_delay(
@@ -167,7 +185,7 @@ def phase_slope_delay(
     std = float(np.sqrt(cov[1, 1]))
     half = float(stats.t.ppf(0.5 + confidence / 2, dof)) * std
     d = float(coef[1])
-    return DelayEstimate(d, std, (d - half, d + half), confidence, "phase-slope")
+    return DelayEstimate(d, std, (d - half, d + half), confidence, "phase-slope", "student-t")
 
 
 def model_delay(fit: TfFit, confidence: float = 0.95) -> DelayEstimate:
@@ -179,4 +197,4 @@ def model_delay(fit: TfFit, confidence: float = 0.95) -> DelayEstimate:
         raise ValueError("the fit did not estimate the delay (it was fixed)")
     half = float(stats.t.ppf(0.5 + confidence / 2, fit.dof)) * fit.delay_std_s
     d = fit.model.delay_s
-    return DelayEstimate(d, fit.delay_std_s, (d - half, d + half), confidence, "model")
+    return DelayEstimate(d, fit.delay_std_s, (d - half, d + half), confidence, "model", "student-t")

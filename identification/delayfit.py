@@ -11,23 +11,38 @@ its broadband FRF). The interval is a batch-means one, as in
 ``identification.delay.xcorr_delay``: ``den`` and τ are refitted on each of
 ``n_segments`` pieces (numerator, initial state and offset free in each, as
 in the whole fit) and the spread of their τ (Student t) sets the interval.
-Every search for τ (≥ 0) starts off that bound (``_search``).
+
+A delay is not negative: τ ≥ 0 in every fit, each search started off that
+bound (``_search``). Near it the pieces' τ are censored at 0 (about half of a
+delay-free plant's find 0), which Student t over them does not know: their
+interval reached below 0, and narrowed as the pieces piled up at 0. Where the
+batch-means interval reaches 0 or any piece sits at the bound (``_censored``),
+the interval is the profile's instead: the delays whose sum of squares, ``den``
+refitted at each, rises above the whole fit's by at most what an F test
+allows, the residuals' autocorrelation in the variance
+(``tffit.correlated_covariance``); it reads ``[0, upper]`` ("one-sided") where
+0 itself passes.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 from scipy import signal, stats
-from scipy.optimize import least_squares, minimize_scalar
+from scipy.optimize import brentq, least_squares, minimize_scalar
 
-from identification.delay import DelayEstimate, require_finite
+from identification.delay import DelayEstimate, batch_means, require_finite
 from identification.frf import broadband_frf
 from identification.model import TfModel
+from identification.tffit import correlated_covariance, correlated_dof
 from identification.validation import SimulationOverflow, discretize
 from rig.errors import IdentificationError
 
 START_COHERENCE = 0.3  # the start model needs only rough poles: accept weakly coherent FRF points
 START_OFF_BOUND = 0.5  # the delay's search starts at least this many samples above 0 (``_search``)
+PROFILE_XTOL_SAMPLES = 0.01  # the profile interval's ends to a hundredth of a sample
+BOUND_SAMPLES = 1e-3  # a piece's delay within this many samples of 0 sits at the bound (a search ends 10⁻⁷ above it)
 
 
 def _columns(den: np.ndarray, delay_s: float, u: np.ndarray, period_s: float, n_zeros: int) -> np.ndarray:
@@ -114,10 +129,13 @@ def output_error_delay(
     """Delay [s] of ``y`` behind the held command ``u`` (sampled at ``sample_rate_hz``), and the fitted model.
 
     ``order`` = (zeros, poles). ``start`` is the initial model (default: the
-    frequency-domain fit of the record's broadband FRF). Raises ``IdentificationError``
-    for a NaN or infinite sample, a constant input, a record too short for
-    ``n_segments`` pieces or a fit that diverged, ``LogError`` (``logid.fit_model``)
-    for a start that cannot be found, ``ValueError`` for bad arguments.
+    frequency-domain fit of the record's broadband FRF). The ``confidence``
+    interval is ``"batch-means"`` over ``n_segments`` pieces, or near the bound 0
+    (``_censored``) the profile's (``"profile"``, ``"one-sided-profile"``: from 0).
+    Raises ``IdentificationError`` for a NaN or infinite sample, a constant input, a
+    record too short for ``n_segments`` pieces, a fit that diverged or a profile
+    that does not rise with the delay, ``LogError`` (``logid.fit_model``) for a
+    start that cannot be found, ``ValueError`` for bad arguments.
     """
     u, y = np.asarray(u, dtype=float), np.asarray(y, dtype=float)
     if u.shape != y.shape or u.ndim != 1:
@@ -142,6 +160,102 @@ def output_error_delay(
     num = beta[: n_zeros + 1][::-1]
     seg = len(u) // n_segments
     pieces = np.array([_segment_delay(den, delay, u[i * seg:(i + 1) * seg], y[i * seg:(i + 1) * seg], period, n_zeros) for i in range(n_segments)])
-    std = float(np.std(pieces, ddof=1) / np.sqrt(n_segments))
-    half = float(stats.t.ppf(0.5 + confidence / 2, n_segments - 1)) * std
-    return DelayEstimate(delay, std, (delay - half, delay + half), confidence, "output-error"), TfModel(tuple(num), tuple(den), delay)
+    std, half = batch_means(pieces, confidence)
+    if _censored(pieces, delay - half, period):
+        estimate = _profile_estimate(den, delay, u, y, period, n_zeros, seg, confidence)
+    else:
+        estimate = DelayEstimate(delay, std, (delay - half, delay + half), confidence, "output-error", "batch-means")
+    return estimate, TfModel(tuple(num), tuple(den), delay)
+
+
+def _censored(pieces: np.ndarray, lower_s: float, period_s: float) -> bool:
+    """Whether the bound 0 makes the batch-means interval meaningless: its lower end ``lower_s`` [s] is at or below 0,
+    or a piece's delay (``pieces`` [s]) sits within ``BOUND_SAMPLES`` of 0 — censored there, so the pieces' spread
+    understates the uncertainty (Student t over them takes them unconstrained)."""
+    return lower_s <= 0 or bool(np.any(pieces <= BOUND_SAMPLES * period_s))
+
+
+def _profile_rss(delay_s: float, den: np.ndarray, u: np.ndarray, y: np.ndarray, period_s: float, n_zeros: int) -> float:
+    """Sum of squared output errors [output unit²] with the delay held at ``delay_s`` [s] and ``den`` refitted (from
+    ``den``; the numerator, initial state and offset by variable projection in each trial)."""
+
+    def residual(p: np.ndarray) -> np.ndarray:
+        return _residual(np.concatenate([[1.0], p]), delay_s, u, y, period_s, n_zeros)[0]
+
+    return float(2 * least_squares(residual, den[1:], x_scale=np.maximum(np.abs(den[1:]), 1e-6), diff_step=1e-6).cost)
+
+
+def _delay_variance(r: np.ndarray, den: np.ndarray, delay_s: float, u: np.ndarray, y: np.ndarray, period_s: float,
+                    n_zeros: int, max_lags: int) -> tuple[float, float, float]:
+    """``(variance [s²], curvature [output unit²/s²], dof)`` of the whole record's delay ``delay_s`` [s], whose output
+    error is ``r``.
+
+    The Jacobian of the output error over ``den[1:]`` and τ by forward differences (τ's step forward, off the bound),
+    of the residual the numerator, initial state and offset are projected out of; its sandwich variance
+    (``tffit.correlated_covariance``) over the lags the residuals correlate (``residual_reach``, at most ``max_lags``);
+    ``curvature`` is 1 / (JᵀJ)⁻¹ of τ, the rise of the refitted sum of squares per s² of delay in its quadratic
+    approximation, and ``dof`` those of the variance (``tffit.correlated_dof``).
+    """
+    columns = []
+    for i in range(1, len(den)):
+        step = 1e-6 * max(abs(den[i]), 1e-6)
+        moved = den.copy()
+        moved[i] += step
+        columns.append((_residual(moved, delay_s, u, y, period_s, n_zeros)[0] - r) / step)
+    step = 1e-3 * period_s
+    columns.append((_residual(den, delay_s + step, u, y, period_s, n_zeros)[0] - r) / step)
+    jac = np.column_stack(columns)
+    normal = jac.T @ jac
+    lags = residual_reach(r, max_lags)
+    variance = float(correlated_covariance(normal, jac * r[:, None], len(r), lags)[-1, -1])
+    return variance, 1.0 / float(np.linalg.pinv(normal)[-1, -1]), correlated_dof(len(r), lags)
+
+
+def residual_reach(r: np.ndarray, max_lags: int) -> int:
+    """Lags [samples] over which the residuals ``r`` correlate: those before the first at which their sample
+    autocorrelation is 0 or below (0 for white residuals half the time), at most ``max_lags``."""
+    n = len(r)
+    nfft = int(2 ** np.ceil(np.log2(2 * n)))
+    spectrum = np.fft.rfft(r - r.mean(), nfft)
+    autocorrelation = np.fft.irfft(np.abs(spectrum) ** 2, nfft)[1 : max_lags + 2]
+    below = np.flatnonzero(autocorrelation <= 0)
+    return int(min(below[0], max_lags)) if len(below) else max_lags
+
+
+def _profile_estimate(den: np.ndarray, delay_s: float, u: np.ndarray, y: np.ndarray, period_s: float, n_zeros: int,
+                      max_lags: int, confidence: float) -> DelayEstimate:
+    """The delays [s] whose refitted sum of squares (``_profile_rss``) exceeds the whole fit's by at most
+    F(1, dof) × variance × curvature (``_delay_variance``, over at most ``max_lags`` lags): the profile's F test, the
+    residuals' correlation in the variance (where it is the quadratic approximation's, the interval is the sandwich
+    variance's Student-t one). ``std_s`` is that variance's root.
+
+    The test holds at every delay ≥ 0, at the bound too, where it covers a little more than ``confidence`` (the
+    records that put the fit at 0 always cover it); the interval reaches down to 0 where 0 passes it
+    (``"one-sided-profile"``) and is ``"profile"`` otherwise. ``IdentificationError`` when the output error does not
+    rise with the delay over the record.
+    """
+    r, _ = _residual(den, delay_s, u, y, period_s, n_zeros)
+    variance, curvature, dof = _delay_variance(r, den, delay_s, u, y, period_s, n_zeros, max_lags)
+    rss, allowed = float(r @ r), float(stats.f.ppf(confidence, 1, dof)) * variance * curvature
+
+    def excess(d: float) -> float:
+        return _profile_rss(d, den, u, y, period_s, n_zeros) - rss - allowed
+
+    tol = PROFILE_XTOL_SAMPLES * period_s
+    upper = _crossing_above(excess, delay_s, max(np.sqrt(allowed / curvature), tol), len(u) * period_s, tol)
+    std = float(np.sqrt(variance))
+    if excess(0.0) <= 0:
+        return DelayEstimate(delay_s, std, (0.0, upper), confidence, "output-error", "one-sided-profile")
+    return DelayEstimate(delay_s, std, (brentq(excess, 0.0, delay_s, xtol=tol), upper), confidence, "output-error", "profile")
+
+
+def _crossing_above(excess: Callable[[float], float], start_s: float, step_s: float, limit_s: float, tol_s: float) -> float:
+    """The delay [s] above ``start_s`` (where ``excess`` < 0) at which ``excess`` rises through 0: bracketed by steps
+    from ``step_s`` doubling (the first, the quadratic approximation's crossing), then to ``tol_s`` (Brent). The
+    ``IdentificationError`` of a profile that stays below its threshold for a step past ``limit_s`` (the record)."""
+    inside = start_s
+    while excess(start_s + step_s) < 0:
+        if step_s > limit_s:
+            raise IdentificationError("the output error does not rise with the delay over the record: nothing bounds it")
+        inside, step_s = start_s + step_s, 2 * step_s
+    return float(brentq(excess, inside, start_s + step_s, xtol=tol_s))

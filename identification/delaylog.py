@@ -2,8 +2,9 @@
 
 Per command → sensor path: the output-error fit with free delay
 (``identification.delayfit``) over the excited part of the run (step train and
-PRBS). Per measurement pair (a rate sensor such as an IMU gyro against an
-angle sensor such as an encoder): the rate integrated over its samples'
+PRBS); near the delay's bound 0 its interval is a profile's, ``[0, upper]``
+where 0 passes. Per measurement pair (a rate sensor such as an IMU gyro against
+an angle sensor such as an encoder): the rate integrated over its samples'
 arrival times is the angle as that sensor saw it; its lag behind the angle
 sensor, interpolated to the same instants, by band-limited cross-correlation
 (``identification.delay.xcorr_delay``) is the measurement delay — sample
@@ -57,7 +58,7 @@ class DelayRecord:
 
 def _entry(name: str, kind: str, estimate: DelayEstimate, **extra: Any) -> dict[str, Any]:
     return {"name": name, "kind": kind, "delay_s": estimate.delay_s, "ci95_s": list(estimate.ci_s), "std_s": estimate.std_s,
-            "method": estimate.method, **extra}
+            "method": estimate.method, "interval": estimate.interval, **extra}
 
 
 def measurement_delay(t_rx: np.ndarray, rate: np.ndarray, t_ref: np.ndarray, angle: np.ndarray, *, n_segments: int, max_delay_s: float) -> DelayEstimate:
@@ -78,7 +79,8 @@ def measurement_delay(t_rx: np.ndarray, rate: np.ndarray, t_ref: np.ndarray, ang
 
 
 def delay_paths(record: DelayRecord) -> dict[str, Any]:
-    """``paths`` (each ``name``, ``delay_s``, ``ci95_s`` [lo, hi] — or ``error``) and ``rig_latency_s`` {p50, p99} [s].
+    """``paths`` (each ``name``, ``delay_s``, ``ci95_s`` [lo, hi], ``method`` and ``interval``, how ``ci95_s`` was found
+    (``DelayEstimate.interval``) — or ``error``) and ``rig_latency_s`` {p50, p99} [s].
 
     ``error`` is what the data cannot give (an ``IdentificationError``; for an actuation path also the ``LogError`` of
     a start model without coherent points); any other error — a bug — propagates.

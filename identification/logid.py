@@ -226,7 +226,7 @@ def identification_report(ident: SweepIdentification) -> dict[str, Any]:
 
 
 def _estimate(d: DelayEstimate) -> dict[str, Any]:
-    return {"method": d.method, "delay_s": d.delay_s, "std_s": d.std_s, "ci95_s": list(d.ci_s)}
+    return {"method": d.method, "interval": d.interval, "delay_s": d.delay_s, "std_s": d.std_s, "ci95_s": list(d.ci_s)}
 
 
 def path_delays(frf: Frf, fit: TfFit, *, min_coherence: float, u: np.ndarray | None = None, y: np.ndarray | None = None, sample_rate_hz: float | None = None) -> list[DelayEstimate]:

@@ -1,4 +1,5 @@
-"""``rig delay LOG``: pure delay per input→output path with 95 % intervals (model fit, phase slope, cross-correlation)."""
+"""``rig delay LOG``: pure delay per input→output path with 95 % intervals (model fit, phase slope, cross-correlation),
+each line saying how its interval was found (batch means, Student t, a profile; one-sided at the bound 0)."""
 
 from __future__ import annotations
 
@@ -11,6 +12,10 @@ from rig.commands import SUMMARIES
 from rig.commands._common import print_json
 from rig.commands.identify import add_order_argument, order_of
 from rig.errors import ConfigError, LogError
+
+#: how each 95 % interval was found (``DelayEstimate.interval``), in words; a one-sided one reaches down to the bound 0,
+#: read as "no delay above its upper end shows"
+INTERVALS = {"batch-means": "batch means", "student-t": "Student t", "profile": "profile", "one-sided-profile": "one-sided profile"}
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -40,7 +45,7 @@ def main(args: argparse.Namespace) -> int:
         print(f"{path['input']} → {path['output']} ({path['frf']} FRF):")
         for e in path["estimates"]:
             lo, hi = e["ci95_s"]
-            print(f"  {e['method']:12s} {e['delay_s'] * 1e3:9.3f} ms   95 % [{lo * 1e3:.3f}, {hi * 1e3:.3f}] ms")
+            print(f"  {e['method']:12s} {e['delay_s'] * 1e3:9.3f} ms   95 % [{lo * 1e3:.3f}, {hi * 1e3:.3f}] ms ({INTERVALS[e['interval']]})")
     for s in report["skipped"]:
         print(f"{s['input']} → {s['output']}: skipped ({s['reason']})")
     return 0
@@ -60,7 +65,8 @@ def _delay_experiment(log: logread.Log, as_json: bool) -> int:
             print(f"{path['name']} ({path['kind']}): no estimate ({path['error']})")
             continue
         lo, hi = path["ci95_s"]
-        print(f"{path['name']} ({path['kind']}, {path['method']}): {path['delay_s'] * 1e3:.3f} ms   95 % [{lo * 1e3:.3f}, {hi * 1e3:.3f}] ms")
+        print(f"{path['name']} ({path['kind']}, {path['method']}): {path['delay_s'] * 1e3:.3f} ms   95 % [{lo * 1e3:.3f}, {hi * 1e3:.3f}] ms "
+              f"({INTERVALS[path['interval']]})")
     latency = report["rig_latency_s"]
     if latency is not None:
         print(f"rig latency (sample received → command written): p50 {latency['p50'] * 1e3:.3f} ms, p99 {latency['p99'] * 1e3:.3f} ms")

@@ -183,8 +183,8 @@ def test_delay_skips_every_path_of_a_closed_loop_experiments_log(capsys, tmp_pat
 def test_two_delay_estimates_whose_intervals_exclude_each_other_refuse_the_path():
     """``_require_agreement``: the model's and the phase slope's 95 % intervals must overlap (touching is enough)."""
     def estimates(slope_ms: float) -> list[DelayEstimate]:
-        return [DelayEstimate(0.010, 0.001, (0.008, 0.012), 0.95, "model"),
-                DelayEstimate(slope_ms * 1e-3, 0.001, (slope_ms * 1e-3 - 0.002, slope_ms * 1e-3 + 0.002), 0.95, "phase-slope")]
+        return [DelayEstimate(0.010, 0.001, (0.008, 0.012), 0.95, "model", "student-t"),
+                DelayEstimate(slope_ms * 1e-3, 0.001, (slope_ms * 1e-3 - 0.002, slope_ms * 1e-3 + 0.002), 0.95, "phase-slope", "student-t")]
     _require_agreement(estimates(13.9))
     _require_agreement(estimates(14.0))
     with pytest.raises(LogError, match=r"the model's delay \(10.0 ms, 95 % \[8.0, 12.0\] ms\) and the phase slope's \(14.1 ms"):

@@ -1,12 +1,14 @@
 """Coverage of the 95 % intervals identification reports, over seeded trials through known plants: PRBS records
-(Welch H1, ``broadband_frf``) and two-period multisines (``multisine_frf``), each fitted by ``fit_tf``."""
+(Welch H1, ``broadband_frf``) and two-period multisines (``multisine_frf``), each fitted by ``fit_tf``; PRBS records
+whose delay is at or near its bound 0, by the output-error fit (``output_error_delay``)."""
 
 import numpy as np
 import pytest
-from idsynth import prbs
+from idsynth import prbs, prbs_record
 from scipy import stats
 
 from identification.delay import model_delay, phase_slope_delay
+from identification.delayfit import output_error_delay
 from identification.frf import broadband_frf, gate, multisine_frf
 from identification.model import TfModel
 from identification.tffit import fit_tf
@@ -93,3 +95,48 @@ def test_a_multisine_of_fewer_lines_than_the_pooling_reaches_keeps_one_point_per
     y = simulate(TfModel(PLANT.num, PLANT.den, 0.0), u, 1 / FS) + np.random.default_rng(0).normal(0, 0.01, len(t))
     frf = multisine_frf(t, u, y, lines, 1.0, 1.0, 2)
     assert len(frf.h_std) == 4 and np.all(np.isfinite(frf.h_std)) and np.all(frf.h_std > 0)
+
+
+def _output_error_coverage(delay_samples: float, snr_db: float, noise_pole: float, trials: int) -> tuple[float, float, int]:
+    """Over ``trials`` PRBS records (``prbs_record``: 2400 samples at 1 kHz) through ``PLANT`` with a delay of
+    ``delay_samples``: the fraction whose output-error 95 % interval holds it, the intervals' median upper end
+    [samples], and how many reach below 0 (a delay that cannot be)."""
+    plant = TfModel(PLANT.num, PLANT.den, delay_samples / FS)
+    hits, uppers, below = 0, [], 0
+    for seed in range(trials):
+        u, y = prbs_record(plant, 2400, snr_db=snr_db, noise_pole=noise_pole, seed=seed, fs=FS)
+        d, _ = output_error_delay(u, y, FS, (0, 2), start=plant)
+        hits += d.ci_s[0] <= plant.delay_s <= d.ci_s[1]
+        uppers.append(d.ci_s[1] * FS)
+        below += d.ci_s[0] < 0
+    return hits / trials, float(np.median(uppers)), below
+
+
+# (delay [samples], SNR [dB], noise pole, median upper end below [samples]: measured × 1.35, so that an interval without
+# an upper end to speak of fails)
+AT_THE_BOUND = [pytest.param(0.0, 20.0, 0.0, 0.4, id="no delay"), pytest.param(0.3, 10.0, 0.0, 1.6, id="0.3 samples"),
+                pytest.param(0.0, 20.0, 0.9, 1.4, id="no delay, correlated noise")]
+
+
+@pytest.mark.parametrize(("delay_samples", "snr_db", "noise_pole", "upper_below"), AT_THE_BOUND)
+def test_output_error_delay_intervals_at_the_zero_bound_cover_95_percent(delay_samples, snr_db, noise_pole, upper_below):
+    """60 seeded records each. Batch means over 8 pieces, each piece's delay bounded by 0 like the whole fit's: with
+    the fit's search started on the bound, where it stayed (and most pieces with it, their spread collapsing), a delay of
+    0 was covered in 43 % of them (63 % with correlated noise), 0.3 samples in 75 %; started off the bound, 93, 92 and
+    92 %, but the interval reached below 0 in most. The profile's F test, the residuals' autocorrelation in its
+    variance, covers 97, 97 and 95 % (without that correlation, 58 % of the correlated records), from 0 up.
+    Binomial: a 95 % interval covers fewer than 53 of 60 with probability 1 %, a 78 % one at least 53 with 3 %."""
+    coverage, upper, below = _output_error_coverage(delay_samples, snr_db, noise_pole, 60)
+    assert coverage >= 53 / 60, coverage
+    assert upper < upper_below, upper
+    assert below == 0, below
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("delay_samples", "snr_db", "noise_pole", "upper_below"), AT_THE_BOUND)
+def test_output_error_delay_intervals_at_the_zero_bound_cover_95_percent_over_300_trials(delay_samples, snr_db, noise_pole, upper_below):
+    """300 seeded records each: 97.3, 96.3 and 96.0 % (the batch means with its search started on the bound: 49.0, 85.3
+    and 55.7 %; started off it, 96.3, 95.0 and 94.3 %, but reaching below 0)."""
+    coverage, upper, below = _output_error_coverage(delay_samples, snr_db, noise_pole, 300)
+    assert 0.92 <= coverage <= 0.99, coverage  # binomial std over 300 trials: 1.3 %; at the bound the test covers 97.5 %
+    assert upper < upper_below and below == 0, (upper, below)

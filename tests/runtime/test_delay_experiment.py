@@ -1,4 +1,5 @@
-"""The delay experiment end to end: a fractional actuation delay, the IMU's measurement delay, latency, refusals."""
+"""The delay experiment end to end: a fractional actuation delay, one at its bound 0, the IMU's measurement delay,
+latency, refusals."""
 
 from __future__ import annotations
 
@@ -8,7 +9,8 @@ from tests.conftest import HELICOPTER, ROOT, edited_log, run_cli, run_cli_json, 
 
 GIMBAL_QUAD = ROOT / "rigs" / "gimbal-quad.toml"
 # Range 3 pinned (6.18) so a ±0.2-V excitation stays one LTI model (the rig file's ±0.025 V inside range 3 moves the arm
-# by a few encoder counts only: an interval of ±5 ms). The rig file's train otherwise: 6 steps of 50 s, 2 PRBS periods.
+# by a few encoder counts only: a delay-free plant's interval is [0, 3.2] ms). The rig file's train otherwise: 6 steps
+# of 50 s, 2 PRBS periods.
 HELI_WIDE = ["--set", "plant.fixed_range=3", "--set", "experiment.amplitude=0.2"]
 
 
@@ -24,6 +26,7 @@ def test_a_delay_between_loop_periods_is_recovered_to_a_tenth_of_a_sample(tmp_pa
     assert path["delay_s"] == pytest.approx(0.0137, abs=0.001)
     lo, hi = path["ci95_s"]
     assert lo < 0.0137 < hi and hi - lo < 0.001
+    assert path["interval"] == "batch-means"  # 13.63 ms, 95 % [13.18, 14.08] ms: far from the bound 0
     # The fitted model is range 3 of the plant: b / (s² + a1 s + a2) = 0.1866 / (s² + 0.1277 s + 0.2535).
     assert path["model"]["num"] == pytest.approx([0.1866], rel=0.01)
     assert path["model"]["den"] == pytest.approx([1.0, 0.1277, 0.2535], rel=0.02)
@@ -32,6 +35,37 @@ def test_a_delay_between_loop_periods_is_recovered_to_a_tenth_of_a_sample(tmp_pa
     # rig delay LOG recomputes the same numbers from the log alone.
     report = run_cli_json(capsys, "delay", log)
     assert report["paths"] == summary["metrics"]["paths"] and report["rig_latency_s"] == summary["metrics"]["rig_latency_s"]
+
+
+def _rig_file_run(tmp_path, capsys, delay_s: float) -> dict:
+    """The path of the rig file's delay run (±0.025 V inside range 3: a few encoder counts) with ``plant.delay_s``."""
+    summary = run_cli_json(capsys, "run", "delay", "--rig", HELICOPTER, "--backend", "lockstep", "--out", tmp_path / "heli.mcap",
+                           "--set", f"plant.delay_s={delay_s}")
+    assert summary["stop_reason"] == "completed"
+    (path,) = summary["metrics"]["paths"]
+    return path
+
+
+def test_a_delay_free_plant_s_interval_is_one_sided_from_the_bound(tmp_path, capsys) -> None:
+    """The README's run: the batch means had given 0.008 ms, 95 % [−1.551, 1.567] ms, six of its pieces within 0.07 ms
+    of the bound 0 (the search started on it, at the FRF fit's delay), two at 2.5 and 5.0 ms. The profile's interval
+    reaches down to 0 and up to 3.2 ms, a third of the 10-ms loop period; ``rig delay`` says it is one-sided, in its
+    text and JSON."""
+    path = _rig_file_run(tmp_path, capsys, 0.0)
+    lo, hi = path["ci95_s"]
+    assert lo == 0.0 and 0.0 < hi < 0.005, path  # reaches down to the bound, and up less than half a sample
+    assert 0.0 <= path["delay_s"] < hi and path["interval"] == "one-sided-profile"
+    code, out, _ = run_cli(capsys, "delay", tmp_path / "heli.mcap")
+    assert code == 0 and f"95 % [0.000, {hi * 1e3:.3f}] ms (one-sided profile)" in out.splitlines()[0]
+
+
+@pytest.mark.slow
+def test_a_delay_of_a_third_of_a_sample_at_the_rig_file_s_amplitude_is_inside_its_interval(tmp_path, capsys) -> None:
+    """3 ms at 100 Hz, 0.3 samples, as the coverage tests' (``test_coverage``): 0.04 ms, 95 % [0, 5.6] ms."""
+    path = _rig_file_run(tmp_path, capsys, 0.003)
+    lo, hi = path["ci95_s"]
+    assert 0.0 <= lo < 0.003 < hi < 0.010, path
+    assert path["interval"] in ("profile", "one-sided-profile")
 
 
 def test_a_whole_sample_delay_is_found_as_well(tmp_path, capsys) -> None:
