@@ -192,7 +192,7 @@ def _delay_variance(r: np.ndarray, den: np.ndarray, delay_s: float, u: np.ndarra
 
     The Jacobian of the output error over ``den[1:]`` and τ by forward differences (τ's step forward, off the bound),
     of the residual the numerator, initial state and offset are projected out of; its sandwich variance
-    (``tffit.correlated_covariance``) over the lags the residuals correlate (``residual_reach``, at most ``max_lags``);
+    (``tffit.correlated_covariance``) over the lags the residuals correlate (``_residual_reach``, at most ``max_lags``);
     ``curvature`` is 1 / (JᵀJ)⁻¹ of τ, the rise of the refitted sum of squares per s² of delay in its quadratic
     approximation, and ``dof`` those of the variance (``tffit.correlated_dof``).
     """
@@ -206,12 +206,12 @@ def _delay_variance(r: np.ndarray, den: np.ndarray, delay_s: float, u: np.ndarra
     columns.append((_residual(den, delay_s + step, u, y, period_s, n_zeros)[0] - r) / step)
     jac = np.column_stack(columns)
     normal = jac.T @ jac
-    lags = residual_reach(r, max_lags)
+    lags = _residual_reach(r, max_lags)
     variance = float(correlated_covariance(normal, jac * r[:, None], len(r), lags)[-1, -1])
     return variance, 1.0 / float(np.linalg.pinv(normal)[-1, -1]), correlated_dof(len(r), lags)
 
 
-def residual_reach(r: np.ndarray, max_lags: int) -> int:
+def _residual_reach(r: np.ndarray, max_lags: int) -> int:
     """Lags [samples] over which the residuals ``r`` correlate: those before the first at which their sample
     autocorrelation is 0 or below (0 for white residuals half the time), at most ``max_lags``."""
     n = len(r)

@@ -115,8 +115,10 @@ class Envelope:
                 continue
             if value == changes[-1][1]:
                 continue
-            if t <= changes[-1][0]:  # no time between them: the newer value stands; none back: a history anew
-                changes.pop() if t == changes[-1][0] else changes.clear()
+            if t == changes[-1][0]:  # no time between them: the newer value stands
+                changes.pop()
+            elif t < changes[-1][0]:  # back in time: a history anew
+                changes.clear()
             else:
                 since = t - self._window_s[name] + SPAN_TOLERANCE_S
                 while len(changes) > 1 and changes[1][0] <= since:
