@@ -1,4 +1,4 @@
-# Host builds of the I/O board firmware (gcc): the codec tool, the simulated board, the C tests and the fuzzer.
+# Host builds of the I/O board firmware (gcc): the codec tool, the simulated board (a library), the C tests and the fuzzer.
 # `make -C firmware` (or `make firmware` at the top) builds everything into firmware/build; the board
 # itself is built with arduino-cli (firmware/README.md). Tests and fuzzer run under ASan + UBSan.
 CC       ?= gcc
@@ -11,10 +11,12 @@ CORE     := $(CODEC) src/iob_watchdog.c src/iob_quad.c src/iob_board.c src/iob_d
 JSON     := host/json.c host/msg_json.c
 HEADERS  := $(wildcard src/*.h host/*.h)
 
-PROGRAMS := $(BUILD)/ioboard-codec $(BUILD)/ioboard-sim $(BUILD)/test-vectors $(BUILD)/test-units $(BUILD)/fuzz-codec
+PROGRAMS := $(BUILD)/ioboard-codec $(BUILD)/test-vectors $(BUILD)/test-units $(BUILD)/fuzz-codec
+LIBRARIES := $(BUILD)/libioboard-sim.so $(BUILD)/libioboard-sim-asan.so
+SIM      := host/sim_lib.c host/hal_sim.c $(CORE)
 
 .PHONY: all avr clean
-all: $(PROGRAMS)
+all: $(PROGRAMS) $(LIBRARIES)
 
 # The portable core for the board's 8-bit CPU (16-bit int), as strict as the host build; needs avr-gcc
 # (Debian: gcc-avr avr-libc). Not part of `all`: the board itself is built with arduino-cli (README.md).
@@ -31,8 +33,13 @@ $(BUILD):
 $(BUILD)/ioboard-codec: host/codec_tool.c $(CODEC) $(JSON) $(HEADERS) | $(BUILD)
 	$(CC) $(CSTD) $(SAN) $(INC) -o $@ host/codec_tool.c $(CODEC) $(JSON)
 
-$(BUILD)/ioboard-sim: host/sim_main.c host/hal_sim.c $(CORE) $(HEADERS) | $(BUILD)
-	$(CC) $(CSTD) $(SAN) $(INC) -o $@ host/sim_main.c host/hal_sim.c $(CORE)
+# the simulated board the Python emulator loads (drivers/ioboard/firmware_sim.py): optimized, in every lockstep
+# and emulated run that picks it; and the same sources built with the sanitizers, which the tests load into a process that preloads ASan
+$(BUILD)/libioboard-sim.so: $(SIM) $(HEADERS) | $(BUILD)
+	$(CC) $(CSTD) -O2 -fPIC -shared $(INC) -o $@ $(SIM)
+
+$(BUILD)/libioboard-sim-asan.so: $(SIM) $(HEADERS) | $(BUILD)
+	$(CC) $(CSTD) $(SAN) -fPIC -shared $(INC) -o $@ $(SIM)
 
 $(BUILD)/test-vectors: tests/test_vectors.c $(CODEC) $(JSON) $(HEADERS) | $(BUILD)
 	$(CC) $(CSTD) $(SAN) $(INC) -o $@ tests/test_vectors.c $(CODEC) $(JSON)

@@ -270,7 +270,7 @@ def from_rig(rig: Any, device_name: str, world: SimWorld, clock_s: Callable[[], 
     """The emulator of device ``device_name`` of ``rig``, bound to ``world`` by channel names.
 
     ``[devices.NAME] emulator`` picks it: ``python`` (this module) or ``firmware`` (the C board application
-    on its simulated hardware, ``firmware/build/ioboard-sim``; ``drivers.ioboard.firmware_sim``).
+    on its simulated hardware, ``firmware/build/libioboard-sim.so``; ``drivers.ioboard.firmware_sim``).
     """
     board = binding(rig, device_name, world)
     settings = rig.devices[device_name].settings

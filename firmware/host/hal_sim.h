@@ -29,6 +29,19 @@ typedef struct {
 /* Encoder positions wanted when the board latches its counters (the plant's, in counts). */
 typedef void (*sim_position_fn)(void *context, int32_t *counts);
 
+/* One simulated board's state. A program's first board needs no creating: the HAL acts on it until
+   sim_select picks another (a process serving several boards selects each before running it). */
+typedef struct sim_board sim_board_t;
+
+/* A new board, powered up (sim_init), not selected; NULL when out of memory. */
+sim_board_t *sim_create(void);
+
+/* Free a board from sim_create (the first board then serves the HAL if ``board`` was selected). */
+void sim_destroy(sim_board_t *board);
+
+/* The board every sim_* and hal_* call below acts on. */
+void sim_select(sim_board_t *board);
+
 /* Power-up: time 0, FIFOs empty, lines low, counters 0, outputs off, e-stop released. */
 void sim_init(void);
 

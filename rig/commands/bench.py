@@ -192,7 +192,8 @@ def logger_figures(tmp: Path, duration: float) -> dict[str, Any]:
 
 
 def lockstep_figures(tmp: Path, duration: float) -> dict[str, float]:
-    """× real time of the three lockstep figures, compiled plants and the pure-Python path; the compiled batch on
+    """× real time of the three lockstep figures, compiled plants and the pure-Python path; the sweep and the hold with
+    the I/O board served by the C firmware (``*_firmware_x_realtime``); the compiled batch on
     every CPU this process may use (``gimbal_batch_threads``), on one, on every CPU beside a busy process, and open
     loop (one advance over the span)."""
     settle = 15.0 * duration
@@ -204,6 +205,8 @@ def lockstep_figures(tmp: Path, duration: float) -> dict[str, float]:
             figures[f"gimbal{suffix}_x_realtime"] = lockstep.gimbal_hold(tmp / f"hold{suffix}.mcap", duration / (5 if suffix else 1)).speed_x
             batch_s = duration / (100 if suffix else BATCH_DURATION_DIVISOR)
             figures[f"gimbal_batch{suffix}_x_realtime"] = lockstep.gimbal_batch(BATCH, batch_s, threads=1 if suffix else threads)
+    figures["helicopter_firmware_x_realtime"] = lockstep.sweep(tmp / "sweep-firmware.mcap", settle, overrides=lockstep.FIRMWARE_BOARD).speed_x
+    figures["gimbal_firmware_x_realtime"] = lockstep.gimbal_hold(tmp / "hold-firmware.mcap", duration, lockstep.FIRMWARE_BOARD).speed_x
     figures["gimbal_batch_threads"] = threads
     figures["gimbal_batch_1thread_x_realtime"] = (figures["gimbal_batch_x_realtime"] if threads == 1
                                                   else lockstep.gimbal_batch(BATCH, duration / BATCH_DURATION_DIVISOR))
@@ -268,8 +271,10 @@ ROWS = [
     ("logger (until the file is closed)", "{logger.msgs_per_s:10,.0f} msg/s   naive in-loop writer {logger.baseline_msgs_per_s:10,.0f} msg/s;"
                "  at 20 k/s: {logger.cpu_fraction:.1%} of a core, {logger.dropped_at_20k} dropped"),
     ("  loop's CPU per message", "{logger.loop_us_per_msg:8.2f} µs   naive in-loop writer {logger.baseline_loop_us_per_msg:8.2f} µs"),
-    ("lockstep helicopter sweep 100 Hz", "{lockstep.helicopter_x_realtime:9.1f}× real time   {helicopter_baseline} {lockstep.helicopter_baseline_x_realtime:9.1f}×"),
-    ("lockstep gimbal hold 1 kHz", "{lockstep.gimbal_x_realtime:9.1f}× real time   {gimbal_baseline} {lockstep.gimbal_baseline_x_realtime:9.1f}×"),
+    ("lockstep helicopter sweep 100 Hz", "{lockstep.helicopter_x_realtime:9.1f}× real time   {helicopter_baseline} {lockstep.helicopter_baseline_x_realtime:9.1f}×"
+                                         "   C firmware board {lockstep.helicopter_firmware_x_realtime:.1f}×"),
+    ("lockstep gimbal hold 1 kHz", "{lockstep.gimbal_x_realtime:9.1f}× real time   {gimbal_baseline} {lockstep.gimbal_baseline_x_realtime:9.1f}×"
+                                   "   C firmware board {lockstep.gimbal_firmware_x_realtime:.1f}×"),
     (f"lockstep gimbal batch of {BATCH}", "{lockstep.gimbal_batch_x_realtime:9.0f}× member-s/s on {lockstep.gimbal_batch_threads} threads"
                                           " (one thread {lockstep.gimbal_batch_1thread_x_realtime:.0f}×;"
                                           " beside a busy process {lockstep.gimbal_batch_busy_x_realtime:.0f}×;"

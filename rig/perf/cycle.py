@@ -26,6 +26,7 @@ from typing import Any
 from drivers.ioboard.device import IOBoardDevice
 from drivers.ioboard.driver import IOBoard
 from drivers.ioboard.emulator import IOBoardEmulator
+from drivers.ioboard.firmware_sim import FirmwareBoardEmulator
 from drivers.razor.device import RazorDevice
 from drivers.razor.emulator import RazorEmulator
 from drivers.sim_world import SimWorld
@@ -39,7 +40,7 @@ CYCLE = (session._Cycle, "__call__")  # the root: what it does outside the parts
 PARTS: dict[str, list[tuple[type, str]]] = {
     "ioboard_driver": [(IOBoardDevice, "begin_cycle"), (IOBoardDevice, "poll"), (IOBoardDevice, "write"), (IOBoard, "_send"),
                        (IOBoard, "receive")],
-    "ioboard_emulator": [(IOBoardEmulator, "feed"), (IOBoardEmulator, "emit")],
+    "ioboard_emulator": [(IOBoardEmulator, "feed"), (IOBoardEmulator, "emit"), (FirmwareBoardEmulator, "feed"), (FirmwareBoardEmulator, "emit")],
     "imu_driver": [(RazorDevice, "poll")],
     "imu_emulator": [(RazorEmulator, "feed"), (RazorEmulator, "emit")],
     "world": [(SimWorld, "advance_to"), (SimWorld, "set_input"), (SimWorld, "set_inputs"), (SimWorld, "outputs"), (SimWorld, "state")],

@@ -28,12 +28,15 @@ HELICOPTER = ROOT / "rigs" / "helicopter.toml"
 BATCH_STEP_S = 1e-3
 
 
-def sweep(out: Path, settle_s: float = 150.0, writer: type | None = None) -> session.RunSummary:
+FIRMWARE_BOARD = ["devices.ioboard.emulator=firmware"]  # the I/O board served by the C firmware (drivers.ioboard.firmware_sim)
+
+
+def sweep(out: Path, settle_s: float = 150.0, writer: type | None = None, overrides: list[str] = ()) -> session.RunSummary:
     """``rig run sweep`` on the helicopter rig at its 100 Hz: one 0.085-Hz segment after ``settle_s`` [s] of settling.
 
-    ``writer`` replaces the session's ``LogWriter`` (a baseline logger).
+    ``writer`` replaces the session's ``LogWriter`` (a baseline logger); ``overrides`` are ``--set`` items.
     """
-    cfg, doc = config.load(HELICOPTER)
+    cfg, doc = config.load(HELICOPTER, list(overrides))
     params = SweepParams(freq_hz=[0.085], amplitude=0.02, offset=0.17, settle_s=settle_s)
     experiment = SweepExperiment(params, registry.build(cfg.plant))
     original = session.LogWriter
@@ -44,9 +47,9 @@ def sweep(out: Path, settle_s: float = 150.0, writer: type | None = None) -> ses
         session.LogWriter = original
 
 
-def gimbal_hold(out: Path, seconds: float) -> session.RunSummary:
-    """The gimbal hold in lockstep at 1 kHz (I/O board + Razor IMU codecs, logging on)."""
-    return hold("lockstep", 1000.0, seconds, out)
+def gimbal_hold(out: Path, seconds: float, overrides: list[str] = ()) -> session.RunSummary:
+    """The gimbal hold in lockstep at 1 kHz (I/O board + Razor IMU codecs, logging on); ``overrides`` are ``--set`` items."""
+    return hold("lockstep", 1000.0, seconds, out, list(overrides))
 
 
 def gimbal_batch(n: int, seconds: float, rig: Path = GIMBAL, threads: int = 1, open_loop: bool = False) -> float:

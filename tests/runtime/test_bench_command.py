@@ -25,7 +25,8 @@ NUMBERS = [
     "lockstep.helicopter_x_realtime", "lockstep.gimbal_x_realtime", "lockstep.gimbal_batch_x_realtime",
     "lockstep.helicopter_baseline_x_realtime", "lockstep.gimbal_baseline_x_realtime",
     "lockstep.gimbal_batch_baseline_x_realtime", "lockstep.gimbal_batch_1thread_x_realtime",
-    "lockstep.gimbal_batch_busy_x_realtime", "lockstep.gimbal_batch_open_loop_x_realtime", "identify.seconds",
+    "lockstep.gimbal_batch_busy_x_realtime", "lockstep.gimbal_batch_open_loop_x_realtime",
+    "lockstep.helicopter_firmware_x_realtime", "lockstep.gimbal_firmware_x_realtime", "identify.seconds",
 ]
 
 
@@ -60,6 +61,7 @@ def test_bench_json_has_every_figure(capsys):
     gimbal = next(line for line in report if line.startswith("lockstep gimbal hold"))
     assert bench.SAME_PATH in helicopter and "pure-Python" not in helicopter
     assert "pure-Python plants" in gimbal and bench.SAME_PATH not in gimbal
+    assert "C firmware board" in helicopter and "C firmware board" in gimbal
     # the targets' verdicts on this run's own figures; a 3-s identification log is not the 10-minute target's
     judged = targets.verdicts(out)
     assert out["targets.checked"] == len(judged) == len(targets.TARGETS) - 1 and "targets.identify" not in out

@@ -1,5 +1,5 @@
 """Host driver against the device emulators — Python (drivers/ioboard/emulator.py) and the C firmware on its simulated
-hardware (firmware/build/ioboard-sim): handshake, samples, commands, watchdog, the board's own rules, bad bytes."""
+hardware (firmware/build/libioboard-sim.so): handshake, samples, commands, watchdog, the board's own rules, bad bytes."""
 
 from __future__ import annotations
 
@@ -571,8 +571,9 @@ def test_a_sample_info_did_not_announce_and_a_truncated_frame_are_counted_parse_
 
 
 def test_the_firmware_emulator_takes_a_burst_as_long_as_a_port_read(kind: str) -> None:
-    """Hosts and the emulator process read up to 4096 bytes at once; ioboard-sim's input line overflowed near 4091
-    ("odd hex", and the board emulator gone): bursts go to it in passes of PASS_BYTES."""
+    """Hosts and the emulator process read up to 4096 bytes at once: every frame of such a burst is taken, and every
+    request answered (the C board's replies to 4096 bytes of requests would overflow its 4096-byte transmit FIFO in
+    one main-loop pass: bursts go to it in passes of PASS_BYTES)."""
     _, _, _, emulator, _ = lockstep_device(kind)
     host = Host(emulator)
     host.configure(0, codec.OutputKind.ANALOG, -6000, 6000, 0)
@@ -580,6 +581,10 @@ def test_the_firmware_emulator_takes_a_burst_as_long_as_a_port_read(kind: str) -
     assert len(burst) == 4096  # 341 twelve-byte COMMANDs and 4 bytes of noise
     emulator.feed(burst)
     assert emulator.outputs_raw[0] == 340 and host.send(codec.RequestSample()).last_command_seq == 100 + 340
+    requests = b"".join(codec.encode(codec.RequestSample(), k) for k in range(512))
+    assert len(requests) == 4096  # 512 eight-byte REQUEST_SAMPLEs: 15 kB of SAMPLEs back
+    host.decoder.receive_data(emulator.feed(requests))
+    assert [m.seq for m in host.decoder.events() if isinstance(m, codec.Sample)] == list(range(512))
 
 
 def test_an_emulated_board_that_restarts_on_replug_is_mute_in_its_bootloader_then_counts_from_0() -> None:
