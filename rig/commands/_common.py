@@ -39,7 +39,8 @@ def add_rig_arguments(parser: argparse.ArgumentParser, required: bool = True) ->
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="override any rig or experiment value (TOML value), e.g. --set plant.delay_s=0.02",
+        help="override any rig or experiment value (TOML value), e.g. --set plant.delay_s=0.02; KEY= (nothing after =) "
+             "removes KEY, so its default applies",
     )
 
 

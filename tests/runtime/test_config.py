@@ -6,10 +6,11 @@ import math
 
 import pytest
 
+from experiments.sweep import SweepParams
 from plants import registry
-from rig import config, overrides
+from rig import config, logread, overrides
 from rig.errors import ConfigError
-from tests.conftest import HELICOPTER, ROOT, fresh_interpreter, run_cli
+from tests.conftest import HELICOPTER, ROOT, fresh_interpreter, run_cli, run_cli_json
 
 
 def test_helicopter_rig_loads_with_seed_numbers() -> None:
@@ -109,6 +110,35 @@ def test_override_values_parse_as_toml_or_bare_strings() -> None:
         overrides.parse_assignment("no-equals-sign")
     with pytest.raises(ConfigError, match="rate_hz"):
         overrides.apply({"rate_hz": 100.0}, ["rate_hz.sub=1"])
+
+
+def test_an_override_with_nothing_after_the_equals_sign_removes_the_key_so_its_default_applies(capsys, tmp_path) -> None:
+    """``--set KEY=``: a rig file's optional key back to its default (the I/O board's 50-ms staleness limit to none, the
+    default's 5 periods), an experiment's parameter back to its dataclass default; in order with the other ``--set``
+    items; the empty TOML string is still a value."""
+    quad = ROOT / "rigs" / "gimbal-quad.toml"
+    assert config.load(quad)[0].devices["ioboard"].stale_ms == 50.0
+    cfg, doc = config.load(quad, ["devices.ioboard.stale_ms="])
+    assert cfg.devices["ioboard"].stale_ms is None and "stale_ms" not in doc["devices"]["ioboard"]
+    assert config.load(quad, ["devices.ioboard.stale_ms=", "devices.ioboard.stale_ms=20"])[0].devices["ioboard"].stale_ms == 20.0
+    assert config.load(quad, ["devices.ioboard.stale_ms=20", "devices.ioboard.stale_ms="])[0].devices["ioboard"].stale_ms is None
+    assert overrides.parse_assignment('name=""') == (["name"], "")
+    # an experiment's parameter, through rig run's experiment.KEY: the sweep's 3 periods → SweepParams' default 4; a
+    # required one is refused by the schema, naming it
+    run = ["run", "sweep", "--rig", HELICOPTER, "--backend", "lockstep", "--set", "experiment.freq_hz=[0.5]", "--set", "experiment.settle_s=1"]
+    assert run_cli_json(capsys, *run, "--out", tmp_path / "s.mcap", "--set", "experiment.periods=")["stop_reason"] == "completed"
+    params = logread.read(tmp_path / "s.mcap").metadata["experiment"]["params"]
+    assert params["periods"] == SweepParams.__dataclass_fields__["periods"].default == 4 and "periods = 3" in HELICOPTER.read_text()
+    code, _, err = run_cli(capsys, *run, "--out", tmp_path / "t.mcap", "--set", "experiment.amplitude=")
+    assert code == 2 and err.strip().endswith("experiment.sweep.amplitude: missing required key")
+
+
+@pytest.mark.parametrize("item", ["devices.ioboard.rate_hz=", "devices.ioboard.model.seed=", "rate_hz.sub="])
+def test_removing_a_key_the_document_does_not_hold_is_refused_naming_it(item) -> None:
+    """A misspelt or absent key would change nothing without a word."""
+    with pytest.raises(ConfigError) as refused:
+        config.load(ROOT / "rigs" / "gimbal-quad.toml", [item])
+    assert (refused.value.key, refused.value.message) == (item[:-1], "is not in the rig document: nothing to remove (its default applies already)")
 
 
 def test_bad_rig_file_on_the_command_line_prints_one_line(tmp_path, capsys) -> None:
@@ -234,7 +264,7 @@ def test_a_physical_parameter_of_the_wrong_sign_is_refused_naming_it(rig, assign
 
 
 @pytest.mark.parametrize(("assignment", "shown"), [
-    ("name=", "''"), ('name="../helicopter"', "'../helicopter'"), ('name="a/b"', "'a/b'"), ('name=".hidden"', "'.hidden'"),
+    ('name=""', "''"), ('name="../helicopter"', "'../helicopter'"), ('name="a/b"', "'a/b'"), ('name=".hidden"', "'.hidden'"),
     ('name="a\\nb"', "'a\\nb'"), ("name=3", "3"),
 ])
 def test_a_rig_name_that_cannot_name_its_latch_file_is_refused(assignment, shown) -> None:
