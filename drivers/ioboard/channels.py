@@ -139,21 +139,23 @@ def slots_used(channels: Iterable[IOBoardChannel], space: Literal["encoder", "ou
     return max((slot for ch in channels if (ch.kind == "encoder") == (space == "encoder") for slot in ch.index), default=-1) + 1
 
 
-def link_streams(rig: Any, device: str) -> tuple[list[SerialStream], list[SerialStream]]:
+def link_streams(rig: Any, device: str, n_encoders: int | None = None) -> tuple[list[SerialStream], list[SerialStream]]:
     """What board ``device`` sends and what its host sends, each frame as ``codec.encode`` builds it.
 
     The host sends REQUEST_SAMPLE at the poll rate (``drivers.device.polled_rate``) and, each loop cycle, one COMMAND
     naming outputs 0 … the highest slot the rig drives (none when it drives none); the board answers each request with
-    one SAMPLE. A SAMPLE carries INFO's n_encoders counts, which only the board knows: counted here is the highest
-    encoder slot the rig reads + 1, the fewest counters of a board that passes ``open()``'s check (the emulated
-    board has 3, as many as the shipped rigs read). The handshake (HELLO, CONFIGURE, CONFIGURE_OUTPUT) is one-off and
-    not counted.
+    one SAMPLE. A SAMPLE carries INFO's n_encoders counts, which only the board knows: ``n_encoders`` once INFO has
+    said (``IOBoardDevice.open``), else the highest encoder slot the rig reads + 1, the fewest counters of a board
+    that passes ``open()``'s check (the emulated boards have 3, as many as the shipped rigs read). The handshake
+    (HELLO, CONFIGURE, CONFIGURE_OUTPUT) is one-off and not counted.
     """
     channels = board_channels(rig, device).values()
-    n_encoders, n_outputs = slots_used(channels, "encoder"), slots_used(channels, "output")
+    n_outputs = slots_used(channels, "output")
+    n_encoders = slots_used(channels, "encoder") if n_encoders is None else n_encoders
     poll_hz, poll_key = polled_rate(rig, device)
     sample = codec.Sample(t_us=0, counts=(0,) * n_encoders, status=0, last_command_seq=0, rx_errors=0)
-    board = [SerialStream(poll_hz, len(codec.encode(sample, 0)), f"SAMPLE frames ({n_encoders} encoders)", poll_key)]
+    counters = f"{n_encoders} encoder{'' if n_encoders == 1 else 's'}"
+    board = [SerialStream(poll_hz, len(codec.encode(sample, 0)), f"SAMPLE frames ({counters})", poll_key)]
     host = [SerialStream(poll_hz, len(codec.encode(codec.RequestSample(), 0)), "REQUEST_SAMPLE frames", poll_key)]
     if n_outputs:
         command = codec.Command(values=(0,) * n_outputs)

@@ -5,12 +5,13 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from drivers.device import Alarm, ChannelSpec, DeviceHealth, DeviceSample, EventQueue, link_write_losses, stale_limit_s
+from drivers.device import (Alarm, ChannelSpec, DeviceHealth, DeviceSample, EventQueue, check_serial_duplex, link_write_losses,
+                            stale_limit_s)
 from drivers.ioboard import codec
-from drivers.ioboard.channels import OUTPUT_KIND, IOBoardChannel, board_channels, exports, slots_used
+from drivers.ioboard.channels import OUTPUT_KIND, IOBoardChannel, board_channels, exports, link_streams, slots_used
 from drivers.ioboard.driver import IOBoard
 from drivers.transport import Transport
-from rig.errors import DeviceError
+from rig.errors import ConfigError, DeviceError
 
 RAW_FIELDS = {
     "t_ns": ("integer", "host receive time [ns since run start]"),
@@ -37,8 +38,12 @@ class IOBoardDevice:
     raw_fields = RAW_FIELDS
 
     def __init__(self, name: str, board: IOBoard, channels: Mapping[str, IOBoardChannel], *, rate_hz: float | None,
-                 stale_s: float, clock_ns: Callable[[], int], specs: list[ChannelSpec]) -> None:
+                 stale_s: float, clock_ns: Callable[[], int], specs: list[ChannelSpec],
+                 check_link: Callable[[int], None] | None = None) -> None:
+        """``check_link(n_encoders)`` raises ``ConfigError`` when the serial link cannot carry this rig's frames with
+        SAMPLEs of the board's ``n_encoders`` counts (``from_rig``: ``channels.link_streams``); None: not checked."""
         self.name = name
+        self._check_link = check_link
         self.events = EventQueue()
         self.board = board
         self.transport = board.transport
@@ -98,6 +103,11 @@ class IOBoardDevice:
         for name, ch in self._encoders:
             if ch.index[0] >= info.n_encoders:
                 raise DeviceError(f"channels.{name}.index: encoder slot {ch.index[0]} beyond the board's {info.n_encoders} counters")
+        if self._check_link is not None:  # the rig file's check counted the counters it reads; every SAMPLE carries all
+            try:
+                self._check_link(info.n_encoders)
+            except ConfigError as exc:
+                raise DeviceError(f"the board reports {info.n_encoders} encoder counters, and every SAMPLE carries them all: {exc}") from None
         self.board.configure_outputs(self._output_configs(info))
 
     def begin_cycle(self) -> None:
@@ -181,4 +191,5 @@ def from_rig(rig: Any, name: str, transport: Transport, clock_ns: Callable[[], i
     board = IOBoard(transport, config.settings, timeout_s=config.timeout_ms / 1000.0, clock_ns=clock_ns)
     stale_s = stale_limit_s(config.rate_hz, rig.rate_hz, config.timeout_ms, config.stale_ms)
     return IOBoardDevice(name, board, board_channels(rig, name), rate_hz=config.rate_hz, stale_s=stale_s,
-                         clock_ns=clock_ns, specs=exports(rig, name))
+                         clock_ns=clock_ns, specs=exports(rig, name),
+                         check_link=lambda n_encoders: check_serial_duplex(rig, name, link_streams(rig, name, n_encoders)))

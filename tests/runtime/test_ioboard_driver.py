@@ -340,6 +340,20 @@ def test_a_polled_device_asked_for_more_than_the_loops_rate_is_refused(rig, devi
     config.load(rig, [f"devices.{device}.rate_hz=500.0"])
 
 
+def test_a_board_with_more_counters_than_the_rig_reads_is_refused_at_open_when_its_samples_outgrow_the_link(kind: str) -> None:
+    """The rig file's check counts the counters the rig reads (here 1: 100 Hz × 22-byte SAMPLEs fit 25 000 baud); the
+    board's INFO says 3, and every SAMPLE carries all three: 30 bytes, 30 000 bit/s."""
+    one_encoder = ["channels.pitch=", "channels.travel="]
+    _, _, _, _, device = lockstep_device(kind, extra=[*one_encoder, "devices.ioboard.baud=25000"])
+    with pytest.raises(DeviceError) as refused:
+        device.open()
+    assert str(refused.value) == ("the board reports 3 encoder counters, and every SAMPLE carries them all: rate_hz: 100 Hz × "
+                                  "30-byte SAMPLE frames (3 encoders) needs 30000 bit/s, more than the serial link's 25000 baud: "
+                                  "at most 83.33 Hz (10 bits per byte, 8N1)")
+    _, _, _, _, device = lockstep_device(kind, extra=[*one_encoder, "devices.ioboard.baud=30000"])
+    device.open()  # 30 000 bit/s: it fits
+
+
 def test_a_board_on_a_link_without_a_baud_is_not_held_to_one() -> None:
     config.load(GIMBAL_QUAD, ["devices.ioboard.transport='udp'", "devices.ioboard.port='udpin:127.0.0.1:14560'", "devices.ioboard.baud=9600"])
     assert refusal(GIMBAL_QUAD, ["devices.ioboard.baud=9600"]).key == "rate_hz"  # the same baud on serial
