@@ -59,9 +59,14 @@ _ON_LATCH = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.POINTER(ctypes.c_int3
 
 @functools.cache
 def _library(path: Path) -> ctypes.CDLL:
+    """The library at ``path``, its functions typed; ``DeviceError`` when it is missing or its report is not ``_Report``."""
     if not path.exists():
         raise DeviceError(f"{path} is missing: build the firmware's host programs with `make firmware`")
     lib = ctypes.CDLL(str(path))
+    lib.iob_sim_report_bytes.restype = ctypes.c_size_t
+    if lib.iob_sim_report_bytes() != ctypes.sizeof(_Report):
+        raise DeviceError(f"{path}: its iob_sim_report_t has {lib.iob_sim_report_bytes()} bytes, firmware_sim's copy "
+                          f"{ctypes.sizeof(_Report)}: rebuild it with `make firmware`, or mend the copy")
     lib.iob_sim_open.restype = ctypes.c_void_p
     lib.iob_sim_open.argtypes = [_ON_LATCH, ctypes.c_void_p]
     lib.iob_sim_close.restype = None
@@ -98,7 +103,7 @@ class FirmwareBoardEmulator:
         self._report_ref = ctypes.byref(self._report)
         n = self._lib.iob_sim_info(self._tx, TX_BYTES)
         decoder = codec.FrameDecoder(codec.BOARD_MESSAGES)
-        decoder.receive_data(self._tx.raw[:n])
+        decoder.receive_data(ctypes.string_at(self._tx, n))
         info = decoder.next_event()
         assert isinstance(info, codec.Info), info
         self.info = info

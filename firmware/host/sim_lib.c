@@ -12,6 +12,8 @@ struct iob_sim {
     iob_sim_report_t last; /* the previous exchange's report: what changed since */
 };
 
+size_t iob_sim_report_bytes(void) { return sizeof(iob_sim_report_t); }
+
 iob_sim_t *iob_sim_open(sim_position_fn on_latch, void *context)
 {
     iob_sim_t *s = calloc(1, sizeof *s);

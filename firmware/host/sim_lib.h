@@ -33,6 +33,9 @@ typedef struct {
 
 typedef struct iob_sim iob_sim_t;
 
+/* sizeof(iob_sim_report_t) [bytes]: a caller's copy of its layout checks itself against it. */
+size_t iob_sim_report_bytes(void);
+
 /* A board at power-up; ``on_latch`` gives the plant's encoder positions [counts] each time it latches its
    counters (NULL: the encoders stay put). NULL when out of memory. */
 iob_sim_t *iob_sim_open(sim_position_fn on_latch, void *context);
