@@ -58,11 +58,11 @@ _ON_LATCH = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.POINTER(ctypes.c_int3
 
 
 @functools.cache
-def _library(path: Path) -> ctypes.CDLL:
+def _library(path: Path) -> ctypes.PyDLL:
     """The library at ``path``, its functions typed; ``DeviceError`` when it is missing or its report is not ``_Report``."""
     if not path.exists():
         raise DeviceError(f"{path} is missing: build the firmware's host programs with `make firmware`")
-    lib = ctypes.CDLL(str(path))
+    lib = ctypes.PyDLL(str(path))  # holds the GIL through each call: one board runs at a time (sim_select), whatever the threads
     lib.iob_sim_report_bytes.restype = ctypes.c_size_t
     if lib.iob_sim_report_bytes() != ctypes.sizeof(_Report):
         raise DeviceError(f"{path}: its iob_sim_report_t has {lib.iob_sim_report_bytes()} bytes, firmware_sim's copy "
