@@ -15,6 +15,7 @@ import importlib
 import json
 import os
 import pkgutil
+import signal
 import sys
 import time
 from collections.abc import Callable
@@ -24,6 +25,7 @@ import rig
 import rig.commands
 from rig import interrupts, outputs
 from rig.errors import RigError
+from rig.processes import TERMINATING_SIGNALS
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -175,5 +177,24 @@ def _handle(args: argparse.Namespace) -> int:
         raise
 
 
+def _after_the_outcome(signum: int, frame: object) -> None:
+    """A terminating signal once ``main`` has returned (or before it watches): the outcome is said, nothing to stop."""
+
+
+def entry() -> NoReturn:
+    """The ``rig`` console script: ``main``'s exit code. Around it a terminating signal is let pass
+    (``_after_the_outcome``; ``main`` watches them itself, ``rig.interrupts.watched``), and once it has returned they
+    are ignored, so one that comes as the interpreter shuts down (Python then puts back the default actions of the
+    handlers it set) does not kill a command that has said its outcome: a SIGTERM there had made a completed run's
+    exit -15. A signal ignored as ``rig`` starts stays ignored."""
+    watched = [signum for signum in TERMINATING_SIGNALS if signal.getsignal(signum) is not signal.SIG_IGN]
+    for signum in watched:
+        signal.signal(signum, _after_the_outcome)
+    code = main()
+    for signum in watched:
+        signal.signal(signum, signal.SIG_IGN)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

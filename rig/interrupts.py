@@ -10,6 +10,14 @@ asks ``requested`` before it publishes, so an interrupted command leaves
 nothing, however the interrupt was lost on its way. The "Exception ignored"
 traceback of such a lost interrupt is not printed: the command's one line
 (``rig report: interrupted``) says it.
+
+Once a command's outcome is decided — its files published (``Batch``), its run
+over (``rig run``), its ``--json`` object being printed — it is ``settle``d: a
+signal from then on changes nothing, so the object on stdout is whole and the
+exit code is the outcome's (a Ctrl-C amid the printing had cut the summary short,
+glued an ``interrupted`` object to it, and exited 130 for a run that completed).
+The ``rig`` console script (``rig.cli.entry``) keeps that true until the
+process has exited.
 """
 
 from __future__ import annotations
@@ -25,6 +33,7 @@ from typing import Any
 from rig.processes import TERMINATING_SIGNALS
 
 _requested = False
+_settled = False
 
 
 def record() -> None:
@@ -39,7 +48,21 @@ def requested() -> bool:
     return _requested
 
 
+def settle() -> None:
+    """The command's outcome is decided: within ``watched``, a terminating signal from now on is not raised (nor
+    recorded). Until ``watched`` ends."""
+    global _settled
+    _settled = True
+
+
+def settled() -> bool:
+    """Whether the command's outcome is decided (``settle``): a handler of its own then lets a signal pass too."""
+    return _settled
+
+
 def _on_signal(signum: int, frame: FrameType | None) -> None:
+    if _settled:
+        return
     record()
     raise KeyboardInterrupt
 
@@ -51,7 +74,7 @@ def watched() -> Iterator[None]:
     leaves no temporary file; the previous handlers are restored after it. Outside the main thread, where no handler
     can be set, it does nothing; a signal ignored as it begins (a background job of a script, ``trap '' INT``,
     ``nohup``: that signal is not for us) stays ignored."""
-    global _requested
+    global _requested, _settled
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -63,10 +86,10 @@ def watched() -> Iterator[None]:
         if not (report.exc_type is KeyboardInterrupt and _requested):
             hook(report)
 
-    _requested, sys.unraisablehook = False, unraisable
+    _requested, _settled, sys.unraisablehook = False, False, unraisable
     try:
         yield
     finally:
         for signum, action in previous.items():
             signal.signal(signum, action)
-        _requested, sys.unraisablehook = False, hook
+        _requested, _settled, sys.unraisablehook = False, False, hook

@@ -224,6 +224,7 @@ class Batch:
                     for target in self._withdrawn:
                         target.unlink(missing_ok=True)
                     complete = True
+                    interrupts.settle()  # published: a signal held meanwhile, or a later one, changes nothing
             finally:
                 for path in [temp for temp, _ in self._staged] + ([] if complete else published):
                     path.unlink(missing_ok=True)

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-from rig import config, overrides, schema
+from rig import config, interrupts, overrides, schema
 from rig.errors import ConfigError, RigError
 
 if TYPE_CHECKING:
@@ -181,9 +181,14 @@ def _clean(value: Any) -> Any:
 
 
 def print_json(data: Any, one_line: bool = False) -> None:
-    """Print strict JSON (non-finite numbers become null) on stdout, indented or ``one_line`` (a JSON-lines stream)."""
-    json.dump(_clean(data), sys.stdout, indent=None if one_line else 2, allow_nan=False)
-    sys.stdout.write("\n")
+    """Print strict JSON (non-finite numbers become null) on stdout, indented or ``one_line`` (a JSON-lines stream).
+
+    An indented object is a command's outcome: the command is settled first (``rig.interrupts.settle``), so a signal
+    cannot cut it short or follow it with another."""
+    text = json.dumps(_clean(data), indent=None if one_line else 2, allow_nan=False)
+    if not one_line:
+        interrupts.settle()
+    sys.stdout.write(text + "\n")
 
 
 def error_text(error: BaseException) -> str:

@@ -85,7 +85,8 @@ def _sweep_and_identify(args: argparse.Namespace, batch: outputs.Batch, log: Pat
     staged = batch.stage(log)
     summary = run.execute(argparse.Namespace(experiment="sweep", rig=args.rig, overrides=args.overrides, backend="lockstep",
                                              out=str(staged), overwrite=True,  # the temporary is the batch's, to fill
-                                             json=False, view=False, max_duration=DEFAULT_MAX_DURATION_S, fault=[]))
+                                             json=False, view=False, max_duration=DEFAULT_MAX_DURATION_S, fault=[]),
+                          final=False)  # the identification follows: a Ctrl-C still stops the demo
     if summary.stop_reason != "completed":
         run.print_summary(summary, "not kept (a demo that stops keeps none of its files)")
         raise _SweepStopped(run.exit_code(summary))

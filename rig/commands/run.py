@@ -174,6 +174,8 @@ def interrupt_on_signals() -> Iterator[None]:
     received: list[int] = []
 
     def handler(signum: int, frame: object) -> None:
+        if interrupts.settled():  # the run is over and is the command's outcome (``execute``): nothing to stop
+            return
         received.append(signum)
         if len(received) == 1:
             interrupts.record()  # ``rig demo``'s Batch, around the run, then publishes nothing
@@ -223,8 +225,12 @@ def failure_record(args: argparse.Namespace, error: BaseException) -> dict[str, 
     return record if interrupted else {**record, "error": message}
 
 
-def execute(args: argparse.Namespace) -> session.RunSummary:
-    """The run ``rig run``'s arguments ``args`` describe, logged at ``args.out``, in ``interrupt_on_signals``; its summary."""
+def execute(args: argparse.Namespace, final: bool = True) -> session.RunSummary:
+    """The run ``rig run``'s arguments ``args`` describe, logged at ``args.out``, in ``interrupt_on_signals``; its summary.
+
+    ``final``: the run is the command's outcome (``rig run``'s): once it has ended the command is settled
+    (``rig.interrupts.settle``), so a signal while its summary is printed changes nothing. ``rig demo``, whose
+    identification follows, passes False."""
     with interrupt_on_signals():
         outputs.check(args.out, "--out", args.overwrite, (".mcap",))
         cfg, document = load_rig(args, args.experiment)
@@ -264,6 +270,8 @@ def execute(args: argparse.Namespace) -> session.RunSummary:
                 registration.unlink(missing_ok=True)
         if real_time and summary.stop_reason == "estop":
             estop.latch(cfg.name, summary.stop_detail or "rig estop")
+        if final:
+            interrupts.settle()  # before this block's handlers go: from here to the exit, no signal is a stop
     return summary
 
 

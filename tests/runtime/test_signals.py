@@ -536,3 +536,60 @@ def test_a_signal_while_the_handlers_are_being_set_stops_the_command_as_interrup
         for signum, handler in before.items():
             set_handler(signum, handler)
     assert capsys.readouterr().err == "rig: interrupted\n"
+
+
+class _SignalOnFirstWrite:
+    """A stdout that sends this process ``signum`` as the first byte is written (its handler runs within the write)."""
+
+    def __init__(self, stream, signum: int) -> None:
+        self._stream, self._signum, self.sent = stream, signum, False
+
+    def write(self, text: str) -> int:
+        if not self.sent:
+            self.sent = True
+            os.kill(os.getpid(), self._signum)
+        return self._stream.write(text)
+
+    def __getattr__(self, name: str):
+        return getattr(self._stream, name)
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("command", ["run", "report"])
+def test_a_signal_while_a_command_prints_its_outcome_changes_nothing(capsys, monkeypatch, tmp_path, command, signum) -> None:
+    """A completed ``rig run --json`` interrupted as it printed its summary had printed it cut short, an
+    ``interrupted`` object glued to it (``"log": null``, though the log was finalized), and exited 130; ``rig report``,
+    its files published, said ``interrupted`` too (exploratory testing, 6 runs of 6). The outcome settles the command."""
+    from tests.conftest import ROOT
+
+    argv = {"run": ["run", "hold", "--rig", str(ROOT / "rigs" / "gimbal-quad.toml"), "--backend", "lockstep",
+                    "--out", str(tmp_path / "hold.mcap"), "--set", "experiment.duration_s=0.3", "--json"],
+            "report": ["report", str(ROOT / "logs" / "helicopter-sweep.mcap"), "--out", str(tmp_path / "report"), "--json"]}[command]
+    stdout = _SignalOnFirstWrite(sys.stdout, signum)
+    monkeypatch.setattr(sys, "stdout", stdout)
+    code = cli.main(argv)
+    out, err = capsys.readouterr()
+    assert stdout.sent and (code, err) == (0, ""), (code, err, out[-300:])
+    outcome = json.loads(out)  # one object, whole
+    if command == "run":
+        assert (outcome["stop_reason"], outcome["log"]) == ("completed", str(tmp_path / "hold.mcap"))
+    else:
+        assert outcome["page"] == str(tmp_path / "report" / "index.html") and Path(outcome["page"]).exists()
+        assert len(outcome["figures"]) == 3 and all(p.suffix != ".tmp" for p in (tmp_path / "report").iterdir())
+
+
+def test_a_signal_as_the_console_script_exits_after_its_outcome_changes_nothing(tmp_path) -> None:
+    """Python puts back the default actions of its handlers as it shuts down: a SIGTERM or SIGINT there killed a
+    completed run (exit -15, -2; a script saw a failure). ``rig.cli.entry`` ignores them once ``main`` has returned.
+    The signal goes as soon as the summary's first byte is read: in the printing, or in the shutdown after it."""
+    out = tmp_path / "hold.mcap"
+    for signum in (signal.SIGTERM, signal.SIGINT, signal.SIGTERM):
+        out.unlink(missing_ok=True)
+        process = subprocess.Popen([str(RIG), "run", "hold", "--rig", str(Path(__file__).resolve().parents[2] / "rigs" / "gimbal-quad.toml"),
+                                    "--out", str(out), "--set", "experiment.duration_s=0.3", "--json"],
+                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, bufsize=0)
+        first = os.read(process.stdout.fileno(), 1)
+        process.send_signal(signum)
+        rest, err = process.communicate(timeout=60)
+        assert process.returncode == 0, (signum, process.returncode, err.decode()[-300:])
+        assert json.loads(first + rest)["stop_reason"] == "completed"
