@@ -6,7 +6,8 @@ Nyquist limit with a margin, a finite total duration capped by
 every reference inside the sensor envelope and, on the bench, every value the
 plan bounds there (``Plan.bench_bounds``). The first failure is a
 ``ConfigError`` naming the experiment parameter. In simulation, ``check_wiring``
-asks that the plant has a signal for every rig channel the experiment drives or reads.
+asks that the plant has a signal for every rig channel the experiment drives or reads;
+on the bench, ``check_limited`` that each one it drives has its ``[limits]``.
 """
 
 from __future__ import annotations
@@ -72,3 +73,16 @@ def check_wiring(outputs: list[str], sensors: list[str], cfg: RigConfig, plant: 
             raise ConfigError("plant.model", f"{cfg.plant.model!r} has no {what} {missing[0]!r}, a channel the experiment {role} "
                                              f"(its {what}s: {', '.join(have) or 'none'}): in simulation it would "
                                              f"{'drive nothing' if what == 'input' else 'read 0'}")
+
+
+def check_limited(outputs: list[str], cfg: RigConfig, backend: str) -> None:
+    """On the bench, a ``ConfigError`` naming ``limits.CHANNEL`` for the first of the experiment's ``outputs`` (the
+    command channels it drives) without a ``[limits.CHANNEL]``: nothing would clamp what reaches the hardware (a
+    rig file without them, or ``--set limits=``, had run a 50-V sweep on the ±6-V helicopter's motor in simulation
+    without a word). Simulation runs without limits where the rig file has none."""
+    if backend != "bench":
+        return
+    for channel in outputs:
+        if channel not in cfg.limits:
+            raise ConfigError(f"limits.{channel}", f"the bench drives {channel!r} and the rig sets it no [limits.{channel}] "
+                                                   "(min, max): nothing would clamp what the experiment sends the hardware")

@@ -48,7 +48,7 @@ from rig.latest import LatestValues
 from rig.logfile import LogWriter
 from rig.logread import CLOSING
 from rig.loop import STOP, CycleTiming, TimingRecorder, TimingStats, run as run_loop
-from rig.plancheck import DEFAULT_MAX_DURATION_S, check_plan, check_wiring
+from rig.plancheck import DEFAULT_MAX_DURATION_S, check_limited, check_plan, check_wiring
 from rig.runcontrol import Control
 from rig.safety import Envelope
 from rig.supervisor import State, StreamPolicy, Supervisor
@@ -599,6 +599,7 @@ def run(
     n_cycles = cycles_of(plan.duration_s if end_s is None else min(plan.duration_s, end_s), cfg.rate_hz)
     plant = plant_registry.build(cfg.plant)
     check_wiring(experiment.outputs(), experiment.sensors(), cfg, plant, backend_name)
+    check_limited(experiment.outputs(), cfg, backend_name)
     recorder = TimingRecorder(period_ns)
     rrd = liveview.live_recording(out_path, overwrite) if view else None
     log = LogWriter(out_path, blocking=backend_name in VIRTUAL_BACKENDS, overwrite=overwrite)

@@ -339,3 +339,18 @@ def test_an_out_folder_this_user_may_not_write_is_refused_before_anything(tmp_pa
         assert str(caught.value) == f"--out {folder}/run.mcap: folder {folder} is not writable by this user"
         assert os.listdir(folder) == []
     assert outputs.check(tmp_path / "run.mcap", "--out", False, (".mcap",)) == tmp_path / "run.mcap"
+
+
+@pytest.mark.parametrize("removed, channel", [("limits=", "motor1"), ("limits.motor3=", "motor3")])
+def test_the_bench_refuses_to_drive_a_channel_without_limits_before_any_port_opens(capsys, tmp_path, removed, channel) -> None:
+    """Nothing would clamp what the experiment sends the hardware (``--set limits=`` had run a 50-V sweep on the ±6-V
+    helicopter in simulation without a word); the same rig without the ``--set`` gets as far as the board's port."""
+    code, err = bench_run(capsys, tmp_path / "a.mcap", GIMBAL_QUAD, removed, "devices.ioboard.port=/dev/rig-test-no-such-port")
+    assert code == 2 and one_line(err) == (f"rig run: error: limits.{channel}: the bench drives {channel!r} and the rig sets it no "
+                                           f"[limits.{channel}] (min, max): nothing would clamp what the experiment sends the hardware")
+    code, err = bench_run(capsys, tmp_path / "a.mcap", GIMBAL_QUAD, "devices.ioboard.port=/dev/rig-test-no-such-port")
+    assert code == 2 and "ioboard: cannot open serial port '/dev/rig-test-no-such-port'" in err
+    assert list(tmp_path.iterdir()) == []
+    code, out, err = run_cli(capsys, "run", "hold", "--rig", GIMBAL_QUAD, "--backend", "lockstep", "--out", tmp_path / "sim.mcap",
+                             *SHORT, "--set", removed)
+    assert code == 0, err  # a simulation runs as its rig file says
