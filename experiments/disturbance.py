@@ -94,9 +94,36 @@ def sine_fit(t: np.ndarray, y: np.ndarray) -> tuple[float, float]:
         return float(np.ptp(y) / 2.0), math.nan
     pinned = f <= f_min * (1 + 1e-6)  # the slowest sine the window holds: no oscillation of its own was found
     amplitude = float(math.hypot(a, b))
-    levels = np.unique(y)
-    flicker = 2.0 * amplitude < float(np.min(np.diff(levels)))  # swings less than one step of a quantized record
+    flicker = 2.0 * amplitude < quantum(y)  # swings less than one step of a quantized record
     return amplitude, math.nan if pinned or flicker else float(f)
+
+
+LEVEL_MERGE = 0.01  # values closer than this fraction of a record's range are one level (``quantum``)
+LEVEL_WIDTH = 0.01  # a quantized record's levels are this narrow against the step between them, at most
+
+
+def quantum(y: np.ndarray) -> float:
+    """The step of a quantized record ``y`` (an encoder's count, seen through the attitude's conversion), 0 for one
+    that is not quantized.
+
+    Values within ``LEVEL_MERGE`` of the record's range of one another are one level: an Euler error of joint
+    angles takes, for one count, −1.539 and −1.534 mrad, and for none, 0 and −5 µs (a count of 4096/rev is 1.534
+    mrad). The record is quantized when every level is narrower than ``LEVEL_WIDTH`` of the smallest step between
+    levels; the step is that smallest step. A continuous record (an estimator's) forms levels as wide as its swing.
+    """
+    levels = np.unique(y)
+    span = float(levels[-1] - levels[0]) if len(levels) else 0.0
+    if span == 0.0:
+        return 0.0
+    gaps = np.diff(levels)
+    breaks = np.nonzero(gaps > LEVEL_MERGE * span)[0]  # a new level starts after each
+    if breaks.size == 0:
+        return 0.0
+    starts = np.concatenate(([0], breaks + 1))
+    ends = np.concatenate((breaks, [len(levels) - 1]))
+    step = float(np.min(levels[starts[1:]] - levels[ends[:-1]]))
+    width = float(np.max(levels[ends] - levels[starts]))
+    return step if width <= LEVEL_WIDTH * step else 0.0
 
 
 class DisturbanceExperiment(ExperimentBase):

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from experiments.base import experiment_class
-from experiments.disturbance import DisturbanceParams, sine_fit
+from experiments.disturbance import DisturbanceParams, quantum, sine_fit
 from plants import registry
 from rig import config, logread, schema
 from rig.errors import ConfigError
@@ -116,6 +116,29 @@ def test_the_flicker_of_one_count_is_no_oscillation_and_a_one_count_limit_cycle_
     assert 2 * amplitude < count and math.isnan(frequency)
     amplitude, frequency = sine_fit(t, -count * (np.sin(2 * np.pi * 1.3 * t) > 0))
     assert frequency == pytest.approx(1.3, rel=0.01) and amplitude == pytest.approx(2 / np.pi * count, rel=0.05)
+
+
+def test_a_counts_flicker_seen_through_the_euler_conversion_is_no_oscillation_either():
+    """The gimbal's yaw error is an Euler angle of the three joints' counts: one count reads −1.539 or −1.534 mrad,
+    none 0 or −5 µrad, so the smallest step between its values was 4.7 µrad, and the README's load run reported a
+    ±0.27-mrad "residual oscillation" at 1.41 Hz, a third of a count (exploratory testing). Levels that close are one."""
+    t = np.arange(0.0, 5.0, 0.002)
+    count = 2 * np.pi / 4096
+    rng = np.random.default_rng(5)
+    which = rng.choice(4, len(t), p=[0.80, 0.08, 0.08, 0.04])
+    y = np.array([0.0, -5e-6, -count, -count - 5e-6])[which]
+    assert np.min(np.diff(np.unique(y))) == pytest.approx(5e-6) and quantum(y) == pytest.approx(count - 5e-6)
+    amplitude, frequency = sine_fit(t, y)
+    assert 2 * amplitude < count and math.isnan(frequency)
+
+
+def test_only_a_record_of_narrow_levels_is_quantized():
+    t = np.arange(0.0, 5.0, 0.002)
+    count = 2 * np.pi / 4096
+    assert quantum(np.round(3 * np.sin(t)) * count) == pytest.approx(count)  # an encoder's counts
+    assert quantum(1e-3 * np.sin(t)) == 0.0  # an estimator's continuous angle
+    assert quantum(np.r_[1e-3 * np.sin(t), 0.05]) == 0.0  # and one outlier: two levels, one as wide as the swing
+    assert quantum(np.zeros(10)) == 0.0
 
 
 @pytest.mark.parametrize(
