@@ -87,7 +87,7 @@ def gate(frf: Frf, min_coherence: float = 0.8, *, band_hz: tuple[float, float] |
     if band_hz is not None:
         mask &= (frf.freq_hz >= band_hz[0]) & (frf.freq_hz <= band_hz[1])
     if not mask.any():
-        raise IdentificationError(f"no frequency point has coherence >= {min_coherence} (max {frf.coherence.max():.3f})" + (f" in {band_hz} Hz" if band_hz else ""))
+        raise IdentificationError(f"no frequency point has coherence >= {min_coherence} (max {frf.coherence.max():.6g})" + (f" in {band_hz} Hz" if band_hz else ""))
     return frf.select(mask)
 
 

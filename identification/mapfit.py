@@ -98,7 +98,7 @@ def _path_of(log: Log, input: str | None, output: str | None) -> tuple[str, str]
     candidates = [p for p in paths(log, input, output) if _output_varies(log, *p)]
     if len(candidates) != 1:
         names = ", ".join(f"{u} → {y}" for u, y in candidates) or "none whose measurement moves"
-        raise LogError(f"{log.path}: pick the path with --input/--output (candidates: {names})")
+        raise LogError(f"{log.path}: pick the path with rig staticmap's --input/--output (candidates: {names})")
     return candidates[0]
 
 

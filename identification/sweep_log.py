@@ -244,7 +244,7 @@ def sweep_frf(record: SweepRecord) -> tuple[Frf, Frf]:
     try:
         sampled = _sampled_frf(record, windows)
     except IdentificationError as exc:
-        raise LogError(f"sweep log: {exc}") from None
+        raise LogError(f"{record.path}: {exc}") from None
     hold = hold_response(sampled.freq_hz, record.sample_period_s)
     plant = replace(sampled, h=sampled.h / hold, h_std=sampled.h_std / np.abs(hold))
     return sampled, plant

@@ -55,13 +55,15 @@ class Fault:
 MAX_FAULT_S = 1e6  # a fault's time and duration at most [s]: past any run, and their ns still fit an integer clock
 
 
-def _seconds(text: str, what: str, spec: str) -> float:
+def _seconds(text: str, what: str, spec: str, bound: str = ">= 0") -> float:
+    """``text`` as the fault's ``what`` [s], finite and >= 0 (``bound`` says what the refusal asks for: a duration's
+    0, refused after this with its reason, is no duration either)."""
     try:
         value = float(text)
     except ValueError:
         raise ConfigError("--fault", f"{spec!r}: {what} {text!r} is not a number of seconds") from None
     if not (math.isfinite(value) and value >= 0):
-        raise ConfigError("--fault", f"{spec!r}: {what} must be a finite number of seconds >= 0, got {text}")
+        raise ConfigError("--fault", f"{spec!r}: {what} must be a finite number of seconds {bound}, got {text}")
     if value > MAX_FAULT_S:
         raise ConfigError("--fault", f"{spec!r}: {what} must be at most {MAX_FAULT_S:g} s (longer than any run), got {text}")
     return value
@@ -107,7 +109,7 @@ def parse(spec: str, cfg: RigConfig, backend: str, plan_duration_s: float) -> Fa
     if backend not in backends:
         raise ConfigError("--fault", f"{spec!r}: {kind} is injected on backend {' or '.join(backends)}, not {backend}")
     at_s = _seconds(match["at"], "time", spec)
-    duration_s = _seconds(match["duration"], "duration", spec) if match["duration"] is not None else 0.5
+    duration_s = _seconds(match["duration"], "duration", spec, "> 0") if match["duration"] is not None else 0.5
     if at_s >= plan_duration_s:
         raise ConfigError("--fault", f"{spec!r}: starts at {at_s:g} s, at or after the end of the {plan_duration_s:g}-s plan: it would never fire")
     if duration_s == 0:

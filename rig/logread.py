@@ -196,7 +196,9 @@ class Log:
         return self.metadata[name]
 
 
-def _decode_meta(data: dict[str, str]) -> dict[str, Any]:
+def decode_metadata(data: dict[str, str]) -> dict[str, Any]:
+    """An MCAP metadata record's values as rig wrote them: each a JSON text, or a plain string (kept as it is); its
+    integrity checksum left out."""
     out = {}
     for key, value in data.items():
         if key == integrity.CHECKSUM_KEY:
@@ -308,7 +310,7 @@ class _Reader:
         self.segments = segments
         self.deep: mcapscan.Scan | None = found if segments is None else None
         self.by_channel: dict[int, list[tuple[int, bytes]]] | None = None
-        self.metadata = {record.name: _decode_meta(record.metadata) for record in found.metadata}
+        self.metadata = {record.name: decode_metadata(record.metadata) for record in found.metadata}
         self._origin: int | None = None
 
     def raw(self, channel_id: int) -> list[tuple[int, bytes]]:
@@ -398,7 +400,10 @@ def recovered_losses(record: Any) -> list[str]:
     if not isinstance(record, dict):
         return []
     earlier = record.get("earlier_recoveries")
-    passes = [record] + [_decode_meta({k: v for k, v in e.items() if isinstance(v, str)})  # their raw metadata: JSON texts
+    # an earlier pass's record as ``rig recover`` reports it (decoded), or as copies recovered before 25 Dec 2026 kept
+    # it (its raw metadata: JSON texts)
+    passes = [record] + [{**{k: v for k, v in e.items() if not isinstance(v, str)},
+                          **decode_metadata({k: v for k, v in e.items() if isinstance(v, str)})}
                          for e in (earlier if isinstance(earlier, list) else []) if isinstance(e, dict)]
     lines = []
     for found in passes:

@@ -64,5 +64,5 @@ def _remove(document: dict[str, Any], path: list[str]) -> None:
         node = node.get(part) if isinstance(node, dict) else None
     key = ".".join(path)
     if not isinstance(node, dict) or path[-1] not in node:
-        raise ConfigError(key, "is not in the rig document: nothing to remove (its default applies already)", "--set")
+        raise ConfigError(key, "is not in the rig document: nothing to remove (a key of the rig file that it leaves out has its default already)", "--set")
     del node[path[-1]]

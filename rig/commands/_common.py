@@ -8,6 +8,7 @@ import json
 import math
 import os
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
@@ -42,6 +43,23 @@ def add_rig_arguments(parser: argparse.ArgumentParser, required: bool = True) ->
         help="override any rig or experiment value (TOML value), e.g. --set plant.delay_s=0.02; KEY= (nothing after =) "
              "removes KEY, so its default applies",
     )
+
+
+def seconds_type(minimum: float, *, inclusive: bool = False) -> Callable[[str], float]:
+    """An argparse ``type`` for a finite duration [s] above ``minimum`` (or at it, ``inclusive``); anything else is
+    refused in words (argparse names a bare ``ValueError`` by the type's function name)."""
+    bound = f"{'≥' if inclusive else '>'} {minimum:g}"
+
+    def seconds(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not ((value >= minimum if inclusive else value > minimum) and value < math.inf):
+            raise argparse.ArgumentTypeError(f"must be a finite number of seconds {bound}, got {text!r}")
+        return value
+
+    return seconds
 
 
 def add_overwrite_argument(parser: argparse.ArgumentParser) -> None:

@@ -44,7 +44,7 @@ import numpy as np
 
 from rig import config, hostinfo, realtime
 from rig.commands import SUMMARIES
-from rig.commands._common import check_cpus, check_fifo, print_json
+from rig.commands._common import check_cpus, check_fifo, print_json, seconds_type
 from experiments.hold import HoldExperiment
 from experiments.sweep import SweepExperiment
 from rig.perf import cycle, identify, lockstep, logger, loops, targets
@@ -68,7 +68,7 @@ REQUEST_LEAD_US = 400.0  # the 1-kHz loop asks the I/O board this early (README,
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``bench`` subcommand."""
     p = sub.add_parser("bench", help=SUMMARIES["bench"])
-    p.add_argument("--duration", type=_positive, default=10.0, metavar="S",
+    p.add_argument("--duration", type=seconds_type(MIN_DURATION_S, inclusive=True), default=10.0, metavar="S",
                    help="seconds per real-time measurement; scales the others (default 10)")
     p.add_argument("--json", action="store_true", help="print the figures as one flat JSON object")
     p.add_argument("--cpu", type=int, action="append", default=None, metavar="N",
@@ -82,13 +82,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 MIN_DURATION_S = 0.01  # ten 1-kHz cycles: the least a period-error percentile is computed over
-
-
-def _positive(text: str) -> float:
-    value = float(text)
-    if not MIN_DURATION_S <= value < float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a finite number of seconds ≥ {MIN_DURATION_S:g}, got {text!r}")
-    return value
 
 
 def _stale_tolerant() -> list[str]:

@@ -51,7 +51,7 @@ def report(source: str, found: Scan) -> dict[str, Any]:
         "metadata": [m.name for m in found.metadata],
         # a recovered log recovered again: what the earlier passes found (the source's first damage) is kept here, in
         # the one ``recovered`` record of the copy (a second record hid the first from `rig info`: damaged [], finalized)
-        "earlier_recoveries": [dict(m.metadata) for m in found.metadata if m.name == "recovered"],
+        "earlier_recoveries": [logread.decode_metadata(m.metadata) for m in found.metadata if m.name == "recovered"],
     }
 
 

@@ -31,7 +31,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="replay a --plant fit that rig identify kept though unstable open loop anyway (refused otherwise: "
                         "nothing holds it and it diverges; the report says its fits are not meaningful)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a rig or experiment value of the logged rig document, e.g. --set experiment.kp=[1,1,1]")
+                   help="override a rig or experiment value of the logged rig document, e.g. --set plant.delay_s=0.02 (an "
+                        "experiment's, as --set experiment.kp=[1,1,1], in --mode closed-loop or controller)")
     p.add_argument("--out", metavar="REPLAY.mcap", help="keep the replay's own log here (default: not kept)")
     p.add_argument("--plot", metavar="PATH.png", help="draw measured vs replayed per channel")
     p.add_argument("--json", action="store_true", help="print the report as JSON")

@@ -26,7 +26,8 @@ from rig import estop, faults, interrupts, outputs, realtime, schema, schemadoc,
 from rig.backends import BACKENDS
 from rig.clock import VIRTUAL_BACKENDS
 from rig.commands import SUMMARIES, never_began
-from rig.commands._common import add_rig_arguments, check_cpus, check_fifo, error_text, load_rig, print_json, progress_bar
+from rig.commands._common import (add_rig_arguments, check_cpus, check_fifo, error_text, load_rig, print_json, progress_bar,
+                                  seconds_type)
 from rig.config import RigConfig
 from rig.errors import ConfigError, RigError
 from rig.loop import STOP
@@ -41,10 +42,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                                                                  "and after --rig too: what the rig file sets them to) and exit")
     p.add_argument("experiment", choices=sorted(EXPERIMENTS))
     add_rig_arguments(p)
-    p.add_argument("--backend", choices=sorted(BACKENDS), default="lockstep", help="bench | emulated | lockstep (default)")
+    p.add_argument("--backend", type=_run_backend, choices=RUN_BACKENDS, default="lockstep",
+                   help="bench | emulated | lockstep (default); a log plays back with `rig replay LOG --mode controller`")
     p.add_argument("--out", required=True, help="output log path (.mcap); its folder must exist")
     p.add_argument("--overwrite", action="store_true", help="replace --out if it exists (once the run has started)")
-    p.add_argument("--max-duration", type=_positive_seconds, default=DEFAULT_MAX_DURATION_S, metavar="S",
+    p.add_argument("--max-duration", type=seconds_type(0.0), default=DEFAULT_MAX_DURATION_S, metavar="S",
                    help=f"refuse a plan longer than S seconds (default {DEFAULT_MAX_DURATION_S:g} s = 4 h)")
     p.add_argument("--fault", action="append", default=[], metavar="DEVICE.KIND@T[:D]",
                    help="inject a fault from T s of run time (before the plan ends) for D s (> 0, default 0.5), repeatable; kinds: "
@@ -106,11 +108,14 @@ def realtime_settings(args: argparse.Namespace, period_s: float) -> realtime.Rea
     return realtime.RealtimeSettings(fifo_priority=fifo, cpus=cpus, lock_memory=getattr(args, "mlock", d.lock_memory), spin_us=spin_us)
 
 
-def _positive_seconds(text: str) -> float:
-    value = float(text)
-    if not (value > 0 and value < float("inf")):
-        raise argparse.ArgumentTypeError(f"must be a finite number of seconds > 0, got {text!r}")
-    return value
+RUN_BACKENDS = sorted(b for b in BACKENDS if b != "replay")  # a replay is ``rig replay``'s
+
+
+def _run_backend(text: str) -> str:
+    """``--backend``'s value; ``replay`` (a backend of ``rig replay``) refused with where it is."""
+    if text == "replay":
+        raise argparse.ArgumentTypeError("replay plays a log back: use `rig replay LOG --mode controller`")
+    return text
 
 
 def build_experiment(name: str, cfg: RigConfig, max_duration_s: float = DEFAULT_MAX_DURATION_S, backend: str | None = None) -> Experiment:

@@ -138,7 +138,7 @@ def test_removing_a_key_the_document_does_not_hold_is_refused_naming_it(item) ->
     """A misspelt or absent key would change nothing without a word."""
     with pytest.raises(ConfigError) as refused:
         config.load(ROOT / "rigs" / "gimbal-quad.toml", [item])
-    assert (refused.value.key, refused.value.message) == (item[:-1], "is not in the rig document: nothing to remove (its default applies already)")
+    assert (refused.value.key, refused.value.message) == (item[:-1], "is not in the rig document: nothing to remove (a key of the rig file that it leaves out has its default already)")
 
 
 def test_bad_rig_file_on_the_command_line_prints_one_line(tmp_path, capsys) -> None:

@@ -222,15 +222,26 @@ def test_a_recovered_log_recovered_again_keeps_the_first_damage(tmp_path, capsys
     first, second = tmp_path / "first.mcap", tmp_path / "second.mcap"
     damaged = run_cli_json(capsys, "recover", cut, "--out", first)["damaged"]
     assert damaged
-    run_cli_json(capsys, "recover", first, "--out", second)
+    again = run_cli_json(capsys, "recover", first, "--out", second)
     recovered = run_cli_json(capsys, "info", second)["metadata"]["recovered"]
     assert recovered["source"] == str(first) and recovered["damaged"] == [] and recovered["source_finalized"] is True
+    # as plain data, as the pass's own fields (they were the record's raw texts: '[{"start": …}]', 'false', '264126')
     (earlier,) = recovered["earlier_recoveries"]
-    assert earlier["source"] == str(cut) and json.loads(earlier["damaged"]) == damaged and earlier["source_finalized"] == "false"
+    assert again["earlier_recoveries"] == recovered["earlier_recoveries"]
+    assert (earlier["source"], earlier["damaged"], earlier["source_finalized"]) == (str(cut), damaged, False)
+    assert earlier["source_bytes"] == 300_000
     assert logread.read(second).source_damage == [f"recovered from {cut}, which lost bytes {d['start']}–{d['end']}: {d['what']}"
                                                   for d in damaged] + [f"recovered from {cut}, which was not finalized: its recording was interrupted"]
     with open(second, "rb") as f:
         assert [m.name for m in make_reader(f).iter_metadata()].count("recovered") == 1
+
+
+def test_a_copy_recovered_twice_before_its_earlier_passes_were_decoded_still_says_what_they_lost() -> None:
+    """Copies recovered again before 25 Dec 2026 kept an earlier pass's record as its raw metadata (JSON texts)."""
+    raw = {"source": "/logs/cut.mcap", "damaged": '[{"start": 10, "end": 20, "what": "a cut chunk"}]', "source_finalized": "false"}
+    record = {"source": "/logs/first.mcap", "damaged": [], "source_finalized": True, "earlier_recoveries": [raw]}
+    assert logread.recovered_losses(record) == ["recovered from /logs/cut.mcap, which lost bytes 10–20: a cut chunk",
+                                                "recovered from /logs/cut.mcap, which was not finalized: its recording was interrupted"]
 
 
 def test_recover_of_the_reference_log_changes_no_message(tmp_path, capsys) -> None:

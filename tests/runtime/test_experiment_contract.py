@@ -77,10 +77,11 @@ def test_max_duration_caps_the_plan_and_names_the_option(tmp_path, capsys) -> No
     out = tmp_path / "never.mcap"
     code, _, err = run_cli(capsys, "run", "hold", "--rig", GIMBAL_QUAD, "--out", out, "--max-duration", "10")
     assert code == 2 and err.strip().endswith("experiment.hold.duration_s: plans 20 s, more than --max-duration 10 s")
-    with pytest.raises(SystemExit) as exit_info:
-        run_cli(capsys, "run", "hold", "--rig", GIMBAL_QUAD, "--out", out, "--max-duration", "nan")
-    assert exit_info.value.code == 2
-    assert "argument --max-duration: must be a finite number of seconds > 0, got 'nan'" in capsys.readouterr().err
+    for text in ("nan", "abc"):  # not a number: it had said "invalid _positive_seconds value: 'abc'"
+        with pytest.raises(SystemExit) as exit_info:
+            run_cli(capsys, "run", "hold", "--rig", GIMBAL_QUAD, "--out", out, "--max-duration", text)
+        assert exit_info.value.code == 2
+        assert f"argument --max-duration: must be a finite number of seconds > 0, got {text!r}" in capsys.readouterr().err
     assert not out.exists()
 
 

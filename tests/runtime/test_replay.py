@@ -16,6 +16,7 @@ import pytest
 from mcap.reader import make_reader
 
 from rig import logread, replaycompare
+from rig.cli import main
 from rig.commands.replay import print_report
 from rig.replay import Source
 from tests.conftest import HELICOPTER, ROOT, edited_log, run_cli, run_cli_json, run_experiment, stall_tolerant
@@ -110,8 +111,12 @@ def test_failed_start_writes_nothing(capsys, tmp_path):
     out = tmp_path / "replay.mcap"
     code, _, err = run_cli(capsys, "replay", STAIRCASE, "--mode", "closed-loop", "--out", out, "--set", "experiment.levels=[9.0]")
     assert code == 2 and "experiment.staircase" in err and not out.exists()
-    code, _, err = run_cli(capsys, "run", "sweep", "--rig", HELICOPTER, "--backend", "replay", "--out", out)
-    assert code == 2 and "--backend" in err and "rig replay" in err and not out.exists()
+    with pytest.raises(SystemExit) as refused:  # the parser's: rig run's --backend does not list replay (rig replay's)
+        main(["run", "sweep", "--rig", str(HELICOPTER), "--backend", "replay", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert refused.value.code == 2 and not out.exists()
+    assert err == ("rig run: error: argument --backend: replay plays a log back: use `rig replay LOG --mode controller` "
+                   "(see rig run --help)\n")
 
 
 def test_a_log_without_channel_metadata_is_refused_in_one_line(capsys, tmp_path):
