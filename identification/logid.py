@@ -292,9 +292,26 @@ def delay_report(log: Log, *, order: tuple[int, int] | None = SEED_ORDER, min_co
             continue
         results.append(_path_entry(ufield, yfield, "broadband-H1", estimates))
     if not results:
-        reasons = "; ".join(f"{s['input']} → {s['output']}: {s['reason']}" for s in skipped)
+        reasons = grouped_reasons([(f"{s['input']} → {s['output']}", s["reason"]) for s in skipped])
         raise LogError(f"{log.path}: no path with coherent excitation ({reasons})")
     return {"log": str(log.path), "paths": results, "skipped": skipped}
+
+
+NAMED_PATHS = 3  # paths named before "and N more" when one reason has more
+
+
+def grouped_reasons(skipped: list[tuple[str, str]]) -> str:
+    """``(path, reason)`` pairs as one text, each reason once, after the paths it stopped (the first ``NAMED_PATHS``
+    of them and how many more): a hold log's 48 paths all stopped by its closed loop had made a 12-kB line."""
+    paths: dict[str, list[str]] = {}
+    for path, reason in skipped:
+        paths.setdefault(reason, []).append(path)
+    parts = []
+    for reason, names in paths.items():
+        more = len(names) - NAMED_PATHS
+        shown = ", ".join(names[:NAMED_PATHS]) + (f" and {more} more" if more > 0 else "")
+        parts.append(f"{shown}: {reason}")
+    return "; ".join(parts)
 
 
 def _require_broadband(frf: Frf, fit: TfFit, min_coherence: float) -> None:

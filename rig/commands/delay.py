@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 
 from identification.delaylog import delay_paths, delay_record, is_delay_log
-from identification.logid import delay_report
+from identification.logid import delay_report, grouped_reasons
 from rig import logread
 from rig.commands import SUMMARIES
 from rig.commands._common import print_json
@@ -55,7 +55,7 @@ def _delay_experiment(log: logread.Log, as_json: bool) -> int:
     """A ``rig run delay`` log: its paths recomputed from the log (the run's own estimators and record)."""
     report = {"log": str(log.path), **delay_paths(delay_record(log))}
     if all(path["delay_s"] is None for path in report["paths"]):  # as a broadband log with no path left: an error
-        reasons = "; ".join(f"{path['name']}: {path['error']}" for path in report["paths"])
+        reasons = grouped_reasons([(path["name"], path["error"]) for path in report["paths"]])
         raise LogError(f"{log.path}: no path of this delay run gives an estimate ({reasons})")
     if as_json:
         print_json(report)

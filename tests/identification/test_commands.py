@@ -12,7 +12,7 @@ from scipy.io import loadmat
 from experiments.base import EXPERIMENTS, experiment_class
 from identification.delay import DelayEstimate
 from identification.export import to_control
-from identification.logid import _require_agreement, delay_report, identify_sweep
+from identification.logid import _require_agreement, delay_report, grouped_reasons, identify_sweep
 from identification.model import TfModel
 from identification.synthlog import write_log
 from rig import logread
@@ -176,8 +176,18 @@ def test_delay_skips_every_path_of_a_closed_loop_experiments_log(capsys, tmp_pat
     for landing in (log, ROOT / "logs" / "helicopter-landing.mcap"):
         code, out, err = run_cli(capsys, "delay", landing)
         assert code == 2 and not out and err.count("\n") == 1
-        reason = err.split("motor_V → elevation_rad: ", 1)[1].split(";", 1)[0]
+        reason = err.split("motor_V → elevation_rad, motor_V → pitch_rad, motor_V → travel_rad: ", 1)[1]
         assert reason.startswith("a landing log: its controller closes the loop (the commands follow the measurements)"), reason
+    # each reason once, after the paths it stopped: the gimbal hold's 48 paths had made one line of 12 kB
+    code, _, err = run_cli(capsys, "delay", ROOT / "logs" / "gimbal-hold.mcap")
+    assert code == 2 and err.count("a hold log: its controller closes the loop") == 1 and len(err) < 500
+    assert "(motor1_us → yaw_rad, motor1_us → roll_rad, motor1_us → pitch_rad and 45 more: a hold log:" in err
+
+
+def test_grouped_reasons_name_each_reason_once_after_its_first_paths():
+    assert grouped_reasons([("a → x", "flat"), ("b → x", "short"), ("a → y", "flat")]) == "a → x, a → y: flat; b → x: short"
+    five = [(f"u → y{k}", "closed loop") for k in range(5)]
+    assert grouped_reasons(five) == "u → y0, u → y1, u → y2 and 2 more: closed loop"
 
 
 def test_two_delay_estimates_whose_intervals_exclude_each_other_refuse_the_path():
