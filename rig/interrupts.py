@@ -34,6 +34,7 @@ from rig.processes import TERMINATING_SIGNALS
 
 _requested = False
 _settled = False
+_watching = False  # within ``watched``: the command line's, where ``settle`` means something
 
 
 def record() -> None:
@@ -50,9 +51,10 @@ def requested() -> bool:
 
 def settle() -> None:
     """The command's outcome is decided: within ``watched``, a terminating signal from now on is not raised (nor
-    recorded). Until ``watched`` ends."""
+    recorded), until ``watched`` ends. Outside it (``rig.session.run`` or a ``Batch`` called from a notebook) nothing:
+    a later run in the same process stays interruptible."""
     global _settled
-    _settled = True
+    _settled = _watching
 
 
 def settled() -> bool:
@@ -74,7 +76,7 @@ def watched() -> Iterator[None]:
     leaves no temporary file; the previous handlers are restored after it. Outside the main thread, where no handler
     can be set, it does nothing; a signal ignored as it begins (a background job of a script, ``trap '' INT``,
     ``nohup``: that signal is not for us) stays ignored."""
-    global _requested, _settled
+    global _requested, _settled, _watching
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -86,10 +88,10 @@ def watched() -> Iterator[None]:
         if not (report.exc_type is KeyboardInterrupt and _requested):
             hook(report)
 
-    _requested, _settled, sys.unraisablehook = False, False, unraisable
+    _requested, _settled, _watching, sys.unraisablehook = False, False, True, unraisable
     try:
         yield
     finally:
         for signum, action in previous.items():
             signal.signal(signum, action)
-        _requested, _settled, sys.unraisablehook = False, False, hook
+        _requested, _settled, _watching, sys.unraisablehook = False, False, False, hook

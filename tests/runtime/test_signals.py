@@ -593,3 +593,15 @@ def test_a_signal_as_the_console_script_exits_after_its_outcome_changes_nothing(
         rest, err = process.communicate(timeout=60)
         assert process.returncode == 0, (signum, process.returncode, err.decode()[-300:])
         assert json.loads(first + rest)["stop_reason"] == "completed"
+
+
+def test_only_the_command_line_settles_an_outcome() -> None:
+    """``settle`` outside ``watched`` (a notebook's ``session.run``, a ``Batch``) would have left every later run in
+    that process deaf to Ctrl-C; within it, it lasts until the command's end."""
+    interrupts.settle()
+    assert not interrupts.settled()
+    with interrupts.watched():
+        assert not interrupts.settled()
+        interrupts.settle()
+        assert interrupts.settled()
+    assert not interrupts.settled()
