@@ -21,7 +21,7 @@ import numpy as np
 from scipy import stats
 from scipy.optimize import minimize_scalar
 
-from identification.frf import Frf, gate
+from identification.frf import Frf, gate, require_finite
 from identification.model import TfModel
 from identification.tffit import TfFit, correlated_covariance, correlated_dof
 from rig.errors import IdentificationError
@@ -55,14 +55,6 @@ def batch_means(pieces: np.ndarray, confidence: float) -> tuple[float, float]:
     half-width of its ``confidence`` interval over ``len(pieces) − 1`` degrees of freedom, in that unit."""
     std = float(np.std(pieces, ddof=1) / np.sqrt(len(pieces)))
     return std, float(stats.t.ppf(0.5 + confidence / 2, len(pieces) - 1)) * std
-
-
-def require_finite(name: str, x: np.ndarray) -> None:
-    """``IdentificationError`` when the samples ``x`` of the signal ``name`` hold a NaN or an infinity (a NaN reading,
-    a value the log lacks): a correlation or a fit over them gives no estimate, or a meaningless one."""
-    bad = int(np.count_nonzero(~np.isfinite(x)))
-    if bad:
-        raise IdentificationError(f"the {name} has {bad} NaN or infinite samples of {len(x)}")
 
 
 def _peak_lag(u: np.ndarray, y: np.ndarray, max_lag: int) -> float:

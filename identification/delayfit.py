@@ -32,7 +32,8 @@ import numpy as np
 from scipy import signal, stats
 from scipy.optimize import brentq, least_squares, minimize_scalar
 
-from identification.delay import DelayEstimate, batch_means, require_finite
+from identification.delay import DelayEstimate, batch_means
+from identification.frf import require_finite
 from identification.frf import broadband_frf
 from identification.model import TfModel
 from identification.tffit import correlated_covariance, correlated_dof

@@ -22,7 +22,8 @@ import numpy as np
 from scipy import signal
 from scipy.integrate import cumulative_trapezoid
 
-from identification.delay import DelayEstimate, require_finite, xcorr_delay
+from identification.delay import DelayEstimate, xcorr_delay
+from identification.frf import require_finite
 from identification.delayfit import output_error_delay
 from identification.logsignals import COMMANDS, SENSORS, common_times_ns, experiment_of, field_for, pick
 from rig import logmeta, schema

@@ -122,6 +122,22 @@ class SineSegment:
     t_stop_s: float
 
 
+def require_finite(name: str, x: np.ndarray) -> None:
+    """``IdentificationError`` when the samples ``x`` of the signal ``name`` hold a NaN or an infinity (a NaN reading,
+    a value the log lacks): a spectrum, a correlation or a fit over them gives no estimate, or a meaningless one."""
+    bad = int(np.count_nonzero(~np.isfinite(x)))
+    if bad:
+        raise IdentificationError(f"the {name} has {bad} NaN or infinite samples of {len(x)}")
+
+
+def _require_record(**signals: np.ndarray) -> None:
+    """``require_finite`` for each of ``signals`` by name, and ``ValueError`` for an empty record."""
+    for name, x in signals.items():
+        if not len(x):
+            raise ValueError(f"{name} is empty: no record to estimate from")
+        require_finite(name, x)
+
+
 def stepped_sine_frf(
     t: np.ndarray,
     u: np.ndarray,
@@ -147,6 +163,7 @@ def stepped_sine_frf(
     t, u, y = (np.asarray(a, dtype=float) for a in (t, u, y))
     if not (t.shape == u.shape == y.shape and t.ndim == 1):
         raise ValueError(f"t, u, y must be 1-D of equal length, got {t.shape}, {u.shape}, {y.shape}")
+    _require_record(time=t, input=u, output=y)
     if settle_s < 0 or settle_periods < 0:
         raise ValueError("settle_s and settle_periods must be non-negative")
     period = _sample_period(t)
@@ -307,6 +324,9 @@ def broadband_frf(
     u, y = np.asarray(u, dtype=float), np.asarray(y, dtype=float)
     if u.shape != y.shape or u.ndim != 1:
         raise ValueError(f"u and y must be 1-D of equal length, got {u.shape} and {y.shape}")
+    _require_record(input=u, output=y)
+    if not (np.isfinite(sample_rate_hz) and sample_rate_hz > 0):
+        raise ValueError(f"sample_rate_hz must be a finite number > 0, got {sample_rate_hz}")
     if np.ptp(u) == 0:
         raise IdentificationError("input is constant: no excitation at any frequency")
     if estimator not in ("H1", "H2"):
@@ -363,6 +383,7 @@ def closed_loop_frf(
     r, u, y = (np.asarray(a, dtype=float) for a in (r, u, y))
     if not (r.shape == u.shape == y.shape and r.ndim == 1):
         raise ValueError(f"r, u, y must be 1-D of equal length, got {r.shape}, {u.shape}, {y.shape}")
+    _require_record(reference=r, input=u, output=y)
     if np.ptp(r) == 0:
         raise IdentificationError("reference is constant: no excitation at any frequency")
     nperseg, noverlap = _welch_setup(len(r), sample_rate_hz, nperseg, noverlap)
@@ -441,6 +462,7 @@ def multisine_frf(
     t, u, y = (np.asarray(a, dtype=float) for a in (t, u, y))
     if not (t.shape == u.shape == y.shape and t.ndim == 1):
         raise ValueError(f"t, u, y must be 1-D of equal length, got {t.shape}, {u.shape}, {y.shape}")
+    _require_record(time=t, input=u, output=y)
     if periods < 2:
         raise IdentificationError("a multisine FRF needs at least two periods (their spread is the noise estimate)")
     freqs = np.sort(np.asarray(lines_hz, dtype=float))

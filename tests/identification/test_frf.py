@@ -11,6 +11,7 @@ from identification.frf import Frf, broadband_frf, closed_loop_frf, gate, hold_r
 from identification.model import SecondOrder, TfModel
 from identification.sinestream import demodulate
 from identification.validation import discretize, simulate
+from rig.errors import IdentificationError
 from plants.linear import LinearParams, LinearPlant
 from plants.simulate import Simulator
 
@@ -80,6 +81,28 @@ def test_stepped_sine_bad_input():
         stepped_sine_frf(t, u, u, [(5.0, 0.0, 2.0)], input_hold="foh")
     with pytest.raises(ValueError, match="equal length"):
         stepped_sine_frf(t, u[:-1], u, [(5.0, 0.0, 2.0)])
+
+
+def test_a_nan_sample_or_an_empty_record_is_refused_naming_the_signal():
+    """A NaN in one output sample had given a broadband FRF of 203 points at coherence 0 (then "no frequency point
+    has coherence >= 0.8"), and a stepped-sine point h = nan that ``gate`` dropped without a word."""
+    t = np.arange(2000) / FS
+    u = np.sin(2 * np.pi * 5 * t)
+    y = u.copy()
+    y[700] = np.nan
+    with pytest.raises(IdentificationError, match="^the output has 1 NaN or infinite samples of 2000$"):
+        stepped_sine_frf(t, u, y, [(5.0, 0.0, 2.0)])
+    noise = np.random.default_rng(1).standard_normal(4000)
+    bad = noise.copy()
+    bad[100] = np.inf
+    with pytest.raises(IdentificationError, match="^the output has 1 NaN or infinite samples of 4000$"):
+        broadband_frf(noise, bad, FS)
+    with pytest.raises(IdentificationError, match="^the reference has 1 NaN"):
+        closed_loop_frf(bad, noise, noise, FS)
+    with pytest.raises(ValueError, match="^input is empty"):
+        broadband_frf([], [], FS)
+    with pytest.raises(ValueError, match="sample_rate_hz must be a finite number > 0, got nan"):
+        broadband_frf(noise, noise, float("nan"))
 
 
 def test_demodulate_one_window():
