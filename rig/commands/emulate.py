@@ -20,6 +20,7 @@ from typing import Any
 from drivers.emulator_process import Emulators, WorldClock, serve_forever
 from rig.commands import SUMMARIES
 from rig.commands._common import add_rig_arguments, load_rig
+from rig.errors import ConfigError
 from rig.processes import TERMINATING_SIGNALS
 
 STEP_S = 0.001  # longest plant integration sub-step [s]
@@ -49,7 +50,10 @@ def main(args: argparse.Namespace) -> int:
     previous = {signum: signal.signal(signum, stop) for signum in TERMINATING_SIGNALS
                 if signal.getsignal(signum) is not signal.SIG_IGN}
     try:
-        _, document = load_rig(args)
+        cfg, document = load_rig(args)
+        if not cfg.devices:  # nothing to serve: it would wait for a stop, serving nothing
+            raise ConfigError("--rig", f"{args.rig} has no [devices.NAME]: nothing to emulate (a plant-only rig is for "
+                                       "rig plant and the simulations)")
         clock_s = WorldClock(started=True)
         emulators = Emulators(document, STEP_S, clock_s)
     except BaseException:

@@ -192,6 +192,15 @@ def test_rig_emulate_says_what_output_no_one_read_it_dropped_as_it_stops() -> No
             process.kill()
 
 
+@pytest.mark.parametrize("rig", ["birotor-sim", "quadrotor-sim"])
+def test_rig_emulate_of_a_rig_without_devices_is_refused_at_once(capsys, rig) -> None:
+    """It had printed 'serving; Ctrl-C to stop' (``--json``: ``{"devices": {}, "buses": {}}``) and served nothing until
+    a signal came."""
+    code, out, err = run_cli(capsys, "emulate", "--rig", ROOT / "rigs" / f"{rig}.toml")
+    assert (code, out) == (2, "") and err == (f"rig emulate: error: --rig: {ROOT / 'rigs' / f'{rig}.toml'} has no [devices.NAME]: "
+                                              "nothing to emulate (a plant-only rig is for rig plant and the simulations)\n")
+
+
 def test_rig_emulate_serves_each_device_on_its_own_pty_until_ctrl_c(tmp_path) -> None:
     process = subprocess.Popen([sys.executable, "-m", "rig.cli", "emulate", "--rig", str(QUAD), "--json"],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
