@@ -39,8 +39,8 @@ class Expectation:
     mode: str = field(metadata={"choices": MODES})
     plant: str = ""
     set: list[str] = field(default_factory=list)
-    min_fit_percent: float | None = None
-    max_abs_command_error: float | None = None
+    min_fit_percent: float | None = field(default=None, metadata={"min": 0.0, "max": 100.0})  # a fit is at most 100 %
+    max_abs_command_error: float | None = field(default=None, metadata={"min": 0.0})  # an error is at least 0
     metric_tolerance: dict[str, float] = field(default_factory=dict)
 
 
@@ -103,6 +103,8 @@ def check(log: Path, expect: Expectation, base: Path) -> Result:
 
 def run(folder: str | Path) -> list[Result]:
     """Every replay every ``*.expect.toml`` in ``folder`` asks for, in file-name order."""
+    if not Path(folder).is_dir():
+        raise ConfigError("--logs", f"{folder}: no such folder")
     files = sorted(Path(folder).glob("*.expect.toml"))
     if not files:
         raise ConfigError("--logs", f"no *.expect.toml in {folder}")

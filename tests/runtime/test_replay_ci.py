@@ -64,3 +64,15 @@ def test_an_expectations_file_that_is_not_toml_is_one_line_naming_it(capsys, tmp
     broken.write_text("x = = 1\n")
     code, out, err = run_cli(capsys, "replay-ci", "--logs", tmp_path)
     assert code == 2 and not out and err.startswith(f"rig replay-ci: error: {broken}: (syntax): ") and err.count("\n") == 1
+
+
+def test_an_expectation_no_replay_can_meet_is_refused_naming_it(capsys, tmp_path):
+    """A fit is at most 100 % and an error at least 0: ``min_fit_percent = 150`` and ``max_abs_command_error = -1`` had
+    run and reported a regression on every replay."""
+    for key, value, message in (("min_fit_percent", 150.0, "must be <= 100.0, got 150.0"),
+                                ("max_abs_command_error", -1.0, "must be >= 0.0, got -1.0")):
+        (tmp_path / "x.expect.toml").write_text(f'log = "x.mcap"\n[[replay]]\nmode = "open-loop"\n{key} = {value}\n')
+        code, _, err = run_cli(capsys, "replay-ci", "--logs", tmp_path)
+        assert code == 2 and err == f"rig replay-ci: error: {tmp_path / 'x.expect.toml'}: replay[0].{key}: {message}\n"
+    code, _, err = run_cli(capsys, "replay-ci", "--logs", tmp_path / "missing")
+    assert code == 2 and err == f"rig replay-ci: error: --logs: {tmp_path / 'missing'}: no such folder\n"
