@@ -147,10 +147,15 @@ def save_mat(model: TfModel | TfFit, path: str | Path, verdict: FitVerdict | Non
     savemat(str(path), mat_dict(model, verdict))
 
 
+NEGLIGIBLE_DELAY_S = 1e-9  # a delay below 1 ns is none: its Padé poles would sit beyond 1e9 rad/s
+
+
 def to_control(model: TfModel | TfFit, *, pade_order: int | None = 5) -> Any:
     """A python-control ``TransferFunction``; the delay becomes a Padé approximant of ``pade_order``.
 
-    ``pade_order=None`` drops the delay (returns the rational part only).
+    ``pade_order=None`` drops the delay (returns the rational part only), and so does a delay below
+    ``NEGLIGIBLE_DELAY_S`` (a fit that sat on its bound 0 returns 2e-28 s: its approximant had coefficients up to
+    1e142 and poles at −3e28 rad/s, useless for pole placement or ``feedback``).
     Needs the optional ``control`` package; raises ``ImportError`` naming it.
     """
     try:
@@ -159,7 +164,7 @@ def to_control(model: TfModel | TfFit, *, pade_order: int | None = 5) -> Any:
         raise ImportError("to_control needs the optional package 'control' (pip install control)") from exc
     m = _model(model)
     g = control.tf(list(m.num), list(m.den))
-    if pade_order is None or m.delay_s == 0:
+    if pade_order is None or m.delay_s < NEGLIGIBLE_DELAY_S:
         return g
     if pade_order < 1:
         raise ValueError("pade_order must be a positive integer or None")

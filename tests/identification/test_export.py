@@ -92,3 +92,13 @@ def test_to_control():
     w = np.array([1.0, 10.0])
     np.testing.assert_allclose(np.asarray(g(1j * w)).ravel(), MODEL.freq_response(w / (2 * np.pi)), rtol=1e-3)
     assert isinstance(to_control(MODEL, pade_order=None), control.TransferFunction)
+
+
+def test_a_delay_a_fit_left_at_its_bound_0_gets_no_pade_approximant():
+    """The reference helicopter sweep's fit returns 2e-28 s: its approximant had coefficients up to 1.5e142 and poles
+    at about −3e28 rad/s. Below 1 ns the model is the rational part; 1 µs still gets its approximant."""
+    pytest.importorskip("control")
+    rational = TfModel(MODEL.num, MODEL.den)
+    g = to_control(TfModel(MODEL.num, MODEL.den, 2.003e-28))
+    assert (np.ravel(g.num[0][0]).tolist(), np.ravel(g.den[0][0]).tolist()) == (list(rational.num), list(rational.den))
+    assert len(np.ravel(to_control(TfModel(MODEL.num, MODEL.den, 1e-6)).den[0][0])) == len(rational.den) + 5
