@@ -2,8 +2,10 @@
 
 All members share the plant's structure (signals, layout); their coefficients
 are stacked along a leading axis and one vectorized RK4 step advances them all.
-Inputs, delays and noise behave as in ``plants.simulate.Simulator``; with the
-same seed the run is deterministic. Plants whose equations compile
+Inputs and noise behave as in ``plants.simulate.Simulator``, and so do delays on
+the step grid; a delay between grid points takes effect at the next one (``HeldInput``:
+a 1.5-ms delay on a 1-ms step acts as 2 ms, where ``Simulator`` splits the step).
+With the same seed the run is deterministic. Plants whose equations compile
 (``plants.kernels``) step every member in one C call per step, with one row of
 coefficients per member.
 """
@@ -19,7 +21,7 @@ import numpy as np
 
 from plants import kernels
 from plants.base import VectorPlant, stack_coefficients
-from plants.simulate import default_substeps, rk4_step
+from plants.simulate import check_settings, default_substeps, rk4_step
 from plants.trace import leaves
 
 
@@ -139,8 +141,7 @@ class BatchSimulator:
     ) -> None:
         if not plants or any(type(p) is not type(plants[0]) for p in plants):
             raise ValueError("a batch needs at least one plant, all of the same class")
-        if step_s <= 0:
-            raise ValueError("step_s must be positive")
+        check_settings(step_s, delay_s, noise_std)
         if type(threads) is not int or threads < 1:
             raise ValueError(f"threads must be a whole number ≥ 1, got {threads!r}")
         self.plant = plants[0]
@@ -210,6 +211,8 @@ class BatchSimulator:
 
     def advance_to(self, t: float) -> None:
         """Integrate every member up to the last step boundary not after ``t`` [s]."""
+        if not -math.inf < t < math.inf:  # NaN had raised "cannot convert float NaN to integer"
+            raise ValueError(f"advance_to needs a finite time [s], got {t}")
         target = math.floor(t / self.step_s + 1e-9)
         if self._steps >= target:
             return

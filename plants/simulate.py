@@ -31,6 +31,18 @@ def default_substeps(plant: Plant, step_s: float) -> int:
     return max(1, math.ceil(step_s / plant.max_step_s - 1e-9)) if math.isfinite(plant.max_step_s) else 1
 
 
+def check_settings(step_s: float, delay_s: float, noise_std: float | np.ndarray) -> None:
+    """``ValueError`` naming the setting unless ``step_s`` [s] is finite and > 0, ``delay_s`` [s] finite and >= 0 and
+    every ``noise_std`` finite and >= 0 (a NaN step had passed ``step_s <= 0`` and simulated nothing)."""
+    if not (math.isfinite(step_s) and step_s > 0):
+        raise ValueError(f"step_s must be a finite number > 0, got {step_s}")
+    if not (math.isfinite(delay_s) and delay_s >= 0):
+        raise ValueError(f"delay_s must be a finite number >= 0, got {delay_s}")
+    noise = np.asarray(noise_std, dtype=float)
+    if not (np.all(np.isfinite(noise)) and np.all(noise >= 0)):
+        raise ValueError(f"noise_std must be finite and >= 0, got {noise_std}")
+
+
 class Simulator:
     """Steps one plant exactly to any time; ``t`` [s] is the simulated time, ``x`` the state.
 
@@ -53,8 +65,7 @@ class Simulator:
         seed: int = 0,
         substeps: int | None = None,
     ) -> None:
-        if step_s <= 0:
-            raise ValueError("step_s must be positive")
+        check_settings(step_s, delay_s, noise_std)
         self.plant = plant
         self.step_s = step_s
         self.delay_s = delay_s
@@ -87,6 +98,8 @@ class Simulator:
 
     def advance_to(self, t: float) -> None:
         """Integrate exactly up to time ``t`` [s] (no-op if ``t`` is not ahead)."""
+        if not -math.inf < t < math.inf:  # (one comparison on the per-cycle path) NaN had been a silent no-op
+            raise ValueError(f"advance_to needs a finite time [s], got {t}")
         pending = self._pending
         while self.t < t - 1e-12:
             while pending and pending[0][0] <= self.t + 1e-12:

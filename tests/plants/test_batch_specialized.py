@@ -151,3 +151,15 @@ def test_the_finite_rules_fold_zeros_only_when_asked():
     zero, plus, minus, diff, quotient, sum_ = finite.products
     assert zero == 0.0 and diff == 0.0 and quotient == 0.0
     assert plus.index == 0 and sum_.index == 1 and finite.nodes[minus.index] == ("neg", (0,))
+
+
+def test_a_batch_refuses_settings_and_times_it_cannot_simulate():
+    """As ``Simulator`` (one check): a negative delay was taken; a NaN step or time raised "cannot convert float NaN
+    to integer" (exploratory testing)."""
+    plant = _plant()
+    with pytest.raises(ValueError, match="^delay_s must be a finite number >= 0, got -1.0$"):
+        BatchSimulator([plant], 1e-3, delay_s=-1.0)
+    with pytest.raises(ValueError, match="^step_s must be a finite number > 0, got nan$"):
+        BatchSimulator([plant], math.nan)
+    with pytest.raises(ValueError, match=r"^advance_to needs a finite time \[s\], got nan$"):
+        BatchSimulator([plant], 1e-3).advance_to(math.nan)

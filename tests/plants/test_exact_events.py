@@ -95,3 +95,18 @@ def test_an_emulator_that_does_not_advance_its_next_event_is_caught_not_looped()
     LoopbackLink(Stuck(clock, 0.001), clock)
     with pytest.raises(RuntimeError, match="at or before the one it just handled"):
         clock.sleep_until_ns(10_000_000)
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda: Simulator(LAG, math.nan), "step_s must be a finite number > 0, got nan"),
+    (lambda: Simulator(LAG, 0.01, delay_s=-1.0), "delay_s must be a finite number >= 0, got -1.0"),
+    (lambda: Simulator(LAG, 0.01, delay_s=math.nan), "delay_s must be a finite number >= 0, got nan"),
+    (lambda: Simulator(LAG, 0.01, noise_std=-1.0), "noise_std must be finite and >= 0, got -1.0"),
+    (lambda: Simulator(LAG, 0.01).advance_to(math.nan), r"advance_to needs a finite time \[s\], got nan"),
+    (lambda: Simulator(LAG, 0.01).advance_to(math.inf), r"advance_to needs a finite time \[s\], got inf"),
+])
+def test_a_simulator_refuses_settings_and_times_it_cannot_simulate(make, message) -> None:
+    """A NaN step passed ``step_s <= 0`` and simulated nothing; a negative delay was taken; ``advance_to(nan)`` did
+    nothing without a word and ``advance_to(inf)`` raised ``OverflowError`` (exploratory testing)."""
+    with pytest.raises(ValueError, match=f"^{message}$"):
+        make()
