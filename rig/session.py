@@ -681,6 +681,10 @@ def run(
     except KeyboardInterrupt as exc:
         estop = bool(exc.args) and exc.args[0] == ESTOP_REASON
         stop = "estop" if estop else "interrupted"
+        # who stopped it, and when: ``rig estop``'s SIGUSR1, or the signal ``rig run``'s handlers named (Python's own
+        # SIGINT handler names none)
+        by = "rig estop" if estop else (str(exc.args[0]) if exc.args else "Ctrl-C")
+        stop_detail = by if backend is None else f"{by} at t = {backend.clock.now_ns() * 1e-9:.3f} s"  # (None: while opening)
         if run_log is not None:
             run_log.event(backend.clock.now_ns(), "error" if estop else "warning", stop,
                           "rig estop: outputs made safe, log finalized" if estop else "Ctrl-C / SIGTERM: outputs made safe, log finalized")

@@ -70,6 +70,7 @@ def test_ctrl_c_to_the_process_group_stops_safely_and_finalizes(tmp_path) -> Non
     assert process.returncode == 130, stderr
     summary = json.loads(stdout)
     assert summary["stop_reason"] == "interrupted"
+    assert re.fullmatch(r"SIGINT at t = \d+\.\d{3} s", summary["stop_detail"])  # it had been '': who stopped it, and when
     log = logread.read(out)
     assert log.finalized and log.damage is None
     kinds = [r["kind"] for _, r in log.channel("/events").messages]
@@ -203,6 +204,7 @@ def test_terminating_signals_to_the_process_group_stop_like_ctrl_c(tmp_path, sig
     assert stderr == ""  # no traceback from the host, the log writer or the emulator
     summary = json.loads(stdout)
     assert summary["stop_reason"] == "interrupted"
+    assert summary["stop_detail"].startswith(f"{signal.Signals(signals[0]).name} at t = ")  # the first: later ones are ignored
     log = logread.read(out)
     assert log.finalized and log.damage is None
     kinds = [r["kind"] for _, r in log.channel("/events").messages]

@@ -226,7 +226,7 @@ def test_rig_estop_from_another_terminal_stops_the_run_safely_and_latches_the_ri
     assert code == 0 and f"e-stop sent to rig run pid {process.pid}" in printed
     stdout, stderr = process.communicate(timeout=30)
     summary = json.loads(stdout)
-    assert process.returncode == 1 and summary["stop_reason"] == "estop"
+    assert process.returncode == 1 and summary["stop_reason"] == "estop" and summary["stop_detail"].startswith("rig estop at t = ")
     log = logread.read(out)
     assert log.finalized
     events = [r for _, r in log.channel("/events").messages]
