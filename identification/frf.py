@@ -31,6 +31,9 @@ from identification.sinestream import demodulate, sine_fit
 from rig.errors import IdentificationError
 
 
+COHERENCE_ROUNDING = 1e-9  # an estimated coherence may pass 1 by rounding, no more
+
+
 @dataclass(frozen=True, eq=False)
 class Frf:
     """A measured frequency response.
@@ -61,8 +64,12 @@ class Frf:
             raise ValueError("an Frf needs at least one frequency point")
         if any(len(a) != n for a in arrays.values()):
             raise ValueError("freq_hz, h, coherence and h_std must have the same length")
-        if np.any(arrays["freq_hz"] <= 0) or np.any(np.diff(arrays["freq_hz"]) <= 0):
+        if not (np.all(arrays["freq_hz"] > 0) and np.all(np.diff(arrays["freq_hz"]) > 0)):  # (NaN fails both)
             raise ValueError("freq_hz must be positive and strictly ascending")
+        if not np.all((arrays["coherence"] >= 0) & (arrays["coherence"] <= 1 + COHERENCE_ROUNDING)):
+            raise ValueError("coherence must lie in [0, 1]")
+        if np.any(arrays["h_std"] < 0):
+            raise ValueError("h_std must be >= 0")
         if self.correlated_points < 0:
             raise ValueError(f"correlated_points must be non-negative, got {self.correlated_points}")
 

@@ -27,10 +27,14 @@ class TfModel:
         den = tuple(float(c) for c in np.atleast_1d(self.den))
         if len(den) < 2 or den[0] == 0:
             raise ValueError(f"den needs at least two coefficients and a non-zero leading one, got {den}")
+        if not num:
+            raise ValueError("num needs at least one coefficient")
         if len(num) > len(den):
             raise ValueError(f"improper model: num has {len(num)} coefficients, den {len(den)}")
         if not all(np.isfinite(num + den)) or not np.isfinite(self.delay_s):
             raise ValueError("model coefficients and delay must be finite")
+        if self.delay_s < 0:
+            raise ValueError(f"delay_s must be >= 0 (a model cannot answer before its input), got {self.delay_s}")
         object.__setattr__(self, "num", tuple(c / den[0] for c in num))
         object.__setattr__(self, "den", tuple(c / den[0] for c in den))
         object.__setattr__(self, "delay_s", float(self.delay_s))

@@ -169,6 +169,18 @@ def test_gate_and_frf_validation():
         gate(frf, 0.999)
     with pytest.raises(ValueError, match="ascending"):
         Frf([2.0, 1.0], [1, 1], [1, 1], [0, 0], "x")
+    # what the docstrings say each field is (exploratory testing: these had been accepted)
+    with pytest.raises(ValueError, match="ascending"):
+        Frf([np.nan, 1.0], [1, 1], [1, 1], [0, 0], "x")
+    with pytest.raises(ValueError, match=r"coherence must lie in \[0, 1\]"):
+        Frf([1.0, 2.0], [1, 1], [2.0, -1.0], [0, 0], "x")
+    with pytest.raises(ValueError, match="h_std must be >= 0"):
+        Frf([1.0, 2.0], [1, 1], [1, 1], [-1.0, 1.0], "x")
+    Frf([1.0], [1], [1 + 1e-12], [np.inf], "x")  # an estimate's rounding past 1; no spread known
+    with pytest.raises(ValueError, match="num needs at least one coefficient"):
+        TfModel((), (1.0, 1.0))
+    with pytest.raises(ValueError, match=r"delay_s must be >= 0 \(a model cannot answer before its input\), got -1.0"):
+        TfModel((1.0,), (1.0, 1.0), -1.0)
     with pytest.raises(ValueError, match="constant"):
         broadband_frf(np.ones(1000), np.ones(1000), FS)
     with pytest.raises(ValueError, match="too short"):
