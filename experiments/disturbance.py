@@ -107,7 +107,7 @@ def quantum(y: np.ndarray) -> float:
     that is not quantized.
 
     Values within ``LEVEL_MERGE`` of the record's range of one another are one level: an Euler error of joint
-    angles takes, for one count, −1.539 and −1.534 mrad, and for none, 0 and −5 µs (a count of 4096/rev is 1.534
+    angles takes, for one count, −1.539 and −1.534 mrad, and for none, 0 and −5 µrad (a count of 4096/rev is 1.534
     mrad). The record is quantized when every level is narrower than ``LEVEL_WIDTH`` of the smallest step between
     levels; the step is that smallest step. A continuous record (an estimator's) forms levels as wide as its swing.
     """
