@@ -164,7 +164,8 @@ class FirmwareBoardEmulator:
         return max(self._t_us, math.floor(t_s * 1e6 + 1e-3))
 
     def _positions(self, _context: int | None, counts: ctypes.Array) -> None:
-        """The board latches its counters: the plant's counts at the exchange's time (an error is raised after the call)."""
+        """The board latches its counters: the plant's counts at the exchange's time (on an error, raised after the call, the
+        encoders stay where they were: hal_sim starts from their counts)."""
         try:
             for i, c in enumerate(self._port.counts(self._latch_t_s)):
                 counts[i] = c  # int32_t, wrapping: the board's counters

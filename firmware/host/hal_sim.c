@@ -154,6 +154,7 @@ void hal_encoders_latch(int32_t *counts, uint32_t *t_us)
     uint8_t i;
     if (sim->on_latch) {
         int32_t target[IOB_BOARD_ENCODERS];
+        for (i = 0; i < IOB_BOARD_ENCODERS; i++) target[i] = iob_quad_count(&sim->enc[i]); /* a callback that writes none: put */
         sim->on_latch(sim->latch_context, target);
         for (i = 0; i < IOB_BOARD_ENCODERS; i++) sim_move_encoder(i, target[i]);
     }
