@@ -201,11 +201,10 @@ def _clean(value: Any) -> Any:
 def print_json(data: Any, one_line: bool = False) -> None:
     """Print strict JSON (non-finite numbers become null) on stdout, indented or ``one_line`` (a JSON-lines stream).
 
-    An indented object is a command's outcome: the command is settled first (``rig.interrupts.settle``), so a signal
-    cannot cut it short or follow it with another."""
+    The object is a command's outcome (``rig emulate``'s stream of lines is printed by itself): the command is settled
+    first (``rig.interrupts.settle``), so a signal cannot cut it short or follow it with another."""
     text = json.dumps(_clean(data), indent=None if one_line else 2, allow_nan=False)
-    if not one_line:
-        interrupts.settle()
+    interrupts.settle()
     sys.stdout.write(text + "\n")
 
 
