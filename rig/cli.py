@@ -177,21 +177,14 @@ def _handle(args: argparse.Namespace) -> int:
         raise
 
 
-def _after_the_outcome(signum: int, frame: object) -> None:
-    """A terminating signal once ``main`` has returned (or before it watches): the outcome is said, nothing to stop."""
-
-
 def entry() -> NoReturn:
-    """The ``rig`` console script: ``main``'s exit code. Around it a terminating signal is let pass
-    (``_after_the_outcome``; ``main`` watches them itself, ``rig.interrupts.watched``), and once it has returned they
-    are ignored, so one that comes as the interpreter shuts down (Python then puts back the default actions of the
-    handlers it set) does not kill a command that has said its outcome: a SIGTERM there had made a completed run's
-    exit -15. A signal ignored as ``rig`` starts stays ignored."""
-    watched = [signum for signum in TERMINATING_SIGNALS if signal.getsignal(signum) is not signal.SIG_IGN]
-    for signum in watched:
-        signal.signal(signum, _after_the_outcome)
+    """The ``rig`` console script: ``main``'s exit code. ``main`` watches the terminating signals itself
+    (``rig.interrupts.watched``); once it has returned they are ignored, so one that comes as the interpreter shuts
+    down (Python then puts back the default actions of the handlers it set) does not kill a command that has said its
+    outcome: a SIGTERM there had made a completed run's exit -15. Nothing is set before ``main``: a handler there
+    would swallow a signal that comes before ``watched`` is in place. A signal ignored as ``rig`` starts stays ignored."""
     code = main()
-    for signum in watched:
+    for signum in TERMINATING_SIGNALS:
         signal.signal(signum, signal.SIG_IGN)
     sys.exit(code)
 
